@@ -1,0 +1,204 @@
+//! The application: opens the database, restores maps, robots and their last
+//! poses, binds both listeners and runs until told to stop, then shuts down
+//! in order so nothing is lost (the pose history is flushed last).
+
+use std::collections::HashMap;
+use std::future::Future;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use anyhow::Context;
+use tokio::net::TcpListener;
+use tokio::sync::{mpsc, watch};
+use tokio::task::JoinHandle;
+use tokio_stream::wrappers::TcpListenerStream;
+
+use crate::clock::{Clock, SystemClock};
+use crate::config::Config;
+use crate::fleet::{Fleet, history};
+use crate::grpc::EdgeLinkService;
+use crate::http::{self, AppState, KeyCache};
+use crate::secret::{self, Secret};
+use crate::store::{ApiKeyRecord, Role, Store, now_ns};
+
+/// How long each server may take to finish its connections at shutdown.
+const DRAIN: Duration = Duration::from_secs(5);
+
+/// A built server, listening on both addresses.
+pub struct Application {
+    http: TcpListener,
+    grpc: TcpListener,
+    state: AppState,
+    history: JoinHandle<()>,
+    config: Config,
+    /// The admin key created at this start, if the database had no key.
+    pub created_admin_key: Option<Secret>,
+}
+
+impl Application {
+    /// Builds the server with the system clock.
+    pub async fn build(config: Config) -> anyhow::Result<Self> {
+        Self::build_with_clock(config, Arc::new(SystemClock)).await
+    }
+
+    /// Builds the server with an injected clock (tests drive time by hand).
+    pub async fn build_with_clock(config: Config, clock: Arc<dyn Clock>) -> anyhow::Result<Self> {
+        let store = Store::open(&config.db).await?;
+        let created_admin_key = bootstrap_admin_key(&store, config.admin_key.as_ref()).await?;
+        let keys = Arc::new(KeyCache::new(&store.list_keys().await?));
+        let (history_tx, history_rx) = mpsc::channel(history::CHANNEL_ROWS);
+        let history = history::spawn(store.clone(), history_rx, config.history.clone());
+        let interval_ns = i64::try_from(config.history.min_interval_ms.saturating_mul(1_000_000)).unwrap_or(i64::MAX);
+        let fleet = Arc::new(Fleet::new(config.filter.clone(), clock, history_tx, interval_ns));
+        restore(&store, &fleet).await?;
+        let http = TcpListener::bind(config.http_addr)
+            .await
+            .with_context(|| format!("binding the HTTP address {}", config.http_addr))?;
+        let grpc = TcpListener::bind(config.grpc_addr)
+            .await
+            .with_context(|| format!("binding the gRPC address {}", config.grpc_addr))?;
+        let state = AppState {
+            store,
+            fleet,
+            keys,
+            map_writes: Arc::new(tokio::sync::Mutex::new(())),
+            limits: config.limits.clone(),
+            ready: Arc::new(AtomicBool::new(true)),
+        };
+        Ok(Self { http, grpc, state, history, config, created_admin_key })
+    }
+
+    /// The bound REST address (useful when the port was 0).
+    pub fn http_addr(&self) -> SocketAddr {
+        self.http.local_addr().unwrap_or(self.config.http_addr)
+    }
+
+    /// The bound gRPC address.
+    pub fn grpc_addr(&self) -> SocketAddr {
+        self.grpc.local_addr().unwrap_or(self.config.grpc_addr)
+    }
+
+    /// Serves until `shutdown` completes, then stops gracefully: stops
+    /// accepting, ends the robot actors and streams, flushes the pose history
+    /// and closes the database.
+    pub async fn run_until(self, shutdown: impl Future<Output = ()> + Send) -> anyhow::Result<()> {
+        let (stop_tx, stop_rx) = watch::channel(false);
+        let stopped = |mut rx: watch::Receiver<bool>| async move {
+            let _ = rx.wait_for(|s| *s).await;
+        };
+        let router = http::router(self.state.clone());
+        let http_server = tokio::spawn(
+            axum::serve(self.http, router)
+                .with_graceful_shutdown(stopped(stop_rx.clone()))
+                .into_future(),
+        );
+        let limits = &self.config.limits;
+        let service = EdgeLinkService::new(self.state.fleet.clone(), limits.max_leds_per_observation)
+            .into_server(limits.max_grpc_message_bytes);
+        let grpc_server = tokio::spawn(
+            tonic::transport::Server::builder()
+                .add_service(service)
+                .serve_with_incoming_shutdown(TcpListenerStream::new(self.grpc), stopped(stop_rx)),
+        );
+        tracing::info!(http = %self.config.http_addr, grpc = %self.config.grpc_addr, "asterism-server running");
+        shutdown.await;
+        tracing::info!("shutting down");
+        self.state.ready.store(false, Ordering::Relaxed);
+        let _ = stop_tx.send(true);
+        finish("HTTP", http_server).await;
+        self.state.fleet.shutdown().await;
+        finish("gRPC", grpc_server).await;
+        drop(self.state.fleet);
+        if let Err(e) = self.history.await {
+            tracing::error!(error = %e, "pose history writer failed");
+        }
+        self.state.store.close().await;
+        tracing::info!("stopped");
+        Ok(())
+    }
+}
+
+async fn finish<E: std::fmt::Display>(name: &str, task: JoinHandle<Result<(), E>>) {
+    let abort = task.abort_handle();
+    match tokio::time::timeout(DRAIN, task).await {
+        Ok(Ok(Ok(()))) => {}
+        Ok(Ok(Err(e))) => tracing::error!(error = %e, "{name} server failed"),
+        Ok(Err(e)) => tracing::error!(error = %e, "{name} server task failed"),
+        Err(_) => {
+            tracing::warn!("{name} connections still open after {DRAIN:?}; closing them");
+            abort.abort();
+        }
+    }
+}
+
+/// Creates the first admin key when the database has none: the configured one,
+/// or a new one that the caller prints once.
+async fn bootstrap_admin_key(store: &Store, configured: Option<&Secret>) -> anyhow::Result<Option<Secret>> {
+    if !store.list_keys().await?.is_empty() {
+        return Ok(None);
+    }
+    let (key, generated) = match configured {
+        Some(k) => (k.clone(), false),
+        None => (secret::generate("ak_"), true),
+    };
+    let record = ApiKeyRecord {
+        id: "admin".into(),
+        role: Role::Admin,
+        key_hash: secret::hash(key.expose()),
+        created_ns: now_ns(),
+    };
+    store.insert_key(&record).await.context("storing the first admin key")?;
+    tracing::info!(generated, "first admin API key installed");
+    Ok(generated.then_some(key))
+}
+
+/// Loads every map and starts every robot with its last pose.
+async fn restore(store: &Store, fleet: &Fleet) -> anyhow::Result<()> {
+    let ids = store.map_ids().await?;
+    for id in &ids {
+        if let Some(rec) = store.get_map(id).await? {
+            fleet.set_map(&rec.doc, rec.version);
+        }
+    }
+    let mut poses: HashMap<String, _> = store
+        .last_poses()
+        .await?
+        .into_iter()
+        .map(|p| (p.robot_id.clone(), p))
+        .collect();
+    let robots = store.list_robots().await?;
+    let restored = poses.len();
+    for r in robots.iter().cloned() {
+        let pose = poses.remove(&r.id);
+        fleet.add_robot(r, pose).context("starting a stored robot")?;
+    }
+    tracing::info!(maps = ids.len(), robots = robots.len(), poses = restored, "state restored");
+    Ok(())
+}
+
+/// Completes on SIGINT (Ctrl-C) or SIGTERM.
+pub async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(e) => {
+                tracing::error!(error = %e, "cannot listen for SIGTERM");
+                std::future::pending::<()>().await;
+            }
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => tracing::info!("SIGINT received"),
+        _ = term => tracing::info!("SIGTERM received"),
+    }
+}

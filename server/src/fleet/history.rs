@@ -1,0 +1,111 @@
+//! The pose-history writer: one task that batches pose rows from every robot
+//! into multi-row inserts, keeps each robot's last pose, and prunes old rows.
+//!
+//! Robot actors hand rows over with `try_send` on a bounded channel, so a slow
+//! disk never stalls localization; rows dropped under overload are counted
+//! and logged. Dropping every sender makes the writer flush and stop, which is
+//! how graceful shutdown keeps the last poses.
+
+use std::collections::HashMap;
+use std::time::Duration;
+
+use tokio::sync::mpsc;
+use tokio::task::JoinHandle;
+
+use crate::config::HistoryConfig;
+use crate::store::{Store, StoredPose, now_ns};
+
+/// Capacity of the channel from robot actors to the writer, rows.
+pub const CHANNEL_ROWS: usize = 65_536;
+
+/// A row for the writer: whether it goes into the history or only updates the
+/// robot's last pose.
+#[derive(Debug, Clone)]
+pub struct PoseRow {
+    /// The pose.
+    pub pose: StoredPose,
+    /// Also append it to the history (otherwise only the last pose changes).
+    pub keep_in_history: bool,
+}
+
+/// Starts the writer; it runs until every sender of `rx` is dropped, then
+/// flushes what it holds and returns.
+pub fn spawn(store: Store, rx: mpsc::Receiver<PoseRow>, config: HistoryConfig) -> JoinHandle<()> {
+    tokio::spawn(run(store, rx, config))
+}
+
+struct Pending {
+    history: Vec<StoredPose>,
+    latest: HashMap<String, StoredPose>,
+}
+
+async fn run(store: Store, mut rx: mpsc::Receiver<PoseRow>, config: HistoryConfig) {
+    let batch = config.batch_rows.max(1);
+    let mut flush_every = tokio::time::interval(Duration::from_millis(config.flush_interval_ms.max(10)));
+    let mut prune_every = tokio::time::interval(Duration::from_secs(60));
+    let mut pending = Pending {
+        history: Vec::with_capacity(batch),
+        latest: HashMap::new(),
+    };
+    loop {
+        tokio::select! {
+            row = rx.recv() => match row {
+                Some(row) => {
+                    add(&mut pending, row);
+                    if pending.history.len() >= batch {
+                        flush(&store, &mut pending).await;
+                    }
+                }
+                None => break,
+            },
+            _ = flush_every.tick() => flush(&store, &mut pending).await,
+            _ = prune_every.tick() => prune(&store, config.retention_s).await,
+        }
+    }
+    flush(&store, &mut pending).await;
+    tracing::info!("pose history flushed");
+}
+
+fn add(pending: &mut Pending, row: PoseRow) {
+    if row.keep_in_history {
+        pending.history.push(row.pose.clone());
+    }
+    pending.latest.insert(row.pose.robot_id.clone(), row.pose);
+}
+
+/// Most rows kept for a retry after a failed write; older ones are dropped.
+const MAX_RETAINED: usize = 200_000;
+
+async fn flush(store: &Store, pending: &mut Pending) {
+    if pending.history.is_empty() && pending.latest.is_empty() {
+        return;
+    }
+    let latest: Vec<StoredPose> = pending.latest.values().cloned().collect();
+    match store.write_pose_batch(&pending.history, &latest).await {
+        Ok(()) => {
+            tracing::debug!(rows = pending.history.len(), robots = latest.len(), "pose batch written");
+            pending.history.clear();
+            pending.latest.clear();
+        }
+        Err(e) => {
+            tracing::error!(error = %e, rows = pending.history.len(), "writing pose history failed; will retry");
+            if pending.history.len() > MAX_RETAINED {
+                let drop = pending.history.len() - MAX_RETAINED;
+                pending.history.drain(..drop);
+                tracing::warn!(dropped = drop, "pose history backlog too long; oldest rows dropped");
+            }
+        }
+    }
+}
+
+async fn prune(store: &Store, retention_s: u64) {
+    if retention_s == 0 {
+        return;
+    }
+    let retention_ns = i64::try_from(retention_s.saturating_mul(1_000_000_000)).unwrap_or(i64::MAX);
+    match store.prune_history(now_ns().saturating_sub(retention_ns)).await {
+        Ok(0) => {}
+        Ok(n) => tracing::info!(rows = n, retention_s, "old pose history pruned"),
+        Err(e) => tracing::warn!(error = %e, "pruning pose history failed"),
+    }
+}

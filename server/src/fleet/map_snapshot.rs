@@ -1,0 +1,62 @@
+//! The immutable, pre-indexed form of a map that robot actors localize
+//! against. Built once per map version and shared through `Arc`.
+
+use std::collections::HashMap;
+
+use nalgebra::Vector3;
+
+use crate::locate::{IndexParams, LandmarkIndex, MapLandmark, MapLed};
+use crate::map::MapDocument;
+
+/// A map ready for identification.
+#[derive(Debug)]
+pub struct MapSnapshot {
+    /// Map id.
+    pub id: String,
+    /// Version of the stored map this was built from.
+    pub version: i64,
+    /// Palette index of each colour name.
+    pub palette: HashMap<String, u16>,
+    /// Landmark ids, by landmark index.
+    pub landmark_ids: Vec<String>,
+    /// The identification index.
+    pub index: LandmarkIndex,
+}
+
+impl MapSnapshot {
+    /// Builds the snapshot of a validated document.
+    pub fn build(doc: &MapDocument, version: i64) -> Self {
+        let palette: HashMap<String, u16> = doc
+            .palette
+            .iter()
+            .zip(0u16..)
+            .map(|(name, i)| (name.clone(), i))
+            .collect();
+        let landmarks: Vec<MapLandmark> = doc
+            .landmarks
+            .iter()
+            .map(|l| MapLandmark {
+                id: l.id.clone(),
+                leds: l
+                    .leds
+                    .iter()
+                    .map(|d| MapLed {
+                        colour: palette.get(&d.colour).copied().unwrap_or(u16::MAX),
+                        position: Vector3::new(d.x, d.y, d.z),
+                    })
+                    .collect(),
+            })
+            .collect();
+        let params = IndexParams {
+            max_led_spread_m: doc.max_led_spread_m,
+            ..IndexParams::default()
+        };
+        Self {
+            id: doc.id.clone(),
+            version,
+            palette,
+            landmark_ids: doc.landmarks.iter().map(|l| l.id.clone()).collect(),
+            index: LandmarkIndex::new(landmarks, params),
+        }
+    }
+}

@@ -1,0 +1,224 @@
+//! The fleet: one actor per robot, the maps they localize against, and the
+//! pose-history writer.
+//!
+//! The registries below are locked only when robots or maps are added,
+//! removed or looked up at stream start — never per observation: a stream
+//! keeps its robot's inbox for its whole life.
+
+mod actor;
+pub mod history;
+mod map_snapshot;
+mod observe;
+mod params;
+mod snapshot;
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, RwLock};
+
+use tokio::sync::{mpsc, watch};
+use tokio::task::JoinHandle;
+
+pub use actor::Command;
+pub use map_snapshot::MapSnapshot;
+pub use observe::{LedInput, LocalizerState, ObsError, ObservationInput};
+pub use params::FilterConfig;
+pub use snapshot::{PoseSnapshot, matrix_from_row_major};
+
+use crate::clock::Clock;
+use crate::map::MapDocument;
+use crate::store::{RobotRecord, StoredPose};
+use history::PoseRow;
+
+/// What a stream or a REST handler needs of one robot.
+#[derive(Debug, Clone)]
+pub struct RobotLink {
+    /// The stored registration.
+    pub record: RobotRecord,
+    /// The actor's inbox.
+    pub inbox: mpsc::Sender<Command>,
+    /// The latest pose.
+    pub pose: watch::Receiver<PoseSnapshot>,
+}
+
+struct RobotEntry {
+    link: RobotLink,
+    task: JoinHandle<()>,
+}
+
+#[derive(Default)]
+struct Registry {
+    robots: HashMap<String, RobotEntry>,
+    by_token: HashMap<String, String>,
+    maps: HashMap<String, watch::Sender<Arc<MapSnapshot>>>,
+}
+
+/// The running fleet.
+pub struct Fleet {
+    registry: RwLock<Registry>,
+    history: Mutex<Option<mpsc::Sender<PoseRow>>>,
+    config: Arc<FilterConfig>,
+    clock: Arc<dyn Clock>,
+    history_interval_ns: i64,
+}
+
+/// Why a robot could not be started.
+#[derive(Debug, thiserror::Error)]
+pub enum FleetError {
+    /// Its map is not loaded.
+    #[error("map `{0}` is not loaded")]
+    UnknownMap(String),
+    /// The server is shutting down.
+    #[error("the server is shutting down")]
+    ShuttingDown,
+}
+
+impl Fleet {
+    /// An empty fleet writing pose rows to `history`.
+    pub fn new(
+        config: FilterConfig,
+        clock: Arc<dyn Clock>,
+        history: mpsc::Sender<PoseRow>,
+        history_interval_ns: i64,
+    ) -> Self {
+        Self {
+            registry: RwLock::new(Registry::default()),
+            history: Mutex::new(Some(history)),
+            config: Arc::new(config),
+            clock,
+            history_interval_ns,
+        }
+    }
+
+    /// The server clock.
+    pub fn clock(&self) -> &Arc<dyn Clock> {
+        &self.clock
+    }
+
+    /// The shared filter settings.
+    pub fn config(&self) -> &FilterConfig {
+        &self.config
+    }
+
+    fn read(&self) -> std::sync::RwLockReadGuard<'_, Registry> {
+        self.registry.read().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn write(&self) -> std::sync::RwLockWriteGuard<'_, Registry> {
+        self.registry.write().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Loads or replaces a map; robots on it use the new version from their
+    /// next observation on.
+    pub fn set_map(&self, doc: &MapDocument, version: i64) {
+        let snapshot = Arc::new(MapSnapshot::build(doc, version));
+        let mut reg = self.write();
+        match reg.maps.get(&doc.id) {
+            Some(tx) => {
+                tx.send_replace(snapshot);
+            }
+            None => {
+                reg.maps.insert(doc.id.clone(), watch::channel(snapshot).0);
+            }
+        }
+    }
+
+    /// Forgets a map (no robot may be on it).
+    pub fn remove_map(&self, id: &str) {
+        self.write().maps.remove(id);
+    }
+
+    /// Starts the actor of a robot, restoring its last pose when given.
+    pub fn add_robot(
+        &self,
+        record: RobotRecord,
+        restored: Option<StoredPose>,
+    ) -> Result<RobotLink, FleetError> {
+        let history = self
+            .history
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone()
+            .ok_or(FleetError::ShuttingDown)?;
+        let mut reg = self.write();
+        let map = reg
+            .maps
+            .get(&record.map_id)
+            .ok_or_else(|| FleetError::UnknownMap(record.map_id.clone()))?
+            .subscribe();
+        let (inbox, pose, task) = actor::spawn(actor::ActorSetup {
+            robot_id: record.id.as_str().into(),
+            map,
+            config: self.config.clone(),
+            restored,
+            history,
+            clock: self.clock.clone(),
+            history_interval_ns: self.history_interval_ns,
+        });
+        let link = RobotLink {
+            record: record.clone(),
+            inbox,
+            pose,
+        };
+        reg.by_token.insert(record.token_hash.clone(), record.id.clone());
+        if let Some(old) = reg.robots.insert(record.id.clone(), RobotEntry { link: link.clone(), task }) {
+            old.task.abort();
+        }
+        Ok(link)
+    }
+
+    /// Stops and forgets a robot's actor.
+    pub fn remove_robot(&self, id: &str) {
+        let entry = {
+            let mut reg = self.write();
+            let entry = reg.robots.remove(id);
+            if let Some(e) = &entry {
+                reg.by_token.remove(&e.link.record.token_hash);
+            }
+            entry
+        };
+        if let Some(e) = entry {
+            let _ = e.link.inbox.try_send(Command::Stop);
+        }
+    }
+
+    /// The robot with this id.
+    pub fn robot(&self, id: &str) -> Option<RobotLink> {
+        self.read().robots.get(id).map(|e| e.link.clone())
+    }
+
+    /// The robot whose token hashes to `token_hash`.
+    pub fn robot_by_token_hash(&self, token_hash: &str) -> Option<RobotLink> {
+        let reg = self.read();
+        let id = reg.by_token.get(token_hash)?;
+        reg.robots.get(id).map(|e| e.link.clone())
+    }
+
+    /// Every robot with its latest pose, ordered by id.
+    pub fn robots(&self) -> Vec<(RobotRecord, PoseSnapshot)> {
+        let reg = self.read();
+        let mut all: Vec<_> = reg
+            .robots
+            .values()
+            .map(|e| (e.link.record.clone(), e.link.pose.borrow().clone()))
+            .collect();
+        all.sort_by(|a, b| a.0.id.cmp(&b.0.id));
+        all
+    }
+
+    /// Stops every actor and releases the history channel, so the writer
+    /// flushes and ends.
+    pub async fn shutdown(&self) {
+        self.history.lock().unwrap_or_else(|e| e.into_inner()).take();
+        let entries: Vec<RobotEntry> = {
+            let mut reg = self.write();
+            reg.by_token.clear();
+            reg.robots.drain().map(|(_, e)| e).collect()
+        };
+        for e in &entries {
+            let _ = e.link.inbox.send(Command::Stop).await;
+        }
+        for e in entries {
+            let _ = e.task.await;
+        }
+    }
+}

@@ -1,0 +1,332 @@
+//! The localization logic of one robot, without the task around it: sequence
+//! and plausibility checks, EKF prediction from odometry increments, landmark
+//! identification, fixes, relocalization and status.
+//!
+//! Plain synchronous code over the pure maths in `filter` and `locate`, so it
+//! is tested without a runtime.
+
+use std::sync::Arc;
+
+use nalgebra::{Matrix3, Vector3};
+
+use super::actor::ActorSetup;
+use super::map_snapshot::MapSnapshot;
+use super::params::FilterConfig;
+use super::snapshot::{PoseSnapshot, matrix_from_row_major};
+use crate::filter::{
+    Ekf, EkfParams, MotionInput, OdomReading, Relocalizer, StatusPolicy, TrackingStatus,
+    UpdateOutcome,
+};
+use crate::locate::{Detection, IdentifyParams, Mount, identify};
+
+/// One observation after validation at the transport boundary.
+#[derive(Debug, Clone)]
+pub struct ObservationInput {
+    /// Per-stream sequence number.
+    pub seq: u64,
+    /// Capture time, edge clock, UNIX-epoch ns.
+    pub capture_ns: i64,
+    /// Cumulative wheel odometry at capture time.
+    pub odometry: OdomReading,
+    /// LED detections.
+    pub leds: Vec<LedInput>,
+}
+
+/// One LED detection: a unit bearing in the base frame and its colour name.
+#[derive(Debug, Clone)]
+pub struct LedInput {
+    /// Unit direction from the camera to the LED, base frame.
+    pub bearing: Vector3<f64>,
+    /// Colour name from the map's palette.
+    pub colour: String,
+    /// Blob area, pixels.
+    pub area_px: f32,
+    /// One-sigma angular uncertainty, radians.
+    pub sigma_rad: f64,
+}
+
+/// Why an observation was refused; the stream and the filter stay as they
+/// were.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObsError {
+    /// Stable code (`out_of_order`, `odometry_jump`, `unknown_colour`, …).
+    pub code: &'static str,
+    /// Field path (`seq`, `leds[2].colour`).
+    pub field: String,
+    /// For people.
+    pub message: String,
+}
+
+impl ObsError {
+    fn new(code: &'static str, field: impl Into<String>, message: impl Into<String>) -> Self {
+        Self {
+            code,
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+}
+
+/// The filter state of one robot and everything needed to update it.
+pub struct LocalizerState {
+    robot_id: Arc<str>,
+    map_id: Arc<str>,
+    config: Arc<FilterConfig>,
+    ekf_params: EkfParams,
+    policy: StatusPolicy,
+    identify_params: IdentifyParams,
+    ekf: Option<Ekf>,
+    reloc: Relocalizer,
+    mount: Mount,
+    last_seq: Option<u64>,
+    last_odom: Option<(i64, OdomReading)>,
+    last_fix_ns: Option<i64>,
+    stamp_ns: Option<i64>,
+    status: TrackingStatus,
+    seq: u64,
+    landmarks_identified: u32,
+    detections: Vec<Detection>,
+}
+
+impl LocalizerState {
+    /// A state for the actor described by `setup`, restored from its last
+    /// stored pose when there is one.
+    pub fn new(setup: &ActorSetup) -> Self {
+        let map_id: Arc<str> = setup.map.borrow().id.as_str().into();
+        let config = setup.config.clone();
+        let ekf_params = config.ekf_params();
+        let mut state = Self {
+            robot_id: setup.robot_id.clone(),
+            map_id,
+            reloc: Relocalizer::new(config.relocalize_after_fixes, ekf_params.clone()),
+            policy: config.status_policy(),
+            identify_params: config.identify_params(),
+            ekf_params,
+            config,
+            ekf: None,
+            mount: Mount::default(),
+            last_seq: None,
+            last_odom: None,
+            last_fix_ns: None,
+            stamp_ns: None,
+            status: TrackingStatus::Uninitialized,
+            seq: 0,
+            landmarks_identified: 0,
+            detections: Vec::new(),
+        };
+        if let Some(p) = &setup.restored {
+            let cov = matrix_from_row_major(&p.covariance);
+            state.ekf = Some(Ekf::new(
+                Vector3::new(p.x, p.y, p.theta),
+                cov,
+                state.ekf_params.clone(),
+            ));
+            state.stamp_ns = Some(p.stamp_ns);
+            state.last_fix_ns = p.last_fix_ns;
+            state.status = TrackingStatus::DeadReckoning;
+        }
+        state
+    }
+
+    /// A new stream: sequence numbers and the odometry baseline start afresh.
+    pub fn stream_opened(&mut self, mount: Mount) {
+        self.mount = mount;
+        self.last_seq = None;
+        self.last_odom = None;
+    }
+
+    /// An operator's pose replaces the estimate.
+    pub fn set_pose(&mut self, pose: Vector3<f64>, cov: Matrix3<f64>, now_ns: i64) {
+        match &mut self.ekf {
+            Some(ekf) => ekf.reset(pose, cov),
+            None => self.ekf = Some(Ekf::new(pose, cov, self.ekf_params.clone())),
+        }
+        self.reloc.clear();
+        self.stamp_ns = Some(self.stamp_ns.unwrap_or(now_ns).max(now_ns));
+        tracing::info!(robot = %self.robot_id, x = pose.x, y = pose.y, theta = pose.z, "pose set by operator");
+        self.set_status(TrackingStatus::DeadReckoning, "operator set the pose");
+    }
+
+    /// The snapshot to publish.
+    pub fn snapshot(&self, now_ns: i64) -> PoseSnapshot {
+        let mut s = PoseSnapshot::uninitialized(self.map_id.clone(), now_ns);
+        if let Some(ekf) = &self.ekf {
+            s.initialized = true;
+            s.pose = *ekf.state();
+            s.cov = *ekf.covariance();
+        }
+        s.stamp_ns = self.stamp_ns;
+        s.last_fix_ns = self.last_fix_ns;
+        s.status = self.status;
+        s.seq = self.seq;
+        s.landmarks_identified = self.landmarks_identified;
+        s
+    }
+
+    /// Applies one observation against `map`; on error nothing but the
+    /// sequence bookkeeping changes.
+    pub fn observe(
+        &mut self,
+        obs: &ObservationInput,
+        map: &MapSnapshot,
+        _now_ns: i64,
+    ) -> Result<(), ObsError> {
+        self.check_order(obs)?;
+        let motion = self.check_motion(obs)?;
+        if let Err(e) = self.resolve_colours(obs, map) {
+            self.last_seq = Some(obs.seq);
+            return Err(e);
+        }
+        self.last_seq = Some(obs.seq);
+        self.last_odom = Some((obs.capture_ns, obs.odometry.clone()));
+        self.seq = obs.seq;
+        self.stamp_ns = Some(obs.capture_ns);
+        if let (Some(ekf), Some(u)) = (&mut self.ekf, &motion) {
+            ekf.predict(u);
+            self.reloc.predict(u);
+        }
+        self.apply_landmarks(map, obs.capture_ns);
+        self.update_status(obs.capture_ns);
+        Ok(())
+    }
+
+    fn check_order(&self, obs: &ObservationInput) -> Result<(), ObsError> {
+        if let Some(last) = self.last_seq {
+            if obs.seq <= last {
+                let what = if obs.seq == last { "duplicate" } else { "out-of-order" };
+                return Err(ObsError::new(
+                    "out_of_order",
+                    "seq",
+                    format!("{what} sequence number {} (last applied {last})", obs.seq),
+                ));
+            }
+        }
+        if let Some((t0, _)) = &self.last_odom {
+            if obs.capture_ns <= *t0 {
+                return Err(ObsError::new(
+                    "out_of_order",
+                    "capture_time",
+                    "capture time is not after the previous observation's",
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The odometry increment since the last observation, refused (and the
+    /// baseline moved to this reading) when it is more than the robot can do.
+    fn check_motion(&mut self, obs: &ObservationInput) -> Result<Option<MotionInput>, ObsError> {
+        let Some((t0, prev)) = &self.last_odom else {
+            return Ok(None);
+        };
+        let dt = (obs.capture_ns - t0) as f64 * 1e-9;
+        let u = MotionInput::from_odometry(prev, &obs.odometry, &self.ekf_params);
+        let c = &self.config;
+        let max_s = c.max_speed_m_s * dt + c.jump_slack_m;
+        let max_w = c.max_turn_rate_rad_s * dt + c.jump_slack_rad;
+        if u.s.abs() > max_s || u.omega.abs() > max_w {
+            self.last_seq = Some(obs.seq);
+            self.last_odom = Some((obs.capture_ns, obs.odometry.clone()));
+            tracing::warn!(robot = %self.robot_id, seq = obs.seq, s = u.s, omega = u.omega, dt, "odometry jump refused; baseline reset");
+            return Err(ObsError::new(
+                "odometry_jump",
+                "wheel_odometry",
+                format!(
+                    "odometry moved {:.3} m and {:.3} rad in {dt:.3} s, more than the robot can (limits {max_s:.3} m, {max_w:.3} rad); prediction skipped and odometry baseline reset",
+                    u.s.abs(),
+                    u.omega.abs()
+                ),
+            ));
+        }
+        Ok(Some(u))
+    }
+
+    fn resolve_colours(&mut self, obs: &ObservationInput, map: &MapSnapshot) -> Result<(), ObsError> {
+        self.detections.clear();
+        for (i, led) in obs.leds.iter().enumerate() {
+            let Some(&colour) = map.palette.get(&led.colour) else {
+                return Err(ObsError::new(
+                    "unknown_colour",
+                    format!("leds[{i}].colour"),
+                    format!("`{}` is not in the palette of map `{}`", led.colour, map.id),
+                ));
+            };
+            self.detections.push(Detection {
+                bearing: led.bearing,
+                colour,
+                area_px: led.area_px,
+                sigma_rad: led.sigma_rad,
+            });
+        }
+        Ok(())
+    }
+
+    /// Identifies landmarks and feeds fixes or single-LED points to the EKF.
+    fn apply_landmarks(&mut self, map: &MapSnapshot, stamp_ns: i64) {
+        self.landmarks_identified = 0;
+        if self.detections.is_empty() {
+            return;
+        }
+        let prediction = self.ekf.as_ref().map(|e| (*e.state(), *e.covariance()));
+        let id = identify(
+            &map.index,
+            &self.detections,
+            &self.mount,
+            prediction.as_ref().map(|(x, p)| (x, p)),
+            &self.identify_params,
+        );
+        self.landmarks_identified = u32::try_from(id.sightings.len() + id.points.len()).unwrap_or(u32::MAX);
+        if id.rejected.ambiguous > 0 {
+            tracing::debug!(robot = %self.robot_id, clusters = id.rejected.ambiguous, "ambiguous landmark signature; refused to guess");
+        }
+        if let Some(fix) = &id.combined {
+            self.apply_fix(fix.pose, fix.cov, stamp_ns);
+        } else if let Some(ekf) = &mut self.ekf {
+            for p in &id.points {
+                if let UpdateOutcome::Accepted { .. } = ekf.update_point(p.map_xy, p.base_xy, p.cov) {
+                    self.last_fix_ns = Some(stamp_ns);
+                }
+            }
+        }
+    }
+
+    fn apply_fix(&mut self, z: Vector3<f64>, r: Matrix3<f64>, stamp_ns: i64) {
+        let Some(ekf) = &mut self.ekf else {
+            self.ekf = Some(Ekf::new(z, r, self.ekf_params.clone()));
+            self.last_fix_ns = Some(stamp_ns);
+            tracing::info!(robot = %self.robot_id, x = z.x, y = z.y, theta = z.z, "initialized from a landmark fix");
+            return;
+        };
+        match ekf.update_pose(&z, &r) {
+            UpdateOutcome::Accepted { .. } => {
+                self.reloc.clear();
+                self.last_fix_ns = Some(stamp_ns);
+            }
+            UpdateOutcome::Gated { mahalanobis2 } => {
+                tracing::debug!(robot = %self.robot_id, mahalanobis2, "landmark fix gated as an outlier");
+                if let Some((x, p)) = self.reloc.observe_gated(&z, &r) {
+                    ekf.reset(x, p);
+                    self.last_fix_ns = Some(stamp_ns);
+                    tracing::warn!(robot = %self.robot_id, x = x.x, y = x.y, theta = x.z, "relocalized: consistent fixes disagreed with the filter");
+                }
+            }
+            UpdateOutcome::Rejected(reason) => {
+                tracing::debug!(robot = %self.robot_id, %reason, "landmark fix rejected");
+            }
+        }
+    }
+
+    fn update_status(&mut self, stamp_ns: i64) {
+        let Some(ekf) = &self.ekf else { return };
+        let age = self.last_fix_ns.map(|t| (stamp_ns - t).max(0) as f64 * 1e-9);
+        let (status, reason) = self.policy.classify(true, age, ekf.covariance());
+        self.set_status(status, reason);
+    }
+
+    fn set_status(&mut self, status: TrackingStatus, reason: &str) {
+        if status != self.status {
+            tracing::info!(robot = %self.robot_id, from = self.status.as_str(), to = status.as_str(), reason, "status changed");
+            self.status = status;
+        }
+    }
+}

@@ -1,0 +1,86 @@
+//! Filter, identification and plausibility settings of the robot actors
+//! (the `[filter]` section of the configuration).
+
+use serde::{Deserialize, Serialize};
+
+use crate::filter::{EkfParams, StatusPolicy};
+use crate::locate::IdentifyParams;
+
+/// Settings shared by every robot actor.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FilterConfig {
+    /// Fastest a robot can drive, m/s; faster odometry increments are refused
+    /// as jumps.
+    pub max_speed_m_s: f64,
+    /// Fastest a robot can turn, rad/s.
+    pub max_turn_rate_rad_s: f64,
+    /// Slack added to the jump limits for one frame: metres.
+    pub jump_slack_m: f64,
+    /// Slack added to the jump limits for one frame: radians.
+    pub jump_slack_rad: f64,
+    /// Consecutive consistent fixes that disagree with the filter before it
+    /// relocalizes (a kidnapped robot).
+    pub relocalize_after_fixes: usize,
+    /// A robot is `tracking` while its last fix is younger than this, seconds.
+    pub tracking_timeout_s: f64,
+    /// A robot is `lost` when no fix came for this long, seconds.
+    pub lost_after_s: f64,
+    /// … or when its position standard deviation exceeds this, metres.
+    pub lost_sigma_m: f64,
+    /// Standard deviation given to an operator's pose when none is sent, m.
+    pub operator_sigma_m: f64,
+    /// Standard deviation given to an operator's heading when none is sent, rad.
+    pub operator_sigma_rad: f64,
+    /// Minimum process noise per metre driven, m²/m (odometry covariances are
+    /// often optimistic).
+    pub min_process_var_per_m: f64,
+    /// Minimum process noise of the heading per radian turned, rad²/rad.
+    pub min_process_var_per_rad: f64,
+}
+
+impl Default for FilterConfig {
+    fn default() -> Self {
+        let ekf = EkfParams::default();
+        let status = StatusPolicy::default();
+        Self {
+            max_speed_m_s: 3.0,
+            max_turn_rate_rad_s: 2.0 * std::f64::consts::PI,
+            jump_slack_m: 0.05,
+            jump_slack_rad: 0.1,
+            relocalize_after_fixes: 3,
+            tracking_timeout_s: status.tracking_timeout_s,
+            lost_after_s: status.lost_after_s,
+            lost_sigma_m: status.lost_sigma_m,
+            operator_sigma_m: 0.5,
+            operator_sigma_rad: 0.2,
+            min_process_var_per_m: ekf.min_process_var_per_m,
+            min_process_var_per_rad: ekf.min_process_var_per_rad,
+        }
+    }
+}
+
+impl FilterConfig {
+    /// The EKF parameters these settings imply.
+    pub fn ekf_params(&self) -> EkfParams {
+        EkfParams {
+            min_process_var_per_m: self.min_process_var_per_m,
+            min_process_var_per_rad: self.min_process_var_per_rad,
+            ..EkfParams::default()
+        }
+    }
+
+    /// The status policy these settings imply.
+    pub fn status_policy(&self) -> StatusPolicy {
+        StatusPolicy {
+            tracking_timeout_s: self.tracking_timeout_s,
+            lost_after_s: self.lost_after_s,
+            lost_sigma_m: self.lost_sigma_m,
+        }
+    }
+
+    /// Identification parameters.
+    pub fn identify_params(&self) -> IdentifyParams {
+        IdentifyParams::default()
+    }
+}

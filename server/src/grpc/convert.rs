@@ -1,0 +1,205 @@
+//! Validation of edge messages at the transport boundary, and conversion
+//! between protobuf types and the server's own types. Every refusal names the
+//! field that broke a rule.
+
+use asterism_proto::v1 as pb;
+use nalgebra::{Matrix3, Vector3};
+
+use crate::filter::{OdomReading, TrackingStatus};
+use crate::fleet::{LedInput, ObsError, ObservationInput, PoseSnapshot, matrix_from_row_major};
+use crate::locate::Mount;
+
+/// Most a bearing's norm may differ from 1 before it is refused.
+const BEARING_NORM_TOLERANCE: f64 = 1e-3;
+/// Smallest accepted angular uncertainty, radians.
+const MIN_SIGMA_RAD: f64 = 1e-6;
+/// Largest accepted angular uncertainty, radians.
+const MAX_SIGMA_RAD: f64 = 0.5;
+/// Largest accepted |x|, |y| of cumulative odometry, metres.
+const MAX_ODOM_M: f64 = 1.0e6;
+/// Longest colour name, bytes.
+const MAX_COLOUR_LEN: usize = 64;
+
+fn invalid(field: impl Into<String>, message: impl Into<String>) -> ObsError {
+    ObsError {
+        code: "invalid_argument",
+        field: field.into(),
+        message: message.into(),
+    }
+}
+
+fn finite(field: &str, v: f64) -> Result<f64, ObsError> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(invalid(field, "must be a finite number"))
+    }
+}
+
+/// The camera mounting of a hello.
+pub fn mount(hello: &pb::Hello) -> Result<Mount, ObsError> {
+    let m = hello.mounting.clone().unwrap_or_default();
+    let offset = Vector3::new(
+        finite("mounting.camera_x", m.camera_x)?,
+        finite("mounting.camera_y", m.camera_y)?,
+        finite("mounting.camera_z", m.camera_z)?,
+    );
+    if offset.x.abs() > 5.0 || offset.y.abs() > 5.0 || !(0.0..=5.0).contains(&offset.z) {
+        return Err(invalid(
+            "mounting",
+            "camera offset must be within 5 m of the base origin, at or above the floor",
+        ));
+    }
+    Ok(Mount {
+        camera_offset: offset,
+    })
+}
+
+/// Validates an observation and converts it.
+pub fn observation(o: &pb::Observation, max_leds: usize) -> Result<ObservationInput, ObsError> {
+    if o.seq == 0 {
+        return Err(invalid("seq", "must be ≥ 1"));
+    }
+    let t = o
+        .capture_time
+        .as_ref()
+        .ok_or_else(|| invalid("capture_time", "is required"))?;
+    if t.seconds <= 0 || !(0..1_000_000_000).contains(&t.nanos) {
+        return Err(invalid("capture_time", "must be a UNIX-epoch time after 1970 with nanos in [0, 1e9)"));
+    }
+    let capture_ns = t
+        .seconds
+        .checked_mul(1_000_000_000)
+        .and_then(|s| s.checked_add(i64::from(t.nanos)))
+        .ok_or_else(|| invalid("capture_time", "is out of range"))?;
+    let odo = o
+        .wheel_odometry
+        .as_ref()
+        .ok_or_else(|| invalid("wheel_odometry", "is required"))?;
+    let odometry = odometry(odo)?;
+    if o.leds.len() > max_leds {
+        return Err(invalid("leds", format!("at most {max_leds} detections per observation")));
+    }
+    let leds = o
+        .leds
+        .iter()
+        .enumerate()
+        .map(|(i, d)| led(i, d))
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(ObservationInput {
+        seq: o.seq,
+        capture_ns,
+        odometry,
+        leds,
+    })
+}
+
+fn odometry(o: &pb::Odometry) -> Result<OdomReading, ObsError> {
+    let x = finite("wheel_odometry.x", o.x)?;
+    let y = finite("wheel_odometry.y", o.y)?;
+    let theta = finite("wheel_odometry.theta", o.theta)?;
+    if x.abs() > MAX_ODOM_M || y.abs() > MAX_ODOM_M || theta.abs() > 4.0 {
+        return Err(invalid("wheel_odometry", "position within ±1e6 m and θ within ±4 rad"));
+    }
+    let cov = covariance("wheel_odometry.covariance", &o.covariance)?;
+    Ok(OdomReading { x, y, theta, cov })
+}
+
+/// Validates a 9-value row-major covariance: finite, symmetric within 1e-9
+/// relative, non-negative diagonal.
+pub fn covariance(field: &str, v: &[f64]) -> Result<Matrix3<f64>, ObsError> {
+    let arr: [f64; 9] = v
+        .try_into()
+        .map_err(|_| invalid(field, format!("must have 9 values (3×3 row-major), found {}", v.len())))?;
+    if arr.iter().any(|c| !c.is_finite()) {
+        return Err(invalid(field, "must hold finite numbers"));
+    }
+    let m = matrix_from_row_major(&arr);
+    if (0..3).any(|i| m[(i, i)] < 0.0) {
+        return Err(invalid(field, "diagonal (variances) must be ≥ 0"));
+    }
+    let scale = m.abs().max().max(1e-12);
+    if (m - m.transpose()).abs().max() > 1e-9 * scale {
+        return Err(invalid(field, "must be symmetric"));
+    }
+    Ok(m)
+}
+
+fn led(i: usize, d: &pb::LedDetection) -> Result<LedInput, ObsError> {
+    let path = |f: &str| format!("leds[{i}].{f}");
+    let b = Vector3::new(
+        finite(&path("bearing_x"), d.bearing_x)?,
+        finite(&path("bearing_y"), d.bearing_y)?,
+        finite(&path("bearing_z"), d.bearing_z)?,
+    );
+    let norm = b.norm();
+    if (norm - 1.0).abs() > BEARING_NORM_TOLERANCE {
+        return Err(invalid(path("bearing"), format!("must be a unit vector (norm {norm:.6})")));
+    }
+    if b.z <= 0.0 {
+        return Err(invalid(path("bearing_z"), "must be > 0: the bearing points at the floor, LEDs are on the ceiling"));
+    }
+    if d.colour.is_empty() || d.colour.len() > MAX_COLOUR_LEN {
+        return Err(invalid(path("colour"), format!("must be a palette colour name of 1–{MAX_COLOUR_LEN} bytes")));
+    }
+    let area = f64::from(d.area_px);
+    if !area.is_finite() || area < 0.0 {
+        return Err(invalid(path("area_px"), "must be a finite area ≥ 0"));
+    }
+    let sigma = finite(&path("sigma"), d.sigma)?;
+    if !(MIN_SIGMA_RAD..=MAX_SIGMA_RAD).contains(&sigma) {
+        return Err(invalid(path("sigma"), format!("must be in [{MIN_SIGMA_RAD}, {MAX_SIGMA_RAD}] rad")));
+    }
+    Ok(LedInput {
+        bearing: b / norm,
+        colour: d.colour.clone(),
+        area_px: d.area_px,
+        sigma_rad: sigma,
+    })
+}
+
+/// The protobuf status of a tracking status.
+pub fn status(s: TrackingStatus) -> pb::TrackingStatus {
+    match s {
+        TrackingStatus::Uninitialized => pb::TrackingStatus::Uninitialized,
+        TrackingStatus::Tracking => pb::TrackingStatus::Tracking,
+        TrackingStatus::DeadReckoning => pb::TrackingStatus::DeadReckoning,
+        TrackingStatus::Lost => pb::TrackingStatus::Lost,
+    }
+}
+
+/// A timestamp from UNIX-epoch nanoseconds.
+pub fn timestamp(ns: i64) -> prost_types::Timestamp {
+    prost_types::Timestamp {
+        seconds: ns.div_euclid(1_000_000_000),
+        nanos: i32::try_from(ns.rem_euclid(1_000_000_000)).unwrap_or(0),
+    }
+}
+
+/// The pose message for a snapshot.
+pub fn pose(s: &PoseSnapshot) -> pb::PoseEstimate {
+    pb::PoseEstimate {
+        seq: s.seq,
+        map_id: s.map_id.to_string(),
+        x: s.pose.x,
+        y: s.pose.y,
+        theta: s.pose.z,
+        covariance: s.covariance_row_major().to_vec(),
+        stamp: s.stamp_ns.map(timestamp),
+        status: status(s.status).into(),
+        last_fix_age_s: s.stamp_ns.and_then(|t| s.last_fix_ns.map(|f| (t - f).max(0) as f64 * 1e-9)).unwrap_or(-1.0),
+        landmarks_identified: s.landmarks_identified,
+    }
+}
+
+/// The error message for a refused observation.
+pub fn error(seq: u64, e: &ObsError) -> pb::ServerMessage {
+    pb::ServerMessage {
+        body: Some(pb::server_message::Body::Error(pb::Error {
+            seq,
+            field: e.field.clone(),
+            message: e.message.clone(),
+            code: e.code.to_owned(),
+        })),
+    }
+}

@@ -1,0 +1,81 @@
+//! API keys: the in-memory cache of key hashes and the middleware that checks
+//! them. Reading (GET, HEAD) needs any key; everything else needs `admin`.
+
+use std::collections::HashMap;
+use std::sync::RwLock;
+
+use axum::extract::{Request, State};
+use axum::http::{Method, header};
+use axum::middleware::Next;
+use axum::response::Response;
+
+use super::AppState;
+use crate::error::ApiError;
+use crate::secret;
+use crate::store::{ApiKeyRecord, Role};
+
+/// Key id and role by key hash, loaded at start and kept in step with the
+/// database by the keys API.
+#[derive(Debug, Default)]
+pub struct KeyCache {
+    by_hash: RwLock<HashMap<String, (String, Role)>>,
+}
+
+impl KeyCache {
+    /// A cache holding `keys`.
+    pub fn new(keys: &[ApiKeyRecord]) -> Self {
+        let cache = Self::default();
+        for k in keys {
+            cache.insert(k);
+        }
+        cache
+    }
+
+    /// Adds a key.
+    pub fn insert(&self, k: &ApiKeyRecord) {
+        self.by_hash
+            .write()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(k.key_hash.clone(), (k.id.clone(), k.role));
+    }
+
+    /// Removes the key with this id.
+    pub fn remove_id(&self, id: &str) {
+        self.by_hash
+            .write()
+            .unwrap_or_else(|e| e.into_inner())
+            .retain(|_, (kid, _)| kid != id);
+    }
+
+    /// The role of a presented key.
+    pub fn role_of(&self, key: &str) -> Option<Role> {
+        let hash = secret::hash(key);
+        self.by_hash
+            .read()
+            .unwrap_or_else(|e| e.into_inner())
+            .get(&hash)
+            .map(|(_, role)| *role)
+    }
+}
+
+/// Middleware: refuses requests without a valid key (401) or whose key's role
+/// may not use the method (403).
+pub async fn require_key(
+    State(state): State<AppState>,
+    req: Request,
+    next: Next,
+) -> Result<Response, ApiError> {
+    let key = req
+        .headers()
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "))
+        .map(str::trim)
+        .ok_or(ApiError::Unauthorized)?;
+    let role = state.keys.role_of(key).ok_or(ApiError::Unauthorized)?;
+    let reads = matches!(*req.method(), Method::GET | Method::HEAD);
+    if !reads && role != Role::Admin {
+        return Err(ApiError::Forbidden("change anything (viewer keys only read)"));
+    }
+    Ok(next.run(req).await)
+}

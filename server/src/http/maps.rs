@@ -1,0 +1,187 @@
+//! Map routes: CRUD of whole map documents (import = create or replace,
+//! export = get) and of single landmarks.
+
+use std::collections::HashSet;
+
+use axum::Json;
+use axum::Router;
+use axum::extract::{Path, State};
+use axum::http::StatusCode;
+use axum::routing::{get, put};
+use serde::Serialize;
+use serde_json::json;
+
+use super::{ApiJson, AppState};
+use crate::error::{ApiError, FieldError};
+use crate::map::{self, Landmark, MapDocument, Warning};
+use crate::store::StoreError;
+
+pub(super) fn routes() -> Router<AppState> {
+    Router::new()
+        .route("/maps", get(list).post(create))
+        .route("/maps/{id}", get(export).put(replace).delete(remove))
+        .route("/maps/{id}/landmarks", axum::routing::post(add_landmark))
+        .route(
+            "/maps/{id}/landmarks/{landmark_id}",
+            put(update_landmark).delete(delete_landmark),
+        )
+}
+
+/// Answer to a map change.
+#[derive(Serialize)]
+struct MapChanged {
+    map: MapDocument,
+    version: i64,
+    warnings: Vec<Warning>,
+}
+
+fn checked(field: &str, id: &str) -> Result<(), ApiError> {
+    map::check_id(field, id).map_err(|e| ApiError::Validation(vec![e]))
+}
+
+async fn list(State(state): State<AppState>) -> Result<Json<serde_json::Value>, ApiError> {
+    let maps = state.store.list_maps().await?;
+    Ok(Json(json!({ "maps": maps })))
+}
+
+async fn export(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Json<MapDocument>, ApiError> {
+    checked("id", &id)?;
+    let record = state.store.get_map(&id).await?.ok_or_else(|| ApiError::not_found("map", &id))?;
+    Ok(Json(record.doc))
+}
+
+async fn create(
+    State(state): State<AppState>,
+    ApiJson(doc): ApiJson<MapDocument>,
+) -> Result<(StatusCode, Json<MapChanged>), ApiError> {
+    let warnings = map::validate_map(&doc).map_err(ApiError::Validation)?;
+    let _guard = state.map_writes.lock().await;
+    let version = match state.store.insert_map(&doc).await {
+        Err(StoreError::Exists) => {
+            return Err(ApiError::Conflict(format!("map `{}` exists; PUT /v1/maps/{} replaces it", doc.id, doc.id)));
+        }
+        other => other.map_err(store_error)?,
+    };
+    state.fleet.set_map(&doc, version);
+    tracing::info!(map = %doc.id, landmarks = doc.landmarks.len(), warnings = warnings.len(), "map created");
+    Ok((StatusCode::CREATED, Json(MapChanged { map: doc, version, warnings })))
+}
+
+async fn replace(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    ApiJson(doc): ApiJson<MapDocument>,
+) -> Result<Json<MapChanged>, ApiError> {
+    checked("id", &id)?;
+    if doc.id != id {
+        return Err(ApiError::field("id", format!("must equal the map id in the path (`{id}`)")));
+    }
+    let _guard = state.map_writes.lock().await;
+    store_map(&state, doc).await.map(Json)
+}
+
+/// Validates and stores a replacement document, then hands it to the fleet.
+async fn store_map(state: &AppState, doc: MapDocument) -> Result<MapChanged, ApiError> {
+    let warnings = map::validate_map(&doc).map_err(ApiError::Validation)?;
+    let version = match state.store.replace_map(&doc).await {
+        Err(StoreError::NotFound) => return Err(ApiError::not_found("map", &doc.id)),
+        other => other.map_err(store_error)?,
+    };
+    state.fleet.set_map(&doc, version);
+    tracing::info!(map = %doc.id, version, landmarks = doc.landmarks.len(), "map replaced");
+    Ok(MapChanged { map: doc, version, warnings })
+}
+
+async fn remove(State(state): State<AppState>, Path(id): Path<String>) -> Result<StatusCode, ApiError> {
+    checked("id", &id)?;
+    let _guard = state.map_writes.lock().await;
+    match state.store.delete_map(&id).await {
+        Err(StoreError::NotFound) => return Err(ApiError::not_found("map", &id)),
+        Err(StoreError::InUse(why)) => return Err(ApiError::Conflict(why)),
+        other => other.map_err(store_error)?,
+    }
+    state.fleet.remove_map(&id);
+    tracing::info!(map = %id, "map deleted");
+    Ok(StatusCode::NO_CONTENT)
+}
+
+async fn load(state: &AppState, id: &str) -> Result<MapDocument, ApiError> {
+    checked("id", id)?;
+    Ok(state.store.get_map(id).await?.ok_or_else(|| ApiError::not_found("map", id))?.doc)
+}
+
+/// Checks one landmark on its own, so its errors name its own fields.
+fn check_one(doc: &MapDocument, landmark: &Landmark) -> Result<(), ApiError> {
+    let palette: HashSet<&str> = doc.palette.iter().map(String::as_str).collect();
+    let mut errors: Vec<FieldError> = Vec::new();
+    map::check_landmark("", landmark, &palette, doc.max_led_spread_m, &mut errors);
+    for e in &mut errors {
+        e.field = e.field.trim_start_matches('.').to_owned();
+    }
+    if errors.is_empty() { Ok(()) } else { Err(ApiError::Validation(errors)) }
+}
+
+async fn add_landmark(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    ApiJson(landmark): ApiJson<Landmark>,
+) -> Result<(StatusCode, Json<MapChanged>), ApiError> {
+    let _guard = state.map_writes.lock().await;
+    let mut doc = load(&state, &id).await?;
+    check_one(&doc, &landmark)?;
+    if doc.landmarks.iter().any(|l| l.id == landmark.id) {
+        return Err(ApiError::Conflict(format!("landmark `{}` exists in map `{id}`; PUT replaces it", landmark.id)));
+    }
+    doc.landmarks.push(landmark);
+    Ok((StatusCode::CREATED, Json(store_map(&state, doc).await?)))
+}
+
+async fn update_landmark(
+    State(state): State<AppState>,
+    Path((id, landmark_id)): Path<(String, String)>,
+    ApiJson(landmark): ApiJson<Landmark>,
+) -> Result<Json<MapChanged>, ApiError> {
+    checked("landmark_id", &landmark_id)?;
+    if landmark.id != landmark_id {
+        return Err(ApiError::field("id", format!("must equal the landmark id in the path (`{landmark_id}`)")));
+    }
+    let _guard = state.map_writes.lock().await;
+    let mut doc = load(&state, &id).await?;
+    check_one(&doc, &landmark)?;
+    let slot = doc
+        .landmarks
+        .iter_mut()
+        .find(|l| l.id == landmark_id)
+        .ok_or_else(|| ApiError::not_found("landmark", &landmark_id))?;
+    *slot = landmark;
+    store_map(&state, doc).await.map(Json)
+}
+
+async fn delete_landmark(
+    State(state): State<AppState>,
+    Path((id, landmark_id)): Path<(String, String)>,
+) -> Result<StatusCode, ApiError> {
+    checked("landmark_id", &landmark_id)?;
+    let _guard = state.map_writes.lock().await;
+    let mut doc = load(&state, &id).await?;
+    let before = doc.landmarks.len();
+    doc.landmarks.retain(|l| l.id != landmark_id);
+    if doc.landmarks.len() == before {
+        return Err(ApiError::not_found("landmark", &landmark_id));
+    }
+    store_map(&state, doc).await?;
+    Ok(StatusCode::NO_CONTENT)
+}
+
+/// Maps storage failures that handlers do not treat specially.
+pub(super) fn store_error(e: StoreError) -> ApiError {
+    match e {
+        StoreError::Db(e) => e.into(),
+        StoreError::NotFound => ApiError::Internal(anyhow::anyhow!("row vanished")),
+        StoreError::Exists => ApiError::Conflict("already exists".into()),
+        StoreError::InUse(why) => ApiError::Conflict(why),
+    }
+}

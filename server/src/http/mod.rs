@@ -1,0 +1,83 @@
+//! The REST API (axum): maps, robots, poses, API keys, health.
+//!
+//! Every route but `/healthz` and `/readyz` needs an API key
+//! (`Authorization: Bearer …`): `viewer` keys may read (GET), `admin` keys may
+//! also change things.
+
+mod auth;
+mod json;
+mod keys;
+mod maps;
+mod pose_view;
+mod robots;
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use axum::Router;
+use axum::extract::{DefaultBodyLimit, State};
+use axum::http::StatusCode;
+use axum::routing::get;
+use tower_http::trace::TraceLayer;
+
+pub use auth::KeyCache;
+pub use json::ApiJson;
+pub use pose_view::{AgvPosition, PoseView};
+
+use crate::config::Limits;
+use crate::fleet::Fleet;
+use crate::store::Store;
+
+/// What every handler can reach.
+#[derive(Clone)]
+pub struct AppState {
+    /// The database.
+    pub store: Store,
+    /// The running robots and maps.
+    pub fleet: Arc<Fleet>,
+    /// API keys by hash.
+    pub keys: Arc<KeyCache>,
+    /// Serializes map edits (load, change, validate, store) so concurrent
+    /// edits of one map cannot lose each other's changes.
+    pub map_writes: Arc<tokio::sync::Mutex<()>>,
+    /// Input limits.
+    pub limits: Limits,
+    /// False once shutdown began.
+    pub ready: Arc<AtomicBool>,
+}
+
+/// Builds the router over `state`.
+pub fn router(state: AppState) -> Router {
+    let api = Router::new()
+        .merge(maps::routes())
+        .merge(robots::routes())
+        .merge(keys::routes())
+        .route_layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            auth::require_key,
+        ));
+    Router::new()
+        .route("/healthz", get(healthz))
+        .route("/readyz", get(readyz))
+        .nest("/v1", api)
+        .layer(DefaultBodyLimit::max(state.limits.max_body_bytes))
+        .layer(TraceLayer::new_for_http())
+        .with_state(state)
+}
+
+async fn healthz() -> &'static str {
+    "ok"
+}
+
+async fn readyz(State(state): State<AppState>) -> (StatusCode, &'static str) {
+    if !state.ready.load(Ordering::Relaxed) {
+        return (StatusCode::SERVICE_UNAVAILABLE, "shutting down");
+    }
+    match state.store.ping().await {
+        Ok(()) => (StatusCode::OK, "ready"),
+        Err(e) => {
+            tracing::error!(error = %e, "readiness check: database unavailable");
+            (StatusCode::SERVICE_UNAVAILABLE, "database unavailable")
+        }
+    }
+}

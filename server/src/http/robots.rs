@@ -1,0 +1,233 @@
+//! Robot routes: registration (the token is shown once), listing with the
+//! latest poses, deletion, the pose and its history.
+
+use axum::Json;
+use axum::Router;
+use axum::extract::{Path, Query, State};
+use axum::http::StatusCode;
+use axum::routing::get;
+use nalgebra::{Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
+use time::OffsetDateTime;
+use time::format_description::well_known::Rfc3339;
+use tokio::sync::oneshot;
+
+use super::pose_view::rfc3339;
+use super::{ApiJson, AppState, PoseView};
+use crate::error::ApiError;
+use crate::filter::wrap_angle;
+use crate::fleet::{Command, RobotLink};
+use crate::grpc::convert;
+use crate::map;
+use crate::secret;
+use crate::store::{RobotRecord, StoreError, now_ns};
+
+pub(super) fn routes() -> Router<AppState> {
+    Router::new()
+        .route("/robots", get(list).post(register))
+        .route("/robots/{id}", get(show).delete(remove))
+        .route("/robots/{id}/pose", get(pose).post(set_pose))
+        .route("/robots/{id}/trajectory", get(trajectory))
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct NewRobot {
+    id: String,
+    name: String,
+    map_id: String,
+}
+
+#[derive(Serialize)]
+struct RobotView {
+    id: String,
+    name: String,
+    map_id: String,
+    created: Option<String>,
+    pose: PoseView,
+}
+
+fn view(state: &AppState, link: &RobotLink) -> RobotView {
+    robot_view(state, &link.record, &link.pose.borrow())
+}
+
+fn robot_view(state: &AppState, r: &RobotRecord, pose: &crate::fleet::PoseSnapshot) -> RobotView {
+    let now = state.fleet.clock().now_ns();
+    RobotView {
+        id: r.id.clone(),
+        name: r.name.clone(),
+        map_id: r.map_id.clone(),
+        created: rfc3339(r.created_ns),
+        pose: PoseView::new(&r.id, pose, &state.fleet.config().status_policy(), now),
+    }
+}
+
+fn find(state: &AppState, id: &str) -> Result<RobotLink, ApiError> {
+    map::check_id("id", id).map_err(|e| ApiError::Validation(vec![e]))?;
+    state.fleet.robot(id).ok_or_else(|| ApiError::not_found("robot", id))
+}
+
+async fn list(State(state): State<AppState>) -> Json<serde_json::Value> {
+    let robots: Vec<RobotView> = state
+        .fleet
+        .robots()
+        .iter()
+        .map(|(r, p)| robot_view(&state, r, p))
+        .collect();
+    Json(serde_json::json!({ "robots": robots }))
+}
+
+async fn register(
+    State(state): State<AppState>,
+    ApiJson(new): ApiJson<NewRobot>,
+) -> Result<(StatusCode, Json<serde_json::Value>), ApiError> {
+    let mut errors = Vec::new();
+    errors.extend(map::check_id("id", &new.id).err());
+    errors.extend(map::check_name("name", &new.name).err());
+    errors.extend(map::check_id("map_id", &new.map_id).err());
+    if !errors.is_empty() {
+        return Err(ApiError::Validation(errors));
+    }
+    let token = secret::generate("rt_");
+    let record = RobotRecord {
+        id: new.id,
+        name: new.name,
+        map_id: new.map_id,
+        token_hash: secret::hash(token.expose()),
+        created_ns: now_ns(),
+    };
+    match state.store.insert_robot(&record).await {
+        Err(StoreError::Exists) => return Err(ApiError::Conflict(format!("robot `{}` exists", record.id))),
+        Err(StoreError::NotFound) => return Err(ApiError::field("map_id", format!("map `{}` does not exist", record.map_id))),
+        other => other.map_err(super::maps::store_error)?,
+    }
+    let link = state
+        .fleet
+        .add_robot(record, None)
+        .map_err(|e| ApiError::Unavailable(e.to_string()))?;
+    tracing::info!(robot = %link.record.id, map = %link.record.map_id, "robot registered");
+    let body = serde_json::json!({ "robot": view(&state, &link), "token": token.expose() });
+    Ok((StatusCode::CREATED, Json(body)))
+}
+
+async fn show(State(state): State<AppState>, Path(id): Path<String>) -> Result<Json<RobotView>, ApiError> {
+    let link = find(&state, &id)?;
+    Ok(Json(view(&state, &link)))
+}
+
+async fn remove(State(state): State<AppState>, Path(id): Path<String>) -> Result<StatusCode, ApiError> {
+    find(&state, &id)?;
+    match state.store.delete_robot(&id).await {
+        Err(StoreError::NotFound) => return Err(ApiError::not_found("robot", &id)),
+        other => other.map_err(super::maps::store_error)?,
+    }
+    state.fleet.remove_robot(&id);
+    tracing::info!(robot = %id, "robot deleted");
+    Ok(StatusCode::NO_CONTENT)
+}
+
+async fn pose(State(state): State<AppState>, Path(id): Path<String>) -> Result<Json<PoseView>, ApiError> {
+    let link = find(&state, &id)?;
+    Ok(Json(view(&state, &link).pose))
+}
+
+/// An operator's pose: x, y in metres, θ in radians, and either a full
+/// covariance or standard deviations (defaults from the configuration).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PoseEstimate {
+    x: f64,
+    y: f64,
+    theta: f64,
+    covariance: Option<Vec<f64>>,
+    sigma_xy_m: Option<f64>,
+    sigma_theta_rad: Option<f64>,
+}
+
+fn estimate_cov(state: &AppState, p: &PoseEstimate) -> Result<Matrix3<f64>, ApiError> {
+    let field_err = |e: crate::fleet::ObsError| ApiError::field(e.field, e.message);
+    if let Some(c) = &p.covariance {
+        let m = convert::covariance("covariance", c).map_err(field_err)?;
+        if m.cholesky().is_none() {
+            return Err(ApiError::field("covariance", "must be positive definite"));
+        }
+        return Ok(m);
+    }
+    let cfg = state.fleet.config();
+    let s = p.sigma_xy_m.unwrap_or(cfg.operator_sigma_m);
+    let t = p.sigma_theta_rad.unwrap_or(cfg.operator_sigma_rad);
+    if !(s.is_finite() && s > 0.0 && s <= 100.0) {
+        return Err(ApiError::field("sigma_xy_m", "must be in (0, 100] m"));
+    }
+    if !(t.is_finite() && t > 0.0 && t <= 10.0) {
+        return Err(ApiError::field("sigma_theta_rad", "must be in (0, 10] rad"));
+    }
+    Ok(Matrix3::from_diagonal(&Vector3::new(s * s, s * s, t * t)))
+}
+
+async fn set_pose(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    ApiJson(p): ApiJson<PoseEstimate>,
+) -> Result<Json<PoseView>, ApiError> {
+    let link = find(&state, &id)?;
+    for (field, v) in [("x", p.x), ("y", p.y), ("theta", p.theta)] {
+        if !v.is_finite() || v.abs() > map::MAX_COORD_M {
+            return Err(ApiError::field(field, "must be a finite number within ±100000"));
+        }
+    }
+    let cov = estimate_cov(&state, &p)?;
+    let (reply, answer) = oneshot::channel();
+    let pose = Vector3::new(p.x, p.y, wrap_angle(p.theta));
+    link.inbox
+        .send(Command::SetPose { pose, cov, reply })
+        .await
+        .map_err(|_| ApiError::Unavailable("robot is being removed".into()))?;
+    let snapshot = answer.await.map_err(|_| ApiError::Unavailable("robot actor stopped".into()))?;
+    let now = state.fleet.clock().now_ns();
+    Ok(Json(PoseView::new(&id, &snapshot, &state.fleet.config().status_policy(), now)))
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TrajectoryQuery {
+    since: Option<String>,
+    until: Option<String>,
+    limit: Option<u32>,
+}
+
+fn parse_time(field: &str, v: &Option<String>, default: i64) -> Result<i64, ApiError> {
+    let Some(s) = v else { return Ok(default) };
+    let t = OffsetDateTime::parse(s, &Rfc3339)
+        .map_err(|_| ApiError::field(field, "must be an RFC 3339 time, e.g. 2026-12-13T10:00:00Z"))?;
+    i64::try_from(t.unix_timestamp_nanos()).map_err(|_| ApiError::field(field, "is out of range"))
+}
+
+async fn trajectory(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    Query(q): Query<TrajectoryQuery>,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    find(&state, &id)?;
+    let since = parse_time("since", &q.since, 0)?;
+    let until = parse_time("until", &q.until, i64::MAX)?;
+    if until < since {
+        return Err(ApiError::field("until", "must not be before `since`"));
+    }
+    let max = state.limits.max_trajectory_rows;
+    let limit = q.limit.unwrap_or(1000);
+    if limit == 0 || limit > max {
+        return Err(ApiError::field("limit", format!("must be in 1..={max}")));
+    }
+    let rows = state.store.trajectory(&id, since, until, limit).await?;
+    let poses: Vec<serde_json::Value> = rows
+        .iter()
+        .map(|p| {
+            serde_json::json!({
+                "stamp": rfc3339(p.stamp_ns), "map_id": p.map_id, "x": p.x, "y": p.y,
+                "theta": p.theta, "covariance": p.covariance, "status": p.status,
+            })
+        })
+        .collect();
+    Ok(Json(serde_json::json!({ "robot_id": id, "poses": poses })))
+}

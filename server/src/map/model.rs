@@ -1,0 +1,80 @@
+//! The landmark map document: the JSON that fleet managers import and export.
+//!
+//! Positions are in the map frame (metres): x, y on the floor, z up, floor at
+//! z = 0, so an LED's z is its height above the floor.
+
+use serde::{Deserialize, Serialize};
+
+/// Default for [`MapDocument::max_led_spread_m`]: SCL clusters are a few
+/// decimetres across, landmarks are metres apart.
+pub const DEFAULT_MAX_LED_SPREAD_M: f64 = 0.6;
+
+/// A whole landmark map, as one JSON document.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MapDocument {
+    /// Short id chosen by the user (`lab-2f`).
+    pub id: String,
+    /// Human-readable name.
+    pub name: String,
+    /// The colour classes LEDs may use (`["red", "green", "blue"]`). The edge's
+    /// colour calibration uses the same names.
+    pub palette: Vec<String>,
+    /// Largest distance between two LEDs of one landmark, metres. Detections
+    /// farther apart belong to different landmarks.
+    #[serde(default = "default_spread")]
+    pub max_led_spread_m: f64,
+    /// The landmarks (SCL clusters) of the map.
+    #[serde(default)]
+    pub landmarks: Vec<Landmark>,
+}
+
+fn default_spread() -> f64 {
+    DEFAULT_MAX_LED_SPREAD_M
+}
+
+/// One Synchronized Color Landmark: a cluster of at least two LEDs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Landmark {
+    /// Id unique within the map (`scl-07`).
+    pub id: String,
+    /// Its LEDs, in a fixed order.
+    pub leds: Vec<Led>,
+}
+
+/// One LED of a landmark.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Led {
+    /// Colour name from the map's palette.
+    pub colour: String,
+    /// Position in the map frame, metres.
+    pub x: f64,
+    /// Position in the map frame, metres.
+    pub y: f64,
+    /// Height above the floor, metres.
+    pub z: f64,
+}
+
+/// Summary of a map for listings.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MapSummary {
+    /// Map id.
+    pub id: String,
+    /// Human-readable name.
+    pub name: String,
+    /// Number of landmarks.
+    pub landmarks: usize,
+    /// Grows on every change.
+    pub version: i64,
+}
+
+/// A finding that does not stop a map from being stored.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Warning {
+    /// Field path the warning is about.
+    pub field: String,
+    /// What to know.
+    pub message: String,
+}

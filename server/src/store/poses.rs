@@ -1,0 +1,153 @@
+//! Last poses (restored at start) and pose history (written in batches).
+
+use sqlx::{QueryBuilder, Row, Sqlite};
+
+use super::Store;
+
+/// One pose row: a robot's estimate at a capture time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StoredPose {
+    /// Robot id.
+    pub robot_id: String,
+    /// Map the pose is in.
+    pub map_id: String,
+    /// Map-frame position, metres.
+    pub x: f64,
+    /// Map-frame position, metres.
+    pub y: f64,
+    /// Heading, radians.
+    pub theta: f64,
+    /// Covariance over (x, y, θ), row-major.
+    pub covariance: [f64; 9],
+    /// Capture time the pose is valid at, UNIX-epoch nanoseconds.
+    pub stamp_ns: i64,
+    /// Tracking status name (`tracking`, …).
+    pub status: String,
+    /// Capture time of the last accepted fix, UNIX-epoch nanoseconds.
+    pub last_fix_ns: Option<i64>,
+}
+
+/// Rows per multi-row insert: 9 parameters each, far below SQLite's 32,766.
+const CHUNK: usize = 500;
+
+fn cov_json(c: &[f64; 9]) -> String {
+    serde_json::to_string(c).unwrap_or_else(|_| "[]".into())
+}
+
+fn decode(r: &sqlx::sqlite::SqliteRow, robot_id: Option<&str>) -> Result<StoredPose, sqlx::Error> {
+    let cov: String = r.try_get("covariance")?;
+    let covariance: [f64; 9] =
+        serde_json::from_str(&cov).map_err(|e| sqlx::Error::Decode(Box::new(e)))?;
+    Ok(StoredPose {
+        robot_id: match robot_id {
+            Some(id) => id.to_owned(),
+            None => r.try_get("robot_id")?,
+        },
+        map_id: r.try_get("map_id")?,
+        x: r.try_get("x")?,
+        y: r.try_get("y")?,
+        theta: r.try_get("theta")?,
+        covariance,
+        stamp_ns: r.try_get("stamp_ns")?,
+        status: r.try_get("status")?,
+        last_fix_ns: r.try_get("last_fix_ns").unwrap_or(None),
+    })
+}
+
+impl Store {
+    /// Writes a batch: every row into the history, and the newest row of each
+    /// robot as its last pose, in one transaction with multi-row inserts.
+    /// Rows of robots deleted meanwhile are skipped.
+    pub async fn write_pose_batch(
+        &self,
+        history: &[StoredPose],
+        latest: &[StoredPose],
+    ) -> Result<(), sqlx::Error> {
+        let mut tx = self.pool.begin().await?;
+        for chunk in history.chunks(CHUNK) {
+            let mut qb: QueryBuilder<Sqlite> = QueryBuilder::new(
+                "INSERT INTO pose_history (robot_id, stamp_ns, map_id, x, y, theta, covariance, status) \
+                 SELECT v.* FROM (",
+            );
+            qb.push_values(chunk, |mut b, p| {
+                b.push_bind(&p.robot_id)
+                    .push_bind(p.stamp_ns)
+                    .push_bind(&p.map_id)
+                    .push_bind(p.x)
+                    .push_bind(p.y)
+                    .push_bind(p.theta)
+                    .push_bind(cov_json(&p.covariance))
+                    .push_bind(&p.status);
+            });
+            qb.push(") AS v WHERE v.column1 IN (SELECT id FROM robots)");
+            qb.build().execute(&mut *tx).await?;
+        }
+        for chunk in latest.chunks(CHUNK) {
+            let mut qb: QueryBuilder<Sqlite> = QueryBuilder::new(
+                "INSERT INTO robot_last_pose (robot_id, map_id, x, y, theta, covariance, stamp_ns, status, last_fix_ns) \
+                 SELECT v.* FROM (",
+            );
+            qb.push_values(chunk, |mut b, p| {
+                b.push_bind(&p.robot_id)
+                    .push_bind(&p.map_id)
+                    .push_bind(p.x)
+                    .push_bind(p.y)
+                    .push_bind(p.theta)
+                    .push_bind(cov_json(&p.covariance))
+                    .push_bind(p.stamp_ns)
+                    .push_bind(&p.status)
+                    .push_bind(p.last_fix_ns);
+            });
+            qb.push(
+                ") AS v WHERE v.column1 IN (SELECT id FROM robots) \
+                 ON CONFLICT (robot_id) DO UPDATE SET map_id = excluded.map_id, x = excluded.x, \
+                 y = excluded.y, theta = excluded.theta, covariance = excluded.covariance, \
+                 stamp_ns = excluded.stamp_ns, status = excluded.status, last_fix_ns = excluded.last_fix_ns",
+            );
+            qb.build().execute(&mut *tx).await?;
+        }
+        tx.commit().await
+    }
+
+    /// Every robot's last pose, for restoring filters at start.
+    pub async fn last_poses(&self) -> Result<Vec<StoredPose>, sqlx::Error> {
+        let rows = sqlx::query(
+            "SELECT robot_id, map_id, x, y, theta, covariance, stamp_ns, status, last_fix_ns \
+             FROM robot_last_pose ORDER BY robot_id",
+        )
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter().map(|r| decode(r, None)).collect()
+    }
+
+    /// A robot's pose history between two capture times (inclusive,
+    /// nanoseconds), oldest first, at most `limit` rows.
+    pub async fn trajectory(
+        &self,
+        robot_id: &str,
+        since_ns: i64,
+        until_ns: i64,
+        limit: u32,
+    ) -> Result<Vec<StoredPose>, sqlx::Error> {
+        let rows = sqlx::query(
+            "SELECT map_id, x, y, theta, covariance, stamp_ns, status FROM pose_history \
+             WHERE robot_id = ? AND stamp_ns >= ? AND stamp_ns <= ? ORDER BY stamp_ns LIMIT ?",
+        )
+        .bind(robot_id)
+        .bind(since_ns)
+        .bind(until_ns)
+        .bind(i64::from(limit))
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter().map(|r| decode(r, Some(robot_id))).collect()
+    }
+
+    /// Deletes history rows older than `before_ns`; returns how many.
+    pub async fn prune_history(&self, before_ns: i64) -> Result<u64, sqlx::Error> {
+        let done = sqlx::query("DELETE FROM pose_history WHERE stamp_ns < ?")
+            .bind(before_ns)
+            .execute(&self.pool)
+            .await?;
+        Ok(done.rows_affected())
+    }
+}

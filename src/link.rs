@@ -1,0 +1,74 @@
+//! A minimal edge-link client: opens the robot's stream with its token and
+//! hello, sends observations and reads the server's answers. The simulated
+//! robots of the demo and the end-to-end tests use it.
+
+use std::net::SocketAddr;
+
+use asterism_proto::v1 as pb;
+use pb::edge_link_client::EdgeLinkClient;
+use tokio::sync::mpsc;
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::{Request, Status, Streaming};
+
+/// An open stream of one robot.
+pub struct LinkSession {
+    tx: mpsc::Sender<pb::EdgeMessage>,
+    /// The server's messages.
+    pub rx: Streaming<pb::ServerMessage>,
+}
+
+/// Opens the stream: connects to `addr`, authenticates with `token` and sends
+/// `hello` first.
+pub async fn open(addr: SocketAddr, token: &str, hello: pb::Hello) -> Result<LinkSession, Status> {
+    let channel = tonic::transport::Endpoint::from_shared(format!("http://{addr}"))
+        .map_err(|e| Status::invalid_argument(e.to_string()))?
+        .connect()
+        .await
+        .map_err(|e| Status::unavailable(format!("connecting to {addr}: {e}")))?;
+    let mut client = EdgeLinkClient::new(channel);
+    let (tx, rx) = mpsc::channel(64);
+    let hello = pb::EdgeMessage { body: Some(pb::edge_message::Body::Hello(hello)) };
+    tx.send(hello).await.map_err(|_| Status::internal("stream closed"))?;
+    let mut request = Request::new(ReceiverStream::new(rx));
+    let value = format!("Bearer {token}")
+        .parse()
+        .map_err(|_| Status::invalid_argument("token has characters not allowed in metadata"))?;
+    request.metadata_mut().insert("authorization", value);
+    let response = client.link(request).await?;
+    Ok(LinkSession { tx, rx: response.into_inner() })
+}
+
+impl LinkSession {
+    /// Sends one message.
+    pub async fn send(&self, msg: pb::EdgeMessage) -> Result<(), Status> {
+        self.tx.send(msg).await.map_err(|_| Status::unavailable("stream closed"))
+    }
+
+    /// Sends an observation.
+    pub async fn observe(&self, o: pb::Observation) -> Result<(), Status> {
+        self.send(pb::EdgeMessage { body: Some(pb::edge_message::Body::Observation(o)) }).await
+    }
+
+    /// Reads messages until the answer to an observation: the pose (after its
+    /// ack) or an error. Returns every message read.
+    pub async fn answers(&mut self) -> Result<Vec<pb::ServerMessage>, Status> {
+        let mut out = Vec::new();
+        while let Some(m) = self.rx.message().await? {
+            let done = matches!(
+                m.body,
+                Some(pb::server_message::Body::Pose(_)) | Some(pb::server_message::Body::Error(_))
+            );
+            out.push(m);
+            if done {
+                // An error is followed by its ack; read it too.
+                if matches!(out.last().and_then(|m| m.body.as_ref()), Some(pb::server_message::Body::Error(_))) {
+                    if let Some(ack) = self.rx.message().await? {
+                        out.push(ack);
+                    }
+                }
+                return Ok(out);
+            }
+        }
+        Err(Status::unavailable("stream ended"))
+    }
+}
