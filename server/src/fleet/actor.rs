@@ -45,8 +45,8 @@ pub enum Command {
         pose: Vector3<f64>,
         /// Its covariance.
         cov: Matrix3<f64>,
-        /// The new snapshot.
-        reply: oneshot::Sender<PoseSnapshot>,
+        /// The new snapshot, or why the pose was refused.
+        reply: oneshot::Sender<Result<PoseSnapshot, String>>,
     },
     /// Stop the actor (robot deleted or server shutting down).
     Stop,
@@ -119,8 +119,8 @@ impl Actor {
                 }
                 Command::SetPose { pose, cov, reply } => {
                     let now = self.setup.clock.now_ns();
-                    self.state.set_pose(pose, cov, now);
-                    let _ = reply.send(self.publish(now, true));
+                    let result = self.state.set_pose(pose, cov, now);
+                    let _ = reply.send(result.map(|()| self.publish(now, true)));
                 }
                 Command::Stop => break,
             }

@@ -98,7 +98,8 @@ impl LocalizerState {
         let mut state = Self {
             robot_id: setup.robot_id.clone(),
             map_id,
-            reloc: Relocalizer::new(config.relocalize_after_fixes, ekf_params.clone()),
+            reloc: Relocalizer::new(config.relocalizer_params(), ekf_params)
+                .unwrap_or_else(|_| Relocalizer::new(Default::default(), EkfParams::default()).expect("default relocalizer parameters are valid")),
             policy: config.status_policy(),
             identify_params: config.identify_params(),
             ekf_params,
@@ -116,14 +117,17 @@ impl LocalizerState {
         };
         if let Some(p) = &setup.restored {
             let cov = matrix_from_row_major(&p.covariance);
-            state.ekf = Some(Ekf::new(
-                Vector3::new(p.x, p.y, p.theta),
-                cov,
-                state.ekf_params.clone(),
-            ));
-            state.stamp_ns = Some(p.stamp_ns);
-            state.last_fix_ns = p.last_fix_ns;
-            state.status = TrackingStatus::DeadReckoning;
+            match Ekf::new(Vector3::new(p.x, p.y, p.theta), cov, state.ekf_params) {
+                Ok(ekf) => {
+                    state.ekf = Some(ekf);
+                    state.stamp_ns = Some(p.stamp_ns);
+                    state.last_fix_ns = p.last_fix_ns;
+                    state.status = TrackingStatus::DeadReckoning;
+                }
+                Err(e) => {
+                    tracing::warn!(robot = %state.robot_id, error = %e, "stored pose unusable; starting uninitialized");
+                }
+            }
         }
         state
     }
@@ -135,16 +139,15 @@ impl LocalizerState {
         self.last_odom = None;
     }
 
-    /// An operator's pose replaces the estimate.
-    pub fn set_pose(&mut self, pose: Vector3<f64>, cov: Matrix3<f64>, now_ns: i64) {
-        match &mut self.ekf {
-            Some(ekf) => ekf.reset(pose, cov),
-            None => self.ekf = Some(Ekf::new(pose, cov, self.ekf_params.clone())),
-        }
+    /// An operator's pose replaces the estimate (the caller validated it).
+    pub fn set_pose(&mut self, pose: Vector3<f64>, cov: Matrix3<f64>, now_ns: i64) -> Result<(), String> {
+        let ekf = Ekf::new(pose, cov, self.ekf_params).map_err(|e| e.to_string())?;
+        self.ekf = Some(ekf);
         self.reloc.clear();
         self.stamp_ns = Some(self.stamp_ns.unwrap_or(now_ns).max(now_ns));
         tracing::info!(robot = %self.robot_id, x = pose.x, y = pose.y, theta = pose.z, "pose set by operator");
         self.set_status(TrackingStatus::DeadReckoning, "operator set the pose");
+        Ok(())
     }
 
     /// The snapshot to publish.
@@ -152,8 +155,8 @@ impl LocalizerState {
         let mut s = PoseSnapshot::uninitialized(self.map_id.clone(), now_ns);
         if let Some(ekf) = &self.ekf {
             s.initialized = true;
-            s.pose = *ekf.state();
-            s.cov = *ekf.covariance();
+            s.pose = ekf.state();
+            s.cov = ekf.covariance();
         }
         s.stamp_ns = self.stamp_ns;
         s.last_fix_ns = self.last_fix_ns;
@@ -182,7 +185,9 @@ impl LocalizerState {
         self.seq = obs.seq;
         self.stamp_ns = Some(obs.capture_ns);
         if let (Some(ekf), Some(u)) = (&mut self.ekf, &motion) {
-            ekf.predict(u);
+            if let Err(e) = ekf.predict(u) {
+                tracing::warn!(robot = %self.robot_id, seq = obs.seq, error = %e, "prediction skipped");
+            }
             self.reloc.predict(u);
         }
         self.apply_landmarks(map, obs.capture_ns);
@@ -220,25 +225,26 @@ impl LocalizerState {
             return Ok(None);
         };
         let dt = (obs.capture_ns - t0) as f64 * 1e-9;
-        let u = MotionInput::from_odometry(prev, &obs.odometry, &self.ekf_params);
         let c = &self.config;
         let max_s = c.max_speed_m_s * dt + c.jump_slack_m;
         let max_w = c.max_turn_rate_rad_s * dt + c.jump_slack_rad;
-        if u.s.abs() > max_s || u.omega.abs() > max_w {
+        let u = MotionInput::from_odometry(prev, &obs.odometry).ok();
+        let (s, omega) = u.as_ref().map_or((f64::INFINITY, f64::INFINITY), |u| (u.s, u.omega));
+        if s.abs() > max_s || omega.abs() > max_w {
             self.last_seq = Some(obs.seq);
             self.last_odom = Some((obs.capture_ns, obs.odometry.clone()));
-            tracing::warn!(robot = %self.robot_id, seq = obs.seq, s = u.s, omega = u.omega, dt, "odometry jump refused; baseline reset");
+            tracing::warn!(robot = %self.robot_id, seq = obs.seq, s, omega, dt, "odometry jump refused; baseline reset");
             return Err(ObsError::new(
                 "odometry_jump",
                 "wheel_odometry",
                 format!(
                     "odometry moved {:.3} m and {:.3} rad in {dt:.3} s, more than the robot can (limits {max_s:.3} m, {max_w:.3} rad); prediction skipped and odometry baseline reset",
-                    u.s.abs(),
-                    u.omega.abs()
+                    s.abs(),
+                    omega.abs()
                 ),
             ));
         }
-        Ok(Some(u))
+        Ok(u)
     }
 
     fn resolve_colours(&mut self, obs: &ObservationInput, map: &MapSnapshot) -> Result<(), ObsError> {
@@ -267,7 +273,7 @@ impl LocalizerState {
         if self.detections.is_empty() {
             return;
         }
-        let prediction = self.ekf.as_ref().map(|e| (*e.state(), *e.covariance()));
+        let prediction = self.ekf.as_ref().map(|e| (e.state(), e.covariance()));
         let id = identify(
             &map.index,
             &self.detections,
@@ -283,7 +289,7 @@ impl LocalizerState {
             self.apply_fix(fix.pose, fix.cov, stamp_ns);
         } else if let Some(ekf) = &mut self.ekf {
             for p in &id.points {
-                if let UpdateOutcome::Accepted { .. } = ekf.update_point(p.map_xy, p.base_xy, p.cov) {
+                if ekf.update_point(&p.map_xy, &p.base_xy, &p.cov).is_accepted() {
                     self.last_fix_ns = Some(stamp_ns);
                 }
             }
@@ -292,20 +298,28 @@ impl LocalizerState {
 
     fn apply_fix(&mut self, z: Vector3<f64>, r: Matrix3<f64>, stamp_ns: i64) {
         let Some(ekf) = &mut self.ekf else {
-            self.ekf = Some(Ekf::new(z, r, self.ekf_params.clone()));
-            self.last_fix_ns = Some(stamp_ns);
-            tracing::info!(robot = %self.robot_id, x = z.x, y = z.y, theta = z.z, "initialized from a landmark fix");
+            match Ekf::new(z, r, self.ekf_params) {
+                Ok(ekf) => {
+                    self.ekf = Some(ekf);
+                    self.last_fix_ns = Some(stamp_ns);
+                    tracing::info!(robot = %self.robot_id, x = z.x, y = z.y, theta = z.z, "initialized from a landmark fix");
+                }
+                Err(e) => tracing::debug!(robot = %self.robot_id, error = %e, "fix unusable for initialization"),
+            }
             return;
         };
         match ekf.update_pose(&z, &r) {
             UpdateOutcome::Accepted { .. } => {
-                self.reloc.clear();
+                self.reloc.on_accepted_fix();
                 self.last_fix_ns = Some(stamp_ns);
             }
             UpdateOutcome::Gated { mahalanobis2 } => {
                 tracing::debug!(robot = %self.robot_id, mahalanobis2, "landmark fix gated as an outlier");
-                if let Some((x, p)) = self.reloc.observe_gated(&z, &r) {
-                    ekf.reset(x, p);
+                if let Some((x, p)) = self.reloc.on_gated_fix(&z, &r) {
+                    if let Err(e) = ekf.reset(x, p) {
+                        tracing::warn!(robot = %self.robot_id, error = %e, "relocalization failed");
+                        return;
+                    }
                     self.last_fix_ns = Some(stamp_ns);
                     tracing::warn!(robot = %self.robot_id, x = x.x, y = x.y, theta = x.z, "relocalized: consistent fixes disagreed with the filter");
                 }
@@ -319,7 +333,7 @@ impl LocalizerState {
     fn update_status(&mut self, stamp_ns: i64) {
         let Some(ekf) = &self.ekf else { return };
         let age = self.last_fix_ns.map(|t| (stamp_ns - t).max(0) as f64 * 1e-9);
-        let (status, reason) = self.policy.classify(true, age, ekf.covariance());
+        let (status, reason) = self.policy.classify(true, age, &ekf.covariance());
         self.set_status(status, reason);
     }
 

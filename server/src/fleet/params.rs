@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::filter::{EkfParams, StatusPolicy};
+use crate::filter::{EkfParams, RelocalizerParams, StatusPolicy};
 use crate::locate::IdentifyParams;
 
 /// Settings shared by every robot actor.
@@ -49,13 +49,13 @@ impl Default for FilterConfig {
             jump_slack_m: 0.05,
             jump_slack_rad: 0.1,
             relocalize_after_fixes: 3,
-            tracking_timeout_s: status.tracking_timeout_s,
-            lost_after_s: status.lost_after_s,
-            lost_sigma_m: status.lost_sigma_m,
+            tracking_timeout_s: status.tracking_max_fix_age_s,
+            lost_after_s: status.lost_fix_age_s,
+            lost_sigma_m: status.lost_position_std_m,
             operator_sigma_m: 0.5,
             operator_sigma_rad: 0.2,
-            min_process_var_per_m: ekf.min_process_var_per_m,
-            min_process_var_per_rad: ekf.min_process_var_per_rad,
+            min_process_var_per_m: ekf.min_var_s_per_m,
+            min_process_var_per_rad: ekf.min_var_omega_per_rad,
         }
     }
 }
@@ -64,8 +64,9 @@ impl FilterConfig {
     /// The EKF parameters these settings imply.
     pub fn ekf_params(&self) -> EkfParams {
         EkfParams {
-            min_process_var_per_m: self.min_process_var_per_m,
-            min_process_var_per_rad: self.min_process_var_per_rad,
+            min_var_s_per_m: self.min_process_var_per_m,
+            min_var_lateral_per_m: self.min_process_var_per_m,
+            min_var_omega_per_rad: self.min_process_var_per_rad,
             ..EkfParams::default()
         }
     }
@@ -73,9 +74,17 @@ impl FilterConfig {
     /// The status policy these settings imply.
     pub fn status_policy(&self) -> StatusPolicy {
         StatusPolicy {
-            tracking_timeout_s: self.tracking_timeout_s,
-            lost_after_s: self.lost_after_s,
-            lost_sigma_m: self.lost_sigma_m,
+            tracking_max_fix_age_s: self.tracking_timeout_s,
+            lost_fix_age_s: self.lost_after_s,
+            lost_position_std_m: self.lost_sigma_m,
+        }
+    }
+
+    /// Relocalization parameters.
+    pub fn relocalizer_params(&self) -> RelocalizerParams {
+        RelocalizerParams {
+            consistent_fixes: self.relocalize_after_fixes.max(2),
+            ..RelocalizerParams::default()
         }
     }
 

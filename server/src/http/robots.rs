@@ -3,6 +3,7 @@
 
 use axum::Json;
 use axum::Router;
+use axum::extract::rejection::QueryRejection;
 use axum::extract::{Path, Query, State};
 use axum::http::StatusCode;
 use axum::routing::get;
@@ -183,7 +184,10 @@ async fn set_pose(
         .send(Command::SetPose { pose, cov, reply })
         .await
         .map_err(|_| ApiError::Unavailable("robot is being removed".into()))?;
-    let snapshot = answer.await.map_err(|_| ApiError::Unavailable("robot actor stopped".into()))?;
+    let snapshot = answer
+        .await
+        .map_err(|_| ApiError::Unavailable("robot actor stopped".into()))?
+        .map_err(|why| ApiError::field("covariance", why))?;
     let now = state.fleet.clock().now_ns();
     Ok(Json(PoseView::new(&id, &snapshot, &state.fleet.config().status_policy(), now)))
 }
@@ -206,9 +210,10 @@ fn parse_time(field: &str, v: &Option<String>, default: i64) -> Result<i64, ApiE
 async fn trajectory(
     State(state): State<AppState>,
     Path(id): Path<String>,
-    Query(q): Query<TrajectoryQuery>,
+    query: Result<Query<TrajectoryQuery>, QueryRejection>,
 ) -> Result<Json<serde_json::Value>, ApiError> {
     find(&state, &id)?;
+    let Query(q) = query.map_err(|e| ApiError::field("query", e.body_text()))?;
     let since = parse_time("since", &q.since, 0)?;
     let until = parse_time("until", &q.until, i64::MAX)?;
     if until < since {

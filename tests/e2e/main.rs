@@ -1,0 +1,11 @@
+//! End-to-end tests against a real `asterism-server` on 127.0.0.1:0 with a
+//! temporary SQLite file, over real HTTP and gRPC. One test binary (these
+//! `mod` lines) to save link time.
+
+mod harness;
+mod rest_auth;
+mod rest_maps;
+mod rest_robots;
+mod restart;
+mod stream_bad_input;
+mod stream_pose;

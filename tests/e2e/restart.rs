@@ -1,0 +1,51 @@
+//! Restarting the server on the same file keeps maps, robots and last poses.
+
+use reqwest::StatusCode;
+
+use crate::harness::{pose_of, spawn_app_at, synth_robot};
+
+#[tokio::test]
+async fn restart_keeps_maps_robots_last_poses_and_history() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("fleet.db");
+    let app = spawn_app_at(&db).await;
+    let map = app.create_demo_map("hall").await;
+    let token = app.register("rb-1", "hall").await;
+    let mut robot = synth_robot(&map, 5);
+    let mut link = app.link("rb-1", &token, &robot).await;
+    let mut last = None;
+    for _ in 0..90 {
+        link.observe(robot.next_observation()).await.unwrap();
+        last = pose_of(&link.answers().await.unwrap());
+    }
+    let last = last.unwrap();
+    let (_, exported) = app.get("/v1/maps/hall").await;
+    drop(link);
+    app.stop().await;
+
+    let app = spawn_app_at(&db).await;
+    let (status, again) = app.get("/v1/maps/hall").await;
+    assert_eq!(status, StatusCode::OK);
+    assert_eq!(again, exported, "the map survives a restart unchanged");
+    let (_, robots) = app.get("/v1/robots").await;
+    assert_eq!(robots["robots"].as_array().unwrap().len(), 1);
+    let pose = &robots["robots"][0]["pose"];
+    assert_eq!(pose["x"].as_f64().unwrap(), last.x, "last pose restored exactly");
+    assert_eq!(pose["y"].as_f64().unwrap(), last.y);
+    assert_eq!(pose["theta"].as_f64().unwrap(), last.theta);
+    assert_eq!(pose["agv_position"]["positionInitialized"], true);
+    assert_ne!(pose["status"], "tracking", "no fix since the restart");
+    let (status, traj) = app.get("/v1/robots/rb-1/trajectory?limit=1000").await;
+    assert_eq!(status, StatusCode::OK, "{traj}");
+    let rows = traj["poses"].as_array().unwrap();
+    assert!(rows.len() >= 20, "history rows were flushed at shutdown: {}", rows.len());
+    let final_row = rows.last().unwrap();
+    assert_eq!(final_row["x"].as_f64().unwrap(), last.x, "the last pose is in the history");
+
+    // The old token still works after the restart.
+    let mut link = app.link("rb-1", &token, &robot).await;
+    link.observe(robot.next_observation()).await.unwrap();
+    assert!(pose_of(&link.answers().await.unwrap()).is_some());
+    drop(link);
+    app.stop().await;
+}
