@@ -11,7 +11,7 @@ use std::f64::consts::PI;
 use asterism_proto::v1 as pb;
 use asterism_server::map::MapDocument;
 use nalgebra::{Rotation2, Vector2, Vector3};
-use rand::{Rng, SeedableRng};
+use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 /// How the synthetic robot moves and measures.
@@ -166,7 +166,8 @@ impl SynthRobot {
         let scale = 1.0 + p.odom_scale_error;
         let noise_s = p.odom_noise_m_per_sqrt_m * ds.sqrt() * gaussian(&mut self.rng);
         let noise_t = p.odom_noise_rad_per_sqrt_m * ds.sqrt() * gaussian(&mut self.rng);
-        let step = body * scale + body.normalize_or_zero() * noise_s;
+        let along = if ds > 0.0 { body / ds } else { Vector2::zeros() };
+        let step = body * scale + along * noise_s;
         let world = Rotation2::new(self.odom.z) * step;
         self.odom.x += world.x;
         self.odom.y += world.y;

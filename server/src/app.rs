@@ -17,7 +17,7 @@ use tokio_stream::wrappers::TcpListenerStream;
 
 use crate::clock::{Clock, SystemClock};
 use crate::config::Config;
-use crate::fleet::{Fleet, history};
+use crate::fleet::{Fleet, MapSnapshot, history};
 use crate::grpc::EdgeLinkService;
 use crate::http::{self, AppState, KeyCache};
 use crate::secret::{self, Secret};
@@ -159,7 +159,9 @@ async fn restore(store: &Store, fleet: &Fleet) -> anyhow::Result<()> {
     let ids = store.map_ids().await?;
     for id in &ids {
         if let Some(rec) = store.get_map(id).await? {
-            fleet.set_map(&rec.doc, rec.version);
+            let snapshot = MapSnapshot::build(&rec.doc, rec.version)
+                .with_context(|| format!("stored map `{id}` no longer builds an index"))?;
+            fleet.set_map(snapshot);
         }
     }
     let mut poses: HashMap<String, _> = store

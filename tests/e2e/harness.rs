@@ -2,7 +2,7 @@
 //! temporary database, and request helpers.
 
 use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use asterism::link::{self, LinkSession};
 use asterism::synth::{SynthParams, SynthRobot, demo_map};
@@ -24,7 +24,6 @@ pub struct TestApp {
     pub base: String,
     pub grpc: SocketAddr,
     pub client: reqwest::Client,
-    pub db: PathBuf,
     stop: Option<oneshot::Sender<()>>,
     task: Option<JoinHandle<anyhow::Result<()>>>,
     _dir: Option<tempfile::TempDir>,
@@ -48,6 +47,7 @@ pub async fn spawn_app_at(db: &Path) -> TestApp {
         admin_key: Some(Secret::new(ADMIN_KEY)),
         ..Config::default()
     };
+    asterism_server::telemetry::init("warn", false);
     let app = Application::build(config).await.expect("server builds");
     let base = format!("http://{}", app.http_addr());
     let grpc = app.grpc_addr();
@@ -59,7 +59,6 @@ pub async fn spawn_app_at(db: &Path) -> TestApp {
         base,
         grpc,
         client: reqwest::Client::new(),
-        db: db.to_owned(),
         stop: Some(stop),
         task: Some(task),
         _dir: None,

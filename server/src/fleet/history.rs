@@ -36,7 +36,12 @@ pub fn spawn(store: Store, rx: mpsc::Receiver<PoseRow>, config: HistoryConfig) -
 
 struct Pending {
     history: Vec<StoredPose>,
+    /// Newest pose of each robot since the last flush.
     latest: HashMap<String, StoredPose>,
+    /// Newest pose of each robot that the history does not hold (thinned
+    /// out by `min_interval_ms`); written into it at shutdown so the history
+    /// ends where the robot stopped.
+    unrecorded: HashMap<String, StoredPose>,
 }
 
 async fn run(store: Store, mut rx: mpsc::Receiver<PoseRow>, config: HistoryConfig) {
@@ -46,6 +51,7 @@ async fn run(store: Store, mut rx: mpsc::Receiver<PoseRow>, config: HistoryConfi
     let mut pending = Pending {
         history: Vec::with_capacity(batch),
         latest: HashMap::new(),
+        unrecorded: HashMap::new(),
     };
     loop {
         tokio::select! {
@@ -62,15 +68,21 @@ async fn run(store: Store, mut rx: mpsc::Receiver<PoseRow>, config: HistoryConfi
             _ = prune_every.tick() => prune(&store, config.retention_s).await,
         }
     }
+    let tail: Vec<StoredPose> = pending.unrecorded.drain().map(|(_, p)| p).collect();
+    pending.history.extend(tail);
     flush(&store, &mut pending).await;
     tracing::info!("pose history flushed");
 }
 
 fn add(pending: &mut Pending, row: PoseRow) {
+    let id = row.pose.robot_id.clone();
     if row.keep_in_history {
         pending.history.push(row.pose.clone());
+        pending.unrecorded.remove(&id);
+    } else {
+        pending.unrecorded.insert(id.clone(), row.pose.clone());
     }
-    pending.latest.insert(row.pose.robot_id.clone(), row.pose);
+    pending.latest.insert(id, row.pose);
 }
 
 /// Most rows kept for a retry after a failed write; older ones are dropped.

@@ -5,7 +5,7 @@ use std::collections::HashMap;
 
 use nalgebra::Vector3;
 
-use crate::locate::{IndexParams, LandmarkIndex, MapLandmark, MapLed};
+use crate::locate::{IndexError, IndexParams, LandmarkIndex, MapLandmark, MapLed};
 use crate::map::MapDocument;
 
 /// A map ready for identification.
@@ -24,8 +24,9 @@ pub struct MapSnapshot {
 }
 
 impl MapSnapshot {
-    /// Builds the snapshot of a validated document.
-    pub fn build(doc: &MapDocument, version: i64) -> Self {
+    /// Builds the snapshot of a validated document; fails when the document
+    /// breaks a rule of the identification index.
+    pub fn build(doc: &MapDocument, version: i64) -> Result<Self, IndexError> {
         let palette: HashMap<String, u16> = doc
             .palette
             .iter()
@@ -51,12 +52,12 @@ impl MapSnapshot {
             max_led_spread_m: doc.max_led_spread_m,
             ..IndexParams::default()
         };
-        Self {
+        Ok(Self {
             id: doc.id.clone(),
             version,
             palette,
             landmark_ids: doc.landmarks.iter().map(|l| l.id.clone()).collect(),
-            index: LandmarkIndex::new(landmarks, params),
-        }
+            index: LandmarkIndex::new(landmarks, &params)?,
+        })
     }
 }

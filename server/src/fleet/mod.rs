@@ -25,7 +25,6 @@ pub use params::FilterConfig;
 pub use snapshot::{PoseSnapshot, matrix_from_row_major};
 
 use crate::clock::Clock;
-use crate::map::MapDocument;
 use crate::store::{RobotRecord, StoredPose};
 use history::PoseRow;
 
@@ -109,15 +108,16 @@ impl Fleet {
 
     /// Loads or replaces a map; robots on it use the new version from their
     /// next observation on.
-    pub fn set_map(&self, doc: &MapDocument, version: i64) {
-        let snapshot = Arc::new(MapSnapshot::build(doc, version));
+    pub fn set_map(&self, snapshot: MapSnapshot) {
+        let id = snapshot.id.clone();
+        let snapshot = Arc::new(snapshot);
         let mut reg = self.write();
-        match reg.maps.get(&doc.id) {
+        match reg.maps.get(&id) {
             Some(tx) => {
                 tx.send_replace(snapshot);
             }
             None => {
-                reg.maps.insert(doc.id.clone(), watch::channel(snapshot).0);
+                reg.maps.insert(id, watch::channel(snapshot).0);
             }
         }
     }

@@ -105,7 +105,7 @@ impl LocalizerState {
             ekf_params,
             config,
             ekf: None,
-            mount: Mount::default(),
+            mount: Mount { camera_offset: Vector3::zeros() },
             last_seq: None,
             last_odom: None,
             last_fix_ns: None,

@@ -66,7 +66,15 @@ impl PoseSnapshot {
         if !self.initialized {
             return TrackingStatus::Uninitialized;
         }
-        policy.classify(true, self.last_fix_age_s(now_ns), &self.cov).0
+        let aged = policy.classify(true, self.last_fix_age_s(now_ns), &self.cov).0;
+        // Time only makes a status worse: a pose restored at start stays
+        // dead reckoning until a fix arrives, however recent its last fix.
+        let rank = |s: TrackingStatus| match s {
+            TrackingStatus::Tracking => 0,
+            TrackingStatus::DeadReckoning => 1,
+            TrackingStatus::Lost | TrackingStatus::Uninitialized => 2,
+        };
+        if rank(self.status) > rank(aged) { self.status } else { aged }
     }
 
     /// Covariance as 9 row-major values.

@@ -46,11 +46,65 @@ pub fn parse<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
         if inner.is_syntax() || inner.is_eof() {
             ApiError::BadRequest(format!("malformed JSON: {inner}"))
         } else {
-            let field = if path == "." { "body".to_owned() } else { path };
-            ApiError::field(field, inner.to_string())
+            ApiError::field(field_path(&path, &inner.to_string()), inner.to_string())
         }
     })?;
     de.end()
         .map_err(|e| ApiError::BadRequest(format!("malformed JSON: {e}")))?;
     Ok(value)
+}
+
+/// The path of the field a shape error is about. serde reports a missing
+/// field at the enclosing object, with the name in the message.
+fn field_path(path: &str, message: &str) -> String {
+    let named = message
+        .strip_prefix("missing field `")
+        .and_then(|rest| rest.split('`').next());
+    match (path, named) {
+        (".", Some(name)) => name.to_owned(),
+        (".", None) => "body".to_owned(),
+        (p, Some(name)) => format!("{p}.{name}"),
+        (p, None) => p.to_owned(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Debug, serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)]
+    struct Outer {
+        inner: Vec<Inner>,
+    }
+
+    #[derive(Debug, serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)]
+    struct Inner {
+        x: f64,
+    }
+
+    fn field(body: &str) -> String {
+        match parse::<Outer>(body.as_bytes()) {
+            Err(ApiError::Validation(e)) => e[0].field.clone(),
+            other => panic!("expected a validation error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn shape_errors_name_the_field() {
+        assert_eq!(field(r#"{"inner": [{"x": 1}, {"x": "a"}]}"#), "inner[1].x");
+        assert_eq!(field(r#"{"inner": [{"x": 1}, {}]}"#), "inner[1].x");
+        assert_eq!(field(r#"{"inner": [{"x": 1, "y": 2}]}"#), "inner[0].y");
+        assert_eq!(field(r#"{}"#), "inner");
+        assert_eq!(field(r#"[]"#), "body");
+    }
+
+    #[test]
+    fn syntax_errors_are_bad_requests() {
+        assert!(matches!(parse::<Outer>(b"{\"inner\": ["), Err(ApiError::BadRequest(_))));
+        assert!(matches!(parse::<Outer>(b"{\"inner\": []} trailing"), Err(ApiError::BadRequest(_))));
+    }
 }

@@ -13,6 +13,7 @@ use serde_json::json;
 
 use super::{ApiJson, AppState};
 use crate::error::{ApiError, FieldError};
+use crate::fleet::MapSnapshot;
 use crate::map::{self, Landmark, MapDocument, Warning};
 use crate::store::StoreError;
 
@@ -53,11 +54,18 @@ async fn export(
     Ok(Json(record.doc))
 }
 
+/// Validates a document against the map rules and the identification index.
+fn validate(doc: &MapDocument) -> Result<(Vec<Warning>, MapSnapshot), ApiError> {
+    let warnings = map::validate_map(doc).map_err(ApiError::Validation)?;
+    let snapshot = MapSnapshot::build(doc, 0).map_err(|e| ApiError::field("landmarks", e.to_string()))?;
+    Ok((warnings, snapshot))
+}
+
 async fn create(
     State(state): State<AppState>,
     ApiJson(doc): ApiJson<MapDocument>,
 ) -> Result<(StatusCode, Json<MapChanged>), ApiError> {
-    let warnings = map::validate_map(&doc).map_err(ApiError::Validation)?;
+    let (warnings, mut snapshot) = validate(&doc)?;
     let _guard = state.map_writes.lock().await;
     let version = match state.store.insert_map(&doc).await {
         Err(StoreError::Exists) => {
@@ -65,7 +73,8 @@ async fn create(
         }
         other => other.map_err(store_error)?,
     };
-    state.fleet.set_map(&doc, version);
+    snapshot.version = version;
+    state.fleet.set_map(snapshot);
     tracing::info!(map = %doc.id, landmarks = doc.landmarks.len(), warnings = warnings.len(), "map created");
     Ok((StatusCode::CREATED, Json(MapChanged { map: doc, version, warnings })))
 }
@@ -85,12 +94,13 @@ async fn replace(
 
 /// Validates and stores a replacement document, then hands it to the fleet.
 async fn store_map(state: &AppState, doc: MapDocument) -> Result<MapChanged, ApiError> {
-    let warnings = map::validate_map(&doc).map_err(ApiError::Validation)?;
+    let (warnings, mut snapshot) = validate(&doc)?;
     let version = match state.store.replace_map(&doc).await {
         Err(StoreError::NotFound) => return Err(ApiError::not_found("map", &doc.id)),
         other => other.map_err(store_error)?,
     };
-    state.fleet.set_map(&doc, version);
+    snapshot.version = version;
+    state.fleet.set_map(snapshot);
     tracing::info!(map = %doc.id, version, landmarks = doc.landmarks.len(), "map replaced");
     Ok(MapChanged { map: doc, version, warnings })
 }

@@ -9,3 +9,6 @@ pub use validate::{
     MAX_COORD_M, MAX_ID_LEN, MAX_LANDMARKS, MAX_LEDS, MIN_LEDS, check_id, check_landmark, check_name, signature,
     validate_map,
 };
+
+#[cfg(test)]
+mod tests;

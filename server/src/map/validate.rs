@@ -9,8 +9,13 @@ use crate::error::FieldError;
 pub const MAX_LANDMARKS: usize = 10_000;
 /// Fewest LEDs a landmark may have (the paper's two-LED minimum, eqs. 1–3).
 pub const MIN_LEDS: usize = 2;
-/// Most LEDs a landmark may have.
-pub const MAX_LEDS: usize = 16;
+/// Most LEDs a landmark may have (bounds the identification's assignment search).
+pub const MAX_LEDS: usize = 8;
+/// Largest height difference between the LEDs of one landmark, metres
+/// (a landmark is one fixture on one ceiling).
+pub const MAX_LED_HEIGHT_SPREAD_M: f64 = 0.10;
+/// Smallest horizontal distance between two LEDs of one landmark, metres.
+pub const MIN_LED_SEPARATION_M: f64 = 0.01;
 /// Most colours a palette may hold.
 pub const MAX_PALETTE: usize = 32;
 /// Longest id, in bytes.
@@ -165,7 +170,8 @@ pub fn check_landmark(
 fn check_spread(path: &str, landmark: &Landmark, max_spread_m: f64, errors: &mut Vec<FieldError>) {
     for (a, la) in landmark.leds.iter().enumerate() {
         for (b, lb) in landmark.leds.iter().enumerate().skip(a + 1) {
-            let d = ((la.x - lb.x).powi(2) + (la.y - lb.y).powi(2) + (la.z - lb.z).powi(2)).sqrt();
+            let horizontal = ((la.x - lb.x).powi(2) + (la.y - lb.y).powi(2)).sqrt();
+            let d = (horizontal.powi(2) + (la.z - lb.z).powi(2)).sqrt();
             if d > max_spread_m {
                 errors.push(FieldError::new(
                     format!("{path}.leds"),
@@ -173,10 +179,15 @@ fn check_spread(path: &str, landmark: &Landmark, max_spread_m: f64, errors: &mut
                         "LEDs {a} and {b} are {d:.3} m apart, more than the map's max_led_spread_m {max_spread_m} m"
                     ),
                 ));
-            } else if d < 1e-3 {
+            } else if horizontal < MIN_LED_SEPARATION_M {
                 errors.push(FieldError::new(
                     format!("{path}.leds"),
-                    format!("LEDs {a} and {b} are less than 1 mm apart"),
+                    format!("LEDs {a} and {b} are less than {MIN_LED_SEPARATION_M} m apart horizontally"),
+                ));
+            } else if (la.z - lb.z).abs() > MAX_LED_HEIGHT_SPREAD_M {
+                errors.push(FieldError::new(
+                    format!("{path}.leds"),
+                    format!("LEDs {a} and {b} differ by more than {MAX_LED_HEIGHT_SPREAD_M} m in height"),
                 ));
             }
         }

@@ -1,0 +1,9 @@
+//! Tests of `locate`: hand-computed cases, synthetic ground truth, Monte-Carlo checks of the
+//! covariances. Every random input comes from a fixed seed.
+
+mod bearing;
+mod identify;
+mod index;
+mod large_map;
+mod sim;
+mod solver;
