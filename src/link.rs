@@ -27,47 +27,59 @@ pub async fn open(addr: SocketAddr, token: &str, hello: pb::Hello) -> Result<Lin
         .map_err(|e| Status::unavailable(format!("connecting to {addr}: {e}")))?;
     let mut client = EdgeLinkClient::new(channel);
     let (tx, rx) = mpsc::channel(64);
-    let hello = pb::EdgeMessage { body: Some(pb::edge_message::Body::Hello(hello)) };
-    tx.send(hello).await.map_err(|_| Status::internal("stream closed"))?;
+    let hello = pb::EdgeMessage {
+        body: Some(pb::edge_message::Body::Hello(hello)),
+    };
+    tx.send(hello)
+        .await
+        .map_err(|_| Status::internal("stream closed"))?;
     let mut request = Request::new(ReceiverStream::new(rx));
     let value = format!("Bearer {token}")
         .parse()
         .map_err(|_| Status::invalid_argument("token has characters not allowed in metadata"))?;
     request.metadata_mut().insert("authorization", value);
     let response = client.link(request).await?;
-    Ok(LinkSession { tx, rx: response.into_inner() })
+    Ok(LinkSession {
+        tx,
+        rx: response.into_inner(),
+    })
 }
 
 impl LinkSession {
     /// Sends one message.
     pub async fn send(&self, msg: pb::EdgeMessage) -> Result<(), Status> {
-        self.tx.send(msg).await.map_err(|_| Status::unavailable("stream closed"))
+        self.tx
+            .send(msg)
+            .await
+            .map_err(|_| Status::unavailable("stream closed"))
     }
 
     /// Sends an observation.
     pub async fn observe(&self, o: pb::Observation) -> Result<(), Status> {
-        self.send(pb::EdgeMessage { body: Some(pb::edge_message::Body::Observation(o)) }).await
+        self.send(pb::EdgeMessage {
+            body: Some(pb::edge_message::Body::Observation(o)),
+        })
+        .await
     }
 
     /// Reads messages until the answer to an observation: the pose (after its
-    /// ack) or an error. Returns every message read.
+    /// ack), or an error and the ack that follows it. Returns every message
+    /// read.
     pub async fn answers(&mut self) -> Result<Vec<pb::ServerMessage>, Status> {
         let mut out = Vec::new();
+        let mut after_error = false;
         while let Some(m) = self.rx.message().await? {
-            let done = matches!(
-                m.body,
-                Some(pb::server_message::Body::Pose(_)) | Some(pb::server_message::Body::Error(_))
-            );
+            let (is_pose, is_error) = match &m.body {
+                Some(pb::server_message::Body::Pose(_)) => (true, false),
+                Some(pb::server_message::Body::Error(_)) => (false, true),
+                _ => (false, false),
+            };
+            let is_ack = !is_pose && !is_error;
             out.push(m);
-            if done {
-                // An error is followed by its ack; read it too.
-                if matches!(out.last().and_then(|m| m.body.as_ref()), Some(pb::server_message::Body::Error(_))) {
-                    if let Some(ack) = self.rx.message().await? {
-                        out.push(ack);
-                    }
-                }
+            if is_pose || (after_error && is_ack) {
                 return Ok(out);
             }
+            after_error |= is_error;
         }
         Err(Status::unavailable("stream ended"))
     }

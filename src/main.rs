@@ -38,9 +38,25 @@ async fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     asterism_server::telemetry::init("warn,asterism_server=info", false);
     let (robots, http_addr, grpc_addr, db) = match cli.command {
-        Some(Cmd::Demo { robots, http_addr, grpc_addr, db }) => (robots, http_addr, grpc_addr, db),
-        None => (3, "127.0.0.1:8080".parse()?, "127.0.0.1:50051".parse()?, "asterism-demo.db".into()),
+        Some(Cmd::Demo {
+            robots,
+            http_addr,
+            grpc_addr,
+            db,
+        }) => (robots, http_addr, grpc_addr, db),
+        None => (
+            3,
+            "127.0.0.1:8080".parse()?,
+            "127.0.0.1:50051".parse()?,
+            "asterism-demo.db".into(),
+        ),
     };
-    let opts = asterism::demo::DemoOptions { robots, http_addr, grpc_addr, db, report_every_s: 5 };
+    let opts = asterism::demo::DemoOptions {
+        robots,
+        http_addr,
+        grpc_addr,
+        db,
+        report_every_s: 5,
+    };
     asterism::demo::run(opts, asterism_server::app::shutdown_signal()).await
 }

@@ -98,7 +98,10 @@ impl SynthRobot {
             .landmarks
             .iter()
             .flat_map(|l| l.leds.iter())
-            .map(|d| Led { colour: d.colour.clone(), position: Vector3::new(d.x, d.y, d.z) })
+            .map(|d| Led {
+                colour: d.colour.clone(),
+                position: Vector3::new(d.x, d.y, d.z),
+            })
             .collect();
         let rng = ChaCha8Rng::seed_from_u64(params.seed);
         let mut robot = Self {
@@ -166,7 +169,11 @@ impl SynthRobot {
         let scale = 1.0 + p.odom_scale_error;
         let noise_s = p.odom_noise_m_per_sqrt_m * ds.sqrt() * gaussian(&mut self.rng);
         let noise_t = p.odom_noise_rad_per_sqrt_m * ds.sqrt() * gaussian(&mut self.rng);
-        let along = if ds > 0.0 { body / ds } else { Vector2::zeros() };
+        let along = if ds > 0.0 {
+            body / ds
+        } else {
+            Vector2::zeros()
+        };
         let step = body * scale + along * noise_s;
         let world = Rotation2::new(self.odom.z) * step;
         self.odom.x += world.x;
@@ -177,7 +184,8 @@ impl SynthRobot {
         // Reported as a random walk per metre; the systematic parts are
         // folded in so the covariance is honest about them.
         let var_s = (p.odom_noise_m_per_sqrt_m.powi(2) + p.odom_scale_error.powi(2)) * ds;
-        let var_t = (p.odom_noise_rad_per_sqrt_m.powi(2) + p.odom_heading_drift_rad_per_m.powi(2)) * ds;
+        let var_t =
+            (p.odom_noise_rad_per_sqrt_m.powi(2) + p.odom_heading_drift_rad_per_m.powi(2)) * ds;
         self.odom_var[0] += var_s;
         self.odom_var[1] += var_s;
         self.odom_var[2] += var_t;
@@ -225,7 +233,11 @@ impl SynthRobot {
     /// Rotates a unit vector by a random small angle with one-sigma `sigma`
     /// per tangent axis.
     fn perturb(&mut self, dir: Vector3<f64>, sigma: f64) -> Vector3<f64> {
-        let helper = if dir.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
+        let helper = if dir.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
         let t1 = dir.cross(&helper).normalize();
         let t2 = dir.cross(&t1);
         let a = sigma * gaussian(&mut self.rng);
@@ -247,7 +259,13 @@ impl SynthRobot {
                 fy_px: 460.0,
                 frame_rate_hz: 1.0 / self.params.frame_period_s,
             }),
-            mounting: Some(pb::Mounting { camera_x: o.x, camera_y: o.y, camera_z: o.z, roll: 0.0, pitch: 0.0 }),
+            mounting: Some(pb::Mounting {
+                camera_x: o.x,
+                camera_y: o.y,
+                camera_z: o.z,
+                roll: 0.0,
+                pitch: 0.0,
+            }),
         }
     }
 }
@@ -262,14 +280,26 @@ pub fn demo_map(id: &str, columns: usize, rows: usize, spacing_m: f64) -> MapDoc
         for c in 0..columns {
             let k = r * columns + c;
             let (x0, y0) = (c as f64 * spacing_m, r as f64 * spacing_m);
-            let colours = [palette[k % 4], palette[(k / 4 + 1) % 4], palette[(k / 16 + 2) % 4]];
+            let colours = [
+                palette[k % 4],
+                palette[(k / 4 + 1) % 4],
+                palette[(k / 16 + 2) % 4],
+            ];
             let offsets = [(0.0, 0.0), (0.2, 0.0), (0.0, 0.12)];
             let leds = colours
                 .iter()
                 .zip(offsets)
-                .map(|(col, (dx, dy))| MapLed { colour: (*col).into(), x: x0 + dx, y: y0 + dy, z: 2.8 })
+                .map(|(col, (dx, dy))| MapLed {
+                    colour: (*col).into(),
+                    x: x0 + dx,
+                    y: y0 + dy,
+                    z: 2.8,
+                })
                 .collect();
-            landmarks.push(Landmark { id: format!("scl-{k:02}"), leds });
+            landmarks.push(Landmark {
+                id: format!("scl-{k:02}"),
+                leds,
+            });
         }
     }
     MapDocument {

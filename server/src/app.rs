@@ -50,8 +50,14 @@ impl Application {
         let keys = Arc::new(KeyCache::new(&store.list_keys().await?));
         let (history_tx, history_rx) = mpsc::channel(history::CHANNEL_ROWS);
         let history = history::spawn(store.clone(), history_rx, config.history.clone());
-        let interval_ns = i64::try_from(config.history.min_interval_ms.saturating_mul(1_000_000)).unwrap_or(i64::MAX);
-        let fleet = Arc::new(Fleet::new(config.filter.clone(), clock, history_tx, interval_ns));
+        let interval_ns = i64::try_from(config.history.min_interval_ms.saturating_mul(1_000_000))
+            .unwrap_or(i64::MAX);
+        let fleet = Arc::new(Fleet::new(
+            config.filter.clone(),
+            clock,
+            history_tx,
+            interval_ns,
+        ));
         restore(&store, &fleet).await?;
         let http = TcpListener::bind(config.http_addr)
             .await
@@ -67,7 +73,14 @@ impl Application {
             limits: config.limits.clone(),
             ready: Arc::new(AtomicBool::new(true)),
         };
-        Ok(Self { http, grpc, state, history, config, created_admin_key })
+        Ok(Self {
+            http,
+            grpc,
+            state,
+            history,
+            config,
+            created_admin_key,
+        })
     }
 
     /// The bound REST address (useful when the port was 0).
@@ -95,8 +108,9 @@ impl Application {
                 .into_future(),
         );
         let limits = &self.config.limits;
-        let service = EdgeLinkService::new(self.state.fleet.clone(), limits.max_leds_per_observation)
-            .into_server(limits.max_grpc_message_bytes);
+        let service =
+            EdgeLinkService::new(self.state.fleet.clone(), limits.max_leds_per_observation)
+                .into_server(limits.max_grpc_message_bytes);
         let grpc_server = tokio::spawn(
             tonic::transport::Server::builder()
                 .add_service(service)
@@ -135,7 +149,10 @@ async fn finish<E: std::fmt::Display>(name: &str, task: JoinHandle<Result<(), E>
 
 /// Creates the first admin key when the database has none: the configured one,
 /// or a new one that the caller prints once.
-async fn bootstrap_admin_key(store: &Store, configured: Option<&Secret>) -> anyhow::Result<Option<Secret>> {
+async fn bootstrap_admin_key(
+    store: &Store,
+    configured: Option<&Secret>,
+) -> anyhow::Result<Option<Secret>> {
     if !store.list_keys().await?.is_empty() {
         return Ok(None);
     }
@@ -149,7 +166,10 @@ async fn bootstrap_admin_key(store: &Store, configured: Option<&Secret>) -> anyh
         key_hash: secret::hash(key.expose()),
         created_ns: now_ns(),
     };
-    store.insert_key(&record).await.context("storing the first admin key")?;
+    store
+        .insert_key(&record)
+        .await
+        .context("storing the first admin key")?;
     tracing::info!(generated, "first admin API key installed");
     Ok(generated.then_some(key))
 }
@@ -174,9 +194,16 @@ async fn restore(store: &Store, fleet: &Fleet) -> anyhow::Result<()> {
     let restored = poses.len();
     for r in robots.iter().cloned() {
         let pose = poses.remove(&r.id);
-        fleet.add_robot(r, pose).context("starting a stored robot")?;
+        fleet
+            .add_robot(r, pose)
+            .context("starting a stored robot")?;
     }
-    tracing::info!(maps = ids.len(), robots = robots.len(), poses = restored, "state restored");
+    tracing::info!(
+        maps = ids.len(),
+        robots = robots.len(),
+        poses = restored,
+        "state restored"
+    );
     Ok(())
 }
 

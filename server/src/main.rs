@@ -21,7 +21,10 @@ async fn main() -> anyhow::Result<()> {
     telemetry::init(&config.log_level, config.log_format == "json");
     let app = Application::build(config).await?;
     if let Some(key) = &app.created_admin_key {
-        println!("First start: created the admin API key (shown only once; store it safely):\n{}", key.expose());
+        println!(
+            "First start: created the admin API key (shown only once; store it safely):\n{}",
+            key.expose()
+        );
     }
     app.run_until(asterism_server::app::shutdown_signal()).await
 }

@@ -68,7 +68,13 @@ pub async fn spawn_app_at(db: &Path) -> TestApp {
 impl TestApp {
     /// Sends a request with `key` (None: no Authorization header); returns
     /// the status and the JSON body (Null when empty).
-    pub async fn call(&self, method: Method, path: &str, key: Option<&str>, body: Option<&Value>) -> (StatusCode, Value) {
+    pub async fn call(
+        &self,
+        method: Method,
+        path: &str,
+        key: Option<&str>,
+        body: Option<&Value>,
+    ) -> (StatusCode, Value) {
         let mut req = self.client.request(method, format!("{}{path}", self.base));
         if let Some(k) = key {
             req = req.bearer_auth(k);
@@ -79,7 +85,11 @@ impl TestApp {
         let res = req.send().await.expect("request sent");
         let status = res.status();
         let text = res.text().await.expect("body read");
-        let value = if text.is_empty() { Value::Null } else { serde_json::from_str(&text).unwrap_or(Value::String(text)) };
+        let value = if text.is_empty() {
+            Value::Null
+        } else {
+            serde_json::from_str(&text).unwrap_or(Value::String(text))
+        };
         (status, value)
     }
 
@@ -90,12 +100,14 @@ impl TestApp {
 
     /// POST as admin.
     pub async fn post(&self, path: &str, body: &Value) -> (StatusCode, Value) {
-        self.call(Method::POST, path, Some(ADMIN_KEY), Some(body)).await
+        self.call(Method::POST, path, Some(ADMIN_KEY), Some(body))
+            .await
     }
 
     /// PUT as admin.
     pub async fn put(&self, path: &str, body: &Value) -> (StatusCode, Value) {
-        self.call(Method::PUT, path, Some(ADMIN_KEY), Some(body)).await
+        self.call(Method::PUT, path, Some(ADMIN_KEY), Some(body))
+            .await
     }
 
     /// DELETE as admin.
@@ -121,7 +133,9 @@ impl TestApp {
     /// Creates the demo map `id`; returns the document.
     pub async fn create_demo_map(&self, id: &str) -> MapDocument {
         let map = demo_map(id, 4, 3, 2.0);
-        let (status, body) = self.post("/v1/maps", &serde_json::to_value(&map).unwrap()).await;
+        let (status, body) = self
+            .post("/v1/maps", &serde_json::to_value(&map).unwrap())
+            .await;
         assert_eq!(status, StatusCode::CREATED, "{body}");
         map
     }
@@ -136,7 +150,9 @@ impl TestApp {
 
     /// Opens the edge link of a synthetic robot.
     pub async fn link(&self, robot_id: &str, token: &str, robot: &SynthRobot) -> LinkSession {
-        link::open(self.grpc, token, robot.hello(robot_id)).await.expect("link opens")
+        link::open(self.grpc, token, robot.hello(robot_id))
+            .await
+            .expect("link opens")
     }
 
     /// Stops the server gracefully and waits for it.
@@ -145,14 +161,23 @@ impl TestApp {
             let _ = stop.send(());
         }
         if let Some(task) = self.task.take() {
-            task.await.expect("server task").expect("server stops cleanly");
+            task.await
+                .expect("server task")
+                .expect("server stops cleanly");
         }
     }
 }
 
 /// A synthetic robot on the demo map with the default noise.
 pub fn synth_robot(map: &MapDocument, seed: u64) -> SynthRobot {
-    SynthRobot::new(map, SynthParams { seed, ..SynthParams::default() }, store::now_ns())
+    SynthRobot::new(
+        map,
+        SynthParams {
+            seed,
+            ..SynthParams::default()
+        },
+        store::now_ns(),
+    )
 }
 
 /// The pose in a batch of answers, if any.
@@ -173,16 +198,21 @@ pub fn error_of(answers: &[pb::ServerMessage]) -> Option<pb::Error> {
 
 /// The highest ack in a batch of answers, if any.
 pub fn ack_of(answers: &[pb::ServerMessage]) -> Option<u64> {
-    answers.iter().filter_map(|m| match &m.body {
-        Some(pb::server_message::Body::Ack(a)) => Some(a.seq),
-        _ => None,
-    }).max()
+    answers
+        .iter()
+        .filter_map(|m| match &m.body {
+            Some(pb::server_message::Body::Ack(a)) => Some(a.seq),
+            _ => None,
+        })
+        .max()
 }
 
 /// Position and heading error of a served pose against the truth: metres,
 /// degrees.
 pub fn pose_error(p: &pb::PoseEstimate, truth: &nalgebra::Vector3<f64>) -> (f64, f64) {
     let d = ((p.x - truth.x).powi(2) + (p.y - truth.y).powi(2)).sqrt();
-    let a = asterism_server::filter::wrap_angle(p.theta - truth.z).abs().to_degrees();
+    let a = asterism_server::filter::wrap_angle(p.theta - truth.z)
+        .abs()
+        .to_degrees();
     (d, a)
 }

@@ -11,10 +11,14 @@ async fn requests_need_a_key_and_viewers_only_read() {
     let (status, body) = app.call(Method::GET, "/v1/maps", None, None).await;
     assert_eq!(status, StatusCode::UNAUTHORIZED, "{body}");
     assert_eq!(body["error"]["code"], "unauthorized");
-    let (status, _) = app.call(Method::GET, "/v1/maps", Some("ak_wrong"), None).await;
+    let (status, _) = app
+        .call(Method::GET, "/v1/maps", Some("ak_wrong"), None)
+        .await;
     assert_eq!(status, StatusCode::UNAUTHORIZED);
 
-    let (status, created) = app.post("/v1/keys", &json!({ "id": "dashboard", "role": "viewer" })).await;
+    let (status, created) = app
+        .post("/v1/keys", &json!({ "id": "dashboard", "role": "viewer" }))
+        .await;
     assert_eq!(status, StatusCode::CREATED, "{created}");
     let viewer = created["key"].as_str().unwrap().to_owned();
     assert!(viewer.starts_with("ak_"));
@@ -22,20 +26,31 @@ async fn requests_need_a_key_and_viewers_only_read() {
     let (status, _) = app.call(Method::GET, "/v1/maps", Some(&viewer), None).await;
     assert_eq!(status, StatusCode::OK, "viewers read");
     let map = json!({ "id": "m", "name": "M", "palette": ["red"], "landmarks": [] });
-    let (status, body) = app.call(Method::POST, "/v1/maps", Some(&viewer), Some(&map)).await;
+    let (status, body) = app
+        .call(Method::POST, "/v1/maps", Some(&viewer), Some(&map))
+        .await;
     assert_eq!(status, StatusCode::FORBIDDEN, "{body}");
-    let (status, _) = app.call(Method::POST, "/v1/maps", Some(ADMIN_KEY), Some(&map)).await;
+    let (status, _) = app
+        .call(Method::POST, "/v1/maps", Some(ADMIN_KEY), Some(&map))
+        .await;
     assert_eq!(status, StatusCode::CREATED, "admins change");
 
     let (_, keys) = app.get("/v1/keys").await;
     let listed = keys["keys"].to_string();
-    assert!(listed.contains("dashboard") && !listed.contains(&viewer), "keys are listed without secrets");
+    assert!(
+        listed.contains("dashboard") && !listed.contains(&viewer),
+        "keys are listed without secrets"
+    );
     let (status, _) = app.delete("/v1/keys/admin").await;
     assert_eq!(status, StatusCode::CONFLICT, "the last admin key stays");
     let (status, _) = app.delete("/v1/keys/dashboard").await;
     assert_eq!(status, StatusCode::NO_CONTENT);
     let (status, _) = app.call(Method::GET, "/v1/maps", Some(&viewer), None).await;
-    assert_eq!(status, StatusCode::UNAUTHORIZED, "a deleted key stops working at once");
+    assert_eq!(
+        status,
+        StatusCode::UNAUTHORIZED,
+        "a deleted key stops working at once"
+    );
     app.stop().await;
 }
 

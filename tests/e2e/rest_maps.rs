@@ -26,7 +26,10 @@ fn small_map(id: &str) -> Value {
 fn field_of(status: StatusCode, body: &Value) -> String {
     assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{body}");
     assert_eq!(body["error"]["code"], "validation_failed");
-    body["error"]["field"].as_str().expect("field named").to_owned()
+    body["error"]["field"]
+        .as_str()
+        .expect("field named")
+        .to_owned()
 }
 
 #[tokio::test]
@@ -43,7 +46,10 @@ async fn maps_are_created_listed_exported_replaced_and_deleted() {
     assert_eq!(exported, doc, "export gives back the imported document");
 
     let (_, list) = app.get("/v1/maps").await;
-    assert_eq!(list["maps"], json!([{ "id": "lab-2f", "name": "Lab, 2nd floor", "landmarks": 2, "version": 1 }]));
+    assert_eq!(
+        list["maps"],
+        json!([{ "id": "lab-2f", "name": "Lab, 2nd floor", "landmarks": 2, "version": 1 }])
+    );
 
     let (status, _) = app.post("/v1/maps", &doc).await;
     assert_eq!(status, StatusCode::CONFLICT, "the id is taken");
@@ -90,9 +96,14 @@ async fn single_landmarks_are_added_updated_and_deleted() {
 
     let (status, body) = app.put("/v1/maps/lab/landmarks/scl-09", &moved).await;
     assert_eq!(field_of(status, &body), "id");
-    let (status, body) = app.post("/v1/maps/lab/landmarks", &json!({ "id": "scl-04", "leds": [
+    let (status, body) = app
+        .post(
+            "/v1/maps/lab/landmarks",
+            &json!({ "id": "scl-04", "leds": [
         { "colour": "purple", "x": 9.0, "y": 1.0, "z": 2.8 },
-        { "colour": "red", "x": 9.0, "y": 1.2, "z": 2.8 } ] })).await;
+        { "colour": "red", "x": 9.0, "y": 1.2, "z": 2.8 } ] }),
+        )
+        .await;
     assert_eq!(field_of(status, &body), "leds[0].colour");
 
     let (status, _) = app.delete("/v1/maps/lab/landmarks/scl-03").await;
@@ -104,22 +115,57 @@ async fn single_landmarks_are_added_updated_and_deleted() {
     app.stop().await;
 }
 
+/// A change that breaks one rule of a map document.
+type Mutation = Box<dyn Fn(&mut Value)>;
+
 #[tokio::test]
 async fn invalid_maps_are_refused_with_the_field_and_the_rule() {
     let app = spawn_app().await;
-    let cases: Vec<(&str, Box<dyn Fn(&mut Value)>)> = vec![
-        ("landmarks[0].leds", Box::new(|m| { m["landmarks"][0]["leds"].as_array_mut().unwrap().pop(); })),
-        ("landmarks[1].leds[0].z", Box::new(|m| m["landmarks"][1]["leds"][0]["z"] = json!(-1.0))),
-        ("landmarks[0].leds[1].x", Box::new(|m| m["landmarks"][0]["leds"][1]["x"] = json!(1e300 * 10.0))),
-        ("landmarks[0].leds", Box::new(|m| m["landmarks"][0]["leds"][1]["x"] = json!(2.0))),
-        ("landmarks[1].leds[1].colour", Box::new(|m| m["landmarks"][1]["leds"][1]["colour"] = json!("magenta"))),
-        ("landmarks[1].id", Box::new(|m| m["landmarks"][1]["id"] = json!("scl-01"))),
+    let cases: Vec<(&str, Mutation)> = vec![
+        (
+            "landmarks[0].leds",
+            Box::new(|m| {
+                m["landmarks"][0]["leds"].as_array_mut().unwrap().pop();
+            }),
+        ),
+        (
+            "landmarks[1].leds[0].z",
+            Box::new(|m| m["landmarks"][1]["leds"][0]["z"] = json!(-1.0)),
+        ),
+        (
+            "landmarks[0].leds[1].x",
+            Box::new(|m| m["landmarks"][0]["leds"][1]["x"] = json!(1e300 * 10.0)),
+        ),
+        (
+            "landmarks[0].leds",
+            Box::new(|m| m["landmarks"][0]["leds"][1]["x"] = json!(2.0)),
+        ),
+        (
+            "landmarks[1].leds[1].colour",
+            Box::new(|m| m["landmarks"][1]["leds"][1]["colour"] = json!("magenta")),
+        ),
+        (
+            "landmarks[1].id",
+            Box::new(|m| m["landmarks"][1]["id"] = json!("scl-01")),
+        ),
         ("id", Box::new(|m| m["id"] = json!("lab/2f"))),
-        ("id", Box::new(|m| m["id"] = json!("x'; DROP TABLE maps; --"))),
+        (
+            "id",
+            Box::new(|m| m["id"] = json!("x'; DROP TABLE maps; --")),
+        ),
         ("palette[1]", Box::new(|m| m["palette"][1] = json!("red"))),
-        ("max_led_spread_m", Box::new(|m| m["max_led_spread_m"] = json!(0))),
-        ("landmarks[0].leds[0].x", Box::new(|m| m["landmarks"][0]["leds"][0]["x"] = json!("one"))),
-        ("landmarks[0].leds[0]", Box::new(|m| m["landmarks"][0]["leds"][0]["brightness"] = json!(3))),
+        (
+            "max_led_spread_m",
+            Box::new(|m| m["max_led_spread_m"] = json!(0)),
+        ),
+        (
+            "landmarks[0].leds[0].x",
+            Box::new(|m| m["landmarks"][0]["leds"][0]["x"] = json!("one")),
+        ),
+        (
+            "landmarks[0].leds[0]",
+            Box::new(|m| m["landmarks"][0]["leds"][0]["brightness"] = json!(3)),
+        ),
         ("name", Box::new(|m| m["name"] = json!(""))),
     ];
     for (field, mutate) in cases {
@@ -127,7 +173,10 @@ async fn invalid_maps_are_refused_with_the_field_and_the_rule() {
         mutate(&mut doc);
         let (status, body) = app.post("/v1/maps", &doc).await;
         let got = field_of(status, &body);
-        assert!(got.starts_with(field), "expected field {field}, got {got}: {body}");
+        assert!(
+            got.starts_with(field),
+            "expected field {field}, got {got}: {body}"
+        );
         assert!(!body["error"]["message"].as_str().unwrap().is_empty());
     }
     let (_, list) = app.get("/v1/maps").await;
@@ -144,13 +193,21 @@ async fn shared_signatures_are_stored_with_a_warning_and_names_keep_sql_metachar
     let app = spawn_app().await;
     let mut doc = small_map("lab");
     doc["name"] = json!("Robert'); DROP TABLE maps;-- \"quoted\"");
-    doc["landmarks"].as_array_mut().unwrap().push(json!({ "id": "scl-09", "leds": [
+    doc["landmarks"]
+        .as_array_mut()
+        .unwrap()
+        .push(json!({ "id": "scl-09", "leds": [
         { "colour": "green", "x": 9.0, "y": 1.0, "z": 2.8 },
         { "colour": "red", "x": 9.3, "y": 1.0, "z": 2.8 } ] }));
     let (status, body) = app.post("/v1/maps", &doc).await;
     assert_eq!(status, StatusCode::CREATED, "{body}");
     assert_eq!(body["warnings"][0]["field"], "landmarks[2]");
-    assert!(body["warnings"][0]["message"].as_str().unwrap().contains("scl-01"));
+    assert!(
+        body["warnings"][0]["message"]
+            .as_str()
+            .unwrap()
+            .contains("scl-01")
+    );
     let (_, exported) = app.get("/v1/maps/lab").await;
     assert_eq!(exported["name"], doc["name"]);
     let (_, list) = app.get("/v1/maps").await;

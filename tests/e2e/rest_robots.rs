@@ -15,7 +15,10 @@ async fn robots_are_registered_listed_and_deleted() {
 
     let (status, robot) = app.get("/v1/robots/wheelchair-1").await;
     assert_eq!(status, StatusCode::OK);
-    assert!(!robot.to_string().contains(&token), "the token is shown only once");
+    assert!(
+        !robot.to_string().contains(&token),
+        "the token is shown only once"
+    );
     assert_eq!(robot["pose"]["status"], "uninitialized");
     assert_eq!(robot["pose"]["x"], json!(null));
     assert_eq!(robot["pose"]["agv_position"]["positionInitialized"], false);
@@ -23,10 +26,20 @@ async fn robots_are_registered_listed_and_deleted() {
     let again = json!({ "id": "wheelchair-1", "name": "Again", "map_id": "hall" });
     let (status, _) = app.post("/v1/robots", &again).await;
     assert_eq!(status, StatusCode::CONFLICT);
-    let (status, body) = app.post("/v1/robots", &json!({ "id": "r2", "name": "R", "map_id": "nowhere" })).await;
+    let (status, body) = app
+        .post(
+            "/v1/robots",
+            &json!({ "id": "r2", "name": "R", "map_id": "nowhere" }),
+        )
+        .await;
     assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
     assert_eq!(body["error"]["field"], "map_id");
-    let (status, body) = app.post("/v1/robots", &json!({ "id": "r 2", "name": "R", "map_id": "hall" })).await;
+    let (status, body) = app
+        .post(
+            "/v1/robots",
+            &json!({ "id": "r 2", "name": "R", "map_id": "hall" }),
+        )
+        .await;
     assert_eq!(body["error"]["field"], "id", "{status} {body}");
     let (status, body) = app.get("/v1/robots/bad%20id").await;
     assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{body}");
@@ -45,11 +58,19 @@ async fn an_operator_sets_the_initial_pose() {
     let app = spawn_app().await;
     app.create_demo_map("hall").await;
     app.register("rb-1", "hall").await;
-    let (status, pose) = app.post("/v1/robots/rb-1/pose", &json!({ "x": 1.5, "y": -2.0, "theta": 4.0, "sigma_xy_m": 0.1 })).await;
+    let (status, pose) = app
+        .post(
+            "/v1/robots/rb-1/pose",
+            &json!({ "x": 1.5, "y": -2.0, "theta": 4.0, "sigma_xy_m": 0.1 }),
+        )
+        .await;
     assert_eq!(status, StatusCode::OK, "{pose}");
     assert_eq!(pose["x"], 1.5);
     let theta = pose["theta"].as_f64().unwrap();
-    assert!((theta - (4.0 - 2.0 * std::f64::consts::PI)).abs() < 1e-12, "θ is wrapped: {theta}");
+    assert!(
+        (theta - (4.0 - 2.0 * std::f64::consts::PI)).abs() < 1e-12,
+        "θ is wrapped: {theta}"
+    );
     assert_eq!(pose["status"], "dead_reckoning");
     assert!((pose["covariance"][0].as_f64().unwrap() - 0.01).abs() < 1e-12);
     let (_, read) = app.get("/v1/robots/rb-1/pose").await;
@@ -57,15 +78,30 @@ async fn an_operator_sets_the_initial_pose() {
 
     let bad = [
         (json!({ "x": 1.0, "y": 0.0 }), "theta"),
-        (json!({ "x": 1.0, "y": 0.0, "theta": 0.0, "sigma_xy_m": -1.0 }), "sigma_xy_m"),
-        (json!({ "x": 1.0, "y": 0.0, "theta": 0.0, "covariance": [1, 0, 0, 0, 1, 0, 0, 0] }), "covariance"),
-        (json!({ "x": 1.0, "y": 0.0, "theta": 0.0, "covariance": [1, 2, 0, 0, 1, 0, 0, 0, 1] }), "covariance"),
+        (
+            json!({ "x": 1.0, "y": 0.0, "theta": 0.0, "sigma_xy_m": -1.0 }),
+            "sigma_xy_m",
+        ),
+        (
+            json!({ "x": 1.0, "y": 0.0, "theta": 0.0, "covariance": [1, 0, 0, 0, 1, 0, 0, 0] }),
+            "covariance",
+        ),
+        (
+            json!({ "x": 1.0, "y": 0.0, "theta": 0.0, "covariance": [1, 2, 0, 0, 1, 0, 0, 0, 1] }),
+            "covariance",
+        ),
         (json!({ "x": 1e9, "y": 0.0, "theta": 0.0 }), "x"),
     ];
     for (body, field) in bad {
         let (status, answer) = app.post("/v1/robots/rb-1/pose", &body).await;
         assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{answer}");
-        assert!(answer["error"]["field"].as_str().unwrap().starts_with(field), "{answer}");
+        assert!(
+            answer["error"]["field"]
+                .as_str()
+                .unwrap()
+                .starts_with(field),
+            "{answer}"
+        );
     }
     let (_, read) = app.get("/v1/robots/rb-1/pose").await;
     assert_eq!(read["x"], 1.5, "refused poses change nothing");
@@ -99,11 +135,28 @@ async fn trajectory_queries_filter_by_time_and_limit() {
     assert_eq!(limited["poses"].as_array().unwrap().len(), 3);
     let since = rows[5]["stamp"].as_str().unwrap();
     let until = rows[8]["stamp"].as_str().unwrap();
-    let (status, window) = app.get(&format!("/v1/robots/rb-1/trajectory?since={since}&until={until}")).await;
+    let (status, window) = app
+        .get(&format!(
+            "/v1/robots/rb-1/trajectory?since={since}&until={until}"
+        ))
+        .await;
     assert_eq!(status, StatusCode::OK, "{window}");
-    assert_eq!(window["poses"].as_array().unwrap().len(), 4, "inclusive window");
-    for (query, field) in [("limit=0", "limit"), ("since=yesterday", "since"), ("until=1970-01-01T00:00:00Z&since=2026-01-01T00:00:00Z", "until")] {
-        let (status, body) = app.get(&format!("/v1/robots/rb-1/trajectory?{query}")).await;
+    assert_eq!(
+        window["poses"].as_array().unwrap().len(),
+        4,
+        "inclusive window"
+    );
+    for (query, field) in [
+        ("limit=0", "limit"),
+        ("since=yesterday", "since"),
+        (
+            "until=1970-01-01T00:00:00Z&since=2026-01-01T00:00:00Z",
+            "until",
+        ),
+    ] {
+        let (status, body) = app
+            .get(&format!("/v1/robots/rb-1/trajectory?{query}"))
+            .await;
         assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{query}: {body}");
         assert_eq!(body["error"]["field"], field);
     }

@@ -30,7 +30,11 @@ async fn restart_keeps_maps_robots_last_poses_and_history() {
     let (_, robots) = app.get("/v1/robots").await;
     assert_eq!(robots["robots"].as_array().unwrap().len(), 1);
     let pose = &robots["robots"][0]["pose"];
-    assert_eq!(pose["x"].as_f64().unwrap(), last.x, "last pose restored exactly");
+    assert_eq!(
+        pose["x"].as_f64().unwrap(),
+        last.x,
+        "last pose restored exactly"
+    );
     assert_eq!(pose["y"].as_f64().unwrap(), last.y);
     assert_eq!(pose["theta"].as_f64().unwrap(), last.theta);
     assert_eq!(pose["agv_position"]["positionInitialized"], true);
@@ -38,9 +42,17 @@ async fn restart_keeps_maps_robots_last_poses_and_history() {
     let (status, traj) = app.get("/v1/robots/rb-1/trajectory?limit=1000").await;
     assert_eq!(status, StatusCode::OK, "{traj}");
     let rows = traj["poses"].as_array().unwrap();
-    assert!(rows.len() >= 20, "history rows were flushed at shutdown: {}", rows.len());
+    assert!(
+        rows.len() >= 20,
+        "history rows were flushed at shutdown: {}",
+        rows.len()
+    );
     let final_row = rows.last().unwrap();
-    assert_eq!(final_row["x"].as_f64().unwrap(), last.x, "the last pose is in the history");
+    assert_eq!(
+        final_row["x"].as_f64().unwrap(),
+        last.x,
+        "the last pose is in the history"
+    );
 
     // The old token still works after the restart.
     let mut link = app.link("rb-1", &token, &robot).await;

@@ -18,26 +18,51 @@ async fn unknown_wrong_or_missing_tokens_are_refused() {
     app.register("rb-2", "hall").await;
     let robot = synth_robot(&map, 1);
 
-    let err = link::open(app.grpc, "rt_not_a_token", robot.hello("rb-1")).await.err().expect("refused");
+    let err = link::open(app.grpc, "rt_not_a_token", robot.hello("rb-1"))
+        .await
+        .err()
+        .expect("refused");
     assert_eq!(err.code(), Code::Unauthenticated, "{err}");
 
-    let err = link::open(app.grpc, &token, robot.hello("rb-2")).await.err().expect("refused");
-    assert_eq!(err.code(), Code::PermissionDenied, "a robot streams only as itself: {err}");
+    let err = link::open(app.grpc, &token, robot.hello("rb-2"))
+        .await
+        .err()
+        .expect("refused");
+    assert_eq!(
+        err.code(),
+        Code::PermissionDenied,
+        "a robot streams only as itself: {err}"
+    );
     assert!(err.message().contains("rb-1"));
 
-    let mut client = EdgeLinkClient::connect(format!("http://{}", app.grpc)).await.unwrap();
+    let mut client = EdgeLinkClient::connect(format!("http://{}", app.grpc))
+        .await
+        .unwrap();
     let (tx, rx) = tokio::sync::mpsc::channel(1);
-    tx.send(pb::EdgeMessage { body: Some(pb::edge_message::Body::Hello(robot.hello("rb-1"))) }).await.unwrap();
-    let err = client.link(ReceiverStream::new(rx)).await.err().expect("refused");
+    tx.send(pb::EdgeMessage {
+        body: Some(pb::edge_message::Body::Hello(robot.hello("rb-1"))),
+    })
+    .await
+    .unwrap();
+    let err = client
+        .link(ReceiverStream::new(rx))
+        .await
+        .expect_err("refused");
     assert_eq!(err.code(), Code::Unauthenticated, "no metadata: {err}");
     app.stop().await;
 }
 
 /// Sends `obs` and expects an `Error` on `field` with `code`; returns the ack.
-async fn expect_refused(session: &mut link::LinkSession, obs: pb::Observation, field: &str, code: &str) -> Option<u64> {
+async fn expect_refused(
+    session: &mut link::LinkSession,
+    obs: pb::Observation,
+    field: &str,
+    code: &str,
+) -> Option<u64> {
     session.observe(obs).await.unwrap();
     let answers = session.answers().await.unwrap();
-    let err = error_of(&answers).unwrap_or_else(|| panic!("expected an error on {field}, got {answers:?}"));
+    let err = error_of(&answers)
+        .unwrap_or_else(|| panic!("expected an error on {field}, got {answers:?}"));
     assert_eq!(err.field, field, "{err:?}");
     assert_eq!(err.code, code, "{err:?}");
     assert!(!err.message.is_empty());
@@ -71,15 +96,51 @@ async fn bad_observations_are_refused_and_leave_stream_and_filter_intact() {
     };
     let s = next.seq;
     let cases: Vec<(pb::Observation, &str, &str)> = vec![
-        (with(&|o| o.wheel_odometry.as_mut().unwrap().x = f64::NAN), "wheel_odometry.x", "invalid_argument"),
-        (with(&|o| o.wheel_odometry.as_mut().unwrap().covariance[1] = 5.0), "wheel_odometry.covariance", "invalid_argument"),
-        (with(&|o| o.wheel_odometry = None), "wheel_odometry", "invalid_argument"),
-        (with(&|o| o.capture_time = None), "capture_time", "invalid_argument"),
-        (with(&|o| o.leds[0].bearing_z = -o.leds[0].bearing_z), "leds[0].bearing_z", "invalid_argument"),
-        (with(&|o| o.leds[0].bearing_x += 0.5), "leds[0].bearing", "invalid_argument"),
-        (with(&|o| o.leds[0].sigma = f64::INFINITY), "leds[0].sigma", "invalid_argument"),
-        (with(&|o| o.leds[0].colour = "ultraviolet".into()), "leds[0].colour", "unknown_colour"),
-        (with(&|o| o.leds = vec![o.leds[0].clone(); 65]), "leds", "invalid_argument"),
+        (
+            with(&|o| o.wheel_odometry.as_mut().unwrap().x = f64::NAN),
+            "wheel_odometry.x",
+            "invalid_argument",
+        ),
+        (
+            with(&|o| o.wheel_odometry.as_mut().unwrap().covariance[1] = 5.0),
+            "wheel_odometry.covariance",
+            "invalid_argument",
+        ),
+        (
+            with(&|o| o.wheel_odometry = None),
+            "wheel_odometry",
+            "invalid_argument",
+        ),
+        (
+            with(&|o| o.capture_time = None),
+            "capture_time",
+            "invalid_argument",
+        ),
+        (
+            with(&|o| o.leds[0].bearing_z = -o.leds[0].bearing_z),
+            "leds[0].bearing_z",
+            "invalid_argument",
+        ),
+        (
+            with(&|o| o.leds[0].bearing_x += 0.5),
+            "leds[0].bearing",
+            "invalid_argument",
+        ),
+        (
+            with(&|o| o.leds[0].sigma = f64::INFINITY),
+            "leds[0].sigma",
+            "invalid_argument",
+        ),
+        (
+            with(&|o| o.leds[0].colour = "ultraviolet".into()),
+            "leds[0].colour",
+            "unknown_colour",
+        ),
+        (
+            with(&|o| o.leds = vec![o.leds[0].clone(); 65]),
+            "leds",
+            "invalid_argument",
+        ),
         (with(&|o| o.seq = 0), "seq", "invalid_argument"),
         (with(&|o| o.seq = s - 1), "seq", "out_of_order"),
         (with(&|o| o.seq = s - 5), "seq", "out_of_order"),
@@ -87,7 +148,11 @@ async fn bad_observations_are_refused_and_leave_stream_and_filter_intact() {
     for (obs, field, code) in cases {
         expect_refused(&mut session, obs, field, code).await;
     }
-    assert_eq!(rest_pose(&app).await["x"], before["x"], "refusals leave the filter untouched");
+    assert_eq!(
+        rest_pose(&app).await["x"],
+        before["x"],
+        "refusals leave the filter untouched"
+    );
 
     // A valid observation still goes through on the same stream.
     let mut good = with(&|o| o.seq = s + 20);
@@ -104,9 +169,23 @@ async fn bad_observations_are_refused_and_leave_stream_and_filter_intact() {
     jump.seq = s + 21;
     jump.wheel_odometry.as_mut().unwrap().x += 4.0;
     let before_jump = rest_pose(&app).await;
-    let ack = expect_refused(&mut session, jump.clone(), "wheel_odometry", "odometry_jump").await;
-    assert_eq!(ack, Some(s + 21), "a refused-for-good observation is acknowledged");
-    assert_eq!(rest_pose(&app).await["x"], before_jump["x"], "no prediction from the jump");
+    let ack = expect_refused(
+        &mut session,
+        jump.clone(),
+        "wheel_odometry",
+        "odometry_jump",
+    )
+    .await;
+    assert_eq!(
+        ack,
+        Some(s + 21),
+        "a refused-for-good observation is acknowledged"
+    );
+    assert_eq!(
+        rest_pose(&app).await["x"],
+        before_jump["x"],
+        "no prediction from the jump"
+    );
     good = robot.next_observation();
     good.seq = s + 22;
     good.wheel_odometry.as_mut().unwrap().x += 4.0; // the edge's odometry stays shifted
@@ -117,7 +196,12 @@ async fn bad_observations_are_refused_and_leave_stream_and_filter_intact() {
     assert!(d < 0.05, "the jump did not move the estimate: {d} m");
 
     // A second hello on the stream is refused, the stream stays up.
-    session.send(pb::EdgeMessage { body: Some(pb::edge_message::Body::Hello(robot.hello("rb-1"))) }).await.unwrap();
+    session
+        .send(pb::EdgeMessage {
+            body: Some(pb::edge_message::Body::Hello(robot.hello("rb-1"))),
+        })
+        .await
+        .unwrap();
     let answers = session.answers().await.unwrap();
     assert_eq!(error_of(&answers).unwrap().field, "hello");
     app.stop().await;
@@ -133,8 +217,14 @@ async fn oversize_messages_end_the_stream_with_a_status() {
     let mut obs = robot.next_observation();
     obs.leds[0].colour = "x".repeat(100_000);
     session.observe(obs).await.unwrap();
-    let status = session.answers().await.err().expect("the stream fails");
-    assert!(matches!(status.code(), Code::OutOfRange | Code::ResourceExhausted | Code::Internal), "{status}");
+    let status = session.answers().await.expect_err("the stream fails");
+    assert!(
+        matches!(
+            status.code(),
+            Code::OutOfRange | Code::ResourceExhausted | Code::Internal
+        ),
+        "{status}"
+    );
     // The robot reconnects and goes on.
     let mut session = app.link("rb-1", &token, &robot).await;
     session.observe(robot.next_observation()).await.unwrap();

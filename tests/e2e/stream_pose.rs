@@ -18,7 +18,11 @@ async fn streamed_observations_give_a_pose_within_2_cm_and_half_a_degree() {
     for k in 1..=frames {
         link.observe(robot.next_observation()).await.unwrap();
         let answers = link.answers().await.unwrap();
-        assert_eq!(ack_of(&answers), Some(k), "every observation is acknowledged");
+        assert_eq!(
+            ack_of(&answers),
+            Some(k),
+            "every observation is acknowledged"
+        );
         let pose = pose_of(&answers).expect("a pose answers each observation");
         assert_eq!(pose.seq, k);
         if k > 30 {

@@ -140,8 +140,8 @@ impl Actor {
 
     fn send_history(&mut self, snapshot: &PoseSnapshot, now_ns: i64, force: bool) {
         let stamp = snapshot.stamp_ns.unwrap_or(now_ns);
-        let keep = force
-            || stamp.saturating_sub(self.last_history_ns) >= self.setup.history_interval_ns;
+        let keep =
+            force || stamp.saturating_sub(self.last_history_ns) >= self.setup.history_interval_ns;
         if keep {
             self.last_history_ns = stamp;
         }

@@ -46,7 +46,8 @@ struct Pending {
 
 async fn run(store: Store, mut rx: mpsc::Receiver<PoseRow>, config: HistoryConfig) {
     let batch = config.batch_rows.max(1);
-    let mut flush_every = tokio::time::interval(Duration::from_millis(config.flush_interval_ms.max(10)));
+    let mut flush_every =
+        tokio::time::interval(Duration::from_millis(config.flush_interval_ms.max(10)));
     let mut prune_every = tokio::time::interval(Duration::from_secs(60));
     let mut pending = Pending {
         history: Vec::with_capacity(batch),
@@ -95,7 +96,11 @@ async fn flush(store: &Store, pending: &mut Pending) {
     let latest: Vec<StoredPose> = pending.latest.values().cloned().collect();
     match store.write_pose_batch(&pending.history, &latest).await {
         Ok(()) => {
-            tracing::debug!(rows = pending.history.len(), robots = latest.len(), "pose batch written");
+            tracing::debug!(
+                rows = pending.history.len(),
+                robots = latest.len(),
+                "pose batch written"
+            );
             pending.history.clear();
             pending.latest.clear();
         }
@@ -104,7 +109,10 @@ async fn flush(store: &Store, pending: &mut Pending) {
             if pending.history.len() > MAX_RETAINED {
                 let drop = pending.history.len() - MAX_RETAINED;
                 pending.history.drain(..drop);
-                tracing::warn!(dropped = drop, "pose history backlog too long; oldest rows dropped");
+                tracing::warn!(
+                    dropped = drop,
+                    "pose history backlog too long; oldest rows dropped"
+                );
             }
         }
     }
@@ -115,7 +123,10 @@ async fn prune(store: &Store, retention_s: u64) {
         return;
     }
     let retention_ns = i64::try_from(retention_s.saturating_mul(1_000_000_000)).unwrap_or(i64::MAX);
-    match store.prune_history(now_ns().saturating_sub(retention_ns)).await {
+    match store
+        .prune_history(now_ns().saturating_sub(retention_ns))
+        .await
+    {
         Ok(0) => {}
         Ok(n) => tracing::info!(rows = n, retention_s, "old pose history pruned"),
         Err(e) => tracing::warn!(error = %e, "pruning pose history failed"),

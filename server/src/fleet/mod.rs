@@ -159,8 +159,15 @@ impl Fleet {
             inbox,
             pose,
         };
-        reg.by_token.insert(record.token_hash.clone(), record.id.clone());
-        if let Some(old) = reg.robots.insert(record.id.clone(), RobotEntry { link: link.clone(), task }) {
+        reg.by_token
+            .insert(record.token_hash.clone(), record.id.clone());
+        if let Some(old) = reg.robots.insert(
+            record.id.clone(),
+            RobotEntry {
+                link: link.clone(),
+                task,
+            },
+        ) {
             old.task.abort();
         }
         Ok(link)
@@ -208,7 +215,10 @@ impl Fleet {
     /// Stops every actor and releases the history channel, so the writer
     /// flushes and ends.
     pub async fn shutdown(&self) {
-        self.history.lock().unwrap_or_else(|e| e.into_inner()).take();
+        self.history
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .take();
         let entries: Vec<RobotEntry> = {
             let mut reg = self.write();
             reg.by_token.clear();

@@ -98,14 +98,18 @@ impl LocalizerState {
         let mut state = Self {
             robot_id: setup.robot_id.clone(),
             map_id,
-            reloc: Relocalizer::new(config.relocalizer_params(), ekf_params)
-                .unwrap_or_else(|_| Relocalizer::new(Default::default(), EkfParams::default()).expect("default relocalizer parameters are valid")),
+            reloc: Relocalizer::new(config.relocalizer_params(), ekf_params).unwrap_or_else(|_| {
+                Relocalizer::new(Default::default(), EkfParams::default())
+                    .expect("default relocalizer parameters are valid")
+            }),
             policy: config.status_policy(),
             identify_params: config.identify_params(),
             ekf_params,
             config,
             ekf: None,
-            mount: Mount { camera_offset: Vector3::zeros() },
+            mount: Mount {
+                camera_offset: Vector3::zeros(),
+            },
             last_seq: None,
             last_odom: None,
             last_fix_ns: None,
@@ -140,7 +144,12 @@ impl LocalizerState {
     }
 
     /// An operator's pose replaces the estimate (the caller validated it).
-    pub fn set_pose(&mut self, pose: Vector3<f64>, cov: Matrix3<f64>, now_ns: i64) -> Result<(), String> {
+    pub fn set_pose(
+        &mut self,
+        pose: Vector3<f64>,
+        cov: Matrix3<f64>,
+        now_ns: i64,
+    ) -> Result<(), String> {
         let ekf = Ekf::new(pose, cov, self.ekf_params).map_err(|e| e.to_string())?;
         self.ekf = Some(ekf);
         self.reloc.clear();
@@ -181,7 +190,7 @@ impl LocalizerState {
             return Err(e);
         }
         self.last_seq = Some(obs.seq);
-        self.last_odom = Some((obs.capture_ns, obs.odometry.clone()));
+        self.last_odom = Some((obs.capture_ns, obs.odometry));
         self.seq = obs.seq;
         self.stamp_ns = Some(obs.capture_ns);
         if let (Some(ekf), Some(u)) = (&mut self.ekf, &motion) {
@@ -196,24 +205,28 @@ impl LocalizerState {
     }
 
     fn check_order(&self, obs: &ObservationInput) -> Result<(), ObsError> {
-        if let Some(last) = self.last_seq {
-            if obs.seq <= last {
-                let what = if obs.seq == last { "duplicate" } else { "out-of-order" };
-                return Err(ObsError::new(
-                    "out_of_order",
-                    "seq",
-                    format!("{what} sequence number {} (last applied {last})", obs.seq),
-                ));
-            }
+        if let Some(last) = self.last_seq
+            && obs.seq <= last
+        {
+            let what = if obs.seq == last {
+                "duplicate"
+            } else {
+                "out-of-order"
+            };
+            return Err(ObsError::new(
+                "out_of_order",
+                "seq",
+                format!("{what} sequence number {} (last applied {last})", obs.seq),
+            ));
         }
-        if let Some((t0, _)) = &self.last_odom {
-            if obs.capture_ns <= *t0 {
-                return Err(ObsError::new(
-                    "out_of_order",
-                    "capture_time",
-                    "capture time is not after the previous observation's",
-                ));
-            }
+        if let Some((t0, _)) = &self.last_odom
+            && obs.capture_ns <= *t0
+        {
+            return Err(ObsError::new(
+                "out_of_order",
+                "capture_time",
+                "capture time is not after the previous observation's",
+            ));
         }
         Ok(())
     }
@@ -229,10 +242,12 @@ impl LocalizerState {
         let max_s = c.max_speed_m_s * dt + c.jump_slack_m;
         let max_w = c.max_turn_rate_rad_s * dt + c.jump_slack_rad;
         let u = MotionInput::from_odometry(prev, &obs.odometry).ok();
-        let (s, omega) = u.as_ref().map_or((f64::INFINITY, f64::INFINITY), |u| (u.s, u.omega));
+        let (s, omega) = u
+            .as_ref()
+            .map_or((f64::INFINITY, f64::INFINITY), |u| (u.s, u.omega));
         if s.abs() > max_s || omega.abs() > max_w {
             self.last_seq = Some(obs.seq);
-            self.last_odom = Some((obs.capture_ns, obs.odometry.clone()));
+            self.last_odom = Some((obs.capture_ns, obs.odometry));
             tracing::warn!(robot = %self.robot_id, seq = obs.seq, s, omega, dt, "odometry jump refused; baseline reset");
             return Err(ObsError::new(
                 "odometry_jump",
@@ -247,7 +262,11 @@ impl LocalizerState {
         Ok(u)
     }
 
-    fn resolve_colours(&mut self, obs: &ObservationInput, map: &MapSnapshot) -> Result<(), ObsError> {
+    fn resolve_colours(
+        &mut self,
+        obs: &ObservationInput,
+        map: &MapSnapshot,
+    ) -> Result<(), ObsError> {
         self.detections.clear();
         for (i, led) in obs.leds.iter().enumerate() {
             let Some(&colour) = map.palette.get(&led.colour) else {
@@ -281,7 +300,8 @@ impl LocalizerState {
             prediction.as_ref().map(|(x, p)| (x, p)),
             &self.identify_params,
         );
-        self.landmarks_identified = u32::try_from(id.sightings.len() + id.points.len()).unwrap_or(u32::MAX);
+        self.landmarks_identified =
+            u32::try_from(id.sightings.len() + id.points.len()).unwrap_or(u32::MAX);
         if id.rejected.ambiguous > 0 {
             tracing::debug!(robot = %self.robot_id, clusters = id.rejected.ambiguous, "ambiguous landmark signature; refused to guess");
         }
@@ -289,7 +309,10 @@ impl LocalizerState {
             self.apply_fix(fix.pose, fix.cov, stamp_ns);
         } else if let Some(ekf) = &mut self.ekf {
             for p in &id.points {
-                if ekf.update_point(&p.map_xy, &p.base_xy, &p.cov).is_accepted() {
+                if ekf
+                    .update_point(&p.map_xy, &p.base_xy, &p.cov)
+                    .is_accepted()
+                {
                     self.last_fix_ns = Some(stamp_ns);
                 }
             }
@@ -304,7 +327,9 @@ impl LocalizerState {
                     self.last_fix_ns = Some(stamp_ns);
                     tracing::info!(robot = %self.robot_id, x = z.x, y = z.y, theta = z.z, "initialized from a landmark fix");
                 }
-                Err(e) => tracing::debug!(robot = %self.robot_id, error = %e, "fix unusable for initialization"),
+                Err(e) => {
+                    tracing::debug!(robot = %self.robot_id, error = %e, "fix unusable for initialization")
+                }
             }
             return;
         };
@@ -332,7 +357,9 @@ impl LocalizerState {
 
     fn update_status(&mut self, stamp_ns: i64) {
         let Some(ekf) = &self.ekf else { return };
-        let age = self.last_fix_ns.map(|t| (stamp_ns - t).max(0) as f64 * 1e-9);
+        let age = self
+            .last_fix_ns
+            .map(|t| (stamp_ns - t).max(0) as f64 * 1e-9);
         let (status, reason) = self.policy.classify(true, age, &ekf.covariance());
         self.set_status(status, reason);
     }

@@ -66,7 +66,9 @@ impl PoseSnapshot {
         if !self.initialized {
             return TrackingStatus::Uninitialized;
         }
-        let aged = policy.classify(true, self.last_fix_age_s(now_ns), &self.cov).0;
+        let aged = policy
+            .classify(true, self.last_fix_age_s(now_ns), &self.cov)
+            .0;
         // Time only makes a status worse: a pose restored at start stays
         // dead reckoning until a fix arrives, however recent its last fix.
         let rank = |s: TrackingStatus| match s {
@@ -74,16 +76,26 @@ impl PoseSnapshot {
             TrackingStatus::DeadReckoning => 1,
             TrackingStatus::Lost | TrackingStatus::Uninitialized => 2,
         };
-        if rank(self.status) > rank(aged) { self.status } else { aged }
+        if rank(self.status) > rank(aged) {
+            self.status
+        } else {
+            aged
+        }
     }
 
     /// Covariance as 9 row-major values.
     pub fn covariance_row_major(&self) -> [f64; 9] {
         let c = &self.cov;
         [
-            c[(0, 0)], c[(0, 1)], c[(0, 2)],
-            c[(1, 0)], c[(1, 1)], c[(1, 2)],
-            c[(2, 0)], c[(2, 1)], c[(2, 2)],
+            c[(0, 0)],
+            c[(0, 1)],
+            c[(0, 2)],
+            c[(1, 0)],
+            c[(1, 1)],
+            c[(1, 2)],
+            c[(2, 0)],
+            c[(2, 1)],
+            c[(2, 2)],
         ]
     }
 }

@@ -38,7 +38,7 @@ fn finite(field: &str, v: f64) -> Result<f64, ObsError> {
 
 /// The camera mounting of a hello.
 pub fn mount(hello: &pb::Hello) -> Result<Mount, ObsError> {
-    let m = hello.mounting.clone().unwrap_or_default();
+    let m = hello.mounting.unwrap_or_default();
     let offset = Vector3::new(
         finite("mounting.camera_x", m.camera_x)?,
         finite("mounting.camera_y", m.camera_y)?,
@@ -65,7 +65,10 @@ pub fn observation(o: &pb::Observation, max_leds: usize) -> Result<ObservationIn
         .as_ref()
         .ok_or_else(|| invalid("capture_time", "is required"))?;
     if t.seconds <= 0 || !(0..1_000_000_000).contains(&t.nanos) {
-        return Err(invalid("capture_time", "must be a UNIX-epoch time after 1970 with nanos in [0, 1e9)"));
+        return Err(invalid(
+            "capture_time",
+            "must be a UNIX-epoch time after 1970 with nanos in [0, 1e9)",
+        ));
     }
     let capture_ns = t
         .seconds
@@ -78,7 +81,10 @@ pub fn observation(o: &pb::Observation, max_leds: usize) -> Result<ObservationIn
         .ok_or_else(|| invalid("wheel_odometry", "is required"))?;
     let odometry = odometry(odo)?;
     if o.leds.len() > max_leds {
-        return Err(invalid("leds", format!("at most {max_leds} detections per observation")));
+        return Err(invalid(
+            "leds",
+            format!("at most {max_leds} detections per observation"),
+        ));
     }
     let leds = o
         .leds
@@ -99,7 +105,10 @@ fn odometry(o: &pb::Odometry) -> Result<OdomReading, ObsError> {
     let y = finite("wheel_odometry.y", o.y)?;
     let theta = finite("wheel_odometry.theta", o.theta)?;
     if x.abs() > MAX_ODOM_M || y.abs() > MAX_ODOM_M || theta.abs() > 4.0 {
-        return Err(invalid("wheel_odometry", "position within ±1e6 m and θ within ±4 rad"));
+        return Err(invalid(
+            "wheel_odometry",
+            "position within ±1e6 m and θ within ±4 rad",
+        ));
     }
     let cov = covariance("wheel_odometry.covariance", &o.covariance)?;
     Ok(OdomReading { x, y, theta, cov })
@@ -108,9 +117,12 @@ fn odometry(o: &pb::Odometry) -> Result<OdomReading, ObsError> {
 /// Validates a 9-value row-major covariance: finite, symmetric within 1e-9
 /// relative, non-negative diagonal.
 pub fn covariance(field: &str, v: &[f64]) -> Result<Matrix3<f64>, ObsError> {
-    let arr: [f64; 9] = v
-        .try_into()
-        .map_err(|_| invalid(field, format!("must have 9 values (3×3 row-major), found {}", v.len())))?;
+    let arr: [f64; 9] = v.try_into().map_err(|_| {
+        invalid(
+            field,
+            format!("must have 9 values (3×3 row-major), found {}", v.len()),
+        )
+    })?;
     if arr.iter().any(|c| !c.is_finite()) {
         return Err(invalid(field, "must hold finite numbers"));
     }
@@ -134,13 +146,22 @@ fn led(i: usize, d: &pb::LedDetection) -> Result<LedInput, ObsError> {
     );
     let norm = b.norm();
     if (norm - 1.0).abs() > BEARING_NORM_TOLERANCE {
-        return Err(invalid(path("bearing"), format!("must be a unit vector (norm {norm:.6})")));
+        return Err(invalid(
+            path("bearing"),
+            format!("must be a unit vector (norm {norm:.6})"),
+        ));
     }
     if b.z <= 0.0 {
-        return Err(invalid(path("bearing_z"), "must be > 0: the bearing points at the floor, LEDs are on the ceiling"));
+        return Err(invalid(
+            path("bearing_z"),
+            "must be > 0: the bearing points at the floor, LEDs are on the ceiling",
+        ));
     }
     if d.colour.is_empty() || d.colour.len() > MAX_COLOUR_LEN {
-        return Err(invalid(path("colour"), format!("must be a palette colour name of 1–{MAX_COLOUR_LEN} bytes")));
+        return Err(invalid(
+            path("colour"),
+            format!("must be a palette colour name of 1–{MAX_COLOUR_LEN} bytes"),
+        ));
     }
     let area = f64::from(d.area_px);
     if !area.is_finite() || area < 0.0 {
@@ -148,7 +169,10 @@ fn led(i: usize, d: &pb::LedDetection) -> Result<LedInput, ObsError> {
     }
     let sigma = finite(&path("sigma"), d.sigma)?;
     if !(MIN_SIGMA_RAD..=MAX_SIGMA_RAD).contains(&sigma) {
-        return Err(invalid(path("sigma"), format!("must be in [{MIN_SIGMA_RAD}, {MAX_SIGMA_RAD}] rad")));
+        return Err(invalid(
+            path("sigma"),
+            format!("must be in [{MIN_SIGMA_RAD}, {MAX_SIGMA_RAD}] rad"),
+        ));
     }
     Ok(LedInput {
         bearing: b / norm,
@@ -187,7 +211,10 @@ pub fn pose(s: &PoseSnapshot) -> pb::PoseEstimate {
         covariance: s.covariance_row_major().to_vec(),
         stamp: s.stamp_ns.map(timestamp),
         status: status(s.status).into(),
-        last_fix_age_s: s.stamp_ns.and_then(|t| s.last_fix_ns.map(|f| (t - f).max(0) as f64 * 1e-9)).unwrap_or(-1.0),
+        last_fix_age_s: s
+            .stamp_ns
+            .and_then(|t| s.last_fix_ns.map(|f| (t - f).max(0) as f64 * 1e-9))
+            .unwrap_or(-1.0),
         landmarks_identified: s.landmarks_identified,
     }
 }

@@ -50,10 +50,12 @@ impl EdgeLinkService {
         let value = metadata
             .get("authorization")
             .and_then(|v| v.to_str().ok())
-            .ok_or_else(|| Status::unauthenticated("missing `authorization: Bearer <robot token>` metadata"))?;
-        let token = value
-            .strip_prefix("Bearer ")
-            .ok_or_else(|| Status::unauthenticated("authorization metadata must be `Bearer <robot token>`"))?;
+            .ok_or_else(|| {
+                Status::unauthenticated("missing `authorization: Bearer <robot token>` metadata")
+            })?;
+        let token = value.strip_prefix("Bearer ").ok_or_else(|| {
+            Status::unauthenticated("authorization metadata must be `Bearer <robot token>`")
+        })?;
         self.fleet
             .robot_by_token_hash(&secret::hash(token.trim()))
             .ok_or_else(|| {
@@ -77,8 +79,14 @@ impl EdgeLink for EdgeLinkService {
             Err(_) => return Err(Status::deadline_exceeded("no hello within 10 s")),
             Ok(Err(status)) => return Err(status),
             Ok(Ok(None)) => return Err(Status::invalid_argument("stream ended before the hello")),
-            Ok(Ok(Some(pb::EdgeMessage { body: Some(pb::edge_message::Body::Hello(h)) }))) => h,
-            Ok(Ok(Some(_))) => return Err(Status::invalid_argument("hello: the first message must be a hello")),
+            Ok(Ok(Some(pb::EdgeMessage {
+                body: Some(pb::edge_message::Body::Hello(h)),
+            }))) => h,
+            Ok(Ok(Some(_))) => {
+                return Err(Status::invalid_argument(
+                    "hello: the first message must be a hello",
+                ));
+            }
         };
         if hello.robot_id != robot.record.id {
             tracing::warn!(robot = %robot.record.id, claimed = %hello.robot_id, "edge link refused: robot streams as another");
@@ -95,7 +103,9 @@ impl EdgeLink for EdgeLinkService {
             .send(Command::StreamOpened { mount, reply })
             .await
             .map_err(|_| Status::unavailable("robot is being removed or the server is stopping"))?;
-        opened.await.map_err(|_| Status::unavailable("robot actor stopped"))?;
+        opened
+            .await
+            .map_err(|_| Status::unavailable("robot actor stopped"))?;
         tracing::info!(robot = %robot.record.id, version = %hello.software_version, "edge link opened");
         let (tx, rx) = mpsc::channel(OUTBOUND);
         tokio::spawn(serve(robot, inbound, tx, self.max_leds));
@@ -112,7 +122,12 @@ fn ack(seq: u64) -> pb::ServerMessage {
 }
 
 /// Reads one stream until it ends; returns when the edge hangs up.
-async fn serve(robot: RobotLink, mut inbound: Streaming<pb::EdgeMessage>, tx: Outbound, max_leds: usize) {
+async fn serve(
+    robot: RobotLink,
+    mut inbound: Streaming<pb::EdgeMessage>,
+    tx: Outbound,
+    max_leds: usize,
+) {
     let id = robot.record.id.clone();
     let mut acked = 0u64;
     let (mut applied, mut refused) = (0u64, 0u64);
@@ -151,11 +166,31 @@ async fn serve(robot: RobotLink, mut inbound: Streaming<pb::EdgeMessage>, tx: Ou
             }
             Some(pb::edge_message::Body::Hello(_)) => {
                 refused += 1;
-                vec![convert::error(0, &ObsError { code: "invalid_argument", field: "hello".into(), message: "only the first message of a stream may be a hello".into() }), ack(acked)]
+                vec![
+                    convert::error(
+                        0,
+                        &ObsError {
+                            code: "invalid_argument",
+                            field: "hello".into(),
+                            message: "only the first message of a stream may be a hello".into(),
+                        },
+                    ),
+                    ack(acked),
+                ]
             }
             None => {
                 refused += 1;
-                vec![convert::error(0, &ObsError { code: "invalid_argument", field: "body".into(), message: "empty message".into() }), ack(acked)]
+                vec![
+                    convert::error(
+                        0,
+                        &ObsError {
+                            code: "invalid_argument",
+                            field: "body".into(),
+                            message: "empty message".into(),
+                        },
+                    ),
+                    ack(acked),
+                ]
             }
         };
         for m in out {
@@ -181,8 +216,18 @@ async fn apply(
         Err(e) => return (Err(e), seq),
     };
     let (reply, answer) = oneshot::channel();
-    let sent = robot.inbox.send(Command::Observe { obs: Box::new(obs), reply }).await;
-    let stopped = ObsError { code: "unavailable", field: String::new(), message: "robot actor stopped".into() };
+    let sent = robot
+        .inbox
+        .send(Command::Observe {
+            obs: Box::new(obs),
+            reply,
+        })
+        .await;
+    let stopped = ObsError {
+        code: "unavailable",
+        field: String::new(),
+        message: "robot actor stopped".into(),
+    };
     if sent.is_err() {
         return (Err(stopped), seq);
     }

@@ -75,7 +75,9 @@ pub async fn require_key(
     let role = state.keys.role_of(key).ok_or(ApiError::Unauthorized)?;
     let reads = matches!(*req.method(), Method::GET | Method::HEAD);
     if !reads && role != Role::Admin {
-        return Err(ApiError::Forbidden("change anything (viewer keys only read)"));
+        return Err(ApiError::Forbidden(
+            "change anything (viewer keys only read)",
+        ));
     }
     Ok(next.run(req).await)
 }

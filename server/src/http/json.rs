@@ -104,7 +104,13 @@ mod tests {
 
     #[test]
     fn syntax_errors_are_bad_requests() {
-        assert!(matches!(parse::<Outer>(b"{\"inner\": ["), Err(ApiError::BadRequest(_))));
-        assert!(matches!(parse::<Outer>(b"{\"inner\": []} trailing"), Err(ApiError::BadRequest(_))));
+        assert!(matches!(
+            parse::<Outer>(b"{\"inner\": ["),
+            Err(ApiError::BadRequest(_))
+        ));
+        assert!(matches!(
+            parse::<Outer>(b"{\"inner\": []} trailing"),
+            Err(ApiError::BadRequest(_))
+        ));
     }
 }

@@ -34,7 +34,9 @@ async fn list(State(state): State<AppState>) -> Result<Json<serde_json::Value>, 
         .list_keys()
         .await?
         .iter()
-        .map(|k| serde_json::json!({ "id": k.id, "role": k.role, "created": rfc3339(k.created_ns) }))
+        .map(
+            |k| serde_json::json!({ "id": k.id, "role": k.role, "created": rfc3339(k.created_ns) }),
+        )
         .collect();
     Ok(Json(serde_json::json!({ "keys": keys })))
 }
@@ -52,7 +54,9 @@ async fn create(
         created_ns: now_ns(),
     };
     match state.store.insert_key(&record).await {
-        Err(StoreError::Exists) => return Err(ApiError::Conflict(format!("key `{}` exists", record.id))),
+        Err(StoreError::Exists) => {
+            return Err(ApiError::Conflict(format!("key `{}` exists", record.id)));
+        }
         other => other.map_err(super::maps::store_error)?,
     }
     state.keys.insert(&record);
@@ -61,12 +65,20 @@ async fn create(
     Ok((StatusCode::CREATED, Json(body)))
 }
 
-async fn remove(State(state): State<AppState>, Path(id): Path<String>) -> Result<StatusCode, ApiError> {
+async fn remove(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<StatusCode, ApiError> {
     map::check_id("id", &id).map_err(|e| ApiError::Validation(vec![e]))?;
     let keys = state.store.list_keys().await?;
-    let target = keys.iter().find(|k| k.id == id).ok_or_else(|| ApiError::not_found("key", &id))?;
+    let target = keys
+        .iter()
+        .find(|k| k.id == id)
+        .ok_or_else(|| ApiError::not_found("key", &id))?;
     if target.role == Role::Admin && keys.iter().filter(|k| k.role == Role::Admin).count() == 1 {
-        return Err(ApiError::Conflict("the last admin key cannot be deleted".into()));
+        return Err(ApiError::Conflict(
+            "the last admin key cannot be deleted".into(),
+        ));
     }
     match state.store.delete_key(&id).await {
         Err(StoreError::NotFound) => return Err(ApiError::not_found("key", &id)),

@@ -50,14 +50,19 @@ async fn export(
     Path(id): Path<String>,
 ) -> Result<Json<MapDocument>, ApiError> {
     checked("id", &id)?;
-    let record = state.store.get_map(&id).await?.ok_or_else(|| ApiError::not_found("map", &id))?;
+    let record = state
+        .store
+        .get_map(&id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("map", &id))?;
     Ok(Json(record.doc))
 }
 
 /// Validates a document against the map rules and the identification index.
 fn validate(doc: &MapDocument) -> Result<(Vec<Warning>, MapSnapshot), ApiError> {
     let warnings = map::validate_map(doc).map_err(ApiError::Validation)?;
-    let snapshot = MapSnapshot::build(doc, 0).map_err(|e| ApiError::field("landmarks", e.to_string()))?;
+    let snapshot =
+        MapSnapshot::build(doc, 0).map_err(|e| ApiError::field("landmarks", e.to_string()))?;
     Ok((warnings, snapshot))
 }
 
@@ -69,14 +74,24 @@ async fn create(
     let _guard = state.map_writes.lock().await;
     let version = match state.store.insert_map(&doc).await {
         Err(StoreError::Exists) => {
-            return Err(ApiError::Conflict(format!("map `{}` exists; PUT /v1/maps/{} replaces it", doc.id, doc.id)));
+            return Err(ApiError::Conflict(format!(
+                "map `{}` exists; PUT /v1/maps/{} replaces it",
+                doc.id, doc.id
+            )));
         }
         other => other.map_err(store_error)?,
     };
     snapshot.version = version;
     state.fleet.set_map(snapshot);
     tracing::info!(map = %doc.id, landmarks = doc.landmarks.len(), warnings = warnings.len(), "map created");
-    Ok((StatusCode::CREATED, Json(MapChanged { map: doc, version, warnings })))
+    Ok((
+        StatusCode::CREATED,
+        Json(MapChanged {
+            map: doc,
+            version,
+            warnings,
+        }),
+    ))
 }
 
 async fn replace(
@@ -86,7 +101,10 @@ async fn replace(
 ) -> Result<Json<MapChanged>, ApiError> {
     checked("id", &id)?;
     if doc.id != id {
-        return Err(ApiError::field("id", format!("must equal the map id in the path (`{id}`)")));
+        return Err(ApiError::field(
+            "id",
+            format!("must equal the map id in the path (`{id}`)"),
+        ));
     }
     let _guard = state.map_writes.lock().await;
     store_map(&state, doc).await.map(Json)
@@ -102,10 +120,17 @@ async fn store_map(state: &AppState, doc: MapDocument) -> Result<MapChanged, Api
     snapshot.version = version;
     state.fleet.set_map(snapshot);
     tracing::info!(map = %doc.id, version, landmarks = doc.landmarks.len(), "map replaced");
-    Ok(MapChanged { map: doc, version, warnings })
+    Ok(MapChanged {
+        map: doc,
+        version,
+        warnings,
+    })
 }
 
-async fn remove(State(state): State<AppState>, Path(id): Path<String>) -> Result<StatusCode, ApiError> {
+async fn remove(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<StatusCode, ApiError> {
     checked("id", &id)?;
     let _guard = state.map_writes.lock().await;
     match state.store.delete_map(&id).await {
@@ -120,7 +145,12 @@ async fn remove(State(state): State<AppState>, Path(id): Path<String>) -> Result
 
 async fn load(state: &AppState, id: &str) -> Result<MapDocument, ApiError> {
     checked("id", id)?;
-    Ok(state.store.get_map(id).await?.ok_or_else(|| ApiError::not_found("map", id))?.doc)
+    Ok(state
+        .store
+        .get_map(id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("map", id))?
+        .doc)
 }
 
 /// Checks one landmark on its own, so its errors name its own fields.
@@ -131,7 +161,11 @@ fn check_one(doc: &MapDocument, landmark: &Landmark) -> Result<(), ApiError> {
     for e in &mut errors {
         e.field = e.field.trim_start_matches('.').to_owned();
     }
-    if errors.is_empty() { Ok(()) } else { Err(ApiError::Validation(errors)) }
+    if errors.is_empty() {
+        Ok(())
+    } else {
+        Err(ApiError::Validation(errors))
+    }
 }
 
 async fn add_landmark(
@@ -143,7 +177,10 @@ async fn add_landmark(
     let mut doc = load(&state, &id).await?;
     check_one(&doc, &landmark)?;
     if doc.landmarks.iter().any(|l| l.id == landmark.id) {
-        return Err(ApiError::Conflict(format!("landmark `{}` exists in map `{id}`; PUT replaces it", landmark.id)));
+        return Err(ApiError::Conflict(format!(
+            "landmark `{}` exists in map `{id}`; PUT replaces it",
+            landmark.id
+        )));
     }
     doc.landmarks.push(landmark);
     Ok((StatusCode::CREATED, Json(store_map(&state, doc).await?)))
@@ -156,7 +193,10 @@ async fn update_landmark(
 ) -> Result<Json<MapChanged>, ApiError> {
     checked("landmark_id", &landmark_id)?;
     if landmark.id != landmark_id {
-        return Err(ApiError::field("id", format!("must equal the landmark id in the path (`{landmark_id}`)")));
+        return Err(ApiError::field(
+            "id",
+            format!("must equal the landmark id in the path (`{landmark_id}`)"),
+        ));
     }
     let _guard = state.map_writes.lock().await;
     let mut doc = load(&state, &id).await?;

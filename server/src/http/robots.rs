@@ -65,7 +65,10 @@ fn robot_view(state: &AppState, r: &RobotRecord, pose: &crate::fleet::PoseSnapsh
 
 fn find(state: &AppState, id: &str) -> Result<RobotLink, ApiError> {
     map::check_id("id", id).map_err(|e| ApiError::Validation(vec![e]))?;
-    state.fleet.robot(id).ok_or_else(|| ApiError::not_found("robot", id))
+    state
+        .fleet
+        .robot(id)
+        .ok_or_else(|| ApiError::not_found("robot", id))
 }
 
 async fn list(State(state): State<AppState>) -> Json<serde_json::Value> {
@@ -98,8 +101,15 @@ async fn register(
         created_ns: now_ns(),
     };
     match state.store.insert_robot(&record).await {
-        Err(StoreError::Exists) => return Err(ApiError::Conflict(format!("robot `{}` exists", record.id))),
-        Err(StoreError::NotFound) => return Err(ApiError::field("map_id", format!("map `{}` does not exist", record.map_id))),
+        Err(StoreError::Exists) => {
+            return Err(ApiError::Conflict(format!("robot `{}` exists", record.id)));
+        }
+        Err(StoreError::NotFound) => {
+            return Err(ApiError::field(
+                "map_id",
+                format!("map `{}` does not exist", record.map_id),
+            ));
+        }
         other => other.map_err(super::maps::store_error)?,
     }
     let link = state
@@ -111,12 +121,18 @@ async fn register(
     Ok((StatusCode::CREATED, Json(body)))
 }
 
-async fn show(State(state): State<AppState>, Path(id): Path<String>) -> Result<Json<RobotView>, ApiError> {
+async fn show(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Json<RobotView>, ApiError> {
     let link = find(&state, &id)?;
     Ok(Json(view(&state, &link)))
 }
 
-async fn remove(State(state): State<AppState>, Path(id): Path<String>) -> Result<StatusCode, ApiError> {
+async fn remove(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<StatusCode, ApiError> {
     find(&state, &id)?;
     match state.store.delete_robot(&id).await {
         Err(StoreError::NotFound) => return Err(ApiError::not_found("robot", &id)),
@@ -127,7 +143,10 @@ async fn remove(State(state): State<AppState>, Path(id): Path<String>) -> Result
     Ok(StatusCode::NO_CONTENT)
 }
 
-async fn pose(State(state): State<AppState>, Path(id): Path<String>) -> Result<Json<PoseView>, ApiError> {
+async fn pose(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Json<PoseView>, ApiError> {
     let link = find(&state, &id)?;
     Ok(Json(view(&state, &link).pose))
 }
@@ -174,7 +193,10 @@ async fn set_pose(
     let link = find(&state, &id)?;
     for (field, v) in [("x", p.x), ("y", p.y), ("theta", p.theta)] {
         if !v.is_finite() || v.abs() > map::MAX_COORD_M {
-            return Err(ApiError::field(field, "must be a finite number within ±100000"));
+            return Err(ApiError::field(
+                field,
+                "must be a finite number within ±100000",
+            ));
         }
     }
     let cov = estimate_cov(&state, &p)?;
@@ -189,7 +211,12 @@ async fn set_pose(
         .map_err(|_| ApiError::Unavailable("robot actor stopped".into()))?
         .map_err(|why| ApiError::field("covariance", why))?;
     let now = state.fleet.clock().now_ns();
-    Ok(Json(PoseView::new(&id, &snapshot, &state.fleet.config().status_policy(), now)))
+    Ok(Json(PoseView::new(
+        &id,
+        &snapshot,
+        &state.fleet.config().status_policy(),
+        now,
+    )))
 }
 
 #[derive(Deserialize)]
@@ -202,8 +229,9 @@ struct TrajectoryQuery {
 
 fn parse_time(field: &str, v: &Option<String>, default: i64) -> Result<i64, ApiError> {
     let Some(s) = v else { return Ok(default) };
-    let t = OffsetDateTime::parse(s, &Rfc3339)
-        .map_err(|_| ApiError::field(field, "must be an RFC 3339 time, e.g. 2026-12-13T10:00:00Z"))?;
+    let t = OffsetDateTime::parse(s, &Rfc3339).map_err(|_| {
+        ApiError::field(field, "must be an RFC 3339 time, e.g. 2026-12-13T10:00:00Z")
+    })?;
     i64::try_from(t.unix_timestamp_nanos()).map_err(|_| ApiError::field(field, "is out of range"))
 }
 

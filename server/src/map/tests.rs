@@ -3,7 +3,12 @@
 use super::*;
 
 fn led(colour: &str, x: f64, y: f64, z: f64) -> Led {
-    Led { colour: colour.into(), x, y, z }
+    Led {
+        colour: colour.into(),
+        x,
+        y,
+        z,
+    }
 }
 
 fn doc() -> MapDocument {
@@ -13,8 +18,14 @@ fn doc() -> MapDocument {
         palette: vec!["red".into(), "green".into()],
         max_led_spread_m: 0.5,
         landmarks: vec![
-            Landmark { id: "a".into(), leds: vec![led("red", 0.0, 0.0, 2.8), led("green", 0.2, 0.0, 2.8)] },
-            Landmark { id: "b".into(), leds: vec![led("green", 3.0, 0.0, 2.8), led("green", 3.2, 0.0, 2.8)] },
+            Landmark {
+                id: "a".into(),
+                leds: vec![led("red", 0.0, 0.0, 2.8), led("green", 0.2, 0.0, 2.8)],
+            },
+            Landmark {
+                id: "b".into(),
+                leds: vec![led("green", 3.0, 0.0, 2.8), led("green", 3.2, 0.0, 2.8)],
+            },
         ],
     }
 }
@@ -34,7 +45,16 @@ fn ids_allow_letters_digits_dot_dash_underscore() {
     for ok in ["a", "lab-2f", "scl_07", "wheelchair.1", &"x".repeat(64)] {
         assert!(check_id("id", ok).is_ok(), "{ok}");
     }
-    for bad in ["", "-lead", ".hidden", "a b", "a/b", "é", "x'; DROP TABLE maps; --", &"x".repeat(65)] {
+    for bad in [
+        "",
+        "-lead",
+        ".hidden",
+        "a b",
+        "a/b",
+        "é",
+        "x'; DROP TABLE maps; --",
+        &"x".repeat(65),
+    ] {
         assert_eq!(check_id("id", bad).unwrap_err().field, "id", "{bad}");
     }
 }
@@ -94,14 +114,28 @@ fn every_error_is_reported_not_just_the_first() {
     d.id = "bad id".into();
     d.landmarks[0].leds[0].z = -1.0;
     d.landmarks[1].leds[0].colour = "blue".into();
-    let fields: Vec<String> = validate_map(&d).unwrap_err().into_iter().map(|e| e.field).collect();
-    assert_eq!(fields, ["id", "landmarks[0].leds[0].z", "landmarks[1].leds[0].colour"]);
+    let fields: Vec<String> = validate_map(&d)
+        .unwrap_err()
+        .into_iter()
+        .map(|e| e.field)
+        .collect();
+    assert_eq!(
+        fields,
+        [
+            "id",
+            "landmarks[0].leds[0].z",
+            "landmarks[1].leds[0].colour"
+        ]
+    );
 }
 
 #[test]
 fn shared_signatures_are_warnings() {
     let mut d = doc();
-    d.landmarks.push(Landmark { id: "c".into(), leds: vec![led("green", 6.0, 0.0, 2.8), led("red", 6.3, 0.0, 2.8)] });
+    d.landmarks.push(Landmark {
+        id: "c".into(),
+        leds: vec![led("green", 6.0, 0.0, 2.8), led("red", 6.3, 0.0, 2.8)],
+    });
     let warnings = validate_map(&d).expect("valid");
     assert_eq!(warnings.len(), 1);
     assert_eq!(warnings[0].field, "landmarks[2]");
@@ -110,6 +144,13 @@ fn shared_signatures_are_warnings() {
 
 #[test]
 fn signature_is_the_sorted_colour_multiset() {
-    let l = Landmark { id: "x".into(), leds: vec![led("red", 0.0, 0.0, 1.0), led("blue", 0.1, 0.0, 1.0), led("red", 0.2, 0.0, 1.0)] };
+    let l = Landmark {
+        id: "x".into(),
+        leds: vec![
+            led("red", 0.0, 0.0, 1.0),
+            led("blue", 0.1, 0.0, 1.0),
+            led("red", 0.2, 0.0, 1.0),
+        ],
+    };
     assert_eq!(signature(&l), ["blue", "red", "red"]);
 }

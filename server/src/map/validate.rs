@@ -182,12 +182,16 @@ fn check_spread(path: &str, landmark: &Landmark, max_spread_m: f64, errors: &mut
             } else if horizontal < MIN_LED_SEPARATION_M {
                 errors.push(FieldError::new(
                     format!("{path}.leds"),
-                    format!("LEDs {a} and {b} are less than {MIN_LED_SEPARATION_M} m apart horizontally"),
+                    format!(
+                        "LEDs {a} and {b} are less than {MIN_LED_SEPARATION_M} m apart horizontally"
+                    ),
                 ));
             } else if (la.z - lb.z).abs() > MAX_LED_HEIGHT_SPREAD_M {
                 errors.push(FieldError::new(
                     format!("{path}.leds"),
-                    format!("LEDs {a} and {b} differ by more than {MAX_LED_HEIGHT_SPREAD_M} m in height"),
+                    format!(
+                        "LEDs {a} and {b} differ by more than {MAX_LED_HEIGHT_SPREAD_M} m in height"
+                    ),
                 ));
             }
         }

@@ -189,7 +189,12 @@ async fn insert_landmarks(
     }
     let leds: Vec<(&str, usize, &Led)> = landmarks
         .iter()
-        .flat_map(|l| l.leds.iter().enumerate().map(|(j, d)| (l.id.as_str(), j, d)))
+        .flat_map(|l| {
+            l.leds
+                .iter()
+                .enumerate()
+                .map(|(j, d)| (l.id.as_str(), j, d))
+        })
         .collect();
     for chunk in leds.chunks(1000) {
         let mut qb = sqlx::QueryBuilder::new(

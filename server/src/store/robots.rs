@@ -32,9 +32,10 @@ fn decode(r: &sqlx::sqlite::SqliteRow) -> Result<RobotRecord, sqlx::Error> {
 impl Store {
     /// Every robot, ordered by id.
     pub async fn list_robots(&self) -> Result<Vec<RobotRecord>, sqlx::Error> {
-        let rows = sqlx::query("SELECT id, name, map_id, token_hash, created_ns FROM robots ORDER BY id")
-            .fetch_all(&self.pool)
-            .await?;
+        let rows =
+            sqlx::query("SELECT id, name, map_id, token_hash, created_ns FROM robots ORDER BY id")
+                .fetch_all(&self.pool)
+                .await?;
         rows.iter().map(decode).collect()
     }
 
