@@ -128,6 +128,15 @@ impl SynthRobot {
         Vector3::new(x, y, heading)
     }
 
+    /// Carries the robot elsewhere without its wheels noticing (a kidnapped
+    /// robot): the path jumps ahead by `angle_rad` around the circle while
+    /// the odometry goes on from where it was.
+    pub fn kidnap(&mut self, angle_rad: f64) {
+        self.params.phase_rad += angle_rad;
+        let t = self.frame as f64 * self.params.frame_period_s;
+        self.truth = self.truth_at(t);
+    }
+
     /// The true pose at the last observation.
     pub fn truth(&self) -> Vector3<f64> {
         self.truth

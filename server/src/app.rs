@@ -45,6 +45,9 @@ impl Application {
 
     /// Builds the server with an injected clock (tests drive time by hand).
     pub async fn build_with_clock(config: Config, clock: Arc<dyn Clock>) -> anyhow::Result<Self> {
+        config
+            .validate()
+            .map_err(|e| anyhow::anyhow!("invalid configuration: {e}"))?;
         let store = Store::open(&config.db).await?;
         let created_admin_key = bootstrap_admin_key(&store, config.admin_key.as_ref()).await?;
         let keys = Arc::new(KeyCache::new(&store.list_keys().await?));

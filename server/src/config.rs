@@ -132,6 +132,43 @@ pub struct Flags {
 }
 
 impl Config {
+    /// Checks the settings that defaults and types cannot; the error names
+    /// the setting.
+    pub fn validate(&self) -> Result<(), String> {
+        self.filter.validate()?;
+        let h = &self.history;
+        if h.batch_rows == 0 || h.batch_rows > 100_000 {
+            return Err("history.batch_rows must be in 1..=100000".into());
+        }
+        if !(10..=60_000).contains(&h.flush_interval_ms) {
+            return Err("history.flush_interval_ms must be in 10..=60000".into());
+        }
+        let l = &self.limits;
+        if l.max_body_bytes < 1024 || l.max_grpc_message_bytes < 1024 {
+            return Err(
+                "limits.max_body_bytes and limits.max_grpc_message_bytes must be ≥ 1024".into(),
+            );
+        }
+        if l.max_leds_per_observation == 0 || l.max_leds_per_observation > 1024 {
+            return Err("limits.max_leds_per_observation must be in 1..=1024".into());
+        }
+        if l.max_trajectory_rows == 0 {
+            return Err("limits.max_trajectory_rows must be ≥ 1".into());
+        }
+        if !matches!(self.log_format.as_str(), "text" | "json") {
+            return Err(format!(
+                "log_format must be `text` or `json` (got `{}`)",
+                self.log_format
+            ));
+        }
+        if let Some(k) = &self.admin_key
+            && k.expose().len() < 16
+        {
+            return Err("admin_key must be at least 16 characters".into());
+        }
+        Ok(())
+    }
+
     /// Merges the layers: defaults, the file named by `flags.config`, the
     /// `ASTERISM_` environment, then the flags.
     pub fn load(flags: &Flags) -> Result<Self, Box<figment::Error>> {
@@ -144,5 +181,76 @@ impl Config {
             .merge(Serialized::defaults(flags))
             .extract()
             .map_err(Box::new)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_documented_addresses() {
+        let c = Config::default();
+        assert_eq!(c.validate(), Ok(()));
+        assert_eq!(c.http_addr.to_string(), "127.0.0.1:8080");
+        assert_eq!(c.grpc_addr.to_string(), "127.0.0.1:50051");
+        assert_eq!(c.db, PathBuf::from("asterism.db"));
+    }
+
+    #[test]
+    fn layers_apply_file_then_environment_then_flags() {
+        figment::Jail::expect_with(|jail| {
+            jail.create_file(
+                "asterism.toml",
+                "db = \"from-file.db\"\nlog_level = \"debug\"\n[history]\nretention_s = 60\n",
+            )?;
+            jail.set_env("ASTERISM_DB", "from-env.db");
+            jail.set_env("ASTERISM_HISTORY__BATCH_ROWS", "7");
+            let mut flags = Flags {
+                config: Some("asterism.toml".into()),
+                ..Flags::default()
+            };
+            let c = Config::load(&flags).map_err(|e| e.to_string())?;
+            assert_eq!(c.db, PathBuf::from("from-env.db"));
+            assert_eq!(c.log_level, "debug");
+            assert_eq!(c.history.retention_s, 60);
+            assert_eq!(c.history.batch_rows, 7);
+            flags.db = Some("from-flag.db".into());
+            let c = Config::load(&flags).map_err(|e| e.to_string())?;
+            assert_eq!(c.db, PathBuf::from("from-flag.db"));
+            Ok(())
+        });
+    }
+
+    #[test]
+    fn unknown_settings_and_bad_values_are_refused_by_name() {
+        figment::Jail::expect_with(|jail| {
+            jail.create_file("bad.toml", "htp_addr = \"127.0.0.1:1\"\n")?;
+            let flags = Flags {
+                config: Some("bad.toml".into()),
+                ..Flags::default()
+            };
+            let err = Config::load(&flags).expect_err("unknown key").to_string();
+            assert!(err.contains("htp_addr"), "{err}");
+            Ok(())
+        });
+        let mut c = Config::default();
+        c.filter.max_speed_m_s = f64::NAN;
+        assert!(c.validate().unwrap_err().contains("filter.max_speed_m_s"));
+        let mut c = Config::default();
+        c.history.batch_rows = 0;
+        assert!(c.validate().unwrap_err().contains("history.batch_rows"));
+        let mut c = Config::default();
+        c.admin_key = Some(Secret::new("short"));
+        assert!(c.validate().unwrap_err().contains("admin_key"));
+    }
+
+    #[test]
+    fn secrets_do_not_reach_debug_output() {
+        let c = Config {
+            admin_key: Some(Secret::new("ak_very_secret_value")),
+            ..Config::default()
+        };
+        assert!(!format!("{c:?}").contains("very_secret"));
     }
 }

@@ -3,10 +3,12 @@
 
 use std::net::SocketAddr;
 use std::path::Path;
+use std::sync::Arc;
 
 use asterism::link::{self, LinkSession};
 use asterism::synth::{SynthParams, SynthRobot, demo_map};
 use asterism_proto::v1 as pb;
+use asterism_server::clock::{Clock, SystemClock};
 use asterism_server::config::Config;
 use asterism_server::map::MapDocument;
 use asterism_server::secret::Secret;
@@ -40,6 +42,11 @@ pub async fn spawn_app() -> TestApp {
 
 /// A server on the database file `db` (which may exist already).
 pub async fn spawn_app_at(db: &Path) -> TestApp {
+    spawn_app_with_clock(db, Arc::new(SystemClock)).await
+}
+
+/// A server on `db` whose clock the test drives.
+pub async fn spawn_app_with_clock(db: &Path, clock: Arc<dyn Clock>) -> TestApp {
     let config = Config {
         http_addr: "127.0.0.1:0".parse().unwrap(),
         grpc_addr: "127.0.0.1:0".parse().unwrap(),
@@ -48,7 +55,9 @@ pub async fn spawn_app_at(db: &Path) -> TestApp {
         ..Config::default()
     };
     asterism_server::telemetry::init("warn", false);
-    let app = Application::build(config).await.expect("server builds");
+    let app = Application::build_with_clock(config, clock)
+        .await
+        .expect("server builds");
     let base = format!("http://{}", app.http_addr());
     let grpc = app.grpc_addr();
     let (stop, stopped) = oneshot::channel::<()>();

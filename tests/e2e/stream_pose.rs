@@ -1,9 +1,13 @@
 //! A robot streams synthetic observations from a known trajectory; the pose
 //! the server serves must match the truth.
 
+use std::sync::Arc;
+
+use asterism_server::clock::ManualClock;
+use asterism_server::store::now_ns;
 use reqwest::StatusCode;
 
-use crate::harness::{ack_of, pose_error, pose_of, spawn_app, synth_robot};
+use crate::harness::{ack_of, pose_error, pose_of, spawn_app, spawn_app_with_clock, synth_robot};
 
 #[tokio::test]
 async fn streamed_observations_give_a_pose_within_2_cm_and_half_a_degree() {
@@ -87,5 +91,74 @@ async fn two_robots_stream_at_once_and_each_gets_its_own_pose() {
         let (d, a) = t.await.unwrap();
         assert!(d < 0.03 && a < 1.0, "error {d} m, {a}°");
     }
+    app.stop().await;
+}
+
+#[tokio::test]
+async fn a_kidnapped_robot_relocalizes_after_consistent_fixes() {
+    let app = spawn_app().await;
+    let map = app.create_demo_map("hall").await;
+    let token = app.register("rb-1", "hall").await;
+    let mut robot = synth_robot(&map, 21);
+    let mut link = app.link("rb-1", &token, &robot).await;
+    for _ in 0..60 {
+        link.observe(robot.next_observation()).await.unwrap();
+        link.answers().await.unwrap();
+    }
+    robot.kidnap(std::f64::consts::PI); // to the far side of the circle, 3 m away
+    let mut errors = Vec::new();
+    for _ in 0..30 {
+        link.observe(robot.next_observation()).await.unwrap();
+        let pose = pose_of(&link.answers().await.unwrap()).expect("pose");
+        errors.push(pose_error(&pose, &robot.truth()).0);
+    }
+    assert!(
+        errors[0] > 1.0,
+        "one fix does not move a confident filter: {} m",
+        errors[0]
+    );
+    let recovered = errors.iter().position(|&e| e < 0.02).expect("relocalized");
+    assert!(
+        recovered <= 5,
+        "relocalized after {recovered} frames: {errors:?}"
+    );
+    assert!(
+        errors[recovered..].iter().all(|&e| e < 0.03),
+        "and stays: {errors:?}"
+    );
+    app.stop().await;
+}
+
+#[tokio::test]
+async fn status_is_evaluated_when_read_and_ages_without_fixes() {
+    let dir = tempfile::tempdir().unwrap();
+    let clock = Arc::new(ManualClock::new(now_ns()));
+    let app = spawn_app_with_clock(&dir.path().join("a.db"), clock.clone()).await;
+    let map = app.create_demo_map("hall").await;
+    let token = app.register("rb-1", "hall").await;
+    let mut robot = synth_robot(&map, 8);
+    let mut link = app.link("rb-1", &token, &robot).await;
+    for _ in 0..30 {
+        link.observe(robot.next_observation()).await.unwrap();
+        link.answers().await.unwrap();
+    }
+    let status = |body: &serde_json::Value| body["status"].as_str().unwrap().to_owned();
+    let (_, pose) = app.get("/v1/robots/rb-1/pose").await;
+    assert_eq!(status(&pose), "tracking");
+    clock.advance(3_000_000_000);
+    let (_, pose) = app.get("/v1/robots/rb-1/pose").await;
+    assert_eq!(status(&pose), "dead_reckoning", "no fix for 3 s");
+    let age = pose["last_fix_age_s"].as_f64().unwrap();
+    assert!((3.0..3.1).contains(&age), "age {age} s");
+    clock.advance(200_000_000_000);
+    let (_, pose) = app.get("/v1/robots/rb-1/pose").await;
+    assert_eq!(status(&pose), "lost", "no fix for 203 s");
+    assert_eq!(pose["agv_position"]["positionInitialized"], true);
+    // A fresh fix brings it back.
+    link.observe(robot.next_observation()).await.unwrap();
+    link.answers().await.unwrap();
+    let (_, pose) = app.get("/v1/robots/rb-1/pose").await;
+    assert_eq!(status(&pose), "tracking");
+    drop(link);
     app.stop().await;
 }

@@ -61,6 +61,54 @@ impl Default for FilterConfig {
 }
 
 impl FilterConfig {
+    /// Checks every setting; the error names the first one out of range.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            ("max_speed_m_s", self.max_speed_m_s),
+            ("max_turn_rate_rad_s", self.max_turn_rate_rad_s),
+            ("tracking_timeout_s", self.tracking_timeout_s),
+            ("lost_after_s", self.lost_after_s),
+            ("lost_sigma_m", self.lost_sigma_m),
+            ("operator_sigma_m", self.operator_sigma_m),
+            ("operator_sigma_rad", self.operator_sigma_rad),
+        ];
+        let non_negative = [
+            ("jump_slack_m", self.jump_slack_m),
+            ("jump_slack_rad", self.jump_slack_rad),
+            ("min_process_var_per_m", self.min_process_var_per_m),
+            ("min_process_var_per_rad", self.min_process_var_per_rad),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!(
+                    "filter.{name} must be a finite number > 0 (got {v})"
+                ));
+            }
+        }
+        for (name, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!(
+                    "filter.{name} must be a finite number ≥ 0 (got {v})"
+                ));
+            }
+        }
+        if self.relocalize_after_fixes < 2 {
+            return Err("filter.relocalize_after_fixes must be ≥ 2".into());
+        }
+        if self.lost_after_s < self.tracking_timeout_s {
+            return Err(
+                "filter.lost_after_s must not be shorter than filter.tracking_timeout_s".into(),
+            );
+        }
+        self.ekf_params()
+            .validate()
+            .map_err(|e| format!("filter: {e}"))?;
+        self.relocalizer_params()
+            .validate()
+            .map_err(|e| format!("filter: {e}"))?;
+        Ok(())
+    }
+
     /// The EKF parameters these settings imply.
     pub fn ekf_params(&self) -> EkfParams {
         EkfParams {
@@ -83,7 +131,7 @@ impl FilterConfig {
     /// Relocalization parameters.
     pub fn relocalizer_params(&self) -> RelocalizerParams {
         RelocalizerParams {
-            consistent_fixes: self.relocalize_after_fixes.max(2),
+            consistent_fixes: self.relocalize_after_fixes,
             ..RelocalizerParams::default()
         }
     }

@@ -230,3 +230,117 @@ pub fn error(seq: u64, e: &ObsError) -> pb::ServerMessage {
         })),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn obs() -> pb::Observation {
+        pb::Observation {
+            seq: 3,
+            capture_time: Some(prost_types::Timestamp {
+                seconds: 1_800_000_000,
+                nanos: 5,
+            }),
+            wheel_odometry: Some(pb::Odometry {
+                x: 1.0,
+                y: 2.0,
+                theta: 0.5,
+                covariance: vec![1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-3],
+            }),
+            leds: vec![pb::LedDetection {
+                bearing_x: 0.0,
+                bearing_y: 0.6,
+                bearing_z: 0.8,
+                colour: "red".into(),
+                area_px: 30.0,
+                sigma: 1e-3,
+            }],
+        }
+    }
+
+    fn field(o: &pb::Observation) -> String {
+        observation(o, 64).expect_err("refused").field
+    }
+
+    #[test]
+    fn a_valid_observation_converts_exactly() {
+        let o = observation(&obs(), 64).unwrap();
+        assert_eq!(o.seq, 3);
+        assert_eq!(o.capture_ns, 1_800_000_000_000_000_005);
+        assert_eq!(
+            (o.odometry.x, o.odometry.y, o.odometry.theta),
+            (1.0, 2.0, 0.5)
+        );
+        assert_eq!(o.odometry.cov[(2, 2)], 1e-3);
+        assert_eq!(o.leds[0].bearing, Vector3::new(0.0, 0.6, 0.8));
+        assert_eq!(o.leds[0].colour, "red");
+    }
+
+    #[test]
+    fn nearly_unit_bearings_are_normalized() {
+        let mut o = obs();
+        o.leds[0].bearing_z = 0.8005;
+        let b = observation(&o, 64).unwrap().leds[0].bearing;
+        assert!((b.norm() - 1.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn each_rule_names_its_field() {
+        let mut o = obs();
+        o.seq = 0;
+        assert_eq!(field(&o), "seq");
+        let mut o = obs();
+        o.capture_time.as_mut().unwrap().nanos = 1_000_000_000;
+        assert_eq!(field(&o), "capture_time");
+        let mut o = obs();
+        o.wheel_odometry.as_mut().unwrap().theta = f64::NEG_INFINITY;
+        assert_eq!(field(&o), "wheel_odometry.theta");
+        let mut o = obs();
+        o.wheel_odometry.as_mut().unwrap().covariance.pop();
+        assert_eq!(field(&o), "wheel_odometry.covariance");
+        let mut o = obs();
+        o.wheel_odometry.as_mut().unwrap().covariance[0] = -1.0;
+        assert_eq!(field(&o), "wheel_odometry.covariance");
+        let mut o = obs();
+        o.leds[0].bearing_z = -0.8;
+        assert_eq!(field(&o), "leds[0].bearing_z");
+        let mut o = obs();
+        o.leds[0].bearing_y = 0.0;
+        o.leds[0].bearing_z = 0.0;
+        assert_eq!(field(&o), "leds[0].bearing");
+        let mut o = obs();
+        o.leds[0].area_px = f32::NAN;
+        assert_eq!(field(&o), "leds[0].area_px");
+        let mut o = obs();
+        o.leds[0].sigma = 0.0;
+        assert_eq!(field(&o), "leds[0].sigma");
+        let mut o = obs();
+        o.leds[0].colour.clear();
+        assert_eq!(field(&o), "leds[0].colour");
+        let o = obs();
+        assert_eq!(observation(&o, 0).unwrap_err().field, "leds");
+    }
+
+    #[test]
+    fn mounting_is_checked() {
+        let mut hello = pb::Hello::default();
+        assert_eq!(mount(&hello).unwrap().camera_offset, Vector3::zeros());
+        hello.mounting = Some(pb::Mounting {
+            camera_z: f64::NAN,
+            ..Default::default()
+        });
+        assert_eq!(mount(&hello).unwrap_err().field, "mounting.camera_z");
+        hello.mounting = Some(pb::Mounting {
+            camera_z: -1.0,
+            ..Default::default()
+        });
+        assert_eq!(mount(&hello).unwrap_err().field, "mounting");
+    }
+
+    #[test]
+    fn timestamps_round_trip_nanoseconds() {
+        let t = timestamp(1_800_000_000_123_456_789);
+        assert_eq!((t.seconds, t.nanos), (1_800_000_000, 123_456_789));
+    }
+}
