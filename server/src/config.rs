@@ -185,6 +185,8 @@ impl Config {
 }
 
 #[cfg(test)]
+// figment's Jail closures return its own (large) error type.
+#[allow(clippy::result_large_err)]
 mod tests {
     use super::*;
 
@@ -240,8 +242,10 @@ mod tests {
         let mut c = Config::default();
         c.history.batch_rows = 0;
         assert!(c.validate().unwrap_err().contains("history.batch_rows"));
-        let mut c = Config::default();
-        c.admin_key = Some(Secret::new("short"));
+        let c = Config {
+            admin_key: Some(Secret::new("short")),
+            ..Config::default()
+        };
         assert!(c.validate().unwrap_err().contains("admin_key"));
     }
 
