@@ -55,7 +55,11 @@ CREATE TABLE robot_last_pose (
     covariance     TEXT NOT NULL,
     stamp_ns       INTEGER NOT NULL,
     status         TEXT NOT NULL,
-    last_fix_ns    INTEGER
+    last_fix_ns    INTEGER,
+    -- The edge session's state, so a reconnect after a restart loses no
+    -- odometry: JSON {"session", "last_seq", "odom_stamp_ns", "odom": [x, y, θ],
+    -- "odom_cov": [9 numbers]}; NULL before the first observation.
+    link_state     TEXT
 ) STRICT;
 
 -- Pose history, written in batches; old rows are pruned by the retention setting.

@@ -15,6 +15,8 @@ pub struct LinkSession {
     tx: mpsc::Sender<pb::EdgeMessage>,
     /// The server's messages.
     pub rx: Streaming<pb::ServerMessage>,
+    /// Highest sequence number the session had applied before this stream.
+    pub applied: u64,
 }
 
 /// Opens the stream: connects to `addr`, authenticates with `token` and sends
@@ -38,11 +40,18 @@ pub async fn open(addr: SocketAddr, token: &str, hello: pb::Hello) -> Result<Lin
         .parse()
         .map_err(|_| Status::invalid_argument("token has characters not allowed in metadata"))?;
     request.metadata_mut().insert("authorization", value);
-    let response = client.link(request).await?;
-    Ok(LinkSession {
-        tx,
-        rx: response.into_inner(),
-    })
+    let mut rx = client.link(request).await?.into_inner();
+    let applied = match rx.message().await? {
+        Some(pb::ServerMessage {
+            body: Some(pb::server_message::Body::Ack(a)),
+        }) => a.seq,
+        other => {
+            return Err(Status::internal(format!(
+                "expected the session's ack first, got {other:?}"
+            )));
+        }
+    };
+    Ok(LinkSession { tx, rx, applied })
 }
 
 impl LinkSession {

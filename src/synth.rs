@@ -275,6 +275,7 @@ impl SynthRobot {
                 roll: 0.0,
                 pitch: 0.0,
             }),
+            session: self.params.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1,
         }
     }
 }

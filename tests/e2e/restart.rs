@@ -61,3 +61,74 @@ async fn restart_keeps_maps_robots_last_poses_and_history() {
     drop(link);
     app.stop().await;
 }
+
+#[tokio::test]
+async fn a_session_resumed_after_a_restart_loses_no_odometry() {
+    // Reference: one server sees all 120 observations without a gap.
+    let map = asterism::synth::demo_map("hall", 4, 3, 2.0);
+    let start = asterism_server::store::now_ns();
+    let params = || asterism::synth::SynthParams {
+        seed: 77,
+        ..Default::default()
+    };
+    let reference = {
+        let app = crate::harness::spawn_app().await;
+        app.create_demo_map("hall").await;
+        let token = app.register("rb-1", "hall").await;
+        let mut robot = asterism::synth::SynthRobot::new(&map, params(), start);
+        let mut link = app.link("rb-1", &token, &robot).await;
+        let mut last = None;
+        for _ in 0..120 {
+            link.observe(robot.next_observation()).await.unwrap();
+            last = pose_of(&link.answers().await.unwrap());
+        }
+        drop(link);
+        app.stop().await;
+        last.unwrap()
+    };
+
+    // The same robot, with the server stopped after 60 observations; the
+    // edge buffers 60 more and replays them when the server is back.
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("fleet.db");
+    let app = spawn_app_at(&db).await;
+    app.create_demo_map("hall").await;
+    let token = app.register("rb-1", "hall").await;
+    let mut robot = asterism::synth::SynthRobot::new(&map, params(), start);
+    let mut link = app.link("rb-1", &token, &robot).await;
+    assert_eq!(link.applied, 0, "a new session");
+    for _ in 0..60 {
+        link.observe(robot.next_observation()).await.unwrap();
+        link.answers().await.unwrap();
+    }
+    drop(link);
+    app.stop().await;
+    let buffered: Vec<_> = (0..60).map(|_| robot.next_observation()).collect();
+
+    let app = spawn_app_at(&db).await;
+    let mut link = app.link("rb-1", &token, &robot).await;
+    assert_eq!(
+        link.applied, 60,
+        "the server remembers what the session applied"
+    );
+    let mut last = None;
+    for obs in buffered {
+        link.observe(obs).await.unwrap();
+        last = pose_of(&link.answers().await.unwrap());
+    }
+    let last = last.unwrap();
+    assert!(
+        (last.x - reference.x).abs() < 1e-9,
+        "{} vs {}",
+        last.x,
+        reference.x
+    );
+    assert!((last.y - reference.y).abs() < 1e-9);
+    assert!((last.theta - reference.theta).abs() < 1e-9);
+    assert_eq!(last.covariance.len(), 9);
+    for (a, b) in last.covariance.iter().zip(&reference.covariance) {
+        assert!((a - b).abs() < 1e-12, "{a} vs {b}");
+    }
+    drop(link);
+    app.stop().await;
+}

@@ -24,20 +24,27 @@ pub const INBOX: usize = 64;
 /// What the rest of the server asks of a robot actor.
 #[derive(Debug)]
 pub enum Command {
-    /// A new stream started: sequence numbers and the odometry baseline begin
-    /// afresh, and the camera mounting may have changed.
+    /// A new stream started. It supersedes any older stream of the robot;
+    /// the camera mounting may have changed, and a new session starts
+    /// sequence numbers and the odometry baseline afresh.
     StreamOpened {
         /// Camera mounting from the hello.
         mount: Mount,
-        /// Answered once applied.
-        reply: oneshot::Sender<()>,
+        /// The edge's session id from the hello.
+        session: u64,
+        /// The stream's generation and the highest sequence number the
+        /// session had applied.
+        reply: oneshot::Sender<(u64, u64)>,
     },
     /// Apply one observation.
     Observe {
         /// The validated observation.
         obs: Box<ObservationInput>,
-        /// The new pose, or why the observation was refused.
-        reply: oneshot::Sender<Result<PoseSnapshot, ObsError>>,
+        /// Generation of the stream it came on; a superseded stream's
+        /// observations are refused.
+        generation: u64,
+        /// The outcome.
+        reply: oneshot::Sender<Observed>,
     },
     /// An operator's initial pose ("2D pose estimate").
     SetPose {
@@ -50,6 +57,16 @@ pub enum Command {
     },
     /// Stop the actor (robot deleted or server shutting down).
     Stop,
+}
+
+/// The answer to an observation.
+#[derive(Debug)]
+pub struct Observed {
+    /// The new pose, or why the observation was refused.
+    pub result: Result<PoseSnapshot, ObsError>,
+    /// Highest sequence number the session has recorded (applied, or
+    /// refused for good): what the stream acknowledges.
+    pub recorded_seq: u64,
 }
 
 /// Everything an actor starts with.
@@ -85,7 +102,9 @@ pub fn spawn(
         state,
         setup,
         pose_tx,
+        generation: 0,
         last_history_ns: i64::MIN,
+        unsent: None,
         history_dropped: 0,
     };
     let task = tokio::spawn(actor.run(rx));
@@ -96,7 +115,13 @@ struct Actor {
     state: LocalizerState,
     setup: ActorSetup,
     pose_tx: watch::Sender<PoseSnapshot>,
+    /// Generation of the current stream.
+    generation: u64,
+    /// Capture time of the last history row, ns.
     last_history_ns: i64,
+    /// The newest pose when it is not in the history yet (thinned out by
+    /// the history interval); written when the actor stops.
+    unsent: Option<PoseSnapshot>,
     history_dropped: u64,
 }
 
@@ -106,16 +131,21 @@ impl Actor {
         tracing::debug!(robot = %robot, "robot actor started");
         while let Some(cmd) = inbox.recv().await {
             match cmd {
-                Command::StreamOpened { mount, reply } => {
-                    self.state.stream_opened(mount);
-                    let _ = reply.send(());
+                Command::StreamOpened {
+                    mount,
+                    session,
+                    reply,
+                } => {
+                    self.generation += 1;
+                    let applied = self.state.stream_opened(mount, session);
+                    let _ = reply.send((self.generation, applied));
                 }
-                Command::Observe { obs, reply } => {
-                    let map = self.setup.map.borrow().clone();
-                    let now = self.setup.clock.now_ns();
-                    let result = self.state.observe(&obs, &map, now);
-                    let result = result.map(|()| self.publish(now, false));
-                    let _ = reply.send(result);
+                Command::Observe {
+                    obs,
+                    generation,
+                    reply,
+                } => {
+                    let _ = reply.send(self.observe(&obs, generation));
                 }
                 Command::SetPose { pose, cov, reply } => {
                     let now = self.setup.clock.now_ns();
@@ -125,7 +155,29 @@ impl Actor {
                 Command::Stop => break,
             }
         }
+        if let Some(last) = self.unsent.take() {
+            self.send_row(&last);
+        }
         tracing::debug!(robot = %robot, "robot actor stopped");
+    }
+
+    fn observe(&mut self, obs: &ObservationInput, generation: u64) -> Observed {
+        if generation != self.generation {
+            return Observed {
+                result: Err(ObsError::superseded()),
+                recorded_seq: 0,
+            };
+        }
+        let map = self.setup.map.borrow().clone();
+        let now = self.setup.clock.now_ns();
+        let result = self
+            .state
+            .observe(obs, &map)
+            .map(|()| self.publish(now, false));
+        Observed {
+            result,
+            recorded_seq: self.state.recorded_seq(),
+        }
     }
 
     /// Publishes the current pose to REST readers and the history writer.
@@ -133,32 +185,37 @@ impl Actor {
         let snapshot = self.state.snapshot(now_ns);
         self.pose_tx.send_replace(snapshot.clone());
         if snapshot.initialized {
-            self.send_history(&snapshot, now_ns, force_history);
+            let stamp = snapshot.stamp_ns.unwrap_or(now_ns);
+            // A stamp before the last row means the edge clock went back (a
+            // new session): start the spacing afresh.
+            let due = stamp < self.last_history_ns
+                || stamp.saturating_sub(self.last_history_ns) >= self.setup.history_interval_ns;
+            if force_history || due {
+                self.last_history_ns = stamp;
+                self.send_row(&snapshot);
+                self.unsent = None;
+            } else {
+                self.unsent = Some(snapshot.clone());
+            }
         }
         snapshot
     }
 
-    fn send_history(&mut self, snapshot: &PoseSnapshot, now_ns: i64, force: bool) {
-        let stamp = snapshot.stamp_ns.unwrap_or(now_ns);
-        let keep =
-            force || stamp.saturating_sub(self.last_history_ns) >= self.setup.history_interval_ns;
-        if keep {
-            self.last_history_ns = stamp;
-        }
-        let row = PoseRow {
-            pose: StoredPose {
-                robot_id: self.setup.robot_id.to_string(),
-                map_id: snapshot.map_id.to_string(),
-                x: snapshot.pose.x,
-                y: snapshot.pose.y,
-                theta: snapshot.pose.z,
-                covariance: snapshot.covariance_row_major(),
-                stamp_ns: stamp,
-                status: snapshot.status.as_str().to_owned(),
-                last_fix_ns: snapshot.last_fix_ns,
-            },
-            keep_in_history: keep,
-        };
+    /// Hands a row to the history writer: appended to the history and kept
+    /// as the robot's last pose.
+    fn send_row(&mut self, snapshot: &PoseSnapshot) {
+        let row = PoseRow::Pose(StoredPose {
+            robot_id: self.setup.robot_id.to_string(),
+            map_id: snapshot.map_id.to_string(),
+            x: snapshot.pose.x,
+            y: snapshot.pose.y,
+            theta: snapshot.pose.z,
+            covariance: snapshot.covariance_row_major(),
+            stamp_ns: snapshot.stamp_ns.unwrap_or(snapshot.published_ns),
+            status: snapshot.status.as_str().to_owned(),
+            last_fix_ns: snapshot.last_fix_ns,
+            link: self.state.link_state(),
+        });
         if self.setup.history.try_send(row).is_err() {
             self.history_dropped += 1;
             if self.history_dropped.is_power_of_two() {

@@ -3,8 +3,9 @@
 //!
 //! Robot actors hand rows over with `try_send` on a bounded channel, so a slow
 //! disk never stalls localization; rows dropped under overload are counted
-//! and logged. Dropping every sender makes the writer flush and stop, which is
-//! how graceful shutdown keeps the last poses.
+//! and logged. Actors send at most one row per robot per history interval,
+//! and their newest pose when they stop. Dropping every sender makes the
+//! writer flush and stop, which is how graceful shutdown keeps the last poses.
 
 use std::collections::HashMap;
 use std::time::Duration;
@@ -18,14 +19,17 @@ use crate::store::{Store, StoredPose, now_ns};
 /// Capacity of the channel from robot actors to the writer, rows.
 pub const CHANNEL_ROWS: usize = 65_536;
 
-/// A row for the writer: whether it goes into the history or only updates the
-/// robot's last pose.
+/// Most rows kept for a retry after a failed write; older ones are dropped.
+const MAX_RETAINED: usize = 200_000;
+
+/// What robot actors and the fleet send the writer.
 #[derive(Debug, Clone)]
-pub struct PoseRow {
-    /// The pose.
-    pub pose: StoredPose,
-    /// Also append it to the history (otherwise only the last pose changes).
-    pub keep_in_history: bool,
+pub enum PoseRow {
+    /// Append this pose to the history and keep it as the robot's last pose.
+    Pose(StoredPose),
+    /// The robot was deleted: drop its pending rows, so a robot registered
+    /// again under the same id does not inherit them.
+    Forget(String),
 }
 
 /// Starts the writer; it runs until every sender of `rx` is dropped, then
@@ -34,60 +38,60 @@ pub fn spawn(store: Store, rx: mpsc::Receiver<PoseRow>, config: HistoryConfig) -
     tokio::spawn(run(store, rx, config))
 }
 
+#[derive(Default)]
 struct Pending {
     history: Vec<StoredPose>,
     /// Newest pose of each robot since the last flush.
     latest: HashMap<String, StoredPose>,
-    /// Newest pose of each robot that the history does not hold (thinned
-    /// out by `min_interval_ms`); written into it at shutdown so the history
-    /// ends where the robot stopped.
-    unrecorded: HashMap<String, StoredPose>,
+    /// Consecutive failed writes; while non-zero only the timer retries,
+    /// with back-off, instead of every new row.
+    failures: u32,
 }
 
 async fn run(store: Store, mut rx: mpsc::Receiver<PoseRow>, config: HistoryConfig) {
     let batch = config.batch_rows.max(1);
-    let mut flush_every =
-        tokio::time::interval(Duration::from_millis(config.flush_interval_ms.max(10)));
+    let period = Duration::from_millis(config.flush_interval_ms.max(10));
+    let mut flush_every = tokio::time::interval(period);
     let mut prune_every = tokio::time::interval(Duration::from_secs(60));
-    let mut pending = Pending {
-        history: Vec::with_capacity(batch),
-        latest: HashMap::new(),
-        unrecorded: HashMap::new(),
-    };
+    let mut pending = Pending::default();
+    let mut ticks = 0u64;
     loop {
         tokio::select! {
             row = rx.recv() => match row {
                 Some(row) => {
                     add(&mut pending, row);
-                    if pending.history.len() >= batch {
+                    if pending.history.len() >= batch && pending.failures == 0 {
                         flush(&store, &mut pending).await;
                     }
                 }
                 None => break,
             },
-            _ = flush_every.tick() => flush(&store, &mut pending).await,
+            _ = flush_every.tick() => {
+                // After failures, retry every 2^n ticks (at most every 64).
+                ticks += 1;
+                if ticks % (1u64 << pending.failures.min(6)) == 0 {
+                    flush(&store, &mut pending).await;
+                }
+            }
             _ = prune_every.tick() => prune(&store, config.retention_s).await,
         }
     }
-    let tail: Vec<StoredPose> = pending.unrecorded.drain().map(|(_, p)| p).collect();
-    pending.history.extend(tail);
     flush(&store, &mut pending).await;
     tracing::info!("pose history flushed");
 }
 
 fn add(pending: &mut Pending, row: PoseRow) {
-    let id = row.pose.robot_id.clone();
-    if row.keep_in_history {
-        pending.history.push(row.pose.clone());
-        pending.unrecorded.remove(&id);
-    } else {
-        pending.unrecorded.insert(id.clone(), row.pose.clone());
+    match row {
+        PoseRow::Pose(pose) => {
+            pending.history.push(pose.clone());
+            pending.latest.insert(pose.robot_id.clone(), pose);
+        }
+        PoseRow::Forget(id) => {
+            pending.history.retain(|p| p.robot_id != id);
+            pending.latest.remove(&id);
+        }
     }
-    pending.latest.insert(id, row.pose);
 }
-
-/// Most rows kept for a retry after a failed write; older ones are dropped.
-const MAX_RETAINED: usize = 200_000;
 
 async fn flush(store: &Store, pending: &mut Pending) {
     if pending.history.is_empty() && pending.latest.is_empty() {
@@ -103,9 +107,11 @@ async fn flush(store: &Store, pending: &mut Pending) {
             );
             pending.history.clear();
             pending.latest.clear();
+            pending.failures = 0;
         }
         Err(e) => {
-            tracing::error!(error = %e, rows = pending.history.len(), "writing pose history failed; will retry");
+            pending.failures = pending.failures.saturating_add(1);
+            tracing::error!(error = %e, rows = pending.history.len(), failures = pending.failures, "writing pose history failed; will retry");
             if pending.history.len() > MAX_RETAINED {
                 let drop = pending.history.len() - MAX_RETAINED;
                 pending.history.drain(..drop);

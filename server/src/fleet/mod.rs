@@ -18,7 +18,7 @@ use std::sync::{Arc, Mutex, RwLock};
 use tokio::sync::{mpsc, watch};
 use tokio::task::JoinHandle;
 
-pub use actor::Command;
+pub use actor::{Command, Observed};
 pub use map_snapshot::MapSnapshot;
 pub use observe::{LedInput, LocalizerState, ObsError, ObservationInput};
 pub use params::FilterConfig;
@@ -161,14 +161,15 @@ impl Fleet {
         };
         reg.by_token
             .insert(record.token_hash.clone(), record.id.clone());
-        if let Some(old) = reg.robots.insert(
-            record.id.clone(),
-            RobotEntry {
-                link: link.clone(),
-                task,
-            },
-        ) {
+        let entry = RobotEntry {
+            link: link.clone(),
+            task,
+        };
+        if let Some(old) = reg.robots.insert(record.id.clone(), entry) {
             old.task.abort();
+            if old.link.record.token_hash != record.token_hash {
+                reg.by_token.remove(&old.link.record.token_hash);
+            }
         }
         Ok(link)
     }
@@ -184,7 +185,17 @@ impl Fleet {
             entry
         };
         if let Some(e) = entry {
-            let _ = e.link.inbox.try_send(Command::Stop);
+            // Aborted rather than asked: a full inbox must not keep a deleted
+            // robot running. Its stream ends when the inbox closes.
+            e.task.abort();
+        }
+        let history = self
+            .history
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone();
+        if let Some(tx) = history {
+            let _ = tx.try_send(PoseRow::Forget(id.to_owned()));
         }
     }
 

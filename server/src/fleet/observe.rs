@@ -14,10 +14,11 @@ use super::map_snapshot::MapSnapshot;
 use super::params::FilterConfig;
 use super::snapshot::{PoseSnapshot, matrix_from_row_major};
 use crate::filter::{
-    Ekf, EkfParams, MotionInput, OdomReading, Relocalizer, StatusPolicy, TrackingStatus,
-    UpdateOutcome,
+    Ekf, EkfParams, MotionInput, MotionParams, OdomReading, Relocalizer, StatusPolicy,
+    TrackingStatus, UpdateOutcome,
 };
 use crate::locate::{Detection, IdentifyParams, Mount, identify};
+use crate::store::LinkState;
 
 /// One observation after validation at the transport boundary.
 #[derive(Debug, Clone)]
@@ -58,6 +59,26 @@ pub struct ObsError {
 }
 
 impl ObsError {
+    /// The refusal of an observation that came on a stream another stream of
+    /// the same robot has replaced.
+    pub fn superseded() -> Self {
+        Self::new(
+            "superseded",
+            "",
+            "another stream of this robot took over; this one is closed",
+        )
+    }
+
+    /// The robot actor is gone (robot deleted or server stopping).
+    pub fn unavailable() -> Self {
+        Self::new("unavailable", "", "robot actor stopped")
+    }
+
+    /// Whether the stream must end after this refusal.
+    pub fn ends_stream(&self) -> bool {
+        matches!(self.code, "superseded" | "unavailable")
+    }
+
     fn new(code: &'static str, field: impl Into<String>, message: impl Into<String>) -> Self {
         Self {
             code,
@@ -78,6 +99,7 @@ pub struct LocalizerState {
     ekf: Option<Ekf>,
     reloc: Relocalizer,
     mount: Mount,
+    session: u64,
     last_seq: Option<u64>,
     last_odom: Option<(i64, OdomReading)>,
     last_fix_ns: Option<i64>,
@@ -110,6 +132,7 @@ impl LocalizerState {
             mount: Mount {
                 camera_offset: Vector3::zeros(),
             },
+            session: 0,
             last_seq: None,
             last_odom: None,
             last_fix_ns: None,
@@ -127,6 +150,9 @@ impl LocalizerState {
                     state.stamp_ns = Some(p.stamp_ns);
                     state.last_fix_ns = p.last_fix_ns;
                     state.status = TrackingStatus::DeadReckoning;
+                    if let Some(link) = &p.link {
+                        state.restore_link(link);
+                    }
                 }
                 Err(e) => {
                     tracing::warn!(robot = %state.robot_id, error = %e, "stored pose unusable; starting uninitialized");
@@ -136,11 +162,62 @@ impl LocalizerState {
         state
     }
 
-    /// A new stream: sequence numbers and the odometry baseline start afresh.
-    pub fn stream_opened(&mut self, mount: Mount) {
+    /// A new stream from the edge.
+    ///
+    /// A stream of the same non-zero `session` as before continues it: the
+    /// odometry baseline and the sequence numbers carry on, so observations
+    /// buffered across a reconnect or a server restart lose no motion and
+    /// are not applied twice. Returns the highest sequence number the
+    /// session has applied (0 when it starts afresh).
+    pub fn stream_opened(&mut self, mount: Mount, session: u64) -> u64 {
         self.mount = mount;
-        self.last_seq = None;
-        self.last_odom = None;
+        if session == 0 || session != self.session {
+            self.session = session;
+            self.last_seq = None;
+            self.last_odom = None;
+        }
+        self.last_seq.unwrap_or(0)
+    }
+
+    fn restore_link(&mut self, link: &LinkState) {
+        self.session = link.session;
+        self.last_seq = Some(link.last_seq);
+        let odom = OdomReading {
+            x: link.odom[0],
+            y: link.odom[1],
+            theta: link.odom[2],
+            cov: matrix_from_row_major(&link.odom_cov),
+        };
+        self.last_odom = Some((link.odom_stamp_ns, odom));
+    }
+
+    /// Highest sequence number of the session recorded (applied, or refused
+    /// for good), 0 before any.
+    pub fn recorded_seq(&self) -> u64 {
+        self.last_seq.unwrap_or(0)
+    }
+
+    /// The session's state, stored with the last pose.
+    pub fn link_state(&self) -> Option<LinkState> {
+        let (stamp, odom) = self.last_odom.as_ref()?;
+        let c = &odom.cov;
+        Some(LinkState {
+            session: self.session,
+            last_seq: self.last_seq?,
+            odom_stamp_ns: *stamp,
+            odom: [odom.x, odom.y, odom.theta],
+            odom_cov: [
+                c[(0, 0)],
+                c[(0, 1)],
+                c[(0, 2)],
+                c[(1, 0)],
+                c[(1, 1)],
+                c[(1, 2)],
+                c[(2, 0)],
+                c[(2, 1)],
+                c[(2, 2)],
+            ],
+        })
     }
 
     /// An operator's pose replaces the estimate (the caller validated it).
@@ -153,7 +230,8 @@ impl LocalizerState {
         let ekf = Ekf::new(pose, cov, self.ekf_params).map_err(|e| e.to_string())?;
         self.ekf = Some(ekf);
         self.reloc.clear();
-        self.stamp_ns = Some(self.stamp_ns.unwrap_or(now_ns).max(now_ns));
+        // The stamp stays on the edge clock when there is one.
+        self.stamp_ns = Some(self.stamp_ns.unwrap_or(now_ns));
         tracing::info!(robot = %self.robot_id, x = pose.x, y = pose.y, theta = pose.z, "pose set by operator");
         self.set_status(TrackingStatus::DeadReckoning, "operator set the pose");
         Ok(())
@@ -177,12 +255,7 @@ impl LocalizerState {
 
     /// Applies one observation against `map`; on error nothing but the
     /// sequence bookkeeping changes.
-    pub fn observe(
-        &mut self,
-        obs: &ObservationInput,
-        map: &MapSnapshot,
-        _now_ns: i64,
-    ) -> Result<(), ObsError> {
+    pub fn observe(&mut self, obs: &ObservationInput, map: &MapSnapshot) -> Result<(), ObsError> {
         self.check_order(obs)?;
         let motion = self.check_motion(obs)?;
         if let Err(e) = self.resolve_colours(obs, map) {
@@ -241,20 +314,22 @@ impl LocalizerState {
         let c = &self.config;
         let max_s = c.max_speed_m_s * dt + c.jump_slack_m;
         let max_w = c.max_turn_rate_rad_s * dt + c.jump_slack_rad;
-        let u = MotionInput::from_odometry(prev, &obs.odometry).ok();
-        let (s, omega) = u
-            .as_ref()
-            .map_or((f64::INFINITY, f64::INFINITY), |u| (u.s, u.omega));
-        if s.abs() > max_s || omega.abs() > max_w {
+        let params = MotionParams {
+            max_step_m: max_s,
+            ..MotionParams::default()
+        };
+        let distance = (obs.odometry.x - prev.x).hypot(obs.odometry.y - prev.y);
+        let u = MotionInput::from_odometry_with(prev, &obs.odometry, &params).ok();
+        let omega = u.as_ref().map_or(0.0, |u| u.omega);
+        if u.is_none() || distance > max_s || omega.abs() > max_w {
             self.last_seq = Some(obs.seq);
             self.last_odom = Some((obs.capture_ns, obs.odometry));
-            tracing::warn!(robot = %self.robot_id, seq = obs.seq, s, omega, dt, "odometry jump refused; baseline reset");
+            tracing::warn!(robot = %self.robot_id, seq = obs.seq, distance, omega, dt, "odometry jump refused; baseline reset");
             return Err(ObsError::new(
                 "odometry_jump",
                 "wheel_odometry",
                 format!(
-                    "odometry moved {:.3} m and {:.3} rad in {dt:.3} s, more than the robot can (limits {max_s:.3} m, {max_w:.3} rad); prediction skipped and odometry baseline reset",
-                    s.abs(),
+                    "odometry moved {distance:.3} m and {:.3} rad in {dt:.3} s, more than the robot can (limits {max_s:.3} m, {max_w:.3} rad); prediction skipped and odometry baseline reset",
                     omega.abs()
                 ),
             ));
@@ -305,9 +380,15 @@ impl LocalizerState {
         if id.rejected.ambiguous > 0 {
             tracing::debug!(robot = %self.robot_id, clusters = id.rejected.ambiguous, "ambiguous landmark signature; refused to guess");
         }
+        if id.rejected.combined_inconsistent {
+            tracing::debug!(robot = %self.robot_id, "landmarks in view disagree; no fix from this frame");
+        }
         if let Some(fix) = &id.combined {
             self.apply_fix(fix.pose, fix.cov, stamp_ns);
-        } else if let Some(ekf) = &mut self.ekf {
+        }
+        // Lone LEDs are not part of the combined fix: each updates the
+        // filter through its bearing (gated inside the EKF).
+        if let Some(ekf) = &mut self.ekf {
             for p in &id.points {
                 if ekf
                     .update_point(&p.map_xy, &p.base_xy, &p.cov)

@@ -98,17 +98,30 @@ impl EdgeLink for EdgeLinkService {
         let mount = convert::mount(&hello)
             .map_err(|e| Status::invalid_argument(format!("hello.{}: {}", e.field, e.message)))?;
         let (reply, opened) = oneshot::channel();
+        let session = hello.session;
         robot
             .inbox
-            .send(Command::StreamOpened { mount, reply })
+            .send(Command::StreamOpened {
+                mount,
+                session,
+                reply,
+            })
             .await
             .map_err(|_| Status::unavailable("robot is being removed or the server is stopping"))?;
-        opened
+        let (generation, applied) = opened
             .await
             .map_err(|_| Status::unavailable("robot actor stopped"))?;
-        tracing::info!(robot = %robot.record.id, version = %hello.software_version, "edge link opened");
+        tracing::info!(robot = %robot.record.id, version = %hello.software_version, session, applied, "edge link opened");
         let (tx, rx) = mpsc::channel(OUTBOUND);
-        tokio::spawn(serve(robot, inbound, tx, self.max_leds));
+        let _ = tx.send(Ok(ack(applied))).await;
+        let stream = Stream {
+            robot,
+            tx,
+            max_leds: self.max_leds,
+            generation,
+            acked: applied,
+        };
+        tokio::spawn(stream.serve(inbound));
         Ok(Response::new(ReceiverStream::new(rx)))
     }
 }
@@ -121,122 +134,104 @@ fn ack(seq: u64) -> pb::ServerMessage {
     }
 }
 
-/// Reads one stream until it ends; returns when the edge hangs up.
-async fn serve(
+/// One open stream of a robot.
+struct Stream {
     robot: RobotLink,
-    mut inbound: Streaming<pb::EdgeMessage>,
     tx: Outbound,
     max_leds: usize,
-) {
-    let id = robot.record.id.clone();
-    let mut acked = 0u64;
-    let (mut applied, mut refused) = (0u64, 0u64);
-    loop {
-        let msg = match inbound.message().await {
-            Ok(Some(m)) => m,
-            Ok(None) => break,
-            Err(status) => {
-                tracing::warn!(robot = %id, code = ?status.code(), message = status.message(), "edge link broken");
-                let _ = tx.send(Err(status)).await;
-                break;
-            }
-        };
-        let out = match msg.body {
-            Some(pb::edge_message::Body::Observation(o)) => {
-                let (result, seq) = apply(&robot, &o, max_leds).await;
-                match result {
+    generation: u64,
+    /// Highest sequence number acknowledged.
+    acked: u64,
+}
+
+fn error_message(seq: u64, field: &str, message: &str) -> pb::ServerMessage {
+    let e = ObsError {
+        code: "invalid_argument",
+        field: field.into(),
+        message: message.into(),
+    };
+    convert::error(seq, &e)
+}
+
+impl Stream {
+    /// Reads the stream until it ends; returns when the edge hangs up, the
+    /// stream is superseded or the robot goes away.
+    async fn serve(mut self, mut inbound: Streaming<pb::EdgeMessage>) {
+        let id = self.robot.record.id.clone();
+        let (mut applied, mut refused) = (0u64, 0u64);
+        loop {
+            let msg = match inbound.message().await {
+                Ok(Some(m)) => m,
+                Ok(None) => break,
+                Err(status) => {
+                    tracing::warn!(robot = %id, code = ?status.code(), message = status.message(), "edge link broken");
+                    let _ = self.tx.send(Err(status)).await;
+                    break;
+                }
+            };
+            let out = match msg.body {
+                Some(pb::edge_message::Body::Observation(o)) => match self.apply(&o).await {
                     Ok(pose) => {
                         applied += 1;
-                        acked = acked.max(seq);
-                        vec![ack(acked), pose]
+                        vec![ack(self.acked), pose]
                     }
-                    Err(e) if e.code == "unavailable" => {
-                        let _ = tx.send(Err(Status::unavailable(e.message))).await;
+                    Err(e) if e.ends_stream() => {
+                        tracing::info!(robot = %id, reason = %e.message, "edge link closed by the server");
+                        let _ = self.tx.send(Err(Status::aborted(e.message))).await;
                         break;
                     }
                     Err(e) => {
                         refused += 1;
-                        tracing::warn!(robot = %id, seq, field = %e.field, code = e.code, refused, "observation refused: {}", e.message);
-                        if e.code != "out_of_order" {
-                            acked = acked.max(seq);
-                        }
-                        vec![convert::error(seq, &e), ack(acked)]
+                        tracing::warn!(robot = %id, seq = o.seq, field = %e.field, code = e.code, refused, "observation refused: {}", e.message);
+                        vec![convert::error(o.seq, &e), ack(self.acked)]
                     }
+                },
+                Some(pb::edge_message::Body::Hello(_)) => {
+                    refused += 1;
+                    vec![
+                        error_message(
+                            0,
+                            "hello",
+                            "only the first message of a stream may be a hello",
+                        ),
+                        ack(self.acked),
+                    ]
+                }
+                None => {
+                    refused += 1;
+                    vec![error_message(0, "body", "empty message"), ack(self.acked)]
+                }
+            };
+            for m in out {
+                if self.tx.send(Ok(m)).await.is_err() {
+                    tracing::info!(robot = %id, applied, refused, "edge link closed by the edge");
+                    return;
                 }
             }
-            Some(pb::edge_message::Body::Hello(_)) => {
-                refused += 1;
-                vec![
-                    convert::error(
-                        0,
-                        &ObsError {
-                            code: "invalid_argument",
-                            field: "hello".into(),
-                            message: "only the first message of a stream may be a hello".into(),
-                        },
-                    ),
-                    ack(acked),
-                ]
-            }
-            None => {
-                refused += 1;
-                vec![
-                    convert::error(
-                        0,
-                        &ObsError {
-                            code: "invalid_argument",
-                            field: "body".into(),
-                            message: "empty message".into(),
-                        },
-                    ),
-                    ack(acked),
-                ]
-            }
-        };
-        for m in out {
-            if tx.send(Ok(m)).await.is_err() {
-                tracing::info!(robot = %id, applied, refused, "edge link closed by the edge");
-                return;
-            }
         }
+        tracing::info!(robot = %id, applied, refused, "edge link ended");
     }
-    tracing::info!(robot = %id, applied, refused, "edge link ended");
-}
 
-/// Validates and applies one observation; returns the pose message or the
-/// refusal, and the observation's sequence number.
-async fn apply(
-    robot: &RobotLink,
-    o: &pb::Observation,
-    max_leds: usize,
-) -> (Result<pb::ServerMessage, ObsError>, u64) {
-    let seq = o.seq;
-    let obs = match convert::observation(o, max_leds) {
-        Ok(obs) => obs,
-        Err(e) => return (Err(e), seq),
-    };
-    let (reply, answer) = oneshot::channel();
-    let sent = robot
-        .inbox
-        .send(Command::Observe {
+    /// Validates and applies one observation; returns the pose message or
+    /// the refusal. Acknowledges what the robot's session recorded.
+    async fn apply(&mut self, o: &pb::Observation) -> Result<pb::ServerMessage, ObsError> {
+        let obs = convert::observation(o, self.max_leds)?;
+        let (reply, answer) = oneshot::channel();
+        let cmd = Command::Observe {
             obs: Box::new(obs),
+            generation: self.generation,
             reply,
-        })
-        .await;
-    let stopped = ObsError {
-        code: "unavailable",
-        field: String::new(),
-        message: "robot actor stopped".into(),
-    };
-    if sent.is_err() {
-        return (Err(stopped), seq);
-    }
-    let result = match answer.await {
-        Ok(Ok(snapshot)) => Ok(pb::ServerMessage {
+        };
+        self.robot
+            .inbox
+            .send(cmd)
+            .await
+            .map_err(|_| ObsError::unavailable())?;
+        let observed = answer.await.map_err(|_| ObsError::unavailable())?;
+        self.acked = self.acked.max(observed.recorded_seq);
+        let snapshot = observed.result?;
+        Ok(pb::ServerMessage {
             body: Some(pb::server_message::Body::Pose(convert::pose(&snapshot))),
-        }),
-        Ok(Err(e)) => Err(e),
-        Err(_) => Err(stopped),
-    };
-    (result, seq)
+        })
+    }
 }

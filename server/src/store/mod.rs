@@ -20,7 +20,7 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, S
 
 pub use keys::{ApiKeyRecord, Role};
 pub use maps::MapRecord;
-pub use poses::StoredPose;
+pub use poses::{LinkState, StoredPose};
 pub use robots::RobotRecord;
 
 /// Handle on the database; cheap to clone.

@@ -1,8 +1,25 @@
 //! Last poses (restored at start) and pose history (written in batches).
 
+use serde::{Deserialize, Serialize};
 use sqlx::{QueryBuilder, Row, Sqlite};
 
 use super::Store;
+
+/// Where an edge session stood when its pose was stored, so a reconnect
+/// after a restart continues from the same odometry baseline.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LinkState {
+    /// The edge's session id (`Hello.session`).
+    pub session: u64,
+    /// Highest sequence number applied.
+    pub last_seq: u64,
+    /// Capture time of the odometry baseline, UNIX-epoch ns.
+    pub odom_stamp_ns: i64,
+    /// Cumulative odometry pose at the baseline (x m, y m, θ rad), odometry frame.
+    pub odom: [f64; 3],
+    /// Its covariance, row-major.
+    pub odom_cov: [f64; 9],
+}
 
 /// One pose row: a robot's estimate at a capture time.
 #[derive(Debug, Clone, PartialEq)]
@@ -25,6 +42,8 @@ pub struct StoredPose {
     pub status: String,
     /// Capture time of the last accepted fix, UNIX-epoch nanoseconds.
     pub last_fix_ns: Option<i64>,
+    /// The edge session's state (kept with the last pose only).
+    pub link: Option<LinkState>,
 }
 
 /// Rows per multi-row insert: 9 parameters each, far below SQLite's 32,766.
@@ -51,6 +70,10 @@ fn decode(r: &sqlx::sqlite::SqliteRow, robot_id: Option<&str>) -> Result<StoredP
         stamp_ns: r.try_get("stamp_ns")?,
         status: r.try_get("status")?,
         last_fix_ns: r.try_get("last_fix_ns").unwrap_or(None),
+        link: r
+            .try_get::<Option<String>, _>("link_state")
+            .unwrap_or(None)
+            .and_then(|s| serde_json::from_str(&s).ok()),
     })
 }
 
@@ -84,7 +107,7 @@ impl Store {
         }
         for chunk in latest.chunks(CHUNK) {
             let mut qb: QueryBuilder<Sqlite> = QueryBuilder::new(
-                "INSERT INTO robot_last_pose (robot_id, map_id, x, y, theta, covariance, stamp_ns, status, last_fix_ns) \
+                "INSERT INTO robot_last_pose (robot_id, map_id, x, y, theta, covariance, stamp_ns, status, last_fix_ns, link_state) \
                  SELECT v.* FROM (",
             );
             qb.push_values(chunk, |mut b, p| {
@@ -96,13 +119,15 @@ impl Store {
                     .push_bind(cov_json(&p.covariance))
                     .push_bind(p.stamp_ns)
                     .push_bind(&p.status)
-                    .push_bind(p.last_fix_ns);
+                    .push_bind(p.last_fix_ns)
+                    .push_bind(p.link.and_then(|l| serde_json::to_string(&l).ok()));
             });
             qb.push(
                 ") AS v WHERE v.column1 IN (SELECT id FROM robots) \
                  ON CONFLICT (robot_id) DO UPDATE SET map_id = excluded.map_id, x = excluded.x, \
                  y = excluded.y, theta = excluded.theta, covariance = excluded.covariance, \
-                 stamp_ns = excluded.stamp_ns, status = excluded.status, last_fix_ns = excluded.last_fix_ns",
+                 stamp_ns = excluded.stamp_ns, status = excluded.status, last_fix_ns = excluded.last_fix_ns, \
+                 link_state = excluded.link_state",
             );
             qb.build().execute(&mut *tx).await?;
         }
@@ -112,7 +137,7 @@ impl Store {
     /// Every robot's last pose, for restoring filters at start.
     pub async fn last_poses(&self) -> Result<Vec<StoredPose>, sqlx::Error> {
         let rows = sqlx::query(
-            "SELECT robot_id, map_id, x, y, theta, covariance, stamp_ns, status, last_fix_ns \
+            "SELECT robot_id, map_id, x, y, theta, covariance, stamp_ns, status, last_fix_ns, link_state \
              FROM robot_last_pose ORDER BY robot_id",
         )
         .fetch_all(&self.pool)
