@@ -111,9 +111,12 @@ impl Application {
                 .into_future(),
         );
         let limits = &self.config.limits;
-        let service =
-            EdgeLinkService::new(self.state.fleet.clone(), limits.max_leds_per_observation)
-                .into_server(limits.max_grpc_message_bytes);
+        let service = EdgeLinkService::new(
+            self.state.fleet.clone(),
+            limits.max_leds_per_observation,
+            limits.max_clock_skew_s,
+        )
+        .into_server(limits.max_grpc_message_bytes);
         let grpc_server = tokio::spawn(
             tonic::transport::Server::builder()
                 .add_service(service)

@@ -93,6 +93,10 @@ pub struct Limits {
     pub max_leds_per_observation: usize,
     /// Most rows one trajectory request returns.
     pub max_trajectory_rows: u32,
+    /// Furthest an observation's capture time may be ahead of the server
+    /// clock, seconds (edge clocks drift; a stamp years ahead would block
+    /// every later observation).
+    pub max_clock_skew_s: u64,
 }
 
 impl Default for Limits {
@@ -102,6 +106,7 @@ impl Default for Limits {
             max_grpc_message_bytes: 64 * 1024,
             max_leds_per_observation: 64,
             max_trajectory_rows: 10_000,
+            max_clock_skew_s: 3600,
         }
     }
 }

@@ -36,6 +36,12 @@ pub enum ApiError {
     /// The body was not valid JSON or had the wrong shape (400).
     #[error("malformed request: {0}")]
     BadRequest(String),
+    /// The body is larger than the limit (413).
+    #[error("{0}")]
+    PayloadTooLarge(String),
+    /// The body is not JSON (415).
+    #[error("{0}")]
+    UnsupportedMediaType(String),
     /// No or an unknown API key (401).
     #[error("missing or invalid API key")]
     Unauthorized,
@@ -79,6 +85,8 @@ impl ApiError {
         match self {
             Self::Validation(_) => StatusCode::UNPROCESSABLE_ENTITY,
             Self::BadRequest(_) => StatusCode::BAD_REQUEST,
+            Self::PayloadTooLarge(_) => StatusCode::PAYLOAD_TOO_LARGE,
+            Self::UnsupportedMediaType(_) => StatusCode::UNSUPPORTED_MEDIA_TYPE,
             Self::Unauthorized => StatusCode::UNAUTHORIZED,
             Self::Forbidden(_) => StatusCode::FORBIDDEN,
             Self::NotFound { .. } => StatusCode::NOT_FOUND,
@@ -92,6 +100,8 @@ impl ApiError {
         match self {
             Self::Validation(_) => "validation_failed",
             Self::BadRequest(_) => "malformed_request",
+            Self::PayloadTooLarge(_) => "payload_too_large",
+            Self::UnsupportedMediaType(_) => "unsupported_media_type",
             Self::Unauthorized => "unauthorized",
             Self::Forbidden(_) => "forbidden",
             Self::NotFound { .. } => "not_found",
@@ -125,8 +135,11 @@ struct ErrorDetail<'a> {
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        if let Self::Internal(cause) = &self {
-            tracing::error!(error = %format!("{cause:#}"), "request failed");
+        match &self {
+            Self::Internal(cause) => {
+                tracing::error!(error = %format!("{cause:#}"), "request failed")
+            }
+            other => tracing::info!(code = other.code(), error = %other, "request refused"),
         }
         let details: &[FieldError] = match &self {
             Self::Validation(errors) => errors,

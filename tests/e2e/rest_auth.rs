@@ -63,3 +63,34 @@ async fn health_and_readiness_need_no_key() {
     assert_eq!((status, body), (StatusCode::OK, json!("ready")));
     app.stop().await;
 }
+
+#[tokio::test]
+async fn oversize_and_non_json_bodies_are_refused_in_the_error_format() {
+    let app = spawn_app().await;
+    let big = format!(
+        "{{\"id\": \"m\", \"name\": \"{}\"}}",
+        "n".repeat(9 * 1024 * 1024)
+    );
+    let res = app
+        .client
+        .post(format!("{}/v1/maps", app.base))
+        .bearer_auth(ADMIN_KEY)
+        .header("content-type", "application/json")
+        .body(big)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(res.status(), reqwest::StatusCode::PAYLOAD_TOO_LARGE);
+    let body: serde_json::Value = res.json().await.unwrap();
+    assert_eq!(body["error"]["code"], "payload_too_large");
+    let res = app
+        .client
+        .post(format!("{}/v1/maps", app.base))
+        .bearer_auth(ADMIN_KEY)
+        .body("{}")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(res.status(), reqwest::StatusCode::UNSUPPORTED_MEDIA_TYPE);
+    app.stop().await;
+}

@@ -131,6 +131,14 @@ async fn trajectory_queries_filter_by_time_and_limit() {
     }
     // One row per 100 ms of capture time (history.min_interval_ms) over 2 s.
     assert!((15..=25).contains(&rows.len()), "{} rows", rows.len());
+    let (status, empty) = app
+        .get("/v1/robots/rb-1/trajectory?since=&until=&limit=")
+        .await;
+    assert_eq!(
+        status,
+        StatusCode::OK,
+        "empty values count as absent: {empty}"
+    );
     let (_, limited) = app.get("/v1/robots/rb-1/trajectory?limit=3").await;
     assert_eq!(limited["poses"].as_array().unwrap().len(), 3);
     let since = rows[5]["stamp"].as_str().unwrap();

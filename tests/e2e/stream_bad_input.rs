@@ -231,3 +231,39 @@ async fn oversize_messages_end_the_stream_with_a_status() {
     assert!(pose_of(&session.answers().await.unwrap()).is_some());
     app.stop().await;
 }
+
+#[tokio::test]
+async fn a_second_stream_supersedes_the_first_and_replays_are_not_applied_twice() {
+    let app = spawn_app().await;
+    let map = app.create_demo_map("hall").await;
+    let token = app.register("rb-1", "hall").await;
+    let mut robot = synth_robot(&map, 6);
+    let mut first = app.link("rb-1", &token, &robot).await;
+    let mut sent = Vec::new();
+    for _ in 0..10 {
+        let obs = robot.next_observation();
+        sent.push(obs.clone());
+        first.observe(obs).await.unwrap();
+        first.answers().await.unwrap();
+    }
+    // The same session reconnects (e.g. after a network drop it noticed late).
+    let mut second = app.link("rb-1", &token, &robot).await;
+    assert_eq!(
+        second.applied, 10,
+        "the session's progress is reported first"
+    );
+    // The old stream is closed by the server at its next message.
+    first.observe(robot.next_observation()).await.unwrap();
+    let status = first.answers().await.expect_err("superseded");
+    assert_eq!(status.code(), Code::Aborted, "{status}");
+    // Replaying what was applied already changes nothing.
+    let before = rest_pose(&app).await;
+    for obs in &sent[5..] {
+        let ack = expect_refused(&mut second, obs.clone(), "seq", "out_of_order").await;
+        assert_eq!(ack, Some(10));
+    }
+    assert_eq!(rest_pose(&app).await["x"], before["x"]);
+    second.observe(robot.next_observation()).await.unwrap();
+    assert!(pose_of(&second.answers().await.unwrap()).is_some());
+    app.stop().await;
+}

@@ -204,7 +204,7 @@ impl Actor {
     /// Hands a row to the history writer: appended to the history and kept
     /// as the robot's last pose.
     fn send_row(&mut self, snapshot: &PoseSnapshot) {
-        let row = PoseRow::Pose(StoredPose {
+        let row = PoseRow::Pose(Box::new(StoredPose {
             robot_id: self.setup.robot_id.to_string(),
             map_id: snapshot.map_id.to_string(),
             x: snapshot.pose.x,
@@ -215,7 +215,7 @@ impl Actor {
             status: snapshot.status.as_str().to_owned(),
             last_fix_ns: snapshot.last_fix_ns,
             link: self.state.link_state(),
-        });
+        }));
         if self.setup.history.try_send(row).is_err() {
             self.history_dropped += 1;
             if self.history_dropped.is_power_of_two() {

@@ -26,7 +26,7 @@ const MAX_RETAINED: usize = 200_000;
 #[derive(Debug, Clone)]
 pub enum PoseRow {
     /// Append this pose to the history and keep it as the robot's last pose.
-    Pose(StoredPose),
+    Pose(Box<StoredPose>),
     /// The robot was deleted: drop its pending rows, so a robot registered
     /// again under the same id does not inherit them.
     Forget(String),
@@ -69,7 +69,7 @@ async fn run(store: Store, mut rx: mpsc::Receiver<PoseRow>, config: HistoryConfi
             _ = flush_every.tick() => {
                 // After failures, retry every 2^n ticks (at most every 64).
                 ticks += 1;
-                if ticks % (1u64 << pending.failures.min(6)) == 0 {
+                if ticks.is_multiple_of(1u64 << pending.failures.min(6)) {
                     flush(&store, &mut pending).await;
                 }
             }
@@ -83,8 +83,10 @@ async fn run(store: Store, mut rx: mpsc::Receiver<PoseRow>, config: HistoryConfi
 fn add(pending: &mut Pending, row: PoseRow) {
     match row {
         PoseRow::Pose(pose) => {
-            pending.history.push(pose.clone());
-            pending.latest.insert(pose.robot_id.clone(), pose);
+            pending
+                .latest
+                .insert(pose.robot_id.clone(), (*pose).clone());
+            pending.history.push(*pose);
         }
         PoseRow::Forget(id) => {
             pending.history.retain(|p| p.robot_id != id);

@@ -17,8 +17,6 @@ pub struct MapSnapshot {
     pub version: i64,
     /// Palette index of each colour name.
     pub palette: HashMap<String, u16>,
-    /// Landmark ids, by landmark index.
-    pub landmark_ids: Vec<String>,
     /// The identification index.
     pub index: LandmarkIndex,
 }
@@ -56,7 +54,6 @@ impl MapSnapshot {
             id: doc.id.clone(),
             version,
             palette,
-            landmark_ids: doc.landmarks.iter().map(|l| l.id.clone()).collect(),
             index: LandmarkIndex::new(landmarks, &params)?,
         })
     }

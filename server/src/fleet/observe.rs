@@ -120,10 +120,9 @@ impl LocalizerState {
         let mut state = Self {
             robot_id: setup.robot_id.clone(),
             map_id,
-            reloc: Relocalizer::new(config.relocalizer_params(), ekf_params).unwrap_or_else(|_| {
-                Relocalizer::new(Default::default(), EkfParams::default())
-                    .expect("default relocalizer parameters are valid")
-            }),
+            // Config::validate checked these parameters before any actor starts.
+            reloc: Relocalizer::new(config.relocalizer_params(), ekf_params)
+                .expect("relocalizer parameters validated at start"),
             policy: config.status_policy(),
             identify_params: config.identify_params(),
             ekf_params,

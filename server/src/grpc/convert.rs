@@ -55,8 +55,22 @@ pub fn mount(hello: &pb::Hello) -> Result<Mount, ObsError> {
     })
 }
 
+/// Limits an observation is checked against.
+#[derive(Debug, Clone, Copy)]
+pub struct ObservationLimits {
+    /// Most LED detections.
+    pub max_leds: usize,
+    /// Latest accepted capture time, UNIX-epoch ns (the server clock plus
+    /// the allowed skew).
+    pub latest_capture_ns: i64,
+}
+
 /// Validates an observation and converts it.
-pub fn observation(o: &pb::Observation, max_leds: usize) -> Result<ObservationInput, ObsError> {
+pub fn observation(
+    o: &pb::Observation,
+    limits: &ObservationLimits,
+) -> Result<ObservationInput, ObsError> {
+    let max_leds = limits.max_leds;
     if o.seq == 0 {
         return Err(invalid("seq", "must be ≥ 1"));
     }
@@ -75,6 +89,12 @@ pub fn observation(o: &pb::Observation, max_leds: usize) -> Result<ObservationIn
         .checked_mul(1_000_000_000)
         .and_then(|s| s.checked_add(i64::from(t.nanos)))
         .ok_or_else(|| invalid("capture_time", "is out of range"))?;
+    if capture_ns > limits.latest_capture_ns {
+        return Err(invalid(
+            "capture_time",
+            "is ahead of the server clock by more than the allowed skew (limits.max_clock_skew_s)",
+        ));
+    }
     let odo = o
         .wheel_odometry
         .as_ref()
@@ -133,6 +153,9 @@ pub fn covariance(field: &str, v: &[f64]) -> Result<Matrix3<f64>, ObsError> {
     let scale = m.abs().max().max(1e-12);
     if (m - m.transpose()).abs().max() > 1e-9 * scale {
         return Err(invalid(field, "must be symmetric"));
+    }
+    if m.symmetric_eigenvalues().min() < -1e-9 * scale {
+        return Err(invalid(field, "must be positive semi-definite"));
     }
     Ok(m)
 }
@@ -259,13 +282,18 @@ mod tests {
         }
     }
 
+    const LIMITS: ObservationLimits = ObservationLimits {
+        max_leds: 64,
+        latest_capture_ns: i64::MAX,
+    };
+
     fn field(o: &pb::Observation) -> String {
-        observation(o, 64).expect_err("refused").field
+        observation(o, &LIMITS).expect_err("refused").field
     }
 
     #[test]
     fn a_valid_observation_converts_exactly() {
-        let o = observation(&obs(), 64).unwrap();
+        let o = observation(&obs(), &LIMITS).unwrap();
         assert_eq!(o.seq, 3);
         assert_eq!(o.capture_ns, 1_800_000_000_000_000_005);
         assert_eq!(
@@ -281,7 +309,7 @@ mod tests {
     fn nearly_unit_bearings_are_normalized() {
         let mut o = obs();
         o.leds[0].bearing_z = 0.8005;
-        let b = observation(&o, 64).unwrap().leds[0].bearing;
+        let b = observation(&o, &LIMITS).unwrap().leds[0].bearing;
         assert!((b.norm() - 1.0).abs() < 1e-15);
     }
 
@@ -319,7 +347,20 @@ mod tests {
         o.leds[0].colour.clear();
         assert_eq!(field(&o), "leds[0].colour");
         let o = obs();
-        assert_eq!(observation(&o, 0).unwrap_err().field, "leds");
+        let few = ObservationLimits {
+            max_leds: 0,
+            ..LIMITS
+        };
+        assert_eq!(observation(&o, &few).unwrap_err().field, "leds");
+        let early = ObservationLimits {
+            latest_capture_ns: 1_700_000_000_000_000_000,
+            ..LIMITS
+        };
+        assert_eq!(observation(&o, &early).unwrap_err().field, "capture_time");
+        let mut o = obs();
+        o.wheel_odometry.as_mut().unwrap().covariance =
+            vec![1.0, 2.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+        assert_eq!(field(&o), "wheel_odometry.covariance", "indefinite");
     }
 
     #[test]

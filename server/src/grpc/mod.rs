@@ -17,6 +17,7 @@ use tokio::sync::{mpsc, oneshot};
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status, Streaming};
 
+use crate::clock::Clock;
 use crate::fleet::{Command, Fleet, ObsError, RobotLink};
 use crate::secret;
 
@@ -30,13 +31,21 @@ const OUTBOUND: usize = 32;
 pub struct EdgeLinkService {
     fleet: Arc<Fleet>,
     max_leds: usize,
+    max_skew_ns: i64,
 }
 
 impl EdgeLinkService {
     /// A service over `fleet`, refusing observations with more than
-    /// `max_leds` detections.
-    pub fn new(fleet: Arc<Fleet>, max_leds: usize) -> Self {
-        Self { fleet, max_leds }
+    /// `max_leds` detections or stamped more than `max_skew_s` ahead of the
+    /// server clock.
+    pub fn new(fleet: Arc<Fleet>, max_leds: usize, max_skew_s: u64) -> Self {
+        let max_skew_ns =
+            i64::try_from(max_skew_s.saturating_mul(1_000_000_000)).unwrap_or(i64::MAX);
+        Self {
+            fleet,
+            max_leds,
+            max_skew_ns,
+        }
     }
 
     /// The tonic server, refusing messages larger than `max_message_bytes`.
@@ -118,6 +127,8 @@ impl EdgeLink for EdgeLinkService {
             robot,
             tx,
             max_leds: self.max_leds,
+            max_skew_ns: self.max_skew_ns,
+            robot_clock: self.fleet.clock().clone(),
             generation,
             acked: applied,
         };
@@ -139,6 +150,8 @@ struct Stream {
     robot: RobotLink,
     tx: Outbound,
     max_leds: usize,
+    max_skew_ns: i64,
+    robot_clock: Arc<dyn Clock>,
     generation: u64,
     /// Highest sequence number acknowledged.
     acked: u64,
@@ -215,7 +228,11 @@ impl Stream {
     /// Validates and applies one observation; returns the pose message or
     /// the refusal. Acknowledges what the robot's session recorded.
     async fn apply(&mut self, o: &pb::Observation) -> Result<pb::ServerMessage, ObsError> {
-        let obs = convert::observation(o, self.max_leds)?;
+        let limits = convert::ObservationLimits {
+            max_leds: self.max_leds,
+            latest_capture_ns: self.robot_clock.now_ns().saturating_add(self.max_skew_ns),
+        };
+        let obs = convert::observation(o, &limits)?;
         let (reply, answer) = oneshot::channel();
         let cmd = Command::Observe {
             obs: Box::new(obs),

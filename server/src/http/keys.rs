@@ -70,18 +70,9 @@ async fn remove(
     Path(id): Path<String>,
 ) -> Result<StatusCode, ApiError> {
     map::check_id("id", &id).map_err(|e| ApiError::Validation(vec![e]))?;
-    let keys = state.store.list_keys().await?;
-    let target = keys
-        .iter()
-        .find(|k| k.id == id)
-        .ok_or_else(|| ApiError::not_found("key", &id))?;
-    if target.role == Role::Admin && keys.iter().filter(|k| k.role == Role::Admin).count() == 1 {
-        return Err(ApiError::Conflict(
-            "the last admin key cannot be deleted".into(),
-        ));
-    }
     match state.store.delete_key(&id).await {
         Err(StoreError::NotFound) => return Err(ApiError::not_found("key", &id)),
+        Err(StoreError::InUse(why)) => return Err(ApiError::Conflict(why)),
         other => other.map_err(super::maps::store_error)?,
     }
     state.keys.remove_id(&id);

@@ -100,6 +100,8 @@ async fn register(
         token_hash: secret::hash(token.expose()),
         created_ns: now_ns(),
     };
+    // Under the map lock, so the map cannot vanish between the two steps.
+    let _guard = state.map_writes.lock().await;
     match state.store.insert_robot(&record).await {
         Err(StoreError::Exists) => {
             return Err(ApiError::Conflict(format!("robot `{}` exists", record.id)));
@@ -112,10 +114,17 @@ async fn register(
         }
         other => other.map_err(super::maps::store_error)?,
     }
-    let link = state
-        .fleet
-        .add_robot(record, None)
-        .map_err(|e| ApiError::Unavailable(e.to_string()))?;
+    let id = record.id.clone();
+    let link = match state.fleet.add_robot(record, None) {
+        Ok(link) => link,
+        Err(e) => {
+            // Undo the registration: a robot without an actor could never stream.
+            if let Err(undo) = state.store.delete_robot(&id).await {
+                tracing::error!(robot = %id, error = %undo, "could not undo a failed registration");
+            }
+            return Err(ApiError::Unavailable(e.to_string()));
+        }
+    };
     tracing::info!(robot = %link.record.id, map = %link.record.map_id, "robot registered");
     let body = serde_json::json!({ "robot": view(&state, &link), "token": token.expose() });
     Ok((StatusCode::CREATED, Json(body)))
@@ -166,6 +175,12 @@ struct PoseEstimate {
 
 fn estimate_cov(state: &AppState, p: &PoseEstimate) -> Result<Matrix3<f64>, ApiError> {
     let field_err = |e: crate::fleet::ObsError| ApiError::field(e.field, e.message);
+    if p.covariance.is_some() && (p.sigma_xy_m.is_some() || p.sigma_theta_rad.is_some()) {
+        return Err(ApiError::field(
+            "covariance",
+            "give either `covariance` or `sigma_xy_m`/`sigma_theta_rad`, not both",
+        ));
+    }
     if let Some(c) = &p.covariance {
         let m = convert::covariance("covariance", c).map_err(field_err)?;
         if m.cholesky().is_none() {
@@ -219,16 +234,25 @@ async fn set_pose(
     )))
 }
 
+/// Query of a trajectory request; every value arrives as text so errors can
+/// name the parameter, and an empty value counts as absent.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct TrajectoryQuery {
     since: Option<String>,
     until: Option<String>,
-    limit: Option<u32>,
+    limit: Option<String>,
+}
+
+/// A query value, `None` when absent or empty.
+fn present(v: &Option<String>) -> Option<&str> {
+    v.as_deref().filter(|s| !s.is_empty())
 }
 
 fn parse_time(field: &str, v: &Option<String>, default: i64) -> Result<i64, ApiError> {
-    let Some(s) = v else { return Ok(default) };
+    let Some(s) = present(v) else {
+        return Ok(default);
+    };
     let t = OffsetDateTime::parse(s, &Rfc3339).map_err(|_| {
         ApiError::field(field, "must be an RFC 3339 time, e.g. 2026-12-13T10:00:00Z")
     })?;
@@ -241,14 +265,17 @@ async fn trajectory(
     query: Result<Query<TrajectoryQuery>, QueryRejection>,
 ) -> Result<Json<serde_json::Value>, ApiError> {
     find(&state, &id)?;
-    let Query(q) = query.map_err(|e| ApiError::field("query", e.body_text()))?;
+    let Query(q) = query.map_err(|e| ApiError::field("query", e.body_text()))?; // unknown parameters
     let since = parse_time("since", &q.since, 0)?;
     let until = parse_time("until", &q.until, i64::MAX)?;
     if until < since {
         return Err(ApiError::field("until", "must not be before `since`"));
     }
     let max = state.limits.max_trajectory_rows;
-    let limit = q.limit.unwrap_or(1000);
+    let limit = match present(&q.limit) {
+        None => 1000.min(max),
+        Some(v) => v.parse::<u32>().unwrap_or(0),
+    };
     if limit == 0 || limit > max {
         return Err(ApiError::field("limit", format!("must be in 1..={max}")));
     }

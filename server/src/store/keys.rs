@@ -86,13 +86,27 @@ impl Store {
 
     /// Deletes a key; `NotFound` if unknown.
     pub async fn delete_key(&self, id: &str) -> Result<(), StoreError> {
-        let done = sqlx::query("DELETE FROM api_keys WHERE id = ?")
-            .bind(id)
-            .execute(&self.pool)
-            .await?;
-        if done.rows_affected() == 0 {
-            return Err(StoreError::NotFound);
+        // One statement, so two concurrent deletes cannot remove the last
+        // two admin keys.
+        let done = sqlx::query(
+            "DELETE FROM api_keys WHERE id = ? AND (role <> 'admin' OR \
+             (SELECT COUNT(*) FROM api_keys WHERE role = 'admin') > 1)",
+        )
+        .bind(id)
+        .execute(&self.pool)
+        .await?;
+        if done.rows_affected() == 1 {
+            return Ok(());
         }
-        Ok(())
+        let exists: Option<String> = sqlx::query_scalar("SELECT id FROM api_keys WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?;
+        match exists {
+            Some(_) => Err(StoreError::InUse(
+                "the last admin key cannot be deleted".into(),
+            )),
+            None => Err(StoreError::NotFound),
+        }
     }
 }

@@ -94,3 +94,6 @@ pub fn now_ns() -> i64 {
     let now = time::OffsetDateTime::now_utc().unix_timestamp_nanos();
     i64::try_from(now).unwrap_or(i64::MAX)
 }
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,122 @@
+//! Storage against a real SQLite file: batches, last poses, retention.
+
+use super::*;
+use crate::map::MapDocument;
+
+async fn store_with_robot(dir: &tempfile::TempDir) -> Store {
+    let store = Store::open(&dir.path().join("t.db")).await.unwrap();
+    let doc: MapDocument = serde_json::from_value(serde_json::json!({
+        "id": "lab", "name": "Lab", "palette": ["red", "green"],
+        "landmarks": [{"id": "a", "leds": [
+            {"colour": "red", "x": 0.0, "y": 0.0, "z": 2.8},
+            {"colour": "green", "x": 0.2, "y": 0.0, "z": 2.8}]}]
+    }))
+    .unwrap();
+    store.insert_map(&doc).await.unwrap();
+    let robot = RobotRecord {
+        id: "rb".into(),
+        name: "Robot".into(),
+        map_id: "lab".into(),
+        token_hash: "h".into(),
+        created_ns: 1,
+    };
+    store.insert_robot(&robot).await.unwrap();
+    store
+}
+
+fn pose(robot: &str, stamp_ns: i64, x: f64) -> StoredPose {
+    StoredPose {
+        robot_id: robot.into(),
+        map_id: "lab".into(),
+        x,
+        y: 2.0,
+        theta: 0.5,
+        covariance: [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-3],
+        stamp_ns,
+        status: "tracking".into(),
+        last_fix_ns: Some(stamp_ns),
+        link: Some(LinkState {
+            session: 9,
+            last_seq: 4,
+            odom_stamp_ns: stamp_ns,
+            odom: [0.1, 0.2, 0.3],
+            odom_cov: [0.0; 9],
+        }),
+    }
+}
+
+#[tokio::test]
+async fn batches_write_history_and_last_poses_and_skip_unknown_robots() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = store_with_robot(&dir).await;
+    let rows: Vec<StoredPose> = (0..1200).map(|i| pose("rb", 1_000 + i, i as f64)).collect();
+    let ghost = pose("deleted-robot", 5, 0.0);
+    let mut history = rows.clone();
+    history.push(ghost.clone());
+    store
+        .write_pose_batch(&history, &[rows[1199].clone(), ghost])
+        .await
+        .unwrap();
+    let all = store.trajectory("rb", 0, i64::MAX, 10_000).await.unwrap();
+    assert_eq!(all.len(), 1200, "chunked multi-row inserts keep every row");
+    let expected = StoredPose {
+        link: None,
+        last_fix_ns: None,
+        ..rows[0].clone()
+    };
+    assert_eq!(
+        all[0], expected,
+        "history rows carry the pose, not the session"
+    );
+    let last = store.last_poses().await.unwrap();
+    assert_eq!(
+        last,
+        vec![rows[1199].clone()],
+        "only known robots; link state kept"
+    );
+    let window = store.trajectory("rb", 1_100, 1_104, 3).await.unwrap();
+    assert_eq!(
+        window.iter().map(|p| p.stamp_ns).collect::<Vec<_>>(),
+        [1_100, 1_101, 1_102]
+    );
+}
+
+#[tokio::test]
+async fn retention_prunes_only_old_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = store_with_robot(&dir).await;
+    let rows: Vec<StoredPose> = (0..10).map(|i| pose("rb", i * 100, 0.0)).collect();
+    store.write_pose_batch(&rows, &[]).await.unwrap();
+    assert_eq!(store.prune_history(500).await.unwrap(), 5);
+    let left = store.trajectory("rb", 0, i64::MAX, 100).await.unwrap();
+    assert_eq!(left.first().unwrap().stamp_ns, 500);
+    assert_eq!(left.len(), 5);
+}
+
+#[tokio::test]
+async fn deleting_a_robot_removes_its_poses_and_a_map_in_use_stays() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = store_with_robot(&dir).await;
+    assert!(matches!(
+        store.delete_map("lab").await,
+        Err(StoreError::InUse(_))
+    ));
+    store
+        .write_pose_batch(&[pose("rb", 1, 0.0)], &[pose("rb", 1, 0.0)])
+        .await
+        .unwrap();
+    store.delete_robot("rb").await.unwrap();
+    assert!(store.last_poses().await.unwrap().is_empty());
+    assert!(
+        store
+            .trajectory("rb", 0, i64::MAX, 10)
+            .await
+            .unwrap()
+            .is_empty()
+    );
+    store.delete_map("lab").await.unwrap();
+    assert!(matches!(
+        store.delete_robot("rb").await,
+        Err(StoreError::NotFound)
+    ));
+}
