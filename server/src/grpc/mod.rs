@@ -120,7 +120,18 @@ impl EdgeLink for EdgeLinkService {
         let (generation, applied) = opened
             .await
             .map_err(|_| Status::unavailable("robot actor stopped"))?;
-        tracing::info!(robot = %robot.record.id, version = %hello.software_version, session, applied, "edge link opened");
+        let camera = hello.camera.unwrap_or_default();
+        let tilt = hello.mounting.unwrap_or_default();
+        tracing::info!(
+            robot = %robot.record.id,
+            version = %hello.software_version,
+            session,
+            applied,
+            camera = %format!("{}x{} {} fx={:.1} {:.1} Hz", camera.width_px, camera.height_px, camera.distortion_model, camera.fx_px, camera.frame_rate_hz),
+            roll = tilt.roll,
+            pitch = tilt.pitch,
+            "edge link opened"
+        );
         let (tx, rx) = mpsc::channel(OUTBOUND);
         let _ = tx.send(Ok(ack(applied))).await;
         let stream = Stream {

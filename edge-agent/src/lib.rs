@@ -1,0 +1,9 @@
+//! `asterism-edge`: the robot side of Asterism. It drives the synchronized
+//! infrared trigger and the upward camera, turns frames into calibrated LED
+//! bearings, and streams them with odometry to `asterism-server`.
+//!
+//! Layout by domain: `trigger` (the IR handshake: simulated and serial),
+//! `vision` (camera calibration, LED detection, bearings; pure code).
+
+pub mod trigger;
+pub mod vision;

@@ -1,0 +1,3 @@
+mod protocol;
+mod serial;
+mod sim;

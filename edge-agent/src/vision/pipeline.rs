@@ -1,0 +1,146 @@
+//! Frame to bearings: detect → undistort the centroid → mounting → unit bearings in the base frame.
+
+use nalgebra::Vector3;
+
+use super::calib::CameraModel;
+use super::error::VisionError;
+use super::leds::{Blob, DetectorParams, LedDetector};
+use super::mount::Mounting;
+use super::projection::Projection;
+
+/// One LED seen from the robot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LedBearing {
+    /// Unit vector in the base frame (x forward, y left, z up) from the camera's optical centre
+    /// (`Mounting::offset_m`) toward the LED.
+    pub bearing: Vector3<f64>,
+    /// Palette index of the LED's colour; `None` in monochrome mode.
+    pub colour: Option<u16>,
+    /// Blob size, pixels.
+    pub area_px: u32,
+    /// Angular standard deviation of `bearing`, radians.
+    pub sigma_rad: f64,
+}
+
+/// Settings of the pipeline beyond the detector's.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PipelineParams {
+    /// Standard deviation of a blob centroid, pixels, turned into `sigma_rad` through the lens.
+    /// The default 0.3 px is the bound the synthetic noisy-spot test holds the detector to.
+    pub centroid_sigma_px: f64,
+}
+
+impl Default for PipelineParams {
+    fn default() -> Self {
+        Self {
+            centroid_sigma_px: 0.3,
+        }
+    }
+}
+
+/// The edge's vision pipeline: a camera model, its mounting and a detector, with its own blob buffer.
+pub struct Pipeline {
+    /// Intrinsics and distortion.
+    pub model: CameraModel,
+    /// Camera-to-base transform.
+    pub mounting: Mounting,
+    /// The LED detection kernel (same image size as `model`).
+    pub detector: LedDetector,
+    params: PipelineParams,
+    blobs: Vec<Blob>,
+}
+
+impl Pipeline {
+    /// Builds the pipeline; the detector gets the model's image size.
+    pub fn new(
+        model: CameraModel,
+        mounting: Mounting,
+        detector_params: DetectorParams,
+        params: PipelineParams,
+    ) -> Result<Self, VisionError> {
+        if !(params.centroid_sigma_px.is_finite() && params.centroid_sigma_px > 0.0) {
+            return Err(VisionError::InvalidParam {
+                field: "centroid_sigma_px",
+                reason: "must be positive and finite".into(),
+            });
+        }
+        let (w, h) = model.size();
+        let detector = LedDetector::new(w, h, detector_params)?;
+        let blobs = Vec::with_capacity(detector.params().max_blobs);
+        Ok(Self {
+            model,
+            mounting,
+            detector,
+            params,
+            blobs,
+        })
+    }
+
+    /// Bearings of the LEDs in an RGB frame (see [`LedDetector::detect`]). Clears `out`.
+    pub fn process(&mut self, rgb: &[u8], out: &mut Vec<LedBearing>) -> Result<(), VisionError> {
+        let mut blobs = std::mem::take(&mut self.blobs);
+        let r = self.detector.detect(rgb, &mut blobs);
+        self.finish(r.is_ok(), &blobs, out);
+        self.blobs = blobs;
+        r
+    }
+
+    /// Bearings of the bright blobs in a gray frame (monochrome; see [`LedDetector::detect_gray`]).
+    pub fn process_gray(
+        &mut self,
+        gray: &[u8],
+        out: &mut Vec<LedBearing>,
+    ) -> Result<(), VisionError> {
+        let mut blobs = std::mem::take(&mut self.blobs);
+        let r = self.detector.detect_gray(gray, &mut blobs);
+        self.finish(r.is_ok(), &blobs, out);
+        self.blobs = blobs;
+        r
+    }
+
+    /// Bearings of the LEDs in `lit − dark` (see [`LedDetector::detect_difference`]).
+    pub fn process_difference(
+        &mut self,
+        lit: &[u8],
+        dark: &[u8],
+        out: &mut Vec<LedBearing>,
+    ) -> Result<(), VisionError> {
+        let mut blobs = std::mem::take(&mut self.blobs);
+        let r = self.detector.detect_difference(lit, dark, &mut blobs);
+        self.finish(r.is_ok(), &blobs, out);
+        self.blobs = blobs;
+        r
+    }
+
+    /// The blobs behind the last `process*` call's bearings (including any whose pixel could not be
+    /// unprojected, which yield no bearing).
+    pub fn last_blobs(&self) -> &[Blob] {
+        &self.blobs
+    }
+
+    fn finish(&self, ok: bool, blobs: &[Blob], out: &mut Vec<LedBearing>) {
+        out.clear();
+        if !ok {
+            return;
+        }
+        let rot = self.mounting.camera_to_base();
+        let sigma_px = self.params.centroid_sigma_px;
+        for b in blobs {
+            let Some(ray) = self.model.unproject(&b.centroid_px) else {
+                continue;
+            };
+            let Some(sigma_rad) =
+                self.mounting
+                    .bearing_sigma_rad(&self.model, &b.centroid_px, sigma_px)
+            else {
+                continue;
+            };
+            out.push(LedBearing {
+                bearing: (rot * ray).normalize(),
+                colour: b.colour,
+                area_px: b.area_px,
+                sigma_rad,
+            });
+        }
+    }
+}
