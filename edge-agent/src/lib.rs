@@ -3,7 +3,9 @@
 //! bearings, and streams them with odometry to `asterism-server`.
 //!
 //! Layout by domain: `trigger` (the IR handshake: simulated and serial),
-//! `vision` (camera calibration, LED detection, bearings; pure code).
+//! `vision` (camera calibration, LED detection, bearings; pure code), `link`
+//! (the stream to the server with its replay buffer).
 
+pub mod link;
 pub mod trigger;
 pub mod vision;

@@ -1,0 +1,344 @@
+//! The streaming client: one task per robot that keeps the edge link to the
+//! server open, streams an observation per frame, trims the replay buffer on
+//! acknowledgements, reconnects with exponential back-off and jitter, and
+//! replays what the server has not acknowledged, in order.
+
+use std::time::Duration;
+
+use asterism_proto::v1 as pb;
+use pb::edge_link_client::EdgeLinkClient;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tokio::sync::{mpsc, watch};
+use tokio::task::JoinHandle;
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::{Code, Request, Status, Streaming};
+
+use super::buffer::{BufferStats, ReplayBuffer};
+
+/// How to reach the server and how to behave when it is away.
+#[derive(Debug, Clone)]
+pub struct LinkConfig {
+    /// Server gRPC address, e.g. `http://127.0.0.1:50051`.
+    pub server: String,
+    /// The robot's token (from its registration).
+    pub token: String,
+    /// The hello sent at the start of every stream (its `session` should be
+    /// fixed for the agent's lifetime so reconnects continue the session).
+    pub hello: pb::Hello,
+    /// Replay buffer bound, bytes.
+    pub buffer_bytes: usize,
+    /// First reconnect delay.
+    pub backoff_initial: Duration,
+    /// Longest reconnect delay.
+    pub backoff_max: Duration,
+    /// Seed of the jitter.
+    pub seed: u64,
+}
+
+impl LinkConfig {
+    /// Settings with the defaults: 4 MiB buffer, back-off 0.2 s doubling up
+    /// to 10 s.
+    pub fn new(server: impl Into<String>, token: impl Into<String>, hello: pb::Hello) -> Self {
+        Self {
+            server: server.into(),
+            token: token.into(),
+            hello,
+            buffer_bytes: 4 << 20,
+            backoff_initial: Duration::from_millis(200),
+            backoff_max: Duration::from_secs(10),
+            seed: 1,
+        }
+    }
+}
+
+/// What the link is doing, for the robot's own software and for logs.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LinkStatus {
+    /// Whether a stream is open.
+    pub connected: bool,
+    /// Connections made so far.
+    pub connects: u64,
+    /// Observations waiting for an acknowledgement.
+    pub unacked: usize,
+    /// Highest sequence number acknowledged.
+    pub acked: u64,
+    /// The last failure, for people.
+    pub last_error: Option<String>,
+    /// What the buffer bound cost.
+    pub buffer: BufferStats,
+}
+
+/// The running link.
+pub struct EdgeLink {
+    tx: mpsc::Sender<pb::Observation>,
+    /// The latest pose the server sent back.
+    pub poses: watch::Receiver<Option<pb::PoseEstimate>>,
+    /// The link's state.
+    pub status: watch::Receiver<LinkStatus>,
+    task: JoinHandle<()>,
+}
+
+impl EdgeLink {
+    /// Starts the link task.
+    pub fn spawn(config: LinkConfig) -> Self {
+        let (tx, rx) = mpsc::channel(256);
+        let (pose_tx, poses) = watch::channel(None);
+        let (status_tx, status) = watch::channel(LinkStatus::default());
+        let task = tokio::spawn(run(config, rx, pose_tx, status_tx));
+        Self {
+            tx,
+            poses,
+            status,
+            task,
+        }
+    }
+
+    /// Queues an observation for sending (waits only if the link task is
+    /// 256 observations behind).
+    pub async fn send(&self, obs: pb::Observation) -> Result<(), Status> {
+        self.tx
+            .send(obs)
+            .await
+            .map_err(|_| Status::unavailable("edge link task stopped"))
+    }
+
+    /// Stops the link after sending what is queued; waits up to `grace` for
+    /// the server to acknowledge it.
+    pub async fn close(self, grace: Duration) {
+        drop(self.tx);
+        let abort = self.task.abort_handle();
+        if tokio::time::timeout(grace, self.task).await.is_err() {
+            abort.abort();
+        }
+    }
+}
+
+/// Exponential back-off with full jitter.
+struct Backoff {
+    initial: Duration,
+    max: Duration,
+    attempt: u32,
+    rng: ChaCha8Rng,
+}
+
+impl Backoff {
+    fn next(&mut self) -> Duration {
+        let cap = self
+            .initial
+            .saturating_mul(1u32 << self.attempt.min(16))
+            .min(self.max);
+        self.attempt = self.attempt.saturating_add(1);
+        cap.mul_f64(self.rng.random_range(0.5..=1.0))
+    }
+}
+
+struct Task {
+    config: LinkConfig,
+    rx: mpsc::Receiver<pb::Observation>,
+    pose_tx: watch::Sender<Option<pb::PoseEstimate>>,
+    status_tx: watch::Sender<LinkStatus>,
+    buffer: ReplayBuffer,
+    status: LinkStatus,
+    /// The producer is gone: finish once the buffer is acknowledged.
+    closing: bool,
+}
+
+async fn run(
+    config: LinkConfig,
+    rx: mpsc::Receiver<pb::Observation>,
+    pose_tx: watch::Sender<Option<pb::PoseEstimate>>,
+    status_tx: watch::Sender<LinkStatus>,
+) {
+    let mut backoff = Backoff {
+        initial: config.backoff_initial,
+        max: config.backoff_max,
+        attempt: 0,
+        rng: ChaCha8Rng::seed_from_u64(config.seed),
+    };
+    let buffer = ReplayBuffer::new(config.buffer_bytes);
+    let mut task = Task {
+        config,
+        rx,
+        pose_tx,
+        status_tx,
+        buffer,
+        status: LinkStatus::default(),
+        closing: false,
+    };
+    loop {
+        match task.connect().await {
+            Ok((out, inbound)) => {
+                backoff.attempt = 0;
+                if task.stream(out, inbound).await {
+                    return;
+                }
+            }
+            Err(status) => task.failed(&status),
+        }
+        if task.closing && task.buffer.is_empty() {
+            return;
+        }
+        task.wait(backoff.next()).await;
+    }
+}
+
+impl Task {
+    fn publish(&mut self) {
+        self.status.unacked = self.buffer.len();
+        self.status.buffer = self.buffer.stats();
+        self.status_tx.send_replace(self.status.clone());
+    }
+
+    fn failed(&mut self, status: &Status) {
+        let what = match status.code() {
+            Code::Unauthenticated | Code::PermissionDenied => {
+                "the server refused the robot's token"
+            }
+            _ => "cannot reach the server",
+        };
+        tracing::warn!(server = %self.config.server, code = ?status.code(), message = status.message(), "{what}; retrying");
+        self.status.connected = false;
+        self.status.last_error = Some(format!("{what}: {}", status.message()));
+        self.publish();
+    }
+
+    /// Opens a stream and sends the hello; returns the outbound sender and
+    /// the inbound stream after the session's first ack.
+    async fn connect(
+        &mut self,
+    ) -> Result<(mpsc::Sender<pb::EdgeMessage>, Streaming<pb::ServerMessage>), Status> {
+        let endpoint = tonic::transport::Endpoint::from_shared(self.config.server.clone())
+            .map_err(|e| Status::invalid_argument(format!("server address: {e}")))?
+            .connect_timeout(Duration::from_secs(5));
+        let channel = endpoint
+            .connect()
+            .await
+            .map_err(|e| Status::unavailable(e.to_string()))?;
+        let (out, out_rx) = mpsc::channel(64);
+        let hello = pb::EdgeMessage {
+            body: Some(pb::edge_message::Body::Hello(self.config.hello.clone())),
+        };
+        let _ = out.send(hello).await;
+        let mut request = Request::new(ReceiverStream::new(out_rx));
+        let auth = format!("Bearer {}", self.config.token)
+            .parse()
+            .map_err(|_| {
+                Status::invalid_argument("token has characters not allowed in metadata")
+            })?;
+        request.metadata_mut().insert("authorization", auth);
+        let mut inbound = EdgeLinkClient::new(channel)
+            .link(request)
+            .await?
+            .into_inner();
+        match inbound.message().await? {
+            Some(pb::ServerMessage {
+                body: Some(pb::server_message::Body::Ack(a)),
+            }) => self.acked(a.seq),
+            other => {
+                return Err(Status::internal(format!(
+                    "expected the session's ack first, got {other:?}"
+                )));
+            }
+        }
+        self.status.connected = true;
+        self.status.connects += 1;
+        self.status.last_error = None;
+        tracing::info!(server = %self.config.server, acked = self.status.acked, replay = self.buffer.len(), "edge link connected");
+        self.publish();
+        Ok((out, inbound))
+    }
+
+    fn acked(&mut self, seq: u64) {
+        self.status.acked = self.status.acked.max(seq);
+        self.buffer.ack(seq);
+    }
+
+    /// Replays the buffer, then streams until the stream breaks (returns
+    /// false: reconnect) or the producer is gone and everything is
+    /// acknowledged (returns true: done).
+    async fn stream(
+        &mut self,
+        out: mpsc::Sender<pb::EdgeMessage>,
+        mut inbound: Streaming<pb::ServerMessage>,
+    ) -> bool {
+        let wrap = |o: pb::Observation| pb::EdgeMessage {
+            body: Some(pb::edge_message::Body::Observation(o)),
+        };
+        let replay: Vec<pb::Observation> = self.buffer.iter().cloned().collect();
+        for o in replay {
+            if out.send(wrap(o)).await.is_err() {
+                return false;
+            }
+        }
+        loop {
+            if self.closing && self.buffer.is_empty() {
+                return true;
+            }
+            tokio::select! {
+                o = self.rx.recv(), if !self.closing => match o {
+                    Some(o) => {
+                        self.buffer.push(o.clone());
+                        self.publish();
+                        if out.send(wrap(o)).await.is_err() {
+                            return false;
+                        }
+                    }
+                    None => self.closing = true,
+                },
+                m = inbound.message() => match m {
+                    Ok(Some(m)) => self.handle(m),
+                    Ok(None) => {
+                        self.failed(&Status::unavailable("the server ended the stream"));
+                        return false;
+                    }
+                    Err(status) => {
+                        self.failed(&status);
+                        return false;
+                    }
+                },
+            }
+        }
+    }
+
+    fn handle(&mut self, m: pb::ServerMessage) {
+        match m.body {
+            Some(pb::server_message::Body::Ack(a)) => {
+                self.acked(a.seq);
+                self.publish();
+            }
+            Some(pb::server_message::Body::Pose(p)) => {
+                tracing::debug!(
+                    seq = p.seq,
+                    x = p.x,
+                    y = p.y,
+                    theta = p.theta,
+                    "pose from the server"
+                );
+                self.pose_tx.send_replace(Some(p));
+            }
+            Some(pb::server_message::Body::Error(e)) => {
+                tracing::warn!(seq = e.seq, field = %e.field, code = %e.code, "the server refused an observation: {}", e.message);
+            }
+            None => {}
+        }
+    }
+
+    /// Waits `delay` before the next attempt, still buffering observations.
+    async fn wait(&mut self, delay: Duration) {
+        let until = tokio::time::sleep(delay);
+        tokio::pin!(until);
+        loop {
+            tokio::select! {
+                _ = &mut until => return,
+                o = self.rx.recv(), if !self.closing => match o {
+                    Some(o) => {
+                        self.buffer.push(o);
+                        self.publish();
+                    }
+                    None => self.closing = true,
+                },
+            }
+        }
+    }
+}

@@ -1,0 +1,8 @@
+//! The edge link: the robot's stream to the server, with a bounded replay
+//! buffer so nothing acknowledged is lost and nothing is applied twice.
+
+mod buffer;
+mod client;
+
+pub use buffer::{BufferStats, ReplayBuffer};
+pub use client::{EdgeLink, LinkConfig, LinkStatus};
