@@ -4,8 +4,10 @@
 //!
 //! Layout by domain: `trigger` (the IR handshake: simulated and serial),
 //! `vision` (camera calibration, LED detection, bearings; pure code), `link`
-//! (the stream to the server with its replay buffer).
+//! (the stream to the server with its replay buffer), `sim` (scenario files,
+//! robot and odometry models, the frame renderer).
 
 pub mod link;
+pub mod sim;
 pub mod trigger;
 pub mod vision;

@@ -1,0 +1,105 @@
+//! Scenario files: the examples parse, bad input names its field, every field is documented.
+
+use super::example;
+use crate::sim::scenario::{Scenario, ScenarioError, SteeringMode};
+use crate::sim::scenarios;
+use std::path::Path;
+
+#[test]
+fn example_scenarios_parse_and_validate() {
+    let abcba = example(scenarios::ABCBA);
+    assert_eq!(abcba.name, "abcba");
+    assert_eq!(abcba.robot.mode, SteeringMode::TurnThenDrive);
+    let lms = &abcba.map_document.landmarks;
+    assert_eq!(lms.len(), 3);
+    assert!(lms.iter().all(|l| l.leds.len() == 2));
+    // the paper's setting: the three SCLs are more than 3 m apart
+    for i in 0..3 {
+        for j in 0..i {
+            let d =
+                (lms[i].leds[0].x - lms[j].leds[0].x).hypot(lms[i].leds[0].y - lms[j].leds[0].y);
+            assert!(d > 3.0, "{} to {}: {d} m", lms[i].id, lms[j].id);
+        }
+    }
+    let lab = example(scenarios::STATIC_LAB);
+    assert_eq!(lab.map_document.landmarks.len(), 25);
+    assert!(lab.lighting.lamps_on && lab.lamps.len() == 4 && lab.robot.waypoints.is_empty());
+    let fig4 = example(scenarios::SIMILAR_LAMP);
+    let yellow = fig4.leds.colours["yellow"];
+    let close = fig4
+        .lamps
+        .iter()
+        .any(|l| (0..3).all(|c| (l.colour[c] - yellow[c]).abs() <= 0.1));
+    assert!(close, "a lamp has an LED's colour");
+}
+
+#[test]
+fn unknown_fields_and_bad_values_name_the_field() {
+    let err = Scenario::parse("[camera]\nfxx = 3.0\n", Path::new(".")).unwrap_err();
+    assert!(matches!(err, ScenarioError::Toml(_)), "{err}");
+    assert!(err.to_string().contains("fxx"), "{err}");
+    let err = Scenario::parse("[camera]\nexposure_s = -1.0\n", Path::new(".")).unwrap_err();
+    assert!(err.to_string().contains("camera.exposure_s"), "{err}");
+    let bad_map = "[map]\njson = '''{\"id\":\"m\",\"name\":\"n\",\"palette\":[\"red\"],\"max_led_spread_m\":1,\
+        \"landmarks\":[{\"id\":\"a\",\"leds\":[{\"colour\":\"red\",\"x\":0,\"y\":0,\"z\":3}]}]}'''\n";
+    let err = Scenario::parse(bad_map, Path::new(".")).unwrap_err();
+    assert!(err.to_string().contains("map.landmarks[0].leds"), "{err}");
+}
+
+#[test]
+fn map_can_come_from_a_file_next_to_the_scenario() {
+    let dir = std::env::temp_dir().join(format!("edge-sim-map-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = r#"{"id":"f","name":"file","palette":["red","blue"],"max_led_spread_m":0.5,
+        "landmarks":[{"id":"a","leds":[{"colour":"red","x":1,"y":1,"z":2.8},{"colour":"blue","x":1.2,"y":1,"z":2.8}]}]}"#;
+    std::fs::write(dir.join("map.json"), json).unwrap();
+    std::fs::write(dir.join("s.toml"), "[map]\npath = \"map.json\"\n").unwrap();
+    let s = Scenario::load(&dir.join("s.toml")).expect("loads");
+    assert_eq!(s.map_document.landmarks[0].leds[1].colour, "blue");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Every `pub` field of every scenario struct has a doc comment that states its default (or that it is
+/// required), so the module docs are the scenario file's README.
+#[test]
+fn every_scenario_field_is_documented_with_its_default() {
+    let sources = [
+        ("scenario.rs", include_str!("../scenario.rs")),
+        ("world.rs", include_str!("../scenario/world.rs")),
+        ("devices.rs", include_str!("../scenario/devices.rs")),
+        ("motion.rs", include_str!("../scenario/motion.rs")),
+    ];
+    let mut fields = 0;
+    for (file, src) in sources {
+        let lines: Vec<&str> = src.lines().collect();
+        for (i, line) in lines.iter().enumerate() {
+            let t = line.trim_start();
+            let is_field =
+                t.starts_with("pub ") && t.ends_with(',') && t.contains(':') && !t.contains('(');
+            if !is_field {
+                continue;
+            }
+            fields += 1;
+            let mut doc = String::new();
+            let mut j = i;
+            while j > 0
+                && (lines[j - 1].trim_start().starts_with("///")
+                    || lines[j - 1].trim_start().starts_with("#["))
+            {
+                j -= 1;
+                doc.insert_str(0, lines[j]);
+            }
+            let d = doc.to_lowercase();
+            assert!(
+                d.contains("default") || d.contains("required") || d.contains("not a toml field"),
+                "{file}:{}: `{}` lacks a documented default",
+                i + 1,
+                t
+            );
+        }
+    }
+    assert!(
+        fields > 60,
+        "found only {fields} fields: the scan is broken"
+    );
+}
