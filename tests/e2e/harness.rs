@@ -24,6 +24,7 @@ pub const ADMIN_KEY: &str = "ak_test_admin_key_for_end_to_end_tests";
 /// A running server.
 pub struct TestApp {
     pub base: String,
+    pub http: SocketAddr,
     pub grpc: SocketAddr,
     pub client: reqwest::Client,
     stop: Option<oneshot::Sender<()>>,
@@ -47,9 +48,16 @@ pub async fn spawn_app_at(db: &Path) -> TestApp {
 
 /// A server on `db` whose clock the test drives.
 pub async fn spawn_app_with_clock(db: &Path, clock: Arc<dyn Clock>) -> TestApp {
+    let any: SocketAddr = "127.0.0.1:0".parse().unwrap();
+    spawn_app_on(db, clock, any, any).await
+}
+
+/// A server on `db` listening on the given addresses (to restart a server
+/// where its clients expect it).
+pub async fn spawn_app_on(db: &Path, clock: Arc<dyn Clock>, http: SocketAddr, grpc: SocketAddr) -> TestApp {
     let config = Config {
-        http_addr: "127.0.0.1:0".parse().unwrap(),
-        grpc_addr: "127.0.0.1:0".parse().unwrap(),
+        http_addr: http,
+        grpc_addr: grpc,
         db: db.to_owned(),
         admin_key: Some(Secret::new(ADMIN_KEY)),
         ..Config::default()
@@ -58,7 +66,8 @@ pub async fn spawn_app_with_clock(db: &Path, clock: Arc<dyn Clock>) -> TestApp {
     let app = Application::build_with_clock(config, clock)
         .await
         .expect("server builds");
-    let base = format!("http://{}", app.http_addr());
+    let http = app.http_addr();
+    let base = format!("http://{http}");
     let grpc = app.grpc_addr();
     let (stop, stopped) = oneshot::channel::<()>();
     let task = tokio::spawn(app.run_until(async {
@@ -66,6 +75,7 @@ pub async fn spawn_app_with_clock(db: &Path, clock: Arc<dyn Clock>) -> TestApp {
     }));
     TestApp {
         base,
+        http,
         grpc,
         client: reqwest::Client::new(),
         stop: Some(stop),

@@ -1,0 +1,143 @@
+//! A simulated robot's agent: the simulator renders each frame, the vision
+//! pipeline turns it into bearings through the *believed* calibration (the
+//! scenario's calibration error included), and the builder makes the
+//! observation the robot would stream. The colour palette is learned first
+//! from labelled frames, as the `calibrate-colors` step does on a robot.
+
+use asterism_proto::v1 as pb;
+use nalgebra::{Vector2, Vector3};
+
+use super::ObservationBuilder;
+use crate::sim::camera::camera_model;
+use crate::sim::pose::{Pose, Twist};
+use crate::sim::render::{Frame, Interval, RenderError, Renderer};
+use crate::sim::scenario::Scenario;
+use crate::sim::world::{FrameStep, SimOptions, Simulation};
+use crate::vision::{
+    CalibError, DetectorParams, LabelledFrame, LabelledLed, LedBearing, Mounting, Palette,
+    PaletteError, PaletteParams, Pipeline, PipelineParams, VisionError, learn_palette,
+};
+
+/// Where the robot is parked relative to each landmark's centre while the
+/// palette is learned: (dx m, dy m, θ rad).
+const CALIBRATION_POSES: [(f64, f64, f64); 3] = [(-0.3, 0.0, 0.0), (0.2, 0.3, 1.5), (0.1, -0.4, -2.5)];
+
+/// Why a simulated agent could not start or step.
+#[derive(Debug, thiserror::Error)]
+pub enum SimAgentError {
+    /// The scenario's camera is not a valid model.
+    #[error("camera: {0}")]
+    Camera(#[from] CalibError),
+    /// Rendering failed.
+    #[error("render: {0}")]
+    Render(#[from] RenderError),
+    /// The detector failed.
+    #[error("vision: {0}")]
+    Vision(#[from] VisionError),
+    /// No palette could be learned.
+    #[error("colour calibration: {0}")]
+    Palette(#[from] PaletteError),
+}
+
+/// One simulated frame: the observation and the simulator's ground truth.
+#[derive(Debug, Clone)]
+pub struct SimFrame {
+    /// What the robot streams.
+    pub observation: pb::Observation,
+    /// The simulator's truth for this frame.
+    pub step: FrameStep,
+}
+
+/// A simulated robot producing observations.
+pub struct SimAgent {
+    sim: Simulation,
+    pipeline: Pipeline,
+    builder: ObservationBuilder,
+    bearings: Vec<LedBearing>,
+    start_unix_ns: i64,
+    mounting: Mounting,
+}
+
+impl SimAgent {
+    /// An agent for `scenario` whose time zero is `start_unix_ns`; learns
+    /// its palette first ([`calibrate_colours`]).
+    pub fn new(scenario: &Scenario, start_unix_ns: i64) -> Result<Self, SimAgentError> {
+        let palette = calibrate_colours(scenario)?;
+        let believed = scenario.camera.believed();
+        let m = &believed.mount;
+        let mounting = Mounting {
+            offset_m: Vector3::from(m.offset_m),
+            roll: m.roll_rad,
+            pitch: m.pitch_rad,
+            yaw: m.yaw_rad,
+        };
+        let names = palette.classes.iter().map(|c| c.name.clone()).collect();
+        let detector = DetectorParams {
+            palette: Some(palette),
+            ..DetectorParams::default()
+        };
+        let pipeline = Pipeline::new(camera_model(&believed)?, mounting.clone(), detector, PipelineParams::default())?;
+        Ok(Self {
+            sim: Simulation::from_scenario(scenario, SimOptions::default())?,
+            pipeline,
+            builder: ObservationBuilder::new(names),
+            bearings: Vec::new(),
+            start_unix_ns,
+            mounting,
+        })
+    }
+
+    /// The camera mounting the agent believes in (for the hello).
+    pub fn mounting(&self) -> &Mounting {
+        &self.mounting
+    }
+
+    /// The next frame, or `None` when the scenario's duration is over.
+    pub fn next(&mut self) -> Result<Option<SimFrame>, SimAgentError> {
+        let Some(step) = self.sim.step()? else {
+            return Ok(None);
+        };
+        self.pipeline.process(&self.sim.frame().data, &mut self.bearings)?;
+        let capture_ns = self.start_unix_ns + (step.time_s * 1e9) as i64;
+        let o = &step.odometry;
+        let observation = self.builder.build(capture_ns, [o.pose.x, o.pose.y, o.pose.theta], &o.covariance, &self.bearings);
+        Ok(Some(SimFrame { observation, step }))
+    }
+}
+
+/// Learns the palette from frames of known landmarks — the
+/// colour-calibration step: the robot is parked under each landmark of the
+/// map in turn (at a few offsets), each frame is labelled with the LEDs the
+/// simulator drew, and the palette is learned from those pixels.
+pub fn calibrate_colours(scenario: &Scenario) -> Result<Palette, SimAgentError> {
+    let camera = camera_model(&scenario.camera)?;
+    let mut renderer = Renderer::new(scenario, Box::new(camera));
+    let (w, h) = (scenario.camera.width, scenario.camera.height);
+    let mut frame = Frame::new(w, h);
+    let exposure = Interval { start: 0.0, end: scenario.camera.exposure_s };
+    let flashes = vec![Some(exposure); scenario.map_document.landmarks.len()];
+    let mut frames: Vec<(Vec<u8>, Vec<LabelledLed>)> = Vec::new();
+    for landmark in &scenario.map_document.landmarks {
+        let n = landmark.leds.len().max(1) as f64;
+        let cx = landmark.leds.iter().map(|l| l.x).sum::<f64>() / n;
+        let cy = landmark.leds.iter().map(|l| l.y).sum::<f64>() / n;
+        for (dx, dy, theta) in CALIBRATION_POSES {
+            let pose = Pose { x: cx + dx, y: cy + dy, theta };
+            let truth = renderer.render(&pose, &Twist::default(), (0.0, 0.0), exposure, &flashes, &mut frame)?;
+            let leds: Vec<LabelledLed> = truth
+                .leds
+                .iter()
+                .filter(|l| l.lit)
+                .map(|l| LabelledLed { position_px: Vector2::new(l.pixel[0], l.pixel[1]), colour: l.colour.clone() })
+                .collect();
+            if !leds.is_empty() {
+                frames.push((frame.data.clone(), leds));
+            }
+        }
+    }
+    let labelled: Vec<LabelledFrame<'_>> = frames
+        .iter()
+        .map(|(rgb, leds)| LabelledFrame { rgb, width: w, height: h, leds: leds.clone() })
+        .collect();
+    Ok(learn_palette(&labelled, &PaletteParams::default())?)
+}

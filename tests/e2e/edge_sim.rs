@@ -1,0 +1,153 @@
+//! Server and edge together: a simulated robot renders its camera frames,
+//! the edge pipeline turns them into bearings, the edge link streams them,
+//! and the server's pose is compared with the simulator's truth. Then the
+//! server is stopped mid-run and started again on the same database: the
+//! link reconnects and replays, and no odometry is lost.
+
+use std::path::Path;
+use std::time::Duration;
+
+use asterism_edge::agent::{SimAgent, SimFrame};
+use asterism_edge::link::{EdgeLink, LinkConfig};
+use asterism_edge::sim::scenario::Scenario;
+use asterism_edge::sim::scenarios;
+use asterism_proto::v1 as pb;
+use asterism_server::store::now_ns;
+
+use crate::harness::{TestApp, spawn_app_at};
+
+/// The paper's A-B-C-B-A scenario (three 2-LED landmarks, wheelchair odometry).
+fn scenario() -> Scenario {
+    Scenario::parse(scenarios::ABCBA, Path::new(".")).expect("the example scenario parses")
+}
+
+fn hello(robot_id: &str, agent: &SimAgent) -> pb::Hello {
+    let m = agent.mounting();
+    pb::Hello {
+        robot_id: robot_id.into(),
+        software_version: "test".into(),
+        camera: None,
+        mounting: Some(pb::Mounting {
+            camera_x: m.offset_m.x,
+            camera_y: m.offset_m.y,
+            camera_z: m.offset_m.z,
+            roll: m.roll,
+            pitch: m.pitch,
+        }),
+        session: 4242,
+    }
+}
+
+async fn setup(app: &TestApp, scenario: &Scenario) -> String {
+    let map = serde_json::to_value(&scenario.map_document).unwrap();
+    let (status, body) = app.post("/v1/maps", &map).await;
+    assert_eq!(status, reqwest::StatusCode::CREATED, "{body}");
+    app.register("wheelchair-1", scenario.map_document.id.as_str()).await
+}
+
+/// Waits until the link has every observation acknowledged.
+async fn drained(link: &EdgeLink, seq: u64) {
+    let mut status = link.status.clone();
+    let ok = tokio::time::timeout(Duration::from_secs(30), status.wait_for(|s| s.acked >= seq)).await;
+    assert!(ok.is_ok(), "acknowledged up to {seq}: {:?}", *link.status.borrow());
+}
+
+/// Sends the next `n` frames; returns them.
+async fn stream(agent: &mut SimAgent, link: &EdgeLink, n: usize) -> Vec<SimFrame> {
+    let mut frames = Vec::new();
+    for _ in 0..n {
+        let Some(f) = agent.next().expect("simulated frame") else { break };
+        link.send(f.observation.clone()).await.unwrap();
+        frames.push(f);
+    }
+    frames
+}
+
+fn link_config(app: &TestApp, token: &str, agent: &SimAgent) -> LinkConfig {
+    let mut config = LinkConfig::new(format!("http://{}", app.grpc), token, hello("wheelchair-1", agent));
+    config.backoff_initial = Duration::from_millis(20);
+    config.backoff_max = Duration::from_millis(200);
+    config
+}
+
+/// Waits for the server's pose of observation `seq`.
+async fn pose_with_seq(link: &EdgeLink, seq: u64) -> pb::PoseEstimate {
+    let mut poses = link.poses.clone();
+    let wait = poses.wait_for(|p| p.as_ref().is_some_and(|p| p.seq >= seq));
+    match tokio::time::timeout(Duration::from_secs(20), wait).await {
+        Ok(Ok(pose)) => pose.clone().expect("a pose"),
+        _ => panic!("no pose for {seq}: {:?}", *link.status.borrow()),
+    }
+}
+
+/// Sends one frame and waits for the server's pose of it.
+async fn step(agent: &mut SimAgent, link: &EdgeLink) -> (SimFrame, pb::PoseEstimate) {
+    let f = stream(agent, link, 1).await.pop().expect("frame");
+    let pose = pose_with_seq(link, f.observation.seq).await;
+    (f, pose)
+}
+
+/// The served pose after all `n` frames, without interruption.
+async fn reference_run(scenario: &Scenario, start: i64, n: u64) -> pb::PoseEstimate {
+    let app = crate::harness::spawn_app().await;
+    let token = setup(&app, scenario).await;
+    let mut agent = SimAgent::new(scenario, start).expect("agent starts");
+    let link = EdgeLink::spawn(link_config(&app, &token, &agent));
+    stream(&mut agent, &link, n as usize).await;
+    drained(&link, n).await;
+    let pose = pose_with_seq(&link, n).await;
+    link.close(Duration::from_secs(1)).await;
+    app.stop().await;
+    pose
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_simulated_robot_localizes_and_survives_a_server_restart() {
+    let scenario = scenario();
+    let start = now_ns();
+    let (before, gap) = (240u64, 60u64);
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("fleet.db");
+    let app = spawn_app_at(&db).await;
+    let token = setup(&app, &scenario).await;
+    let mut agent = SimAgent::new(&scenario, start).expect("agent starts");
+    let link = EdgeLink::spawn(link_config(&app, &token, &agent));
+
+    // Drive, checking every served pose where a landmark is in view.
+    let (mut worst_d, mut worst_a, mut in_view) = (0.0f64, 0.0f64, 0);
+    for _ in 0..before {
+        let (f, pose) = step(&mut agent, &link).await;
+        if f.observation.leds.len() >= 2 && pose.status == pb::TrackingStatus::Tracking as i32 {
+            let t = &f.step.truth;
+            worst_d = worst_d.max(((pose.x - t.x).powi(2) + (pose.y - t.y).powi(2)).sqrt());
+            worst_a = worst_a.max(asterism_server::filter::wrap_angle(pose.theta - t.theta).abs().to_degrees());
+            in_view += 1;
+            if std::env::var("ASTERISM_DEBUG_E2E").is_ok() {
+                let d = ((pose.x - t.x).powi(2) + (pose.y - t.y).powi(2)).sqrt();
+                let a = asterism_server::filter::wrap_angle(pose.theta - t.theta).to_degrees();
+                eprintln!("seq {} leds {} d {:.4} a {:.3} sxx {:.2e} stt {:.2e}", f.observation.seq, f.observation.leds.len(), d, a, pose.covariance[0], pose.covariance[8]);
+            }
+        }
+    }
+    assert!(in_view > 50, "landmarks were in view for {in_view} frames");
+    assert!(worst_d < 0.03 && worst_a < 1.0, "worst error with a landmark in view: {worst_d:.4} m, {worst_a:.3}°");
+
+    // The server stops; the robot drives on and its link buffers.
+    let (http, grpc) = (app.http, app.grpc);
+    app.stop().await;
+    stream(&mut agent, &link, gap as usize).await;
+    let app = crate::harness::spawn_app_on(&db, std::sync::Arc::new(asterism_server::clock::SystemClock), http, grpc).await;
+    drained(&link, before + gap).await;
+    let status = link.status.borrow().clone();
+    assert!(status.connects >= 2, "the link reconnected: {status:?}");
+    let resumed = pose_with_seq(&link, before + gap).await;
+    link.close(Duration::from_secs(1)).await;
+    app.stop().await;
+
+    // No odometry was lost: the same frames without the gap give the same pose.
+    let reference = reference_run(&scenario, start, before + gap).await;
+    assert_eq!(resumed.seq, reference.seq);
+    let d = ((resumed.x - reference.x).powi(2) + (resumed.y - reference.y).powi(2)).sqrt();
+    let a = asterism_server::filter::wrap_angle(resumed.theta - reference.theta).abs();
+    assert!(d < 1e-6 && a < 1e-6, "after the gap {d} m, {a} rad from the uninterrupted run");
+}
