@@ -16,9 +16,18 @@ use asterism_server::store::now_ns;
 
 use crate::harness::{TestApp, spawn_app_at};
 
-/// The paper's A-B-C-B-A scenario (three 2-LED landmarks, wheelchair odometry).
+/// The paper's A-B-C-B-A scenario (three 2-LED landmarks, wheelchair
+/// odometry) on a rigid robot under a carefully surveyed ceiling. Two error
+/// sources of the example scenario set floors this test is not about (the
+/// accuracy benchmark keeps them): the wheelchair's rocking (0.3° σ) moves a
+/// fix by 1.4 cm σ at this ceiling height, and a 2 mm survey error per LED
+/// turns a 25 cm two-LED landmark by 0.6° σ. Here: an AGV's 0.06° and 0.5 mm.
 fn scenario() -> Scenario {
-    Scenario::parse(scenarios::ABCBA, Path::new(".")).expect("the example scenario parses")
+    let mut s =
+        Scenario::parse(scenarios::ABCBA, Path::new(".")).expect("the example scenario parses");
+    s.camera.mount.tilt_sigma_rad = 0.001;
+    s.map.survey_sigma_m = 0.0005;
+    s
 }
 
 fn hello(robot_id: &str, agent: &SimAgent) -> pb::Hello {
@@ -42,21 +51,29 @@ async fn setup(app: &TestApp, scenario: &Scenario) -> String {
     let map = serde_json::to_value(&scenario.map_document).unwrap();
     let (status, body) = app.post("/v1/maps", &map).await;
     assert_eq!(status, reqwest::StatusCode::CREATED, "{body}");
-    app.register("wheelchair-1", scenario.map_document.id.as_str()).await
+    app.register("wheelchair-1", scenario.map_document.id.as_str())
+        .await
 }
 
 /// Waits until the link has every observation acknowledged.
 async fn drained(link: &EdgeLink, seq: u64) {
     let mut status = link.status.clone();
-    let ok = tokio::time::timeout(Duration::from_secs(30), status.wait_for(|s| s.acked >= seq)).await;
-    assert!(ok.is_ok(), "acknowledged up to {seq}: {:?}", *link.status.borrow());
+    let ok =
+        tokio::time::timeout(Duration::from_secs(30), status.wait_for(|s| s.acked >= seq)).await;
+    assert!(
+        ok.is_ok(),
+        "acknowledged up to {seq}: {:?}",
+        *link.status.borrow()
+    );
 }
 
 /// Sends the next `n` frames; returns them.
 async fn stream(agent: &mut SimAgent, link: &EdgeLink, n: usize) -> Vec<SimFrame> {
     let mut frames = Vec::new();
     for _ in 0..n {
-        let Some(f) = agent.next().expect("simulated frame") else { break };
+        let Some(f) = agent.next_frame().expect("simulated frame") else {
+            break;
+        };
         link.send(f.observation.clone()).await.unwrap();
         frames.push(f);
     }
@@ -64,7 +81,11 @@ async fn stream(agent: &mut SimAgent, link: &EdgeLink, n: usize) -> Vec<SimFrame
 }
 
 fn link_config(app: &TestApp, token: &str, agent: &SimAgent) -> LinkConfig {
-    let mut config = LinkConfig::new(format!("http://{}", app.grpc), token, hello("wheelchair-1", agent));
+    let mut config = LinkConfig::new(
+        format!("http://{}", app.grpc),
+        token,
+        hello("wheelchair-1", agent),
+    );
     config.backoff_initial = Duration::from_millis(20);
     config.backoff_max = Duration::from_millis(200);
     config
@@ -120,23 +141,31 @@ async fn a_simulated_robot_localizes_and_survives_a_server_restart() {
         if f.observation.leds.len() >= 2 && pose.status == pb::TrackingStatus::Tracking as i32 {
             let t = &f.step.truth;
             worst_d = worst_d.max(((pose.x - t.x).powi(2) + (pose.y - t.y).powi(2)).sqrt());
-            worst_a = worst_a.max(asterism_server::filter::wrap_angle(pose.theta - t.theta).abs().to_degrees());
+            worst_a = worst_a.max(
+                asterism_server::filter::wrap_angle(pose.theta - t.theta)
+                    .abs()
+                    .to_degrees(),
+            );
             in_view += 1;
-            if std::env::var("ASTERISM_DEBUG_E2E").is_ok() {
-                let d = ((pose.x - t.x).powi(2) + (pose.y - t.y).powi(2)).sqrt();
-                let a = asterism_server::filter::wrap_angle(pose.theta - t.theta).to_degrees();
-                eprintln!("seq {} leds {} d {:.4} a {:.3} sxx {:.2e} stt {:.2e}", f.observation.seq, f.observation.leds.len(), d, a, pose.covariance[0], pose.covariance[8]);
-            }
         }
     }
     assert!(in_view > 50, "landmarks were in view for {in_view} frames");
-    assert!(worst_d < 0.03 && worst_a < 1.0, "worst error with a landmark in view: {worst_d:.4} m, {worst_a:.3}°");
+    assert!(
+        worst_d < 0.03 && worst_a < 1.0,
+        "worst error with a landmark in view: {worst_d:.4} m, {worst_a:.3}°"
+    );
 
     // The server stops; the robot drives on and its link buffers.
     let (http, grpc) = (app.http, app.grpc);
     app.stop().await;
     stream(&mut agent, &link, gap as usize).await;
-    let app = crate::harness::spawn_app_on(&db, std::sync::Arc::new(asterism_server::clock::SystemClock), http, grpc).await;
+    let app = crate::harness::spawn_app_on(
+        &db,
+        std::sync::Arc::new(asterism_server::clock::SystemClock),
+        http,
+        grpc,
+    )
+    .await;
     drained(&link, before + gap).await;
     let status = link.status.borrow().clone();
     assert!(status.connects >= 2, "the link reconnected: {status:?}");
@@ -149,5 +178,8 @@ async fn a_simulated_robot_localizes_and_survives_a_server_restart() {
     assert_eq!(resumed.seq, reference.seq);
     let d = ((resumed.x - reference.x).powi(2) + (resumed.y - reference.y).powi(2)).sqrt();
     let a = asterism_server::filter::wrap_angle(resumed.theta - reference.theta).abs();
-    assert!(d < 1e-6 && a < 1e-6, "after the gap {d} m, {a} rad from the uninterrupted run");
+    assert!(
+        d < 1e-6 && a < 1e-6,
+        "after the gap {d} m, {a} rad from the uninterrupted run"
+    );
 }

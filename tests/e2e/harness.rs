@@ -54,7 +54,12 @@ pub async fn spawn_app_with_clock(db: &Path, clock: Arc<dyn Clock>) -> TestApp {
 
 /// A server on `db` listening on the given addresses (to restart a server
 /// where its clients expect it).
-pub async fn spawn_app_on(db: &Path, clock: Arc<dyn Clock>, http: SocketAddr, grpc: SocketAddr) -> TestApp {
+pub async fn spawn_app_on(
+    db: &Path,
+    clock: Arc<dyn Clock>,
+    http: SocketAddr,
+    grpc: SocketAddr,
+) -> TestApp {
     let config = Config {
         http_addr: http,
         grpc_addr: grpc,

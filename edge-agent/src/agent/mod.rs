@@ -63,7 +63,10 @@ impl ObservationBuilder {
                 x: odometry[0],
                 y: odometry[1],
                 theta: odometry[2],
-                covariance: (0..3).flat_map(|i| (0..3).map(move |j| (i, j))).map(|(i, j)| 0.5 * (c[(i, j)] + c[(j, i)])).collect(),
+                covariance: (0..3)
+                    .flat_map(|i| (0..3).map(move |j| (i, j)))
+                    .map(|(i, j)| 0.5 * (c[(i, j)] + c[(j, i)]))
+                    .collect(),
             }),
             leds,
         }

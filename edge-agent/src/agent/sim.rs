@@ -20,7 +20,8 @@ use crate::vision::{
 
 /// Where the robot is parked relative to each landmark's centre while the
 /// palette is learned: (dx m, dy m, θ rad).
-const CALIBRATION_POSES: [(f64, f64, f64); 3] = [(-0.3, 0.0, 0.0), (0.2, 0.3, 1.5), (0.1, -0.4, -2.5)];
+const CALIBRATION_POSES: [(f64, f64, f64); 3] =
+    [(-0.3, 0.0, 0.0), (0.2, 0.3, 1.5), (0.1, -0.4, -2.5)];
 
 /// Why a simulated agent could not start or step.
 #[derive(Debug, thiserror::Error)]
@@ -76,7 +77,12 @@ impl SimAgent {
             palette: Some(palette),
             ..DetectorParams::default()
         };
-        let pipeline = Pipeline::new(camera_model(&believed)?, mounting.clone(), detector, PipelineParams::default())?;
+        let pipeline = Pipeline::new(
+            camera_model(&believed)?,
+            mounting,
+            detector,
+            PipelineParams::default(),
+        )?;
         Ok(Self {
             sim: Simulation::from_scenario(scenario, SimOptions::default())?,
             pipeline,
@@ -93,14 +99,20 @@ impl SimAgent {
     }
 
     /// The next frame, or `None` when the scenario's duration is over.
-    pub fn next(&mut self) -> Result<Option<SimFrame>, SimAgentError> {
+    pub fn next_frame(&mut self) -> Result<Option<SimFrame>, SimAgentError> {
         let Some(step) = self.sim.step()? else {
             return Ok(None);
         };
-        self.pipeline.process(&self.sim.frame().data, &mut self.bearings)?;
+        self.pipeline
+            .process(&self.sim.frame().data, &mut self.bearings)?;
         let capture_ns = self.start_unix_ns + (step.time_s * 1e9) as i64;
         let o = &step.odometry;
-        let observation = self.builder.build(capture_ns, [o.pose.x, o.pose.y, o.pose.theta], &o.covariance, &self.bearings);
+        let observation = self.builder.build(
+            capture_ns,
+            [o.pose.x, o.pose.y, o.pose.theta],
+            &o.covariance,
+            &self.bearings,
+        );
         Ok(Some(SimFrame { observation, step }))
     }
 }
@@ -114,7 +126,10 @@ pub fn calibrate_colours(scenario: &Scenario) -> Result<Palette, SimAgentError> 
     let mut renderer = Renderer::new(scenario, Box::new(camera));
     let (w, h) = (scenario.camera.width, scenario.camera.height);
     let mut frame = Frame::new(w, h);
-    let exposure = Interval { start: 0.0, end: scenario.camera.exposure_s };
+    let exposure = Interval {
+        start: 0.0,
+        end: scenario.camera.exposure_s,
+    };
     let flashes = vec![Some(exposure); scenario.map_document.landmarks.len()];
     let mut frames: Vec<(Vec<u8>, Vec<LabelledLed>)> = Vec::new();
     for landmark in &scenario.map_document.landmarks {
@@ -122,13 +137,27 @@ pub fn calibrate_colours(scenario: &Scenario) -> Result<Palette, SimAgentError> 
         let cx = landmark.leds.iter().map(|l| l.x).sum::<f64>() / n;
         let cy = landmark.leds.iter().map(|l| l.y).sum::<f64>() / n;
         for (dx, dy, theta) in CALIBRATION_POSES {
-            let pose = Pose { x: cx + dx, y: cy + dy, theta };
-            let truth = renderer.render(&pose, &Twist::default(), (0.0, 0.0), exposure, &flashes, &mut frame)?;
+            let pose = Pose {
+                x: cx + dx,
+                y: cy + dy,
+                theta,
+            };
+            let truth = renderer.render(
+                &pose,
+                &Twist::default(),
+                (0.0, 0.0),
+                exposure,
+                &flashes,
+                &mut frame,
+            )?;
             let leds: Vec<LabelledLed> = truth
                 .leds
                 .iter()
                 .filter(|l| l.lit)
-                .map(|l| LabelledLed { position_px: Vector2::new(l.pixel[0], l.pixel[1]), colour: l.colour.clone() })
+                .map(|l| LabelledLed {
+                    position_px: Vector2::new(l.pixel[0], l.pixel[1]),
+                    colour: l.colour.clone(),
+                })
                 .collect();
             if !leds.is_empty() {
                 frames.push((frame.data.clone(), leds));
@@ -137,7 +166,12 @@ pub fn calibrate_colours(scenario: &Scenario) -> Result<Palette, SimAgentError> 
     }
     let labelled: Vec<LabelledFrame<'_>> = frames
         .iter()
-        .map(|(rgb, leds)| LabelledFrame { rgb, width: w, height: h, leds: leds.clone() })
+        .map(|(rgb, leds)| LabelledFrame {
+            rgb,
+            width: w,
+            height: h,
+            leds: leds.clone(),
+        })
         .collect();
     Ok(learn_palette(&labelled, &PaletteParams::default())?)
 }
