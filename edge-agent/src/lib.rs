@@ -8,6 +8,7 @@
 //! robot and odometry models, the frame renderer).
 
 pub mod agent;
+pub mod cli;
 pub mod link;
 pub mod sim;
 pub mod trigger;

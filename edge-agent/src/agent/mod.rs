@@ -4,7 +4,7 @@
 
 mod sim;
 
-pub use sim::{SimAgent, SimAgentError, SimFrame};
+pub use sim::{SimAgent, SimAgentError, SimFrame, calibrate_colours};
 
 use asterism_proto::v1 as pb;
 use nalgebra::Matrix3;

@@ -12,13 +12,17 @@
 //! spot with the light of its slice of the exposure; the recorded centre is the projection at the middle
 //! of the lit interval (flash ∩ exposure).
 
+mod ceiling;
+mod leds;
 mod scene;
 
 use super::mount::camera_in_map;
-use super::noise::{PixelNoise, gaussian};
+use super::noise::{PixelNoise, gaussian, quantize};
 use super::pose::{Pose, Twist};
 use super::scenario::Scenario;
 use crate::vision::Projection;
+use ceiling::{Cam, Ceiling, MAX_SUBS};
+use leds::{Spot, draw_spot};
 use nalgebra::{Isometry3, Vector2, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -133,31 +137,15 @@ pub struct Renderer {
     projection: Box<dyn Projection>,
     width: usize,
     height: usize,
-    /// Camera-frame ray of each pixel (z = 1), NaN where the projection has none.
-    rays: Vec<[f32; 3]>,
-    /// Signal (DN at gain 1), RGB interleaved.
+    /// Camera-frame rays by run and the ceiling pass's scratch.
+    ceiling: Ceiling,
+    /// Signal of one band of rows (DN at gain 1), RGB interleaved.
     acc: Vec<f32>,
     scene: Scene,
+    /// LED spots of the current frame (capacity for every LED at every sub-pose).
+    spots: Vec<Spot>,
     leds: Vec<InstalledLed>,
     noise: PixelNoise,
-    /// Output noise σ (DN) by signal bin (`SD_BINS_PER_DN` bins per DN at gain 1), up to saturation.
-    noise_sd: Vec<f32>,
-}
-
-/// Resolution of the noise σ table (bins per DN of signal at gain 1).
-const SD_BINS_PER_DN: f32 = 4.0;
-
-/// σ (DN) of gain·(signal + shot) + read noise for each signal bin up to where the output saturates.
-fn noise_table(s: &Scenario) -> Vec<f32> {
-    let c = &s.camera;
-    let top = 255.0 / c.gain + 10.0 * (c.read_noise_dn + 16.0);
-    let n = (top * SD_BINS_PER_DN as f64) as usize + 1;
-    (0..n)
-        .map(|i| {
-            let sig = (i as f64 + 0.5) / SD_BINS_PER_DN as f64;
-            (c.gain * c.gain * sig / c.electrons_per_dn + c.read_noise_dn.powi(2)).sqrt() as f32
-        })
-        .collect()
 }
 
 /// One sub-pose of the exposure: camera pose in the map and the slice of the exposure it stands for.
@@ -204,17 +192,18 @@ impl Renderer {
                 });
             }
         }
+        let scene = Scene::new(scenario);
         Self {
-            scene: Scene::new(scenario),
+            ceiling: Ceiling::new(&rays, width, &scene),
+            scene,
             noise: PixelNoise::new(&mut rng),
             scenario: scenario.clone(),
             projection,
             width,
             height,
-            rays,
-            acc: vec![0.0; width * height * 3],
+            acc: vec![0.0; width * BAND_ROWS * 3],
+            spots: Vec::with_capacity(leds.len() * MAX_SUBS),
             leds,
-            noise_sd: noise_table(scenario),
         }
     }
 
@@ -233,7 +222,7 @@ impl Renderer {
         out: &mut Frame,
     ) -> Result<RenderTruth, RenderError> {
         let want = (self.width as u32, self.height as u32);
-        if (out.width, out.height) != want || out.data.len() != self.acc.len() {
+        if (out.width, out.height) != want || out.data.len() != 3 * self.width * self.height {
             return Err(RenderError::FrameSize {
                 got: (out.width, out.height),
                 want,
@@ -250,13 +239,13 @@ impl Renderer {
         let mut subs = [SubPose {
             camera: Isometry3::identity(),
             slice: exposure,
-        }; 16];
+        }; MAX_SUBS];
         self.scene.set_exposure(&self.scenario, t0, t1);
         self.sub_poses(truth, twist, tilt, exposure, &mut subs[..k_ceiling]);
-        self.draw_ceiling(&subs[..k_ceiling]);
+        let cams = Self::cams(&subs[..k_ceiling]);
         self.sub_poses(truth, twist, tilt, exposure, &mut subs[..k_led]);
-        let leds = self.draw_leds(truth, twist, tilt, exposure, flashes, &subs[..k_led]);
-        self.finish(exposure, out);
+        let leds = self.led_spots(truth, twist, tilt, exposure, flashes, &subs[..k_led]);
+        self.draw_bands(&cams[..k_ceiling], exposure, out);
         Ok(RenderTruth {
             pose: *truth,
             tilt,
@@ -301,174 +290,52 @@ impl Renderer {
         ((2.0 * px).ceil() as usize).clamp(1, cam.blur_samples as usize)
     }
 
-    /// Fills `acc` with the ceiling and lamps, averaged over the sub-poses.
-    fn draw_ceiling(&mut self, subs: &[SubPose]) {
-        let weight = 1.0 / subs.len() as f32;
-        let mut all = [([0.0f32; 9], [0.0f32; 3]); 16];
+    /// The sub-poses' cameras in f32 for the ceiling pass.
+    fn cams(subs: &[SubPose]) -> [Cam; MAX_SUBS] {
+        let mut all = [Cam::default(); MAX_SUBS];
         for (slot, s) in all.iter_mut().zip(subs) {
             let r = s.camera.rotation.to_rotation_matrix();
             let m = r.matrix();
             let t = s.camera.translation.vector;
-            *slot = (
-                std::array::from_fn(|i| m[(i / 3, i % 3)] as f32),
-                [t.x as f32, t.y as f32, t.z as f32],
-            );
-        }
-        let cams = &all[..subs.len()];
-        for (ray, px) in self.rays.iter().zip(self.acc.chunks_exact_mut(3)) {
-            let mut sum = [0.0f32; 3];
-            if !ray[0].is_nan() {
-                for (m, c) in cams {
-                    let d = [
-                        m[0] * ray[0] + m[1] * ray[1] + m[2],
-                        m[3] * ray[0] + m[4] * ray[1] + m[5],
-                        m[6] * ray[0] + m[7] * ray[1] + m[8],
-                    ];
-                    if d[2] > 1e-6 {
-                        let e = self.scene.shade(self.scene.hit(*c, d));
-                        sum = [sum[0] + e[0], sum[1] + e[1], sum[2] + e[2]];
-                    }
-                }
-            }
-            px.copy_from_slice(&[sum[0] * weight, sum[1] * weight, sum[2] * weight]);
-        }
-    }
-
-    /// Records every LED in view and draws the lit ones; returns their truth.
-    fn draw_leds(
-        &mut self,
-        truth: &Pose,
-        twist: &Twist,
-        tilt: (f64, f64),
-        exposure: Interval,
-        flashes: &[Option<Interval>],
-        subs: &[SubPose],
-    ) -> Vec<LedTruth> {
-        let mut truths = Vec::new();
-        let mid = 0.5 * (exposure.start + exposure.end);
-        let radiance = self.scenario.leds.radiance_dn_per_s;
-        for li in 0..self.leds.len() {
-            let led = &self.leds[li];
-            let flash = flashes.get(led.landmark).copied().flatten();
-            let lit = flash.map_or(0.0, |f| exposure.overlap(&f));
-            let t_ref = match flash {
-                Some(f) if lit > 0.0 => {
-                    0.5 * (f.start.max(exposure.start) + f.end.min(exposure.end))
-                }
-                _ => mid,
+            *slot = Cam {
+                m: std::array::from_fn(|i| m[(i / 3, i % 3)] as f32),
+                c: [t.x as f32, t.y as f32, t.z as f32],
             };
-            let pose = truth.integrate(twist, t_ref - mid);
-            let cam = camera_in_map(&pose, &self.scenario.camera.mount, tilt);
-            let Some((px, _)) = self.spot(&cam, &led.position) else {
-                continue;
-            };
-            let (w, h) = (self.width as f64, self.height as f64);
-            if !(px.x >= -0.5 && px.x < w - 0.5 && px.y >= -0.5 && px.y < h - 0.5) {
-                continue;
-            }
-            let lm = &self.scenario.map_document.landmarks[led.landmark];
-            truths.push(LedTruth {
-                landmark_id: lm.id.clone(),
-                landmark_index: led.landmark,
-                led_index: led.index,
-                colour: lm.leds[led.index].colour.clone(),
-                pixel: [px.x, px.y],
-                lit: lit > 0.0,
-                lit_fraction: lit / (exposure.end - exposure.start),
-                position_m: led.position.into(),
-            });
-            let Some(f) = flash else { continue };
-            for sub in subs {
-                let t = f.overlap(&sub.slice);
-                let position = self.leds[li].position;
-                if let (true, Some((c, r2))) = (t > 0.0, self.spot(&sub.camera, &position)) {
-                    let rgb = self.leds[li].rgb;
-                    self.draw_spot(c, r2, radiance * t, rgb);
-                }
-            }
         }
-        truths
+        all
     }
 
-    /// Projects an LED for a camera pose: its centre (px) and its diffuser's projected radius² (px²).
-    fn spot(
-        &self,
-        camera: &Isometry3<f64>,
-        position: &Vector3<f64>,
-    ) -> Option<(Vector2<f64>, f64)> {
-        let p = camera.inverse_transform_point(&(*position).into()).coords;
-        let centre = self.projection.project(&p)?;
-        let n = p.norm();
-        let r = 0.5 * self.scenario.leds.diameter_m;
-        // two directions perpendicular to the line of sight
-        let e1 = p
-            .cross(&Vector3::y())
-            .try_normalize(1e-12)
-            .unwrap_or(Vector3::x());
-        let e2 = p.cross(&e1) / n;
-        let mut r2 = 0.0;
-        for e in [e1, e2] {
-            let q = self.projection.project(&(p + r * e))?;
-            r2 += 0.5 * (q - centre).norm_squared();
-        }
-        Some((centre, r2))
-    }
-
-    /// Adds a Gaussian spot with the flux of a disc of radius² `r2` (px²) at surface exposure
-    /// `exposure` (DN at gain 1), σ² = r2/4 + psf², coloured `rgb`.
-    fn draw_spot(&mut self, c: Vector2<f64>, r2: f64, exposure: f64, rgb: [f32; 3]) {
-        let psf = self.scenario.leds.psf_sigma_px;
-        let sigma2 = (0.25 * r2 + psf * psf).min(MAX_SIGMA_PX * MAX_SIGMA_PX);
-        let sigma = sigma2.sqrt();
-        let peak = (exposure * r2 / (2.0 * sigma2)) as f32;
-        let reach = 4.0 * sigma;
-        let x0 = (c.x - reach).floor().max(0.0) as usize;
-        let x1 = ((c.x + reach).ceil() as usize).min(self.width - 1);
-        let y0 = (c.y - reach).floor().max(0.0) as usize;
-        let y1 = ((c.y + reach).ceil() as usize).min(self.height - 1);
-        if c.x + reach < 0.0 || c.y + reach < 0.0 || x0 > x1 || y0 > y1 {
-            return;
-        }
-        let mut gx = [0.0f32; WINDOW];
-        for (i, x) in (x0..=x1).enumerate() {
-            gx[i] = (-(x as f64 - c.x).powi(2) / (2.0 * sigma2)).exp() as f32;
-        }
-        for y in y0..=y1 {
-            let gy = peak * (-(y as f64 - c.y).powi(2) / (2.0 * sigma2)).exp() as f32;
-            let row = &mut self.acc[(y * self.width + x0) * 3..(y * self.width + x1 + 1) * 3];
-            for (px, g) in row.chunks_exact_mut(3).zip(&gx) {
-                let v = gy * g;
-                px[0] += v * rgb[0];
-                px[1] += v * rgb[1];
-                px[2] += v * rgb[2];
-            }
-        }
-    }
-
-    /// Gain, shot and read noise, rounding and saturation from `acc` into `out`.
-    fn finish(&mut self, exposure: Interval, out: &mut Frame) {
+    /// Renders the image band by band: ceiling, queued LED spots, then gain, noise and rounding, so
+    /// the signal of a band stays in cache.
+    fn draw_bands(&mut self, cams: &[Cam], exposure: Interval, out: &mut Frame) {
         let cam = &self.scenario.camera;
-        let gain = cam.gain as f32;
-        if !cam.noise {
-            for (o, s) in out.data.iter_mut().zip(&self.acc) {
-                *o = ((gain * s).clamp(0.0, 255.0) + 0.5) as u8;
-            }
-            return;
+        let (gain, noise) = (cam.gain as f32, cam.noise);
+        let shot_var = (cam.gain * cam.gain / cam.electrons_per_dn) as f32;
+        let read_var = (cam.read_noise_dn * cam.read_noise_dn) as f32;
+        if noise {
+            self.noise
+                .reseed(self.scenario.seed ^ exposure.start.to_bits().rotate_left(17));
         }
-        self.noise
-            .reseed(self.scenario.seed ^ exposure.start.to_bits().rotate_left(17));
-        let sd = &self.noise_sd;
-        let last = sd.len() - 1;
-        for (o, s) in out.data.iter_mut().zip(&self.acc) {
-            // σ looked up in quarter-DN bins of the signal: one table read instead of a square root
-            let i = ((s * SD_BINS_PER_DN) as usize).min(last);
-            let v = gain * s + sd[i] * self.noise.sample();
-            *o = (v.clamp(0.0, 255.0) + 0.5) as u8;
+        let psf = self.scenario.leds.psf_sigma_px;
+        let row = 3 * self.width;
+        for y0 in (0..self.height).step_by(BAND_ROWS) {
+            let rows = BAND_ROWS.min(self.height - y0);
+            let band = &mut self.acc[..rows * row];
+            self.ceiling.draw_rows(&self.scene, cams, y0, band);
+            for spot in &self.spots {
+                draw_spot(band, y0, (self.width, self.height), psf, spot);
+            }
+            let out = &mut out.data[y0 * row..(y0 + rows) * row];
+            if noise {
+                self.noise.apply(band, gain, shot_var, read_var, out);
+            } else {
+                for (o, s) in out.iter_mut().zip(band.iter()) {
+                    *o = quantize(gain * s);
+                }
+            }
         }
     }
 }
 
-/// Largest LED spot σ drawn (px); closer LEDs are drawn at this size.
-const MAX_SIGMA_PX: f64 = 15.0;
-/// Spot window length: 2·4σ + 3 pixels.
-const WINDOW: usize = 2 * 4 * MAX_SIGMA_PX as usize + 3;
+/// Image rows rendered per band (the band's signal, 8 × 640 × 3 f32, stays in L1/L2 cache).
+const BAND_ROWS: usize = 8;

@@ -45,10 +45,24 @@ pub struct DetectorParams {
     pub max_blobs: usize,
     /// LED colours; `None` for monochrome mode.
     pub palette: Option<Palette>,
+    /// Drop blobs that touch the image border: their centroid is biased
+    /// and a lamp cut by the border can look like an LED.
+    #[serde(default = "yes")]
+    pub reject_border: bool,
+    /// Refine each centroid over its bounding box grown by 3 pixels, with a
+    /// plane fitted to that window's border ring subtracted, so the ceiling
+    /// texture under a spot does not pull the centroid.
+    #[serde(default = "yes")]
+    pub subtract_background: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl Default for DetectorParams {
-    /// Monochrome, floor 64, 3–2000 px, 8-connectivity, clipping at 250, purity 0.6, 1024 blobs.
+    /// Monochrome, floor 64, 3–2000 px, 8-connectivity, clipping at 250, purity 0.6, 1024 blobs,
+    /// border blobs dropped, background-subtracted centroids.
     fn default() -> Self {
         Self {
             floor: 64,
@@ -59,6 +73,8 @@ impl Default for DetectorParams {
             min_purity: 0.6,
             max_blobs: 1024,
             palette: None,
+            reject_border: true,
+            subtract_background: true,
         }
     }
 }
@@ -244,7 +260,27 @@ impl LedDetector {
         self.select_blobs()?;
         self.accumulate(src, colour);
         self.emit(colour, out);
+        self.refine(src, out);
         Ok(())
+    }
+
+    /// Drops border blobs and refines centroids (see [`DetectorParams`]).
+    fn refine<S: Source>(&self, src: &S, out: &mut Vec<Blob>) {
+        let (w, h) = (self.width as u16, self.height as u16);
+        if self.params.reject_border {
+            out.retain(|b| {
+                let [x0, y0, x1, y1] = b.bbox_px;
+                x0 > 0 && y0 > 0 && x1 + 1 < w && y1 + 1 < h
+            });
+        }
+        if self.params.subtract_background {
+            let sat = self.params.saturation_level;
+            for b in out.iter_mut() {
+                if let Some(c) = background_centroid(src, b.bbox_px, (w, h), sat) {
+                    b.centroid_px = c;
+                }
+            }
+        }
     }
 
     /// Size filter: gives every root whose area is in range a slot in `acc`.
@@ -344,6 +380,65 @@ impl LedDetector {
             });
         }
     }
+}
+
+/// How far the refinement window reaches beyond a blob's bounding box,
+/// pixels: far enough that the ring holds background, not the spot's tails.
+const MARGIN_PX: usize = 3;
+
+/// Brightness-weighted centroid over `bbox` grown by [`MARGIN_PX`], with the
+/// background — a plane fitted by least squares to the window's border ring,
+/// so a texture gradient under the spot cancels — subtracted from every
+/// pixel (negative weights clamp to 0; clipped pixels weigh as 255). `None`
+/// when the window leaves the image or nothing stands above the background.
+fn background_centroid<S: Source>(
+    src: &S,
+    bbox: [u16; 4],
+    size: (u16, u16),
+    sat: u8,
+) -> Option<Vector2<f64>> {
+    let [x0, y0, x1, y1] = bbox.map(usize::from);
+    let (x0, y0) = (x0.checked_sub(MARGIN_PX)?, y0.checked_sub(MARGIN_PX)?);
+    let (x1, y1) = (x1 + MARGIN_PX, y1 + MARGIN_PX);
+    if x1 >= usize::from(size.0) || y1 >= usize::from(size.1) {
+        return None;
+    }
+    let level = |x: usize, y: usize| -> f64 {
+        if src.clipped(x, y, sat) {
+            255.0
+        } else {
+            let [r, g, b] = src.rgb(x, y);
+            f64::from(r.max(g).max(b))
+        }
+    };
+    // Normal equations of v ≈ a + b·x + c·y over the ring.
+    let mut ata = nalgebra::Matrix3::<f64>::zeros();
+    let mut atv = nalgebra::Vector3::<f64>::zeros();
+    let mut add = |x: usize, y: usize| {
+        let row = nalgebra::Vector3::new(1.0, x as f64, y as f64);
+        ata += row * row.transpose();
+        atv += row * level(x, y);
+    };
+    for x in x0..=x1 {
+        add(x, y0);
+        add(x, y1);
+    }
+    for y in y0 + 1..y1 {
+        add(x0, y);
+        add(x1, y);
+    }
+    let plane = ata.try_inverse()? * atv;
+    let (mut sw, mut sx, mut sy) = (0.0, 0.0, 0.0);
+    for y in y0..=y1 {
+        for x in x0..=x1 {
+            let bg = plane.x + plane.y * x as f64 + plane.z * y as f64;
+            let wgt = (level(x, y) - bg).max(0.0);
+            sw += wgt;
+            sx += wgt * x as f64;
+            sy += wgt * y as f64;
+        }
+    }
+    (sw > 0.0).then(|| Vector2::new(sx / sw, sy / sw))
 }
 
 fn lut_index(rgb: [u8; 3]) -> usize {

@@ -41,9 +41,12 @@ fn hand_computed_centroid_and_area() {
     let gray = [0u8, 11, 0, 0,
                 20, 30, 0, 0,
                 0, 0, 0, 50];
+    // The raw labeller and centroid: no border rule, no background refinement.
     let params = DetectorParams {
         floor: 10,
         min_area_px: 1,
+        reject_border: false,
+        subtract_background: false,
         ..DetectorParams::default()
     };
     let mut d = LedDetector::new(4, 3, params).unwrap();
@@ -72,6 +75,8 @@ fn clipped_plateau_weighs_evenly() {
         floor: 10,
         min_area_px: 1,
         saturation_level: 250,
+        reject_border: false,
+        subtract_background: false,
         ..DetectorParams::default()
     };
     let mut d = LedDetector::new(6, 1, params).unwrap();
@@ -350,4 +355,59 @@ fn difference_mode_cancels_bright_ambient_light() {
         );
         assert_eq!(b.colour, *c);
     }
+}
+
+#[test]
+fn background_is_subtracted_and_border_blobs_are_dropped() {
+    // A symmetric spot (+160 at (5, 4), +120 at its 4-neighbours) on the
+    // background ramp 40 + 2x; the column x = 0 is a bright blob touching
+    // the border. Raw weights lean towards the brighter side; subtracting the
+    // plane fitted to the window's ring leaves the spot alone.
+    let (w, h) = (11usize, 9usize);
+    let mut gray = vec![0u8; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let spot = match (x.abs_diff(5), y.abs_diff(4)) {
+                (0, 0) => 160,
+                (1, 0) | (0, 1) => 120,
+                _ => 0,
+            };
+            gray[y * w + x] = if x == 0 {
+                90
+            } else {
+                (40 + 2 * x + spot) as u8
+            };
+        }
+    }
+    let params = DetectorParams {
+        floor: 80,
+        min_area_px: 1,
+        ..DetectorParams::default()
+    };
+    let mut d = LedDetector::new(w as u32, h as u32, params).unwrap();
+    let mut out = Vec::new();
+    d.detect_gray(&gray, &mut out).unwrap();
+    assert_eq!(
+        out.len(),
+        1,
+        "the column at x = 0 touches the border: {out:?}"
+    );
+    let c = out[0].centroid_px;
+    assert!(
+        (c.x - 5.0).abs() < 1e-9 && (c.y - 4.0).abs() < 1e-9,
+        "{c:?}"
+    );
+    let raw = DetectorParams {
+        floor: 80,
+        min_area_px: 1,
+        subtract_background: false,
+        ..DetectorParams::default()
+    };
+    let mut d = LedDetector::new(w as u32, h as u32, raw).unwrap();
+    d.detect_gray(&gray, &mut out).unwrap();
+    assert!(
+        (out[0].centroid_px.x - 5.0).abs() > 0.005,
+        "the raw centroid leans: {:?}",
+        out[0].centroid_px
+    );
 }

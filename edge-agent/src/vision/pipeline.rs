@@ -1,6 +1,6 @@
 //! Frame to bearings: detect → undistort the centroid → mounting → unit bearings in the base frame.
 
-use nalgebra::Vector3;
+use nalgebra::{Vector2, Vector3};
 
 use super::calib::CameraModel;
 use super::error::VisionError;
@@ -18,6 +18,9 @@ pub struct LedBearing {
     pub colour: Option<u16>,
     /// Blob size, pixels.
     pub area_px: u32,
+    /// Blob centroid, pixels (origin at the top-left pixel's centre, x right,
+    /// y down), for inspection.
+    pub centroid_px: Vector2<f64>,
     /// Angular standard deviation of `bearing`, radians.
     pub sigma_rad: f64,
 }
@@ -28,12 +31,18 @@ pub struct PipelineParams {
     /// Standard deviation of a blob centroid, pixels, turned into `sigma_rad` through the lens.
     /// The default 0.3 px is the bound the synthetic noisy-spot test holds the detector to.
     pub centroid_sigma_px: f64,
+    /// Residual calibration error of a bearing, radians (principal point,
+    /// focal length and mounting tilt after calibration), added in
+    /// quadrature. Default 0.0015 (about 0.75 px at 500 px focal length
+    /// plus 1 mrad of mount tilt).
+    pub calibration_sigma_rad: f64,
 }
 
 impl Default for PipelineParams {
     fn default() -> Self {
         Self {
             centroid_sigma_px: 0.3,
+            calibration_sigma_rad: 0.0015,
         }
     }
 }
@@ -138,8 +147,9 @@ impl Pipeline {
             out.push(LedBearing {
                 bearing: (rot * ray).normalize(),
                 colour: b.colour,
+                centroid_px: b.centroid_px,
                 area_px: b.area_px,
-                sigma_rad,
+                sigma_rad: sigma_rad.hypot(self.params.calibration_sigma_rad),
             });
         }
     }

@@ -148,7 +148,14 @@ pub struct Matching {
 
 impl Matching {
     /// Adds frame `fi`'s `blobs`, judged against `t`, naming colours through `palette`.
-    pub fn add(&mut self, fi: usize, blobs: &[Blob], t: &RenderTruth, s: &Scenario, palette: &Palette) {
+    pub fn add(
+        &mut self,
+        fi: usize,
+        blobs: &[Blob],
+        t: &RenderTruth,
+        s: &Scenario,
+        palette: &Palette,
+    ) {
         let name = |b: &Blob| match b.colour {
             Some(c) => palette.classes[usize::from(c)].name.clone(),
             None => "-".into(),
@@ -179,7 +186,10 @@ impl Matching {
         }
         for b in blobs {
             let lit = t.leds.iter().filter(|l| l.lit);
-            if !lit.into_iter().any(|l| px_dist(at(b), l.pixel) < MATCH_RADIUS_PX) {
+            if !lit
+                .into_iter()
+                .any(|l| px_dist(at(b), l.pixel) < MATCH_RADIUS_PX)
+            {
                 self.extra.push((fi, at(b), b.area_px, name(b)));
             }
         }

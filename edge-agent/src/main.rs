@@ -1,0 +1,172 @@
+//! `asterism-edge`: the robot-side agent. Parses the command line and runs
+//! one command.
+
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand};
+use nalgebra::Vector3;
+
+use asterism_edge::cli::{self, detect::DetectOptions, sim::SimOptions};
+use asterism_edge::vision::Mounting;
+
+/// Asterism edge agent: trigger, camera, LED detection, streaming to the server.
+#[derive(Parser)]
+#[command(version, about)]
+struct Cli {
+    /// Log filter (`RUST_LOG` syntax).
+    #[arg(long, default_value = "info", global = true)]
+    log_level: String,
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Drive one simulated robot against a server.
+    Sim {
+        /// Scenario file, or a built-in name: abcba, static-lab, similar-lamp.
+        #[arg(long)]
+        scenario: String,
+        /// Server gRPC address.
+        #[arg(long, default_value = "http://127.0.0.1:50051")]
+        server: String,
+        /// Robot id as registered.
+        #[arg(long)]
+        robot_id: String,
+        /// Robot token (or ASTERISM_ROBOT_TOKEN).
+        #[arg(long, env = "ASTERISM_ROBOT_TOKEN", hide_env_values = true)]
+        token: String,
+        /// Run as fast as the server answers instead of in real time.
+        #[arg(long)]
+        fast: bool,
+        /// Stop after this many frames.
+        #[arg(long)]
+        frames: Option<u64>,
+    },
+    /// Print the LED detections of still images.
+    Detect {
+        /// PNG or JPEG files.
+        #[arg(required = true)]
+        images: Vec<PathBuf>,
+        /// Camera calibration (ROS camera_calibration or OpenCV YAML).
+        #[arg(long)]
+        calibration: PathBuf,
+        /// Palette JSON from calibrate-colors (monochrome mode without it).
+        #[arg(long)]
+        palette: Option<PathBuf>,
+        /// Camera roll about the robot's x axis, degrees.
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        roll_deg: f64,
+        /// Camera pitch about the robot's y axis, degrees.
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        pitch_deg: f64,
+        /// Smallest blob, pixels.
+        #[arg(long, default_value_t = 3)]
+        min_area_px: u32,
+        /// Largest blob, pixels.
+        #[arg(long, default_value_t = 2000)]
+        max_area_px: u32,
+        /// Brightness floor, 0–255.
+        #[arg(long, default_value_t = 64)]
+        floor: u8,
+        /// Print JSON (the only format).
+        #[arg(long)]
+        json: bool,
+    },
+    /// Learn the colour palette from frames of known landmarks (a simulated
+    /// robot parked under each landmark of the scenario) and write it as JSON.
+    CalibrateColors {
+        /// Scenario file or built-in name.
+        #[arg(long)]
+        scenario: String,
+        /// Output palette file.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    let filter = tracing_subscriber::EnvFilter::try_new(&cli.log_level)?;
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .init();
+    match cli.command {
+        Cmd::Sim {
+            scenario,
+            server,
+            robot_id,
+            token,
+            fast,
+            frames,
+        } => {
+            let scenario = cli::load_scenario(&scenario)?;
+            let opts = SimOptions {
+                server,
+                robot_id,
+                token,
+                realtime: !fast,
+                frames,
+                report_every: 30,
+            };
+            let start = i64::try_from(
+                std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)?
+                    .as_nanos(),
+            )?;
+            cli::sim::run(&scenario, &opts, start).await
+        }
+        Cmd::Detect {
+            images,
+            calibration,
+            palette,
+            roll_deg,
+            pitch_deg,
+            min_area_px,
+            max_area_px,
+            floor,
+            json: _,
+        } => {
+            let mounting = Mounting {
+                offset_m: Vector3::zeros(),
+                roll: roll_deg.to_radians(),
+                pitch: pitch_deg.to_radians(),
+                yaw: 0.0,
+            };
+            let opts = DetectOptions {
+                calibration,
+                palette,
+                mounting,
+                area_px: (min_area_px, max_area_px),
+                floor,
+            };
+            let reports = cli::detect::detect(&images, &opts)?;
+            println!("{}", serde_json::to_string_pretty(&reports)?);
+            for r in reports.iter().filter(|r| r.error.is_some()) {
+                eprintln!("{}: {}", r.image, r.error.as_deref().unwrap_or_default());
+            }
+            let failed = reports.iter().filter(|r| r.error.is_some()).count();
+            if failed > 0 {
+                eprintln!(
+                    "{failed} of {} images could not be processed",
+                    reports.len()
+                );
+                std::process::exit(1);
+            }
+            Ok(())
+        }
+        Cmd::CalibrateColors { scenario, out } => {
+            let scenario = cli::load_scenario(&scenario)?;
+            let palette = asterism_edge::agent::calibrate_colours(&scenario)?;
+            std::fs::write(&out, serde_json::to_string_pretty(&palette)?)?;
+            eprintln!(
+                "palette with {} colours written to {}",
+                palette.classes.len(),
+                out.display()
+            );
+            Ok(())
+        }
+    }
+}
