@@ -1,22 +1,25 @@
-//! The demo: a server on a fresh embedded SQLite file, a demo map created and
-//! robots registered over REST, and simulated robots streaming over gRPC in
-//! real time. It prints the admin key, where to point curl, and every few
-//! seconds how far each served pose is from the simulated truth.
+//! The demo: a server on a temporary embedded SQLite file, the landmark map
+//! of the landmark paper's §4.4 run (three SCLs of two LEDs each, more than
+//! 3 m apart) created over REST, and several simulated robots driving the
+//! A-B-C-B-A path — each rendering its camera frames, detecting the LEDs and
+//! streaming over gRPC like a real robot. It prints the URLs and the admin
+//! key, and every few seconds each robot's served pose beside the truth.
 
 use std::net::SocketAddr;
-use std::path::PathBuf;
-use std::sync::Arc;
+use std::path::Path;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use anyhow::{Context, bail};
+use asterism_edge::agent::SimAgent;
+use asterism_edge::cli::sim::hello;
+use asterism_edge::link::{EdgeLink, LinkConfig};
+use asterism_edge::sim::scenario::Scenario;
+use asterism_edge::sim::scenarios;
 use asterism_proto::v1 as pb;
 use asterism_server::config::Config;
 use asterism_server::{Application, store};
-use nalgebra::{Vector2, Vector3};
-use tokio::sync::{Mutex, watch};
-
-use crate::link;
-use crate::synth::{SynthParams, SynthRobot, demo_map};
+use tokio::sync::watch;
 
 /// Demo settings.
 #[derive(Debug, Clone)]
@@ -27,31 +30,33 @@ pub struct DemoOptions {
     pub http_addr: SocketAddr,
     /// gRPC address.
     pub grpc_addr: SocketAddr,
-    /// Database file; deleted and created afresh at start.
-    pub db: PathBuf,
     /// Seconds between progress reports.
     pub report_every_s: u64,
+    /// Seconds between the robots' starts.
+    pub stagger_s: f64,
 }
 
 /// Latest truth and served pose of one simulated robot.
 #[derive(Debug, Clone, Default)]
 struct Track {
-    truth: Vector3<f64>,
+    truth: (f64, f64, f64),
     served: Option<pb::PoseEstimate>,
+    leds: usize,
 }
+
+type Tracks = Arc<Mutex<Vec<Track>>>;
 
 /// Runs the demo until `shutdown` completes.
 pub async fn run(
     opts: DemoOptions,
     shutdown: impl std::future::Future<Output = ()> + Send,
 ) -> anyhow::Result<()> {
-    for suffix in ["", "-wal", "-shm"] {
-        let _ = std::fs::remove_file(format!("{}{suffix}", opts.db.display()));
-    }
+    let dir = tempfile::tempdir().context("temporary directory for the demo database")?;
+    let db = dir.path().join("asterism-demo.db");
     let config = Config {
         http_addr: opts.http_addr,
         grpc_addr: opts.grpc_addr,
-        db: opts.db.clone(),
+        db: db.clone(),
         ..Config::default()
     };
     let app = Application::build(config).await?;
@@ -64,54 +69,49 @@ pub async fn run(
     let server = tokio::spawn(app.run_until(async move {
         let _ = stop_rx.wait_for(|s| *s).await;
     }));
-    let map = demo_map("demo-hall", 4, 3, 2.0);
+    let scenario = Scenario::parse(scenarios::ABCBA, Path::new("."))?;
     let client = reqwest::Client::new();
     let base = format!("http://{http}/v1");
     post(
         &client,
         &format!("{base}/maps"),
         key.expose(),
-        &serde_json::to_value(&map)?,
+        &serde_json::to_value(&scenario.map_document)?,
     )
     .await?;
-    let tracks: Arc<Mutex<Vec<Track>>> = Arc::new(Mutex::new(vec![Track::default(); opts.robots]));
+    let tracks: Tracks = Arc::new(Mutex::new(vec![Track::default(); opts.robots]));
     let mut robots = Vec::new();
     for i in 0..opts.robots {
         let id = format!("robot-{i}");
-        let body =
-            serde_json::json!({ "id": id, "name": format!("Demo robot {i}"), "map_id": map.id });
+        let body = serde_json::json!({ "id": id, "name": format!("Demo robot {i}"), "map_id": scenario.map_document.id });
         let answer = post(&client, &format!("{base}/robots"), key.expose(), &body).await?;
         let token = answer["token"]
             .as_str()
             .context("registration returns a token")?
             .to_owned();
-        let params = SynthParams {
-            centre: Vector2::new(3.0, 2.0),
-            radius_m: 1.2 + 0.4 * (i % 3) as f64,
-            phase_rad: i as f64 * 1.3,
-            seed: 100 + i as u64,
-            ..SynthParams::default()
-        };
-        let robot = SynthRobot::new(&map, params, store::now_ns());
+        let mut own = scenario.clone();
+        own.seed = scenario.seed + i as u64;
+        let delay = Duration::from_secs_f64(opts.stagger_s * i as f64);
         robots.push(tokio::spawn(drive(
             grpc,
             id,
             token,
-            robot,
+            own,
             tracks.clone(),
             i,
+            delay,
         )));
     }
     println!(
-        "Asterism demo running.\n  REST: http://{http}  (admin API key: {})\n  gRPC: {grpc}\n  database: {}\nTry:\n  curl -s -H 'Authorization: Bearer {}' http://{http}/v1/robots\nCtrl-C stops.",
+        "Asterism demo: {} simulated robots on the A-B-C-B-A path of the landmark paper.\n  REST: http://{http}   admin API key: {}\n  gRPC: {grpc}\n  database: {} (temporary)\nTry:\n  curl -s -H 'Authorization: Bearer {}' http://{http}/v1/robots\nCtrl-C stops.",
+        opts.robots,
         key.expose(),
-        opts.db.display(),
+        db.display(),
         key.expose()
     );
-    let report = report_loop(tracks, opts.report_every_s);
     tokio::select! {
         _ = shutdown => {}
-        _ = report => {}
+        _ = report_loop(tracks, opts.report_every_s) => {}
     }
     for r in robots {
         r.abort();
@@ -136,54 +136,73 @@ async fn post(
     Ok(value)
 }
 
-/// Streams one simulated robot in real time until aborted.
+/// Drives one simulated robot in real time, path after path, until aborted.
 async fn drive(
     grpc: SocketAddr,
     id: String,
     token: String,
-    mut robot: SynthRobot,
-    tracks: Arc<Mutex<Vec<Track>>>,
+    scenario: Scenario,
+    tracks: Tracks,
     slot: usize,
+    delay: Duration,
 ) -> anyhow::Result<()> {
-    let mut session = link::open(grpc, &token, robot.hello(&id)).await?;
-    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / 30.0));
+    tokio::time::sleep(delay).await;
+    let mut agent = SimAgent::new(&scenario, store::now_ns())?;
+    let link = EdgeLink::spawn(LinkConfig::new(
+        format!("http://{grpc}"),
+        token,
+        hello(&id, &agent, &scenario),
+    ));
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / scenario.frame_rate_hz));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     loop {
         tick.tick().await;
-        session.observe(robot.next_observation()).await?;
-        for m in session.answers().await? {
-            if let Some(pb::server_message::Body::Pose(p)) = m.body {
-                tracks.lock().await[slot] = Track {
-                    truth: robot.truth(),
-                    served: Some(p),
-                };
-            }
+        let Some(frame) = agent.next_frame()? else {
+            // The path is done: the robot waits at A.
+            tokio::time::sleep(Duration::from_secs(3600)).await;
+            continue;
+        };
+        let leds = frame.observation.leds.len();
+        link.send(frame.observation).await?;
+        let t = frame.step.truth;
+        let served = link.poses.borrow().clone();
+        if let Ok(mut all) = tracks.lock() {
+            all[slot] = Track {
+                truth: (t.x, t.y, t.theta),
+                served,
+                leds,
+            };
         }
     }
 }
 
-async fn report_loop(tracks: Arc<Mutex<Vec<Track>>>, every_s: u64) {
+async fn report_loop(tracks: Tracks, every_s: u64) {
     let mut tick = tokio::time::interval(Duration::from_secs(every_s.max(1)));
     tick.tick().await;
     loop {
         tick.tick().await;
-        let tracks = tracks.lock().await.clone();
+        let tracks = tracks.lock().map(|t| t.clone()).unwrap_or_default();
         println!(
-            "{:<10} {:>8} {:>8} {:>8} {:>10} {:>9}",
-            "robot", "x m", "y m", "θ deg", "error cm", "status"
+            "{:<9} {:>7} {:>7} {:>8} {:>9} {:>5}  status",
+            "robot", "x m", "y m", "θ deg", "error cm", "LEDs"
         );
         for (i, t) in tracks.iter().enumerate() {
-            let Some(p) = &t.served else { continue };
-            let err = ((p.x - t.truth.x).powi(2) + (p.y - t.truth.y).powi(2)).sqrt();
+            let Some(p) = &t.served else {
+                println!("robot-{i:<3} (starting)");
+                continue;
+            };
+            let err = (p.x - t.truth.0).hypot(p.y - t.truth.1);
             let status = pb::TrackingStatus::try_from(p.status)
                 .map(|s| s.as_str_name())
                 .unwrap_or("?");
+            let status = status.trim_start_matches("TRACKING_STATUS_").to_lowercase();
             println!(
-                "robot-{i:<4} {:>8.3} {:>8.3} {:>8.2} {:>10.2} {:>9}",
+                "robot-{i:<3} {:>7.3} {:>7.3} {:>8.2} {:>9.2} {:>5}  {status}",
                 p.x,
                 p.y,
                 p.theta.to_degrees(),
                 err * 100.0,
-                status.trim_start_matches("TRACKING_STATUS_").to_lowercase()
+                t.leds
             );
         }
     }

@@ -1,9 +1,9 @@
-//! `asterism`: runs the demo — a server on an embedded SQLite file with
-//! simulated robots streaming to it.
+//! `asterism`: runs the demo — a server on a temporary embedded SQLite file
+//! with simulated robots streaming to it.
 
 use std::net::SocketAddr;
-use std::path::PathBuf;
 
+use asterism::demo::DemoOptions;
 use clap::{Parser, Subcommand};
 
 /// Asterism: ceiling-landmark localization for robot fleets.
@@ -16,7 +16,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
-    /// A server on a fresh SQLite file with simulated robots (the default).
+    /// A server on a temporary SQLite file with simulated robots (the default).
     Demo {
         /// Number of simulated robots.
         #[arg(long, default_value_t = 3)]
@@ -27,9 +27,9 @@ enum Cmd {
         /// gRPC address.
         #[arg(long, default_value = "127.0.0.1:50051")]
         grpc_addr: SocketAddr,
-        /// Database file, recreated at every start.
-        #[arg(long, default_value = "asterism-demo.db")]
-        db: PathBuf,
+        /// Seconds between the robots' starts.
+        #[arg(long, default_value_t = 8.0)]
+        stagger_s: f64,
     },
 }
 
@@ -37,26 +37,26 @@ enum Cmd {
 async fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     asterism_server::telemetry::init("warn,asterism_server=info", false);
-    let (robots, http_addr, grpc_addr, db) = match cli.command {
+    let opts = match cli.command {
         Some(Cmd::Demo {
             robots,
             http_addr,
             grpc_addr,
-            db,
-        }) => (robots, http_addr, grpc_addr, db),
-        None => (
-            3,
-            "127.0.0.1:8080".parse()?,
-            "127.0.0.1:50051".parse()?,
-            "asterism-demo.db".into(),
-        ),
-    };
-    let opts = asterism::demo::DemoOptions {
-        robots,
-        http_addr,
-        grpc_addr,
-        db,
-        report_every_s: 5,
+            stagger_s,
+        }) => DemoOptions {
+            robots,
+            http_addr,
+            grpc_addr,
+            stagger_s,
+            report_every_s: 5,
+        },
+        None => DemoOptions {
+            robots: 3,
+            http_addr: "127.0.0.1:8080".parse()?,
+            grpc_addr: "127.0.0.1:50051".parse()?,
+            stagger_s: 8.0,
+            report_every_s: 5,
+        },
     };
     asterism::demo::run(opts, asterism_server::app::shutdown_signal()).await
 }
