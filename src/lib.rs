@@ -3,6 +3,7 @@
 //! minimal edge-link client for the server's tests. Its `tests/` hold the
 //! end-to-end tests against a real server.
 
+pub mod bench;
 pub mod demo;
 pub mod link;
 pub mod synth;

@@ -16,6 +16,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
+    /// Measurements that print tables and write JSON.
+    #[command(subcommand)]
+    Bench(Bench),
     /// A server on a temporary SQLite file with simulated robots (the default).
     Demo {
         /// Number of simulated robots.
@@ -33,11 +36,49 @@ enum Cmd {
     },
 }
 
+#[derive(Subcommand)]
+enum Bench {
+    /// Robots streaming to one server: observation-to-pose latency.
+    Fleet {
+        /// Simulated robots.
+        #[arg(long, default_value_t = 100)]
+        robots: usize,
+        /// Observations per second per robot, Hz.
+        #[arg(long, default_value_t = 30.0)]
+        rate: f64,
+        /// Seconds of streaming.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Write the report as JSON here.
+        #[arg(long)]
+        json: Option<std::path::PathBuf>,
+    },
+}
+
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    asterism_server::telemetry::init("warn,asterism_server=info", false);
+    let logs = match cli.command {
+        Some(Cmd::Bench(_)) => "warn",
+        _ => "warn,asterism_server=info",
+    };
+    asterism_server::telemetry::init(logs, false);
     let opts = match cli.command {
+        Some(Cmd::Bench(Bench::Fleet {
+            robots,
+            rate,
+            seconds,
+            json,
+        })) => {
+            let opts = asterism::bench::fleet::FleetOptions {
+                robots,
+                rate_hz: rate,
+                seconds,
+                json,
+            };
+            asterism::bench::fleet::run(&opts).await?;
+            return Ok(());
+        }
         Some(Cmd::Demo {
             robots,
             http_addr,

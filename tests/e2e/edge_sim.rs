@@ -30,20 +30,10 @@ fn scenario() -> Scenario {
     s
 }
 
-fn hello(robot_id: &str, agent: &SimAgent) -> pb::Hello {
-    let m = agent.mounting();
+fn hello(robot_id: &str, agent: &SimAgent, scenario: &Scenario) -> pb::Hello {
     pb::Hello {
-        robot_id: robot_id.into(),
-        software_version: "test".into(),
-        camera: None,
-        mounting: Some(pb::Mounting {
-            camera_x: m.offset_m.x,
-            camera_y: m.offset_m.y,
-            camera_z: m.offset_m.z,
-            roll: m.roll,
-            pitch: m.pitch,
-        }),
         session: 4242,
+        ..asterism_edge::cli::sim::hello(robot_id, agent, scenario)
     }
 }
 
@@ -80,11 +70,11 @@ async fn stream(agent: &mut SimAgent, link: &EdgeLink, n: usize) -> Vec<SimFrame
     frames
 }
 
-fn link_config(app: &TestApp, token: &str, agent: &SimAgent) -> LinkConfig {
+fn link_config(app: &TestApp, token: &str, agent: &SimAgent, scenario: &Scenario) -> LinkConfig {
     let mut config = LinkConfig::new(
         format!("http://{}", app.grpc),
         token,
-        hello("wheelchair-1", agent),
+        hello("wheelchair-1", agent, scenario),
     );
     config.backoff_initial = Duration::from_millis(20);
     config.backoff_max = Duration::from_millis(200);
@@ -113,7 +103,7 @@ async fn reference_run(scenario: &Scenario, start: i64, n: u64) -> pb::PoseEstim
     let app = crate::harness::spawn_app().await;
     let token = setup(&app, scenario).await;
     let mut agent = SimAgent::new(scenario, start).expect("agent starts");
-    let link = EdgeLink::spawn(link_config(&app, &token, &agent));
+    let link = EdgeLink::spawn(link_config(&app, &token, &agent, scenario));
     stream(&mut agent, &link, n as usize).await;
     drained(&link, n).await;
     let pose = pose_with_seq(&link, n).await;
@@ -132,7 +122,7 @@ async fn a_simulated_robot_localizes_and_survives_a_server_restart() {
     let app = spawn_app_at(&db).await;
     let token = setup(&app, &scenario).await;
     let mut agent = SimAgent::new(&scenario, start).expect("agent starts");
-    let link = EdgeLink::spawn(link_config(&app, &token, &agent));
+    let link = EdgeLink::spawn(link_config(&app, &token, &agent, &scenario));
 
     // Drive, checking every served pose where a landmark is in view.
     let (mut worst_d, mut worst_a, mut in_view) = (0.0f64, 0.0f64, 0);

@@ -12,7 +12,7 @@ use nalgebra::{Matrix3, Vector3};
 use super::actor::ActorSetup;
 use super::map_snapshot::MapSnapshot;
 use super::params::FilterConfig;
-use super::snapshot::{PoseSnapshot, matrix_from_row_major};
+use super::snapshot::{PoseSnapshot, matrix_from_row_major, row_major};
 use crate::filter::{
     Ekf, EkfParams, MotionInput, MotionParams, OdomReading, Relocalizer, StatusPolicy,
     TrackingStatus, UpdateOutcome,
@@ -199,23 +199,12 @@ impl LocalizerState {
     /// The session's state, stored with the last pose.
     pub fn link_state(&self) -> Option<LinkState> {
         let (stamp, odom) = self.last_odom.as_ref()?;
-        let c = &odom.cov;
         Some(LinkState {
             session: self.session,
             last_seq: self.last_seq?,
             odom_stamp_ns: *stamp,
             odom: [odom.x, odom.y, odom.theta],
-            odom_cov: [
-                c[(0, 0)],
-                c[(0, 1)],
-                c[(0, 2)],
-                c[(1, 0)],
-                c[(1, 1)],
-                c[(1, 2)],
-                c[(2, 0)],
-                c[(2, 1)],
-                c[(2, 2)],
-            ],
+            odom_cov: row_major(&odom.cov),
         })
     }
 

@@ -85,19 +85,13 @@ impl PoseSnapshot {
 
     /// Covariance as 9 row-major values.
     pub fn covariance_row_major(&self) -> [f64; 9] {
-        let c = &self.cov;
-        [
-            c[(0, 0)],
-            c[(0, 1)],
-            c[(0, 2)],
-            c[(1, 0)],
-            c[(1, 1)],
-            c[(1, 2)],
-            c[(2, 0)],
-            c[(2, 1)],
-            c[(2, 2)],
-        ]
+        row_major(&self.cov)
     }
+}
+
+/// The 9 row-major values of a 3×3 matrix.
+pub fn row_major(m: &Matrix3<f64>) -> [f64; 9] {
+    std::array::from_fn(|k| m[(k / 3, k % 3)])
 }
 
 /// A 3×3 matrix from 9 row-major values.

@@ -1,0 +1,3 @@
+//! `asterism bench …`: measurements that print tables and write JSON.
+
+pub mod fleet;
