@@ -13,6 +13,7 @@ use anyhow::Context;
 use tokio::net::TcpListener;
 use tokio::sync::{mpsc, watch};
 use tokio::task::JoinHandle;
+use tokio_stream::StreamExt;
 use tokio_stream::wrappers::TcpListenerStream;
 
 use crate::clock::{Clock, SystemClock};
@@ -120,7 +121,7 @@ impl Application {
         let grpc_server = tokio::spawn(
             tonic::transport::Server::builder()
                 .add_service(service)
-                .serve_with_incoming_shutdown(TcpListenerStream::new(self.grpc), stopped(stop_rx)),
+                .serve_with_incoming_shutdown(no_delay(self.grpc), stopped(stop_rx)),
         );
         tracing::info!(http = %self.config.http_addr, grpc = %self.config.grpc_addr, "asterism-server running");
         shutdown.await;
@@ -138,6 +139,21 @@ impl Application {
         tracing::info!("stopped");
         Ok(())
     }
+}
+
+/// Accepted edge connections with Nagle's algorithm off: an observation's
+/// answer is a few small HTTP/2 frames, which Nagle and delayed ACKs would
+/// otherwise hold for up to 40 ms.
+fn no_delay(
+    listener: TcpListener,
+) -> impl tokio_stream::Stream<Item = std::io::Result<tokio::net::TcpStream>> {
+    TcpListenerStream::new(listener).map(|conn| {
+        conn.inspect(|tcp| {
+            if let Err(e) = tcp.set_nodelay(true) {
+                tracing::warn!(error = %e, "cannot disable Nagle's algorithm on an edge connection");
+            }
+        })
+    })
 }
 
 async fn finish<E: std::fmt::Display>(name: &str, task: JoinHandle<Result<(), E>>) {

@@ -116,20 +116,26 @@ pub async fn run(opts: &FleetOptions) -> anyhow::Result<FleetReport> {
         opts.robots,
     )
     .await?;
+    // Robots connect a few at a time, as a fleet coming online does.
+    let mut sessions = Vec::with_capacity(tokens.len());
+    for (i, token) in tokens.iter().enumerate() {
+        let robot = SynthRobot::new(&map, params(i, opts.rate_hz), store::now_ns());
+        let session = link::open(grpc, token, robot.hello(&format!("robot-{i}"))).await?;
+        sessions.push((session, robot));
+    }
     let (go_tx, go_rx) = watch::channel(false);
     let mut tasks = Vec::new();
-    for (i, token) in tokens.into_iter().enumerate() {
-        let robot = SynthRobot::new(&map, params(i, opts.rate_hz), store::now_ns());
+    for (i, (session, robot)) in sessions.into_iter().enumerate() {
+        // Robots' cameras are not synchronized: spread their frame phases.
+        let phase = Duration::from_secs_f64(i as f64 / opts.robots as f64 / opts.rate_hz);
         tasks.push(tokio::spawn(stream(
-            grpc,
-            format!("robot-{i}"),
-            token,
+            session,
             robot,
             opts.clone(),
             go_rx.clone(),
+            phase,
         )));
     }
-    tokio::time::sleep(Duration::from_millis(500)).await;
     let started = Instant::now();
     let _ = go_tx.send(true);
     let (mut latencies, mut failed) = (Vec::new(), 0u64);
@@ -206,18 +212,17 @@ async fn register(
     Ok(tokens)
 }
 
-/// One robot: waits for the start, then streams at the rate; returns the
-/// latencies (ms) and the number of failed observations.
+/// One robot: waits for the start and its phase, then streams at the
+/// rate; returns the latencies (ms) and the number of failed observations.
 async fn stream(
-    grpc: std::net::SocketAddr,
-    id: String,
-    token: String,
+    mut session: link::LinkSession,
     mut robot: SynthRobot,
     opts: FleetOptions,
     mut go: watch::Receiver<bool>,
+    phase: Duration,
 ) -> anyhow::Result<(Vec<f64>, u64)> {
-    let mut session = link::open(grpc, &token, robot.hello(&id)).await?;
     let _ = go.wait_for(|g| *g).await;
+    tokio::time::sleep(phase).await;
     let n = (opts.seconds * opts.rate_hz).ceil() as u64;
     let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / opts.rate_hz));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
