@@ -2,6 +2,7 @@
 //! temporary SQLite file, over real HTTP and gRPC. One test binary (these
 //! `mod` lines) to save link time.
 
+mod bench_fleet;
 mod edge_sim;
 mod harness;
 mod rest_auth;
