@@ -2,10 +2,10 @@
 //!
 //! Convention (an untilted upward camera): camera z = base +z (optical axis up), camera y (image down) =
 //! base −x (so the image top points to the robot's front), camera x (image right) = base +y (the
-//! robot's left). The brief that started this module said "camera x = base −y"; together with the other
-//! two axes that is a reflection (determinant −1), not a rotation, so no real camera can have it. We keep
-//! the stated intent, image top towards the front, and let x follow from a right-handed frame. Looking up
-//! at the ceiling the image is therefore mirrored compared with a plan view, as any upward photo is.
+//! robot's left). "Camera x = base −y" would make the frame left-handed (a reflection, not a rotation),
+//! so with the image top towards the front, x follows from a right-handed frame. Looking up at the
+//! ceiling the image is therefore mirrored compared with a plan view, as any upward photo is. The one
+//! implementation of this convention is `vision::Mounting`; [`camera_to_base`] delegates to it.
 //!
 //! As a matrix, the nominal camera→base rotation is Rz(+90°): columns are the camera axes in the base
 //! frame, x_c = (0, 1, 0), y_c = (−1, 0, 0), z_c = (0, 0, 1).
