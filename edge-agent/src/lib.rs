@@ -11,6 +11,7 @@
 pub mod agent;
 pub mod camera;
 pub mod cli;
+pub mod config;
 pub mod link;
 pub mod sim;
 pub mod trigger;

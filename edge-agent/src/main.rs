@@ -22,6 +22,13 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
+    /// Run a robot from its configuration file (camera, calibration,
+    /// mounting, palette, odometry, server).
+    Run {
+        /// The edge configuration (TOML; see the crate docs of `config`).
+        #[arg(long)]
+        config: PathBuf,
+    },
     /// Drive one simulated robot against a server.
     Sim {
         /// Scenario file, or a built-in name: abcba, static-lab, similar-lamp.
@@ -94,6 +101,14 @@ async fn main() -> anyhow::Result<()> {
         .with_writer(std::io::stderr)
         .init();
     match cli.command {
+        Cmd::Run { config } => {
+            let summary = cli::run::run(&config).await?;
+            eprintln!(
+                "{} observations sent, {} acknowledged",
+                summary.sent, summary.acked
+            );
+            Ok(())
+        }
         Cmd::Sim {
             scenario,
             server,

@@ -22,7 +22,7 @@ use crate::harness::{TestApp, spawn_app_at};
 /// accuracy benchmark keeps them): the wheelchair's rocking (0.3° σ) moves a
 /// fix by 1.4 cm σ at this ceiling height, and a 2 mm survey error per LED
 /// turns a 25 cm two-LED landmark by 0.6° σ. Here: an AGV's 0.06° and 0.5 mm.
-fn scenario() -> Scenario {
+pub fn scenario() -> Scenario {
     let mut s =
         Scenario::parse(scenarios::ABCBA, Path::new(".")).expect("the example scenario parses");
     s.camera.mount.tilt_sigma_rad = 0.001;
@@ -37,7 +37,7 @@ fn hello(robot_id: &str, agent: &SimAgent, scenario: &Scenario) -> pb::Hello {
     }
 }
 
-async fn setup(app: &TestApp, scenario: &Scenario) -> String {
+pub async fn setup(app: &TestApp, scenario: &Scenario) -> String {
     let map = serde_json::to_value(&scenario.map_document).unwrap();
     let (status, body) = app.post("/v1/maps", &map).await;
     assert_eq!(status, reqwest::StatusCode::CREATED, "{body}");

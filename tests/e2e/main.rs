@@ -3,6 +3,7 @@
 //! `mod` lines) to save link time.
 
 mod bench_fleet;
+mod edge_replay;
 mod edge_sim;
 mod harness;
 mod rest_auth;

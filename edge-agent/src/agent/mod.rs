@@ -2,8 +2,10 @@
 //! time become one observation for the server — LED bearings in the base
 //! frame with their colour names, and the cumulative wheel odometry.
 
+mod replay;
 mod sim;
 
+pub use replay::{OdomSample, ReplayAgent, odometry_at, read_odometry};
 pub use sim::{SimAgent, SimAgentError, SimFrame, calibrate_colours};
 
 use asterism_proto::v1 as pb;

@@ -2,6 +2,7 @@
 //! calls one of these.
 
 pub mod detect;
+pub mod run;
 pub mod sim;
 
 use std::path::Path;

@@ -1,0 +1,126 @@
+//! A recording replayed as a robot: the simulator writes frames (PNG with
+//! timestamps), wheel odometry (CSV), the camera calibration (ROS YAML) and
+//! the learned palette; `asterism-edge run --config edge.toml` streams it to
+//! a real server, whose final pose must match the simulator's truth.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use asterism_edge::agent::calibrate_colours;
+use asterism_edge::cli::run::run;
+use asterism_edge::sim::scenario::{DistortionModel, Scenario};
+use asterism_edge::sim::world::{SimOptions, Simulation};
+
+use crate::edge_sim::{scenario, setup};
+use crate::harness::spawn_app;
+
+/// The believed calibration in the ROS camera_calibration format.
+fn calibration_yaml(s: &Scenario) -> String {
+    let c = s.camera.believed();
+    let model = match c.model {
+        DistortionModel::Equidistant => "equidistant",
+        _ => "plumb_bob",
+    };
+    let n = if model == "equidistant" { 4 } else { 5 };
+    let d: Vec<String> = (0..n)
+        .map(|i| c.distortion.get(i).copied().unwrap_or(0.0).to_string())
+        .collect();
+    format!(
+        "image_width: {}\nimage_height: {}\ncamera_name: sim\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [{}, 0, {}, 0, {}, {}, 0, 0, 1]\ndistortion_model: {model}\ndistortion_coefficients:\n  rows: 1\n  cols: {n}\n  data: [{}]\n",
+        c.width,
+        c.height,
+        c.fx,
+        c.cx,
+        c.fy,
+        c.cy,
+        d.join(", ")
+    )
+}
+
+/// Records `frames` frames of the scenario into `dir`; returns the truth of
+/// the last frame (x, y, θ).
+fn record(s: &Scenario, dir: &Path, frames: usize, start_s: f64) -> (f64, f64, f64) {
+    let images = dir.join("recording");
+    std::fs::create_dir_all(&images).unwrap();
+    let mut sim = Simulation::from_scenario(s, SimOptions::default()).unwrap();
+    let (mut times, mut odometry) = (
+        String::new(),
+        String::from("t_s,x,y,theta,var_x,var_y,var_theta\n"),
+    );
+    let mut truth = (0.0, 0.0, 0.0);
+    for k in 0..frames {
+        let step = sim
+            .step()
+            .unwrap()
+            .expect("the path is longer than the recording");
+        let f = sim.frame();
+        image::RgbImage::from_raw(f.width, f.height, f.data.clone())
+            .unwrap()
+            .save(images.join(format!("frame{k:04}.png")))
+            .unwrap();
+        let t = start_s + step.time_s;
+        writeln!(times, "{t:.9}").unwrap();
+        let (o, c) = (&step.odometry.pose, &step.odometry.covariance);
+        writeln!(
+            odometry,
+            "{t:.9},{},{},{},{},{},{}",
+            o.x,
+            o.y,
+            o.theta,
+            c[(0, 0)],
+            c[(1, 1)],
+            c[(2, 2)]
+        )
+        .unwrap();
+        truth = (step.truth.x, step.truth.y, step.truth.theta);
+    }
+    std::fs::write(images.join("timestamps.txt"), times).unwrap();
+    std::fs::write(images.join("odometry.csv"), odometry).unwrap();
+    std::fs::write(dir.join("camera.yaml"), calibration_yaml(s)).unwrap();
+    let palette = calibrate_colours(s).unwrap();
+    std::fs::write(
+        dir.join("palette.json"),
+        serde_json::to_string(&palette).unwrap(),
+    )
+    .unwrap();
+    truth
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_recording_replays_through_the_edge_config_and_localizes() {
+    let s = scenario();
+    let dir = tempfile::tempdir().unwrap();
+    let start_s = asterism_server::store::now_ns() as f64 * 1e-9;
+    let truth = record(&s, dir.path(), 150, start_s);
+    let app = spawn_app().await;
+    let token = setup(&app, &s).await;
+    let m = &s.camera.believed().mount;
+    let config = format!(
+        "realtime = false\n[server]\nurl = \"http://{}\"\nrobot_id = \"wheelchair-1\"\ntoken = \"{token}\"\n[camera]\nimages = \"recording\"\nformat = \"rgb\"\ncalibration = \"camera.yaml\"\n[mounting]\noffset_m = [{}, {}, {}]\nroll_deg = {}\npitch_deg = {}\nyaw_deg = {}\n[detector]\npalette = \"palette.json\"\n[odometry]\ncsv = \"recording/odometry.csv\"\n",
+        app.grpc,
+        m.offset_m[0],
+        m.offset_m[1],
+        m.offset_m[2],
+        m.roll_rad.to_degrees(),
+        m.pitch_rad.to_degrees(),
+        m.yaw_rad.to_degrees()
+    );
+    let path = dir.path().join("edge.toml");
+    std::fs::write(&path, config).unwrap();
+    let summary = run(&path).await.expect("the recording streams");
+    assert_eq!((summary.sent, summary.acked), (150, 150), "{summary:?}");
+    let pose = summary.last_pose.expect("a pose");
+    let d = (pose.x - truth.0).hypot(pose.y - truth.1);
+    let a = asterism_server::filter::wrap_angle(pose.theta - truth.2)
+        .abs()
+        .to_degrees();
+    assert!(
+        d < 0.03 && a < 1.0,
+        "final pose {d:.4} m, {a:.3}° from the truth"
+    );
+    app.stop().await;
+
+    std::fs::write(&path, "[server]\nurl = 1\n").unwrap();
+    let err = run(&path).await.unwrap_err().to_string();
+    assert!(err.contains("edge.toml"), "{err}");
+}
