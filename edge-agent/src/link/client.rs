@@ -195,7 +195,8 @@ impl Task {
             Code::Unauthenticated | Code::PermissionDenied => {
                 "the server refused the robot's token"
             }
-            _ => "cannot reach the server",
+            Code::Unavailable => "cannot reach the server",
+            _ => "the server ended the stream",
         };
         tracing::warn!(server = %self.config.server, code = ?status.code(), message = status.message(), "{what}; retrying");
         self.status.connected = false;
