@@ -47,14 +47,8 @@ pub async fn setup(app: &TestApp, scenario: &Scenario) -> String {
 
 /// Waits until the link has every observation acknowledged.
 async fn drained(link: &EdgeLink, seq: u64) {
-    let mut status = link.status.clone();
-    let ok =
-        tokio::time::timeout(Duration::from_secs(30), status.wait_for(|s| s.acked >= seq)).await;
-    assert!(
-        ok.is_ok(),
-        "acknowledged up to {seq}: {:?}",
-        *link.status.borrow()
-    );
+    let ok = link.wait_acked(seq, Duration::from_secs(30)).await;
+    assert!(ok, "acknowledged up to {seq}: {:?}", *link.status.borrow());
 }
 
 /// Sends the next `n` frames; returns them.

@@ -6,9 +6,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use crate::vision::{
-    CameraModel, DetectorParams, LedBearing, Mounting, Palette, Pipeline, PipelineParams,
-};
+use crate::vision::{CameraModel, DetectorParams, LedBearing, Mounting, Pipeline, PipelineParams};
 
 /// What to detect with.
 #[derive(Debug, Clone)]
@@ -57,17 +55,7 @@ pub struct ImageReport {
 pub fn detect(images: &[PathBuf], opts: &DetectOptions) -> anyhow::Result<Vec<ImageReport>> {
     let model = CameraModel::from_yaml_file(&opts.calibration)
         .map_err(|e| anyhow::anyhow!("calibration {}: {e}", opts.calibration.display()))?;
-    let palette: Option<Palette> = match &opts.palette {
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .map_err(|e| anyhow::anyhow!("palette {}: {e}", p.display()))?;
-            Some(
-                serde_json::from_str(&text)
-                    .map_err(|e| anyhow::anyhow!("palette {}: {e}", p.display()))?,
-            )
-        }
-        None => None,
-    };
+    let palette = super::load_palette(opts.palette.as_deref())?;
     let names: Vec<String> = palette
         .iter()
         .flat_map(|p| p.classes.iter().map(|c| c.name.clone()))

@@ -14,7 +14,7 @@ use crate::agent::{ReplayAgent, read_odometry};
 use crate::camera::{ImageSequence, PixelFormat};
 use crate::config::EdgeConfig;
 use crate::link::{EdgeLink, LinkConfig};
-use crate::vision::{CameraModel, Mounting, Palette};
+use crate::vision::{CameraModel, Mounting};
 
 /// What a run did.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -45,17 +45,7 @@ pub fn agent(config: &EdgeConfig) -> anyhow::Result<(ReplayAgent, Mounting)> {
         pitch: m.pitch_deg.to_radians(),
         yaw: m.yaw_deg.to_radians(),
     };
-    let palette: Option<Palette> = match &config.detector.palette {
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .map_err(|e| anyhow::anyhow!("palette {}: {e}", p.display()))?;
-            Some(
-                serde_json::from_str(&text)
-                    .map_err(|e| anyhow::anyhow!("palette {}: {e}", p.display()))?,
-            )
-        }
-        None => None,
-    };
+    let palette = super::load_palette(config.detector.palette.as_deref())?;
     let odometry = read_odometry(&config.odometry.csv)?;
     Ok((
         ReplayAgent::new(camera, format, model, mounting, palette, odometry)?,
@@ -81,13 +71,7 @@ pub async fn run(config_path: &Path) -> anyhow::Result<RunSummary> {
         robot_id: config.server.robot_id.clone(),
         software_version: env!("CARGO_PKG_VERSION").into(),
         camera: None,
-        mounting: Some(pb::Mounting {
-            camera_x: m.offset_m.x,
-            camera_y: m.offset_m.y,
-            camera_z: m.offset_m.z,
-            roll: m.roll,
-            pitch: m.pitch,
-        }),
+        mounting: Some(super::mounting_message(&m)),
         session: rand::random::<u64>() | 1,
     };
     let link = EdgeLink::spawn(LinkConfig::new(&config.server.url, token, hello));
@@ -103,22 +87,12 @@ pub async fn run(config_path: &Path) -> anyhow::Result<RunSummary> {
         link.send(obs).await?;
         summary.sent += 1;
         if !config.realtime {
-            let mut status = link.status.clone();
-            let sent = summary.sent;
-            let _ = tokio::time::timeout(
-                Duration::from_secs(5),
-                status.wait_for(|s| s.acked + 4 >= sent),
-            )
-            .await;
+            // Keep at most a few frames in flight when not paced.
+            link.wait_acked(summary.sent.saturating_sub(4), Duration::from_secs(5))
+                .await;
         }
     }
-    let mut status = link.status.clone();
-    let sent = summary.sent;
-    let _ = tokio::time::timeout(
-        Duration::from_secs(10),
-        status.wait_for(|s| s.acked >= sent),
-    )
-    .await;
+    link.wait_acked(summary.sent, Duration::from_secs(10)).await;
     summary.acked = link.status.borrow().acked;
     summary.last_pose = link.poses.borrow().clone();
     tracing::info!(

@@ -44,13 +44,7 @@ pub fn hello(robot_id: &str, agent: &SimAgent, scenario: &Scenario) -> pb::Hello
             fy_px: c.fy,
             frame_rate_hz: scenario.frame_rate_hz,
         }),
-        mounting: Some(pb::Mounting {
-            camera_x: m.offset_m.x,
-            camera_y: m.offset_m.y,
-            camera_z: m.offset_m.z,
-            roll: m.roll,
-            pitch: m.pitch,
-        }),
+        mounting: Some(super::mounting_message(m)),
         session: rand::random::<u64>() | 1,
     }
 }
@@ -79,23 +73,14 @@ pub async fn run(scenario: &Scenario, opts: &SimOptions, start_unix_ns: i64) -> 
         sent += 1;
         if !opts.realtime {
             // Keep at most a few frames in flight when not paced.
-            let mut status = link.status.clone();
-            let _ = tokio::time::timeout(
-                Duration::from_secs(5),
-                status.wait_for(|s| s.acked + 4 >= sent),
-            )
-            .await;
+            link.wait_acked(sent.saturating_sub(4), Duration::from_secs(5))
+                .await;
         }
         if sent.is_multiple_of(opts.report_every.max(1)) {
             report(&link, &frame.step.truth, sent);
         }
     }
-    let mut status = link.status.clone();
-    let _ = tokio::time::timeout(
-        Duration::from_secs(10),
-        status.wait_for(|s| s.acked >= sent),
-    )
-    .await;
+    link.wait_acked(sent, Duration::from_secs(10)).await;
     tracing::info!(frames = sent, status = ?*link.status.borrow(), "simulation done");
     link.close(Duration::from_secs(1)).await;
     Ok(())

@@ -103,6 +103,15 @@ impl EdgeLink {
             .map_err(|_| Status::unavailable("edge link task stopped"))
     }
 
+    /// Waits until the server has acknowledged `seq`, at most `within`;
+    /// returns whether it did.
+    pub async fn wait_acked(&self, seq: u64, within: Duration) -> bool {
+        let mut status = self.status.clone();
+        tokio::time::timeout(within, status.wait_for(|s| s.acked >= seq))
+            .await
+            .is_ok_and(|r| r.is_ok())
+    }
+
     /// Stops the link after sending what is queued; waits up to `grace` for
     /// the server to acknowledge it.
     pub async fn close(self, grace: Duration) {
