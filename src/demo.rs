@@ -16,6 +16,7 @@ use asterism_edge::cli::sim::hello;
 use asterism_edge::link::{EdgeLink, LinkConfig};
 use asterism_edge::sim::scenario::Scenario;
 use asterism_edge::sim::scenarios;
+use asterism_edge::sim::world::{SharedIr, ir_world};
 use asterism_proto::v1 as pb;
 use asterism_server::config::Config;
 use asterism_server::{Application, store};
@@ -80,6 +81,8 @@ pub async fn run(
     )
     .await?;
     let tracks: Tracks = Arc::new(Mutex::new(vec![Track::default(); opts.robots]));
+    // One IR world for the fleet: robots near one landmark queue for its flashes.
+    let world = ir_world(&scenario, scenario.seed)?;
     let mut robots = Vec::new();
     for i in 0..opts.robots {
         let id = format!("robot-{i}");
@@ -92,15 +95,20 @@ pub async fn run(
         let mut own = scenario.clone();
         own.seed = scenario.seed + i as u64;
         let delay = Duration::from_secs_f64(opts.stagger_s * i as f64);
-        robots.push(tokio::spawn(drive(
-            grpc,
+        let ir = SharedIr {
+            world: world.clone(),
+            robot_code: u16::try_from(i + 1)?,
+            clock_offset_s: delay.as_secs_f64(),
+        };
+        let robot = DemoRobot {
             id,
             token,
-            own,
-            tracks.clone(),
-            i,
+            scenario: own,
+            ir,
+            slot: i,
             delay,
-        )));
+        };
+        robots.push(tokio::spawn(drive(grpc, robot, tracks.clone())));
     }
     println!(
         "Asterism demo: {} simulated robots on the A-B-C-B-A path of the landmark paper.\n  REST: http://{http}   admin API key: {}\n  gRPC: {grpc}\n  database: {} (temporary)\nTry:\n  curl -s -H 'Authorization: Bearer {}' http://{http}/v1/robots\nCtrl-C stops.",
@@ -136,18 +144,31 @@ async fn post(
     Ok(value)
 }
 
-/// Drives one simulated robot in real time, path after path, until aborted.
-async fn drive(
-    grpc: SocketAddr,
+/// One simulated robot of the demo.
+struct DemoRobot {
     id: String,
     token: String,
     scenario: Scenario,
-    tracks: Tracks,
+    /// Its trigger in the fleet's IR world.
+    ir: SharedIr,
+    /// Its row in the report.
     slot: usize,
+    /// When it starts after the demo.
     delay: Duration,
-) -> anyhow::Result<()> {
+}
+
+/// Drives one simulated robot in real time until aborted.
+async fn drive(grpc: SocketAddr, robot: DemoRobot, tracks: Tracks) -> anyhow::Result<()> {
+    let DemoRobot {
+        id,
+        token,
+        scenario,
+        ir,
+        slot,
+        delay,
+    } = robot;
     tokio::time::sleep(delay).await;
-    let mut agent = SimAgent::new(&scenario, store::now_ns())?;
+    let mut agent = SimAgent::with_ir(&scenario, store::now_ns(), Some(ir))?;
     let link = EdgeLink::spawn(LinkConfig::new(
         format!("http://{grpc}"),
         token,

@@ -267,7 +267,14 @@ fn true_bearing(s: &Scenario, t: &RenderTruth, p: [f64; 3]) -> Vector3<f64> {
 /// believed calibration. Returns the angular errors in units of the reported σ, and in rad.
 fn abcba_bearing_errors(exact_calibration: bool) -> (Vec<f64>, Vec<f64>, usize) {
     let s = scenario(scenarios::ABCBA);
-    let mut sim = Simulation::from_scenario(&s, SimOptions { render: false }).expect("camera");
+    let mut sim = Simulation::from_scenario(
+        &s,
+        SimOptions {
+            render: false,
+            ..SimOptions::default()
+        },
+    )
+    .expect("camera");
     let mut renderer = Renderer::new(&s, Box::new(camera_model(&s.camera).expect("camera")));
     let mut frame = Frame::new(s.camera.width, s.camera.height);
     let mut shots = Vec::new();
@@ -359,4 +366,33 @@ fn pipeline_bearings_agree_with_the_truth_within_a_few_sigma() {
     let msg = format!("believed calibration: {report}; exact calibration (control): {exact}");
     assert!(n >= 100, "too few bearings: {msg}");
     assert!(median < 2.0 && max < 5.0, "{msg}");
+}
+
+#[test]
+fn difference_images_find_every_lit_led_and_nothing_else_under_the_lamps() {
+    let mut s = scenario(scenarios::SIMILAR_LAMP);
+    s.leds.flash.difference_image = true;
+    s.duration_s = 0.5;
+    let mut agent = asterism_edge::agent::SimAgent::new(&s, 0).expect("agent");
+    let (w, h) = (f64::from(s.camera.width), f64::from(s.camera.height));
+    let mut frames = 0;
+    while let Some(frame) = agent.next_frame().expect("frame") {
+        assert!(frame.step.has_dark_frame);
+        let truth = frame.step.render.as_ref().expect("rendered");
+        let lit = truth.leds.iter().filter(|l| l.lit);
+        let inner = lit
+            .clone()
+            .filter(|l| {
+                let [x, y] = l.pixel;
+                x > 8.0 && y > 8.0 && x < w - 9.0 && y < h - 9.0
+            })
+            .count();
+        let found = frame.observation.leds.len();
+        assert!(
+            inner <= found && found <= lit.count(),
+            "frame {frames}: {found} LEDs found, {inner} lit well inside the image"
+        );
+        frames += 1;
+    }
+    assert!(frames >= 10);
 }

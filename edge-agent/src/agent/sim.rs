@@ -12,7 +12,7 @@ use crate::sim::camera::camera_model;
 use crate::sim::pose::{Pose, Twist};
 use crate::sim::render::{Frame, Interval, RenderError, Renderer};
 use crate::sim::scenario::Scenario;
-use crate::sim::world::{FrameStep, SimOptions, Simulation};
+use crate::sim::world::{FrameStep, SharedIr, SimError, SimOptions, Simulation, StepError};
 use crate::vision::{
     CalibError, DetectorParams, LabelledFrame, LabelledLed, LedBearing, Mounting, Palette,
     PaletteError, PaletteParams, Pipeline, PipelineParams, VisionError, learn_palette,
@@ -32,6 +32,12 @@ pub enum SimAgentError {
     /// Rendering failed.
     #[error("render: {0}")]
     Render(#[from] RenderError),
+    /// The simulation could not start.
+    #[error("simulation: {0}")]
+    Sim(#[from] SimError),
+    /// A simulation step failed.
+    #[error("simulation: {0}")]
+    Step(#[from] StepError),
     /// The detector failed.
     #[error("vision: {0}")]
     Vision(#[from] VisionError),
@@ -60,9 +66,20 @@ pub struct SimAgent {
 }
 
 impl SimAgent {
-    /// An agent for `scenario` whose time zero is `start_unix_ns`; learns
-    /// its palette first ([`calibrate_colours`]).
+    /// An agent for `scenario` whose time zero is `start_unix_ns`, alone in
+    /// its IR world; learns its palette first ([`calibrate_colours`]).
     pub fn new(scenario: &Scenario, start_unix_ns: i64) -> Result<Self, SimAgentError> {
+        Self::with_ir(scenario, start_unix_ns, None)
+    }
+
+    /// An agent whose trigger fires into `shared` (several robots near one
+    /// landmark queue there first-in first-out); `None` gives it a world of
+    /// its own.
+    pub fn with_ir(
+        scenario: &Scenario,
+        start_unix_ns: i64,
+        shared: Option<SharedIr>,
+    ) -> Result<Self, SimAgentError> {
         let palette = calibrate_colours(scenario)?;
         let believed = scenario.camera.believed();
         let m = &believed.mount;
@@ -84,7 +101,13 @@ impl SimAgent {
             PipelineParams::default(),
         )?;
         Ok(Self {
-            sim: Simulation::from_scenario(scenario, SimOptions::default())?,
+            sim: Simulation::from_scenario(
+                scenario,
+                SimOptions {
+                    render: true,
+                    shared_ir: shared,
+                },
+            )?,
             pipeline,
             builder: ObservationBuilder::new(names),
             bearings: Vec::new(),
@@ -103,8 +126,14 @@ impl SimAgent {
         let Some(step) = self.sim.step()? else {
             return Ok(None);
         };
-        self.pipeline
-            .process(&self.sim.frame().data, &mut self.bearings)?;
+        let lit = &self.sim.frame().data;
+        if step.has_dark_frame {
+            let dark = &self.sim.dark_frame().data;
+            self.pipeline
+                .process_difference(lit, dark, &mut self.bearings)?;
+        } else {
+            self.pipeline.process(lit, &mut self.bearings)?;
+        }
         let capture_ns = self.start_unix_ns + (step.time_s * 1e9) as i64;
         let o = &step.odometry;
         let observation = self.builder.build(
@@ -120,7 +149,8 @@ impl SimAgent {
 /// Learns the palette from frames of known landmarks — the
 /// colour-calibration step: the robot is parked under each landmark of the
 /// map in turn (at a few offsets), each frame is labelled with the LEDs the
-/// simulator drew, and the palette is learned from those pixels.
+/// simulator drew, and the palette is learned from those pixels (from the
+/// difference lit − dark when the scenario detects in difference images).
 pub fn calibrate_colours(scenario: &Scenario) -> Result<Palette, SimAgentError> {
     let camera = camera_model(&scenario.camera)?;
     let mut renderer = Renderer::new(scenario, Box::new(camera));
@@ -159,7 +189,28 @@ pub fn calibrate_colours(scenario: &Scenario) -> Result<Palette, SimAgentError> 
                     colour: l.colour.clone(),
                 })
                 .collect();
-            if !leds.is_empty() {
+            if leds.is_empty() {
+                continue;
+            }
+            if scenario.leds.flash.difference_image {
+                // Learn the colours the detector will see: lit minus dark.
+                let mut dark = Frame::new(w, h);
+                let none = vec![None; flashes.len()];
+                let after = Interval {
+                    start: exposure.end,
+                    end: 2.0 * exposure.end - exposure.start,
+                };
+                renderer.render(
+                    &pose,
+                    &Twist::default(),
+                    (0.0, 0.0),
+                    after,
+                    &none,
+                    &mut dark,
+                )?;
+                let diff = frame.data.iter().zip(&dark.data);
+                frames.push((diff.map(|(l, d)| l.saturating_sub(*d)).collect(), leds));
+            } else {
                 frames.push((frame.data.clone(), leds));
             }
         }

@@ -155,8 +155,11 @@ impl Scenario {
         }
         self.leds.validate()?;
         self.camera.validate()?;
-        if self.leds.flash.length_s <= 0.0 {
-            return Err(invalid("leds.flash.length_s", "must be > 0"));
+        if self.leds.flash.synchronized && self.camera.exposure_s > crate::trigger::MAX_EXPOSURE_S {
+            return Err(invalid(
+                "camera.exposure_s",
+                "must be ≤ 0.1 s when leds.flash.synchronized (the trigger's longest exposure)",
+            ));
         }
         self.robot.validate()?;
         self.odometry.validate()

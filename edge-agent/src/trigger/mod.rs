@@ -25,7 +25,7 @@ use std::future::Future;
 use thiserror::Error;
 
 pub use serial::{BoxedPort, SerialTrigger};
-pub use sim::{SimTrigger, SimWorld};
+pub use sim::{SimConfig, SimLandmark, SimTrigger, SimWorld};
 
 /// Longest exposure a trigger request may ask for, seconds.
 pub const MAX_EXPOSURE_S: f64 = 0.1;

@@ -66,55 +66,115 @@ impl Leds {
     }
 }
 
-/// `[leds.flash]`: when landmarks flash relative to the camera's exposure (§3.1 of the paper).
+/// `[leds.flash]`: the IR handshake that makes landmarks flash while the camera exposes (§3.1 of the
+/// landmark paper). When synchronised, each frame fires the robot's trigger into the simulated IR world
+/// ([`crate::trigger::SimWorld`]): landmarks whose downward cone covers the robot queue it first-in
+/// first-out (shared with every other robot in the same world), flash for `length_s`, and the shutter
+/// opens `shutter_delay_s` after the first answer.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Flash {
     /// Whether the IR handshake synchronises flash and shutter. When false, every landmark flashes
     /// freely every `free_period_s` and an exposure catches only what overlaps. Default true.
     pub synchronized: bool,
-    /// Flash start relative to the exposure start (s); negative starts before. Default −0.0005: the
-    /// landmark answers and lights up half a millisecond before the shutter opens.
-    pub delay_s: f64,
-    /// Flash length (s). Default 0.006: covers a 5 ms exposure with margin for the jitter.
+    /// First answer → shutter opens (s). Default 0.0005: the landmark lights up half a millisecond
+    /// before the shutter opens, time for the controller to see the answer and strobe the sensor.
+    pub shutter_delay_s: f64,
+    /// Flash length (s). Default 0.006: covers the default 5 ms exposure with margin for the jitter.
     pub length_s: f64,
-    /// σ of the flash start's jitter (s). Default 0.0001: IR decode and microcontroller latency.
+    /// σ of the timing jitter of IR decode, answer and shutter (s), clamped at ±4σ. Default 0.0001:
+    /// microcontroller interrupt latency.
     pub jitter_sigma_s: f64,
-    /// Horizontal distance (m) within which a landmark hears the robot's IR trigger. Default 4.0.
-    pub trigger_range_m: f64,
+    /// Trigger emission → a landmark decodes it (s). Default 0.0001.
+    pub ir_latency_s: f64,
+    /// Half-angle of each landmark's downward IR cone (degrees). Default 60: a wide-angle IR LED
+    /// and photodiode pair, reaching 3.5 m sideways from a robot 2 m below.
+    pub ir_cone_half_angle_deg: f64,
+    /// Slant range of the IR link (m). Default 6.0.
+    pub ir_range_m: f64,
+    /// Pause between two flash windows of one landmark (s), when it serves queued robots. Default
+    /// 0.0005.
+    pub turnaround_s: f64,
+    /// How long the robot waits for a first answer before exposing unlit (s). Default 0.01.
+    pub answer_timeout_s: f64,
+    /// Most robots a landmark queues at once. Default 8.
+    pub queue_capacity: usize,
     /// Probability that a landmark in range misses a trigger and stays dark. Default 0.
     pub miss_probability: f64,
     /// Period (s) of free-running flashes when not synchronised. Default 0.05.
     pub free_period_s: f64,
+    /// Also expose a frame with the LEDs dark right after each lit one, and detect LEDs in the
+    /// difference (lit − dark), which cancels ambient light. Needs `synchronized`. Default false.
+    pub difference_image: bool,
 }
 
 impl Default for Flash {
     fn default() -> Self {
         Self {
             synchronized: true,
-            delay_s: -0.0005,
+            shutter_delay_s: 0.0005,
             length_s: 0.006,
             jitter_sigma_s: 0.0001,
-            trigger_range_m: 4.0,
+            ir_latency_s: 0.0001,
+            ir_cone_half_angle_deg: 60.0,
+            ir_range_m: 6.0,
+            turnaround_s: 0.0005,
+            answer_timeout_s: 0.01,
+            queue_capacity: 8,
             miss_probability: 0.0,
             free_period_s: 0.05,
+            difference_image: false,
         }
     }
 }
 
 impl Flash {
     pub(crate) fn validate(&self) -> Result<(), ScenarioError> {
-        finite("leds.flash.delay_s", &[self.delay_s])?;
+        non_negative("leds.flash.shutter_delay_s", self.shutter_delay_s)?;
         positive("leds.flash.length_s", self.length_s)?;
         non_negative("leds.flash.jitter_sigma_s", self.jitter_sigma_s)?;
-        non_negative("leds.flash.trigger_range_m", self.trigger_range_m)?;
+        non_negative("leds.flash.ir_latency_s", self.ir_latency_s)?;
+        in_range(
+            "leds.flash.ir_cone_half_angle_deg",
+            self.ir_cone_half_angle_deg,
+            1.0,
+            90.0,
+        )?;
+        non_negative("leds.flash.ir_range_m", self.ir_range_m)?;
+        non_negative("leds.flash.turnaround_s", self.turnaround_s)?;
+        non_negative("leds.flash.answer_timeout_s", self.answer_timeout_s)?;
+        if self.queue_capacity == 0 {
+            return Err(invalid("leds.flash.queue_capacity", "must be ≥ 1"));
+        }
         in_range(
             "leds.flash.miss_probability",
             self.miss_probability,
             0.0,
             1.0,
         )?;
+        if self.difference_image && !self.synchronized {
+            return Err(invalid(
+                "leds.flash.difference_image",
+                "needs synchronized = true (a free-running flash gives no dark frame)",
+            ));
+        }
         positive("leds.flash.free_period_s", self.free_period_s)
+    }
+
+    /// The simulated IR world's parameters for these settings.
+    pub fn trigger_config(&self) -> crate::trigger::SimConfig {
+        crate::trigger::SimConfig {
+            cone_half_angle_rad: self.ir_cone_half_angle_deg.to_radians(),
+            max_range_m: self.ir_range_m,
+            ir_latency_s: self.ir_latency_s,
+            flash_s: self.length_s,
+            turnaround_s: self.turnaround_s,
+            shutter_delay_s: self.shutter_delay_s,
+            jitter_s: self.jitter_sigma_s,
+            miss_probability: self.miss_probability,
+            answer_timeout_s: self.answer_timeout_s,
+            queue_capacity: self.queue_capacity,
+        }
     }
 }
 

@@ -1,5 +1,6 @@
 //! Deterministic tests of the simulator; helpers shared by the test modules.
 
+mod handshake;
 mod motion;
 mod render;
 mod scenario;

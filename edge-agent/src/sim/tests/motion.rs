@@ -84,8 +84,14 @@ fn odometry_without_errors_equals_truth() {
     let mut s = example(scenarios::ABCBA);
     s.odometry = perfect();
     let start = Pose::new(s.robot.start[0], s.robot.start[1], s.robot.start[2]);
-    let mut sim =
-        Simulation::from_scenario(&s, SimOptions { render: false }).expect("valid camera");
+    let mut sim = Simulation::from_scenario(
+        &s,
+        SimOptions {
+            render: false,
+            ..SimOptions::default()
+        },
+    )
+    .expect("valid camera");
     let mut frames = 0;
     while let Some(f) = sim.step().expect("step") {
         let truth = f.truth.relative_to(&start);

@@ -40,6 +40,15 @@ fn unknown_fields_and_bad_values_name_the_field() {
     assert!(err.to_string().contains("fxx"), "{err}");
     let err = Scenario::parse("[camera]\nexposure_s = -1.0\n", Path::new(".")).unwrap_err();
     assert!(err.to_string().contains("camera.exposure_s"), "{err}");
+    let free_diff = "[leds.flash]\nsynchronized = false\ndifference_image = true\n";
+    let err = Scenario::parse(free_diff, Path::new(".")).unwrap_err();
+    assert!(
+        err.to_string().contains("leds.flash.difference_image"),
+        "{err}"
+    );
+    let long = "[camera]\nexposure_s = 0.5\n";
+    let err = Scenario::parse(long, Path::new(".")).unwrap_err();
+    assert!(err.to_string().contains("camera.exposure_s"), "{err}");
     let bad_map = "[map]\njson = '''{\"id\":\"m\",\"name\":\"n\",\"palette\":[\"red\"],\"max_led_spread_m\":1,\
         \"landmarks\":[{\"id\":\"a\",\"leds\":[{\"colour\":\"red\",\"x\":0,\"y\":0,\"z\":3}]}]}'''\n";
     let err = Scenario::parse(bad_map, Path::new(".")).unwrap_err();
