@@ -8,10 +8,22 @@
 //! token = "rt_…"                   # or ASTERISM_ROBOT_TOKEN
 //!
 //! [camera]
-//! images = "recording"             # a folder of PNG/JPEG frames (timestamps.txt optional)
+//! source = "images"                # "images" (a recording) or "v4l" (a live device)
+//! images = "recording"             # images: a folder of PNG/JPEG frames (timestamps.txt optional)
+//! rate_hz = 30.0                   # images: frame rate without timestamps.txt; v4l: frame rate
+//! # device = "/dev/video0"         # v4l: the device (needs the `v4l` cargo feature)
+//! # width = 640                    # v4l: frame size, pixels
+//! # height = 480
+//! # exposure_us = 5000             # v4l: manual exposure (µs); auto without it
 //! format = "rgb"                   # "rgb" (colour LEDs) or "gray" (monochrome / IR)
-//! rate_hz = 30.0                   # frame rate when there is no timestamps.txt
 //! calibration = "camera.yaml"      # ROS camera_calibration or OpenCV YAML
+//!
+//! # [trigger]                      # optional: the IR trigger controller (docs/trigger-protocol.md)
+//! # device = "/dev/ttyACM0"
+//! # baud = 115200
+//! # robot_code = 7                 # this robot's IR code
+//! # exposure_s = 0.005             # exposure the controller strobes
+//! # timeout_ms = 50                # longest exchange
 //!
 //! [mounting]                       # the camera's optical centre and tilt on the robot
 //! offset_m = [0.1, 0.0, 0.9]       # base frame: x forward, y left, z up
@@ -22,8 +34,9 @@
 //! [detector]
 //! palette = "palette.json"         # from `asterism-edge calibrate-colors`; omit for monochrome
 //!
-//! [odometry]
-//! csv = "recording/odometry.csv"   # t_s,x,y,theta,var_x,var_y,var_theta (cumulative, odometry frame)
+//! [odometry]                       # exactly one of:
+//! csv = "recording/odometry.csv"   # a recording: t_s,x,y,theta,var_x,var_y,var_theta per line
+//! # udp = "127.0.0.1:7700"         # live: the robot's software sends the same lines as datagrams
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -46,6 +59,8 @@ pub struct EdgeConfig {
     pub detector: DetectorConfig,
     /// Where odometry comes from.
     pub odometry: OdometryConfig,
+    /// The IR trigger controller; frames are not triggered without it.
+    pub trigger: Option<TriggerConfig>,
     /// Pace frames by their capture times (false: as fast as the server answers).
     #[serde(default = "yes")]
     pub realtime: bool,
@@ -67,20 +82,76 @@ pub struct ServerConfig {
     pub token: Option<String>,
 }
 
-/// `[camera]`: an image-sequence source.
+/// `[camera]`: a recording or a live device.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CameraConfig {
-    /// Folder of frames.
-    pub images: PathBuf,
+    /// `images` or `v4l`.
+    #[serde(default = "images")]
+    pub source: String,
+    /// Folder of frames (`images`).
+    pub images: Option<PathBuf>,
+    /// Video4Linux device (`v4l`).
+    pub device: Option<PathBuf>,
+    /// Frame width, pixels (`v4l`).
+    #[serde(default = "vga_width")]
+    pub width: u32,
+    /// Frame height, pixels (`v4l`).
+    #[serde(default = "vga_height")]
+    pub height: u32,
+    /// Manual exposure, µs (`v4l`); the driver's automatic exposure without it.
+    pub exposure_us: Option<u32>,
     /// `rgb` or `gray`.
     #[serde(default = "rgb")]
     pub format: String,
-    /// Frame rate without `timestamps.txt`, Hz.
+    /// Frame rate, Hz: of a recording without `timestamps.txt`, or asked of a device.
     #[serde(default = "thirty")]
     pub rate_hz: f64,
     /// Calibration YAML.
     pub calibration: PathBuf,
+}
+
+fn images() -> String {
+    "images".into()
+}
+
+fn vga_width() -> u32 {
+    640
+}
+
+fn vga_height() -> u32 {
+    480
+}
+
+/// `[trigger]`: the IR trigger controller on a serial port.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TriggerConfig {
+    /// Serial device, e.g. `/dev/ttyACM0`.
+    pub device: String,
+    /// Bit rate, bit/s.
+    #[serde(default = "baud")]
+    pub baud: u32,
+    /// This robot's IR trigger code.
+    pub robot_code: u16,
+    /// Exposure the controller strobes, seconds.
+    #[serde(default = "five_ms")]
+    pub exposure_s: f64,
+    /// Longest request-to-shutter exchange, milliseconds (1–1000).
+    #[serde(default = "fifty")]
+    pub timeout_ms: u64,
+}
+
+fn baud() -> u32 {
+    115_200
+}
+
+fn five_ms() -> f64 {
+    0.005
+}
+
+fn fifty() -> u64 {
+    50
 }
 
 fn rgb() -> String {
@@ -117,12 +188,14 @@ pub struct DetectorConfig {
     pub palette: Option<PathBuf>,
 }
 
-/// `[odometry]`.
+/// `[odometry]`: exactly one source.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct OdometryConfig {
     /// CSV of cumulative odometry: `t_s,x,y,theta,var_x,var_y,var_theta`.
-    pub csv: PathBuf,
+    pub csv: Option<PathBuf>,
+    /// Address to receive live odometry datagrams on (same lines as the CSV).
+    pub udp: Option<std::net::SocketAddr>,
 }
 
 impl EdgeConfig {
@@ -138,22 +211,123 @@ impl EdgeConfig {
                 *p = base.join(&*p);
             }
         };
-        rebase(&mut c.camera.images);
+        if let Some(p) = &mut c.camera.images {
+            rebase(p);
+        }
         rebase(&mut c.camera.calibration);
-        rebase(&mut c.odometry.csv);
+        if let Some(p) = &mut c.odometry.csv {
+            rebase(p);
+        }
         if let Some(p) = &mut c.detector.palette {
             rebase(p);
         }
-        anyhow::ensure!(
-            matches!(c.camera.format.as_str(), "rgb" | "gray"),
-            "config {}: camera.format must be `rgb` or `gray`",
-            path.display()
-        );
-        anyhow::ensure!(
-            c.camera.rate_hz.is_finite() && c.camera.rate_hz > 0.0,
-            "config {}: camera.rate_hz must be > 0",
-            path.display()
-        );
+        c.validate()
+            .map_err(|e| anyhow::anyhow!("config {}: {e}", path.display()))?;
         Ok(c)
+    }
+}
+
+impl EdgeConfig {
+    /// Checks the fields that serde cannot; the error names the field.
+    fn validate(&self) -> anyhow::Result<()> {
+        let c = &self.camera;
+        match c.source.as_str() {
+            "images" => anyhow::ensure!(
+                c.images.is_some(),
+                "camera.images is required with source = \"images\""
+            ),
+            "v4l" => anyhow::ensure!(
+                c.device.is_some(),
+                "camera.device is required with source = \"v4l\""
+            ),
+            other => anyhow::bail!("camera.source must be `images` or `v4l`, got `{other}`"),
+        }
+        anyhow::ensure!(
+            matches!(c.format.as_str(), "rgb" | "gray"),
+            "camera.format must be `rgb` or `gray`"
+        );
+        anyhow::ensure!(
+            c.rate_hz.is_finite() && c.rate_hz > 0.0 && c.rate_hz <= 240.0,
+            "camera.rate_hz must be in (0, 240]"
+        );
+        let o = &self.odometry;
+        anyhow::ensure!(
+            o.csv.is_some() != o.udp.is_some(),
+            "odometry needs exactly one of `csv` and `udp`"
+        );
+        if let Some(t) = &self.trigger {
+            let (lo, hi) = (
+                crate::trigger::MIN_EXPOSURE_S,
+                crate::trigger::MAX_EXPOSURE_S,
+            );
+            anyhow::ensure!(
+                (lo..=hi).contains(&t.exposure_s),
+                "trigger.exposure_s must be in [{lo}, {hi}] s"
+            );
+            anyhow::ensure!(
+                (1..=1000).contains(&t.timeout_ms),
+                "trigger.timeout_ms must be in [1, 1000]"
+            );
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn load(text: &str) -> anyhow::Result<EdgeConfig> {
+        let dir = tempfile::tempdir()?;
+        let path = dir.path().join("edge.toml");
+        std::fs::write(&path, text)?;
+        EdgeConfig::load(&path)
+    }
+
+    const SERVER: &str = "[server]\nurl = \"http://127.0.0.1:1\"\nrobot_id = \"r\"\n";
+
+    #[test]
+    fn each_source_names_its_missing_or_bad_field() {
+        let cases = [
+            (
+                "[camera]\ncalibration = \"c.yaml\"\n[odometry]\ncsv = \"o.csv\"\n",
+                "camera.images",
+            ),
+            (
+                "[camera]\nsource = \"v4l\"\ncalibration = \"c.yaml\"\n[odometry]\ncsv = \"o.csv\"\n",
+                "camera.device",
+            ),
+            (
+                "[camera]\nsource = \"usb\"\ncalibration = \"c.yaml\"\n[odometry]\ncsv = \"o.csv\"\n",
+                "camera.source",
+            ),
+            (
+                "[camera]\nimages = \"f\"\ncalibration = \"c.yaml\"\n[odometry]\n",
+                "exactly one of `csv` and `udp`",
+            ),
+            (
+                "[camera]\nimages = \"f\"\ncalibration = \"c.yaml\"\n[odometry]\nudp = \"127.0.0.1:7700\"\n\
+                 [trigger]\ndevice = \"/dev/ttyACM0\"\nrobot_code = 7\nexposure_s = 0.5\n",
+                "trigger.exposure_s",
+            ),
+        ];
+        for (body, field) in cases {
+            let err = format!("{:#}", load(&format!("{SERVER}{body}")).unwrap_err());
+            assert!(err.contains(field), "{field}: {err}");
+        }
+    }
+
+    #[test]
+    fn a_live_robot_config_loads_with_relative_paths_rebased() {
+        let c = load(&format!(
+            "{SERVER}[camera]\nsource = \"v4l\"\ndevice = \"/dev/video0\"\nexposure_us = 2000\n\
+             calibration = \"c.yaml\"\n[odometry]\nudp = \"127.0.0.1:7700\"\n\
+             [trigger]\ndevice = \"/dev/ttyACM0\"\nrobot_code = 7\n"
+        ))
+        .unwrap();
+        assert!(c.camera.calibration.is_absolute());
+        assert_eq!((c.camera.width, c.camera.height), (640, 480));
+        let t = c.trigger.unwrap();
+        assert_eq!((t.baud, t.exposure_s, t.timeout_ms), (115_200, 0.005, 50));
     }
 }

@@ -80,15 +80,23 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
-    /// Learn the colour palette from frames of known landmarks (a simulated
-    /// robot parked under each landmark of the scenario) and write it as JSON.
+    /// Learn the colour palette from frames of known landmarks and write it
+    /// as JSON; with --config, point the robot's edge.toml at it.
     CalibrateColors {
-        /// Scenario file or built-in name.
+        /// Frames from a simulated robot parked under each landmark of this
+        /// scenario (file or built-in name).
+        #[arg(long, conflicts_with = "labels", required_unless_present = "labels")]
+        scenario: Option<String>,
+        /// Frames from the robot's camera: a labels JSON listing images and
+        /// their LEDs' pixel positions and colours.
         #[arg(long)]
-        scenario: String,
-        /// Output palette file.
+        labels: Option<PathBuf>,
+        /// Output palette file (default: palette.json next to --config).
+        #[arg(long, required_unless_present = "config")]
+        out: Option<PathBuf>,
+        /// The edge configuration to point at the palette.
         #[arg(long)]
-        out: PathBuf,
+        config: Option<PathBuf>,
     },
 }
 
@@ -172,15 +180,32 @@ async fn main() -> anyhow::Result<()> {
             }
             Ok(())
         }
-        Cmd::CalibrateColors { scenario, out } => {
-            let scenario = cli::load_scenario(&scenario)?;
-            let palette = asterism_edge::agent::calibrate_colours(&scenario)?;
-            std::fs::write(&out, serde_json::to_string_pretty(&palette)?)?;
+        Cmd::CalibrateColors {
+            scenario,
+            labels,
+            out,
+            config,
+        } => {
+            let palette = match (scenario, labels) {
+                (Some(s), _) => asterism_edge::agent::calibrate_colours(&cli::load_scenario(&s)?)?,
+                (None, Some(l)) => cli::calibrate::palette_from_labels(&l)?,
+                (None, None) => anyhow::bail!("calibrate-colors needs --scenario or --labels"),
+            };
+            let out = match (out, &config) {
+                (Some(o), _) => o,
+                (None, Some(c)) => c.with_file_name("palette.json"),
+                (None, None) => anyhow::bail!("calibrate-colors needs --out or --config"),
+            };
+            cli::calibrate::write_palette(&palette, &out)?;
             eprintln!(
                 "palette with {} colours written to {}",
                 palette.classes.len(),
                 out.display()
             );
+            if let Some(c) = config {
+                cli::calibrate::point_config_at(&c, &out)?;
+                eprintln!("{}: [detector] palette = {}", c.display(), out.display());
+            }
             Ok(())
         }
     }

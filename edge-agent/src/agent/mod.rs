@@ -2,10 +2,14 @@
 //! time become one observation for the server — LED bearings in the base
 //! frame with their colour names, and the cumulative wheel odometry.
 
+mod odometry;
 mod replay;
 mod sim;
 
-pub use replay::{OdomSample, ReplayAgent, odometry_at, read_odometry};
+pub use odometry::{
+    LIVE_HISTORY, LIVE_STALE_S, LiveOdometry, OdometrySource, parse_odometry_line, read_odometry,
+};
+pub use replay::{Next, OdomSample, RobotAgent, odometry_at};
 pub use sim::{SimAgent, SimAgentError, SimFrame, calibrate_colours};
 
 use asterism_proto::v1 as pb;

@@ -1,15 +1,15 @@
-//! A recorded robot: frames from an image sequence, cumulative odometry from
-//! a CSV file interpolated at each frame's capture time, bearings through the
-//! calibration and mounting. Drives the same observation builder as the
-//! simulator, so a recording replays exactly what the robot would stream.
-
-use std::path::Path;
+//! A robot's agent: frames from a camera (a live device or a recording),
+//! cumulative odometry from its source interpolated at each frame's capture
+//! time, bearings through the calibration and mounting. Drives the same
+//! observation builder as the simulator, so a recording replays exactly what
+//! the robot would stream.
 
 use asterism_proto::v1 as pb;
 use nalgebra::Matrix3;
 
 use super::ObservationBuilder;
-use crate::camera::{Camera, CameraError, ImageSequence, PixelFormat};
+use super::odometry::OdometrySource;
+use crate::camera::{Camera, CameraError, PixelFormat};
 use crate::vision::{DetectorParams, LedBearing, Mounting, Palette, Pipeline, PipelineParams};
 
 /// One cumulative odometry sample.
@@ -21,45 +21,6 @@ pub struct OdomSample {
     pub pose: [f64; 3],
     /// Variances of x, y, θ.
     pub var: [f64; 3],
-}
-
-/// Reads `t_s,x,y,theta,var_x,var_y,var_theta` rows (a header line and `#`
-/// comments are skipped); times must increase.
-pub fn read_odometry(path: &Path) -> anyhow::Result<Vec<OdomSample>> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| anyhow::anyhow!("odometry {}: {e}", path.display()))?;
-    let mut out: Vec<OdomSample> = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') || line.starts_with("t_s") {
-            continue;
-        }
-        let v: Vec<f64> = line
-            .split(',')
-            .map(|f| f.trim().parse::<f64>())
-            .collect::<Result<_, _>>()
-            .map_err(|e| anyhow::anyhow!("odometry {} line {}: {e}", path.display(), i + 1))?;
-        anyhow::ensure!(
-            v.len() == 7 && v.iter().all(|x| x.is_finite()),
-            "odometry {} line {}: expected 7 finite numbers",
-            path.display(),
-            i + 1
-        );
-        let s = OdomSample {
-            t_s: v[0],
-            pose: [v[1], v[2], v[3]],
-            var: [v[4], v[5], v[6]],
-        };
-        anyhow::ensure!(
-            out.last().is_none_or(|p| s.t_s > p.t_s),
-            "odometry {} line {}: times must increase",
-            path.display(),
-            i + 1
-        );
-        out.push(s);
-    }
-    anyhow::ensure!(!out.is_empty(), "odometry {}: no samples", path.display());
-    Ok(out)
 }
 
 /// Odometry at time `t_s`: linear between the samples around it (the
@@ -93,26 +54,37 @@ pub fn odometry_at(samples: &[OdomSample], t_s: f64) -> OdomSample {
     }
 }
 
-/// A recording played back as a robot.
-pub struct ReplayAgent {
-    camera: ImageSequence,
+/// What one step of a [`RobotAgent`] produced.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Next {
+    /// An observation and its capture time (UNIX-epoch s).
+    Observation(pb::Observation, f64),
+    /// A frame was captured but had no odometry, so nothing is sent.
+    Dropped,
+    /// The camera has no more frames (a recording's end).
+    End,
+}
+
+/// A robot: its camera, odometry source and vision pipeline.
+pub struct RobotAgent {
+    camera: Box<dyn Camera + Send>,
     pipeline: Pipeline,
-    odometry: Vec<OdomSample>,
+    odometry: OdometrySource,
     builder: ObservationBuilder,
     bearings: Vec<LedBearing>,
     format: PixelFormat,
 }
 
-impl ReplayAgent {
+impl RobotAgent {
     /// An agent over `camera` with its calibration, mounting, palette
     /// (`None`: monochrome) and odometry samples.
     pub fn new(
-        camera: ImageSequence,
+        camera: Box<dyn Camera + Send>,
         format: PixelFormat,
         model: crate::vision::CameraModel,
         mounting: Mounting,
         palette: Option<Palette>,
-        odometry: Vec<OdomSample>,
+        odometry: OdometrySource,
     ) -> anyhow::Result<Self> {
         let names = palette
             .iter()
@@ -133,18 +105,26 @@ impl ReplayAgent {
         })
     }
 
-    /// The next observation and its capture time (s), `None` at the end.
-    /// An unreadable frame is reported and skipped.
-    pub fn next_observation(&mut self) -> anyhow::Result<Option<(pb::Observation, f64)>> {
+    /// The next observation and its capture time (UNIX-epoch s), or why
+    /// there is none. `exposure_mid_s` is the middle of the exposure
+    /// when the trigger reported it (more exact than the camera's own stamp).
+    /// An unreadable frame is reported and skipped; a frame without odometry
+    /// (the live feed has not started or went stale) is reported and dropped.
+    pub fn next_observation(&mut self, exposure_mid_s: Option<f64>) -> anyhow::Result<Next> {
         loop {
             let frame = match self.camera.capture() {
                 Ok(Some(f)) => f,
-                Ok(None) => return Ok(None),
+                Ok(None) => return Ok(Next::End),
                 Err(e @ CameraError::Unreadable { .. })
                 | Err(e @ CameraError::Inconsistent { .. }) => {
                     tracing::warn!(error = %e, "frame skipped");
                     continue;
                 }
+            };
+            let t = exposure_mid_s.unwrap_or(frame.capture_time_s);
+            let Some(o) = self.odometry.at(t) else {
+                tracing::warn!(capture_time_s = t, "frame dropped: no odometry for it");
+                return Ok(Next::Dropped);
             };
             match self.format {
                 PixelFormat::Rgb8 => self.pipeline.process(&frame.data, &mut self.bearings)?,
@@ -152,13 +132,10 @@ impl ReplayAgent {
                     .pipeline
                     .process_gray(&frame.data, &mut self.bearings)?,
             }
-            let o = odometry_at(&self.odometry, frame.capture_time_s);
             let cov = Matrix3::from_diagonal(&o.var.into());
-            let ns = (frame.capture_time_s * 1e9).round() as i64;
-            return Ok(Some((
-                self.builder.build(ns, o.pose, &cov, &self.bearings),
-                frame.capture_time_s,
-            )));
+            let ns = (t * 1e9).round() as i64;
+            let observation = self.builder.build(ns, o.pose, &cov, &self.bearings);
+            return Ok(Next::Observation(observation, t));
         }
     }
 }
@@ -166,6 +143,7 @@ impl ReplayAgent {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::agent::read_odometry;
 
     fn s(t: f64, x: f64, th: f64) -> OdomSample {
         OdomSample {

@@ -4,10 +4,13 @@
 //!
 //! Implementations: [`ImageSequence`] (a folder of PNG/JPEG frames with
 //! optional timestamps, for replaying recordings and the real images in
-//! `shared/data`). The simulator renders its own frames (`crate::sim`).
+//! `shared/data`); [`v4l::V4lCamera`] (a Video4Linux device, behind the
+//! `v4l` cargo feature). The simulator renders its own frames (`crate::sim`).
 //! Pixels: origin at the top-left pixel's centre, x right, y down.
 
 mod sequence;
+#[cfg(all(feature = "v4l", target_os = "linux"))]
+pub mod v4l;
 
 pub use sequence::ImageSequence;
 

@@ -1,6 +1,7 @@
 //! The `asterism-edge` commands. `main.rs` only parses the command line and
 //! calls one of these.
 
+pub mod calibrate;
 pub mod detect;
 pub mod run;
 pub mod sim;

@@ -1,8 +1,9 @@
 //! `asterism-edge run --config edge.toml`: a robot from its configuration —
 //! frames from the configured camera, bearings through its calibration and
 //! mounting, odometry from the configured source, streamed to the server.
-//! The camera source is a folder of frames (a recording); live sources plug
-//! in behind the same `Camera` trait.
+//! The camera is a recording (a folder of frames) or a Video4Linux device;
+//! odometry a recorded CSV or live UDP datagrams from the robot's software;
+//! with a `[trigger]` each frame fires the IR trigger controller first.
 
 use std::path::Path;
 use std::time::Duration;
@@ -10,10 +11,13 @@ use std::time::Duration;
 use asterism_proto::v1 as pb;
 use nalgebra::Vector3;
 
-use crate::agent::{ReplayAgent, read_odometry};
-use crate::camera::{ImageSequence, PixelFormat};
-use crate::config::EdgeConfig;
+use crate::agent::{LiveOdometry, Next, OdometrySource, RobotAgent, read_odometry};
+use crate::camera::{Camera, ImageSequence, PixelFormat};
+use crate::config::{EdgeConfig, TriggerConfig};
 use crate::link::{EdgeLink, LinkConfig};
+use crate::trigger::serial::Port;
+use crate::trigger::serial::SerialConfig;
+use crate::trigger::{SerialTrigger, Trigger, TriggerRequest};
 use crate::vision::{CameraModel, Mounting};
 
 /// What a run did.
@@ -27,15 +31,48 @@ pub struct RunSummary {
     pub last_pose: Option<pb::PoseEstimate>,
 }
 
-/// Builds the agent from the configuration.
-pub fn agent(config: &EdgeConfig) -> anyhow::Result<(ReplayAgent, Mounting)> {
+/// Opens the configured camera.
+fn camera(config: &EdgeConfig, format: PixelFormat) -> anyhow::Result<Box<dyn Camera + Send>> {
+    let c = &config.camera;
+    if c.source == "v4l" {
+        return v4l_camera(config, format);
+    }
+    let dir = c.images.as_deref().unwrap_or(Path::new("."));
+    Ok(Box::new(ImageSequence::open(dir, format, 0.0, c.rate_hz)?))
+}
+
+#[cfg(all(feature = "v4l", target_os = "linux"))]
+fn v4l_camera(config: &EdgeConfig, format: PixelFormat) -> anyhow::Result<Box<dyn Camera + Send>> {
+    use crate::camera::v4l::{V4lCamera, V4lConfig};
+    let c = &config.camera;
+    let v4l = V4lConfig {
+        device: c.device.clone().unwrap_or_default(),
+        width: c.width,
+        height: c.height,
+        format,
+        fps: Some(c.rate_hz.round() as u32),
+        exposure_us: c.exposure_us,
+    };
+    Ok(Box::new(V4lCamera::open(v4l)?))
+}
+
+#[cfg(not(all(feature = "v4l", target_os = "linux")))]
+fn v4l_camera(_: &EdgeConfig, _: PixelFormat) -> anyhow::Result<Box<dyn Camera + Send>> {
+    anyhow::bail!(
+        "camera.source = \"v4l\" needs asterism-edge built with the `v4l` feature (cargo build --features v4l)"
+    )
+}
+
+/// Builds the agent from the configuration (binding the live odometry
+/// socket when configured).
+pub async fn agent(config: &EdgeConfig) -> anyhow::Result<(RobotAgent, Mounting)> {
     let c = &config.camera;
     let format = if c.format == "gray" {
         PixelFormat::Gray8
     } else {
         PixelFormat::Rgb8
     };
-    let camera = ImageSequence::open(&c.images, format, 0.0, c.rate_hz)?;
+    let camera = camera(config, format)?;
     let model = CameraModel::from_yaml_file(&c.calibration)
         .map_err(|e| anyhow::anyhow!("calibration {}: {e}", c.calibration.display()))?;
     let m = &config.mounting;
@@ -46,15 +83,58 @@ pub fn agent(config: &EdgeConfig) -> anyhow::Result<(ReplayAgent, Mounting)> {
         yaw: m.yaw_deg.to_radians(),
     };
     let palette = super::load_palette(config.detector.palette.as_deref())?;
-    let odometry = read_odometry(&config.odometry.csv)?;
+    let odometry = match (&config.odometry.csv, config.odometry.udp) {
+        (Some(csv), _) => OdometrySource::Recorded(read_odometry(csv)?),
+        (None, Some(addr)) => OdometrySource::Live(LiveOdometry::bind(addr).await?),
+        (None, None) => anyhow::bail!("odometry needs `csv` or `udp`"),
+    };
     Ok((
-        ReplayAgent::new(camera, format, model, mounting, palette, odometry)?,
+        RobotAgent::new(camera, format, model, mounting, palette, odometry)?,
         mounting,
     ))
 }
 
-/// Runs the configured robot until its frames end, then waits up to 10 s
-/// for the server to acknowledge everything.
+/// Fires the trigger for the next frame; the middle of its exposure
+/// (UNIX-epoch s), or `None` when the exchange failed (logged; the frame is
+/// then taken unlit, with the camera's own time stamp).
+async fn fire<P: Port>(
+    trigger: &mut SerialTrigger<P>,
+    config: &TriggerConfig,
+    at: f64,
+) -> Option<f64> {
+    let request = TriggerRequest {
+        robot_code: config.robot_code,
+        exposure_s: config.exposure_s,
+        at,
+    };
+    match trigger.fire(request).await {
+        Ok(outcome) => {
+            tracing::debug!(
+                answers = outcome.answers.len(),
+                lit = outcome.lit,
+                "trigger fired"
+            );
+            Some(outcome.shutter_time_s + 0.5 * config.exposure_s)
+        }
+        Err(e) => {
+            tracing::warn!(error = %e, "trigger failed; frame taken unlit");
+            None
+        }
+    }
+}
+
+/// The host clock, UNIX-epoch seconds (the trigger's capture clock).
+fn unix_now_s() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or_default()
+}
+
+/// Runs the configured robot until its camera ends (a recording) or the
+/// process is stopped, then waits up to 10 s for the server to acknowledge
+/// everything. With a `[trigger]`, each frame is triggered first and stamped
+/// with the middle of the exposure the controller reports.
 pub async fn run(config_path: &Path) -> anyhow::Result<RunSummary> {
     let config = EdgeConfig::load(config_path)?;
     let token = match &config.server.token {
@@ -66,7 +146,13 @@ pub async fn run(config_path: &Path) -> anyhow::Result<RunSummary> {
             )
         })?,
     };
-    let (mut agent, m) = agent(&config)?;
+    let (mut agent, m) = agent(&config).await?;
+    let mut trigger = config.trigger.as_ref().map(|t| {
+        let serial = SerialConfig {
+            exchange_timeout: Duration::from_millis(t.timeout_ms),
+        };
+        (SerialTrigger::open(&t.device, t.baud, serial), t.clone())
+    });
     let hello = pb::Hello {
         robot_id: config.server.robot_id.clone(),
         software_version: env!("CARGO_PKG_VERSION").into(),
@@ -76,11 +162,20 @@ pub async fn run(config_path: &Path) -> anyhow::Result<RunSummary> {
     };
     let link = EdgeLink::spawn(LinkConfig::new(&config.server.url, token, hello));
     let mut summary = RunSummary::default();
+    // A recording is paced by its time stamps; a live camera paces itself.
+    let pace = config.realtime && config.camera.source == "images";
     let mut previous: Option<f64> = None;
-    while let Some((obs, t)) = agent.next_observation()? {
-        if config.realtime
-            && let Some(p) = previous
-        {
+    loop {
+        let exposure_mid = match &mut trigger {
+            Some((t, c)) => fire(t, c, unix_now_s()).await,
+            None => None,
+        };
+        let (obs, t) = match agent.next_observation(exposure_mid)? {
+            Next::Observation(obs, t) => (obs, t),
+            Next::Dropped => continue,
+            Next::End => break,
+        };
+        if pace && let Some(p) = previous {
             tokio::time::sleep(Duration::from_secs_f64((t - p).clamp(0.0, 1.0))).await;
         }
         previous = Some(t);
@@ -102,4 +197,50 @@ pub async fn run(config_path: &Path) -> anyhow::Result<RunSummary> {
     );
     link.close(Duration::from_secs(1)).await;
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trigger::emulator::{EmulatedAnswer, EmulatorConfig, spawn_emulator};
+
+    fn trigger_config() -> TriggerConfig {
+        TriggerConfig {
+            device: "duplex".into(),
+            baud: 115_200,
+            robot_code: 7,
+            exposure_s: 0.004,
+            timeout_ms: 50,
+        }
+    }
+
+    #[tokio::test]
+    async fn a_fired_frame_is_stamped_with_the_middle_of_its_exposure() {
+        let (host, controller) = tokio::io::duplex(1024);
+        let answer = EmulatedAnswer {
+            landmark_code: 3,
+            flash_start_us: 100,
+            flash_end_us: 6100,
+        };
+        let _emulator = spawn_emulator(controller, EmulatorConfig::answering(vec![answer], 600));
+        let serial = SerialConfig {
+            exchange_timeout: Duration::from_millis(500),
+        };
+        let mut trigger = SerialTrigger::new("duplex", host, serial);
+        let mid = fire(&mut trigger, &trigger_config(), 1000.0)
+            .await
+            .expect("fired");
+        // Shutter 600 µs after the request, plus half of the 4 ms exposure.
+        assert!((mid - (1000.0 + 600e-6 + 0.002)).abs() < 1e-6, "{mid}");
+    }
+
+    #[tokio::test]
+    async fn a_silent_controller_gives_an_unstamped_frame() {
+        let (host, _controller) = tokio::io::duplex(1024);
+        let serial = SerialConfig {
+            exchange_timeout: Duration::from_millis(20),
+        };
+        let mut trigger = SerialTrigger::new("duplex", host, serial);
+        assert_eq!(fire(&mut trigger, &trigger_config(), 1000.0).await, None);
+    }
 }

@@ -1,5 +1,8 @@
 //! Helpers of the render-and-detect integration tests: scenarios, rendering, truth selection,
 //! blob-to-truth matching and statistics.
+//!
+//! Each test binary uses a part of them, hence the `dead_code` allowance.
+#![allow(dead_code)]
 
 use std::path::Path;
 

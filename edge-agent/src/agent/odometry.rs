@@ -1,0 +1,221 @@
+//! Where a robot's wheel odometry comes from: a recorded CSV file, or the
+//! robot's own software live over UDP.
+//!
+//! Both speak the same line: `t_s,x,y,theta,var_x,var_y,var_theta` — the
+//! capture-clock time (UNIX-epoch seconds), the cumulative pose in the
+//! odometry frame (m, m, rad) and the variances of its three components
+//! (m², m², rad²). Live, each UDP datagram carries one or more such lines.
+//! The agent interpolates the pose at each frame's capture time.
+
+use std::collections::VecDeque;
+use std::net::SocketAddr;
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+
+use super::replay::{OdomSample, odometry_at};
+
+/// Samples the live source keeps: 10 s at 50 Hz.
+pub const LIVE_HISTORY: usize = 500;
+/// A frame newer than the newest live sample by more than this (s) has no
+/// odometry: the robot's software has stopped sending.
+pub const LIVE_STALE_S: f64 = 0.5;
+/// Largest UDP datagram read, bytes.
+const MAX_DATAGRAM: usize = 4096;
+
+/// Parses one odometry line; the error says what is wrong with it.
+pub fn parse_odometry_line(line: &str) -> Result<OdomSample, String> {
+    let v: Vec<f64> = line
+        .split(',')
+        .map(|f| f.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("{e}"))?;
+    if v.len() != 7 || !v.iter().all(|x| x.is_finite()) {
+        return Err(format!(
+            "expected 7 finite numbers t_s,x,y,theta,var_x,var_y,var_theta, got {}",
+            v.len()
+        ));
+    }
+    if v[4..].iter().any(|var| *var < 0.0) {
+        return Err("variances must be ≥ 0".into());
+    }
+    Ok(OdomSample {
+        t_s: v[0],
+        pose: [v[1], v[2], v[3]],
+        var: [v[4], v[5], v[6]],
+    })
+}
+
+/// A source of cumulative odometry.
+#[derive(Debug, Clone)]
+pub enum OdometrySource {
+    /// A whole recording, interpolated (and clamped at its ends).
+    Recorded(Vec<OdomSample>),
+    /// The latest samples from the robot's software.
+    Live(LiveOdometry),
+}
+
+impl OdometrySource {
+    /// The odometry at capture time `t_s`, or `None` when there is none for
+    /// it (no live sample yet, or the live feed has gone stale).
+    pub fn at(&self, t_s: f64) -> Option<OdomSample> {
+        match self {
+            Self::Recorded(samples) => (!samples.is_empty()).then(|| odometry_at(samples, t_s)),
+            Self::Live(live) => live.at(t_s),
+        }
+    }
+}
+
+/// Odometry received over UDP; a cheap handle on the shared history.
+#[derive(Debug, Clone)]
+pub struct LiveOdometry {
+    history: Arc<Mutex<VecDeque<OdomSample>>>,
+    local: SocketAddr,
+}
+
+impl LiveOdometry {
+    /// Binds `addr` and receives odometry datagrams in a background task
+    /// until the process ends. Lines that do not parse, or whose time does
+    /// not increase, are dropped with a warning.
+    pub async fn bind(addr: SocketAddr) -> anyhow::Result<Self> {
+        let socket = tokio::net::UdpSocket::bind(addr)
+            .await
+            .map_err(|e| anyhow::anyhow!("odometry.udp {addr}: {e}"))?;
+        let local = socket.local_addr()?;
+        let history = Arc::new(Mutex::new(VecDeque::with_capacity(LIVE_HISTORY)));
+        let shared = Arc::clone(&history);
+        tokio::spawn(async move {
+            let mut buf = vec![0u8; MAX_DATAGRAM];
+            loop {
+                let (n, from) = match socket.recv_from(&mut buf).await {
+                    Ok(r) => r,
+                    Err(e) => {
+                        tracing::warn!(error = %e, "odometry socket");
+                        continue;
+                    }
+                };
+                let text = String::from_utf8_lossy(&buf[..n]);
+                for line in text.lines().map(str::trim).filter(|l| !l.is_empty()) {
+                    push(&shared, line, from);
+                }
+            }
+        });
+        tracing::info!(%local, "listening for odometry");
+        Ok(Self { history, local })
+    }
+
+    /// The bound address (useful with port 0).
+    pub fn local_addr(&self) -> SocketAddr {
+        self.local
+    }
+
+    /// The odometry at `t_s`, interpolated between the kept samples; `None`
+    /// before the first sample or when `t_s` is past the newest by more than
+    /// [`LIVE_STALE_S`].
+    pub fn at(&self, t_s: f64) -> Option<OdomSample> {
+        let history = self.history.lock().unwrap_or_else(|p| p.into_inner());
+        let newest = history.back()?;
+        if t_s - newest.t_s > LIVE_STALE_S {
+            return None;
+        }
+        let (a, b) = history.as_slices();
+        if b.is_empty() {
+            return Some(odometry_at(a, t_s));
+        }
+        let all: Vec<OdomSample> = history.iter().copied().collect();
+        Some(odometry_at(&all, t_s))
+    }
+}
+
+/// Adds one received line to the history.
+fn push(history: &Mutex<VecDeque<OdomSample>>, line: &str, from: SocketAddr) {
+    let sample = match parse_odometry_line(line) {
+        Ok(s) => s,
+        Err(reason) => {
+            tracing::warn!(%from, line, reason, "odometry line dropped");
+            return;
+        }
+    };
+    let mut h = history.lock().unwrap_or_else(|p| p.into_inner());
+    if h.back().is_some_and(|last| sample.t_s <= last.t_s) {
+        tracing::warn!(%from, t_s = sample.t_s, "odometry line dropped: time does not increase");
+        return;
+    }
+    if h.len() == LIVE_HISTORY {
+        h.pop_front();
+    }
+    h.push_back(sample);
+}
+
+/// Reads a whole recording (see the module doc for the line format; a
+/// `t_s,…` header and `#` comments are skipped). Errors name the file and line.
+pub fn read_odometry(path: &Path) -> anyhow::Result<Vec<OdomSample>> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| anyhow::anyhow!("odometry {}: {e}", path.display()))?;
+    let mut out: Vec<OdomSample> = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') || line.starts_with("t_s") {
+            continue;
+        }
+        let s = parse_odometry_line(line)
+            .map_err(|e| anyhow::anyhow!("odometry {} line {}: {e}", path.display(), i + 1))?;
+        anyhow::ensure!(
+            out.last().is_none_or(|p| s.t_s > p.t_s),
+            "odometry {} line {}: times must increase",
+            path.display(),
+            i + 1
+        );
+        out.push(s);
+    }
+    anyhow::ensure!(!out.is_empty(), "odometry {}: no samples", path.display());
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test]
+    async fn live_odometry_interpolates_drops_bad_lines_and_goes_stale() {
+        let live = LiveOdometry::bind("127.0.0.1:0".parse().unwrap())
+            .await
+            .unwrap();
+        assert!(live.at(100.0).is_none(), "nothing received yet");
+        let tx = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        let to = live.local_addr();
+        tx.send_to(b"100.0,0,0,0,0.001,0.001,0.0001\nnot,a,line\n", to)
+            .await
+            .unwrap();
+        tx.send_to(b"99.0,5,5,0,0,0,0", to).await.unwrap(); // older: dropped
+        tx.send_to(b"100.2,0.4,0,0.2,0.003,0.001,0.0002", to)
+            .await
+            .unwrap();
+        let mut mid = None;
+        for _ in 0..100 {
+            tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+            mid = live.at(100.1).filter(|s| s.pose[0] > 0.0);
+            if mid.is_some() {
+                break;
+            }
+        }
+        let mid = mid.expect("samples arrive");
+        assert!((mid.pose[0] - 0.2).abs() < 1e-12 && (mid.pose[2] - 0.1).abs() < 1e-12);
+        assert!((mid.var[0] - 0.002).abs() < 1e-12);
+        assert!(live.at(100.2 + LIVE_STALE_S + 0.01).is_none(), "stale");
+    }
+
+    #[test]
+    fn lines_name_what_is_wrong() {
+        assert!(
+            parse_odometry_line("1,2,3")
+                .unwrap_err()
+                .contains("7 finite")
+        );
+        assert!(
+            parse_odometry_line("1,0,0,0,-1,0,0")
+                .unwrap_err()
+                .contains("≥ 0")
+        );
+        assert!(parse_odometry_line("1,0,0,x,0,0,0").is_err());
+    }
+}
