@@ -53,6 +53,27 @@ enum Bench {
         #[arg(long)]
         json: Option<std::path::PathBuf>,
     },
+    /// The papers' accuracy experiments, end to end, against ground truth.
+    Accuracy {
+        /// static-grid, ceiling-heights, same-colour-lamp, abcba or all.
+        #[arg(long, default_value = "all")]
+        suite: String,
+        /// Run this scenario file instead of a suite.
+        #[arg(long, conflicts_with = "suite")]
+        scenario: Option<std::path::PathBuf>,
+        /// Static poses per side of the grid (5 gives the paper's 25).
+        #[arg(long, default_value_t = 5)]
+        grid: usize,
+        /// At most this many observations per pose.
+        #[arg(long)]
+        frames: Option<usize>,
+        /// Write the report as JSON here.
+        #[arg(long)]
+        json: Option<std::path::PathBuf>,
+        /// Write SVG plots into this folder.
+        #[arg(long)]
+        plots: Option<std::path::PathBuf>,
+    },
 }
 
 #[tokio::main]
@@ -77,6 +98,26 @@ async fn main() -> anyhow::Result<()> {
                 json,
             };
             asterism::bench::fleet::run(&opts).await?;
+            return Ok(());
+        }
+        Some(Cmd::Bench(Bench::Accuracy {
+            suite,
+            scenario,
+            grid,
+            frames,
+            json,
+            plots,
+        })) => {
+            let opts = asterism::bench::accuracy::AccuracyOptions {
+                suite,
+                scenario,
+                grid,
+                frames,
+                json,
+                plots,
+                progress: true,
+            };
+            asterism::bench::accuracy::run(&opts).await?;
             return Ok(());
         }
         Some(Cmd::Demo {

@@ -179,7 +179,7 @@ fn params(i: usize, rate_hz: f64) -> SynthParams {
     }
 }
 
-async fn register(
+pub(crate) async fn register(
     api: &str,
     key: &str,
     map: &MapDocument,
@@ -247,7 +247,7 @@ async fn stream(
     Ok((latencies, failed))
 }
 
-fn machine() -> String {
+pub(crate) fn machine() -> String {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
         .and_then(|s| {

@@ -1,3 +1,6 @@
-//! `asterism bench …`: measurements that print tables and write JSON.
+//! `asterism bench …`: measurements that print tables and write JSON (and plots).
 
+pub mod accuracy;
 pub mod fleet;
+pub mod metrics;
+pub mod plots;

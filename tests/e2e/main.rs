@@ -2,6 +2,7 @@
 //! temporary SQLite file, over real HTTP and gRPC. One test binary (these
 //! `mod` lines) to save link time.
 
+mod bench_accuracy;
 mod bench_fleet;
 mod edge_replay;
 mod edge_sim;

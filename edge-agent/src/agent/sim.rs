@@ -80,7 +80,22 @@ impl SimAgent {
         start_unix_ns: i64,
         shared: Option<SharedIr>,
     ) -> Result<Self, SimAgentError> {
-        let palette = calibrate_colours(scenario)?;
+        Self::with_palette(
+            scenario,
+            start_unix_ns,
+            shared,
+            calibrate_colours(scenario)?,
+        )
+    }
+
+    /// An agent with an already learned `palette` (several robots of one
+    /// scenario need only one colour calibration).
+    pub fn with_palette(
+        scenario: &Scenario,
+        start_unix_ns: i64,
+        shared: Option<SharedIr>,
+        palette: Palette,
+    ) -> Result<Self, SimAgentError> {
         let believed = scenario.camera.believed();
         let m = &believed.mount;
         let mounting = Mounting {

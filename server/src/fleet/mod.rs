@@ -22,7 +22,7 @@ pub use actor::{Command, Observed};
 pub use map_snapshot::MapSnapshot;
 pub use observe::{LedInput, LocalizerState, ObsError, ObservationInput};
 pub use params::FilterConfig;
-pub use snapshot::{PoseSnapshot, matrix_from_row_major};
+pub use snapshot::{PoseSnapshot, matrix_from_row_major, row_major};
 
 use crate::clock::Clock;
 use crate::store::{RobotRecord, StoredPose};

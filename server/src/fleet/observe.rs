@@ -107,6 +107,8 @@ pub struct LocalizerState {
     status: TrackingStatus,
     seq: u64,
     landmarks_identified: u32,
+    landmark_ids: Vec<String>,
+    fix: Option<(Vector3<f64>, Matrix3<f64>)>,
     detections: Vec<Detection>,
 }
 
@@ -139,6 +141,8 @@ impl LocalizerState {
             status: TrackingStatus::Uninitialized,
             seq: 0,
             landmarks_identified: 0,
+            landmark_ids: Vec::new(),
+            fix: None,
             detections: Vec::new(),
         };
         if let Some(p) = &setup.restored {
@@ -238,6 +242,8 @@ impl LocalizerState {
         s.status = self.status;
         s.seq = self.seq;
         s.landmarks_identified = self.landmarks_identified;
+        s.landmark_ids.clone_from(&self.landmark_ids);
+        s.fix = self.fix;
         s
     }
 
@@ -352,6 +358,8 @@ impl LocalizerState {
     /// Identifies landmarks and feeds fixes or single-LED points to the EKF.
     fn apply_landmarks(&mut self, map: &MapSnapshot, stamp_ns: i64) {
         self.landmarks_identified = 0;
+        self.landmark_ids.clear();
+        self.fix = None;
         if self.detections.is_empty() {
             return;
         }
@@ -371,7 +379,15 @@ impl LocalizerState {
         if id.rejected.combined_inconsistent {
             tracing::debug!(robot = %self.robot_id, "landmarks in view disagree; no fix from this frame");
         }
+        let landmarks = id.sightings.iter().map(|s| s.landmark);
+        for i in landmarks.chain(id.points.iter().map(|p| p.landmark)) {
+            let lid = &map.index.landmark(i).id;
+            if !self.landmark_ids.contains(lid) {
+                self.landmark_ids.push(lid.clone());
+            }
+        }
         if let Some(fix) = &id.combined {
+            self.fix = Some((fix.pose, fix.cov));
             self.apply_fix(fix.pose, fix.cov, stamp_ns);
         }
         // Lone LEDs are not part of the combined fix: each updates the

@@ -30,6 +30,10 @@ pub struct PoseSnapshot {
     pub seq: u64,
     /// Landmarks identified in the last observation.
     pub landmarks_identified: u32,
+    /// Their ids, each once.
+    pub landmark_ids: Vec<String>,
+    /// The last observation's landmark fix before fusion: (x m, y m, θ rad) and its covariance.
+    pub fix: Option<(Vector3<f64>, Matrix3<f64>)>,
 }
 
 impl PoseSnapshot {
@@ -46,6 +50,8 @@ impl PoseSnapshot {
             status: TrackingStatus::Uninitialized,
             seq: 0,
             landmarks_identified: 0,
+            landmark_ids: Vec::new(),
+            fix: None,
         }
     }
 

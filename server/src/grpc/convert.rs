@@ -239,6 +239,13 @@ pub fn pose(s: &PoseSnapshot) -> pb::PoseEstimate {
             .and_then(|t| s.last_fix_ns.map(|f| (t - f).max(0) as f64 * 1e-9))
             .unwrap_or(-1.0),
         landmarks_identified: s.landmarks_identified,
+        landmark_ids: s.landmark_ids.clone(),
+        fix: s.fix.map(|(z, r)| pb::LandmarkFix {
+            x: z.x,
+            y: z.y,
+            theta: z.z,
+            covariance: crate::fleet::row_major(&r).to_vec(),
+        }),
     }
 }
 

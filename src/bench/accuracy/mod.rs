@@ -1,0 +1,200 @@
+//! `asterism bench accuracy`: the papers' accuracy experiments, end to end —
+//! the renderer, the edge pipeline, and the server's identification, fixes
+//! and EKF over real gRPC — compared with the simulator's ground truth.
+//!
+//! Suites ([`experiments::SUITES`]): `static-grid` (Table 1 of the landmark
+//! paper: 25 poses × 50 observations, lamps on and off), `ceiling-heights`
+//! (the grid at 2.0–4.0 m, StarGazer's Fig. 5), `same-colour-lamp` (Fig. 4),
+//! `abcba` (§4.4: path A-B-C-B-A with wheelchair odometry), and `all`. Any
+//! scenario file runs with `--scenario FILE`.
+
+pub mod experiments;
+pub mod report;
+pub mod runner;
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::bench::plots::{Series, SeriesStyle, lines_svg, trajectory_svg};
+use experiments::Experiment;
+use report::{AccuracyReport, RunReport};
+use runner::RobotTrace;
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct AccuracyOptions {
+    /// A suite name (ignored when `scenario` is set).
+    pub suite: String,
+    /// Any scenario file instead of a suite.
+    pub scenario: Option<PathBuf>,
+    /// Static poses per side of the grid (5: the paper's 25 poses).
+    pub grid: usize,
+    /// At most this many observations per pose (default: the scenario's).
+    pub frames: Option<usize>,
+    /// Where to write the JSON report.
+    pub json: Option<PathBuf>,
+    /// Where to write the SVG plots.
+    pub plots: Option<PathBuf>,
+    /// Show progress bars.
+    pub progress: bool,
+}
+
+impl Default for AccuracyOptions {
+    fn default() -> Self {
+        Self {
+            suite: "all".into(),
+            scenario: None,
+            grid: 5,
+            frames: None,
+            json: None,
+            plots: None,
+            progress: true,
+        }
+    }
+}
+
+/// Runs the experiments, prints the table, writes the JSON and the plots.
+pub async fn run(opts: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
+    anyhow::ensure!((1..=10).contains(&opts.grid), "--grid must be in 1..=10");
+    anyhow::ensure!(
+        opts.frames.is_none_or(|n| (2..=100_000).contains(&n)),
+        "--frames must be in 2..=100000"
+    );
+    let list = match &opts.scenario {
+        Some(path) => vec![experiments::from_file(path, opts.frames)?],
+        None => experiments::suite(&opts.suite, opts.grid, opts.frames)?,
+    };
+    if let Some(dir) = &opts.plots {
+        std::fs::create_dir_all(dir).with_context(|| format!("plots folder {}", dir.display()))?;
+    }
+    let started = Instant::now();
+    let mut runs = Vec::with_capacity(list.len());
+    for e in &list {
+        let bar = progress_bar(e, opts.progress);
+        let traces = runner::run(e, &bar).await?;
+        bar.finish_and_clear();
+        let r = RunReport::of(&e.suite, &e.name, e.ceiling_height_m, &traces);
+        if let (Some(dir), true) = (&opts.plots, e.plot_trajectory) {
+            plot_trajectory(dir, e, &traces)?;
+        }
+        runs.push(r);
+    }
+    if let Some(dir) = &opts.plots {
+        plot_heights(dir, &runs)?;
+    }
+    let report = AccuracyReport {
+        machine: crate::bench::fleet::machine(),
+        command: std::env::args().collect::<Vec<_>>().join(" "),
+        elapsed_s: started.elapsed().as_secs_f64(),
+        targets: report::targets(&runs),
+        runs,
+    };
+    println!("{}", report::table(&report));
+    println!("machine: {}; {:.0} s", report.machine, report.elapsed_s);
+    if let Some(path) = &opts.json {
+        std::fs::write(path, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(report)
+}
+
+fn progress_bar(e: &Experiment, show: bool) -> ProgressBar {
+    if !show {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(runner::frame_count(e));
+    let style =
+        ProgressStyle::with_template("{prefix:>34} [{bar:30}] {pos}/{len} frames {elapsed}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> ");
+    bar.set_style(style);
+    bar.set_prefix(format!("{} {}", e.suite, e.name));
+    bar
+}
+
+/// Truth, odometry, fixes and EKF of every robot (the paper's Figs. 7–8).
+fn plot_trajectory(dir: &Path, e: &Experiment, traces: &[RobotTrace]) -> anyhow::Result<()> {
+    let mut series = Vec::new();
+    let pick = |f: fn(&runner::FrameSample) -> Option<runner::Xyt>| -> Vec<(f64, f64)> {
+        traces
+            .iter()
+            .flat_map(|t| &t.frames)
+            .filter_map(|s| f(s).map(|p| (p.0, p.1)))
+            .collect()
+    };
+    series.push(named("truth", pick(|f| Some(f.truth)), SeriesStyle::Line));
+    series.push(named(
+        "odometry",
+        pick(|f| Some(f.odometry)),
+        SeriesStyle::Line,
+    ));
+    series.push(named(
+        "landmark fixes",
+        pick(|f| f.fix),
+        SeriesStyle::Points,
+    ));
+    series.push(named("EKF", pick(|f| f.ekf), SeriesStyle::Line));
+    let landmarks: Vec<(f64, f64)> = e
+        .scenario
+        .map_document
+        .landmarks
+        .iter()
+        .map(|l| {
+            let n = l.leds.len().max(1) as f64;
+            (
+                l.leds.iter().map(|d| d.x).sum::<f64>() / n,
+                l.leds.iter().map(|d| d.y).sum::<f64>() / n,
+            )
+        })
+        .collect();
+    let path = dir.join(format!("{}-{}.svg", e.suite, e.name));
+    let title = format!("{} {}: truth, odometry, fixes, EKF", e.suite, e.name);
+    trajectory_svg(&path, &title, &series, &landmarks)?;
+    Ok(())
+}
+
+fn named(name: &str, points: Vec<(f64, f64)>, style: SeriesStyle) -> Series {
+    Series {
+        name: name.into(),
+        points,
+        style,
+    }
+}
+
+/// Mean error of fixes and EKF against ceiling height (StarGazer's Fig. 5).
+fn plot_heights(dir: &Path, runs: &[RunReport]) -> anyhow::Result<()> {
+    let heights: Vec<&RunReport> = runs
+        .iter()
+        .filter(|r| r.suite == "ceiling-heights")
+        .collect();
+    if heights.is_empty() {
+        return Ok(());
+    }
+    let line = |f: fn(&RunReport) -> Option<f64>| -> Vec<(f64, f64)> {
+        heights
+            .iter()
+            .filter_map(|r| f(r).map(|v| (r.ceiling_height_m, v * 100.0)))
+            .collect()
+    };
+    let series = vec![
+        (
+            "landmark fixes".to_string(),
+            line(|r| r.fix.position_m.as_ref().map(|s| s.mean)),
+        ),
+        (
+            "EKF".to_string(),
+            line(|r| r.ekf.position_m.as_ref().map(|s| s.mean)),
+        ),
+    ];
+    lines_svg(
+        &dir.join("ceiling-heights.svg"),
+        "Mean position error against ceiling height",
+        "ceiling height (m)",
+        "mean position error (cm)",
+        &series,
+    )?;
+    Ok(())
+}

@@ -1,0 +1,276 @@
+//! The accuracy report: per-run error statistics for fixes, odometry and the
+//! EKF, the issue's targets checked against them, the printed table and the
+//! JSON document.
+//!
+//! # JSON schema (`--json FILE`)
+//! ```text
+//! { "machine": string, "command": string, "elapsed_s": number,
+//!   "runs": [ { "suite", "name": string, "ceiling_height_m": number, "robots": int,
+//!               "frames": int,            // observations streamed
+//!               "fixes": int,             // observations that gave a landmark fix
+//!               "identified": int,        // landmark identifications (ids × frames)
+//!               "misidentified": int,     // identified ids with no lit LED in the frame
+//!               "refused": int,           // observations the server refused
+//!               "fix" | "odometry" | "ekf": {
+//!                   "position_m":      { "n", "mean", "rms", "p95", "max" } | null,
+//!                   "orientation_deg": { "n", "mean", "rms", "p95", "max" } | null },
+//!               "odometry_final_error_m": number } ],   // worst robot's last frame
+//!   "targets": [ { "suite", "what", "target", "measured": string, "passed": bool } ] }
+//! ```
+
+use serde::Serialize;
+
+use super::runner::{RobotTrace, Xyt};
+use crate::bench::metrics::{ErrorStats, PoseErrors};
+
+/// The figures of one experiment.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunReport {
+    /// Suite name.
+    pub suite: String,
+    /// Experiment name.
+    pub name: String,
+    /// Ceiling height, m.
+    pub ceiling_height_m: f64,
+    /// Robots (poses) run.
+    pub robots: usize,
+    /// Observations streamed.
+    pub frames: usize,
+    /// Observations with a landmark fix.
+    pub fixes: usize,
+    /// Landmark identifications.
+    pub identified: usize,
+    /// Identifications of a landmark that had no lit LED in the frame.
+    pub misidentified: usize,
+    /// Observations the server refused.
+    pub refused: u64,
+    /// Landmark fixes alone against the truth.
+    pub fix: PoseErrors,
+    /// Wheel odometry alone against the truth.
+    pub odometry: PoseErrors,
+    /// The server's EKF against the truth (from its first pose on).
+    pub ekf: PoseErrors,
+    /// The worst robot's odometry position error at its last frame, m.
+    pub odometry_final_error_m: f64,
+}
+
+impl RunReport {
+    /// Statistics of the traces of one experiment.
+    pub fn of(suite: &str, name: &str, height: f64, traces: &[RobotTrace]) -> Self {
+        let frames = traces.iter().flat_map(|t| &t.frames);
+        let pairs = |pick: fn(&super::runner::FrameSample) -> Option<Xyt>| {
+            let (est, truth): (Vec<Xyt>, Vec<Xyt>) = frames
+                .clone()
+                .filter_map(|f| pick(f).map(|e| (e, f.truth)))
+                .unzip();
+            PoseErrors::between(&est, &truth)
+        };
+        let misidentified = frames
+            .clone()
+            .map(|f| {
+                f.identified
+                    .iter()
+                    .filter(|id| !f.in_view.contains(id))
+                    .count()
+            })
+            .sum();
+        let final_error = traces
+            .iter()
+            .filter_map(|t| t.frames.last())
+            .map(|f| (f.odometry.0 - f.truth.0).hypot(f.odometry.1 - f.truth.1))
+            .fold(0.0, f64::max);
+        Self {
+            suite: suite.into(),
+            name: name.into(),
+            ceiling_height_m: height,
+            robots: traces.len(),
+            frames: frames.clone().count(),
+            fixes: frames.clone().filter(|f| f.fix.is_some()).count(),
+            identified: frames.clone().map(|f| f.identified.len()).sum(),
+            misidentified,
+            refused: traces.iter().map(|t| t.refused).sum(),
+            fix: pairs(|f| f.fix),
+            odometry: pairs(|f| Some(f.odometry)),
+            ekf: pairs(|f| f.ekf),
+            odometry_final_error_m: final_error,
+        }
+    }
+}
+
+/// One target of the issue, checked.
+#[derive(Debug, Clone, Serialize)]
+pub struct Target {
+    /// Suite it belongs to.
+    pub suite: String,
+    /// What is measured.
+    pub what: String,
+    /// The target, in words.
+    pub target: String,
+    /// The measured figure.
+    pub measured: String,
+    /// Whether it was met.
+    pub passed: bool,
+}
+
+/// The whole report.
+#[derive(Debug, Clone, Serialize)]
+pub struct AccuracyReport {
+    /// CPU and cores.
+    pub machine: String,
+    /// The command line that produced it.
+    pub command: String,
+    /// Wall time of the whole run, s.
+    pub elapsed_s: f64,
+    /// Every experiment.
+    pub runs: Vec<RunReport>,
+    /// The targets of the suites that ran.
+    pub targets: Vec<Target>,
+}
+
+fn mean(s: &Option<ErrorStats>) -> f64 {
+    s.as_ref().map_or(f64::NAN, |s| s.mean)
+}
+
+fn target(suite: &str, what: &str, goal: &str, measured: String, passed: bool) -> Target {
+    Target {
+        suite: suite.into(),
+        what: what.into(),
+        target: goal.into(),
+        measured,
+        passed,
+    }
+}
+
+/// Checks the issue's targets on the runs present.
+pub fn targets(runs: &[RunReport]) -> Vec<Target> {
+    let mut out = Vec::new();
+    let find = |suite: &str, name: &str| runs.iter().find(|r| r.suite == suite && r.name == name);
+    if let (Some(on), Some(off)) = (
+        find("static-grid", "lamps-on"),
+        find("static-grid", "lamps-off"),
+    ) {
+        for r in [on, off] {
+            let (p, o) = (mean(&r.fix.position_m), mean(&r.fix.orientation_deg));
+            let what = format!("fix mean error, {}", r.name);
+            let measured = format!("{:.2} cm, {:.3}°", p * 100.0, o);
+            out.push(target(
+                "static-grid",
+                &what,
+                "≤ 1.0 cm and ≤ 0.3°",
+                measured,
+                p <= 0.01 && o <= 0.3,
+            ));
+        }
+        let (a, b) = (mean(&on.fix.position_m), mean(&off.fix.position_m));
+        let ratio = a.max(b) / a.min(b);
+        let measured = format!(
+            "{:.2} vs {:.2} cm ({:+.1} %)",
+            a * 100.0,
+            b * 100.0,
+            (ratio - 1.0) * 100.0
+        );
+        out.push(target(
+            "static-grid",
+            "lamps on vs off",
+            "within 10 %",
+            measured,
+            ratio <= 1.1,
+        ));
+    }
+    if let (Some(low), Some(high)) = (
+        find("ceiling-heights", "h=2.0m"),
+        find("ceiling-heights", "h=4.0m"),
+    ) {
+        let (a, b) = (mean(&low.fix.position_m), mean(&high.fix.position_m));
+        let measured = format!(
+            "{:.2} cm at 4.0 m vs {:.2} cm at 2.0 m (×{:.2})",
+            b * 100.0,
+            a * 100.0,
+            b / a
+        );
+        out.push(target(
+            "ceiling-heights",
+            "fix mean error, 4.0 m vs 2.0 m",
+            "≤ 1.5×",
+            measured,
+            b <= 1.5 * a,
+        ));
+    }
+    if let Some(r) = runs.iter().find(|r| r.suite == "abcba") {
+        let rms = r.ekf.position_m.as_ref().map_or(f64::NAN, |s| s.rms);
+        out.push(target(
+            "abcba",
+            "EKF RMS position error",
+            "≤ 5 cm",
+            format!("{:.2} cm", rms * 100.0),
+            rms <= 0.05,
+        ));
+        let end = r.odometry_final_error_m;
+        out.push(target(
+            "abcba",
+            "odometry alone, final error",
+            "> 30 cm",
+            format!("{:.1} cm", end * 100.0),
+            end > 0.30,
+        ));
+    }
+    let mut suites: Vec<&str> = runs.iter().map(|r| r.suite.as_str()).collect();
+    suites.dedup();
+    for suite in suites {
+        let n: usize = runs
+            .iter()
+            .filter(|r| r.suite == suite)
+            .map(|r| r.misidentified)
+            .sum();
+        out.push(target(
+            suite,
+            "misidentified landmarks",
+            "0",
+            n.to_string(),
+            n == 0,
+        ));
+    }
+    out
+}
+
+fn cm(s: &Option<ErrorStats>, f: fn(&ErrorStats) -> f64) -> String {
+    s.as_ref()
+        .map_or("—".into(), |s| format!("{:.2}", f(s) * 100.0))
+}
+
+fn deg(s: &Option<ErrorStats>, f: fn(&ErrorStats) -> f64) -> String {
+    s.as_ref().map_or("—".into(), |s| format!("{:.3}", f(s)))
+}
+
+/// The table as Markdown (printed, and pasted into docs/benchmarks.md).
+pub fn table(report: &AccuracyReport) -> String {
+    let mut t = String::from(
+        "| suite | run | frames | fixes | misid. | fix mean / RMS / p95 / max (cm) | fix θ mean / RMS / max (°) | odometry mean / final (cm) | EKF mean / RMS / p95 / max (cm) | EKF θ mean / max (°) |\n|---|---|---:|---:|---:|---|---|---|---|---|\n",
+    );
+    for r in &report.runs {
+        let (f, fo, e, eo) = (
+            &r.fix.position_m,
+            &r.fix.orientation_deg,
+            &r.ekf.position_m,
+            &r.ekf.orientation_deg,
+        );
+        t.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} / {} / {} / {} | {} / {} / {} | {} / {:.1} | {} / {} / {} / {} | {} / {} |\n",
+            r.suite, r.name, r.frames, r.fixes, r.misidentified,
+            cm(f, |s| s.mean), cm(f, |s| s.rms), cm(f, |s| s.p95), cm(f, |s| s.max),
+            deg(fo, |s| s.mean), deg(fo, |s| s.rms), deg(fo, |s| s.max),
+            cm(&r.odometry.position_m, |s| s.mean), r.odometry_final_error_m * 100.0,
+            cm(e, |s| s.mean), cm(e, |s| s.rms), cm(e, |s| s.p95), cm(e, |s| s.max),
+            deg(eo, |s| s.mean), deg(eo, |s| s.max),
+        ));
+    }
+    t.push_str("\n| suite | target | goal | measured | met |\n|---|---|---|---|---|\n");
+    for g in &report.targets {
+        let met = if g.passed { "yes" } else { "**missed**" };
+        t.push_str(&format!(
+            "| {} | {} | {} | {} | {met} |\n",
+            g.suite, g.what, g.target, g.measured
+        ));
+    }
+    t
+}

@@ -1,0 +1,212 @@
+//! Runs one experiment end to end: a server on a temporary SQLite file, the
+//! scenario's map uploaded over REST, one registered robot per start whose
+//! simulated agent renders every frame, detects its LEDs and streams the
+//! observation over gRPC; the server's answer (its EKF pose, the landmark
+//! fix of that observation and the landmarks it identified) is recorded
+//! beside the simulator's ground truth.
+
+use anyhow::Context;
+use asterism_edge::agent::{SimAgent, calibrate_colours};
+use asterism_edge::cli::sim::hello;
+use asterism_edge::sim::pose::Pose;
+use asterism_proto::v1 as pb;
+use asterism_server::config::Config;
+use asterism_server::map::MapDocument;
+use asterism_server::{Application, store};
+use indicatif::ProgressBar;
+use tokio::sync::watch;
+
+use super::experiments::Experiment;
+use crate::bench::fleet::register;
+use crate::link;
+
+/// A pose (x m, y m, θ rad).
+pub type Xyt = (f64, f64, f64);
+
+/// One frame of one robot.
+#[derive(Debug, Clone)]
+pub struct FrameSample {
+    /// Simulation time, s.
+    pub t_s: f64,
+    /// Ground truth.
+    pub truth: Xyt,
+    /// The server's EKF pose; `None` while the robot is uninitialized.
+    pub ekf: Option<Xyt>,
+    /// The landmark fix of this observation alone.
+    pub fix: Option<Xyt>,
+    /// Wheel odometry alone, dead-reckoned in the map from the true start.
+    pub odometry: Xyt,
+    /// Landmarks the server identified.
+    pub identified: Vec<String>,
+    /// Landmarks with lit LEDs in the frame (truth).
+    pub in_view: Vec<String>,
+}
+
+/// Everything one robot of an experiment recorded.
+#[derive(Debug, Clone)]
+pub struct RobotTrace {
+    /// Its start (x m, y m, θ rad).
+    pub start: [f64; 3],
+    /// Its frames in order.
+    pub frames: Vec<FrameSample>,
+    /// Observations the server refused (each is logged).
+    pub refused: u64,
+}
+
+/// Frames an experiment will render (for the progress bar).
+pub fn frame_count(e: &Experiment) -> u64 {
+    let s = &e.scenario;
+    let end = if s.duration_s > 0.0 {
+        s.duration_s
+    } else {
+        asterism_edge::sim::robot::RobotSim::path_time_estimate(&s.robot)
+    };
+    let per_robot = (end * s.frame_rate_hz).floor() as u64 + 1;
+    per_robot * e.starts.len().max(1) as u64
+}
+
+/// Runs `e` against a fresh server; `progress` advances one step per frame.
+pub async fn run(e: &Experiment, progress: &ProgressBar) -> anyhow::Result<Vec<RobotTrace>> {
+    let dir = tempfile::tempdir()?;
+    let any = "127.0.0.1:0".parse()?;
+    let config = Config {
+        http_addr: any,
+        grpc_addr: any,
+        db: dir.path().join("accuracy.db"),
+        ..Config::default()
+    };
+    let app = Application::build(config).await?;
+    let key = app.created_admin_key.clone().context("admin key")?;
+    let (http, grpc) = (app.http_addr(), app.grpc_addr());
+    let (stop_tx, mut stop_rx) = watch::channel(false);
+    let server = tokio::spawn(app.run_until(async move {
+        let _ = stop_rx.wait_for(|s| *s).await;
+    }));
+    let map: MapDocument = serde_json::from_value(serde_json::to_value(&e.scenario.map_document)?)?;
+    let starts = if e.starts.is_empty() {
+        vec![e.scenario.robot.start]
+    } else {
+        e.starts.clone()
+    };
+    let api = format!("http://{http}/v1");
+    let tokens = register(&api, key.expose(), &map, starts.len()).await?;
+    let palette = calibrate_colours(&e.scenario)?;
+    let mut traces = Vec::with_capacity(starts.len());
+    for (i, (start, token)) in starts.iter().zip(&tokens).enumerate() {
+        let mut s = e.scenario.clone();
+        s.robot.start = *start;
+        s.seed = e.scenario.seed.wrapping_add(i as u64 * 7919);
+        let agent = SimAgent::with_palette(&s, store::now_ns(), None, palette.clone())?;
+        let session = link::open(grpc, token, hello(&format!("robot-{i}"), &agent, &s)).await?;
+        traces.push(drive(agent, session, *start, progress).await?);
+    }
+    let _ = stop_tx.send(true);
+    server.await??;
+    Ok(traces)
+}
+
+/// Streams every frame of one robot, one observation at a time.
+async fn drive(
+    mut agent: SimAgent,
+    mut session: link::LinkSession,
+    start: [f64; 3],
+    progress: &ProgressBar,
+) -> anyhow::Result<RobotTrace> {
+    let mut trace = RobotTrace {
+        start,
+        frames: Vec::new(),
+        refused: 0,
+    };
+    let mut origin: Option<(Pose, Pose)> = None;
+    while let Some(frame) = agent.next_frame()? {
+        progress.inc(1);
+        let step = &frame.step;
+        let in_view = lit_landmarks(step);
+        session.observe(frame.observation).await?;
+        let answers = session.answers().await?;
+        let mut pose = None;
+        for m in answers {
+            match m.body {
+                Some(pb::server_message::Body::Pose(p)) => pose = Some(p),
+                Some(pb::server_message::Body::Error(err)) => {
+                    tracing::warn!(
+                        seq = err.seq,
+                        field = err.field,
+                        message = err.message,
+                        "observation refused"
+                    );
+                    trace.refused += 1;
+                }
+                _ => {}
+            }
+        }
+        let odo = step.odometry.pose;
+        let (truth0, odo0) = *origin.get_or_insert((step.truth, odo));
+        let p = pose.as_ref();
+        trace.frames.push(FrameSample {
+            t_s: step.time_s,
+            truth: (step.truth.x, step.truth.y, step.truth.theta),
+            ekf: p
+                .filter(|p| p.status != pb::TrackingStatus::Uninitialized as i32)
+                .map(|p| (p.x, p.y, p.theta)),
+            fix: p.and_then(|p| p.fix.as_ref()).map(|f| (f.x, f.y, f.theta)),
+            odometry: dead_reckoned(&truth0, &odo0, &odo),
+            identified: p.map(|p| p.landmark_ids.clone()).unwrap_or_default(),
+            in_view,
+        });
+    }
+    Ok(trace)
+}
+
+/// Ids of the landmarks with at least one lit LED in the frame.
+fn lit_landmarks(step: &asterism_edge::sim::world::FrameStep) -> Vec<String> {
+    let mut ids: Vec<String> = Vec::new();
+    for led in step.render.iter().flat_map(|r| &r.leds).filter(|l| l.lit) {
+        if !ids.contains(&led.landmark_id) {
+            ids.push(led.landmark_id.clone());
+        }
+    }
+    ids
+}
+
+/// The map pose odometry alone gives: the true start composed with the
+/// odometry's motion since the start, `truth0 ⊕ (odo0⁻¹ ⊕ odo)`.
+pub fn dead_reckoned(truth0: &Pose, odo0: &Pose, odo: &Pose) -> Xyt {
+    let (dx, dy) = (odo.x - odo0.x, odo.y - odo0.y);
+    let (s0, c0) = odo0.theta.sin_cos();
+    // The motion in the odometry frame of the start.
+    let (lx, ly) = (c0 * dx + s0 * dy, -s0 * dx + c0 * dy);
+    let (s, c) = truth0.theta.sin_cos();
+    let theta = truth0.theta + (odo.theta - odo0.theta);
+    (
+        truth0.x + c * lx - s * ly,
+        truth0.y + s * lx + c * ly,
+        (theta + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pose(x: f64, y: f64, theta: f64) -> Pose {
+        Pose { x, y, theta }
+    }
+
+    #[test]
+    fn dead_reckoning_rotates_the_odometry_motion_into_the_map() {
+        // Odometry frame turned by +90° against the map: 1 m along odometry
+        // x from an odometry heading of 0 is 1 m along the map heading π/2.
+        let truth0 = pose(2.0, 3.0, std::f64::consts::FRAC_PI_2);
+        let odo0 = pose(5.0, 5.0, 0.0);
+        let (x, y, t) = dead_reckoned(&truth0, &odo0, &pose(6.0, 5.0, 0.1));
+        assert!(
+            (x - 2.0).abs() < 1e-12 && (y - 4.0).abs() < 1e-12,
+            "{x} {y}"
+        );
+        assert!((t - (std::f64::consts::FRAC_PI_2 + 0.1)).abs() < 1e-12);
+        // Unchanged odometry stays at the start.
+        let (x, y, _) = dead_reckoned(&truth0, &odo0, &odo0);
+        assert!((x - 2.0).abs() < 1e-12 && (y - 3.0).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,91 @@
+//! The accuracy benchmark's code path on a small, fast run: the renderer,
+//! the edge pipeline and the server's identification and EKF over real
+//! gRPC. The figures are checked against loose bounds only; the targets and
+//! the full suites are in `docs/benchmarks.md`.
+
+use asterism::bench::accuracy::{AccuracyOptions, run};
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_small_static_grid_localizes_within_loose_bounds_and_writes_json_and_plots() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("accuracy.json");
+    let opts = AccuracyOptions {
+        suite: "static-grid".into(),
+        grid: 2,
+        frames: Some(8),
+        json: Some(json.clone()),
+        plots: Some(dir.path().join("plots")),
+        progress: false,
+        ..AccuracyOptions::default()
+    };
+    let report = run(&opts).await.expect("benchmark runs");
+    assert_eq!(report.runs.len(), 2, "lamps on and off");
+    for r in &report.runs {
+        assert_eq!((r.robots, r.frames), (4, 32), "{}", r.name);
+        assert!(r.fixes >= 28, "{}: {} fixes of 32", r.name, r.fixes);
+        assert_eq!(r.misidentified, 0, "{}", r.name);
+        let fix = r.fix.position_m.as_ref().expect("fix errors");
+        assert!(fix.mean < 0.03 && fix.max < 0.08, "{}: {fix:?}", r.name);
+        let ekf = r.ekf.position_m.as_ref().expect("EKF errors");
+        assert!(ekf.mean < 0.03, "{}: {ekf:?}", r.name);
+        let theta = r.fix.orientation_deg.as_ref().expect("fix θ errors");
+        assert!(theta.mean < 1.0, "{}: {theta:?}", r.name);
+    }
+    assert!(
+        report
+            .targets
+            .iter()
+            .any(|t| t.what == "misidentified landmarks" && t.passed)
+    );
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(written["runs"][0]["suite"], "static-grid");
+    assert!(
+        written["runs"][0]["fix"]["position_m"]["rms"]
+            .as_f64()
+            .unwrap()
+            > 0.0
+    );
+    assert!(written["machine"].as_str().unwrap().contains("cores"));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_moving_robot_is_tracked_and_its_trajectory_plotted() {
+    let dir = tempfile::tempdir().unwrap();
+    let plots = dir.path().join("plots");
+    let opts = AccuracyOptions {
+        suite: "abcba".into(),
+        frames: Some(90),
+        plots: Some(plots.clone()),
+        progress: false,
+        ..AccuracyOptions::default()
+    };
+    let report = run(&opts).await.expect("benchmark runs");
+    let r = &report.runs[0];
+    assert_eq!(r.frames, 90);
+    assert_eq!(r.misidentified, 0);
+    let ekf = r.ekf.position_m.as_ref().expect("the EKF initializes");
+    assert!(ekf.rms < 0.10, "{ekf:?}");
+    let svg = std::fs::read_to_string(plots.join("abcba-a-b-c-b-a.svg")).unwrap();
+    assert!(svg.contains("<svg") && svg.contains("EKF") && svg.contains("odometry"));
+}
+
+#[tokio::test]
+async fn bad_options_name_the_flag() {
+    let opts = AccuracyOptions {
+        grid: 0,
+        ..AccuracyOptions::default()
+    };
+    assert!(run(&opts).await.unwrap_err().to_string().contains("--grid"));
+    let opts = AccuracyOptions {
+        suite: "fastest".into(),
+        ..AccuracyOptions::default()
+    };
+    assert!(
+        run(&opts)
+            .await
+            .unwrap_err()
+            .to_string()
+            .contains("unknown suite")
+    );
+}
