@@ -9,13 +9,13 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use asterism_server::config::Config;
 use asterism_server::map::MapDocument;
-use asterism_server::{Application, store};
+use asterism_server::store;
 use nalgebra::Vector2;
 use serde::Serialize;
 use tokio::sync::watch;
 
+use crate::bench::server::BenchServer;
 use crate::link;
 use crate::synth::{SynthParams, SynthRobot, demo_map};
 
@@ -93,25 +93,12 @@ pub async fn run(opts: &FleetOptions) -> anyhow::Result<FleetReport> {
         opts.seconds > 0.0 && opts.seconds <= 600.0,
         "--seconds must be in (0, 600]"
     );
-    let dir = tempfile::tempdir()?;
-    let any = "127.0.0.1:0".parse()?;
-    let config = Config {
-        http_addr: any,
-        grpc_addr: any,
-        db: dir.path().join("bench.db"),
-        ..Config::default()
-    };
-    let app = Application::build(config).await?;
-    let key = app.created_admin_key.clone().context("admin key")?;
-    let (http, grpc) = (app.http_addr(), app.grpc_addr());
-    let (stop_tx, mut stop_rx) = watch::channel(false);
-    let server = tokio::spawn(app.run_until(async move {
-        let _ = stop_rx.wait_for(|s| *s).await;
-    }));
+    let server = BenchServer::start().await?;
+    let grpc = server.grpc;
     let map = demo_map("bench-hall", 12, 12, 2.0);
     let tokens = register(
-        &format!("http://{http}/v1"),
-        key.expose(),
+        &format!("http://{}/v1", server.http),
+        &server.admin_key,
         &map,
         opts.robots,
     )
@@ -145,8 +132,7 @@ pub async fn run(opts: &FleetOptions) -> anyhow::Result<FleetReport> {
         failed += f;
     }
     let elapsed = started.elapsed().as_secs_f64();
-    let _ = stop_tx.send(true);
-    server.await??;
+    server.stop().await?;
     let report = FleetReport {
         robots: opts.robots,
         rate_hz: opts.rate_hz,

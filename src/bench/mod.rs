@@ -4,3 +4,4 @@ pub mod accuracy;
 pub mod fleet;
 pub mod metrics;
 pub mod plots;
+pub mod server;

@@ -5,19 +5,17 @@
 //! fix of that observation and the landmarks it identified) is recorded
 //! beside the simulator's ground truth.
 
-use anyhow::Context;
 use asterism_edge::agent::{SimAgent, calibrate_colours};
 use asterism_edge::cli::sim::hello;
 use asterism_edge::sim::pose::Pose;
 use asterism_proto::v1 as pb;
-use asterism_server::config::Config;
 use asterism_server::map::MapDocument;
-use asterism_server::{Application, store};
+use asterism_server::store;
 use indicatif::ProgressBar;
-use tokio::sync::watch;
 
 use super::experiments::Experiment;
 use crate::bench::fleet::register;
+use crate::bench::server::BenchServer;
 use crate::link;
 
 /// A pose (x m, y m, θ rad).
@@ -67,29 +65,15 @@ pub fn frame_count(e: &Experiment) -> u64 {
 
 /// Runs `e` against a fresh server; `progress` advances one step per frame.
 pub async fn run(e: &Experiment, progress: &ProgressBar) -> anyhow::Result<Vec<RobotTrace>> {
-    let dir = tempfile::tempdir()?;
-    let any = "127.0.0.1:0".parse()?;
-    let config = Config {
-        http_addr: any,
-        grpc_addr: any,
-        db: dir.path().join("accuracy.db"),
-        ..Config::default()
-    };
-    let app = Application::build(config).await?;
-    let key = app.created_admin_key.clone().context("admin key")?;
-    let (http, grpc) = (app.http_addr(), app.grpc_addr());
-    let (stop_tx, mut stop_rx) = watch::channel(false);
-    let server = tokio::spawn(app.run_until(async move {
-        let _ = stop_rx.wait_for(|s| *s).await;
-    }));
+    let server = BenchServer::start().await?;
     let map: MapDocument = serde_json::from_value(serde_json::to_value(&e.scenario.map_document)?)?;
     let starts = if e.starts.is_empty() {
         vec![e.scenario.robot.start]
     } else {
         e.starts.clone()
     };
-    let api = format!("http://{http}/v1");
-    let tokens = register(&api, key.expose(), &map, starts.len()).await?;
+    let api = format!("http://{}/v1", server.http);
+    let tokens = register(&api, &server.admin_key, &map, starts.len()).await?;
     let palette = calibrate_colours(&e.scenario)?;
     let mut traces = Vec::with_capacity(starts.len());
     for (i, (start, token)) in starts.iter().zip(&tokens).enumerate() {
@@ -97,11 +81,11 @@ pub async fn run(e: &Experiment, progress: &ProgressBar) -> anyhow::Result<Vec<R
         s.robot.start = *start;
         s.seed = e.scenario.seed.wrapping_add(i as u64 * 7919);
         let agent = SimAgent::with_palette(&s, store::now_ns(), None, palette.clone())?;
-        let session = link::open(grpc, token, hello(&format!("robot-{i}"), &agent, &s)).await?;
+        let session =
+            link::open(server.grpc, token, hello(&format!("robot-{i}"), &agent, &s)).await?;
         traces.push(drive(agent, session, *start, progress).await?);
     }
-    let _ = stop_tx.send(true);
-    server.await??;
+    server.stop().await?;
     Ok(traces)
 }
 
