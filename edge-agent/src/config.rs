@@ -225,9 +225,7 @@ impl EdgeConfig {
             .map_err(|e| anyhow::anyhow!("config {}: {e}", path.display()))?;
         Ok(c)
     }
-}
 
-impl EdgeConfig {
     /// Checks the fields that serde cannot; the error names the field.
     fn validate(&self) -> anyhow::Result<()> {
         let c = &self.camera;

@@ -112,17 +112,11 @@ impl LiveOdometry {
     /// before the first sample or when `t_s` is past the newest by more than
     /// [`LIVE_STALE_S`].
     pub fn at(&self, t_s: f64) -> Option<OdomSample> {
-        let history = self.history.lock().unwrap_or_else(|p| p.into_inner());
-        let newest = history.back()?;
-        if t_s - newest.t_s > LIVE_STALE_S {
+        let mut history = self.history.lock().unwrap_or_else(|p| p.into_inner());
+        if t_s - history.back()?.t_s > LIVE_STALE_S {
             return None;
         }
-        let (a, b) = history.as_slices();
-        if b.is_empty() {
-            return Some(odometry_at(a, t_s));
-        }
-        let all: Vec<OdomSample> = history.iter().copied().collect();
-        Some(odometry_at(&all, t_s))
+        Some(odometry_at(history.make_contiguous(), t_s))
     }
 }
 
