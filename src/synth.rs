@@ -164,6 +164,8 @@ impl SynthRobot {
             }),
             wheel_odometry: Some(self.odometry()),
             leds,
+            visual_odometry: None,
+            visual_odometry_stats: None,
         }
     }
 

@@ -75,6 +75,8 @@ impl ObservationBuilder {
                     .collect(),
             }),
             leds,
+            visual_odometry: None,
+            visual_odometry_stats: None,
         }
     }
 }

@@ -131,6 +131,8 @@ mod tests {
                 theta: 0.0,
                 covariance: vec![0.0; 9],
             }),
+            visual_odometry: None,
+            visual_odometry_stats: None,
             leds: (0..leds)
                 .map(|_| pb::LedDetection {
                     bearing_x: 0.1,

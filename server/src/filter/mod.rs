@@ -15,6 +15,7 @@
 //! (§3–4), whose EKF fuses dead reckoning with landmark observations.
 
 mod ekf;
+mod fuse;
 mod linalg;
 mod motion;
 mod relocalize;
@@ -26,6 +27,7 @@ mod tests;
 use nalgebra::{SMatrix, SVector};
 
 pub use ekf::{Ekf, EkfParams, UpdateOutcome};
+pub use fuse::{DEFAULT_FUSION_GATE, FusionOutcome};
 pub use motion::{MotionInput, MotionParams, OdomReading};
 pub use relocalize::{Relocalizer, RelocalizerParams};
 pub use status::{

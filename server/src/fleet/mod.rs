@@ -11,6 +11,7 @@ mod map_snapshot;
 mod observe;
 mod params;
 mod snapshot;
+mod visual;
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex, RwLock};
@@ -23,6 +24,7 @@ pub use map_snapshot::MapSnapshot;
 pub use observe::{LedInput, LocalizerState, ObsError, ObservationInput};
 pub use params::FilterConfig;
 pub use snapshot::{PoseSnapshot, matrix_from_row_major, row_major};
+pub use visual::OdomSource;
 
 use crate::clock::Clock;
 use crate::store::{RobotRecord, StoredPose};

@@ -13,6 +13,7 @@ use super::actor::ActorSetup;
 use super::map_snapshot::MapSnapshot;
 use super::params::FilterConfig;
 use super::snapshot::{PoseSnapshot, matrix_from_row_major, row_major};
+use super::visual::{OdomSource, VisualBaseline, ceiling_height};
 use crate::filter::{
     Ekf, EkfParams, MotionInput, MotionParams, OdomReading, Relocalizer, StatusPolicy,
     TrackingStatus, UpdateOutcome,
@@ -27,8 +28,12 @@ pub struct ObservationInput {
     pub seq: u64,
     /// Capture time, edge clock, UNIX-epoch ns.
     pub capture_ns: i64,
-    /// Cumulative wheel odometry at capture time.
+    /// Cumulative odometry at capture time that the filter predicts with (`source` says which).
     pub odometry: OdomReading,
+    /// Where `odometry` came from.
+    pub source: OdomSource,
+    /// Visual odometry sent beside the wheels, fused as a measurement of the increment.
+    pub visual: Option<OdomReading>,
     /// LED detections.
     pub leds: Vec<LedInput>,
 }
@@ -102,6 +107,10 @@ pub struct LocalizerState {
     session: u64,
     last_seq: Option<u64>,
     last_odom: Option<(i64, OdomReading)>,
+    /// Source of `last_odom`; `None` after a restore (the stored baseline does not record it).
+    last_source: Option<OdomSource>,
+    visual: VisualBaseline,
+    ceiling_height_m: Option<f64>,
     last_fix_ns: Option<i64>,
     stamp_ns: Option<i64>,
     status: TrackingStatus,
@@ -136,6 +145,9 @@ impl LocalizerState {
             session: 0,
             last_seq: None,
             last_odom: None,
+            last_source: None,
+            visual: VisualBaseline::default(),
+            ceiling_height_m: None,
             last_fix_ns: None,
             stamp_ns: None,
             status: TrackingStatus::Uninitialized,
@@ -178,6 +190,8 @@ impl LocalizerState {
             self.session = session;
             self.last_seq = None;
             self.last_odom = None;
+            self.last_source = None;
+            self.visual.reset();
         }
         self.last_seq.unwrap_or(0)
     }
@@ -244,6 +258,7 @@ impl LocalizerState {
         s.landmarks_identified = self.landmarks_identified;
         s.landmark_ids.clone_from(&self.landmark_ids);
         s.fix = self.fix;
+        s.ceiling_height_m = self.ceiling_height_m;
         s
     }
 
@@ -258,6 +273,7 @@ impl LocalizerState {
         }
         self.last_seq = Some(obs.seq);
         self.last_odom = Some((obs.capture_ns, obs.odometry));
+        self.last_source = Some(obs.source);
         self.seq = obs.seq;
         self.stamp_ns = Some(obs.capture_ns);
         if let (Some(ekf), Some(u)) = (&mut self.ekf, &motion) {
@@ -302,8 +318,14 @@ impl LocalizerState {
     /// baseline moved to this reading) when it is more than the robot can do.
     fn check_motion(&mut self, obs: &ObservationInput) -> Result<Option<MotionInput>, ObsError> {
         let Some((t0, prev)) = &self.last_odom else {
+            self.visual.set(obs.visual.as_ref());
             return Ok(None);
         };
+        if self.last_source.is_some_and(|s| s != obs.source) {
+            tracing::info!(robot = %self.robot_id, seq = obs.seq, to = obs.source.field(), "odometry source changed; baseline reset, no prediction for this step");
+            self.visual.set(obs.visual.as_ref());
+            return Ok(None);
+        }
         let dt = (obs.capture_ns - t0) as f64 * 1e-9;
         let c = &self.config;
         let max_s = c.max_speed_m_s * dt + c.jump_slack_m;
@@ -318,17 +340,22 @@ impl LocalizerState {
         if u.is_none() || distance > max_s || omega.abs() > max_w {
             self.last_seq = Some(obs.seq);
             self.last_odom = Some((obs.capture_ns, obs.odometry));
+            self.last_source = Some(obs.source);
+            self.visual.reset();
             tracing::warn!(robot = %self.robot_id, seq = obs.seq, distance, omega, dt, "odometry jump refused; baseline reset");
             return Err(ObsError::new(
                 "odometry_jump",
-                "wheel_odometry",
+                obs.source.field(),
                 format!(
                     "odometry moved {distance:.3} m and {:.3} rad in {dt:.3} s, more than the robot can (limits {max_s:.3} m, {max_w:.3} rad); prediction skipped and odometry baseline reset",
                     omega.abs()
                 ),
             ));
         }
-        Ok(u)
+        Ok(u.map(|u| {
+            self.visual
+                .fuse(&self.robot_id, obs.seq, u, obs.visual.as_ref(), &params)
+        }))
     }
 
     fn resolve_colours(
@@ -360,6 +387,7 @@ impl LocalizerState {
         self.landmarks_identified = 0;
         self.landmark_ids.clear();
         self.fix = None;
+        self.ceiling_height_m = None;
         if self.detections.is_empty() {
             return;
         }
@@ -386,6 +414,12 @@ impl LocalizerState {
                 self.landmark_ids.push(lid.clone());
             }
         }
+        let identified = id.sightings.iter().map(|s| s.landmark);
+        self.ceiling_height_m = ceiling_height(
+            &map.index,
+            identified.chain(id.points.iter().map(|p| p.landmark)),
+            self.mount.camera_offset.z,
+        );
         if let Some(fix) = &id.combined {
             self.fix = Some((fix.pose, fix.cov));
             self.apply_fix(fix.pose, fix.cov, stamp_ns);

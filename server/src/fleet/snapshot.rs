@@ -34,6 +34,8 @@ pub struct PoseSnapshot {
     pub landmark_ids: Vec<String>,
     /// The last observation's landmark fix before fusion: (x m, y m, θ rad) and its covariance.
     pub fix: Option<(Vector3<f64>, Matrix3<f64>)>,
+    /// Height of the last observation's identified LEDs above the camera, m.
+    pub ceiling_height_m: Option<f64>,
 }
 
 impl PoseSnapshot {
@@ -52,6 +54,7 @@ impl PoseSnapshot {
             landmarks_identified: 0,
             landmark_ids: Vec::new(),
             fix: None,
+            ceiling_height_m: None,
         }
     }
 

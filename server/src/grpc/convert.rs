@@ -6,7 +6,9 @@ use asterism_proto::v1 as pb;
 use nalgebra::{Matrix3, Vector3};
 
 use crate::filter::{OdomReading, TrackingStatus};
-use crate::fleet::{LedInput, ObsError, ObservationInput, PoseSnapshot, matrix_from_row_major};
+use crate::fleet::{
+    LedInput, ObsError, ObservationInput, OdomSource, PoseSnapshot, matrix_from_row_major,
+};
 use crate::locate::Mount;
 
 /// Most a bearing's norm may differ from 1 before it is refused.
@@ -95,11 +97,26 @@ pub fn observation(
             "is ahead of the server clock by more than the allowed skew (limits.max_clock_skew_s)",
         ));
     }
-    let odo = o
+    let wheels = o
         .wheel_odometry
         .as_ref()
-        .ok_or_else(|| invalid("wheel_odometry", "is required"))?;
-    let odometry = odometry(odo)?;
+        .map(|w| odometry("wheel_odometry", w))
+        .transpose()?;
+    let visual = o
+        .visual_odometry
+        .as_ref()
+        .map(|v| odometry("visual_odometry", v))
+        .transpose()?;
+    let (odometry, source, visual) = match (wheels, visual) {
+        (Some(w), v) => (w, OdomSource::Wheels, v),
+        (None, Some(v)) => (v, OdomSource::Visual, None),
+        (None, None) => {
+            return Err(invalid(
+                "wheel_odometry",
+                "is required unless visual_odometry is given",
+            ));
+        }
+    };
     if o.leds.len() > max_leds {
         return Err(invalid(
             "leds",
@@ -116,21 +133,21 @@ pub fn observation(
         seq: o.seq,
         capture_ns,
         odometry,
+        source,
+        visual,
         leds,
     })
 }
 
-fn odometry(o: &pb::Odometry) -> Result<OdomReading, ObsError> {
-    let x = finite("wheel_odometry.x", o.x)?;
-    let y = finite("wheel_odometry.y", o.y)?;
-    let theta = finite("wheel_odometry.theta", o.theta)?;
+/// Validates a cumulative odometry pose; `field` is `wheel_odometry` or `visual_odometry`.
+fn odometry(field: &str, o: &pb::Odometry) -> Result<OdomReading, ObsError> {
+    let x = finite(&format!("{field}.x"), o.x)?;
+    let y = finite(&format!("{field}.y"), o.y)?;
+    let theta = finite(&format!("{field}.theta"), o.theta)?;
     if x.abs() > MAX_ODOM_M || y.abs() > MAX_ODOM_M || theta.abs() > 4.0 {
-        return Err(invalid(
-            "wheel_odometry",
-            "position within ±1e6 m and θ within ±4 rad",
-        ));
+        return Err(invalid(field, "position within ±1e6 m and θ within ±4 rad"));
     }
-    let cov = covariance("wheel_odometry.covariance", &o.covariance)?;
+    let cov = covariance(&format!("{field}.covariance"), &o.covariance)?;
     Ok(OdomReading { x, y, theta, cov })
 }
 
@@ -246,6 +263,7 @@ pub fn pose(s: &PoseSnapshot) -> pb::PoseEstimate {
             theta: z.z,
             covariance: crate::fleet::row_major(&r).to_vec(),
         }),
+        ceiling_height_m: s.ceiling_height_m.unwrap_or(0.0),
     }
 }
 
@@ -278,6 +296,8 @@ mod tests {
                 theta: 0.5,
                 covariance: vec![1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-3],
             }),
+            visual_odometry: None,
+            visual_odometry_stats: None,
             leds: vec![pb::LedDetection {
                 bearing_x: 0.0,
                 bearing_y: 0.6,
@@ -310,6 +330,35 @@ mod tests {
         assert_eq!(o.odometry.cov[(2, 2)], 1e-3);
         assert_eq!(o.leds[0].bearing, Vector3::new(0.0, 0.6, 0.8));
         assert_eq!(o.leds[0].colour, "red");
+    }
+
+    #[test]
+    fn odometry_sources_are_chosen_and_named() {
+        let mut o = obs();
+        let wheels = o.wheel_odometry.clone().unwrap();
+        // Wheels alone
+        let w = observation(&o, &LIMITS).unwrap();
+        assert_eq!((w.source, w.visual.is_none()), (OdomSource::Wheels, true));
+        // Both: the wheels predict, the visual reading rides beside them
+        o.visual_odometry = Some(pb::Odometry {
+            x: 7.0,
+            ..wheels.clone()
+        });
+        let b = observation(&o, &LIMITS).unwrap();
+        assert_eq!((b.source, b.odometry.x), (OdomSource::Wheels, 1.0));
+        assert_eq!(b.visual.unwrap().x, 7.0);
+        // Visual alone predicts
+        o.wheel_odometry = None;
+        let v = observation(&o, &LIMITS).unwrap();
+        assert_eq!((v.source, v.odometry.x), (OdomSource::Visual, 7.0));
+        assert!(v.visual.is_none());
+        o.visual_odometry.as_mut().unwrap().y = f64::NAN;
+        assert_eq!(field(&o), "visual_odometry.y");
+        o.visual_odometry.as_mut().unwrap().y = 0.0;
+        o.visual_odometry.as_mut().unwrap().covariance.pop();
+        assert_eq!(field(&o), "visual_odometry.covariance");
+        o.visual_odometry = None;
+        assert_eq!(field(&o), "wheel_odometry");
     }
 
     #[test]
