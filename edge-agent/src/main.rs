@@ -31,7 +31,7 @@ enum Cmd {
     },
     /// Drive one simulated robot against a server.
     Sim {
-        /// Scenario file, or a built-in name: abcba, static-lab, similar-lamp.
+        /// Scenario file, or a built-in name: abcba, static-lab, similar-lamp, vo-lab, vo-corridor.
         #[arg(long)]
         scenario: String,
         /// Server gRPC address.

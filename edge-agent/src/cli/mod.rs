@@ -37,12 +37,14 @@ pub fn mounting_message(m: &Mounting) -> pb::Mounting {
 }
 
 /// Loads a scenario: a TOML file, or one of the built-in examples by name
-/// (`abcba`, `static-lab`, `similar-lamp`).
+/// (`abcba`, `static-lab`, `similar-lamp`, `vo-lab`, `vo-corridor`).
 pub fn load_scenario(name_or_path: &str) -> anyhow::Result<Scenario> {
     let builtin = match name_or_path {
         "abcba" => Some(scenarios::ABCBA),
         "static-lab" => Some(scenarios::STATIC_LAB),
         "similar-lamp" => Some(scenarios::SIMILAR_LAMP),
+        "vo-lab" => Some(scenarios::VO_LAB),
+        "vo-corridor" => Some(scenarios::VO_CORRIDOR),
         _ => None,
     };
     let scenario = match builtin {

@@ -43,4 +43,8 @@ pub mod scenarios {
     pub const STATIC_LAB: &str = include_str!("scenarios/static-lab.toml");
     /// A lamp whose colour is close to an LED's, next to a landmark (the paper's Fig. 4).
     pub const SIMILAR_LAMP: &str = include_str!("scenarios/similar-lamp.toml");
+    /// The optical-flow paper's laboratory route: right turn after 3.5 m, left after 5.7 m, three SCLs.
+    pub const VO_LAB: &str = include_str!("scenarios/vo-lab.toml");
+    /// The optical-flow paper's corridor with malfunctioning lights (blinking and dead tubes).
+    pub const VO_CORRIDOR: &str = include_str!("scenarios/vo-corridor.toml");
 }

@@ -112,8 +112,9 @@ impl Scene {
         } else {
             (l.ambient_off_dn_per_s * (t1 - t0)) as f32
         };
-        for (p, lamp) in self.lamps.iter_mut().zip(&s.lamps) {
-            let e = if l.lamps_on {
+        let mid = 0.5 * (t0 + t1);
+        for (i, (p, lamp)) in self.lamps.iter_mut().zip(&s.lamps).enumerate() {
+            let e = if l.lamps_on && lamp.is_lit(i, s.seed, mid) {
                 lamp.brightness_dn_per_s
                     * flicker_integral(t0, t1, lamp.flicker_depth, f, lamp.phase_rad)
             } else {

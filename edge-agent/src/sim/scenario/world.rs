@@ -276,6 +276,14 @@ pub struct Lamp {
     pub flicker_depth: f64,
     /// Flicker phase (rad) at t = 0. Default 0.
     pub phase_rad: f64,
+    /// A dead tube: the fitting stays dark (its housing shows as a dark rectangle). Default false.
+    pub failed: bool,
+    /// A failing tube blinks: time is cut into intervals of this length (s), and in each the lamp is off
+    /// with probability `fault_off_probability`, drawn from the scenario seed (the optical-flow paper's
+    /// corridor "with malfunctioning lights"). Default 0: no fault.
+    pub fault_interval_s: f64,
+    /// Probability (0–1) that a failing lamp is off during one `fault_interval_s`. Default 0.
+    pub fault_off_probability: f64,
 }
 
 impl Default for Lamp {
@@ -288,6 +296,9 @@ impl Default for Lamp {
             brightness_dn_per_s: 60000.0,
             flicker_depth: 0.3,
             phase_rad: 0.0,
+            failed: false,
+            fault_interval_s: 0.0,
+            fault_off_probability: 0.0,
         }
     }
 }
@@ -306,8 +317,46 @@ impl Lamp {
             &format!("{f}.brightness_dn_per_s"),
             self.brightness_dn_per_s,
         )?;
-        in_range(&format!("{f}.flicker_depth"), self.flicker_depth, 0.0, 1.0)
+        in_range(&format!("{f}.flicker_depth"), self.flicker_depth, 0.0, 1.0)?;
+        non_negative(&format!("{f}.fault_interval_s"), self.fault_interval_s)?;
+        in_range(
+            &format!("{f}.fault_off_probability"),
+            self.fault_off_probability,
+            0.0,
+            1.0,
+        )?;
+        if self.fault_off_probability > 0.0 && self.fault_interval_s <= 0.0 {
+            return Err(invalid(
+                &format!("{f}.fault_interval_s"),
+                "must be positive when fault_off_probability is set",
+            ));
+        }
+        Ok(())
     }
+
+    /// Whether the lamp (number `index` in `[[lamps]]`) gives light at time `t_s` (s) in a
+    /// scenario seeded with `seed`: not failed, and not in one of its blinking fault's off intervals.
+    pub fn is_lit(&self, index: usize, seed: u64, t_s: f64) -> bool {
+        if self.failed {
+            return false;
+        }
+        if self.fault_off_probability <= 0.0 {
+            return true;
+        }
+        let interval = (t_s / self.fault_interval_s).floor() as i64 as u64;
+        let h = splitmix64(seed ^ splitmix64(index as u64 ^ splitmix64(interval)));
+        // top 53 bits as a uniform number in [0, 1)
+        let u = (h >> 11) as f64 / (1u64 << 53) as f64;
+        u >= self.fault_off_probability
+    }
+}
+
+/// SplitMix64's output function: a well-mixed 64-bit hash of `x`.
+fn splitmix64(x: u64) -> u64 {
+    let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
 }
 
 fn rect_ok(field: &str, r: &[f64; 4]) -> Result<(), ScenarioError> {
