@@ -59,7 +59,7 @@ impl MotionInput {
         // d² = Δs² / (σ²_s,w + σ²_s,v) + Δω² / (σ²_ω,w + σ²_ω,v)
         let mahalanobis2 = ds * ds / (self.var_s + measured.var_s)
             + dw * dw / (self.var_omega + measured.var_omega);
-        if !(mahalanobis2 <= gate) {
+        if mahalanobis2.is_nan() || mahalanobis2 > gate {
             let widened = MotionInput {
                 var_s: self.var_s + ds * ds,
                 var_omega: self.var_omega + dw * dw,
