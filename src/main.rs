@@ -55,7 +55,7 @@ enum Bench {
     },
     /// The papers' accuracy experiments, end to end, against ground truth.
     Accuracy {
-        /// static-grid, ceiling-heights, same-colour-lamp, abcba or all.
+        /// static-grid, ceiling-heights, same-colour-lamp, abcba, vo-corridor or all.
         #[arg(long, default_value = "all")]
         suite: String,
         /// Run this scenario file instead of a suite.
@@ -73,6 +73,21 @@ enum Bench {
         /// Write SVG plots into this folder.
         #[arg(long)]
         plots: Option<std::path::PathBuf>,
+    },
+    /// Per-frame time of the vision kernels beside OpenCV's, single-threaded.
+    Vision {
+        /// Frames per resolution.
+        #[arg(long, default_value_t = 20)]
+        frames: usize,
+        /// Timed runs per operation and frame.
+        #[arg(long, default_value_t = 15)]
+        repeat: usize,
+        /// Skip the OpenCV peer (tools/opencv/bench_vision.py).
+        #[arg(long)]
+        no_peer: bool,
+        /// Write the report as JSON here.
+        #[arg(long)]
+        json: Option<std::path::PathBuf>,
     },
 }
 
@@ -118,6 +133,22 @@ async fn main() -> anyhow::Result<()> {
                 progress: true,
             };
             asterism::bench::accuracy::run(&opts).await?;
+            return Ok(());
+        }
+        Some(Cmd::Bench(Bench::Vision {
+            frames,
+            repeat,
+            no_peer,
+            json,
+        })) => {
+            let opts = asterism::bench::vision::VisionOptions {
+                frames,
+                repeat,
+                no_peer,
+                json,
+                ..Default::default()
+            };
+            asterism::bench::vision::run(&opts)?;
             return Ok(());
         }
         Some(Cmd::Demo {

@@ -34,9 +34,15 @@
 //! [detector]
 //! palette = "palette.json"         # from `asterism-edge calibrate-colors`; omit for monochrome
 //!
-//! [odometry]                       # exactly one of:
+//! [odometry]
+//! mode = "wheels"                  # "wheels", "visual" (ceiling optical flow, no encoders) or "both"
+//! # wheels and both need exactly one of:
 //! csv = "recording/odometry.csv"   # a recording: t_s,x,y,theta,var_x,var_y,var_theta per line
 //! # udp = "127.0.0.1:7700"         # live: the robot's software sends the same lines as datagrams
+//!
+//! # [visual_odometry]              # visual and both: settings (vision::vo::VoParams, all optional)
+//! # ceiling_height_m = 2.5         # above the camera, until landmarks give it
+//! # max_tracks = 300
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -59,6 +65,9 @@ pub struct EdgeConfig {
     pub detector: DetectorConfig,
     /// Where odometry comes from.
     pub odometry: OdometryConfig,
+    /// Visual odometry settings (used with `odometry.mode` = `visual` or `both`).
+    #[serde(default)]
+    pub visual_odometry: crate::vision::vo::VoParams,
     /// The IR trigger controller; frames are not triggered without it.
     pub trigger: Option<TriggerConfig>,
     /// Pace frames by their capture times (false: as fast as the server answers).
@@ -188,10 +197,13 @@ pub struct DetectorConfig {
     pub palette: Option<PathBuf>,
 }
 
-/// `[odometry]`: exactly one source.
+/// `[odometry]`: which odometry the robot streams and, for wheels, exactly one source.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct OdometryConfig {
+    /// Wheels, visual odometry or both. Default wheels.
+    #[serde(default)]
+    pub mode: crate::agent::OdometryMode,
     /// CSV of cumulative odometry: `t_s,x,y,theta,var_x,var_y,var_theta`.
     pub csv: Option<PathBuf>,
     /// Address to receive live odometry datagrams on (same lines as the CSV).
@@ -249,10 +261,22 @@ impl EdgeConfig {
             "camera.rate_hz must be in (0, 240]"
         );
         let o = &self.odometry;
-        anyhow::ensure!(
-            o.csv.is_some() != o.udp.is_some(),
-            "odometry needs exactly one of `csv` and `udp`"
-        );
+        if o.mode.wheels() {
+            anyhow::ensure!(
+                o.csv.is_some() != o.udp.is_some(),
+                "odometry needs exactly one of `csv` and `udp` (mode = wheels or both)"
+            );
+        } else {
+            anyhow::ensure!(
+                o.csv.is_none() && o.udp.is_none(),
+                "odometry.csv and odometry.udp are for wheel odometry; mode = \"visual\" uses neither"
+            );
+        }
+        if o.mode.visual() {
+            self.visual_odometry
+                .validate()
+                .map_err(|e| anyhow::anyhow!("visual_odometry: {e}"))?;
+        }
         if let Some(t) = &self.trigger {
             let (lo, hi) = (
                 crate::trigger::MIN_EXPOSURE_S,
@@ -311,6 +335,33 @@ mod tests {
         ];
         for (body, field) in cases {
             let err = format!("{:#}", load(&format!("{SERVER}{body}")).unwrap_err());
+            assert!(err.contains(field), "{field}: {err}");
+        }
+    }
+
+    #[test]
+    fn odometry_modes_check_their_sources() {
+        let cam = "[camera]\nimages = \"f\"\ncalibration = \"c.yaml\"\n";
+        let c = load(&format!("{SERVER}{cam}[odometry]\nmode = \"visual\"\n")).unwrap();
+        assert_eq!(c.odometry.mode, crate::agent::OdometryMode::Visual);
+        assert_eq!(c.visual_odometry.max_tracks, 300);
+        let cases = [
+            (
+                "[odometry]\nmode = \"visual\"\ncsv = \"o.csv\"\n",
+                "odometry.csv",
+            ),
+            (
+                "[odometry]\nmode = \"both\"\n",
+                "exactly one of `csv` and `udp`",
+            ),
+            ("[odometry]\nmode = \"sonar\"\n", "mode"),
+            (
+                "[odometry]\nmode = \"visual\"\n[visual_odometry]\nceiling_height_m = -1.0\n",
+                "ceiling_height_m",
+            ),
+        ];
+        for (body, field) in cases {
+            let err = format!("{:#}", load(&format!("{SERVER}{cam}{body}")).unwrap_err());
             assert!(err.contains(field), "{field}: {err}");
         }
     }

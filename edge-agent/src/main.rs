@@ -6,8 +6,10 @@ use std::path::PathBuf;
 use clap::{Parser, Subcommand};
 use nalgebra::Vector3;
 
-use asterism_edge::cli::{self, detect::DetectOptions, sim::SimOptions};
+use asterism_edge::cli::{self, detect::DetectOptions, flow::FlowOptions, sim::SimOptions};
 use asterism_edge::vision::Mounting;
+use asterism_edge::vision::corners::HarrisParams;
+use asterism_edge::vision::flow::LkParams;
 
 /// Asterism edge agent: trigger, camera, LED detection, streaming to the server.
 #[derive(Parser)]
@@ -76,6 +78,40 @@ enum Cmd {
         /// Brightness floor, 0–255.
         #[arg(long, default_value_t = 64)]
         floor: u8,
+        /// Print JSON (the only format).
+        #[arg(long)]
+        json: bool,
+    },
+    /// Track the ceiling between two images: corners, Lucas–Kanade tracks and the motion.
+    Flow {
+        /// The earlier image (PNG or JPEG).
+        first: PathBuf,
+        /// The later image, same size.
+        second: PathBuf,
+        /// Camera calibration; with it, the robot's motion on the ceiling plane in metres.
+        #[arg(long)]
+        calibration: Option<PathBuf>,
+        /// Camera roll about the robot's x axis, degrees.
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        roll_deg: f64,
+        /// Camera pitch about the robot's y axis, degrees.
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        pitch_deg: f64,
+        /// Ceiling height above the camera, metres.
+        #[arg(long, default_value_t = 2.5)]
+        ceiling_height_m: f64,
+        /// Most corners to track.
+        #[arg(long, default_value_t = 300)]
+        max_corners: usize,
+        /// Lucas–Kanade window side, pixels (odd).
+        #[arg(long, default_value_t = 21)]
+        window: usize,
+        /// Pyramid levels (OpenCV's maxLevel + 1).
+        #[arg(long, default_value_t = 4)]
+        levels: usize,
+        /// Mask pixels at or above this value from corner detection (0: no mask).
+        #[arg(long, default_value_t = 250)]
+        saturation: u8,
         /// Print JSON (the only format).
         #[arg(long)]
         json: bool,
@@ -178,6 +214,47 @@ async fn main() -> anyhow::Result<()> {
                 );
                 std::process::exit(1);
             }
+            Ok(())
+        }
+        Cmd::Flow {
+            first,
+            second,
+            calibration,
+            roll_deg,
+            pitch_deg,
+            ceiling_height_m,
+            max_corners,
+            window,
+            levels,
+            saturation,
+            json: _,
+        } => {
+            anyhow::ensure!(
+                ceiling_height_m.is_finite() && ceiling_height_m > 0.0,
+                "--ceiling-height-m must be positive"
+            );
+            let opts = FlowOptions {
+                calibration,
+                mounting: Mounting {
+                    offset_m: Vector3::zeros(),
+                    roll: roll_deg.to_radians(),
+                    pitch: pitch_deg.to_radians(),
+                    yaw: 0.0,
+                },
+                ceiling_height_m,
+                harris: HarrisParams {
+                    max_corners,
+                    ..HarrisParams::default()
+                },
+                lk: LkParams {
+                    window_px: window,
+                    levels,
+                    ..LkParams::default()
+                },
+                saturation_dn: saturation,
+            };
+            let report = cli::flow::flow(&first, &second, &opts)?;
+            println!("{}", serde_json::to_string_pretty(&report)?);
             Ok(())
         }
         Cmd::CalibrateColors {

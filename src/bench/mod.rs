@@ -5,3 +5,4 @@ pub mod fleet;
 pub mod metrics;
 pub mod plots;
 pub mod server;
+pub mod vision;

@@ -10,6 +10,8 @@ use nalgebra::Matrix3;
 use super::ObservationBuilder;
 use super::odometry::OdometrySource;
 use crate::camera::{Camera, CameraError, PixelFormat};
+use crate::vision::gray::{GrayView, rgb_to_gray};
+use crate::vision::vo::{VisualOdometry, VoParams};
 use crate::vision::{DetectorParams, LedBearing, Mounting, Palette, Pipeline, PipelineParams};
 
 /// One cumulative odometry sample.
@@ -69,23 +71,34 @@ pub enum Next {
 pub struct RobotAgent {
     camera: Box<dyn Camera + Send>,
     pipeline: Pipeline,
-    odometry: OdometrySource,
+    odometry: Option<OdometrySource>,
+    vo: Option<VisualOdometry>,
     builder: ObservationBuilder,
     bearings: Vec<LedBearing>,
     format: PixelFormat,
+    gray: Vec<u8>,
 }
 
 impl RobotAgent {
     /// An agent over `camera` with its calibration, mounting, palette
-    /// (`None`: monochrome) and odometry samples.
+    /// (`None`: monochrome), wheel odometry (`None`: visual odometry only)
+    /// and visual odometry settings (`None`: wheels only).
     pub fn new(
         camera: Box<dyn Camera + Send>,
         format: PixelFormat,
         model: crate::vision::CameraModel,
         mounting: Mounting,
         palette: Option<Palette>,
-        odometry: OdometrySource,
+        odometry: Option<OdometrySource>,
+        visual: Option<VoParams>,
     ) -> anyhow::Result<Self> {
+        anyhow::ensure!(
+            odometry.is_some() || visual.is_some(),
+            "odometry: a robot needs wheel odometry, visual odometry or both"
+        );
+        let vo = visual
+            .map(|p| VisualOdometry::new(model.clone(), mounting, p))
+            .transpose()?;
         let names = palette
             .iter()
             .flat_map(|p| p.classes.iter().map(|c| c.name.clone()))
@@ -99,10 +112,20 @@ impl RobotAgent {
             camera,
             pipeline,
             odometry,
+            vo,
             builder: ObservationBuilder::new(names),
             bearings: Vec::new(),
             format,
+            gray: Vec::new(),
         })
+    }
+
+    /// The ceiling height above the camera (m) the server measured from landmarks at `t_s`
+    /// (UNIX-epoch s), for the visual odometry's scale.
+    pub fn set_ceiling_height(&mut self, height_m: f64, t_s: f64) {
+        if let Some(vo) = &mut self.vo {
+            vo.set_ceiling_height(height_m, t_s);
+        }
     }
 
     /// The next observation and its capture time (UNIX-epoch s), or why
@@ -122,9 +145,15 @@ impl RobotAgent {
                 }
             };
             let t = exposure_mid_s.unwrap_or(frame.capture_time_s);
-            let Some(o) = self.odometry.at(t) else {
-                tracing::warn!(capture_time_s = t, "frame dropped: no odometry for it");
-                return Ok(Next::Dropped);
+            let wheels = match &self.odometry {
+                Some(source) => match source.at(t) {
+                    Some(o) => Some(o),
+                    None => {
+                        tracing::warn!(capture_time_s = t, "frame dropped: no odometry for it");
+                        return Ok(Next::Dropped);
+                    }
+                },
+                None => None,
             };
             match self.format {
                 PixelFormat::Rgb8 => self.pipeline.process(&frame.data, &mut self.bearings)?,
@@ -132,11 +161,49 @@ impl RobotAgent {
                     .pipeline
                     .process_gray(&frame.data, &mut self.bearings)?,
             }
-            let cov = Matrix3::from_diagonal(&o.var.into());
+            let visual = self.visual_step(&frame.data, t)?;
+            let cov = wheels.map(|o| Matrix3::from_diagonal(&o.var.into()));
+            let wheels = wheels.zip(cov.as_ref()).map(|(o, c)| (o.pose, c));
             let ns = (t * 1e9).round() as i64;
-            let observation = self.builder.build(ns, o.pose, &cov, &self.bearings);
+            let observation = self
+                .builder
+                .build(ns, wheels, visual.as_ref(), &self.bearings);
             return Ok(Next::Observation(observation, t));
         }
+    }
+}
+
+impl RobotAgent {
+    /// The visual-odometry step of a frame (`data` in the camera's pixel format) exposed at `t_s`.
+    fn visual_step(
+        &mut self,
+        data: &[u8],
+        t_s: f64,
+    ) -> anyhow::Result<Option<(crate::vision::vo::VoPose, crate::vision::vo::VoStats)>> {
+        let Some(vo) = &mut self.vo else {
+            return Ok(None);
+        };
+        let gray = match self.format {
+            PixelFormat::Gray8 => data,
+            PixelFormat::Rgb8 => {
+                rgb_to_gray(data, &mut self.gray);
+                &self.gray
+            }
+        };
+        let (w, h) = (
+            self.pipeline.model.width() as usize,
+            self.pipeline.model.height() as usize,
+        );
+        let view = GrayView {
+            data: gray,
+            width: w,
+            height: h,
+        };
+        let stats = vo.step(&view, t_s)?;
+        if let Some(reason) = stats.reason {
+            tracing::debug!(t_s, reason, "visual odometry step degraded");
+        }
+        Ok(Some((vo.pose(), stats)))
     }
 }
 

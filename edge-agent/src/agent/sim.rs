@@ -7,12 +7,14 @@
 use asterism_proto::v1 as pb;
 use nalgebra::{Vector2, Vector3};
 
-use super::ObservationBuilder;
+use super::{ObservationBuilder, OdometryMode};
 use crate::sim::camera::camera_model;
 use crate::sim::pose::{Pose, Twist};
 use crate::sim::render::{Frame, Interval, RenderError, Renderer};
 use crate::sim::scenario::Scenario;
 use crate::sim::world::{FrameStep, SharedIr, SimError, SimOptions, Simulation, StepError};
+use crate::vision::gray::{GrayView, rgb_to_gray};
+use crate::vision::vo::{VisualOdometry, VoParams, VoPose, VoStats};
 use crate::vision::{
     CalibError, DetectorParams, LabelledFrame, LabelledLed, LedBearing, Mounting, Palette,
     PaletteError, PaletteParams, Pipeline, PipelineParams, VisionError, learn_palette,
@@ -63,6 +65,10 @@ pub struct SimAgent {
     bearings: Vec<LedBearing>,
     start_unix_ns: i64,
     mounting: Mounting,
+    mode: OdometryMode,
+    vo: Option<VisualOdometry>,
+    vo_last: Option<(VoPose, VoStats)>,
+    gray: Vec<u8>,
 }
 
 impl SimAgent {
@@ -128,7 +134,43 @@ impl SimAgent {
             bearings: Vec::new(),
             start_unix_ns,
             mounting,
+            mode: OdometryMode::Wheels,
+            vo: None,
+            vo_last: None,
+            gray: Vec::new(),
         })
+    }
+
+    /// Chooses the odometry the agent streams; with visual odometry, the rendered frames are tracked
+    /// with `params` through the camera model and mounting the robot believes in.
+    pub fn with_odometry(
+        mut self,
+        mode: OdometryMode,
+        params: VoParams,
+    ) -> Result<Self, SimAgentError> {
+        self.mode = mode;
+        self.vo = match mode.visual() {
+            true => Some(VisualOdometry::new(
+                self.pipeline.model.clone(),
+                self.mounting,
+                params,
+            )?),
+            false => None,
+        };
+        Ok(self)
+    }
+
+    /// The ceiling height above the camera (m) the server measured from landmarks at `t_s` (s,
+    /// scenario time), for the visual odometry's scale.
+    pub fn set_ceiling_height(&mut self, height_m: f64, t_s: f64) {
+        if let Some(vo) = &mut self.vo {
+            vo.set_ceiling_height(height_m, t_s);
+        }
+    }
+
+    /// The last visual-odometry pose and step statistics, if the agent runs visual odometry.
+    pub fn visual_odometry(&self) -> Option<&(VoPose, VoStats)> {
+        self.vo_last.as_ref()
     }
 
     /// The camera mounting the agent believes in (for the hello).
@@ -149,14 +191,29 @@ impl SimAgent {
         } else {
             self.pipeline.process(lit, &mut self.bearings)?;
         }
+        if let Some(vo) = &mut self.vo {
+            rgb_to_gray(lit, &mut self.gray);
+            let f = self.sim.frame();
+            let view = GrayView {
+                data: &self.gray,
+                width: f.width as usize,
+                height: f.height as usize,
+            };
+            let stats = vo.step(&view, step.time_s)?;
+            if let Some(reason) = stats.reason {
+                tracing::debug!(t_s = step.time_s, reason, "visual odometry step degraded");
+            }
+            self.vo_last = Some((vo.pose(), stats));
+        }
         let capture_ns = self.start_unix_ns + (step.time_s * 1e9) as i64;
         let o = &step.odometry;
-        let observation = self.builder.build(
-            capture_ns,
-            [o.pose.x, o.pose.y, o.pose.theta],
-            &o.covariance,
-            &self.bearings,
-        );
+        let wheels = self
+            .mode
+            .wheels()
+            .then_some(([o.pose.x, o.pose.y, o.pose.theta], &o.covariance));
+        let observation =
+            self.builder
+                .build(capture_ns, wheels, self.vo_last.as_ref(), &self.bearings);
         Ok(Some(SimFrame { observation, step }))
     }
 }

@@ -3,6 +3,7 @@
 
 pub mod calibrate;
 pub mod detect;
+pub mod flow;
 pub mod run;
 pub mod sim;
 

@@ -83,15 +83,16 @@ pub async fn agent(config: &EdgeConfig) -> anyhow::Result<(RobotAgent, Mounting)
         yaw: m.yaw_deg.to_radians(),
     };
     let palette = super::load_palette(config.detector.palette.as_deref())?;
-    let odometry = match (&config.odometry.csv, config.odometry.udp) {
-        (Some(csv), _) => OdometrySource::Recorded(read_odometry(csv)?),
-        (None, Some(addr)) => OdometrySource::Live(LiveOdometry::bind(addr).await?),
-        (None, None) => anyhow::bail!("odometry needs `csv` or `udp`"),
+    let o = &config.odometry;
+    let odometry = match (o.mode.wheels(), &o.csv, o.udp) {
+        (false, _, _) => None,
+        (true, Some(csv), _) => Some(OdometrySource::Recorded(read_odometry(csv)?)),
+        (true, None, Some(addr)) => Some(OdometrySource::Live(LiveOdometry::bind(addr).await?)),
+        (true, None, None) => anyhow::bail!("odometry needs `csv` or `udp`"),
     };
-    Ok((
-        RobotAgent::new(camera, format, model, mounting, palette, odometry)?,
-        mounting,
-    ))
+    let visual = o.mode.visual().then_some(config.visual_odometry);
+    let agent = RobotAgent::new(camera, format, model, mounting, palette, odometry, visual)?;
+    Ok((agent, mounting))
 }
 
 /// Fires the trigger for the next frame; the middle of its exposure

@@ -37,4 +37,10 @@ pub enum VisionError {
         /// The configured limit.
         limit: usize,
     },
+    /// The corner detector refused its input.
+    #[error("corners: {0}")]
+    Corners(#[from] super::corners::CornerError),
+    /// The optical-flow tracker refused its input.
+    #[error("flow: {0}")]
+    Flow(#[from] super::flow::FlowError),
 }

@@ -13,16 +13,22 @@
 
 pub mod calib;
 mod calib_yaml;
+pub mod corners;
 pub mod distortion;
 pub mod error;
+pub mod flow;
+mod flow_pyramid;
+pub mod gray;
 mod labeller;
 pub mod leds;
+pub mod motion;
 pub mod mount;
 pub mod palette;
 mod palette_learn;
 pub mod pipeline;
 pub mod projection;
 mod source;
+pub mod vo;
 
 #[cfg(test)]
 mod test_support;
@@ -37,8 +43,16 @@ pub use pipeline::{LedBearing, Pipeline, PipelineParams};
 pub use projection::Projection;
 
 #[cfg(test)]
+mod corners_tests;
+#[cfg(test)]
+mod flow_tests;
+#[cfg(test)]
 mod leds_tests;
+#[cfg(test)]
+mod motion_tests;
 #[cfg(test)]
 mod pipeline_tests;
 #[cfg(test)]
 mod real_data_tests;
+#[cfg(test)]
+mod vo_tests;

@@ -14,11 +14,12 @@ use asterism_edge::sim::scenario::Scenario;
 use asterism_edge::sim::scenarios;
 
 /// The suites of `asterism bench accuracy`.
-pub const SUITES: [&str; 5] = [
+pub const SUITES: [&str; 6] = [
     "static-grid",
     "ceiling-heights",
     "same-colour-lamp",
     "abcba",
+    "vo-corridor",
     "all",
 ];
 

@@ -5,12 +5,15 @@
 //! Suites ([`experiments::SUITES`]): `static-grid` (Table 1 of the landmark
 //! paper: 25 poses × 50 observations, lamps on and off), `ceiling-heights`
 //! (the grid at 2.0–4.0 m, StarGazer's Fig. 5), `same-colour-lamp` (Fig. 4),
-//! `abcba` (§4.4: path A-B-C-B-A with wheelchair odometry), and `all`. Any
-//! scenario file runs with `--scenario FILE`.
+//! `abcba` (§4.4: path A-B-C-B-A with wheelchair odometry), `vo-corridor`
+//! (the optical-flow paper's laboratory route and corridor: wheels, visual
+//! odometry and both, without and with landmarks; see [`vo`]), and `all`.
+//! Any scenario file runs with `--scenario FILE`.
 
 pub mod experiments;
 pub mod report;
 pub mod runner;
+pub mod vo;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -63,8 +66,10 @@ pub async fn run(opts: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
         opts.frames.is_none_or(|n| (2..=100_000).contains(&n)),
         "--frames must be in 2..=100000"
     );
+    let vo_suite = opts.scenario.is_none() && matches!(opts.suite.as_str(), "vo-corridor" | "all");
     let list = match &opts.scenario {
         Some(path) => vec![experiments::from_file(path, opts.frames)?],
+        None if opts.suite == "vo-corridor" => Vec::new(),
         None => experiments::suite(&opts.suite, opts.grid, opts.frames)?,
     };
     if let Some(dir) = &opts.plots {
@@ -85,12 +90,20 @@ pub async fn run(opts: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
     if let Some(dir) = &opts.plots {
         plot_heights(dir, &runs)?;
     }
+    let vo_runs = if vo_suite {
+        run_vo(opts).await?
+    } else {
+        Vec::new()
+    };
+    let mut targets = report::targets(&runs);
+    targets.extend(vo::targets(&vo_runs));
     let report = AccuracyReport {
         machine: crate::bench::fleet::machine(),
         command: std::env::args().collect::<Vec<_>>().join(" "),
         elapsed_s: started.elapsed().as_secs_f64(),
-        targets: report::targets(&runs),
+        targets,
         runs,
+        vo: vo_runs,
     };
     println!("{}", report::table(&report));
     println!("machine: {}; {:.0} s", report.machine, report.elapsed_s);
@@ -99,6 +112,38 @@ pub async fn run(opts: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
             .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(report)
+}
+
+/// The `vo-corridor` suite: both of the optical-flow paper's experiments.
+async fn run_vo(opts: &AccuracyOptions) -> anyhow::Result<Vec<vo::VoRunReport>> {
+    let mut out = Vec::new();
+    for (name, text) in [
+        ("vo-lab", asterism_edge::sim::scenarios::VO_LAB),
+        ("vo-corridor", asterism_edge::sim::scenarios::VO_CORRIDOR),
+    ] {
+        let scenario = asterism_edge::sim::scenario::Scenario::parse(text, Path::new("."))?;
+        let bar = if opts.progress {
+            let bar = ProgressBar::new(vo::frame_count(&scenario, opts.frames));
+            bar.set_style(
+                ProgressStyle::with_template(
+                    "{prefix:>34} [{bar:30}] {pos}/{len} frames {elapsed}",
+                )
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
+            );
+            bar.set_prefix(format!("vo-corridor {name}"));
+            bar
+        } else {
+            ProgressBar::hidden()
+        };
+        let r = vo::run(name, &scenario, opts.frames, &bar).await?;
+        bar.finish_and_clear();
+        if let Some(dir) = &opts.plots {
+            vo::plot(dir, &r)?;
+        }
+        out.push(r);
+    }
+    Ok(out)
 }
 
 fn progress_bar(e: &Experiment, show: bool) -> ProgressBar {

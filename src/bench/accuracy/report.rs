@@ -125,6 +125,9 @@ pub struct AccuracyReport {
     pub runs: Vec<RunReport>,
     /// The targets of the suites that ran.
     pub targets: Vec<Target>,
+    /// The `vo-corridor` suite, when it ran.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub vo: Vec<super::vo::VoRunReport>,
 }
 
 fn mean(s: &Option<ErrorStats>) -> f64 {
@@ -263,6 +266,10 @@ pub fn table(report: &AccuracyReport) -> String {
             cm(e, |s| s.mean), cm(e, |s| s.rms), cm(e, |s| s.p95), cm(e, |s| s.max),
             deg(eo, |s| s.mean), deg(eo, |s| s.max),
         ));
+    }
+    if !report.vo.is_empty() {
+        t.push('\n');
+        t.push_str(&super::vo::table(&report.vo));
     }
     t.push_str("\n| suite | target | goal | measured | met |\n|---|---|---|---|---|\n");
     for g in &report.targets {

@@ -32,9 +32,15 @@ fn example_scenarios_parse_and_validate() {
         .any(|l| (0..3).all(|c| (l.colour[c] - yellow[c]).abs() <= 0.1));
     assert!(close, "a lamp has an LED's colour");
     let lab = example(scenarios::VO_LAB);
-    assert_eq!(lab.robot.waypoints, vec![[4.0, 0.5], [4.0, -1.7], [7.5, -1.7]]);
+    assert_eq!(
+        lab.robot.waypoints,
+        vec![[4.0, 0.5], [4.0, -1.7], [7.5, -1.7]]
+    );
     let corridor = example(scenarios::VO_CORRIDOR);
-    let faulty = corridor.lamps.iter().filter(|l| l.fault_off_probability > 0.0);
+    let faulty = corridor
+        .lamps
+        .iter()
+        .filter(|l| l.fault_off_probability > 0.0);
     assert_eq!(faulty.count(), 2);
     assert_eq!(corridor.lamps.iter().filter(|l| l.failed).count(), 1);
 }
@@ -47,18 +53,31 @@ fn faulty_lamps_blink_from_the_seed() {
         ..Lamp::default()
     };
     // Constant within an interval, repeatable, and off for about half of the intervals.
-    let lit: Vec<bool> = (0..400).map(|k| blinking.is_lit(1, 52, 0.2 * k as f64 + 0.1)).collect();
-    for k in 0..400 {
-        assert_eq!(lit[k], blinking.is_lit(1, 52, 0.2 * k as f64 + 0.199));
+    let lit: Vec<bool> = (0..400)
+        .map(|k| blinking.is_lit(1, 52, 0.2 * k as f64 + 0.1))
+        .collect();
+    for (k, l) in lit.iter().enumerate() {
+        assert_eq!(*l, blinking.is_lit(1, 52, 0.2 * k as f64 + 0.199));
     }
     let off = lit.iter().filter(|l| !**l).count();
     assert!((160..240).contains(&off), "{off} of 400 intervals off");
-    assert_ne!(lit, (0..400).map(|k| blinking.is_lit(2, 52, 0.2 * k as f64 + 0.1)).collect::<Vec<_>>());
-    let dead = Lamp { failed: true, ..Lamp::default() };
+    assert_ne!(
+        lit,
+        (0..400)
+            .map(|k| blinking.is_lit(2, 52, 0.2 * k as f64 + 0.1))
+            .collect::<Vec<_>>()
+    );
+    let dead = Lamp {
+        failed: true,
+        ..Lamp::default()
+    };
     assert!(!dead.is_lit(0, 52, 0.0) && Lamp::default().is_lit(0, 52, 0.0));
     let bad = "[[lamps]]\nfault_off_probability = 0.5\n";
     let err = Scenario::parse(bad, Path::new(".")).unwrap_err();
-    assert!(err.to_string().contains("lamps[0].fault_interval_s"), "{err}");
+    assert!(
+        err.to_string().contains("lamps[0].fault_interval_s"),
+        "{err}"
+    );
 }
 
 #[test]
