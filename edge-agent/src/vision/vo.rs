@@ -20,8 +20,8 @@
 //! 5. Corners are detected again when the tracks thin out, away from the surviving ones.
 //!
 //! The cumulative covariance is propagated with the Jacobian the server's filter uses to recover each
-//! increment's noise (`F` of eq. 17 with `s = |d|`, `ψ = θ + Δθ`), so what the server subtracts is
-//! exactly the step noise added here.
+//! increment's noise (`F` of eq. 17 with `ψ = θ + Δθ` and `s = d · (cos ψ, sin ψ)`), so what the
+//! server subtracts is exactly the step noise added here.
 
 use nalgebra::{Matrix2, Matrix3, Rotation2, Vector2, Vector3};
 
@@ -472,9 +472,9 @@ impl VisualOdometry {
         let theta = pose.z;
         let r = Rotation2::new(theta);
         let d = r * Vector2::new(step.delta.x, step.delta.y);
-        let s = d.norm();
-        // ψ = θ + Δθ, the direction the server's eq. 17 Jacobian uses
+        // ψ = θ + Δθ and s = d · (cos ψ, sin ψ): the increment as the server's eq. 17 Jacobian sees it
         let psi = theta + step.delta.z;
+        let s = d.x * psi.cos() + d.y * psi.sin();
         #[rustfmt::skip]
         let f = Matrix3::new(
             1.0, 0.0, -s * psi.sin(),

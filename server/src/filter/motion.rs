@@ -8,8 +8,13 @@
 //! that frame:
 //!
 //! * `ω = wrap(θ_c − θ_p)`, the heading change (rad);
-//! * `d = (x_c − x_p, y_c − y_p)`, `s = ±|d|` (m), negative when `d` expressed in the previous
-//!   heading frame, `R(θ_p)ᵀ d`, points backwards (its forward component is negative).
+//! * `d = (x_c − x_p, y_c − y_p)` and `s = d · t` (m), the component of `d` along the direction of
+//!   travel of eq. 11, `t = (cos ψ, sin ψ)` with `ψ = θ_p + ω`: the least-squares `s` of the model
+//!   (negative when driving backwards). Not `|d|`: a source that jitters from reading to reading
+//!   (visual odometry does, by a few millimetres, its errors cancelling in the cumulative pose) would
+//!   add the jitter's magnitude to every step — creeping forward while standing or turning in
+//!   place — where the projection's error averages out. The sideways remainder is the lateral
+//!   noise below.
 //!
 //! The increment's noise `Q` is what the odometry added between the two readings. If the odometry
 //! propagates its covariance with the same model, `Σ_c = F Σ_p Fᵀ + Q` with `F` the Jacobian of
@@ -139,15 +144,12 @@ impl MotionInput {
                 limit_m: params.max_step_m,
             });
         }
-        let (sin_p, cos_p) = prev.theta.sin_cos();
-        // forward component of R(θ_p)ᵀ d
-        let forward = cos_p * d.x + sin_p * d.y;
-        // s = ±|d|
-        let s = if forward < 0.0 { -distance } else { distance };
         // ω = wrap(θ_c − θ_p)
         let omega = wrap_angle(cur.theta - prev.theta);
         // ψ = θ_p + ω, the direction of travel in the odom frame under eq. 11
         let psi = prev.theta + omega;
+        // s = d · (cos ψ, sin ψ)
+        let s = d.x * psi.cos() + d.y * psi.sin();
         let q = increment_noise(&prev.cov, &cur.cov, s, psi);
         let (sin_psi, cos_psi) = psi.sin_cos();
         let t = Vector2::new(cos_psi, sin_psi);
@@ -256,7 +258,8 @@ mod tests {
             &reading(0.5, 0.5, FRAC_PI_2, zero),
         )
         .unwrap();
-        assert!(close(u.s, 0.5_f64.sqrt()), "{u:?}");
+        // eq. 11 travels along the new heading π/2: the least-squares s is d's y component, 0.5
+        assert!(close(u.s, 0.5), "{u:?}");
         assert!(close(u.omega, FRAC_PI_2));
         // 3.0 → −3.0 is a left turn of 2π − 6
         let u = MotionInput::from_odometry(
@@ -266,6 +269,18 @@ mod tests {
         .unwrap();
         assert_eq!(u.s, 0.0);
         assert!(close(u.omega, 2.0 * PI - 6.0), "{u:?}");
+    }
+
+    #[test]
+    fn jitter_does_not_creep_forward() {
+        // Standing still, the readings jitter by ±2 mm around the same point: |d| would add 2 mm per
+        // step; the projection on the heading adds +2 then −2.
+        let zero = Matrix3::zeros();
+        let a = reading(1.0, 1.0, 0.0, zero);
+        let b = reading(1.002, 1.001, 0.0, zero);
+        let there = MotionInput::from_odometry(&a, &b).unwrap().s;
+        let back = MotionInput::from_odometry(&b, &a).unwrap().s;
+        assert!(close(there, 0.002) && close(back, -0.002), "{there} {back}");
     }
 
     #[test]

@@ -247,17 +247,19 @@ fn deg(s: &Option<ErrorStats>, f: fn(&ErrorStats) -> f64) -> String {
 
 /// The table as Markdown (printed, and pasted into docs/benchmarks.md).
 pub fn table(report: &AccuracyReport) -> String {
-    let mut t = String::from(
+    let mut t = String::new();
+    if !report.runs.is_empty() {
+        t.push_str(
         "| suite | run | frames | fixes | misid. | fix mean / RMS / p95 / max (cm) | fix θ mean / RMS / max (°) | odometry mean / final (cm) | EKF mean / RMS / p95 / max (cm) | EKF θ mean / max (°) |\n|---|---|---:|---:|---:|---|---|---|---|---|\n",
     );
-    for r in &report.runs {
-        let (f, fo, e, eo) = (
-            &r.fix.position_m,
-            &r.fix.orientation_deg,
-            &r.ekf.position_m,
-            &r.ekf.orientation_deg,
-        );
-        t.push_str(&format!(
+        for r in &report.runs {
+            let (f, fo, e, eo) = (
+                &r.fix.position_m,
+                &r.fix.orientation_deg,
+                &r.ekf.position_m,
+                &r.ekf.orientation_deg,
+            );
+            t.push_str(&format!(
             "| {} | {} | {} | {} | {} | {} / {} / {} / {} | {} / {} / {} | {} / {:.1} | {} / {} / {} / {} | {} / {} |\n",
             r.suite, r.name, r.frames, r.fixes, r.misidentified,
             cm(f, |s| s.mean), cm(f, |s| s.rms), cm(f, |s| s.p95), cm(f, |s| s.max),
@@ -266,6 +268,7 @@ pub fn table(report: &AccuracyReport) -> String {
             cm(e, |s| s.mean), cm(e, |s| s.rms), cm(e, |s| s.p95), cm(e, |s| s.max),
             deg(eo, |s| s.mean), deg(eo, |s| s.max),
         ));
+        }
     }
     if !report.vo.is_empty() {
         t.push('\n');
