@@ -70,6 +70,65 @@ async fn a_moving_robot_is_tracked_and_its_trajectory_plotted() {
     assert!(svg.contains("<svg") && svg.contains("EKF") && svg.contains("odometry"));
 }
 
+/// The optical-flow paper's two routes, cut to 300 frames each: visual odometry alone drifts
+/// less than 2 % of the distance, every variant with landmarks stays within 15 cm, and nothing is
+/// refused.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn visual_odometry_routes_drift_little_and_landmarks_bound_the_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("vo.json");
+    let opts = AccuracyOptions {
+        suite: "vo-corridor".into(),
+        frames: Some(300),
+        json: Some(json.clone()),
+        plots: Some(dir.path().to_path_buf()),
+        progress: false,
+        ..AccuracyOptions::default()
+    };
+    let report = run(&opts).await.expect("benchmark runs");
+    assert!(report.runs.is_empty());
+    assert_eq!(report.vo.len(), 2);
+    for r in &report.vo {
+        assert_eq!((r.frames, r.variants.len()), (300, 6), "{}", r.name);
+        assert!(r.distance_m > 3.0, "{}: {} m", r.name, r.distance_m);
+        assert!(
+            r.degraded_steps < 5,
+            "{}: {} degraded",
+            r.name,
+            r.degraded_steps
+        );
+        for v in &r.variants {
+            assert_eq!(v.refused, 0, "{} {:?}", r.name, v.odometry);
+            if v.landmarks {
+                assert!(v.max_error_m < 0.15, "{} {:?}: {v:?}", r.name, v.odometry);
+            }
+        }
+        let visual = r
+            .variants
+            .iter()
+            .find(|v| !v.landmarks && v.odometry == asterism_edge::agent::OdometryMode::Visual)
+            .unwrap();
+        assert!(visual.drift_pct < 2.0, "{}: {visual:?}", r.name);
+        for kind in ["alone", "filter"] {
+            let svg = std::fs::read_to_string(
+                dir.path()
+                    .join(format!("vo-corridor-{}-{kind}.svg", r.name)),
+            )
+            .unwrap();
+            assert!(svg.contains("visual") && svg.contains("truth"), "{kind}");
+        }
+    }
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(written["vo"][1]["variants"][2]["odometry"], "visual");
+    assert!(
+        report
+            .targets
+            .iter()
+            .any(|t| t.suite == "vo-corridor" && t.passed)
+    );
+}
+
 #[tokio::test]
 async fn bad_options_name_the_flag() {
     let opts = AccuracyOptions {

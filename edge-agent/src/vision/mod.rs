@@ -55,4 +55,6 @@ mod pipeline_tests;
 #[cfg(test)]
 mod real_data_tests;
 #[cfg(test)]
+mod vo_real_tests;
+#[cfg(test)]
 mod vo_tests;

@@ -75,6 +75,10 @@ pub struct VoParams {
     pub var_theta_per_m: f64,
     /// Heading variance added per radian turned, rad²/rad. Default 1e-4.
     pub var_theta_per_rad: f64,
+    /// Tracks whose ray is further than this from the vertical are not used, degrees: near the
+    /// horizon a fraction of a pixel is a large distance on the ceiling (a fisheye's rim).
+    /// Default 60.
+    pub max_zenith_deg: f64,
 }
 
 impl Default for VoParams {
@@ -96,6 +100,7 @@ impl Default for VoParams {
             var_xy_per_m: 1e-4,
             var_theta_per_m: 1e-5,
             var_theta_per_rad: 1e-4,
+            max_zenith_deg: 60.0,
         }
     }
 }
@@ -135,6 +140,9 @@ impl VoParams {
             if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
                 return bad(field, "must be in [0, 1]");
             }
+        }
+        if !(self.max_zenith_deg > 0.0 && self.max_zenith_deg < 89.0) {
+            return bad("max_zenith_deg", "must be in (0, 89) degrees");
         }
         if self.ceiling_height_m > 50.0 {
             return bad("ceiling_height_m", "must be at most 50 m");
@@ -384,14 +392,13 @@ impl VisualOdometry {
         self.dst.clear();
         self.kept.clear();
         self.kept_flows.clear();
+        let min_cos = self.params.max_zenith_deg.to_radians().cos();
         for (p, t) in self.points.iter().zip(&self.tracks) {
             if t.status != TrackStatus::Tracked {
                 continue;
             }
-            let (Some(a), Some(b)) = (
-                ceiling_point(&self.model, &self.mounting, *p, height),
-                ceiling_point(&self.model, &self.mounting, t.point, height),
-            ) else {
+            let at = |q| ceiling_point_within(&self.model, &self.mounting, q, height, min_cos);
+            let (Some(a), Some(b)) = (at(*p), at(t.point)) else {
                 continue;
             };
             self.src.push(a);
@@ -536,9 +543,21 @@ pub fn ceiling_point(
     pixel: [f32; 2],
     height_m: f64,
 ) -> Option<[f64; 2]> {
+    ceiling_point_within(model, mounting, pixel, height_m, 1e-3)
+}
+
+/// [`ceiling_point`] for rays whose vertical component is at least `min_cos` (the cosine of the
+/// largest zenith angle).
+fn ceiling_point_within(
+    model: &CameraModel,
+    mounting: &Mounting,
+    pixel: [f32; 2],
+    height_m: f64,
+    min_cos: f64,
+) -> Option<[f64; 2]> {
     let ray = model.unproject(&Vector2::new(f64::from(pixel[0]), f64::from(pixel[1])))?;
     let b = mounting.bearing(&ray);
-    if b.z < 1e-3 {
+    if b.z < min_cos {
         return None;
     }
     let t = height_m / b.z;
