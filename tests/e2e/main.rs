@@ -4,6 +4,7 @@
 
 mod bench_accuracy;
 mod bench_fleet;
+mod bench_vision;
 mod edge_replay;
 mod edge_sim;
 mod harness;

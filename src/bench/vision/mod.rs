@@ -171,30 +171,51 @@ pub fn run(opts: &VisionOptions) -> anyhow::Result<VisionReport> {
 
 /// One row per operation.
 fn compare(size: &str, ours: &ours::OurTimes, theirs: Option<&peer::PeerReport>) -> Vec<OpRow> {
-    let ops: [(&str, &Vec<f64>); 7] = [
+    let ops: [(&str, &Vec<f64>); 8] = [
         ("led_detection", &ours.led_detection),
         ("grey", &ours.grey),
         ("corners", &ours.corners),
         ("pyramid", &ours.pyramid),
         ("tracking", &ours.tracking),
         ("tracking_prebuilt", &ours.tracking_prebuilt),
+        ("tracking_per_frame", &ours.tracking_per_frame),
         ("vo_step", &ours.vo_step),
     ];
     ops.iter()
         .map(|(op, times)| {
             let asterism_ms = median(times);
-            let peer = theirs.and_then(|p| p.ops.get(*op));
-            let opencv_ms = peer.map(|p| median(&p.per_frame_median_ms));
+            let (opencv_ms, estimated) = match theirs {
+                Some(p) => peer_ms(p, op),
+                None => (None, false),
+            };
             OpRow {
                 op: (*op).into(),
                 size: size.into(),
                 asterism_ms,
                 opencv_ms,
                 ratio: opencv_ms.map(|o| o / asterism_ms),
-                opencv_estimated: peer.is_some_and(|p| p.estimated),
+                opencv_estimated: estimated,
             }
         })
         .collect()
+}
+
+/// OpenCV's figure for `op` (median over frames, ms) and whether it is estimated. Per frame,
+/// OpenCV's tracking is one `buildOpticalFlowPyramid` plus tracking between prebuilt pyramids (what
+/// a C++ caller passing pyramids gets; its tracking-only part is the peer's estimate).
+fn peer_ms(p: &peer::PeerReport, op: &str) -> (Option<f64>, bool) {
+    let get = |name: &str| {
+        p.ops
+            .get(name)
+            .map(|o| (median(&o.per_frame_median_ms), o.estimated))
+    };
+    if op == "tracking_per_frame" {
+        return match (get("pyramid"), get("tracking_prebuilt")) {
+            (Some((a, _)), Some((b, _))) => (Some(a + b), true),
+            _ => (None, false),
+        };
+    }
+    get(op).map_or((None, false), |(v, e)| (Some(v), e))
 }
 
 /// LED detection ≤ 0.5 ms per 640×480 frame; corners and tracking each no slower than OpenCV's.
@@ -212,7 +233,12 @@ fn targets(rows: &[OpRow]) -> Vec<crate::bench::accuracy::report::Target> {
         });
     }
     for size in ["640x480", "1280x960"] {
-        for op in ["corners", "tracking", "tracking_prebuilt"] {
+        for op in [
+            "corners",
+            "tracking",
+            "tracking_prebuilt",
+            "tracking_per_frame",
+        ] {
             let Some(r) = find(op, size) else { continue };
             let Some(ratio) = r.ratio else { continue };
             out.push(Target {

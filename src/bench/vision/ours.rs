@@ -30,6 +30,9 @@ pub struct OurTimes {
     pub tracking_prebuilt: Vec<f64>,
     /// Both pyramids plus tracking: what one `calcOpticalFlowPyrLK` call on plain images does.
     pub tracking: Vec<f64>,
+    /// The new frame's pyramid plus tracking from the previous frame's: the tracking cost per frame
+    /// of a visual odometry that keeps each pyramid for the next frame.
+    pub tracking_per_frame: Vec<f64>,
     /// The whole visual-odometry step (grey frame to pose).
     pub vo_step: Vec<f64>,
     /// LED blobs found per frame.
@@ -135,6 +138,12 @@ pub fn run(
         pyr[1].build(&gn)?;
         let [p0, p1] = &mut pyr;
         out.tracking_prebuilt.push(time(repeat, || {
+            tracker
+                .track(p0, p1, &pts, None, &mut tracks)
+                .expect("sizes checked");
+        }));
+        out.tracking_per_frame.push(time(repeat, || {
+            p1.build(&gn).expect("sizes checked");
             tracker
                 .track(p0, p1, &pts, None, &mut tracks)
                 .expect("sizes checked");
