@@ -86,6 +86,22 @@ fn record(s: &Scenario, dir: &Path, frames: usize, start_s: f64) -> (f64, f64, f
     truth
 }
 
+/// `edge.toml` for the recording in `dir`, streaming to `grpc` with `token`; `odometry` is the body
+/// of the `[odometry]` section.
+fn edge_toml(s: &Scenario, grpc: std::net::SocketAddr, token: &str, odometry: &str) -> String {
+    let m = &s.camera.believed().mount;
+    format!(
+        "realtime = false\n[server]\nurl = \"http://{}\"\nrobot_id = \"wheelchair-1\"\ntoken = \"{token}\"\n[camera]\nimages = \"recording\"\nformat = \"rgb\"\ncalibration = \"camera.yaml\"\n[mounting]\noffset_m = [{}, {}, {}]\nroll_deg = {}\npitch_deg = {}\nyaw_deg = {}\n[detector]\npalette = \"palette.json\"\n[odometry]\n{odometry}\n",
+        grpc,
+        m.offset_m[0],
+        m.offset_m[1],
+        m.offset_m[2],
+        m.roll_rad.to_degrees(),
+        m.pitch_rad.to_degrees(),
+        m.yaw_rad.to_degrees()
+    )
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_recording_replays_through_the_edge_config_and_localizes() {
     let s = scenario();
@@ -94,17 +110,7 @@ async fn a_recording_replays_through_the_edge_config_and_localizes() {
     let truth = record(&s, dir.path(), 150, start_s);
     let app = spawn_app().await;
     let token = setup(&app, &s).await;
-    let m = &s.camera.believed().mount;
-    let config = format!(
-        "realtime = false\n[server]\nurl = \"http://{}\"\nrobot_id = \"wheelchair-1\"\ntoken = \"{token}\"\n[camera]\nimages = \"recording\"\nformat = \"rgb\"\ncalibration = \"camera.yaml\"\n[mounting]\noffset_m = [{}, {}, {}]\nroll_deg = {}\npitch_deg = {}\nyaw_deg = {}\n[detector]\npalette = \"palette.json\"\n[odometry]\ncsv = \"recording/odometry.csv\"\n",
-        app.grpc,
-        m.offset_m[0],
-        m.offset_m[1],
-        m.offset_m[2],
-        m.roll_rad.to_degrees(),
-        m.pitch_rad.to_degrees(),
-        m.yaw_rad.to_degrees()
-    );
+    let config = edge_toml(&s, app.grpc, &token, "csv = \"recording/odometry.csv\"");
     let path = dir.path().join("edge.toml");
     std::fs::write(&path, config).unwrap();
     let summary = run(&path).await.expect("the recording streams");
@@ -123,4 +129,26 @@ async fn a_recording_replays_through_the_edge_config_and_localizes() {
     std::fs::write(&path, "[server]\nurl = 1\n").unwrap();
     let err = run(&path).await.unwrap_err().to_string();
     assert!(err.contains("edge.toml"), "{err}");
+}
+
+/// A robot without encoders: `mode = "visual"` tracks the recorded frames' ceiling and the server
+/// predicts with the visual odometry alone (the optical-flow paper's laboratory route, 5 s).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_visual_odometry_robot_replays_and_localizes() {
+    let s = Scenario::parse(asterism_edge::sim::scenarios::VO_LAB, Path::new(".")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let start_s = asterism_server::store::now_ns() as f64 * 1e-9;
+    let truth = record(&s, dir.path(), 150, start_s);
+    let app = spawn_app().await;
+    let token = setup(&app, &s).await;
+    let path = dir.path().join("edge.toml");
+    let odometry = "mode = \"visual\"\n[visual_odometry]\nceiling_height_m = 2.5";
+    std::fs::write(&path, edge_toml(&s, app.grpc, &token, odometry)).unwrap();
+    let summary = run(&path).await.expect("the recording streams");
+    assert_eq!((summary.sent, summary.acked), (150, 150), "{summary:?}");
+    let pose = summary.last_pose.expect("a pose");
+    let d = (pose.x - truth.0).hypot(pose.y - truth.1);
+    assert!(d < 0.05, "final pose {d:.4} m from the truth");
+    assert!(pose.ceiling_height_m > 0.0 || pose.landmarks_identified == 0);
+    app.stop().await;
 }

@@ -124,6 +124,19 @@ async fn fire<P: Port>(
     }
 }
 
+/// Gives the visual odometry the ceiling height of the landmarks the server last identified (at
+/// the capture time of that answer's observation; `t_s` when it has none).
+fn feed_ceiling_height(agent: &mut RobotAgent, link: &EdgeLink, t_s: f64) {
+    let latest = link.poses.borrow();
+    if let Some(p) = latest.as_ref().filter(|p| p.ceiling_height_m > 0.0) {
+        let stamp = p
+            .stamp
+            .as_ref()
+            .map_or(t_s, |s| s.seconds as f64 + f64::from(s.nanos) * 1e-9);
+        agent.set_ceiling_height(p.ceiling_height_m, stamp);
+    }
+}
+
 /// The host clock, UNIX-epoch seconds (the trigger's capture clock).
 fn unix_now_s() -> f64 {
     std::time::SystemTime::now()
@@ -180,6 +193,7 @@ pub async fn run(config_path: &Path) -> anyhow::Result<RunSummary> {
             tokio::time::sleep(Duration::from_secs_f64((t - p).clamp(0.0, 1.0))).await;
         }
         previous = Some(t);
+        feed_ceiling_height(&mut agent, &link, t);
         link.send(obs).await?;
         summary.sent += 1;
         if !config.realtime {
