@@ -17,6 +17,7 @@ pub mod grpc;
 pub mod http;
 pub mod locate;
 pub mod map;
+pub mod places;
 pub mod secret;
 pub mod store;
 pub mod telemetry;

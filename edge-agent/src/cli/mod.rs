@@ -38,7 +38,7 @@ pub fn mounting_message(m: &Mounting) -> pb::Mounting {
 }
 
 /// Loads a scenario: a TOML file, or one of the built-in examples by name
-/// (`abcba`, `static-lab`, `similar-lamp`, `vo-lab`, `vo-corridor`).
+/// (`abcba`, `static-lab`, `similar-lamp`, `vo-lab`, `vo-corridor`, `places`).
 pub fn load_scenario(name_or_path: &str) -> anyhow::Result<Scenario> {
     let builtin = match name_or_path {
         "abcba" => Some(scenarios::ABCBA),
@@ -46,6 +46,7 @@ pub fn load_scenario(name_or_path: &str) -> anyhow::Result<Scenario> {
         "similar-lamp" => Some(scenarios::SIMILAR_LAMP),
         "vo-lab" => Some(scenarios::VO_LAB),
         "vo-corridor" => Some(scenarios::VO_CORRIDOR),
+        "places" => Some(scenarios::PLACES),
         _ => None,
     };
     let scenario = match builtin {

@@ -47,4 +47,6 @@ pub mod scenarios {
     pub const VO_LAB: &str = include_str!("scenarios/vo-lab.toml");
     /// The optical-flow paper's corridor with malfunctioning lights (blinking and dead tubes).
     pub const VO_CORRIDOR: &str = include_str!("scenarios/vo-corridor.toml");
+    /// The place-recognition paper's three rooms and a control corridor under one ceiling.
+    pub const PLACES: &str = include_str!("scenarios/places.toml");
 }

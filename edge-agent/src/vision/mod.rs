@@ -29,6 +29,7 @@ pub mod pipeline;
 pub mod projection;
 mod source;
 pub mod vo;
+pub mod words;
 
 #[cfg(test)]
 mod test_support;
@@ -58,3 +59,5 @@ mod real_data_tests;
 mod vo_real_tests;
 #[cfg(test)]
 mod vo_tests;
+#[cfg(test)]
+mod words_tests;

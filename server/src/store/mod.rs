@@ -1,5 +1,5 @@
-//! SQLite storage through sqlx: maps, robots, API keys, last poses and pose
-//! history. Migrations in `migrations/` are embedded and applied at start; the
+//! SQLite storage through sqlx: maps, robots, API keys, last poses, pose
+//! history, places and vocabularies. Migrations in `migrations/` are embedded and applied at start; the
 //! database runs in WAL mode so readers never block the history writer.
 //!
 //! Nothing here is on the per-observation path: robot actors keep their state
@@ -7,6 +7,7 @@
 
 mod keys;
 mod maps;
+mod places;
 mod poses;
 mod robots;
 
@@ -20,6 +21,7 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, S
 
 pub use keys::{ApiKeyRecord, Role};
 pub use maps::MapRecord;
+pub use places::{PlaceRecord, SampleRecord};
 pub use poses::{LinkState, StoredPose};
 pub use robots::RobotRecord;
 

@@ -2,6 +2,7 @@
 
 use super::*;
 use crate::map::MapDocument;
+use std::collections::BTreeMap;
 
 async fn store_with_robot(dir: &tempfile::TempDir) -> Store {
     let store = Store::open(&dir.path().join("t.db")).await.unwrap();
@@ -119,4 +120,105 @@ async fn deleting_a_robot_removes_its_poses_and_a_map_in_use_stays() {
         store.delete_robot("rb").await,
         Err(StoreError::NotFound)
     ));
+}
+
+fn place(id: &str) -> PlaceRecord {
+    PlaceRecord {
+        map_id: "lab".into(),
+        id: id.into(),
+        name: format!("Room {id}"),
+        landmarks: vec!["a".into()],
+        region: Some(vec![[0.0, 0.0], [6.0, 0.0], [6.0, 6.0]]),
+        created_ns: 5,
+        updated_ns: 5,
+    }
+}
+
+#[tokio::test]
+async fn places_adjacency_samples_and_vocabularies_round_trip() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = store_with_robot(&dir).await;
+    store.put_place(&place("lobby"), false).await.unwrap();
+    store.put_place(&place("robot-lab"), false).await.unwrap();
+    assert!(matches!(
+        store.put_place(&place("lobby"), false).await,
+        Err(StoreError::Exists)
+    ));
+    let mut ghost = place("x");
+    ghost.map_id = "no-map".into();
+    assert!(matches!(
+        store.put_place(&ghost, false).await,
+        Err(StoreError::NotFound)
+    ));
+    let mut renamed = place("lobby");
+    renamed.name = "Lobby".into();
+    renamed.region = None;
+    store.put_place(&renamed, true).await.unwrap();
+    assert_eq!(
+        store.get_place("lab", "lobby").await.unwrap(),
+        Some(renamed)
+    );
+    assert!(matches!(
+        store.put_place(&place("gone"), true).await,
+        Err(StoreError::NotFound)
+    ));
+
+    let edge = ("robot-lab".to_string(), "lobby".to_string());
+    store
+        .set_adjacency("lab", &[edge.clone(), edge.clone()])
+        .await
+        .unwrap();
+    assert_eq!(
+        store.adjacency("lab").await.unwrap(),
+        vec![("lobby".into(), "robot-lab".into())]
+    );
+    let bad = store
+        .set_adjacency("lab", &[("lobby".into(), "attic".into())])
+        .await;
+    assert!(matches!(bad, Err(StoreError::InUse(_))), "{bad:?}");
+    assert_eq!(
+        store.adjacency("lab").await.unwrap().len(),
+        1,
+        "a failed change leaves the edges"
+    );
+
+    store
+        .insert_vocabulary("v1", "{\"id\":\"v1\"}", 7)
+        .await
+        .unwrap();
+    assert!(matches!(
+        store.insert_vocabulary("v1", "{}", 8).await,
+        Err(StoreError::Exists)
+    ));
+    let counts: BTreeMap<u32, u32> = [(3, 2), (9, 1)].into();
+    let n = store
+        .add_samples("lab", "lobby", "v1", &[counts.clone(), counts.clone()], 9)
+        .await
+        .unwrap();
+    assert_eq!(n, 2);
+    assert!(matches!(
+        store
+            .add_samples("lab", "attic", "v1", std::slice::from_ref(&counts), 9)
+            .await,
+        Err(StoreError::NotFound)
+    ));
+    let samples = store.samples("lab", "v1").await.unwrap();
+    assert_eq!(samples.len(), 2);
+    assert_eq!(samples[0].counts, counts);
+    assert_eq!(
+        store.list_vocabularies().await.unwrap(),
+        vec![("v1".into(), 7)]
+    );
+
+    store.delete_place("lab", "lobby").await.unwrap();
+    assert!(
+        store.adjacency("lab").await.unwrap().is_empty(),
+        "edges go with the place"
+    );
+    assert!(
+        store.samples("lab", "v1").await.unwrap().is_empty(),
+        "samples too"
+    );
+    store.delete_vocabulary("v1").await.unwrap();
+    assert!(store.vocabulary("v1").await.unwrap().is_none());
 }

@@ -43,6 +43,8 @@ fn example_scenarios_parse_and_validate() {
         .filter(|l| l.fault_off_probability > 0.0);
     assert_eq!(faulty.count(), 2);
     assert_eq!(corridor.lamps.iter().filter(|l| l.failed).count(), 1);
+    let places = example(scenarios::PLACES);
+    assert!(places.map_document.landmarks.is_empty() && places.lamps.len() > 10);
 }
 
 #[test]

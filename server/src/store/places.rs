@@ -1,0 +1,318 @@
+//! Places (rooms), their adjacency and training samples, and vocabularies of visual words.
+
+use std::collections::BTreeMap;
+
+use sqlx::Row;
+
+use super::{Store, StoreError, is_unique_violation};
+
+/// A place as stored.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlaceRecord {
+    /// Map the place belongs to.
+    pub map_id: String,
+    /// Place id (`robot-lab`).
+    pub id: String,
+    /// Human-readable name.
+    pub name: String,
+    /// Ids of the map's landmarks inside the place.
+    pub landmarks: Vec<String>,
+    /// Region of the map the place covers, a polygon of (x, y) in metres; `None` when not drawn.
+    pub region: Option<Vec<[f64; 2]>>,
+    /// Creation time, UNIX-epoch ns.
+    pub created_ns: i64,
+    /// Last change, UNIX-epoch ns.
+    pub updated_ns: i64,
+}
+
+/// One training sample: the visual-word counts of one observation at a place.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SampleRecord {
+    /// Place it was recorded at.
+    pub place_id: String,
+    /// Vocabulary the words belong to.
+    pub vocabulary_id: String,
+    /// Word → count.
+    pub counts: BTreeMap<u32, u32>,
+}
+
+fn decode_place(r: &sqlx::sqlite::SqliteRow) -> Result<PlaceRecord, sqlx::Error> {
+    let json = |col: &str| -> Result<Option<String>, sqlx::Error> { r.try_get(col) };
+    let bad = |e: serde_json::Error| sqlx::Error::Decode(Box::new(e));
+    let landmarks: String = r.try_get("landmarks")?;
+    Ok(PlaceRecord {
+        map_id: r.try_get("map_id")?,
+        id: r.try_get("id")?,
+        name: r.try_get("name")?,
+        landmarks: serde_json::from_str(&landmarks).map_err(bad)?,
+        region: json("region")?
+            .map(|s| serde_json::from_str(&s))
+            .transpose()
+            .map_err(bad)?,
+        created_ns: r.try_get("created_ns")?,
+        updated_ns: r.try_get("updated_ns")?,
+    })
+}
+
+impl Store {
+    /// The places of `map_id`, ordered by id.
+    pub async fn list_places(&self, map_id: &str) -> Result<Vec<PlaceRecord>, sqlx::Error> {
+        let rows = sqlx::query(
+            "SELECT map_id, id, name, landmarks, region, created_ns, updated_ns \
+             FROM places WHERE map_id = ? ORDER BY id",
+        )
+        .bind(map_id)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter().map(decode_place).collect()
+    }
+
+    /// One place, `None` when unknown.
+    pub async fn get_place(
+        &self,
+        map_id: &str,
+        id: &str,
+    ) -> Result<Option<PlaceRecord>, sqlx::Error> {
+        let row = sqlx::query(
+            "SELECT map_id, id, name, landmarks, region, created_ns, updated_ns \
+             FROM places WHERE map_id = ? AND id = ?",
+        )
+        .bind(map_id)
+        .bind(id)
+        .fetch_optional(&self.pool)
+        .await?;
+        row.as_ref().map(decode_place).transpose()
+    }
+
+    /// Stores a new place (`Exists` if the id is taken, `NotFound` if the map is unknown) or, with
+    /// `replace`, overwrites an existing one (`NotFound` if it does not exist).
+    pub async fn put_place(&self, p: &PlaceRecord, replace: bool) -> Result<(), StoreError> {
+        let landmarks = serde_json::to_string(&p.landmarks).expect("strings serialize");
+        let region = p
+            .region
+            .as_ref()
+            .map(|r| serde_json::to_string(r).expect("numbers serialize"));
+        let res = if replace {
+            sqlx::query(
+                "UPDATE places SET name = ?, landmarks = ?, region = ?, updated_ns = ? \
+                 WHERE map_id = ? AND id = ?",
+            )
+            .bind(&p.name)
+            .bind(&landmarks)
+            .bind(&region)
+            .bind(p.updated_ns)
+            .bind(&p.map_id)
+            .bind(&p.id)
+            .execute(&self.pool)
+            .await
+        } else {
+            sqlx::query(
+                "INSERT INTO places (map_id, id, name, landmarks, region, created_ns, updated_ns) \
+                 SELECT ?, ?, ?, ?, ?, ?, ? WHERE EXISTS (SELECT 1 FROM maps WHERE id = ?)",
+            )
+            .bind(&p.map_id)
+            .bind(&p.id)
+            .bind(&p.name)
+            .bind(&landmarks)
+            .bind(&region)
+            .bind(p.created_ns)
+            .bind(p.updated_ns)
+            .bind(&p.map_id)
+            .execute(&self.pool)
+            .await
+        };
+        match res {
+            Err(e) if is_unique_violation(&e) => Err(StoreError::Exists),
+            Err(e) => Err(e.into()),
+            Ok(done) if done.rows_affected() == 0 => Err(StoreError::NotFound),
+            Ok(_) => Ok(()),
+        }
+    }
+
+    /// Deletes a place with its samples and edges; `NotFound` if unknown.
+    pub async fn delete_place(&self, map_id: &str, id: &str) -> Result<(), StoreError> {
+        let done = sqlx::query("DELETE FROM places WHERE map_id = ? AND id = ?")
+            .bind(map_id)
+            .bind(id)
+            .execute(&self.pool)
+            .await?;
+        if done.rows_affected() == 0 {
+            return Err(StoreError::NotFound);
+        }
+        Ok(())
+    }
+
+    /// Replaces the adjacency edges of `map_id` (each pair once, either order).
+    pub async fn set_adjacency(
+        &self,
+        map_id: &str,
+        edges: &[(String, String)],
+    ) -> Result<(), StoreError> {
+        let mut tx = self.pool.begin().await?;
+        sqlx::query("DELETE FROM place_adjacency WHERE map_id = ?")
+            .bind(map_id)
+            .execute(&mut *tx)
+            .await?;
+        for (a, b) in edges {
+            let (a, b) = if a < b { (a, b) } else { (b, a) };
+            let res = sqlx::query(
+                "INSERT OR IGNORE INTO place_adjacency (map_id, a, b) VALUES (?, ?, ?)",
+            )
+            .bind(map_id)
+            .bind(a)
+            .bind(b)
+            .execute(&mut *tx)
+            .await;
+            match res {
+                Err(sqlx::Error::Database(d)) if d.is_foreign_key_violation() => {
+                    return Err(StoreError::InUse(format!("edge {a}–{b}: unknown place")));
+                }
+                Err(e) => return Err(e.into()),
+                Ok(_) => {}
+            }
+        }
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// The adjacency edges of `map_id`, each with a < b.
+    pub async fn adjacency(&self, map_id: &str) -> Result<Vec<(String, String)>, sqlx::Error> {
+        let rows = sqlx::query("SELECT a, b FROM place_adjacency WHERE map_id = ? ORDER BY a, b")
+            .bind(map_id)
+            .fetch_all(&self.pool)
+            .await?;
+        rows.iter()
+            .map(|r| Ok((r.try_get("a")?, r.try_get("b")?)))
+            .collect()
+    }
+
+    /// Adds training samples to a place; returns how many it has in that vocabulary now.
+    pub async fn add_samples(
+        &self,
+        map_id: &str,
+        place_id: &str,
+        vocabulary_id: &str,
+        samples: &[BTreeMap<u32, u32>],
+        now_ns: i64,
+    ) -> Result<u64, StoreError> {
+        let mut tx = self.pool.begin().await?;
+        for counts in samples {
+            let res = sqlx::query(
+                "INSERT INTO place_samples (map_id, place_id, vocabulary_id, counts, created_ns) \
+                 VALUES (?, ?, ?, ?, ?)",
+            )
+            .bind(map_id)
+            .bind(place_id)
+            .bind(vocabulary_id)
+            .bind(serde_json::to_string(counts).expect("numbers serialize"))
+            .bind(now_ns)
+            .execute(&mut *tx)
+            .await;
+            match res {
+                Err(sqlx::Error::Database(d)) if d.is_foreign_key_violation() => {
+                    return Err(StoreError::NotFound);
+                }
+                Err(e) => return Err(e.into()),
+                Ok(_) => {}
+            }
+        }
+        let n: i64 = sqlx::query_scalar(
+            "SELECT COUNT(*) FROM place_samples WHERE map_id = ? AND place_id = ? AND vocabulary_id = ?",
+        )
+        .bind(map_id)
+        .bind(place_id)
+        .bind(vocabulary_id)
+        .fetch_one(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(u64::try_from(n).unwrap_or(0))
+    }
+
+    /// Every training sample of the places of `map_id` in `vocabulary_id`, by place then age.
+    pub async fn samples(
+        &self,
+        map_id: &str,
+        vocabulary_id: &str,
+    ) -> Result<Vec<SampleRecord>, sqlx::Error> {
+        let rows = sqlx::query(
+            "SELECT place_id, vocabulary_id, counts FROM place_samples \
+             WHERE map_id = ? AND vocabulary_id = ? ORDER BY place_id, id",
+        )
+        .bind(map_id)
+        .bind(vocabulary_id)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                let counts: String = r.try_get("counts")?;
+                Ok(SampleRecord {
+                    place_id: r.try_get("place_id")?,
+                    vocabulary_id: r.try_get("vocabulary_id")?,
+                    counts: serde_json::from_str(&counts)
+                        .map_err(|e| sqlx::Error::Decode(Box::new(e)))?,
+                })
+            })
+            .collect()
+    }
+
+    /// Deletes every sample of a place (before re-recording it); returns how many.
+    pub async fn clear_samples(&self, map_id: &str, place_id: &str) -> Result<u64, sqlx::Error> {
+        let done = sqlx::query("DELETE FROM place_samples WHERE map_id = ? AND place_id = ?")
+            .bind(map_id)
+            .bind(place_id)
+            .execute(&self.pool)
+            .await?;
+        Ok(done.rows_affected())
+    }
+
+    /// Stores a vocabulary document (JSON); `Exists` if the id is taken.
+    pub async fn insert_vocabulary(
+        &self,
+        id: &str,
+        document: &str,
+        now_ns: i64,
+    ) -> Result<(), StoreError> {
+        let res =
+            sqlx::query("INSERT INTO vocabularies (id, document, created_ns) VALUES (?, ?, ?)")
+                .bind(id)
+                .bind(document)
+                .bind(now_ns)
+                .execute(&self.pool)
+                .await;
+        match res {
+            Err(e) if is_unique_violation(&e) => Err(StoreError::Exists),
+            Err(e) => Err(e.into()),
+            Ok(_) => Ok(()),
+        }
+    }
+
+    /// A vocabulary document, `None` when unknown.
+    pub async fn vocabulary(&self, id: &str) -> Result<Option<String>, sqlx::Error> {
+        sqlx::query_scalar("SELECT document FROM vocabularies WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await
+    }
+
+    /// Ids and creation times of every vocabulary.
+    pub async fn list_vocabularies(&self) -> Result<Vec<(String, i64)>, sqlx::Error> {
+        let rows = sqlx::query("SELECT id, created_ns FROM vocabularies ORDER BY id")
+            .fetch_all(&self.pool)
+            .await?;
+        rows.iter()
+            .map(|r| Ok((r.try_get("id")?, r.try_get("created_ns")?)))
+            .collect()
+    }
+
+    /// Deletes a vocabulary and the samples recorded in it; `NotFound` if unknown.
+    pub async fn delete_vocabulary(&self, id: &str) -> Result<(), StoreError> {
+        let done = sqlx::query("DELETE FROM vocabularies WHERE id = ?")
+            .bind(id)
+            .execute(&self.pool)
+            .await?;
+        if done.rows_affected() == 0 {
+            return Err(StoreError::NotFound);
+        }
+        Ok(())
+    }
+}
