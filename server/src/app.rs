@@ -74,6 +74,7 @@ impl Application {
             fleet,
             keys,
             map_writes: Arc::new(tokio::sync::Mutex::new(())),
+            places: Arc::new(crate::http::PlaceModels::default()),
             limits: config.limits.clone(),
             ready: Arc::new(AtomicBool::new(true)),
         };

@@ -1,4 +1,4 @@
-//! The REST API (axum): maps, robots, poses, API keys, health.
+//! The REST API (axum): maps, robots, poses, API keys, places and vocabularies, health.
 //!
 //! Every route but `/healthz` and `/readyz` needs an API key
 //! (`Authorization: Bearer …`): `viewer` keys may read (GET), `admin` keys may
@@ -8,8 +8,11 @@ mod auth;
 mod json;
 mod keys;
 mod maps;
+mod place_model;
+mod places;
 mod pose_view;
 mod robots;
+mod vocabularies;
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -22,6 +25,7 @@ use tower_http::trace::TraceLayer;
 
 pub use auth::KeyCache;
 pub use json::ApiJson;
+pub use place_model::{BuiltModel, PlaceModels, Recognition};
 pub use pose_view::{AgvPosition, PoseView};
 
 use crate::config::Limits;
@@ -40,6 +44,8 @@ pub struct AppState {
     /// Serializes map edits (load, change, validate, store) so concurrent
     /// edits of one map cannot lose each other's changes.
     pub map_writes: Arc<tokio::sync::Mutex<()>>,
+    /// Place models built from the stored samples.
+    pub places: Arc<PlaceModels>,
     /// Input limits.
     pub limits: Limits,
     /// False once shutdown began.
@@ -52,6 +58,9 @@ pub fn router(state: AppState) -> Router {
         .merge(maps::routes())
         .merge(robots::routes())
         .merge(keys::routes())
+        .merge(places::routes())
+        .merge(place_model::routes())
+        .merge(vocabularies::routes())
         .route_layer(axum::middleware::from_fn_with_state(
             state.clone(),
             auth::require_key,

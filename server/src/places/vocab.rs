@@ -77,6 +77,19 @@ pub enum VocabError {
     },
 }
 
+impl VocabError {
+    /// The offending field (`params.branching`, `descriptors[7][3]`, `vocabulary.nodes[0]…`).
+    pub fn field(&self) -> &str {
+        match self {
+            Self::OutOfRange { field, .. }
+            | Self::DimMismatch { field, .. }
+            | Self::NonFinite { field, .. }
+            | Self::TooFewDescriptors { field, .. }
+            | Self::Invalid { field, .. } => field,
+        }
+    }
+}
+
 fn invalid(field: impl Into<String>, reason: impl Into<String>) -> VocabError {
     VocabError::Invalid {
         field: field.into(),

@@ -1,0 +1,371 @@
+//! Place routes: the rooms of a map (CRUD, adjacency, training samples, model statistics, export and
+//! import, recognition of posted word counts) and the vocabularies of visual words (training from
+//! uploaded descriptors, download by the edge).
+
+use std::collections::BTreeMap;
+
+use axum::Json;
+use axum::Router;
+use axum::extract::{Path, State};
+use axum::http::StatusCode;
+use axum::routing::{get, post, put};
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+
+use super::{ApiJson, AppState};
+use crate::error::ApiError;
+use crate::map;
+use crate::store::{PlaceRecord, StoreError};
+
+/// Most places per map.
+pub const MAX_PLACES: usize = 10_000;
+/// Most samples in one upload.
+pub const MAX_SAMPLES_PER_UPLOAD: usize = 10_000;
+/// Most distinct words in one sample.
+pub const MAX_WORDS_PER_SAMPLE: usize = 100_000;
+/// Largest count of one word.
+pub const MAX_COUNT: u32 = 1_000_000;
+/// Most vertices of a place's region.
+pub const MAX_REGION_VERTICES: usize = 1_000;
+
+pub(super) fn routes() -> Router<AppState> {
+    Router::new()
+        .route("/maps/{map}/places", get(list).post(create))
+        .route(
+            "/maps/{map}/places/adjacency",
+            put(set_adjacency).get(adjacency),
+        )
+        .route(
+            "/maps/{map}/places/{id}",
+            get(show).put(replace).delete(remove),
+        )
+        .route(
+            "/maps/{map}/places/{id}/samples",
+            post(add_samples).delete(clear_samples),
+        )
+}
+
+/// A place as the API shows and takes it.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlaceBody {
+    /// Place id (`robot-lab`): letters, digits, `-`, `_`, `.`, at most 64.
+    pub id: String,
+    /// Human-readable name.
+    pub name: String,
+    /// Ids of the map's landmarks inside the place.
+    #[serde(default)]
+    pub landmarks: Vec<String>,
+    /// Map region: a polygon of at least 3 (x, y) vertices in metres, or absent.
+    #[serde(default)]
+    pub region: Option<Vec<[f64; 2]>>,
+}
+
+impl PlaceBody {
+    fn record(self, map_id: &str, now_ns: i64) -> PlaceRecord {
+        PlaceRecord {
+            map_id: map_id.into(),
+            id: self.id,
+            name: self.name,
+            landmarks: self.landmarks,
+            region: self.region,
+            created_ns: now_ns,
+            updated_ns: now_ns,
+        }
+    }
+
+    pub(super) fn of(r: PlaceRecord) -> Self {
+        Self {
+            id: r.id,
+            name: r.name,
+            landmarks: r.landmarks,
+            region: r.region,
+        }
+    }
+}
+
+/// Checks a place against its map: id and name rules, landmarks that exist, a sane region.
+async fn check_place(state: &AppState, map_id: &str, p: &PlaceBody) -> Result<(), ApiError> {
+    check_place_at(state, map_id, p, "").await
+}
+
+/// [`check_place`] with the fields named under `prefix` (`places[2]`).
+pub(super) async fn check_place_at(
+    state: &AppState,
+    map_id: &str,
+    p: &PlaceBody,
+    prefix: &str,
+) -> Result<(), ApiError> {
+    let at = |f: &str| {
+        if prefix.is_empty() {
+            f.to_string()
+        } else {
+            format!("{prefix}.{f}")
+        }
+    };
+    map::check_id("id", &p.id).map_err(|mut e| {
+        e.field = at("id");
+        ApiError::Validation(vec![e])
+    })?;
+    if p.name.trim().is_empty() || p.name.len() > 200 {
+        return Err(ApiError::field(at("name"), "must be 1 to 200 characters"));
+    }
+    let record = state
+        .store
+        .get_map(map_id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("map", map_id))?;
+    for (i, l) in p.landmarks.iter().enumerate() {
+        if !record.doc.landmarks.iter().any(|m| &m.id == l) {
+            return Err(ApiError::field(
+                at(&format!("landmarks[{i}]")),
+                format!("`{l}` is not a landmark of map `{map_id}`"),
+            ));
+        }
+    }
+    if let Some(r) = &p.region {
+        if r.len() < 3 || r.len() > MAX_REGION_VERTICES {
+            return Err(ApiError::field(
+                at("region"),
+                format!("needs 3 to {MAX_REGION_VERTICES} vertices"),
+            ));
+        }
+        if let Some(i) = r.iter().position(|v| {
+            !v.iter()
+                .all(|c| c.is_finite() && c.abs() <= map::MAX_COORD_M)
+        }) {
+            return Err(ApiError::field(
+                at(&format!("region[{i}]")),
+                "must be finite, within ±1e5 m",
+            ));
+        }
+    }
+    Ok(())
+}
+
+async fn list(
+    State(state): State<AppState>,
+    Path(map_id): Path<String>,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    let places: Vec<PlaceBody> = state
+        .store
+        .list_places(&map_id)
+        .await?
+        .into_iter()
+        .map(PlaceBody::of)
+        .collect();
+    Ok(Json(json!({ "map_id": map_id, "places": places })))
+}
+
+async fn show(
+    State(state): State<AppState>,
+    Path((map_id, id)): Path<(String, String)>,
+) -> Result<Json<PlaceBody>, ApiError> {
+    let p = state
+        .store
+        .get_place(&map_id, &id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("place", &id))?;
+    Ok(Json(PlaceBody::of(p)))
+}
+
+async fn create(
+    State(state): State<AppState>,
+    Path(map_id): Path<String>,
+    ApiJson(body): ApiJson<PlaceBody>,
+) -> Result<(StatusCode, Json<PlaceBody>), ApiError> {
+    check_place(&state, &map_id, &body).await?;
+    if state.store.list_places(&map_id).await?.len() >= MAX_PLACES {
+        return Err(ApiError::Conflict(format!(
+            "map `{map_id}` has {MAX_PLACES} places, the most allowed"
+        )));
+    }
+    let record = body.clone().record(&map_id, crate::store::now_ns());
+    match state.store.put_place(&record, false).await {
+        Err(StoreError::Exists) => {
+            return Err(ApiError::Conflict(format!(
+                "place `{}` exists; PUT /v1/maps/{map_id}/places/{} replaces it",
+                body.id, body.id
+            )));
+        }
+        Err(StoreError::NotFound) => return Err(ApiError::not_found("map", &map_id)),
+        other => other.map_err(super::maps::store_error)?,
+    }
+    state.places.invalidate(&map_id);
+    tracing::info!(map = %map_id, place = %body.id, "place created");
+    Ok((StatusCode::CREATED, Json(body)))
+}
+
+async fn replace(
+    State(state): State<AppState>,
+    Path((map_id, id)): Path<(String, String)>,
+    ApiJson(body): ApiJson<PlaceBody>,
+) -> Result<Json<PlaceBody>, ApiError> {
+    if body.id != id {
+        return Err(ApiError::field(
+            "id",
+            format!("must equal the place id in the path (`{id}`)"),
+        ));
+    }
+    check_place(&state, &map_id, &body).await?;
+    let record = body.clone().record(&map_id, crate::store::now_ns());
+    match state.store.put_place(&record, true).await {
+        Err(StoreError::NotFound) => return Err(ApiError::not_found("place", &id)),
+        other => other.map_err(super::maps::store_error)?,
+    }
+    state.places.invalidate(&map_id);
+    Ok(Json(body))
+}
+
+async fn remove(
+    State(state): State<AppState>,
+    Path((map_id, id)): Path<(String, String)>,
+) -> Result<StatusCode, ApiError> {
+    match state.store.delete_place(&map_id, &id).await {
+        Err(StoreError::NotFound) => return Err(ApiError::not_found("place", &id)),
+        other => other.map_err(super::maps::store_error)?,
+    }
+    state.places.invalidate(&map_id);
+    tracing::info!(map = %map_id, place = %id, "place deleted with its samples and edges");
+    Ok(StatusCode::NO_CONTENT)
+}
+
+/// `PUT /maps/{map}/places/adjacency`: the whole edge list.
+#[derive(Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+struct AdjacencyBody {
+    /// Undirected edges between place ids.
+    edges: Vec<[String; 2]>,
+}
+
+async fn set_adjacency(
+    State(state): State<AppState>,
+    Path(map_id): Path<String>,
+    ApiJson(body): ApiJson<AdjacencyBody>,
+) -> Result<Json<AdjacencyBody>, ApiError> {
+    let places = state.store.list_places(&map_id).await?;
+    for (i, [a, b]) in body.edges.iter().enumerate() {
+        for (j, p) in [a, b].into_iter().enumerate() {
+            if !places.iter().any(|q| &q.id == p) {
+                return Err(ApiError::field(
+                    format!("edges[{i}][{j}]"),
+                    format!("`{p}` is not a place of map `{map_id}`"),
+                ));
+            }
+        }
+        if a == b {
+            return Err(ApiError::field(
+                format!("edges[{i}]"),
+                "a place is not adjacent to itself",
+            ));
+        }
+    }
+    let edges: Vec<(String, String)> = body
+        .edges
+        .iter()
+        .map(|[a, b]| (a.clone(), b.clone()))
+        .collect();
+    state
+        .store
+        .set_adjacency(&map_id, &edges)
+        .await
+        .map_err(super::maps::store_error)?;
+    state.places.invalidate(&map_id);
+    adjacency(State(state), Path(map_id)).await
+}
+
+async fn adjacency(
+    State(state): State<AppState>,
+    Path(map_id): Path<String>,
+) -> Result<Json<AdjacencyBody>, ApiError> {
+    let edges = state.store.adjacency(&map_id).await?;
+    Ok(Json(AdjacencyBody {
+        edges: edges.into_iter().map(|(a, b)| [a, b]).collect(),
+    }))
+}
+
+/// `POST /maps/{map}/places/{id}/samples`: word counts recorded at the place.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SamplesBody {
+    /// The vocabulary the words belong to.
+    vocabulary_id: String,
+    /// One word → count object per observation.
+    samples: Vec<BTreeMap<u32, u32>>,
+}
+
+/// Checks uploaded word counts: sizes, counts, and words that are leaves of `vocab`.
+pub(super) fn check_counts(
+    field: &str,
+    counts: &BTreeMap<u32, u32>,
+    vocab: &crate::places::Vocabulary,
+) -> Result<(), ApiError> {
+    if counts.len() > MAX_WORDS_PER_SAMPLE {
+        return Err(ApiError::field(
+            field,
+            format!("at most {MAX_WORDS_PER_SAMPLE} distinct words"),
+        ));
+    }
+    for (w, n) in counts {
+        if *n == 0 || *n > MAX_COUNT {
+            return Err(ApiError::field(
+                format!("{field}.{w}"),
+                format!("count must be in 1..={MAX_COUNT}"),
+            ));
+        }
+        if !vocab.is_leaf(*w) {
+            return Err(ApiError::field(
+                format!("{field}.{w}"),
+                format!("not a leaf word of vocabulary `{}`", vocab.id),
+            ));
+        }
+    }
+    Ok(())
+}
+
+async fn add_samples(
+    State(state): State<AppState>,
+    Path((map_id, id)): Path<(String, String)>,
+    ApiJson(body): ApiJson<SamplesBody>,
+) -> Result<(StatusCode, Json<serde_json::Value>), ApiError> {
+    if body.samples.is_empty() || body.samples.len() > MAX_SAMPLES_PER_UPLOAD {
+        return Err(ApiError::field(
+            "samples",
+            format!("needs 1 to {MAX_SAMPLES_PER_UPLOAD} samples"),
+        ));
+    }
+    let vocab = super::vocabularies::load(&state, &body.vocabulary_id, "vocabulary_id").await?;
+    for (i, s) in body.samples.iter().enumerate() {
+        if s.is_empty() {
+            return Err(ApiError::field(format!("samples[{i}]"), "has no words"));
+        }
+        check_counts(&format!("samples[{i}]"), s, &vocab)?;
+    }
+    let now = crate::store::now_ns();
+    let total = match state
+        .store
+        .add_samples(&map_id, &id, &body.vocabulary_id, &body.samples, now)
+        .await
+    {
+        Err(StoreError::NotFound) => return Err(ApiError::not_found("place", &id)),
+        other => other.map_err(super::maps::store_error)?,
+    };
+    state.places.invalidate(&map_id);
+    tracing::info!(map = %map_id, place = %id, added = body.samples.len(), total, "place samples recorded");
+    Ok((
+        StatusCode::CREATED,
+        Json(json!({ "place_id": id, "added": body.samples.len(), "samples": total })),
+    ))
+}
+
+async fn clear_samples(
+    State(state): State<AppState>,
+    Path((map_id, id)): Path<(String, String)>,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    if state.store.get_place(&map_id, &id).await?.is_none() {
+        return Err(ApiError::not_found("place", &id));
+    }
+    let removed = state.store.clear_samples(&map_id, &id).await?;
+    state.places.invalidate(&map_id);
+    Ok(Json(json!({ "place_id": id, "removed": removed })))
+}

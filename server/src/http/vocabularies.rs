@@ -1,0 +1,176 @@
+//! Vocabulary routes: train a vocabulary of visual words (a hierarchical k-means tree) from uploaded
+//! descriptors, import one, list, download (what the edge quantizes with) and delete.
+
+use axum::Json;
+use axum::Router;
+use axum::extract::{Path, State};
+use axum::http::StatusCode;
+use axum::routing::get;
+use serde::Deserialize;
+use serde_json::json;
+
+use super::{ApiJson, AppState};
+use crate::error::ApiError;
+use crate::map;
+use crate::places::{VocabParams, Vocabulary, train};
+use crate::store::StoreError;
+
+/// Most descriptors in one training upload.
+pub const MAX_DESCRIPTORS: usize = 200_000;
+/// Longest descriptor.
+pub const MAX_DIM: usize = 256;
+
+pub(super) fn routes() -> Router<AppState> {
+    Router::new()
+        .route("/vocabularies", get(list).post(create))
+        .route(
+            "/vocabularies/{id}",
+            get(download).put(import).delete(remove),
+        )
+}
+
+/// `POST /vocabularies`: train from descriptors.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TrainBody {
+    /// Vocabulary id.
+    id: String,
+    /// One descriptor per feature, all the same length.
+    descriptors: Vec<Vec<f32>>,
+    /// Children per node (default 8).
+    #[serde(default)]
+    branching: Option<usize>,
+    /// Levels below the root (default 3).
+    #[serde(default)]
+    depth: Option<usize>,
+    /// Seed of the k-means++ seeding (default 0), so training is repeatable.
+    #[serde(default)]
+    seed: Option<u64>,
+}
+
+/// Loads vocabulary `id`; the error names `field` when it does not exist.
+pub(super) async fn load(state: &AppState, id: &str, field: &str) -> Result<Vocabulary, ApiError> {
+    let doc = state
+        .store
+        .vocabulary(id)
+        .await?
+        .ok_or_else(|| ApiError::field(field, format!("vocabulary `{id}` does not exist")))?;
+    serde_json::from_str(&doc)
+        .map_err(|e| ApiError::Internal(anyhow::anyhow!("stored vocabulary `{id}`: {e}")))
+}
+
+async fn list(State(state): State<AppState>) -> Result<Json<serde_json::Value>, ApiError> {
+    let v: Vec<serde_json::Value> = state
+        .store
+        .list_vocabularies()
+        .await?
+        .into_iter()
+        .map(|(id, created_ns)| json!({ "id": id, "created_ns": created_ns }))
+        .collect();
+    Ok(Json(json!({ "vocabularies": v })))
+}
+
+async fn download(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Json<Vocabulary>, ApiError> {
+    let doc = state
+        .store
+        .vocabulary(&id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("vocabulary", &id))?;
+    let v = serde_json::from_str(&doc)
+        .map_err(|e| ApiError::Internal(anyhow::anyhow!("stored vocabulary `{id}`: {e}")))?;
+    Ok(Json(v))
+}
+
+async fn store(state: &AppState, v: &Vocabulary) -> Result<(), ApiError> {
+    let doc = serde_json::to_string(v).map_err(|e| ApiError::Internal(anyhow::anyhow!("{e}")))?;
+    match state
+        .store
+        .insert_vocabulary(&v.id, &doc, crate::store::now_ns())
+        .await
+    {
+        Err(StoreError::Exists) => Err(ApiError::Conflict(format!(
+            "vocabulary `{}` exists; DELETE it first (its samples go with it)",
+            v.id
+        ))),
+        other => other.map_err(super::maps::store_error),
+    }
+}
+
+fn summary(v: &Vocabulary) -> serde_json::Value {
+    json!({
+        "id": v.id, "dim": v.dim, "branching": v.branching, "depth": v.depth,
+        "nodes": v.nodes.len(), "leaves": v.leaves().count(),
+    })
+}
+
+async fn create(
+    State(state): State<AppState>,
+    ApiJson(body): ApiJson<TrainBody>,
+) -> Result<(StatusCode, Json<serde_json::Value>), ApiError> {
+    map::check_id("id", &body.id).map_err(|e| ApiError::Validation(vec![e]))?;
+    if body.descriptors.is_empty() || body.descriptors.len() > MAX_DESCRIPTORS {
+        return Err(ApiError::field(
+            "descriptors",
+            format!("needs 1 to {MAX_DESCRIPTORS} descriptors"),
+        ));
+    }
+    if body.descriptors[0].is_empty() || body.descriptors[0].len() > MAX_DIM {
+        return Err(ApiError::field(
+            "descriptors[0]",
+            format!("needs 1 to {MAX_DIM} values"),
+        ));
+    }
+    let body_id = body.id.clone();
+    let defaults = VocabParams::default();
+    let params = VocabParams {
+        branching: body.branching.unwrap_or(defaults.branching),
+        depth: body.depth.unwrap_or(defaults.depth),
+        seed: body.seed.unwrap_or(defaults.seed),
+        ..defaults
+    };
+    // k-means is CPU work: off the async threads.
+    let trained = tokio::task::spawn_blocking(move || train(&body.descriptors, &params))
+        .await
+        .map_err(|e| ApiError::Internal(anyhow::anyhow!("{e}")))?
+        .map_err(|e| ApiError::field(e.field(), e.to_string()))?;
+    let trained = Vocabulary {
+        id: body_id,
+        ..trained
+    };
+    store(&state, &trained).await?;
+    tracing::info!(vocabulary = %trained.id, nodes = trained.nodes.len(), "vocabulary trained");
+    Ok((StatusCode::CREATED, Json(summary(&trained))))
+}
+
+async fn import(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    ApiJson(v): ApiJson<Vocabulary>,
+) -> Result<(StatusCode, Json<serde_json::Value>), ApiError> {
+    if v.id != id {
+        return Err(ApiError::field(
+            "id",
+            format!("must equal the vocabulary id in the path (`{id}`)"),
+        ));
+    }
+    map::check_id("id", &v.id).map_err(|e| ApiError::Validation(vec![e]))?;
+    v.validate()
+        .map_err(|e| ApiError::field(e.field(), e.to_string()))?;
+    store(&state, &v).await?;
+    Ok((StatusCode::CREATED, Json(summary(&v))))
+}
+
+async fn remove(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<StatusCode, ApiError> {
+    match state.store.delete_vocabulary(&id).await {
+        Err(StoreError::NotFound) => return Err(ApiError::not_found("vocabulary", &id)),
+        other => other.map_err(super::maps::store_error)?,
+    }
+    state.places.invalidate_all();
+    Ok(StatusCode::NO_CONTENT)
+}

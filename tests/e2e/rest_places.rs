@@ -1,0 +1,192 @@
+//! Places over REST against a real server and SQLite file: CRUD and validation, adjacency, a
+//! vocabulary trained from descriptors and downloaded in the edge's format, training samples,
+//! recognition with a calibrated threshold, model statistics, export and import.
+
+use reqwest::StatusCode;
+use serde_json::{Value, json};
+
+use crate::harness::spawn_app;
+
+/// Descriptors in four tight clusters (24 values each), so a branching-4, depth-1 vocabulary has
+/// one leaf per cluster.
+fn descriptors() -> Vec<Vec<f32>> {
+    (0..80)
+        .map(|i| {
+            let c = i % 4;
+            (0..24)
+                .map(|d| if d == c { 1.0 } else { 0.0 } + 0.001 * ((i * 7 + d) % 5) as f32)
+                .collect()
+        })
+        .collect()
+}
+
+fn field_of(status: StatusCode, body: &Value) -> String {
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{body}");
+    body["error"]["field"]
+        .as_str()
+        .expect("field named")
+        .to_owned()
+}
+
+#[tokio::test]
+async fn places_are_trained_recognized_exported_and_imported() {
+    let app = spawn_app().await;
+    app.create_demo_map("lab").await;
+    // Places: CRUD and validation.
+    for (id, name) in [
+        ("robot-lab", "Robot Lab"),
+        ("north-lab", "North Lab"),
+        ("lobby", "Lobby"),
+    ] {
+        let (s, b) = app
+            .post("/v1/maps/lab/places", &json!({"id": id, "name": name}))
+            .await;
+        assert_eq!(s, StatusCode::CREATED, "{b}");
+    }
+    let (s, b) = app
+        .post("/v1/maps/lab/places", &json!({"id": "lobby", "name": "x"}))
+        .await;
+    assert_eq!(s, StatusCode::CONFLICT, "{b}");
+    let (s, b) = app
+        .post(
+            "/v1/maps/lab/places",
+            &json!({"id": "attic", "name": "A", "landmarks": ["nope"]}),
+        )
+        .await;
+    assert_eq!(field_of(s, &b), "landmarks[0]");
+    let (s, b) = app
+        .post(
+            "/v1/maps/lab/places",
+            &json!({"id": "attic", "name": "A", "region": [[0, 0], [1, 1]]}),
+        )
+        .await;
+    assert_eq!(field_of(s, &b), "region");
+    let (s, b) = app
+        .put(
+            "/v1/maps/lab/places/adjacency",
+            &json!({"edges": [["robot-lab", "north-lab"], ["north-lab", "lobby"]]}),
+        )
+        .await;
+    assert_eq!(s, StatusCode::OK, "{b}");
+    assert_eq!(b["edges"].as_array().unwrap().len(), 2);
+    let (s, b) = app
+        .put(
+            "/v1/maps/lab/places/adjacency",
+            &json!({"edges": [["lobby", "attic"]]}),
+        )
+        .await;
+    assert_eq!(field_of(s, &b), "edges[0][1]");
+
+    // A vocabulary trained on the server is what the edge can load.
+    let (s, b) = app
+        .post(
+            "/v1/vocabularies",
+            &json!({"id": "v1", "descriptors": descriptors(), "branching": 4, "depth": 1}),
+        )
+        .await;
+    assert_eq!(s, StatusCode::CREATED, "{b}");
+    assert_eq!(b["leaves"], 4);
+    let (s, doc) = app.get("/v1/vocabularies/v1").await;
+    assert_eq!(s, StatusCode::OK);
+    let edge = asterism_edge::vision::words::Vocabulary::from_json(&doc.to_string())
+        .expect("the edge's format");
+    let words: Vec<u32> = (0..4)
+        .map(|c| {
+            let mut d = [0f32; 24];
+            d[c] = 1.0;
+            edge.quantize(&d)
+        })
+        .collect();
+    let (s, b) = app
+        .post(
+            "/v1/vocabularies",
+            &json!({"id": "v2", "descriptors": [[1.0, f32::NAN]]}),
+        )
+        .await;
+    assert_eq!(field_of(s, &b), "descriptors[0][1]", "NaN arrives as null");
+    let (s, b) = app
+        .post(
+            "/v1/vocabularies",
+            &json!({"id": "v2", "descriptors": [[1.0, 2.0], [1.0]]}),
+        )
+        .await;
+    assert_eq!(field_of(s, &b), "descriptors[1]");
+
+    // Samples: each room sees mostly "its" word.
+    let sample = |main: u32, other: u32| json!({ main.to_string(): 5, other.to_string(): 1 });
+    let rooms = [
+        ("robot-lab", words[0], words[3]),
+        ("north-lab", words[1], words[3]),
+        ("lobby", words[2], words[3]),
+    ];
+    for (room, main, other) in rooms {
+        let body =
+            json!({"vocabulary_id": "v1", "samples": [sample(main, other), sample(main, other)]});
+        let (s, b) = app
+            .post(&format!("/v1/maps/lab/places/{room}/samples"), &body)
+            .await;
+        assert_eq!(s, StatusCode::CREATED, "{b}");
+    }
+    let (s, b) = app
+        .post(
+            "/v1/maps/lab/places/lobby/samples",
+            &json!({"vocabulary_id": "v1", "samples": [{"0": 1}]}),
+        )
+        .await;
+    assert_eq!(
+        field_of(s, &b),
+        "samples[0].0",
+        "the root is not a leaf word"
+    );
+
+    // Recognition, leaf and hierarchical; an observation of nothing known is rejected.
+    for scoring in ["leaf", "hierarchical", "l1"] {
+        let q = json!({"vocabulary_id": "v1", "counts": sample(words[1], words[3]), "scoring": scoring});
+        let (s, b) = app.post("/v1/maps/lab/places/recognize", &q).await;
+        assert_eq!(s, StatusCode::OK, "{b}");
+        assert_eq!(b["place"], "north-lab", "{scoring}: {b}");
+        assert_eq!(b["name"], "North Lab");
+        assert_eq!(b["unknown"], false);
+        assert!(b["runner_up"]["score"].as_f64().unwrap() < b["score"].as_f64().unwrap());
+    }
+    let q = json!({"vocabulary_id": "v1", "counts": { words[3].to_string(): 3 }});
+    let (_, b) = app.post("/v1/maps/lab/places/recognize", &q).await;
+    assert_eq!(
+        b["unknown"], true,
+        "a word every place shares says nothing: {b}"
+    );
+    let (_, stats) = app.get("/v1/maps/lab/places/model?vocabulary=v1").await;
+    assert_eq!(stats["stats"]["places"], 3, "{stats}");
+    assert!(
+        stats["thresholds"]["leaf"].as_f64().unwrap() > 0.0,
+        "{stats}"
+    );
+
+    // Export, wipe, import: the same answers.
+    let (s, export) = app.get("/v1/maps/lab/places/export").await;
+    assert_eq!(s, StatusCode::OK);
+    assert_eq!(export["samples"].as_array().unwrap().len(), 6);
+    for room in ["robot-lab", "north-lab", "lobby"] {
+        let (s, _) = app.delete(&format!("/v1/maps/lab/places/{room}")).await;
+        assert_eq!(s, StatusCode::NO_CONTENT);
+    }
+    let (s, b) = app
+        .post(
+            "/v1/maps/lab/places/recognize",
+            &json!({"vocabulary_id": "v1", "counts": sample(words[1], words[3])}),
+        )
+        .await;
+    assert_eq!(s, StatusCode::CONFLICT, "no samples left: {b}");
+    let (s, b) = app.post("/v1/maps/lab/places/import", &export).await;
+    assert_eq!(s, StatusCode::OK, "{b}");
+    let (_, b) = app
+        .post(
+            "/v1/maps/lab/places/recognize",
+            &json!({"vocabulary_id": "v1", "counts": sample(words[2], words[3])}),
+        )
+        .await;
+    assert_eq!(b["place"], "lobby", "{b}");
+    let (_, edges) = app.get("/v1/maps/lab/places/adjacency").await;
+    assert_eq!(edges["edges"].as_array().unwrap().len(), 2);
+    app.stop().await;
+}
