@@ -55,7 +55,7 @@ enum Bench {
     },
     /// The papers' accuracy experiments, end to end, against ground truth.
     Accuracy {
-        /// static-grid, ceiling-heights, same-colour-lamp, abcba, vo-corridor or all.
+        /// static-grid, ceiling-heights, same-colour-lamp, abcba, vo-corridor, places or all.
         #[arg(long, default_value = "all")]
         suite: String,
         /// Run this scenario file instead of a suite.

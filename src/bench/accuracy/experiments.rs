@@ -14,12 +14,13 @@ use asterism_edge::sim::scenario::Scenario;
 use asterism_edge::sim::scenarios;
 
 /// The suites of `asterism bench accuracy`.
-pub const SUITES: [&str; 6] = [
+pub const SUITES: [&str; 7] = [
     "static-grid",
     "ceiling-heights",
     "same-colour-lamp",
     "abcba",
     "vo-corridor",
+    "places",
     "all",
 ];
 

@@ -7,10 +7,13 @@
 //! (the grid at 2.0–4.0 m, StarGazer's Fig. 5), `same-colour-lamp` (Fig. 4),
 //! `abcba` (§4.4: path A-B-C-B-A with wheelchair odometry), `vo-corridor`
 //! (the optical-flow paper's laboratory route and corridor: wheels, visual
-//! odometry and both, without and with landmarks; see [`vo`]), and `all`.
+//! odometry and both, without and with landmarks; see [`vo`]), `places` (the
+//! place-recognition paper's rooms and ten generated ones; see [`places`]),
+//! and `all`.
 //! Any scenario file runs with `--scenario FILE`.
 
 pub mod experiments;
+pub mod places;
 pub mod report;
 pub mod runner;
 pub mod vo;
@@ -67,9 +70,10 @@ pub async fn run(opts: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
         "--frames must be in 2..=100000"
     );
     let vo_suite = opts.scenario.is_none() && matches!(opts.suite.as_str(), "vo-corridor" | "all");
+    let places_suite = opts.scenario.is_none() && matches!(opts.suite.as_str(), "places" | "all");
     let list = match &opts.scenario {
         Some(path) => vec![experiments::from_file(path, opts.frames)?],
-        None if opts.suite == "vo-corridor" => Vec::new(),
+        None if matches!(opts.suite.as_str(), "vo-corridor" | "places") => Vec::new(),
         None => experiments::suite(&opts.suite, opts.grid, opts.frames)?,
     };
     if let Some(dir) = &opts.plots {
@@ -95,8 +99,18 @@ pub async fn run(opts: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
     } else {
         Vec::new()
     };
+    let (place_runs, place_queries) = if places_suite {
+        let frames = opts
+            .frames
+            .unwrap_or(places::PANORAMA_FRAMES)
+            .min(places::PANORAMA_FRAMES);
+        tokio::task::spawn_blocking(move || places::run(frames)).await??
+    } else {
+        (Vec::new(), Vec::new())
+    };
     let mut targets = report::targets(&runs);
     targets.extend(vo::targets(&vo_runs));
+    targets.extend(places::targets(&place_runs, &place_queries));
     let report = AccuracyReport {
         machine: crate::bench::fleet::machine(),
         command: std::env::args().collect::<Vec<_>>().join(" "),
@@ -104,6 +118,8 @@ pub async fn run(opts: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
         targets,
         runs,
         vo: vo_runs,
+        places: place_runs,
+        place_queries,
     };
     println!("{}", report::table(&report));
     println!("machine: {}; {:.0} s", report.machine, report.elapsed_s);

@@ -128,6 +128,12 @@ pub struct AccuracyReport {
     /// The `vo-corridor` suite, when it ran.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub vo: Vec<super::vo::VoRunReport>,
+    /// The `places` suite, when it ran.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub places: Vec<super::places::PlacesRunReport>,
+    /// Place-recognition query time against the number of places, when the suite ran.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub place_queries: Vec<super::places::QueryTiming>,
 }
 
 fn mean(s: &Option<ErrorStats>) -> f64 {
@@ -273,6 +279,10 @@ pub fn table(report: &AccuracyReport) -> String {
     if !report.vo.is_empty() {
         t.push('\n');
         t.push_str(&super::vo::table(&report.vo));
+    }
+    if !report.places.is_empty() {
+        t.push('\n');
+        t.push_str(&super::places::table(&report.places, &report.place_queries));
     }
     t.push_str("\n| suite | target | goal | measured | met |\n|---|---|---|---|---|\n");
     for g in &report.targets {
