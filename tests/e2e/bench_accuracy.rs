@@ -148,3 +148,36 @@ async fn bad_options_name_the_flag() {
             .contains("unknown suite")
     );
 }
+
+/// The place-recognition suite on short panoramas (8 frames each): the rendered rooms are told
+/// apart through the edge's words and the server's models, the figures land in the report, and a
+/// query with 100 places stays under 1 ms.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn places_suite_recognizes_rendered_rooms() {
+    let opts = AccuracyOptions {
+        suite: "places".into(),
+        frames: Some(8),
+        progress: false,
+        ..AccuracyOptions::default()
+    };
+    let report = run(&opts).await.expect("benchmark runs");
+    assert_eq!(report.places.len(), 2, "paper and ten-rooms designs");
+    let paper = &report.places[0];
+    assert_eq!((paper.design.as_str(), paper.places), ("paper", 3));
+    for s in &paper.scorings {
+        assert_eq!(s.panoramas, 10, "{}", s.scoring);
+        assert!(s.panoramas_correct >= 8, "{}: {s:?}", s.scoring);
+        assert!(s.frame_accuracy_pct > 60.0, "{}: {s:?}", s.scoring);
+        assert_eq!(s.controls.len(), 2);
+    }
+    let q100 = report
+        .place_queries
+        .iter()
+        .find(|q| q.places == 100)
+        .unwrap();
+    assert!(
+        q100.leaf_us < 1000.0 && q100.hierarchical_us < 1000.0,
+        "{q100:?}"
+    );
+    assert!(report.targets.iter().any(|t| t.suite == "places"));
+}

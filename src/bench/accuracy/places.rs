@@ -233,38 +233,51 @@ fn paper() -> anyhow::Result<Design> {
 }
 
 /// Ten generated rooms in a row (6 × 6 m each, seeded fixtures) and an unfurnished control room.
+///
+/// Every room takes a main and a second kind of luminaire from [`LUMINAIRES`] with a colour and a
+/// brightness of its own, and vents of one size: rooms share the tiles (the paper's shared floor and
+/// wall colours) and differ in what hangs from the ceiling.
 fn ten_rooms() -> anyhow::Result<Design> {
     let mut s = Scenario::parse(scenarios::PLACES, Path::new("."))?;
     s.lamps.clear();
     s.ceiling.vents.clear();
     let mut rng = ChaCha8Rng::seed_from_u64(2024);
-    let colours = [[1.0, 0.9, 0.75], [0.8, 0.9, 1.0], [1.0, 0.75, 0.4]];
     let mut places = Vec::new();
     for r in 0..10 {
         let x0 = 6.0 * r as f64;
-        let (kind, colour) = (rng.random_range(0..3), colours[rng.random_range(0..3)]);
-        for _ in 0..rng.random_range(2..=6) {
-            let (size_m, yaw_rad) = match kind {
-                0 => ([1.2, 0.3], 0.0),
-                1 => ([1.2, 0.3], std::f64::consts::FRAC_PI_2),
-                _ => ([0.6, 0.6], std::f64::consts::FRAC_PI_4),
+        for (kind, count) in [
+            (
+                rng.random_range(0..LUMINAIRES.len()),
+                rng.random_range(2..=4),
+            ),
+            (
+                rng.random_range(0..LUMINAIRES.len()),
+                rng.random_range(0..=2),
+            ),
+        ] {
+            let (size_m, yaw_rad) = LUMINAIRES[kind];
+            let colour = COLOURS[rng.random_range(0..COLOURS.len())];
+            let brightness_dn_per_s = if rng.random_range(0..2) == 0 {
+                60000.0
+            } else {
+                30000.0
             };
-            s.lamps.push(Lamp {
-                centre_m: [x0 + rng.random_range(0.8..5.2), rng.random_range(0.8..5.2)],
-                size_m,
-                yaw_rad,
-                colour,
-                ..Lamp::default()
-            });
+            for _ in 0..count {
+                s.lamps.push(Lamp {
+                    centre_m: [x0 + rng.random_range(0.8..5.2), rng.random_range(0.8..5.2)],
+                    size_m,
+                    yaw_rad,
+                    colour,
+                    brightness_dn_per_s,
+                    ..Lamp::default()
+                });
+            }
         }
-        for _ in 0..rng.random_range(0..=3) {
-            let (cx, cy, half) = (
-                x0 + rng.random_range(1.0..5.0),
-                rng.random_range(1.0..5.0),
-                rng.random_range(0.15..0.6),
-            );
+        let [hx, hy] = VENTS[rng.random_range(0..VENTS.len())];
+        for _ in 0..rng.random_range(1..=3) {
+            let (cx, cy) = (x0 + rng.random_range(1.0..5.0), rng.random_range(1.0..5.0));
             s.ceiling.vents.push(Vent {
-                rect: [cx - half, cy - half, cx + half, cy + half],
+                rect: [cx - hx, cy - hy, cx + hx, cy + hy],
                 reflectance: 0.08,
             });
         }
@@ -283,6 +296,28 @@ fn ten_rooms() -> anyhow::Result<Design> {
         controls: vec![[63.0, 3.0], [62.4, 2.2]],
     })
 }
+
+/// Luminaire shapes of the generated rooms: size (m) and yaw (rad).
+const LUMINAIRES: [([f64; 2], f64); 6] = [
+    ([1.2, 0.3], 0.0),                         // twin tube
+    ([1.2, 0.6], 0.0),                         // wide fitting
+    ([0.6, 0.6], std::f64::consts::FRAC_PI_4), // square panel, diagonal
+    ([0.3, 0.3], 0.0),                         // downlight
+    ([2.4, 0.15], 0.0),                        // long strip
+    ([0.6, 0.6], 0.0),                         // square panel, square-on
+];
+
+/// Lamp colours (relative RGB): warm, cool, amber, neutral, green-tinted.
+const COLOURS: [[f64; 3]; 5] = [
+    [1.0, 0.9, 0.75],
+    [0.8, 0.9, 1.0],
+    [1.0, 0.75, 0.4],
+    [1.0, 1.0, 1.0],
+    [0.8, 1.0, 0.8],
+];
+
+/// Vent half-sizes (m): small grille, square, large, slot.
+const VENTS: [[f64; 2]; 4] = [[0.15, 0.15], [0.3, 0.3], [0.6, 0.6], [0.6, 0.1]];
 
 /// Word counts of each frame.
 fn quantize(vocab: &EdgeVocabulary, frames: &[Vec<[f32; 24]>]) -> Panorama {
