@@ -166,6 +166,7 @@ impl SynthRobot {
             leds,
             visual_odometry: None,
             visual_odometry_stats: None,
+            words: None,
         }
     }
 

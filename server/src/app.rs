@@ -118,6 +118,10 @@ impl Application {
             limits.max_leds_per_observation,
             limits.max_clock_skew_s,
         )
+        .with_places(crate::grpc::PlaceSource {
+            store: self.state.store.clone(),
+            models: self.state.places.clone(),
+        })
         .into_server(limits.max_grpc_message_bytes);
         let grpc_server = tokio::spawn(
             tonic::transport::Server::builder()

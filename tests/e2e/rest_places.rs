@@ -190,3 +190,105 @@ async fn places_are_trained_recognized_exported_and_imported() {
     assert_eq!(edges["edges"].as_array().unwrap().len(), 2);
     app.stop().await;
 }
+
+/// Observations carrying visual words get the robot's room back over gRPC and in the REST pose;
+/// a jump to a non-adjacent room is flagged as a probable new place, not believed.
+#[tokio::test]
+async fn streamed_words_give_the_robots_room() {
+    let app = spawn_app().await;
+    let map = app.create_demo_map("lab").await;
+    for (id, name) in [
+        ("robot-lab", "Robot Lab"),
+        ("north-lab", "North Lab"),
+        ("lobby", "Lobby"),
+    ] {
+        let (s, b) = app
+            .post("/v1/maps/lab/places", &json!({"id": id, "name": name}))
+            .await;
+        assert_eq!(s, StatusCode::CREATED, "{b}");
+    }
+    app.put(
+        "/v1/maps/lab/places/adjacency",
+        &json!({"edges": [["robot-lab", "north-lab"]]}),
+    )
+    .await;
+    let (s, b) = app
+        .post(
+            "/v1/vocabularies",
+            &json!({"id": "v1", "descriptors": descriptors(), "branching": 4, "depth": 1}),
+        )
+        .await;
+    assert_eq!(s, StatusCode::CREATED, "{b}");
+    let (_, doc) = app.get("/v1/vocabularies/v1").await;
+    let edge = asterism_edge::vision::words::Vocabulary::from_json(&doc.to_string()).unwrap();
+    let word = |c: usize| {
+        let mut d = [0f32; 24];
+        d[c] = 1.0;
+        edge.quantize(&d)
+    };
+    for (c, room) in ["robot-lab", "north-lab", "lobby"].iter().enumerate() {
+        let s = json!({ word(c).to_string(): 5, word(3).to_string(): 1 });
+        let body = json!({"vocabulary_id": "v1", "samples": [s.clone(), s]});
+        app.post(&format!("/v1/maps/lab/places/{room}/samples"), &body)
+            .await;
+    }
+    let token = app.register("rb", "lab").await;
+    let mut robot = crate::harness::synth_robot(&map, 3);
+    let mut link = app.link("rb", &token, &robot).await;
+    let mut place_after = |room: usize| {
+        let mut o = robot.next_observation();
+        o.words = Some(asterism_proto::v1::VisualWords {
+            vocabulary_id: "v1".into(),
+            word: vec![word(room), word(3)],
+            count: vec![4, 1],
+        });
+        o
+    };
+    let mut last = None;
+    // The current room is the majority of the last five accepted decisions.
+    for (k, room) in [0, 0, 1, 1, 1, 2].into_iter().enumerate() {
+        link.observe(place_after(room)).await.unwrap();
+        let answers = link.answers().await.unwrap();
+        last = crate::harness::pose_of(&answers).and_then(|p| p.place);
+        let p = last.as_ref().expect("a place with every answer");
+        match room {
+            0 => assert_eq!(
+                (p.id.as_str(), p.name.as_str(), p.status.as_str()),
+                ("robot-lab", "Robot Lab", "known")
+            ),
+            1 => {
+                // Adjacent, so believed; the current room once it is the majority (a tie goes to
+                // the most recent).
+                let current = if k < 3 { "robot-lab" } else { "north-lab" };
+                assert_eq!(
+                    (p.id.as_str(), p.best.as_str(), p.status.as_str()),
+                    (current, "north-lab", "known"),
+                    "{p:?}"
+                );
+            }
+            _ => {
+                assert_eq!(p.status, "probable_new_place", "{p:?}");
+                assert_eq!(
+                    (p.best.as_str(), p.id.as_str()),
+                    ("lobby", "north-lab"),
+                    "not believed yet"
+                );
+            }
+        }
+    }
+    assert!(last.is_some());
+    let (_, pose) = app.get("/v1/robots/rb/pose").await;
+    assert_eq!(pose["place"]["id"], "north-lab", "{pose}");
+    assert_eq!(pose["place"]["status"], "probable_new_place");
+    // Bad words are refused, naming the field.
+    let mut o = robot.next_observation();
+    o.words = Some(asterism_proto::v1::VisualWords {
+        vocabulary_id: "v1".into(),
+        word: vec![1, 2],
+        count: vec![1],
+    });
+    link.observe(o).await.unwrap();
+    let e = crate::harness::error_of(&link.answers().await.unwrap()).expect("refused");
+    assert_eq!(e.field, "words.count");
+    app.stop().await;
+}

@@ -77,6 +77,7 @@ impl ObservationBuilder {
                 ceiling_height_m: s.ceiling_height_m,
                 degraded: s.degraded,
             }),
+            words: None,
         }
     }
 }

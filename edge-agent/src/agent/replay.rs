@@ -60,7 +60,7 @@ pub fn odometry_at(samples: &[OdomSample], t_s: f64) -> OdomSample {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Next {
     /// An observation and its capture time (UNIX-epoch s).
-    Observation(pb::Observation, f64),
+    Observation(Box<pb::Observation>, f64),
     /// A frame was captured but had no odometry, so nothing is sent.
     Dropped,
     /// The camera has no more frames (a recording's end).
@@ -168,7 +168,7 @@ impl RobotAgent {
             let observation = self
                 .builder
                 .build(ns, wheels, visual.as_ref(), &self.bearings);
-            return Ok(Next::Observation(observation, t));
+            return Ok(Next::Observation(Box::new(observation), t));
         }
     }
 }

@@ -185,7 +185,7 @@ pub async fn run(config_path: &Path) -> anyhow::Result<RunSummary> {
             None => None,
         };
         let (obs, t) = match agent.next_observation(exposure_mid)? {
-            Next::Observation(obs, t) => (obs, t),
+            Next::Observation(obs, t) => (*obs, t),
             Next::Dropped => continue,
             Next::End => break,
         };

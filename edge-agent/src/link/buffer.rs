@@ -133,6 +133,7 @@ mod tests {
             }),
             visual_odometry: None,
             visual_odometry_stats: None,
+            words: None,
             leds: (0..leds)
                 .map(|_| pb::LedDetection {
                     bearing_x: 0.1,

@@ -10,6 +10,7 @@ pub mod history;
 mod map_snapshot;
 mod observe;
 mod params;
+mod place;
 mod snapshot;
 mod visual;
 
@@ -23,6 +24,7 @@ pub use actor::{Command, Observed};
 pub use map_snapshot::MapSnapshot;
 pub use observe::{LedInput, LocalizerState, ObsError, ObservationInput};
 pub use params::FilterConfig;
+pub use place::{PlaceEvidence, PlaceView};
 pub use snapshot::{PoseSnapshot, matrix_from_row_major, row_major};
 pub use visual::OdomSource;
 

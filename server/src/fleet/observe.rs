@@ -34,6 +34,8 @@ pub struct ObservationInput {
     pub source: OdomSource,
     /// Visual odometry sent beside the wheels, fused as a measurement of the increment.
     pub visual: Option<OdomReading>,
+    /// Place scores of the observation's visual words, when it carried any.
+    pub place: Option<super::PlaceEvidence>,
     /// LED detections.
     pub leds: Vec<LedInput>,
 }
@@ -111,6 +113,8 @@ pub struct LocalizerState {
     last_source: Option<OdomSource>,
     visual: VisualBaseline,
     ceiling_height_m: Option<f64>,
+    places: super::place::PlaceMemory,
+    place: Option<super::PlaceView>,
     last_fix_ns: Option<i64>,
     stamp_ns: Option<i64>,
     status: TrackingStatus,
@@ -148,6 +152,8 @@ impl LocalizerState {
             last_source: None,
             visual: VisualBaseline::default(),
             ceiling_height_m: None,
+            places: Default::default(),
+            place: None,
             last_fix_ns: None,
             stamp_ns: None,
             status: TrackingStatus::Uninitialized,
@@ -259,6 +265,7 @@ impl LocalizerState {
         s.landmark_ids.clone_from(&self.landmark_ids);
         s.fix = self.fix;
         s.ceiling_height_m = self.ceiling_height_m;
+        s.place.clone_from(&self.place);
         s
     }
 
@@ -281,6 +288,11 @@ impl LocalizerState {
                 tracing::warn!(robot = %self.robot_id, seq = obs.seq, error = %e, "prediction skipped");
             }
             self.reloc.predict(u);
+        }
+        if let Some(ev) = &obs.place
+            && let Some(view) = self.places.decide(&self.robot_id, ev)
+        {
+            self.place = Some(view);
         }
         self.apply_landmarks(map, obs.capture_ns);
         self.update_status(obs.capture_ns);

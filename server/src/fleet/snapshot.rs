@@ -36,6 +36,8 @@ pub struct PoseSnapshot {
     pub fix: Option<(Vector3<f64>, Matrix3<f64>)>,
     /// Height of the last observation's identified LEDs above the camera, m.
     pub ceiling_height_m: Option<f64>,
+    /// The room decision after the last observation with visual words.
+    pub place: Option<super::PlaceView>,
 }
 
 impl PoseSnapshot {
@@ -55,6 +57,7 @@ impl PoseSnapshot {
             landmark_ids: Vec::new(),
             fix: None,
             ceiling_height_m: None,
+            place: None,
         }
     }
 

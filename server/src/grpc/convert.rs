@@ -136,6 +136,7 @@ pub fn observation(
         source,
         visual,
         leds,
+        place: None,
     })
 }
 
@@ -264,6 +265,20 @@ pub fn pose(s: &PoseSnapshot) -> pb::PoseEstimate {
             covariance: crate::fleet::row_major(&r).to_vec(),
         }),
         ceiling_height_m: s.ceiling_height_m.unwrap_or(0.0),
+        place: s.place.as_ref().map(|p| pb::PlaceEstimate {
+            id: p.id.clone().unwrap_or_default(),
+            name: p.name.clone().unwrap_or_default(),
+            score: p.best.as_ref().map_or(0.0, |b| b.1),
+            best: p.best.as_ref().map(|b| b.0.clone()).unwrap_or_default(),
+            runner_up: p
+                .runner_up
+                .as_ref()
+                .map(|b| b.0.clone())
+                .unwrap_or_default(),
+            runner_up_score: p.runner_up.as_ref().map_or(0.0, |b| b.1),
+            unknown: p.unknown,
+            status: p.status.into(),
+        }),
     }
 }
 
@@ -277,6 +292,36 @@ pub fn error(seq: u64, e: &ObsError) -> pb::ServerMessage {
             code: e.code.to_owned(),
         })),
     }
+}
+
+/// Most distinct words in one observation's `words`.
+pub const MAX_WORDS: usize = 4096;
+
+/// An observation's visual words: vocabulary id and word → count.
+pub type Words = (String, std::collections::BTreeMap<u32, u32>);
+
+/// The observation's visual words, checked.
+pub fn words(o: &pb::Observation) -> Result<Option<Words>, ObsError> {
+    let Some(w) = &o.words else { return Ok(None) };
+    if w.vocabulary_id.is_empty() || w.vocabulary_id.len() > 64 {
+        return Err(invalid("words.vocabulary_id", "must be 1 to 64 characters"));
+    }
+    if w.word.len() != w.count.len() {
+        return Err(invalid("words.count", "must have one count per word"));
+    }
+    if w.word.len() > MAX_WORDS {
+        return Err(invalid("words.word", format!("at most {MAX_WORDS} words")));
+    }
+    let mut counts = std::collections::BTreeMap::new();
+    for (i, (word, n)) in w.word.iter().zip(&w.count).enumerate() {
+        if !(1..=1_000_000).contains(n) {
+            return Err(invalid(format!("words.count[{i}]"), "must be 1 to 1000000"));
+        }
+        if counts.insert(*word, *n).is_some() {
+            return Err(invalid(format!("words.word[{i}]"), "each word once"));
+        }
+    }
+    Ok(Some((w.vocabulary_id.clone(), counts)))
 }
 
 #[cfg(test)]
@@ -298,6 +343,7 @@ mod tests {
             }),
             visual_odometry: None,
             visual_odometry_stats: None,
+            words: None,
             leds: vec![pb::LedDetection {
                 bearing_x: 0.0,
                 bearing_y: 0.6,

@@ -28,10 +28,17 @@ pub struct BuiltModel {
     /// Calibrated rejection threshold per scoring (`None` when no training sample is recognised).
     pub thresholds: BTreeMap<&'static str, Option<f64>>,
     /// The map's adjacency edges.
-    pub adjacency: Adjacency,
+    pub adjacency: Arc<Adjacency>,
+    /// Place names by id.
+    pub names: Arc<BTreeMap<String, String>>,
     /// Training samples the model was built from.
     pub samples: usize,
+    /// Distinguishes this build from every other one (robots restart their place memory).
+    pub generation: u64,
 }
+
+/// Builds so far, for [`BuiltModel::generation`].
+static BUILDS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
 /// The cache; cheap to share.
 #[derive(Default)]
@@ -91,7 +98,13 @@ impl PlaceModels {
             )));
         }
         let edges = store.adjacency(map_id).await?;
-        let built = tokio::task::spawn_blocking(move || build(vocabulary, &samples, &edges))
+        let names = store
+            .list_places(map_id)
+            .await?
+            .into_iter()
+            .map(|p| (p.id, p.name))
+            .collect();
+        let built = tokio::task::spawn_blocking(move || build(vocabulary, &samples, &edges, names))
             .await
             .map_err(|e| ApiError::Internal(anyhow::anyhow!("{e}")))??;
         tracing::info!(map = %map_id, vocabulary = %vocabulary_id, places = built.model.places().len(), samples = built.samples, "place model built");
@@ -105,6 +118,7 @@ fn build(
     vocabulary: Vocabulary,
     samples: &[Sample],
     edges: &[(String, String)],
+    names: BTreeMap<String, String>,
 ) -> Result<BuiltModel, ApiError> {
     let model = PlaceModel::build_from_vocabulary(&vocabulary, samples)
         .map_err(|e| ApiError::Internal(anyhow::anyhow!("stored samples: {e}")))?;
@@ -126,8 +140,12 @@ fn build(
     Ok(BuiltModel {
         vocabulary,
         thresholds,
-        adjacency: Adjacency::new(edges.iter().map(|(a, b)| (a.as_str(), b.as_str()))),
+        adjacency: Arc::new(Adjacency::new(
+            edges.iter().map(|(a, b)| (a.as_str(), b.as_str())),
+        )),
+        names: Arc::new(names),
         samples: samples.len(),
+        generation: BUILDS.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
         model,
     })
 }

@@ -28,8 +28,32 @@ pub struct PoseView {
     pub status: &'static str,
     /// Seconds since the last accepted landmark fix (null if none).
     pub last_fix_age_s: Option<f64>,
+    /// The room the robot is recognized in (null until visual words arrive for a map with trained
+    /// places).
+    pub place: Option<PlaceJson>,
     /// The pose with the field names of VDA 5050's `agvPosition`.
     pub agv_position: AgvPosition,
+}
+
+/// A place-recognition decision.
+#[derive(Debug, Clone, Serialize)]
+pub struct PlaceJson {
+    /// The place the robot is believed to be in; null when unknown.
+    pub id: Option<String>,
+    /// Its name.
+    pub name: Option<String>,
+    /// The latest words' best place and its TF-IDF score.
+    pub best: Option<String>,
+    /// That score.
+    pub score: Option<f64>,
+    /// The runner-up.
+    pub runner_up: Option<String>,
+    /// Its score.
+    pub runner_up_score: Option<f64>,
+    /// True when the latest best score is below the rejection threshold.
+    pub unknown: bool,
+    /// `known`, `unknown` or `probable_new_place`.
+    pub status: &'static str,
 }
 
 /// VDA 5050 `agvPosition`.
@@ -80,6 +104,16 @@ impl PoseView {
             stamp: s.stamp_ns.and_then(rfc3339),
             status: status.as_str(),
             last_fix_age_s: s.last_fix_age_s(now_ns),
+            place: s.place.as_ref().map(|p| PlaceJson {
+                id: p.id.clone(),
+                name: p.name.clone(),
+                best: p.best.as_ref().map(|b| b.0.clone()),
+                score: p.best.as_ref().map(|b| b.1),
+                runner_up: p.runner_up.as_ref().map(|b| b.0.clone()),
+                runner_up_score: p.runner_up.as_ref().map(|b| b.1),
+                unknown: p.unknown,
+                status: p.status,
+            }),
             agv_position: AgvPosition {
                 x: if init { s.pose.x } else { 0.0 },
                 y: if init { s.pose.y } else { 0.0 },
