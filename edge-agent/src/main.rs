@@ -116,6 +116,11 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Visual words for place recognition (descriptors, training samples, recognition).
+    Places {
+        #[command(subcommand)]
+        command: PlacesCmd,
+    },
     /// Learn the colour palette from frames of known landmarks and write it
     /// as JSON; with --config, point the robot's edge.toml at it.
     CalibrateColors {
@@ -134,6 +139,95 @@ enum Cmd {
         #[arg(long)]
         config: Option<PathBuf>,
     },
+}
+
+#[derive(Subcommand)]
+enum PlacesCmd {
+    /// Print the descriptors of images as the body of `POST /v1/vocabularies`.
+    Descriptors {
+        /// Folder of PNG/JPEG frames.
+        #[arg(long)]
+        images: PathBuf,
+        /// Id of the vocabulary to train.
+        #[arg(long)]
+        id: String,
+    },
+    /// Record frames as training samples of a place.
+    Record {
+        /// The place id.
+        #[arg(long)]
+        place: String,
+        /// Folder of PNG/JPEG frames taken at the place.
+        #[arg(long)]
+        images: PathBuf,
+        #[command(flatten)]
+        api: ApiArgs,
+    },
+    /// Print each image's place scores.
+    Recognize {
+        /// PNG or JPEG files.
+        #[arg(required = true)]
+        images: Vec<PathBuf>,
+        /// `leaf`, `hierarchical` or `l1`.
+        #[arg(long, default_value = "leaf")]
+        scoring: String,
+        #[command(flatten)]
+        api: ApiArgs,
+        /// Print JSON (the only format).
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// The server's REST API, the map and the vocabulary.
+#[derive(clap::Args)]
+struct ApiArgs {
+    /// REST base URL.
+    #[arg(long, default_value = "http://127.0.0.1:8080/v1")]
+    api: String,
+    /// API key (or ASTERISM_API_KEY): admin to record, viewer to recognize.
+    #[arg(long, env = "ASTERISM_API_KEY", hide_env_values = true)]
+    api_key: String,
+    /// The map the places belong to.
+    #[arg(long)]
+    map: String,
+    /// Vocabulary file, as downloaded from `GET /v1/vocabularies/{id}`.
+    #[arg(long)]
+    vocabulary: PathBuf,
+}
+
+impl ApiArgs {
+    fn api(&self) -> cli::places::Api {
+        cli::places::Api {
+            url: self.api.clone(),
+            key: self.api_key.clone(),
+        }
+    }
+}
+
+async fn places(command: PlacesCmd) -> anyhow::Result<()> {
+    let out = match command {
+        PlacesCmd::Descriptors { images, id } => {
+            cli::places::descriptors(&cli::places::images_in(&images)?, &id)?
+        }
+        PlacesCmd::Record { place, images, api } => {
+            let vocab = cli::places::load_vocabulary(&api.vocabulary)?;
+            let images = cli::places::images_in(&images)?;
+            cli::places::record(&api.api(), &api.map, &place, &vocab, &images).await?
+        }
+        PlacesCmd::Recognize {
+            images,
+            scoring,
+            api,
+            json: _,
+        } => {
+            let vocab = cli::places::load_vocabulary(&api.vocabulary)?;
+            let r = cli::places::recognize(&api.api(), &api.map, &vocab, &images, &scoring).await?;
+            serde_json::to_value(r)?
+        }
+    };
+    println!("{}", serde_json::to_string_pretty(&out)?);
+    Ok(())
 }
 
 #[tokio::main]
@@ -257,6 +351,7 @@ async fn main() -> anyhow::Result<()> {
             println!("{}", serde_json::to_string_pretty(&report)?);
             Ok(())
         }
+        Cmd::Places { command } => places(command).await,
         Cmd::CalibrateColors {
             scenario,
             labels,

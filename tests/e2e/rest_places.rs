@@ -292,3 +292,97 @@ async fn streamed_words_give_the_robots_room() {
     assert_eq!(e.field, "words.count");
     app.stop().await;
 }
+
+/// Renders `frames` headings at `spot` of the place scenario into `dir` as PNGs.
+fn render_panorama(dir: &std::path::Path, spot: [f64; 2], frames: usize, offset: f64) {
+    use asterism_edge::sim::pose::{Pose, Twist};
+    use asterism_edge::sim::render::{Frame, Interval, Renderer};
+    let s = asterism_edge::sim::scenario::Scenario::parse(
+        asterism_edge::sim::scenarios::PLACES,
+        std::path::Path::new("."),
+    )
+    .unwrap();
+    let camera = asterism_edge::sim::camera::camera_model(&s.camera).unwrap();
+    let mut r = Renderer::new(&s, Box::new(camera));
+    let mut f = Frame::new(s.camera.width, s.camera.height);
+    std::fs::create_dir_all(dir).unwrap();
+    for k in 0..frames {
+        let theta = offset + std::f64::consts::TAU * k as f64 / frames as f64;
+        let pose = Pose {
+            x: spot[0],
+            y: spot[1],
+            theta,
+        };
+        let window = Interval {
+            start: 0.0,
+            end: s.camera.exposure_s,
+        };
+        r.render(&pose, &Twist::default(), (0.0, 0.0), window, &[], &mut f)
+            .unwrap();
+        image::RgbImage::from_raw(f.width, f.height, f.data.clone())
+            .unwrap()
+            .save(dir.join(format!("frame{k:02}.png")))
+            .unwrap();
+    }
+}
+
+/// The edge's `places` commands on rendered rooms: descriptors train the server's vocabulary,
+/// frames recorded at each room become its samples, and other frames are recognized.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rendered_rooms_are_recorded_and_recognized_through_the_edge_commands() {
+    use asterism_edge::cli::places;
+    let app = spawn_app().await;
+    app.create_demo_map("lab").await;
+    let dir = tempfile::tempdir().unwrap();
+    let rooms = [
+        ("robot-lab", [3.0, 3.0], [2.4, 3.6]),
+        ("north-lab", [9.0, 3.0], [9.6, 2.4]),
+        ("lobby", [15.0, 3.0], [14.4, 3.6]),
+    ];
+    let mut training = Vec::new();
+    for (room, train, test) in rooms {
+        render_panorama(&dir.path().join(room), train, 12, 0.0);
+        render_panorama(&dir.path().join(format!("{room}-test")), test, 4, 0.4);
+        training.extend(places::images_in(&dir.path().join(room)).unwrap());
+        let (s, b) = app
+            .post("/v1/maps/lab/places", &json!({"id": room, "name": room}))
+            .await;
+        assert_eq!(s, StatusCode::CREATED, "{b}");
+    }
+    let mut body = places::descriptors(&training, "rooms").unwrap();
+    // Few training frames: a smaller tree (64 words) generalizes better.
+    body["depth"] = json!(2);
+    let (s, b) = app.post("/v1/vocabularies", &body).await;
+    assert_eq!(s, StatusCode::CREATED, "{b}");
+    let (_, doc) = app.get("/v1/vocabularies/rooms").await;
+    let path = dir.path().join("rooms.json");
+    std::fs::write(&path, doc.to_string()).unwrap();
+    let vocab = places::load_vocabulary(&path).unwrap();
+    let api = places::Api {
+        url: format!("http://{}/v1", app.http),
+        key: crate::harness::ADMIN_KEY.into(),
+    };
+    for (room, _, _) in rooms {
+        let images = places::images_in(&dir.path().join(room)).unwrap();
+        let answer = places::record(&api, "lab", room, &vocab, &images)
+            .await
+            .unwrap();
+        assert_eq!(answer["samples"], 12, "{answer}");
+    }
+    let (mut right, mut total) = (0, 0);
+    for (room, _, _) in rooms {
+        let images = places::images_in(&dir.path().join(format!("{room}-test"))).unwrap();
+        for r in places::recognize(&api, "lab", &vocab, &images, "leaf")
+            .await
+            .unwrap()
+        {
+            total += 1;
+            right += usize::from(r.result["place"] == room);
+        }
+    }
+    assert!(
+        right * 4 >= total * 3,
+        "{right} of {total} frames recognized"
+    );
+    app.stop().await;
+}

@@ -4,6 +4,7 @@
 pub mod calibrate;
 pub mod detect;
 pub mod flow;
+pub mod places;
 pub mod run;
 pub mod sim;
 

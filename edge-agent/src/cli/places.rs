@@ -1,0 +1,157 @@
+//! `asterism-edge places …`: visual words of images for place recognition — descriptors for
+//! training a vocabulary, training samples recorded at a place, and recognition of images — against
+//! the server's REST API (an admin API key records, a viewer key recognizes).
+//!
+//! Images are PNG or JPEG, read as RGB; each image's salient windows become descriptors
+//! (`vision::words`) and, through the vocabulary downloaded from the server, word counts.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::vision::words::{Feature, FeatureExtractor, Vocabulary, WordParams};
+
+/// Where the server's REST API is and how to reach it.
+#[derive(Debug, Clone)]
+pub struct Api {
+    /// Base URL, e.g. `http://127.0.0.1:8080/v1`.
+    pub url: String,
+    /// API key.
+    pub key: String,
+}
+
+/// The images of `dir` (PNG/JPEG), sorted by name.
+pub fn images_in(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    let mut out: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| anyhow::anyhow!("--images {}: {e}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.extension()
+                .and_then(|e| e.to_str())
+                .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg"))
+        })
+        .collect();
+    out.sort();
+    anyhow::ensure!(
+        !out.is_empty(),
+        "--images {}: no PNG or JPEG files",
+        dir.display()
+    );
+    Ok(out)
+}
+
+/// The features of one image.
+fn features(path: &Path, params: &WordParams) -> anyhow::Result<Vec<Feature>> {
+    let img = image::open(path)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
+        .to_rgb8();
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let mut extractor = FeatureExtractor::new(w, h, *params)?;
+    let mut out = Vec::new();
+    extractor.extract(img.as_raw(), &mut out)?;
+    Ok(out)
+}
+
+/// Every descriptor of `images`, as the body of `POST /v1/vocabularies` with `id`.
+pub fn descriptors(images: &[PathBuf], id: &str) -> anyhow::Result<serde_json::Value> {
+    let params = WordParams::default();
+    let mut all: Vec<Vec<f32>> = Vec::new();
+    for p in images {
+        all.extend(features(p, &params)?.iter().map(|f| f.descriptor.to_vec()));
+    }
+    anyhow::ensure!(
+        !all.is_empty(),
+        "no salient windows in {} images",
+        images.len()
+    );
+    Ok(serde_json::json!({ "id": id, "descriptors": all }))
+}
+
+/// Word counts of each image in `vocab`.
+pub fn word_counts(
+    images: &[PathBuf],
+    vocab: &Vocabulary,
+) -> anyhow::Result<Vec<BTreeMap<u32, u32>>> {
+    let params = WordParams::default();
+    images
+        .iter()
+        .map(|p| Ok(vocab.word_counts(&features(p, &params)?)))
+        .collect()
+}
+
+/// Reads a vocabulary file (as downloaded from `GET /v1/vocabularies/{id}`).
+pub fn load_vocabulary(path: &Path) -> anyhow::Result<Vocabulary> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| anyhow::anyhow!("--vocabulary {}: {e}", path.display()))?;
+    Vocabulary::from_json(&text)
+        .map_err(|e| anyhow::anyhow!("--vocabulary {}: {e}", path.display()))
+}
+
+async fn post(
+    api: &Api,
+    path: &str,
+    body: &serde_json::Value,
+) -> anyhow::Result<serde_json::Value> {
+    let res = reqwest::Client::new()
+        .post(format!("{}{path}", api.url.trim_end_matches('/')))
+        .bearer_auth(&api.key)
+        .json(body)
+        .send()
+        .await
+        .map_err(|e| anyhow::anyhow!("{}: {e}", api.url))?;
+    let status = res.status();
+    let value: serde_json::Value = res.json().await.unwrap_or(serde_json::Value::Null);
+    anyhow::ensure!(status.is_success(), "POST {path}: {status}: {value}");
+    Ok(value)
+}
+
+/// Records each image as a training sample of `place` of `map`; returns the server's answer.
+pub async fn record(
+    api: &Api,
+    map: &str,
+    place: &str,
+    vocab: &Vocabulary,
+    images: &[PathBuf],
+) -> anyhow::Result<serde_json::Value> {
+    let samples: Vec<BTreeMap<u32, u32>> = word_counts(images, vocab)?
+        .into_iter()
+        .filter(|c| !c.is_empty())
+        .collect();
+    anyhow::ensure!(!samples.is_empty(), "no image had a salient window");
+    let body = serde_json::json!({ "vocabulary_id": vocab.id, "samples": samples });
+    post(api, &format!("/maps/{map}/places/{place}/samples"), &body).await
+}
+
+/// The recognition of one image.
+#[derive(Debug, Serialize)]
+pub struct ImageRecognition {
+    /// The file.
+    pub image: String,
+    /// Distinct words in it.
+    pub words: usize,
+    /// The server's answer (place, name, score, runner-up, unknown, every place's score).
+    pub result: serde_json::Value,
+}
+
+/// Recognizes each image against the places of `map`.
+pub async fn recognize(
+    api: &Api,
+    map: &str,
+    vocab: &Vocabulary,
+    images: &[PathBuf],
+    scoring: &str,
+) -> anyhow::Result<Vec<ImageRecognition>> {
+    let counts = word_counts(images, vocab)?;
+    let mut out = Vec::with_capacity(images.len());
+    for (path, c) in images.iter().zip(counts) {
+        let body =
+            serde_json::json!({ "vocabulary_id": vocab.id, "counts": c, "scoring": scoring });
+        out.push(ImageRecognition {
+            image: path.display().to_string(),
+            words: c.len(),
+            result: post(api, &format!("/maps/{map}/places/recognize"), &body).await?,
+        });
+    }
+    Ok(out)
+}
