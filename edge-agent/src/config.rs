@@ -43,6 +43,10 @@
 //! # [visual_odometry]              # visual and both: settings (vision::vo::VoParams, all optional)
 //! # ceiling_height_m = 2.5         # above the camera, until landmarks give it
 //! # max_tracks = 300
+//!
+//! # [places]                       # optional: visual words for place recognition
+//! # vocabulary = "rooms.json"      # from GET /v1/vocabularies/{id}
+//! # every_frames = 10              # send the words of one frame in this many
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -70,6 +74,8 @@ pub struct EdgeConfig {
     pub visual_odometry: crate::vision::vo::VoParams,
     /// The IR trigger controller; frames are not triggered without it.
     pub trigger: Option<TriggerConfig>,
+    /// Visual words for place recognition; none are sent without it.
+    pub places: Option<PlacesConfig>,
     /// Pace frames by their capture times (false: as fast as the server answers).
     #[serde(default = "yes")]
     pub realtime: bool,
@@ -197,6 +203,21 @@ pub struct DetectorConfig {
     pub palette: Option<PathBuf>,
 }
 
+/// `[places]`: visual words for the server's place recognition.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlacesConfig {
+    /// The vocabulary file (as downloaded from the server).
+    pub vocabulary: PathBuf,
+    /// Send the words of one frame in this many (1–1000). Default 10.
+    #[serde(default = "ten")]
+    pub every_frames: u32,
+}
+
+fn ten() -> u32 {
+    10
+}
+
 /// `[odometry]`: which odometry the robot streams and, for wheels, exactly one source.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -232,6 +253,9 @@ impl EdgeConfig {
         }
         if let Some(p) = &mut c.detector.palette {
             rebase(p);
+        }
+        if let Some(p) = &mut c.places {
+            rebase(&mut p.vocabulary);
         }
         c.validate()
             .map_err(|e| anyhow::anyhow!("config {}: {e}", path.display()))?;
@@ -276,6 +300,12 @@ impl EdgeConfig {
             self.visual_odometry
                 .validate()
                 .map_err(|e| anyhow::anyhow!("visual_odometry: {e}"))?;
+        }
+        if let Some(p) = &self.places {
+            anyhow::ensure!(
+                (1..=1000).contains(&p.every_frames),
+                "places.every_frames must be in [1, 1000]"
+            );
         }
         if let Some(t) = &self.trigger {
             let (lo, hi) = (

@@ -82,6 +82,60 @@ impl ObservationBuilder {
     }
 }
 
+/// Word counts for the wire.
+pub fn visual_words(
+    vocabulary_id: &str,
+    counts: &std::collections::BTreeMap<u32, u32>,
+) -> pb::VisualWords {
+    pb::VisualWords {
+        vocabulary_id: vocabulary_id.into(),
+        word: counts.keys().copied().collect(),
+        count: counts.values().copied().collect(),
+    }
+}
+
+/// The visual words of every `every`-th frame, for place recognition on the server.
+pub struct WordsSource {
+    vocabulary: crate::vision::words::Vocabulary,
+    extractor: crate::vision::words::FeatureExtractor,
+    features: Vec<crate::vision::words::Feature>,
+    every: u32,
+    frame: u32,
+}
+
+impl WordsSource {
+    /// Words of `width`×`height` RGB frames in `vocabulary`, every `every` frames (≥ 1).
+    pub fn new(
+        vocabulary: crate::vision::words::Vocabulary,
+        width: usize,
+        height: usize,
+        every: u32,
+    ) -> Result<Self, crate::vision::words::WordsError> {
+        let params = crate::vision::words::WordParams::default();
+        Ok(Self {
+            extractor: crate::vision::words::FeatureExtractor::new(width, height, params)?,
+            vocabulary,
+            features: Vec::new(),
+            every: every.max(1),
+            frame: 0,
+        })
+    }
+
+    /// The words of this RGB frame when it is one to send.
+    pub fn next(
+        &mut self,
+        rgb: &[u8],
+    ) -> Result<Option<pb::VisualWords>, crate::vision::words::WordsError> {
+        self.frame = self.frame.wrapping_add(1);
+        if (self.frame - 1) % self.every != 0 {
+            return Ok(None);
+        }
+        self.extractor.extract(rgb, &mut self.features)?;
+        let counts = self.vocabulary.word_counts(&self.features);
+        Ok((!counts.is_empty()).then(|| visual_words(&self.vocabulary.id, &counts)))
+    }
+}
+
 /// A cumulative odometry pose for the wire, its covariance symmetrized.
 fn odometry(pose: [f64; 3], c: &Matrix3<f64>) -> pb::Odometry {
     pb::Odometry {
@@ -117,5 +171,55 @@ impl OdometryMode {
     /// Whether visual odometry is streamed.
     pub fn visual(self) -> bool {
         matches!(self, OdometryMode::Visual | OdometryMode::Both)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A root and two leaves: dark and bright windows.
+    fn vocabulary() -> crate::vision::words::Vocabulary {
+        let node = |v: f32, children: Vec<u32>, parent: Option<u32>, level: u8| serde_json::json!({"centroid": vec![v; 24], "children": children, "parent": parent, "level": level});
+        let doc = serde_json::json!({
+            "id": "v", "dim": 24, "branching": 2, "depth": 1,
+            "nodes": [node(0.5, vec![1, 2], None, 0), node(0.1, vec![], Some(0), 1), node(0.9, vec![], Some(0), 1)],
+        });
+        crate::vision::words::Vocabulary::from_json(&doc.to_string()).unwrap()
+    }
+
+    #[test]
+    fn words_go_out_every_nth_frame_and_never_empty() {
+        let (w, h) = (64, 48);
+        let mut source = WordsSource::new(vocabulary(), w, h, 3).unwrap();
+        // A bright square on a dark frame: salient windows exist.
+        let mut rgb = vec![10u8; w * h * 3];
+        for y in 10..30 {
+            for x in 20..40 {
+                rgb[(y * w + x) * 3..(y * w + x) * 3 + 3].fill(240);
+            }
+        }
+        let sent: Vec<bool> = (0..7)
+            .map(|_| source.next(&rgb).unwrap().is_some())
+            .collect();
+        assert_eq!(sent, [true, false, false, true, false, false, true]);
+        let words = source.next(&rgb).unwrap();
+        assert!(words.is_none(), "frame 8 is not a multiple");
+        let flat = vec![10u8; w * h * 3];
+        let mut every = WordsSource::new(vocabulary(), w, h, 1).unwrap();
+        assert!(
+            every.next(&flat).unwrap().is_none(),
+            "a flat frame has no salient window"
+        );
+        let w = every.next(&rgb).unwrap().expect("words");
+        assert_eq!(
+            (w.vocabulary_id.as_str(), w.word.len()),
+            ("v", w.count.len())
+        );
+        assert!(
+            w.word.iter().all(|x| *x == 1 || *x == 2),
+            "leaf words only: {w:?}"
+        );
+        assert!(WordsSource::new(vocabulary(), w.word.len(), 0, 1).is_err());
     }
 }

@@ -77,6 +77,7 @@ pub struct RobotAgent {
     bearings: Vec<LedBearing>,
     format: PixelFormat,
     gray: Vec<u8>,
+    words: Option<super::WordsSource>,
 }
 
 impl RobotAgent {
@@ -117,7 +118,26 @@ impl RobotAgent {
             bearings: Vec::new(),
             format,
             gray: Vec::new(),
+            words: None,
         })
+    }
+
+    /// Sends the visual words of every `every`-th frame in `vocabulary` (RGB cameras only).
+    pub fn with_words(
+        mut self,
+        vocabulary: crate::vision::words::Vocabulary,
+        every: u32,
+    ) -> anyhow::Result<Self> {
+        anyhow::ensure!(
+            self.format == PixelFormat::Rgb8,
+            "places: visual words need camera.format = \"rgb\""
+        );
+        let (w, h) = (
+            self.pipeline.model.width() as usize,
+            self.pipeline.model.height() as usize,
+        );
+        self.words = Some(super::WordsSource::new(vocabulary, w, h, every)?);
+        Ok(self)
     }
 
     /// The ceiling height above the camera (m) the server measured from landmarks at `t_s`
@@ -165,9 +185,12 @@ impl RobotAgent {
             let cov = wheels.map(|o| Matrix3::from_diagonal(&o.var.into()));
             let wheels = wheels.zip(cov.as_ref()).map(|(o, c)| (o.pose, c));
             let ns = (t * 1e9).round() as i64;
-            let observation = self
+            let mut observation = self
                 .builder
                 .build(ns, wheels, visual.as_ref(), &self.bearings);
+            if let Some(w) = &mut self.words {
+                observation.words = w.next(&frame.data)?;
+            }
             return Ok(Next::Observation(Box::new(observation), t));
         }
     }

@@ -69,6 +69,7 @@ pub struct SimAgent {
     vo: Option<VisualOdometry>,
     vo_last: Option<(VoPose, VoStats)>,
     gray: Vec<u8>,
+    words: Option<super::WordsSource>,
 }
 
 impl SimAgent {
@@ -138,7 +139,24 @@ impl SimAgent {
             vo: None,
             vo_last: None,
             gray: Vec::new(),
+            words: None,
         })
+    }
+
+    /// Sends the visual words of every `every`-th frame in `vocabulary` (place recognition).
+    pub fn with_words(
+        mut self,
+        vocabulary: crate::vision::words::Vocabulary,
+        every: u32,
+    ) -> Result<Self, crate::vision::words::WordsError> {
+        let f = self.sim.frame();
+        self.words = Some(super::WordsSource::new(
+            vocabulary,
+            f.width as usize,
+            f.height as usize,
+            every,
+        )?);
+        Ok(self)
     }
 
     /// Chooses the odometry the agent streams; with visual odometry, the rendered frames are tracked
@@ -211,9 +229,17 @@ impl SimAgent {
             .mode
             .wheels()
             .then_some(([o.pose.x, o.pose.y, o.pose.theta], &o.covariance));
-        let observation =
+        let mut observation =
             self.builder
                 .build(capture_ns, wheels, self.vo_last.as_ref(), &self.bearings);
+        if let Some(w) = &mut self.words {
+            observation.words = w.next(&self.sim.frame().data).map_err(|e| {
+                SimAgentError::Vision(VisionError::InvalidParam {
+                    field: "words",
+                    reason: e.to_string(),
+                })
+            })?;
+        }
         Ok(Some(SimFrame { observation, step }))
     }
 }

@@ -91,7 +91,11 @@ pub async fn agent(config: &EdgeConfig) -> anyhow::Result<(RobotAgent, Mounting)
         (true, None, None) => anyhow::bail!("odometry needs `csv` or `udp`"),
     };
     let visual = o.mode.visual().then_some(config.visual_odometry);
-    let agent = RobotAgent::new(camera, format, model, mounting, palette, odometry, visual)?;
+    let mut agent = RobotAgent::new(camera, format, model, mounting, palette, odometry, visual)?;
+    if let Some(p) = &config.places {
+        let vocab = super::places::load_vocabulary(&p.vocabulary)?;
+        agent = agent.with_words(vocab, p.every_frames)?;
+    }
     Ok((agent, mounting))
 }
 
