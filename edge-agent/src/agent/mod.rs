@@ -127,7 +127,7 @@ impl WordsSource {
         rgb: &[u8],
     ) -> Result<Option<pb::VisualWords>, crate::vision::words::WordsError> {
         self.frame = self.frame.wrapping_add(1);
-        if (self.frame - 1) % self.every != 0 {
+        if !(self.frame - 1).is_multiple_of(self.every) {
             return Ok(None);
         }
         self.extractor.extract(rgb, &mut self.features)?;
