@@ -386,3 +386,109 @@ async fn rendered_rooms_are_recorded_and_recognized_through_the_edge_commands() 
     );
     app.stop().await;
 }
+
+/// Two rooms whose landmarks reuse the same colour signatures: without words an uninitialized
+/// robot cannot tell them apart; its recognized room locates it, and after it is carried to the
+/// other room, that room's words relocalize it.
+#[tokio::test]
+async fn a_robot_localizes_and_relocalizes_through_its_recognized_room() {
+    let app = spawn_app().await;
+    let landmarks = |room: &str, dx: f64| {
+        [
+            ("l1", "red", "green", 1.6, 1.6),
+            ("l2", "blue", "red", 2.4, 2.4),
+            ("l3", "green", "blue", 1.6, 2.5),
+        ]
+        .map(|(id, a, b, x, y)| {
+            json!({"id": format!("{room}-{id}"), "leds": [
+                    {"colour": a, "x": x + dx, "y": y, "z": 2.8},
+                    {"colour": b, "x": x + dx + 0.25, "y": y, "z": 2.8}]})
+        })
+    };
+    let mut all: Vec<Value> = landmarks("a", 0.0).to_vec();
+    all.extend(landmarks("b", 10.0));
+    let map = json!({"id": "twin", "name": "Twin rooms", "palette": ["red", "green", "blue"], "max_led_spread_m": 0.5, "landmarks": all});
+    let (s, b) = app.post("/v1/maps", &map).await;
+    assert_eq!(s, StatusCode::CREATED, "{b}");
+    let doc: asterism_server::map::MapDocument = serde_json::from_value(map).unwrap();
+    for room in ["a", "b"] {
+        let ids: Vec<String> = (1..=3).map(|i| format!("{room}-l{i}")).collect();
+        let (s, b) = app
+            .post(
+                "/v1/maps/twin/places",
+                &json!({"id": room, "name": room, "landmarks": ids}),
+            )
+            .await;
+        assert_eq!(s, StatusCode::CREATED, "{b}");
+    }
+    app.post(
+        "/v1/vocabularies",
+        &json!({"id": "v1", "descriptors": descriptors(), "branching": 4, "depth": 1}),
+    )
+    .await;
+    let (_, doc_v) = app.get("/v1/vocabularies/v1").await;
+    let edge = asterism_edge::vision::words::Vocabulary::from_json(&doc_v.to_string()).unwrap();
+    let word = |c: usize| {
+        let mut d = [0f32; 24];
+        d[c] = 1.0;
+        edge.quantize(&d)
+    };
+    for (c, room) in ["a", "b"].iter().enumerate() {
+        let s = json!({ word(c).to_string(): 5, word(3).to_string(): 1 });
+        app.post(
+            &format!("/v1/maps/twin/places/{room}/samples"),
+            &json!({"vocabulary_id": "v1", "samples": [s.clone(), s]}),
+        )
+        .await;
+    }
+    let token = app.register("rb", "twin").await;
+    // A slow circle of 5 m radius around (7, 2): room b at phase 0, room a at phase π.
+    let params = asterism::synth::SynthParams {
+        centre: nalgebra::Vector2::new(7.0, 2.0),
+        radius_m: 5.0,
+        speed_m_s: 0.05,
+        ..asterism::synth::SynthParams::default()
+    };
+    let mut robot =
+        asterism::synth::SynthRobot::new(&doc, params, asterism_server::store::now_ns());
+    let mut link = app.link("rb", &token, &robot).await;
+    let step = |robot: &mut asterism::synth::SynthRobot, room: Option<usize>| {
+        let mut o = robot.next_observation();
+        o.words = room.map(|c| asterism_proto::v1::VisualWords {
+            vocabulary_id: "v1".into(),
+            word: vec![word(c), word(3)],
+            count: vec![4, 1],
+        });
+        o
+    };
+    for _ in 0..5 {
+        link.observe(step(&mut robot, None)).await.unwrap();
+        let p = crate::harness::pose_of(&link.answers().await.unwrap()).unwrap();
+        assert_eq!(
+            p.status,
+            asterism_proto::v1::TrackingStatus::Uninitialized as i32,
+            "twin signatures are ambiguous: {p:?}"
+        );
+    }
+    let mut last = None;
+    for _ in 0..5 {
+        link.observe(step(&mut robot, Some(1))).await.unwrap();
+        last = crate::harness::pose_of(&link.answers().await.unwrap());
+    }
+    let p = last.take().unwrap();
+    let truth = robot.truth();
+    let (d, _) = crate::harness::pose_error(&p, &truth);
+    assert!(d < 0.1, "located in room b: {d} m off ({p:?})");
+    assert_eq!(p.place.as_ref().unwrap().id, "b");
+    // Carried to room a: its words, once confirmed, restrict identification to room a.
+    robot.kidnap(std::f64::consts::PI);
+    for _ in 0..15 {
+        link.observe(step(&mut robot, Some(0))).await.unwrap();
+        last = crate::harness::pose_of(&link.answers().await.unwrap());
+    }
+    let p = last.unwrap();
+    let (d, _) = crate::harness::pose_error(&p, &robot.truth());
+    assert_eq!(p.place.as_ref().unwrap().id, "a");
+    assert!(d < 0.1, "relocalized in room a: {d} m off ({p:?})");
+    app.stop().await;
+}

@@ -19,6 +19,10 @@ pub struct MapSnapshot {
     pub palette: HashMap<String, u16>,
     /// The identification index.
     pub index: LandmarkIndex,
+    /// The landmarks the index was built from, in document order.
+    landmarks: Vec<MapLandmark>,
+    /// Index parameters of the map.
+    params: IndexParams,
 }
 
 impl MapSnapshot {
@@ -54,7 +58,25 @@ impl MapSnapshot {
             id: doc.id.clone(),
             version,
             palette,
-            index: LandmarkIndex::new(landmarks, &params)?,
+            index: LandmarkIndex::new(landmarks.clone(), &params)?,
+            landmarks,
+            params,
         })
+    }
+
+    /// An identification index of only the landmarks `ids` (a place's), so that landmarks whose
+    /// colour signature repeats in other places are told apart by the place. `None` when none of
+    /// the ids is a landmark of the map.
+    pub fn subset(&self, ids: &[String]) -> Option<LandmarkIndex> {
+        let picked: Vec<MapLandmark> = self
+            .landmarks
+            .iter()
+            .filter(|l| ids.contains(&l.id))
+            .cloned()
+            .collect();
+        if picked.is_empty() {
+            return None;
+        }
+        LandmarkIndex::new(picked, &self.params).ok()
     }
 }

@@ -404,13 +404,31 @@ impl LocalizerState {
             return;
         }
         let prediction = self.ekf.as_ref().map(|e| (e.state(), e.covariance()));
-        let id = identify(
-            &map.index,
+        let restricted = self.restricted_index(map);
+        let index = restricted.as_deref().unwrap_or(&map.index);
+        let mut id = identify(
+            index,
             &self.detections,
             &self.mount,
             prediction.as_ref().map(|(x, p)| (x, p)),
             &self.identify_params,
         );
+        if restricted.is_some()
+            && prediction.is_some()
+            && id.sightings.is_empty()
+            && id.points.is_empty()
+        {
+            // The recognized room's landmarks do not fit where the filter thinks the robot is (it
+            // was carried away): identify them without the prediction, and let the gate and the
+            // relocalizer judge the fixes.
+            id = identify(
+                index,
+                &self.detections,
+                &self.mount,
+                None,
+                &self.identify_params,
+            );
+        }
         self.landmarks_identified =
             u32::try_from(id.sightings.len() + id.points.len()).unwrap_or(u32::MAX);
         if id.rejected.ambiguous > 0 {
@@ -421,14 +439,14 @@ impl LocalizerState {
         }
         let landmarks = id.sightings.iter().map(|s| s.landmark);
         for i in landmarks.chain(id.points.iter().map(|p| p.landmark)) {
-            let lid = &map.index.landmark(i).id;
+            let lid = &index.landmark(i).id;
             if !self.landmark_ids.contains(lid) {
                 self.landmark_ids.push(lid.clone());
             }
         }
         let identified = id.sightings.iter().map(|s| s.landmark);
         self.ceiling_height_m = ceiling_height(
-            &map.index,
+            index,
             identified.chain(id.points.iter().map(|p| p.landmark)),
             self.mount.camera_offset.z,
         );
@@ -448,6 +466,18 @@ impl LocalizerState {
                 }
             }
         }
+    }
+
+    /// Once the robot's words recognize its place, identification is restricted to the landmarks
+    /// of that place and its neighbours, so maps may reuse colour signatures in different rooms:
+    /// an uninitialized or lost robot is located in the right room, and a robot carried to another
+    /// room is relocalized by that room's fixes. Without a recognized place (no words, unknown, or a
+    /// place listing no landmarks) every landmark of the map is a candidate.
+    fn restricted_index(&mut self, map: &MapSnapshot) -> Option<Arc<crate::locate::LandmarkIndex>> {
+        let place = self.place.as_ref()?.id.clone()?;
+        let index = self.places.place_index(&place, map)?;
+        tracing::debug!(robot = %self.robot_id, place, "identifying among the recognized place's landmarks");
+        Some(index)
     }
 
     fn apply_fix(&mut self, z: Vector3<f64>, r: Matrix3<f64>, stamp_ns: i64) {

@@ -9,6 +9,9 @@ use crate::places::{
     Adjacency, DecisionStatus, PlaceScore, Recognizer, RecognizerParams, Threshold,
 };
 
+/// Each place's landmark ids.
+pub type PlaceLandmarks = Arc<BTreeMap<String, Vec<String>>>;
+
 /// What the map's place model said about one observation's words.
 #[derive(Debug, Clone)]
 pub struct PlaceEvidence {
@@ -22,6 +25,8 @@ pub struct PlaceEvidence {
     pub names: Arc<BTreeMap<String, String>>,
     /// Identifies the model (vocabulary and build); a new model restarts the memory.
     pub model: u64,
+    /// Each place's landmark ids.
+    pub landmarks: PlaceLandmarks,
 }
 
 /// The decision published with the pose.
@@ -45,6 +50,10 @@ pub struct PlaceView {
 #[derive(Debug, Default)]
 pub(super) struct PlaceMemory {
     recognizer: Option<(u64, Recognizer)>,
+    /// Each place's landmark ids and the adjacency, from the latest evidence.
+    landmarks: Option<(PlaceLandmarks, Arc<Adjacency>)>,
+    /// The identification index of the current place: (place, map version, index).
+    index: Option<(String, i64, Arc<crate::locate::LandmarkIndex>)>,
 }
 
 impl PlaceMemory {
@@ -63,6 +72,7 @@ impl PlaceMemory {
                 }
             }
         }
+        self.landmarks = Some((evidence.landmarks.clone(), evidence.adjacency.clone()));
         let (_, rec) = self.recognizer.as_mut()?;
         let d = rec.decide(&evidence.scores, &evidence.threshold);
         let status = match d.status {
@@ -82,5 +92,32 @@ impl PlaceMemory {
             unknown: d.status == DecisionStatus::Unknown,
             status,
         })
+    }
+}
+
+impl PlaceMemory {
+    /// The identification index restricted to the landmarks of `place` and of the places adjacent
+    /// to it (a frame near a doorway sees the next room's ceiling) on `map`, built once per place
+    /// and map version; `None` when those places list no landmark of the map.
+    pub fn place_index(
+        &mut self,
+        place: &str,
+        map: &super::MapSnapshot,
+    ) -> Option<Arc<crate::locate::LandmarkIndex>> {
+        if let Some((p, v, index)) = &self.index
+            && p == place
+            && *v == map.version
+        {
+            return Some(index.clone());
+        }
+        let (landmarks, adjacency) = self.landmarks.as_ref()?;
+        let ids: Vec<String> = landmarks
+            .iter()
+            .filter(|(p, _)| p.as_str() == place || adjacency.is_adjacent(p, place))
+            .flat_map(|(_, l)| l.iter().cloned())
+            .collect();
+        let index = Arc::new(map.subset(&ids)?);
+        self.index = Some((place.to_string(), map.version, index.clone()));
+        Some(index)
     }
 }

@@ -314,6 +314,7 @@ impl Stream {
             adjacency: built.adjacency.clone(),
             names: built.names.clone(),
             model: built.generation,
+            landmarks: built.landmarks.clone(),
         })
     }
 }

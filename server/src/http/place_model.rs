@@ -31,6 +31,8 @@ pub struct BuiltModel {
     pub adjacency: Arc<Adjacency>,
     /// Place names by id.
     pub names: Arc<BTreeMap<String, String>>,
+    /// Each place's landmark ids.
+    pub landmarks: Arc<BTreeMap<String, Vec<String>>>,
     /// Training samples the model was built from.
     pub samples: usize,
     /// Distinguishes this build from every other one (robots restart their place memory).
@@ -98,15 +100,17 @@ impl PlaceModels {
             )));
         }
         let edges = store.adjacency(map_id).await?;
-        let names = store
-            .list_places(map_id)
-            .await?
-            .into_iter()
-            .map(|p| (p.id, p.name))
+        let places = store.list_places(map_id).await?;
+        let landmarks = places
+            .iter()
+            .map(|p| (p.id.clone(), p.landmarks.clone()))
             .collect();
-        let built = tokio::task::spawn_blocking(move || build(vocabulary, &samples, &edges, names))
-            .await
-            .map_err(|e| ApiError::Internal(anyhow::anyhow!("{e}")))??;
+        let names = places.into_iter().map(|p| (p.id, p.name)).collect();
+        let built = tokio::task::spawn_blocking(move || {
+            build(vocabulary, &samples, &edges, (names, landmarks))
+        })
+        .await
+        .map_err(|e| ApiError::Internal(anyhow::anyhow!("{e}")))??;
         tracing::info!(map = %map_id, vocabulary = %vocabulary_id, places = built.model.places().len(), samples = built.samples, "place model built");
         let built = Arc::new(built);
         self.lock().insert(key, built.clone());
@@ -118,7 +122,7 @@ fn build(
     vocabulary: Vocabulary,
     samples: &[Sample],
     edges: &[(String, String)],
-    names: BTreeMap<String, String>,
+    (names, landmarks): (BTreeMap<String, String>, BTreeMap<String, Vec<String>>),
 ) -> Result<BuiltModel, ApiError> {
     let model = PlaceModel::build_from_vocabulary(&vocabulary, samples)
         .map_err(|e| ApiError::Internal(anyhow::anyhow!("stored samples: {e}")))?;
@@ -144,6 +148,7 @@ fn build(
             edges.iter().map(|(a, b)| (a.as_str(), b.as_str())),
         )),
         names: Arc::new(names),
+        landmarks: Arc::new(landmarks),
         samples: samples.len(),
         generation: BUILDS.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
         model,
