@@ -152,14 +152,24 @@ enum PlacesCmd {
         #[arg(long)]
         id: String,
     },
-    /// Record frames as training samples of a place.
+    /// Record frames as training samples of a place: a folder of images, or the robot's own
+    /// camera (from its edge.toml) while it drives around the place.
     Record {
         /// The place id.
         #[arg(long)]
         place: String,
         /// Folder of PNG/JPEG frames taken at the place.
+        #[arg(long, required_unless_present = "config", conflicts_with = "config")]
+        images: Option<PathBuf>,
+        /// The robot's edge configuration: frames come from its camera.
         #[arg(long)]
-        images: PathBuf,
+        config: Option<PathBuf>,
+        /// With --config: samples to record.
+        #[arg(long, default_value_t = 60)]
+        frames: usize,
+        /// With --config: one sample every this many frames.
+        #[arg(long, default_value_t = 10)]
+        every: usize,
         #[command(flatten)]
         api: ApiArgs,
     },
@@ -210,10 +220,32 @@ async fn places(command: PlacesCmd) -> anyhow::Result<()> {
         PlacesCmd::Descriptors { images, id } => {
             cli::places::descriptors(&cli::places::images_in(&images)?, &id)?
         }
-        PlacesCmd::Record { place, images, api } => {
+        PlacesCmd::Record {
+            place,
+            images,
+            config,
+            frames,
+            every,
+            api,
+        } => {
+            anyhow::ensure!(
+                (1..=10_000).contains(&frames),
+                "--frames must be in 1..=10000"
+            );
             let vocab = cli::places::load_vocabulary(&api.vocabulary)?;
-            let images = cli::places::images_in(&images)?;
-            cli::places::record(&api.api(), &api.map, &place, &vocab, &images).await?
+            match (images, config) {
+                (Some(dir), _) => {
+                    let images = cli::places::images_in(&dir)?;
+                    cli::places::record(&api.api(), &api.map, &place, &vocab, &images).await?
+                }
+                (None, Some(c)) => {
+                    let config = asterism_edge::config::EdgeConfig::load(&c)?;
+                    let samples = cli::places::camera_word_counts(&config, &vocab, frames, every)?;
+                    cli::places::record_counts(&api.api(), &api.map, &place, &vocab, &samples)
+                        .await?
+                }
+                (None, None) => anyhow::bail!("places record needs --images or --config"),
+            }
         }
         PlacesCmd::Recognize {
             images,

@@ -362,13 +362,28 @@ async fn rendered_rooms_are_recorded_and_recognized_through_the_edge_commands() 
         url: format!("http://{}/v1", app.http),
         key: crate::harness::ADMIN_KEY.into(),
     };
-    for (room, _, _) in rooms {
+    for (room, _, _) in &rooms[..2] {
         let images = places::images_in(&dir.path().join(room)).unwrap();
         let answer = places::record(&api, "lab", room, &vocab, &images)
             .await
             .unwrap();
         assert_eq!(answer["samples"], 12, "{answer}");
     }
+    // The lobby is recorded through a robot's own camera (its edge.toml).
+    let config = dir.path().join("edge.toml");
+    std::fs::write(
+        &config,
+        "[server]\nurl = \"http://127.0.0.1:1\"\nrobot_id = \"r\"\n[camera]\nimages = \"lobby\"\n\
+         calibration = \"camera.yaml\"\n[odometry]\nmode = \"visual\"\n",
+    )
+    .unwrap();
+    let config = asterism_edge::config::EdgeConfig::load(&config).unwrap();
+    let counts = places::camera_word_counts(&config, &vocab, 100, 1).unwrap();
+    assert_eq!(counts.len(), 12, "every frame of the folder");
+    let answer = places::record_counts(&api, "lab", "lobby", &vocab, &counts)
+        .await
+        .unwrap();
+    assert_eq!(answer["samples"], 12, "{answer}");
     let (mut right, mut total) = (0, 0);
     for (room, _, _) in rooms {
         let images = places::images_in(&dir.path().join(format!("{room}-test"))).unwrap();

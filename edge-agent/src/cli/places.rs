@@ -123,6 +123,67 @@ pub async fn record(
     post(api, &format!("/maps/{map}/places/{place}/samples"), &body).await
 }
 
+/// Word counts of up to `frames` frames from the robot's configured camera (`edge.toml`), one
+/// every `every` frames, while the robot drives around the place (RGB cameras).
+pub fn camera_word_counts(
+    config: &crate::config::EdgeConfig,
+    vocab: &Vocabulary,
+    frames: usize,
+    every: usize,
+) -> anyhow::Result<Vec<BTreeMap<u32, u32>>> {
+    anyhow::ensure!(
+        config.camera.format == "rgb",
+        "places record: camera.format must be `rgb`"
+    );
+    let mut camera = super::run::camera(config, crate::camera::PixelFormat::Rgb8)?;
+    let mut extractor: Option<FeatureExtractor> = None;
+    let (mut out, mut seen, mut features) = (Vec::new(), 0usize, Vec::new());
+    while out.len() < frames {
+        let frame = match camera.capture() {
+            Ok(Some(f)) => f,
+            Ok(None) => break,
+            Err(e) => {
+                tracing::warn!(error = %e, "frame skipped");
+                continue;
+            }
+        };
+        seen += 1;
+        if !(seen - 1).is_multiple_of(every.max(1)) {
+            continue;
+        }
+        let ex = match &mut extractor {
+            Some(x) => x,
+            None => extractor.insert(FeatureExtractor::new(
+                frame.width as usize,
+                frame.height as usize,
+                WordParams::default(),
+            )?),
+        };
+        ex.extract(&frame.data, &mut features)?;
+        let counts = vocab.word_counts(&features);
+        if !counts.is_empty() {
+            out.push(counts);
+        }
+    }
+    anyhow::ensure!(
+        !out.is_empty(),
+        "places record: the camera gave no frame with words"
+    );
+    Ok(out)
+}
+
+/// Records `samples` (word counts) as training samples of `place` of `map`.
+pub async fn record_counts(
+    api: &Api,
+    map: &str,
+    place: &str,
+    vocab: &Vocabulary,
+    samples: &[BTreeMap<u32, u32>],
+) -> anyhow::Result<serde_json::Value> {
+    let body = serde_json::json!({ "vocabulary_id": vocab.id, "samples": samples });
+    post(api, &format!("/maps/{map}/places/{place}/samples"), &body).await
+}
+
 /// The recognition of one image.
 #[derive(Debug, Serialize)]
 pub struct ImageRecognition {

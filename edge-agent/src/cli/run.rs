@@ -32,7 +32,8 @@ pub struct RunSummary {
 }
 
 /// Opens the configured camera.
-fn camera(config: &EdgeConfig, format: PixelFormat) -> anyhow::Result<Box<dyn Camera + Send>> {
+/// The configured camera (a recording or a V4L device).
+pub fn camera(config: &EdgeConfig, format: PixelFormat) -> anyhow::Result<Box<dyn Camera + Send>> {
     let c = &config.camera;
     if c.source == "v4l" {
         return v4l_camera(config, format);
