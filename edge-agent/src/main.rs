@@ -152,6 +152,21 @@ enum PlacesCmd {
         #[arg(long)]
         id: String,
     },
+    /// Download a vocabulary from the server into a file (for `[places] vocabulary`).
+    Vocabulary {
+        /// The vocabulary's id.
+        #[arg(long)]
+        id: String,
+        /// Where to write it.
+        #[arg(long)]
+        out: PathBuf,
+        /// REST base URL.
+        #[arg(long, default_value = "http://127.0.0.1:8080/v1")]
+        api: String,
+        /// API key (or ASTERISM_API_KEY).
+        #[arg(long, env = "ASTERISM_API_KEY", hide_env_values = true)]
+        api_key: String,
+    },
     /// Record frames as training samples of a place: a folder of images, or the robot's own
     /// camera (from its edge.toml) while it drives around the place.
     Record {
@@ -219,6 +234,19 @@ async fn places(command: PlacesCmd) -> anyhow::Result<()> {
     let out = match command {
         PlacesCmd::Descriptors { images, id } => {
             cli::places::descriptors(&cli::places::images_in(&images)?, &id)?
+        }
+        PlacesCmd::Vocabulary {
+            id,
+            out,
+            api,
+            api_key,
+        } => {
+            let api = cli::places::Api {
+                url: api,
+                key: api_key,
+            };
+            let v = cli::places::fetch_vocabulary(&api, &id, &out).await?;
+            serde_json::json!({ "id": v.id, "words": v.words().len(), "file": out.display().to_string() })
         }
         PlacesCmd::Record {
             place,

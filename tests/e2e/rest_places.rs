@@ -354,14 +354,16 @@ async fn rendered_rooms_are_recorded_and_recognized_through_the_edge_commands() 
     body["depth"] = json!(2);
     let (s, b) = app.post("/v1/vocabularies", &body).await;
     assert_eq!(s, StatusCode::CREATED, "{b}");
-    let (_, doc) = app.get("/v1/vocabularies/rooms").await;
-    let path = dir.path().join("rooms.json");
-    std::fs::write(&path, doc.to_string()).unwrap();
-    let vocab = places::load_vocabulary(&path).unwrap();
     let api = places::Api {
         url: format!("http://{}/v1", app.http),
         key: crate::harness::ADMIN_KEY.into(),
     };
+    let path = dir.path().join("rooms.json");
+    places::fetch_vocabulary(&api, "rooms", &path)
+        .await
+        .unwrap();
+    let vocab = places::load_vocabulary(&path).unwrap();
+    assert!(places::fetch_vocabulary(&api, "nope", &path).await.is_err());
     for (room, _, _) in &rooms[..2] {
         let images = places::images_in(&dir.path().join(room)).unwrap();
         let answer = places::record(&api, "lab", room, &vocab, &images)

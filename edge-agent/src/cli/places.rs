@@ -88,6 +88,29 @@ pub fn load_vocabulary(path: &Path) -> anyhow::Result<Vocabulary> {
         .map_err(|e| anyhow::anyhow!("--vocabulary {}: {e}", path.display()))
 }
 
+/// Downloads vocabulary `id` from the server, checks it, and writes it to `out` atomically.
+pub async fn fetch_vocabulary(api: &Api, id: &str, out: &Path) -> anyhow::Result<Vocabulary> {
+    let url = format!("{}/vocabularies/{id}", api.url.trim_end_matches('/'));
+    let res = reqwest::Client::new()
+        .get(&url)
+        .bearer_auth(&api.key)
+        .send()
+        .await
+        .map_err(|e| anyhow::anyhow!("{url}: {e}"))?;
+    let status = res.status();
+    let text = res
+        .text()
+        .await
+        .map_err(|e| anyhow::anyhow!("{url}: {e}"))?;
+    anyhow::ensure!(status.is_success(), "GET {url}: {status}: {text}");
+    let vocab =
+        Vocabulary::from_json(&text).map_err(|e| anyhow::anyhow!("vocabulary `{id}`: {e}"))?;
+    let tmp = out.with_extension("json.tmp");
+    std::fs::write(&tmp, &text).map_err(|e| anyhow::anyhow!("{}: {e}", tmp.display()))?;
+    std::fs::rename(&tmp, out).map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
+    Ok(vocab)
+}
+
 async fn post(
     api: &Api,
     path: &str,
