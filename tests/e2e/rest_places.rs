@@ -28,6 +28,30 @@ fn field_of(status: StatusCode, body: &Value) -> String {
         .to_owned()
 }
 
+/// Trains vocabulary `v1` on [`descriptors`] and records two samples per room of `map`: room `c`
+/// sees mostly word `c`, every room a little of word 3. Returns the cluster → leaf-word table.
+async fn train_rooms(app: &crate::harness::TestApp, map: &str, rooms: &[&str]) -> [u32; 4] {
+    let body = json!({"id": "v1", "descriptors": descriptors(), "branching": 4, "depth": 1});
+    let (s, b) = app.post("/v1/vocabularies", &body).await;
+    assert_eq!(s, StatusCode::CREATED, "{b}");
+    let (_, doc) = app.get("/v1/vocabularies/v1").await;
+    let edge = asterism_edge::vision::words::Vocabulary::from_json(&doc.to_string()).unwrap();
+    let words = std::array::from_fn(|c| {
+        let mut d = [0f32; 24];
+        d[c] = 1.0;
+        edge.quantize(&d)
+    });
+    for (c, room) in rooms.iter().enumerate() {
+        let s = json!({ words[c].to_string(): 5, words[3].to_string(): 1 });
+        let body = json!({"vocabulary_id": "v1", "samples": [s.clone(), s]});
+        let (st, b) = app
+            .post(&format!("/v1/maps/{map}/places/{room}/samples"), &body)
+            .await;
+        assert_eq!(st, StatusCode::CREATED, "{b}");
+    }
+    words
+}
+
 #[tokio::test]
 async fn places_are_trained_recognized_exported_and_imported() {
     let app = spawn_app().await;
@@ -212,26 +236,8 @@ async fn streamed_words_give_the_robots_room() {
         &json!({"edges": [["robot-lab", "north-lab"]]}),
     )
     .await;
-    let (s, b) = app
-        .post(
-            "/v1/vocabularies",
-            &json!({"id": "v1", "descriptors": descriptors(), "branching": 4, "depth": 1}),
-        )
-        .await;
-    assert_eq!(s, StatusCode::CREATED, "{b}");
-    let (_, doc) = app.get("/v1/vocabularies/v1").await;
-    let edge = asterism_edge::vision::words::Vocabulary::from_json(&doc.to_string()).unwrap();
-    let word = |c: usize| {
-        let mut d = [0f32; 24];
-        d[c] = 1.0;
-        edge.quantize(&d)
-    };
-    for (c, room) in ["robot-lab", "north-lab", "lobby"].iter().enumerate() {
-        let s = json!({ word(c).to_string(): 5, word(3).to_string(): 1 });
-        let body = json!({"vocabulary_id": "v1", "samples": [s.clone(), s]});
-        app.post(&format!("/v1/maps/lab/places/{room}/samples"), &body)
-            .await;
-    }
+    let words = train_rooms(&app, "lab", &["robot-lab", "north-lab", "lobby"]).await;
+    let word = |c: usize| words[c];
     let token = app.register("rb", "lab").await;
     let mut robot = crate::harness::synth_robot(&map, 3);
     let mut link = app.link("rb", &token, &robot).await;
@@ -438,26 +444,8 @@ async fn a_robot_localizes_and_relocalizes_through_its_recognized_room() {
             .await;
         assert_eq!(s, StatusCode::CREATED, "{b}");
     }
-    app.post(
-        "/v1/vocabularies",
-        &json!({"id": "v1", "descriptors": descriptors(), "branching": 4, "depth": 1}),
-    )
-    .await;
-    let (_, doc_v) = app.get("/v1/vocabularies/v1").await;
-    let edge = asterism_edge::vision::words::Vocabulary::from_json(&doc_v.to_string()).unwrap();
-    let word = |c: usize| {
-        let mut d = [0f32; 24];
-        d[c] = 1.0;
-        edge.quantize(&d)
-    };
-    for (c, room) in ["a", "b"].iter().enumerate() {
-        let s = json!({ word(c).to_string(): 5, word(3).to_string(): 1 });
-        app.post(
-            &format!("/v1/maps/twin/places/{room}/samples"),
-            &json!({"vocabulary_id": "v1", "samples": [s.clone(), s]}),
-        )
-        .await;
-    }
+    let words = train_rooms(&app, "twin", &["a", "b"]).await;
+    let word = |c: usize| words[c];
     let token = app.register("rb", "twin").await;
     // A slow circle of 5 m radius around (7, 2): room b at phase 0, room a at phase π.
     let params = asterism::synth::SynthParams {

@@ -198,19 +198,7 @@ fn plot_trajectory(dir: &Path, e: &Experiment, traces: &[RobotTrace]) -> anyhow:
         SeriesStyle::Points,
     ));
     series.push(named("EKF", pick(|f| f.ekf), SeriesStyle::Line));
-    let landmarks: Vec<(f64, f64)> = e
-        .scenario
-        .map_document
-        .landmarks
-        .iter()
-        .map(|l| {
-            let n = l.leds.len().max(1) as f64;
-            (
-                l.leds.iter().map(|d| d.x).sum::<f64>() / n,
-                l.leds.iter().map(|d| d.y).sum::<f64>() / n,
-            )
-        })
-        .collect();
+    let landmarks = vo::landmark_centres(&e.scenario);
     let path = dir.join(format!("{}-{}.svg", e.suite, e.name));
     let title = format!("{} {}: truth, odometry, fixes, EKF", e.suite, e.name);
     trajectory_svg(&path, &title, &series, &landmarks)?;

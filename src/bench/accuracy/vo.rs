@@ -322,7 +322,8 @@ fn median(mut v: Vec<usize>) -> usize {
     v.get(v.len() / 2).copied().unwrap_or(0)
 }
 
-fn landmark_centres(s: &Scenario) -> Vec<(f64, f64)> {
+/// The centre of each landmark of `s`'s map (mean of its LEDs), for plots.
+pub(super) fn landmark_centres(s: &Scenario) -> Vec<(f64, f64)> {
     s.map_document
         .landmarks
         .iter()
