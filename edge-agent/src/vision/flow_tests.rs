@@ -17,7 +17,6 @@ use super::flow::*;
 use super::test_support::shared_data_dir;
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 use serde_json::Value;
-use std::time::Instant;
 
 /// FNV-1a 64 checksum (the generator computes the same).
 fn fnv1a64(bytes: impl IntoIterator<Item = u8>) -> String {
@@ -480,89 +479,4 @@ fn random_subpixel_shifts_are_recovered() {
             Ok(())
         })
         .unwrap();
-}
-
-/// 2× upsampling by bilinear interpolation with integer rounding (the OpenCV benchmark script
-/// `tools/opencv/lk_bench.py` reproduces it), for a 1280×960 benchmark frame.
-fn upsample2(src: &[u8], w: usize, h: usize) -> Vec<u8> {
-    let mut out = vec![0u8; 4 * w * h];
-    for y in 0..2 * h {
-        for x in 0..2 * w {
-            let (x0, y0, i, j) = (x / 2, y / 2, (y % 2) as u32, (x % 2) as u32);
-            let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
-            let p = |x: usize, y: usize| u32::from(src[y * w + x]);
-            let s = p(x0, y0) * (2 - i) * (2 - j)
-                + p(x1, y0) * (2 - i) * j
-                + p(x0, y1) * i * (2 - j)
-                + p(x1, y1) * i * j;
-            out[y * 2 * w + x] = ((s + 2) / 4) as u8;
-        }
-    }
-    out
-}
-
-fn median_ms(runs: usize, mut f: impl FnMut()) -> f64 {
-    let mut t: Vec<f64> = (0..runs)
-        .map(|_| {
-            let start = Instant::now();
-            f();
-            start.elapsed().as_secs_f64() * 1e3
-        })
-        .collect();
-    t.sort_by(f64::total_cmp);
-    t[runs / 2]
-}
-
-/// Per-frame timing (run with `cargo test --release -- --ignored --nocapture lk_benchmark`).
-#[test]
-#[ignore = "benchmark; run in --release"]
-fn lk_benchmark() {
-    let fx = fixture("basketball");
-    let (a, w, h) = load_grey(fx["prev"].as_str().unwrap());
-    let (b, _, _) = load_grey(fx["next"].as_str().unwrap());
-    let pts = points(&fx["points"]);
-    for scale in [1usize, 2] {
-        let (a, b, w, h) = match scale {
-            1 => (a.clone(), b.clone(), w, h),
-            _ => (upsample2(&a, w, h), upsample2(&b, w, h), 2 * w, 2 * h),
-        };
-        let pts: Vec<[f32; 2]> = pts.iter().map(|p| p.map(|v| v * scale as f32)).collect();
-        let (mut pa, mut pb) = (
-            Pyramid::new(w, h, 4).unwrap(),
-            Pyramid::new(w, h, 4).unwrap(),
-        );
-        let build = median_ms(50, || {
-            pa.build(&GrayView {
-                data: &a,
-                width: w,
-                height: h,
-            })
-            .unwrap()
-        });
-        pb.build(&GrayView {
-            data: &b,
-            width: w,
-            height: h,
-        })
-        .unwrap();
-        let mut tracker = LkTracker::new(LkParams::default()).unwrap();
-        let mut out = Vec::new();
-        let track = median_ms(50, || {
-            tracker.track(&pa, &pb, &pts, None, &mut out).unwrap()
-        });
-        let checked = median_ms(50, || {
-            tracker
-                .track_checked(&pa, &pb, &pts, None, &mut out)
-                .unwrap()
-        });
-        let ok = out
-            .iter()
-            .filter(|t| t.status == TrackStatus::Tracked)
-            .count();
-        println!(
-            "{w}x{h}: pyramid build {build:.3} ms, track {} points {track:.3} ms, \
-             track_checked {checked:.3} ms ({ok} kept)",
-            pts.len()
-        );
-    }
 }
