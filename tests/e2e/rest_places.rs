@@ -201,6 +201,10 @@ async fn places_are_trained_recognized_exported_and_imported() {
         )
         .await;
     assert_eq!(s, StatusCode::CONFLICT, "no samples left: {b}");
+    let mut bad = export.clone();
+    bad["adjacency"] = json!([["lobby", "lobby"]]);
+    let (s, b) = app.post("/v1/maps/lab/places/import", &bad).await;
+    assert_eq!(field_of(s, &b), "adjacency[0]");
     let (s, b) = app.post("/v1/maps/lab/places/import", &export).await;
     assert_eq!(s, StatusCode::OK, "{b}");
     let (_, b) = app

@@ -312,7 +312,8 @@ async fn export(
     }))
 }
 
-/// Replaces the map's places, edges and samples with an export (vocabularies must exist).
+/// Replaces the map's places, edges and samples with an export (vocabularies must exist). The
+/// whole export is checked before anything is replaced.
 async fn import(
     State(state): State<AppState>,
     Path(map_id): Path<String>,
@@ -336,6 +337,8 @@ async fn import(
     for (i, p) in body.places.iter().enumerate() {
         super::places::check_place_at(&state, &map_id, p, &format!("places[{i}]")).await?;
     }
+    let ids: Vec<&str> = body.places.iter().map(|p| p.id.as_str()).collect();
+    let edges = super::places::check_edges(&map_id, &ids, &body.adjacency, "adjacency")?;
     for p in state.store.list_places(&map_id).await? {
         state
             .store
@@ -360,11 +363,6 @@ async fn import(
             .await
             .map_err(super::maps::store_error)?;
     }
-    let edges: Vec<(String, String)> = body
-        .adjacency
-        .iter()
-        .map(|[a, b]| (a.clone(), b.clone()))
-        .collect();
     state
         .store
         .set_adjacency(&map_id, &edges)

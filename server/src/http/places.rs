@@ -244,27 +244,8 @@ async fn set_adjacency(
     ApiJson(body): ApiJson<AdjacencyBody>,
 ) -> Result<Json<AdjacencyBody>, ApiError> {
     let places = state.store.list_places(&map_id).await?;
-    for (i, [a, b]) in body.edges.iter().enumerate() {
-        for (j, p) in [a, b].into_iter().enumerate() {
-            if !places.iter().any(|q| &q.id == p) {
-                return Err(ApiError::field(
-                    format!("edges[{i}][{j}]"),
-                    format!("`{p}` is not a place of map `{map_id}`"),
-                ));
-            }
-        }
-        if a == b {
-            return Err(ApiError::field(
-                format!("edges[{i}]"),
-                "a place is not adjacent to itself",
-            ));
-        }
-    }
-    let edges: Vec<(String, String)> = body
-        .edges
-        .iter()
-        .map(|[a, b]| (a.clone(), b.clone()))
-        .collect();
+    let ids: Vec<&str> = places.iter().map(|p| p.id.as_str()).collect();
+    let edges = check_edges(&map_id, &ids, &body.edges, "edges")?;
     state
         .store
         .set_adjacency(&map_id, &edges)
@@ -282,6 +263,33 @@ async fn adjacency(
     Ok(Json(AdjacencyBody {
         edges: edges.into_iter().map(|(a, b)| [a, b]).collect(),
     }))
+}
+
+/// Checks adjacency edges against the place ids of `map_id` (`field` names the list): both ends
+/// must be places, and no place is adjacent to itself.
+pub(super) fn check_edges(
+    map_id: &str,
+    ids: &[&str],
+    edges: &[[String; 2]],
+    field: &str,
+) -> Result<Vec<(String, String)>, ApiError> {
+    for (i, [a, b]) in edges.iter().enumerate() {
+        for (j, p) in [a, b].into_iter().enumerate() {
+            if !ids.contains(&p.as_str()) {
+                return Err(ApiError::field(
+                    format!("{field}[{i}][{j}]"),
+                    format!("`{p}` is not a place of map `{map_id}`"),
+                ));
+            }
+        }
+        if a == b {
+            return Err(ApiError::field(
+                format!("{field}[{i}]"),
+                "a place is not adjacent to itself",
+            ));
+        }
+    }
+    Ok(edges.iter().map(|[a, b]| (a.clone(), b.clone())).collect())
 }
 
 /// `POST /maps/{map}/places/{id}/samples`: word counts recorded at the place.

@@ -14,6 +14,7 @@
 
 pub mod experiments;
 pub mod places;
+pub mod places_report;
 pub mod report;
 pub mod runner;
 pub mod vo;
@@ -110,7 +111,7 @@ pub async fn run(opts: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
     };
     let mut targets = report::targets(&runs);
     targets.extend(vo::targets(&vo_runs));
-    targets.extend(places::targets(&place_runs, &place_queries));
+    targets.extend(places_report::targets(&place_runs, &place_queries));
     let report = AccuracyReport {
         machine: crate::bench::fleet::machine(),
         command: std::env::args().collect::<Vec<_>>().join(" "),

@@ -282,7 +282,10 @@ pub fn table(report: &AccuracyReport) -> String {
     }
     if !report.places.is_empty() {
         t.push('\n');
-        t.push_str(&super::places::table(&report.places, &report.place_queries));
+        t.push_str(&super::places_report::table(
+            &report.places,
+            &report.place_queries,
+        ));
     }
     t.push_str("\n| suite | target | goal | measured | met |\n|---|---|---|---|---|\n");
     for g in &report.targets {
