@@ -101,6 +101,10 @@ async fn places_are_trained_recognized_exported_and_imported() {
         .await;
     assert_eq!(field_of(s, &b), "edges[0][1]");
 
+    // Asking before the vocabulary exists is refused (and remembered until it is created).
+    let q = json!({"vocabulary_id": "v1", "counts": {"1": 1}});
+    let (s, b) = app.post("/v1/maps/lab/places/recognize", &q).await;
+    assert_eq!(field_of(s, &b), "vocabulary_id");
     // A vocabulary trained on the server is what the edge can load.
     let (s, b) = app
         .post(

@@ -42,10 +42,31 @@ pub struct BuiltModel {
 /// Builds so far, for [`BuiltModel::generation`].
 static BUILDS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
+/// A cache entry: a model, or why there is none (remembered too, so a robot sending words to a map
+/// without trained places costs no database read per observation).
+#[derive(Clone)]
+enum Cached {
+    Built(Arc<BuiltModel>),
+    /// The vocabulary does not exist.
+    NoVocabulary(String),
+    /// The map has no samples in the vocabulary.
+    NoSamples(String),
+}
+
+impl Cached {
+    fn into_result(self) -> Result<Arc<BuiltModel>, ApiError> {
+        match self {
+            Cached::Built(b) => Ok(b),
+            Cached::NoVocabulary(m) => Err(ApiError::field("vocabulary_id", m)),
+            Cached::NoSamples(m) => Err(ApiError::Conflict(m)),
+        }
+    }
+}
+
 /// The cache; cheap to share.
 #[derive(Default)]
 pub struct PlaceModels {
-    built: Mutex<HashMap<(String, String), Arc<BuiltModel>>>,
+    built: Mutex<HashMap<(String, String), Cached>>,
 }
 
 const SCORINGS: [(Scoring, &str); 3] = [
@@ -60,12 +81,12 @@ impl PlaceModels {
         self.lock().retain(|(m, _), _| m != map_id);
     }
 
-    /// Drops every model (a vocabulary was deleted).
+    /// Drops every model (a vocabulary was added or deleted).
     pub fn invalidate_all(&self) {
         self.lock().clear();
     }
 
-    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<(String, String), Arc<BuiltModel>>> {
+    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<(String, String), Cached>> {
         self.built.lock().unwrap_or_else(|p| p.into_inner())
     }
 
@@ -77,15 +98,15 @@ impl PlaceModels {
         vocabulary_id: &str,
     ) -> Result<Arc<BuiltModel>, ApiError> {
         let key = (map_id.to_string(), vocabulary_id.to_string());
-        if let Some(b) = self.lock().get(&key) {
-            return Ok(b.clone());
+        if let Some(c) = self.lock().get(&key) {
+            return c.clone().into_result();
         }
-        let doc = store.vocabulary(vocabulary_id).await?.ok_or_else(|| {
-            ApiError::field(
-                "vocabulary_id",
-                format!("vocabulary `{vocabulary_id}` does not exist"),
-            )
-        })?;
+        let Some(doc) = store.vocabulary(vocabulary_id).await? else {
+            let missing =
+                Cached::NoVocabulary(format!("vocabulary `{vocabulary_id}` does not exist"));
+            self.lock().insert(key, missing.clone());
+            return missing.into_result();
+        };
         let vocabulary: Vocabulary = serde_json::from_str(&doc)
             .map_err(|e| ApiError::Internal(anyhow::anyhow!("stored vocabulary: {e}")))?;
         let samples: Vec<Sample> = store
@@ -95,9 +116,11 @@ impl PlaceModels {
             .map(|s| (s.place_id, s.counts))
             .collect();
         if samples.is_empty() {
-            return Err(ApiError::Conflict(format!(
+            let missing = Cached::NoSamples(format!(
                 "map `{map_id}` has no training samples in vocabulary `{vocabulary_id}`: record some first"
-            )));
+            ));
+            self.lock().insert(key, missing.clone());
+            return missing.into_result();
         }
         let edges = store.adjacency(map_id).await?;
         let places = store.list_places(map_id).await?;
@@ -113,7 +136,7 @@ impl PlaceModels {
         .map_err(|e| ApiError::Internal(anyhow::anyhow!("{e}")))??;
         tracing::info!(map = %map_id, vocabulary = %vocabulary_id, places = built.model.places().len(), samples = built.samples, "place model built");
         let built = Arc::new(built);
-        self.lock().insert(key, built.clone());
+        self.lock().insert(key, Cached::Built(built.clone()));
         Ok(built)
     }
 }

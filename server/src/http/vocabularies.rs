@@ -91,12 +91,17 @@ async fn store(state: &AppState, v: &Vocabulary) -> Result<(), ApiError> {
         .insert_vocabulary(&v.id, &doc, crate::store::now_ns())
         .await
     {
-        Err(StoreError::Exists) => Err(ApiError::Conflict(format!(
-            "vocabulary `{}` exists; DELETE it first (its samples go with it)",
-            v.id
-        ))),
-        other => other.map_err(super::maps::store_error),
+        Err(StoreError::Exists) => {
+            return Err(ApiError::Conflict(format!(
+                "vocabulary `{}` exists; DELETE it first (its samples go with it)",
+                v.id
+            )));
+        }
+        other => other.map_err(super::maps::store_error)?,
     }
+    // Lookups that found no such vocabulary are remembered: forget them.
+    state.places.invalidate_all();
+    Ok(())
 }
 
 fn summary(v: &Vocabulary) -> serde_json::Value {
