@@ -8,8 +8,8 @@
 
 use std::f64::consts::PI;
 
+use asterism_model::map::MapDocument;
 use asterism_proto::v1 as pb;
-use asterism_server::map::MapDocument;
 use nalgebra::{Rotation2, Vector2, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -124,7 +124,7 @@ impl SynthRobot {
         let angle = p.phase_rad + p.speed_m_s * t / p.radius_m;
         let x = p.centre.x + p.radius_m * angle.cos();
         let y = p.centre.y + p.radius_m * angle.sin();
-        let heading = asterism_server::filter::wrap_angle(angle + PI / 2.0);
+        let heading = asterism_model::wrap_angle(angle + PI / 2.0);
         Vector3::new(x, y, heading)
     }
 
@@ -158,10 +158,7 @@ impl SynthRobot {
         let ns = self.stamp_ns(self.frame);
         pb::Observation {
             seq: self.frame,
-            capture_time: Some(prost_types::Timestamp {
-                seconds: ns.div_euclid(1_000_000_000),
-                nanos: ns.rem_euclid(1_000_000_000) as i32,
-            }),
+            capture_time: Some(asterism_proto::timestamp_from_ns(ns)),
             wheel_odometry: Some(self.odometry()),
             leds,
             visual_odometry: None,
@@ -177,7 +174,7 @@ impl SynthRobot {
         let d_map = Vector2::new(self.truth.x - prev.x, self.truth.y - prev.y);
         let body = Rotation2::new(-prev.z) * d_map;
         let ds = body.norm();
-        let dtheta = asterism_server::filter::wrap_angle(self.truth.z - prev.z);
+        let dtheta = asterism_model::wrap_angle(self.truth.z - prev.z);
         let scale = 1.0 + p.odom_scale_error;
         let noise_s = p.odom_noise_m_per_sqrt_m * ds.sqrt() * gaussian(&mut self.rng);
         let noise_t = p.odom_noise_rad_per_sqrt_m * ds.sqrt() * gaussian(&mut self.rng);
@@ -190,7 +187,7 @@ impl SynthRobot {
         let world = Rotation2::new(self.odom.z) * step;
         self.odom.x += world.x;
         self.odom.y += world.y;
-        self.odom.z = asterism_server::filter::wrap_angle(
+        self.odom.z = asterism_model::wrap_angle(
             self.odom.z + dtheta + p.odom_heading_drift_rad_per_m * ds + noise_t,
         );
         // Reported as a random walk per metre; the systematic parts are
@@ -286,7 +283,7 @@ impl SynthRobot {
 /// A demo map: a grid of three-LED landmarks (red, green, blue in varying
 /// orders and mixes so their colour signatures differ) under a 2.8 m ceiling.
 pub fn demo_map(id: &str, columns: usize, rows: usize, spacing_m: f64) -> MapDocument {
-    use asterism_server::map::{Landmark, Led as MapLed};
+    use asterism_model::map::{Landmark, Led as MapLed};
     let palette = ["red", "green", "blue", "yellow"];
     let mut landmarks = Vec::new();
     for r in 0..rows {

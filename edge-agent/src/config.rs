@@ -51,6 +51,8 @@
 
 use std::path::{Path, PathBuf};
 
+use asterism_model::CameraMount;
+use nalgebra::Vector3;
 use serde::Deserialize;
 
 /// The whole file.
@@ -193,6 +195,18 @@ pub struct MountingConfig {
     /// Yaw about base z, degrees.
     #[serde(default)]
     pub yaw_deg: f64,
+}
+
+impl MountingConfig {
+    /// The camera mount this section describes (degrees turned to radians).
+    pub fn camera_mount(&self) -> CameraMount {
+        CameraMount {
+            offset_m: Vector3::from(self.offset_m),
+            roll_rad: self.roll_deg.to_radians(),
+            pitch_rad: self.pitch_deg.to_radians(),
+            yaw_rad: self.yaw_deg.to_radians(),
+        }
+    }
 }
 
 /// `[detector]`.

@@ -7,9 +7,9 @@ use clap::{Parser, Subcommand};
 use nalgebra::Vector3;
 
 use asterism_edge::cli::{self, detect::DetectOptions, flow::FlowOptions, sim::SimOptions};
-use asterism_edge::vision::Mounting;
 use asterism_edge::vision::corners::HarrisParams;
 use asterism_edge::vision::flow::LkParams;
+use asterism_model::CameraMount;
 
 /// Asterism edge agent: trigger, camera, LED detection, streaming to the server.
 #[derive(Parser)]
@@ -246,7 +246,7 @@ async fn places(command: PlacesCmd) -> anyhow::Result<()> {
                 key: api_key,
             };
             let v = cli::places::fetch_vocabulary(&api, &id, &out).await?;
-            serde_json::json!({ "id": v.id, "words": v.words().len(), "file": out.display().to_string() })
+            serde_json::json!({ "id": v.id, "words": v.leaves().count(), "file": out.display().to_string() })
         }
         PlacesCmd::Record {
             place,
@@ -342,11 +342,11 @@ async fn main() -> anyhow::Result<()> {
             floor,
             json: _,
         } => {
-            let mounting = Mounting {
+            let mounting = CameraMount {
                 offset_m: Vector3::zeros(),
-                roll: roll_deg.to_radians(),
-                pitch: pitch_deg.to_radians(),
-                yaw: 0.0,
+                roll_rad: roll_deg.to_radians(),
+                pitch_rad: pitch_deg.to_radians(),
+                yaw_rad: 0.0,
             };
             let opts = DetectOptions {
                 calibration,
@@ -389,11 +389,11 @@ async fn main() -> anyhow::Result<()> {
             );
             let opts = FlowOptions {
                 calibration,
-                mounting: Mounting {
+                mounting: CameraMount {
                     offset_m: Vector3::zeros(),
-                    roll: roll_deg.to_radians(),
-                    pitch: pitch_deg.to_radians(),
-                    yaw: 0.0,
+                    roll_rad: roll_deg.to_radians(),
+                    pitch_rad: pitch_deg.to_radians(),
+                    yaw_rad: 0.0,
                 },
                 ceiling_height_m,
                 harris: HarrisParams {

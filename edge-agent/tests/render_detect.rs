@@ -8,12 +8,13 @@ use common::{Matching, Shot, detector, learn, scenario, shots_at};
 
 use asterism_edge::sim::camera::camera_model;
 use asterism_edge::sim::mount::camera_in_map;
-use asterism_edge::sim::pose::{Pose, Twist};
+use asterism_edge::sim::pose::Twist;
 use asterism_edge::sim::render::{Frame, Interval, RenderTruth, Renderer};
 use asterism_edge::sim::scenario::Scenario;
 use asterism_edge::sim::scenarios;
 use asterism_edge::sim::world::{SimOptions, Simulation};
 use asterism_edge::vision::{Blob, DetectorParams, Palette, Pipeline, PipelineParams};
+use asterism_model::Pose2;
 use nalgebra::{Rotation3, Vector3};
 
 /// Robot poses under the static-lab grid: the scenario's own and four more, turned every way.
@@ -171,7 +172,7 @@ fn flash_case(
     let mut renderer = Renderer::new(s, Box::new(model));
     let mut frame = Frame::new(s.camera.width, s.camera.height);
     let start = s.robot.start;
-    let pose = Pose::new(start[0], start[1], start[2]);
+    let pose = Pose2::new(start[0], start[1], start[2]);
     let truth = renderer
         .render(
             &pose,
@@ -310,7 +311,7 @@ fn abcba_bearing_errors(exact_calibration: bool) -> (Vec<f64>, Vec<f64>, usize) 
     let model = camera_model(&believed).expect("camera");
     let mut pipe = Pipeline::new(
         model,
-        common::mounting(&believed.mount),
+        believed.mount.camera_mount(),
         params,
         PipelineParams::default(),
     )

@@ -10,3 +10,7 @@ pub mod v1 {
 }
 
 pub use prost_types::Timestamp;
+
+mod convert;
+
+pub use convert::{mount_from_message, mounting_message, ns_from_timestamp, timestamp_from_ns};

@@ -8,24 +8,7 @@ use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
 
-/// A field that broke a rule, e.g. `landmarks[3].leds` / `needs at least 2 LEDs`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct FieldError {
-    /// Path of the field in the request body or query (`landmarks[0].leds[1].x`).
-    pub field: String,
-    /// The rule it broke, for people.
-    pub rule: String,
-}
-
-impl FieldError {
-    /// Builds a field error from a path and a rule.
-    pub fn new(field: impl Into<String>, rule: impl Into<String>) -> Self {
-        Self {
-            field: field.into(),
-            rule: rule.into(),
-        }
-    }
-}
+pub use asterism_model::FieldError;
 
 /// Everything a REST handler can fail with.
 #[derive(Debug, thiserror::Error)]

@@ -16,7 +16,6 @@ pub mod fleet;
 pub mod grpc;
 pub mod http;
 pub mod locate;
-pub mod map;
 pub mod places;
 pub mod secret;
 pub mod store;

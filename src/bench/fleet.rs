@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use asterism_server::map::MapDocument;
+use asterism_model::map::MapDocument;
 use asterism_server::store;
 use nalgebra::Vector2;
 use serde::Serialize;

@@ -117,7 +117,7 @@ async fn a_recording_replays_through_the_edge_config_and_localizes() {
     assert_eq!((summary.sent, summary.acked), (150, 150), "{summary:?}");
     let pose = summary.last_pose.expect("a pose");
     let d = (pose.x - truth.0).hypot(pose.y - truth.1);
-    let a = asterism_server::filter::wrap_angle(pose.theta - truth.2)
+    let a = asterism_model::wrap_angle(pose.theta - truth.2)
         .abs()
         .to_degrees();
     assert!(

@@ -126,7 +126,7 @@ async fn a_simulated_robot_localizes_and_survives_a_server_restart() {
             let t = &f.step.truth;
             worst_d = worst_d.max(((pose.x - t.x).powi(2) + (pose.y - t.y).powi(2)).sqrt());
             worst_a = worst_a.max(
-                asterism_server::filter::wrap_angle(pose.theta - t.theta)
+                asterism_model::wrap_angle(pose.theta - t.theta)
                     .abs()
                     .to_degrees(),
             );
@@ -161,7 +161,7 @@ async fn a_simulated_robot_localizes_and_survives_a_server_restart() {
     let reference = reference_run(&scenario, start, before + gap).await;
     assert_eq!(resumed.seq, reference.seq);
     let d = ((resumed.x - reference.x).powi(2) + (resumed.y - reference.y).powi(2)).sqrt();
-    let a = asterism_server::filter::wrap_angle(resumed.theta - reference.theta).abs();
+    let a = asterism_model::wrap_angle(resumed.theta - reference.theta).abs();
     assert!(
         d < 1e-6 && a < 1e-6,
         "after the gap {d} m, {a} rad from the uninterrupted run"

@@ -7,10 +7,10 @@ use std::sync::Arc;
 
 use asterism::link::{self, LinkSession};
 use asterism::synth::{SynthParams, SynthRobot, demo_map};
+use asterism_model::map::MapDocument;
 use asterism_proto::v1 as pb;
 use asterism_server::clock::{Clock, SystemClock};
 use asterism_server::config::Config;
-use asterism_server::map::MapDocument;
 use asterism_server::secret::Secret;
 use asterism_server::{Application, store};
 use reqwest::{Method, StatusCode};
@@ -235,7 +235,7 @@ pub fn ack_of(answers: &[pb::ServerMessage]) -> Option<u64> {
 /// degrees.
 pub fn pose_error(p: &pb::PoseEstimate, truth: &nalgebra::Vector3<f64>) -> (f64, f64) {
     let d = ((p.x - truth.x).powi(2) + (p.y - truth.y).powi(2)).sqrt();
-    let a = asterism_server::filter::wrap_angle(p.theta - truth.z)
+    let a = asterism_model::wrap_angle(p.theta - truth.z)
         .abs()
         .to_degrees();
     (d, a)

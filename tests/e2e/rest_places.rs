@@ -35,7 +35,7 @@ async fn train_rooms(app: &crate::harness::TestApp, map: &str, rooms: &[&str]) -
     let (s, b) = app.post("/v1/vocabularies", &body).await;
     assert_eq!(s, StatusCode::CREATED, "{b}");
     let (_, doc) = app.get("/v1/vocabularies/v1").await;
-    let edge = asterism_edge::vision::words::Vocabulary::from_json(&doc.to_string()).unwrap();
+    let edge = asterism_edge::vision::words::load_vocabulary(&doc.to_string()).unwrap();
     let words = std::array::from_fn(|c| {
         let mut d = [0f32; 24];
         d[c] = 1.0;
@@ -116,8 +116,8 @@ async fn places_are_trained_recognized_exported_and_imported() {
     assert_eq!(b["leaves"], 4);
     let (s, doc) = app.get("/v1/vocabularies/v1").await;
     assert_eq!(s, StatusCode::OK);
-    let edge = asterism_edge::vision::words::Vocabulary::from_json(&doc.to_string())
-        .expect("the edge's format");
+    let edge =
+        asterism_edge::vision::words::load_vocabulary(&doc.to_string()).expect("the edge's format");
     let words: Vec<u32> = (0..4)
         .map(|c| {
             let mut d = [0f32; 24];
@@ -309,8 +309,9 @@ async fn streamed_words_give_the_robots_room() {
 
 /// Renders `frames` headings at `spot` of the place scenario into `dir` as PNGs.
 fn render_panorama(dir: &std::path::Path, spot: [f64; 2], frames: usize, offset: f64) {
-    use asterism_edge::sim::pose::{Pose, Twist};
+    use asterism_edge::sim::pose::Twist;
     use asterism_edge::sim::render::{Frame, Interval, Renderer};
+    use asterism_model::Pose2;
     let s = asterism_edge::sim::scenario::Scenario::parse(
         asterism_edge::sim::scenarios::PLACES,
         std::path::Path::new("."),
@@ -322,7 +323,7 @@ fn render_panorama(dir: &std::path::Path, spot: [f64; 2], frames: usize, offset:
     std::fs::create_dir_all(dir).unwrap();
     for k in 0..frames {
         let theta = offset + std::f64::consts::TAU * k as f64 / frames as f64;
-        let pose = Pose {
+        let pose = Pose2 {
             x: spot[0],
             y: spot[1],
             theta,
@@ -441,7 +442,7 @@ async fn a_robot_localizes_and_relocalizes_through_its_recognized_room() {
     let map = json!({"id": "twin", "name": "Twin rooms", "palette": ["red", "green", "blue"], "max_led_spread_m": 0.5, "landmarks": all});
     let (s, b) = app.post("/v1/maps", &map).await;
     assert_eq!(s, StatusCode::CREATED, "{b}");
-    let doc: asterism_server::map::MapDocument = serde_json::from_value(map).unwrap();
+    let doc: asterism_model::map::MapDocument = serde_json::from_value(map).unwrap();
     for room in ["a", "b"] {
         let ids: Vec<String> = (1..=3).map(|i| format!("{room}-l{i}")).collect();
         let (s, b) = app

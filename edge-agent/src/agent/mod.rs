@@ -63,13 +63,11 @@ impl ObservationBuilder {
             .collect();
         pb::Observation {
             seq: self.seq,
-            capture_time: Some(prost_types::Timestamp {
-                seconds: capture_ns.div_euclid(1_000_000_000),
-                nanos: i32::try_from(capture_ns.rem_euclid(1_000_000_000)).unwrap_or(0),
-            }),
+            capture_time: Some(asterism_proto::timestamp_from_ns(capture_ns)),
             wheel_odometry: wheels.map(|(p, c)| odometry(p, c)),
             leds,
-            visual_odometry: visual.map(|(v, _)| odometry([v.pose.x, v.pose.y, v.pose.z], &v.cov)),
+            visual_odometry: visual
+                .map(|(v, _)| odometry([v.pose.x, v.pose.y, v.pose.theta], &v.cov)),
             visual_odometry_stats: visual.map(|(_, s)| pb::VisualOdometryStats {
                 tracked: u32::try_from(s.tracked).unwrap_or(u32::MAX),
                 inliers: u32::try_from(s.inliers).unwrap_or(u32::MAX),
@@ -131,7 +129,7 @@ impl WordsSource {
             return Ok(None);
         }
         self.extractor.extract(rgb, &mut self.features)?;
-        let counts = self.vocabulary.word_counts(&self.features);
+        let counts = crate::vision::words::word_counts(&self.vocabulary, &self.features);
         Ok((!counts.is_empty()).then(|| visual_words(&self.vocabulary.id, &counts)))
     }
 }
@@ -185,7 +183,7 @@ mod tests {
             "id": "v", "dim": 24, "branching": 2, "depth": 1,
             "nodes": [node(0.5, vec![1, 2], None, 0), node(0.1, vec![], Some(0), 1), node(0.9, vec![], Some(0), 1)],
         });
-        crate::vision::words::Vocabulary::from_json(&doc.to_string()).unwrap()
+        crate::vision::words::load_vocabulary(&doc.to_string()).unwrap()
     }
 
     #[test]

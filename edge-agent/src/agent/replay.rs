@@ -12,7 +12,8 @@ use super::odometry::OdometrySource;
 use crate::camera::{Camera, CameraError, PixelFormat};
 use crate::vision::gray::{GrayView, rgb_to_gray};
 use crate::vision::vo::{VisualOdometry, VoParams};
-use crate::vision::{DetectorParams, LedBearing, Mounting, Palette, Pipeline, PipelineParams};
+use crate::vision::{DetectorParams, LedBearing, Palette, Pipeline, PipelineParams};
+use asterism_model::CameraMount;
 
 /// One cumulative odometry sample.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -88,7 +89,7 @@ impl RobotAgent {
         camera: Box<dyn Camera + Send>,
         format: PixelFormat,
         model: crate::vision::CameraModel,
-        mounting: Mounting,
+        mounting: CameraMount,
         palette: Option<Palette>,
         odometry: Option<OdometrySource>,
         visual: Option<VoParams>,
@@ -184,7 +185,7 @@ impl RobotAgent {
             let visual = self.visual_step(&frame.data, t)?;
             let cov = wheels.map(|o| Matrix3::from_diagonal(&o.var.into()));
             let wheels = wheels.zip(cov.as_ref()).map(|(o, c)| (o.pose, c));
-            let ns = (t * 1e9).round() as i64;
+            let ns = asterism_model::time::s_to_ns(t);
             let mut observation = self
                 .builder
                 .build(ns, wheels, visual.as_ref(), &self.bearings);

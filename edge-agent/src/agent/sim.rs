@@ -5,20 +5,22 @@
 //! from labelled frames, as the `calibrate-colors` step does on a robot.
 
 use asterism_proto::v1 as pb;
-use nalgebra::{Vector2, Vector3};
+use nalgebra::Vector2;
 
 use super::{ObservationBuilder, OdometryMode};
 use crate::sim::camera::camera_model;
-use crate::sim::pose::{Pose, Twist};
+use crate::sim::pose::Twist;
 use crate::sim::render::{Frame, Interval, RenderError, Renderer};
 use crate::sim::scenario::Scenario;
 use crate::sim::world::{FrameStep, SharedIr, SimError, SimOptions, Simulation, StepError};
 use crate::vision::gray::{GrayView, rgb_to_gray};
 use crate::vision::vo::{VisualOdometry, VoParams, VoPose, VoStats};
 use crate::vision::{
-    CalibError, DetectorParams, LabelledFrame, LabelledLed, LedBearing, Mounting, Palette,
-    PaletteError, PaletteParams, Pipeline, PipelineParams, VisionError, learn_palette,
+    CalibError, DetectorParams, LabelledFrame, LabelledLed, LedBearing, Palette, PaletteError,
+    PaletteParams, Pipeline, PipelineParams, VisionError, learn_palette,
 };
+use asterism_model::CameraMount;
+use asterism_model::Pose2;
 
 /// Where the robot is parked relative to each landmark's centre while the
 /// palette is learned: (dx m, dy m, θ rad).
@@ -64,7 +66,7 @@ pub struct SimAgent {
     builder: ObservationBuilder,
     bearings: Vec<LedBearing>,
     start_unix_ns: i64,
-    mounting: Mounting,
+    mounting: CameraMount,
     mode: OdometryMode,
     vo: Option<VisualOdometry>,
     vo_last: Option<(VoPose, VoStats)>,
@@ -105,12 +107,7 @@ impl SimAgent {
     ) -> Result<Self, SimAgentError> {
         let believed = scenario.camera.believed();
         let m = &believed.mount;
-        let mounting = Mounting {
-            offset_m: Vector3::from(m.offset_m),
-            roll: m.roll_rad,
-            pitch: m.pitch_rad,
-            yaw: m.yaw_rad,
-        };
+        let mounting = m.camera_mount();
         let names = palette.classes.iter().map(|c| c.name.clone()).collect();
         let detector = DetectorParams {
             palette: Some(palette),
@@ -192,7 +189,7 @@ impl SimAgent {
     }
 
     /// The camera mounting the agent believes in (for the hello).
-    pub fn mounting(&self) -> &Mounting {
+    pub fn mounting(&self) -> &CameraMount {
         &self.mounting
     }
 
@@ -223,7 +220,7 @@ impl SimAgent {
             }
             self.vo_last = Some((vo.pose(), stats));
         }
-        let capture_ns = self.start_unix_ns + (step.time_s * 1e9) as i64;
+        let capture_ns = self.start_unix_ns + asterism_model::time::s_to_ns(step.time_s);
         let o = &step.odometry;
         let wheels = self
             .mode
@@ -265,7 +262,7 @@ pub fn calibrate_colours(scenario: &Scenario) -> Result<Palette, SimAgentError> 
         let cx = landmark.leds.iter().map(|l| l.x).sum::<f64>() / n;
         let cy = landmark.leds.iter().map(|l| l.y).sum::<f64>() / n;
         for (dx, dy, theta) in CALIBRATION_POSES {
-            let pose = Pose {
+            let pose = Pose2 {
                 x: cx + dx,
                 y: cy + dy,
                 theta,

@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use crate::vision::{CameraModel, DetectorParams, LedBearing, Mounting, Pipeline, PipelineParams};
+use crate::vision::{CameraModel, DetectorParams, LedBearing, Pipeline, PipelineParams};
+use asterism_model::CameraMount;
 
 /// What to detect with.
 #[derive(Debug, Clone)]
@@ -16,7 +17,7 @@ pub struct DetectOptions {
     /// Palette JSON (from `calibrate-colors`); `None`: monochrome mode.
     pub palette: Option<PathBuf>,
     /// Camera mounting (offset, roll, pitch, yaw).
-    pub mounting: Mounting,
+    pub mounting: CameraMount,
     /// Smallest and largest blob area, pixels.
     pub area_px: (u32, u32),
     /// Brightness floor (0–255).
@@ -135,11 +136,11 @@ mod tests {
                 "/src/vision/testdata/ros_misspelt_equidistant.yaml"
             )),
             palette: None,
-            mounting: Mounting {
+            mounting: CameraMount {
                 offset_m: nalgebra::Vector3::zeros(),
-                roll: (-22f64).to_radians(),
-                pitch: 0.0,
-                yaw: 0.0,
+                roll_rad: (-22f64).to_radians(),
+                pitch_rad: 0.0,
+                yaw_rad: 0.0,
             },
             area_px: (150, 20_000),
             floor: 64,

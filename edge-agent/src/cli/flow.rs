@@ -11,12 +11,13 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
+use crate::vision::CameraModel;
 use crate::vision::corners::{Corner, CornerDetector, HarrisParams, texture_mask};
 use crate::vision::flow::{LkParams, LkTracker, Pyramid, TrackStatus};
 use crate::vision::gray::{GrayView, rgb_to_gray};
 use crate::vision::motion::{RansacParams, ThreeRoiParams, estimate_motion, three_roi_motion};
 use crate::vision::vo::ceiling_point;
-use crate::vision::{CameraModel, Mounting};
+use asterism_model::CameraMount;
 
 /// What to run the kernels with.
 #[derive(Debug, Clone)]
@@ -24,7 +25,7 @@ pub struct FlowOptions {
     /// ROS/OpenCV calibration YAML; without it only pixel motion is reported.
     pub calibration: Option<PathBuf>,
     /// Camera mounting (roll and pitch matter for the ceiling-plane motion).
-    pub mounting: Mounting,
+    pub mounting: CameraMount,
     /// Ceiling height above the camera, m.
     pub ceiling_height_m: f64,
     /// Corner detection.

@@ -10,11 +10,9 @@ pub mod sim;
 
 use std::path::Path;
 
-use asterism_proto::v1 as pb;
-
 use crate::sim::scenario::Scenario;
 use crate::sim::scenarios;
-use crate::vision::{Mounting, Palette};
+use crate::vision::Palette;
 
 /// Reads a palette JSON file (from `calibrate-colors`); `None` without a
 /// path (monochrome mode). Errors name the file.
@@ -25,17 +23,6 @@ pub fn load_palette(path: Option<&Path>) -> anyhow::Result<Option<Palette>> {
     let palette =
         serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("palette {}: {e}", p.display()))?;
     Ok(Some(palette))
-}
-
-/// The hello's mounting summary of a camera mounting.
-pub fn mounting_message(m: &Mounting) -> pb::Mounting {
-    pb::Mounting {
-        camera_x: m.offset_m.x,
-        camera_y: m.offset_m.y,
-        camera_z: m.offset_m.z,
-        roll: m.roll,
-        pitch: m.pitch,
-    }
 }
 
 /// Loads a scenario: a TOML file, or one of the built-in examples by name

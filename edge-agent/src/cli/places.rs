@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use crate::vision::words::{Feature, FeatureExtractor, Vocabulary, WordParams};
+use crate::vision::words::{self, Feature, FeatureExtractor, Vocabulary, WordParams};
 
 /// Where the server's REST API is and how to reach it.
 #[derive(Debug, Clone)]
@@ -76,7 +76,7 @@ pub fn word_counts(
     let params = WordParams::default();
     images
         .iter()
-        .map(|p| Ok(vocab.word_counts(&features(p, &params)?)))
+        .map(|p| Ok(words::word_counts(vocab, &features(p, &params)?)))
         .collect()
 }
 
@@ -84,7 +84,7 @@ pub fn word_counts(
 pub fn load_vocabulary(path: &Path) -> anyhow::Result<Vocabulary> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| anyhow::anyhow!("--vocabulary {}: {e}", path.display()))?;
-    Vocabulary::from_json(&text)
+    words::load_vocabulary(&text)
         .map_err(|e| anyhow::anyhow!("--vocabulary {}: {e}", path.display()))
 }
 
@@ -104,7 +104,7 @@ pub async fn fetch_vocabulary(api: &Api, id: &str, out: &Path) -> anyhow::Result
         .map_err(|e| anyhow::anyhow!("{url}: {e}"))?;
     anyhow::ensure!(status.is_success(), "GET {url}: {status}: {text}");
     let vocab =
-        Vocabulary::from_json(&text).map_err(|e| anyhow::anyhow!("vocabulary `{id}`: {e}"))?;
+        words::load_vocabulary(&text).map_err(|e| anyhow::anyhow!("vocabulary `{id}`: {e}"))?;
     let tmp = out.with_extension("json.tmp");
     std::fs::write(&tmp, &text).map_err(|e| anyhow::anyhow!("{}: {e}", tmp.display()))?;
     std::fs::rename(&tmp, out).map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
@@ -183,7 +183,7 @@ pub fn camera_word_counts(
             )?),
         };
         ex.extract(&frame.data, &mut features)?;
-        let counts = vocab.word_counts(&features);
+        let counts = words::word_counts(vocab, &features);
         if !counts.is_empty() {
             out.push(counts);
         }

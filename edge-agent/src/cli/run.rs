@@ -9,7 +9,6 @@ use std::path::Path;
 use std::time::Duration;
 
 use asterism_proto::v1 as pb;
-use nalgebra::Vector3;
 
 use crate::agent::{LiveOdometry, Next, OdometrySource, RobotAgent, read_odometry};
 use crate::camera::{Camera, ImageSequence, PixelFormat};
@@ -18,7 +17,8 @@ use crate::link::{EdgeLink, LinkConfig};
 use crate::trigger::serial::Port;
 use crate::trigger::serial::SerialConfig;
 use crate::trigger::{SerialTrigger, Trigger, TriggerRequest};
-use crate::vision::{CameraModel, Mounting};
+use crate::vision::CameraModel;
+use asterism_model::CameraMount;
 
 /// What a run did.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -66,7 +66,7 @@ fn v4l_camera(_: &EdgeConfig, _: PixelFormat) -> anyhow::Result<Box<dyn Camera +
 
 /// Builds the agent from the configuration (binding the live odometry
 /// socket when configured).
-pub async fn agent(config: &EdgeConfig) -> anyhow::Result<(RobotAgent, Mounting)> {
+pub async fn agent(config: &EdgeConfig) -> anyhow::Result<(RobotAgent, CameraMount)> {
     let c = &config.camera;
     let format = if c.format == "gray" {
         PixelFormat::Gray8
@@ -77,12 +77,7 @@ pub async fn agent(config: &EdgeConfig) -> anyhow::Result<(RobotAgent, Mounting)
     let model = CameraModel::from_yaml_file(&c.calibration)
         .map_err(|e| anyhow::anyhow!("calibration {}: {e}", c.calibration.display()))?;
     let m = &config.mounting;
-    let mounting = Mounting {
-        offset_m: Vector3::from(m.offset_m),
-        roll: m.roll_deg.to_radians(),
-        pitch: m.pitch_deg.to_radians(),
-        yaw: m.yaw_deg.to_radians(),
-    };
+    let mounting = m.camera_mount();
     let palette = super::load_palette(config.detector.palette.as_deref())?;
     let o = &config.odometry;
     let odometry = match (o.mode.wheels(), &o.csv, o.udp) {
@@ -137,7 +132,8 @@ fn feed_ceiling_height(agent: &mut RobotAgent, link: &EdgeLink, t_s: f64) {
         let stamp = p
             .stamp
             .as_ref()
-            .map_or(t_s, |s| s.seconds as f64 + f64::from(s.nanos) * 1e-9);
+            .and_then(asterism_proto::ns_from_timestamp)
+            .map_or(t_s, asterism_model::time::ns_to_s);
         agent.set_ceiling_height(p.ceiling_height_m, stamp);
     }
 }
@@ -176,7 +172,7 @@ pub async fn run(config_path: &Path) -> anyhow::Result<RunSummary> {
         robot_id: config.server.robot_id.clone(),
         software_version: env!("CARGO_PKG_VERSION").into(),
         camera: None,
-        mounting: Some(super::mounting_message(&m)),
+        mounting: Some(asterism_proto::mounting_message(&m)),
         session: rand::random::<u64>() | 1,
     };
     let link = EdgeLink::spawn(LinkConfig::new(&config.server.url, token, hello));

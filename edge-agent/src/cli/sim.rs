@@ -44,7 +44,7 @@ pub fn hello(robot_id: &str, agent: &SimAgent, scenario: &Scenario) -> pb::Hello
             fy_px: c.fy,
             frame_rate_hz: scenario.frame_rate_hz,
         }),
-        mounting: Some(super::mounting_message(m)),
+        mounting: Some(asterism_proto::mounting_message(m)),
         session: rand::random::<u64>() | 1,
     }
 }
@@ -86,7 +86,7 @@ pub async fn run(scenario: &Scenario, opts: &SimOptions, start_unix_ns: i64) -> 
     Ok(())
 }
 
-fn report(link: &EdgeLink, truth: &crate::sim::pose::Pose, frame: u64) {
+fn report(link: &EdgeLink, truth: &asterism_model::Pose2, frame: u64) {
     let Some(p) = link.poses.borrow().clone() else {
         tracing::info!(frame, "no pose from the server yet");
         return;

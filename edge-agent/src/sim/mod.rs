@@ -8,21 +8,19 @@
 //!   z up, origin on the floor under the robot's centre. θ is CCW from the map's x axis, in (−π, π].
 //! - Camera frame: x right, y down, z along the optical axis. For an untilted upward camera
 //!   camera z = base +z, camera y = base −x (image top towards the robot's front), camera x = base +y;
-//!   see [`mount::camera_to_base`] (and its module doc for why x is +y, not −y as first proposed).
+//!   see `asterism_model::CameraMount` (and the `mount` module doc for why x is +y, not −y).
 //! - Pixels: origin at the top-left pixel's centre, x right, y down.
 //! - Radiometry: sources are DN per second of exposure at gain 1; see [`render`].
 //!
 //! # Modules
 //! - [`scenario`]: the TOML scenario file, every field documented with unit, default and reason;
 //!   example files in `src/sim/scenarios/` ([`scenarios`]).
-//! - [`map`]: serde mirror of the server's map JSON document.
 //! - [`robot`]: differential-drive path following (truth). [`odometry`]: wheel odometry with errors.
 //! - [`camera`]: the true camera model (plumb_bob / equidistant) as a `Projection`.
 //! - [`mount`]: camera→base rotation and camera pose in the map.
 //! - [`render`]: frames and their LED ground truth. [`world`]: the per-frame loop.
 
 pub mod camera;
-pub mod map;
 pub mod mount;
 pub mod noise;
 pub mod odometry;

@@ -15,8 +15,8 @@
 //!   the run, ≈ 0.5 mm by default) is not included.
 
 use super::noise::gaussian;
-use super::pose::Pose;
 use super::scenario::{Odometry, Robot};
+use asterism_model::Pose2;
 use nalgebra::{Matrix2, Matrix3, Matrix3x2, SMatrix, Vector4};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -26,7 +26,7 @@ use std::f64::consts::TAU;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OdometryReading {
     /// Pose in the odometry frame (starts at the origin, θ = 0).
-    pub pose: Pose,
+    pub pose: Pose2,
     /// Covariance of (x, y, θ) (m², m·rad, rad²), row-major, random part plus systematic allowance.
     pub covariance: Matrix3<f64>,
     /// Total distance the odometry believes it travelled (m), always increasing.
@@ -45,7 +45,7 @@ pub struct WheelOdometry {
     angle: [f64; 2],
     /// Angle the encoder reported at the last update (rad).
     reported: [f64; 2],
-    pose: Pose,
+    pose: Pose2,
     p_random: Matrix3<f64>,
     sensitivity: SMatrix<f64, 3, 4>,
     distance: f64,
@@ -67,7 +67,7 @@ impl WheelOdometry {
             cfg: cfg.clone(),
             angle: [0.0; 2],
             reported: [0.0; 2],
-            pose: Pose::default(),
+            pose: Pose2::default(),
             p_random: Matrix3::zeros(),
             sensitivity: SMatrix::zeros(),
             distance: 0.0,

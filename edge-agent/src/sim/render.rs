@@ -18,9 +18,10 @@ mod scene;
 
 use super::mount::camera_in_map;
 use super::noise::{PixelNoise, gaussian, quantize};
-use super::pose::{Pose, Twist};
+use super::pose::Twist;
 use super::scenario::Scenario;
 use crate::vision::Projection;
+use asterism_model::Pose2;
 use ceiling::{Cam, Ceiling, MAX_SUBS};
 use leds::{Spot, draw_spot};
 use nalgebra::{Isometry3, Vector2, Vector3};
@@ -98,7 +99,7 @@ pub struct LedTruth {
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct RenderTruth {
     /// Robot pose (map frame) at the middle of the exposure.
-    pub pose: Pose,
+    pub pose: Pose2,
     /// Rocking tilt (roll, pitch) in rad during the exposure.
     pub tilt: (f64, f64),
     /// The exposure window.
@@ -214,7 +215,7 @@ impl Renderer {
     /// flash window of landmark `i` of the map document (`None` or a missing entry: dark).
     pub fn render(
         &mut self,
-        truth: &Pose,
+        truth: &Pose2,
         twist: &Twist,
         tilt: (f64, f64),
         exposure: Interval,
@@ -257,7 +258,7 @@ impl Renderer {
     /// Fills `subs` with equal slices of the exposure and the camera pose at each slice's middle.
     fn sub_poses(
         &self,
-        truth: &Pose,
+        truth: &Pose2,
         twist: &Twist,
         tilt: (f64, f64),
         exposure: Interval,
@@ -268,14 +269,14 @@ impl Renderer {
         for (i, sub) in subs.iter_mut().enumerate() {
             let a = t0 + (t1 - t0) * i as f64 / k;
             let b = t0 + (t1 - t0) * (i + 1) as f64 / k;
-            let pose = truth.integrate(twist, 0.5 * (a + b) - mid);
+            let pose = twist.integrate(truth, 0.5 * (a + b) - mid);
             sub.camera = camera_in_map(&pose, &self.scenario.camera.mount, tilt);
             sub.slice = Interval { start: a, end: b };
         }
     }
 
     /// Sub-poses needed so consecutive ones are at most half a pixel apart (1 without motion blur).
-    fn blur_samples(&self, truth: &Pose, twist: &Twist, exposure: Interval) -> usize {
+    fn blur_samples(&self, truth: &Pose2, twist: &Twist, exposure: Interval) -> usize {
         let cam = &self.scenario.camera;
         if !cam.motion_blur {
             return 1;

@@ -10,8 +10,9 @@
 //!   κ = 2·sin α / L, with speed reduced where |κ·v| would exceed the turn-rate limit; an intermediate
 //!   waypoint counts as reached within the look-ahead, the last one within `goal_tolerance_m`.
 
-use super::pose::{Pose, Twist, wrap_angle};
+use super::pose::Twist;
 use super::scenario::{Robot, SteeringMode};
+use asterism_model::{Pose2, wrap_angle};
 
 /// Heading error (rad) below which turning in place ends and driving starts.
 const ALIGNED_RAD: f64 = 1e-4;
@@ -37,7 +38,7 @@ pub enum Phase {
 #[derive(Debug, Clone)]
 pub struct RobotSim {
     cfg: Robot,
-    pose: Pose,
+    pose: Pose2,
     twist: Twist,
     time_s: f64,
     next: usize,
@@ -50,7 +51,7 @@ pub struct RobotSim {
 impl RobotSim {
     /// A robot at `cfg.start`, about to head for the first waypoint.
     pub fn new(cfg: &Robot) -> Self {
-        let start = Pose::new(cfg.start[0], cfg.start[1], cfg.start[2]);
+        let start = Pose2::new(cfg.start[0], cfg.start[1], cfg.start[2]);
         let phase = if cfg.waypoints.is_empty() {
             Phase::Finished
         } else {
@@ -69,7 +70,7 @@ impl RobotSim {
     }
 
     /// True pose in the map frame.
-    pub fn pose(&self) -> Pose {
+    pub fn pose(&self) -> Pose2 {
         self.pose
     }
 

@@ -22,7 +22,7 @@ pub use devices::{CalibrationError, Camera, DistortionModel, Flash, Leds, Mount}
 pub use motion::{Odometry, OdometryAllowance, Robot, SteeringMode};
 pub use world::{Ceiling, CeilingRegion, Lamp, Lighting, MapSource, Texture, Vent};
 
-use super::map::MapDocument;
+use asterism_model::map::MapDocument;
 use serde::Deserialize;
 use std::path::Path;
 
@@ -106,8 +106,19 @@ impl Default for Scenario {
             camera: Camera::default(),
             robot: Robot::default(),
             odometry: Odometry::default(),
-            map_document: MapDocument::empty(),
+            map_document: no_map(),
         }
+    }
+}
+
+/// The map of a scenario without `[map]`: no landmarks (a visual-odometry-only world).
+pub(crate) fn no_map() -> MapDocument {
+    MapDocument {
+        id: "sim".into(),
+        name: "No landmarks".into(),
+        palette: Vec::new(),
+        max_led_spread_m: asterism_model::map::DEFAULT_MAX_LED_SPREAD_M,
+        landmarks: Vec::new(),
     }
 }
 
@@ -135,8 +146,16 @@ impl Scenario {
         let map = &self.map_document;
         positive("frame_rate_hz", self.frame_rate_hz)?;
         non_negative("duration_s", self.duration_s)?;
-        map.validate()
-            .map_err(|(field, rule)| ScenarioError::Invalid { field, rule })?;
+        if self.map.json.is_some() || self.map.path.is_some() {
+            // The server's own rules: a scenario's map is what `sim` creates on the server.
+            if let Err(errors) = asterism_model::map::validate_map(map) {
+                let first = &errors[0];
+                return Err(ScenarioError::Invalid {
+                    field: format!("map.{}", first.field),
+                    rule: first.rule.clone(),
+                });
+            }
+        }
         for lm in &map.landmarks {
             for led in &lm.leds {
                 if !self.leds.colours.contains_key(&led.colour) {

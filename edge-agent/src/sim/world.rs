@@ -15,13 +15,14 @@
 use super::camera::camera_model;
 use super::noise::gaussian;
 use super::odometry::{OdometryReading, WheelOdometry};
-use super::pose::{Pose, Twist};
+use super::pose::Twist;
 use super::render::{Frame, Interval, RenderError, RenderTruth, Renderer};
 use super::robot::RobotSim;
 use super::scenario::Scenario;
 use crate::trigger::{SimLandmark, SimTrigger, SimWorld, TriggerError, TriggerRequest};
 use crate::vision::CalibError;
 use crate::vision::Projection;
+use asterism_model::Pose2;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -89,7 +90,7 @@ pub fn ir_world(scenario: &Scenario, seed: u64) -> Result<SimWorld, TriggerError
         .map(|(i, lm)| {
             let n = lm.leds.len().max(1) as f64;
             let mean =
-                |f: fn(&super::map::LedDocument) -> f64| lm.leds.iter().map(f).sum::<f64>() / n;
+                |f: fn(&asterism_model::map::Led) -> f64| lm.leds.iter().map(f).sum::<f64>() / n;
             SimLandmark {
                 code: u16::try_from(i + 1).unwrap_or(u16::MAX),
                 position_m: [mean(|l| l.x), mean(|l| l.y), mean(|l| l.z)],
@@ -109,7 +110,7 @@ pub struct FrameStep {
     /// The exposure window.
     pub exposure: Interval,
     /// True robot pose in the map at `time_s`.
-    pub truth: Pose,
+    pub truth: Pose2,
     /// True body twist at `time_s`.
     pub twist: Twist,
     /// Rocking (roll, pitch) in rad.

@@ -5,14 +5,14 @@ use nalgebra::{Vector2, Vector3};
 use super::calib::CameraModel;
 use super::error::VisionError;
 use super::leds::{Blob, DetectorParams, LedDetector};
-use super::mount::Mounting;
-use super::projection::Projection;
+use super::projection::{Projection, ray_sigma_rad};
+use asterism_model::CameraMount;
 
 /// One LED seen from the robot.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LedBearing {
     /// Unit vector in the base frame (x forward, y left, z up) from the camera's optical centre
-    /// (`Mounting::offset_m`) toward the LED.
+    /// (`CameraMount::offset_m`) toward the LED.
     pub bearing: Vector3<f64>,
     /// Palette index of the LED's colour; `None` in monochrome mode.
     pub colour: Option<u16>,
@@ -52,7 +52,7 @@ pub struct Pipeline {
     /// Intrinsics and distortion.
     pub model: CameraModel,
     /// Camera-to-base transform.
-    pub mounting: Mounting,
+    pub mounting: CameraMount,
     /// The LED detection kernel (same image size as `model`).
     pub detector: LedDetector,
     params: PipelineParams,
@@ -63,7 +63,7 @@ impl Pipeline {
     /// Builds the pipeline; the detector gets the model's image size.
     pub fn new(
         model: CameraModel,
-        mounting: Mounting,
+        mounting: CameraMount,
         detector_params: DetectorParams,
         params: PipelineParams,
     ) -> Result<Self, VisionError> {
@@ -138,10 +138,8 @@ impl Pipeline {
             let Some(ray) = self.model.unproject(&b.centroid_px) else {
                 continue;
             };
-            let Some(sigma_rad) =
-                self.mounting
-                    .bearing_sigma_rad(&self.model, &b.centroid_px, sigma_px)
-            else {
+            // A rotation does not change angles: the ray's σ is the bearing's.
+            let Some(sigma_rad) = ray_sigma_rad(&self.model, &b.centroid_px, sigma_px) else {
                 continue;
             };
             out.push(LedBearing {

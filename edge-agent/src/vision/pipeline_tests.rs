@@ -4,12 +4,12 @@ use nalgebra::{Vector2, Vector3};
 
 use super::calib::CameraModel;
 use super::leds::DetectorParams;
-use super::mount::Mounting;
 use super::palette::{PaletteError, chroma};
 use super::palette_learn::{LabelledFrame, LabelledLed, PaletteParams, learn_palette};
 use super::pipeline::{LedBearing, Pipeline, PipelineParams};
 use super::projection::Projection;
 use super::test_support::{Canvas, NOISE_GAIN, NOISE_READ, Spot, spot_centres};
+use asterism_model::CameraMount;
 
 const W: usize = 640;
 const H: usize = 480;
@@ -137,11 +137,11 @@ fn rendered_leds_give_their_true_bearings() {
         [0.015, 0.0, 0.0, 0.0],
     )
     .unwrap();
-    let mounting = Mounting {
+    let mounting = CameraMount {
         offset_m: Vector3::new(0.1, 0.0, 0.4),
-        roll: -0.1,
-        pitch: 0.05,
-        yaw: 0.3,
+        roll_rad: -0.1,
+        pitch_rad: 0.05,
+        yaw_rad: 0.3,
     };
     let to_cam = mounting.camera_to_base().inverse();
     let truths: Vec<Vector3<f64>> = [

@@ -52,3 +52,20 @@ pub fn ray_sigma_rad<P: Projection + ?Sized>(
     let s = sigma_px * lambda_max.max(0.0).sqrt();
     s.is_finite().then_some(s)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vision::calib::CameraModel;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn sigma_at_centre_is_sigma_over_focal_length() {
+        let cam = CameraModel::pinhole(640, 480, 500.0, 500.0, 320.0, 240.0).unwrap();
+        let s = ray_sigma_rad(&cam, &Vector2::new(320.0, 240.0), 0.5).unwrap();
+        assert_relative_eq!(s, 0.5 / 500.0, epsilon = 1e-8);
+        // Off axis a pinhole pixel subtends a smaller angle.
+        let s_edge = ray_sigma_rad(&cam, &Vector2::new(620.0, 240.0), 0.5).unwrap();
+        assert!(s_edge < s);
+    }
+}

@@ -5,9 +5,9 @@ use nalgebra::Vector2;
 
 use super::calib::CameraModel;
 use super::leds::DetectorParams;
-use super::mount::Mounting;
 use super::pipeline::{LedBearing, Pipeline, PipelineParams};
 use super::test_support::shared_data_dir;
+use asterism_model::CameraMount;
 
 const FRAMES: usize = 100;
 /// Blobs smaller than this are slivers of panels at the fisheye's rim.
@@ -20,9 +20,9 @@ fn pipeline() -> Pipeline {
     );
     let model = CameraModel::from_yaml_file(path).unwrap();
     // README: the optical axis is tilted 22° about the camera's y axis.
-    let mounting = Mounting {
-        roll: -22f64.to_radians(),
-        ..Mounting::default()
+    let mounting = CameraMount {
+        roll_rad: -22f64.to_radians(),
+        ..CameraMount::default()
     };
     let params = DetectorParams {
         floor: 128,

@@ -30,8 +30,8 @@ use super::corners::{Corner, CornerDetector, GrayView, HarrisParams, texture_mas
 use super::error::VisionError;
 use super::flow::{LkParams, LkTracker, Pyramid, Track, TrackStatus};
 use super::motion::{MotionEstimate, MotionQuality, RansacParams, estimate_motion};
-use super::mount::Mounting;
 use super::projection::Projection;
+use asterism_model::{CameraMount, Pose2};
 
 /// Covariance factor of a rigid fit with a weakness (see [`MotionQuality`]).
 pub const WEAK_FIT_INFLATION: f64 = 4.0;
@@ -171,7 +171,7 @@ impl VoParams {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VoPose {
     /// Position and heading.
-    pub pose: Vector3<f64>,
+    pub pose: Pose2,
     /// Cumulative covariance over (x, y, θ).
     pub cov: Matrix3<f64>,
 }
@@ -206,7 +206,7 @@ pub struct Step {
 pub struct VisualOdometry {
     params: VoParams,
     model: CameraModel,
-    mounting: Mounting,
+    mounting: CameraMount,
     detector: CornerDetector,
     tracker: LkTracker,
     pyramids: [Pyramid; 2],
@@ -237,7 +237,7 @@ impl VisualOdometry {
     /// Visual odometry for frames of `model`'s size seen through `mounting`; `params` are checked.
     pub fn new(
         model: CameraModel,
-        mounting: Mounting,
+        mounting: CameraMount,
         params: VoParams,
     ) -> Result<Self, VisionError> {
         params.validate()?;
@@ -266,7 +266,7 @@ impl VisualOdometry {
             dst: Vec::with_capacity(params.max_tracks),
             kept: Vec::with_capacity(params.max_tracks),
             pose: VoPose {
-                pose: Vector3::zeros(),
+                pose: Pose2::default(),
                 cov: Matrix3::zeros(),
             },
             last_t_s: None,
@@ -476,7 +476,7 @@ impl VisualOdometry {
     /// Composes `step` (previous robot frame) onto the cumulative pose.
     fn compose(&mut self, step: &Step) {
         let VoPose { pose, cov } = self.pose;
-        let theta = pose.z;
+        let theta = pose.theta;
         let r = Rotation2::new(theta);
         let d = r * Vector2::new(step.delta.x, step.delta.y);
         // ψ = θ + Δθ and s = d · (cos ψ, sin ψ): the increment as the server's eq. 17 Jacobian sees it
@@ -493,7 +493,7 @@ impl VisualOdometry {
         g.fixed_view_mut::<2, 2>(0, 0)
             .copy_from(&Matrix2::from(*r.matrix()));
         self.pose = VoPose {
-            pose: Vector3::new(pose.x + d.x, pose.y + d.y, wrap_angle(theta + step.delta.z)),
+            pose: Pose2::new(pose.x + d.x, pose.y + d.y, theta + step.delta.z),
             // Σ_c = F Σ_p Fᵀ + G Q Gᵀ
             cov: f * cov * f.transpose() + g * step.cov * g.transpose(),
         };
@@ -539,7 +539,7 @@ impl VisualOdometry {
 /// above the optical centre; `None` where the lens model cannot be inverted or the ray does not rise.
 pub fn ceiling_point(
     model: &CameraModel,
-    mounting: &Mounting,
+    mounting: &CameraMount,
     pixel: [f32; 2],
     height_m: f64,
 ) -> Option<[f64; 2]> {
@@ -550,7 +550,7 @@ pub fn ceiling_point(
 /// largest zenith angle).
 fn ceiling_point_within(
     model: &CameraModel,
-    mounting: &Mounting,
+    mounting: &CameraMount,
     pixel: [f32; 2],
     height_m: f64,
     min_cos: f64,
@@ -562,16 +562,6 @@ fn ceiling_point_within(
     }
     let t = height_m / b.z;
     Some([mounting.offset_m.x + t * b.x, mounting.offset_m.y + t * b.y])
-}
-
-/// `a` wrapped to (−π, π], rad.
-fn wrap_angle(a: f64) -> f64 {
-    let w = a.rem_euclid(std::f64::consts::TAU);
-    if w > std::f64::consts::PI {
-        w - std::f64::consts::TAU
-    } else {
-        w
-    }
 }
 
 /// Component-wise median of `flows` (px); zero without any.

@@ -4,9 +4,9 @@
 
 use super::calib::CameraModel;
 use super::gray::GrayView;
-use super::mount::Mounting;
 use super::test_support::shared_data_dir;
 use super::vo::{VisualOdometry, VoParams};
+use asterism_model::CameraMount;
 
 const FRAMES: usize = 100;
 
@@ -31,9 +31,9 @@ fn vo_steps() -> Vec<Option<(f64, f64)>> {
     ))
     .unwrap();
     // README: the optical axis is tilted 22° about the camera's y axis (roll −22°, see mount.rs).
-    let mounting = Mounting {
-        roll: -22f64.to_radians(),
-        ..Mounting::default()
+    let mounting = CameraMount {
+        roll_rad: -22f64.to_radians(),
+        ..CameraMount::default()
     };
     let params = VoParams {
         // Distances in ceiling heights, as golden.txt gives them.
@@ -45,7 +45,7 @@ fn vo_steps() -> Vec<Option<(f64, f64)>> {
     };
     let mut vo = VisualOdometry::new(model, mounting, params).unwrap();
     let mut out = Vec::new();
-    let mut last = nalgebra::Vector3::zeros();
+    let mut last = asterism_model::Pose2::default();
     for i in 0..FRAMES {
         let path = shared_data_dir().join(format!("cycloid-ceiling/frame{i:03}.png"));
         let img = image::open(&path)
@@ -59,7 +59,10 @@ fn vo_steps() -> Vec<Option<(f64, f64)>> {
         let stats = vo.step(&view, i as f64 / 30.0).unwrap();
         let pose = vo.pose().pose;
         if i > 0 {
-            let step = (pose.z - last.z, (pose.xy() - last.xy()).norm());
+            let step = (
+                pose.theta - last.theta,
+                (pose.x - last.x).hypot(pose.y - last.y),
+            );
             out.push((!stats.degraded).then_some(step));
         }
         last = pose;

@@ -5,12 +5,12 @@ use nalgebra::{Matrix3, Vector3};
 
 use super::calib::CameraModel;
 use super::gray::{GrayView, rgb_to_gray};
-use super::mount::Mounting;
 use super::vo::{VisualOdometry, VoParams, ceiling_point};
 use crate::sim::camera::camera_model;
 use crate::sim::scenario::Scenario;
 use crate::sim::scenarios;
 use crate::sim::world::{SimOptions, Simulation};
+use asterism_model::{CameraMount, Pose2};
 
 fn pinhole() -> CameraModel {
     CameraModel::pinhole(640, 480, 400.0, 400.0, 319.5, 239.5).unwrap()
@@ -19,7 +19,7 @@ fn pinhole() -> CameraModel {
 #[test]
 fn ceiling_points_by_hand() {
     // Nominal upward mount: image up is forward, image right is left (mirror of a top view).
-    let m = Mounting::default();
+    let m = CameraMount::default();
     let c = pinhole();
     let centre = ceiling_point(&c, &m, [319.5, 239.5], 2.5).unwrap();
     assert!(
@@ -33,9 +33,9 @@ fn ceiling_points_by_hand() {
         "{fwd:?}"
     );
     // 80 px right of the centre: 0.5 m to the left; the offset adds.
-    let m = Mounting {
+    let m = CameraMount {
         offset_m: Vector3::new(0.1, 0.0, 0.3),
-        ..Mounting::default()
+        ..CameraMount::default()
     };
     let left = ceiling_point(&c, &m, [399.5, 239.5], 2.5).unwrap();
     assert!(
@@ -69,7 +69,8 @@ fn params_are_checked_by_field() {
 
 #[test]
 fn a_textureless_ceiling_degrades_with_a_wide_covariance() {
-    let mut vo = VisualOdometry::new(pinhole(), Mounting::default(), VoParams::default()).unwrap();
+    let mut vo =
+        VisualOdometry::new(pinhole(), CameraMount::default(), VoParams::default()).unwrap();
     let flat = vec![90u8; 640 * 480];
     let view = GrayView {
         data: &flat,
@@ -84,7 +85,7 @@ fn a_textureless_ceiling_degrades_with_a_wide_covariance() {
     }
     // One second at up to 1.5 m/s: σ of at least 30 steps × 5 cm / √… — never confident.
     let p = vo.pose();
-    assert_eq!(p.pose, Vector3::zeros(), "no motion was ever measured");
+    assert_eq!(p.pose, Pose2::default(), "no motion was ever measured");
     assert!(p.cov[(0, 0)].sqrt() > 0.2, "{}", p.cov);
     assert!(p.cov[(2, 2)].sqrt() > 0.3, "{}", p.cov);
     // A wrong-sized frame is refused, naming the buffer.
@@ -103,7 +104,8 @@ fn a_textureless_ceiling_degrades_with_a_wide_covariance() {
 
 #[test]
 fn landmark_heights_are_used_while_fresh() {
-    let mut vo = VisualOdometry::new(pinhole(), Mounting::default(), VoParams::default()).unwrap();
+    let mut vo =
+        VisualOdometry::new(pinhole(), CameraMount::default(), VoParams::default()).unwrap();
     assert_eq!(vo.ceiling_height(0.0), 2.5);
     vo.set_ceiling_height(2.62, 1.0);
     vo.set_ceiling_height(-1.0, 2.0);
@@ -126,12 +128,7 @@ fn run_route(text: &str, frames: usize) -> (Vector3<f64>, Vector3<f64>, f64, usi
     .unwrap();
     let believed = s.camera.believed();
     let m = &believed.mount;
-    let mounting = Mounting {
-        offset_m: Vector3::from(m.offset_m),
-        roll: m.roll_rad,
-        pitch: m.pitch_rad,
-        yaw: m.yaw_rad,
-    };
+    let mounting = m.camera_mount();
     let params = VoParams {
         ceiling_height_m: s.ceiling.default_height_m - m.offset_m[2],
         ..VoParams::default()
@@ -160,7 +157,7 @@ fn run_route(text: &str, frames: usize) -> (Vector3<f64>, Vector3<f64>, f64, usi
     let (dx, dy) = (l.0 - f.0, l.1 - f.1);
     let truth = Vector3::new(c0 * dx + s0 * dy, -s0 * dx + c0 * dy, l.2 - f.2);
     let p = vo.pose();
-    (p.pose, truth, dist, degraded, p.cov)
+    (p.pose.to_vector(), truth, dist, degraded, p.cov)
 }
 
 #[test]

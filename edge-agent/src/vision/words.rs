@@ -5,7 +5,7 @@
 //! orientation — and a feature vector of those properties is extracted from each window. The
 //! server clusters feature vectors into a vocabulary tree (hierarchical k-means); the edge
 //! downloads that [`Vocabulary`], [quantizes](Vocabulary::quantize) every feature to a leaf
-//! ("word") and sends the [word counts](Vocabulary::word_counts) of a frame. The server scores the
+//! ("word") and sends the [word counts](word_counts) of a frame. The server scores the
 //! counts against each room with TF-IDF.
 //!
 //! Pixel convention (as in the rest of `vision`): origin at the *centre* of the top-left pixel,
@@ -68,15 +68,12 @@
 //! the vocabulary's clusters have to absorb that.
 
 mod extract;
-#[cfg(test)]
-mod kmeans;
-mod vocab;
+mod quantize;
 mod window;
 
+pub use asterism_model::vocab::Vocabulary;
 pub use extract::FeatureExtractor;
-#[cfg(test)]
-pub use kmeans::train_vocabulary;
-pub use vocab::{MAX_DEPTH, VocabNode, Vocabulary};
+pub use quantize::{check_vocabulary, load_vocabulary, word_counts};
 
 /// Number of components of a [`Feature::descriptor`] (layout in the module docs).
 pub const DESCRIPTOR_DIM: usize = 24;

@@ -8,13 +8,12 @@ use std::path::Path;
 
 use asterism_edge::sim::camera::camera_model;
 use asterism_edge::sim::render::{Frame, LedTruth, RenderTruth};
-use asterism_edge::sim::scenario::{Mount, Scenario};
+use asterism_edge::sim::scenario::Scenario;
 use asterism_edge::sim::world::{SimOptions, Simulation};
 use asterism_edge::vision::{
-    Blob, DetectorParams, LabelledFrame, LabelledLed, LedDetector, Mounting, Palette,
-    PaletteParams, learn_palette,
+    Blob, DetectorParams, LabelledFrame, LabelledLed, LedDetector, Palette, PaletteParams,
+    learn_palette,
 };
-use nalgebra::Vector3;
 
 /// An LED is "clear" when its centre is at least this far from the border (px)...
 pub const BORDER_MARGIN_PX: f64 = 8.0;
@@ -28,16 +27,6 @@ pub const MATCH_RADIUS_PX: f64 = 3.0;
 /// Parses an embedded example scenario.
 pub fn scenario(text: &str) -> Scenario {
     Scenario::parse(text, Path::new(".")).expect("example scenario parses")
-}
-
-/// The vision module's mounting for a scenario's `[camera.mount]`.
-pub fn mounting(m: &Mount) -> Mounting {
-    Mounting {
-        offset_m: Vector3::from(m.offset_m),
-        roll: m.roll_rad,
-        pitch: m.pitch_rad,
-        yaw: m.yaw_rad,
-    }
 }
 
 /// A rendered frame with its ground truth.

@@ -17,7 +17,8 @@ use nalgebra::{Matrix2, Matrix3, Matrix3x2, SMatrix, SVector, Vector2, Vector3};
 use super::linalg::{
     all_finite, clamp_eigenvalues2, clamp_eigenvalues3, floor_and_cap_diagonal, symmetrize,
 };
-use super::{Cov, FilterError, MotionInput, State, StateIndex, wrap_angle};
+use super::{Cov, FilterError, MotionInput, State, StateIndex};
+use asterism_model::wrap_angle;
 
 #[cfg(test)]
 mod tests;

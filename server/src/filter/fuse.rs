@@ -55,7 +55,7 @@ impl MotionInput {
     /// as [`MotionInput::from_odometry_with`] makes them.
     pub fn fuse(&self, measured: &MotionInput, gate: f64) -> (MotionInput, FusionOutcome) {
         let ds = measured.s - self.s;
-        let dw = super::wrap_angle(measured.omega - self.omega);
+        let dw = asterism_model::wrap_angle(measured.omega - self.omega);
         // d² = Δs² / (σ²_s,w + σ²_s,v) + Δω² / (σ²_ω,w + σ²_ω,v)
         let mahalanobis2 = ds * ds / (self.var_s + measured.var_s)
             + dw * dw / (self.var_omega + measured.var_omega);
@@ -77,7 +77,7 @@ impl MotionInput {
         let (_, var_lateral) = scalar_update(0.0, self.var_lateral, 0.0, measured.var_lateral);
         let fused = MotionInput {
             s,
-            omega: super::wrap_angle(omega),
+            omega: asterism_model::wrap_angle(omega),
             var_s,
             var_omega,
             var_lateral,

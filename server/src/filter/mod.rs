@@ -7,7 +7,7 @@
 //!
 //! Conventions (see `DESIGN.md`): SI units (metres, radians); the map frame has x, y on the floor and z
 //! up; the robot base frame has x forward and y left; θ is counter-clockwise from the map's x axis,
-//! wrapped to (−π, π] by [`wrap_angle`].
+//! wrapped to (−π, π] by `asterism_model::wrap_angle`.
 //!
 //! Sources: the motion model, its Jacobians and the update equations follow Rusdinar & Kim,
 //! "Vision-Based Indoor Localization Using Artificial Landmarks and Natural Features on the Ceiling
@@ -84,17 +84,4 @@ pub enum FilterError {
     /// A parameter (named) is out of its valid range.
     #[error("parameter {0} is out of range")]
     InvalidParam(&'static str),
-}
-
-/// Wraps an angle (rad) to (−π, π]. A non-finite input gives NaN.
-///
-/// `wrap_angle(π) == π` and `wrap_angle(−π) == π`, so every heading has exactly one representation.
-pub fn wrap_angle(a: f64) -> f64 {
-    use std::f64::consts::{PI, TAU};
-    if !a.is_finite() {
-        return f64::NAN;
-    }
-    // r ∈ [0, 2π)
-    let r = a.rem_euclid(TAU);
-    if r > PI { r - TAU } else { r }
 }

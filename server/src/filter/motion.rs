@@ -49,8 +49,9 @@
 
 use nalgebra::{Matrix3, Vector2};
 
+use super::FilterError;
 use super::linalg::{all_finite, clamp_eigenvalues3, symmetrize};
-use super::{FilterError, wrap_angle};
+use asterism_model::wrap_angle;
 
 /// A cumulative odometry pose in the robot's odom frame with its cumulative covariance.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -15,7 +15,7 @@ use std::fmt;
 
 use nalgebra::{Matrix2, Matrix3, Matrix3x2, Vector3};
 
-use super::wrap_angle;
+use asterism_model::wrap_angle;
 
 /// The paper's filter: mean and covariance of `[x, y, θ]` (m, m, rad; m², m·rad, rad²).
 #[derive(Debug, Clone, Copy, PartialEq)]

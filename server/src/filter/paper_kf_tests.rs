@@ -253,13 +253,9 @@ fn the_servers_ekf_matches_the_papers_kf() {
         }
         let dx = ekf.state() - kf.x;
         assert!(
-            dx.xy().norm() < 1e-12 && wrap(dx.z).abs() < 1e-12,
+            dx.xy().norm() < 1e-12 && asterism_model::wrap_angle(dx.z).abs() < 1e-12,
             "step {k}: {dx}"
         );
         assert_mat_close(&ekf.covariance(), &kf.p, 1e-12);
     }
-}
-
-fn wrap(a: f64) -> f64 {
-    super::wrap_angle(a)
 }

@@ -1,6 +1,7 @@
 //! Scenario tests of the whole filter on simulated robots (all seeded, so deterministic).
 
 use super::*;
+use asterism_model::wrap_angle;
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 use proptest::collection::vec;
 use proptest::prelude::*;
@@ -10,19 +11,8 @@ use rand_chacha::ChaCha8Rng;
 use std::f64::consts::{FRAC_PI_2, PI};
 
 #[test]
-fn wrap_angle_hand_cases() {
-    let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
-    assert_eq!(wrap_angle(0.0), 0.0);
-    assert_eq!(wrap_angle(PI), PI);
-    assert_eq!(wrap_angle(-PI), PI);
-    assert!(close(wrap_angle(1.5 * PI), -FRAC_PI_2));
-    assert!(close(wrap_angle(-1.5 * PI), FRAC_PI_2));
-    assert!(close(wrap_angle(2.0 * PI + 0.5), 0.5));
-    assert!(close(wrap_angle(-2.0 * PI - 0.5), -0.5));
-    assert!(close(wrap_angle(100.0), 100.0 - 32.0 * PI));
-    assert!(close(wrap_angle(-0.25), -0.25));
-    assert!(wrap_angle(f64::NAN).is_nan());
-    assert!(wrap_angle(f64::INFINITY).is_nan());
+fn state_indices_are_x_y_theta() {
+    assert_eq!(StateIndex::X.idx(), 0);
     assert_eq!(StateIndex::Theta.idx(), 2);
 }
 

@@ -3,6 +3,7 @@
 //! publishes the latest pose on a `watch` channel that REST reads without
 //! locks.
 
+use asterism_model::CameraMount;
 use std::sync::Arc;
 
 use nalgebra::{Matrix3, Vector3};
@@ -14,7 +15,6 @@ use super::observe::{LocalizerState, ObsError, ObservationInput};
 use super::params::FilterConfig;
 use super::snapshot::PoseSnapshot;
 use crate::clock::Clock;
-use crate::locate::Mount;
 use crate::store::StoredPose;
 
 /// Inbox capacity per robot, commands. A robot streams one observation at a
@@ -29,7 +29,7 @@ pub enum Command {
     /// sequence numbers and the odometry baseline afresh.
     StreamOpened {
         /// Camera mounting from the hello.
-        mount: Mount,
+        mount: CameraMount,
         /// The edge's session id from the hello.
         session: u64,
         /// The stream's generation and the highest sequence number the

@@ -130,7 +130,7 @@ async fn prune(store: &Store, retention_s: u64) {
     if retention_s == 0 {
         return;
     }
-    let retention_ns = i64::try_from(retention_s.saturating_mul(1_000_000_000)).unwrap_or(i64::MAX);
+    let retention_ns = asterism_model::time::whole_s_to_ns(retention_s);
     match store
         .prune_history(now_ns().saturating_sub(retention_ns))
         .await

@@ -6,7 +6,7 @@ use std::collections::HashMap;
 use nalgebra::Vector3;
 
 use crate::locate::{IndexError, IndexParams, LandmarkIndex, MapLandmark, MapLed};
-use crate::map::MapDocument;
+use asterism_model::map::MapDocument;
 
 /// A map ready for identification.
 #[derive(Debug)]

@@ -5,6 +5,7 @@
 //! Plain synchronous code over the pure maths in `filter` and `locate`, so it
 //! is tested without a runtime.
 
+use asterism_model::CameraMount;
 use std::sync::Arc;
 
 use nalgebra::{Matrix3, Vector3};
@@ -18,7 +19,7 @@ use crate::filter::{
     Ekf, EkfParams, MotionInput, MotionParams, OdomReading, Relocalizer, StatusPolicy,
     TrackingStatus, UpdateOutcome,
 };
-use crate::locate::{Detection, IdentifyParams, Mount, identify};
+use crate::locate::{Detection, IdentifyParams, identify};
 use crate::store::LinkState;
 
 /// One observation after validation at the transport boundary.
@@ -105,7 +106,7 @@ pub struct LocalizerState {
     identify_params: IdentifyParams,
     ekf: Option<Ekf>,
     reloc: Relocalizer,
-    mount: Mount,
+    mount: CameraMount,
     session: u64,
     last_seq: Option<u64>,
     last_odom: Option<(i64, OdomReading)>,
@@ -143,9 +144,7 @@ impl LocalizerState {
             ekf_params,
             config,
             ekf: None,
-            mount: Mount {
-                camera_offset: Vector3::zeros(),
-            },
+            mount: CameraMount::default(),
             session: 0,
             last_seq: None,
             last_odom: None,
@@ -190,7 +189,7 @@ impl LocalizerState {
     /// buffered across a reconnect or a server restart lose no motion and
     /// are not applied twice. Returns the highest sequence number the
     /// session has applied (0 when it starts afresh).
-    pub fn stream_opened(&mut self, mount: Mount, session: u64) -> u64 {
+    pub fn stream_opened(&mut self, mount: CameraMount, session: u64) -> u64 {
         self.mount = mount;
         if session == 0 || session != self.session {
             self.session = session;
@@ -448,7 +447,7 @@ impl LocalizerState {
         self.ceiling_height_m = ceiling_height(
             index,
             identified.chain(id.points.iter().map(|p| p.landmark)),
-            self.mount.camera_offset.z,
+            self.mount.offset_m.z,
         );
         if let Some(fix) = &id.combined {
             self.fix = Some((fix.pose, fix.cov));

@@ -9,7 +9,7 @@ use crate::filter::{OdomReading, TrackingStatus};
 use crate::fleet::{
     LedInput, ObsError, ObservationInput, OdomSource, PoseSnapshot, matrix_from_row_major,
 };
-use crate::locate::Mount;
+use asterism_model::CameraMount;
 
 /// Most a bearing's norm may differ from 1 before it is refused.
 const BEARING_NORM_TOLERANCE: f64 = 1e-3;
@@ -39,22 +39,22 @@ fn finite(field: &str, v: f64) -> Result<f64, ObsError> {
 }
 
 /// The camera mounting of a hello.
-pub fn mount(hello: &pb::Hello) -> Result<Mount, ObsError> {
+pub fn mount(hello: &pb::Hello) -> Result<CameraMount, ObsError> {
     let m = hello.mounting.unwrap_or_default();
-    let offset = Vector3::new(
-        finite("mounting.camera_x", m.camera_x)?,
-        finite("mounting.camera_y", m.camera_y)?,
-        finite("mounting.camera_z", m.camera_z)?,
-    );
+    finite("mounting.camera_x", m.camera_x)?;
+    finite("mounting.camera_y", m.camera_y)?;
+    finite("mounting.camera_z", m.camera_z)?;
+    finite("mounting.roll", m.roll)?;
+    finite("mounting.pitch", m.pitch)?;
+    let mount = asterism_proto::mount_from_message(&m);
+    let offset = mount.offset_m;
     if offset.x.abs() > 5.0 || offset.y.abs() > 5.0 || !(0.0..=5.0).contains(&offset.z) {
         return Err(invalid(
             "mounting",
             "camera offset must be within 5 m of the base origin, at or above the floor",
         ));
     }
-    Ok(Mount {
-        camera_offset: offset,
-    })
+    Ok(mount)
 }
 
 /// Limits an observation is checked against.
@@ -86,10 +86,7 @@ pub fn observation(
             "must be a UNIX-epoch time after 1970 with nanos in [0, 1e9)",
         ));
     }
-    let capture_ns = t
-        .seconds
-        .checked_mul(1_000_000_000)
-        .and_then(|s| s.checked_add(i64::from(t.nanos)))
+    let capture_ns = asterism_proto::ns_from_timestamp(t)
         .ok_or_else(|| invalid("capture_time", "is out of range"))?;
     if capture_ns > limits.latest_capture_ns {
         return Err(invalid(
@@ -233,14 +230,6 @@ pub fn status(s: TrackingStatus) -> pb::TrackingStatus {
     }
 }
 
-/// A timestamp from UNIX-epoch nanoseconds.
-pub fn timestamp(ns: i64) -> prost_types::Timestamp {
-    prost_types::Timestamp {
-        seconds: ns.div_euclid(1_000_000_000),
-        nanos: i32::try_from(ns.rem_euclid(1_000_000_000)).unwrap_or(0),
-    }
-}
-
 /// The pose message for a snapshot.
 pub fn pose(s: &PoseSnapshot) -> pb::PoseEstimate {
     pb::PoseEstimate {
@@ -250,11 +239,14 @@ pub fn pose(s: &PoseSnapshot) -> pb::PoseEstimate {
         y: s.pose.y,
         theta: s.pose.z,
         covariance: s.covariance_row_major().to_vec(),
-        stamp: s.stamp_ns.map(timestamp),
+        stamp: s.stamp_ns.map(asterism_proto::timestamp_from_ns),
         status: status(s.status).into(),
         last_fix_age_s: s
             .stamp_ns
-            .and_then(|t| s.last_fix_ns.map(|f| (t - f).max(0) as f64 * 1e-9))
+            .and_then(|t| {
+                s.last_fix_ns
+                    .map(|f| asterism_model::time::ns_to_s((t - f).max(0)))
+            })
             .unwrap_or(-1.0),
         landmarks_identified: s.landmarks_identified,
         landmark_ids: s.landmark_ids.clone(),
@@ -468,7 +460,7 @@ mod tests {
     #[test]
     fn mounting_is_checked() {
         let mut hello = pb::Hello::default();
-        assert_eq!(mount(&hello).unwrap().camera_offset, Vector3::zeros());
+        assert_eq!(mount(&hello).unwrap().offset_m, Vector3::zeros());
         hello.mounting = Some(pb::Mounting {
             camera_z: f64::NAN,
             ..Default::default()
@@ -479,11 +471,5 @@ mod tests {
             ..Default::default()
         });
         assert_eq!(mount(&hello).unwrap_err().field, "mounting");
-    }
-
-    #[test]
-    fn timestamps_round_trip_nanoseconds() {
-        let t = timestamp(1_800_000_000_123_456_789);
-        assert_eq!((t.seconds, t.nanos), (1_800_000_000, 123_456_789));
     }
 }

@@ -49,8 +49,7 @@ impl EdgeLinkService {
     /// `max_leds` detections or stamped more than `max_skew_s` ahead of the
     /// server clock.
     pub fn new(fleet: Arc<Fleet>, max_leds: usize, max_skew_s: u64) -> Self {
-        let max_skew_ns =
-            i64::try_from(max_skew_s.saturating_mul(1_000_000_000)).unwrap_or(i64::MAX);
+        let max_skew_ns = asterism_model::time::whole_s_to_ns(max_skew_s);
         Self {
             fleet,
             max_leds,

@@ -11,9 +11,9 @@ use serde::Deserialize;
 use super::pose_view::rfc3339;
 use super::{ApiJson, AppState};
 use crate::error::ApiError;
-use crate::map;
 use crate::secret;
 use crate::store::{ApiKeyRecord, Role, StoreError, now_ns};
+use asterism_model::map;
 
 pub(super) fn routes() -> Router<AppState> {
     Router::new()

@@ -14,8 +14,8 @@ use serde_json::json;
 use super::{ApiJson, AppState};
 use crate::error::{ApiError, FieldError};
 use crate::fleet::MapSnapshot;
-use crate::map::{self, Landmark, MapDocument, Warning};
 use crate::store::StoreError;
+use asterism_model::map::{self, Landmark, MapDocument, Warning};
 
 pub(super) fn routes() -> Router<AppState> {
     Router::new()

@@ -14,8 +14,8 @@ use serde_json::json;
 
 use super::{ApiJson, AppState};
 use crate::error::ApiError;
-use crate::map;
 use crate::store::{PlaceRecord, StoreError};
+use asterism_model::map;
 
 /// Most places per map.
 pub const MAX_PLACES: usize = 10_000;

@@ -16,12 +16,12 @@ use tokio::sync::oneshot;
 use super::pose_view::rfc3339;
 use super::{ApiJson, AppState, PoseView};
 use crate::error::ApiError;
-use crate::filter::wrap_angle;
 use crate::fleet::{Command, RobotLink};
 use crate::grpc::convert;
-use crate::map;
 use crate::secret;
 use crate::store::{RobotRecord, StoreError, now_ns};
+use asterism_model::map;
+use asterism_model::wrap_angle;
 
 pub(super) fn routes() -> Router<AppState> {
     Router::new()

@@ -11,9 +11,9 @@ use serde_json::json;
 
 use super::{ApiJson, AppState};
 use crate::error::ApiError;
-use crate::map;
 use crate::places::{VocabParams, Vocabulary, train};
 use crate::store::StoreError;
+use asterism_model::map;
 
 /// Most descriptors in one training upload.
 pub const MAX_DESCRIPTORS: usize = 200_000;

@@ -20,8 +20,10 @@
 //! go through the index (hash + binary search), never over the whole map, except that a lone LED is
 //! gated against every map LED of its colour.
 
+use asterism_model::CameraMount;
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 
+use super::Detection;
 use super::bearing::{PlanePoint, Ray};
 use super::cluster::{bits, single_linkage};
 use super::index::LandmarkIndex;
@@ -31,7 +33,6 @@ use super::point::{PointOutcome, identify_point};
 use super::select::{self, Prediction};
 use super::signature::MAX_LEDS_PER_LANDMARK;
 use super::solver::{self, Correspondence, Fix};
-use super::{Detection, Mount};
 
 /// A landmark identified from two or more of its LEDs.
 #[derive(Debug, Clone, PartialEq)]
@@ -139,7 +140,7 @@ fn mark(reasons: &mut [Option<Reason>], mask: u64, reason: Reason) {
 pub fn identify(
     index: &LandmarkIndex,
     detections: &[Detection],
-    mount: &Mount,
+    mount: &CameraMount,
     prediction: Option<(&Vector3<f64>, &Matrix3<f64>)>,
     params: &IdentifyParams,
 ) -> Identification {
@@ -184,7 +185,7 @@ pub fn identify(
 /// Validates every detection; refused ones get their final reason.
 fn prepare_rays(
     detections: &[Detection],
-    mount: &Mount,
+    mount: &CameraMount,
     params: &IdentifyParams,
     reasons: &mut [Option<Reason>],
 ) -> Vec<Option<Ray>> {
@@ -197,13 +198,7 @@ fn prepare_rays(
                 *reason = Some(Reason::BadArea);
                 return None;
             }
-            let ray = Ray::new(
-                &d.bearing,
-                d.sigma_rad,
-                &mount.camera_offset,
-                &params.bearing,
-            )
-            .ok();
+            let ray = Ray::new(&d.bearing, d.sigma_rad, &mount.offset_m, &params.bearing).ok();
             if ray.is_none() {
                 *reason = Some(Reason::BadBearing);
             }

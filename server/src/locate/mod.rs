@@ -72,10 +72,3 @@ pub struct Detection {
     /// 1-σ angular uncertainty of the bearing, radians, isotropic about the bearing direction.
     pub sigma_rad: f64,
 }
-
-/// Where the camera sits on the robot, from the robot's hello.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Mount {
-    /// Position of the camera's optical centre in the robot base frame, metres (z above the floor).
-    pub camera_offset: Vector3<f64>,
-}

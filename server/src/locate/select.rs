@@ -15,7 +15,7 @@ use nalgebra::{Matrix3, Vector3};
 use super::matching::Hypothesis;
 use super::params::IdentifyParams;
 use super::solver::{Fix, symmetrize};
-use crate::filter::wrap_angle;
+use asterism_model::wrap_angle;
 
 /// A validated predicted pose (x m, y m, θ rad) with its covariance.
 #[derive(Debug, Clone, Copy)]

@@ -17,7 +17,7 @@
 use nalgebra::{Matrix2, Matrix2x3, Matrix3, Matrix3x4, Matrix4, Vector2, Vector3};
 use thiserror::Error;
 
-use crate::filter::wrap_angle;
+use asterism_model::wrap_angle;
 
 /// One LED seen by the robot and identified in the map.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -2,7 +2,7 @@
 //!
 //! Pure maths, no I/O. After the TF*IDF self-localisation paper (SeeAsYou):
 //!
-//! 1. [`vocab`]: a hierarchical k-means vocabulary (k-means tree) trained on descriptors; its
+//! 1. `asterism_model::vocab`: a hierarchical k-means vocabulary (k-means tree) trained on descriptors; its
 //!    levels are the paper's category levels, its leaves the words the edge sends.
 //! 2. [`tfidf`]: place models — each place's samples summed into one document, TF*IDF weights,
 //!    leaf, hierarchical and L1 scoring through inverted indices.
@@ -10,18 +10,15 @@
 //!    short-term memory with an adjacency map that flags probable new places.
 
 pub mod decide;
-mod kmeans;
 pub mod tfidf;
 pub mod tree;
-pub mod vocab;
 
 #[cfg(test)]
 mod decide_tests;
 #[cfg(test)]
 mod tfidf_tests;
-#[cfg(test)]
-mod vocab_tests;
 
+pub use asterism_model::vocab::{Node, VocabError, VocabParams, Vocabulary, train, train_flat};
 pub use decide::{
     Adjacency, CalibrationParams, DecisionStatus, PlaceDecision, Recognizer, RecognizerParams,
     Threshold,
@@ -30,4 +27,3 @@ pub use tfidf::{
     ModelStats, PlaceModel, PlaceScore, PlaceStats, PlacesError, Sample, Scoring, WordCounts,
 };
 pub use tree::WordTree;
-pub use vocab::{Node, VocabError, VocabParams, Vocabulary, train, train_flat};

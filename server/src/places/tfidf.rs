@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use super::tree::WordTree;
-use super::vocab::Vocabulary;
+use asterism_model::vocab::Vocabulary;
 
 /// Largest number of distinct places in a model.
 pub const MAX_PLACES: usize = 10_000;

@@ -2,7 +2,7 @@
 //! are leaves, their levels, their ancestors), without the centroids.
 
 use super::tfidf::PlacesError;
-use super::vocab::Vocabulary;
+use asterism_model::vocab::Vocabulary;
 
 fn invalid(field: impl Into<String>, reason: impl Into<String>) -> PlacesError {
     PlacesError::Invalid {
@@ -33,7 +33,7 @@ impl WordTree {
     }
 
     /// A tree from `parents[word]`: `parents[0]` must be `None` (the root), every other entry
-    /// `Some(p)` with `p < word` (breadth-first order, as [`super::vocab::train`] produces).
+    /// `Some(p)` with `p < word` (breadth-first order, as `asterism_model::vocab::train` produces).
     pub fn from_parents(parents: &[Option<u32>]) -> Result<Self, PlacesError> {
         if parents.first() != Some(&None) {
             return Err(invalid(

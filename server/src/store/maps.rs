@@ -3,7 +3,7 @@
 use sqlx::Row;
 
 use super::{Store, StoreError, is_unique_violation, now_ns};
-use crate::map::{Landmark, Led, MapDocument, MapSummary};
+use asterism_model::map::{Landmark, Led, MapDocument, MapSummary};
 
 /// A stored map with its version.
 #[derive(Debug, Clone, PartialEq)]

@@ -1,7 +1,7 @@
 //! Storage against a real SQLite file: batches, last poses, retention.
 
 use super::*;
-use crate::map::MapDocument;
+use asterism_model::map::MapDocument;
 use std::collections::BTreeMap;
 
 async fn store_with_robot(dir: &tempfile::TempDir) -> Store {

@@ -19,14 +19,14 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Instant;
 
-use asterism_edge::sim::pose::{Pose, Twist};
+use asterism_edge::sim::pose::Twist;
 use asterism_edge::sim::render::{Frame, Interval, Renderer};
 use asterism_edge::sim::scenario::{Lamp, Scenario, Vent};
 use asterism_edge::sim::scenarios;
-use asterism_edge::vision::words::{FeatureExtractor, Vocabulary as EdgeVocabulary, WordParams};
-use asterism_server::places::{
-    CalibrationParams, PlaceModel, Sample, Scoring, Threshold, VocabParams, train,
-};
+use asterism_edge::vision::words::{FeatureExtractor, WordParams, load_vocabulary};
+use asterism_model::Pose2;
+use asterism_model::vocab::{VocabParams, Vocabulary, train};
+use asterism_server::places::{CalibrationParams, PlaceModel, Sample, Scoring, Threshold};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -114,7 +114,7 @@ fn descriptors_at(
     let mut out = Vec::with_capacity(frames);
     let mut features = Vec::new();
     for k in 0..frames {
-        let pose = Pose {
+        let pose = Pose2 {
             x: spot[0],
             y: spot[1],
             theta: std::f64::consts::TAU * k as f64 / frames as f64,
@@ -320,16 +320,10 @@ const COLOURS: [[f64; 3]; 5] = [
 const VENTS: [[f64; 2]; 4] = [[0.15, 0.15], [0.3, 0.3], [0.6, 0.6], [0.6, 0.1]];
 
 /// Word counts of each frame.
-fn quantize(vocab: &EdgeVocabulary, frames: &[Vec<[f32; 24]>]) -> Panorama {
+fn quantize(vocab: &Vocabulary, frames: &[Vec<[f32; 24]>]) -> Panorama {
     frames
         .iter()
-        .map(|f| {
-            let mut c = BTreeMap::new();
-            for d in f {
-                *c.entry(vocab.quantize(d)).or_insert(0) += 1;
-            }
-            c
-        })
+        .map(|f| vocab.word_counts(f.iter().map(|d| &d[..])))
         .collect()
 }
 
@@ -349,7 +343,7 @@ fn run_design(d: &Design, frames: usize) -> anyhow::Result<PlacesRunReport> {
     };
     let vocab = train(&training, &params)?;
     // The edge quantizes with the vocabulary as downloaded.
-    let edge: EdgeVocabulary = EdgeVocabulary::from_json(&serde_json::to_string(&vocab)?)?;
+    let edge = load_vocabulary(&serde_json::to_string(&vocab)?)?;
     let panoramas: Vec<(Option<usize>, usize, Panorama)> = rendered
         .iter()
         .map(|(p, i, f)| (*p, *i, quantize(&edge, f)))

@@ -7,9 +7,8 @@
 
 use asterism_edge::agent::{SimAgent, calibrate_colours};
 use asterism_edge::cli::sim::hello;
-use asterism_edge::sim::pose::Pose;
+use asterism_model::Pose2;
 use asterism_proto::v1 as pb;
-use asterism_server::map::MapDocument;
 use asterism_server::store;
 use indicatif::ProgressBar;
 
@@ -66,14 +65,14 @@ pub fn frame_count(e: &Experiment) -> u64 {
 /// Runs `e` against a fresh server; `progress` advances one step per frame.
 pub async fn run(e: &Experiment, progress: &ProgressBar) -> anyhow::Result<Vec<RobotTrace>> {
     let server = BenchServer::start().await?;
-    let map: MapDocument = serde_json::from_value(serde_json::to_value(&e.scenario.map_document)?)?;
+    let map = &e.scenario.map_document;
     let starts = if e.starts.is_empty() {
         vec![e.scenario.robot.start]
     } else {
         e.starts.clone()
     };
     let api = format!("http://{}/v1", server.http);
-    let tokens = register(&api, &server.admin_key, &map, starts.len()).await?;
+    let tokens = register(&api, &server.admin_key, map, starts.len()).await?;
     let palette = calibrate_colours(&e.scenario)?;
     let mut traces = Vec::with_capacity(starts.len());
     for (i, (start, token)) in starts.iter().zip(&tokens).enumerate() {
@@ -101,7 +100,7 @@ async fn drive(
         frames: Vec::new(),
         refused: 0,
     };
-    let mut origin: Option<(Pose, Pose)> = None;
+    let mut origin: Option<(Pose2, Pose2)> = None;
     while let Some(frame) = agent.next_frame()? {
         progress.inc(1);
         let step = &frame.step;
@@ -155,7 +154,7 @@ fn lit_landmarks(step: &asterism_edge::sim::world::FrameStep) -> Vec<String> {
 
 /// The map pose odometry alone gives: the true start composed with the
 /// odometry's motion since the start, `truth0 ⊕ (odo0⁻¹ ⊕ odo)`.
-pub fn dead_reckoned(truth0: &Pose, odo0: &Pose, odo: &Pose) -> Xyt {
+pub fn dead_reckoned(truth0: &Pose2, odo0: &Pose2, odo: &Pose2) -> Xyt {
     let (dx, dy) = (odo.x - odo0.x, odo.y - odo0.y);
     let (s0, c0) = odo0.theta.sin_cos();
     // The motion in the odometry frame of the start.
@@ -173,8 +172,8 @@ pub fn dead_reckoned(truth0: &Pose, odo0: &Pose, odo: &Pose) -> Xyt {
 mod tests {
     use super::*;
 
-    fn pose(x: f64, y: f64, theta: f64) -> Pose {
-        Pose { x, y, theta }
+    fn pose(x: f64, y: f64, theta: f64) -> Pose2 {
+        Pose2 { x, y, theta }
     }
 
     #[test]

@@ -15,7 +15,6 @@ use asterism_edge::cli::sim::hello;
 use asterism_edge::sim::scenario::Scenario;
 use asterism_edge::vision::vo::VoParams;
 use asterism_proto::v1 as pb;
-use asterism_server::map::MapDocument;
 use asterism_server::store;
 use indicatif::ProgressBar;
 use serde::Serialize;
@@ -98,9 +97,9 @@ pub async fn run(
     progress: &ProgressBar,
 ) -> anyhow::Result<VoRunReport> {
     let server = BenchServer::start().await?;
-    let map: MapDocument = serde_json::from_value(serde_json::to_value(&scenario.map_document)?)?;
+    let map = &scenario.map_document;
     let api = format!("http://{}/v1", server.http);
-    let tokens = register(&api, &server.admin_key, &map, VARIANTS.len()).await?;
+    let tokens = register(&api, &server.admin_key, map, VARIANTS.len()).await?;
     let start = scenario.robot.start;
     for i in 0..VARIANTS.len() {
         set_pose(&api, &server.admin_key, &format!("robot-{i}"), start).await?;
@@ -280,7 +279,7 @@ fn variant(
         let Some(p) = p else { continue };
         errors.push((p.x - r.truth.0).hypot(p.y - r.truth.1));
         trajectory.push((p.x, p.y));
-        last_heading = asterism_edge::sim::pose::wrap_angle(p.theta - r.truth.2);
+        last_heading = asterism_model::wrap_angle(p.theta - r.truth.2);
     }
     let final_error_m = errors.last().copied().unwrap_or(f64::NAN);
     let n = errors.len().max(1) as f64;

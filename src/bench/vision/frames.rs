@@ -9,10 +9,8 @@ use asterism_edge::sim::camera::camera_model;
 use asterism_edge::sim::scenario::Scenario;
 use asterism_edge::sim::scenarios;
 use asterism_edge::sim::world::{SimOptions, Simulation};
-use asterism_edge::vision::{
-    CameraModel, DetectorParams, Mounting, Palette, Pipeline, PipelineParams,
-};
-use nalgebra::Vector3;
+use asterism_edge::vision::{CameraModel, DetectorParams, Palette, Pipeline, PipelineParams};
+use asterism_model::CameraMount;
 
 /// One resolution's frames and what the kernels need to run on them.
 pub struct FrameSet {
@@ -23,7 +21,7 @@ pub struct FrameSet {
     /// The camera model the robot believes in.
     pub model: CameraModel,
     /// The camera mounting.
-    pub mounting: Mounting,
+    pub mounting: CameraMount,
     /// The palette learned for these frames.
     pub palette: Palette,
 }
@@ -67,12 +65,7 @@ pub fn render(scale: u32, skip: usize, n: usize) -> anyhow::Result<FrameSet> {
         size: (s.camera.width as usize, s.camera.height as usize),
         rgb,
         model: camera_model(&believed)?,
-        mounting: Mounting {
-            offset_m: Vector3::from(m.offset_m),
-            roll: m.roll_rad,
-            pitch: m.pitch_rad,
-            yaw: m.yaw_rad,
-        },
+        mounting: m.camera_mount(),
         palette: calibrate_colours(&s)?,
     })
 }

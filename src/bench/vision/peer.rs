@@ -76,6 +76,20 @@ fn hue_deg(r: f64, g: f64, b: f64) -> f64 {
     60.0 * h
 }
 
+/// The Python that runs the peer: `ASTERISM_PYTHON` when set, else the virtual environment that
+/// `tools/python-env.sh` makes under `target/py`, else `python3` on the `PATH`.
+pub fn python() -> PathBuf {
+    if let Some(p) = std::env::var_os("ASTERISM_PYTHON") {
+        return PathBuf::from(p);
+    }
+    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/py/bin/python3");
+    if venv.exists() {
+        venv
+    } else {
+        PathBuf::from("python3")
+    }
+}
+
 /// Runs the peer on the frames in `dir`; `Err` says why it could not run (no python3, no cv2…).
 pub fn run(
     dir: &Path,
@@ -88,7 +102,8 @@ pub fn run(
     let palette_path = dir.join("palette.json");
     std::fs::write(&palette_path, serde_json::to_string(&hsv_palette(palette))?)?;
     let out_path = dir.join("opencv.json");
-    let out = Command::new("python3")
+    let python = python();
+    let out = Command::new(&python)
         .arg(script())
         .arg("--frames")
         .arg(dir)
@@ -109,7 +124,7 @@ pub fn run(
         .arg("--json")
         .arg(&out_path)
         .output()
-        .map_err(|e| anyhow::anyhow!("python3: {e}"))?;
+        .map_err(|e| anyhow::anyhow!("{}: {e}", python.display()))?;
     anyhow::ensure!(
         out.status.success(),
         "{} failed ({}): {}",

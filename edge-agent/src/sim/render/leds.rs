@@ -3,7 +3,8 @@
 
 use super::{InstalledLed, Interval, LedTruth, Renderer, SubPose};
 use crate::sim::mount::camera_in_map;
-use crate::sim::pose::{Pose, Twist};
+use crate::sim::pose::Twist;
+use asterism_model::Pose2;
 use nalgebra::{Isometry3, Vector2, Vector3};
 
 /// One Gaussian spot to add to the signal.
@@ -28,7 +29,7 @@ impl Renderer {
     /// Records every LED in view and queues the lit ones' spots in `self.spots`; returns their truth.
     pub(super) fn led_spots(
         &mut self,
-        truth: &Pose,
+        truth: &Pose2,
         twist: &Twist,
         tilt: (f64, f64),
         exposure: Interval,
@@ -48,7 +49,7 @@ impl Renderer {
                 }
                 _ => mid,
             };
-            let pose = truth.integrate(twist, t_ref - mid);
+            let pose = twist.integrate(truth, t_ref - mid);
             let cam = camera_in_map(&pose, &self.scenario.camera.mount, tilt);
             let Some((px, _)) = self.spot(&cam, &led.position) else {
                 continue;

@@ -1,6 +1,8 @@
 //! Scenario sections for the LEDs, their flash timing, and the camera with its mounting.
 
 use super::{ScenarioError, finite, in_range, invalid, non_negative, positive};
+use asterism_model::CameraMount;
+use nalgebra::Vector3;
 use serde::Deserialize;
 use std::collections::BTreeMap;
 
@@ -296,8 +298,8 @@ impl Camera {
     }
 }
 
-/// `[camera.mount]`: where the camera sits on the robot. Orientation composes as
-/// `camera_to_base(roll, pitch, yaw)` (see `sim::mount`).
+/// `[camera.mount]`: where the camera sits on the robot, and how its body rocks. The nominal mount
+/// is [`Mount::camera_mount`] (angle convention in `asterism_model::CameraMount`).
 #[derive(Debug, Clone, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Mount {
@@ -315,6 +317,18 @@ pub struct Mount {
     pub tilt_sigma_rad: f64,
     /// Correlation time of the rocking (s), a first-order Gauss–Markov process. Default 0.5.
     pub tilt_time_constant_s: f64,
+}
+
+impl Mount {
+    /// The nominal camera mount (offset and tilt, without the rocking).
+    pub fn camera_mount(&self) -> CameraMount {
+        CameraMount {
+            offset_m: Vector3::from(self.offset_m),
+            roll_rad: self.roll_rad,
+            pitch_rad: self.pitch_rad,
+            yaw_rad: self.yaw_rad,
+        }
+    }
 }
 
 impl Default for Mount {

@@ -1,7 +1,7 @@
 //! Scenario sections that describe the building: the map, the ceiling, its texture and its lamps.
 
 use super::{ScenarioError, finite, in_range, invalid, non_negative, positive};
-use crate::sim::map::MapDocument;
+use asterism_model::map::MapDocument;
 use serde::Deserialize;
 use std::path::Path;
 
@@ -42,7 +42,7 @@ impl MapSource {
                 })?;
                 (text, full.display().to_string())
             }
-            (None, None) => return Ok(MapDocument::empty()),
+            (None, None) => return Ok(super::no_map()),
         };
         serde_json::from_str(&text).map_err(|source| ScenarioError::MapJson { origin, source })
     }

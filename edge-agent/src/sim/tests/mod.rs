@@ -5,9 +5,9 @@ mod motion;
 mod render;
 mod scenario;
 
-use crate::sim::map::{LandmarkDocument, LedDocument, MapDocument};
 use crate::sim::scenario::Scenario;
 use crate::vision::Projection;
+use asterism_model::map::{Landmark, Led, MapDocument};
 use nalgebra::{Vector2, Vector3};
 use std::path::Path;
 
@@ -71,11 +71,11 @@ pub(super) fn dark_scenario(leds: &[[f64; 3]]) -> Scenario {
         name: "test".into(),
         palette: vec!["red".into()],
         max_led_spread_m: 1.0,
-        landmarks: vec![LandmarkDocument {
+        landmarks: vec![Landmark {
             id: "scl-t".into(),
             leds: leds
                 .iter()
-                .map(|p| LedDocument {
+                .map(|p| Led {
                     colour: "red".into(),
                     x: p[0],
                     y: p[1],

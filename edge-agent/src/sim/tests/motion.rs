@@ -2,15 +2,15 @@
 
 use super::example;
 use crate::sim::odometry::WheelOdometry;
-use crate::sim::pose::Pose;
 use crate::sim::robot::{Phase, RobotSim};
 use crate::sim::scenario::{Odometry, OdometryAllowance, Robot, SteeringMode};
 use crate::sim::scenarios;
 use crate::sim::world::{SimOptions, Simulation};
+use asterism_model::Pose2;
 use nalgebra::Matrix3;
 
 /// Runs a robot to the end of its path, feeding `odo`; returns the pose after every step.
-fn drive(robot: &mut RobotSim, mut odo: Option<&mut WheelOdometry>, max_s: f64) -> Vec<Pose> {
+fn drive(robot: &mut RobotSim, mut odo: Option<&mut WheelOdometry>, max_s: f64) -> Vec<Pose2> {
     let mut poses = Vec::new();
     while robot.phase() != Phase::Finished && robot.time_s() < max_s {
         let (ds, dth) = robot.step();
@@ -83,7 +83,7 @@ fn perfect() -> Odometry {
 fn odometry_without_errors_equals_truth() {
     let mut s = example(scenarios::ABCBA);
     s.odometry = perfect();
-    let start = Pose::new(s.robot.start[0], s.robot.start[1], s.robot.start[2]);
+    let start = Pose2::new(s.robot.start[0], s.robot.start[1], s.robot.start[2]);
     let mut sim = Simulation::from_scenario(
         &s,
         SimOptions {

@@ -1,11 +1,12 @@
 //! Rendering: LED placement, centroids, flash overlap, lamp flicker, sensor noise.
 
 use super::{Pinhole, dark_scenario, example};
-use crate::sim::pose::{Pose, Twist};
+use crate::sim::pose::Twist;
 use crate::sim::render::{Frame, Interval, RenderTruth, Renderer};
 use crate::sim::scenario::{Lamp, Scenario};
 use crate::sim::scenarios;
 use crate::sim::world::{SimOptions, Simulation};
+use asterism_model::Pose2;
 
 const EXPOSURE: Interval = Interval {
     start: 0.0,
@@ -18,7 +19,7 @@ const FLASH: Option<Interval> = Some(Interval {
 
 fn render(
     s: &Scenario,
-    pose: Pose,
+    pose: Pose2,
     exposure: Interval,
     flash: Option<Interval>,
 ) -> (Frame, RenderTruth) {
@@ -54,7 +55,7 @@ fn centroid(f: &Frame, c: usize) -> (f64, f64, f64) {
 #[test]
 fn led_straight_above_an_untilted_camera_lands_on_the_principal_point() {
     let s = dark_scenario(&[[2.0, 3.0, 2.8], [2.3, 3.0, 2.8]]);
-    let (_, t) = render(&s, Pose::new(2.0, 3.0, 0.7), EXPOSURE, FLASH);
+    let (_, t) = render(&s, Pose2::new(2.0, 3.0, 0.7), EXPOSURE, FLASH);
     let led = t.leds.iter().find(|l| l.led_index == 0).expect("in view");
     assert!(
         (led.pixel[0] - 319.5).abs() < 1e-9 && (led.pixel[1] - 239.5).abs() < 1e-9,
@@ -64,7 +65,7 @@ fn led_straight_above_an_untilted_camera_lands_on_the_principal_point() {
     // and the convention: an LED ahead of the robot appears towards the image top, one to its left
     // towards the image right (camera x = base +y, camera y = base −x)
     let s = dark_scenario(&[[2.5, 3.0, 2.8], [2.0, 3.5, 2.8]]);
-    let (_, t) = render(&s, Pose::new(2.0, 3.0, 0.0), EXPOSURE, FLASH);
+    let (_, t) = render(&s, Pose2::new(2.0, 3.0, 0.0), EXPOSURE, FLASH);
     let (ahead, left) = (t.leds[0].pixel, t.leds[1].pixel);
     assert!(
         ahead[1] < 239.5 - 50.0 && (ahead[0] - 319.5).abs() < 1e-9,
@@ -80,7 +81,7 @@ fn led_straight_above_an_untilted_camera_lands_on_the_principal_point() {
 fn recorded_centre_is_the_centroid_of_the_noiseless_spot() {
     for (x, y) in [(2.23, 3.11), (1.37, 2.46), (2.9, 3.6)] {
         let s = dark_scenario(&[[x, y, 2.8], [x + 5.0, y, 2.8]]);
-        let (f, t) = render(&s, Pose::new(2.0, 3.0, 0.4), EXPOSURE, FLASH);
+        let (f, t) = render(&s, Pose2::new(2.0, 3.0, 0.4), EXPOSURE, FLASH);
         let led = &t.leds[0];
         assert!(led.lit && t.leds.len() == 1);
         let (cx, cy, _) = centroid(&f, 0);
@@ -96,7 +97,7 @@ fn recorded_centre_is_the_centroid_of_the_noiseless_spot() {
 #[test]
 fn led_outside_its_flash_is_not_drawn_and_partial_flashes_dim_it() {
     let s = dark_scenario(&[[2.1, 3.0, 2.8], [2.4, 3.0, 2.8]]);
-    let pose = Pose::new(2.0, 3.0, 0.0);
+    let pose = Pose2::new(2.0, 3.0, 0.0);
     let late = Some(Interval {
         start: 0.0051,
         end: 0.01,
@@ -130,7 +131,7 @@ fn lamps_flicker_at_100_hz() {
         flicker_depth: 0.4,
         ..Lamp::default()
     }];
-    let pose = Pose::new(2.0, 3.0, 0.0);
+    let pose = Pose2::new(2.0, 3.0, 0.0);
     let e1 = Interval {
         start: 0.0,
         end: 0.002,
@@ -170,7 +171,7 @@ fn flat_patch_noise_matches_read_and_shot_noise() {
         s.camera.read_noise_dn,
         s.camera.electrons_per_dn,
     ) = (true, 2.0, 3.0, 10.0);
-    let (f, _) = render(&s, Pose::new(2.0, 3.0, 0.0), EXPOSURE, None);
+    let (f, _) = render(&s, Pose2::new(2.0, 3.0, 0.0), EXPOSURE, None);
     let signal = 10000.0 * 0.005; // 50 DN at gain 1
     let mean_expect = 2.0 * signal;
     let sd_expect = (4.0 * signal / 10.0 + 9.0 + 1.0 / 12.0_f64).sqrt(); // + rounding
@@ -203,7 +204,7 @@ fn motion_blur_smears_the_spot_along_the_motion_and_keeps_its_centre() {
         let mut f = Frame::new(640, 480);
         let t = r
             .render(
-                &Pose::new(2.0, 3.0, 0.0),
+                &Pose2::new(2.0, 3.0, 0.0),
                 &twist,
                 (0.0, 0.0),
                 exposure,

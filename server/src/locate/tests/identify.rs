@@ -1,10 +1,9 @@
+use asterism_model::CameraMount;
 use nalgebra::{Matrix3, Vector3};
 
 use super::sim::{self, assert_accounted, assert_pose, landmark, triangle};
 use crate::locate::index::{IndexParams, LandmarkIndex};
-use crate::locate::{
-    Detection, Identification, IdentifyParams, MapLandmark, MapLed, Mount, identify,
-};
+use crate::locate::{Detection, Identification, IdentifyParams, MapLandmark, MapLed, identify};
 
 const SIGMA: f64 = 0.001;
 
@@ -12,7 +11,7 @@ fn index(landmarks: Vec<MapLandmark>) -> LandmarkIndex {
     LandmarkIndex::new(landmarks, &IndexParams::default()).unwrap()
 }
 
-fn mount() -> Mount {
+fn mount() -> CameraMount {
     sim::mount(0.1, 0.0, 0.4)
 }
 
@@ -106,7 +105,7 @@ fn noisy_bearings_never_misidentify() {
         assert_pose(&s.fix.pose, &pose, 0.15, 0.05);
         // The error is consistent with the fix's own covariance (χ²₃ 99.99 % ≈ 21.1).
         let mut e = s.fix.pose - pose;
-        e.z = crate::filter::wrap_angle(e.z);
+        e.z = asterism_model::wrap_angle(e.z);
         let d2 = e.dot(&s.fix.cov.cholesky().unwrap().solve(&e));
         assert!(d2 < 21.1, "frame {k}: d² = {d2}");
     }

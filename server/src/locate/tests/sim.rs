@@ -1,10 +1,11 @@
 //! Synthetic ground truth: exact (or seeded-noisy) bearings from a known pose to known map LEDs.
 
+use asterism_model::CameraMount;
 use nalgebra::{Matrix2, Vector2, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::locate::{Detection, Identification, MapLandmark, MapLed, Mount};
+use crate::locate::{Detection, Identification, MapLandmark, MapLed};
 
 pub fn rng(seed: u64) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(seed)
@@ -26,10 +27,8 @@ pub fn sample2(rng: &mut ChaCha8Rng, cov: &Matrix2<f64>) -> Vector2<f64> {
     l * Vector2::new(normal(rng), normal(rng))
 }
 
-pub fn mount(x: f64, y: f64, z: f64) -> Mount {
-    Mount {
-        camera_offset: Vector3::new(x, y, z),
-    }
+pub fn mount(x: f64, y: f64, z: f64) -> CameraMount {
+    CameraMount::at(Vector3::new(x, y, z))
 }
 
 /// The LED's position in the base frame of a robot at `pose` (x, y, θ).
@@ -40,8 +39,8 @@ pub fn to_base(pose: &Vector3<f64>, p: &Vector3<f64>) -> Vector3<f64> {
 }
 
 /// Exact unit bearing from the camera of a robot at `pose` to the map point `p`.
-pub fn bearing_to(pose: &Vector3<f64>, mount: &Mount, p: &Vector3<f64>) -> Vector3<f64> {
-    (to_base(pose, p) - mount.camera_offset).normalize()
+pub fn bearing_to(pose: &Vector3<f64>, mount: &CameraMount, p: &Vector3<f64>) -> Vector3<f64> {
+    (to_base(pose, p) - mount.offset_m).normalize()
 }
 
 /// `u` perturbed in its tangent plane by σ per axis, renormalised.
@@ -68,7 +67,7 @@ pub fn detection(bearing: Vector3<f64>, colour: u16, sigma: f64) -> Detection {
 /// Detections of the given map points seen from `pose`; noisy when `noise` holds a generator.
 pub fn observe(
     pose: &Vector3<f64>,
-    mount: &Mount,
+    mount: &CameraMount,
     leds: &[&MapLed],
     sigma: f64,
     mut noise: Option<&mut ChaCha8Rng>,
@@ -112,7 +111,7 @@ pub fn triangle(id: &str, x: f64, y: f64, z: f64, colours: [u16; 3]) -> MapLandm
 }
 
 pub fn assert_pose(actual: &Vector3<f64>, expected: &Vector3<f64>, tol_m: f64, tol_rad: f64) {
-    let dth = crate::filter::wrap_angle(actual.z - expected.z);
+    let dth = asterism_model::wrap_angle(actual.z - expected.z);
     assert!(
         (actual.xy() - expected.xy()).norm() <= tol_m && dth.abs() <= tol_rad,
         "pose {actual:?} differs from {expected:?}"

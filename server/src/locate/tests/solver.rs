@@ -183,7 +183,7 @@ fn exact_correspondences(seed: u64, n: usize) -> (Vector3<f64>, Vec<Corresponden
         }
         let u = sim::bearing_to(&pose, &mount, &m);
         let sigma = rng.random_range(0.0005..0.005);
-        let p = intersect_horizontal(&u, sigma, &mount.camera_offset, z, &params).unwrap();
+        let p = intersect_horizontal(&u, sigma, &mount.offset_m, z, &params).unwrap();
         out.push(Correspondence {
             map_xy: m.xy(),
             base_xy: p.xy,
@@ -235,7 +235,7 @@ fn monte_carlo(
             })
             .collect();
         let mut d = solver(&noisy) - truth;
-        d.z = crate::filter::wrap_angle(d.z);
+        d.z = asterism_model::wrap_angle(d.z);
         cov += d * d.transpose();
     }
     cov / n as f64

@@ -1,7 +1,7 @@
 //! Tests of the k-means vocabulary: cluster recovery, quantisation, determinism, serde and
 //! validation of broken trees.
 
-use super::vocab::{VocabError, VocabParams, Vocabulary, train, train_flat};
+use super::{VocabError, VocabParams, Vocabulary, train, train_flat};
 
 /// `per` points around each centre, on a small deterministic cross pattern (±0.3).
 fn clusters(centres: &[[f32; 2]], per: usize) -> Vec<Vec<f32>> {
@@ -260,7 +260,7 @@ fn validate_rejects_bad_parents_and_headers() {
     let stray = |parent| {
         move |v: &mut Vocabulary| {
             let centroid = vec![0.0; v.dim];
-            v.nodes.push(super::vocab::Node {
+            v.nodes.push(super::Node {
                 centroid,
                 children: vec![],
                 parent,

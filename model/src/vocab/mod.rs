@@ -6,12 +6,16 @@
 //! seeding from a seeded ChaCha8 generator, then Lloyd iterations), and recurses into every group
 //! until `depth` levels exist below the root or a group is too small to split.
 
+mod kmeans;
+#[cfg(test)]
+mod tests;
+
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use super::kmeans::{Builder, nearest};
+use kmeans::{Builder, nearest};
 
 /// Smallest accepted `branching` (children per inner node).
 pub const MIN_BRANCHING: usize = 2;
@@ -154,6 +158,7 @@ impl VocabParams {
 
 /// One node of the k-means tree; its index in [`Vocabulary::nodes`] is its word.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Node {
     /// Cluster centre, `dim` finite components in the descriptor's own units.
     pub centroid: Vec<f32>,
@@ -182,6 +187,7 @@ pub struct Node {
 ///   Euclidean distance, ties to the first child) and sends the **leaf** words with their counts.
 /// * `id` identifies the tree (for trained trees a hash of its content, see [`train`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Vocabulary {
     /// Identifier of this tree; place models are only valid with the tree they were built on.
     pub id: String,
@@ -338,6 +344,19 @@ impl Vocabulary {
             });
         }
         Ok(self.quantize(descriptor))
+    }
+
+    /// How many of `descriptors` fall in each leaf word (word → count); words with no descriptor
+    /// are absent.
+    pub fn word_counts<'d>(
+        &self,
+        descriptors: impl IntoIterator<Item = &'d [f32]>,
+    ) -> std::collections::BTreeMap<u32, u32> {
+        let mut counts = std::collections::BTreeMap::new();
+        for d in descriptors {
+            *counts.entry(self.quantize(d)).or_insert(0) += 1;
+        }
+        counts
     }
 
     /// FNV-1a hash over the shape and the centroid bits.

@@ -2,8 +2,8 @@
 
 use std::collections::{HashMap, HashSet};
 
-use super::model::{Landmark, MapDocument, Warning};
-use crate::error::FieldError;
+use super::document::{Landmark, MapDocument, Warning};
+use crate::FieldError;
 
 /// Most landmarks one map may hold.
 pub const MAX_LANDMARKS: usize = 10_000;

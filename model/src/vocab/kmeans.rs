@@ -6,7 +6,7 @@ use std::collections::VecDeque;
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
-use super::vocab::{Node, VocabParams};
+use super::{Node, VocabParams};
 
 /// Squared Euclidean distance over the common prefix of `a` and `b`.
 pub(super) fn dist2(a: &[f32], b: &[f32]) -> f32 {

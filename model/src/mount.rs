@@ -13,37 +13,45 @@
 //! vertical. A tilt of the camera by angle a about its own y axis (as in the cycloid-ceiling data)
 //! is roll = −a, because camera y is base −x.
 
-use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
+use nalgebra::{Matrix3, Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use super::projection::{Projection, ray_sigma_rad};
-
 /// Where and how the camera is mounted on the robot (see the module docs for the angle convention).
+/// The edge configuration, the simulator's scenarios, the edge link's hello and the server all
+/// speak of the mount through this one type.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Mounting {
-    /// Optical centre in the base frame, metres.
+pub struct CameraMount {
+    /// Optical centre in the base frame, metres (z is its height above the floor).
     pub offset_m: Vector3<f64>,
     /// Rotation about base x (forward), radians; positive tilts the optical axis to the right.
-    pub roll: f64,
+    pub roll_rad: f64,
     /// Rotation about base y (left), radians; positive tilts the optical axis forward.
-    pub pitch: f64,
+    pub pitch_rad: f64,
     /// Rotation about base z (up), radians.
-    pub yaw: f64,
+    pub yaw_rad: f64,
 }
 
-impl Default for Mounting {
+impl Default for CameraMount {
     /// Upward camera at the base origin, untilted.
     fn default() -> Self {
         Self {
             offset_m: Vector3::zeros(),
-            roll: 0.0,
-            pitch: 0.0,
-            yaw: 0.0,
+            roll_rad: 0.0,
+            pitch_rad: 0.0,
+            yaw_rad: 0.0,
         }
     }
 }
 
-impl Mounting {
+impl CameraMount {
+    /// An untilted upward camera at `offset_m` (base frame, metres).
+    pub fn at(offset_m: Vector3<f64>) -> Self {
+        Self {
+            offset_m,
+            ..Self::default()
+        }
+    }
+
     /// R₀: the nominal upward mount (columns are camera x, y, z expressed in the base frame).
     pub fn nominal_rotation() -> Matrix3<f64> {
         Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0)
@@ -51,9 +59,9 @@ impl Mounting {
 
     /// Rotation from the camera frame to the base frame: `v_base = R · v_cam`.
     pub fn camera_to_base(&self) -> Rotation3<f64> {
-        let tilt = Rotation3::from_axis_angle(&Vector3::z_axis(), self.yaw)
-            * Rotation3::from_axis_angle(&Vector3::y_axis(), self.pitch)
-            * Rotation3::from_axis_angle(&Vector3::x_axis(), self.roll);
+        let tilt = Rotation3::from_axis_angle(&Vector3::z_axis(), self.yaw_rad)
+            * Rotation3::from_axis_angle(&Vector3::y_axis(), self.pitch_rad)
+            * Rotation3::from_axis_angle(&Vector3::x_axis(), self.roll_rad);
         tilt * Rotation3::from_matrix_unchecked(Self::nominal_rotation())
     }
 
@@ -63,29 +71,23 @@ impl Mounting {
         (self.camera_to_base() * ray_cam).normalize()
     }
 
-    /// Angular standard deviation (radians) of the bearing of `pixel` when the centroid has an
-    /// isotropic σ of `sigma_px` pixels, through the local Jacobian of `unproject` (the larger of
-    /// the two principal σ; a rotation does not change angles). `None` where the model cannot be
-    /// inverted.
-    pub fn bearing_sigma_rad<P: Projection + ?Sized>(
-        &self,
-        model: &P,
-        pixel: &Vector2<f64>,
-        sigma_px: f64,
-    ) -> Option<f64> {
-        ray_sigma_rad(model, pixel, sigma_px)
+    /// Whether every component is finite.
+    pub fn is_finite(&self) -> bool {
+        self.offset_m.iter().all(|v| v.is_finite())
+            && [self.roll_rad, self.pitch_rad, self.yaw_rad]
+                .iter()
+                .all(|v| v.is_finite())
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::vision::calib::CameraModel;
     use approx::assert_relative_eq;
 
     #[test]
     fn nominal_mount_maps_axes() {
-        let m = Mounting::default();
+        let m = CameraMount::default();
         assert_relative_eq!(m.bearing(&Vector3::z()), Vector3::z(), epsilon = 1e-15);
         // Image right is the robot's left, image down is backward.
         assert_relative_eq!(m.bearing(&Vector3::x()), Vector3::y(), epsilon = 1e-15);
@@ -95,18 +97,18 @@ mod tests {
     #[test]
     fn pitch_tilts_axis_forward_and_roll_to_the_right() {
         let a = 0.3f64;
-        let m = Mounting {
-            pitch: a,
-            ..Mounting::default()
+        let m = CameraMount {
+            pitch_rad: a,
+            ..CameraMount::default()
         };
         assert_relative_eq!(
             m.bearing(&Vector3::z()),
             Vector3::new(a.sin(), 0.0, a.cos()),
             epsilon = 1e-15
         );
-        let m = Mounting {
-            roll: a,
-            ..Mounting::default()
+        let m = CameraMount {
+            roll_rad: a,
+            ..CameraMount::default()
         };
         assert_relative_eq!(
             m.bearing(&Vector3::z()),
@@ -117,29 +119,16 @@ mod tests {
 
     #[test]
     fn cycloid_tilt_about_camera_y_is_negative_roll() {
-        // README: a camera ray (x, y, z) points at the ceiling as (c·x + s·z, y, −s·x + c·z).
+        // A camera ray (x, y, z) tilted by a about camera y points at the ceiling as
+        // (c·x + s·z, y, −s·x + c·z).
         let (s, c) = 22f64.to_radians().sin_cos();
-        let m = Mounting {
-            roll: -22f64.to_radians(),
-            ..Mounting::default()
+        let m = CameraMount {
+            roll_rad: -22f64.to_radians(),
+            ..CameraMount::default()
         };
         let ray = Vector3::new(0.3, -0.2, 0.9);
         let ceiling_cam = Vector3::new(c * ray.x + s * ray.z, ray.y, -s * ray.x + c * ray.z);
-        let expected = (Mounting::nominal_rotation() * ceiling_cam).normalize();
+        let expected = (CameraMount::nominal_rotation() * ceiling_cam).normalize();
         assert_relative_eq!(m.bearing(&ray), expected, epsilon = 1e-12);
-    }
-
-    #[test]
-    fn sigma_at_centre_is_sigma_over_focal_length() {
-        let cam = CameraModel::pinhole(640, 480, 500.0, 500.0, 320.0, 240.0).unwrap();
-        let s = Mounting::default()
-            .bearing_sigma_rad(&cam, &Vector2::new(320.0, 240.0), 0.5)
-            .unwrap();
-        assert_relative_eq!(s, 0.5 / 500.0, epsilon = 1e-8);
-        // Off axis a pinhole pixel subtends a smaller angle.
-        let s_edge = Mounting::default()
-            .bearing_sigma_rad(&cam, &Vector2::new(620.0, 240.0), 0.5)
-            .unwrap();
-        assert!(s_edge < s);
     }
 }

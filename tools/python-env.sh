@@ -1,0 +1,21 @@
+#!/usr/bin/env sh
+# Makes the Python environment the tests and benchmarks use: a virtual environment under
+# target/py with the OpenCV peer's packages (tools/opencv) and scikit-learn for regenerating the
+# TF-IDF fixtures (tools/sklearn). A stock Debian or Ubuntu Python refuses `pip install` outside a
+# virtual environment (PEP 668), so nothing is installed system-wide. Safe to run again: it only
+# installs what is missing. The benchmarks find target/py by themselves (ASTERISM_PYTHON overrides).
+set -eu
+cd "$(dirname "$0")/.."
+venv=target/py
+packages="opencv-python-headless numpy scikit-learn"
+if [ ! -x "$venv/bin/python3" ]; then
+  mkdir -p target
+  if ! python3 -m venv "$venv" 2>/dev/null; then
+    rm -rf "$venv"
+    echo "python-env: 'python3 -m venv' failed; on Debian or Ubuntu install it with: sudo apt-get install python3-venv" >&2
+    exit 1
+  fi
+fi
+if ! "$venv/bin/python3" -c "import cv2, numpy, sklearn" 2>/dev/null; then
+  "$venv/bin/python3" -m pip install --quiet --disable-pip-version-check $packages
+fi
