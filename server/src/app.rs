@@ -18,9 +18,10 @@ use tokio_stream::wrappers::TcpListenerStream;
 
 use crate::clock::{Clock, SystemClock};
 use crate::config::Config;
-use crate::fleet::{Fleet, MapSnapshot, history};
+use crate::fleet::{Fleet, MapSnapshot, PlaceSource, history};
 use crate::grpc::EdgeLinkService;
 use crate::http::{self, AppState, KeyCache};
+use crate::places::PlaceModels;
 use crate::secret::{self, Secret};
 use crate::store::{ApiKeyRecord, Role, Store, now_ns};
 
@@ -56,12 +57,15 @@ impl Application {
         let history = history::spawn(store.clone(), history_rx, config.history.clone());
         let interval_ns = i64::try_from(config.history.min_interval_ms.saturating_mul(1_000_000))
             .unwrap_or(i64::MAX);
-        let fleet = Arc::new(Fleet::new(
-            config.filter.clone(),
-            clock,
-            history_tx,
-            interval_ns,
-        ));
+        let places = Arc::new(PlaceModels::default());
+        let fleet = Arc::new(
+            Fleet::new(config.filter.clone(), clock, history_tx, interval_ns).with_places(
+                PlaceSource {
+                    store: store.clone(),
+                    models: places.clone(),
+                },
+            ),
+        );
         restore(&store, &fleet).await?;
         let http = TcpListener::bind(config.http_addr)
             .await
@@ -74,7 +78,7 @@ impl Application {
             fleet,
             keys,
             map_writes: Arc::new(tokio::sync::Mutex::new(())),
-            places: Arc::new(crate::http::PlaceModels::default()),
+            places,
             limits: config.limits.clone(),
             ready: Arc::new(AtomicBool::new(true)),
         };
@@ -118,10 +122,6 @@ impl Application {
             limits.max_leds_per_observation,
             limits.max_clock_skew_s,
         )
-        .with_places(crate::grpc::PlaceSource {
-            store: self.state.store.clone(),
-            models: self.state.places.clone(),
-        })
         .into_server(limits.max_grpc_message_bytes);
         let grpc_server = tokio::spawn(
             tonic::transport::Server::builder()

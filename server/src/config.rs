@@ -11,7 +11,7 @@ use figment::Figment;
 use figment::providers::{Env, Format, Serialized, Toml};
 use serde::{Deserialize, Serialize};
 
-use crate::fleet::FilterConfig;
+use crate::fleet::{FilterConfig, HistoryConfig};
 use crate::secret::Secret;
 
 /// Everything the server needs to start.
@@ -50,33 +50,6 @@ impl Default for Config {
             history: HistoryConfig::default(),
             filter: FilterConfig::default(),
             limits: Limits::default(),
-        }
-    }
-}
-
-/// How pose history is written and kept.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct HistoryConfig {
-    /// Rows older than this many seconds are deleted (0 keeps everything).
-    pub retention_s: u64,
-    /// Rows per write batch.
-    pub batch_rows: usize,
-    /// Longest a row waits before being written, milliseconds.
-    pub flush_interval_ms: u64,
-    /// Keep one history row per robot at most this often, milliseconds
-    /// (0 keeps every observation). Every pose still reaches REST and the
-    /// edge at once.
-    pub min_interval_ms: u64,
-}
-
-impl Default for HistoryConfig {
-    fn default() -> Self {
-        Self {
-            retention_s: 7 * 24 * 3600,
-            batch_rows: 1000,
-            flush_interval_ms: 500,
-            min_interval_ms: 100,
         }
     }
 }

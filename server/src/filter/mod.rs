@@ -14,6 +14,7 @@
 //! with Optical Flow and a Kalman Filter" (eqs. 11, 14–23); the landmark fixes follow the SCL paper
 //! (§3–4), whose EKF fuses dead reckoning with landmark observations.
 
+mod covariance;
 mod ekf;
 mod fuse;
 mod linalg;
@@ -29,6 +30,7 @@ mod tests;
 
 use nalgebra::{SMatrix, SVector};
 
+pub use covariance::{CovarianceError, check_covariance};
 pub use ekf::{Ekf, EkfParams, UpdateOutcome};
 pub use fuse::{DEFAULT_FUSION_GATE, FusionOutcome};
 pub use motion::{MotionInput, MotionParams, OdomReading};

@@ -10,9 +10,11 @@ use nalgebra::{Matrix3, Vector3};
 use tokio::sync::{mpsc, oneshot, watch};
 
 use super::history::PoseRow;
+use super::input::{ObsError, ObservationInput};
+use super::localizer::Localizer;
 use super::map_snapshot::MapSnapshot;
-use super::observe::{LocalizerState, ObsError, ObservationInput};
 use super::params::FilterConfig;
+use super::session::Session;
 use super::snapshot::PoseSnapshot;
 use crate::clock::Clock;
 use crate::store::StoredPose;
@@ -96,10 +98,18 @@ pub fn spawn(
     tokio::task::JoinHandle<()>,
 ) {
     let (tx, rx) = mpsc::channel(INBOX);
-    let state = LocalizerState::new(&setup);
-    let (pose_tx, pose_rx) = watch::channel(state.snapshot(setup.clock.now_ns()));
+    let map_id: Arc<str> = setup.map.borrow().id.as_str().into();
+    let restored = setup.restored.as_ref();
+    let session = Session::new(
+        setup.robot_id.clone(),
+        &setup.config,
+        restored.and_then(|p| p.link.as_ref()),
+    );
+    let localizer = Localizer::new(setup.robot_id.clone(), map_id, &setup.config, restored);
+    let (pose_tx, pose_rx) = watch::channel(localizer.snapshot(setup.clock.now_ns()));
     let actor = Actor {
-        state,
+        session,
+        localizer,
         setup,
         pose_tx,
         generation: 0,
@@ -112,7 +122,8 @@ pub fn spawn(
 }
 
 struct Actor {
-    state: LocalizerState,
+    session: Session,
+    localizer: Localizer,
     setup: ActorSetup,
     pose_tx: watch::Sender<PoseSnapshot>,
     /// Generation of the current stream.
@@ -137,7 +148,8 @@ impl Actor {
                     reply,
                 } => {
                     self.generation += 1;
-                    let applied = self.state.stream_opened(mount, session);
+                    self.localizer.set_mount(mount);
+                    let applied = self.session.stream_opened(session);
                     let _ = reply.send((self.generation, applied));
                 }
                 Command::Observe {
@@ -149,7 +161,7 @@ impl Actor {
                 }
                 Command::SetPose { pose, cov, reply } => {
                     let now = self.setup.clock.now_ns();
-                    let result = self.state.set_pose(pose, cov, now);
+                    let result = self.localizer.set_pose(pose, cov, now);
                     let _ = reply.send(result.map(|()| self.publish(now, true)));
                 }
                 Command::Stop => break,
@@ -170,19 +182,29 @@ impl Actor {
         }
         let map = self.setup.map.borrow().clone();
         let now = self.setup.clock.now_ns();
-        let result = self
-            .state
-            .observe(obs, &map)
-            .map(|()| self.publish(now, false));
+        let result = self.apply(obs, &map).map(|()| self.publish(now, false));
         Observed {
             result,
-            recorded_seq: self.state.recorded_seq(),
+            recorded_seq: self.session.recorded_seq(),
         }
+    }
+
+    /// The session's checks, then the localizer; on a refusal nothing but the session's
+    /// bookkeeping changes.
+    fn apply(&mut self, obs: &ObservationInput, map: &MapSnapshot) -> Result<(), ObsError> {
+        let motion = self.session.check(obs)?;
+        if let Err(e) = self.localizer.resolve_colours(obs, map) {
+            self.session.record_refused(obs.seq);
+            return Err(e);
+        }
+        self.session.record(obs);
+        self.localizer.apply(obs, motion.as_ref(), map);
+        Ok(())
     }
 
     /// Publishes the current pose to REST readers and the history writer.
     fn publish(&mut self, now_ns: i64, force_history: bool) -> PoseSnapshot {
-        let snapshot = self.state.snapshot(now_ns);
+        let snapshot = self.localizer.snapshot(now_ns);
         self.pose_tx.send_replace(snapshot.clone());
         if snapshot.initialized {
             let stamp = snapshot.stamp_ns.unwrap_or(now_ns);
@@ -214,7 +236,7 @@ impl Actor {
             stamp_ns: snapshot.stamp_ns.unwrap_or(snapshot.published_ns),
             status: snapshot.status.as_str().to_owned(),
             last_fix_ns: snapshot.last_fix_ns,
-            link: self.state.link_state(),
+            link: self.session.link_state(),
         }));
         if self.setup.history.try_send(row).is_err() {
             self.history_dropped += 1;

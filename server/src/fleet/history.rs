@@ -7,14 +7,41 @@
 //! and their newest pose when they stop. Dropping every sender makes the
 //! writer flush and stop, which is how graceful shutdown keeps the last poses.
 
+use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::time::Duration;
 
 use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
 
-use crate::config::HistoryConfig;
 use crate::store::{Store, StoredPose, now_ns};
+
+/// How pose history is written and kept.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct HistoryConfig {
+    /// Rows older than this many seconds are deleted (0 keeps everything).
+    pub retention_s: u64,
+    /// Rows per write batch.
+    pub batch_rows: usize,
+    /// Longest a row waits before being written, milliseconds.
+    pub flush_interval_ms: u64,
+    /// Keep one history row per robot at most this often, milliseconds
+    /// (0 keeps every observation). Every pose still reaches REST and the
+    /// edge at once.
+    pub min_interval_ms: u64,
+}
+
+impl Default for HistoryConfig {
+    fn default() -> Self {
+        Self {
+            retention_s: 7 * 24 * 3600,
+            batch_rows: 1000,
+            flush_interval_ms: 500,
+            min_interval_ms: 100,
+        }
+    }
+}
 
 /// Capacity of the channel from robot actors to the writer, rows.
 pub const CHANNEL_ROWS: usize = 65_536;

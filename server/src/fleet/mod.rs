@@ -7,10 +7,12 @@
 
 mod actor;
 pub mod history;
+mod input;
+mod localizer;
 mod map_snapshot;
 mod observe;
 mod params;
-mod place;
+mod session;
 mod snapshot;
 mod visual;
 
@@ -21,10 +23,13 @@ use tokio::sync::{mpsc, watch};
 use tokio::task::JoinHandle;
 
 pub use actor::{Command, Observed};
+pub use history::HistoryConfig;
+pub use input::{LedInput, ObsCode, ObsError, ObservationInput, Words};
+pub use localizer::Localizer;
 pub use map_snapshot::MapSnapshot;
-pub use observe::{LedInput, LocalizerState, ObsError, ObservationInput};
+pub use observe::PlaceSource;
 pub use params::FilterConfig;
-pub use place::{PlaceEvidence, PlaceView};
+pub use session::Session;
 pub use snapshot::{PoseSnapshot, matrix_from_row_major, row_major};
 pub use visual::OdomSource;
 
@@ -62,6 +67,8 @@ pub struct Fleet {
     config: Arc<FilterConfig>,
     clock: Arc<dyn Clock>,
     history_interval_ns: i64,
+    /// Where observations' visual words are scored; `None` scores none.
+    places: Option<PlaceSource>,
 }
 
 /// Why a robot could not be started.
@@ -89,7 +96,14 @@ impl Fleet {
             config: Arc::new(config),
             clock,
             history_interval_ns,
+            places: None,
         }
+    }
+
+    /// Scores observations' visual words with the place models of `source`.
+    pub fn with_places(mut self, source: PlaceSource) -> Self {
+        self.places = Some(source);
+        self
     }
 
     /// The server clock.

@@ -37,7 +37,7 @@ pub struct PoseSnapshot {
     /// Height of the last observation's identified LEDs above the camera, m.
     pub ceiling_height_m: Option<f64>,
     /// The room decision after the last observation with visual words.
-    pub place: Option<super::PlaceView>,
+    pub place: Option<crate::places::PlaceView>,
 }
 
 impl PoseSnapshot {

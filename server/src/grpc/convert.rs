@@ -6,9 +6,7 @@ use asterism_proto::v1 as pb;
 use nalgebra::{Matrix3, Vector3};
 
 use crate::filter::{OdomReading, TrackingStatus};
-use crate::fleet::{
-    LedInput, ObsError, ObservationInput, OdomSource, PoseSnapshot, matrix_from_row_major,
-};
+use crate::fleet::{LedInput, ObsError, ObservationInput, OdomSource, PoseSnapshot, Words};
 use asterism_model::CameraMount;
 
 /// Most a bearing's norm may differ from 1 before it is refused.
@@ -23,11 +21,7 @@ const MAX_ODOM_M: f64 = 1.0e6;
 const MAX_COLOUR_LEN: usize = 64;
 
 fn invalid(field: impl Into<String>, message: impl Into<String>) -> ObsError {
-    ObsError {
-        code: "invalid_argument",
-        field: field.into(),
-        message: message.into(),
-    }
+    ObsError::invalid(field, message)
 }
 
 fn finite(field: &str, v: f64) -> Result<f64, ObsError> {
@@ -133,6 +127,7 @@ pub fn observation(
         source,
         visual,
         leds,
+        words: words(o)?,
         place: None,
     })
 }
@@ -149,30 +144,9 @@ fn odometry(field: &str, o: &pb::Odometry) -> Result<OdomReading, ObsError> {
     Ok(OdomReading { x, y, theta, cov })
 }
 
-/// Validates a 9-value row-major covariance: finite, symmetric within 1e-9
-/// relative, non-negative diagonal.
-pub fn covariance(field: &str, v: &[f64]) -> Result<Matrix3<f64>, ObsError> {
-    let arr: [f64; 9] = v.try_into().map_err(|_| {
-        invalid(
-            field,
-            format!("must have 9 values (3×3 row-major), found {}", v.len()),
-        )
-    })?;
-    if arr.iter().any(|c| !c.is_finite()) {
-        return Err(invalid(field, "must hold finite numbers"));
-    }
-    let m = matrix_from_row_major(&arr);
-    if (0..3).any(|i| m[(i, i)] < 0.0) {
-        return Err(invalid(field, "diagonal (variances) must be ≥ 0"));
-    }
-    let scale = m.abs().max().max(1e-12);
-    if (m - m.transpose()).abs().max() > 1e-9 * scale {
-        return Err(invalid(field, "must be symmetric"));
-    }
-    if m.symmetric_eigenvalues().min() < -1e-9 * scale {
-        return Err(invalid(field, "must be positive semi-definite"));
-    }
-    Ok(m)
+/// A 9-value row-major covariance, checked by the filter's rules; errors name `field`.
+fn covariance(field: &str, v: &[f64]) -> Result<Matrix3<f64>, ObsError> {
+    crate::filter::check_covariance(v).map_err(|e| invalid(field, e.to_string()))
 }
 
 fn led(i: usize, d: &pb::LedDetection) -> Result<LedInput, ObsError> {
@@ -269,7 +243,7 @@ pub fn pose(s: &PoseSnapshot) -> pb::PoseEstimate {
                 .unwrap_or_default(),
             runner_up_score: p.runner_up.as_ref().map_or(0.0, |b| b.1),
             unknown: p.unknown,
-            status: p.status.into(),
+            status: p.status.as_str().into(),
         }),
     }
 }
@@ -281,16 +255,13 @@ pub fn error(seq: u64, e: &ObsError) -> pb::ServerMessage {
             seq,
             field: e.field.clone(),
             message: e.message.clone(),
-            code: e.code.to_owned(),
+            code: e.code.as_str().to_owned(),
         })),
     }
 }
 
 /// Most distinct words in one observation's `words`.
 pub const MAX_WORDS: usize = 4096;
-
-/// An observation's visual words: vocabulary id and word → count.
-pub type Words = (String, std::collections::BTreeMap<u32, u32>);
 
 /// The observation's visual words, checked.
 pub fn words(o: &pb::Observation) -> Result<Option<Words>, ObsError> {

@@ -32,16 +32,6 @@ pub struct EdgeLinkService {
     fleet: Arc<Fleet>,
     max_leds: usize,
     max_skew_ns: i64,
-    places: Option<PlaceSource>,
-}
-
-/// Where observations' visual words are scored: the store and the place-model cache.
-#[derive(Clone)]
-pub struct PlaceSource {
-    /// The database (training samples, vocabularies).
-    pub store: crate::store::Store,
-    /// Models built from it.
-    pub models: Arc<crate::http::PlaceModels>,
 }
 
 impl EdgeLinkService {
@@ -54,14 +44,7 @@ impl EdgeLinkService {
             fleet,
             max_leds,
             max_skew_ns,
-            places: None,
         }
-    }
-
-    /// Scores observations' visual words with the place models of `source`.
-    pub fn with_places(mut self, source: PlaceSource) -> Self {
-        self.places = Some(source);
-        self
     }
 
     /// The tonic server, refusing messages larger than `max_message_bytes`.
@@ -158,7 +141,7 @@ impl EdgeLink for EdgeLinkService {
             robot_clock: self.fleet.clock().clone(),
             generation,
             acked: applied,
-            places: self.places.clone(),
+            fleet: self.fleet.clone(),
         };
         tokio::spawn(stream.serve(inbound));
         Ok(Response::new(ReceiverStream::new(rx)))
@@ -183,16 +166,11 @@ struct Stream {
     generation: u64,
     /// Highest sequence number acknowledged.
     acked: u64,
-    places: Option<PlaceSource>,
+    fleet: Arc<Fleet>,
 }
 
 fn error_message(seq: u64, field: &str, message: &str) -> pb::ServerMessage {
-    let e = ObsError {
-        code: "invalid_argument",
-        field: field.into(),
-        message: message.into(),
-    };
-    convert::error(seq, &e)
+    convert::error(seq, &ObsError::invalid(field, message))
 }
 
 impl Stream {
@@ -224,7 +202,7 @@ impl Stream {
                     }
                     Err(e) => {
                         refused += 1;
-                        tracing::warn!(robot = %id, seq = o.seq, field = %e.field, code = e.code, refused, "observation refused: {}", e.message);
+                        tracing::warn!(robot = %id, seq = o.seq, field = %e.field, code = %e.code, refused, "observation refused: {}", e.message);
                         vec![convert::error(o.seq, &e), ack(self.acked)]
                     }
                 },
@@ -261,59 +239,15 @@ impl Stream {
             max_leds: self.max_leds,
             latest_capture_ns: self.robot_clock.now_ns().saturating_add(self.max_skew_ns),
         };
-        let mut obs = convert::observation(o, &limits)?;
-        if let Some((vocabulary, counts)) = convert::words(o)? {
-            obs.place = self.place_evidence(&vocabulary, &counts).await;
-        }
-        let (reply, answer) = oneshot::channel();
-        let cmd = Command::Observe {
-            obs: Box::new(obs),
-            generation: self.generation,
-            reply,
-        };
-        self.robot
-            .inbox
-            .send(cmd)
-            .await
-            .map_err(|_| ObsError::unavailable())?;
-        let observed = answer.await.map_err(|_| ObsError::unavailable())?;
+        let obs = convert::observation(o, &limits)?;
+        let observed = self
+            .fleet
+            .observe(&self.robot, obs, self.generation)
+            .await?;
         self.acked = self.acked.max(observed.recorded_seq);
         let snapshot = observed.result?;
         Ok(pb::ServerMessage {
             body: Some(pb::server_message::Body::Pose(convert::pose(&snapshot))),
-        })
-    }
-
-    /// Scores the words against the robot's map's places (leaf TF-IDF with the calibrated
-    /// threshold); `None` when the map has no trained places in that vocabulary (logged once per
-    /// observation at debug level, the observation is applied without).
-    async fn place_evidence(
-        &self,
-        vocabulary: &str,
-        counts: &std::collections::BTreeMap<u32, u32>,
-    ) -> Option<crate::fleet::PlaceEvidence> {
-        let src = self.places.as_ref()?;
-        let map_id = &self.robot.record.map_id;
-        let built = match src.models.get(&src.store, map_id, vocabulary).await {
-            Ok(b) => b,
-            Err(e) => {
-                tracing::debug!(robot = %self.robot.record.id, map = %map_id, vocabulary, error = %e, "words not scored");
-                return None;
-            }
-        };
-        let threshold = built
-            .thresholds
-            .get("leaf")
-            .copied()
-            .flatten()
-            .unwrap_or(0.0);
-        Some(crate::fleet::PlaceEvidence {
-            scores: built.model.score(counts, crate::places::Scoring::Leaf),
-            threshold: crate::places::Threshold::fixed(threshold),
-            adjacency: built.adjacency.clone(),
-            names: built.names.clone(),
-            model: built.generation,
-            landmarks: built.landmarks.clone(),
         })
     }
 }

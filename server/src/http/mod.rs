@@ -25,7 +25,7 @@ use tower_http::trace::TraceLayer;
 
 pub use auth::KeyCache;
 pub use json::ApiJson;
-pub use place_model::{BuiltModel, PlaceModels, Recognition};
+pub use place_model::Recognition;
 pub use pose_view::{AgvPosition, PoseView};
 
 use crate::config::Limits;
@@ -45,7 +45,7 @@ pub struct AppState {
     /// edits of one map cannot lose each other's changes.
     pub map_writes: Arc<tokio::sync::Mutex<()>>,
     /// Place models built from the stored samples.
-    pub places: Arc<PlaceModels>,
+    pub places: Arc<crate::places::PlaceModels>,
     /// Input limits.
     pub limits: Limits,
     /// False once shutdown began.

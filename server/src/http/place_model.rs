@@ -1,9 +1,7 @@
-//! Place models built from the stored samples, cached per (map, vocabulary) and rebuilt after any
-//! change of the map's places, adjacency or samples (retraining needs no restart); and the routes
-//! that use them: model statistics, recognition of posted word counts, export and import.
+//! The routes of the place models (built and cached by `places::PlaceModels`): model statistics,
+//! recognition of posted word counts, export and import.
 
-use std::collections::{BTreeMap, HashMap};
-use std::sync::{Arc, Mutex};
+use std::collections::BTreeMap;
 
 use axum::Json;
 use axum::Router;
@@ -14,169 +12,8 @@ use serde::{Deserialize, Serialize};
 use super::places::{PlaceBody, check_counts};
 use super::{ApiJson, AppState};
 use crate::error::ApiError;
-use crate::places::{
-    Adjacency, CalibrationParams, PlaceModel, PlaceScore, Sample, Scoring, Threshold, Vocabulary,
-};
-use crate::store::{PlaceRecord, Store};
-
-/// One built model with what recognition needs beside it.
-pub struct BuiltModel {
-    /// The vocabulary the samples are in.
-    pub vocabulary: Vocabulary,
-    /// TF-IDF model of the map's places.
-    pub model: PlaceModel,
-    /// Calibrated rejection threshold per scoring (`None` when no training sample is recognised).
-    pub thresholds: BTreeMap<&'static str, Option<f64>>,
-    /// The map's adjacency edges.
-    pub adjacency: Arc<Adjacency>,
-    /// Place names by id.
-    pub names: Arc<BTreeMap<String, String>>,
-    /// Each place's landmark ids.
-    pub landmarks: Arc<BTreeMap<String, Vec<String>>>,
-    /// Training samples the model was built from.
-    pub samples: usize,
-    /// Distinguishes this build from every other one (robots restart their place memory).
-    pub generation: u64,
-}
-
-/// Builds so far, for [`BuiltModel::generation`].
-static BUILDS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-
-/// A cache entry: a model, or why there is none (remembered too, so a robot sending words to a map
-/// without trained places costs no database read per observation).
-#[derive(Clone)]
-enum Cached {
-    Built(Arc<BuiltModel>),
-    /// The vocabulary does not exist.
-    NoVocabulary(String),
-    /// The map has no samples in the vocabulary.
-    NoSamples(String),
-}
-
-impl Cached {
-    fn into_result(self) -> Result<Arc<BuiltModel>, ApiError> {
-        match self {
-            Cached::Built(b) => Ok(b),
-            Cached::NoVocabulary(m) => Err(ApiError::field("vocabulary_id", m)),
-            Cached::NoSamples(m) => Err(ApiError::Conflict(m)),
-        }
-    }
-}
-
-/// The cache; cheap to share.
-#[derive(Default)]
-pub struct PlaceModels {
-    built: Mutex<HashMap<(String, String), Cached>>,
-}
-
-const SCORINGS: [(Scoring, &str); 3] = [
-    (Scoring::Leaf, "leaf"),
-    (Scoring::Hierarchical, "hierarchical"),
-    (Scoring::L1, "l1"),
-];
-
-impl PlaceModels {
-    /// Drops the models of `map_id` (its places, edges or samples changed).
-    pub fn invalidate(&self, map_id: &str) {
-        self.lock().retain(|(m, _), _| m != map_id);
-    }
-
-    /// Drops every model (a vocabulary was added or deleted).
-    pub fn invalidate_all(&self) {
-        self.lock().clear();
-    }
-
-    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<(String, String), Cached>> {
-        self.built.lock().unwrap_or_else(|p| p.into_inner())
-    }
-
-    /// The model of `map_id` in `vocabulary_id`, built from the store when not cached.
-    pub async fn get(
-        &self,
-        store: &Store,
-        map_id: &str,
-        vocabulary_id: &str,
-    ) -> Result<Arc<BuiltModel>, ApiError> {
-        let key = (map_id.to_string(), vocabulary_id.to_string());
-        if let Some(c) = self.lock().get(&key) {
-            return c.clone().into_result();
-        }
-        let Some(doc) = store.vocabulary(vocabulary_id).await? else {
-            let missing =
-                Cached::NoVocabulary(format!("vocabulary `{vocabulary_id}` does not exist"));
-            self.lock().insert(key, missing.clone());
-            return missing.into_result();
-        };
-        let vocabulary: Vocabulary = serde_json::from_str(&doc)
-            .map_err(|e| ApiError::Internal(anyhow::anyhow!("stored vocabulary: {e}")))?;
-        let samples: Vec<Sample> = store
-            .samples(map_id, vocabulary_id)
-            .await?
-            .into_iter()
-            .map(|s| (s.place_id, s.counts))
-            .collect();
-        if samples.is_empty() {
-            let missing = Cached::NoSamples(format!(
-                "map `{map_id}` has no training samples in vocabulary `{vocabulary_id}`: record some first"
-            ));
-            self.lock().insert(key, missing.clone());
-            return missing.into_result();
-        }
-        let edges = store.adjacency(map_id).await?;
-        let places = store.list_places(map_id).await?;
-        let landmarks = places
-            .iter()
-            .map(|p| (p.id.clone(), p.landmarks.clone()))
-            .collect();
-        let names = places.into_iter().map(|p| (p.id, p.name)).collect();
-        let built = tokio::task::spawn_blocking(move || {
-            build(vocabulary, &samples, &edges, (names, landmarks))
-        })
-        .await
-        .map_err(|e| ApiError::Internal(anyhow::anyhow!("{e}")))??;
-        tracing::info!(map = %map_id, vocabulary = %vocabulary_id, places = built.model.places().len(), samples = built.samples, "place model built");
-        let built = Arc::new(built);
-        self.lock().insert(key, Cached::Built(built.clone()));
-        Ok(built)
-    }
-}
-
-fn build(
-    vocabulary: Vocabulary,
-    samples: &[Sample],
-    edges: &[(String, String)],
-    (names, landmarks): (BTreeMap<String, String>, BTreeMap<String, Vec<String>>),
-) -> Result<BuiltModel, ApiError> {
-    let model = PlaceModel::build_from_vocabulary(&vocabulary, samples)
-        .map_err(|e| ApiError::Internal(anyhow::anyhow!("stored samples: {e}")))?;
-    let thresholds = SCORINGS
-        .iter()
-        .map(|(scoring, name)| {
-            let params = CalibrationParams {
-                scoring: *scoring,
-                ..CalibrationParams::default()
-            };
-            (
-                *name,
-                Threshold::calibrate(&model, samples, &params)
-                    .ok()
-                    .map(|t| t.value),
-            )
-        })
-        .collect();
-    Ok(BuiltModel {
-        vocabulary,
-        thresholds,
-        adjacency: Arc::new(Adjacency::new(
-            edges.iter().map(|(a, b)| (a.as_str(), b.as_str())),
-        )),
-        names: Arc::new(names),
-        landmarks: Arc::new(landmarks),
-        samples: samples.len(),
-        generation: BUILDS.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
-        model,
-    })
-}
+use crate::places::{ModelError, PlaceScore, SCORINGS, Scoring};
+use crate::store::PlaceRecord;
 
 pub(super) fn routes() -> Router<AppState> {
     Router::new()
@@ -409,4 +246,15 @@ async fn import(
     Ok(Json(
         serde_json::json!({ "places": body.places.len(), "edges": edges.len(), "samples": body.samples.len() }),
     ))
+}
+
+impl From<ModelError> for ApiError {
+    fn from(e: ModelError) -> Self {
+        match e {
+            ModelError::NoVocabulary(_) => ApiError::field("vocabulary_id", e.to_string()),
+            ModelError::NoSamples { .. } => ApiError::Conflict(e.to_string()),
+            ModelError::Store(db) => db.into(),
+            ModelError::Corrupt(_) => ApiError::Internal(anyhow::anyhow!(e)),
+        }
+    }
 }

@@ -53,7 +53,7 @@ pub struct PlaceJson {
     /// True when the latest best score is below the rejection threshold.
     pub unknown: bool,
     /// `known`, `unknown` or `probable_new_place`.
-    pub status: &'static str,
+    pub status: crate::places::DecisionStatus,
 }
 
 /// VDA 5050 `agvPosition`.

@@ -17,7 +17,6 @@ use super::pose_view::rfc3339;
 use super::{ApiJson, AppState, PoseView};
 use crate::error::ApiError;
 use crate::fleet::{Command, RobotLink};
-use crate::grpc::convert;
 use crate::secret;
 use crate::store::{RobotRecord, StoreError, now_ns};
 use asterism_model::map;
@@ -174,7 +173,6 @@ struct PoseEstimate {
 }
 
 fn estimate_cov(state: &AppState, p: &PoseEstimate) -> Result<Matrix3<f64>, ApiError> {
-    let field_err = |e: crate::fleet::ObsError| ApiError::field(e.field, e.message);
     if p.covariance.is_some() && (p.sigma_xy_m.is_some() || p.sigma_theta_rad.is_some()) {
         return Err(ApiError::field(
             "covariance",
@@ -182,7 +180,8 @@ fn estimate_cov(state: &AppState, p: &PoseEstimate) -> Result<Matrix3<f64>, ApiE
         ));
     }
     if let Some(c) = &p.covariance {
-        let m = convert::covariance("covariance", c).map_err(field_err)?;
+        let m = crate::filter::check_covariance(c)
+            .map_err(|e| ApiError::field("covariance", e.to_string()))?;
         if m.cholesky().is_none() {
             return Err(ApiError::field("covariance", "must be positive definite"));
         }

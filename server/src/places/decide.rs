@@ -174,6 +174,17 @@ pub enum DecisionStatus {
     ProbableNewPlace,
 }
 
+impl DecisionStatus {
+    /// The status as the REST API and the edge link spell it (as serde does).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            DecisionStatus::Known => "known",
+            DecisionStatus::Unknown => "unknown",
+            DecisionStatus::ProbableNewPlace => "probable_new_place",
+        }
+    }
+}
+
 /// One decision of a [`Recognizer`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PlaceDecision {

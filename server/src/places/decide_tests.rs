@@ -284,3 +284,14 @@ fn adjacency_is_undirected_and_parameters_are_checked() {
     assert_eq!(err(5, 0), "params.confirmations");
     assert_eq!(err(5, 1001), "params.confirmations");
 }
+
+#[test]
+fn statuses_spell_as_serde_does() {
+    for s in [
+        DecisionStatus::Known,
+        DecisionStatus::Unknown,
+        DecisionStatus::ProbableNewPlace,
+    ] {
+        assert_eq!(serde_json::to_value(s).unwrap(), s.as_str());
+    }
+}

@@ -1,15 +1,21 @@
-//! Place recognition: which room a robot is in, from the visual words its edge reports.
+//! Place recognition, in one home: which room a robot is in, from the visual words its edge
+//! reports. After the TF*IDF self-localisation paper (SeeAsYou):
 //!
-//! Pure maths, no I/O. After the TF*IDF self-localisation paper (SeeAsYou):
-//!
-//! 1. `asterism_model::vocab`: a hierarchical k-means vocabulary (k-means tree) trained on descriptors; its
-//!    levels are the paper's category levels, its leaves the words the edge sends.
+//! 1. `asterism_model::vocab`: the hierarchical k-means vocabulary (k-means tree) trained on
+//!    descriptors; its levels are the paper's category levels, its leaves the words the edge sends.
 //! 2. [`tfidf`]: place models — each place's samples summed into one document, TF*IDF weights,
-//!    leaf, hierarchical and L1 scoring through inverted indices.
-//! 3. [`decide`]: a rejection threshold calibrated on the training data, and a per-robot
-//!    short-term memory with an adjacency map that flags probable new places.
+//!    leaf, hierarchical and L1 scoring through inverted indices ([`tree`]: the parent map they
+//!    need). Pure maths.
+//! 3. [`decide`]: a rejection threshold calibrated on the training data, and the short-term
+//!    memory with an adjacency map that flags probable new places. Pure maths.
+//! 4. [`models`]: the models built from the stored samples, cached per map and vocabulary, and
+//!    the [evidence](BuiltModel::evidence) they give about one observation's words.
+//! 5. [`memory`]: one robot's place memory, deciding on that evidence observation after
+//!    observation ([`PlaceView`], published with the pose).
 
 pub mod decide;
+pub mod memory;
+pub mod models;
 pub mod tfidf;
 pub mod tree;
 
@@ -23,6 +29,8 @@ pub use decide::{
     Adjacency, CalibrationParams, DecisionStatus, PlaceDecision, Recognizer, RecognizerParams,
     Threshold,
 };
+pub use memory::{PlaceEvidence, PlaceLandmarks, PlaceMemory, PlaceView};
+pub use models::{BuiltModel, ModelError, PlaceModels, SCORINGS};
 pub use tfidf::{
     ModelStats, PlaceModel, PlaceScore, PlaceStats, PlacesError, Sample, Scoring, WordCounts,
 };

@@ -1,13 +1,11 @@
-//! The robot's room: place scores of each observation's visual words (computed at the transport
-//! boundary from the map's place model) decided with a per-robot short-term memory and the map's
-//! adjacency ([`Recognizer`]), published with the pose.
+//! A robot's room: the place scores of each observation's visual words (from the map's place
+//! model, [`super::BuiltModel::evidence`]) decided with the robot's short-term memory and the
+//! map's adjacency ([`Recognizer`]), published with the pose.
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use crate::places::{
-    Adjacency, DecisionStatus, PlaceScore, Recognizer, RecognizerParams, Threshold,
-};
+use super::{Adjacency, DecisionStatus, PlaceScore, Recognizer, RecognizerParams, Threshold};
 
 /// Each place's landmark ids.
 pub type PlaceLandmarks = Arc<BTreeMap<String, Vec<String>>>;
@@ -42,18 +40,16 @@ pub struct PlaceView {
     pub runner_up: Option<(String, f64)>,
     /// True when the latest best score is below the threshold.
     pub unknown: bool,
-    /// `known`, `unknown` or `probable_new_place`.
-    pub status: &'static str,
+    /// What the memory concluded (`known`, `unknown` or `probable_new_place` on the wire).
+    pub status: DecisionStatus,
 }
 
 /// One robot's place memory.
 #[derive(Debug, Default)]
-pub(super) struct PlaceMemory {
+pub struct PlaceMemory {
     recognizer: Option<(u64, Recognizer)>,
     /// Each place's landmark ids and the adjacency, from the latest evidence.
     landmarks: Option<(PlaceLandmarks, Arc<Adjacency>)>,
-    /// The identification index of the current place: (place, map version, index).
-    index: Option<(String, i64, Arc<crate::locate::LandmarkIndex>)>,
 }
 
 impl PlaceMemory {
@@ -75,11 +71,6 @@ impl PlaceMemory {
         self.landmarks = Some((evidence.landmarks.clone(), evidence.adjacency.clone()));
         let (_, rec) = self.recognizer.as_mut()?;
         let d = rec.decide(&evidence.scores, &evidence.threshold);
-        let status = match d.status {
-            DecisionStatus::Known => "known",
-            DecisionStatus::Unknown => "unknown",
-            DecisionStatus::ProbableNewPlace => "probable_new_place",
-        };
         if d.status == DecisionStatus::ProbableNewPlace {
             tracing::info!(robot, best = ?d.best, current = ?d.current, "words point to a place not adjacent to the current one: probable new place");
         }
@@ -90,34 +81,20 @@ impl PlaceMemory {
             best: d.best,
             runner_up: d.runner_up,
             unknown: d.status == DecisionStatus::Unknown,
-            status,
+            status: d.status,
         })
     }
-}
 
-impl PlaceMemory {
-    /// The identification index restricted to the landmarks of `place` and of the places adjacent
-    /// to it (a frame near a doorway sees the next room's ceiling) on `map`, built once per place
-    /// and map version; `None` when those places list no landmark of the map.
-    pub fn place_index(
-        &mut self,
-        place: &str,
-        map: &super::MapSnapshot,
-    ) -> Option<Arc<crate::locate::LandmarkIndex>> {
-        if let Some((p, v, index)) = &self.index
-            && p == place
-            && *v == map.version
-        {
-            return Some(index.clone());
-        }
+    /// The landmark ids of `place` and of the places adjacent to it (a frame near a doorway sees
+    /// the next room's ceiling), from the latest evidence; `None` before any evidence.
+    pub fn landmarks_near(&self, place: &str) -> Option<Vec<String>> {
         let (landmarks, adjacency) = self.landmarks.as_ref()?;
-        let ids: Vec<String> = landmarks
-            .iter()
-            .filter(|(p, _)| p.as_str() == place || adjacency.is_adjacent(p, place))
-            .flat_map(|(_, l)| l.iter().cloned())
-            .collect();
-        let index = Arc::new(map.subset(&ids)?);
-        self.index = Some((place.to_string(), map.version, index.clone()));
-        Some(index)
+        Some(
+            landmarks
+                .iter()
+                .filter(|(p, _)| p.as_str() == place || adjacency.is_adjacent(p, place))
+                .flat_map(|(_, l)| l.iter().cloned())
+                .collect(),
+        )
     }
 }

@@ -1,0 +1,152 @@
+//! Landmarks in a robot's frame: identification against the map (or the recognized place's part
+//! of it), the fixes and single-LED points it gives the EKF, and relocalization.
+
+use std::sync::Arc;
+
+use nalgebra::{Matrix3, Vector3};
+
+use super::Localizer;
+use crate::filter::{Ekf, UpdateOutcome};
+use crate::fleet::map_snapshot::MapSnapshot;
+use crate::fleet::visual::ceiling_height;
+use crate::locate::{LandmarkIndex, identify};
+
+impl Localizer {
+    /// Identifies landmarks and feeds fixes or single-LED points to the EKF.
+    pub(super) fn apply_landmarks(&mut self, map: &MapSnapshot, stamp_ns: i64) {
+        self.landmarks_identified = 0;
+        self.landmark_ids.clear();
+        self.fix = None;
+        self.ceiling_height_m = None;
+        if self.detections.is_empty() {
+            return;
+        }
+        let prediction = self.ekf.as_ref().map(|e| (e.state(), e.covariance()));
+        let restricted = self.restricted_index(map);
+        let index = restricted.as_deref().unwrap_or(&map.index);
+        let mut id = identify(
+            index,
+            &self.detections,
+            &self.mount,
+            prediction.as_ref().map(|(x, p)| (x, p)),
+            &self.identify_params,
+        );
+        if restricted.is_some()
+            && prediction.is_some()
+            && id.sightings.is_empty()
+            && id.points.is_empty()
+        {
+            // The recognized room's landmarks do not fit where the filter thinks the robot is (it
+            // was carried away): identify them without the prediction, and let the gate and the
+            // relocalizer judge the fixes.
+            id = identify(
+                index,
+                &self.detections,
+                &self.mount,
+                None,
+                &self.identify_params,
+            );
+        }
+        self.landmarks_identified =
+            u32::try_from(id.sightings.len() + id.points.len()).unwrap_or(u32::MAX);
+        if id.rejected.ambiguous > 0 {
+            tracing::debug!(robot = %self.robot_id, clusters = id.rejected.ambiguous, "ambiguous landmark signature; refused to guess");
+        }
+        if id.rejected.combined_inconsistent {
+            tracing::debug!(robot = %self.robot_id, "landmarks in view disagree; no fix from this frame");
+        }
+        let landmarks = id.sightings.iter().map(|s| s.landmark);
+        for i in landmarks.chain(id.points.iter().map(|p| p.landmark)) {
+            let lid = &index.landmark(i).id;
+            if !self.landmark_ids.contains(lid) {
+                self.landmark_ids.push(lid.clone());
+            }
+        }
+        let identified = id.sightings.iter().map(|s| s.landmark);
+        self.ceiling_height_m = ceiling_height(
+            index,
+            identified.chain(id.points.iter().map(|p| p.landmark)),
+            self.mount.offset_m.z,
+        );
+        if let Some(fix) = &id.combined {
+            self.fix = Some((fix.pose, fix.cov));
+            self.apply_fix(fix.pose, fix.cov, stamp_ns);
+        }
+        // Lone LEDs are not part of the combined fix: each updates the
+        // filter through its bearing (gated inside the EKF).
+        if let Some(ekf) = &mut self.ekf {
+            for p in &id.points {
+                if ekf
+                    .update_point(&p.map_xy, &p.base_xy, &p.cov)
+                    .is_accepted()
+                {
+                    self.last_fix_ns = Some(stamp_ns);
+                }
+            }
+        }
+    }
+
+    /// Once the robot's words recognize its place, identification is restricted to the landmarks
+    /// of that place and its neighbours, so maps may reuse colour signatures in different rooms:
+    /// an uninitialized or lost robot is located in the right room, and a robot carried to another
+    /// room is relocalized by that room's fixes. Without a recognized place (no words, unknown, or a
+    /// place listing no landmarks) every landmark of the map is a candidate.
+    fn restricted_index(&mut self, map: &MapSnapshot) -> Option<Arc<LandmarkIndex>> {
+        let place = self.place.as_ref()?.id.clone()?;
+        let index = self.place_index(&place, map)?;
+        tracing::debug!(robot = %self.robot_id, place, "identifying among the recognized place's landmarks");
+        Some(index)
+    }
+
+    /// The identification index restricted to the landmarks of `place` and of the places adjacent
+    /// to it on `map`, built once per place and map version; `None` when those places list no
+    /// landmark of the map.
+    fn place_index(&mut self, place: &str, map: &MapSnapshot) -> Option<Arc<LandmarkIndex>> {
+        if let Some((p, v, index)) = &self.place_index
+            && p == place
+            && *v == map.version
+        {
+            return Some(index.clone());
+        }
+        let ids = self.places.landmarks_near(place)?;
+        let index = Arc::new(map.subset(&ids)?);
+        self.place_index = Some((place.to_string(), map.version, index.clone()));
+        Some(index)
+    }
+
+    fn apply_fix(&mut self, z: Vector3<f64>, r: Matrix3<f64>, stamp_ns: i64) {
+        let Some(ekf) = &mut self.ekf else {
+            match Ekf::new(z, r, self.ekf_params) {
+                Ok(ekf) => {
+                    self.ekf = Some(ekf);
+                    self.last_fix_ns = Some(stamp_ns);
+                    tracing::info!(robot = %self.robot_id, x = z.x, y = z.y, theta = z.z, "initialized from a landmark fix");
+                }
+                Err(e) => {
+                    tracing::debug!(robot = %self.robot_id, error = %e, "fix unusable for initialization")
+                }
+            }
+            return;
+        };
+        match ekf.update_pose(&z, &r) {
+            UpdateOutcome::Accepted { .. } => {
+                self.reloc.on_accepted_fix();
+                self.last_fix_ns = Some(stamp_ns);
+            }
+            UpdateOutcome::Gated { mahalanobis2 } => {
+                tracing::debug!(robot = %self.robot_id, mahalanobis2, "landmark fix gated as an outlier");
+                if let Some((x, p)) = self.reloc.on_gated_fix(&z, &r) {
+                    if let Err(e) = ekf.reset(x, p) {
+                        tracing::warn!(robot = %self.robot_id, error = %e, "relocalization failed");
+                        return;
+                    }
+                    self.last_fix_ns = Some(stamp_ns);
+                    tracing::warn!(robot = %self.robot_id, x = x.x, y = x.y, theta = x.z, "relocalized: consistent fixes disagreed with the filter");
+                }
+            }
+            UpdateOutcome::Rejected(reason) => {
+                tracing::debug!(robot = %self.robot_id, %reason, "landmark fix rejected");
+            }
+        }
+    }
+}

@@ -1,0 +1,214 @@
+//! The localization of one robot, without the task around it: EKF prediction with the motion the
+//! [`Session`](super::session::Session) accepted, landmark identification, fixes, relocalization,
+//! tracking status and the robot's place memory.
+//!
+//! Plain synchronous code over the pure maths in `filter`, `locate` and `places`, built from plain
+//! values, so it is tested without a runtime.
+
+mod landmarks;
+#[cfg(test)]
+mod tests;
+
+use std::sync::Arc;
+
+use asterism_model::CameraMount;
+use nalgebra::{Matrix3, Vector3};
+
+use super::input::{ObsCode, ObsError, ObservationInput};
+use super::map_snapshot::MapSnapshot;
+use super::params::FilterConfig;
+use super::snapshot::{PoseSnapshot, matrix_from_row_major};
+use crate::filter::{Ekf, EkfParams, MotionInput, Relocalizer, StatusPolicy, TrackingStatus};
+use crate::locate::{Detection, IdentifyParams, LandmarkIndex};
+use crate::places::{PlaceMemory, PlaceView};
+use crate::store::StoredPose;
+
+/// The filter state of one robot and everything needed to update it.
+pub struct Localizer {
+    robot_id: Arc<str>,
+    map_id: Arc<str>,
+    ekf_params: EkfParams,
+    policy: StatusPolicy,
+    identify_params: IdentifyParams,
+    ekf: Option<Ekf>,
+    reloc: Relocalizer,
+    mount: CameraMount,
+    ceiling_height_m: Option<f64>,
+    places: PlaceMemory,
+    place: Option<PlaceView>,
+    /// The identification index of the recognized place: (place, map version, index).
+    place_index: Option<(String, i64, Arc<LandmarkIndex>)>,
+    last_fix_ns: Option<i64>,
+    stamp_ns: Option<i64>,
+    status: TrackingStatus,
+    seq: u64,
+    landmarks_identified: u32,
+    landmark_ids: Vec<String>,
+    fix: Option<(Vector3<f64>, Matrix3<f64>)>,
+    detections: Vec<Detection>,
+}
+
+impl Localizer {
+    /// The localizer of `robot_id` on map `map_id` with the filter settings `config` (checked by
+    /// `FilterConfig::validate` at start), restored from its last stored pose when there is one.
+    pub fn new(
+        robot_id: Arc<str>,
+        map_id: Arc<str>,
+        config: &FilterConfig,
+        restored: Option<&StoredPose>,
+    ) -> Self {
+        let ekf_params = config.ekf_params();
+        let mut localizer = Self {
+            robot_id,
+            map_id,
+            reloc: Relocalizer::new(config.relocalizer_params(), ekf_params)
+                .expect("relocalizer parameters validated at start"),
+            policy: config.status_policy(),
+            identify_params: config.identify_params(),
+            ekf_params,
+            ekf: None,
+            mount: CameraMount::default(),
+            ceiling_height_m: None,
+            places: PlaceMemory::default(),
+            place: None,
+            place_index: None,
+            last_fix_ns: None,
+            stamp_ns: None,
+            status: TrackingStatus::Uninitialized,
+            seq: 0,
+            landmarks_identified: 0,
+            landmark_ids: Vec::new(),
+            fix: None,
+            detections: Vec::new(),
+        };
+        if let Some(p) = restored {
+            localizer.restore(p);
+        }
+        localizer
+    }
+
+    fn restore(&mut self, p: &StoredPose) {
+        let cov = matrix_from_row_major(&p.covariance);
+        match Ekf::new(Vector3::new(p.x, p.y, p.theta), cov, self.ekf_params) {
+            Ok(ekf) => {
+                self.ekf = Some(ekf);
+                self.stamp_ns = Some(p.stamp_ns);
+                self.last_fix_ns = p.last_fix_ns;
+                self.status = TrackingStatus::DeadReckoning;
+            }
+            Err(e) => {
+                tracing::warn!(robot = %self.robot_id, error = %e, "stored pose unusable; starting uninitialized");
+            }
+        }
+    }
+
+    /// The camera mount of the robot's current stream.
+    pub fn set_mount(&mut self, mount: CameraMount) {
+        self.mount = mount;
+    }
+
+    /// An operator's pose (x m, y m, θ rad) replaces the estimate (the caller validated it).
+    pub fn set_pose(
+        &mut self,
+        pose: Vector3<f64>,
+        cov: Matrix3<f64>,
+        now_ns: i64,
+    ) -> Result<(), String> {
+        let ekf = Ekf::new(pose, cov, self.ekf_params).map_err(|e| e.to_string())?;
+        self.ekf = Some(ekf);
+        self.reloc.clear();
+        // The stamp stays on the edge clock when there is one.
+        self.stamp_ns = Some(self.stamp_ns.unwrap_or(now_ns));
+        tracing::info!(robot = %self.robot_id, x = pose.x, y = pose.y, theta = pose.z, "pose set by operator");
+        self.set_status(TrackingStatus::DeadReckoning, "operator set the pose");
+        Ok(())
+    }
+
+    /// The snapshot to publish.
+    pub fn snapshot(&self, now_ns: i64) -> PoseSnapshot {
+        let mut s = PoseSnapshot::uninitialized(self.map_id.clone(), now_ns);
+        if let Some(ekf) = &self.ekf {
+            s.initialized = true;
+            s.pose = ekf.state();
+            s.cov = ekf.covariance();
+        }
+        s.stamp_ns = self.stamp_ns;
+        s.last_fix_ns = self.last_fix_ns;
+        s.status = self.status;
+        s.seq = self.seq;
+        s.landmarks_identified = self.landmarks_identified;
+        s.landmark_ids.clone_from(&self.landmark_ids);
+        s.fix = self.fix;
+        s.ceiling_height_m = self.ceiling_height_m;
+        s.place.clone_from(&self.place);
+        s
+    }
+
+    /// Looks up the observation's LED colours in `map`'s palette; refused (and nothing changes)
+    /// when one is not in it. Call before [`apply`](Self::apply).
+    pub fn resolve_colours(
+        &mut self,
+        obs: &ObservationInput,
+        map: &MapSnapshot,
+    ) -> Result<(), ObsError> {
+        self.detections.clear();
+        for (i, led) in obs.leds.iter().enumerate() {
+            let Some(&colour) = map.palette.get(&led.colour) else {
+                return Err(ObsError::new(
+                    ObsCode::UnknownColour,
+                    format!("leds[{i}].colour"),
+                    format!("`{}` is not in the palette of map `{}`", led.colour, map.id),
+                ));
+            };
+            self.detections.push(Detection {
+                bearing: led.bearing,
+                colour,
+                area_px: led.area_px,
+                sigma_rad: led.sigma_rad,
+            });
+        }
+        Ok(())
+    }
+
+    /// Applies one observation whose session checks passed: predicts with `motion`, decides on
+    /// its place evidence, identifies its landmarks (resolved by
+    /// [`resolve_colours`](Self::resolve_colours)) and updates the status.
+    pub fn apply(
+        &mut self,
+        obs: &ObservationInput,
+        motion: Option<&MotionInput>,
+        map: &MapSnapshot,
+    ) {
+        self.seq = obs.seq;
+        self.stamp_ns = Some(obs.capture_ns);
+        if let (Some(ekf), Some(u)) = (&mut self.ekf, motion) {
+            if let Err(e) = ekf.predict(u) {
+                tracing::warn!(robot = %self.robot_id, seq = obs.seq, error = %e, "prediction skipped");
+            }
+            self.reloc.predict(u);
+        }
+        if let Some(ev) = &obs.place
+            && let Some(view) = self.places.decide(&self.robot_id, ev)
+        {
+            self.place = Some(view);
+        }
+        self.apply_landmarks(map, obs.capture_ns);
+        self.update_status(obs.capture_ns);
+    }
+
+    fn update_status(&mut self, stamp_ns: i64) {
+        let Some(ekf) = &self.ekf else { return };
+        let age = self
+            .last_fix_ns
+            .map(|t| asterism_model::time::ns_to_s((stamp_ns - t).max(0)));
+        let (status, reason) = self.policy.classify(true, age, &ekf.covariance());
+        self.set_status(status, reason);
+    }
+
+    fn set_status(&mut self, status: TrackingStatus, reason: &str) {
+        if status != self.status {
+            tracing::info!(robot = %self.robot_id, from = self.status.as_str(), to = status.as_str(), reason, "status changed");
+            self.status = status;
+        }
+    }
+}

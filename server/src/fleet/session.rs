@@ -1,0 +1,270 @@
+//! One robot's edge session: the sequence numbers and the odometry baseline of its stream, and
+//! the checks an observation passes before it may move the filter (order, plausible motion).
+//!
+//! A stream of the same non-zero session id as before continues the session: the baseline and
+//! the sequence numbers carry on, so observations buffered across a reconnect or a server restart
+//! lose no motion and are never applied twice.
+
+use std::sync::Arc;
+
+use super::input::{ObsCode, ObsError, ObservationInput};
+use super::params::FilterConfig;
+use super::snapshot::{matrix_from_row_major, row_major};
+use super::visual::{OdomSource, VisualBaseline};
+use crate::filter::{MotionInput, MotionParams, OdomReading};
+use crate::store::LinkState;
+
+/// The session state of one robot.
+pub struct Session {
+    robot_id: Arc<str>,
+    /// Fastest plausible motion, from the filter settings.
+    max_speed_m_s: f64,
+    max_turn_rate_rad_s: f64,
+    jump_slack_m: f64,
+    jump_slack_rad: f64,
+    id: u64,
+    last_seq: Option<u64>,
+    last_odom: Option<(i64, OdomReading)>,
+    /// Source of `last_odom`; `None` after a restore (the stored baseline does not record it).
+    last_source: Option<OdomSource>,
+    visual: VisualBaseline,
+}
+
+impl Session {
+    /// A session of `robot_id` under `config`'s motion limits, continuing `restored` (the link
+    /// state stored with the robot's last pose) when given.
+    pub fn new(robot_id: Arc<str>, config: &FilterConfig, restored: Option<&LinkState>) -> Self {
+        let mut session = Self {
+            robot_id,
+            max_speed_m_s: config.max_speed_m_s,
+            max_turn_rate_rad_s: config.max_turn_rate_rad_s,
+            jump_slack_m: config.jump_slack_m,
+            jump_slack_rad: config.jump_slack_rad,
+            id: 0,
+            last_seq: None,
+            last_odom: None,
+            last_source: None,
+            visual: VisualBaseline::default(),
+        };
+        if let Some(link) = restored {
+            session.id = link.session;
+            session.last_seq = Some(link.last_seq);
+            let odom = OdomReading {
+                x: link.odom[0],
+                y: link.odom[1],
+                theta: link.odom[2],
+                cov: matrix_from_row_major(&link.odom_cov),
+            };
+            session.last_odom = Some((link.odom_stamp_ns, odom));
+        }
+        session
+    }
+
+    /// A new stream from the edge with session id `id`: the same non-zero id continues, any other
+    /// starts afresh. Returns the highest sequence number the session has applied (0 when new).
+    pub fn stream_opened(&mut self, id: u64) -> u64 {
+        if id == 0 || id != self.id {
+            self.id = id;
+            self.last_seq = None;
+            self.last_odom = None;
+            self.last_source = None;
+            self.visual.reset();
+        }
+        self.last_seq.unwrap_or(0)
+    }
+
+    /// Highest sequence number recorded (applied, or refused for good), 0 before any.
+    pub fn recorded_seq(&self) -> u64 {
+        self.last_seq.unwrap_or(0)
+    }
+
+    /// The session's state, stored with the last pose.
+    pub fn link_state(&self) -> Option<LinkState> {
+        let (stamp, odom) = self.last_odom.as_ref()?;
+        Some(LinkState {
+            session: self.id,
+            last_seq: self.last_seq?,
+            odom_stamp_ns: *stamp,
+            odom: [odom.x, odom.y, odom.theta],
+            odom_cov: row_major(&odom.cov),
+        })
+    }
+
+    /// Checks `obs` and returns the motion since the previous observation (`None` for the first
+    /// one of a session, or after the odometry source changed). An out-of-order observation
+    /// changes nothing; an odometry jump is recorded (its sequence number and its reading become
+    /// the new baseline) and refused.
+    pub fn check(&mut self, obs: &ObservationInput) -> Result<Option<MotionInput>, ObsError> {
+        self.check_order(obs)?;
+        self.check_motion(obs)
+    }
+
+    /// Records a refused observation's sequence number: it is acknowledged and not sent again.
+    pub fn record_refused(&mut self, seq: u64) {
+        self.last_seq = Some(seq);
+    }
+
+    /// Records an applied observation: its sequence number and the new odometry baseline.
+    pub fn record(&mut self, obs: &ObservationInput) {
+        self.last_seq = Some(obs.seq);
+        self.last_odom = Some((obs.capture_ns, obs.odometry));
+        self.last_source = Some(obs.source);
+    }
+
+    fn check_order(&self, obs: &ObservationInput) -> Result<(), ObsError> {
+        if let Some(last) = self.last_seq
+            && obs.seq <= last
+        {
+            let what = if obs.seq == last {
+                "duplicate"
+            } else {
+                "out-of-order"
+            };
+            return Err(ObsError::new(
+                ObsCode::OutOfOrder,
+                "seq",
+                format!("{what} sequence number {} (last applied {last})", obs.seq),
+            ));
+        }
+        if let Some((t0, _)) = &self.last_odom
+            && obs.capture_ns <= *t0
+        {
+            return Err(ObsError::new(
+                ObsCode::OutOfOrder,
+                "capture_time",
+                "capture time is not after the previous observation's",
+            ));
+        }
+        Ok(())
+    }
+
+    /// The odometry increment since the last observation, refused (and the baseline moved to this
+    /// reading) when it is more than the robot can do.
+    fn check_motion(&mut self, obs: &ObservationInput) -> Result<Option<MotionInput>, ObsError> {
+        let Some((t0, prev)) = &self.last_odom else {
+            self.visual.set(obs.visual.as_ref());
+            return Ok(None);
+        };
+        if self.last_source.is_some_and(|s| s != obs.source) {
+            tracing::info!(robot = %self.robot_id, seq = obs.seq, to = obs.source.field(), "odometry source changed; baseline reset, no prediction for this step");
+            self.visual.set(obs.visual.as_ref());
+            return Ok(None);
+        }
+        let dt = asterism_model::time::ns_to_s(obs.capture_ns - t0);
+        let max_s = self.max_speed_m_s * dt + self.jump_slack_m;
+        let max_w = self.max_turn_rate_rad_s * dt + self.jump_slack_rad;
+        let params = MotionParams {
+            max_step_m: max_s,
+            ..MotionParams::default()
+        };
+        let distance = (obs.odometry.x - prev.x).hypot(obs.odometry.y - prev.y);
+        let u = MotionInput::from_odometry_with(prev, &obs.odometry, &params).ok();
+        let omega = u.as_ref().map_or(0.0, |u| u.omega);
+        if u.is_none() || distance > max_s || omega.abs() > max_w {
+            self.record(obs);
+            self.visual.reset();
+            tracing::warn!(robot = %self.robot_id, seq = obs.seq, distance, omega, dt, "odometry jump refused; baseline reset");
+            return Err(ObsError::new(
+                ObsCode::OdometryJump,
+                obs.source.field(),
+                format!(
+                    "odometry moved {distance:.3} m and {:.3} rad in {dt:.3} s, more than the robot can (limits {max_s:.3} m, {max_w:.3} rad); prediction skipped and odometry baseline reset",
+                    omega.abs()
+                ),
+            ));
+        }
+        Ok(u.map(|u| {
+            self.visual
+                .fuse(&self.robot_id, obs.seq, u, obs.visual.as_ref(), &params)
+        }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Matrix3;
+
+    /// An observation `seq` at `t_s` seconds with wheel odometry at (x, 0, 0).
+    fn obs(seq: u64, t_s: f64, x: f64) -> ObservationInput {
+        ObservationInput {
+            seq,
+            capture_ns: asterism_model::time::s_to_ns(1.8e9 + t_s),
+            odometry: OdomReading {
+                x,
+                y: 0.0,
+                theta: 0.0,
+                cov: Matrix3::identity() * 1e-4,
+            },
+            source: OdomSource::Wheels,
+            visual: None,
+            words: None,
+            place: None,
+            leds: Vec::new(),
+        }
+    }
+
+    fn session() -> Session {
+        Session::new("r1".into(), &FilterConfig::default(), None)
+    }
+
+    #[test]
+    fn the_first_observation_has_no_motion_and_the_next_moves() {
+        let mut s = session();
+        assert_eq!(s.stream_opened(7), 0);
+        assert!(s.check(&obs(1, 0.0, 0.0)).unwrap().is_none());
+        s.record(&obs(1, 0.0, 0.0));
+        let u = s.check(&obs(2, 0.1, 0.2)).unwrap().expect("motion");
+        assert!((u.s - 0.2).abs() < 1e-12, "{u:?}");
+        assert_eq!(s.recorded_seq(), 1);
+    }
+
+    #[test]
+    fn duplicates_and_stale_times_are_out_of_order() {
+        let mut s = session();
+        s.stream_opened(7);
+        s.record(&obs(3, 1.0, 0.0));
+        let e = s.check(&obs(3, 2.0, 0.0)).unwrap_err();
+        assert_eq!((e.code, e.field.as_str()), (ObsCode::OutOfOrder, "seq"));
+        let e = s.check(&obs(4, 1.0, 0.0)).unwrap_err();
+        assert_eq!(
+            (e.code, e.field.as_str()),
+            (ObsCode::OutOfOrder, "capture_time")
+        );
+        assert_eq!(s.recorded_seq(), 3);
+    }
+
+    #[test]
+    fn a_jump_is_refused_and_becomes_the_baseline() {
+        let mut s = session();
+        s.stream_opened(7);
+        s.record(&obs(1, 0.0, 0.0));
+        // 3 m/s and 0.05 m slack allow 0.35 m in 0.1 s, not 5 m.
+        let e = s.check(&obs(2, 0.1, 5.0)).unwrap_err();
+        assert_eq!(
+            (e.code, e.field.as_str()),
+            (ObsCode::OdometryJump, "wheel_odometry")
+        );
+        assert_eq!(s.recorded_seq(), 2);
+        let u = s
+            .check(&obs(3, 0.2, 5.1))
+            .unwrap()
+            .expect("motion from the new baseline");
+        assert!((u.s - 0.1).abs() < 1e-9, "{u:?}");
+    }
+
+    #[test]
+    fn the_same_session_continues_and_a_new_one_starts_afresh() {
+        let mut s = session();
+        s.stream_opened(7);
+        s.record(&obs(5, 0.0, 1.0));
+        let link = s.link_state().unwrap();
+        assert_eq!((link.session, link.last_seq, link.odom[0]), (7, 5, 1.0));
+        // A server restart: the stored link state continues the session.
+        let mut restored = Session::new("r1".into(), &FilterConfig::default(), Some(&link));
+        assert_eq!(restored.stream_opened(7), 5);
+        assert!(restored.check(&obs(6, 0.1, 1.1)).unwrap().is_some());
+        assert_eq!(restored.stream_opened(8), 0);
+        assert!(restored.link_state().is_none());
+    }
+}
