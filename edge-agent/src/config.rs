@@ -40,7 +40,7 @@
 //! csv = "recording/odometry.csv"   # a recording: t_s,x,y,theta,var_x,var_y,var_theta per line
 //! # udp = "127.0.0.1:7700"         # live: the robot's software sends the same lines as datagrams
 //!
-//! # [visual_odometry]              # visual and both: settings (vision::vo::VoParams, all optional)
+//! # [visual_odometry]              # visual and both: settings (vision::odometry::VoParams, all optional)
 //! # ceiling_height_m = 2.5         # above the camera, until landmarks give it
 //! # max_tracks = 300
 //!
@@ -73,7 +73,7 @@ pub struct EdgeConfig {
     pub odometry: OdometryConfig,
     /// Visual odometry settings (used with `odometry.mode` = `visual` or `both`).
     #[serde(default)]
-    pub visual_odometry: crate::vision::vo::VoParams,
+    pub visual_odometry: crate::vision::odometry::VoParams,
     /// The IR trigger controller; frames are not triggered without it.
     pub trigger: Option<TriggerConfig>,
     /// Visual words for place recognition; none are sent without it.

@@ -7,8 +7,8 @@ use clap::{Parser, Subcommand};
 use nalgebra::Vector3;
 
 use asterism_edge::cli::{self, detect::DetectOptions, flow::FlowOptions, sim::SimOptions};
-use asterism_edge::vision::corners::HarrisParams;
-use asterism_edge::vision::flow::LkParams;
+use asterism_edge::vision::odometry::corners::HarrisParams;
+use asterism_edge::vision::odometry::flow::LkParams;
 use asterism_model::CameraMount;
 
 /// Asterism edge agent: trigger, camera, LED detection, streaming to the server.

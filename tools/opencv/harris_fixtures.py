@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Golden fixtures for the Rust Harris kernel (edge-agent/src/vision/corners.rs).
+"""Golden fixtures for the Rust Harris kernel (edge-agent/src/vision/odometry/corners.rs).
 
 For each sample image this writes one small JSON file with
   * the cv2.cornerHarris response of the 8-bit grey image, sampled at the 200 strongest pixels
@@ -132,8 +132,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=pathlib.Path, default=root / "../shared/data",
                     help="shared data folder (default: ../shared/data from the repository root)")
-    ap.add_argument("--out", type=pathlib.Path, default=root / "edge-agent/src/vision/testdata/opencv",
-                    help="output folder (default: edge-agent/src/vision/testdata/opencv)")
+    ap.add_argument("--out", type=pathlib.Path, default=root / "edge-agent/src/vision/odometry/testdata/opencv",
+                    help="output folder (default: edge-agent/src/vision/odometry/testdata/opencv)")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     args.out.mkdir(parents=True, exist_ok=True)

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Generate OpenCV pyramidal Lucas-Kanade fixtures for edge-agent/src/vision/flow_tests.rs.
+"""Generate OpenCV pyramidal Lucas-Kanade fixtures for edge-agent/src/vision/odometry/flow/tests.rs.
 
 For each image pair the first image's grey version gets 300 Shi-Tomasi corners
 (goodFeaturesToTrack(grey, 300, 0.01, 7)), which are tracked into the second image with
@@ -19,7 +19,7 @@ For graf1 -> graf3 the known homography H1to3p.xml gives the truth; the fixture 
 fraction of all points that OpenCV tracks to within TOL_PX of H*p, which the Rust test must match.
 
 Usage (from the repository root):
-    python3 tools/opencv/lk_fixtures.py [--data ../shared/data] [--out edge-agent/src/vision/testdata/opencv]
+    python3 tools/opencv/lk_fixtures.py [--data ../shared/data] [--out edge-agent/src/vision/odometry/testdata/opencv]
 """
 
 import argparse
@@ -102,7 +102,7 @@ def r4(a) -> list:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", default="../shared/data", help="shared data folder")
-    ap.add_argument("--out", default="edge-agent/src/vision/testdata/opencv")
+    ap.add_argument("--out", default="edge-agent/src/vision/odometry/testdata/opencv")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     os.makedirs(args.out, exist_ok=True)

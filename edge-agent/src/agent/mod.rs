@@ -17,7 +17,7 @@ use asterism_proto::v1 as pb;
 use nalgebra::Matrix3;
 
 use crate::vision::LedBearing;
-use crate::vision::vo::{VoPose, VoStats};
+use crate::vision::odometry::{VoPose, VoStats};
 
 /// Numbers observations and stamps them.
 #[derive(Debug, Clone)]

@@ -11,7 +11,7 @@ use super::ObservationBuilder;
 use super::odometry::OdometrySource;
 use crate::camera::{Camera, CameraError, PixelFormat};
 use crate::vision::gray::{GrayView, rgb_to_gray};
-use crate::vision::vo::{VisualOdometry, VoParams};
+use crate::vision::odometry::{VisualOdometry, VoParams, VoPose, VoStats};
 use crate::vision::{DetectorParams, LedBearing, Palette, Pipeline, PipelineParams};
 use asterism_model::CameraMount;
 
@@ -199,11 +199,7 @@ impl RobotAgent {
 
 impl RobotAgent {
     /// The visual-odometry step of a frame (`data` in the camera's pixel format) exposed at `t_s`.
-    fn visual_step(
-        &mut self,
-        data: &[u8],
-        t_s: f64,
-    ) -> anyhow::Result<Option<(crate::vision::vo::VoPose, crate::vision::vo::VoStats)>> {
+    fn visual_step(&mut self, data: &[u8], t_s: f64) -> anyhow::Result<Option<(VoPose, VoStats)>> {
         let Some(vo) = &mut self.vo else {
             return Ok(None);
         };

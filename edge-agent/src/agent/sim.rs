@@ -14,7 +14,7 @@ use crate::sim::render::{Frame, Interval, RenderError, Renderer};
 use crate::sim::scenario::Scenario;
 use crate::sim::world::{FrameStep, SharedIr, SimError, SimOptions, Simulation, StepError};
 use crate::vision::gray::{GrayView, rgb_to_gray};
-use crate::vision::vo::{VisualOdometry, VoParams, VoPose, VoStats};
+use crate::vision::odometry::{VisualOdometry, VoParams, VoPose, VoStats};
 use crate::vision::{
     CalibError, DetectorParams, LabelledFrame, LabelledLed, LedBearing, Palette, PaletteError,
     PaletteParams, Pipeline, PipelineParams, VisionError, learn_palette,

@@ -133,7 +133,7 @@ mod tests {
         DetectOptions {
             calibration: PathBuf::from(concat!(
                 env!("CARGO_MANIFEST_DIR"),
-                "/src/vision/testdata/ros_misspelt_equidistant.yaml"
+                "/src/vision/camera/testdata/ros_misspelt_equidistant.yaml"
             )),
             palette: None,
             mounting: CameraMount {

@@ -12,11 +12,13 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::vision::CameraModel;
-use crate::vision::corners::{Corner, CornerDetector, HarrisParams, texture_mask};
-use crate::vision::flow::{LkParams, LkTracker, Pyramid, TrackStatus};
 use crate::vision::gray::{GrayView, rgb_to_gray};
-use crate::vision::motion::{RansacParams, ThreeRoiParams, estimate_motion, three_roi_motion};
-use crate::vision::vo::ceiling_point;
+use crate::vision::odometry::corners::{Corner, CornerDetector, HarrisParams, texture_mask};
+use crate::vision::odometry::flow::{LkParams, LkTracker, Pyramid, TrackStatus};
+use crate::vision::odometry::motion::{
+    MotionEstimate, RansacParams, ThreeRoiParams, estimate_motion, three_roi_motion,
+};
+use crate::vision::odometry::vo::ceiling_point;
 use asterism_model::CameraMount;
 
 /// What to run the kernels with.
@@ -269,7 +271,7 @@ fn motions(
     }
 }
 
-fn rigid(m: &crate::vision::motion::MotionEstimate, points: bool) -> RigidReport {
+fn rigid(m: &MotionEstimate, points: bool) -> RigidReport {
     let (dx, dy, dth) = if points {
         let t = &m.point_transform;
         (t.translation_m[0], t.translation_m[1], t.rotation_rad)

@@ -39,8 +39,8 @@ pub enum VisionError {
     },
     /// The corner detector refused its input.
     #[error("corners: {0}")]
-    Corners(#[from] super::corners::CornerError),
+    Corners(#[from] super::odometry::corners::CornerError),
     /// The optical-flow tracker refused its input.
     #[error("flow: {0}")]
-    Flow(#[from] super::flow::FlowError),
+    Flow(#[from] super::odometry::flow::FlowError),
 }

@@ -1,6 +1,17 @@
-//! Vision for the edge agent: LED landmark detection (the SCL paper's "cluster detection" and
-//! "cluster filter", §3.2), camera calibration, undistortion and the mounting transform, ending in
-//! unit bearings in the robot's base frame.
+//! Vision for the edge agent: pure code from pixels to what the robot streams. Laid out by concern:
+//!
+//! - [`camera`]: camera geometry — the calibration ([`CameraModel`], read from ROS
+//!   `camera_calibration` or OpenCV YAML), lens distortion and the [`Projection`] trait. (The
+//!   camera's mounting on the robot is `asterism_model::CameraMount`.)
+//! - [`leds`]: LED landmark detection (the SCL paper's "cluster detection" and "cluster filter",
+//!   §3.2): the [`LedDetector`], the colour [`Palette`] and its learning from labelled frames, and
+//!   the [`Pipeline`] from a frame to unit bearings in the robot's base frame.
+//! - [`odometry`]: ceiling visual odometry (the optical-flow paper): Harris corners, pyramidal
+//!   Lucas–Kanade flow, the motion from the tracks, and the cumulative
+//!   [`VisualOdometry`](odometry::VisualOdometry).
+//! - [`words`]: visual words for place recognition (the TF-IDF paper's precategorizer).
+//! - [`gray`]: 8-bit grey frames, shared by the LED detector's callers, the odometry and the tests;
+//!   [`error`]: the [`VisionError`] of the kernels and the pipeline.
 //!
 //! Conventions used throughout this module:
 //! - **Pixels**: origin at the *centre* of the top-left pixel, x to the right, y down (the same
@@ -9,53 +20,21 @@
 //! - **Base frame**: x forward, y left, z up (REP-103).
 //! - A **bearing** is a unit vector in the base frame from the camera's optical centre toward an LED.
 //!
-//! Nothing here does I/O except [`calib::CameraModel::from_yaml_file`], which reads a calibration file.
+//! Nothing here does I/O except [`CameraModel::from_yaml_file`], which reads a calibration file.
 
-pub mod calib;
-mod calib_yaml;
-pub mod corners;
-pub mod distortion;
+pub mod camera;
 pub mod error;
-pub mod flow;
-mod flow_pyramid;
 pub mod gray;
-mod labeller;
 pub mod leds;
-pub mod motion;
-pub mod palette;
-mod palette_learn;
-pub mod pipeline;
-pub mod projection;
-mod source;
-pub mod vo;
+pub mod odometry;
 pub mod words;
 
 #[cfg(test)]
 mod test_support;
 
-pub use calib::{CalibError, CameraModel, Distortion};
+pub use camera::{CalibError, CameraModel, Distortion, Projection};
 pub use error::VisionError;
-pub use leds::{Blob, Connectivity, DetectorParams, LedDetector};
-pub use palette::{ColourClass, Palette, PaletteError};
-pub use palette_learn::{LabelledFrame, LabelledLed, PaletteParams, learn_palette};
-pub use pipeline::{LedBearing, Pipeline, PipelineParams};
-pub use projection::Projection;
-
-#[cfg(test)]
-mod corners_tests;
-#[cfg(test)]
-mod flow_tests;
-#[cfg(test)]
-mod leds_tests;
-#[cfg(test)]
-mod motion_tests;
-#[cfg(test)]
-mod pipeline_tests;
-#[cfg(test)]
-mod real_data_tests;
-#[cfg(test)]
-mod vo_real_tests;
-#[cfg(test)]
-mod vo_tests;
-#[cfg(test)]
-mod words_tests;
+pub use leds::{
+    Blob, ColourClass, Connectivity, DetectorParams, LabelledFrame, LabelledLed, LedBearing,
+    LedDetector, Palette, PaletteError, PaletteParams, Pipeline, PipelineParams, learn_palette,
+};

@@ -13,7 +13,7 @@
 use asterism_edge::agent::{OdometryMode, SimAgent, calibrate_colours};
 use asterism_edge::cli::sim::hello;
 use asterism_edge::sim::scenario::Scenario;
-use asterism_edge::vision::vo::VoParams;
+use asterism_edge::vision::odometry::VoParams;
 use asterism_proto::v1 as pb;
 use asterism_server::store;
 use indicatif::ProgressBar;

@@ -5,10 +5,10 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use asterism_edge::vision::LedBearing;
-use asterism_edge::vision::corners::{Corner, CornerDetector, HarrisParams};
-use asterism_edge::vision::flow::{LkParams, LkTracker, Pyramid, Track};
 use asterism_edge::vision::gray::{GrayView, rgb_to_gray};
-use asterism_edge::vision::vo::{VisualOdometry, VoParams};
+use asterism_edge::vision::odometry::corners::{Corner, CornerDetector, HarrisParams};
+use asterism_edge::vision::odometry::flow::{LkParams, LkTracker, Pyramid, Track};
+use asterism_edge::vision::odometry::{VisualOdometry, VoParams};
 
 use super::frames::FrameSet;
 

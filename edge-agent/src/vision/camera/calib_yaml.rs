@@ -1,0 +1,347 @@
+//! Calibration YAML reader: ROS `camera_calibration` files and the variants met in the wild.
+//!
+//! Accepted:
+//! - ROS keys `image_width`, `image_height`, `camera_matrix`, `distortion_model`,
+//!   `distortion_coefficients` (also the misspelt `distortion_coefficents`, and `distortion_coeffs` /
+//!   `dist_coeffs`); keys match case-insensitively when no exact match exists (OpenCV's sample
+//!   writes `Camera_Matrix`, `image_Width`).
+//! - Matrices as `{rows, cols, data}` (rows × cols checked against the data), as flat lists, or as
+//!   lists of rows.
+//! - OpenCV FileStorage YAML: the non-standard `%YAML:1.0` directive and `!!opencv-matrix` tags are
+//!   removed before parsing (`dt` is ignored: every value is read as a number).
+//! - `distortion_model`: `plumb_bob` (also `radtan`; 0, 4 or 5 coefficients, missing ones are zero)
+//!   or `equidistant` (also `fisheye`, `equi`; 4 coefficients). When the key is absent the model is
+//!   plumb_bob, as in OpenCV's `calibrateCamera` output.
+
+use nalgebra::Matrix3;
+use yaml_rust2::{Yaml, YamlLoader};
+
+use super::calib::{CalibError, CameraModel, Distortion, invalid};
+
+/// Parses a calibration document (see the module docs).
+pub(super) fn parse(text: &str) -> Result<CameraModel, CalibError> {
+    let cleaned = preprocess(text);
+    let docs = YamlLoader::load_from_str(&cleaned).map_err(|e| CalibError::Yaml(e.to_string()))?;
+    let doc = docs
+        .into_iter()
+        .next()
+        .ok_or_else(|| CalibError::Yaml("empty document".into()))?;
+    if doc.as_hash().is_none() {
+        return Err(CalibError::Yaml("top level is not a mapping".into()));
+    }
+    let width = read_size(&doc, "image_width")?;
+    let height = read_size(&doc, "image_height")?;
+    let k_data = read_matrix(&doc, "camera_matrix", &["camera_matrix"])?;
+    if k_data.len() != 9 {
+        return Err(invalid(
+            "camera_matrix",
+            format!("needs 9 values (3×3), got {}", k_data.len()),
+        ));
+    }
+    let k = Matrix3::from_row_slice(&k_data);
+    let model = read_distortion(&doc)?;
+    CameraModel::new(width, height, k, model)
+}
+
+/// Removes `%…` directives (OpenCV writes the invalid `%YAML:1.0`) and OpenCV's matrix tags.
+fn preprocess(text: &str) -> String {
+    text.lines()
+        .filter(|l| !l.trim_start().starts_with('%'))
+        .map(|l| {
+            l.replace("!!opencv-nd-matrix", "")
+                .replace("!!opencv-matrix", "")
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+/// Value of the first of `names` present (exact match first, then case-insensitive).
+fn lookup<'a>(doc: &'a Yaml, names: &[&str]) -> Option<&'a Yaml> {
+    let hash = doc.as_hash()?;
+    for name in names {
+        if let Some(v) = hash.get(&Yaml::String((*name).to_owned())) {
+            return Some(v);
+        }
+    }
+    hash.iter().find_map(|(k, v)| {
+        let k = k.as_str()?;
+        names.iter().any(|n| n.eq_ignore_ascii_case(k)).then_some(v)
+    })
+}
+
+fn number(v: &Yaml) -> Option<f64> {
+    match v {
+        Yaml::Integer(i) => Some(*i as f64),
+        Yaml::Real(s) | Yaml::String(s) => s.trim().parse::<f64>().ok(),
+        _ => None,
+    }
+}
+
+fn read_size(doc: &Yaml, key: &'static str) -> Result<u32, CalibError> {
+    let v = lookup(doc, &[key]).ok_or(CalibError::Missing { key })?;
+    let n = number(v).ok_or_else(|| invalid(key, "is not a number"))?;
+    if n.fract() != 0.0 || !(1.0..=65535.0).contains(&n) {
+        return Err(invalid(
+            key,
+            format!("must be an integer in 1..=65535, got {n}"),
+        ));
+    }
+    Ok(n as u32)
+}
+
+/// Reads a matrix given as `{rows, cols, data}`, a flat list or a list of rows; returns row-major data.
+fn read_matrix(doc: &Yaml, key: &'static str, names: &[&str]) -> Result<Vec<f64>, CalibError> {
+    let v = lookup(doc, names).ok_or(CalibError::Missing { key })?;
+    let (data, shape) = match v {
+        Yaml::Hash(_) => {
+            let data = lookup(v, &["data"]).ok_or_else(|| invalid(key, "has no `data` list"))?;
+            let dim = |name: &str| lookup(v, &[name]).and_then(number);
+            (data, dim("rows").zip(dim("cols")))
+        }
+        Yaml::Array(_) => (v, None),
+        _ => {
+            return Err(invalid(
+                key,
+                "is neither a list nor a {rows, cols, data} mapping",
+            ));
+        }
+    };
+    let items = data
+        .as_vec()
+        .ok_or_else(|| invalid(key, "`data` is not a list"))?;
+    let mut out = Vec::with_capacity(items.len());
+    for item in items {
+        match item {
+            Yaml::Array(row) => {
+                for x in row {
+                    out.push(number(x).ok_or_else(|| invalid(key, "has a non-numeric entry"))?);
+                }
+            }
+            x => out.push(number(x).ok_or_else(|| invalid(key, "has a non-numeric entry"))?),
+        }
+    }
+    if let Some((rows, cols)) = shape
+        && rows * cols != out.len() as f64
+    {
+        return Err(invalid(
+            key,
+            format!(
+                "rows × cols = {rows} × {cols} but data has {} values",
+                out.len()
+            ),
+        ));
+    }
+    Ok(out)
+}
+
+fn read_distortion(doc: &Yaml) -> Result<Distortion, CalibError> {
+    const KEY: &str = "distortion_coefficients";
+    let name = match lookup(doc, &["distortion_model"]) {
+        None => "plumb_bob".to_owned(),
+        Some(v) => v
+            .as_str()
+            .ok_or_else(|| invalid("distortion_model", "is not a string"))?
+            .trim()
+            .to_ascii_lowercase(),
+    };
+    let d = read_matrix(
+        doc,
+        KEY,
+        &[
+            KEY,
+            "distortion_coefficents",
+            "distortion_coeffs",
+            "dist_coeffs",
+        ],
+    )?;
+    match name.as_str() {
+        "plumb_bob" | "radtan" => {
+            if !matches!(d.len(), 0 | 4 | 5) {
+                return Err(invalid(
+                    KEY,
+                    format!("plumb_bob needs 0, 4 or 5 values, got {}", d.len()),
+                ));
+            }
+            let c = |i: usize| d.get(i).copied().unwrap_or(0.0);
+            Ok(Distortion::PlumbBob {
+                k1: c(0),
+                k2: c(1),
+                p1: c(2),
+                p2: c(3),
+                k3: c(4),
+            })
+        }
+        "equidistant" | "fisheye" | "equi" => {
+            if d.len() != 4 {
+                return Err(invalid(
+                    KEY,
+                    format!("equidistant needs 4 values, got {}", d.len()),
+                ));
+            }
+            Ok(Distortion::Equidistant {
+                k1: d[0],
+                k2: d[1],
+                k3: d[2],
+                k4: d[3],
+            })
+        }
+        other => Err(invalid(
+            "distortion_model",
+            format!("`{other}` is not supported (plumb_bob or equidistant)"),
+        )),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    fn fixture(name: &str) -> String {
+        let path = format!(
+            "{}/src/vision/camera/testdata/{name}",
+            env!("CARGO_MANIFEST_DIR")
+        );
+        std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"))
+    }
+
+    #[test]
+    fn standard_ros_file() {
+        let cam = CameraModel::from_yaml_str(&fixture("ros_plumb_bob.yaml")).unwrap();
+        assert_eq!((cam.width(), cam.height()), (640, 480));
+        assert_relative_eq!(cam.k()[(0, 0)], 517.3);
+        assert_relative_eq!(cam.k()[(1, 2)], 238.9);
+        assert_eq!(
+            *cam.model(),
+            Distortion::PlumbBob {
+                k1: -0.2834,
+                k2: 0.0739,
+                p1: 0.00019,
+                p2: 0.00176,
+                k3: 0.0
+            }
+        );
+    }
+
+    #[test]
+    fn misspelt_coefficients_key_and_equidistant() {
+        let cam = CameraModel::from_yaml_str(&fixture("ros_misspelt_equidistant.yaml")).unwrap();
+        assert_eq!(
+            *cam.model(),
+            Distortion::Equidistant {
+                k1: 0.015,
+                k2: 0.0,
+                k3: 0.0,
+                k4: 0.0
+            }
+        );
+        assert_relative_eq!(cam.k()[(0, 2)], 1280.0 / 4.05, epsilon = 1e-9);
+    }
+
+    #[test]
+    fn flat_lists() {
+        let cam = CameraModel::from_yaml_str(&fixture("flat_lists.yaml")).unwrap();
+        assert_relative_eq!(cam.k()[(0, 0)], 600.0);
+        assert_relative_eq!(cam.k()[(1, 1)], 601.5);
+        assert_eq!(
+            *cam.model(),
+            Distortion::PlumbBob {
+                k1: -0.1,
+                k2: 0.01,
+                p1: 0.0,
+                p2: 0.0,
+                k3: 0.0
+            }
+        );
+    }
+
+    #[test]
+    fn opencv_file_storage() {
+        let cam = CameraModel::from_yaml_str(&fixture("opencv_matrix.yaml")).unwrap();
+        assert_eq!((cam.width(), cam.height()), (1280, 720));
+        assert_relative_eq!(cam.k()[(0, 0)], 912.5);
+        assert_relative_eq!(cam.k()[(0, 2)], 640.25);
+        assert_eq!(
+            *cam.model(),
+            Distortion::PlumbBob {
+                k1: 0.11,
+                k2: -0.23,
+                p1: 0.001,
+                p2: -0.002,
+                k3: 0.05
+            }
+        );
+    }
+
+    #[test]
+    fn errors_name_the_key() {
+        let err = CameraModel::from_yaml_str(&fixture("missing_camera_matrix.yaml")).unwrap_err();
+        assert_eq!(
+            err,
+            CalibError::Missing {
+                key: "camera_matrix"
+            }
+        );
+        assert!(err.to_string().contains("`camera_matrix`"));
+
+        let ros = fixture("ros_plumb_bob.yaml");
+        let no_width = ros.replace("image_width: 640\n", "");
+        assert_eq!(
+            CameraModel::from_yaml_str(&no_width).unwrap_err(),
+            CalibError::Missing { key: "image_width" }
+        );
+        let no_dist = ros.replace("distortion_coefficients:", "other_thing:");
+        assert_eq!(
+            CameraModel::from_yaml_str(&no_dist).unwrap_err(),
+            CalibError::Missing {
+                key: "distortion_coefficients"
+            }
+        );
+        let bad_rows = ros.replace("rows: 3\n  cols: 3", "rows: 2\n  cols: 3");
+        let err = CameraModel::from_yaml_str(&bad_rows).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                CalibError::Invalid {
+                    key: "camera_matrix",
+                    ..
+                }
+            ),
+            "{err}"
+        );
+        let bad_model = ros.replace("plumb_bob", "rational_polynomial");
+        let err = CameraModel::from_yaml_str(&bad_model).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                CalibError::Invalid {
+                    key: "distortion_model",
+                    ..
+                }
+            ),
+            "{err}"
+        );
+        let text = ros.replace("517.3", "five");
+        let err = CameraModel::from_yaml_str(&text).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                CalibError::Invalid {
+                    key: "camera_matrix",
+                    ..
+                }
+            ),
+            "{err}"
+        );
+        assert!(matches!(
+            CameraModel::from_yaml_str("a: [1, 2"),
+            Err(CalibError::Yaml(_))
+        ));
+    }
+
+    #[test]
+    fn unreadable_file_names_the_path() {
+        let err = CameraModel::from_yaml_file("/nonexistent/calib.yaml").unwrap_err();
+        assert!(err.to_string().contains("/nonexistent/calib.yaml"), "{err}");
+    }
+}
