@@ -155,11 +155,57 @@ impl Config {
             figment = figment.merge(Toml::file_exact(path));
         }
         figment
-            .merge(Env::prefixed("ASTERISM_").ignore(&["CONFIG"]).split("__"))
+            .merge(server_env())
             .merge(Serialized::defaults(flags))
             .extract()
             .map_err(Box::new)
     }
+
+    /// The `ASTERISM_…` variables of the process environment that name no server setting and
+    /// are therefore ignored (the edge's `ASTERISM_API_KEY`, `ASTERISM_ROBOT_TOKEN`, or a typo),
+    /// for the server to warn about once logging runs.
+    pub fn ignored_env_vars() -> Vec<String> {
+        let mut names: Vec<String> = std::env::vars_os()
+            .filter_map(|(k, _)| k.into_string().ok())
+            .filter(|k| {
+                k.strip_prefix(ENV_PREFIX)
+                    .is_some_and(|rest| rest != "CONFIG" && !is_setting(rest))
+            })
+            .collect();
+        names.sort();
+        names
+    }
+}
+
+/// The prefix of the server's environment variables.
+const ENV_PREFIX: &str = "ASTERISM_";
+
+/// Whether an environment key (after the prefix; nested keys joined by `__`) starts with a
+/// top-level setting of [`Config`].
+fn is_setting(key: &str) -> bool {
+    let top = key.split("__").next().unwrap_or_default().to_ascii_lowercase();
+    TOP_LEVEL_SETTINGS.contains(&top.as_str())
+}
+
+/// The top-level keys of [`Config`] (a test checks the list against the struct).
+const TOP_LEVEL_SETTINGS: [&str; 9] = [
+    "http_addr",
+    "grpc_addr",
+    "db",
+    "log_level",
+    "log_format",
+    "admin_key",
+    "history",
+    "filter",
+    "limits",
+];
+
+/// The `ASTERISM_` environment layer: only variables that name a server setting, so one shell can
+/// hold the edge's variables too (they are warned about, see [`Config::ignored_env_vars`]).
+fn server_env() -> Env {
+    Env::prefixed(ENV_PREFIX)
+        .filter(|k| is_setting(k.as_str()))
+        .split("__")
 }
 
 #[cfg(test)]
@@ -167,6 +213,37 @@ impl Config {
 #[allow(clippy::result_large_err)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_setting_list_matches_the_config() {
+        let value = serde_json::to_value(Config::default()).unwrap();
+        let mut keys: Vec<&str> = value
+            .as_object()
+            .unwrap()
+            .keys()
+            .map(String::as_str)
+            .collect();
+        keys.sort_unstable();
+        let mut listed = TOP_LEVEL_SETTINGS.to_vec();
+        listed.sort_unstable();
+        assert_eq!(keys, listed);
+    }
+
+    #[test]
+    fn the_edge_s_variables_are_ignored_not_refused() {
+        figment::Jail::expect_with(|jail| {
+            jail.set_env("ASTERISM_API_KEY", "ak_from_the_edge_cli");
+            jail.set_env("ASTERISM_ROBOT_TOKEN", "rt_from_the_edge_cli");
+            jail.set_env("ASTERISM_DB", "from-env.db");
+            let c = Config::load(&Flags::default()).map_err(|e| e.to_string())?;
+            assert_eq!(c.db, PathBuf::from("from-env.db"));
+            let ignored = Config::ignored_env_vars();
+            assert!(ignored.contains(&"ASTERISM_API_KEY".to_string()), "{ignored:?}");
+            assert!(ignored.contains(&"ASTERISM_ROBOT_TOKEN".to_string()), "{ignored:?}");
+            assert!(!ignored.iter().any(|k| k == "ASTERISM_DB"), "{ignored:?}");
+            Ok(())
+        });
+    }
 
     #[test]
     fn defaults_are_valid_and_documented_addresses() {
