@@ -183,7 +183,11 @@ const ENV_PREFIX: &str = "ASTERISM_";
 /// Whether an environment key (after the prefix; nested keys joined by `__`) starts with a
 /// top-level setting of [`Config`].
 fn is_setting(key: &str) -> bool {
-    let top = key.split("__").next().unwrap_or_default().to_ascii_lowercase();
+    let top = key
+        .split("__")
+        .next()
+        .unwrap_or_default()
+        .to_ascii_lowercase();
     TOP_LEVEL_SETTINGS.contains(&top.as_str())
 }
 
@@ -238,8 +242,14 @@ mod tests {
             let c = Config::load(&Flags::default()).map_err(|e| e.to_string())?;
             assert_eq!(c.db, PathBuf::from("from-env.db"));
             let ignored = Config::ignored_env_vars();
-            assert!(ignored.contains(&"ASTERISM_API_KEY".to_string()), "{ignored:?}");
-            assert!(ignored.contains(&"ASTERISM_ROBOT_TOKEN".to_string()), "{ignored:?}");
+            assert!(
+                ignored.contains(&"ASTERISM_API_KEY".to_string()),
+                "{ignored:?}"
+            );
+            assert!(
+                ignored.contains(&"ASTERISM_ROBOT_TOKEN".to_string()),
+                "{ignored:?}"
+            );
             assert!(!ignored.iter().any(|k| k == "ASTERISM_DB"), "{ignored:?}");
             Ok(())
         });

@@ -24,7 +24,7 @@ word 40 in none.
 Usage (from the repository root; needs `pip install scikit-learn`):
 
     python3 tools/sklearn/tfidf_fixtures.py \
-        > server/src/places/testdata/tfidf_fixtures.json
+        > server/src/places/tfidf/testdata/tfidf_fixtures.json
 """
 
 import json

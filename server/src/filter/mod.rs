@@ -20,8 +20,6 @@ mod fuse;
 mod linalg;
 mod motion;
 pub mod paper_kf;
-#[cfg(test)]
-mod paper_kf_tests;
 mod relocalize;
 mod status;
 

@@ -199,3 +199,6 @@ fn check_finite(values: &[f64], name: &'static str) -> Result<(), PaperKfError> 
         Err(PaperKfError::NonFinite(name))
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -338,3 +338,6 @@ fn top_two(scores: &[PlaceScore]) -> (Option<Scored>, Option<Scored>) {
     let pair = |s: Option<&PlaceScore>| s.map(|s| (s.place.clone(), s.score));
     (pair(best), pair(second))
 }
+
+#[cfg(test)]
+mod tests;

@@ -19,11 +19,6 @@ pub mod models;
 pub mod tfidf;
 pub mod tree;
 
-#[cfg(test)]
-mod decide_tests;
-#[cfg(test)]
-mod tfidf_tests;
-
 pub use asterism_model::vocab::{Node, VocabError, VocabParams, Vocabulary, train, train_flat};
 pub use decide::{
     Adjacency, CalibrationParams, DecisionStatus, PlaceDecision, Recognizer, RecognizerParams,

@@ -498,3 +498,6 @@ impl PlaceModel {
         })
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -1,11 +1,11 @@
 //! Tests of the decisions: threshold calibration (hand-computed) and every rule of the
 //! recognizer's short-term memory on hand-made sequences.
 
-use super::decide::{
+use crate::places::decide::{
     Adjacency, CalibrationParams, DecisionStatus, Recognizer, RecognizerParams, Threshold,
 };
-use super::tfidf::{PlaceModel, PlaceScore, PlacesError, Sample};
-use super::tree::WordTree;
+use crate::places::tfidf::{PlaceModel, PlaceScore, PlacesError, Sample};
+use crate::places::tree::WordTree;
 use DecisionStatus::{Known, ProbableNewPlace, Unknown};
 
 fn sample(place: &str, pairs: &[(u32, u32)]) -> Sample {

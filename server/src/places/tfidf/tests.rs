@@ -7,8 +7,8 @@ use std::collections::{BTreeMap, BTreeSet};
 use proptest::prelude::*;
 use proptest::test_runner::RngSeed;
 
-use super::tfidf::{PlaceModel, PlaceScore, PlacesError, Sample, Scoring, WordCounts};
-use super::tree::WordTree;
+use crate::places::tfidf::{PlaceModel, PlaceScore, PlacesError, Sample, Scoring, WordCounts};
+use crate::places::tree::WordTree;
 
 fn counts(pairs: &[(u32, u32)]) -> WordCounts {
     pairs.iter().copied().collect()
@@ -266,7 +266,7 @@ struct Fixture {
 fn matches_the_scikit_learn_fixture() {
     let path = concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/src/places/testdata/tfidf_fixtures.json"
+        "/src/places/tfidf/testdata/tfidf_fixtures.json"
     );
     let fx: Fixture = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
     let samples: Vec<Sample> = fx
