@@ -29,7 +29,7 @@ use super::cluster::{bits, single_linkage};
 use super::index::LandmarkIndex;
 use super::matching::{self, Hypothesis, Outcome, Scene};
 use super::params::{IdentifyParams, MAX_DETECTIONS};
-use super::point::{PointOutcome, identify_point};
+use super::point::{PointOutcome, PointSighting, identify_point};
 use super::select::{self, Prediction};
 use super::signature::MAX_LEDS_PER_LANDMARK;
 use super::solver::{self, Correspondence, Fix};
@@ -43,23 +43,6 @@ pub struct Sighting {
     pub pairs: Vec<(usize, usize)>,
     /// The pose fix from this landmark alone (eqs. 1–3 for two LEDs, least squares for more).
     pub fix: Fix,
-}
-
-/// A lone LED identified by the predicted pose; the filter can fuse it as a point measurement.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PointSighting {
-    /// Landmark index in the [`LandmarkIndex`].
-    pub landmark: usize,
-    /// LED index within the landmark.
-    pub led: usize,
-    /// Detection index in the input slice.
-    pub detection: usize,
-    /// The LED's horizontal map position, metres.
-    pub map_xy: Vector2<f64>,
-    /// The LED's measured horizontal base-frame position (bearing at the LED's height), metres.
-    pub base_xy: Vector2<f64>,
-    /// Covariance of `base_xy`, m².
-    pub cov: Matrix2<f64>,
 }
 
 /// Detections not used, by the reason that decided their fate (each counted once), plus one flag.

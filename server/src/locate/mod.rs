@@ -34,11 +34,12 @@ mod tests;
 use nalgebra::Vector3;
 
 pub use bearing::{BearingError, BearingParams, PlanePoint, Ray};
-pub use identify::{Identification, PointSighting, RejectCounts, Sighting, identify};
+pub use identify::{Identification, RejectCounts, Sighting, identify};
 pub use index::{
     HeightGroup, IndexError, IndexParams, LandmarkIndex, LandmarkInfo, LedRef, SubsetEntry,
 };
 pub use params::{IdentifyParams, MAX_DETECTIONS, ParamError};
+pub use point::PointSighting;
 pub use signature::{MAX_LEDS_PER_LANDMARK, Signature};
 pub use solver::{Correspondence, Fix, SolveError, SolverParams};
 

@@ -9,11 +9,27 @@
 use nalgebra::{Matrix2, Matrix2x3, Vector2};
 
 use super::bearing::Ray;
-use super::identify::PointSighting;
 use super::index::LandmarkIndex;
 use super::params::IdentifyParams;
 use super::select::Prediction;
 use super::solver::rotation;
+
+/// A lone LED identified by the predicted pose; the filter can fuse it as a point measurement.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PointSighting {
+    /// Landmark index in the [`LandmarkIndex`].
+    pub landmark: usize,
+    /// LED index within the landmark.
+    pub led: usize,
+    /// Detection index in the input slice.
+    pub detection: usize,
+    /// The LED's horizontal map position, metres.
+    pub map_xy: Vector2<f64>,
+    /// The LED's measured horizontal base-frame position (bearing at the LED's height), metres.
+    pub base_xy: Vector2<f64>,
+    /// Covariance of `base_xy`, m².
+    pub cov: Matrix2<f64>,
+}
 
 /// What became of a lone detection.
 #[derive(Debug, Clone, Copy, PartialEq)]

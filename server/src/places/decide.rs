@@ -6,7 +6,8 @@ use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
 use serde::{Deserialize, Serialize};
 
-use super::tfidf::{PlaceModel, PlaceScore, PlacesError, Sample, Scoring};
+use super::PlacesError;
+use super::tfidf::{PlaceModel, PlaceScore, Sample, Scoring};
 
 /// Largest accepted `memory` and `confirmations` of a [`Recognizer`].
 pub const MAX_MEMORY: usize = 1000;

@@ -14,6 +14,7 @@
 //!    observation ([`PlaceView`], published with the pose).
 
 pub mod decide;
+mod error;
 pub mod memory;
 pub mod models;
 pub mod tfidf;
@@ -24,9 +25,8 @@ pub use decide::{
     Adjacency, CalibrationParams, DecisionStatus, PlaceDecision, Recognizer, RecognizerParams,
     Threshold,
 };
+pub use error::PlacesError;
 pub use memory::{PlaceEvidence, PlaceLandmarks, PlaceMemory, PlaceView};
 pub use models::{BuiltModel, ModelError, PlaceModels, SCORINGS};
-pub use tfidf::{
-    ModelStats, PlaceModel, PlaceScore, PlaceStats, PlacesError, Sample, Scoring, WordCounts,
-};
+pub use tfidf::{ModelStats, PlaceModel, PlaceScore, PlaceStats, Sample, Scoring, WordCounts};
 pub use tree::WordTree;

@@ -12,10 +12,10 @@
 //! see each variant. An inverted index word → [(place, weight)] means a query only touches the
 //! places sharing a word with it.
 
+use super::error::PlacesError;
 use std::collections::{BTreeMap, BTreeSet};
 
 use serde::{Deserialize, Serialize};
-use thiserror::Error;
 
 use super::tree::WordTree;
 use asterism_model::vocab::Vocabulary;
@@ -35,30 +35,6 @@ pub const TOP_WORDS: usize = 10;
 pub type WordCounts = BTreeMap<u32, u32>;
 /// One training sample: (place id, word counts).
 pub type Sample = (String, WordCounts);
-
-/// A problem with place-model input or decision parameters; every variant names the field
-/// (`samples[3].counts`, `params.fraction`).
-#[derive(Debug, Clone, PartialEq, Error)]
-pub enum PlacesError {
-    /// A field is malformed.
-    #[error("{field}: {reason}")]
-    Invalid {
-        /// The offending field.
-        field: String,
-        /// What is wrong with it.
-        reason: String,
-    },
-    /// A size or value exceeds its limit.
-    #[error("{field}: {found} exceeds the limit {limit}")]
-    TooLarge {
-        /// The offending field.
-        field: String,
-        /// The value or size given.
-        found: u64,
-        /// The largest accepted value.
-        limit: u64,
-    },
-}
 
 fn invalid(field: impl Into<String>, reason: impl Into<String>) -> PlacesError {
     PlacesError::Invalid {

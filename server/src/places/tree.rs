@@ -1,7 +1,7 @@
 //! The parent map of a vocabulary tree: what place models need to know about words (which
 //! are leaves, their levels, their ancestors), without the centroids.
 
-use super::tfidf::PlacesError;
+use super::error::PlacesError;
 use asterism_model::vocab::Vocabulary;
 
 fn invalid(field: impl Into<String>, reason: impl Into<String>) -> PlacesError {

@@ -1,10 +1,11 @@
 //! Tests of the decisions: threshold calibration (hand-computed) and every rule of the
 //! recognizer's short-term memory on hand-made sequences.
 
+use crate::places::PlacesError;
 use crate::places::decide::{
     Adjacency, CalibrationParams, DecisionStatus, Recognizer, RecognizerParams, Threshold,
 };
-use crate::places::tfidf::{PlaceModel, PlaceScore, PlacesError, Sample};
+use crate::places::tfidf::{PlaceModel, PlaceScore, Sample};
 use crate::places::tree::WordTree;
 use DecisionStatus::{Known, ProbableNewPlace, Unknown};
 

@@ -7,7 +7,8 @@ use std::collections::{BTreeMap, BTreeSet};
 use proptest::prelude::*;
 use proptest::test_runner::RngSeed;
 
-use crate::places::tfidf::{PlaceModel, PlaceScore, PlacesError, Sample, Scoring, WordCounts};
+use crate::places::PlacesError;
+use crate::places::tfidf::{PlaceModel, PlaceScore, Sample, Scoring, WordCounts};
 use crate::places::tree::WordTree;
 
 fn counts(pairs: &[(u32, u32)]) -> WordCounts {
