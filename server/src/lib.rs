@@ -1,11 +1,13 @@
-//! `asterism-server`: the fleet side of Asterism. It keeps landmark maps in
-//! SQLite, runs one extended Kalman filter per robot that fuses dead reckoning
-//! with landmark fixes, and serves poses over REST to fleet managers.
+//! `asterism-server`: the fleet side of Asterism. It keeps landmark maps, robots and place models
+//! in SQLite, runs one extended Kalman filter per robot that fuses dead reckoning with landmark
+//! fixes, recognizes rooms from visual words, and serves poses over REST to fleet managers.
 //!
-//! Layout by domain: `map` (documents and validation), `locate` (landmark
-//! identification and the pose solver, pure maths), `filter` (the EKF, pure
-//! maths), `fleet` (robot actors and the history writer), `store` (SQLite),
-//! `http` (REST), `grpc` (the edge link), `app` (wiring and shutdown).
+//! Layout by domain (the map document and its validation live in `asterism-model`):
+//! `locate` (landmark identification and the pose solver, pure maths), `filter` (the EKF and the
+//! checks of incoming covariances, pure maths), `places` (place recognition: TF-IDF models and
+//! decisions, the model cache, each robot's place memory), `fleet` (robot actors — a `Session` and
+//! a `Localizer` each — and the history writer), `store` (SQLite), `http` (REST), `grpc` (the edge
+//! link: conversions only), `config` (layered settings), `app` (wiring and shutdown).
 
 pub mod app;
 pub mod clock;
