@@ -2,16 +2,22 @@
 //! time become one observation for the server — LED bearings in the base
 //! frame with their colour names, and the cumulative wheel and/or visual
 //! odometry.
+//!
+//! Two agents drive the same [`ObservationBuilder`]: [`RobotAgent`] (module
+//! `robot`), a real robot's — frames from its camera (a device or a
+//! recording) and odometry from its [`OdometrySource`] (module `odometry`) —
+//! and [`SimAgent`] (module `simulated`), a simulated robot's — frames
+//! rendered by the simulator (`crate::sim`) with its ground truth.
 
 mod odometry;
-mod replay;
-mod sim;
+mod robot;
+mod simulated;
 
 pub use odometry::{
     LIVE_HISTORY, LIVE_STALE_S, LiveOdometry, OdometrySource, parse_odometry_line, read_odometry,
 };
-pub use replay::{Next, OdomSample, RobotAgent, odometry_at};
-pub use sim::{SimAgent, SimAgentError, SimFrame, calibrate_colours};
+pub use robot::{Next, OdomSample, RobotAgent, odometry_at};
+pub use simulated::{SimAgent, SimAgentError, SimFrame, calibrate_colours};
 
 use asterism_proto::v1 as pb;
 use nalgebra::Matrix3;

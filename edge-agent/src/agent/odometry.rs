@@ -12,7 +12,7 @@ use std::net::SocketAddr;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 
-use super::replay::{OdomSample, odometry_at};
+use super::robot::{OdomSample, odometry_at};
 
 /// Samples the live source keeps: 10 s at 50 Hz.
 pub const LIVE_HISTORY: usize = 500;

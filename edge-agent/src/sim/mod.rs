@@ -31,7 +31,7 @@ pub mod scenario;
 pub mod world;
 
 #[cfg(test)]
-mod tests;
+mod test_support;
 
 /// The example scenario files, embedded so tests and demos need no paths.
 pub mod scenarios {

@@ -158,3 +158,6 @@ impl WheelOdometry {
         }
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -340,3 +340,6 @@ impl Renderer {
 
 /// Image rows rendered per band (the band's signal, 8 × 640 × 3 f32, stays in L1/L2 cache).
 const BAND_ROWS: usize = 8;
+
+#[cfg(test)]
+mod tests;

@@ -221,3 +221,6 @@ impl RobotSim {
         t
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -228,3 +228,6 @@ pub(crate) fn finite(field: &str, vs: &[f64]) -> Result<(), ScenarioError> {
         Err(invalid(field, "must be finite"))
     }
 }
+
+#[cfg(test)]
+mod tests;

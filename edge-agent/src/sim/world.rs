@@ -3,7 +3,7 @@
 //!
 //! Frame `n` fires the robot's IR trigger at `n/rate` (on the world clock: the simulation's time plus
 //! its clock offset). When `[leds.flash]` is synchronised the trigger goes into a
-//! [`SimWorld`] — the simulation's own, or one shared by several robots, whose landmarks then queue
+//! [`IrWorld`] — the simulation's own, or one shared by several robots, whose landmarks then queue
 //! them first-in first-out — and the frame exposes over `[shutter, shutter + exposure_s]` from the
 //! handshake's outcome, lit by the landmarks that answered. Free-running landmarks flash on their own
 //! period and the exposure opens at `n/rate`. With `difference_image` a second, dark frame is exposed
@@ -19,7 +19,7 @@ use super::pose::Twist;
 use super::render::{Frame, Interval, RenderError, RenderTruth, Renderer};
 use super::robot::RobotSim;
 use super::scenario::Scenario;
-use crate::trigger::{SimLandmark, SimTrigger, SimWorld, TriggerError, TriggerRequest};
+use crate::trigger::{IrLandmark, IrWorld, IrWorldTrigger, TriggerError, TriggerRequest};
 use crate::vision::CalibError;
 use crate::vision::Projection;
 use asterism_model::Pose2;
@@ -60,7 +60,7 @@ pub enum StepError {
 #[derive(Debug, Clone)]
 pub struct SharedIr {
     /// The world (from [`ir_world`] on the same map).
-    pub world: SimWorld,
+    pub world: IrWorld,
     /// This robot's IR trigger code.
     pub robot_code: u16,
     /// The world clock at this simulation's time zero (s), so robots started at different times
@@ -81,7 +81,7 @@ pub enum SimError {
 
 /// The IR world of a scenario's map: landmark `i` of the map document gets code `i + 1` and sits at
 /// the centroid of its LEDs; the parameters come from `[leds.flash]`.
-pub fn ir_world(scenario: &Scenario, seed: u64) -> Result<SimWorld, TriggerError> {
+pub fn ir_world(scenario: &Scenario, seed: u64) -> Result<IrWorld, TriggerError> {
     let landmarks = scenario
         .map_document
         .landmarks
@@ -91,13 +91,13 @@ pub fn ir_world(scenario: &Scenario, seed: u64) -> Result<SimWorld, TriggerError
             let n = lm.leds.len().max(1) as f64;
             let mean =
                 |f: fn(&asterism_model::map::Led) -> f64| lm.leds.iter().map(f).sum::<f64>() / n;
-            SimLandmark {
+            IrLandmark {
                 code: u16::try_from(i + 1).unwrap_or(u16::MAX),
                 position_m: [mean(|l| l.x), mean(|l| l.y), mean(|l| l.z)],
             }
         })
         .collect();
-    SimWorld::new(landmarks, scenario.leds.flash.trigger_config(), seed)
+    IrWorld::new(landmarks, scenario.leds.flash.trigger_config(), seed)
 }
 
 /// Everything the simulator knows about one camera frame.
@@ -133,7 +133,7 @@ pub struct Simulation {
     renderer: Option<Renderer>,
     frame: Frame,
     dark: Frame,
-    trigger: Option<(SimTrigger, u16)>,
+    trigger: Option<(IrWorldTrigger, u16)>,
     clock_offset_s: f64,
     rng: ChaCha8Rng,
     tilt: (f64, f64),
@@ -364,3 +364,6 @@ impl Simulation {
             .collect()
     }
 }
+
+#[cfg(test)]
+mod tests;

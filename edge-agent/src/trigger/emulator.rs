@@ -6,7 +6,7 @@
 //! with a broken CRC, frames left out, a stale frame of the previous sequence number first.
 //! Its controller clock is µs since the task started plus [`CONTROLLER_CLOCK_BASE_US`], on tokio's
 //! clock (so paused-time tests control it). The tests use it; the simulator can drive it from a
-//! [`super::sim::SimWorld`] through [`EmulatorConfig::from_outcome`].
+//! [`super::ir_world::IrWorld`] through [`EmulatorConfig::from_outcome`].
 
 use std::time::Duration;
 

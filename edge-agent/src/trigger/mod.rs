@@ -3,29 +3,27 @@
 //! The robot emits its frequency-coded IR trigger; every landmark in range queues the requesting
 //! robots first-in first-out, flashes its LEDs for a short window and answers; the camera shutter
 //! fires inside that window. [`Trigger`] is that handshake as one async call. Implementations:
-//! [`sim::SimTrigger`] (a simulated IR world, the default) and [`serial::SerialTrigger`] (a
-//! trigger controller on a serial port, protocol in [`protocol`] and `docs/trigger-protocol.md`),
-//! chosen at run time through [`AnyTrigger`]. [`emulator`] serves the protocol for tests and
-//! for the simulator.
+//! [`IrWorldTrigger`] (one robot's trigger in a simulated IR world, [`ir_world`]: what the simulator
+//! fires, one world shared by the robots of a simulated fleet) and [`SerialTrigger`] (a trigger
+//! controller on a serial port, protocol in [`protocol`] and `docs/trigger-protocol.md`: what a
+//! robot with a `[trigger]` in its `edge.toml` fires); [`AnyTrigger`] holds either. [`emulator`]
+//! serves the protocol for tests and for the simulator.
 //!
 //! Times are `f64` seconds on the capture clock (the edge clock whose timestamps go into
 //! observations); the caller stamps the request, so tests and the simulator drive time by hand.
 
 pub mod cobs;
 pub mod emulator;
+pub mod ir_world;
 pub mod protocol;
 pub mod serial;
-pub mod sim;
-
-#[cfg(test)]
-mod tests;
 
 use std::future::Future;
 
 use thiserror::Error;
 
+pub use ir_world::{IrLandmark, IrWorld, IrWorldConfig, IrWorldTrigger};
 pub use serial::{BoxedPort, SerialTrigger};
-pub use sim::{SimConfig, SimLandmark, SimTrigger, SimWorld};
 
 /// Longest exposure a trigger request may ask for, seconds.
 pub const MAX_EXPOSURE_S: f64 = 0.1;
@@ -170,10 +168,10 @@ pub trait Trigger {
     ) -> impl Future<Output = Result<TriggerOutcome, TriggerError>> + Send;
 }
 
-/// The trigger implementations, chosen by configuration.
+/// Either trigger implementation, behind one type.
 pub enum AnyTrigger {
-    /// The simulated IR world (the default).
-    Simulated(SimTrigger),
+    /// One robot's trigger in a simulated IR world.
+    Simulated(IrWorldTrigger),
     /// A trigger controller on a serial port.
     Serial(SerialTrigger<BoxedPort>),
 }

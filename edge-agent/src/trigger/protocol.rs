@@ -482,3 +482,6 @@ pub fn error_code_name(code: u16) -> &'static str {
         _ => "unknown code",
     }
 }
+
+#[cfg(test)]
+mod tests;

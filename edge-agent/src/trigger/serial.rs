@@ -406,3 +406,6 @@ impl<P: Port> Trigger for SerialTrigger<P> {
         self.fire_request(request).await
     }
 }
+
+#[cfg(test)]
+mod tests;

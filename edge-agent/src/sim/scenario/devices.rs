@@ -70,7 +70,7 @@ impl Leds {
 
 /// `[leds.flash]`: the IR handshake that makes landmarks flash while the camera exposes (§3.1 of the
 /// landmark paper). When synchronised, each frame fires the robot's trigger into the simulated IR world
-/// ([`crate::trigger::SimWorld`]): landmarks whose downward cone covers the robot queue it first-in
+/// ([`crate::trigger::IrWorld`]): landmarks whose downward cone covers the robot queue it first-in
 /// first-out (shared with every other robot in the same world), flash for `length_s`, and the shutter
 /// opens `shutter_delay_s` after the first answer.
 #[derive(Debug, Clone, Deserialize)]
@@ -164,8 +164,8 @@ impl Flash {
     }
 
     /// The simulated IR world's parameters for these settings.
-    pub fn trigger_config(&self) -> crate::trigger::SimConfig {
-        crate::trigger::SimConfig {
+    pub fn trigger_config(&self) -> crate::trigger::IrWorldConfig {
+        crate::trigger::IrWorldConfig {
             cone_half_angle_rad: self.ir_cone_half_angle_deg.to_radians(),
             max_range_m: self.ir_range_m,
             ir_latency_s: self.ir_latency_s,

@@ -1,8 +1,8 @@
 //! Scenario files: the examples parse, bad input names its field, every field is documented.
 
-use super::example;
-use crate::sim::scenario::{Lamp, Scenario, ScenarioError, SteeringMode};
+use super::{Lamp, Scenario, ScenarioError, SteeringMode};
 use crate::sim::scenarios;
+use crate::sim::test_support::example;
 use std::path::Path;
 
 #[test]
@@ -123,9 +123,9 @@ fn map_can_come_from_a_file_next_to_the_scenario() {
 fn every_scenario_field_is_documented_with_its_default() {
     let sources = [
         ("scenario.rs", include_str!("../scenario.rs")),
-        ("world.rs", include_str!("../scenario/world.rs")),
-        ("devices.rs", include_str!("../scenario/devices.rs")),
-        ("motion.rs", include_str!("../scenario/motion.rs")),
+        ("world.rs", include_str!("world.rs")),
+        ("devices.rs", include_str!("devices.rs")),
+        ("motion.rs", include_str!("motion.rs")),
     ];
     let mut fields = 0;
     for (file, src) in sources {

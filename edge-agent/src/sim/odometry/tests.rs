@@ -1,75 +1,14 @@
-//! Robot path following and the wheel odometry error model.
+//! The wheel odometry error model: exact without errors, a wheel-radius mismatch as computed by
+//! hand, the covariance against the spread of slip noise, and the systematic allowance.
 
-use super::example;
 use crate::sim::odometry::WheelOdometry;
-use crate::sim::robot::{Phase, RobotSim};
-use crate::sim::scenario::{Odometry, OdometryAllowance, Robot, SteeringMode};
+use crate::sim::robot::RobotSim;
+use crate::sim::scenario::{Odometry, OdometryAllowance, Robot};
 use crate::sim::scenarios;
+use crate::sim::test_support::{drive, example};
 use crate::sim::world::{SimOptions, Simulation};
 use asterism_model::Pose2;
 use nalgebra::Matrix3;
-
-/// Runs a robot to the end of its path, feeding `odo`; returns the pose after every step.
-fn drive(robot: &mut RobotSim, mut odo: Option<&mut WheelOdometry>, max_s: f64) -> Vec<Pose2> {
-    let mut poses = Vec::new();
-    while robot.phase() != Phase::Finished && robot.time_s() < max_s {
-        let (ds, dth) = robot.step();
-        if let Some(o) = odo.as_deref_mut() {
-            o.update(ds, dth);
-        }
-        poses.push(robot.pose());
-    }
-    poses
-}
-
-#[test]
-fn robot_drives_a_b_c_b_a_and_returns_to_a() {
-    let s = example(scenarios::ABCBA);
-    let mut robot = RobotSim::new(&s.robot);
-    let poses = drive(&mut robot, None, 200.0);
-    assert_eq!(robot.phase(), Phase::Finished);
-    assert_eq!(robot.next_waypoint(), 4);
-    // B, C, B, A are visited in this order, each within the goal tolerance
-    let mut from = 0;
-    for w in &s.robot.waypoints {
-        let hit = poses[from..]
-            .iter()
-            .position(|p| (p.x - w[0]).hypot(p.y - w[1]) < s.robot.goal_tolerance_m)
-            .expect("waypoint visited");
-        from += hit;
-    }
-    let end = robot.pose();
-    assert!(
-        (end.x - 1.0).hypot(end.y - 1.0) < 0.01,
-        "ends at A: {end:?}"
-    );
-    // the legs are straight: turn-then-drive never leaves the A-B, B-C lines by more than 1 mm
-    let off = poses
-        .iter()
-        .map(|p| (p.y - 1.0).abs().min((p.x - 5.0).abs()))
-        .fold(0.0, f64::max);
-    assert!(off < 1e-3, "left the path by {off} m");
-    // 16 m at 0.5 m/s plus turns and four 3 s pauses
-    assert!(
-        robot.time_s() > 32.0 + 12.0 && robot.time_s() < 70.0,
-        "{}",
-        robot.time_s()
-    );
-}
-
-#[test]
-fn smooth_mode_reaches_the_last_waypoint() {
-    let cfg = Robot {
-        waypoints: vec![[3.0, 0.0], [3.0, 3.0], [0.0, 3.0]],
-        mode: SteeringMode::Smooth,
-        ..Robot::default()
-    };
-    let mut robot = RobotSim::new(&cfg);
-    drive(&mut robot, None, 100.0);
-    assert_eq!(robot.phase(), Phase::Finished);
-    let p = robot.pose();
-    assert!(p.x.hypot(p.y - 3.0) < cfg.goal_tolerance_m, "{p:?}");
-}
 
 fn perfect() -> Odometry {
     Odometry {

@@ -1,23 +1,23 @@
 //! The simulated IR world: FIFO, cone, jitter, misses, determinism, input checks.
 
-use crate::trigger::sim::{JITTER_CLAMP_SIGMAS, SimConfig, SimLandmark, SimWorld};
+use crate::trigger::ir_world::{IrLandmark, IrWorld, IrWorldConfig, JITTER_CLAMP_SIGMAS};
 use crate::trigger::{Trigger, TriggerError, TriggerRequest};
 
 const CEILING_M: f64 = 3.0;
 
-fn one_landmark(config: SimConfig, seed: u64) -> SimWorld {
-    let landmark = SimLandmark {
+fn one_landmark(config: IrWorldConfig, seed: u64) -> IrWorld {
+    let landmark = IrLandmark {
         code: 7,
         position_m: [0.0, 0.0, CEILING_M],
     };
-    SimWorld::new(vec![landmark], config, seed).unwrap()
+    IrWorld::new(vec![landmark], config, seed).unwrap()
 }
 
-fn exact() -> SimConfig {
-    SimConfig {
+fn exact() -> IrWorldConfig {
+    IrWorldConfig {
         jitter_s: 0.0,
         miss_probability: 0.0,
-        ..SimConfig::default()
+        ..IrWorldConfig::default()
     }
 }
 
@@ -33,7 +33,7 @@ fn request(robot_code: u16, at: f64) -> TriggerRequest {
 fn fifo_serves_the_second_robot_after_the_first() {
     let world = one_landmark(exact(), 1);
     let (mut a, mut b) = (world.trigger(), world.trigger());
-    let config = SimConfig::default();
+    let config = IrWorldConfig::default();
     let first = a.fire_from(request(1, 10.0), [0.2, 0.0, 0.3]).unwrap();
     let second = b.fire_from(request(2, 10.0001), [-0.2, 0.1, 0.3]).unwrap();
     let (fa, fb) = (first.answers[0], second.answers[0]);
@@ -56,9 +56,9 @@ fn fifo_serves_the_second_robot_after_the_first() {
 #[test]
 fn fifo_with_jitter_never_overlaps_windows() {
     let world = one_landmark(
-        SimConfig {
+        IrWorldConfig {
             miss_probability: 0.0,
-            ..SimConfig::default()
+            ..IrWorldConfig::default()
         },
         42,
     );
@@ -80,7 +80,7 @@ fn fifo_with_jitter_never_overlaps_windows() {
 
 #[test]
 fn full_queue_and_late_answers_are_not_reported() {
-    let config = SimConfig {
+    let config = IrWorldConfig {
         queue_capacity: 2,
         ..exact()
     };
@@ -92,11 +92,12 @@ fn full_queue_and_late_answers_are_not_reported() {
     assert!(outcomes[0].lit && outcomes[1].lit);
     assert!(!outcomes[2].lit, "third robot finds the queue full");
     assert!(
-        (outcomes[2].shutter_time_s - (5.0 + SimConfig::default().answer_timeout_s)).abs() < 1e-12
+        (outcomes[2].shutter_time_s - (5.0 + IrWorldConfig::default().answer_timeout_s)).abs()
+            < 1e-12
     );
     assert_eq!(world.stats().queue_full, 1);
 
-    let slow = SimConfig {
+    let slow = IrWorldConfig {
         answer_timeout_s: 1e-3,
         ..exact()
     };
@@ -112,7 +113,7 @@ fn full_queue_and_late_answers_are_not_reported() {
 
 #[test]
 fn cone_covers_inside_and_excludes_outside() {
-    let config = SimConfig {
+    let config = IrWorldConfig {
         max_range_m: 4.0,
         ..exact()
     };
@@ -127,7 +128,7 @@ fn cone_covers_inside_and_excludes_outside() {
     assert!(world.landmarks_in_range(outside_edge).is_empty());
     assert!(world.landmarks_in_range(above).is_empty());
     let far = one_landmark(
-        SimConfig {
+        IrWorldConfig {
             max_range_m: 2.5,
             ..exact()
         },
@@ -146,9 +147,9 @@ fn cone_covers_inside_and_excludes_outside() {
 
 #[test]
 fn jitter_stays_within_bounds_and_has_the_configured_spread() {
-    let config = SimConfig {
+    let config = IrWorldConfig {
         miss_probability: 0.0,
-        ..SimConfig::default()
+        ..IrWorldConfig::default()
     };
     let world = one_landmark(config.clone(), 2024);
     let mut robot = world.trigger();
@@ -182,9 +183,9 @@ fn jitter_stays_within_bounds_and_has_the_configured_spread() {
 
 #[test]
 fn missed_answers_follow_the_configured_rate() {
-    let config = SimConfig {
+    let config = IrWorldConfig {
         miss_probability: 0.05,
-        ..SimConfig::default()
+        ..IrWorldConfig::default()
     };
     let world = one_landmark(config, 7);
     let mut robot = world.trigger();
@@ -206,7 +207,7 @@ fn missed_answers_follow_the_configured_rate() {
 #[test]
 fn same_seed_same_run_and_other_seed_differs() {
     let run = |seed| {
-        let world = one_landmark(SimConfig::default(), seed);
+        let world = one_landmark(IrWorldConfig::default(), seed);
         let mut robot = world.trigger();
         (0..200)
             .map(|i| {
@@ -255,40 +256,40 @@ async fn trait_fire_uses_the_set_position_and_checks_input() {
 
 #[test]
 fn world_rejects_bad_configuration_naming_the_field() {
-    let lm = |code| SimLandmark {
+    let lm = |code| IrLandmark {
         code,
         position_m: [0.0, 0.0, 3.0],
     };
-    let err = SimWorld::new(vec![lm(1), lm(1)], SimConfig::default(), 0).unwrap_err();
+    let err = IrWorld::new(vec![lm(1), lm(1)], IrWorldConfig::default(), 0).unwrap_err();
     assert!(err.to_string().contains("appears twice"), "{err}");
-    let bad = SimConfig {
+    let bad = IrWorldConfig {
         miss_probability: 1.5,
-        ..SimConfig::default()
+        ..IrWorldConfig::default()
     };
     assert!(matches!(
-        SimWorld::new(vec![], bad, 0),
+        IrWorld::new(vec![], bad, 0),
         Err(TriggerError::InvalidRequest {
             field: "miss_probability",
             ..
         })
     ));
-    let bad = SimConfig {
+    let bad = IrWorldConfig {
         flash_s: -1.0,
-        ..SimConfig::default()
+        ..IrWorldConfig::default()
     };
     assert!(matches!(
-        SimWorld::new(vec![], bad, 0),
+        IrWorld::new(vec![], bad, 0),
         Err(TriggerError::InvalidRequest {
             field: "flash_s",
             ..
         })
     ));
-    let bad = SimConfig {
+    let bad = IrWorldConfig {
         cone_half_angle_rad: 2.0,
-        ..SimConfig::default()
+        ..IrWorldConfig::default()
     };
     assert!(matches!(
-        SimWorld::new(vec![], bad, 0),
+        IrWorld::new(vec![], bad, 0),
         Err(TriggerError::InvalidRequest {
             field: "cone_half_angle_rad",
             ..

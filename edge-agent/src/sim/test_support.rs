@@ -1,18 +1,17 @@
-//! Deterministic tests of the simulator; helpers shared by the test modules.
+//! Helpers of the simulator's tests: an ideal pinhole camera, the example scenarios, a dark test
+//! scenario, and a robot driven to the end of its path.
 
-mod handshake;
-mod motion;
-mod render;
-mod scenario;
-
+use crate::sim::odometry::WheelOdometry;
+use crate::sim::robot::{Phase, RobotSim};
 use crate::sim::scenario::Scenario;
 use crate::vision::Projection;
+use asterism_model::Pose2;
 use asterism_model::map::{Landmark, Led, MapDocument};
 use nalgebra::{Vector2, Vector3};
 use std::path::Path;
 
 /// An ideal pinhole camera for tests: focal `f` (px), principal point (cx, cy), size w × h.
-pub(super) struct Pinhole {
+pub(crate) struct Pinhole {
     pub f: f64,
     pub cx: f64,
     pub cy: f64,
@@ -54,12 +53,12 @@ impl Projection for Pinhole {
 }
 
 /// Parses one of the embedded example scenarios.
-pub(super) fn example(text: &str) -> Scenario {
+pub(crate) fn example(text: &str) -> Scenario {
     Scenario::parse(text, Path::new(".")).expect("example scenario parses")
 }
 
 /// A dark, noiseless, still scenario with one landmark whose LEDs are at `leds` (m, map frame).
-pub(super) fn dark_scenario(leds: &[[f64; 3]]) -> Scenario {
+pub(crate) fn dark_scenario(leds: &[[f64; 3]]) -> Scenario {
     let mut s = Scenario::default();
     s.lighting.ambient_on_dn_per_s = 0.0;
     s.camera.noise = false;
@@ -85,4 +84,21 @@ pub(super) fn dark_scenario(leds: &[[f64; 3]]) -> Scenario {
         }],
     };
     s
+}
+
+/// Runs a robot to the end of its path, feeding `odo`; returns the pose after every step.
+pub(crate) fn drive(
+    robot: &mut RobotSim,
+    mut odo: Option<&mut WheelOdometry>,
+    max_s: f64,
+) -> Vec<Pose2> {
+    let mut poses = Vec::new();
+    while robot.phase() != Phase::Finished && robot.time_s() < max_s {
+        let (ds, dth) = robot.step();
+        if let Some(o) = odo.as_deref_mut() {
+            o.update(ds, dth);
+        }
+        poses.push(robot.pose());
+    }
+    poses
 }

@@ -1,11 +1,9 @@
 //! Rendering: LED placement, centroids, flash overlap, lamp flicker, sensor noise.
 
-use super::{Pinhole, dark_scenario, example};
 use crate::sim::pose::Twist;
 use crate::sim::render::{Frame, Interval, RenderTruth, Renderer};
 use crate::sim::scenario::{Lamp, Scenario};
-use crate::sim::scenarios;
-use crate::sim::world::{SimOptions, Simulation};
+use crate::sim::test_support::{Pinhole, dark_scenario};
 use asterism_model::Pose2;
 
 const EXPOSURE: Interval = Interval {
@@ -237,36 +235,4 @@ fn motion_blur_smears_the_spot_along_the_motion_and_keeps_its_centre() {
         offset.abs() < 0.1,
         "blurred centroid {offset} px from the recorded centre"
     );
-}
-
-#[test]
-fn simulation_of_the_examples_yields_lit_leds_with_truth() {
-    for text in [scenarios::STATIC_LAB, scenarios::SIMILAR_LAMP] {
-        let s = example(text);
-        let mut sim = Simulation::from_scenario(&s, SimOptions::default()).expect("valid camera");
-        let f = sim.step().unwrap().expect("first frame");
-        let truth = f.render.expect("rendered");
-        assert!(
-            truth.leds.iter().filter(|l| l.lit).count() >= 2,
-            "{}: {:?}",
-            s.name,
-            truth.leds
-        );
-        let img = sim.frame();
-        let lit = truth.leds.iter().find(|l| l.lit).unwrap();
-        let p = img.pixel(lit.pixel[0].round() as u32, lit.pixel[1].round() as u32);
-        assert!(p.iter().any(|&v| v > 100), "{}: LED pixel {p:?}", s.name);
-    }
-    let mut s = example(scenarios::STATIC_LAB);
-    s.leds.flash.synchronized = false;
-    let mut sim = Simulation::from_scenario(&s, SimOptions::default()).expect("valid camera");
-    let mut fractions = Vec::new();
-    while let Some(f) = sim.step().unwrap() {
-        fractions.extend(f.render.unwrap().leds.iter().map(|l| l.lit_fraction));
-    }
-    assert!(
-        fractions.iter().any(|&x| x > 0.0 && x < 1.0),
-        "free-running flashes partly miss the exposure"
-    );
-    assert!(fractions.contains(&0.0));
 }

@@ -1,10 +1,43 @@
-//! The frame's exposure comes from the IR handshake: robots sharing a world queue first-in
-//! first-out at a landmark, an unanswered trigger exposes unlit, and the difference image's dark
-//! frame carries no LED light.
+//! The per-frame loop: the examples' frames show lit LEDs with their truth, and free-running
+//! flashes partly miss the exposure. The frame's exposure comes from the IR handshake: robots
+//! sharing a world queue first-in first-out at a landmark, an unanswered trigger exposes unlit,
+//! and the difference image's dark frame carries no LED light.
 
-use super::{dark_scenario, example};
+use super::{SharedIr, SimOptions, Simulation, ir_world};
 use crate::sim::scenarios;
-use crate::sim::world::{SharedIr, SimOptions, Simulation, ir_world};
+use crate::sim::test_support::{dark_scenario, example};
+
+#[test]
+fn simulation_of_the_examples_yields_lit_leds_with_truth() {
+    for text in [scenarios::STATIC_LAB, scenarios::SIMILAR_LAMP] {
+        let s = example(text);
+        let mut sim = Simulation::from_scenario(&s, SimOptions::default()).expect("valid camera");
+        let f = sim.step().unwrap().expect("first frame");
+        let truth = f.render.expect("rendered");
+        assert!(
+            truth.leds.iter().filter(|l| l.lit).count() >= 2,
+            "{}: {:?}",
+            s.name,
+            truth.leds
+        );
+        let img = sim.frame();
+        let lit = truth.leds.iter().find(|l| l.lit).unwrap();
+        let p = img.pixel(lit.pixel[0].round() as u32, lit.pixel[1].round() as u32);
+        assert!(p.iter().any(|&v| v > 100), "{}: LED pixel {p:?}", s.name);
+    }
+    let mut s = example(scenarios::STATIC_LAB);
+    s.leds.flash.synchronized = false;
+    let mut sim = Simulation::from_scenario(&s, SimOptions::default()).expect("valid camera");
+    let mut fractions = Vec::new();
+    while let Some(f) = sim.step().unwrap() {
+        fractions.extend(f.render.unwrap().leds.iter().map(|l| l.lit_fraction));
+    }
+    assert!(
+        fractions.iter().any(|&x| x > 0.0 && x < 1.0),
+        "free-running flashes partly miss the exposure"
+    );
+    assert!(fractions.contains(&0.0));
+}
 
 /// A still robot under the test landmark at (0, 0, 2.5), without timing jitter.
 fn still_scenario() -> crate::sim::scenario::Scenario {
@@ -16,7 +49,7 @@ fn still_scenario() -> crate::sim::scenario::Scenario {
 
 fn sim_in(
     s: &crate::sim::scenario::Scenario,
-    world: &crate::trigger::SimWorld,
+    world: &crate::trigger::IrWorld,
     code: u16,
 ) -> Simulation {
     let options = SimOptions {

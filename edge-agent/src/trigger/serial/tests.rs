@@ -9,8 +9,8 @@ use std::time::Duration;
 use tokio_serial::{SerialPort, SerialStream};
 
 use crate::trigger::emulator::{EmulatedAnswer, EmulatorConfig, EmulatorHandle, spawn_emulator};
+use crate::trigger::ir_world::{IrLandmark, IrWorld, IrWorldConfig};
 use crate::trigger::serial::{BoxedPort, Opener, SerialConfig, SerialTrigger};
-use crate::trigger::sim::{SimConfig, SimLandmark, SimWorld};
 use crate::trigger::{AnyTrigger, Trigger, TriggerError, TriggerOutcome, TriggerRequest};
 
 const AT: f64 = 100.0;
@@ -281,15 +281,15 @@ async fn open_failures_name_the_device() {
 
 #[tokio::test(start_paused = true)]
 async fn any_trigger_dispatches_and_sim_outcome_drives_the_emulator() {
-    let landmark = SimLandmark {
+    let landmark = IrLandmark {
         code: 0x31,
         position_m: [0.0, 0.0, 3.0],
     };
-    let world = SimWorld::new(
+    let world = IrWorld::new(
         vec![landmark],
-        SimConfig {
+        IrWorldConfig {
             miss_probability: 0.0,
-            ..SimConfig::default()
+            ..IrWorldConfig::default()
         },
         9,
     )

@@ -37,7 +37,7 @@ pub const JITTER_CLAMP_SIGMAS: f64 = 4.0;
 
 /// A landmark of the simulated world.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SimLandmark {
+pub struct IrLandmark {
     /// The landmark's IR code.
     pub code: u16,
     /// Position of its IR transceiver in the map frame, metres (z up, on the ceiling).
@@ -46,7 +46,7 @@ pub struct SimLandmark {
 
 /// Parameters of the simulated IR world; see the module documentation for the model.
 #[derive(Debug, Clone, PartialEq)]
-pub struct SimConfig {
+pub struct IrWorldConfig {
     /// Half-angle of each landmark's downward IR cone, radians.
     pub cone_half_angle_rad: f64,
     /// Maximum IR range, metres.
@@ -69,7 +69,7 @@ pub struct SimConfig {
     pub queue_capacity: usize,
 }
 
-impl Default for SimConfig {
+impl Default for IrWorldConfig {
     fn default() -> Self {
         Self {
             cone_half_angle_rad: 40f64.to_radians(),
@@ -86,7 +86,7 @@ impl Default for SimConfig {
     }
 }
 
-impl SimConfig {
+impl IrWorldConfig {
     /// Checks every field; the error names the first bad one.
     pub fn validate(&self) -> Result<(), TriggerError> {
         let non_negative = [
@@ -129,7 +129,7 @@ impl SimConfig {
 
 /// Counters of the simulated world, for tests and logs.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct SimStats {
+pub struct IrWorldStats {
     /// Triggers fired.
     pub requests: u64,
     /// Landmark-in-range events (one per landmark per trigger).
@@ -152,25 +152,25 @@ struct Window {
 
 #[derive(Debug)]
 struct WorldState {
-    landmarks: Vec<SimLandmark>,
+    landmarks: Vec<IrLandmark>,
     queues: Vec<VecDeque<Window>>,
-    config: SimConfig,
+    config: IrWorldConfig,
     rng: ChaCha8Rng,
-    stats: SimStats,
+    stats: IrWorldStats,
 }
 
 /// The shared simulated IR world: a cheap handle; clones see the same landmarks and queues.
 #[derive(Debug, Clone)]
-pub struct SimWorld {
+pub struct IrWorld {
     state: Arc<Mutex<WorldState>>,
 }
 
-impl SimWorld {
+impl IrWorld {
     /// A world with `landmarks`, `config` and a random `seed`. Landmark codes must be distinct
     /// and positions finite.
     pub fn new(
-        landmarks: Vec<SimLandmark>,
-        config: SimConfig,
+        landmarks: Vec<IrLandmark>,
+        config: IrWorldConfig,
         seed: u64,
     ) -> Result<Self, TriggerError> {
         config.validate()?;
@@ -196,7 +196,7 @@ impl SimWorld {
             landmarks,
             config,
             rng: ChaCha8Rng::seed_from_u64(seed),
-            stats: SimStats::default(),
+            stats: IrWorldStats::default(),
         };
         Ok(Self {
             state: Arc::new(Mutex::new(state)),
@@ -204,8 +204,8 @@ impl SimWorld {
     }
 
     /// A trigger for one robot, its receiver initially at the map origin.
-    pub fn trigger(&self) -> SimTrigger {
-        SimTrigger {
+    pub fn trigger(&self) -> IrWorldTrigger {
+        IrWorldTrigger {
             world: self.clone(),
             position_m: [0.0; 3],
         }
@@ -224,7 +224,7 @@ impl SimWorld {
     }
 
     /// The counters so far.
-    pub fn stats(&self) -> SimStats {
+    pub fn stats(&self) -> IrWorldStats {
         self.lock().stats
     }
 
@@ -323,7 +323,7 @@ impl WorldState {
 }
 
 /// Whether `position_m` lies inside the landmark's downward IR cone.
-fn in_cone(landmark: &SimLandmark, position_m: [f64; 3], config: &SimConfig) -> bool {
+fn in_cone(landmark: &IrLandmark, position_m: [f64; 3], config: &IrWorldConfig) -> bool {
     let d = [
         position_m[0] - landmark.position_m[0],
         position_m[1] - landmark.position_m[1],
@@ -349,14 +349,14 @@ fn jitter(rng: &mut ChaCha8Rng, sigma_s: f64) -> f64 {
     z.clamp(-JITTER_CLAMP_SIGMAS, JITTER_CLAMP_SIGMAS) * sigma_s
 }
 
-/// One robot's trigger in a [`SimWorld`].
+/// One robot's trigger in a [`IrWorld`].
 #[derive(Debug, Clone)]
-pub struct SimTrigger {
-    world: SimWorld,
+pub struct IrWorldTrigger {
+    world: IrWorld,
     position_m: [f64; 3],
 }
 
-impl SimTrigger {
+impl IrWorldTrigger {
     /// Moves the robot's IR receiver to `position_m` (map frame, metres) for later fires.
     pub fn set_position(&mut self, position_m: [f64; 3]) {
         self.position_m = position_m;
@@ -380,14 +380,17 @@ impl SimTrigger {
     }
 
     /// The world this trigger lives in.
-    pub fn world(&self) -> &SimWorld {
+    pub fn world(&self) -> &IrWorld {
         &self.world
     }
 }
 
-impl Trigger for SimTrigger {
+impl Trigger for IrWorldTrigger {
     async fn fire(&mut self, request: TriggerRequest) -> Result<TriggerOutcome, TriggerError> {
         let position_m = self.position_m;
         self.fire_from(request, position_m)
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -1,3 +1,0 @@
-mod protocol;
-mod serial;
-mod sim;
