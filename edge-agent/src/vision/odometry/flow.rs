@@ -13,8 +13,6 @@
 //! samples and sums are `f32`. The pyramid and Scharr derivatives are bit-exact, so tracks differ
 //! only by that rounding (typically < 0.01 px; see `flow/tests.rs` for the measured agreement).
 
-use std::fmt;
-
 mod pyramid;
 
 use pyramid::Patch;
@@ -23,58 +21,48 @@ pub use pyramid::{Level, Pyramid};
 pub use crate::vision::gray::GrayView;
 
 /// Why tracking could not start.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FlowError {
     /// A parameter breaks its rule.
+    #[error("invalid {field}: {rule}")]
     InvalidParam {
+        /// The parameter.
         field: &'static str,
+        /// The rule it breaks.
         rule: &'static str,
     },
     /// A buffer has the wrong length.
+    #[error("{field} has length {actual}, expected {expected}")]
     BufferSize {
+        /// The buffer.
         field: &'static str,
+        /// The length it needs.
         expected: usize,
+        /// Its length.
         actual: usize,
     },
     /// An image or pyramid has the wrong size (width, height) in pixels.
+    #[error(
+        "{field} is {}x{} px, expected {}x{} px",
+        actual.0, actual.1, expected.0, expected.1
+    )]
     ImageSize {
+        /// The image or pyramid.
         field: &'static str,
+        /// The size it needs, px.
         expected: (usize, usize),
+        /// Its size, px.
         actual: (usize, usize),
     },
     /// A pyramid is used before [`Pyramid::build`] succeeded, or the two pyramids differ in depth.
+    #[error("pyramid {field}: {rule}")]
     Pyramid {
+        /// The pyramid.
         field: &'static str,
+        /// What is wrong with it.
         rule: &'static str,
     },
 }
-
-impl fmt::Display for FlowError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Self::InvalidParam { field, rule } => write!(f, "invalid {field}: {rule}"),
-            Self::BufferSize {
-                field,
-                expected,
-                actual,
-            } => {
-                write!(f, "{field} has length {actual}, expected {expected}")
-            }
-            Self::ImageSize {
-                field,
-                expected,
-                actual,
-            } => write!(
-                f,
-                "{field} is {}x{} px, expected {}x{} px",
-                actual.0, actual.1, expected.0, expected.1
-            ),
-            Self::Pyramid { field, rule } => write!(f, "pyramid {field}: {rule}"),
-        }
-    }
-}
-
-impl std::error::Error for FlowError {}
 
 /// Tracker settings. The defaults equal OpenCV's `calcOpticalFlowPyrLK` defaults with
 /// `winSize = 21×21`, `maxLevel = 3`, `criteria = (COUNT | EPS, 30, 0.01)`.

@@ -1,13 +1,12 @@
 //! Errors of the corner detector: each names the field and the rule.
 
-use std::fmt;
-
 use super::HarrisParams;
 
 /// Why a size or a parameter was refused; each names the field and the rule.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CornerError {
     /// A buffer does not hold one byte per pixel.
+    #[error("{field}: {len} bytes, expected {expected} ({width}×{height})")]
     BufferLength {
         /// Name of the buffer, e.g. `"mask"`.
         field: &'static str,
@@ -21,6 +20,10 @@ pub enum CornerError {
         height: usize,
     },
     /// The image's size differs from the detector's.
+    #[error(
+        "img: {}×{}, expected {}×{} (the detector's size)",
+        got.0, got.1, expected.0, expected.1
+    )]
     ImageSize {
         /// Image width and height, pixels.
         got: (usize, usize),
@@ -28,6 +31,7 @@ pub enum CornerError {
         expected: (usize, usize),
     },
     /// The detector's size is unusable.
+    #[error("size: {width}×{height}, {rule}")]
     InvalidSize {
         /// Requested width, pixels.
         width: usize,
@@ -37,6 +41,7 @@ pub enum CornerError {
         rule: &'static str,
     },
     /// A parameter is out of range.
+    #[error("{field}: {value}, {rule}")]
     Param {
         /// Parameter name, e.g. `"params.block_size"`.
         field: &'static str,
@@ -46,38 +51,6 @@ pub enum CornerError {
         rule: &'static str,
     },
 }
-
-impl fmt::Display for CornerError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Self::BufferLength {
-                field,
-                len,
-                expected,
-                width,
-                height,
-            } => {
-                write!(
-                    f,
-                    "{field}: {len} bytes, expected {expected} ({width}×{height})"
-                )
-            }
-            Self::ImageSize { got, expected } => write!(
-                f,
-                "img: {}×{}, expected {}×{} (the detector's size)",
-                got.0, got.1, expected.0, expected.1
-            ),
-            Self::InvalidSize {
-                width,
-                height,
-                rule,
-            } => write!(f, "size: {width}×{height}, {rule}"),
-            Self::Param { field, value, rule } => write!(f, "{field}: {value}, {rule}"),
-        }
-    }
-}
-
-impl std::error::Error for CornerError {}
 
 pub(super) fn check_len(
     field: &'static str,

@@ -483,3 +483,43 @@ fn random_subpixel_shifts_are_recovered() {
         })
         .unwrap();
 }
+
+#[test]
+fn error_messages_name_the_field() {
+    let cases = [
+        (
+            FlowError::InvalidParam {
+                field: "window_px",
+                rule: "must be odd and at least 3",
+            },
+            "invalid window_px: must be odd and at least 3",
+        ),
+        (
+            FlowError::BufferSize {
+                field: "image.data",
+                expected: 12,
+                actual: 10,
+            },
+            "image.data has length 10, expected 12",
+        ),
+        (
+            FlowError::ImageSize {
+                field: "next",
+                expected: (640, 480),
+                actual: (320, 240),
+            },
+            "next is 320x240 px, expected 640x480 px",
+        ),
+        (
+            FlowError::Pyramid {
+                field: "prev",
+                rule: "not built",
+            },
+            "pyramid prev: not built",
+        ),
+    ];
+    for (e, text) in cases {
+        assert_eq!(e.to_string(), text);
+        let _: &dyn std::error::Error = &e;
+    }
+}

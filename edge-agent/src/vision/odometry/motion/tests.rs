@@ -388,3 +388,56 @@ fn random_matches_have_too_few_inliers() {
         "{err}"
     );
 }
+
+#[test]
+fn error_messages_name_the_numbers() {
+    let cases = [
+        (
+            MotionError::TooFewPoints { got: 3, need: 6 },
+            "too few point pairs: 3 given, 6 needed",
+        ),
+        (
+            MotionError::LengthMismatch { src: 3, dst: 2 },
+            "point lists differ in length: 3 vs 2",
+        ),
+        (
+            MotionError::NonFinite { index: 4 },
+            "point pair 4 is not finite",
+        ),
+        (
+            MotionError::DegenerateGeometry {
+                spread_m: 0.001,
+                min_spread_m: 0.05,
+            },
+            "degenerate geometry: narrow-axis spread 0.001 m below 0.05 m",
+        ),
+        (
+            MotionError::NoValidSample { tried: 200 },
+            "no valid 2-point sample in 200 tries",
+        ),
+        (
+            MotionError::TooFewInliers {
+                inliers: 5,
+                total: 40,
+                need: 12,
+            },
+            "too few inliers: 5 of 40, 12 needed",
+        ),
+        (
+            MotionError::EmptyRoi {
+                roi: Roi::Front,
+                points: 1,
+                need: 3,
+            },
+            "Front ROI has 1 points, 3 needed",
+        ),
+        (
+            MotionError::InvalidParam("inlier_threshold_m"),
+            "parameter inlier_threshold_m is out of range",
+        ),
+    ];
+    for (e, text) in cases {
+        assert_eq!(e.to_string(), text);
+        let _: &dyn std::error::Error = &e;
+    }
+}
