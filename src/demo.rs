@@ -12,7 +12,7 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use asterism_edge::agent::SimAgent;
-use asterism_edge::cli::sim::hello;
+use asterism_edge::cli::simulate::hello;
 use asterism_edge::link::{EdgeLink, LinkConfig};
 use asterism_edge::sim::scenario::Scenario;
 use asterism_edge::sim::scenarios;

@@ -7,7 +7,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use asterism_edge::agent::calibrate_colours;
-use asterism_edge::cli::run::run;
+use asterism_edge::cli::run::run_robot;
 use asterism_edge::sim::scenario::{DistortionModel, Scenario};
 use asterism_edge::sim::world::{SimOptions, Simulation};
 
@@ -113,7 +113,7 @@ async fn a_recording_replays_through_the_edge_config_and_localizes() {
     let config = edge_toml(&s, app.grpc, &token, "csv = \"recording/odometry.csv\"");
     let path = dir.path().join("edge.toml");
     std::fs::write(&path, config).unwrap();
-    let summary = run(&path).await.expect("the recording streams");
+    let summary = run_robot(&path).await.expect("the recording streams");
     assert_eq!((summary.sent, summary.acked), (150, 150), "{summary:?}");
     let pose = summary.last_pose.expect("a pose");
     let d = (pose.x - truth.0).hypot(pose.y - truth.1);
@@ -127,7 +127,7 @@ async fn a_recording_replays_through_the_edge_config_and_localizes() {
     app.stop().await;
 
     std::fs::write(&path, "[server]\nurl = 1\n").unwrap();
-    let err = run(&path).await.unwrap_err().to_string();
+    let err = run_robot(&path).await.unwrap_err().to_string();
     assert!(err.contains("edge.toml"), "{err}");
 }
 
@@ -144,7 +144,7 @@ async fn a_visual_odometry_robot_replays_and_localizes() {
     let path = dir.path().join("edge.toml");
     let odometry = "mode = \"visual\"\n[visual_odometry]\nceiling_height_m = 2.5";
     std::fs::write(&path, edge_toml(&s, app.grpc, &token, odometry)).unwrap();
-    let summary = run(&path).await.expect("the recording streams");
+    let summary = run_robot(&path).await.expect("the recording streams");
     assert_eq!((summary.sent, summary.acked), (150, 150), "{summary:?}");
     let pose = summary.last_pose.expect("a pose");
     let d = (pose.x - truth.0).hypot(pose.y - truth.1);

@@ -2,19 +2,23 @@
 //! the edge pipeline turns them into bearings, the edge link streams them,
 //! and the server's pose is compared with the simulator's truth. Then the
 //! server is stopped mid-run and started again on the same database: the
-//! link reconnects and replays, and no odometry is lost.
+//! link reconnects and replays, and no odometry is lost. Last, `sim` with an
+//! API key prepares a fresh server itself over REST (map and robot).
 
 use std::path::Path;
 use std::time::Duration;
 
 use asterism_edge::agent::{SimAgent, SimFrame};
+use asterism_edge::cli::api::Api;
+use asterism_edge::cli::simulate::{SimulateOptions, ensure_map, prepare, simulate};
 use asterism_edge::link::{EdgeLink, LinkConfig};
 use asterism_edge::sim::scenario::Scenario;
 use asterism_edge::sim::scenarios;
+use asterism_model::map::MapDocument;
 use asterism_proto::v1 as pb;
 use asterism_server::store::now_ns;
 
-use crate::harness::{TestApp, spawn_app_at};
+use crate::harness::{ADMIN_KEY, TestApp, spawn_app_at};
 
 /// The paper's A-B-C-B-A scenario (three 2-LED landmarks, wheelchair
 /// odometry) on a rigid robot under a carefully surveyed ceiling. Two error
@@ -33,7 +37,7 @@ pub fn scenario() -> Scenario {
 fn hello(robot_id: &str, agent: &SimAgent, scenario: &Scenario) -> pb::Hello {
     pb::Hello {
         session: 4242,
-        ..asterism_edge::cli::sim::hello(robot_id, agent, scenario)
+        ..asterism_edge::cli::simulate::hello(robot_id, agent, scenario)
     }
 }
 
@@ -166,4 +170,74 @@ async fn a_simulated_robot_localizes_and_survives_a_server_restart() {
         d < 1e-6 && a < 1e-6,
         "after the gap {d} m, {a} rad from the uninterrupted run"
     );
+}
+
+/// `sim` with an admin key prepares a fresh server itself: it creates the scenario's map,
+/// registers its robot and streams, and the server acknowledges everything. With the map in
+/// place a robot registered by hand is checked and keeps its token; a robot registered already
+/// is not registered again; a map whose landmarks differ from the scenario's is refused, by name.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sim_creates_its_map_and_registers_its_robot_over_rest() {
+    let app = crate::harness::spawn_app().await;
+    let scenario = scenario();
+    let map_id = scenario.map_document.id.clone();
+    let api = Api {
+        url: format!("{}/v1", app.base),
+        key: ADMIN_KEY.into(),
+    };
+    let opts = SimulateOptions {
+        server: format!("http://{}", app.grpc),
+        robot_id: "sim-1".into(),
+        token: None,
+        api: Some(api.clone()),
+        realtime: false,
+        frames: Some(40),
+        report_every: 1000,
+    };
+    let summary = simulate(&scenario, &opts, now_ns())
+        .await
+        .expect("sim runs");
+    assert_eq!((summary.sent, summary.acked), (40, 40));
+    let (status, map) = app.get(&format!("/v1/maps/{map_id}")).await;
+    assert_eq!(status, reqwest::StatusCode::OK, "{map}");
+    let map: MapDocument = serde_json::from_value(map).unwrap();
+    assert_eq!(map, scenario.map_document);
+    let (status, robot) = app.get("/v1/robots/sim-1").await;
+    assert_eq!(status, reqwest::StatusCode::OK, "{robot}");
+    assert_eq!(robot["map_id"], map_id.as_str());
+
+    let token = app.register("sim-2", &map_id).await;
+    let checked = prepare(&api, &scenario, "sim-2", Some(&token)).await;
+    assert_eq!(checked.expect("the map matches"), token);
+    let err = prepare(&api, &scenario, "sim-1", None).await.unwrap_err();
+    assert!(
+        err.to_string()
+            .starts_with("robot `sim-1` is registered already"),
+        "{err:#}"
+    );
+
+    // Someone moves a landmark on the server: sim refuses to run against that map.
+    let mut moved = scenario.map_document.clone();
+    for led in &mut moved.landmarks[1].leds {
+        led.x += 0.25;
+    }
+    let (status, body) = app
+        .put(
+            &format!("/v1/maps/{map_id}"),
+            &serde_json::to_value(&moved).unwrap(),
+        )
+        .await;
+    assert_eq!(status, reqwest::StatusCode::OK, "{body}");
+    let landmark = &scenario.map_document.landmarks[1].id;
+    let expected = format!("landmark `{landmark}` has an LED 0.250 m from the scenario's");
+    let err = ensure_map(&api, &scenario.map_document).await.unwrap_err();
+    assert!(err.to_string().contains(&expected), "{err:#}");
+    let again = SimulateOptions {
+        robot_id: "sim-2".into(),
+        token: Some(token),
+        ..opts
+    };
+    let err = simulate(&scenario, &again, now_ns()).await.unwrap_err();
+    assert!(err.to_string().contains(&expected), "{err:#}");
+    app.stop().await;
 }

@@ -369,7 +369,7 @@ async fn rendered_rooms_are_recorded_and_recognized_through_the_edge_commands() 
     body["depth"] = json!(2);
     let (s, b) = app.post("/v1/vocabularies", &body).await;
     assert_eq!(s, StatusCode::CREATED, "{b}");
-    let api = places::Api {
+    let api = asterism_edge::cli::api::Api {
         url: format!("http://{}/v1", app.http),
         key: crate::harness::ADMIN_KEY.into(),
     };

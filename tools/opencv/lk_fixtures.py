@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Generate OpenCV pyramidal Lucas-Kanade fixtures for edge-agent/src/vision/odometry/flow/tests.rs.
+"""Generate OpenCV pyramidal Lucas-Kanade fixtures for the Rust tracker's tests
+(edge-agent/src/vision/odometry/flow/tests/opencv.rs).
 
 For each image pair the first image's grey version gets 300 Shi-Tomasi corners
 (goodFeaturesToTrack(grey, 300, 0.01, 7)), which are tracked into the second image with

@@ -4,7 +4,7 @@
 //!
 //! Implementations: [`ImageSequence`] (a folder of PNG/JPEG frames with
 //! optional timestamps, for replaying recordings and the real images in
-//! `shared/data`); [`v4l::V4lCamera`] (a Video4Linux device, behind the
+//! `shared/data`); `v4l::V4lCamera` (a Video4Linux device, behind the
 //! `v4l` cargo feature). The simulator renders its own frames (`crate::sim`).
 //! Pixels: origin at the top-left pixel's centre, x right, y down.
 

@@ -24,6 +24,50 @@ use serde::Deserialize;
 
 use crate::vision::{LabelledFrame, LabelledLed, Palette, PaletteParams, learn_palette};
 
+/// `asterism-edge calibrate-colors`.
+#[derive(Debug, clap::Args)]
+pub struct CalibrateArgs {
+    /// Frames from a simulated robot parked under each landmark of this
+    /// scenario (file or built-in name).
+    #[arg(long, conflicts_with = "labels", required_unless_present = "labels")]
+    pub scenario: Option<String>,
+    /// Frames from the robot's camera: a labels JSON listing images and
+    /// their LEDs' pixel positions and colours.
+    #[arg(long)]
+    pub labels: Option<PathBuf>,
+    /// Output palette file (default: palette.json next to --config).
+    #[arg(long, required_unless_present = "config")]
+    pub out: Option<PathBuf>,
+    /// The edge configuration to point at the palette.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+/// Learns the palette, writes it, and points `--config` at it.
+pub fn run(args: CalibrateArgs) -> anyhow::Result<()> {
+    let palette = match (&args.scenario, &args.labels) {
+        (Some(s), _) => crate::agent::calibrate_colours(&super::load_scenario(s)?)?,
+        (None, Some(l)) => palette_from_labels(l)?,
+        (None, None) => anyhow::bail!("calibrate-colors needs --scenario or --labels"),
+    };
+    let out = match (args.out, &args.config) {
+        (Some(o), _) => o,
+        (None, Some(c)) => c.with_file_name("palette.json"),
+        (None, None) => anyhow::bail!("calibrate-colors needs --out or --config"),
+    };
+    write_palette(&palette, &out)?;
+    eprintln!(
+        "palette with {} colours written to {}",
+        palette.classes.len(),
+        out.display()
+    );
+    if let Some(c) = args.config {
+        point_config_at(&c, &out)?;
+        eprintln!("{}: [detector] palette = {}", c.display(), out.display());
+    }
+    Ok(())
+}
+
 /// Most frames a labels file may list.
 pub const MAX_LABELLED_FRAMES: usize = 10_000;
 

@@ -9,6 +9,62 @@ use serde::Serialize;
 use crate::vision::{CameraModel, DetectorParams, LedBearing, Pipeline, PipelineParams};
 use asterism_model::CameraMount;
 
+/// `asterism-edge detect`.
+#[derive(Debug, clap::Args)]
+pub struct DetectArgs {
+    /// PNG or JPEG files.
+    #[arg(required = true)]
+    pub images: Vec<PathBuf>,
+    /// Camera calibration (ROS camera_calibration or OpenCV YAML).
+    #[arg(long)]
+    pub calibration: PathBuf,
+    /// Palette JSON from calibrate-colors (monochrome mode without it).
+    #[arg(long)]
+    pub palette: Option<PathBuf>,
+    /// Camera roll about the robot's x axis, degrees.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub roll_deg: f64,
+    /// Camera pitch about the robot's y axis, degrees.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub pitch_deg: f64,
+    /// Smallest blob, pixels.
+    #[arg(long, default_value_t = 3)]
+    pub min_area_px: u32,
+    /// Largest blob, pixels.
+    #[arg(long, default_value_t = 2000)]
+    pub max_area_px: u32,
+    /// Brightness floor, 0–255.
+    #[arg(long, default_value_t = 64)]
+    pub floor: u8,
+    /// Print JSON (the only format).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Prints the reports of `args.images` as JSON; each image that failed is named on stderr, and
+/// then the command fails.
+pub fn run(args: DetectArgs) -> anyhow::Result<()> {
+    let opts = DetectOptions {
+        calibration: args.calibration,
+        palette: args.palette,
+        mounting: super::tilted_mount(args.roll_deg, args.pitch_deg),
+        area_px: (args.min_area_px, args.max_area_px),
+        floor: args.floor,
+    };
+    let reports = detect(&args.images, &opts)?;
+    println!("{}", serde_json::to_string_pretty(&reports)?);
+    for r in reports.iter().filter(|r| r.error.is_some()) {
+        eprintln!("{}: {}", r.image, r.error.as_deref().unwrap_or_default());
+    }
+    let failed = reports.iter().filter(|r| r.error.is_some()).count();
+    anyhow::ensure!(
+        failed == 0,
+        "{failed} of {} images could not be processed",
+        reports.len()
+    );
+    Ok(())
+}
+
 /// What to detect with.
 #[derive(Debug, Clone)]
 pub struct DetectOptions {

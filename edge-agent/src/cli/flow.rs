@@ -14,12 +14,74 @@ use serde::Serialize;
 use crate::vision::CameraModel;
 use crate::vision::gray::{GrayView, rgb_to_gray};
 use crate::vision::odometry::corners::{Corner, CornerDetector, HarrisParams, texture_mask};
-use crate::vision::odometry::flow::{LkParams, LkTracker, Pyramid, TrackStatus};
+use crate::vision::odometry::flow::{LkParams, LkTracker, Pyramid, Track, TrackStatus};
 use crate::vision::odometry::motion::{
     MotionEstimate, RansacParams, ThreeRoiParams, estimate_motion, three_roi_motion,
 };
 use crate::vision::odometry::vo::ceiling_point;
 use asterism_model::CameraMount;
+
+/// `asterism-edge flow`.
+#[derive(Debug, clap::Args)]
+pub struct FlowArgs {
+    /// The earlier image (PNG or JPEG).
+    pub first: PathBuf,
+    /// The later image, same size.
+    pub second: PathBuf,
+    /// Camera calibration; with it, the robot's motion on the ceiling plane in metres.
+    #[arg(long)]
+    pub calibration: Option<PathBuf>,
+    /// Camera roll about the robot's x axis, degrees.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub roll_deg: f64,
+    /// Camera pitch about the robot's y axis, degrees.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub pitch_deg: f64,
+    /// Ceiling height above the camera, metres.
+    #[arg(long, default_value_t = 2.5)]
+    pub ceiling_height_m: f64,
+    /// Most corners to track.
+    #[arg(long, default_value_t = 300)]
+    pub max_corners: usize,
+    /// Lucas–Kanade window side, pixels (odd).
+    #[arg(long, default_value_t = 21)]
+    pub window: usize,
+    /// Pyramid levels (OpenCV's maxLevel + 1).
+    #[arg(long, default_value_t = 4)]
+    pub levels: usize,
+    /// Mask pixels at or above this value from corner detection (0: no mask).
+    #[arg(long, default_value_t = 250)]
+    pub saturation: u8,
+    /// Print JSON (the only format).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Prints the [`FlowReport`] of the pair as JSON.
+pub fn run(args: FlowArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        args.ceiling_height_m.is_finite() && args.ceiling_height_m > 0.0,
+        "--ceiling-height-m must be positive"
+    );
+    let opts = FlowOptions {
+        calibration: args.calibration,
+        mounting: super::tilted_mount(args.roll_deg, args.pitch_deg),
+        ceiling_height_m: args.ceiling_height_m,
+        harris: HarrisParams {
+            max_corners: args.max_corners,
+            ..HarrisParams::default()
+        },
+        lk: LkParams {
+            window_px: args.window,
+            levels: args.levels,
+            ..LkParams::default()
+        },
+        saturation_dn: args.saturation,
+    };
+    let report = flow(&args.first, &args.second, &opts)?;
+    println!("{}", serde_json::to_string_pretty(&report)?);
+    Ok(())
+}
 
 /// What to run the kernels with.
 #[derive(Debug, Clone)]
@@ -131,21 +193,7 @@ pub fn flow(first: &Path, second: &Path, opts: &FlowOptions) -> anyhow::Result<F
         second.display(),
         first.display()
     );
-    let model = match &opts.calibration {
-        Some(p) => Some(
-            CameraModel::from_yaml_file(p)
-                .map_err(|e| anyhow::anyhow!("calibration {}: {e}", p.display()))?,
-        ),
-        None => None,
-    };
-    if let Some(m) = &model {
-        anyhow::ensure!(
-            (m.width() as usize, m.height() as usize) == (w, h),
-            "calibration is for {}×{} but the images are {w}×{h}",
-            m.width(),
-            m.height()
-        );
-    }
+    let model = calibration(opts, (w, h))?;
     let (va, vb) = (
         GrayView {
             data: &a,
@@ -174,18 +222,7 @@ pub fn flow(first: &Path, second: &Path, opts: &FlowOptions) -> anyhow::Result<F
             .iter()
             .filter(|t| t.status == TrackStatus::Tracked)
             .count(),
-        tracks: corners
-            .iter()
-            .zip(&tracks)
-            .map(|(c, t)| TrackReport {
-                from_px: [c.x, c.y],
-                response: c.response,
-                to_px: t.point,
-                status: format!("{:?}", t.status).to_lowercase(),
-                error: t.error,
-                fb_px: t.fb_distance_px,
-            })
-            .collect(),
+        tracks: track_reports(&corners, &tracks),
         pixel_motion: None,
         ceiling_motion: None,
         three_roi: None,
@@ -199,6 +236,39 @@ pub fn flow(first: &Path, second: &Path, opts: &FlowOptions) -> anyhow::Result<F
         .collect();
     motions(&mut report, &good, model.as_ref(), (w, h), opts);
     Ok(report)
+}
+
+/// The camera model of `--calibration`, which must be for images of `size` (w, h).
+fn calibration(opts: &FlowOptions, size: (usize, usize)) -> anyhow::Result<Option<CameraModel>> {
+    let Some(p) = &opts.calibration else {
+        return Ok(None);
+    };
+    let m = CameraModel::from_yaml_file(p)
+        .map_err(|e| anyhow::anyhow!("calibration {}: {e}", p.display()))?;
+    let (w, h) = size;
+    anyhow::ensure!(
+        (m.width() as usize, m.height() as usize) == (w, h),
+        "calibration is for {}×{} but the images are {w}×{h}",
+        m.width(),
+        m.height()
+    );
+    Ok(Some(m))
+}
+
+/// Each corner and where it was tracked.
+fn track_reports(corners: &[Corner], tracks: &[Track]) -> Vec<TrackReport> {
+    corners
+        .iter()
+        .zip(tracks)
+        .map(|(c, t)| TrackReport {
+            from_px: [c.x, c.y],
+            response: c.response,
+            to_px: t.point,
+            status: format!("{:?}", t.status).to_lowercase(),
+            error: t.error,
+            fb_px: t.fb_distance_px,
+        })
+        .collect()
 }
 
 fn detect(img: &GrayView, opts: &FlowOptions) -> anyhow::Result<Vec<Corner>> {

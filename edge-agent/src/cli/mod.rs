@@ -1,18 +1,38 @@
-//! The `asterism-edge` commands. `main.rs` only parses the command line and
-//! calls one of these.
+//! The `asterism-edge` commands. [`args`] is the command line ([`args::Cli`]); each command's
+//! module holds its arguments, its `run` and the functions behind it (which the tests and the
+//! benchmarks call directly): [`run`] (a robot from its `edge.toml`), [`simulate`] (`sim`: one
+//! simulated robot), [`detect`], [`flow`], [`places`], [`calibrate`] (`calibrate-colors`).
+//! [`api`] is the client of the server's REST API. `main.rs` only parses the command line, sets
+//! up logging and runs the command.
 
+pub mod api;
+pub mod args;
 pub mod calibrate;
 pub mod detect;
 pub mod flow;
 pub mod places;
 pub mod run;
-pub mod sim;
+pub mod simulate;
 
 use std::path::Path;
+
+use nalgebra::Vector3;
 
 use crate::sim::scenario::Scenario;
 use crate::sim::scenarios;
 use crate::vision::Palette;
+use asterism_model::CameraMount;
+
+/// A camera at the robot's origin, tilted by `roll_deg` about the robot's x axis and `pitch_deg`
+/// about its y axis (the `--roll-deg`/`--pitch-deg` of `detect` and `flow`).
+pub fn tilted_mount(roll_deg: f64, pitch_deg: f64) -> CameraMount {
+    CameraMount {
+        offset_m: Vector3::zeros(),
+        roll_rad: roll_deg.to_radians(),
+        pitch_rad: pitch_deg.to_radians(),
+        yaw_rad: 0.0,
+    }
+}
 
 /// Reads a palette JSON file (from `calibrate-colors`); `None` without a
 /// path (monochrome mode). Errors name the file.

@@ -10,15 +10,174 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
+use super::api::Api;
 use crate::vision::words::{self, Feature, FeatureExtractor, Vocabulary, WordParams};
 
-/// Where the server's REST API is and how to reach it.
-#[derive(Debug, Clone)]
-pub struct Api {
-    /// Base URL, e.g. `http://127.0.0.1:8080/v1`.
-    pub url: String,
-    /// API key.
-    pub key: String,
+/// `asterism-edge places …`.
+#[derive(Debug, clap::Args)]
+pub struct PlacesArgs {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: PlacesCommand,
+}
+
+/// The `places` subcommands.
+#[derive(Debug, clap::Subcommand)]
+pub enum PlacesCommand {
+    /// Print the descriptors of images as the body of `POST /v1/vocabularies`.
+    Descriptors {
+        /// Folder of PNG/JPEG frames.
+        #[arg(long)]
+        images: PathBuf,
+        /// Id of the vocabulary to train.
+        #[arg(long)]
+        id: String,
+    },
+    /// Download a vocabulary from the server into a file (for `[places] vocabulary`).
+    Vocabulary {
+        /// The vocabulary's id.
+        #[arg(long)]
+        id: String,
+        /// Where to write it.
+        #[arg(long)]
+        out: PathBuf,
+        /// REST base URL.
+        #[arg(long, default_value = "http://127.0.0.1:8080/v1")]
+        api: String,
+        /// API key (or ASTERISM_API_KEY).
+        #[arg(long, env = "ASTERISM_API_KEY", hide_env_values = true)]
+        api_key: String,
+    },
+    /// Record frames as training samples of a place: a folder of images, or the robot's own
+    /// camera (from its edge.toml) while it drives around the place.
+    Record {
+        /// The place id.
+        #[arg(long)]
+        place: String,
+        /// Folder of PNG/JPEG frames taken at the place.
+        #[arg(long, required_unless_present = "config", conflicts_with = "config")]
+        images: Option<PathBuf>,
+        /// The robot's edge configuration: frames come from its camera.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// With --config: samples to record.
+        #[arg(long, default_value_t = 60)]
+        frames: usize,
+        /// With --config: one sample every this many frames.
+        #[arg(long, default_value_t = 10)]
+        every: usize,
+        /// The server, the map and the vocabulary.
+        #[command(flatten)]
+        api: ApiArgs,
+    },
+    /// Print each image's place scores.
+    Recognize {
+        /// PNG or JPEG files.
+        #[arg(required = true)]
+        images: Vec<PathBuf>,
+        /// `leaf`, `hierarchical` or `l1`.
+        #[arg(long, default_value = "leaf")]
+        scoring: String,
+        /// The server, the map and the vocabulary.
+        #[command(flatten)]
+        api: ApiArgs,
+        /// Print JSON (the only format).
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// The server's REST API, the map and the vocabulary.
+#[derive(Debug, clap::Args)]
+pub struct ApiArgs {
+    /// REST base URL.
+    #[arg(long, default_value = "http://127.0.0.1:8080/v1")]
+    pub api: String,
+    /// API key (or ASTERISM_API_KEY): admin to record, viewer to recognize.
+    #[arg(long, env = "ASTERISM_API_KEY", hide_env_values = true)]
+    pub api_key: String,
+    /// The map the places belong to.
+    #[arg(long)]
+    pub map: String,
+    /// Vocabulary file, as downloaded from `GET /v1/vocabularies/{id}`.
+    #[arg(long)]
+    pub vocabulary: PathBuf,
+}
+
+impl ApiArgs {
+    fn api(&self) -> Api {
+        Api {
+            url: self.api.clone(),
+            key: self.api_key.clone(),
+        }
+    }
+}
+
+/// Runs one `places` subcommand and prints its answer (JSON).
+pub async fn run(args: PlacesArgs) -> anyhow::Result<()> {
+    let out = match args.command {
+        PlacesCommand::Descriptors { images, id } => descriptors(&images_in(&images)?, &id)?,
+        PlacesCommand::Vocabulary {
+            id,
+            out,
+            api,
+            api_key,
+        } => {
+            let api = Api {
+                url: api,
+                key: api_key,
+            };
+            let v = fetch_vocabulary(&api, &id, &out).await?;
+            serde_json::json!({ "id": v.id, "words": v.leaves().count(), "file": out.display().to_string() })
+        }
+        PlacesCommand::Record {
+            place,
+            images,
+            config,
+            frames,
+            every,
+            api,
+        } => record_command(&place, images, config, frames, every, &api).await?,
+        PlacesCommand::Recognize {
+            images,
+            scoring,
+            api,
+            json: _,
+        } => {
+            let vocab = load_vocabulary(&api.vocabulary)?;
+            serde_json::to_value(recognize(&api.api(), &api.map, &vocab, &images, &scoring).await?)?
+        }
+    };
+    println!("{}", serde_json::to_string_pretty(&out)?);
+    Ok(())
+}
+
+/// `places record`: samples from a folder of images or from the robot's camera.
+async fn record_command(
+    place: &str,
+    images: Option<PathBuf>,
+    config: Option<PathBuf>,
+    frames: usize,
+    every: usize,
+    api: &ApiArgs,
+) -> anyhow::Result<serde_json::Value> {
+    anyhow::ensure!(
+        (1..=10_000).contains(&frames),
+        "--frames must be in 1..=10000"
+    );
+    let vocab = load_vocabulary(&api.vocabulary)?;
+    match (images, config) {
+        (Some(dir), _) => {
+            let images = images_in(&dir)?;
+            record(&api.api(), &api.map, place, &vocab, &images).await
+        }
+        (None, Some(c)) => {
+            let config = crate::config::EdgeConfig::load(&c)?;
+            let samples = camera_word_counts(&config, &vocab, frames, every)?;
+            record_counts(&api.api(), &api.map, place, &vocab, &samples).await
+        }
+        (None, None) => anyhow::bail!("places record needs --images or --config"),
+    }
 }
 
 /// The images of `dir` (PNG/JPEG), sorted by name.
@@ -90,19 +249,13 @@ pub fn load_vocabulary(path: &Path) -> anyhow::Result<Vocabulary> {
 
 /// Downloads vocabulary `id` from the server, checks it, and writes it to `out` atomically.
 pub async fn fetch_vocabulary(api: &Api, id: &str, out: &Path) -> anyhow::Result<Vocabulary> {
-    let url = format!("{}/vocabularies/{id}", api.url.trim_end_matches('/'));
-    let res = reqwest::Client::new()
-        .get(&url)
-        .bearer_auth(&api.key)
-        .send()
-        .await
-        .map_err(|e| anyhow::anyhow!("{url}: {e}"))?;
-    let status = res.status();
-    let text = res
-        .text()
-        .await
-        .map_err(|e| anyhow::anyhow!("{url}: {e}"))?;
-    anyhow::ensure!(status.is_success(), "GET {url}: {status}: {text}");
+    let path = format!("/vocabularies/{id}");
+    let (status, text) = api.get(&path).await?;
+    anyhow::ensure!(
+        status.is_success(),
+        "GET {}: {status}: {text}",
+        api.endpoint(&path)
+    );
     let vocab =
         words::load_vocabulary(&text).map_err(|e| anyhow::anyhow!("vocabulary `{id}`: {e}"))?;
     let tmp = out.with_extension("json.tmp");
@@ -111,20 +264,13 @@ pub async fn fetch_vocabulary(api: &Api, id: &str, out: &Path) -> anyhow::Result
     Ok(vocab)
 }
 
+/// `POST path`; a status other than success is an error with the server's answer.
 async fn post(
     api: &Api,
     path: &str,
     body: &serde_json::Value,
 ) -> anyhow::Result<serde_json::Value> {
-    let res = reqwest::Client::new()
-        .post(format!("{}{path}", api.url.trim_end_matches('/')))
-        .bearer_auth(&api.key)
-        .json(body)
-        .send()
-        .await
-        .map_err(|e| anyhow::anyhow!("{}: {e}", api.url))?;
-    let status = res.status();
-    let value: serde_json::Value = res.json().await.unwrap_or(serde_json::Value::Null);
+    let (status, value) = api.post(path, body).await?;
     anyhow::ensure!(status.is_success(), "POST {path}: {status}: {value}");
     Ok(value)
 }

@@ -5,7 +5,7 @@
 //! odometry a recorded CSV or live UDP datagrams from the robot's software;
 //! with a `[trigger]` each frame fires the IR trigger controller first.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use asterism_proto::v1 as pb;
@@ -20,6 +20,24 @@ use crate::trigger::{SerialTrigger, Trigger, TriggerRequest};
 use crate::vision::CameraModel;
 use asterism_model::CameraMount;
 
+/// `asterism-edge run`.
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// The edge configuration (TOML; see the crate docs of `config`).
+    #[arg(long)]
+    pub config: PathBuf,
+}
+
+/// Runs the robot of `args.config` and reports what it sent.
+pub async fn run(args: RunArgs) -> anyhow::Result<()> {
+    let summary = run_robot(&args.config).await?;
+    eprintln!(
+        "{} observations sent, {} acknowledged",
+        summary.sent, summary.acked
+    );
+    Ok(())
+}
+
 /// What a run did.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct RunSummary {
@@ -31,7 +49,6 @@ pub struct RunSummary {
     pub last_pose: Option<pb::PoseEstimate>,
 }
 
-/// Opens the configured camera.
 /// The configured camera (a recording or a V4L device).
 pub fn camera(config: &EdgeConfig, format: PixelFormat) -> anyhow::Result<Box<dyn Camera + Send>> {
     let c = &config.camera;
@@ -138,6 +155,17 @@ fn feed_ceiling_height(agent: &mut RobotAgent, link: &EdgeLink, t_s: f64) {
     }
 }
 
+/// The hello of a robot with this mounting, in a new session.
+fn hello(robot_id: &str, mounting: &CameraMount) -> pb::Hello {
+    pb::Hello {
+        robot_id: robot_id.to_owned(),
+        software_version: env!("CARGO_PKG_VERSION").into(),
+        camera: None,
+        mounting: Some(asterism_proto::mounting_message(mounting)),
+        session: rand::random::<u64>() | 1,
+    }
+}
+
 /// The host clock, UNIX-epoch seconds (the trigger's capture clock).
 fn unix_now_s() -> f64 {
     std::time::SystemTime::now()
@@ -150,7 +178,7 @@ fn unix_now_s() -> f64 {
 /// process is stopped, then waits up to 10 s for the server to acknowledge
 /// everything. With a `[trigger]`, each frame is triggered first and stamped
 /// with the middle of the exposure the controller reports.
-pub async fn run(config_path: &Path) -> anyhow::Result<RunSummary> {
+pub async fn run_robot(config_path: &Path) -> anyhow::Result<RunSummary> {
     let config = EdgeConfig::load(config_path)?;
     let token = match &config.server.token {
         Some(t) => t.clone(),
@@ -168,13 +196,7 @@ pub async fn run(config_path: &Path) -> anyhow::Result<RunSummary> {
         };
         (SerialTrigger::open(&t.device, t.baud, serial), t.clone())
     });
-    let hello = pb::Hello {
-        robot_id: config.server.robot_id.clone(),
-        software_version: env!("CARGO_PKG_VERSION").into(),
-        camera: None,
-        mounting: Some(asterism_proto::mounting_message(&m)),
-        session: rand::random::<u64>() | 1,
-    };
+    let hello = hello(&config.server.robot_id, &m);
     let link = EdgeLink::spawn(LinkConfig::new(&config.server.url, token, hello));
     let mut summary = RunSummary::default();
     // A recording is paced by its time stamps; a live camera paces itself.

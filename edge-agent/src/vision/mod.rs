@@ -10,8 +10,8 @@
 //!   Lucas–Kanade flow, the motion from the tracks, and the cumulative
 //!   [`VisualOdometry`](odometry::VisualOdometry).
 //! - [`words`]: visual words for place recognition (the TF-IDF paper's precategorizer).
-//! - [`gray`]: 8-bit grey frames, shared by the LED detector's callers, the odometry and the tests;
-//!   [`error`]: the [`VisionError`] of the kernels and the pipeline.
+//! - [`gray`]: 8-bit grey frames ([`GrayView`](gray::GrayView)) and the RGB → grey conversion of
+//!   the odometry kernels; [`error`]: the [`VisionError`] of the kernels and the pipeline.
 //!
 //! Conventions used throughout this module:
 //! - **Pixels**: origin at the *centre* of the top-left pixel, x to the right, y down (the same

@@ -6,7 +6,7 @@
 //! beside the simulator's ground truth.
 
 use asterism_edge::agent::{SimAgent, calibrate_colours};
-use asterism_edge::cli::sim::hello;
+use asterism_edge::cli::simulate::hello;
 use asterism_model::Pose2;
 use asterism_proto::v1 as pb;
 use asterism_server::store;

@@ -11,7 +11,7 @@
 //! position error over the distance travelled.
 
 use asterism_edge::agent::{OdometryMode, SimAgent, calibrate_colours};
-use asterism_edge::cli::sim::hello;
+use asterism_edge::cli::simulate::hello;
 use asterism_edge::sim::scenario::Scenario;
 use asterism_edge::vision::odometry::VoParams;
 use asterism_proto::v1 as pb;

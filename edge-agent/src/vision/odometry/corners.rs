@@ -371,7 +371,7 @@ impl CornerDetector {
     }
 }
 
-/// out[x] = Σ_{j < block} padded[x + j] (the padded row holds `out.len() + block − 1` values).
+/// `out[x] = Σ_{j < block} padded[x + j]` (the padded row holds `out.len() + block − 1` values).
 fn box_row(padded: &[f32], out: &mut [f32], block: usize) {
     let w = out.len();
     if block == 3 {

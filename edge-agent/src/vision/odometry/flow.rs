@@ -11,7 +11,8 @@
 //! Difference from OpenCV: OpenCV interpolates with 14-bit fixed-point bilinear weights and rounds
 //! the interpolated template to 1/32 DN and its gradients to whole Scharr units; here the weights,
 //! samples and sums are `f32`. The pyramid and Scharr derivatives are bit-exact, so tracks differ
-//! only by that rounding (typically < 0.01 px; see `flow/tests.rs` for the measured agreement).
+//! only by that rounding (typically < 0.01 px; see `flow/tests/opencv.rs` for the measured
+//! agreement).
 
 mod pyramid;
 
