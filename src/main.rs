@@ -91,9 +91,19 @@ enum Bench {
     },
 }
 
+/// Runs the command; a failure prints one line with its causes (no backtrace) and exits 1.
 #[tokio::main]
-async fn main() -> anyhow::Result<()> {
-    let cli = Cli::parse();
+async fn main() -> std::process::ExitCode {
+    match run(Cli::parse()).await {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("asterism: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+async fn run(cli: Cli) -> anyhow::Result<()> {
     let logs = match cli.command {
         Some(Cmd::Bench(_)) => "warn",
         _ => "warn,asterism_server=info",

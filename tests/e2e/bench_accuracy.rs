@@ -181,3 +181,21 @@ async fn places_suite_recognizes_rendered_rooms() {
     );
     assert!(report.targets.iter().any(|t| t.suite == "places"));
 }
+
+/// A failing command prints one message with its cause, never a backtrace.
+#[test]
+fn a_failed_bench_prints_one_message_without_a_backtrace() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_asterism"))
+        .env("RUST_BACKTRACE", "1")
+        .args(["bench", "accuracy", "--scenario", "no-such-scenario.toml"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("asterism: error: "), "{stderr}");
+    assert!(
+        stderr.contains("no-such-scenario"),
+        "names the file: {stderr}"
+    );
+    assert!(!stderr.contains("backtrace"), "{stderr}");
+}
