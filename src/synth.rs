@@ -8,6 +8,7 @@
 
 use std::f64::consts::PI;
 
+use asterism_model::Pose2;
 use asterism_model::map::MapDocument;
 use asterism_proto::v1 as pb;
 use nalgebra::{Rotation2, Vector2, Vector3};
@@ -81,7 +82,7 @@ pub struct SynthRobot {
     start_ns: i64,
     odom: Vector3<f64>,
     odom_var: [f64; 3],
-    truth: Vector3<f64>,
+    truth: Pose2,
 }
 
 /// Standard normal sample (Box–Muller).
@@ -112,20 +113,20 @@ impl SynthRobot {
             start_ns,
             odom: Vector3::zeros(),
             odom_var: [0.0; 3],
-            truth: Vector3::zeros(),
+            truth: Pose2::default(),
         };
         robot.truth = robot.truth_at(0.0);
         robot
     }
 
     /// The true pose (x, y, θ) at `t` seconds after the start.
-    pub fn truth_at(&self, t: f64) -> Vector3<f64> {
+    pub fn truth_at(&self, t: f64) -> Pose2 {
         let p = &self.params;
         let angle = p.phase_rad + p.speed_m_s * t / p.radius_m;
         let x = p.centre.x + p.radius_m * angle.cos();
         let y = p.centre.y + p.radius_m * angle.sin();
         let heading = asterism_model::wrap_angle(angle + PI / 2.0);
-        Vector3::new(x, y, heading)
+        Pose2::new(x, y, heading)
     }
 
     /// Carries the robot elsewhere without its wheels noticing (a kidnapped
@@ -138,7 +139,7 @@ impl SynthRobot {
     }
 
     /// The true pose at the last observation.
-    pub fn truth(&self) -> Vector3<f64> {
+    pub fn truth(&self) -> Pose2 {
         self.truth
     }
 
@@ -169,12 +170,12 @@ impl SynthRobot {
 
     /// Integrates the true increment, distorted by the odometry error model,
     /// into the cumulative odometry pose.
-    fn advance_odometry(&mut self, prev: &Vector3<f64>) {
+    fn advance_odometry(&mut self, prev: &Pose2) {
         let p = self.params.clone();
         let d_map = Vector2::new(self.truth.x - prev.x, self.truth.y - prev.y);
-        let body = Rotation2::new(-prev.z) * d_map;
+        let body = Rotation2::new(-prev.theta) * d_map;
         let ds = body.norm();
-        let dtheta = asterism_model::wrap_angle(self.truth.z - prev.z);
+        let dtheta = asterism_model::wrap_angle(self.truth.theta - prev.theta);
         let scale = 1.0 + p.odom_scale_error;
         let noise_s = p.odom_noise_m_per_sqrt_m * ds.sqrt() * gaussian(&mut self.rng);
         let noise_t = p.odom_noise_rad_per_sqrt_m * ds.sqrt() * gaussian(&mut self.rng);
@@ -213,7 +214,7 @@ impl SynthRobot {
     /// The bearings of every LED inside the field of view, with noise.
     fn detections(&mut self) -> Vec<pb::LedDetection> {
         let p = self.params.clone();
-        let rot = Rotation2::new(self.truth.z);
+        let rot = Rotation2::new(self.truth.theta);
         let cam_xy = Vector2::new(self.truth.x, self.truth.y) + rot * p.camera_offset.xy();
         let mut out = Vec::new();
         for i in 0..self.leds.len() {

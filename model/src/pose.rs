@@ -92,6 +92,17 @@ impl Pose2 {
     }
 }
 
+impl std::fmt::Display for Pose2 {
+    /// `(x m, y m, θ rad)` with millimetre and milliradian precision.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "({:.3} m, {:.3} m, {:.3} rad)",
+            self.x, self.y, self.theta
+        )
+    }
+}
+
 impl From<Vector3<f64>> for Pose2 {
     fn from(v: Vector3<f64>) -> Self {
         Self::from_vector(&v)
@@ -142,6 +153,14 @@ mod tests {
         assert_relative_eq!(p.x, 1.0, epsilon = 1e-12);
         assert_relative_eq!(p.y, 1.0, epsilon = 1e-12);
         assert_relative_eq!(p.theta, PI / 2.0, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn display_gives_units() {
+        assert_eq!(
+            Pose2::new(1.0, -2.5, 0.25).to_string(),
+            "(1.000 m, -2.500 m, 0.250 rad)"
+        );
     }
 
     #[test]

@@ -233,9 +233,9 @@ pub fn ack_of(answers: &[pb::ServerMessage]) -> Option<u64> {
 
 /// Position and heading error of a served pose against the truth: metres,
 /// degrees.
-pub fn pose_error(p: &pb::PoseEstimate, truth: &nalgebra::Vector3<f64>) -> (f64, f64) {
+pub fn pose_error(p: &pb::PoseEstimate, truth: &asterism_model::Pose2) -> (f64, f64) {
     let d = ((p.x - truth.x).powi(2) + (p.y - truth.y).powi(2)).sqrt();
-    let a = asterism_model::wrap_angle(p.theta - truth.z)
+    let a = asterism_model::wrap_angle(p.theta - truth.theta)
         .abs()
         .to_degrees();
     (d, a)

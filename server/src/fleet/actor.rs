@@ -3,10 +3,10 @@
 //! publishes the latest pose on a `watch` channel that REST reads without
 //! locks.
 
-use asterism_model::CameraMount;
+use asterism_model::{CameraMount, Pose2};
 use std::sync::Arc;
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Matrix3;
 use tokio::sync::{mpsc, oneshot, watch};
 
 use super::history::PoseRow;
@@ -51,7 +51,7 @@ pub enum Command {
     /// An operator's initial pose ("2D pose estimate").
     SetPose {
         /// Pose (x m, y m, θ rad) in the map frame.
-        pose: Vector3<f64>,
+        pose: Pose2,
         /// Its covariance.
         cov: Matrix3<f64>,
         /// The new snapshot, or why the pose was refused.
@@ -231,7 +231,7 @@ impl Actor {
             map_id: snapshot.map_id.to_string(),
             x: snapshot.pose.x,
             y: snapshot.pose.y,
-            theta: snapshot.pose.z,
+            theta: snapshot.pose.theta,
             covariance: snapshot.covariance_row_major(),
             stamp_ns: snapshot.stamp_ns.unwrap_or(snapshot.published_ns),
             status: snapshot.status.as_str().to_owned(),

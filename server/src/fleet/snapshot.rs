@@ -3,6 +3,7 @@
 
 use std::sync::Arc;
 
+use asterism_model::Pose2;
 use nalgebra::{Matrix3, Vector3};
 
 use crate::filter::{StatusPolicy, TrackingStatus};
@@ -15,7 +16,7 @@ pub struct PoseSnapshot {
     /// Whether the filter has a pose at all.
     pub initialized: bool,
     /// Pose (x m, y m, θ rad) in the map frame.
-    pub pose: Vector3<f64>,
+    pub pose: Pose2,
     /// Covariance over (x, y, θ).
     pub cov: Matrix3<f64>,
     /// Capture time (edge clock) the estimate is valid at, UNIX-epoch ns.
@@ -46,7 +47,7 @@ impl PoseSnapshot {
         Self {
             map_id,
             initialized: false,
-            pose: Vector3::zeros(),
+            pose: Pose2::default(),
             cov: Matrix3::zeros(),
             stamp_ns: None,
             published_ns: now_ns,

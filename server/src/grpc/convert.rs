@@ -211,7 +211,7 @@ pub fn pose(s: &PoseSnapshot) -> pb::PoseEstimate {
         map_id: s.map_id.to_string(),
         x: s.pose.x,
         y: s.pose.y,
-        theta: s.pose.z,
+        theta: s.pose.theta,
         covariance: s.covariance_row_major().to_vec(),
         stamp: s.stamp_ns.map(asterism_proto::timestamp_from_ns),
         status: status(s.status).into(),

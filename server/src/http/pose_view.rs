@@ -99,7 +99,7 @@ impl PoseView {
             map_id: s.map_id.to_string(),
             x: init.then_some(s.pose.x),
             y: init.then_some(s.pose.y),
-            theta: init.then_some(s.pose.z),
+            theta: init.then_some(s.pose.theta),
             covariance: init.then(|| s.covariance_row_major()),
             stamp: s.stamp_ns.and_then(rfc3339),
             status: status.as_str(),
@@ -117,7 +117,7 @@ impl PoseView {
             agv_position: AgvPosition {
                 x: if init { s.pose.x } else { 0.0 },
                 y: if init { s.pose.y } else { 0.0 },
-                theta: if init { s.pose.z } else { 0.0 },
+                theta: if init { s.pose.theta } else { 0.0 },
                 map_id: s.map_id.to_string(),
                 position_initialized: init,
                 localization_score: score,

@@ -19,8 +19,8 @@ use crate::error::ApiError;
 use crate::fleet::{Command, RobotLink};
 use crate::secret;
 use crate::store::{RobotRecord, StoreError, now_ns};
+use asterism_model::Pose2;
 use asterism_model::map;
-use asterism_model::wrap_angle;
 
 pub(super) fn routes() -> Router<AppState> {
     Router::new()
@@ -215,7 +215,7 @@ async fn set_pose(
     }
     let cov = estimate_cov(&state, &p)?;
     let (reply, answer) = oneshot::channel();
-    let pose = Vector3::new(p.x, p.y, wrap_angle(p.theta));
+    let pose = Pose2::new(p.x, p.y, p.theta);
     link.inbox
         .send(Command::SetPose { pose, cov, reply })
         .await

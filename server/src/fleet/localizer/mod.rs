@@ -11,7 +11,7 @@ mod tests;
 
 use std::sync::Arc;
 
-use asterism_model::CameraMount;
+use asterism_model::{CameraMount, Pose2};
 use nalgebra::{Matrix3, Vector3};
 
 use super::input::{ObsCode, ObsError, ObservationInput};
@@ -107,19 +107,14 @@ impl Localizer {
         self.mount = mount;
     }
 
-    /// An operator's pose (x m, y m, θ rad) replaces the estimate (the caller validated it).
-    pub fn set_pose(
-        &mut self,
-        pose: Vector3<f64>,
-        cov: Matrix3<f64>,
-        now_ns: i64,
-    ) -> Result<(), String> {
-        let ekf = Ekf::new(pose, cov, self.ekf_params).map_err(|e| e.to_string())?;
+    /// An operator's pose (map frame) replaces the estimate (the caller validated it).
+    pub fn set_pose(&mut self, pose: Pose2, cov: Matrix3<f64>, now_ns: i64) -> Result<(), String> {
+        let ekf = Ekf::new(pose.to_vector(), cov, self.ekf_params).map_err(|e| e.to_string())?;
         self.ekf = Some(ekf);
         self.reloc.clear();
         // The stamp stays on the edge clock when there is one.
         self.stamp_ns = Some(self.stamp_ns.unwrap_or(now_ns));
-        tracing::info!(robot = %self.robot_id, x = pose.x, y = pose.y, theta = pose.z, "pose set by operator");
+        tracing::info!(robot = %self.robot_id, x = pose.x, y = pose.y, theta = pose.theta, "pose set by operator");
         self.set_status(TrackingStatus::DeadReckoning, "operator set the pose");
         Ok(())
     }
@@ -129,7 +124,7 @@ impl Localizer {
         let mut s = PoseSnapshot::uninitialized(self.map_id.clone(), now_ns);
         if let Some(ekf) = &self.ekf {
             s.initialized = true;
-            s.pose = ekf.state();
+            s.pose = Pose2::from_vector(&ekf.state());
             s.cov = ekf.covariance();
         }
         s.stamp_ns = self.stamp_ns;

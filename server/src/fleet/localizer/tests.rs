@@ -3,6 +3,7 @@
 
 use std::f64::consts::FRAC_PI_2;
 
+use asterism_model::Pose2;
 use asterism_model::map::{Landmark, Led, MapDocument};
 use nalgebra::{Matrix3, Vector3};
 
@@ -78,7 +79,11 @@ fn a_landmark_fix_initializes_the_filter() {
         "{}",
         s.pose
     );
-    assert!((s.pose.z.abs() - FRAC_PI_2).abs() < 0.02, "{}", s.pose);
+    assert!(
+        (s.pose.theta.abs() - FRAC_PI_2).abs() < 0.02,
+        "{:?}",
+        s.pose
+    );
 }
 
 #[test]
@@ -96,14 +101,18 @@ fn an_unknown_colour_is_refused_by_field() {
 #[test]
 fn an_operator_pose_replaces_the_estimate() {
     let mut l = localizer();
-    l.set_pose(Vector3::new(2.0, 3.0, 0.5), Matrix3::identity() * 0.01, 42)
+    l.set_pose(Pose2::new(2.0, 3.0, 0.5), Matrix3::identity() * 0.01, 42)
         .unwrap();
     let s = l.snapshot(42);
     assert_eq!(
         (s.pose, s.status),
-        (Vector3::new(2.0, 3.0, 0.5), TrackingStatus::DeadReckoning)
+        (Pose2::new(2.0, 3.0, 0.5), TrackingStatus::DeadReckoning)
     );
     assert_eq!(s.stamp_ns, Some(42));
-    let nan = Vector3::new(f64::NAN, 0.0, 0.0);
+    let nan = Pose2 {
+        x: f64::NAN,
+        y: 0.0,
+        theta: 0.0,
+    };
     assert!(l.set_pose(nan, Matrix3::identity(), 43).is_err());
 }
