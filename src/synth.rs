@@ -145,7 +145,7 @@ impl SynthRobot {
 
     /// Capture time of frame `k`, UNIX ns.
     fn stamp_ns(&self, k: u64) -> i64 {
-        self.start_ns + (k as f64 * self.params.frame_period_s * 1e9) as i64
+        self.start_ns + asterism_model::time::s_to_ns(k as f64 * self.params.frame_period_s)
     }
 
     /// The next observation (sequence numbers start at 1).

@@ -4,7 +4,6 @@
 //! pairwise pose errors between estimated and ground-truth planar poses.
 
 use serde::{Deserialize, Serialize};
-use std::f64::consts::{PI, TAU};
 
 /// Summary statistics of a set of non-negative error magnitudes.
 ///
@@ -62,8 +61,7 @@ fn nearest_rank_index(n: usize, percent: usize) -> usize {
 ///
 /// Returns NaN when either input is NaN or infinite.
 pub fn angle_error(a: f64, b: f64) -> f64 {
-    let d = (a - b).abs().rem_euclid(TAU);
-    if d > PI { TAU - d } else { d }
+    asterism_model::wrap_angle(a - b).abs()
 }
 
 /// Position and orientation error statistics between estimated and true
@@ -102,6 +100,7 @@ impl PoseErrors {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::f64::consts::{PI, TAU};
 
     const EPS: f64 = 1e-12;
 

@@ -106,7 +106,7 @@ fn edge_toml(s: &Scenario, grpc: std::net::SocketAddr, token: &str, odometry: &s
 async fn a_recording_replays_through_the_edge_config_and_localizes() {
     let s = scenario();
     let dir = tempfile::tempdir().unwrap();
-    let start_s = asterism_server::store::now_ns() as f64 * 1e-9;
+    let start_s = asterism_model::time::ns_to_s(asterism_server::store::now_ns());
     let truth = record(&s, dir.path(), 150, start_s);
     let app = spawn_app().await;
     let token = setup(&app, &s).await;
@@ -137,7 +137,7 @@ async fn a_recording_replays_through_the_edge_config_and_localizes() {
 async fn a_visual_odometry_robot_replays_and_localizes() {
     let s = Scenario::parse(asterism_edge::sim::scenarios::VO_LAB, Path::new(".")).unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let start_s = asterism_server::store::now_ns() as f64 * 1e-9;
+    let start_s = asterism_model::time::ns_to_s(asterism_server::store::now_ns());
     let truth = record(&s, dir.path(), 150, start_s);
     let app = spawn_app().await;
     let token = setup(&app, &s).await;

@@ -70,7 +70,7 @@ impl PoseSnapshot {
         let stamp = self.stamp_ns.unwrap_or(fix);
         let at_publication = (stamp - fix).max(0);
         let since = (now_ns - self.published_ns).max(0);
-        Some((at_publication + since) as f64 * 1e-9)
+        Some(asterism_model::time::ns_to_s(at_publication + since))
     }
 
     /// Status as of server time `now_ns` (a robot that stopped streaming

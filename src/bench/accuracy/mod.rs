@@ -17,6 +17,7 @@ pub mod places;
 pub mod places_report;
 pub mod report;
 pub mod runner;
+pub mod target;
 pub mod vo;
 
 use std::path::{Path, PathBuf};

@@ -46,18 +46,13 @@ pub fn table(runs: &[PlacesRunReport], timing: &[QueryTiming]) -> String {
 
 /// The targets: ≥ 95 % of held-out observations with both scorings, the controls rejected,
 /// the rearranged room recognized, a query under 1 ms with 100 places.
-pub fn targets(
-    runs: &[PlacesRunReport],
-    timing: &[QueryTiming],
-) -> Vec<crate::bench::accuracy::report::Target> {
-    let target = |what: String, goal: &str, measured: String, passed: bool| {
-        crate::bench::accuracy::report::Target {
-            suite: "places".into(),
-            what,
-            target: goal.into(),
-            measured,
-            passed,
-        }
+pub fn targets(runs: &[PlacesRunReport], timing: &[QueryTiming]) -> Vec<super::target::Target> {
+    let target = |what: String, goal: &str, measured: String, passed: bool| super::target::Target {
+        suite: "places".into(),
+        what,
+        target: goal.into(),
+        measured,
+        passed,
     };
     let mut out = Vec::new();
     for r in runs {

@@ -21,6 +21,7 @@
 use serde::Serialize;
 
 use super::runner::{RobotTrace, Xyt};
+use super::target::{Target, target};
 use crate::bench::metrics::{ErrorStats, PoseErrors};
 
 /// The figures of one experiment.
@@ -97,21 +98,6 @@ impl RunReport {
     }
 }
 
-/// One target of the issue, checked.
-#[derive(Debug, Clone, Serialize)]
-pub struct Target {
-    /// Suite it belongs to.
-    pub suite: String,
-    /// What is measured.
-    pub what: String,
-    /// The target, in words.
-    pub target: String,
-    /// The measured figure.
-    pub measured: String,
-    /// Whether it was met.
-    pub passed: bool,
-}
-
 /// The whole report.
 #[derive(Debug, Clone, Serialize)]
 pub struct AccuracyReport {
@@ -138,16 +124,6 @@ pub struct AccuracyReport {
 
 fn mean(s: &Option<ErrorStats>) -> f64 {
     s.as_ref().map_or(f64::NAN, |s| s.mean)
-}
-
-fn target(suite: &str, what: &str, goal: &str, measured: String, passed: bool) -> Target {
-    Target {
-        suite: suite.into(),
-        what: what.into(),
-        target: goal.into(),
-        measured,
-        passed,
-    }
 }
 
 /// Checks the issue's targets on the runs present.

@@ -164,7 +164,7 @@ pub fn dead_reckoned(truth0: &Pose2, odo0: &Pose2, odo: &Pose2) -> Xyt {
     (
         truth0.x + c * lx - s * ly,
         truth0.y + s * lx + c * ly,
-        (theta + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI,
+        asterism_model::wrap_angle(theta),
     )
 }
 

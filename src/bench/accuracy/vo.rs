@@ -378,7 +378,7 @@ pub fn mode_name(m: OdometryMode) -> &'static str {
 
 /// The targets: visual odometry alone drifts less than 2 % of the distance; with landmarks
 /// and the filter the error stays bounded (every variant's largest error under 15 cm).
-pub fn targets(runs: &[VoRunReport]) -> Vec<super::report::Target> {
+pub fn targets(runs: &[VoRunReport]) -> Vec<super::target::Target> {
     let mut out = Vec::new();
     for r in runs {
         let find = |m: OdometryMode, l: bool| {
@@ -387,7 +387,7 @@ pub fn targets(runs: &[VoRunReport]) -> Vec<super::report::Target> {
                 .find(|v| v.odometry == m && v.landmarks == l)
         };
         if let Some(v) = find(OdometryMode::Visual, false) {
-            out.push(super::report::Target {
+            out.push(super::target::Target {
                 suite: "vo-corridor".into(),
                 what: format!("{}: visual odometry alone, drift", r.name),
                 target: "< 2 % of the distance".into(),
@@ -406,7 +406,7 @@ pub fn targets(runs: &[VoRunReport]) -> Vec<super::report::Target> {
             .filter(|v| v.landmarks)
             .map(|v| v.max_error_m)
             .fold(0.0, f64::max);
-        out.push(super::report::Target {
+        out.push(super::target::Target {
             suite: "vo-corridor".into(),
             what: format!("{}: with landmarks and the filter, largest error", r.name),
             target: "bounded: < 15 cm".into(),

@@ -84,7 +84,7 @@ pub struct VisionReport {
     /// Every row.
     pub rows: Vec<OpRow>,
     /// The targets.
-    pub targets: Vec<crate::bench::accuracy::report::Target>,
+    pub targets: Vec<crate::bench::accuracy::target::Target>,
     /// LED blobs per frame (Asterism, OpenCV) at 640×480, for a sanity comparison.
     pub led_blobs: (Vec<usize>, Vec<usize>),
 }
@@ -219,8 +219,8 @@ fn peer_ms(p: &peer::PeerReport, op: &str) -> (Option<f64>, bool) {
 }
 
 /// LED detection ≤ 0.5 ms per 640×480 frame; corners and tracking each no slower than OpenCV's.
-fn targets(rows: &[OpRow]) -> Vec<crate::bench::accuracy::report::Target> {
-    use crate::bench::accuracy::report::Target;
+fn targets(rows: &[OpRow]) -> Vec<crate::bench::accuracy::target::Target> {
+    use crate::bench::accuracy::target::Target;
     let mut out = Vec::new();
     let find = |op: &str, size: &str| rows.iter().find(|r| r.op == op && r.size == size);
     if let Some(r) = find("led_detection", "640x480") {
