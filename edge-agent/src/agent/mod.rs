@@ -14,9 +14,10 @@ mod robot;
 mod simulated;
 
 pub use odometry::{
-    LIVE_HISTORY, LIVE_STALE_S, LiveOdometry, OdometrySource, parse_odometry_line, read_odometry,
+    LIVE_HISTORY, LIVE_STALE_S, LiveOdometry, OdomSample, OdometrySource, odometry_at,
+    parse_odometry_line, read_odometry,
 };
-pub use robot::{Next, OdomSample, RobotAgent, odometry_at};
+pub use robot::{Next, RobotAgent};
 pub use simulated::{SimAgent, SimAgentError, SimFrame, calibrate_colours};
 
 use asterism_proto::v1 as pb;

@@ -12,7 +12,45 @@ use std::net::SocketAddr;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 
-use super::robot::{OdomSample, odometry_at};
+/// One cumulative odometry sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OdomSample {
+    /// Time, UNIX-epoch seconds (the camera's clock).
+    pub t_s: f64,
+    /// Pose in the odometry frame (x m, y m, θ rad).
+    pub pose: [f64; 3],
+    /// Variances of x, y, θ.
+    pub var: [f64; 3],
+}
+
+/// Odometry at time `t_s`: linear between the samples around it (the
+/// heading along the shorter arc), clamped to the first and last samples.
+pub fn odometry_at(samples: &[OdomSample], t_s: f64) -> OdomSample {
+    let k = samples.partition_point(|s| s.t_s <= t_s);
+    if k == 0 {
+        return samples[0];
+    }
+    if k == samples.len() {
+        return samples[k - 1];
+    }
+    let (a, b) = (samples[k - 1], samples[k]);
+    let f = (t_s - a.t_s) / (b.t_s - a.t_s);
+    let lerp = |x: f64, y: f64| x + f * (y - x);
+    let dtheta = asterism_model::wrap_angle(b.pose[2] - a.pose[2]);
+    OdomSample {
+        t_s,
+        pose: [
+            lerp(a.pose[0], b.pose[0]),
+            lerp(a.pose[1], b.pose[1]),
+            a.pose[2] + f * dtheta,
+        ],
+        var: [
+            lerp(a.var[0], b.var[0]),
+            lerp(a.var[1], b.var[1]),
+            lerp(a.var[2], b.var[2]),
+        ],
+    }
+}
 
 /// Samples the live source keeps: 10 s at 50 Hz.
 pub const LIVE_HISTORY: usize = 500;
@@ -169,6 +207,26 @@ pub fn read_odometry(path: &Path) -> anyhow::Result<Vec<OdomSample>> {
 mod tests {
     use super::*;
 
+    fn s(t: f64, x: f64, th: f64) -> OdomSample {
+        OdomSample {
+            t_s: t,
+            pose: [x, 0.0, th],
+            var: [t, 0.0, 0.0],
+        }
+    }
+
+    #[test]
+    fn odometry_interpolates_and_clamps() {
+        let samples = [s(1.0, 0.0, 3.0), s(2.0, 1.0, -3.0)];
+        let mid = odometry_at(&samples, 1.5);
+        assert!((mid.pose[0] - 0.5).abs() < 1e-12 && (mid.var[0] - 1.5).abs() < 1e-12);
+        // 3.0 → −3.0 rad is 0.283 rad the short way round, through π.
+        let expected = 3.0 + 0.5 * (2.0 * std::f64::consts::PI - 6.0);
+        assert!((mid.pose[2] - expected).abs() < 1e-12, "{}", mid.pose[2]);
+        assert_eq!(odometry_at(&samples, 0.0).pose, samples[0].pose);
+        assert_eq!(odometry_at(&samples, 9.0).pose, samples[1].pose);
+    }
+
     #[tokio::test]
     async fn live_odometry_interpolates_drops_bad_lines_and_goes_stale() {
         let live = LiveOdometry::bind("127.0.0.1:0".parse().unwrap())
@@ -211,5 +269,39 @@ mod tests {
                 .contains("≥ 0")
         );
         assert!(parse_odometry_line("1,0,0,x,0,0,0").is_err());
+    }
+
+    #[test]
+    fn bad_odometry_files_name_the_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("odometry.csv");
+        std::fs::write(
+            &p,
+            "t_s,x,y,theta,var_x,var_y,var_theta\n1,0,0,0,0,0,0\n2,0,0,zero,0,0,0\n",
+        )
+        .unwrap();
+        let e = read_odometry(&p).unwrap_err().to_string();
+        assert!(e.contains("line 3"), "{e}");
+        std::fs::write(&p, "1,0,0,0,0,0,0\n1,0,0,0,0,0,0\n").unwrap();
+        assert!(
+            read_odometry(&p)
+                .unwrap_err()
+                .to_string()
+                .contains("increase")
+        );
+        std::fs::write(&p, "# only a comment\n").unwrap();
+        assert!(
+            read_odometry(&p)
+                .unwrap_err()
+                .to_string()
+                .contains("no samples")
+        );
+        std::fs::write(&p, "1,0,0,0,0,0\n").unwrap();
+        assert!(
+            read_odometry(&p)
+                .unwrap_err()
+                .to_string()
+                .contains("7 finite")
+        );
     }
 }

@@ -8,6 +8,7 @@
 pub mod api;
 pub mod args;
 pub mod calibrate;
+mod camera;
 pub mod detect;
 pub mod flow;
 pub mod places;

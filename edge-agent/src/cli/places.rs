@@ -304,7 +304,7 @@ pub fn camera_word_counts(
         config.camera.format == "rgb",
         "places record: camera.format must be `rgb`"
     );
-    let mut camera = super::run::camera(config, crate::camera::PixelFormat::Rgb8)?;
+    let mut camera = super::camera::camera(config, crate::camera::PixelFormat::Rgb8)?;
     let mut extractor: Option<FeatureExtractor> = None;
     let (mut out, mut seen, mut features) = (Vec::new(), 0usize, Vec::new());
     while out.len() < frames {
