@@ -4,8 +4,6 @@
 //! Pixels: origin at the top-left pixel's centre, x right, y down — the convention of ROS and OpenCV
 //! camera matrices, so `cx, cy` are used as given.
 
-use std::path::Path;
-
 use nalgebra::{Matrix3, Vector2, Vector3};
 use thiserror::Error;
 
@@ -150,21 +148,6 @@ impl CameraModel {
             k3: d[4],
         };
         Self::new(width, height, intrinsics(fx, fy, cx, cy), model)
-    }
-
-    /// Parses ROS `camera_calibration` YAML or OpenCV FileStorage YAML (ROS keys, the misspelt `distortion_coefficents`, flat lists, OpenCV `!!opencv-matrix`).
-    pub fn from_yaml_str(text: &str) -> Result<Self, CalibError> {
-        super::calib_yaml::parse(text)
-    }
-
-    /// Reads and parses a calibration file (the only I/O of the vision module).
-    pub fn from_yaml_file(path: impl AsRef<Path>) -> Result<Self, CalibError> {
-        let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|e| CalibError::Io {
-            path: path.display().to_string(),
-            reason: e.to_string(),
-        })?;
-        Self::from_yaml_str(&text)
     }
 
     /// Image width in pixels.

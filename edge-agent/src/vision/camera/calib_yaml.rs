@@ -13,13 +13,32 @@
 //!   or `equidistant` (also `fisheye`, `equi`; 4 coefficients). When the key is absent the model is
 //!   plumb_bob, as in OpenCV's `calibrateCamera` output.
 
+use std::path::Path;
+
 use nalgebra::Matrix3;
 use yaml_rust2::{Yaml, YamlLoader};
 
 use super::calib::{CalibError, CameraModel, Distortion, invalid};
 
+impl CameraModel {
+    /// Parses ROS `camera_calibration` YAML or OpenCV FileStorage YAML (ROS keys, the misspelt `distortion_coefficents`, flat lists, OpenCV `!!opencv-matrix`).
+    pub fn from_yaml_str(text: &str) -> Result<Self, CalibError> {
+        parse(text)
+    }
+
+    /// Reads and parses a calibration file (the only I/O of the vision module).
+    pub fn from_yaml_file(path: impl AsRef<Path>) -> Result<Self, CalibError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|e| CalibError::Io {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        Self::from_yaml_str(&text)
+    }
+}
+
 /// Parses a calibration document (see the module docs).
-pub(super) fn parse(text: &str) -> Result<CameraModel, CalibError> {
+fn parse(text: &str) -> Result<CameraModel, CalibError> {
     let cleaned = preprocess(text);
     let docs = YamlLoader::load_from_str(&cleaned).map_err(|e| CalibError::Yaml(e.to_string()))?;
     let doc = docs
