@@ -122,6 +122,7 @@ impl Application {
             limits.max_leds_per_observation,
             limits.max_clock_skew_s,
         )
+        .with_config(&self.config.edge_link)
         .into_server(limits.max_grpc_message_bytes);
         let grpc_server = tokio::spawn(
             tonic::transport::Server::builder()

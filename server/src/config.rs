@@ -12,6 +12,7 @@ use figment::providers::{Env, Format, Serialized, Toml};
 use serde::{Deserialize, Serialize};
 
 use crate::fleet::{FilterConfig, HistoryConfig};
+use crate::grpc::EdgeLinkConfig;
 use crate::secret::Secret;
 
 /// Everything the server needs to start.
@@ -36,6 +37,8 @@ pub struct Config {
     pub filter: FilterConfig,
     /// Input limits.
     pub limits: Limits,
+    /// How the robots' streams are watched.
+    pub edge_link: EdgeLinkConfig,
 }
 
 impl Default for Config {
@@ -50,6 +53,7 @@ impl Default for Config {
             history: HistoryConfig::default(),
             filter: FilterConfig::default(),
             limits: Limits::default(),
+            edge_link: EdgeLinkConfig::default(),
         }
     }
 }
@@ -114,6 +118,7 @@ impl Config {
     /// the setting.
     pub fn validate(&self) -> Result<(), String> {
         self.filter.validate()?;
+        self.edge_link.validate()?;
         let h = &self.history;
         if h.batch_rows == 0 || h.batch_rows > 100_000 {
             return Err("history.batch_rows must be in 1..=100000".into());
@@ -192,7 +197,7 @@ fn is_setting(key: &str) -> bool {
 }
 
 /// The top-level keys of [`Config`] (a test checks the list against the struct).
-const TOP_LEVEL_SETTINGS: [&str; 9] = [
+const TOP_LEVEL_SETTINGS: [&str; 10] = [
     "http_addr",
     "grpc_addr",
     "db",
@@ -202,6 +207,7 @@ const TOP_LEVEL_SETTINGS: [&str; 9] = [
     "history",
     "filter",
     "limits",
+    "edge_link",
 ];
 
 /// The `ASTERISM_` environment layer: only variables that name a server setting, so one shell can

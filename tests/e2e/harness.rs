@@ -52,6 +52,17 @@ pub async fn spawn_app_with_clock(db: &Path, clock: Arc<dyn Clock>) -> TestApp {
     spawn_app_on(db, clock, any, any).await
 }
 
+/// A server on a temporary database with `edit` applied to its configuration.
+pub async fn spawn_app_with_config(edit: impl FnOnce(&mut Config)) -> TestApp {
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let any: SocketAddr = "127.0.0.1:0".parse().unwrap();
+    let mut config = test_config(&dir.path().join("asterism.db"), any, any);
+    edit(&mut config);
+    let mut app = start(config, Arc::new(SystemClock)).await;
+    app._dir = Some(dir);
+    app
+}
+
 /// A server on `db` listening on the given addresses (to restart a server
 /// where its clients expect it).
 pub async fn spawn_app_on(
@@ -60,13 +71,20 @@ pub async fn spawn_app_on(
     http: SocketAddr,
     grpc: SocketAddr,
 ) -> TestApp {
-    let config = Config {
+    start(test_config(db, http, grpc), clock).await
+}
+
+fn test_config(db: &Path, http: SocketAddr, grpc: SocketAddr) -> Config {
+    Config {
         http_addr: http,
         grpc_addr: grpc,
         db: db.to_owned(),
         admin_key: Some(Secret::new(ADMIN_KEY)),
         ..Config::default()
-    };
+    }
+}
+
+async fn start(config: Config, clock: Arc<dyn Clock>) -> TestApp {
     asterism_server::telemetry::init("warn", false);
     let app = Application::build_with_clock(config, clock)
         .await

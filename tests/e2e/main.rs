@@ -14,4 +14,5 @@ mod rest_places;
 mod rest_robots;
 mod restart;
 mod stream_bad_input;
+mod stream_connection;
 mod stream_pose;

@@ -6,6 +6,7 @@
 //! keeps its robot's inbox for its whole life.
 
 mod actor;
+pub mod connection;
 pub mod history;
 mod input;
 mod localizer;
@@ -23,6 +24,7 @@ use tokio::sync::{mpsc, watch};
 use tokio::task::JoinHandle;
 
 pub use actor::{Command, Observed};
+pub use connection::{Connection, ConnectionCell, ConnectionState};
 pub use history::HistoryConfig;
 pub use input::{LedInput, ObsCode, ObsError, ObservationInput, Words};
 pub use localizer::Localizer;
@@ -46,6 +48,8 @@ pub struct RobotLink {
     pub inbox: mpsc::Sender<Command>,
     /// The latest pose.
     pub pose: watch::Receiver<PoseSnapshot>,
+    /// The edge link's connection, written by the robot's streams.
+    pub connection: Arc<ConnectionCell>,
 }
 
 struct RobotEntry {
@@ -172,10 +176,16 @@ impl Fleet {
             clock: self.clock.clone(),
             history_interval_ns: self.history_interval_ns,
         });
+        // A re-registered robot keeps its connection: its stream may still be open.
+        let connection = reg.robots.get(&record.id).map_or_else(
+            || Arc::new(watch::channel(Connection::default()).0),
+            |e| e.link.connection.clone(),
+        );
         let link = RobotLink {
             record: record.clone(),
             inbox,
             pose,
+            connection,
         };
         reg.by_token
             .insert(record.token_hash.clone(), record.id.clone());
@@ -229,15 +239,11 @@ impl Fleet {
         reg.robots.get(id).map(|e| e.link.clone())
     }
 
-    /// Every robot with its latest pose, ordered by id.
-    pub fn robots(&self) -> Vec<(RobotRecord, PoseSnapshot)> {
+    /// Every robot, ordered by id.
+    pub fn robots(&self) -> Vec<RobotLink> {
         let reg = self.read();
-        let mut all: Vec<_> = reg
-            .robots
-            .values()
-            .map(|e| (e.link.record.clone(), e.link.pose.borrow().clone()))
-            .collect();
-        all.sort_by(|a, b| a.0.id.cmp(&b.0.id));
+        let mut all: Vec<RobotLink> = reg.robots.values().map(|e| e.link.clone()).collect();
+        all.sort_by(|a, b| a.record.id.cmp(&b.record.id));
         all
     }
 

@@ -18,7 +18,7 @@ use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status, Streaming};
 
 use crate::clock::Clock;
-use crate::fleet::{Command, Fleet, ObsError, RobotLink};
+use crate::fleet::{Command, ConnectionState, Fleet, ObsError, RobotLink, connection};
 use crate::secret;
 
 /// How long a new stream may take to send its hello.
@@ -26,12 +26,44 @@ const HELLO_TIMEOUT: Duration = Duration::from_secs(10);
 /// Outbound messages buffered per stream.
 const OUTBOUND: usize = 32;
 
+/// `[edge_link]`: how the server watches the robots' streams.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EdgeLinkConfig {
+    /// A robot whose stream delivers nothing for this long is `connection_broken`, seconds
+    /// (0.05–3600, default 5; a robot streams at its camera's frame rate).
+    pub heartbeat_timeout_s: f64,
+}
+
+impl Default for EdgeLinkConfig {
+    fn default() -> Self {
+        Self {
+            heartbeat_timeout_s: 5.0,
+        }
+    }
+}
+
+impl EdgeLinkConfig {
+    /// Checks the ranges; the error names the setting.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(0.05..=3600.0).contains(&self.heartbeat_timeout_s) {
+            return Err("edge_link.heartbeat_timeout_s must be in 0.05..=3600 seconds".into());
+        }
+        Ok(())
+    }
+
+    fn heartbeat(&self) -> Duration {
+        Duration::from_secs_f64(self.heartbeat_timeout_s.clamp(0.05, 3600.0))
+    }
+}
+
 /// The gRPC service.
 #[derive(Clone)]
 pub struct EdgeLinkService {
     fleet: Arc<Fleet>,
     max_leds: usize,
     max_skew_ns: i64,
+    heartbeat: Duration,
 }
 
 impl EdgeLinkService {
@@ -44,7 +76,14 @@ impl EdgeLinkService {
             fleet,
             max_leds,
             max_skew_ns,
+            heartbeat: EdgeLinkConfig::default().heartbeat(),
         }
+    }
+
+    /// Counts a robot's connection broken after `config.heartbeat_timeout_s` without a message.
+    pub fn with_config(mut self, config: &EdgeLinkConfig) -> Self {
+        self.heartbeat = config.heartbeat();
+        self
     }
 
     /// The tonic server, refusing messages larger than `max_message_bytes`.
@@ -131,6 +170,14 @@ impl EdgeLink for EdgeLinkService {
             pitch = tilt.pitch,
             "edge link opened"
         );
+        let now = self.fleet.clock().now_ns();
+        connection::opened(
+            &robot.connection,
+            generation,
+            &hello.software_version,
+            session,
+            now,
+        );
         let (tx, rx) = mpsc::channel(OUTBOUND);
         let _ = tx.send(Ok(ack(applied))).await;
         let stream = Stream {
@@ -142,6 +189,7 @@ impl EdgeLink for EdgeLinkService {
             generation,
             acked: applied,
             fleet: self.fleet.clone(),
+            heartbeat: self.heartbeat,
         };
         tokio::spawn(stream.serve(inbound));
         Ok(Response::new(ReceiverStream::new(rx)))
@@ -167,6 +215,25 @@ struct Stream {
     /// Highest sequence number acknowledged.
     acked: u64,
     fleet: Arc<Fleet>,
+    /// Longest silence before the connection counts as broken.
+    heartbeat: Duration,
+}
+
+/// What the stream read next.
+enum Inbound {
+    /// A message (boxed: a message is far larger than the other variants).
+    Message(Box<pb::EdgeMessage>),
+    /// The edge ended its half of the call.
+    Closed,
+    /// The call broke.
+    Broken(Status),
+}
+
+/// Messages of one stream, for the log.
+#[derive(Default)]
+struct Counts {
+    applied: u64,
+    refused: u64,
 }
 
 fn error_message(seq: u64, field: &str, message: &str) -> pb::ServerMessage {
@@ -174,62 +241,109 @@ fn error_message(seq: u64, field: &str, message: &str) -> pb::ServerMessage {
 }
 
 impl Stream {
-    /// Reads the stream until it ends; returns when the edge hangs up, the
-    /// stream is superseded or the robot goes away.
+    /// Reads the stream until it ends; returns when the edge hangs up, the stream breaks, is
+    /// superseded or the robot goes away, and leaves the robot's connection state as it ended.
     async fn serve(mut self, mut inbound: Streaming<pb::EdgeMessage>) {
         let id = self.robot.record.id.clone();
-        let (mut applied, mut refused) = (0u64, 0u64);
-        loop {
-            let msg = match inbound.message().await {
-                Ok(Some(m)) => m,
-                Ok(None) => break,
-                Err(status) => {
+        let mut counts = Counts::default();
+        let end = loop {
+            let msg = match self.next(&mut inbound).await {
+                Inbound::Message(m) => m,
+                Inbound::Closed => break Some(ConnectionState::Offline),
+                Inbound::Broken(status) => {
                     tracing::warn!(robot = %id, code = ?status.code(), message = status.message(), "edge link broken");
                     let _ = self.tx.send(Err(status)).await;
-                    break;
+                    break Some(ConnectionState::ConnectionBroken);
                 }
             };
-            let out = match msg.body {
-                Some(pb::edge_message::Body::Observation(o)) => match self.apply(&o).await {
-                    Ok(pose) => {
-                        applied += 1;
-                        vec![ack(self.acked), pose]
-                    }
-                    Err(e) if e.ends_stream() => {
-                        tracing::info!(robot = %id, reason = %e.message, "edge link closed by the server");
-                        let _ = self.tx.send(Err(Status::aborted(e.message))).await;
-                        break;
-                    }
-                    Err(e) => {
-                        refused += 1;
-                        tracing::warn!(robot = %id, seq = o.seq, field = %e.field, code = %e.code, refused, "observation refused: {}", e.message);
-                        vec![convert::error(o.seq, &e), ack(self.acked)]
-                    }
-                },
-                Some(pb::edge_message::Body::Hello(_)) => {
-                    refused += 1;
-                    vec![
-                        error_message(
-                            0,
-                            "hello",
-                            "only the first message of a stream may be a hello",
-                        ),
-                        ack(self.acked),
-                    ]
-                }
-                None => {
-                    refused += 1;
-                    vec![error_message(0, "body", "empty message"), ack(self.acked)]
-                }
+            let Some(out) = self.handle(msg, &mut counts).await else {
+                // Superseded or the robot is gone: the connection is not this stream's any more.
+                break None;
             };
-            for m in out {
-                if self.tx.send(Ok(m)).await.is_err() {
-                    tracing::info!(robot = %id, applied, refused, "edge link closed by the edge");
-                    return;
+            if !self.send_all(out).await {
+                tracing::info!(robot = %id, applied = counts.applied, refused = counts.refused, "edge link closed by the edge");
+                break Some(ConnectionState::ConnectionBroken);
+            }
+        };
+        if let Some(state) = end
+            && connection::set(&self.robot.connection, self.generation, state)
+        {
+            tracing::info!(robot = %id, state = state.as_str(), "connection state changed");
+        }
+        tracing::info!(robot = %id, applied = counts.applied, refused = counts.refused, "edge link ended");
+    }
+
+    /// The next message of the stream. Each one marks the robot as seen; a silence longer than
+    /// the heartbeat timeout marks its connection broken (the stream stays open and recovers with
+    /// its next message).
+    async fn next(&mut self, inbound: &mut Streaming<pb::EdgeMessage>) -> Inbound {
+        loop {
+            match tokio::time::timeout(self.heartbeat, inbound.message()).await {
+                Err(_) => {
+                    let broken = ConnectionState::ConnectionBroken;
+                    if connection::set(&self.robot.connection, self.generation, broken) {
+                        tracing::warn!(robot = %self.robot.record.id, timeout_s = self.heartbeat.as_secs_f64(), "no message within the heartbeat timeout: connection broken");
+                    }
                 }
+                Ok(Ok(Some(m))) => {
+                    let now = self.robot_clock.now_ns();
+                    if let Some(was) =
+                        connection::seen(&self.robot.connection, self.generation, now)
+                    {
+                        tracing::info!(robot = %self.robot.record.id, from = was.as_str(), "edge link delivering again: online");
+                    }
+                    return Inbound::Message(Box::new(m));
+                }
+                Ok(Ok(None)) => return Inbound::Closed,
+                Ok(Err(status)) => return Inbound::Broken(status),
             }
         }
-        tracing::info!(robot = %id, applied, refused, "edge link ended");
+    }
+
+    /// The answers to one message; `None` when the stream must end (superseded, robot gone).
+    async fn handle(
+        &mut self,
+        msg: Box<pb::EdgeMessage>,
+        counts: &mut Counts,
+    ) -> Option<Vec<pb::ServerMessage>> {
+        let id = self.robot.record.id.clone();
+        Some(match msg.body {
+            Some(pb::edge_message::Body::Observation(o)) => match self.apply(&o).await {
+                Ok(pose) => {
+                    counts.applied += 1;
+                    vec![ack(self.acked), pose]
+                }
+                Err(e) if e.ends_stream() => {
+                    tracing::info!(robot = %id, reason = %e.message, "edge link closed by the server");
+                    let _ = self.tx.send(Err(Status::aborted(e.message))).await;
+                    return None;
+                }
+                Err(e) => {
+                    counts.refused += 1;
+                    tracing::warn!(robot = %id, seq = o.seq, field = %e.field, code = %e.code, refused = counts.refused, "observation refused: {}", e.message);
+                    vec![convert::error(o.seq, &e), ack(self.acked)]
+                }
+            },
+            Some(pb::edge_message::Body::Hello(_)) => {
+                counts.refused += 1;
+                let only_first = "only the first message of a stream may be a hello";
+                vec![error_message(0, "hello", only_first), ack(self.acked)]
+            }
+            None => {
+                counts.refused += 1;
+                vec![error_message(0, "body", "empty message"), ack(self.acked)]
+            }
+        })
+    }
+
+    /// Sends the answers; false when the edge no longer listens.
+    async fn send_all(&self, out: Vec<pb::ServerMessage>) -> bool {
+        for m in out {
+            if self.tx.send(Ok(m)).await.is_err() {
+                return false;
+            }
+        }
+        true
     }
 
     /// Validates and applies one observation; returns the pose message or

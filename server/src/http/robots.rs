@@ -45,20 +45,43 @@ struct RobotView {
     map_id: String,
     created: Option<String>,
     pose: PoseView,
+    connection: ConnectionView,
+}
+
+/// A robot's edge-link connection (VDA 5050's `connectionState`, in snake case).
+#[derive(Debug, Serialize)]
+struct ConnectionView {
+    /// `online`, `offline` or `connection_broken`.
+    state: crate::fleet::ConnectionState,
+    /// When the server last heard from the robot, RFC 3339; null before any message.
+    last_seen: Option<String>,
+    /// The edge's software version from its latest hello.
+    edge_version: Option<String>,
+    /// The edge's session id from its latest hello.
+    session: Option<u64>,
 }
 
 fn view(state: &AppState, link: &RobotLink) -> RobotView {
-    robot_view(state, &link.record, &link.pose.borrow())
-}
-
-fn robot_view(state: &AppState, r: &RobotRecord, pose: &crate::fleet::PoseSnapshot) -> RobotView {
     let now = state.fleet.clock().now_ns();
+    let r = &link.record;
+    let c = link.connection.borrow().clone();
     RobotView {
         id: r.id.clone(),
         name: r.name.clone(),
         map_id: r.map_id.clone(),
         created: rfc3339(r.created_ns),
-        pose: PoseView::new(&r.id, pose, &state.fleet.config().status_policy(), now),
+        pose: PoseView::new(
+            &r.id,
+            &link.pose.borrow(),
+            &state.fleet.config().status_policy(),
+            now,
+        ),
+        connection: ConnectionView {
+            state: c.state,
+            last_seen: c.last_seen_ns.and_then(rfc3339),
+            edge_version: c.edge_version,
+            session: c.session,
+        },
     }
 }
 
@@ -75,7 +98,7 @@ async fn list(State(state): State<AppState>) -> Json<serde_json::Value> {
         .fleet
         .robots()
         .iter()
-        .map(|(r, p)| robot_view(&state, r, p))
+        .map(|link| view(&state, link))
         .collect();
     Json(serde_json::json!({ "robots": robots }))
 }
