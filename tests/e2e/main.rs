@@ -12,6 +12,7 @@ mod rest_auth;
 mod rest_maps;
 mod rest_places;
 mod rest_robots;
+mod rest_trajectory;
 mod restart;
 mod stream_bad_input;
 mod stream_connection;

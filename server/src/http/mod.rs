@@ -12,6 +12,7 @@ mod place_model;
 mod places;
 mod pose_view;
 mod robots;
+mod trajectory;
 mod vocabularies;
 
 use std::sync::Arc;

@@ -1,16 +1,13 @@
 //! Robot routes: registration (the token is shown once), listing with the
-//! latest poses, deletion, the pose and its history.
+//! latest poses and connections, deletion, the pose (its history is in `trajectory`).
 
 use axum::Json;
 use axum::Router;
-use axum::extract::rejection::QueryRejection;
-use axum::extract::{Path, Query, State};
+use axum::extract::{Path, State};
 use axum::http::StatusCode;
 use axum::routing::get;
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
-use time::OffsetDateTime;
-use time::format_description::well_known::Rfc3339;
 use tokio::sync::oneshot;
 
 use super::pose_view::rfc3339;
@@ -27,7 +24,10 @@ pub(super) fn routes() -> Router<AppState> {
         .route("/robots", get(list).post(register))
         .route("/robots/{id}", get(show).delete(remove))
         .route("/robots/{id}/pose", get(pose).post(set_pose))
-        .route("/robots/{id}/trajectory", get(trajectory))
+        .route(
+            "/robots/{id}/trajectory",
+            get(super::trajectory::trajectory),
+        )
 }
 
 #[derive(Deserialize)]
@@ -85,7 +85,7 @@ fn view(state: &AppState, link: &RobotLink) -> RobotView {
     }
 }
 
-fn find(state: &AppState, id: &str) -> Result<RobotLink, ApiError> {
+pub(super) fn find(state: &AppState, id: &str) -> Result<RobotLink, ApiError> {
     map::check_id("id", id).map_err(|e| ApiError::Validation(vec![e]))?;
     state
         .fleet
@@ -254,62 +254,4 @@ async fn set_pose(
         &state.fleet.config().status_policy(),
         now,
     )))
-}
-
-/// Query of a trajectory request; every value arrives as text so errors can
-/// name the parameter, and an empty value counts as absent.
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct TrajectoryQuery {
-    since: Option<String>,
-    until: Option<String>,
-    limit: Option<String>,
-}
-
-/// A query value, `None` when absent or empty.
-fn present(v: &Option<String>) -> Option<&str> {
-    v.as_deref().filter(|s| !s.is_empty())
-}
-
-fn parse_time(field: &str, v: &Option<String>, default: i64) -> Result<i64, ApiError> {
-    let Some(s) = present(v) else {
-        return Ok(default);
-    };
-    let t = OffsetDateTime::parse(s, &Rfc3339).map_err(|_| {
-        ApiError::field(field, "must be an RFC 3339 time, e.g. 2026-12-13T10:00:00Z")
-    })?;
-    i64::try_from(t.unix_timestamp_nanos()).map_err(|_| ApiError::field(field, "is out of range"))
-}
-
-async fn trajectory(
-    State(state): State<AppState>,
-    Path(id): Path<String>,
-    query: Result<Query<TrajectoryQuery>, QueryRejection>,
-) -> Result<Json<serde_json::Value>, ApiError> {
-    find(&state, &id)?;
-    let Query(q) = query.map_err(|e| ApiError::field("query", e.body_text()))?; // unknown parameters
-    let since = parse_time("since", &q.since, 0)?;
-    let until = parse_time("until", &q.until, i64::MAX)?;
-    if until < since {
-        return Err(ApiError::field("until", "must not be before `since`"));
-    }
-    let max = state.limits.max_trajectory_rows;
-    let limit = match present(&q.limit) {
-        None => 1000.min(max),
-        Some(v) => v.parse::<u32>().unwrap_or(0),
-    };
-    if limit == 0 || limit > max {
-        return Err(ApiError::field("limit", format!("must be in 1..={max}")));
-    }
-    let rows = state.store.trajectory(&id, since, until, limit).await?;
-    let poses: Vec<serde_json::Value> = rows
-        .iter()
-        .map(|p| {
-            serde_json::json!({
-                "stamp": rfc3339(p.stamp_ns), "map_id": p.map_id, "x": p.x, "y": p.y,
-                "theta": p.theta, "covariance": p.covariance, "status": p.status,
-            })
-        })
-        .collect();
-    Ok(Json(serde_json::json!({ "robot_id": id, "poses": poses })))
 }

@@ -22,7 +22,7 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, S
 pub use keys::{ApiKeyRecord, Role};
 pub use maps::MapRecord;
 pub use places::{PlaceRecord, SampleRecord};
-pub use poses::{LinkState, StoredPose};
+pub use poses::{HistoryCursor, LinkState, StoredPose};
 pub use robots::RobotRecord;
 
 /// Handle on the database; cheap to clone.

@@ -21,6 +21,36 @@ pub struct LinkState {
     pub odom_cov: [f64; 9],
 }
 
+/// Where a page of a robot's history ended: the last row's stamp and its row id. Opaque to
+/// clients: [`HistoryCursor::encode`] gives 32 hex digits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct HistoryCursor {
+    /// The row's capture time, UNIX-epoch ns.
+    pub stamp_ns: i64,
+    /// The row's id, which orders rows of one stamp.
+    pub row: i64,
+}
+
+impl HistoryCursor {
+    /// The cursor as 32 lowercase hex digits.
+    pub fn encode(&self) -> String {
+        let mut bytes = [0u8; 16];
+        bytes[..8].copy_from_slice(&self.stamp_ns.to_be_bytes());
+        bytes[8..].copy_from_slice(&self.row.to_be_bytes());
+        hex::encode(bytes)
+    }
+
+    /// Parses [`encode`](Self::encode)'s form; `None` for anything else.
+    pub fn decode(text: &str) -> Option<Self> {
+        let bytes: [u8; 16] = hex::decode(text).ok()?.try_into().ok()?;
+        let (stamp, row) = bytes.split_at(8);
+        Some(Self {
+            stamp_ns: i64::from_be_bytes(stamp.try_into().ok()?),
+            row: i64::from_be_bytes(row.try_into().ok()?),
+        })
+    }
+}
+
 /// One pose row: a robot's estimate at a capture time.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StoredPose {
@@ -145,8 +175,7 @@ impl Store {
         rows.iter().map(|r| decode(r, None)).collect()
     }
 
-    /// A robot's pose history between two capture times (inclusive,
-    /// nanoseconds), oldest first, at most `limit` rows.
+    /// A robot's history rows with `since_ns ≤ stamp ≤ until_ns`, oldest first, at most `limit`.
     pub async fn trajectory(
         &self,
         robot_id: &str,
@@ -154,17 +183,50 @@ impl Store {
         until_ns: i64,
         limit: u32,
     ) -> Result<Vec<StoredPose>, sqlx::Error> {
+        let page = self
+            .trajectory_page(robot_id, since_ns, until_ns, None, limit)
+            .await?;
+        Ok(page.into_iter().map(|(_, p)| p).collect())
+    }
+
+    /// One page of a robot's history: rows with `since_ns ≤ stamp ≤ until_ns` after the row
+    /// `after` (its [`HistoryCursor`]), oldest first, at most `limit`, each with its cursor.
+    /// Rows of one stamp are ordered by insertion, so paging never skips or repeats a row.
+    pub async fn trajectory_page(
+        &self,
+        robot_id: &str,
+        since_ns: i64,
+        until_ns: i64,
+        after: Option<HistoryCursor>,
+        limit: u32,
+    ) -> Result<Vec<(HistoryCursor, StoredPose)>, sqlx::Error> {
+        let after = after.unwrap_or(HistoryCursor {
+            stamp_ns: i64::MIN,
+            row: i64::MIN,
+        });
         let rows = sqlx::query(
-            "SELECT map_id, x, y, theta, covariance, stamp_ns, status FROM pose_history \
-             WHERE robot_id = ? AND stamp_ns >= ? AND stamp_ns <= ? ORDER BY stamp_ns LIMIT ?",
+            "SELECT rowid, map_id, x, y, theta, covariance, stamp_ns, status FROM pose_history \
+             WHERE robot_id = ? AND stamp_ns >= ? AND stamp_ns <= ? AND (stamp_ns, rowid) > (?, ?) \
+             ORDER BY stamp_ns, rowid LIMIT ?",
         )
         .bind(robot_id)
         .bind(since_ns)
         .bind(until_ns)
+        .bind(after.stamp_ns)
+        .bind(after.row)
         .bind(i64::from(limit))
         .fetch_all(&self.pool)
         .await?;
-        rows.iter().map(|r| decode(r, Some(robot_id))).collect()
+        rows.iter()
+            .map(|r| {
+                let pose = decode(r, Some(robot_id))?;
+                let cursor = HistoryCursor {
+                    stamp_ns: pose.stamp_ns,
+                    row: r.try_get("rowid")?,
+                };
+                Ok((cursor, pose))
+            })
+            .collect()
     }
 
     /// Deletes history rows older than `before_ns`; returns how many.

@@ -222,3 +222,54 @@ async fn places_adjacency_samples_and_vocabularies_round_trip() {
     store.delete_vocabulary("v1").await.unwrap();
     assert!(store.vocabulary("v1").await.unwrap().is_none());
 }
+
+#[tokio::test]
+async fn pages_follow_their_cursors_through_rows_of_equal_stamps() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = store_with_robot(&dir).await;
+    // Seven rows, three of them at one stamp.
+    let stamps = [10, 20, 20, 20, 30, 40, 50];
+    let rows: Vec<StoredPose> = stamps
+        .iter()
+        .enumerate()
+        .map(|(i, &t)| pose("rb", t, i as f64))
+        .collect();
+    store.write_pose_batch(&rows, &[]).await.unwrap();
+    let mut after = None;
+    let mut seen = Vec::new();
+    loop {
+        let page = store
+            .trajectory_page("rb", 0, i64::MAX, after, 2)
+            .await
+            .unwrap();
+        if page.is_empty() {
+            break;
+        }
+        assert!(page.len() <= 2);
+        seen.extend(page.iter().map(|(_, p)| p.x));
+        after = page.last().map(|(c, _)| *c);
+    }
+    assert_eq!(
+        seen,
+        [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0],
+        "no row skipped or repeated"
+    );
+    let window = store
+        .trajectory_page("rb", 20, 40, None, 100)
+        .await
+        .unwrap();
+    assert_eq!(window.len(), 5, "the time window still applies");
+}
+
+#[test]
+fn cursors_round_trip_and_refuse_anything_else() {
+    let c = HistoryCursor {
+        stamp_ns: 1_800_000_000_000_000_000,
+        row: 42,
+    };
+    let text = c.encode();
+    assert_eq!(text.len(), 32);
+    assert_eq!(HistoryCursor::decode(&text), Some(c));
+    assert_eq!(HistoryCursor::decode("not a cursor"), None);
+    assert_eq!(HistoryCursor::decode(&text[..30]), None);
+}

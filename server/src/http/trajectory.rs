@@ -1,0 +1,229 @@
+//! A robot's pose history: `GET /v1/robots/{id}/trajectory` answers pages of JSON with a cursor
+//! for the next one, or streams a whole time range as NDJSON or CSV without the page-size cap.
+
+use axum::Json;
+use axum::body::{Body, Bytes};
+use axum::extract::rejection::QueryRejection;
+use axum::extract::{Path, Query, State};
+use axum::http::header;
+use axum::response::{IntoResponse, Response};
+use serde::Deserialize;
+use time::OffsetDateTime;
+use time::format_description::well_known::Rfc3339;
+use tokio::sync::mpsc;
+use tokio_stream::wrappers::ReceiverStream;
+
+use super::AppState;
+use super::pose_view::rfc3339;
+use super::robots::find;
+use crate::error::ApiError;
+use crate::store::{HistoryCursor, Store, StoredPose};
+
+/// Rows read from the database per chunk of an export.
+const EXPORT_CHUNK: u32 = 1000;
+/// Chunks an export buffers ahead of a slow client.
+const EXPORT_BUFFER: usize = 4;
+
+/// Query of a trajectory request; every value arrives as text so errors can name the parameter,
+/// and an empty value counts as absent.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct TrajectoryQuery {
+    since: Option<String>,
+    until: Option<String>,
+    limit: Option<String>,
+    cursor: Option<String>,
+    format: Option<String>,
+}
+
+/// How the history is answered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Format {
+    /// One JSON page with `next_cursor`.
+    Json,
+    /// One JSON object per line, the whole range.
+    Ndjson,
+    /// A header line and one row per pose, the whole range.
+    Csv,
+}
+
+/// The checked request.
+struct Request {
+    since: i64,
+    until: i64,
+    after: Option<HistoryCursor>,
+    format: Format,
+    limit: u32,
+}
+
+/// `GET /v1/robots/{id}/trajectory?since=&until=&limit=&cursor=&format=`.
+pub(super) async fn trajectory(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    query: Result<Query<TrajectoryQuery>, QueryRejection>,
+) -> Result<Response, ApiError> {
+    find(&state, &id)?;
+    let Query(q) = query.map_err(|e| ApiError::field("query", e.body_text()))?; // unknown parameters
+    let r = check(&q, state.limits.max_trajectory_rows)?;
+    if r.format == Format::Json {
+        return Ok(page(&state.store, &id, &r).await?.into_response());
+    }
+    Ok(export(state.store.clone(), id, r))
+}
+
+fn check(q: &TrajectoryQuery, max: u32) -> Result<Request, ApiError> {
+    let since = parse_time("since", &q.since, 0)?;
+    let until = parse_time("until", &q.until, i64::MAX)?;
+    if until < since {
+        return Err(ApiError::field("until", "must not be before `since`"));
+    }
+    let format = match present(&q.format) {
+        None | Some("json") => Format::Json,
+        Some("ndjson") => Format::Ndjson,
+        Some("csv") => Format::Csv,
+        Some(_) => {
+            return Err(ApiError::field(
+                "format",
+                "must be `json`, `ndjson` or `csv`",
+            ));
+        }
+    };
+    let after = match present(&q.cursor) {
+        None => None,
+        Some(c) => Some(HistoryCursor::decode(c).ok_or_else(|| {
+            ApiError::field("cursor", "must be a `next_cursor` from an earlier page")
+        })?),
+    };
+    let limit = match (present(&q.limit), format) {
+        (None, _) => 1000.min(max),
+        (Some(_), Format::Ndjson | Format::Csv) => {
+            return Err(ApiError::field(
+                "limit",
+                "applies to JSON pages; ndjson and csv stream the whole range",
+            ));
+        }
+        (Some(v), Format::Json) => v.parse::<u32>().unwrap_or(0),
+    };
+    if limit == 0 || limit > max {
+        return Err(ApiError::field("limit", format!("must be in 1..={max}")));
+    }
+    Ok(Request {
+        since,
+        until,
+        after,
+        format,
+        limit,
+    })
+}
+
+/// One JSON page; `next_cursor` is null on the last page.
+async fn page(store: &Store, id: &str, r: &Request) -> Result<Json<serde_json::Value>, ApiError> {
+    // One row more than the page says whether another page follows.
+    let mut rows = store
+        .trajectory_page(id, r.since, r.until, r.after, r.limit + 1)
+        .await?;
+    let more = rows.len() > r.limit as usize;
+    rows.truncate(r.limit as usize);
+    let next = more.then(|| rows.last().map(|(c, _)| c.encode())).flatten();
+    let poses: Vec<serde_json::Value> = rows.iter().map(|(_, p)| json(p)).collect();
+    Ok(Json(serde_json::json!({
+        "robot_id": id, "poses": poses, "next_cursor": next,
+    })))
+}
+
+/// Streams the whole range, reading it from the database chunk by chunk while the client
+/// receives; a database error ends the stream early (logged).
+fn export(store: Store, id: String, r: Request) -> Response {
+    let (tx, rx) = mpsc::channel::<Result<Bytes, std::io::Error>>(EXPORT_BUFFER);
+    let format = r.format;
+    tokio::spawn(async move {
+        if format == Format::Csv {
+            let header = "stamp,map_id,x,y,theta,status,covariance\n";
+            if tx
+                .send(Ok(Bytes::from_static(header.as_bytes())))
+                .await
+                .is_err()
+            {
+                return;
+            }
+        }
+        let mut after = r.after;
+        loop {
+            let rows = match store
+                .trajectory_page(&id, r.since, r.until, after, EXPORT_CHUNK)
+                .await
+            {
+                Ok(rows) => rows,
+                Err(e) => {
+                    tracing::error!(robot = %id, error = %e, "trajectory export stopped");
+                    let _ = tx.send(Err(std::io::Error::other(e))).await;
+                    return;
+                }
+            };
+            let mut chunk = String::new();
+            for (_, p) in &rows {
+                chunk.push_str(&line(p, format));
+            }
+            if !chunk.is_empty() && tx.send(Ok(Bytes::from(chunk))).await.is_err() {
+                return; // the client went away
+            }
+            match rows.last() {
+                Some((c, _)) if rows.len() == EXPORT_CHUNK as usize => after = Some(*c),
+                _ => return,
+            }
+        }
+    });
+    let content_type = match format {
+        Format::Csv => "text/csv; charset=utf-8",
+        _ => "application/x-ndjson",
+    };
+    (
+        [(header::CONTENT_TYPE, content_type)],
+        Body::from_stream(ReceiverStream::new(rx)),
+    )
+        .into_response()
+}
+
+/// A history row as JSON.
+fn json(p: &StoredPose) -> serde_json::Value {
+    serde_json::json!({
+        "stamp": rfc3339(p.stamp_ns), "map_id": p.map_id, "x": p.x, "y": p.y,
+        "theta": p.theta, "covariance": p.covariance, "status": p.status,
+    })
+}
+
+/// A history row as one line of `format` (NDJSON or CSV; the covariance is 9 values separated by
+/// spaces in CSV).
+fn line(p: &StoredPose, format: Format) -> String {
+    match format {
+        Format::Csv => {
+            let cov: Vec<String> = p.covariance.iter().map(|v| v.to_string()).collect();
+            format!(
+                "{},{},{},{},{},{},{}\n",
+                rfc3339(p.stamp_ns).unwrap_or_default(),
+                p.map_id,
+                p.x,
+                p.y,
+                p.theta,
+                p.status,
+                cov.join(" ")
+            )
+        }
+        _ => format!("{}\n", json(p)),
+    }
+}
+
+/// A query value, `None` when absent or empty.
+fn present(v: &Option<String>) -> Option<&str> {
+    v.as_deref().filter(|s| !s.is_empty())
+}
+
+fn parse_time(field: &str, v: &Option<String>, default: i64) -> Result<i64, ApiError> {
+    let Some(s) = present(v) else {
+        return Ok(default);
+    };
+    let t = OffsetDateTime::parse(s, &Rfc3339).map_err(|_| {
+        ApiError::field(field, "must be an RFC 3339 time, e.g. 2026-12-13T10:00:00Z")
+    })?;
+    i64::try_from(t.unix_timestamp_nanos()).map_err(|_| ApiError::field(field, "is out of range"))
+}
