@@ -133,6 +133,8 @@ impl Application {
         shutdown.await;
         tracing::info!("shutting down");
         self.state.ready.store(false, Ordering::Relaxed);
+        // Live streams end first, so HTTP connections can drain.
+        self.state.fleet.events().close();
         let _ = stop_tx.send(true);
         finish("HTTP", http_server).await;
         self.state.fleet.shutdown().await;

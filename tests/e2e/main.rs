@@ -16,4 +16,5 @@ mod rest_trajectory;
 mod restart;
 mod stream_bad_input;
 mod stream_connection;
+mod stream_events;
 mod stream_pose;

@@ -9,6 +9,7 @@ use std::sync::Arc;
 use nalgebra::Matrix3;
 use tokio::sync::{mpsc, oneshot, watch};
 
+use super::events::{EventBody, EventHub, EventKind};
 use super::history::PoseRow;
 use super::input::{ObsError, ObservationInput};
 use super::localizer::Localizer;
@@ -87,6 +88,8 @@ pub struct ActorSetup {
     pub clock: Arc<dyn Clock>,
     /// Minimum spacing of history rows, ns.
     pub history_interval_ns: i64,
+    /// Where the robot's pose, status and place events go.
+    pub events: Arc<EventHub>,
 }
 
 /// Spawns the actor; returns its inbox, its pose channel and its task.
@@ -202,10 +205,11 @@ impl Actor {
         Ok(())
     }
 
-    /// Publishes the current pose to REST readers and the history writer.
+    /// Publishes the current pose to REST readers, the live streams and the history writer.
     fn publish(&mut self, now_ns: i64, force_history: bool) -> PoseSnapshot {
         let snapshot = self.localizer.snapshot(now_ns);
-        self.pose_tx.send_replace(snapshot.clone());
+        let previous = self.pose_tx.send_replace(snapshot.clone());
+        self.publish_events(&previous, &snapshot);
         if snapshot.initialized {
             let stamp = snapshot.stamp_ns.unwrap_or(now_ns);
             // A stamp before the last row means the edge clock went back (a
@@ -221,6 +225,21 @@ impl Actor {
             }
         }
         snapshot
+    }
+
+    /// The pose event, and status and place events when those changed.
+    fn publish_events(&self, previous: &PoseSnapshot, now: &PoseSnapshot) {
+        let (robot, map) = (&self.setup.robot_id, &now.map_id);
+        let body = || EventBody::Pose(Box::new(now.clone()));
+        let events = &self.setup.events;
+        events.publish(robot, map, EventKind::Pose, body());
+        if previous.status != now.status {
+            events.publish(robot, map, EventKind::Status, body());
+        }
+        let place = |s: &PoseSnapshot| s.place.as_ref().map(|p| (p.id.clone(), p.status));
+        if place(previous) != place(now) {
+            events.publish(robot, map, EventKind::Place, body());
+        }
     }
 
     /// Hands a row to the history writer: appended to the history and kept

@@ -7,6 +7,7 @@
 
 mod actor;
 pub mod connection;
+pub mod events;
 pub mod history;
 mod input;
 mod localizer;
@@ -25,6 +26,7 @@ use tokio::task::JoinHandle;
 
 pub use actor::{Command, Observed};
 pub use connection::{Connection, ConnectionCell, ConnectionState};
+pub use events::{Event, EventBody, EventHub, EventKind};
 pub use history::HistoryConfig;
 pub use input::{LedInput, ObsCode, ObsError, ObservationInput, Words};
 pub use localizer::Localizer;
@@ -73,7 +75,13 @@ pub struct Fleet {
     history_interval_ns: i64,
     /// Where observations' visual words are scored; `None` scores none.
     places: Option<PlaceSource>,
+    /// The events of every robot, for live streams.
+    events: Arc<EventHub>,
 }
+
+/// Events a live stream may fall behind by before it is dropped, and that a reconnecting stream
+/// can replay.
+pub const EVENT_BUFFER: usize = 4096;
 
 /// Why a robot could not be started.
 #[derive(Debug, thiserror::Error)]
@@ -101,7 +109,32 @@ impl Fleet {
             clock,
             history_interval_ns,
             places: None,
+            events: Arc::new(EventHub::new(EVENT_BUFFER)),
         }
+    }
+
+    /// Keeps `events` events for live streams instead of [`EVENT_BUFFER`].
+    pub fn with_event_buffer(mut self, events: usize) -> Self {
+        self.events = Arc::new(EventHub::new(events));
+        self
+    }
+
+    /// The events of every robot.
+    pub fn events(&self) -> &Arc<EventHub> {
+        &self.events
+    }
+
+    /// Publishes `robot`'s current connection as an event (its state changed).
+    pub fn connection_changed(&self, robot: &RobotLink) {
+        let connection = robot.connection.borrow().clone();
+        let robot_id: Arc<str> = robot.record.id.as_str().into();
+        let map_id: Arc<str> = robot.record.map_id.as_str().into();
+        self.events.publish(
+            &robot_id,
+            &map_id,
+            EventKind::Connection,
+            EventBody::Connection(connection),
+        );
     }
 
     /// Scores observations' visual words with the place models of `source`.
@@ -175,6 +208,7 @@ impl Fleet {
             history,
             clock: self.clock.clone(),
             history_interval_ns: self.history_interval_ns,
+            events: self.events.clone(),
         });
         // A re-registered robot keeps its connection: its stream may still be open.
         let connection = reg.robots.get(&record.id).map_or_else(

@@ -178,6 +178,7 @@ impl EdgeLink for EdgeLinkService {
             session,
             now,
         );
+        self.fleet.connection_changed(&robot);
         let (tx, rx) = mpsc::channel(OUTBOUND);
         let _ = tx.send(Ok(ack(applied))).await;
         let stream = Stream {
@@ -269,6 +270,7 @@ impl Stream {
             && connection::set(&self.robot.connection, self.generation, state)
         {
             tracing::info!(robot = %id, state = state.as_str(), "connection state changed");
+            self.fleet.connection_changed(&self.robot);
         }
         tracing::info!(robot = %id, applied = counts.applied, refused = counts.refused, "edge link ended");
     }
@@ -283,6 +285,7 @@ impl Stream {
                     let broken = ConnectionState::ConnectionBroken;
                     if connection::set(&self.robot.connection, self.generation, broken) {
                         tracing::warn!(robot = %self.robot.record.id, timeout_s = self.heartbeat.as_secs_f64(), "no message within the heartbeat timeout: connection broken");
+                        self.fleet.connection_changed(&self.robot);
                     }
                 }
                 Ok(Ok(Some(m))) => {
@@ -291,6 +294,7 @@ impl Stream {
                         connection::seen(&self.robot.connection, self.generation, now)
                     {
                         tracing::info!(robot = %self.robot.record.id, from = was.as_str(), "edge link delivering again: online");
+                        self.fleet.connection_changed(&self.robot);
                     }
                     return Inbound::Message(Box::new(m));
                 }

@@ -12,6 +12,7 @@ mod place_model;
 mod places;
 mod pose_view;
 mod robots;
+mod streams;
 mod trajectory;
 mod vocabularies;
 
@@ -62,6 +63,7 @@ pub fn router(state: AppState) -> Router {
         .merge(places::routes())
         .merge(place_model::routes())
         .merge(vocabularies::routes())
+        .route("/poses/stream", get(streams::stream))
         .route_layer(axum::middleware::from_fn_with_state(
             state.clone(),
             auth::require_key,

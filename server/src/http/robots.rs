@@ -50,7 +50,7 @@ struct RobotView {
 
 /// A robot's edge-link connection (VDA 5050's `connectionState`, in snake case).
 #[derive(Debug, Serialize)]
-struct ConnectionView {
+pub(super) struct ConnectionView {
     /// `online`, `offline` or `connection_broken`.
     state: crate::fleet::ConnectionState,
     /// When the server last heard from the robot, RFC 3339; null before any message.
@@ -76,12 +76,19 @@ fn view(state: &AppState, link: &RobotLink) -> RobotView {
             &state.fleet.config().status_policy(),
             now,
         ),
-        connection: ConnectionView {
+        connection: ConnectionView::new(c),
+    }
+}
+
+impl ConnectionView {
+    /// The view of a connection.
+    pub(super) fn new(c: crate::fleet::Connection) -> Self {
+        Self {
             state: c.state,
             last_seen: c.last_seen_ns.and_then(rfc3339),
             edge_version: c.edge_version,
             session: c.session,
-        },
+        }
     }
 }
 

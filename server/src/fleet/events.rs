@@ -1,0 +1,185 @@
+//! The fleet's events for live streams: every published pose, status change, place change and
+//! connection change, each with the robot's id and an id that grows by one per event. Producers
+//! never wait: events go to a bounded broadcast channel (a subscriber that falls behind is told
+//! it lagged) and to a ring of the latest events, which a reconnecting subscriber replays from.
+
+use std::collections::VecDeque;
+use std::sync::{Arc, Mutex};
+
+use tokio::sync::{broadcast, watch};
+
+use super::connection::Connection;
+use super::snapshot::PoseSnapshot;
+
+/// What happened.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EventKind {
+    /// A new pose was published.
+    Pose,
+    /// The tracking status changed.
+    Status,
+    /// The recognized place (or its status) changed.
+    Place,
+    /// The edge link's connection state changed.
+    Connection,
+}
+
+impl EventKind {
+    /// The SSE event name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            EventKind::Pose => "pose",
+            EventKind::Status => "status",
+            EventKind::Place => "place",
+            EventKind::Connection => "connection",
+        }
+    }
+}
+
+/// The state an event reports.
+#[derive(Debug, Clone)]
+pub enum EventBody {
+    /// The robot's pose snapshot (pose, status and place events).
+    Pose(Box<PoseSnapshot>),
+    /// The robot's connection.
+    Connection(Connection),
+}
+
+/// One event.
+#[derive(Debug, Clone)]
+pub struct Event {
+    /// Grows by one per event, from 1.
+    pub id: u64,
+    /// The robot.
+    pub robot_id: Arc<str>,
+    /// The robot's map.
+    pub map_id: Arc<str>,
+    /// What happened.
+    pub kind: EventKind,
+    /// The state it reports.
+    pub body: EventBody,
+}
+
+struct Ring {
+    next_id: u64,
+    recent: VecDeque<Arc<Event>>,
+}
+
+/// The fan-out point of the fleet's events.
+pub struct EventHub {
+    ring: Mutex<Ring>,
+    capacity: usize,
+    tx: broadcast::Sender<Arc<Event>>,
+    closed: watch::Sender<bool>,
+}
+
+impl EventHub {
+    /// A hub that keeps the latest `capacity` events (≥ 1) for replay and lets a subscriber fall
+    /// that far behind before it lags.
+    pub fn new(capacity: usize) -> Self {
+        let capacity = capacity.max(1);
+        Self {
+            ring: Mutex::new(Ring {
+                next_id: 1,
+                recent: VecDeque::with_capacity(capacity),
+            }),
+            capacity,
+            tx: broadcast::channel(capacity).0,
+            closed: watch::channel(false).0,
+        }
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Ring> {
+        self.ring.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Publishes an event; returns its id. Never waits.
+    pub fn publish(
+        &self,
+        robot_id: &Arc<str>,
+        map_id: &Arc<str>,
+        kind: EventKind,
+        body: EventBody,
+    ) -> u64 {
+        let mut ring = self.lock();
+        let id = ring.next_id;
+        ring.next_id += 1;
+        let event = Arc::new(Event {
+            id,
+            robot_id: robot_id.clone(),
+            map_id: map_id.clone(),
+            kind,
+            body,
+        });
+        if ring.recent.len() == self.capacity {
+            ring.recent.pop_front();
+        }
+        ring.recent.push_back(event.clone());
+        // No subscriber is fine.
+        let _ = self.tx.send(event);
+        id
+    }
+
+    /// A subscription: the kept events after `after` (none without it), then every new one. Taken
+    /// under the ring's lock, so nothing is missed or repeated between the two.
+    pub fn subscribe(
+        &self,
+        after: Option<u64>,
+    ) -> (Vec<Arc<Event>>, broadcast::Receiver<Arc<Event>>) {
+        let ring = self.lock();
+        let replay = match after {
+            Some(a) => ring.recent.iter().filter(|e| e.id > a).cloned().collect(),
+            None => Vec::new(),
+        };
+        (replay, self.tx.subscribe())
+    }
+
+    /// Ends every subscription (the server is stopping).
+    pub fn close(&self) {
+        self.closed.send_replace(true);
+    }
+
+    /// Becomes true when the hub closes.
+    pub fn closed(&self) -> watch::Receiver<bool> {
+        self.closed.subscribe()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn body() -> EventBody {
+        EventBody::Connection(Connection::default())
+    }
+
+    #[test]
+    fn ids_grow_and_replay_starts_after_the_given_id() {
+        let hub = EventHub::new(3);
+        let (r, m): (Arc<str>, Arc<str>) = ("rb".into(), "map".into());
+        for _ in 0..5 {
+            hub.publish(&r, &m, EventKind::Connection, body());
+        }
+        let (replay, _) = hub.subscribe(Some(2));
+        assert_eq!(replay.iter().map(|e| e.id).collect::<Vec<_>>(), [3, 4, 5]);
+        let (replay, _) = hub.subscribe(Some(0));
+        assert_eq!(replay.len(), 3, "only the latest `capacity` are kept");
+        assert!(hub.subscribe(None).0.is_empty());
+    }
+
+    #[tokio::test]
+    async fn a_subscriber_gets_new_events_and_a_slow_one_lags() {
+        let hub = EventHub::new(2);
+        let (r, m): (Arc<str>, Arc<str>) = ("rb".into(), "map".into());
+        let (_, mut live) = hub.subscribe(None);
+        hub.publish(&r, &m, EventKind::Pose, body());
+        assert_eq!(live.recv().await.unwrap().id, 1);
+        for _ in 0..5 {
+            hub.publish(&r, &m, EventKind::Pose, body());
+        }
+        assert!(matches!(
+            live.recv().await,
+            Err(broadcast::error::RecvError::Lagged(3))
+        ));
+    }
+}

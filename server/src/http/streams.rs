@@ -1,0 +1,345 @@
+//! Live pose streams: `GET /v1/poses/stream` (Server-Sent Events) for all robots, one robot or
+//! one map, with an optional per-subscriber pose rate. Events: `pose`, `status`, `place`,
+//! `connection`, each with the robot id and the event id (SSE `id`); `Last-Event-ID` replays the
+//! events still in memory. A subscriber that falls behind is dropped after a final `dropped`
+//! event that says why; no subscriber ever slows the filters.
+
+use std::collections::HashMap;
+use std::convert::Infallible;
+use std::sync::Arc;
+use std::time::Duration;
+
+use axum::extract::rejection::QueryRejection;
+use axum::extract::{Query, State};
+use axum::http::HeaderMap;
+use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
+use axum::response::{IntoResponse, Response};
+use serde::Deserialize;
+use tokio::sync::{broadcast, mpsc};
+use tokio::time::Instant;
+use tokio_stream::StreamExt;
+use tokio_stream::wrappers::ReceiverStream;
+
+use super::AppState;
+use super::robots::ConnectionView;
+use crate::error::ApiError;
+use crate::filter::StatusPolicy;
+use crate::fleet::{Event, EventBody, EventKind};
+use asterism_model::map;
+
+/// SSE events buffered per subscriber before the network; beyond them it lags in the hub.
+const SUBSCRIBER_BUFFER: usize = 64;
+
+/// `?robot=&map=&max_hz=`; values arrive as text so errors name the parameter.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct StreamQuery {
+    robot: Option<String>,
+    map: Option<String>,
+    max_hz: Option<String>,
+}
+
+/// What one subscriber wants.
+struct Filter {
+    robot: Option<String>,
+    map: Option<String>,
+    /// Least time between two pose events of one robot.
+    min_interval: Option<Duration>,
+}
+
+impl Filter {
+    fn check(q: &StreamQuery) -> Result<Self, ApiError> {
+        let present = |v: &Option<String>| v.clone().filter(|s| !s.is_empty());
+        let robot = present(&q.robot);
+        let map = present(&q.map);
+        for (field, v) in [("robot", &robot), ("map", &map)] {
+            if let Some(id) = v {
+                map::check_id(field, id).map_err(|e| ApiError::Validation(vec![e]))?;
+            }
+        }
+        let min_interval = match present(&q.max_hz) {
+            None => None,
+            Some(v) => match v.parse::<f64>() {
+                Ok(hz) if hz > 0.0 && hz <= 1000.0 => Some(Duration::from_secs_f64(1.0 / hz)),
+                _ => return Err(ApiError::field("max_hz", "must be a rate in (0, 1000] Hz")),
+            },
+        };
+        Ok(Self {
+            robot,
+            map,
+            min_interval,
+        })
+    }
+
+    fn wants(&self, e: &Event) -> bool {
+        self.robot.as_deref().is_none_or(|r| r == &*e.robot_id)
+            && self.map.as_deref().is_none_or(|m| m == &*e.map_id)
+    }
+}
+
+/// `GET /v1/poses/stream`.
+pub(super) async fn stream(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    query: Result<Query<StreamQuery>, QueryRejection>,
+) -> Result<Response, ApiError> {
+    let Query(q) = query.map_err(|e| ApiError::field("query", e.body_text()))?;
+    let filter = Filter::check(&q)?;
+    let after =
+        match headers.get("last-event-id").map(|v| v.to_str()) {
+            None => None,
+            Some(Ok(v)) => Some(v.trim().parse::<u64>().map_err(|_| {
+                ApiError::field("Last-Event-ID", "must be the id of an earlier event")
+            })?),
+            Some(Err(_)) => return Err(ApiError::field("Last-Event-ID", "must be ASCII")),
+        };
+    let (replay, live) = state.fleet.events().subscribe(after);
+    let (tx, rx) = mpsc::channel::<Out>(SUBSCRIBER_BUFFER);
+    let forward = Forwarder {
+        filter,
+        policy: state.fleet.config().status_policy(),
+        clock: state.fleet.clock().clone(),
+        last_pose: HashMap::new(),
+        tx,
+    };
+    tokio::spawn(forward.run(replay, live, state.fleet.events().closed()));
+    let events = ReceiverStream::new(rx).map(|o| Ok::<_, Infallible>(o.into_sse()));
+    Ok(Sse::new(events)
+        .keep_alive(KeepAlive::default())
+        .into_response())
+}
+
+/// One event on its way to a subscriber: SSE event name, id (none for `dropped`) and JSON data.
+#[derive(Debug, Clone, PartialEq)]
+struct Out {
+    name: &'static str,
+    id: Option<u64>,
+    data: serde_json::Value,
+}
+
+impl Out {
+    fn into_sse(self) -> SseEvent {
+        let event = SseEvent::default()
+            .event(self.name)
+            .data(self.data.to_string());
+        match self.id {
+            Some(id) => event.id(id.to_string()),
+            None => event,
+        }
+    }
+}
+
+/// One subscriber's task: filters, throttles and formats events into its SSE channel.
+struct Forwarder {
+    filter: Filter,
+    policy: StatusPolicy,
+    clock: Arc<dyn crate::clock::Clock>,
+    /// When the last pose event of each robot went out.
+    last_pose: HashMap<Arc<str>, Instant>,
+    tx: mpsc::Sender<Out>,
+}
+
+impl Forwarder {
+    async fn run(
+        mut self,
+        replay: Vec<Arc<Event>>,
+        mut live: broadcast::Receiver<Arc<Event>>,
+        mut closed: tokio::sync::watch::Receiver<bool>,
+    ) {
+        for e in replay {
+            if !self.forward(&e).await {
+                return;
+            }
+        }
+        loop {
+            let e = tokio::select! {
+                e = live.recv() => Some(e),
+                _ = closed.wait_for(|c| *c) => None,
+            };
+            let Some(e) = e else {
+                self.last_word("server_stopping", "the server is stopping")
+                    .await;
+                return;
+            };
+            match e {
+                Ok(e) => {
+                    if !self.forward(&e).await {
+                        return; // the subscriber went away
+                    }
+                }
+                Err(broadcast::error::RecvError::Lagged(missed)) => {
+                    let why = format!(
+                        "fell {missed} events behind; reconnect with Last-Event-ID to resume"
+                    );
+                    tracing::info!(missed, "live stream subscriber dropped: too slow");
+                    self.last_word("lagged", &why).await;
+                    return;
+                }
+                Err(broadcast::error::RecvError::Closed) => return,
+            }
+        }
+    }
+
+    /// Sends `e` when the filter and the rate let it through; false when the subscriber is gone.
+    async fn forward(&mut self, e: &Event) -> bool {
+        if !self.filter.wants(e) || !self.due(e) {
+            return true;
+        }
+        let out = Out {
+            name: e.kind.as_str(),
+            id: Some(e.id),
+            data: self.data(e),
+        };
+        self.tx.send(out).await.is_ok()
+    }
+
+    /// Whether a pose event of this robot is due under `max_hz` (other kinds always are).
+    fn due(&mut self, e: &Event) -> bool {
+        let (EventKind::Pose, Some(min)) = (e.kind, self.filter.min_interval) else {
+            return true;
+        };
+        let now = Instant::now();
+        match self.last_pose.get(&e.robot_id) {
+            Some(t) if now.duration_since(*t) < min => false,
+            _ => {
+                self.last_pose.insert(e.robot_id.clone(), now);
+                true
+            }
+        }
+    }
+
+    fn data(&self, e: &Event) -> serde_json::Value {
+        let robot = &*e.robot_id;
+        match &e.body {
+            EventBody::Pose(s) => {
+                let view = super::PoseView::new(robot, s, &self.policy, self.clock.now_ns());
+                match e.kind {
+                    EventKind::Status => serde_json::json!({
+                        "robot_id": robot, "status": view.status, "stamp": view.stamp,
+                    }),
+                    EventKind::Place => {
+                        serde_json::json!({ "robot_id": robot, "place": view.place })
+                    }
+                    _ => {
+                        // The REST pose, with the observation's sequence number for ordering.
+                        let mut v = serde_json::to_value(&view).unwrap_or_default();
+                        v["seq"] = s.seq.into();
+                        v
+                    }
+                }
+            }
+            EventBody::Connection(c) => serde_json::json!({
+                "robot_id": robot, "connection": ConnectionView::new(c.clone()),
+            }),
+        }
+    }
+
+    /// The final event of a dropped subscription; not waited on for long.
+    async fn last_word(&self, reason: &str, message: &str) {
+        let out = Out {
+            name: "dropped",
+            id: None,
+            data: serde_json::json!({ "reason": reason, "message": message }),
+        };
+        let _ = tokio::time::timeout(Duration::from_secs(1), self.tx.send(out)).await;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::clock::ManualClock;
+    use crate::fleet::{Connection, EventHub};
+
+    fn forwarder(filter: Filter, tx: mpsc::Sender<Out>) -> Forwarder {
+        Forwarder {
+            filter,
+            policy: StatusPolicy::default(),
+            clock: Arc::new(ManualClock::new(0)),
+            last_pose: HashMap::new(),
+            tx,
+        }
+    }
+
+    fn all() -> Filter {
+        Filter {
+            robot: None,
+            map: None,
+            min_interval: None,
+        }
+    }
+
+    fn publish(hub: &EventHub, robot: &str, n: usize) {
+        let (r, m): (Arc<str>, Arc<str>) = (robot.into(), "hall".into());
+        for _ in 0..n {
+            let body = EventBody::Connection(Connection::default());
+            hub.publish(&r, &m, EventKind::Connection, body);
+        }
+    }
+
+    #[tokio::test]
+    async fn a_stalled_subscriber_is_dropped_with_a_reason_and_the_hub_never_waits() {
+        let hub = EventHub::new(4);
+        let (replay, live) = hub.subscribe(None);
+        let (tx, mut rx) = mpsc::channel(1);
+        let task = tokio::spawn(forwarder(all(), tx).run(replay, live, hub.closed()));
+        // The subscriber reads nothing while 50 events go out: publishing never blocks.
+        publish(&hub, "rb", 50);
+        let mut got = Vec::new();
+        while let Some(o) = rx.recv().await {
+            got.push(o);
+        }
+        task.await.unwrap();
+        let last = got.last().unwrap();
+        assert_eq!(last.name, "dropped");
+        assert_eq!(last.data["reason"], "lagged");
+        assert!(got.len() < 50, "{} events", got.len());
+    }
+
+    #[tokio::test]
+    async fn the_filter_keeps_one_robot_and_closing_ends_the_stream() {
+        let hub = EventHub::new(16);
+        let (replay, live) = hub.subscribe(None);
+        let (tx, mut rx) = mpsc::channel(16);
+        let only = Filter {
+            robot: Some("rb-2".into()),
+            ..all()
+        };
+        let task = tokio::spawn(forwarder(only, tx).run(replay, live, hub.closed()));
+        publish(&hub, "rb-1", 2);
+        publish(&hub, "rb-2", 1);
+        let o = rx.recv().await.unwrap();
+        assert_eq!(
+            (o.name, o.id, &o.data["robot_id"]),
+            ("connection", Some(3), &serde_json::json!("rb-2"))
+        );
+        hub.close();
+        let o = rx.recv().await.unwrap();
+        assert_eq!(
+            (o.name, &o.data["reason"]),
+            ("dropped", &serde_json::json!("server_stopping"))
+        );
+        task.await.unwrap();
+    }
+
+    #[test]
+    fn bad_parameters_name_the_field() {
+        let q = |robot: &str, hz: &str| StreamQuery {
+            robot: Some(robot.into()),
+            map: None,
+            max_hz: Some(hz.into()),
+        };
+        assert!(Filter::check(&q("rb-1", "10")).is_ok());
+        for (query, field) in [
+            (q("rb 1", ""), "robot"),
+            (q("rb-1", "0"), "max_hz"),
+            (q("rb-1", "fast"), "max_hz"),
+        ] {
+            match Filter::check(&query) {
+                Err(ApiError::Validation(e)) => assert_eq!(e[0].field, field),
+                Err(other) => panic!("{other}"),
+                Ok(_) => panic!("{field} accepted"),
+            }
+        }
+    }
+}
