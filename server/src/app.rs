@@ -79,6 +79,7 @@ impl Application {
             keys,
             map_writes: Arc::new(tokio::sync::Mutex::new(())),
             places,
+            stream_tokens: Arc::new(http::StreamTokens::default()),
             limits: config.limits.clone(),
             ready: Arc::new(AtomicBool::new(true)),
         };

@@ -132,3 +132,56 @@ async fn every_pose_in_order_and_last_event_id_replays_the_rest() {
     drop(resumed);
     app.stop().await;
 }
+
+#[tokio::test]
+async fn a_browser_opens_the_stream_with_a_short_lived_token() {
+    let app = spawn_app().await;
+    let (status, viewer) = app
+        .post(
+            "/v1/keys",
+            &serde_json::json!({"id": "page", "role": "viewer"}),
+        )
+        .await;
+    assert!(status.is_success(), "{viewer}");
+    let viewer_key = viewer["key"].as_str().unwrap().to_owned();
+    let minted = reqwest::Client::new()
+        .post(format!("{}/v1/stream-tokens", app.base))
+        .bearer_auth(&viewer_key)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(minted.status(), 201, "a viewer key may mint");
+    let body: Value = minted.json().await.unwrap();
+    assert_eq!(body["expires_in_s"], 60);
+    let token = body["token"].as_str().unwrap();
+    let client = reqwest::Client::new();
+    let stream = |query: String| {
+        client
+            .get(format!("{}/v1/poses/stream?{query}", app.base))
+            .send()
+    };
+    let open = stream(format!("token={token}")).await.unwrap();
+    assert_eq!(open.status(), 200);
+    assert!(
+        open.headers()["content-type"]
+            .to_str()
+            .unwrap()
+            .starts_with("text/event-stream")
+    );
+    drop(open);
+    for query in [
+        "token=st_forged".to_string(),
+        String::new(),
+        "bogus=1".to_string(),
+    ] {
+        let r = stream(query.clone()).await.unwrap();
+        assert_eq!(r.status(), 401, "{query}");
+    }
+    let r = client
+        .post(format!("{}/v1/stream-tokens", app.base))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 401, "minting needs a key");
+    app.stop().await;
+}

@@ -73,7 +73,9 @@ pub async fn require_key(
         .map(str::trim)
         .ok_or(ApiError::Unauthorized)?;
     let role = state.keys.role_of(key).ok_or(ApiError::Unauthorized)?;
-    let reads = matches!(*req.method(), Method::GET | Method::HEAD);
+    // Minting a stream token only reads: viewers may.
+    let reads = matches!(*req.method(), Method::GET | Method::HEAD)
+        || req.uri().path().ends_with("/stream-tokens");
     if !reads && role != Role::Admin {
         return Err(ApiError::Forbidden(
             "change anything (viewer keys only read)",

@@ -12,6 +12,7 @@ mod place_model;
 mod places;
 mod pose_view;
 mod robots;
+mod stream_tokens;
 mod streams;
 mod trajectory;
 mod vocabularies;
@@ -29,6 +30,7 @@ pub use auth::KeyCache;
 pub use json::ApiJson;
 pub use place_model::Recognition;
 pub use pose_view::{AgvPosition, PoseView};
+pub use stream_tokens::StreamTokens;
 
 use crate::config::Limits;
 use crate::fleet::Fleet;
@@ -52,6 +54,8 @@ pub struct AppState {
     pub limits: Limits,
     /// False once shutdown began.
     pub ready: Arc<AtomicBool>,
+    /// Short-lived tokens for live streams opened without a header (browsers).
+    pub stream_tokens: Arc<StreamTokens>,
 }
 
 /// Builds the router over `state`.
@@ -63,7 +67,7 @@ pub fn router(state: AppState) -> Router {
         .merge(places::routes())
         .merge(place_model::routes())
         .merge(vocabularies::routes())
-        .route("/poses/stream", get(streams::stream))
+        .route("/stream-tokens", axum::routing::post(stream_tokens::mint))
         .route_layer(axum::middleware::from_fn_with_state(
             state.clone(),
             auth::require_key,
@@ -71,6 +75,8 @@ pub fn router(state: AppState) -> Router {
     Router::new()
         .route("/healthz", get(healthz))
         .route("/readyz", get(readyz))
+        // The stream authenticates itself: by key, or by a stream token in its URL.
+        .route("/v1/poses/stream", get(streams::stream))
         .nest("/v1", api)
         .layer(DefaultBodyLimit::max(state.limits.max_body_bytes))
         .layer(TraceLayer::new_for_http())

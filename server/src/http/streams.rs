@@ -37,6 +37,8 @@ pub(super) struct StreamQuery {
     robot: Option<String>,
     map: Option<String>,
     max_hz: Option<String>,
+    /// A stream token (for clients that cannot send an `Authorization` header).
+    token: Option<String>,
 }
 
 /// What one subscriber wants.
@@ -83,7 +85,15 @@ pub(super) async fn stream(
     headers: HeaderMap,
     query: Result<Query<StreamQuery>, QueryRejection>,
 ) -> Result<Response, ApiError> {
-    let Query(q) = query.map_err(|e| ApiError::field("query", e.body_text()))?;
+    // A malformed query is only explained to a caller with a key.
+    let Query(q) = match query {
+        Ok(q) => q,
+        Err(e) => {
+            authorize(&state, &headers, None)?;
+            return Err(ApiError::field("query", e.body_text()));
+        }
+    };
+    authorize(&state, &headers, q.token.as_deref())?;
     let filter = Filter::check(&q)?;
     let after =
         match headers.get("last-event-id").map(|v| v.to_str()) {
@@ -107,6 +117,23 @@ pub(super) async fn stream(
     Ok(Sse::new(events)
         .keep_alive(KeepAlive::default())
         .into_response())
+}
+
+/// Any API key in the `Authorization` header, or a live stream token in `token`.
+fn authorize(state: &AppState, headers: &HeaderMap, token: Option<&str>) -> Result<(), ApiError> {
+    let key = headers
+        .get(axum::http::header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "))
+        .map(str::trim);
+    let by_key = key.is_some_and(|k| state.keys.role_of(k).is_some());
+    let now = state.fleet.clock().now_ns();
+    let by_token = token.is_some_and(|t| state.stream_tokens.valid(t, now));
+    if by_key || by_token {
+        Ok(())
+    } else {
+        Err(ApiError::Unauthorized)
+    }
 }
 
 /// One event on its way to a subscriber: SSE event name, id (none for `dropped`) and JSON data.
@@ -328,6 +355,7 @@ mod tests {
             robot: Some(robot.into()),
             map: None,
             max_hz: Some(hz.into()),
+            token: None,
         };
         assert!(Filter::check(&q("rb-1", "10")).is_ok());
         for (query, field) in [

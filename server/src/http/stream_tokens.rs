@@ -1,0 +1,83 @@
+//! Short-lived stream tokens: a browser's `EventSource` cannot send an `Authorization` header, so
+//! a page mints a token with its API key (`POST /v1/stream-tokens`, viewer keys too) and opens
+//! `GET /v1/poses/stream?token=…`. A token lives [`TOKEN_TTL_S`] seconds (reusable meanwhile, so
+//! `EventSource`'s own reconnections work), is kept only as a hash, and grants only the stream.
+
+use std::collections::HashMap;
+use std::sync::Mutex;
+
+use axum::Json;
+use axum::extract::State;
+use axum::http::StatusCode;
+
+use super::AppState;
+use crate::secret;
+
+/// How long a stream token lives, seconds.
+pub const TOKEN_TTL_S: u64 = 60;
+/// Most unexpired tokens held at once; beyond it minting is refused (409).
+pub const MAX_TOKENS: usize = 10_000;
+
+/// The live tokens: hash → expiry (server clock, UNIX-epoch ns).
+#[derive(Debug, Default)]
+pub struct StreamTokens {
+    by_hash: Mutex<HashMap<String, i64>>,
+}
+
+impl StreamTokens {
+    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<String, i64>> {
+        self.by_hash.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// A new token valid until `now_ns` + [`TOKEN_TTL_S`]; `None` when [`MAX_TOKENS`] are live.
+    pub fn mint(&self, now_ns: i64) -> Option<secret::Secret> {
+        let mut tokens = self.lock();
+        tokens.retain(|_, expiry| *expiry > now_ns);
+        if tokens.len() >= MAX_TOKENS {
+            return None;
+        }
+        let token = secret::generate("st_");
+        let ttl = asterism_model::time::whole_s_to_ns(TOKEN_TTL_S);
+        tokens.insert(secret::hash(token.expose()), now_ns.saturating_add(ttl));
+        Some(token)
+    }
+
+    /// Whether `token` is live at `now_ns`.
+    pub fn valid(&self, token: &str, now_ns: i64) -> bool {
+        self.lock()
+            .get(&secret::hash(token))
+            .is_some_and(|expiry| *expiry > now_ns)
+    }
+}
+
+/// `POST /v1/stream-tokens`: `{"token": "st_…", "expires_in_s": 60}`.
+pub(super) async fn mint(
+    State(state): State<AppState>,
+) -> Result<(StatusCode, Json<serde_json::Value>), crate::error::ApiError> {
+    let now = state.fleet.clock().now_ns();
+    let token = state.stream_tokens.mint(now).ok_or_else(|| {
+        crate::error::ApiError::Conflict(format!(
+            "{MAX_TOKENS} stream tokens are live; try again within {TOKEN_TTL_S} s"
+        ))
+    })?;
+    Ok((
+        StatusCode::CREATED,
+        Json(serde_json::json!({ "token": token.expose(), "expires_in_s": TOKEN_TTL_S })),
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tokens_live_for_their_ttl_only() {
+        let tokens = StreamTokens::default();
+        let t = tokens.mint(0).unwrap();
+        assert!(t.expose().starts_with("st_"));
+        assert!(tokens.valid(t.expose(), 1));
+        let ttl = asterism_model::time::whole_s_to_ns(TOKEN_TTL_S);
+        assert!(!tokens.valid(t.expose(), ttl));
+        assert!(!tokens.valid("st_forged", 1));
+    }
+}
