@@ -185,3 +185,77 @@ async fn a_browser_opens_the_stream_with_a_short_lived_token() {
     assert_eq!(r.status(), 401, "minting needs a key");
     app.stop().await;
 }
+
+#[tokio::test]
+async fn the_websocket_carries_the_same_events_and_resumes_after_an_id() {
+    use tokio_stream::StreamExt;
+    use tokio_tungstenite::tungstenite::Message;
+    let app = spawn_app().await;
+    let map = app.create_demo_map("hall").await;
+    let token = app.register("rb-1", "hall").await;
+    let minted = reqwest::Client::new()
+        .post(format!("{}/v1/stream-tokens", app.base))
+        .bearer_auth(ADMIN_KEY)
+        .send()
+        .await
+        .unwrap();
+    let st: Value = minted.json().await.unwrap();
+    let url = format!(
+        "ws://{}/v1/poses/ws?robot=rb-1&token={}",
+        app.http,
+        st["token"].as_str().unwrap()
+    );
+    let (mut ws, _) = tokio_tungstenite::connect_async(url.as_str())
+        .await
+        .unwrap();
+    let mut robot = synth_robot(&map, 9);
+    let mut link = app.link("rb-1", &token, &robot).await;
+    for _ in 0..5 {
+        link.observe(robot.next_observation()).await.unwrap();
+        link.answers().await.unwrap();
+    }
+    let mut events: Vec<Value> = Vec::new();
+    while events.iter().filter(|e| e["event"] == "pose").count() < 5 {
+        let msg = tokio::time::timeout(Duration::from_secs(10), ws.next())
+            .await
+            .expect("a message within 10 s")
+            .unwrap()
+            .unwrap();
+        if let Message::Text(t) = msg {
+            events.push(serde_json::from_str(t.as_str()).unwrap());
+        }
+    }
+    assert_eq!(events[0]["event"], "connection");
+    let poses: Vec<&Value> = events.iter().filter(|e| e["event"] == "pose").collect();
+    let seqs: Vec<u64> = poses
+        .iter()
+        .map(|e| e["data"]["seq"].as_u64().unwrap())
+        .collect();
+    assert_eq!(seqs, [1, 2, 3, 4, 5]);
+    // Resuming after the second pose replays the third to the fifth.
+    let after = poses[1]["id"].as_u64().unwrap();
+    let resume = format!("{url}&last_event_id={after}");
+    let (mut again, _) = tokio_tungstenite::connect_async(resume.as_str())
+        .await
+        .unwrap();
+    let mut replayed = Vec::new();
+    while replayed.len() < 3 {
+        let msg = tokio::time::timeout(Duration::from_secs(10), again.next())
+            .await
+            .unwrap()
+            .unwrap()
+            .unwrap();
+        if let Message::Text(t) = msg {
+            let e: Value = serde_json::from_str(t.as_str()).unwrap();
+            if e["event"] == "pose" {
+                replayed.push(e["data"]["seq"].as_u64().unwrap());
+            }
+        }
+    }
+    assert_eq!(replayed, [3, 4, 5]);
+    // No key and no token: refused before the upgrade.
+    let refused = tokio_tungstenite::connect_async(format!("ws://{}/v1/poses/ws", app.http)).await;
+    assert!(refused.is_err());
+    drop((ws, again, link));
+    app.stop().await;
+}

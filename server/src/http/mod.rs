@@ -77,6 +77,7 @@ pub fn router(state: AppState) -> Router {
         .route("/readyz", get(readyz))
         // The stream authenticates itself: by key, or by a stream token in its URL.
         .route("/v1/poses/stream", get(streams::stream))
+        .route("/v1/poses/ws", get(streams::websocket))
         .nest("/v1", api)
         .layer(DefaultBodyLimit::max(state.limits.max_body_bytes))
         .layer(TraceLayer::new_for_http())

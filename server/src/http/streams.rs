@@ -1,5 +1,5 @@
-//! Live pose streams: `GET /v1/poses/stream` (Server-Sent Events) for all robots, one robot or
-//! one map, with an optional per-subscriber pose rate. Events: `pose`, `status`, `place`,
+//! Live pose streams: `GET /v1/poses/stream` (Server-Sent Events) and `GET /v1/poses/ws`
+//! (WebSocket) for all robots, one robot or one map, with an optional per-subscriber pose rate. Events: `pose`, `status`, `place`,
 //! `connection`, each with the robot id and the event id (SSE `id`); `Last-Event-ID` replays the
 //! events still in memory. A subscriber that falls behind is dropped after a final `dropped`
 //! event that says why; no subscriber ever slows the filters.
@@ -10,6 +10,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use axum::extract::rejection::QueryRejection;
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Query, State};
 use axum::http::HeaderMap;
 use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
@@ -39,6 +40,8 @@ pub(super) struct StreamQuery {
     max_hz: Option<String>,
     /// A stream token (for clients that cannot send an `Authorization` header).
     token: Option<String>,
+    /// The event to resume after, for clients that cannot send `Last-Event-ID`.
+    last_event_id: Option<String>,
 }
 
 /// What one subscriber wants.
@@ -85,24 +88,58 @@ pub(super) async fn stream(
     headers: HeaderMap,
     query: Result<Query<StreamQuery>, QueryRejection>,
 ) -> Result<Response, ApiError> {
+    let rx = open(&state, &headers, query)?;
+    let events = ReceiverStream::new(rx).map(|o| Ok::<_, Infallible>(o.into_sse()));
+    Ok(Sse::new(events)
+        .keep_alive(KeepAlive::default())
+        .into_response())
+}
+
+/// `GET /v1/poses/ws`: the same events over a WebSocket, one JSON text message each:
+/// `{"event": "pose", "id": 17, "data": {…}}`. Resume with `last_event_id=` (or the
+/// `Last-Event-ID` header).
+pub(super) async fn websocket(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    query: Result<Query<StreamQuery>, QueryRejection>,
+    upgrade: WebSocketUpgrade,
+) -> Result<Response, ApiError> {
+    let rx = open(&state, &headers, query)?;
+    Ok(upgrade.on_upgrade(move |socket| pump(socket, rx)))
+}
+
+/// Sends the subscriber's events until either side ends, then closes the socket.
+async fn pump(mut socket: WebSocket, mut rx: mpsc::Receiver<Out>) {
+    while let Some(o) = rx.recv().await {
+        let text = serde_json::json!({ "event": o.name, "id": o.id, "data": o.data });
+        if socket
+            .send(Message::Text(text.to_string().into()))
+            .await
+            .is_err()
+        {
+            return; // the client went away
+        }
+    }
+    let _ = socket.send(Message::Close(None)).await;
+}
+
+/// Checks the caller and the query, and starts the subscriber's forwarder.
+fn open(
+    state: &AppState,
+    headers: &HeaderMap,
+    query: Result<Query<StreamQuery>, QueryRejection>,
+) -> Result<mpsc::Receiver<Out>, ApiError> {
     // A malformed query is only explained to a caller with a key.
     let Query(q) = match query {
         Ok(q) => q,
         Err(e) => {
-            authorize(&state, &headers, None)?;
+            authorize(state, headers, None)?;
             return Err(ApiError::field("query", e.body_text()));
         }
     };
-    authorize(&state, &headers, q.token.as_deref())?;
+    authorize(state, headers, q.token.as_deref())?;
     let filter = Filter::check(&q)?;
-    let after =
-        match headers.get("last-event-id").map(|v| v.to_str()) {
-            None => None,
-            Some(Ok(v)) => Some(v.trim().parse::<u64>().map_err(|_| {
-                ApiError::field("Last-Event-ID", "must be the id of an earlier event")
-            })?),
-            Some(Err(_)) => return Err(ApiError::field("Last-Event-ID", "must be ASCII")),
-        };
+    let after = last_event_id(headers, &q)?;
     let (replay, live) = state.fleet.events().subscribe(after);
     let (tx, rx) = mpsc::channel::<Out>(SUBSCRIBER_BUFFER);
     let forward = Forwarder {
@@ -113,10 +150,28 @@ pub(super) async fn stream(
         tx,
     };
     tokio::spawn(forward.run(replay, live, state.fleet.events().closed()));
-    let events = ReceiverStream::new(rx).map(|o| Ok::<_, Infallible>(o.into_sse()));
-    Ok(Sse::new(events)
-        .keep_alive(KeepAlive::default())
-        .into_response())
+    Ok(rx)
+}
+
+/// The event to resume after: the `Last-Event-ID` header, else `last_event_id=`.
+fn last_event_id(headers: &HeaderMap, q: &StreamQuery) -> Result<Option<u64>, ApiError> {
+    let (field, value) = match headers.get("last-event-id") {
+        Some(v) => (
+            "Last-Event-ID",
+            v.to_str()
+                .map_err(|_| ApiError::field("Last-Event-ID", "must be ASCII"))?
+                .to_owned(),
+        ),
+        None => match q.last_event_id.as_deref().filter(|v| !v.is_empty()) {
+            Some(v) => ("last_event_id", v.to_owned()),
+            None => return Ok(None),
+        },
+    };
+    value
+        .trim()
+        .parse::<u64>()
+        .map(Some)
+        .map_err(|_| ApiError::field(field, "must be the id of an earlier event"))
 }
 
 /// Any API key in the `Authorization` header, or a live stream token in `token`.
@@ -356,6 +411,7 @@ mod tests {
             map: None,
             max_hz: Some(hz.into()),
             token: None,
+            last_event_id: None,
         };
         assert!(Filter::check(&q("rb-1", "10")).is_ok());
         for (query, field) in [
