@@ -49,6 +49,9 @@ enum Bench {
         /// Seconds of streaming.
         #[arg(long, default_value_t = 10.0)]
         seconds: f64,
+        /// Live-stream (SSE) subscribers reading every robot's events meanwhile.
+        #[arg(long, default_value_t = 0)]
+        subscribers: usize,
         /// Write the report as JSON here.
         #[arg(long)]
         json: Option<std::path::PathBuf>,
@@ -114,9 +117,11 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             robots,
             rate,
             seconds,
+            subscribers,
             json,
         })) => {
             let opts = asterism::bench::fleet::FleetOptions {
+                subscribers,
                 robots,
                 rate_hz: rate,
                 seconds,

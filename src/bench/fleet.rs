@@ -15,6 +15,7 @@ use nalgebra::Vector2;
 use serde::Serialize;
 use tokio::sync::watch;
 
+use crate::bench::fanout::{FanoutReport, Subscribers};
 use crate::bench::server::BenchServer;
 use crate::link;
 use crate::synth::{SynthParams, SynthRobot, demo_map};
@@ -30,6 +31,8 @@ pub struct FleetOptions {
     pub seconds: f64,
     /// Where to write the JSON report.
     pub json: Option<PathBuf>,
+    /// Live-stream (SSE) subscribers reading every robot's events meanwhile.
+    pub subscribers: usize,
 }
 
 /// The measured figures.
@@ -47,6 +50,8 @@ pub struct FleetReport {
     pub throughput_per_s: f64,
     /// Observation-to-pose latency percentiles, milliseconds.
     pub latency_ms: Percentiles,
+    /// What the live-stream subscribers received.
+    pub fanout: FanoutReport,
     /// The machine the figures come from.
     pub machine: String,
 }
@@ -93,6 +98,10 @@ pub async fn run(opts: &FleetOptions) -> anyhow::Result<FleetReport> {
         opts.seconds > 0.0 && opts.seconds <= 600.0,
         "--seconds must be in (0, 600]"
     );
+    anyhow::ensure!(
+        opts.subscribers <= 1000,
+        "--subscribers must be in 0..=1000"
+    );
     let server = BenchServer::start().await?;
     let grpc = server.grpc;
     let map = demo_map("bench-hall", 12, 12, 2.0);
@@ -110,6 +119,8 @@ pub async fn run(opts: &FleetOptions) -> anyhow::Result<FleetReport> {
         let session = link::open(grpc, token, robot.hello(&format!("robot-{i}"))).await?;
         sessions.push((session, robot));
     }
+    let api = format!("http://{}/v1", server.http);
+    let subscribers = Subscribers::open(&api, &server.admin_key, opts.subscribers).await?;
     let (go_tx, go_rx) = watch::channel(false);
     let mut tasks = Vec::new();
     for (i, (session, robot)) in sessions.into_iter().enumerate() {
@@ -132,6 +143,9 @@ pub async fn run(opts: &FleetOptions) -> anyhow::Result<FleetReport> {
         failed += f;
     }
     let elapsed = started.elapsed().as_secs_f64();
+    // The last events reach the subscribers.
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let fanout = subscribers.finish().await?;
     server.stop().await?;
     let report = FleetReport {
         robots: opts.robots,
@@ -140,6 +154,7 @@ pub async fn run(opts: &FleetOptions) -> anyhow::Result<FleetReport> {
         failed,
         throughput_per_s: latencies.len() as f64 / elapsed,
         latency_ms: percentiles(latencies),
+        fanout,
         machine: machine(),
     };
     print_table(&report);
@@ -260,4 +275,13 @@ fn print_table(r: &FleetReport) {
     println!("{:<28} {:>12.2}", "latency p90 (ms)", r.latency_ms.p90);
     println!("{:<28} {:>12.2}", "latency p99 (ms)", r.latency_ms.p99);
     println!("{:<28} {:>12.2}", "latency max (ms)", r.latency_ms.max);
+    if r.fanout.subscribers > 0 {
+        let f = &r.fanout;
+        println!("{:<28} {:>12}", "stream subscribers", f.subscribers);
+        println!(
+            "{:<28} {:>12}",
+            "pose events, fewest per sub", f.min_pose_events
+        );
+        println!("{:<28} {:>12}", "subscribers dropped", f.dropped);
+    }
 }

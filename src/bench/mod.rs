@@ -1,6 +1,7 @@
 //! `asterism bench …`: measurements that print tables and write JSON (and plots).
 
 pub mod accuracy;
+pub mod fanout;
 pub mod fleet;
 pub mod metrics;
 pub mod plots;

@@ -12,6 +12,7 @@ async fn the_fleet_benchmark_measures_a_small_fleet_and_writes_json() {
         rate_hz: 20.0,
         seconds: 0.5,
         json: Some(json.clone()),
+        subscribers: 2,
     };
     let report = run(&opts).await.expect("benchmark runs");
     assert_eq!(
@@ -19,6 +20,12 @@ async fn the_fleet_benchmark_measures_a_small_fleet_and_writes_json() {
         "3 robots × 10 observations all answered"
     );
     assert_eq!(report.failed, 0);
+    let f = &report.fanout;
+    assert_eq!((f.subscribers, f.dropped), (2, 0));
+    assert_eq!(
+        f.min_pose_events, 30,
+        "each subscriber saw every pose: {f:?}"
+    );
     let l = &report.latency_ms;
     assert!(
         l.p50 > 0.0 && l.p50 <= l.p90 && l.p90 <= l.p99 && l.p99 <= l.max,

@@ -229,7 +229,7 @@ async fn the_websocket_carries_the_same_events_and_resumes_after_an_id() {
     let poses: Vec<&Value> = events.iter().filter(|e| e["event"] == "pose").collect();
     let seqs: Vec<u64> = poses
         .iter()
-        .map(|e| e["data"]["seq"].as_u64().unwrap())
+        .map(|e| e["data"]["seq"].as_u64().unwrap_or_else(|| panic!("{e}")))
         .collect();
     assert_eq!(seqs, [1, 2, 3, 4, 5]);
     // Resuming after the second pose replays the third to the fifth.

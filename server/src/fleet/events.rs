@@ -4,7 +4,7 @@
 //! it lagged) and to a ring of the latest events, which a reconnecting subscriber replays from.
 
 use std::collections::VecDeque;
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use tokio::sync::{broadcast, watch};
 
@@ -58,6 +58,9 @@ pub struct Event {
     pub kind: EventKind,
     /// The state it reports.
     pub body: EventBody,
+    /// The event's JSON as the streams send it, made once by the first subscriber that sends
+    /// it and shared by the others.
+    pub rendered: OnceLock<Arc<str>>,
 }
 
 struct Ring {
@@ -110,6 +113,7 @@ impl EventHub {
             map_id: map_id.clone(),
             kind,
             body,
+            rendered: OnceLock::new(),
         });
         if ring.recent.len() == self.capacity {
             ring.recent.pop_front();

@@ -111,12 +111,10 @@ pub(super) async fn websocket(
 /// Sends the subscriber's events until either side ends, then closes the socket.
 async fn pump(mut socket: WebSocket, mut rx: mpsc::Receiver<Out>) {
     while let Some(o) = rx.recv().await {
-        let text = serde_json::json!({ "event": o.name, "id": o.id, "data": o.data });
-        if socket
-            .send(Message::Text(text.to_string().into()))
-            .await
-            .is_err()
-        {
+        // The data is already JSON: splice it in rather than quoting it.
+        let id = o.id.map_or_else(|| "null".to_owned(), |i| i.to_string());
+        let text = format!(r#"{{"event":"{}","id":{id},"data":{}}}"#, o.name, o.data);
+        if socket.send(Message::Text(text.into())).await.is_err() {
             return; // the client went away
         }
     }
@@ -196,14 +194,12 @@ fn authorize(state: &AppState, headers: &HeaderMap, token: Option<&str>) -> Resu
 struct Out {
     name: &'static str,
     id: Option<u64>,
-    data: serde_json::Value,
+    data: Arc<str>,
 }
 
 impl Out {
     fn into_sse(self) -> SseEvent {
-        let event = SseEvent::default()
-            .event(self.name)
-            .data(self.data.to_string());
+        let event = SseEvent::default().event(self.name).data(&*self.data);
         match self.id {
             Some(id) => event.id(id.to_string()),
             None => event,
@@ -267,10 +263,12 @@ impl Forwarder {
         if !self.filter.wants(e) || !self.due(e) {
             return true;
         }
+        // Rendered once per event, whichever subscriber comes first.
+        let data = e.rendered.get_or_init(|| self.data(e).to_string().into());
         let out = Out {
             name: e.kind.as_str(),
             id: Some(e.id),
-            data: self.data(e),
+            data: data.clone(),
         };
         self.tx.send(out).await.is_ok()
     }
@@ -321,7 +319,9 @@ impl Forwarder {
         let out = Out {
             name: "dropped",
             id: None,
-            data: serde_json::json!({ "reason": reason, "message": message }),
+            data: serde_json::json!({ "reason": reason, "message": message })
+                .to_string()
+                .into(),
         };
         let _ = tokio::time::timeout(Duration::from_secs(1), self.tx.send(out)).await;
     }
@@ -341,6 +341,10 @@ mod tests {
             last_pose: HashMap::new(),
             tx,
         }
+    }
+
+    fn json(o: &Out) -> serde_json::Value {
+        serde_json::from_str(&o.data).unwrap()
     }
 
     fn all() -> Filter {
@@ -374,7 +378,7 @@ mod tests {
         task.await.unwrap();
         let last = got.last().unwrap();
         assert_eq!(last.name, "dropped");
-        assert_eq!(last.data["reason"], "lagged");
+        assert_eq!(json(last)["reason"], "lagged");
         assert!(got.len() < 50, "{} events", got.len());
     }
 
@@ -392,14 +396,14 @@ mod tests {
         publish(&hub, "rb-2", 1);
         let o = rx.recv().await.unwrap();
         assert_eq!(
-            (o.name, o.id, &o.data["robot_id"]),
-            ("connection", Some(3), &serde_json::json!("rb-2"))
+            (o.name, o.id, json(&o)["robot_id"].clone()),
+            ("connection", Some(3), serde_json::json!("rb-2"))
         );
         hub.close();
         let o = rx.recv().await.unwrap();
         assert_eq!(
-            (o.name, &o.data["reason"]),
-            ("dropped", &serde_json::json!("server_stopping"))
+            (o.name, json(&o)["reason"].clone()),
+            ("dropped", serde_json::json!("server_stopping"))
         );
         task.await.unwrap();
     }
