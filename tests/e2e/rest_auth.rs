@@ -94,3 +94,44 @@ async fn oversize_and_non_json_bodies_are_refused_in_the_error_format() {
     assert_eq!(res.status(), reqwest::StatusCode::UNSUPPORTED_MEDIA_TYPE);
     app.stop().await;
 }
+
+/// The router's own refusals use the one error shape: an unknown route, a method the route does
+/// not take, a path that is not UTF-8.
+#[tokio::test]
+async fn router_refusals_answer_in_the_error_format() {
+    let app = crate::harness::spawn_app().await;
+    for (method, path, status, code) in [
+        (reqwest::Method::GET, "/v1/no-such-thing", 404, "not_found"),
+        (reqwest::Method::GET, "/nowhere", 404, "not_found"),
+        (
+            reqwest::Method::PATCH,
+            "/v1/maps",
+            405,
+            "method_not_allowed",
+        ),
+        (reqwest::Method::GET, "/v1/robots/%FF", 400, "bad_request"),
+    ] {
+        let r = reqwest::Client::new()
+            .request(method.clone(), format!("{}{path}", app.base))
+            .bearer_auth(crate::harness::ADMIN_KEY)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status().as_u16(), status, "{method} {path}");
+        if status == 405 {
+            assert!(r.headers().contains_key("allow"), "405 keeps Allow");
+        }
+        let body: serde_json::Value = r
+            .json()
+            .await
+            .unwrap_or_else(|e| panic!("{method} {path}: {e}"));
+        assert_eq!(body["error"]["code"], code, "{method} {path}: {body}");
+        assert!(
+            body["error"]["message"]
+                .as_str()
+                .is_some_and(|m| !m.is_empty()),
+            "{body}"
+        );
+    }
+    app.stop().await;
+}

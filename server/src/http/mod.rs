@@ -10,6 +10,7 @@ mod keys;
 mod maps;
 mod place_model;
 mod places;
+mod plain_errors;
 mod pose_view;
 mod robots;
 mod stream_tokens;
@@ -79,9 +80,16 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/poses/stream", get(streams::stream))
         .route("/v1/poses/ws", get(streams::websocket))
         .nest("/v1", api)
+        .fallback(not_found)
+        .layer(axum::middleware::map_response(plain_errors::json_errors))
         .layer(DefaultBodyLimit::max(state.limits.max_body_bytes))
         .layer(TraceLayer::new_for_http())
         .with_state(state)
+}
+
+/// Any path no route serves.
+async fn not_found(uri: axum::http::Uri) -> crate::error::ApiError {
+    crate::error::ApiError::not_found("route", uri.path())
 }
 
 async fn healthz() -> &'static str {
