@@ -63,6 +63,16 @@ pub struct Event {
     pub rendered: OnceLock<Arc<str>>,
 }
 
+/// A new subscriber's start: what it can replay, what it cannot, and the live events.
+pub struct Subscription {
+    /// The kept events after the subscriber's last one, oldest first.
+    pub replay: Vec<Arc<Event>>,
+    /// Events after the subscriber's last one that are no longer kept.
+    pub missed: u64,
+    /// Every event from now on.
+    pub live: broadcast::Receiver<Arc<Event>>,
+}
+
 struct Ring {
     next_id: u64,
     recent: VecDeque<Arc<Event>>,
@@ -126,16 +136,23 @@ impl EventHub {
 
     /// A subscription: the kept events after `after` (none without it), then every new one. Taken
     /// under the ring's lock, so nothing is missed or repeated between the two.
-    pub fn subscribe(
-        &self,
-        after: Option<u64>,
-    ) -> (Vec<Arc<Event>>, broadcast::Receiver<Arc<Event>>) {
+    pub fn subscribe(&self, after: Option<u64>) -> Subscription {
         let ring = self.lock();
-        let replay = match after {
-            Some(a) => ring.recent.iter().filter(|e| e.id > a).cloned().collect(),
-            None => Vec::new(),
+        let (replay, missed) = match after {
+            Some(a) => {
+                let replay: Vec<Arc<Event>> =
+                    ring.recent.iter().filter(|e| e.id > a).cloned().collect();
+                // Events after `a` that are no longer kept.
+                let first_kept = replay.first().map_or(ring.next_id, |e| e.id);
+                (replay, first_kept.saturating_sub(a.saturating_add(1)))
+            }
+            None => (Vec::new(), 0),
         };
-        (replay, self.tx.subscribe())
+        Subscription {
+            replay,
+            missed,
+            live: self.tx.subscribe(),
+        }
     }
 
     /// Ends every subscription (the server is stopping).
@@ -164,18 +181,21 @@ mod tests {
         for _ in 0..5 {
             hub.publish(&r, &m, EventKind::Connection, body());
         }
-        let (replay, _) = hub.subscribe(Some(2));
-        assert_eq!(replay.iter().map(|e| e.id).collect::<Vec<_>>(), [3, 4, 5]);
-        let (replay, _) = hub.subscribe(Some(0));
-        assert_eq!(replay.len(), 3, "only the latest `capacity` are kept");
-        assert!(hub.subscribe(None).0.is_empty());
+        let s = hub.subscribe(Some(2));
+        assert_eq!(s.replay.iter().map(|e| e.id).collect::<Vec<_>>(), [3, 4, 5]);
+        assert_eq!(s.missed, 0);
+        let s = hub.subscribe(Some(0));
+        assert_eq!(s.replay.len(), 3, "only the latest `capacity` are kept");
+        assert_eq!(s.missed, 2, "events 1 and 2 are gone");
+        assert_eq!(hub.subscribe(Some(5)).missed, 0, "up to date");
+        assert!(hub.subscribe(None).replay.is_empty());
     }
 
     #[tokio::test]
     async fn a_subscriber_gets_new_events_and_a_slow_one_lags() {
         let hub = EventHub::new(2);
         let (r, m): (Arc<str>, Arc<str>) = ("rb".into(), "map".into());
-        let (_, mut live) = hub.subscribe(None);
+        let mut live = hub.subscribe(None).live;
         hub.publish(&r, &m, EventKind::Pose, body());
         assert_eq!(live.recv().await.unwrap().id, 1);
         for _ in 0..5 {

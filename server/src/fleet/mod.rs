@@ -26,7 +26,7 @@ use tokio::task::JoinHandle;
 
 pub use actor::{Command, Observed};
 pub use connection::{Connection, ConnectionCell, ConnectionState};
-pub use events::{Event, EventBody, EventHub, EventKind};
+pub use events::{Event, EventBody, EventHub, EventKind, Subscription};
 pub use history::HistoryConfig;
 pub use input::{LedInput, ObsCode, ObsError, ObservationInput, Words};
 pub use localizer::Localizer;

@@ -25,7 +25,7 @@ use super::AppState;
 use super::robots::ConnectionView;
 use crate::error::ApiError;
 use crate::filter::StatusPolicy;
-use crate::fleet::{Event, EventBody, EventKind};
+use crate::fleet::{Event, EventBody, EventKind, Subscription};
 use asterism_model::map;
 
 /// SSE events buffered per subscriber before the network; beyond them it lags in the hub.
@@ -138,7 +138,7 @@ fn open(
     authorize(state, headers, q.token.as_deref())?;
     let filter = Filter::check(&q)?;
     let after = last_event_id(headers, &q)?;
-    let (replay, live) = state.fleet.events().subscribe(after);
+    let subscription = state.fleet.events().subscribe(after);
     let (tx, rx) = mpsc::channel::<Out>(SUBSCRIBER_BUFFER);
     let forward = Forwarder {
         filter,
@@ -147,7 +147,7 @@ fn open(
         last_pose: HashMap::new(),
         tx,
     };
-    tokio::spawn(forward.run(replay, live, state.fleet.events().closed()));
+    tokio::spawn(forward.run(subscription, state.fleet.events().closed()));
     Ok(rx)
 }
 
@@ -220,10 +220,17 @@ struct Forwarder {
 impl Forwarder {
     async fn run(
         mut self,
-        replay: Vec<Arc<Event>>,
-        mut live: broadcast::Receiver<Arc<Event>>,
+        subscription: Subscription,
         mut closed: tokio::sync::watch::Receiver<bool>,
     ) {
+        let Subscription {
+            replay,
+            missed,
+            mut live,
+        } = subscription;
+        if missed > 0 && !self.gap(missed).await {
+            return;
+        }
         for e in replay {
             if !self.forward(&e).await {
                 return;
@@ -314,6 +321,21 @@ impl Forwarder {
         }
     }
 
+    /// Tells a resuming subscriber that `missed` events after its last one are no longer kept;
+    /// false when the subscriber is gone.
+    async fn gap(&self, missed: u64) -> bool {
+        let data = serde_json::json!({
+            "missed": missed,
+            "message": format!("{missed} events after Last-Event-ID are no longer kept; read the current state over REST"),
+        });
+        let out = Out {
+            name: "gap",
+            id: None,
+            data: data.to_string().into(),
+        };
+        self.tx.send(out).await.is_ok()
+    }
+
     /// The final event of a dropped subscription; not waited on for long.
     async fn last_word(&self, reason: &str, message: &str) {
         let out = Out {
@@ -366,9 +388,9 @@ mod tests {
     #[tokio::test]
     async fn a_stalled_subscriber_is_dropped_with_a_reason_and_the_hub_never_waits() {
         let hub = EventHub::new(4);
-        let (replay, live) = hub.subscribe(None);
+        let subscription = hub.subscribe(None);
         let (tx, mut rx) = mpsc::channel(1);
-        let task = tokio::spawn(forwarder(all(), tx).run(replay, live, hub.closed()));
+        let task = tokio::spawn(forwarder(all(), tx).run(subscription, hub.closed()));
         // The subscriber reads nothing while 50 events go out: publishing never blocks.
         publish(&hub, "rb", 50);
         let mut got = Vec::new();
@@ -385,13 +407,13 @@ mod tests {
     #[tokio::test]
     async fn the_filter_keeps_one_robot_and_closing_ends_the_stream() {
         let hub = EventHub::new(16);
-        let (replay, live) = hub.subscribe(None);
+        let subscription = hub.subscribe(None);
         let (tx, mut rx) = mpsc::channel(16);
         let only = Filter {
             robot: Some("rb-2".into()),
             ..all()
         };
-        let task = tokio::spawn(forwarder(only, tx).run(replay, live, hub.closed()));
+        let task = tokio::spawn(forwarder(only, tx).run(subscription, hub.closed()));
         publish(&hub, "rb-1", 2);
         publish(&hub, "rb-2", 1);
         let o = rx.recv().await.unwrap();
@@ -405,6 +427,20 @@ mod tests {
             (o.name, json(&o)["reason"].clone()),
             ("dropped", serde_json::json!("server_stopping"))
         );
+        task.await.unwrap();
+    }
+
+    #[tokio::test]
+    async fn a_resume_past_the_kept_events_is_told_what_it_missed() {
+        let hub = EventHub::new(2);
+        publish(&hub, "rb", 5);
+        let (tx, mut rx) = mpsc::channel(16);
+        let task = tokio::spawn(forwarder(all(), tx).run(hub.subscribe(Some(1)), hub.closed()));
+        let gap = rx.recv().await.unwrap();
+        assert_eq!((gap.name, json(&gap)["missed"].as_u64()), ("gap", Some(2)));
+        let ids: Vec<Option<u64>> = vec![rx.recv().await.unwrap().id, rx.recv().await.unwrap().id];
+        assert_eq!(ids, [Some(4), Some(5)]);
+        hub.close();
         task.await.unwrap();
     }
 
