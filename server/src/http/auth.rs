@@ -5,7 +5,7 @@ use std::collections::HashMap;
 use std::sync::RwLock;
 
 use axum::extract::{Request, State};
-use axum::http::{Method, header};
+use axum::http::{HeaderMap, Method, header};
 use axum::middleware::Next;
 use axum::response::Response;
 
@@ -58,6 +58,24 @@ impl KeyCache {
     }
 }
 
+/// The key of an `Authorization: Bearer <key>` header.
+pub fn bearer_key(headers: &HeaderMap) -> Option<&str> {
+    headers
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "))
+        .map(str::trim)
+}
+
+/// Refuses a request without a valid key of any role (401); for routes that only read but
+/// live outside the `/v1` key layer.
+pub fn require_any_key(state: &AppState, headers: &HeaderMap) -> Result<(), ApiError> {
+    bearer_key(headers)
+        .and_then(|k| state.keys.role_of(k))
+        .map(|_| ())
+        .ok_or(ApiError::Unauthorized)
+}
+
 /// Middleware: refuses requests without a valid key (401) or whose key's role
 /// may not use the method (403).
 pub async fn require_key(
@@ -65,17 +83,9 @@ pub async fn require_key(
     req: Request,
     next: Next,
 ) -> Result<Response, ApiError> {
-    let key = req
-        .headers()
-        .get(header::AUTHORIZATION)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.strip_prefix("Bearer "))
-        .map(str::trim)
-        .ok_or(ApiError::Unauthorized)?;
+    let key = bearer_key(req.headers()).ok_or(ApiError::Unauthorized)?;
     let role = state.keys.role_of(key).ok_or(ApiError::Unauthorized)?;
-    // Minting a stream token only reads: viewers may.
-    let reads = matches!(*req.method(), Method::GET | Method::HEAD)
-        || req.uri().path().ends_with("/stream-tokens");
+    let reads = matches!(*req.method(), Method::GET | Method::HEAD);
     if !reads && role != Role::Admin {
         return Err(ApiError::Forbidden(
             "change anything (viewer keys only read)",

@@ -68,7 +68,6 @@ pub fn router(state: AppState) -> Router {
         .merge(places::routes())
         .merge(place_model::routes())
         .merge(vocabularies::routes())
-        .route("/stream-tokens", axum::routing::post(stream_tokens::mint))
         .route_layer(axum::middleware::from_fn_with_state(
             state.clone(),
             auth::require_key,
@@ -76,7 +75,12 @@ pub fn router(state: AppState) -> Router {
     Router::new()
         .route("/healthz", get(healthz))
         .route("/readyz", get(readyz))
-        // The stream authenticates itself: by key, or by a stream token in its URL.
+        // These authenticate themselves: any key (viewers too) mints a stream token, and the
+        // streams take a key or a stream token in their URL.
+        .route(
+            "/v1/stream-tokens",
+            axum::routing::post(stream_tokens::mint),
+        )
         .route("/v1/poses/stream", get(streams::stream))
         .route("/v1/poses/ws", get(streams::websocket))
         .nest("/v1", api)
@@ -85,6 +89,11 @@ pub fn router(state: AppState) -> Router {
         .layer(DefaultBodyLimit::max(state.limits.max_body_bytes))
         .layer(TraceLayer::new_for_http())
         .with_state(state)
+}
+
+/// A query value, `None` when absent or empty (an empty value counts as absent).
+fn present(v: &Option<String>) -> Option<&str> {
+    v.as_deref().filter(|s| !s.is_empty())
 }
 
 /// Any path no route serves.

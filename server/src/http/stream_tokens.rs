@@ -8,7 +8,7 @@ use std::sync::Mutex;
 
 use axum::Json;
 use axum::extract::State;
-use axum::http::StatusCode;
+use axum::http::{HeaderMap, StatusCode};
 
 use super::AppState;
 use crate::secret;
@@ -53,7 +53,10 @@ impl StreamTokens {
 /// `POST /v1/stream-tokens`: `{"token": "st_…", "expires_in_s": 60}`.
 pub(super) async fn mint(
     State(state): State<AppState>,
+    headers: HeaderMap,
 ) -> Result<(StatusCode, Json<serde_json::Value>), crate::error::ApiError> {
+    // Minting only reads the fleet's events: any key may, viewers too.
+    super::auth::require_any_key(&state, &headers)?;
     let now = state.fleet.clock().now_ns();
     let token = state.stream_tokens.mint(now).ok_or_else(|| {
         crate::error::ApiError::Conflict(format!(

@@ -21,8 +21,8 @@ use tokio::time::Instant;
 use tokio_stream::StreamExt;
 use tokio_stream::wrappers::ReceiverStream;
 
-use super::AppState;
 use super::robots::ConnectionView;
+use super::{AppState, present};
 use crate::error::ApiError;
 use crate::filter::StatusPolicy;
 use crate::fleet::{Event, EventBody, EventKind, Subscription};
@@ -54,9 +54,8 @@ struct Filter {
 
 impl Filter {
     fn check(q: &StreamQuery) -> Result<Self, ApiError> {
-        let present = |v: &Option<String>| v.clone().filter(|s| !s.is_empty());
-        let robot = present(&q.robot);
-        let map = present(&q.map);
+        let robot = present(&q.robot).map(str::to_owned);
+        let map = present(&q.map).map(str::to_owned);
         for (field, v) in [("robot", &robot), ("map", &map)] {
             if let Some(id) = v {
                 map::check_id(field, id).map_err(|e| ApiError::Validation(vec![e]))?;
@@ -174,19 +173,11 @@ fn last_event_id(headers: &HeaderMap, q: &StreamQuery) -> Result<Option<u64>, Ap
 
 /// Any API key in the `Authorization` header, or a live stream token in `token`.
 fn authorize(state: &AppState, headers: &HeaderMap, token: Option<&str>) -> Result<(), ApiError> {
-    let key = headers
-        .get(axum::http::header::AUTHORIZATION)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.strip_prefix("Bearer "))
-        .map(str::trim);
-    let by_key = key.is_some_and(|k| state.keys.role_of(k).is_some());
     let now = state.fleet.clock().now_ns();
-    let by_token = token.is_some_and(|t| state.stream_tokens.valid(t, now));
-    if by_key || by_token {
-        Ok(())
-    } else {
-        Err(ApiError::Unauthorized)
+    if token.is_some_and(|t| state.stream_tokens.valid(t, now)) {
+        return Ok(());
     }
+    super::auth::require_any_key(state, headers)
 }
 
 /// One event on its way to a subscriber: SSE event name, id (none for `dropped`) and JSON data.

@@ -13,9 +13,9 @@ use time::format_description::well_known::Rfc3339;
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 
-use super::AppState;
 use super::pose_view::rfc3339;
 use super::robots::find;
+use super::{AppState, present};
 use crate::error::ApiError;
 use crate::store::{HistoryCursor, Store, StoredPose};
 
@@ -211,11 +211,6 @@ fn line(p: &StoredPose, format: Format) -> String {
         }
         _ => format!("{}\n", json(p)),
     }
-}
-
-/// A query value, `None` when absent or empty.
-fn present(v: &Option<String>) -> Option<&str> {
-    v.as_deref().filter(|s| !s.is_empty())
 }
 
 fn parse_time(field: &str, v: &Option<String>, default: i64) -> Result<i64, ApiError> {
