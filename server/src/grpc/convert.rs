@@ -442,5 +442,17 @@ mod tests {
             ..Default::default()
         });
         assert_eq!(mount(&hello).unwrap_err().field, "mounting");
+        hello.mounting = Some(pb::Mounting {
+            pitch: f64::INFINITY,
+            ..Default::default()
+        });
+        assert_eq!(mount(&hello).unwrap_err().field, "mounting.pitch");
+        hello.mounting = Some(pb::Mounting {
+            camera_z: 0.9,
+            roll: 0.02,
+            ..Default::default()
+        });
+        let m = mount(&hello).unwrap();
+        assert_eq!((m.offset_m.z, m.roll_rad, m.yaw_rad), (0.9, 0.02, 0.0));
     }
 }
