@@ -1,13 +1,14 @@
 #!/usr/bin/env sh
 # Makes the Python environment the tests and benchmarks use: a virtual environment under
-# target/py with the OpenCV peer's packages (tools/opencv; docs/development.md says what else to
-# add to regenerate fixtures). A stock Debian or Ubuntu Python refuses `pip install` outside a
+# target/py with the OpenCV peer's packages (tools/opencv), and schemathesis and
+# openapi-spec-validator for the API's tests against its own OpenAPI document (docs/development.md
+# says what else to add to regenerate fixtures). A stock Debian or Ubuntu Python refuses `pip install` outside a
 # virtual environment (PEP 668), so nothing is installed system-wide. Safe to run again: it only
 # installs what is missing. The benchmarks find target/py by themselves (ASTERISM_PYTHON overrides).
 set -eu
 cd "$(dirname "$0")/.."
 venv=target/py
-packages="opencv-python-headless numpy"
+packages="opencv-python-headless numpy schemathesis openapi-spec-validator"
 if [ ! -x "$venv/bin/python3" ]; then
   mkdir -p target
   if ! python3 -m venv "$venv" 2>/dev/null; then
@@ -16,6 +17,6 @@ if [ ! -x "$venv/bin/python3" ]; then
     exit 1
   fi
 fi
-if ! "$venv/bin/python3" -c "import cv2, numpy" 2>/dev/null; then
+if ! "$venv/bin/python3" -c "import cv2, numpy, schemathesis, openapi_spec_validator" 2>/dev/null; then
   "$venv/bin/python3" -m pip install --quiet --disable-pip-version-check $packages
 fi

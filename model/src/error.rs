@@ -5,6 +5,7 @@ use serde::Serialize;
 /// One broken rule: the field's path in the document (`landmarks[0].leds[1].x`) and the rule, for
 /// people. The server's REST errors list these; the edge and the simulator print them.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct FieldError {
     /// Path of the field in the request body, document or query (`landmarks[0].leds[1].x`).
     pub field: String,

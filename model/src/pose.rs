@@ -22,6 +22,7 @@ pub fn wrap_angle(a: f64) -> f64 {
 /// [`Pose2::new`] wraps θ; the fields are public, so a pose built field by field keeps the θ it
 /// was given (the filter's state, for one, is wrapped by the filter).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Pose2 {
     /// x (m).
     pub x: f64,

@@ -101,41 +101,58 @@ impl From<sqlx::Error> for ApiError {
     }
 }
 
-#[derive(Serialize)]
-struct ErrorBody<'a> {
-    error: ErrorDetail<'a>,
+/// The body of every 4xx and 5xx answer.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct ErrorBody {
+    /// What went wrong.
+    pub error: ErrorDetail,
 }
 
-#[derive(Serialize)]
-struct ErrorDetail<'a> {
-    code: &'a str,
-    message: String,
+/// An error: a stable code for programs, a message for people, and the field it is about.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct ErrorDetail {
+    /// Stable code: `validation_failed`, `malformed_request`, `bad_request`,
+    /// `payload_too_large`, `unsupported_media_type`, `unauthorized`, `forbidden`, `not_found`,
+    /// `method_not_allowed`, `uri_too_long`, `conflict`, `unavailable` or `internal`.
+    pub code: String,
+    /// For people.
+    pub message: String,
+    /// The first field a validation error names (`landmarks[0].leds[1].x`).
     #[serde(skip_serializing_if = "Option::is_none")]
-    field: Option<&'a str>,
-    #[serde(skip_serializing_if = "<[FieldError]>::is_empty")]
-    details: &'a [FieldError],
+    pub field: Option<String>,
+    /// Every broken rule of a validation error.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub details: Vec<FieldError>,
+}
+
+impl ErrorBody {
+    /// An error without fields.
+    pub fn new(code: &str, message: impl Into<String>) -> Self {
+        Self {
+            error: ErrorDetail {
+                code: code.to_owned(),
+                message: message.into(),
+                field: None,
+                details: Vec::new(),
+            },
+        }
+    }
 }
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
+        let status = self.status();
         match &self {
             Self::Internal(cause) => {
                 tracing::error!(error = %format!("{cause:#}"), "request failed")
             }
             other => tracing::info!(code = other.code(), error = %other, "request refused"),
         }
-        let details: &[FieldError] = match &self {
-            Self::Validation(errors) => errors,
-            _ => &[],
-        };
-        let body = ErrorBody {
-            error: ErrorDetail {
-                code: self.code(),
-                message: self.to_string(),
-                field: details.first().map(|e| e.field.as_str()),
-                details,
-            },
-        };
-        (self.status(), Json(body)).into_response()
+        let mut body = ErrorBody::new(self.code(), self.to_string());
+        if let Self::Validation(errors) = self {
+            body.error.field = errors.first().map(|e| e.field.clone());
+            body.error.details = errors;
+        }
+        (status, Json(body)).into_response()
     }
 }

@@ -10,6 +10,7 @@ mod edge_sim;
 mod harness;
 mod rest_auth;
 mod rest_maps;
+mod rest_openapi;
 mod rest_places;
 mod rest_robots;
 mod rest_trajectory;

@@ -11,6 +11,7 @@ pub const DEFAULT_MAX_LED_SPREAD_M: f64 = 0.6;
 
 /// A whole landmark map, as one JSON document.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct MapDocument {
     /// Short id chosen by the user (`lab-2f`).
@@ -35,6 +36,7 @@ fn default_spread() -> f64 {
 
 /// One Synchronized Color Landmark: a cluster of at least two LEDs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Landmark {
     /// Id unique within the map (`scl-07`).
@@ -45,6 +47,7 @@ pub struct Landmark {
 
 /// One LED of a landmark.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Led {
     /// Colour name from the map's palette.
@@ -59,6 +62,7 @@ pub struct Led {
 
 /// Summary of a map for listings.
 #[derive(Debug, Clone, PartialEq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct MapSummary {
     /// Map id.
     pub id: String,
@@ -72,6 +76,7 @@ pub struct MapSummary {
 
 /// A finding that does not stop a map from being stored.
 #[derive(Debug, Clone, PartialEq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Warning {
     /// Field path the warning is about.
     pub field: String,

@@ -116,6 +116,7 @@ fn check_range(field: &str, value: usize, min: usize, max: usize) -> Result<(), 
 
 /// Training parameters of [`train`].
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(default)]
 pub struct VocabParams {
     /// Children per inner node, the k of each k-means (2..=64, default 8).
@@ -158,6 +159,7 @@ impl VocabParams {
 
 /// One node of the k-means tree; its index in [`Vocabulary::nodes`] is its word.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Node {
     /// Cluster centre, `dim` finite components in the descriptor's own units.
@@ -187,6 +189,7 @@ pub struct Node {
 ///   Euclidean distance, ties to the first child) and sends the **leaf** words with their counts.
 /// * `id` identifies the tree (for trained trees a hash of its content, see [`train`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Vocabulary {
     /// Identifier of this tree; place models are only valid with the tree they were built on.

@@ -6,7 +6,7 @@ use serde::Serialize;
 use tokio::sync::watch;
 
 /// The state of a robot's link.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum ConnectionState {
     /// A stream is open and delivering messages.

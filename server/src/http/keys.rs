@@ -2,49 +2,93 @@
 //! list, delete. The last admin key cannot be deleted.
 
 use axum::Json;
-use axum::Router;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
-use axum::routing::{delete, get};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
 use super::pose_view::rfc3339;
 use super::{ApiJson, AppState};
-use crate::error::ApiError;
+use crate::error::{ApiError, ErrorBody};
 use crate::secret;
 use crate::store::{ApiKeyRecord, Role, StoreError, now_ns};
 use asterism_model::map;
 
-pub(super) fn routes() -> Router<AppState> {
-    Router::new()
-        .route("/keys", get(list).post(create))
-        .route("/keys/{id}", delete(remove))
+pub(super) fn routes() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new()
+        .routes(routes!(list, create))
+        .routes(routes!(remove))
 }
 
-#[derive(Deserialize)]
+/// A key to create.
+#[derive(Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 struct NewKey {
+    /// Id chosen by the user (`fleet-manager`).
     id: String,
+    /// `admin` (read and change) or `viewer` (read only).
     role: Role,
 }
 
-async fn list(State(state): State<AppState>) -> Result<Json<serde_json::Value>, ApiError> {
-    let keys: Vec<serde_json::Value> = state
+/// The keys, for `GET /keys` (never the keys themselves).
+#[derive(Serialize, ToSchema)]
+struct KeyList {
+    keys: Vec<KeyEntry>,
+}
+
+/// One API key's record.
+#[derive(Serialize, ToSchema)]
+struct KeyEntry {
+    /// Key id.
+    id: String,
+    /// Its role.
+    role: Role,
+    /// When it was created, RFC 3339.
+    created: Option<String>,
+}
+
+/// A created key, shown only in this answer.
+#[derive(Serialize, ToSchema)]
+struct CreatedKey {
+    /// Key id.
+    id: String,
+    /// Its role.
+    role: Role,
+    /// The key (`ak_…`) for `Authorization: Bearer …`; store it, it is not shown again.
+    key: String,
+}
+
+/// Lists the API keys (ids and roles only).
+#[utoipa::path(get, path = "/keys", tag = "keys", operation_id = "list_keys",
+    responses((status = 200, description = "The keys", body = KeyList)))]
+async fn list(State(state): State<AppState>) -> Result<Json<KeyList>, ApiError> {
+    let keys = state
         .store
         .list_keys()
         .await?
-        .iter()
-        .map(
-            |k| serde_json::json!({ "id": k.id, "role": k.role, "created": rfc3339(k.created_ns) }),
-        )
+        .into_iter()
+        .map(|k| KeyEntry {
+            created: rfc3339(k.created_ns),
+            id: k.id,
+            role: k.role,
+        })
         .collect();
-    Ok(Json(serde_json::json!({ "keys": keys })))
+    Ok(Json(KeyList { keys }))
 }
 
+/// Creates an API key; the answer holds the key, shown only once.
+#[utoipa::path(post, path = "/keys", tag = "keys", operation_id = "create_key",
+    request_body = NewKey,
+    responses(
+        (status = 201, description = "Created", body = CreatedKey),
+        (status = 409, description = "A key with this id exists", body = ErrorBody),
+    ))]
 async fn create(
     State(state): State<AppState>,
     ApiJson(new): ApiJson<NewKey>,
-) -> Result<(StatusCode, Json<serde_json::Value>), ApiError> {
+) -> Result<(StatusCode, Json<CreatedKey>), ApiError> {
     map::check_id("id", &new.id).map_err(|e| ApiError::Validation(vec![e]))?;
     let key = secret::generate("ak_");
     let record = ApiKeyRecord {
@@ -61,10 +105,21 @@ async fn create(
     }
     state.keys.insert(&record);
     tracing::info!(key = %record.id, role = record.role.as_str(), "API key created");
-    let body = serde_json::json!({ "id": record.id, "role": record.role, "key": key.expose() });
+    let body = CreatedKey {
+        id: record.id,
+        role: record.role,
+        key: key.expose().to_owned(),
+    };
     Ok((StatusCode::CREATED, Json(body)))
 }
 
+/// Deletes an API key; the last admin key cannot be deleted.
+#[utoipa::path(delete, path = "/keys/{id}", tag = "keys", operation_id = "delete_key",
+    params(("id" = String, Path, description = "Key id")),
+    responses(
+        (status = 204, description = "Deleted"),
+        (status = 409, description = "It is the last admin key", body = ErrorBody),
+    ))]
 async fn remove(
     State(state): State<AppState>,
     Path(id): Path<String>,

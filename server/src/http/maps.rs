@@ -4,47 +4,60 @@
 use std::collections::HashSet;
 
 use axum::Json;
-use axum::Router;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
-use axum::routing::{get, put};
 use serde::Serialize;
-use serde_json::json;
+use utoipa::ToSchema;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
 use super::{ApiJson, AppState};
-use crate::error::{ApiError, FieldError};
+use crate::error::{ApiError, ErrorBody, FieldError};
 use crate::fleet::MapSnapshot;
 use crate::store::StoreError;
-use asterism_model::map::{self, Landmark, MapDocument, Warning};
+use asterism_model::map::{self, Landmark, MapDocument, MapSummary, Warning};
 
-pub(super) fn routes() -> Router<AppState> {
-    Router::new()
-        .route("/maps", get(list).post(create))
-        .route("/maps/{id}", get(export).put(replace).delete(remove))
-        .route("/maps/{id}/landmarks", axum::routing::post(add_landmark))
-        .route(
-            "/maps/{id}/landmarks/{landmark_id}",
-            put(update_landmark).delete(delete_landmark),
-        )
+pub(super) fn routes() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new()
+        .routes(routes!(list, create))
+        .routes(routes!(export, replace, remove))
+        .routes(routes!(add_landmark))
+        .routes(routes!(update_landmark, delete_landmark))
 }
 
 /// Answer to a map change.
-#[derive(Serialize)]
+#[derive(Serialize, ToSchema)]
 struct MapChanged {
+    /// The stored document.
     map: MapDocument,
+    /// Its version, which grows on every change.
     version: i64,
+    /// Findings that did not stop it from being stored.
     warnings: Vec<Warning>,
+}
+
+/// The maps, for `GET /maps`.
+#[derive(Serialize, ToSchema)]
+struct MapList {
+    maps: Vec<MapSummary>,
 }
 
 fn checked(field: &str, id: &str) -> Result<(), ApiError> {
     map::check_id(field, id).map_err(|e| ApiError::Validation(vec![e]))
 }
 
-async fn list(State(state): State<AppState>) -> Result<Json<serde_json::Value>, ApiError> {
+/// Lists the maps.
+#[utoipa::path(get, path = "/maps", tag = "maps", operation_id = "list_maps",
+    responses((status = 200, description = "The maps", body = MapList)))]
+async fn list(State(state): State<AppState>) -> Result<Json<MapList>, ApiError> {
     let maps = state.store.list_maps().await?;
-    Ok(Json(json!({ "maps": maps })))
+    Ok(Json(MapList { maps }))
 }
 
+/// Exports a whole map document.
+#[utoipa::path(get, path = "/maps/{id}", tag = "maps", operation_id = "get_map",
+    params(("id" = String, Path, description = "Map id")),
+    responses((status = 200, description = "The map document", body = MapDocument)))]
 async fn export(
     State(state): State<AppState>,
     Path(id): Path<String>,
@@ -66,6 +79,13 @@ fn validate(doc: &MapDocument) -> Result<(Vec<Warning>, MapSnapshot), ApiError> 
     Ok((warnings, snapshot))
 }
 
+/// Imports a new map document.
+#[utoipa::path(post, path = "/maps", tag = "maps", operation_id = "create_map",
+    request_body = MapDocument,
+    responses(
+        (status = 201, description = "Stored", body = MapChanged),
+        (status = 409, description = "A map with this id exists", body = ErrorBody),
+    ))]
 async fn create(
     State(state): State<AppState>,
     ApiJson(doc): ApiJson<MapDocument>,
@@ -94,6 +114,11 @@ async fn create(
     ))
 }
 
+/// Replaces a map document; the robots on it switch to the new version at once.
+#[utoipa::path(put, path = "/maps/{id}", tag = "maps", operation_id = "replace_map",
+    params(("id" = String, Path, description = "Map id; must equal the document's `id`")),
+    request_body = MapDocument,
+    responses((status = 200, description = "Stored", body = MapChanged)))]
 async fn replace(
     State(state): State<AppState>,
     Path(id): Path<String>,
@@ -127,6 +152,13 @@ async fn store_map(state: &AppState, doc: MapDocument) -> Result<MapChanged, Api
     })
 }
 
+/// Deletes a map that no robot uses.
+#[utoipa::path(delete, path = "/maps/{id}", tag = "maps", operation_id = "delete_map",
+    params(("id" = String, Path, description = "Map id")),
+    responses(
+        (status = 204, description = "Deleted"),
+        (status = 409, description = "Robots still use it", body = ErrorBody),
+    ))]
 async fn remove(
     State(state): State<AppState>,
     Path(id): Path<String>,
@@ -168,6 +200,14 @@ fn check_one(doc: &MapDocument, landmark: &Landmark) -> Result<(), ApiError> {
     }
 }
 
+/// Adds one landmark to a map.
+#[utoipa::path(post, path = "/maps/{id}/landmarks", tag = "maps", operation_id = "add_landmark",
+    params(("id" = String, Path, description = "Map id")),
+    request_body = Landmark,
+    responses(
+        (status = 201, description = "Stored", body = MapChanged),
+        (status = 409, description = "A landmark with this id exists", body = ErrorBody),
+    ))]
 async fn add_landmark(
     State(state): State<AppState>,
     Path(id): Path<String>,
@@ -186,6 +226,13 @@ async fn add_landmark(
     Ok((StatusCode::CREATED, Json(store_map(&state, doc).await?)))
 }
 
+/// Replaces one landmark of a map.
+#[utoipa::path(put, path = "/maps/{id}/landmarks/{landmark_id}", tag = "maps",
+    operation_id = "replace_landmark",
+    params(("id" = String, Path, description = "Map id"),
+        ("landmark_id" = String, Path, description = "Landmark id; must equal the body's `id`")),
+    request_body = Landmark,
+    responses((status = 200, description = "Stored", body = MapChanged)))]
 async fn update_landmark(
     State(state): State<AppState>,
     Path((id, landmark_id)): Path<(String, String)>,
@@ -210,6 +257,12 @@ async fn update_landmark(
     store_map(&state, doc).await.map(Json)
 }
 
+/// Deletes one landmark of a map.
+#[utoipa::path(delete, path = "/maps/{id}/landmarks/{landmark_id}", tag = "maps",
+    operation_id = "delete_landmark",
+    params(("id" = String, Path, description = "Map id"),
+        ("landmark_id" = String, Path, description = "Landmark id")),
+    responses((status = 204, description = "Deleted")))]
 async fn delete_landmark(
     State(state): State<AppState>,
     Path((id, landmark_id)): Path<(String, String)>,

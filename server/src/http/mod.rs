@@ -8,6 +8,7 @@ mod auth;
 mod json;
 mod keys;
 mod maps;
+pub mod openapi;
 mod place_model;
 mod places;
 mod plain_errors;
@@ -24,8 +25,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use axum::Router;
 use axum::extract::{DefaultBodyLimit, State};
 use axum::http::StatusCode;
-use axum::routing::get;
 use tower_http::trace::TraceLayer;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+use utoipa_swagger_ui::SwaggerUi;
 
 pub use auth::KeyCache;
 pub use json::ApiJson;
@@ -59,32 +62,50 @@ pub struct AppState {
     pub stream_tokens: Arc<StreamTokens>,
 }
 
-/// Builds the router over `state`.
-pub fn router(state: AppState) -> Router {
-    let api = Router::new()
+/// The routes under `/v1` that take an API key in the header.
+fn keyed_routes() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new()
         .merge(maps::routes())
         .merge(robots::routes())
         .merge(keys::routes())
         .merge(places::routes())
         .merge(place_model::routes())
         .merge(vocabularies::routes())
-        .route_layer(axum::middleware::from_fn_with_state(
-            state.clone(),
-            auth::require_key,
-        ));
-    Router::new()
-        .route("/healthz", get(healthz))
-        .route("/readyz", get(readyz))
-        // These authenticate themselves: any key (viewers too) mints a stream token, and the
-        // streams take a key or a stream token in their URL.
-        .route(
-            "/v1/stream-tokens",
-            axum::routing::post(stream_tokens::mint),
-        )
-        .route("/v1/poses/stream", get(streams::stream))
-        .route("/v1/poses/ws", get(streams::websocket))
-        .nest("/v1", api)
+}
+
+/// The routes that authenticate themselves or not at all: health, and the streams, which take a
+/// key or a stream token in their URL (any key, viewers too, mints a stream token).
+fn self_checked_routes() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new()
+        .routes(routes!(healthz))
+        .routes(routes!(readyz))
+        .routes(routes!(stream_tokens::mint))
+        .routes(routes!(streams::stream))
+        .routes(routes!(streams::websocket))
+}
+
+/// The OpenAPI document of every route [`router`] serves, as served at `/openapi.json`.
+pub fn openapi() -> utoipa::openapi::OpenApi {
+    let routes = OpenApiRouter::<AppState>::with_openapi(openapi::base())
+        .merge(self_checked_routes())
+        .nest("/v1", keyed_routes());
+    openapi::finish(routes.into_openapi())
+}
+
+/// Builds the router over `state`.
+pub fn router(state: AppState) -> Router {
+    let keyed = keyed_routes().route_layer(axum::middleware::from_fn_with_state(
+        state.clone(),
+        auth::require_key,
+    ));
+    let (routes, doc) = OpenApiRouter::with_openapi(openapi::base())
+        .merge(self_checked_routes())
+        .nest("/v1", keyed)
+        .split_for_parts();
+    routes
+        .merge(SwaggerUi::new("/docs").url("/openapi.json", openapi::finish(doc)))
         .fallback(not_found)
+        .layer(axum::middleware::from_fn(plain_errors::uri_limit))
         .layer(axum::middleware::map_response(plain_errors::json_errors))
         .layer(DefaultBodyLimit::max(state.limits.max_body_bytes))
         .layer(TraceLayer::new_for_http())
@@ -101,10 +122,20 @@ async fn not_found(uri: axum::http::Uri) -> crate::error::ApiError {
     crate::error::ApiError::not_found("route", uri.path())
 }
 
+/// Liveness: the process answers.
+#[utoipa::path(get, path = "/healthz", tag = "health", operation_id = "healthz", security(()),
+    responses((status = 200, description = "Alive", body = String, content_type = "text/plain")))]
 async fn healthz() -> &'static str {
     "ok"
 }
 
+/// Readiness: the database answers and shutdown has not begun.
+#[utoipa::path(get, path = "/readyz", tag = "health", operation_id = "readyz", security(()),
+    responses(
+        (status = 200, description = "Ready", body = String, content_type = "text/plain"),
+        (status = 503, description = "Shutting down, or the database is unavailable", body = String,
+            content_type = "text/plain"),
+    ))]
 async fn readyz(State(state): State<AppState>) -> (StatusCode, &'static str) {
     if !state.ready.load(Ordering::Relaxed) {
         return (StatusCode::SERVICE_UNAVAILABLE, "shutting down");

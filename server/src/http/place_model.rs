@@ -4,54 +4,95 @@
 use std::collections::BTreeMap;
 
 use axum::Json;
-use axum::Router;
 use axum::extract::{Path, Query, State};
-use axum::routing::{get, post};
 use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
 use super::places::{PlaceBody, check_counts};
 use super::{ApiJson, AppState};
-use crate::error::ApiError;
+use crate::error::{ApiError, ErrorBody};
 use crate::places::{ModelError, PlaceScore, SCORINGS, Scoring};
 use crate::store::PlaceRecord;
 
-pub(super) fn routes() -> Router<AppState> {
-    Router::new()
-        .route("/maps/{map}/places/model", get(stats))
-        .route("/maps/{map}/places/recognize", post(recognize))
-        .route("/maps/{map}/places/export", get(export))
-        .route("/maps/{map}/places/import", post(import))
+pub(super) fn routes() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new()
+        .routes(routes!(stats))
+        .routes(routes!(recognize))
+        .routes(routes!(export))
+        .routes(routes!(import))
 }
 
 /// `?vocabulary=ID`.
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 struct VocabQuery {
+    /// The vocabulary whose words the model is built on.
     vocabulary: String,
 }
 
+/// A place model's statistics and its calibrated rejection thresholds.
+#[derive(Serialize, ToSchema)]
+struct ModelView {
+    /// Map id.
+    map_id: String,
+    /// Vocabulary id.
+    vocabulary_id: String,
+    /// The model's statistics.
+    stats: crate::places::ModelStats,
+    /// Rejection threshold per scoring (`leaf`, `hierarchical`, `l1`); null when not calibrated.
+    thresholds: BTreeMap<String, Option<f64>>,
+}
+
+/// What an import replaced the places with.
+#[derive(Serialize, ToSchema)]
+struct Imported {
+    /// Places stored.
+    places: usize,
+    /// Adjacency edges stored.
+    edges: usize,
+    /// Samples stored.
+    samples: usize,
+}
+
+/// A map's place model over one vocabulary: statistics and thresholds.
+#[utoipa::path(get, path = "/maps/{map}/places/model", tag = "places", operation_id = "place_model",
+    params(("map" = String, Path, description = "Map id"), VocabQuery),
+    responses(
+        (status = 200, description = "The model", body = ModelView),
+        (status = 409, description = "The map's places have no samples with this vocabulary",
+            body = ErrorBody),
+    ))]
 async fn stats(
     State(state): State<AppState>,
     Path(map_id): Path<String>,
     Query(q): Query<VocabQuery>,
-) -> Result<Json<serde_json::Value>, ApiError> {
+) -> Result<Json<ModelView>, ApiError> {
     let b = state
         .places
         .get(&state.store, &map_id, &q.vocabulary)
         .await?;
-    Ok(Json(serde_json::json!({
-        "map_id": map_id,
-        "vocabulary_id": q.vocabulary,
-        "stats": b.model.stats(),
-        "thresholds": b.thresholds,
-    })))
+    Ok(Json(ModelView {
+        map_id,
+        vocabulary_id: q.vocabulary,
+        stats: b.model.stats(),
+        thresholds: b
+            .thresholds
+            .iter()
+            .map(|(k, v)| ((*k).to_owned(), *v))
+            .collect(),
+    }))
 }
 
 /// `POST /maps/{map}/places/recognize`.
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 struct RecognizeBody {
+    /// The vocabulary the words belong to.
     vocabulary_id: String,
-    /// Word → count of the observation(s) to recognize.
+    /// Word → count of the observation(s) to recognize (keys are leaf word ids).
+    #[schema(value_type = BTreeMap<String, u32>)]
     counts: BTreeMap<u32, u32>,
     /// `leaf` (default), `hierarchical` or `l1`.
     #[serde(default)]
@@ -62,7 +103,7 @@ struct RecognizeBody {
 }
 
 /// What recognition answers.
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, ToSchema)]
 pub struct Recognition {
     /// Best place id, `None` when unknown.
     pub place: Option<String>,
@@ -80,6 +121,15 @@ pub struct Recognition {
     pub scores: Vec<PlaceScore>,
 }
 
+/// Recognizes the place of posted word counts.
+#[utoipa::path(post, path = "/maps/{map}/places/recognize", tag = "places", operation_id = "recognize_place",
+    params(("map" = String, Path, description = "Map id")),
+    request_body = RecognizeBody,
+    responses(
+        (status = 200, description = "The decision and every place's score", body = Recognition),
+        (status = 409, description = "The map's places have no samples with this vocabulary",
+            body = ErrorBody),
+    ))]
 async fn recognize(
     State(state): State<AppState>,
     Path(map_id): Path<String>,
@@ -123,24 +173,36 @@ async fn recognize(
 }
 
 /// Everything about a map's places, for backup and moving between servers.
-#[derive(Debug, Serialize, Deserialize)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 struct PlacesExport {
+    /// The places.
     places: Vec<PlaceBody>,
+    /// Undirected edges between place ids.
     #[serde(default)]
     adjacency: Vec<[String; 2]>,
+    /// Every sample, with its place and vocabulary.
     #[serde(default)]
     samples: Vec<ExportedSample>,
 }
 
-#[derive(Debug, Serialize, Deserialize)]
+/// One sample of an export.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 struct ExportedSample {
+    /// Place id.
     place_id: String,
+    /// Vocabulary id.
     vocabulary_id: String,
+    /// Word → count (keys are leaf word ids).
+    #[schema(value_type = BTreeMap<String, u32>)]
     counts: BTreeMap<u32, u32>,
 }
 
+/// Exports a map's places, adjacency and samples (for backup, or another server).
+#[utoipa::path(get, path = "/maps/{map}/places/export", tag = "places", operation_id = "export_places",
+    params(("map" = String, Path, description = "Map id")),
+    responses((status = 200, description = "The export", body = PlacesExport)))]
 async fn export(
     State(state): State<AppState>,
     Path(map_id): Path<String>,
@@ -174,11 +236,15 @@ async fn export(
 
 /// Replaces the map's places, edges and samples with an export (vocabularies must exist). The
 /// whole export is checked before anything is replaced.
+#[utoipa::path(post, path = "/maps/{map}/places/import", tag = "places", operation_id = "import_places",
+    params(("map" = String, Path, description = "Map id")),
+    request_body = PlacesExport,
+    responses((status = 200, description = "What was stored", body = Imported)))]
 async fn import(
     State(state): State<AppState>,
     Path(map_id): Path<String>,
     ApiJson(body): ApiJson<PlacesExport>,
-) -> Result<Json<serde_json::Value>, ApiError> {
+) -> Result<Json<Imported>, ApiError> {
     for (i, s) in body.samples.iter().enumerate() {
         if !body.places.iter().any(|p| p.id == s.place_id) {
             return Err(ApiError::field(
@@ -243,9 +309,11 @@ async fn import(
     }
     state.places.invalidate(&map_id);
     tracing::info!(map = %map_id, places = body.places.len(), samples = body.samples.len(), "places imported");
-    Ok(Json(
-        serde_json::json!({ "places": body.places.len(), "edges": edges.len(), "samples": body.samples.len() }),
-    ))
+    Ok(Json(Imported {
+        places: body.places.len(),
+        edges: edges.len(),
+        samples: body.samples.len(),
+    }))
 }
 
 impl From<ModelError> for ApiError {

@@ -5,15 +5,15 @@
 use std::collections::BTreeMap;
 
 use axum::Json;
-use axum::Router;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
-use axum::routing::{get, post, put};
 use serde::{Deserialize, Serialize};
-use serde_json::json;
+use utoipa::ToSchema;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
 use super::{ApiJson, AppState};
-use crate::error::ApiError;
+use crate::error::{ApiError, ErrorBody};
 use crate::store::{PlaceRecord, StoreError};
 use asterism_model::map;
 
@@ -28,25 +28,45 @@ pub const MAX_COUNT: u32 = 1_000_000;
 /// Most vertices of a place's region.
 pub const MAX_REGION_VERTICES: usize = 1_000;
 
-pub(super) fn routes() -> Router<AppState> {
-    Router::new()
-        .route("/maps/{map}/places", get(list).post(create))
-        .route(
-            "/maps/{map}/places/adjacency",
-            put(set_adjacency).get(adjacency),
-        )
-        .route(
-            "/maps/{map}/places/{id}",
-            get(show).put(replace).delete(remove),
-        )
-        .route(
-            "/maps/{map}/places/{id}/samples",
-            post(add_samples).delete(clear_samples),
-        )
+pub(super) fn routes() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new()
+        .routes(routes!(list, create))
+        .routes(routes!(set_adjacency, adjacency))
+        .routes(routes!(show, replace, remove))
+        .routes(routes!(add_samples, clear_samples))
+}
+
+/// The places of a map.
+#[derive(Serialize, ToSchema)]
+struct PlaceList {
+    /// Map id.
+    map_id: String,
+    /// Its places.
+    places: Vec<PlaceBody>,
+}
+
+/// Samples recorded at a place.
+#[derive(Serialize, ToSchema)]
+struct SamplesAdded {
+    /// Place id.
+    place_id: String,
+    /// Samples in this upload.
+    added: usize,
+    /// Samples the place now has.
+    samples: u64,
+}
+
+/// Samples removed from a place.
+#[derive(Serialize, ToSchema)]
+struct SamplesCleared {
+    /// Place id.
+    place_id: String,
+    /// Samples removed.
+    removed: u64,
 }
 
 /// A place as the API shows and takes it.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PlaceBody {
     /// Place id (`robot-lab`): letters, digits, `-`, `_`, `.`, at most 64.
@@ -143,20 +163,28 @@ pub(super) async fn check_place_at(
     Ok(())
 }
 
+/// Lists a map's places.
+#[utoipa::path(get, path = "/maps/{map}/places", tag = "places", operation_id = "list_places",
+    params(("map" = String, Path, description = "Map id")),
+    responses((status = 200, description = "The places", body = PlaceList)))]
 async fn list(
     State(state): State<AppState>,
     Path(map_id): Path<String>,
-) -> Result<Json<serde_json::Value>, ApiError> {
-    let places: Vec<PlaceBody> = state
+) -> Result<Json<PlaceList>, ApiError> {
+    let places = state
         .store
         .list_places(&map_id)
         .await?
         .into_iter()
         .map(PlaceBody::of)
         .collect();
-    Ok(Json(json!({ "map_id": map_id, "places": places })))
+    Ok(Json(PlaceList { map_id, places }))
 }
 
+/// One place.
+#[utoipa::path(get, path = "/maps/{map}/places/{id}", tag = "places", operation_id = "get_place",
+    params(("map" = String, Path, description = "Map id"), ("id" = String, Path, description = "Place id")),
+    responses((status = 200, description = "The place", body = PlaceBody)))]
 async fn show(
     State(state): State<AppState>,
     Path((map_id, id)): Path<(String, String)>,
@@ -169,6 +197,14 @@ async fn show(
     Ok(Json(PlaceBody::of(p)))
 }
 
+/// Creates a place on a map.
+#[utoipa::path(post, path = "/maps/{map}/places", tag = "places", operation_id = "create_place",
+    params(("map" = String, Path, description = "Map id")),
+    request_body = PlaceBody,
+    responses(
+        (status = 201, description = "Created", body = PlaceBody),
+        (status = 409, description = "A place with this id exists, or the map is full", body = ErrorBody),
+    ))]
 async fn create(
     State(state): State<AppState>,
     Path(map_id): Path<String>,
@@ -196,6 +232,11 @@ async fn create(
     Ok((StatusCode::CREATED, Json(body)))
 }
 
+/// Replaces a place.
+#[utoipa::path(put, path = "/maps/{map}/places/{id}", tag = "places", operation_id = "replace_place",
+    params(("map" = String, Path, description = "Map id"), ("id" = String, Path, description = "Place id; must equal the body's `id`")),
+    request_body = PlaceBody,
+    responses((status = 200, description = "Stored", body = PlaceBody)))]
 async fn replace(
     State(state): State<AppState>,
     Path((map_id, id)): Path<(String, String)>,
@@ -217,6 +258,10 @@ async fn replace(
     Ok(Json(body))
 }
 
+/// Deletes a place with its samples and adjacency edges.
+#[utoipa::path(delete, path = "/maps/{map}/places/{id}", tag = "places", operation_id = "delete_place",
+    params(("map" = String, Path, description = "Map id"), ("id" = String, Path, description = "Place id")),
+    responses((status = 204, description = "Deleted")))]
 async fn remove(
     State(state): State<AppState>,
     Path((map_id, id)): Path<(String, String)>,
@@ -231,13 +276,18 @@ async fn remove(
 }
 
 /// `PUT /maps/{map}/places/adjacency`: the whole edge list.
-#[derive(Debug, Deserialize, Serialize)]
+#[derive(Debug, Deserialize, Serialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 struct AdjacencyBody {
     /// Undirected edges between place ids.
     edges: Vec<[String; 2]>,
 }
 
+/// Replaces a map's place adjacency (which rooms a robot can pass between).
+#[utoipa::path(put, path = "/maps/{map}/places/adjacency", tag = "places", operation_id = "set_adjacency",
+    params(("map" = String, Path, description = "Map id")),
+    request_body = AdjacencyBody,
+    responses((status = 200, description = "The stored edges", body = AdjacencyBody)))]
 async fn set_adjacency(
     State(state): State<AppState>,
     Path(map_id): Path<String>,
@@ -255,6 +305,10 @@ async fn set_adjacency(
     adjacency(State(state), Path(map_id)).await
 }
 
+/// A map's place adjacency.
+#[utoipa::path(get, path = "/maps/{map}/places/adjacency", tag = "places", operation_id = "get_adjacency",
+    params(("map" = String, Path, description = "Map id")),
+    responses((status = 200, description = "The edges", body = AdjacencyBody)))]
 async fn adjacency(
     State(state): State<AppState>,
     Path(map_id): Path<String>,
@@ -293,12 +347,13 @@ pub(super) fn check_edges(
 }
 
 /// `POST /maps/{map}/places/{id}/samples`: word counts recorded at the place.
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 struct SamplesBody {
     /// The vocabulary the words belong to.
     vocabulary_id: String,
-    /// One word → count object per observation.
+    /// One word → count object per observation (keys are leaf word ids).
+    #[schema(value_type = Vec<BTreeMap<String, u32>>)]
     samples: Vec<BTreeMap<u32, u32>>,
 }
 
@@ -331,11 +386,16 @@ pub(super) fn check_counts(
     Ok(())
 }
 
+/// Records word-count samples at a place (what the place model trains on).
+#[utoipa::path(post, path = "/maps/{map}/places/{id}/samples", tag = "places", operation_id = "add_samples",
+    params(("map" = String, Path, description = "Map id"), ("id" = String, Path, description = "Place id")),
+    request_body = SamplesBody,
+    responses((status = 201, description = "Recorded", body = SamplesAdded)))]
 async fn add_samples(
     State(state): State<AppState>,
     Path((map_id, id)): Path<(String, String)>,
     ApiJson(body): ApiJson<SamplesBody>,
-) -> Result<(StatusCode, Json<serde_json::Value>), ApiError> {
+) -> Result<(StatusCode, Json<SamplesAdded>), ApiError> {
     if body.samples.is_empty() || body.samples.len() > MAX_SAMPLES_PER_UPLOAD {
         return Err(ApiError::field(
             "samples",
@@ -362,18 +422,29 @@ async fn add_samples(
     tracing::info!(map = %map_id, place = %id, added = body.samples.len(), total, "place samples recorded");
     Ok((
         StatusCode::CREATED,
-        Json(json!({ "place_id": id, "added": body.samples.len(), "samples": total })),
+        Json(SamplesAdded {
+            place_id: id,
+            added: body.samples.len(),
+            samples: total,
+        }),
     ))
 }
 
+/// Removes every sample of a place.
+#[utoipa::path(delete, path = "/maps/{map}/places/{id}/samples", tag = "places", operation_id = "clear_samples",
+    params(("map" = String, Path, description = "Map id"), ("id" = String, Path, description = "Place id")),
+    responses((status = 200, description = "Removed", body = SamplesCleared)))]
 async fn clear_samples(
     State(state): State<AppState>,
     Path((map_id, id)): Path<(String, String)>,
-) -> Result<Json<serde_json::Value>, ApiError> {
+) -> Result<Json<SamplesCleared>, ApiError> {
     if state.store.get_place(&map_id, &id).await?.is_none() {
         return Err(ApiError::not_found("place", &id));
     }
     let removed = state.store.clear_samples(&map_id, &id).await?;
     state.places.invalidate(&map_id);
-    Ok(Json(json!({ "place_id": id, "removed": removed })))
+    Ok(Json(SamplesCleared {
+        place_id: id,
+        removed,
+    }))
 }

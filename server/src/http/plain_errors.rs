@@ -1,13 +1,35 @@
 //! One error shape for every answer: the router's own refusals (an unknown route, a method the
 //! route does not take, a path or query the extractors reject) come as empty or plain-text
-//! bodies; this layer rewrites them into the API's JSON error, keeping the status.
+//! bodies; this layer rewrites them into the API's JSON error, keeping the status. A URI longer
+//! than [`MAX_URI_BYTES`] is refused here with a JSON 414; only one beyond hyper's own limit
+//! (64 KiB) gets hyper's empty 414, as the connection's parser refuses it before any layer runs.
 
 use axum::body::to_bytes;
+use axum::extract::Request;
 use axum::http::{StatusCode, header};
+use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
+
+use crate::error::ErrorBody;
 
 /// Longest plain-text body kept as the message, bytes.
 const MAX_MESSAGE: usize = 4096;
+/// Longest request URI (path and query) served, bytes.
+pub const MAX_URI_BYTES: usize = 8192;
+
+/// Middleware: a URI longer than [`MAX_URI_BYTES`] is answered 414 before routing.
+pub async fn uri_limit(request: Request, next: Next) -> Response {
+    let len = request
+        .uri()
+        .path_and_query()
+        .map_or(0, |pq| pq.as_str().len());
+    if len > MAX_URI_BYTES {
+        let message = format!("the URI is {len} bytes, longer than the limit of {MAX_URI_BYTES}");
+        let body = ErrorBody::new("uri_too_long", message);
+        return (StatusCode::URI_TOO_LONG, axum::Json(body)).into_response();
+    }
+    next.run(request).await
+}
 
 /// Middleware: a 4xx or 5xx answer that is not JSON becomes `{"error": {"code", "message"}}`.
 pub async fn json_errors(response: Response) -> Response {
@@ -30,7 +52,7 @@ pub async fn json_errors(response: Response) -> Response {
     } else {
         text
     };
-    let body = serde_json::json!({ "error": { "code": code(status), "message": message } });
+    let body = ErrorBody::new(code(status), message);
     let mut out = (status, axum::Json(body)).into_response();
     // Keep what the status needs beside the body (`Allow` for 405).
     for (name, value) in parts.headers.iter() {

@@ -8,7 +8,7 @@ use crate::filter::{StatusPolicy, deviation_range_m, localization_score};
 use crate::fleet::PoseSnapshot;
 
 /// A robot's pose as served over REST.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct PoseView {
     /// Robot id.
     pub robot_id: String,
@@ -25,6 +25,7 @@ pub struct PoseView {
     /// Capture time the pose is valid at (edge clock), RFC 3339.
     pub stamp: Option<String>,
     /// `uninitialized`, `tracking`, `dead_reckoning` or `lost`.
+    #[schema(value_type = String)]
     pub status: &'static str,
     /// Seconds since the last accepted landmark fix (null if none).
     pub last_fix_age_s: Option<f64>,
@@ -36,7 +37,7 @@ pub struct PoseView {
 }
 
 /// A place-recognition decision.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct PlaceJson {
     /// The place the robot is believed to be in; null when unknown.
     pub id: Option<String>,
@@ -57,7 +58,7 @@ pub struct PlaceJson {
 }
 
 /// VDA 5050 `agvPosition`.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "camelCase")]
 pub struct AgvPosition {
     /// Map-frame x, metres.

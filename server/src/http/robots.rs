@@ -2,54 +2,78 @@
 //! latest poses and connections, deletion, the pose (its history is in `trajectory`).
 
 use axum::Json;
-use axum::Router;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
-use axum::routing::get;
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use tokio::sync::oneshot;
+use utoipa::ToSchema;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
 use super::pose_view::rfc3339;
 use super::{ApiJson, AppState, PoseView};
-use crate::error::ApiError;
+use crate::error::{ApiError, ErrorBody};
 use crate::fleet::{Command, RobotLink};
 use crate::secret;
 use crate::store::{RobotRecord, StoreError, now_ns};
 use asterism_model::Pose2;
 use asterism_model::map;
 
-pub(super) fn routes() -> Router<AppState> {
-    Router::new()
-        .route("/robots", get(list).post(register))
-        .route("/robots/{id}", get(show).delete(remove))
-        .route("/robots/{id}/pose", get(pose).post(set_pose))
-        .route(
-            "/robots/{id}/trajectory",
-            get(super::trajectory::trajectory),
-        )
+pub(super) fn routes() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new()
+        .routes(routes!(list, register))
+        .routes(routes!(show, remove))
+        .routes(routes!(pose, set_pose))
+        .routes(routes!(super::trajectory::trajectory))
 }
 
-#[derive(Deserialize)]
+/// A robot to register.
+#[derive(Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 struct NewRobot {
+    /// Id chosen by the user (`amr-01`).
     id: String,
+    /// Human-readable name.
     name: String,
+    /// The map it localizes on; must exist.
     map_id: String,
 }
 
-#[derive(Serialize)]
+/// A robot with its latest pose and its connection.
+#[derive(Serialize, ToSchema)]
 struct RobotView {
+    /// Robot id.
     id: String,
+    /// Human-readable name.
     name: String,
+    /// The map it localizes on.
     map_id: String,
+    /// When it was registered, RFC 3339.
     created: Option<String>,
+    /// Its latest pose.
     pose: PoseView,
+    /// Its edge link.
     connection: ConnectionView,
 }
 
+/// The robots, for `GET /robots`.
+#[derive(Serialize, ToSchema)]
+struct RobotList {
+    robots: Vec<RobotView>,
+}
+
+/// A registered robot with its edge token, shown only here.
+#[derive(Serialize, ToSchema)]
+struct RegisteredRobot {
+    /// The robot.
+    robot: RobotView,
+    /// The token its edge agent authenticates with (`rt_…`); store it, it is not shown again.
+    token: String,
+}
+
 /// A robot's edge-link connection (VDA 5050's `connectionState`, in snake case).
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, ToSchema)]
 pub(super) struct ConnectionView {
     /// `online`, `offline` or `connection_broken`.
     state: crate::fleet::ConnectionState,
@@ -100,20 +124,31 @@ pub(super) fn find(state: &AppState, id: &str) -> Result<RobotLink, ApiError> {
         .ok_or_else(|| ApiError::not_found("robot", id))
 }
 
-async fn list(State(state): State<AppState>) -> Json<serde_json::Value> {
-    let robots: Vec<RobotView> = state
+/// Lists the robots with their latest poses and connections.
+#[utoipa::path(get, path = "/robots", tag = "robots", operation_id = "list_robots",
+    responses((status = 200, description = "The robots", body = RobotList)))]
+async fn list(State(state): State<AppState>) -> Json<RobotList> {
+    let robots = state
         .fleet
         .robots()
         .iter()
         .map(|link| view(&state, link))
         .collect();
-    Json(serde_json::json!({ "robots": robots }))
+    Json(RobotList { robots })
 }
 
+/// Registers a robot on a map; the answer holds its edge token, shown only once.
+#[utoipa::path(post, path = "/robots", tag = "robots", operation_id = "register_robot",
+    request_body = NewRobot,
+    responses(
+        (status = 201, description = "Registered", body = RegisteredRobot),
+        (status = 409, description = "A robot with this id exists", body = ErrorBody),
+        (status = 503, description = "The server is shutting down", body = ErrorBody),
+    ))]
 async fn register(
     State(state): State<AppState>,
     ApiJson(new): ApiJson<NewRobot>,
-) -> Result<(StatusCode, Json<serde_json::Value>), ApiError> {
+) -> Result<(StatusCode, Json<RegisteredRobot>), ApiError> {
     let mut errors = Vec::new();
     errors.extend(map::check_id("id", &new.id).err());
     errors.extend(map::check_name("name", &new.name).err());
@@ -155,10 +190,17 @@ async fn register(
         }
     };
     tracing::info!(robot = %link.record.id, map = %link.record.map_id, "robot registered");
-    let body = serde_json::json!({ "robot": view(&state, &link), "token": token.expose() });
+    let body = RegisteredRobot {
+        robot: view(&state, &link),
+        token: token.expose().to_owned(),
+    };
     Ok((StatusCode::CREATED, Json(body)))
 }
 
+/// A robot with its latest pose and connection.
+#[utoipa::path(get, path = "/robots/{id}", tag = "robots", operation_id = "get_robot",
+    params(("id" = String, Path, description = "Robot id")),
+    responses((status = 200, description = "The robot", body = RobotView)))]
 async fn show(
     State(state): State<AppState>,
     Path(id): Path<String>,
@@ -167,6 +209,10 @@ async fn show(
     Ok(Json(view(&state, &link)))
 }
 
+/// Deletes a robot, its pose history and its filter.
+#[utoipa::path(delete, path = "/robots/{id}", tag = "robots", operation_id = "delete_robot",
+    params(("id" = String, Path, description = "Robot id")),
+    responses((status = 204, description = "Deleted")))]
 async fn remove(
     State(state): State<AppState>,
     Path(id): Path<String>,
@@ -181,6 +227,10 @@ async fn remove(
     Ok(StatusCode::NO_CONTENT)
 }
 
+/// A robot's latest pose.
+#[utoipa::path(get, path = "/robots/{id}/pose", tag = "robots", operation_id = "get_pose",
+    params(("id" = String, Path, description = "Robot id")),
+    responses((status = 200, description = "The pose", body = PoseView)))]
 async fn pose(
     State(state): State<AppState>,
     Path(id): Path<String>,
@@ -191,14 +241,20 @@ async fn pose(
 
 /// An operator's pose: x, y in metres, θ in radians, and either a full
 /// covariance or standard deviations (defaults from the configuration).
-#[derive(Deserialize)]
+#[derive(Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 struct PoseEstimate {
+    /// Map-frame x, metres.
     x: f64,
+    /// Map-frame y, metres.
     y: f64,
+    /// Heading, radians.
     theta: f64,
+    /// Covariance over (x, y, θ), 9 values row-major (m², m·rad, rad²); or give the sigmas.
     covariance: Option<Vec<f64>>,
+    /// Standard deviation of x and y, metres (default from the configuration).
     sigma_xy_m: Option<f64>,
+    /// Standard deviation of θ, radians (default from the configuration).
     sigma_theta_rad: Option<f64>,
 }
 
@@ -229,6 +285,14 @@ fn estimate_cov(state: &AppState, p: &PoseEstimate) -> Result<Matrix3<f64>, ApiE
     Ok(Matrix3::from_diagonal(&Vector3::new(s * s, s * s, t * t)))
 }
 
+/// Sets a robot's pose by hand (an operator's estimate); the filter restarts from it.
+#[utoipa::path(post, path = "/robots/{id}/pose", tag = "robots", operation_id = "set_pose",
+    params(("id" = String, Path, description = "Robot id")),
+    request_body = PoseEstimate,
+    responses(
+        (status = 200, description = "The pose the filter now holds", body = PoseView),
+        (status = 503, description = "The robot is being removed", body = ErrorBody),
+    ))]
 async fn set_pose(
     State(state): State<AppState>,
     Path(id): Path<String>,

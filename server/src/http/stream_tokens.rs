@@ -50,11 +50,25 @@ impl StreamTokens {
     }
 }
 
-/// `POST /v1/stream-tokens`: `{"token": "st_…", "expires_in_s": 60}`.
+/// A freshly minted stream token.
+#[derive(serde::Serialize, utoipa::ToSchema)]
+pub(super) struct MintedToken {
+    /// The token (`st_…`), for `GET /v1/poses/stream?token=…` or `/v1/poses/ws?token=…`.
+    token: String,
+    /// Seconds it stays valid.
+    expires_in_s: u64,
+}
+
+/// Mints a short-lived token for opening a live stream without a header (any key, viewers too).
+#[utoipa::path(post, path = "/v1/stream-tokens", tag = "streams", operation_id = "mint_stream_token",
+    responses(
+        (status = 201, description = "A token valid for `expires_in_s` seconds", body = MintedToken),
+        (status = 409, description = "Too many tokens are live", body = crate::error::ErrorBody),
+    ))]
 pub(super) async fn mint(
     State(state): State<AppState>,
     headers: HeaderMap,
-) -> Result<(StatusCode, Json<serde_json::Value>), crate::error::ApiError> {
+) -> Result<(StatusCode, Json<MintedToken>), crate::error::ApiError> {
     // Minting only reads the fleet's events: any key may, viewers too.
     super::auth::require_any_key(&state, &headers)?;
     let now = state.fleet.clock().now_ns();
@@ -65,7 +79,10 @@ pub(super) async fn mint(
     })?;
     Ok((
         StatusCode::CREATED,
-        Json(serde_json::json!({ "token": token.expose(), "expires_in_s": TOKEN_TTL_S })),
+        Json(MintedToken {
+            token: token.expose().to_owned(),
+            expires_in_s: TOKEN_TTL_S,
+        }),
     ))
 }
 

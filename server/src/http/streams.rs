@@ -23,7 +23,7 @@ use tokio_stream::wrappers::ReceiverStream;
 
 use super::robots::ConnectionView;
 use super::{AppState, present};
-use crate::error::ApiError;
+use crate::error::{ApiError, ErrorBody};
 use crate::filter::StatusPolicy;
 use crate::fleet::{Event, EventBody, EventKind, Subscription};
 use asterism_model::map;
@@ -32,15 +32,21 @@ use asterism_model::map;
 const SUBSCRIBER_BUFFER: usize = 64;
 
 /// `?robot=&map=&max_hz=`; values arrive as text so errors name the parameter.
-#[derive(Deserialize)]
+#[derive(Deserialize, utoipa::IntoParams)]
 #[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
 pub(super) struct StreamQuery {
+    /// Only this robot's events.
     robot: Option<String>,
+    /// Only the events of robots on this map.
     map: Option<String>,
+    /// Most pose events per second per robot, in (0, 1000] Hz (other events always pass).
+    #[param(value_type = Option<f64>)]
     max_hz: Option<String>,
     /// A stream token (for clients that cannot send an `Authorization` header).
     token: Option<String>,
     /// The event to resume after, for clients that cannot send `Last-Event-ID`.
+    #[param(value_type = Option<u64>)]
     last_event_id: Option<String>,
 }
 
@@ -81,7 +87,15 @@ impl Filter {
     }
 }
 
-/// `GET /v1/poses/stream`.
+/// Server-Sent Events: `pose`, `status`, `place` and `connection` events, each with the robot id
+/// and a growing event id; `gap` (events missed on resume) and `dropped` (the last word to a
+/// subscriber that fell behind, with the reason). `Last-Event-ID` replays what is still held.
+#[utoipa::path(get, path = "/v1/poses/stream", tag = "streams", operation_id = "pose_stream",
+    params(StreamQuery,
+        ("Last-Event-ID" = Option<u64>, Header, description = "Resume after this event id")),
+    security((), ("api_key" = [])),
+    responses((status = 200, description = "An endless event stream", body = String,
+        content_type = "text/event-stream")))]
 pub(super) async fn stream(
     State(state): State<AppState>,
     headers: HeaderMap,
@@ -97,6 +111,15 @@ pub(super) async fn stream(
 /// `GET /v1/poses/ws`: the same events over a WebSocket, one JSON text message each:
 /// `{"event": "pose", "id": 17, "data": {…}}`. Resume with `last_event_id=` (or the
 /// `Last-Event-ID` header).
+#[utoipa::path(get, path = "/v1/poses/ws", tag = "streams", operation_id = "pose_websocket",
+    params(StreamQuery,
+        ("Last-Event-ID" = Option<u64>, Header, description = "Resume after this event id")),
+    security((), ("api_key" = [])),
+    responses(
+        (status = 101, description = "Switched to the WebSocket protocol"),
+        (status = 400, description = "Not a WebSocket upgrade request", body = ErrorBody),
+        (status = 426, description = "The connection cannot be upgraded", body = ErrorBody),
+    ))]
 pub(super) async fn websocket(
     State(state): State<AppState>,
     headers: HeaderMap,

@@ -26,14 +26,51 @@ const EXPORT_BUFFER: usize = 4;
 
 /// Query of a trajectory request; every value arrives as text so errors can name the parameter,
 /// and an empty value counts as absent.
-#[derive(Deserialize)]
+#[derive(Deserialize, utoipa::IntoParams)]
 #[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
 pub(super) struct TrajectoryQuery {
+    /// Earliest capture time, RFC 3339 (default: the beginning).
     since: Option<String>,
+    /// Latest capture time, RFC 3339 (default: now and beyond).
     until: Option<String>,
+    /// Poses per JSON page, 1 to `limits.max_trajectory_rows` (default 1000; JSON only).
+    #[param(value_type = Option<u32>)]
     limit: Option<String>,
+    /// The `next_cursor` of the previous page.
     cursor: Option<String>,
+    /// `json` (pages, the default), `ndjson` or `csv` (the whole range, streamed).
     format: Option<String>,
+}
+
+/// One page of a robot's pose history.
+#[derive(serde::Serialize, utoipa::ToSchema)]
+pub(super) struct TrajectoryPage {
+    /// Robot id.
+    robot_id: String,
+    /// The poses, oldest first.
+    poses: Vec<HistoryRow>,
+    /// Pass as `cursor=` for the next page; null on the last page.
+    next_cursor: Option<String>,
+}
+
+/// One stored pose of the history (also one NDJSON line of an export).
+#[derive(serde::Serialize, utoipa::ToSchema)]
+pub(super) struct HistoryRow {
+    /// Capture time the pose is valid at, RFC 3339.
+    stamp: Option<String>,
+    /// Map the pose is in.
+    map_id: String,
+    /// Map-frame x, metres.
+    x: f64,
+    /// Map-frame y, metres.
+    y: f64,
+    /// Heading, radians.
+    theta: f64,
+    /// Covariance over (x, y, θ), 3×3 row-major (m², m·rad, rad²).
+    covariance: [f64; 9],
+    /// Status when it was stored (`tracking`, …).
+    status: String,
 }
 
 /// How the history is answered.
@@ -56,7 +93,12 @@ struct Request {
     limit: u32,
 }
 
-/// `GET /v1/robots/{id}/trajectory?since=&until=&limit=&cursor=&format=`.
+/// A robot's pose history: JSON pages with a cursor, or the whole range as NDJSON or CSV.
+#[utoipa::path(get, path = "/robots/{id}/trajectory", tag = "robots", operation_id = "robot_trajectory",
+    params(("id" = String, Path, description = "Robot id"), TrajectoryQuery),
+    responses((status = 200, description = "A page (JSON), or the whole range (NDJSON, CSV)",
+        content((TrajectoryPage = "application/json"), (HistoryRow = "application/x-ndjson"),
+            (String = "text/csv")))))]
 pub(super) async fn trajectory(
     State(state): State<AppState>,
     Path(id): Path<String>,
@@ -117,7 +159,7 @@ fn check(q: &TrajectoryQuery, max: u32) -> Result<Request, ApiError> {
 }
 
 /// One JSON page; `next_cursor` is null on the last page.
-async fn page(store: &Store, id: &str, r: &Request) -> Result<Json<serde_json::Value>, ApiError> {
+async fn page(store: &Store, id: &str, r: &Request) -> Result<Json<TrajectoryPage>, ApiError> {
     // One row more than the page says whether another page follows.
     let mut rows = store
         .trajectory_page(id, r.since, r.until, r.after, r.limit + 1)
@@ -125,10 +167,11 @@ async fn page(store: &Store, id: &str, r: &Request) -> Result<Json<serde_json::V
     let more = rows.len() > r.limit as usize;
     rows.truncate(r.limit as usize);
     let next = more.then(|| rows.last().map(|(c, _)| c.encode())).flatten();
-    let poses: Vec<serde_json::Value> = rows.iter().map(|(_, p)| json(p)).collect();
-    Ok(Json(serde_json::json!({
-        "robot_id": id, "poses": poses, "next_cursor": next,
-    })))
+    Ok(Json(TrajectoryPage {
+        robot_id: id.to_owned(),
+        poses: rows.iter().map(|(_, p)| row(p)).collect(),
+        next_cursor: next,
+    }))
 }
 
 /// Streams the whole range, reading it from the database chunk by chunk while the client
@@ -184,12 +227,17 @@ fn export(store: Store, id: String, r: Request) -> Response {
         .into_response()
 }
 
-/// A history row as JSON.
-fn json(p: &StoredPose) -> serde_json::Value {
-    serde_json::json!({
-        "stamp": rfc3339(p.stamp_ns), "map_id": p.map_id, "x": p.x, "y": p.y,
-        "theta": p.theta, "covariance": p.covariance, "status": p.status,
-    })
+/// A history row as served.
+fn row(p: &StoredPose) -> HistoryRow {
+    HistoryRow {
+        stamp: rfc3339(p.stamp_ns),
+        map_id: p.map_id.clone(),
+        x: p.x,
+        y: p.y,
+        theta: p.theta,
+        covariance: p.covariance,
+        status: p.status.clone(),
+    }
 }
 
 /// A history row as one line of `format` (NDJSON or CSV; the covariance is 9 values separated by
@@ -209,7 +257,13 @@ fn line(p: &StoredPose, format: Format) -> String {
                 cov.join(" ")
             )
         }
-        _ => format!("{}\n", json(p)),
+        _ => match serde_json::to_string(&row(p)) {
+            Ok(json) => json + "\n",
+            Err(e) => {
+                tracing::error!(error = %e, "could not write a history row");
+                String::new()
+            }
+        },
     }
 }
 

@@ -2,15 +2,15 @@
 //! descriptors, import one, list, download (what the edge quantizes with) and delete.
 
 use axum::Json;
-use axum::Router;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
-use axum::routing::get;
-use serde::Deserialize;
-use serde_json::json;
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
 use super::{ApiJson, AppState};
-use crate::error::ApiError;
+use crate::error::{ApiError, ErrorBody};
 use crate::places::{VocabParams, Vocabulary, train};
 use crate::store::StoreError;
 use asterism_model::map;
@@ -20,17 +20,46 @@ pub const MAX_DESCRIPTORS: usize = 200_000;
 /// Longest descriptor.
 pub const MAX_DIM: usize = 256;
 
-pub(super) fn routes() -> Router<AppState> {
-    Router::new()
-        .route("/vocabularies", get(list).post(create))
-        .route(
-            "/vocabularies/{id}",
-            get(download).put(import).delete(remove),
-        )
+pub(super) fn routes() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new()
+        .routes(routes!(list, create))
+        .routes(routes!(download, import, remove))
+}
+
+/// The vocabularies, for `GET /vocabularies`.
+#[derive(Serialize, ToSchema)]
+struct VocabularyList {
+    vocabularies: Vec<VocabularyEntry>,
+}
+
+/// One stored vocabulary.
+#[derive(Serialize, ToSchema)]
+struct VocabularyEntry {
+    /// Vocabulary id.
+    id: String,
+    /// When it was stored, UNIX-epoch nanoseconds.
+    created_ns: i64,
+}
+
+/// A vocabulary's shape, answered when one is trained or imported.
+#[derive(Serialize, ToSchema)]
+struct VocabularySummary {
+    /// Vocabulary id.
+    id: String,
+    /// Descriptor dimension.
+    dim: usize,
+    /// Children per inner node.
+    branching: usize,
+    /// Levels below the root.
+    depth: usize,
+    /// Nodes in the tree (the root included).
+    nodes: usize,
+    /// Leaves: the words the edge sends.
+    leaves: usize,
 }
 
 /// `POST /vocabularies`: train from descriptors.
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 struct TrainBody {
     /// Vocabulary id.
@@ -59,17 +88,24 @@ pub(super) async fn load(state: &AppState, id: &str, field: &str) -> Result<Voca
         .map_err(|e| ApiError::Internal(anyhow::anyhow!("stored vocabulary `{id}`: {e}")))
 }
 
-async fn list(State(state): State<AppState>) -> Result<Json<serde_json::Value>, ApiError> {
-    let v: Vec<serde_json::Value> = state
+/// Lists the stored vocabularies.
+#[utoipa::path(get, path = "/vocabularies", tag = "vocabularies", operation_id = "list_vocabularies",
+    responses((status = 200, description = "The vocabularies", body = VocabularyList)))]
+async fn list(State(state): State<AppState>) -> Result<Json<VocabularyList>, ApiError> {
+    let vocabularies = state
         .store
         .list_vocabularies()
         .await?
         .into_iter()
-        .map(|(id, created_ns)| json!({ "id": id, "created_ns": created_ns }))
+        .map(|(id, created_ns)| VocabularyEntry { id, created_ns })
         .collect();
-    Ok(Json(json!({ "vocabularies": v })))
+    Ok(Json(VocabularyList { vocabularies }))
 }
 
+/// Downloads a vocabulary tree: what the edge quantizes its descriptors with.
+#[utoipa::path(get, path = "/vocabularies/{id}", tag = "vocabularies", operation_id = "get_vocabulary",
+    params(("id" = String, Path, description = "Vocabulary id")),
+    responses((status = 200, description = "The vocabulary tree", body = Vocabulary)))]
 async fn download(
     State(state): State<AppState>,
     Path(id): Path<String>,
@@ -104,17 +140,28 @@ async fn store(state: &AppState, v: &Vocabulary) -> Result<(), ApiError> {
     Ok(())
 }
 
-fn summary(v: &Vocabulary) -> serde_json::Value {
-    json!({
-        "id": v.id, "dim": v.dim, "branching": v.branching, "depth": v.depth,
-        "nodes": v.nodes.len(), "leaves": v.leaves().count(),
-    })
+fn summary(v: &Vocabulary) -> VocabularySummary {
+    VocabularySummary {
+        id: v.id.clone(),
+        dim: v.dim,
+        branching: v.branching,
+        depth: v.depth,
+        nodes: v.nodes.len(),
+        leaves: v.leaves().count(),
+    }
 }
 
+/// Trains a vocabulary (a hierarchical k-means tree) from uploaded descriptors.
+#[utoipa::path(post, path = "/vocabularies", tag = "vocabularies", operation_id = "train_vocabulary",
+    request_body = TrainBody,
+    responses(
+        (status = 201, description = "Trained and stored", body = VocabularySummary),
+        (status = 409, description = "A vocabulary with this id exists", body = ErrorBody),
+    ))]
 async fn create(
     State(state): State<AppState>,
     ApiJson(body): ApiJson<TrainBody>,
-) -> Result<(StatusCode, Json<serde_json::Value>), ApiError> {
+) -> Result<(StatusCode, Json<VocabularySummary>), ApiError> {
     map::check_id("id", &body.id).map_err(|e| ApiError::Validation(vec![e]))?;
     if body.descriptors.is_empty() || body.descriptors.len() > MAX_DESCRIPTORS {
         return Err(ApiError::field(
@@ -150,11 +197,19 @@ async fn create(
     Ok((StatusCode::CREATED, Json(summary(&trained))))
 }
 
+/// Imports a vocabulary tree trained elsewhere.
+#[utoipa::path(put, path = "/vocabularies/{id}", tag = "vocabularies", operation_id = "import_vocabulary",
+    params(("id" = String, Path, description = "Vocabulary id; must equal the document's `id`")),
+    request_body = Vocabulary,
+    responses(
+        (status = 201, description = "Imported", body = VocabularySummary),
+        (status = 409, description = "A vocabulary with this id exists", body = ErrorBody),
+    ))]
 async fn import(
     State(state): State<AppState>,
     Path(id): Path<String>,
     ApiJson(v): ApiJson<Vocabulary>,
-) -> Result<(StatusCode, Json<serde_json::Value>), ApiError> {
+) -> Result<(StatusCode, Json<VocabularySummary>), ApiError> {
     if v.id != id {
         return Err(ApiError::field(
             "id",
@@ -168,6 +223,10 @@ async fn import(
     Ok((StatusCode::CREATED, Json(summary(&v))))
 }
 
+/// Deletes a vocabulary and the place samples recorded with it.
+#[utoipa::path(delete, path = "/vocabularies/{id}", tag = "vocabularies", operation_id = "delete_vocabulary",
+    params(("id" = String, Path, description = "Vocabulary id")),
+    responses((status = 204, description = "Deleted")))]
 async fn remove(
     State(state): State<AppState>,
     Path(id): Path<String>,

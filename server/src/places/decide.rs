@@ -164,7 +164,7 @@ impl Default for RecognizerParams {
 }
 
 /// What a decision concluded.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum DecisionStatus {
     /// The best place is believed.

@@ -6,7 +6,7 @@ use sqlx::Row;
 use super::{Store, StoreError, is_unique_violation};
 
 /// What an API key may do.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Role {
     /// May read and change maps, robots, poses and keys.

@@ -1,0 +1,119 @@
+use std::collections::HashSet;
+
+use utoipa::openapi::RefOr;
+use utoipa::openapi::path::{Operation, ParameterIn};
+
+use crate::http::openapi;
+
+/// Every operation of the document, with its path and method.
+fn operations(doc: &utoipa::openapi::OpenApi) -> Vec<(String, &'static str, &Operation)> {
+    let mut out = Vec::new();
+    for (path, item) in &doc.paths.paths {
+        for (method, op) in [
+            ("get", &item.get),
+            ("post", &item.post),
+            ("put", &item.put),
+            ("delete", &item.delete),
+        ] {
+            if let Some(op) = op {
+                out.push((path.clone(), method, op));
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn the_document_is_openapi_3_1_with_one_id_per_operation() {
+    let doc = openapi();
+    let json = serde_json::to_value(&doc).unwrap();
+    assert_eq!(json["openapi"], "3.1.0");
+    let ops = operations(&doc);
+    // 41 operations on 26 paths: every route of the router (the router is built from the same
+    // annotated handlers, so a route cannot be missing here).
+    assert_eq!(
+        ops.len(),
+        41,
+        "{:?}",
+        ops.iter().map(|o| (&o.0, o.1)).collect::<Vec<_>>()
+    );
+    let ids: HashSet<&str> = ops
+        .iter()
+        .map(|(_, _, op)| op.operation_id.as_deref().expect("operation id"))
+        .collect();
+    assert_eq!(ids.len(), ops.len(), "operation ids are unique");
+}
+
+#[test]
+fn every_path_parameter_is_declared_and_every_error_is_the_error_schema() {
+    let doc = openapi();
+    for (path, method, op) in operations(&doc) {
+        let declared: HashSet<String> = op
+            .parameters
+            .iter()
+            .flatten()
+            .filter_map(|p| match p {
+                RefOr::T(p) if p.parameter_in == ParameterIn::Path => Some(p.name.clone()),
+                _ => None,
+            })
+            .collect();
+        let in_template: HashSet<String> = path
+            .split('/')
+            .filter_map(|s| s.strip_prefix('{')?.strip_suffix('}'))
+            .map(str::to_owned)
+            .collect();
+        assert_eq!(declared, in_template, "{method} {path}");
+        assert!(
+            op.responses
+                .responses
+                .keys()
+                .any(|s| s.starts_with('2') || s == "101"),
+            "{method} {path} documents a success"
+        );
+        for status in ["414", "500"] {
+            assert!(
+                op.responses.responses.contains_key(status),
+                "{method} {path} {status}"
+            );
+        }
+        for (status, r) in &op.responses.responses {
+            let RefOr::T(r) = r else { panic!("{status}") };
+            let Some(json) = r.content.get("application/json") else {
+                continue; // the health probes answer plain text
+            };
+            if status.starts_with('4') || status.starts_with('5') {
+                let content = serde_json::to_value(json).unwrap();
+                assert_eq!(
+                    content["schema"]["$ref"], "#/components/schemas/ErrorBody",
+                    "{method} {path} {status}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn standard_errors_follow_the_operation_shape() {
+    let doc = openapi();
+    let op = |path: &str, method: &str| {
+        operations(&doc)
+            .into_iter()
+            .find(|(p, m, _)| p == path && *m == method)
+            .map(|(_, _, op)| op.responses.responses.keys().cloned().collect::<Vec<_>>())
+            .unwrap_or_else(|| panic!("{method} {path}"))
+    };
+    // A read with a path parameter: no 403, no body errors.
+    assert_eq!(
+        op("/v1/maps/{id}", "get"),
+        ["200", "401", "404", "414", "422", "500"]
+    );
+    // A change with a body.
+    assert_eq!(
+        op("/v1/maps", "post"),
+        [
+            "201", "400", "401", "403", "409", "413", "414", "415", "422", "500"
+        ]
+    );
+    // The health probes take no key.
+    assert_eq!(op("/healthz", "get"), ["200", "414", "500"]);
+}
