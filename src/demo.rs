@@ -111,10 +111,11 @@ pub async fn run(
         robots.push(tokio::spawn(drive(grpc, robot, tracks.clone())));
     }
     println!(
-        "Asterism demo: {} simulated robots on the A-B-C-B-A path of the landmark paper.\n  REST: http://{http}   admin API key: {}\n  gRPC: {grpc}\n  database: {} (temporary)\nTry:\n  curl -s -H 'Authorization: Bearer {}' http://{http}/v1/robots\nCtrl-C stops.",
+        "Asterism demo: {} simulated robots on the A-B-C-B-A path of the landmark paper.\n  REST: http://{http}   admin API key: {}\n  gRPC: {grpc}\n  database: {} (temporary)\n  live map: http://{http}/#key={}\n  API documentation: http://{http}/docs\nTry:\n  curl -s -H 'Authorization: Bearer {}' http://{http}/v1/robots\nCtrl-C stops.",
         opts.robots,
         key.expose(),
         db.display(),
+        key.expose(),
         key.expose()
     );
     tokio::select! {
@@ -157,38 +158,37 @@ struct DemoRobot {
     delay: Duration,
 }
 
-/// Drives one simulated robot in real time until aborted.
+/// Drives one simulated robot in real time until aborted, lap after lap of its path.
 async fn drive(grpc: SocketAddr, robot: DemoRobot, tracks: Tracks) -> anyhow::Result<()> {
-    let DemoRobot {
-        id,
-        token,
-        scenario,
-        ir,
-        slot,
-        delay,
-    } = robot;
-    tokio::time::sleep(delay).await;
-    let mut agent = SimAgent::with_ir(&scenario, store::now_ns(), Some(ir))?;
+    tokio::time::sleep(robot.delay).await;
+    loop {
+        lap(grpc, &robot, &tracks).await?;
+    }
+}
+
+/// One lap of the path: the path ends where it starts, so the next lap goes on from there, as a
+/// new edge session (a robot's agent restarted at its parking spot).
+async fn lap(grpc: SocketAddr, robot: &DemoRobot, tracks: &Tracks) -> anyhow::Result<()> {
+    let scenario = &robot.scenario;
+    let mut agent = SimAgent::with_ir(scenario, store::now_ns(), Some(robot.ir.clone()))?;
     let link = EdgeLink::spawn(LinkConfig::new(
         format!("http://{grpc}"),
-        token,
-        hello(&id, &agent, &scenario),
+        robot.token.clone(),
+        hello(&robot.id, &agent, scenario),
     ));
     let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / scenario.frame_rate_hz));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     loop {
         tick.tick().await;
         let Some(frame) = agent.next_frame()? else {
-            // The path is done: the robot waits at A.
-            tokio::time::sleep(Duration::from_secs(3600)).await;
-            continue;
+            return Ok(());
         };
         let leds = frame.observation.leds.len();
         link.send(frame.observation).await?;
         let t = frame.step.truth;
         let served = link.poses.borrow().clone();
         if let Ok(mut all) = tracks.lock() {
-            all[slot] = Track {
+            all[robot.slot] = Track {
                 truth: (t.x, t.y, t.theta),
                 served,
                 leds,

@@ -16,9 +16,11 @@ fn python() -> PathBuf {
     asterism::bench::vision::peer::python()
 }
 
-/// Runs `python -m MODULE ARGS…`; panics with its output unless it succeeds.
-fn run_python(module: &str, args: &[&str]) -> String {
+/// Runs `python -m MODULE ARGS…` in `dir` (where schemathesis keeps its caches); panics with its
+/// output unless it succeeds.
+fn run_python(dir: &Path, module: &str, args: &[&str]) -> String {
     let out = Command::new(python())
+        .current_dir(dir)
         .arg("-m")
         .arg(module)
         .args(args)
@@ -53,8 +55,9 @@ async fn the_served_document_is_the_generated_one_and_validates_as_openapi_3_1()
     let file = dir.path().join("openapi.json");
     std::fs::write(&file, serde_json::to_vec(&served).unwrap()).unwrap();
     let file = file.to_str().unwrap().to_owned();
+    let cwd = dir.path().to_owned();
     let out = tokio::task::spawn_blocking(move || {
-        run_python("openapi_spec_validator", &["--schema", "3.1", &file])
+        run_python(&cwd, "openapi_spec_validator", &["--schema", "3.1", &file])
     })
     .await
     .unwrap();
@@ -174,10 +177,14 @@ async fn the_api_keeps_to_its_own_spec_under_property_based_testing() {
         "--workers".into(),
         "1".into(),
         "--no-color".into(),
+        // No example database left in the working directory.
+        "--generation-database".into(),
+        "none".into(),
     ];
+    let cwd = dir.path().to_owned();
     let out = tokio::task::spawn_blocking(move || {
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
-        run_python("schemathesis.cli", &args)
+        run_python(&cwd, "schemathesis.cli", &args)
     })
     .await
     .unwrap();

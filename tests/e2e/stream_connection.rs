@@ -44,7 +44,8 @@ async fn online_then_broken_by_silence_then_offline_when_closed() {
     let online = wait_for(&app, "rb-1", "online").await;
     assert!(online["last_seen"].is_string(), "{online}");
     assert!(online["edge_version"].is_string(), "{online}");
-    assert!(online["session"].is_u64(), "{online}");
+    let session = online["session"].as_str().expect("the session in decimal");
+    assert!(session.parse::<u64>().is_ok(), "{online}");
 
     // The stream stays open but sends nothing for longer than the heartbeat timeout.
     let broken = wait_for(&app, "rb-1", "connection_broken").await;

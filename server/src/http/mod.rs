@@ -9,6 +9,7 @@ mod json;
 mod keys;
 mod maps;
 pub mod openapi;
+mod page;
 mod place_model;
 mod places;
 mod plain_errors;
@@ -77,6 +78,8 @@ fn keyed_routes() -> OpenApiRouter<AppState> {
 /// key or a stream token in their URL (any key, viewers too, mints a stream token).
 fn self_checked_routes() -> OpenApiRouter<AppState> {
     OpenApiRouter::new()
+        .routes(routes!(page::index))
+        .routes(routes!(page::asset))
         .routes(routes!(healthz))
         .routes(routes!(readyz))
         .routes(routes!(stream_tokens::mint))

@@ -7,7 +7,7 @@
 //! unknown key), 414 (URI too long) and 500; a change 403 (viewer key); a body 400, 413, 415 and
 //! 422; a path parameter 404 and 422; a query 400 and 422.
 
-use utoipa::openapi::path::{HttpMethod, Operation, ParameterIn};
+use utoipa::openapi::path::{HttpMethod, Operation, OperationBuilder, ParameterIn};
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityRequirement, SecurityScheme};
 use utoipa::openapi::{ContentBuilder, OpenApi, Ref, RefOr, ResponseBuilder};
 use utoipa::{Modify, OpenApi as _};
@@ -69,8 +69,44 @@ pub fn base() -> OpenApi {
     Base::openapi()
 }
 
-/// Completes a document built by the router: adds every operation's standard error answers.
+/// The operations of the documentation itself, which the Swagger UI router serves.
+fn documentation_paths(doc: &mut OpenApi) {
+    let public = || Some(vec![SecurityRequirement::default()]);
+    let answer = |description: &str, media_type: &str| {
+        let content = ContentBuilder::new()
+            .schema(Some(utoipa::openapi::ObjectBuilder::new()))
+            .build();
+        ResponseBuilder::new()
+            .description(description)
+            .content(media_type, content)
+            .build()
+    };
+    let spec = OperationBuilder::new()
+        .tag("page")
+        .operation_id(Some("openapi_document"))
+        .summary(Some("This OpenAPI 3.1 document"))
+        .securities(public())
+        .response("200", answer("The document", "application/json"))
+        .build();
+    let ui = OperationBuilder::new()
+        .tag("page")
+        .operation_id(Some("api_documentation"))
+        .summary(Some(
+            "Swagger UI over this document (vendored assets, compiled in)",
+        ))
+        .securities(public())
+        .response("200", answer("The Swagger UI page", "text/html"))
+        .build();
+    doc.paths
+        .add_path_operation("/openapi.json", vec![HttpMethod::Get], spec);
+    doc.paths
+        .add_path_operation("/docs/", vec![HttpMethod::Get], ui);
+}
+
+/// Completes a document built by the router: adds the documentation's own routes and every
+/// operation's standard error answers.
 pub fn finish(mut doc: OpenApi) -> OpenApi {
+    documentation_paths(&mut doc);
     for (path, item) in doc.paths.paths.iter_mut() {
         let ops = [
             (HttpMethod::Get, item.get.as_mut()),

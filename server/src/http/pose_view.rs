@@ -29,6 +29,11 @@ pub struct PoseView {
     pub status: &'static str,
     /// Seconds since the last accepted landmark fix (null if none).
     pub last_fix_age_s: Option<f64>,
+    /// Sequence number of the last observation applied (0 before any); orders poses of one
+    /// robot between REST and the stream.
+    pub seq: u64,
+    /// Ids of the landmarks identified in the last observation (the LEDs in view), each once.
+    pub landmarks_in_view: Vec<String>,
     /// The room the robot is recognized in (null until visual words arrive for a map with trained
     /// places).
     pub place: Option<PlaceJson>,
@@ -105,6 +110,8 @@ impl PoseView {
             stamp: s.stamp_ns.and_then(rfc3339),
             status: status.as_str(),
             last_fix_age_s: s.last_fix_age_s(now_ns),
+            seq: s.seq,
+            landmarks_in_view: s.landmark_ids.clone(),
             place: s.place.as_ref().map(|p| PlaceJson {
                 id: p.id.clone(),
                 name: p.name.clone(),

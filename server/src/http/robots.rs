@@ -81,8 +81,9 @@ pub(super) struct ConnectionView {
     last_seen: Option<String>,
     /// The edge's software version from its latest hello.
     edge_version: Option<String>,
-    /// The edge's session id from its latest hello.
-    session: Option<u64>,
+    /// The edge's session id from its latest hello, in decimal: a 64-bit number, which
+    /// JavaScript's numbers would round.
+    session: Option<String>,
 }
 
 fn view(state: &AppState, link: &RobotLink) -> RobotView {
@@ -111,7 +112,7 @@ impl ConnectionView {
             state: c.state,
             last_seen: c.last_seen_ns.and_then(rfc3339),
             edge_version: c.edge_version,
-            session: c.session,
+            session: c.session.map(|s| s.to_string()),
         }
     }
 }

@@ -321,12 +321,8 @@ impl Forwarder {
                     EventKind::Place => {
                         serde_json::json!({ "robot_id": robot, "place": view.place })
                     }
-                    _ => {
-                        // The REST pose, with the observation's sequence number for ordering.
-                        let mut v = serde_json::to_value(&view).unwrap_or_default();
-                        v["seq"] = s.seq.into();
-                        v
-                    }
+                    // The REST pose, whose `seq` orders it.
+                    _ => serde_json::to_value(&view).unwrap_or_default(),
                 }
             }
             EventBody::Connection(c) => serde_json::json!({

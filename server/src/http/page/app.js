@@ -1,0 +1,284 @@
+// Asterism live map: a map's landmarks and places, and every robot's pose, 2σ ellipse, trail,
+// status and connection, live from the pose stream. Plain ES modules, no dependencies, nothing
+// fetched from elsewhere. This entry module holds the page's state and wires the others:
+//   api.js   the key, REST, stream tokens and the live stream
+//   view.js  the SVG map, pan and zoom
+//   panel.js the robot list, the details and the places
+import { api, isAuth, num, hasPose, sessionOf, readFragment, savedKey, useKey, hasKey,
+  savedMap, saveMap, whenRefused, followStream } from './api.js';
+import { initView, fitMap, zoomCentre, ZOOM_STEP, showLandmarks, showPlaces, markInView, drawRobot,
+  drawTrail, removeRobot } from './view.js';
+import { initPanel, schedulePanel, renderPanel, renderDetails, removeItem } from './panel.js';
+
+const STREAM_HZ = 10;             // pose events per robot per second asked of the stream
+const TRAIL_S = 60, TRAIL_MAX = 300, TRAIL_STEP_MS = 200;  // trail: seconds, points, ms between points
+const ROBOTS_REFRESH_MS = 15000;  // REST refresh of the robots (aged statuses, new robots)
+const MAPS_REFRESH_MS = 30000;    // REST refresh of the maps, the map document and its places
+const RETRY_MS = 5000;            // before loading again what failed to load
+const UNKNOWN_ROBOT_MS = 500;     // before reloading the robots for one the stream names first
+
+/**
+ * The page's state. A robot record is { id, name, map_id, pose, connection, poseAt (ms, when the
+ * pose arrived), poseSession (the edge session of that pose), trail: [[x m, y m, t ms]…] }, plus
+ * the view's `gfx` and the panel's `item`.
+ */
+const state = {
+  maps: [], mapId: null, docVersion: null, places: [],   // docVersion: of the map document shown
+  robots: new Map(),      // id → robot record
+  selected: null,         // the selected robot's id
+  stream: null,           // the live stream being followed (see followStream)
+};
+
+// ---------- notices ----------
+const $ = (id) => document.getElementById(id);
+/** The banner under the top bar: an error, or (`info`) a notice that fades after 8 s. */
+function showBanner(text, info) {
+  const b = $('banner');
+  b.textContent = text; b.className = info ? 'banner info' : 'banner'; b.hidden = !text;
+  if (info) setTimeout(() => { if (b.textContent === text) b.hidden = true; }, 8000);
+}
+function reportError(what, e) { if (!isAuth(e)) showBanner(`Could not load ${what}: ${e.message}`); }
+/** The stream indicator: idle, connecting, live, reconnecting or unauthorized. */
+function setStreamState(s) {
+  $('stream-state').textContent = s; $('conn').dataset.state = s;
+  if (s === 'live') showBanner('');
+}
+
+// ---------- the key ----------
+function askForKey(message) {
+  $('auth-error').textContent = message || '';
+  $('auth-error').hidden = !message;
+  $('auth').hidden = false;
+  $('key-input').focus();
+}
+/** Stops the stream and forgets the key. */
+function signOut() { closeStream(); useKey(null); }
+/** The server refused the key (401) or its role (403): ask for another. */
+function onRefused(status, message) {
+  signOut();
+  setStreamState('unauthorized');
+  const why = status === 403 ? 'This key may not do that' : 'The server refused this API key';
+  askForKey(`${why} (${status}${message ? `: ${message}` : ''}).`);
+}
+function initAuthForm() {
+  $('auth-form').addEventListener('submit', (e) => {
+    e.preventDefault();
+    const key = $('key-input').value.trim();
+    if (!key) return;
+    useKey(key);
+    $('key-input').value = ''; $('auth').hidden = true;
+    boot();
+  });
+  $('sign-out').addEventListener('click', () => { signOut(); setStreamState('idle'); askForKey(); });
+}
+
+// ---------- robots ----------
+function robotRecord(id) {
+  if (!state.robots.has(id)) {
+    state.robots.set(id, { id, name: id, map_id: state.mapId, pose: null, connection: null,
+      poseAt: 0, poseSession: null, trail: [] });
+  }
+  return state.robots.get(id);
+}
+/** Redraws a robot on the map (and its landmarks in view when selected), the panel soon. */
+function redraw(r) {
+  const selected = state.selected === r.id;
+  drawRobot(r, selected);
+  if (selected) markInView(r.pose && r.pose.landmarks_in_view);
+  schedulePanel();
+}
+/** Whether pose `p` is older than the one shown: a lower `seq` in the same edge session (a new
+ *  session numbers its observations afresh). A REST answer can be older than the stream. */
+function isOlder(r, p) {
+  return !!r.pose && num(p.seq) && num(r.pose.seq) && p.seq < r.pose.seq && r.poseSession === sessionOf(r);
+}
+/** A new pose (REST or stream), unless older than the one shown: extends the trail
+ *  (points ≥ TRAIL_STEP_MS apart) and redraws the robot. */
+function setPose(r, p) {
+  if (!p || isOlder(r, p)) return;
+  Object.assign(r, { pose: p, poseAt: Date.now(), poseSession: sessionOf(r) });
+  const last = r.trail[r.trail.length - 1];
+  if (hasPose(p) && (!last || r.poseAt - last[2] >= TRAIL_STEP_MS)) r.trail.push([p.x, p.y, r.poseAt]);
+  pruneTrail(r);
+  redraw(r);
+}
+/** Drops trail points older than TRAIL_S or beyond TRAIL_MAX; true when some went. */
+function pruneTrail(r) {
+  const old = Date.now() - TRAIL_S * 1000;
+  let n = 0;
+  while (n < r.trail.length && r.trail[n][2] < old) n++;
+  n = Math.max(n, r.trail.length - TRAIL_MAX);
+  if (n > 0) r.trail.splice(0, n);
+  return n > 0;
+}
+function dropRobot(r) { removeRobot(r); removeItem(r); state.robots.delete(r.id); }
+/** `GET /v1/robots`: merges the robots of the current map, drops those gone or moved away. */
+async function loadRobots() {
+  const mapId = state.mapId, { robots } = await api('/v1/robots');
+  if (mapId !== state.mapId) return;
+  const here = robots.filter((v) => v.map_id === mapId);
+  for (const v of here) {
+    const r = Object.assign(robotRecord(v.id), { name: v.name, map_id: v.map_id, connection: v.connection });
+    setPose(r, v.pose);
+  }
+  for (const r of [...state.robots.values()]) if (!here.some((v) => v.id === r.id)) dropRobot(r);
+  if (state.selected && !state.robots.has(state.selected)) select(null);
+}
+/** Starts each robot's trail with its stored poses of the last TRAIL_S seconds (best effort). */
+async function seedTrails() {
+  const since = new Date(Date.now() - TRAIL_S * 1000).toISOString(), mapId = state.mapId;
+  await Promise.all([...state.robots.values()].map(async (r) => {
+    const path = `/v1/robots/${encodeURIComponent(r.id)}/trajectory?since=${encodeURIComponent(since)}&limit=1000`;
+    const page = await api(path).catch(() => null);
+    const rows = page ? page.poses.filter((q) => q.map_id === mapId && hasPose(q)) : [];
+    if (!rows.length || mapId !== state.mapId) return;
+    // Stamps are on the edge clock: place them relative to the newest, which is about now.
+    const newest = Date.parse(rows[rows.length - 1].stamp), now = Date.now(), seeded = [];
+    for (const q of rows) {
+      const t = now - (newest - Date.parse(q.stamp));
+      if (!seeded.length || t - seeded[seeded.length - 1][2] >= TRAIL_STEP_MS) seeded.push([q.x, q.y, t]);
+    }
+    r.trail = seeded.concat(r.trail.filter((q) => q[2] > now));
+    pruneTrail(r);
+    if (hasPose(r.pose)) drawTrail(r);
+  }));
+}
+/** Selects robot `id` (null or unknown: none) on the map and in the panel. */
+function select(id) {
+  const prev = state.selected;
+  state.selected = id && state.robots.has(id) ? id : null;
+  for (const rid of new Set([prev, state.selected])) if (state.robots.has(rid)) redraw(state.robots.get(rid));
+  if (!state.selected) markInView([]);
+  renderPanel();
+}
+
+// ---------- the live stream ----------
+let robotsReload = null;   // a pending reload for a robot the page did not know yet
+/** The record of a robot the stream names, reloading the robots when it is new. */
+function streamRobot(id) {
+  if (!state.robots.has(id) && !robotsReload) {
+    robotsReload = setTimeout(() => { robotsReload = null; loadRobots().catch(() => {}); }, UNKNOWN_ROBOT_MS);
+  }
+  return robotRecord(id);
+}
+/** Merges a partial pose (status or place event) and redraws. */
+function patchPose(id, fields) { const r = streamRobot(id); r.pose = { ...(r.pose || {}), ...fields }; redraw(r); }
+const STREAM_HANDLERS = {
+  pose: (d) => setPose(streamRobot(d.robot_id), d),
+  status: (d) => patchPose(d.robot_id, { status: d.status }),
+  place: (d) => patchPose(d.robot_id, { place: d.place }),
+  connection: (d) => { const r = streamRobot(d.robot_id); r.connection = d.connection; redraw(r); },
+  gap: (d) => {
+    showBanner(`The stream missed ${d.missed} events; the robots were reloaded.`, true);
+    loadRobots().catch(() => {});
+  },
+};
+function openStream() {
+  closeStream();
+  state.stream = followStream(state.mapId, { maxHz: STREAM_HZ, on: STREAM_HANDLERS,
+    onState: setStreamState, onNotice: (text) => showBanner(text, true) });
+}
+function closeStream() { if (state.stream) { state.stream.close(); state.stream = null; } }
+
+// ---------- maps ----------
+async function loadMaps() {
+  state.maps = (await api('/v1/maps')).maps;
+  const sel = $('map-select');
+  sel.replaceChildren(...state.maps.map((m) => new Option(`${m.name} (${m.id})`, m.id)));
+  sel.disabled = !state.maps.length;
+  if (state.mapId) sel.value = state.mapId;
+}
+const placesOf = async (id) => (await api(`/v1/maps/${encodeURIComponent(id)}/places`)).places || [];
+/** Loads a map's document and places and draws them; fits the view when `fit`. */
+async function loadMapDoc(id, fit) {
+  const [doc, places] = await Promise.all([api(`/v1/maps/${encodeURIComponent(id)}`), placesOf(id)]);
+  if (id !== state.mapId) return;
+  const summary = state.maps.find((m) => m.id === id);
+  Object.assign(state, { docVersion: summary && summary.version, places });
+  showLandmarks(doc); showPlaces(places);
+  $('map-empty').textContent = 'This map has no landmarks yet.';
+  $('map-empty').hidden = doc.landmarks.length > 0;
+  if (fit) fitMap(false);
+  schedulePanel();
+}
+/** Switches to map `id`: its document, places and robots, then its live stream. */
+async function selectMap(id) {
+  closeStream();
+  Object.assign(state, { mapId: id, selected: null });
+  saveMap(id);
+  $('map-select').value = id;
+  for (const r of [...state.robots.values()]) dropRobot(r);
+  markInView([]);
+  renderPanel();
+  try {
+    await loadMapDoc(id, true);
+    await loadRobots();
+    if (id !== state.mapId) return;
+    fitMap(true);   // the landmarks, places and robots, as the fit button does
+    openStream();
+    seedTrails();
+  } catch (e) {
+    reportError(`map “${id}”`, e);
+    if (!isAuth(e)) setTimeout(() => { if (state.mapId === id && !state.stream) selectMap(id); }, RETRY_MS);
+  }
+}
+/** Periodic: the maps (a new version of this one reloads its document) and its places. */
+async function refreshMaps() {
+  if (!hasKey() || !state.mapId) return;
+  try {
+    await loadMaps();
+    const m = state.maps.find((x) => x.id === state.mapId);
+    if (m && m.version !== state.docVersion) return await loadMapDoc(m.id, false);
+    state.places = await placesOf(state.mapId);
+    showPlaces(state.places); schedulePanel();
+  } catch (e) { reportError('the maps', e); }
+}
+
+// ---------- keys and start ----------
+/** Page shortcuts: + and − zoom, F or 0 fits the map, Escape closes the details. */
+function onKey(e) {
+  if (e.target.closest('input, select, textarea') || e.ctrlKey || e.metaKey || e.altKey) return;
+  if (e.key === '+' || e.key === '=') zoomCentre(ZOOM_STEP);
+  else if (e.key === '-') zoomCentre(1 / ZOOM_STEP);
+  else if (e.key === 'f' || e.key === '0') fitMap(true);
+  else if (e.key === 'Escape') select(null);
+}
+let timers = false;
+function startTimers() {
+  if (timers) return;
+  timers = true;
+  setInterval(() => {
+    if (hasKey() && state.mapId) loadRobots().catch((e) => reportError('the robots', e));
+  }, ROBOTS_REFRESH_MS);
+  setInterval(refreshMaps, MAPS_REFRESH_MS);
+  setInterval(() => {   // trails age out, ages tick
+    for (const r of state.robots.values()) if (pruneTrail(r) && hasPose(r.pose)) drawTrail(r);
+    renderDetails();
+  }, 1000);
+}
+/** With a key: the maps, then the remembered (or first) map, and the refresh timers. */
+async function boot() {
+  try { await loadMaps(); } catch (e) {
+    if (!isAuth(e)) { reportError('the maps', e); setTimeout(boot, RETRY_MS); }
+    return;
+  }
+  showBanner('');
+  startTimers();
+  const want = savedMap();
+  const id = state.maps.some((m) => m.id === want) ? want : state.maps.length ? state.maps[0].id : null;
+  if (id) return selectMap(id);
+  $('map-empty').textContent = 'No maps on this server yet.';
+  $('map-empty').hidden = false;
+}
+function start() {
+  readFragment();
+  whenRefused(onRefused);
+  initAuthForm();
+  initView(select);
+  document.addEventListener('keydown', onKey);
+  initPanel(state, select);
+  $('map-select').addEventListener('change', (e) => selectMap(e.target.value));
+  useKey(savedKey());
+  if (hasKey()) boot(); else askForKey();
+}
+start();

@@ -1,0 +1,303 @@
+// Asterism live map · the SVG map: landmarks, places, robots with their 2σ ellipses and trails,
+// the grid and scale bar, and pan and zoom (drag, pinch, wheel, buttons; app.js adds the keys).
+// World units are metres (x right, y up, θ counter-clockwise); screen units are CSS pixels.
+// #world holds what scales with the map (grid lines, regions, trails, ellipses) under one
+// y-flipping transform; #overlay holds what keeps its size (labels, LEDs, robot markers).
+import { num, hasPose, hasRegion, ellipse2Sigma, connOf, connLabel } from './api.js';
+
+const SVGNS = 'http://www.w3.org/2000/svg';
+const MIN_SCALE = 2, MAX_SCALE = 3000;   // px per metre
+export const ZOOM_STEP = 1.5;            // zoom factor of the buttons and keys
+const FIT_MARGIN = { left: 56, right: 72, top: 48, bottom: 84 };   // px: clear of the buttons, scale and legend
+// Palette names tuned to glow on the dark map; other CSS colour names pass through.
+const LED_COLOURS = { red: '#ff5a5f', green: '#3ddc84', blue: '#4f8cff', yellow: '#ffd23f',
+  white: '#f4f6ff', orange: '#ff9f43', cyan: '#34e0e8', magenta: '#ff5cd6', purple: '#a970ff' };
+
+const view = { s: 60, cx: 0, cy: 0, w: 800, h: 600 };   // s: px per metre; (cx, cy): centre, m
+let landmarks = [];       // [{ id, g, link, leds: [{ led, halo, dot }], label }]
+let places = [];          // the map's places, as served
+const drawn = new Map();  // robot id → the robot record of each robot on the map
+
+// ---------- helpers ----------
+const $ = (id) => document.getElementById(id);
+export const deg = (rad) => rad * 180 / Math.PI;
+export const f3 = (v) => Number(v).toFixed(3);
+/** An SVG element with attributes, appended to `parent` when given. */
+function svgEl(tag, attrs, parent) {
+  const e = document.createElementNS(SVGNS, tag);
+  for (const k in attrs) e.setAttribute(k, attrs[k]);
+  return parent ? parent.appendChild(e) : e;
+}
+function ledColour(name) {
+  const n = String(name || '').toLowerCase();
+  return LED_COLOURS[n] || (CSS.supports('color', n) ? n : '#cbd5e1');
+}
+/** A stable hue for a place id, away from the status colours (blues, violets, cyans, pinks). */
+export function hue(id) {
+  let h = 0;
+  for (const ch of id) h = (h * 31 + ch.charCodeAt(0)) >>> 0;
+  return [212, 262, 188, 292, 236, 320, 200, 276][h % 8];
+}
+
+// ---------- world ↔ screen, grid, scale ----------
+function toScreen(x, y) { return [view.w / 2 + (x - view.cx) * view.s, view.h / 2 - (y - view.cy) * view.s]; }
+function toWorld(px, py) { return [view.cx + (px - view.w / 2) / view.s, view.cy - (py - view.h / 2) / view.s]; }
+const clampScale = (s) => Math.min(MAX_SCALE, Math.max(MIN_SCALE, s));
+/** The smallest "nice" step (1, 2 or 5 × 10^k) of at least `min`. */
+function niceStep(min) {
+  const p = Math.pow(10, Math.floor(Math.log10(min)));
+  return [1, 2, 5, 10].map((k) => k * p).find((s) => s >= min);
+}
+/** Redraws what depends on the view: the world transform (y flipped), grid and screen marks. */
+function applyView() {
+  const { s, cx, cy, w, h } = view;
+  $('world').setAttribute('transform', `matrix(${s} 0 0 ${-s} ${w / 2 - cx * s} ${h / 2 + cy * s})`);
+  renderGrid(); placeLandmarks(); placeRegionLabels();
+  for (const r of drawn.values()) positionRobot(r);
+  const m = niceStep(90 / s);   // a scale bar of a nice length, about 90 px long
+  $('scale-bar').style.width = `${Math.round(m * s)}px`;
+  $('scale-label').textContent = m >= 1 ? `${m} m` : `${Math.round(m * 100)} cm`;
+}
+let viewQueued = false;
+/** applyView at the next frame, once however often asked. */
+function requestView() {
+  if (viewQueued) return;
+  viewQueued = true;
+  requestAnimationFrame(() => { viewQueued = false; applyView(); });
+}
+/** The metre grid over the visible area (lines ≥ 40 px and ≥ 1 m apart) with edge labels. */
+function renderGrid() {
+  const grid = $('grid'), labels = $('grid-labels');
+  grid.textContent = ''; labels.textContent = '';
+  const step = niceStep(Math.max(1, 40 / view.s));
+  const [x0, y1] = toWorld(0, 0), [x1, y0] = toWorld(view.w, view.h);
+  const text = (x, y, m) => { svgEl('text', { x, y, class: 'grid-label' }, labels).textContent = `${+m.toFixed(6)} m`; };
+  for (let i = Math.ceil(x0 / step); i * step <= x1; i++) {
+    svgEl('line', { x1: i * step, y1: y0, x2: i * step, y2: y1, class: i ? '' : 'axis' }, grid);
+    const px = toScreen(i * step, 0)[0] + 4;
+    if (px > 40 && px < view.w - 80) text(px, 14, i * step);   // not in the corner or under the buttons
+  }
+  for (let i = Math.ceil(y0 / step); i * step <= y1; i++) {
+    svgEl('line', { x1: x0, y1: i * step, x2: x1, y2: i * step, class: i ? '' : 'axis' }, grid);
+    const py = toScreen(0, i * step)[1] - 4;
+    if (py > 30 && py < view.h - 48) text(6, py, i * step);     // not in the corner or over the footer
+  }
+}
+
+// ---------- zoom and fit ----------
+/** Zooms by `factor` keeping the world point under screen point (px, py) in place. */
+function zoomAt(px, py, factor) {
+  const [wx, wy] = toWorld(px, py);
+  view.s = clampScale(view.s * factor);
+  view.cx = wx - (px - view.w / 2) / view.s; view.cy = wy + (py - view.h / 2) / view.s;
+  requestView();
+}
+/** Zooms by `factor` about the centre of the map. */
+export const zoomCentre = (factor) => zoomAt(view.w / 2, view.h / 2, factor);
+/** Fits the view to world points [[x, y]…] inside FIT_MARGIN, centred in the free area. */
+function fitTo(pts) {
+  if (!pts.length) { Object.assign(view, { s: 60, cx: 0, cy: 0 }); applyView(); return; }
+  const { left, right, top, bottom } = FIT_MARGIN, xs = pts.map((p) => p[0]), ys = pts.map((p) => p[1]);
+  const [x0, x1, y0, y1] = [Math.min(...xs), Math.max(...xs), Math.min(...ys), Math.max(...ys)];
+  view.s = clampScale(Math.min((view.w - left - right) / Math.max(x1 - x0, 1), (view.h - top - bottom) / Math.max(y1 - y0, 1)));
+  view.cx = (x0 + x1) / 2 + (right - left) / 2 / view.s;
+  view.cy = (y0 + y1) / 2 + (top - bottom) / 2 / view.s;
+  applyView();
+}
+/** Fits the LEDs and place regions, plus the robots with `withRobots` (or when there are none). */
+export function fitMap(withRobots) {
+  const pts = [];
+  for (const m of landmarks) for (const { led } of m.leds) pts.push([led.x, led.y]);
+  for (const p of places) for (const q of p.region || []) pts.push(q);
+  if (withRobots || !pts.length) for (const r of drawn.values()) pts.push([r.pose.x, r.pose.y]);
+  fitTo(pts);
+}
+
+// ---------- input: drag, pinch, wheel, buttons ----------
+const pointers = new Map();   // pointerId → [px, py]
+let gesture = null;           // the view and the pointers when the current gesture (re)started
+let dragged = false;          // the last press moved, so its click selects nothing
+function localPoint(e) { const b = $('map').getBoundingClientRect(); return [e.clientX - b.left, e.clientY - b.top]; }
+function startGesture() {
+  gesture = { s: view.s, cx: view.cx, cy: view.cy, pts: [...pointers.values()].map((p) => p.slice()) };
+}
+/** One pointer pans; two pinch, zooming about their moving midpoint. */
+function onPointerMove(e) {
+  if (!pointers.size && e.pointerType === 'mouse' && e.target.closest && e.target.closest('#map')) {
+    const [x, y] = toWorld(...localPoint(e));
+    $('cursor-pos').textContent = `x ${x.toFixed(2)} m · y ${y.toFixed(2)} m`;
+  }
+  if (!pointers.has(e.pointerId) || !gesture) return;
+  pointers.set(e.pointerId, localPoint(e));
+  const now = [...pointers.values()], g = gesture;
+  if (now.length === 1 && g.pts.length === 1) {
+    const dx = now[0][0] - g.pts[0][0], dy = now[0][1] - g.pts[0][1];
+    if (Math.hypot(dx, dy) > 4) { dragged = true; $('map').classList.add('dragging'); }
+    view.cx = g.cx - dx / g.s; view.cy = g.cy + dy / g.s;
+  } else if (now.length >= 2 && g.pts.length >= 2) {
+    const mid = (p) => [(p[0][0] + p[1][0]) / 2, (p[0][1] + p[1][1]) / 2];
+    const dist = (p) => Math.hypot(p[0][0] - p[1][0], p[0][1] - p[1][1]) || 1;
+    const [m0, m1] = [mid(g.pts), mid(now)];
+    const wx = g.cx + (m0[0] - view.w / 2) / g.s, wy = g.cy - (m0[1] - view.h / 2) / g.s;
+    view.s = clampScale(g.s * dist(now) / dist(g.pts));
+    view.cx = wx - (m1[0] - view.w / 2) / view.s; view.cy = wy + (m1[1] - view.h / 2) / view.s;
+    dragged = true;
+  }
+  requestView();
+}
+function onPointerUp(e) {
+  if (!pointers.delete(e.pointerId)) return;
+  if (pointers.size) startGesture(); else { gesture = null; $('map').classList.remove('dragging'); }
+}
+/** Wires the map's input; `onSelect(id)` is called when a robot is clicked. */
+export function initView(onSelect) {
+  const map = $('map');
+  map.addEventListener('pointerdown', (e) => {
+    if (e.pointerType === 'mouse' && e.button !== 0) return;
+    pointers.set(e.pointerId, localPoint(e)); dragged = false; startGesture();
+  });
+  window.addEventListener('pointermove', onPointerMove);
+  window.addEventListener('pointerup', onPointerUp);
+  window.addEventListener('pointercancel', onPointerUp);
+  map.addEventListener('wheel', (e) => {
+    e.preventDefault();
+    zoomAt(...localPoint(e), Math.exp(-e.deltaY * (e.deltaMode === 1 ? 0.05 : 0.0015)));
+  }, { passive: false });
+  map.addEventListener('click', (e) => {
+    const g = e.target.closest('.robot');
+    if (!dragged && g) onSelect(g.dataset.id);
+    dragged = false;
+  });
+  map.addEventListener('pointerleave', () => { $('cursor-pos').textContent = ''; });
+  $('zoom-in').addEventListener('click', () => zoomCentre(ZOOM_STEP));
+  $('zoom-out').addEventListener('click', () => zoomCentre(1 / ZOOM_STEP));
+  $('zoom-fit').addEventListener('click', () => fitMap(true));
+  // Keep the view's size in step with the layout (the world centre stays put).
+  const resize = () => {
+    const b = $('map-wrap').getBoundingClientRect();
+    if (b.width && b.height) { view.w = b.width; view.h = b.height; applyView(); }
+  };
+  new ResizeObserver(resize).observe($('map-wrap'));
+  resize();
+}
+
+// ---------- the map document: landmarks and places ----------
+/** Draws the map document's landmarks: each LED as a dot with a halo, linked, with the id. */
+export function showLandmarks(doc) {
+  const root = $('landmarks');
+  root.textContent = '';
+  landmarks = ((doc && doc.landmarks) || []).map((lm) => {
+    const g = svgEl('g', { class: 'landmark', 'data-id': lm.id }, root);
+    svgEl('title', {}, g).textContent = `${lm.id}: ${lm.leds.map((l) => l.colour).join(', ')}`;
+    const link = svgEl('polyline', { class: 'lm-link' }, g);
+    const leds = lm.leds.map((led) => ({ led,
+      halo: svgEl('circle', { class: 'led-halo', r: 10, fill: ledColour(led.colour) }, g),
+      dot: svgEl('circle', { class: 'led', r: 5, fill: ledColour(led.colour), 'data-colour': led.colour }, g) }));
+    const text = svgEl('text', { class: 'lm-label' }, g);
+    text.textContent = lm.id;
+    return { id: lm.id, g, link, leds, label: text };
+  });
+  requestView();
+}
+/** Puts every LED at its screen position, and each landmark's id under its LEDs. */
+function placeLandmarks() {
+  for (const m of landmarks) {
+    const pts = m.leds.map(({ led, halo, dot }) => {
+      const [x, y] = toScreen(led.x, led.y);
+      for (const c of [halo, dot]) { c.setAttribute('cx', x.toFixed(1)); c.setAttribute('cy', y.toFixed(1)); }
+      return [x, y];
+    });
+    m.link.setAttribute('points', pts.map((p) => p.join(',')).join(' '));
+    if (!pts.length) continue;
+    m.label.setAttribute('x', (pts.reduce((a, p) => a + p[0], 0) / pts.length).toFixed(1));
+    m.label.setAttribute('y', (Math.max(...pts.map((p) => p[1])) + 24).toFixed(1));
+  }
+}
+/** Highlights the landmarks with these ids (the selected robot's landmarks in view). */
+export function markInView(ids) {
+  const want = new Set(ids || []);
+  for (const m of landmarks) m.g.classList.toggle('in-view', want.has(m.id));
+}
+/** Draws the places with a region as polygons (world) with their names (screen). */
+export function showPlaces(list) {
+  places = list;
+  const regions = $('regions'), labels = $('region-labels');
+  regions.textContent = ''; labels.textContent = '';
+  for (const p of places.filter(hasRegion)) {
+    const h = hue(p.id);
+    svgEl('polygon', { class: 'region', 'data-id': p.id, points: p.region.map((q) => q.join(',')).join(' '),
+      fill: `hsla(${h}, 70%, 60%, .08)`, stroke: `hsla(${h}, 70%, 65%, .55)` }, regions);
+    svgEl('text', { class: 'region-label', 'data-id': p.id, fill: `hsl(${h}, 75%, 75%)` }, labels).textContent = p.name;
+  }
+  placeRegionLabels();
+}
+/** Outlines a place's region more strongly while a robot is in it. */
+export function markOccupied(placeId, occupied) {
+  const poly = $('regions').querySelector(`[data-id="${CSS.escape(placeId)}"]`);
+  if (poly) poly.dataset.occupied = String(occupied);
+}
+/** Each region's name just inside its top edge. */
+function placeRegionLabels() {
+  for (const t of $('region-labels').children) {
+    const p = places.find((q) => q.id === t.dataset.id);
+    const [x, y] = toScreen(p.region.reduce((a, q) => a + q[0], 0) / p.region.length, Math.max(...p.region.map((q) => q[1])));
+    t.setAttribute('x', x.toFixed(1)); t.setAttribute('y', (y + 18).toFixed(1));
+  }
+}
+
+// ---------- robots ----------
+/** The robot's SVG: trail and ellipse (world), marker with ring, hull and labels (screen). */
+function createRobot(r) {
+  const g = svgEl('g', { class: 'robot', 'data-id': r.id }, $('robots'));
+  svgEl('circle', { class: 'hit', r: 20 }, g);
+  svgEl('circle', { class: 'ring', r: 17 }, g);
+  const body = svgEl('g', {}, g);
+  svgEl('path', { class: 'hull', d: 'M13,0 L-8,-9 L-4,0 L-8,9 Z' }, body);
+  r.gfx = { g, body,
+    trail: svgEl('polyline', { class: 'trail', 'data-id': r.id }, $('trails')),
+    ellipse: svgEl('ellipse', { class: 'cov', 'data-id': r.id }, $('ellipses')),
+    label: svgEl('text', { class: 'r-label', x: 16, y: -10 }, g),
+    sub: svgEl('text', { class: 'r-sub', x: 16, y: 22 }, g) };
+  drawn.set(r.id, r);
+}
+/** Removes a robot's SVG (no pose, or gone from the map). */
+export function removeRobot(r) {
+  if (!r.gfx) return;
+  for (const k of ['g', 'trail', 'ellipse']) r.gfx[k].remove();
+  r.gfx = null;
+  drawn.delete(r.id);
+}
+/** Draws a robot: marker, ellipse and trail, with the test hooks data-x/data-y (m). */
+export function drawRobot(r, selected) {
+  if (!hasPose(r.pose)) { removeRobot(r); return; }
+  if (!r.gfx) createRobot(r);
+  const p = r.pose, conn = connOf(r), { g, ellipse, trail } = r.gfx;
+  for (const e of [g, ellipse, trail]) {
+    e.dataset.status = p.status || 'uninitialized'; e.dataset.connection = conn;
+    e.classList.toggle('selected', selected);
+  }
+  g.setAttribute('data-x', f3(p.x));
+  g.setAttribute('data-y', f3(p.y));
+  r.gfx.label.textContent = r.id;
+  r.gfx.sub.textContent = conn === 'online' ? '' : connLabel(conn);
+  positionRobot(r);
+  if (Array.isArray(p.covariance)) {
+    const e = ellipse2Sigma(p.covariance);
+    const at = { cx: p.x, cy: p.y, rx: e.rx, ry: e.ry, transform: `rotate(${deg(e.angle)} ${p.x} ${p.y})` };
+    for (const k in at) ellipse.setAttribute(k, at[k]);
+  }
+  drawTrail(r);
+  if (selected && g.nextSibling) g.parentNode.appendChild(g);   // the selected robot on top
+}
+/** The trail polyline: the kept points [x, y, ms], then the current position. */
+export function drawTrail(r) {
+  if (!r.gfx) return;
+  const pts = r.trail.map((q) => `${f3(q[0])},${f3(q[1])}`);
+  r.gfx.trail.setAttribute('points', pts.concat(`${f3(r.pose.x)},${f3(r.pose.y)}`).join(' '));
+}
+/** The marker at the robot's screen position, turned to its heading (screen y points down). */
+function positionRobot(r) {
+  const [x, y] = toScreen(r.pose.x, r.pose.y), theta = num(r.pose.theta) ? r.pose.theta : 0;
+  r.gfx.g.setAttribute('transform', `translate(${x.toFixed(1)} ${y.toFixed(1)})`);
+  r.gfx.body.setAttribute('transform', `rotate(${(-deg(theta)).toFixed(1)})`);
+}

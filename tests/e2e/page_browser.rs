@@ -1,0 +1,225 @@
+//! The live map page in a real browser: headless Chromium, driven over WebDriver by chromedriver
+//! (Debian's `chromium` and `chromium-driver`), loads `/` from a real server with a simulated
+//! robot streaming, and the landmarks and the robot appear and the robot moves. A screenshot is
+//! saved under `target/screenshots/` for a reviewer.
+
+use std::net::TcpListener;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use fantoccini::{Client, ClientBuilder};
+use serde_json::{Value, json};
+
+use asterism_model::map::MapDocument;
+use tokio::task::JoinHandle;
+
+use crate::harness::{ADMIN_KEY, TestApp, spawn_app, synth_robot};
+
+/// A chromedriver process, killed (by its own process id) when dropped.
+struct Driver {
+    child: Child,
+    url: String,
+}
+
+impl Drop for Driver {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free port")
+        .port()
+}
+
+/// Starts chromedriver on a free port and waits until it answers.
+async fn start_driver() -> Driver {
+    let port = free_port();
+    let child = Command::new("chromedriver")
+        .arg(format!("--port={port}"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("chromedriver runs (Debian: apt-get install chromium chromium-driver)");
+    let driver = Driver {
+        child,
+        url: format!("http://127.0.0.1:{port}"),
+    };
+    for _ in 0..100 {
+        if reqwest::get(format!("{}/status", driver.url)).await.is_ok() {
+            return driver;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    panic!("chromedriver did not answer on port {port}");
+}
+
+/// A headless Chromium session that fetches nothing but what the page asks for.
+async fn browser(driver: &Driver, width: u32, height: u32) -> Client {
+    let mut options = json!({
+        "args": [
+            "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+            "--disable-background-networking", "--disable-extensions", "--disable-sync",
+            "--no-first-run", "--hide-scrollbars", format!("--window-size={width},{height}"),
+        ]
+    });
+    if std::path::Path::new("/usr/bin/chromium").exists() {
+        options["binary"] = json!("/usr/bin/chromium");
+    }
+    let caps = json!({ "goog:chromeOptions": options });
+    let Value::Object(caps) = caps else {
+        unreachable!()
+    };
+    ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
+        .capabilities(caps)
+        .connect(&driver.url)
+        .await
+        .expect("a Chromium session")
+}
+
+/// Runs `script` in the page until it returns something other than null, for up to `secs`.
+async fn wait_for(client: &Client, script: &str, secs: u64) -> Value {
+    for _ in 0..secs * 10 {
+        let v = client.execute(script, vec![]).await.expect("script runs");
+        if !v.is_null() {
+            return v;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let html = client.source().await.unwrap_or_default();
+    panic!("`{script}` stayed null for {secs} s; the page:\n{html}");
+}
+
+/// Streams a synthetic robot's observations at its own frame rate (30 Hz) until aborted.
+fn drive(app: &TestApp, map: &MapDocument, robot_id: &str, token: &str) -> JoinHandle<()> {
+    let (grpc, mut robot) = (app.grpc, synth_robot(map, 21));
+    let (robot_id, token) = (robot_id.to_owned(), token.to_owned());
+    tokio::spawn(async move {
+        let hello = robot.hello(&robot_id);
+        let mut link = asterism::link::open(grpc, &token, hello)
+            .await
+            .expect("the link opens");
+        let mut tick = tokio::time::interval(Duration::from_millis(33));
+        loop {
+            tick.tick().await;
+            if link.observe(robot.next_observation()).await.is_err() {
+                return;
+            }
+            let _ = link.answers().await;
+        }
+    })
+}
+
+/// Where the screenshots go: `target/screenshots/`.
+fn screenshot_dir() -> PathBuf {
+    let target = std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target"));
+    let dir = target.join("screenshots");
+    std::fs::create_dir_all(&dir).expect("screenshot directory");
+    dir
+}
+
+const ROBOT_XY: &str = "const g = document.querySelector('g.robot[data-id=\"amr-1\"]'); \
+     return g && g.dataset.x !== undefined && g.dataset.x !== '' \
+         ? [parseFloat(g.dataset.x), parseFloat(g.dataset.y)] : null;";
+
+#[tokio::test]
+async fn the_map_page_shows_the_landmarks_and_a_moving_robot() {
+    let app = spawn_app().await;
+    let map = app.create_demo_map("hall").await;
+    let token = app.register("amr-1", "hall").await;
+    let bay = json!({ "id": "east-bay", "name": "East bay", "landmarks": ["scl-03", "scl-07"],
+        "region": [[5.0, -0.6], [6.8, -0.6], [6.8, 4.6], [5.0, 4.6]] });
+    let (status, body) = app.post("/v1/maps/hall/places", &bay).await;
+    assert_eq!(status, 201, "{body}");
+    let driving = drive(&app, &map, "amr-1", &token);
+
+    let driver = start_driver().await;
+    let client = browser(&driver, 1280, 800).await;
+    client
+        .goto(&format!("{}/#key={ADMIN_KEY}", app.base))
+        .await
+        .expect("the page loads");
+
+    // The key leaves the address bar, and the stream goes live.
+    let url = client.current_url().await.unwrap();
+    assert!(!url.as_str().contains(ADMIN_KEY), "{url}");
+    wait_for(
+        &client,
+        "const s = document.getElementById('stream-state'); \
+         return s && s.textContent.trim() === 'live' ? true : null;",
+        15,
+    )
+    .await;
+
+    // Every landmark of the map, with its LEDs.
+    let ids = wait_for(
+        &client,
+        "const ids = [...document.querySelectorAll('#map g.landmark')].map(g => g.dataset.id); \
+         return ids.length ? ids.sort() : null;",
+        15,
+    )
+    .await;
+    let mut expected: Vec<&str> = map.landmarks.iter().map(|l| l.id.as_str()).collect();
+    expected.sort();
+    assert_eq!(ids, json!(expected));
+    let leds = client
+        .execute(
+            "return document.querySelectorAll('#map g.landmark circle.led').length;",
+            vec![],
+        )
+        .await
+        .unwrap();
+    let total: usize = map.landmarks.iter().map(|l| l.leds.len()).sum();
+    assert_eq!(leds, json!(total));
+
+    // The place's region, with its name.
+    wait_for(
+        &client,
+        "return document.querySelector('#regions [data-id=\"east-bay\"]') \
+             && document.getElementById('map').textContent.includes('East bay') ? true : null;",
+        10,
+    )
+    .await;
+
+    // The robot appears and moves (0.5 m/s on its circle).
+    let first = wait_for(&client, ROBOT_XY, 20).await;
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let later = wait_for(&client, ROBOT_XY, 5).await;
+    let d = (later[0].as_f64().unwrap() - first[0].as_f64().unwrap())
+        .hypot(later[1].as_f64().unwrap() - first[1].as_f64().unwrap());
+    assert!(
+        d > 0.3,
+        "the robot moved {d:.3} m in 2 s: {first} → {later}"
+    );
+
+    // Clicking it shows its details.
+    let robot = client
+        .find(fantoccini::Locator::Css("g.robot[data-id=\"amr-1\"]"))
+        .await
+        .expect("the robot is drawn");
+    robot.click().await.expect("the robot takes a click");
+    let details = wait_for(
+        &client,
+        "const d = document.getElementById('robot-details'); \
+         return d && d.textContent.includes('amr-1') ? d.textContent : null;",
+        5,
+    )
+    .await;
+    assert!(details.as_str().unwrap().contains("amr-1"), "{details}");
+
+    let png = client.screenshot().await.expect("a screenshot");
+    let file = screenshot_dir().join("map-page.png");
+    std::fs::write(&file, &png).expect("screenshot written");
+    assert!(png.starts_with(b"\x89PNG"), "{}", file.display());
+
+    client.close().await.expect("the session closes");
+    drop(driver);
+    driving.abort();
+    app.stop().await;
+}
