@@ -158,17 +158,17 @@ struct DemoRobot {
     delay: Duration,
 }
 
-/// Drives one simulated robot in real time until aborted, lap after lap of its path.
+/// Drives one simulated robot in real time through its path; at the end the robot is parked at
+/// A and its edge closes its stream (the server shows it `offline`).
 async fn drive(grpc: SocketAddr, robot: DemoRobot, tracks: Tracks) -> anyhow::Result<()> {
     tokio::time::sleep(robot.delay).await;
-    loop {
-        lap(grpc, &robot, &tracks).await?;
-    }
+    run_path(grpc, &robot, &tracks).await?;
+    std::future::pending::<()>().await;
+    Ok(())
 }
 
-/// One lap of the path: the path ends where it starts, so the next lap goes on from there, as a
-/// new edge session (a robot's agent restarted at its parking spot).
-async fn lap(grpc: SocketAddr, robot: &DemoRobot, tracks: &Tracks) -> anyhow::Result<()> {
+/// Streams the robot's frames at its frame rate until its path ends, then closes the link.
+async fn run_path(grpc: SocketAddr, robot: &DemoRobot, tracks: &Tracks) -> anyhow::Result<()> {
     let scenario = &robot.scenario;
     let mut agent = SimAgent::with_ir(scenario, store::now_ns(), Some(robot.ir.clone()))?;
     let link = EdgeLink::spawn(LinkConfig::new(
@@ -181,6 +181,7 @@ async fn lap(grpc: SocketAddr, robot: &DemoRobot, tracks: &Tracks) -> anyhow::Re
     loop {
         tick.tick().await;
         let Some(frame) = agent.next_frame()? else {
+            drop(link);
             return Ok(());
         };
         let leds = frame.observation.leds.len();
