@@ -54,17 +54,23 @@ impl Application {
         let created_admin_key = bootstrap_admin_key(&store, config.admin_key.as_ref()).await?;
         let keys = Arc::new(KeyCache::new(&store.list_keys().await?));
         let (history_tx, history_rx) = mpsc::channel(history::CHANNEL_ROWS);
-        let history = history::spawn(store.clone(), history_rx, config.history.clone());
+        let metrics = Arc::new(crate::metrics::Metrics::new());
+        let history = history::spawn(
+            store.clone(),
+            history_rx,
+            config.history.clone(),
+            metrics.clone(),
+        );
         let interval_ns = i64::try_from(config.history.min_interval_ms.saturating_mul(1_000_000))
             .unwrap_or(i64::MAX);
         let places = Arc::new(PlaceModels::default());
         let fleet = Arc::new(
-            Fleet::new(config.filter.clone(), clock, history_tx, interval_ns).with_places(
-                PlaceSource {
+            Fleet::new(config.filter.clone(), clock, history_tx, interval_ns)
+                .with_metrics(metrics)
+                .with_places(PlaceSource {
                     store: store.clone(),
                     models: places.clone(),
-                },
-            ),
+                }),
         );
         restore(&store, &fleet).await?;
         let http = TcpListener::bind(config.http_addr)
@@ -81,6 +87,7 @@ impl Application {
             places,
             stream_tokens: Arc::new(http::StreamTokens::default()),
             limits: config.limits.clone(),
+            metrics: config.metrics.clone(),
             ready: Arc::new(AtomicBool::new(true)),
         };
         Ok(Self {

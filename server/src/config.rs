@@ -39,6 +39,23 @@ pub struct Config {
     pub limits: Limits,
     /// How the robots' streams are watched.
     pub edge_link: EdgeLinkConfig,
+    /// `GET /metrics`.
+    pub metrics: MetricsConfig,
+}
+
+/// `[metrics]`: the Prometheus endpoint.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MetricsConfig {
+    /// Whether `GET /metrics` needs an API key (a viewer key is enough; Prometheus sends it as
+    /// `authorization: Bearer`). Off only where the REST port is reachable by trusted hosts alone.
+    pub require_key: bool,
+}
+
+impl Default for MetricsConfig {
+    fn default() -> Self {
+        Self { require_key: true }
+    }
 }
 
 impl Default for Config {
@@ -54,6 +71,7 @@ impl Default for Config {
             filter: FilterConfig::default(),
             limits: Limits::default(),
             edge_link: EdgeLinkConfig::default(),
+            metrics: MetricsConfig::default(),
         }
     }
 }
@@ -197,7 +215,7 @@ fn is_setting(key: &str) -> bool {
 }
 
 /// The top-level keys of [`Config`] (a test checks the list against the struct).
-const TOP_LEVEL_SETTINGS: [&str; 10] = [
+const TOP_LEVEL_SETTINGS: [&str; 11] = [
     "http_addr",
     "grpc_addr",
     "db",
@@ -208,6 +226,7 @@ const TOP_LEVEL_SETTINGS: [&str; 10] = [
     "filter",
     "limits",
     "edge_link",
+    "metrics",
 ];
 
 /// The `ASTERISM_` environment layer: only variables that name a server setting, so one shell can

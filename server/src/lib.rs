@@ -18,6 +18,7 @@ pub mod fleet;
 pub mod grpc;
 pub mod http;
 pub mod locate;
+pub mod metrics;
 pub mod places;
 pub mod secret;
 pub mod store;

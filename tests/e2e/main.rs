@@ -8,6 +8,7 @@ mod bench_vision;
 mod edge_replay;
 mod edge_sim;
 mod harness;
+mod metrics;
 mod page_browser;
 mod rest_auth;
 mod rest_maps;

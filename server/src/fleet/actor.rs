@@ -90,6 +90,8 @@ pub struct ActorSetup {
     pub history_interval_ns: i64,
     /// Where the robot's pose, status and place events go.
     pub events: Arc<EventHub>,
+    /// Where fixes, relocalizations and place decisions are counted.
+    pub metrics: Arc<crate::metrics::Metrics>,
 }
 
 /// Spawns the actor; returns its inbox, its pose channel and its task.
@@ -202,6 +204,7 @@ impl Actor {
         }
         self.session.record(obs);
         self.localizer.apply(obs, motion.as_ref(), map);
+        self.setup.metrics.add(&self.localizer.take_tally());
         Ok(())
     }
 

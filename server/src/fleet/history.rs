@@ -9,11 +9,13 @@
 
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
+use std::sync::Arc;
 use std::time::Duration;
 
 use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
 
+use crate::metrics::Metrics;
 use crate::store::{Store, StoredPose, now_ns};
 
 /// How pose history is written and kept.
@@ -61,8 +63,13 @@ pub enum PoseRow {
 
 /// Starts the writer; it runs until every sender of `rx` is dropped, then
 /// flushes what it holds and returns.
-pub fn spawn(store: Store, rx: mpsc::Receiver<PoseRow>, config: HistoryConfig) -> JoinHandle<()> {
-    tokio::spawn(run(store, rx, config))
+pub fn spawn(
+    store: Store,
+    rx: mpsc::Receiver<PoseRow>,
+    config: HistoryConfig,
+    metrics: Arc<Metrics>,
+) -> JoinHandle<()> {
+    tokio::spawn(run(store, rx, config, metrics))
 }
 
 #[derive(Default)]
@@ -75,7 +82,12 @@ struct Pending {
     failures: u32,
 }
 
-async fn run(store: Store, mut rx: mpsc::Receiver<PoseRow>, config: HistoryConfig) {
+async fn run(
+    store: Store,
+    mut rx: mpsc::Receiver<PoseRow>,
+    config: HistoryConfig,
+    metrics: Arc<Metrics>,
+) {
     let batch = config.batch_rows.max(1);
     let period = Duration::from_millis(config.flush_interval_ms.max(10));
     let mut flush_every = tokio::time::interval(period);
@@ -88,7 +100,7 @@ async fn run(store: Store, mut rx: mpsc::Receiver<PoseRow>, config: HistoryConfi
                 Some(row) => {
                     add(&mut pending, row);
                     if pending.history.len() >= batch && pending.failures == 0 {
-                        flush(&store, &mut pending).await;
+                        flush(&store, &mut pending, &metrics).await;
                     }
                 }
                 None => break,
@@ -97,13 +109,13 @@ async fn run(store: Store, mut rx: mpsc::Receiver<PoseRow>, config: HistoryConfi
                 // After failures, retry every 2^n ticks (at most every 64).
                 ticks += 1;
                 if ticks.is_multiple_of(1u64 << pending.failures.min(6)) {
-                    flush(&store, &mut pending).await;
+                    flush(&store, &mut pending, &metrics).await;
                 }
             }
             _ = prune_every.tick() => prune(&store, config.retention_s).await,
         }
     }
-    flush(&store, &mut pending).await;
+    flush(&store, &mut pending, &metrics).await;
     tracing::info!("pose history flushed");
 }
 
@@ -122,13 +134,19 @@ fn add(pending: &mut Pending, row: PoseRow) {
     }
 }
 
-async fn flush(store: &Store, pending: &mut Pending) {
+async fn flush(store: &Store, pending: &mut Pending, metrics: &Metrics) {
     if pending.history.is_empty() && pending.latest.is_empty() {
         return;
     }
     let latest: Vec<StoredPose> = pending.latest.values().cloned().collect();
+    let started = std::time::Instant::now();
     match store.write_pose_batch(&pending.history, &latest).await {
         Ok(()) => {
+            metrics
+                .history_write
+                .observe(started.elapsed().as_secs_f64());
+            metrics.history_batches.inc();
+            metrics.history_rows.inc_by(pending.history.len() as u64);
             tracing::debug!(
                 rows = pending.history.len(),
                 robots = latest.len(),
@@ -139,6 +157,8 @@ async fn flush(store: &Store, pending: &mut Pending) {
             pending.failures = 0;
         }
         Err(e) => {
+            metrics.history_retries.inc();
+            metrics.note_db_error(&e);
             pending.failures = pending.failures.saturating_add(1);
             tracing::error!(error = %e, rows = pending.history.len(), failures = pending.failures, "writing pose history failed; will retry");
             if pending.history.len() > MAX_RETAINED {

@@ -38,6 +38,7 @@ pub use snapshot::{PoseSnapshot, matrix_from_row_major, row_major};
 pub use visual::OdomSource;
 
 use crate::clock::Clock;
+use crate::metrics::Metrics;
 use crate::store::{RobotRecord, StoredPose};
 use history::PoseRow;
 
@@ -77,6 +78,8 @@ pub struct Fleet {
     places: Option<PlaceSource>,
     /// The events of every robot, for live streams.
     events: Arc<EventHub>,
+    /// The server's metrics.
+    metrics: Arc<Metrics>,
 }
 
 /// Events a live stream may fall behind by before it is dropped, and that a reconnecting stream
@@ -110,7 +113,19 @@ impl Fleet {
             history_interval_ns,
             places: None,
             events: Arc::new(EventHub::new(EVENT_BUFFER)),
+            metrics: Arc::new(Metrics::new()),
         }
+    }
+
+    /// Counts into `metrics` (shared with the history writer) instead of a registry of its own.
+    pub fn with_metrics(mut self, metrics: Arc<Metrics>) -> Self {
+        self.metrics = metrics;
+        self
+    }
+
+    /// The server's metrics.
+    pub fn metrics(&self) -> &Arc<Metrics> {
+        &self.metrics
     }
 
     /// Keeps `events` events for live streams instead of [`EVENT_BUFFER`].
@@ -209,6 +224,7 @@ impl Fleet {
             clock: self.clock.clone(),
             history_interval_ns: self.history_interval_ns,
             events: self.events.clone(),
+            metrics: self.metrics.clone(),
         });
         // A re-registered robot keeps its connection: its stream may still be open.
         let connection = reg.robots.get(&record.id).map_or_else(
@@ -246,6 +262,7 @@ impl Fleet {
             }
             entry
         };
+        self.metrics.robot_removed(id);
         if let Some(e) = entry {
             // Aborted rather than asked: a full inbox must not keep a deleted
             // robot running. Its stream ends when the inbox closes.

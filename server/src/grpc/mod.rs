@@ -311,19 +311,27 @@ impl Stream {
         counts: &mut Counts,
     ) -> Option<Vec<pb::ServerMessage>> {
         let id = self.robot.record.id.clone();
+        let metrics = self.fleet.metrics().clone();
+        let arrived = std::time::Instant::now();
+        if matches!(msg.body, Some(pb::edge_message::Body::Observation(_))) {
+            metrics.observations_received.inc();
+        }
         Some(match msg.body {
             Some(pb::edge_message::Body::Observation(o)) => match self.apply(&o).await {
                 Ok(pose) => {
                     counts.applied += 1;
+                    metrics.applied(&id, arrived.elapsed());
                     vec![ack(self.acked), pose]
                 }
                 Err(e) if e.ends_stream() => {
+                    metrics.refused(e.code.as_str());
                     tracing::info!(robot = %id, reason = %e.message, "edge link closed by the server");
                     let _ = self.tx.send(Err(Status::aborted(e.message))).await;
                     return None;
                 }
                 Err(e) => {
                     counts.refused += 1;
+                    metrics.refused(e.code.as_str());
                     tracing::warn!(robot = %id, seq = o.seq, field = %e.field, code = %e.code, refused = counts.refused, "observation refused: {}", e.message);
                     vec![convert::error(o.seq, &e), ack(self.acked)]
                 }

@@ -8,6 +8,7 @@ mod auth;
 mod json;
 mod keys;
 mod maps;
+mod metrics;
 pub mod openapi;
 mod page;
 mod place_model;
@@ -57,6 +58,8 @@ pub struct AppState {
     pub places: Arc<crate::places::PlaceModels>,
     /// Input limits.
     pub limits: Limits,
+    /// Whether `/metrics` needs a key.
+    pub metrics: crate::config::MetricsConfig,
     /// False once shutdown began.
     pub ready: Arc<AtomicBool>,
     /// Short-lived tokens for live streams opened without a header (browsers).
@@ -80,6 +83,7 @@ fn self_checked_routes() -> OpenApiRouter<AppState> {
     OpenApiRouter::new()
         .routes(routes!(page::index))
         .routes(routes!(page::asset))
+        .routes(routes!(metrics::metrics))
         .routes(routes!(healthz))
         .routes(routes!(readyz))
         .routes(routes!(stream_tokens::mint))

@@ -169,7 +169,15 @@ fn open(
         last_pose: HashMap::new(),
         tx,
     };
-    tokio::spawn(forward.run(subscription, state.fleet.events().closed()));
+    let (subscribers, closed) = (
+        state.fleet.metrics().stream_subscribers.clone(),
+        state.fleet.events().closed(),
+    );
+    subscribers.inc();
+    tokio::spawn(async move {
+        forward.run(subscription, closed).await;
+        subscribers.dec();
+    });
     Ok(rx)
 }
 

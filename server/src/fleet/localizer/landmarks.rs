@@ -49,6 +49,8 @@ impl Localizer {
         }
         self.landmarks_identified =
             u32::try_from(id.sightings.len() + id.points.len()).unwrap_or(u32::MAX);
+        self.tally.ambiguous += id.rejected.ambiguous as u64;
+        self.tally.inconsistent += u64::from(id.rejected.combined_inconsistent);
         if id.rejected.ambiguous > 0 {
             tracing::debug!(robot = %self.robot_id, clusters = id.rejected.ambiguous, "ambiguous landmark signature; refused to guess");
         }
@@ -80,6 +82,7 @@ impl Localizer {
                     .update_point(&p.map_xy, &p.base_xy, &p.cov)
                     .is_accepted()
                 {
+                    self.tally.points_accepted += 1;
                     self.last_fix_ns = Some(stamp_ns);
                 }
             }
@@ -130,10 +133,12 @@ impl Localizer {
         };
         match ekf.update_pose(&z, &r) {
             UpdateOutcome::Accepted { .. } => {
+                self.tally.fixes_accepted += 1;
                 self.reloc.on_accepted_fix();
                 self.last_fix_ns = Some(stamp_ns);
             }
             UpdateOutcome::Gated { mahalanobis2 } => {
+                self.tally.fixes_gated += 1;
                 tracing::debug!(robot = %self.robot_id, mahalanobis2, "landmark fix gated as an outlier");
                 if let Some((x, p)) = self.reloc.on_gated_fix(&z, &r) {
                     if let Err(e) = ekf.reset(x, p) {
@@ -141,10 +146,12 @@ impl Localizer {
                         return;
                     }
                     self.last_fix_ns = Some(stamp_ns);
+                    self.tally.relocalizations += 1;
                     tracing::warn!(robot = %self.robot_id, x = x.x, y = x.y, theta = x.z, "relocalized: consistent fixes disagreed with the filter");
                 }
             }
             UpdateOutcome::Rejected(reason) => {
+                self.tally.fixes_rejected += 1;
                 tracing::debug!(robot = %self.robot_id, %reason, "landmark fix rejected");
             }
         }

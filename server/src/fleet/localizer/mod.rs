@@ -20,6 +20,7 @@ use super::params::FilterConfig;
 use super::snapshot::{PoseSnapshot, matrix_from_row_major};
 use crate::filter::{Ekf, EkfParams, MotionInput, Relocalizer, StatusPolicy, TrackingStatus};
 use crate::locate::{Detection, IdentifyParams, LandmarkIndex};
+use crate::metrics::Tally;
 use crate::places::{PlaceMemory, PlaceView};
 use crate::store::StoredPose;
 
@@ -46,6 +47,8 @@ pub struct Localizer {
     landmark_ids: Vec<String>,
     fix: Option<(Vector3<f64>, Matrix3<f64>)>,
     detections: Vec<Detection>,
+    /// What happened since the last [`Localizer::take_tally`], for the metrics.
+    tally: Tally,
 }
 
 impl Localizer {
@@ -78,6 +81,7 @@ impl Localizer {
             seq: 0,
             landmarks_identified: 0,
             landmark_ids: Vec::new(),
+            tally: Tally::default(),
             fix: None,
             detections: Vec::new(),
         };
@@ -185,10 +189,25 @@ impl Localizer {
         if let Some(ev) = &obs.place
             && let Some(view) = self.places.decide(&self.robot_id, ev)
         {
+            self.count_place(&view);
             self.place = Some(view);
         }
         self.apply_landmarks(map, obs.capture_ns);
         self.update_status(obs.capture_ns);
+    }
+
+    /// What was counted since the last call: fixes, refusals, relocalizations, place decisions.
+    pub fn take_tally(&mut self) -> Tally {
+        std::mem::take(&mut self.tally)
+    }
+
+    fn count_place(&mut self, view: &PlaceView) {
+        use crate::places::DecisionStatus;
+        match view.status {
+            DecisionStatus::Known => self.tally.places_known += 1,
+            DecisionStatus::Unknown => self.tally.places_unknown += 1,
+            DecisionStatus::ProbableNewPlace => self.tally.places_new += 1,
+        }
     }
 
     fn update_status(&mut self, stamp_ns: i64) {
