@@ -6,6 +6,11 @@
 //! url = "http://127.0.0.1:50051"   # the server's gRPC address
 //! robot_id = "wheelchair-1"
 //! token = "rt_…"                   # or ASTERISM_ROBOT_TOKEN
+//! # url = "https://fleet.example:50051"  # TLS: then ca_file is required
+//! # ca_file = "ca.crt"             # CA the server's certificate chains to (PEM)
+//! # client_cert = "robot.crt"      # mutual TLS: this robot's certificate and key (PEM)
+//! # client_key = "robot.key"
+//! # server_name = "fleet.example"  # the name in the server's certificate, if not the URL's host
 //!
 //! [camera]
 //! source = "images"                # "images" (a recording) or "v4l" (a live device)
@@ -97,6 +102,14 @@ pub struct ServerConfig {
     pub robot_id: String,
     /// The robot's token; `ASTERISM_ROBOT_TOKEN` when absent.
     pub token: Option<String>,
+    /// CA certificate(s), PEM, that the server's certificate must chain to (`https://` URLs).
+    pub ca_file: Option<PathBuf>,
+    /// This robot's client certificate, PEM, for servers that ask for one (mutual TLS).
+    pub client_cert: Option<PathBuf>,
+    /// Its private key, PEM.
+    pub client_key: Option<PathBuf>,
+    /// The name in the server's certificate, when it is not the URL's host.
+    pub server_name: Option<String>,
 }
 
 /// `[camera]`: a recording or a live device.
@@ -270,6 +283,13 @@ impl EdgeConfig {
         }
         if let Some(p) = &mut c.places {
             rebase(&mut p.vocabulary);
+        }
+        let s = &mut c.server;
+        for p in [&mut s.ca_file, &mut s.client_cert, &mut s.client_key]
+            .into_iter()
+            .flatten()
+        {
+            rebase(p);
         }
         c.validate()
             .map_err(|e| anyhow::anyhow!("config {}: {e}", path.display()))?;

@@ -13,8 +13,6 @@ use anyhow::Context;
 use tokio::net::TcpListener;
 use tokio::sync::{mpsc, watch};
 use tokio::task::JoinHandle;
-use tokio_stream::StreamExt;
-use tokio_stream::wrappers::TcpListenerStream;
 
 use crate::clock::{Clock, SystemClock};
 use crate::config::Config;
@@ -24,6 +22,7 @@ use crate::http::{self, AppState, KeyCache};
 use crate::places::PlaceModels;
 use crate::secret::{self, Secret};
 use crate::store::{ApiKeyRecord, Role, Store, now_ns};
+use crate::tls::{self, Side, Tls};
 
 /// How long each server may take to finish its connections at shutdown.
 const DRAIN: Duration = Duration::from_secs(5);
@@ -35,6 +34,8 @@ pub struct Application {
     state: AppState,
     history: JoinHandle<()>,
     config: Config,
+    /// The listeners' TLS, when configured.
+    tls: Option<Arc<Tls>>,
     /// The admin key created at this start, if the database had no key.
     pub created_admin_key: Option<Secret>,
 }
@@ -50,6 +51,13 @@ impl Application {
         config
             .validate()
             .map_err(|e| anyhow::anyhow!("invalid configuration: {e}"))?;
+        let tls = match &config.tls {
+            Some(t) => Some(Arc::new(Tls::load(t)?)),
+            None => {
+                warn_plain(&config);
+                None
+            }
+        };
         let store = Store::open(&config.db).await?;
         let created_admin_key = bootstrap_admin_key(&store, config.admin_key.as_ref()).await?;
         let keys = Arc::new(KeyCache::new(&store.list_keys().await?));
@@ -96,8 +104,14 @@ impl Application {
             state,
             history,
             config,
+            tls,
             created_admin_key,
         })
+    }
+
+    /// The listeners' TLS (to reload its files by hand; SIGHUP does the same).
+    pub fn tls(&self) -> Option<Arc<Tls>> {
+        self.tls.clone()
     }
 
     /// The bound REST address (useful when the port was 0).
@@ -119,8 +133,13 @@ impl Application {
             let _ = rx.wait_for(|s| *s).await;
         };
         let router = http::router(self.state.clone());
+        let (http_in, http_accept) = tls::accept(self.http, self.tls.clone(), Side::Rest, false)?;
+        // Nagle off on the edge link: an observation's answer is a few small HTTP/2 frames,
+        // which Nagle and delayed ACKs would otherwise hold for up to 40 ms.
+        let (grpc_in, grpc_accept) = tls::accept(self.grpc, self.tls.clone(), Side::Grpc, true)?;
+        let reload = tls::reload_on_hangup(self.tls.clone());
         let http_server = tokio::spawn(
-            axum::serve(self.http, router)
+            axum::serve(http_in, router)
                 .with_graceful_shutdown(stopped(stop_rx.clone()))
                 .into_future(),
         );
@@ -135,9 +154,14 @@ impl Application {
         let grpc_server = tokio::spawn(
             tonic::transport::Server::builder()
                 .add_service(service)
-                .serve_with_incoming_shutdown(no_delay(self.grpc), stopped(stop_rx)),
+                .serve_with_incoming_shutdown(grpc_in.into_stream(), stopped(stop_rx)),
         );
-        tracing::info!(http = %self.config.http_addr, grpc = %self.config.grpc_addr, "asterism-server running");
+        let scheme = if self.tls.is_some() {
+            "TLS"
+        } else {
+            "plain TCP"
+        };
+        tracing::info!(http = %self.config.http_addr, grpc = %self.config.grpc_addr, transport = scheme, "asterism-server running");
         shutdown.await;
         tracing::info!("shutting down");
         self.state.ready.store(false, Ordering::Relaxed);
@@ -147,6 +171,9 @@ impl Application {
         finish("HTTP", http_server).await;
         self.state.fleet.shutdown().await;
         finish("gRPC", grpc_server).await;
+        for task in [http_accept, grpc_accept, reload] {
+            task.abort();
+        }
         drop(self.state.fleet);
         if let Err(e) = self.history.await {
             tracing::error!(error = %e, "pose history writer failed");
@@ -157,19 +184,17 @@ impl Application {
     }
 }
 
-/// Accepted edge connections with Nagle's algorithm off: an observation's
-/// answer is a few small HTTP/2 frames, which Nagle and delayed ACKs would
-/// otherwise hold for up to 40 ms.
-fn no_delay(
-    listener: TcpListener,
-) -> impl tokio_stream::Stream<Item = std::io::Result<tokio::net::TcpStream>> {
-    TcpListenerStream::new(listener).map(|conn| {
-        conn.inspect(|tcp| {
-            if let Err(e) = tcp.set_nodelay(true) {
-                tracing::warn!(error = %e, "cannot disable Nagle's algorithm on an edge connection");
-            }
-        })
-    })
+/// Warns about each listener bound beyond the loopback interface without TLS: robot traffic and
+/// API keys would cross the network in clear text.
+fn warn_plain(config: &Config) {
+    for (name, addr) in [
+        ("http_addr", config.http_addr),
+        ("grpc_addr", config.grpc_addr),
+    ] {
+        if !addr.ip().is_loopback() {
+            tracing::warn!(setting = name, %addr, "listening beyond the loopback interface without TLS: configure [tls] cert and key");
+        }
+    }
 }
 
 async fn finish<E: std::fmt::Display>(name: &str, task: JoinHandle<Result<(), E>>) {

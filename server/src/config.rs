@@ -41,6 +41,8 @@ pub struct Config {
     pub edge_link: EdgeLinkConfig,
     /// `GET /metrics`.
     pub metrics: MetricsConfig,
+    /// TLS on both listeners; plain TCP without it.
+    pub tls: Option<crate::tls::TlsConfig>,
 }
 
 /// `[metrics]`: the Prometheus endpoint.
@@ -72,6 +74,7 @@ impl Default for Config {
             limits: Limits::default(),
             edge_link: EdgeLinkConfig::default(),
             metrics: MetricsConfig::default(),
+            tls: None,
         }
     }
 }
@@ -215,7 +218,7 @@ fn is_setting(key: &str) -> bool {
 }
 
 /// The top-level keys of [`Config`] (a test checks the list against the struct).
-const TOP_LEVEL_SETTINGS: [&str; 11] = [
+const TOP_LEVEL_SETTINGS: [&str; 12] = [
     "http_addr",
     "grpc_addr",
     "db",
@@ -227,6 +230,7 @@ const TOP_LEVEL_SETTINGS: [&str; 11] = [
     "limits",
     "edge_link",
     "metrics",
+    "tls",
 ];
 
 /// The `ASTERISM_` environment layer: only variables that name a server setting, so one shell can

@@ -23,6 +23,7 @@ pub mod places;
 pub mod secret;
 pub mod store;
 pub mod telemetry;
+pub mod tls;
 
 pub use app::Application;
 pub use config::Config;

@@ -21,3 +21,4 @@ mod stream_bad_input;
 mod stream_connection;
 mod stream_events;
 mod stream_pose;
+mod tls;

@@ -166,7 +166,10 @@ pub async fn run_robot(config_path: &Path) -> anyhow::Result<RunSummary> {
         (SerialTrigger::open(&t.device, t.baud, serial), t.clone())
     });
     let hello = hello(&config.server.robot_id, &m);
-    let link = EdgeLink::spawn(LinkConfig::new(&config.server.url, token, hello));
+    let mut link_config = LinkConfig::new(&config.server.url, token, hello);
+    link_config.tls = crate::link::LinkTls::from_config(&config.server)
+        .map_err(|e| anyhow::anyhow!("config {}: {e}", config_path.display()))?;
+    let link = EdgeLink::spawn(link_config);
     let mut summary = RunSummary::default();
     // A recording is paced by its time stamps; a live camera paces itself.
     let pace = config.realtime && config.camera.source == "images";

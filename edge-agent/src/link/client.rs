@@ -34,6 +34,8 @@ pub struct LinkConfig {
     pub backoff_max: Duration,
     /// Seed of the jitter.
     pub seed: u64,
+    /// TLS to the server (an `https://` address needs it).
+    pub tls: Option<super::LinkTls>,
 }
 
 impl LinkConfig {
@@ -48,6 +50,7 @@ impl LinkConfig {
             backoff_initial: Duration::from_millis(200),
             backoff_max: Duration::from_secs(10),
             seed: 1,
+            tls: None,
         }
     }
 }
@@ -218,9 +221,14 @@ impl Task {
     async fn connect(
         &mut self,
     ) -> Result<(mpsc::Sender<pb::EdgeMessage>, Streaming<pb::ServerMessage>), Status> {
-        let endpoint = tonic::transport::Endpoint::from_shared(self.config.server.clone())
+        let mut endpoint = tonic::transport::Endpoint::from_shared(self.config.server.clone())
             .map_err(|e| Status::invalid_argument(format!("server address: {e}")))?
             .connect_timeout(Duration::from_secs(5));
+        if let Some(tls) = &self.config.tls {
+            endpoint = endpoint
+                .tls_config(tls.client_config())
+                .map_err(|e| Status::invalid_argument(format!("TLS settings: {e}")))?;
+        }
         let channel = endpoint
             .connect()
             .await

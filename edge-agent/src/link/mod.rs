@@ -3,6 +3,8 @@
 
 mod buffer;
 mod client;
+mod tls;
 
 pub use buffer::{BufferStats, ReplayBuffer};
 pub use client::{EdgeLink, LinkConfig, LinkStatus};
+pub use tls::LinkTls;
