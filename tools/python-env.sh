@@ -8,7 +8,7 @@
 set -eu
 cd "$(dirname "$0")/.."
 venv=target/py
-packages="opencv-python-headless numpy schemathesis openapi-spec-validator prometheus_client"
+packages="opencv-python-headless numpy schemathesis openapi-spec-validator prometheus_client jsonschema rfc3339-validator"
 if [ ! -x "$venv/bin/python3" ]; then
   mkdir -p target
   if ! python3 -m venv "$venv" 2>/dev/null; then
@@ -17,6 +17,6 @@ if [ ! -x "$venv/bin/python3" ]; then
     exit 1
   fi
 fi
-if ! "$venv/bin/python3" -c "import cv2, numpy, schemathesis, openapi_spec_validator, prometheus_client" 2>/dev/null; then
+if ! "$venv/bin/python3" -c "import cv2, numpy, schemathesis, openapi_spec_validator, prometheus_client, jsonschema, rfc3339_validator" 2>/dev/null; then
   "$venv/bin/python3" -m pip install --quiet --disable-pip-version-check $packages
 fi

@@ -370,6 +370,17 @@ mod tests {
         EdgeConfig::load(&path)
     }
 
+    #[test]
+    fn the_example_robot_configuration_loads() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/edge.toml");
+        let c = EdgeConfig::load(&path).unwrap();
+        assert!(c.server.url.starts_with("https://"));
+        assert_eq!(c.camera.source, "v4l");
+        let tls = crate::link::LinkTls::from_config(&c.server);
+        // The example's certificate paths do not exist here: the error names the setting.
+        assert!(tls.unwrap_err().to_string().contains("server.ca_file"));
+    }
+
     const SERVER: &str = "[server]\nurl = \"http://127.0.0.1:1\"\nrobot_id = \"r\"\n";
 
     #[test]

@@ -23,6 +23,7 @@ use crate::places::PlaceModels;
 use crate::secret::{self, Secret};
 use crate::store::{ApiKeyRecord, Role, Store, now_ns};
 use crate::tls::{self, Side, Tls};
+use crate::vda5050;
 
 /// How long each server may take to finish its connections at shutdown.
 const DRAIN: Duration = Duration::from_secs(5);
@@ -36,6 +37,8 @@ pub struct Application {
     config: Config,
     /// The listeners' TLS, when configured.
     tls: Option<Arc<Tls>>,
+    /// VDA 5050 over MQTT, when enabled.
+    mqtt: Option<vda5050::Settings>,
     /// The admin key created at this start, if the database had no key.
     pub created_admin_key: Option<Secret>,
 }
@@ -57,6 +60,10 @@ impl Application {
                 warn_plain(&config);
                 None
             }
+        };
+        let mqtt = match config.mqtt.enabled {
+            true => Some(vda5050::Settings::new(&config.mqtt).map_err(|e| anyhow::anyhow!(e))?),
+            false => None,
         };
         let store = Store::open(&config.db).await?;
         let created_admin_key = bootstrap_admin_key(&store, config.admin_key.as_ref()).await?;
@@ -105,6 +112,7 @@ impl Application {
             history,
             config,
             tls,
+            mqtt,
             created_admin_key,
         })
     }
@@ -127,7 +135,10 @@ impl Application {
     /// Serves until `shutdown` completes, then stops gracefully: stops
     /// accepting, ends the robot actors and streams, flushes the pose history
     /// and closes the database.
-    pub async fn run_until(self, shutdown: impl Future<Output = ()> + Send) -> anyhow::Result<()> {
+    pub async fn run_until(
+        mut self,
+        shutdown: impl Future<Output = ()> + Send,
+    ) -> anyhow::Result<()> {
         let (stop_tx, stop_rx) = watch::channel(false);
         let stopped = |mut rx: watch::Receiver<bool>| async move {
             let _ = rx.wait_for(|s| *s).await;
@@ -138,6 +149,15 @@ impl Application {
         // which Nagle and delayed ACKs would otherwise hold for up to 40 ms.
         let (grpc_in, grpc_accept) = tls::accept(self.grpc, self.tls.clone(), Side::Grpc, true)?;
         let reload = tls::reload_on_hangup(self.tls.clone());
+        let mqtt = self.config.mqtt.enabled.then(|| {
+            tracing::info!(host = %self.config.mqtt.host, port = self.config.mqtt.port, version = %self.config.mqtt.version, "VDA 5050 over MQTT on");
+            vda5050::spawn(
+                self.state.fleet.clone(),
+                self.mqtt.take().expect("MQTT settings checked at build"),
+                self.state.fleet.clock().clone(),
+                stop_rx.clone(),
+            )
+        });
         let http_server = tokio::spawn(
             axum::serve(http_in, router)
                 .with_graceful_shutdown(stopped(stop_rx.clone()))
@@ -169,6 +189,11 @@ impl Application {
         self.state.fleet.events().close();
         let _ = stop_tx.send(true);
         finish("HTTP", http_server).await;
+        if let Some(task) = mqtt
+            && let Err(e) = task.await
+        {
+            tracing::error!(error = %e, "VDA 5050 publisher failed");
+        }
         self.state.fleet.shutdown().await;
         finish("gRPC", grpc_server).await;
         for task in [http_accept, grpc_accept, reload] {

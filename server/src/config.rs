@@ -43,6 +43,8 @@ pub struct Config {
     pub metrics: MetricsConfig,
     /// TLS on both listeners; plain TCP without it.
     pub tls: Option<crate::tls::TlsConfig>,
+    /// VDA 5050 over MQTT.
+    pub mqtt: crate::vda5050::MqttConfig,
 }
 
 /// `[metrics]`: the Prometheus endpoint.
@@ -75,6 +77,7 @@ impl Default for Config {
             edge_link: EdgeLinkConfig::default(),
             metrics: MetricsConfig::default(),
             tls: None,
+            mqtt: crate::vda5050::MqttConfig::default(),
         }
     }
 }
@@ -140,6 +143,7 @@ impl Config {
     pub fn validate(&self) -> Result<(), String> {
         self.filter.validate()?;
         self.edge_link.validate()?;
+        self.mqtt.validate()?;
         let h = &self.history;
         if h.batch_rows == 0 || h.batch_rows > 100_000 {
             return Err("history.batch_rows must be in 1..=100000".into());
@@ -218,7 +222,7 @@ fn is_setting(key: &str) -> bool {
 }
 
 /// The top-level keys of [`Config`] (a test checks the list against the struct).
-const TOP_LEVEL_SETTINGS: [&str; 12] = [
+const TOP_LEVEL_SETTINGS: [&str; 13] = [
     "http_addr",
     "grpc_addr",
     "db",
@@ -231,6 +235,7 @@ const TOP_LEVEL_SETTINGS: [&str; 12] = [
     "edge_link",
     "metrics",
     "tls",
+    "mqtt",
 ];
 
 /// The `ASTERISM_` environment layer: only variables that name a server setting, so one shell can
@@ -245,6 +250,8 @@ fn server_env() -> Env {
 // figment's Jail closures return its own (large) error type.
 #[allow(clippy::result_large_err)]
 mod tests {
+    use std::path::Path;
+
     use super::*;
 
     #[test]
@@ -280,6 +287,22 @@ mod tests {
                 "{ignored:?}"
             );
             assert!(!ignored.iter().any(|k| k == "ASTERISM_DB"), "{ignored:?}");
+            Ok(())
+        });
+    }
+
+    #[test]
+    fn the_example_site_configuration_loads_and_validates() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/server.toml");
+        let flags = Flags {
+            config: Some(path),
+            ..Flags::default()
+        };
+        figment::Jail::expect_with(|_| {
+            let c = Config::load(&flags).map_err(|e| e.to_string())?;
+            assert_eq!(c.validate(), Ok(()));
+            assert!(c.mqtt.enabled && c.tls.as_ref().is_some_and(|t| t.require_client_cert));
+            assert_eq!(c.http_addr.to_string(), "0.0.0.0:8443");
             Ok(())
         });
     }

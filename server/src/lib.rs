@@ -24,6 +24,7 @@ pub mod secret;
 pub mod store;
 pub mod telemetry;
 pub mod tls;
+pub mod vda5050;
 
 pub use app::Application;
 pub use config::Config;

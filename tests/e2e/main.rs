@@ -5,6 +5,7 @@
 mod bench_accuracy;
 mod bench_fleet;
 mod bench_vision;
+mod deploy_units;
 mod edge_replay;
 mod edge_sim;
 mod harness;
@@ -22,3 +23,4 @@ mod stream_connection;
 mod stream_events;
 mod stream_pose;
 mod tls;
+mod vda5050;
