@@ -3,7 +3,7 @@
 
 use clap::{Parser, Subcommand};
 
-use super::{calibrate, detect, flow, places, run, simulate};
+use super::{calibrate, detect, flow, places, run, simulate, vo};
 
 /// Asterism edge agent: trigger, camera, LED detection, streaming to the server.
 #[derive(Debug, Parser)]
@@ -29,6 +29,8 @@ pub enum Command {
     Detect(detect::DetectArgs),
     /// Track the ceiling between two images: corners, Lucas–Kanade tracks and the motion.
     Flow(flow::FlowArgs),
+    /// Run the visual odometry over a recorded sequence: each step and the cumulative pose.
+    Vo(vo::VoArgs),
     /// Visual words for place recognition (descriptors, training samples, recognition).
     Places(places::PlacesArgs),
     /// Learn the colour palette from frames of known landmarks and write it
@@ -44,6 +46,7 @@ impl Command {
             Command::Sim(args) => simulate::run(args).await,
             Command::Detect(args) => detect::run(args),
             Command::Flow(args) => flow::run(args),
+            Command::Vo(args) => vo::run(args),
             Command::Places(args) => places::run(args).await,
             Command::CalibrateColors(args) => calibrate::run(args),
         }

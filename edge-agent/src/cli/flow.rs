@@ -18,7 +18,7 @@ use crate::vision::odometry::flow::{LkParams, LkTracker, Pyramid, Track, TrackSt
 use crate::vision::odometry::motion::{
     MotionEstimate, RansacParams, ThreeRoiParams, estimate_motion, three_roi_motion,
 };
-use crate::vision::odometry::vo::ceiling_point;
+use crate::vision::odometry::vo::{VoParams, ceiling_point_within, ceiling_ransac, focal_px};
 use asterism_model::CameraMount;
 
 /// `asterism-edge flow`.
@@ -326,16 +326,17 @@ fn motions(
     }
     let Some(model) = model else { return };
     let h = opts.ceiling_height_m;
+    // As the visual odometry does: rays far from the vertical are left out (near a fisheye's rim a
+    // fraction of a pixel is a long way on the ceiling), and the thresholds follow h and the lens.
+    let vo = VoParams::default();
+    let min_cos = vo.max_zenith_deg.to_radians().cos();
+    let at = |p| ceiling_point_within(model, &opts.mounting, p, h, min_cos);
     let (cs, cd): (Vec<[f64; 2]>, Vec<[f64; 2]>) = good
         .iter()
-        .filter_map(|(a, b)| {
-            Some((
-                ceiling_point(model, &opts.mounting, *a, h)?,
-                ceiling_point(model, &opts.mounting, *b, h)?,
-            ))
-        })
+        .filter_map(|(a, b)| Some((at(*a)?, at(*b)?)))
         .unzip();
-    match estimate_motion(&cs, &cd, &RansacParams::default()) {
+    let ransac = ceiling_ransac(&vo, h, focal_px(model));
+    match estimate_motion(&cs, &cd, &ransac) {
         Ok(m) => report.ceiling_motion = Some(rigid(&m, false)),
         Err(e) => report.errors.push(format!("ceiling motion: {e}")),
     }

@@ -14,6 +14,7 @@ pub mod flow;
 pub mod places;
 pub mod run;
 pub mod simulate;
+pub mod vo;
 
 use std::path::Path;
 

@@ -30,7 +30,7 @@ pub mod odometry;
 pub mod words;
 
 #[cfg(test)]
-mod test_support;
+pub(crate) mod test_support;
 
 pub use camera::{CalibError, CameraModel, Distortion, Projection};
 pub use error::VisionError;

@@ -36,6 +36,34 @@ mod params;
 
 pub use params::VoParams;
 
+/// Smallest distance between the two points of a RANSAC sample, in ceiling heights.
+const MIN_SAMPLE_SEPARATION: f64 = 0.02;
+/// Smallest narrow-axis spread of the inliers, in ceiling heights.
+const MIN_SPREAD: f64 = 0.008;
+
+/// The focal length of `model` in pixels (the mean of fx and fy): the pixels per radian near the
+/// optical axis.
+pub fn focal_px(model: &CameraModel) -> f64 {
+    let k = model.k();
+    0.5 * (k[(0, 0)] + k[(1, 1)])
+}
+
+/// The rigid fit's settings on the ceiling plane `height_m` above the camera. Every threshold
+/// scales with the height, and the pixel ones with the lens: a pixel spans about `h / f` metres
+/// there. So the same image evidence is accepted or refused whatever the height and the lens,
+/// and the metric scale enters only through the points themselves.
+pub fn ceiling_ransac(params: &VoParams, height_m: f64, focal_px: f64) -> RansacParams {
+    let m_per_px = height_m / focal_px;
+    RansacParams {
+        inlier_threshold_m: params.inlier_threshold_px * m_per_px,
+        min_inliers: params.min_inliers,
+        min_sample_separation_m: MIN_SAMPLE_SEPARATION * height_m,
+        min_spread_m: MIN_SPREAD * height_m,
+        min_noise_m: params.min_point_sigma_px * m_per_px,
+        ..RansacParams::default()
+    }
+}
+
 /// Covariance factor of a rigid fit with a weakness (see [`MotionQuality`]).
 pub const WEAK_FIT_INFLATION: f64 = 4.0;
 
@@ -285,12 +313,7 @@ impl VisualOdometry {
         if stats.tracked < self.params.min_inliers {
             return self.fail(stats, "too few tracks");
         }
-        let ransac = RansacParams {
-            inlier_threshold_m: self.params.inlier_threshold_m,
-            min_inliers: self.params.min_inliers,
-            min_noise_m: self.params.min_point_sigma_m,
-            ..RansacParams::default()
-        };
+        let ransac = ceiling_ransac(&self.params, height, focal_px(&self.model));
         match estimate_motion(&self.src, &self.dst, &ransac) {
             Ok(m) => Some(self.accept(&m, stats)),
             Err(e) => {
@@ -421,7 +444,7 @@ pub fn ceiling_point(
 
 /// [`ceiling_point`] for rays whose vertical component is at least `min_cos` (the cosine of the
 /// largest zenith angle).
-fn ceiling_point_within(
+pub fn ceiling_point_within(
     model: &CameraModel,
     mounting: &CameraMount,
     pixel: [f32; 2],

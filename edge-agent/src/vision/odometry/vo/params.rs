@@ -21,10 +21,13 @@ pub struct VoParams {
     pub saturation_dn: u8,
     /// Margin masked around saturated pixels, px. Default 6.
     pub mask_margin_px: usize,
-    /// Inlier threshold of the rigid fit on the ceiling plane, m. Default 0.01.
-    pub inlier_threshold_m: f64,
-    /// Floor of the per-point measurement noise on the ceiling plane, m. Default 0.002.
-    pub min_point_sigma_m: f64,
+    /// Inlier threshold of the rigid fit, in image pixels: on the ceiling plane it becomes
+    /// `px · h / f` (h the ceiling height, f the focal length in pixels), so what is accepted does
+    /// not depend on the height or the lens. Default 2.
+    pub inlier_threshold_px: f64,
+    /// Floor of the per-point measurement noise, in image pixels (`px · h / f` on the ceiling).
+    /// Default 0.3.
+    pub min_point_sigma_px: f64,
     /// The robot's top speed, m/s: bounds a degraded step's uncertainty. Default 1.5.
     pub max_speed_m_s: f64,
     /// The robot's top turn rate, rad/s: bounds a degraded step's uncertainty. Default 2.0.
@@ -57,8 +60,8 @@ impl Default for VoParams {
             min_inliers: 12,
             saturation_dn: 250,
             mask_margin_px: 6,
-            inlier_threshold_m: 0.01,
-            min_point_sigma_m: 0.002,
+            inlier_threshold_px: 2.0,
+            min_point_sigma_px: 0.3,
             max_speed_m_s: 1.5,
             max_turn_rate_rad_s: 2.0,
             min_corner_distance_px: 10.0,
@@ -83,8 +86,8 @@ impl VoParams {
         let positive = [
             ("ceiling_height_m", self.ceiling_height_m),
             ("ceiling_height_max_age_s", self.ceiling_height_max_age_s),
-            ("inlier_threshold_m", self.inlier_threshold_m),
-            ("min_point_sigma_m", self.min_point_sigma_m),
+            ("inlier_threshold_px", self.inlier_threshold_px),
+            ("min_point_sigma_px", self.min_point_sigma_px),
             ("max_speed_m_s", self.max_speed_m_s),
             ("max_turn_rate_rad_s", self.max_turn_rate_rad_s),
             (

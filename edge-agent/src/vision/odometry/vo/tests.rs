@@ -189,6 +189,9 @@ fn the_laboratory_route_is_tracked_within_two_percent() {
 /// Frames of the real sequence.
 const FRAMES: usize = 100;
 
+/// The sequence's ceiling above the camera: 8.25 ft, m.
+const CEILING_M: f64 = 2.5146;
+
 /// `golden.txt`: one `x y theta` line per frame (x, y in ceiling heights, θ in radians).
 fn golden() -> Vec<[f64; 3]> {
     let path = shared_data_dir().join("cycloid-ceiling/golden.txt");
@@ -215,11 +218,11 @@ fn vo_steps() -> Vec<Option<(f64, f64)>> {
         ..CameraMount::default()
     };
     let params = VoParams {
-        // Distances in ceiling heights, as golden.txt gives them.
-        ceiling_height_m: 1.0,
+        // The true height (8.25 ft above the camera); distances are divided by it below, to
+        // compare with golden.txt's ceiling heights.
+        ceiling_height_m: CEILING_M,
         // The lights are the only texture: nothing is masked.
         saturation_dn: 0,
-        inlier_threshold_m: 0.01,
         ..VoParams::default()
     };
     let mut vo = VisualOdometry::new(model, mounting, params).unwrap();
@@ -240,7 +243,7 @@ fn vo_steps() -> Vec<Option<(f64, f64)>> {
         if i > 0 {
             let step = (
                 pose.theta - last.theta,
-                (pose.x - last.x).hypot(pose.y - last.y),
+                (pose.x - last.x).hypot(pose.y - last.y) / CEILING_M,
             );
             out.push((!stats.degraded).then_some(step));
         }

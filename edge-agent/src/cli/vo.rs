@@ -1,0 +1,187 @@
+//! `asterism-edge vo --images DIR [--calibration F] [--roll-deg/--pitch-deg] [--ceiling-height-m H]
+//! --json`: the visual odometry over a recorded sequence, the way a user checks it on their own
+//! recording. Prints every step (motion, tracks, inliers, residual, whether it was measured and why
+//! not) and the cumulative pose with its covariance.
+
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::camera::{Camera, ImageSequence, PixelFormat};
+use crate::vision::CameraModel;
+use crate::vision::gray::GrayView;
+use crate::vision::odometry::{VisualOdometry, VoParams};
+
+/// `asterism-edge vo`.
+#[derive(Debug, clap::Args)]
+pub struct VoArgs {
+    /// Folder of frames (PNG or JPEG, in name order; `timestamps.txt` optional, one time in
+    /// seconds per frame).
+    #[arg(long)]
+    pub images: PathBuf,
+    /// Frame rate when there is no `timestamps.txt`, Hz.
+    #[arg(long, default_value_t = 30.0)]
+    pub rate_hz: f64,
+    /// Camera calibration (ROS camera_calibration or OpenCV YAML). Without it: an undistorted
+    /// pinhole with `--focal-px`.
+    #[arg(long)]
+    pub calibration: Option<PathBuf>,
+    /// Focal length of the pinhole used without `--calibration`, px (default: the image width).
+    #[arg(long)]
+    pub focal_px: Option<f64>,
+    /// Camera roll about the robot's x axis, degrees.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub roll_deg: f64,
+    /// Camera pitch about the robot's y axis, degrees.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub pitch_deg: f64,
+    /// Ceiling height above the camera, m.
+    #[arg(long, default_value_t = 2.5)]
+    pub ceiling_height_m: f64,
+    /// Pixels at or above this value are not ceiling texture (0: nothing is masked, for a ceiling
+    /// whose only texture is its lights).
+    #[arg(long, default_value_t = 250)]
+    pub saturation: u8,
+    /// Print JSON (the only format).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// One step of the sequence.
+#[derive(Debug, Serialize)]
+pub struct StepReport {
+    /// Index of the later frame.
+    pub frame: usize,
+    /// Its time, s.
+    pub t_s: f64,
+    /// The motion in the previous robot frame: forward, left (m) and the turn (rad).
+    pub dx_m: f64,
+    /// See `dx_m`.
+    pub dy_m: f64,
+    /// See `dx_m`.
+    pub dtheta_rad: f64,
+    /// Points tracked from the previous frame.
+    pub tracked: usize,
+    /// Inliers of the rigid fit.
+    pub inliers: usize,
+    /// RMS residual of the inliers on the ceiling plane, m.
+    pub rms_residual_m: f64,
+    /// Whether the step was measured (false: carried on at the last velocity).
+    pub measured: bool,
+    /// Why not.
+    pub reason: Option<&'static str>,
+}
+
+/// The whole run.
+#[derive(Debug, Serialize)]
+pub struct VoReport {
+    /// Frames read.
+    pub frames: usize,
+    /// Steps measured, of `frames − 1`.
+    pub measured: usize,
+    /// Path length of the cumulative pose, m.
+    pub path_m: f64,
+    /// The cumulative pose at the last frame: x, y (m), θ (rad), in the frame of the first.
+    pub pose: [f64; 3],
+    /// Its covariance, row-major (m², m·rad, rad²).
+    pub covariance: [f64; 9],
+    /// Every step.
+    pub steps: Vec<StepReport>,
+}
+
+/// Prints the [`VoReport`] of the sequence as JSON.
+pub fn run(args: VoArgs) -> anyhow::Result<()> {
+    let report = vo(&args)?;
+    println!("{}", serde_json::to_string_pretty(&report)?);
+    Ok(())
+}
+
+fn camera(args: &VoArgs, width: u32, height: u32) -> anyhow::Result<CameraModel> {
+    if let Some(path) = &args.calibration {
+        let m = CameraModel::from_yaml_file(path)
+            .map_err(|e| anyhow::anyhow!("--calibration {}: {e}", path.display()))?;
+        anyhow::ensure!(
+            (m.width(), m.height()) == (width, height),
+            "--calibration is for {}×{} px, the frames are {width}×{height} px",
+            m.width(),
+            m.height()
+        );
+        return Ok(m);
+    }
+    let f = args.focal_px.unwrap_or(f64::from(width));
+    anyhow::ensure!(f.is_finite() && f > 0.0, "--focal-px must be positive");
+    let (cx, cy) = (f64::from(width - 1) / 2.0, f64::from(height - 1) / 2.0);
+    CameraModel::pinhole(width, height, f, f, cx, cy).map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+/// Runs the visual odometry over `args.images`.
+pub fn vo(args: &VoArgs) -> anyhow::Result<VoReport> {
+    let mut frames = open(&args.images, args.rate_hz)?;
+    let params = VoParams {
+        ceiling_height_m: args.ceiling_height_m,
+        saturation_dn: args.saturation,
+        ..VoParams::default()
+    };
+    let mut vo: Option<VisualOdometry> = None;
+    let mut steps = Vec::new();
+    let (mut n, mut path_m, mut last) = (0, 0.0, asterism_model::Pose2::default());
+    while let Some(f) = frames.capture()? {
+        let odometry = match &mut vo {
+            Some(v) => v,
+            None => {
+                let model = camera(args, f.width, f.height)?;
+                let mounting = super::tilted_mount(args.roll_deg, args.pitch_deg);
+                vo.insert(VisualOdometry::new(model, mounting, params)?)
+            }
+        };
+        let view = GrayView {
+            data: &f.data,
+            width: f.width as usize,
+            height: f.height as usize,
+        };
+        let stats = odometry.step(&view, f.capture_time_s)?;
+        let pose = odometry.pose().pose;
+        if n > 0 {
+            let (c, s) = (last.theta.cos(), last.theta.sin());
+            let (gx, gy) = (pose.x - last.x, pose.y - last.y);
+            path_m += gx.hypot(gy);
+            steps.push(StepReport {
+                frame: n,
+                t_s: f.capture_time_s,
+                dx_m: c * gx + s * gy,
+                dy_m: -s * gx + c * gy,
+                dtheta_rad: asterism_model::wrap_angle(pose.theta - last.theta),
+                tracked: stats.tracked,
+                inliers: stats.inliers,
+                rms_residual_m: stats.rms_residual_m,
+                measured: !stats.degraded,
+                reason: stats.reason,
+            });
+        }
+        last = pose;
+        n += 1;
+    }
+    let end = vo
+        .map(|v| v.pose())
+        .ok_or_else(|| anyhow::anyhow!("no frames"))?;
+    Ok(VoReport {
+        frames: n,
+        measured: steps.iter().filter(|s| s.measured).count(),
+        path_m,
+        pose: [end.pose.x, end.pose.y, end.pose.theta],
+        covariance: std::array::from_fn(|i| end.cov[(i / 3, i % 3)]),
+        steps,
+    })
+}
+
+fn open(dir: &Path, rate_hz: f64) -> anyhow::Result<ImageSequence> {
+    anyhow::ensure!(
+        rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 1000.0,
+        "--rate-hz must be in (0, 1000]"
+    );
+    ImageSequence::open(dir, PixelFormat::Gray8, 0.0, rate_hz)
+        .map_err(|e| anyhow::anyhow!("--images {}: {e}", dir.display()))
+}
+
+#[cfg(test)]
+mod tests;
