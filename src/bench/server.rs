@@ -53,6 +53,27 @@ impl BenchServer {
         })
     }
 
+    /// The server's `asterism_relocalizations_total`, read from `GET /metrics`.
+    pub async fn relocalizations(&self) -> anyhow::Result<u64> {
+        let text = reqwest::Client::new()
+            .get(format!("http://{}/metrics", self.http))
+            .bearer_auth(&self.admin_key)
+            .send()
+            .await?
+            .error_for_status()?
+            .text()
+            .await?;
+        let line = text
+            .lines()
+            .find(|l| l.starts_with("asterism_relocalizations_total "))
+            .context("no asterism_relocalizations_total in /metrics")?;
+        let value = line.rsplit(' ').next().unwrap_or_default();
+        value
+            .parse::<f64>()
+            .map(|v| v as u64)
+            .with_context(|| format!("asterism_relocalizations_total `{value}`"))
+    }
+
     /// Stops the server gracefully and waits for it.
     pub async fn stop(self) -> anyhow::Result<()> {
         let _ = self.stop.send(true);

@@ -47,6 +47,23 @@ async fn a_small_static_grid_localizes_within_loose_bounds_and_writes_json_and_p
             > 0.0
     );
     assert!(written["machine"].as_str().unwrap().contains("cores"));
+    // The covariances' honesty: NEES of fixes and EKF with their bands, and the relocalizations
+    // of these robots, which nobody moves.
+    let nees = &written["runs"][0]["fix_nees"];
+    assert!(nees["n"].as_u64().unwrap() >= 28, "{nees}");
+    let band = nees["band"].as_array().unwrap();
+    assert!(
+        band[0].as_f64().unwrap() < 3.0 && band[1].as_f64().unwrap() > 3.0,
+        "{nees}"
+    );
+    assert!(written["runs"][0]["ekf_nees"]["mean"].as_f64().unwrap() > 0.0);
+    assert!(written["runs"][0]["relocalizations"].is_u64());
+    for what in [
+        "fix NEES inside its 95 % band",
+        "relocalizations of robots nobody moved",
+    ] {
+        assert!(report.targets.iter().any(|t| t.what == what), "{what}");
+    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -12,6 +12,7 @@
 //! and `all`.
 //! Any scenario file runs with `--scenario FILE`.
 
+pub mod consistency;
 pub mod experiments;
 pub mod places;
 pub mod places_report;

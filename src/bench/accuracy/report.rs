@@ -14,12 +14,17 @@
 //!               "fix" | "odometry" | "ekf": {
 //!                   "position_m":      { "n", "mean", "rms", "p95", "max" } | null,
 //!                   "orientation_deg": { "n", "mean", "rms", "p95", "max" } | null },
-//!               "odometry_final_error_m": number } ],   // worst robot's last frame
+//!               "odometry_final_error_m": number,  // worst robot's last frame
+//!               "fix_nees" | "ekf_nees": { "n", "mean", "band": [low, high] } | null,
+//!               "relocalizations": int } ],        // of robots nobody moved
 //!   "targets": [ { "suite", "what", "target", "measured": string, "passed": bool } ] }
 //! ```
 
 use serde::Serialize;
 
+use nalgebra::{Matrix3, Vector3};
+
+use super::consistency::Nees;
 use super::runner::{RobotTrace, Xyt};
 use super::target::{Target, target};
 use crate::bench::metrics::{ErrorStats, PoseErrors};
@@ -53,6 +58,29 @@ pub struct RunReport {
     pub ekf: PoseErrors,
     /// The worst robot's odometry position error at its last frame, m.
     pub odometry_final_error_m: f64,
+    /// NEES of the landmark fixes against the truth.
+    pub fix_nees: Option<Nees>,
+    /// NEES of the EKF pose against the truth.
+    pub ekf_nees: Option<Nees>,
+    /// Relocalizations, summed over the robots (none of them is ever carried away).
+    pub relocalizations: u64,
+}
+
+/// An estimate with its row-major covariance.
+type WithCov = Option<(Xyt, [f64; 9])>;
+
+/// The (estimate, covariance, truth) triples of one estimate of the frames.
+fn triples<'a>(
+    frames: impl Iterator<Item = &'a super::runner::FrameSample>,
+    pick: fn(&super::runner::FrameSample) -> WithCov,
+) -> Vec<(Vector3<f64>, Matrix3<f64>, Vector3<f64>)> {
+    let v = |p: Xyt| Vector3::new(p.0, p.1, p.2);
+    frames
+        .filter_map(|f| {
+            let (est, cov) = pick(f)?;
+            Some((v(est), Matrix3::from_row_slice(&cov), v(f.truth)))
+        })
+        .collect()
 }
 
 impl RunReport {
@@ -94,6 +122,9 @@ impl RunReport {
             odometry: pairs(|f| Some(f.odometry)),
             ekf: pairs(|f| f.ekf),
             odometry_final_error_m: final_error,
+            fix_nees: Nees::of(triples(frames.clone(), |f| f.fix.zip(f.fix_cov))),
+            ekf_nees: Nees::of(triples(frames.clone(), |f| f.ekf.zip(f.ekf_cov))),
+            relocalizations: traces.iter().map(|t| t.relocalizations).sum(),
         }
     }
 }
@@ -162,25 +193,8 @@ pub fn targets(runs: &[RunReport]) -> Vec<Target> {
             ratio <= 1.1,
         ));
     }
-    if let (Some(low), Some(high)) = (
-        find("ceiling-heights", "h=2.0m"),
-        find("ceiling-heights", "h=4.0m"),
-    ) {
-        let (a, b) = (mean(&low.fix.position_m), mean(&high.fix.position_m));
-        let measured = format!(
-            "{:.2} cm at 4.0 m vs {:.2} cm at 2.0 m (×{:.2})",
-            b * 100.0,
-            a * 100.0,
-            b / a
-        );
-        out.push(target(
-            "ceiling-heights",
-            "fix mean error, 4.0 m vs 2.0 m",
-            "≤ 1.5×",
-            measured,
-            b <= 1.5 * a,
-        ));
-    }
+    // `ceiling-heights` has no ratio target: position error grows with the distance to the
+    // ceiling for any angular error, so its target is the consistency one at each height.
     if let Some(r) = runs.iter().find(|r| r.suite == "abcba") {
         let rms = r.ekf.position_m.as_ref().map_or(f64::NAN, |s| s.rms);
         out.push(target(
@@ -201,6 +215,9 @@ pub fn targets(runs: &[RunReport]) -> Vec<Target> {
     }
     let mut suites: Vec<&str> = runs.iter().map(|r| r.suite.as_str()).collect();
     suites.dedup();
+    for suite in &suites {
+        out.extend(consistency_targets(suite, runs));
+    }
     for suite in suites {
         let n: usize = runs
             .iter()
@@ -215,6 +232,44 @@ pub fn targets(runs: &[RunReport]) -> Vec<Target> {
             n == 0,
         ));
     }
+    out
+}
+
+/// The consistency targets of `suite`: the mean NEES of fixes and of the EKF inside the 95 % band
+/// of every run, and no relocalization of these robots, which nobody moves.
+fn consistency_targets(suite: &str, runs: &[RunReport]) -> Vec<Target> {
+    let runs: Vec<&RunReport> = runs.iter().filter(|r| r.suite == suite).collect();
+    let mut out = Vec::new();
+    for (what, pick) in [
+        (
+            "fix NEES inside its 95 % band",
+            (|r: &RunReport| r.fix_nees) as fn(&RunReport) -> Option<Nees>,
+        ),
+        ("EKF NEES inside its 95 % band", |r: &RunReport| r.ekf_nees),
+    ] {
+        let all: Vec<(String, Nees)> = runs
+            .iter()
+            .filter_map(|r| pick(r).map(|n| (r.name.clone(), n)))
+            .collect();
+        if all.is_empty() {
+            continue;
+        }
+        let measured = all
+            .iter()
+            .map(|(name, n)| format!("{name} {:.1} [{:.2}, {:.2}]", n.mean, n.band[0], n.band[1]))
+            .collect::<Vec<_>>()
+            .join("; ");
+        let ok = all.iter().all(|(_, n)| n.consistent());
+        out.push(target(suite, what, "every run", measured, ok));
+    }
+    let n: u64 = runs.iter().map(|r| r.relocalizations).sum();
+    out.push(target(
+        suite,
+        "relocalizations of robots nobody moved",
+        "0",
+        n.to_string(),
+        n == 0,
+    ));
     out
 }
 
@@ -252,6 +307,10 @@ pub fn table(report: &AccuracyReport) -> String {
         ));
         }
     }
+    if !report.runs.is_empty() {
+        t.push('\n');
+        t.push_str(&consistency_table(&report.runs));
+    }
     if !report.vo.is_empty() {
         t.push('\n');
         t.push_str(&super::vo::table(&report.vo));
@@ -269,6 +328,34 @@ pub fn table(report: &AccuracyReport) -> String {
         t.push_str(&format!(
             "| {} | {} | {} | {} | {met} |\n",
             g.suite, g.what, g.target, g.measured
+        ));
+    }
+    t
+}
+
+fn nees_cell(n: &Option<Nees>) -> String {
+    n.map_or("—".into(), |n| {
+        format!(
+            "{:.2} [{:.2}, {:.2}] (n {})",
+            n.mean, n.band[0], n.band[1], n.n
+        )
+    })
+}
+
+/// The covariances' honesty per run: mean NEES of fixes and EKF with their 95 % bands, and the
+/// relocalizations.
+fn consistency_table(runs: &[RunReport]) -> String {
+    let mut t = String::from(
+        "| suite | run | fix NEES mean [95 % band] | EKF NEES mean [95 % band] | relocalizations |\n|---|---|---|---|---:|\n",
+    );
+    for r in runs {
+        t.push_str(&format!(
+            "| {} | {} | {} | {} | {} |\n",
+            r.suite,
+            r.name,
+            nees_cell(&r.fix_nees),
+            nees_cell(&r.ekf_nees),
+            r.relocalizations
         ));
     }
     t

@@ -29,8 +29,12 @@ pub struct FrameSample {
     pub truth: Xyt,
     /// The server's EKF pose; `None` while the robot is uninitialized.
     pub ekf: Option<Xyt>,
+    /// Its covariance, row-major (m², m·rad, rad²).
+    pub ekf_cov: Option<[f64; 9]>,
     /// The landmark fix of this observation alone.
     pub fix: Option<Xyt>,
+    /// Its covariance, row-major.
+    pub fix_cov: Option<[f64; 9]>,
     /// Wheel odometry alone, dead-reckoned in the map from the true start.
     pub odometry: Xyt,
     /// Landmarks the server identified.
@@ -48,6 +52,9 @@ pub struct RobotTrace {
     pub frames: Vec<FrameSample>,
     /// Observations the server refused (each is logged).
     pub refused: u64,
+    /// Times the server relocalized the robot (its `asterism_relocalizations_total` over the run);
+    /// none of these robots is ever carried away.
+    pub relocalizations: u64,
 }
 
 /// Frames an experiment will render (for the progress bar).
@@ -82,7 +89,10 @@ pub async fn run(e: &Experiment, progress: &ProgressBar) -> anyhow::Result<Vec<R
         let agent = SimAgent::with_palette(&s, store::now_ns(), None, palette.clone())?;
         let session =
             link::open(server.grpc, token, hello(&format!("robot-{i}"), &agent, &s)).await?;
-        traces.push(drive(agent, session, *start, progress).await?);
+        let before = server.relocalizations().await?;
+        let mut trace = drive(agent, session, *start, progress).await?;
+        trace.relocalizations = server.relocalizations().await?.saturating_sub(before);
+        traces.push(trace);
     }
     server.stop().await?;
     Ok(traces)
@@ -99,6 +109,7 @@ async fn drive(
         start,
         frames: Vec::new(),
         refused: 0,
+        relocalizations: 0,
     };
     let mut origin: Option<(Pose2, Pose2)> = None;
     while let Some(frame) = agent.next_frame()? {
@@ -132,7 +143,13 @@ async fn drive(
             ekf: p
                 .filter(|p| p.status != pb::TrackingStatus::Uninitialized as i32)
                 .map(|p| (p.x, p.y, p.theta)),
+            ekf_cov: p
+                .filter(|p| p.status != pb::TrackingStatus::Uninitialized as i32)
+                .and_then(|p| p.covariance.as_slice().try_into().ok()),
             fix: p.and_then(|p| p.fix.as_ref()).map(|f| (f.x, f.y, f.theta)),
+            fix_cov: p
+                .and_then(|p| p.fix.as_ref())
+                .and_then(|f| f.covariance.as_slice().try_into().ok()),
             odometry: dead_reckoned(&truth0, &odo0, &odo),
             identified: p.map(|p| p.landmark_ids.clone()).unwrap_or_default(),
             in_view,
