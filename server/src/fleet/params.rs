@@ -37,6 +37,14 @@ pub struct FilterConfig {
     pub min_process_var_per_m: f64,
     /// Minimum process noise of the heading per radian turned, rad²/rad.
     pub min_process_var_per_rad: f64,
+    /// One-σ angular error common to all bearings of a frame (residual mount tilt, rocking,
+    /// residual calibration), rad: it moves a fix by the ceiling distance times it.
+    pub fix_common_sigma_rad: f64,
+    /// One-σ survey error of an LED's map position, per axis, m.
+    pub fix_survey_sigma_m: f64,
+    /// Consecutive fixes a common error is shared by: its share of a fix's covariance is counted
+    /// this many times when the filter fuses the fix (≥ 1).
+    pub fix_correlated_fixes: f64,
 }
 
 impl Default for FilterConfig {
@@ -56,6 +64,9 @@ impl Default for FilterConfig {
             operator_sigma_rad: 0.2,
             min_process_var_per_m: ekf.min_var_s_per_m,
             min_process_var_per_rad: ekf.min_var_omega_per_rad,
+            fix_common_sigma_rad: 0.003,
+            fix_survey_sigma_m: 0.003,
+            fix_correlated_fixes: 10.0,
         }
     }
 }
@@ -77,6 +88,8 @@ impl FilterConfig {
             ("jump_slack_rad", self.jump_slack_rad),
             ("min_process_var_per_m", self.min_process_var_per_m),
             ("min_process_var_per_rad", self.min_process_var_per_rad),
+            ("fix_common_sigma_rad", self.fix_common_sigma_rad),
+            ("fix_survey_sigma_m", self.fix_survey_sigma_m),
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -91,6 +104,17 @@ impl FilterConfig {
                     "filter.{name} must be a finite number ≥ 0 (got {v})"
                 ));
             }
+        }
+        if !(self.fix_correlated_fixes.is_finite()
+            && (1.0..=1000.0).contains(&self.fix_correlated_fixes))
+        {
+            return Err("filter.fix_correlated_fixes must be in [1, 1000]".into());
+        }
+        if self.fix_common_sigma_rad > 0.1 || self.fix_survey_sigma_m > 1.0 {
+            return Err(
+                "filter.fix_common_sigma_rad must be ≤ 0.1 rad and filter.fix_survey_sigma_m ≤ 1 m"
+                    .into(),
+            );
         }
         if self.relocalize_after_fixes < 2 {
             return Err("filter.relocalize_after_fixes must be ≥ 2".into());
@@ -133,6 +157,15 @@ impl FilterConfig {
         RelocalizerParams {
             consistent_fixes: self.relocalize_after_fixes,
             ..RelocalizerParams::default()
+        }
+    }
+
+    /// The error sources a fix's solver does not see.
+    pub fn fix_errors(&self) -> crate::filter::FixErrors {
+        crate::filter::FixErrors {
+            common_sigma_rad: self.fix_common_sigma_rad,
+            survey_sigma_m: self.fix_survey_sigma_m,
+            correlated_fixes: self.fix_correlated_fixes,
         }
     }
 

@@ -71,8 +71,11 @@ impl Localizer {
             self.mount.offset_m.z,
         );
         if let Some(fix) = &id.combined {
-            self.fix = Some((fix.pose, fix.cov));
-            self.apply_fix(fix.pose, fix.cov, stamp_ns);
+            // The solver's covariance knows only the centroid noise: add what it does not see.
+            let d = self.ceiling_height_m.unwrap_or(0.0);
+            self.fix = Some((fix.pose, self.fix_errors.single(&fix.cov, d, fix.leds)));
+            let fused = self.fix_errors.for_filter(&fix.cov, d, fix.leds);
+            self.apply_fix(fix.pose, fused, stamp_ns);
         }
         // Lone LEDs are not part of the combined fix: each updates the
         // filter through its bearing (gated inside the EKF).
