@@ -1,5 +1,6 @@
 //! `GET /metrics` against a real server: the exposition parses with the Prometheus client
-//! library's OpenMetrics parser, and the counters move as a simulated robot streams.
+//! library's parsers (OpenMetrics when the scraper accepts it, else the classic text format), and
+//! the counters move as a simulated robot streams.
 
 use std::collections::HashMap;
 use std::process::Command;
@@ -8,19 +9,25 @@ use reqwest::StatusCode;
 
 use crate::harness::{ADMIN_KEY, TestApp, spawn_app, synth_robot};
 
-/// Parses an exposition with `prometheus_client.openmetrics.parser` (strict: it refuses what
-/// Prometheus would) and returns every sample as `name{labels}` → value.
-fn parse(text: &str) -> HashMap<String, f64> {
+/// Parses an exposition with `prometheus_client`'s OpenMetrics parser (strict: it refuses what
+/// Prometheus would) or its classic text-format parser, and returns every sample as
+/// `name{labels}` → value, plus `TYPE name` → 1 for each typed family.
+fn parse(text: &str, openmetrics: bool) -> HashMap<String, f64> {
     let script = r#"
 import sys
-from prometheus_client.openmetrics.parser import text_string_to_metric_families
+if sys.argv[1] == "openmetrics":
+    from prometheus_client.openmetrics.parser import text_string_to_metric_families
+else:
+    from prometheus_client.parser import text_string_to_metric_families
 for family in text_string_to_metric_families(sys.stdin.read()):
+    print(f"TYPE {family.name} {family.type} 1")
     for s in family.samples:
         labels = ",".join(f'{k}="{v}"' for k, v in sorted(s.labels.items()))
         print(f"{s.name}{{{labels}}} {s.value}")
 "#;
+    let format = if openmetrics { "openmetrics" } else { "text" };
     let mut child = Command::new(asterism::bench::vision::peer::python())
-        .args(["-c", script])
+        .args(["-c", script, format])
         .stdin(std::process::Stdio::piped())
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
@@ -49,21 +56,35 @@ for family in text_string_to_metric_families(sys.stdin.read()):
         .collect()
 }
 
-async fn scrape(app: &TestApp) -> HashMap<String, f64> {
-    let res = app
+/// Scrapes as Prometheus does (accepting OpenMetrics) or as a classic text-format scraper.
+async fn scrape_as(app: &TestApp, openmetrics: bool) -> HashMap<String, f64> {
+    let mut req = app
         .client
         .get(format!("{}/metrics", app.base))
-        .bearer_auth(ADMIN_KEY)
-        .send()
-        .await
-        .unwrap();
+        .bearer_auth(ADMIN_KEY);
+    if openmetrics {
+        req = req.header(
+            "accept",
+            "application/openmetrics-text;version=1.0.0,text/plain;version=0.0.4;q=0.5",
+        );
+    }
+    let res = req.send().await.unwrap();
     assert_eq!(res.status(), StatusCode::OK);
     let ct = res.headers()["content-type"].to_str().unwrap().to_owned();
-    assert!(ct.starts_with("application/openmetrics-text"), "{ct}");
+    let want = if openmetrics {
+        "application/openmetrics-text"
+    } else {
+        "text/plain; version=0.0.4"
+    };
+    assert!(ct.starts_with(want), "{ct}");
     let text = res.text().await.unwrap();
-    tokio::task::spawn_blocking(move || parse(&text))
+    tokio::task::spawn_blocking(move || parse(&text, openmetrics))
         .await
         .unwrap()
+}
+
+async fn scrape(app: &TestApp) -> HashMap<String, f64> {
+    scrape_as(app, true).await
 }
 
 fn value(samples: &HashMap<String, f64>, key: &str) -> f64 {
@@ -135,6 +156,18 @@ async fn the_counters_move_as_a_robot_streams_and_the_scrape_parses() {
     );
     assert_eq!(value(&after, "asterism_edges_connected{}"), 1.0);
     assert_eq!(value(&after, r#"asterism_robots{state="online"}"#), 1.0);
+
+    // A classic text-format scraper reads the same counters, typed.
+    let classic = scrape_as(&app, false).await;
+    assert_eq!(
+        value(&classic, "asterism_observations_received_total{}"),
+        61.0
+    );
+    assert!(
+        classic.contains_key("TYPE asterism_observations_received counter"),
+        "{classic:#?}"
+    );
+    assert!(classic.contains_key("TYPE asterism_observation_publish_latency_seconds histogram"));
     drop(link);
     app.stop().await;
 }
