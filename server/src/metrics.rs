@@ -239,13 +239,20 @@ impl Metrics {
             .inc();
     }
 
-    /// Counts an applied observation of `robot` that took `latency` to publish.
-    pub fn applied(&self, robot: &str, latency: Duration) {
-        self.observations_applied.inc();
+    /// `robot`'s series of `asterism_robot_observations_total`, for [`Metrics::applied`] (a stream
+    /// looks it up once instead of per observation).
+    pub fn robot_counter(&self, robot: &str) -> Counter {
         let label = Robot {
             robot: robot.to_owned(),
         };
-        self.robot_observations.get_or_create(&label).inc();
+        self.robot_observations.get_or_create_owned(&label)
+    }
+
+    /// Counts an applied observation of the robot whose series is `robot` (from
+    /// [`Metrics::robot_counter`]) that took `latency` to publish.
+    pub fn applied(&self, robot: &Counter, latency: Duration) {
+        self.observations_applied.inc();
+        robot.inc();
         self.publish_latency.observe(latency.as_secs_f64());
     }
 

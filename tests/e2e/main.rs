@@ -18,6 +18,7 @@ mod rest_places;
 mod rest_robots;
 mod rest_trajectory;
 mod restart;
+mod services;
 mod stream_bad_input;
 mod stream_connection;
 mod stream_events;

@@ -3,11 +3,11 @@
 //! the counters move as a simulated robot streams.
 
 use std::collections::HashMap;
-use std::process::Command;
 
 use reqwest::StatusCode;
 
 use crate::harness::{ADMIN_KEY, TestApp, spawn_app, synth_robot};
+use crate::services::python;
 
 /// Parses an exposition with `prometheus_client`'s OpenMetrics parser (strict: it refuses what
 /// Prometheus would) or its classic text-format parser, and returns every sample as
@@ -26,21 +26,7 @@ for family in text_string_to_metric_families(sys.stdin.read()):
         print(f"{s.name}{{{labels}}} {s.value}")
 "#;
     let format = if openmetrics { "openmetrics" } else { "text" };
-    let mut child = Command::new(asterism::bench::vision::peer::python())
-        .args(["-c", script, format])
-        .stdin(std::process::Stdio::piped())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("python runs; run tools/python-env.sh first");
-    use std::io::Write;
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(text.as_bytes())
-        .unwrap();
-    let out = child.wait_with_output().unwrap();
+    let out = python(&["-c", script, format], text, None);
     assert!(
         out.status.success(),
         "the parser refused the exposition: {}\n{text}",

@@ -3,9 +3,8 @@
 //! robot streaming, and the landmarks and the robot appear and the robot moves. A screenshot is
 //! saved under `target/screenshots/` for a reviewer.
 
-use std::net::TcpListener;
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::Duration;
 
 use fantoccini::{Client, ClientBuilder};
@@ -15,51 +14,25 @@ use asterism_model::map::MapDocument;
 use tokio::task::JoinHandle;
 
 use crate::harness::{ADMIN_KEY, TestApp, spawn_app, synth_robot};
+use crate::services::{Service, free_port};
 
-/// A chromedriver process, killed (by its own process id) when dropped.
-struct Driver {
-    child: Child,
-    url: String,
-}
-
-impl Drop for Driver {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .expect("a free port")
-        .port()
-}
-
-/// Starts chromedriver on a free port and waits until it answers.
-async fn start_driver() -> Driver {
+/// Starts chromedriver on a free port and waits until it listens.
+async fn start_driver() -> Service {
     let port = free_port();
-    let child = Command::new("chromedriver")
-        .arg(format!("--port={port}"))
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("chromedriver runs (Debian: apt-get install chromium chromium-driver)");
-    let driver = Driver {
-        child,
-        url: format!("http://127.0.0.1:{port}"),
-    };
-    for _ in 0..100 {
-        if reqwest::get(format!("{}/status", driver.url)).await.is_ok() {
-            return driver;
-        }
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-    panic!("chromedriver did not answer on port {port}");
+    Service::start(
+        Command::new("chromedriver").arg(format!("--port={port}")),
+        port,
+        "Debian: apt-get install chromium chromium-driver",
+    )
+    .await
+}
+
+fn driver_url(driver: &Service) -> String {
+    format!("http://127.0.0.1:{}", driver.port)
 }
 
 /// A headless Chromium session that fetches nothing but what the page asks for.
-async fn browser(driver: &Driver, width: u32, height: u32) -> Client {
+async fn browser(driver: &Service, width: u32, height: u32) -> Client {
     let mut options = json!({
         "args": [
             "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
@@ -76,7 +49,7 @@ async fn browser(driver: &Driver, width: u32, height: u32) -> Client {
     };
     ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
         .capabilities(caps)
-        .connect(&driver.url)
+        .connect(&driver_url(driver))
         .await
         .expect("a Chromium session")
 }

@@ -3,30 +3,19 @@
 //! API against its own spec (schemathesis) finds no 5xx and no answer outside the schema.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 
 use crate::harness::{ADMIN_KEY, TestApp, spawn_app};
-
-/// The Python of `tools/python-env.sh` (or `ASTERISM_PYTHON`), with schemathesis and
-/// openapi-spec-validator.
-fn python() -> PathBuf {
-    asterism::bench::vision::peer::python()
-}
+use crate::services::python;
 
 /// Runs `python -m MODULE ARGS…` in `dir` (where schemathesis keeps its caches); panics with its
 /// output unless it succeeds.
 fn run_python(dir: &Path, module: &str, args: &[&str]) -> String {
-    let out = Command::new(python())
-        .current_dir(dir)
-        .arg("-m")
-        .arg(module)
-        .args(args)
-        .env("NO_COLOR", "1")
-        .output()
-        .unwrap_or_else(|e| panic!("{module}: {e}; run tools/python-env.sh first"));
+    let mut all = vec!["-m", module];
+    all.extend_from_slice(args);
+    let out = python(&all, "", Some(dir));
     let text = format!(
         "{}{}",
         String::from_utf8_lossy(&out.stdout),

@@ -4,9 +4,8 @@
 //! `../shared/data/vda5050/`; the `connection` topic turns broken when the edge goes silent; the
 //! publisher survives a broker restart.
 
-use std::net::TcpListener;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -16,18 +15,17 @@ use serde_json::Value;
 use tokio::task::JoinHandle;
 
 use crate::harness::{TestApp, spawn_app_with_config, synth_robot};
+use crate::services::{Service, free_port, python};
 
-/// A mosquitto broker of the test, killed when dropped.
+/// A mosquitto broker of the test, with its configuration folder; killed when dropped.
 struct Broker {
-    child: Child,
-    port: u16,
+    service: Service,
     _dir: tempfile::TempDir,
 }
 
-impl Drop for Broker {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+impl Broker {
+    fn port(&self) -> u16 {
+        self.service.port
     }
 }
 
@@ -41,14 +39,7 @@ fn mosquitto() -> PathBuf {
 
 /// Starts a broker on `port` (a free one when 0) and waits until it accepts connections.
 async fn broker(port: u16) -> Broker {
-    let port = match port {
-        0 => TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port(),
-        p => p,
-    };
+    let port = if port == 0 { free_port() } else { port };
     let dir = tempfile::tempdir().unwrap();
     let conf = dir.path().join("mosquitto.conf");
     std::fs::write(
@@ -56,26 +47,13 @@ async fn broker(port: u16) -> Broker {
         format!("listener {port} 127.0.0.1\nallow_anonymous true\npersistence false\n"),
     )
     .unwrap();
-    let child = Command::new(mosquitto())
-        .arg("-c")
-        .arg(&conf)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("mosquitto runs (Debian: apt-get install mosquitto)");
-    // Made before the wait, so a broker that never listens is still killed.
-    let broker = Broker {
-        child,
+    let service = Service::start(
+        Command::new(mosquitto()).arg("-c").arg(&conf),
         port,
-        _dir: dir,
-    };
-    for _ in 0..100 {
-        if std::net::TcpStream::connect(("127.0.0.1", port)).is_ok() {
-            return broker;
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
-    panic!("mosquitto did not listen on {port}");
+        "Debian: apt-get install mosquitto",
+    )
+    .await;
+    Broker { service, _dir: dir }
 }
 
 /// Every message received on `uagv/#`: (topic, JSON, arrival).
@@ -174,23 +152,7 @@ for line in sys.stdin:
         print(leaf, e.message, payload)
 sys.exit(1 if bad else 0)
 "#;
-    let mut child = Command::new(asterism::bench::vision::peer::python())
-        .arg("-c")
-        .arg(script)
-        .arg(&schemas)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("python runs; run tools/python-env.sh first");
-    use std::io::Write;
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(lines.as_bytes())
-        .unwrap();
-    let out = child.wait_with_output().unwrap();
+    let out = python(&["-c", script, schemas.to_str().unwrap()], &lines, None);
     assert!(
         out.status.success(),
         "messages outside the {version} schemas:\n{}{}",
@@ -226,8 +188,8 @@ fn visualizations(inbox: &Inbox) -> Vec<(Value, Instant)> {
 async fn visualization_and_connection_reach_a_real_broker_and_survive_its_restart() {
     let first = broker(0).await;
     let inbox: Inbox = Arc::default();
-    let sub = subscribe(first.port, inbox.clone()).await;
-    let app = app_for(first.port, "2.1.0").await;
+    let sub = subscribe(first.port(), inbox.clone()).await;
+    let app = app_for(first.port(), "2.1.0").await;
     let map = app.create_demo_map("hall").await;
     let token = app.register("amr-1", "hall").await;
     let sending = Arc::new(AtomicBool::new(true));
@@ -273,13 +235,13 @@ async fn visualization_and_connection_reach_a_real_broker_and_survive_its_restar
     validate("2.1.0", &inbox.lock().unwrap());
 
     // The broker restarts on the same port: the publisher reconnects by itself.
-    let port = first.port;
+    let port = first.port();
     drop(first);
     sub.abort();
     tokio::time::sleep(Duration::from_millis(500)).await;
     let second = broker(port).await;
     let after: Inbox = Arc::default();
-    let _sub = subscribe(second.port, after.clone()).await;
+    let _sub = subscribe(second.port(), after.clone()).await;
     sending.store(true, Ordering::Relaxed);
     wait_for(&after, 15, |t, _| t == topic).await;
     wait_for(&after, 10, |t, v| {
@@ -295,8 +257,8 @@ async fn visualization_and_connection_reach_a_real_broker_and_survive_its_restar
 async fn version_3_messages_validate_against_the_3_0_0_schemas() {
     let broker = broker(0).await;
     let inbox: Inbox = Arc::default();
-    let _sub = subscribe(broker.port, inbox.clone()).await;
-    let app = app_for(broker.port, "3.0.0").await;
+    let _sub = subscribe(broker.port(), inbox.clone()).await;
+    let app = app_for(broker.port(), "3.0.0").await;
     let map = app.create_demo_map("hall").await;
     let token = app.register("amr-1", "hall").await;
     let robot = drive(&app, &map, &token, Arc::new(AtomicBool::new(true)));

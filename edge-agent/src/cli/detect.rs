@@ -21,12 +21,9 @@ pub struct DetectArgs {
     /// Palette JSON from calibrate-colors (monochrome mode without it).
     #[arg(long)]
     pub palette: Option<PathBuf>,
-    /// Camera roll about the robot's x axis, degrees.
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-    pub roll_deg: f64,
-    /// Camera pitch about the robot's y axis, degrees.
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-    pub pitch_deg: f64,
+    /// The camera's tilt on the robot.
+    #[command(flatten)]
+    pub tilt: super::TiltArgs,
     /// Smallest blob, pixels.
     #[arg(long, default_value_t = 3)]
     pub min_area_px: u32,
@@ -47,7 +44,7 @@ pub fn run(args: DetectArgs) -> anyhow::Result<()> {
     let opts = DetectOptions {
         calibration: args.calibration,
         palette: args.palette,
-        mounting: super::tilted_mount(args.roll_deg, args.pitch_deg),
+        mounting: args.tilt.mount(),
         area_px: (args.min_area_px, args.max_area_px),
         floor: args.floor,
     };

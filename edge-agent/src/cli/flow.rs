@@ -31,12 +31,9 @@ pub struct FlowArgs {
     /// Camera calibration; with it, the robot's motion on the ceiling plane in metres.
     #[arg(long)]
     pub calibration: Option<PathBuf>,
-    /// Camera roll about the robot's x axis, degrees.
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-    pub roll_deg: f64,
-    /// Camera pitch about the robot's y axis, degrees.
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-    pub pitch_deg: f64,
+    /// The camera's tilt on the robot.
+    #[command(flatten)]
+    pub tilt: super::TiltArgs,
     /// Ceiling height above the camera, metres.
     #[arg(long, default_value_t = 2.5)]
     pub ceiling_height_m: f64,
@@ -65,7 +62,7 @@ pub fn run(args: FlowArgs) -> anyhow::Result<()> {
     );
     let opts = FlowOptions {
         calibration: args.calibration,
-        mounting: super::tilted_mount(args.roll_deg, args.pitch_deg),
+        mounting: args.tilt.mount(),
         ceiling_height_m: args.ceiling_height_m,
         harris: HarrisParams {
             max_corners: args.max_corners,

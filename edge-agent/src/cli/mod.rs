@@ -25,8 +25,26 @@ use crate::sim::scenarios;
 use crate::vision::Palette;
 use asterism_model::CameraMount;
 
+/// `--roll-deg` and `--pitch-deg` of `detect`, `flow` and `vo`.
+#[derive(Debug, Clone, Copy, clap::Args)]
+pub struct TiltArgs {
+    /// Camera roll about the robot's x axis, degrees.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub roll_deg: f64,
+    /// Camera pitch about the robot's y axis, degrees.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub pitch_deg: f64,
+}
+
+impl TiltArgs {
+    /// The camera mount these give (see [`tilted_mount`]).
+    pub fn mount(&self) -> CameraMount {
+        tilted_mount(self.roll_deg, self.pitch_deg)
+    }
+}
+
 /// A camera at the robot's origin, tilted by `roll_deg` about the robot's x axis and `pitch_deg`
-/// about its y axis (the `--roll-deg`/`--pitch-deg` of `detect` and `flow`).
+/// about its y axis (the `--roll-deg`/`--pitch-deg` of [`TiltArgs`]).
 pub fn tilted_mount(roll_deg: f64, pitch_deg: f64) -> CameraMount {
     CameraMount {
         offset_m: Vector3::zeros(),

@@ -29,12 +29,9 @@ pub struct VoArgs {
     /// Focal length of the pinhole used without `--calibration`, px (default: the image width).
     #[arg(long)]
     pub focal_px: Option<f64>,
-    /// Camera roll about the robot's x axis, degrees.
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-    pub roll_deg: f64,
-    /// Camera pitch about the robot's y axis, degrees.
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-    pub pitch_deg: f64,
+    /// The camera's tilt on the robot.
+    #[command(flatten)]
+    pub tilt: super::TiltArgs,
     /// Ceiling height above the camera, m.
     #[arg(long, default_value_t = 2.5)]
     pub ceiling_height_m: f64,
@@ -130,7 +127,7 @@ pub fn vo(args: &VoArgs) -> anyhow::Result<VoReport> {
             Some(v) => v,
             None => {
                 let model = camera(args, f.width, f.height)?;
-                let mounting = super::tilted_mount(args.roll_deg, args.pitch_deg);
+                let mounting = args.tilt.mount();
                 vo.insert(VisualOdometry::new(model, mounting, params)?)
             }
         };

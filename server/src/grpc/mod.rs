@@ -182,7 +182,7 @@ impl EdgeLink for EdgeLinkService {
         let (tx, rx) = mpsc::channel(OUTBOUND);
         let _ = tx.send(Ok(ack(applied))).await;
         let stream = Stream {
-            robot,
+            robot: robot.clone(),
             tx,
             max_leds: self.max_leds,
             max_skew_ns: self.max_skew_ns,
@@ -191,6 +191,8 @@ impl EdgeLink for EdgeLinkService {
             acked: applied,
             fleet: self.fleet.clone(),
             heartbeat: self.heartbeat,
+            metrics: self.fleet.metrics().clone(),
+            robot_observations: self.fleet.metrics().robot_counter(&robot.record.id),
         };
         tokio::spawn(stream.serve(inbound));
         Ok(Response::new(ReceiverStream::new(rx)))
@@ -218,6 +220,10 @@ struct Stream {
     fleet: Arc<Fleet>,
     /// Longest silence before the connection counts as broken.
     heartbeat: Duration,
+    /// The server's metrics.
+    metrics: Arc<crate::metrics::Metrics>,
+    /// This robot's series of `asterism_robot_observations_total`, looked up once per stream.
+    robot_observations: prometheus_client::metrics::counter::Counter,
 }
 
 /// What the stream read next.
@@ -311,7 +317,7 @@ impl Stream {
         counts: &mut Counts,
     ) -> Option<Vec<pb::ServerMessage>> {
         let id = self.robot.record.id.clone();
-        let metrics = self.fleet.metrics().clone();
+        let metrics = self.metrics.clone();
         let arrived = std::time::Instant::now();
         if matches!(msg.body, Some(pb::edge_message::Body::Observation(_))) {
             metrics.observations_received.inc();
@@ -320,7 +326,7 @@ impl Stream {
             Some(pb::edge_message::Body::Observation(o)) => match self.apply(&o).await {
                 Ok(pose) => {
                     counts.applied += 1;
-                    metrics.applied(&id, arrived.elapsed());
+                    metrics.applied(&self.robot_observations, arrived.elapsed());
                     vec![ack(self.acked), pose]
                 }
                 Err(e) if e.ends_stream() => {

@@ -13,7 +13,7 @@ fn counters_and_labels_render_in_the_openmetrics_format() {
     m.observations_received.inc_by(3);
     m.refused("out_of_order");
     m.refused("out_of_order");
-    m.applied("amr-1", Duration::from_micros(120));
+    m.applied(&m.robot_counter("amr-1"), Duration::from_micros(120));
     let text = m.render();
     let lines = samples(&text);
     assert!(
@@ -52,7 +52,7 @@ fn a_tally_adds_by_outcome_and_a_removed_robot_leaves_no_series() {
         places_new: 1,
         ..Tally::default()
     });
-    m.applied("gone", Duration::ZERO);
+    m.applied(&m.robot_counter("gone"), Duration::ZERO);
     m.robot_removed("gone");
     let text = m.render();
     let lines = samples(&text);

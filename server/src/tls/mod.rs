@@ -38,9 +38,9 @@ pub struct TlsConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum TlsError {
     /// A file could not be read or holds no usable PEM item.
-    #[error("tls.{field} `{}`: {why}", path.display())]
+    #[error("{field} `{}`: {why}", path.display())]
     File {
-        /// The setting (`cert`, `key`, `client_ca`).
+        /// The setting (`tls.cert`, `tls.key`, `tls.client_ca`, `mqtt.ca_file`).
         field: &'static str,
         /// The file.
         path: PathBuf,
@@ -143,9 +143,9 @@ pub fn provider() -> Arc<CryptoProvider> {
 fn build(
     config: &TlsConfig,
 ) -> Result<(Arc<rustls::ServerConfig>, Arc<rustls::ServerConfig>), TlsError> {
-    let certs = certificates("cert", &config.cert)?;
+    let certs = certificates("tls.cert", &config.cert)?;
     let key = PrivateKeyDer::from_pem_file(&config.key).map_err(|e| TlsError::File {
-        field: "key",
+        field: "tls.key",
         path: config.key.clone(),
         why: e.to_string(),
     })?;
@@ -177,9 +177,9 @@ fn client_verifier(
     required: bool,
 ) -> Result<Arc<dyn rustls::server::danger::ClientCertVerifier>, TlsError> {
     let mut roots = RootCertStore::empty();
-    for cert in certificates("client_ca", path)? {
+    for cert in certificates("tls.client_ca", path)? {
         roots.add(cert).map_err(|e| TlsError::File {
-            field: "client_ca",
+            field: "tls.client_ca",
             path: path.to_owned(),
             why: e.to_string(),
         })?;
@@ -195,7 +195,7 @@ fn client_verifier(
         .map_err(|e| TlsError::Config(format!("tls.client_ca: {e}")))
 }
 
-/// Every certificate of a PEM file; at least one.
+/// Every certificate of a PEM file; at least one. Errors name the setting `field` (`tls.cert`).
 pub fn certificates(
     field: &'static str,
     path: &Path,

@@ -114,14 +114,11 @@ impl MqttConfig {
 
 /// The checked settings every robot's session uses.
 pub struct Settings {
-    config: MqttConfig,
+    /// The validated configuration (topic levels, broker, credentials).
+    pub config: MqttConfig,
     tls: Option<Arc<rustls::ClientConfig>>,
-    /// The protocol version.
+    /// The protocol version, parsed from `config.version`.
     pub version: Version,
-    /// Topics' first level.
-    pub interface_name: String,
-    /// Manufacturer in topics and headers.
-    pub manufacturer: String,
     /// Time between two visualization messages of one robot.
     pub visualization_period: Duration,
 }
@@ -136,8 +133,6 @@ impl Settings {
         };
         Ok(Self {
             version: Version::parse(&config.version).unwrap_or(Version::V2_1),
-            interface_name: config.interface_name.clone(),
-            manufacturer: config.manufacturer.clone(),
             visualization_period: Duration::from_secs_f64(1.0 / config.visualization_hz),
             tls,
             config: config.clone(),
@@ -166,9 +161,7 @@ impl Settings {
 /// A TLS client configuration trusting the CA certificates in `path`.
 fn broker_tls(path: &std::path::Path) -> Result<rustls::ClientConfig, String> {
     let mut roots = rustls::RootCertStore::empty();
-    for cert in crate::tls::certificates("client_ca", path)
-        .map_err(|e| e.to_string().replace("tls.client_ca", "mqtt.ca_file"))?
-    {
+    for cert in crate::tls::certificates("mqtt.ca_file", path).map_err(|e| e.to_string())? {
         roots
             .add(cert)
             .map_err(|e| format!("mqtt.ca_file `{}`: {e}", path.display()))?;

@@ -36,7 +36,7 @@ impl Publisher {
             header_id,
             now_ns,
             version: self.settings.version,
-            manufacturer: &self.settings.manufacturer,
+            manufacturer: &self.settings.config.manufacturer,
             serial_number: &self.robot,
         }
     }
@@ -50,7 +50,7 @@ impl Publisher {
         retain: bool,
     ) {
         let h = self.header(header_id, now_ns);
-        let topic = messages::topic(&self.settings.interface_name, &h, leaf);
+        let topic = messages::topic(&self.settings.config.interface_name, &h, leaf);
         let qos = if retain {
             QoS::AtLeastOnce
         } else {
@@ -103,11 +103,11 @@ pub async fn run(
             header_id: 0,
             now_ns: clock.now_ns(),
             version: settings.version,
-            manufacturer: &settings.manufacturer,
+            manufacturer: &settings.config.manufacturer,
             serial_number: &robot,
         };
         let body = messages::connection(&h, ConnectionState::ConnectionBroken);
-        let topic = messages::topic(&settings.interface_name, &h, "connection");
+        let topic = messages::topic(&settings.config.interface_name, &h, "connection");
         LastWill::new(topic, body.to_string(), QoS::AtLeastOnce, true)
     };
     let (client, events) = AsyncClient::new(settings.options(&robot, will), QUEUE);

@@ -24,8 +24,10 @@ fn args(height_m: f64) -> VoArgs {
         calibration: Some(calibration()),
         focal_px: None,
         // The optical axis is tilted 22° about the camera's y axis (the data's README).
-        roll_deg: -22.0,
-        pitch_deg: 0.0,
+        tilt: crate::cli::TiltArgs {
+            roll_deg: -22.0,
+            pitch_deg: 0.0,
+        },
         ceiling_height_m: height_m,
         saturation: 0,
         json: true,
@@ -71,6 +73,18 @@ fn score(steps: &[Option<(f64, f64)>]) -> (f64, f64, f64) {
     (measured, diffs[diffs.len() / 2], ours / theirs)
 }
 
+/// Prints the figures of `command` and checks the targets on them.
+fn meets_the_targets(command: &str, steps: &[Option<(f64, f64)>]) {
+    let (measured, median, path) = score(steps);
+    eprintln!(
+        "{command}: {:.1} % measured, median |Δθ − golden| {median:.5} rad, path ×{path:.3}",
+        100.0 * measured
+    );
+    assert!(measured >= 0.97, "{command}: {measured}");
+    assert!(median <= 0.001, "{command}: {median}");
+    assert!((path - 1.0).abs() <= 0.1, "{command}: {path}");
+}
+
 #[test]
 fn vo_measures_the_real_sequence_at_its_true_height() {
     let report = vo(&args(CEILING_M)).unwrap();
@@ -80,14 +94,7 @@ fn vo_measures_the_real_sequence_at_its_true_height() {
         .iter()
         .map(|s| s.measured.then(|| (s.dtheta_rad, s.dx_m.hypot(s.dy_m))))
         .collect();
-    let (measured, median, path) = score(&steps);
-    eprintln!(
-        "vo: {:.1} % measured, median |Δθ − golden| {median:.5} rad, path ×{path:.3}",
-        100.0 * measured
-    );
-    assert!(measured >= 0.97, "{measured}");
-    assert!(median <= 0.001, "{median}");
-    assert!((path - 1.0).abs() <= 0.1, "{path}");
+    meets_the_targets("vo", &steps);
 }
 
 #[test]
@@ -112,14 +119,7 @@ fn flow_measures_each_real_pair_at_its_true_height() {
                 .map(|m| (m.dtheta_deg.to_radians(), m.dx.hypot(m.dy)))
         })
         .collect();
-    let (measured, median, path) = score(&steps);
-    eprintln!(
-        "flow: {:.1} % measured, median |Δθ − golden| {median:.5} rad, path ×{path:.3}",
-        100.0 * measured
-    );
-    assert!(measured >= 0.97, "{measured}");
-    assert!(median <= 0.001, "{median}");
-    assert!((path - 1.0).abs() <= 0.1, "{path}");
+    meets_the_targets("flow", &steps);
 }
 
 #[test]
