@@ -15,8 +15,10 @@ pub struct LinkSession {
     tx: mpsc::Sender<pb::EdgeMessage>,
     /// The server's messages.
     pub rx: Streaming<pb::ServerMessage>,
-    /// Highest sequence number the session had applied before this stream.
+    /// What the server acknowledged first: the session's progress that is stored.
     pub applied: u64,
+    /// Highest acknowledgement read so far.
+    pub acked: u64,
 }
 
 /// Opens the stream: connects to `addr`, authenticates with `token` and sends
@@ -51,7 +53,12 @@ pub async fn open(addr: SocketAddr, token: &str, hello: pb::Hello) -> Result<Lin
             )));
         }
     };
-    Ok(LinkSession { tx, rx, applied })
+    Ok(LinkSession {
+        tx,
+        rx,
+        applied,
+        acked: applied,
+    })
 }
 
 impl LinkSession {
@@ -84,6 +91,9 @@ impl LinkSession {
                 _ => (false, false),
             };
             let is_ack = !is_pose && !is_error;
+            if let Some(pb::server_message::Body::Ack(a)) = &m.body {
+                self.acked = self.acked.max(a.seq);
+            }
             out.push(m);
             if is_pose || (after_error && is_ack) {
                 return Ok(out);
@@ -91,5 +101,26 @@ impl LinkSession {
             after_error |= is_error;
         }
         Err(Status::unavailable("stream ended"))
+    }
+
+    /// Reads the stream until the server has acknowledged `seq` (acknowledgements trail what is
+    /// stored, by up to the history's flush interval), at most `within`; returns the highest
+    /// acknowledgement.
+    pub async fn acked_up_to(
+        &mut self,
+        seq: u64,
+        within: std::time::Duration,
+    ) -> Result<u64, Status> {
+        let deadline = tokio::time::Instant::now() + within;
+        while self.acked < seq {
+            let m = tokio::time::timeout_at(deadline, self.rx.message())
+                .await
+                .map_err(|_| Status::deadline_exceeded(format!("ack {} of {seq}", self.acked)))??
+                .ok_or_else(|| Status::unavailable("stream ended"))?;
+            if let Some(pb::server_message::Body::Ack(a)) = m.body {
+                self.acked = self.acked.max(a.seq);
+            }
+        }
+        Ok(self.acked)
     }
 }

@@ -58,7 +58,8 @@ enum Bench {
     },
     /// The papers' accuracy experiments, end to end, against ground truth.
     Accuracy {
-        /// static-grid, ceiling-heights, same-colour-lamp, abcba, vo-corridor, places or all.
+        /// static-grid, ceiling-heights, same-colour-lamp, abcba, high-bay, rough-floor, vo-corridor,
+        /// places or all.
         #[arg(long, default_value = "all")]
         suite: String,
         /// Run this scenario file instead of a suite.

@@ -277,6 +277,8 @@ impl SynthRobot {
                 pitch: 0.0,
             }),
             session: self.params.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1,
+            bearing_errors: None,
+            sent_time: None,
         }
     }
 }
@@ -318,6 +320,7 @@ pub fn demo_map(id: &str, columns: usize, rows: usize, spacing_m: f64) -> MapDoc
         name: "Demo hall".into(),
         palette: palette.iter().map(|s| (*s).into()).collect(),
         max_led_spread_m: 0.5,
+        survey_sigma_m: None,
         landmarks,
     }
 }

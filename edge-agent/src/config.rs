@@ -35,6 +35,9 @@
 //! roll_deg = 0.0
 //! pitch_deg = 0.0
 //! yaw_deg = 0.0
+//! # calibration_sigma_deg = 0.1    # residual calibration error (server default without it)
+//! # rocking_sigma_deg = 1.0        # how much the robot rocks on its floor, per axis
+//! # rocking_time_constant_s = 0.5  # how long one rocking tilt lasts
 //!
 //! [detector]
 //! palette = "palette.json"         # from `asterism-edge calibrate-colors`; omit for monochrome
@@ -208,9 +211,30 @@ pub struct MountingConfig {
     /// Yaw about base z, degrees.
     #[serde(default)]
     pub yaw_deg: f64,
+    /// One-σ residual calibration error of the camera (principal point, focal length, mount
+    /// tilt), degrees, 0..=11; sent in the hello, it replaces the server's default for this
+    /// robot. Absent: the server's `[filter] fix_common_sigma_rad`.
+    #[serde(default)]
+    pub calibration_sigma_deg: Option<f64>,
+    /// One-σ tilt of the camera from the robot rocking on its floor, per axis, degrees, 0..=11
+    /// (a wheelchair seat or a rough floor: 0.5–2°). Absent: no rocking beyond the calibration σ.
+    #[serde(default)]
+    pub rocking_sigma_deg: Option<f64>,
+    /// How long one rocking tilt lasts, seconds (0..=60, default 0.5).
+    #[serde(default)]
+    pub rocking_time_constant_s: Option<f64>,
 }
 
 impl MountingConfig {
+    /// What the hello declares about the bearings' errors (degrees turned to radians).
+    pub fn bearing_errors(&self) -> asterism_proto::v1::BearingErrors {
+        asterism_proto::v1::BearingErrors {
+            calibration_sigma_rad: self.calibration_sigma_deg.unwrap_or(0.0).to_radians(),
+            rocking_sigma_rad: self.rocking_sigma_deg.unwrap_or(0.0).to_radians(),
+            rocking_time_constant_s: self.rocking_time_constant_s.unwrap_or(0.5),
+        }
+    }
+
     /// The camera mount this section describes (degrees turned to radians).
     pub fn camera_mount(&self) -> CameraMount {
         CameraMount {

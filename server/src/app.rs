@@ -98,7 +98,7 @@ impl Application {
             store,
             fleet,
             keys,
-            map_writes: Arc::new(tokio::sync::Mutex::new(())),
+            locks: Arc::new(crate::http::locks::KeyedLocks::default()),
             places,
             stream_tokens: Arc::new(http::StreamTokens::default()),
             limits: config.limits.clone(),
@@ -144,10 +144,20 @@ impl Application {
             let _ = rx.wait_for(|s| *s).await;
         };
         let router = http::router(self.state.clone());
-        let (http_in, http_accept) = tls::accept(self.http, self.tls.clone(), Side::Rest, false)?;
+        let conn_limits = tls::ConnLimits {
+            max_connections: self.config.limits.max_connections,
+            idle_timeout: std::time::Duration::from_secs(self.config.limits.idle_timeout_s),
+        };
+        let (http_in, http_accept) = tls::accept(
+            self.http,
+            self.tls.clone(),
+            (Side::Rest, false),
+            conn_limits,
+        )?;
         // Nagle off on the edge link: an observation's answer is a few small HTTP/2 frames,
         // which Nagle and delayed ACKs would otherwise hold for up to 40 ms.
-        let (grpc_in, grpc_accept) = tls::accept(self.grpc, self.tls.clone(), Side::Grpc, true)?;
+        let (grpc_in, grpc_accept) =
+            tls::accept(self.grpc, self.tls.clone(), (Side::Grpc, true), conn_limits)?;
         let reload = tls::reload_on_hangup(self.tls.clone());
         let mqtt = self.config.mqtt.enabled.then(|| {
             tracing::info!(host = %self.config.mqtt.host, port = self.config.mqtt.port, version = %self.config.mqtt.version, "VDA 5050 over MQTT on");
@@ -173,6 +183,10 @@ impl Application {
         .into_server(limits.max_grpc_message_bytes);
         let grpc_server = tokio::spawn(
             tonic::transport::Server::builder()
+                // HTTP/2 pings find edges that vanished without closing (a robot powered off
+                // mid-stream, a half-open TCP connection) and end their connections.
+                .http2_keepalive_interval(Some(self.config.edge_link.keepalive_interval()))
+                .http2_keepalive_timeout(Some(self.config.edge_link.keepalive_timeout()))
                 .add_service(service)
                 .serve_with_incoming_shutdown(grpc_in.into_stream(), stopped(stop_rx)),
         );

@@ -98,6 +98,13 @@ pub struct Limits {
     /// clock, seconds (edge clocks drift; a stamp years ahead would block
     /// every later observation).
     pub max_clock_skew_s: u64,
+    /// Most open connections per listener (REST and gRPC each, 1..=100000, default 512);
+    /// beyond it new connections wait in the kernel's backlog. Keep it under the process's
+    /// file-descriptor limit.
+    pub max_connections: usize,
+    /// A connection that moves no byte either way for this long is closed, seconds (1..=86400,
+    /// default 120). Pose streams send keep-alives every 15 s, so subscribers stay.
+    pub idle_timeout_s: u64,
 }
 
 impl Default for Limits {
@@ -108,6 +115,8 @@ impl Default for Limits {
             max_leds_per_observation: 64,
             max_trajectory_rows: 10_000,
             max_clock_skew_s: 3600,
+            max_connections: 512,
+            idle_timeout_s: 120,
         }
     }
 }
@@ -162,6 +171,12 @@ impl Config {
         }
         if l.max_trajectory_rows == 0 {
             return Err("limits.max_trajectory_rows must be ≥ 1".into());
+        }
+        if !(1..=100_000).contains(&l.max_connections) {
+            return Err("limits.max_connections must be in 1..=100000".into());
+        }
+        if !(1..=86_400).contains(&l.idle_timeout_s) {
+            return Err("limits.idle_timeout_s must be in 1..=86400 seconds".into());
         }
         if !matches!(self.log_format.as_str(), "text" | "json") {
             return Err(format!(

@@ -45,6 +45,10 @@ pub enum ApiError {
     /// The server is shutting down or overloaded (503).
     #[error("{0}")]
     Unavailable(String),
+    /// The database cannot take writes — disk full, read-only, an I/O error (503,
+    /// `storage_unavailable`); the reason says which. Nothing was changed.
+    #[error("the database cannot write: {0}; nothing was changed")]
+    StorageUnavailable(String),
     /// Anything else; logged, shown as a bare 500.
     #[error("internal error")]
     Internal(#[from] anyhow::Error),
@@ -74,7 +78,7 @@ impl ApiError {
             Self::Forbidden(_) => StatusCode::FORBIDDEN,
             Self::NotFound { .. } => StatusCode::NOT_FOUND,
             Self::Conflict(_) => StatusCode::CONFLICT,
-            Self::Unavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
+            Self::Unavailable(_) | Self::StorageUnavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -90,14 +94,22 @@ impl ApiError {
             Self::NotFound { .. } => "not_found",
             Self::Conflict(_) => "conflict",
             Self::Unavailable(_) => "unavailable",
+            Self::StorageUnavailable(_) => "storage_unavailable",
             Self::Internal(_) => "internal",
         }
     }
 }
 
 impl From<sqlx::Error> for ApiError {
+    /// A storage fault (disk full, read-only, I/O) is `storage_unavailable`; anything else internal.
     fn from(e: sqlx::Error) -> Self {
-        Self::Internal(e.into())
+        match crate::store::storage_fault(&e) {
+            Some(reason) => {
+                tracing::error!(error = %e, reason, "database write failed");
+                Self::StorageUnavailable(reason.into())
+            }
+            None => Self::Internal(e.into()),
+        }
     }
 }
 
@@ -113,7 +125,8 @@ pub struct ErrorBody {
 pub struct ErrorDetail {
     /// Stable code: `validation_failed`, `malformed_request`, `bad_request`,
     /// `payload_too_large`, `unsupported_media_type`, `unauthorized`, `forbidden`, `not_found`,
-    /// `method_not_allowed`, `uri_too_long`, `conflict`, `unavailable` or `internal`.
+    /// `method_not_allowed`, `uri_too_long`, `conflict`, `unavailable`, `storage_unavailable` or
+    /// `internal`.
     pub code: String,
     /// For people.
     pub message: String,

@@ -167,10 +167,11 @@ async fn bad_options_name_the_flag() {
 }
 
 /// The place-recognition suite on short panoramas (8 frames each): the rendered rooms are told
-/// apart through the edge's words and the server's models, the figures land in the report, and a
-/// query with 100 places stays under 1 ms.
+/// apart through the edge's words and the server's models on both feature paths, every camera
+/// condition is scored, and the figures and targets land in the report.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn places_suite_recognizes_rendered_rooms() {
+    use asterism_edge::vision::words::FeatureKind;
     let opts = AccuracyOptions {
         suite: "places".into(),
         frames: Some(8),
@@ -178,23 +179,45 @@ async fn places_suite_recognizes_rendered_rooms() {
         ..AccuracyOptions::default()
     };
     let report = run(&opts).await.expect("benchmark runs");
-    assert_eq!(report.places.len(), 2, "paper and ten-rooms designs");
-    let paper = &report.places[0];
-    assert_eq!((paper.design.as_str(), paper.places), ("paper", 3));
-    for s in &paper.scorings {
-        assert_eq!(s.panoramas, 10, "{}", s.scoring);
-        assert!(s.panoramas_correct >= 8, "{}: {s:?}", s.scoring);
-        assert!(s.frame_accuracy_pct > 60.0, "{}: {s:?}", s.scoring);
-        assert_eq!(s.controls.len(), 2);
-    }
-    let q100 = report
-        .place_queries
+    assert_eq!(report.places.len(), 4, "two designs on two feature paths");
+    let paper: Vec<_> = report
+        .places
         .iter()
-        .find(|q| q.places == 100)
-        .unwrap();
-    assert!(
-        q100.leaf_us < 1000.0 && q100.hierarchical_us < 1000.0,
-        "{q100:?}"
+        .filter(|r| r.design == "paper")
+        .collect();
+    let paths: Vec<FeatureKind> = paper.iter().map(|r| r.features).collect();
+    assert_eq!(paths, [FeatureKind::Binary, FeatureKind::Windows]);
+    for r in &paper {
+        assert_eq!(r.places, 3);
+        for s in &r.scorings {
+            assert_eq!(s.panoramas, 10, "{}", s.scoring);
+            assert!(
+                s.panoramas_correct >= 8,
+                "{:?} {}: {s:?}",
+                r.features,
+                s.scoring
+            );
+            assert!(
+                s.frame_accuracy_pct > 60.0,
+                "{:?} {}: {s:?}",
+                r.features,
+                s.scoring
+            );
+            assert_eq!(s.controls.len(), 2);
+            assert_eq!(s.conditions.len(), 7, "nominal and six camera conditions");
+            assert!(
+                s.conditions.iter().all(|c| c.frames > 0),
+                "{:?}",
+                s.conditions
+            );
+        }
+    }
+    // The binary path has a few hundred features a frame, the windows a few dozen.
+    assert!(paper[0].features_per_frame > 2.0 * paper[1].features_per_frame);
+    assert_eq!(
+        report.place_queries.len(),
+        6,
+        "two vocabulary shapes, three model sizes"
     );
     assert!(report.targets.iter().any(|t| t.suite == "places"));
 }

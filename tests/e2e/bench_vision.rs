@@ -17,7 +17,7 @@ fn bench_vision_times_every_kernel_beside_opencv() {
     };
     let report = run(&opts).expect("bench runs");
     assert!(report.peer.starts_with("OpenCV"), "peer: {}", report.peer);
-    assert_eq!(report.rows.len(), 16, "8 operations × 2 sizes");
+    assert_eq!(report.rows.len(), 18, "9 operations × 2 sizes");
     for r in &report.rows {
         assert!(r.asterism_ms > 0.0, "{r:?}");
         assert!(r.opencv_ms.is_some_and(|v| v > 0.0), "{r:?}");

@@ -37,6 +37,8 @@ pub fn scenario() -> Scenario {
 fn hello(robot_id: &str, agent: &SimAgent, scenario: &Scenario) -> pb::Hello {
     pb::Hello {
         session: 4242,
+        bearing_errors: Some(scenario.camera.mount.declared_errors()),
+        sent_time: None,
         ..asterism_edge::cli::simulate::hello(robot_id, agent, scenario)
     }
 }

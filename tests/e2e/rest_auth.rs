@@ -35,6 +35,12 @@ async fn requests_need_a_key_and_viewers_only_read() {
         .await;
     assert_eq!(status, StatusCode::CREATED, "admins change");
 
+    let (status, body) = app.call(Method::GET, "/v1/keys", Some(&viewer), None).await;
+    assert_eq!(
+        status,
+        StatusCode::FORBIDDEN,
+        "only admins see the keys: {body}"
+    );
     let (_, keys) = app.get("/v1/keys").await;
     let listed = keys["keys"].to_string();
     assert!(

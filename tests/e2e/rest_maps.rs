@@ -57,6 +57,8 @@ async fn maps_are_created_listed_exported_replaced_and_deleted() {
     let mut replaced = doc.clone();
     replaced["name"] = json!("Lab (rewired)");
     replaced["landmarks"].as_array_mut().unwrap().pop();
+    // The map's own survey error is kept with it (and replaced with it).
+    replaced["survey_sigma_m"] = json!(0.004);
     let (status, body) = app.put("/v1/maps/lab-2f", &replaced).await;
     assert_eq!(status, StatusCode::OK, "{body}");
     assert_eq!(body["version"], 2);
@@ -157,6 +159,10 @@ async fn invalid_maps_are_refused_with_the_field_and_the_rule() {
         (
             "max_led_spread_m",
             Box::new(|m| m["max_led_spread_m"] = json!(0)),
+        ),
+        (
+            "survey_sigma_m",
+            Box::new(|m| m["survey_sigma_m"] = json!(2.0)),
         ),
         (
             "landmarks[0].leds[0].x",

@@ -356,7 +356,7 @@ async fn rendered_rooms_are_recorded_and_recognized_through_the_edge_commands() 
     ];
     let mut training = Vec::new();
     for (room, train, test) in rooms {
-        render_panorama(&dir.path().join(room), train, 12, 0.0);
+        render_panorama(&dir.path().join(room), train, 24, 0.0);
         render_panorama(&dir.path().join(format!("{room}-test")), test, 4, 0.4);
         training.extend(places::images_in(&dir.path().join(room)).unwrap());
         let (s, b) = app
@@ -364,9 +364,13 @@ async fn rendered_rooms_are_recorded_and_recognized_through_the_edge_commands() 
             .await;
         assert_eq!(s, StatusCode::CREATED, "{b}");
     }
-    let mut body = places::descriptors(&training, "rooms").unwrap();
-    // Few training frames: a smaller tree (64 words) generalizes better.
-    body["depth"] = json!(2);
+    let features = asterism_edge::vision::words::FeatureKind::default();
+    let body = places::descriptors(&training, "rooms", features).unwrap();
+    assert!(
+        body["descriptors"][0].is_string(),
+        "binary descriptors by default"
+    );
+    // The server's default tree (branching 8, depth 3) over a full panorama per room.
     let (s, b) = app.post("/v1/vocabularies", &body).await;
     assert_eq!(s, StatusCode::CREATED, "{b}");
     let api = asterism_edge::cli::api::Api {
@@ -384,7 +388,7 @@ async fn rendered_rooms_are_recorded_and_recognized_through_the_edge_commands() 
         let answer = places::record(&api, "lab", room, &vocab, &images)
             .await
             .unwrap();
-        assert_eq!(answer["samples"], 12, "{answer}");
+        assert_eq!(answer["samples"], 24, "{answer}");
     }
     // The lobby is recorded through a robot's own camera (its edge.toml).
     let config = dir.path().join("edge.toml");
@@ -396,11 +400,11 @@ async fn rendered_rooms_are_recorded_and_recognized_through_the_edge_commands() 
     .unwrap();
     let config = asterism_edge::config::EdgeConfig::load(&config).unwrap();
     let counts = places::camera_word_counts(&config, &vocab, 100, 1).unwrap();
-    assert_eq!(counts.len(), 12, "every frame of the folder");
+    assert_eq!(counts.len(), 24, "every frame of the folder");
     let answer = places::record_counts(&api, "lab", "lobby", &vocab, &counts)
         .await
         .unwrap();
-    assert_eq!(answer["samples"], 12, "{answer}");
+    assert_eq!(answer["samples"], 24, "{answer}");
     let (mut right, mut total) = (0, 0);
     for (room, _, _) in rooms {
         let images = places::images_in(&dir.path().join(format!("{room}-test"))).unwrap();
@@ -504,5 +508,49 @@ async fn a_robot_localizes_and_relocalizes_through_its_recognized_room() {
     let (d, _) = crate::harness::pose_error(&p, &robot.truth());
     assert_eq!(p.place.as_ref().unwrap().id, "a");
     assert!(d < 0.1, "relocalized in room a: {d} m off ({p:?})");
+    app.stop().await;
+}
+
+/// Binary descriptors train a k-majority vocabulary over REST: hex strings in, a `hamming` tree
+/// out that the edge loads; bad hex, mixed kinds and uneven lengths are refused by index.
+#[tokio::test]
+async fn binary_descriptors_train_a_hamming_vocabulary() {
+    let app = spawn_app().await;
+    let hex = |b: u8| format!("{b:02x}").repeat(32);
+    let rows: Vec<String> = [0x00, 0x01, 0x80, 0xff, 0xfe, 0x7f].map(hex).to_vec();
+    let body = json!({"id": "vb", "descriptors": rows, "branching": 2, "depth": 1});
+    let (s, b) = app.post("/v1/vocabularies", &body).await;
+    assert_eq!(s, StatusCode::CREATED, "{b}");
+    assert_eq!(
+        (
+            b["metric"].as_str(),
+            b["dim"].as_u64(),
+            b["leaves"].as_u64()
+        ),
+        (Some("hamming"), Some(256), Some(2))
+    );
+    let (_, doc) = app.get("/v1/vocabularies/vb").await;
+    let edge = asterism_edge::vision::words::load_vocabulary(&doc.to_string()).unwrap();
+    // The near-zero strings and the near-one strings fall in different words.
+    let word = |b: u8| edge.quantize_bits(&[b; 32]);
+    assert_eq!(word(0x00), word(0x01));
+    assert_eq!(word(0xff), word(0xfe));
+    assert_ne!(word(0x00), word(0xff));
+    for (descriptors, field) in [
+        (json!(["00ff", "0g0f"]), "descriptors[1]"),
+        (json!(["00ff", [1.0, 2.0]]), "descriptors[1]"),
+        (json!([[1.0, 2.0], "00ff"]), "descriptors[1]"),
+        (json!(["00ff", "00"]), "descriptors[1]"),
+        (json!([""]), "descriptors[0]"),
+        (json!([7]), "descriptors[0]"),
+    ] {
+        let (s, b) = app
+            .post(
+                "/v1/vocabularies",
+                &json!({"id": "vx", "descriptors": descriptors}),
+            )
+            .await;
+        assert_eq!(field_of(s, &b), field, "{descriptors}: {b}");
+    }
     app.stop().await;
 }

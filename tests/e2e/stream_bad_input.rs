@@ -5,6 +5,7 @@
 use asterism::link;
 use asterism_proto::v1 as pb;
 use pb::edge_link_client::EdgeLinkClient;
+use reqwest::StatusCode;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::Code;
 
@@ -34,6 +35,22 @@ async fn unknown_wrong_or_missing_tokens_are_refused() {
         "a robot streams only as itself: {err}"
     );
     assert!(err.message().contains("rb-1"));
+
+    let mut rocking = robot.hello("rb-1");
+    rocking.bearing_errors = Some(pb::BearingErrors {
+        rocking_sigma_rad: 0.5,
+        ..Default::default()
+    });
+    let err = link::open(app.grpc, &token, rocking)
+        .await
+        .err()
+        .expect("refused");
+    assert_eq!(err.code(), Code::InvalidArgument, "{err}");
+    assert!(
+        err.message()
+            .contains("hello.bearing_errors.rocking_sigma_rad"),
+        "names the field: {err}"
+    );
 
     let mut client = EdgeLinkClient::connect(format!("http://{}", app.grpc))
         .await
@@ -159,7 +176,8 @@ async fn bad_observations_are_refused_and_leave_stream_and_filter_intact() {
     session.observe(good.clone()).await.unwrap();
     let answers = session.answers().await.unwrap();
     assert!(pose_of(&answers).is_some(), "{answers:?}");
-    assert_eq!(ack_of(&answers), Some(s + 20));
+    let five = std::time::Duration::from_secs(5);
+    assert_eq!(session.acked_up_to(s + 20, five).await.unwrap(), s + 20);
 
     // Duplicate of an applied observation.
     expect_refused(&mut session, good.clone(), "seq", "out_of_order").await;
@@ -176,10 +194,11 @@ async fn bad_observations_are_refused_and_leave_stream_and_filter_intact() {
         "odometry_jump",
     )
     .await;
+    assert!(ack.is_some_and(|a| a <= s + 21));
     assert_eq!(
-        ack,
-        Some(s + 21),
-        "a refused-for-good observation is acknowledged"
+        session.acked_up_to(s + 21, five).await.unwrap(),
+        s + 21,
+        "a refused-for-good observation is acknowledged once stored"
     );
     assert_eq!(
         rest_pose(&app).await["x"],
@@ -246,6 +265,9 @@ async fn a_second_stream_supersedes_the_first_and_replays_are_not_applied_twice(
         first.observe(obs).await.unwrap();
         first.answers().await.unwrap();
     }
+    // Acknowledged once stored.
+    let five = std::time::Duration::from_secs(5);
+    assert_eq!(first.acked_up_to(10, five).await.unwrap(), 10);
     // The same session reconnects (e.g. after a network drop it noticed late).
     let mut second = app.link("rb-1", &token, &robot).await;
     assert_eq!(
@@ -265,5 +287,93 @@ async fn a_second_stream_supersedes_the_first_and_replays_are_not_applied_twice(
     assert_eq!(rest_pose(&app).await["x"], before["x"]);
     second.observe(robot.next_observation()).await.unwrap();
     assert!(pose_of(&second.answers().await.unwrap()).is_some());
+    app.stop().await;
+}
+
+/// One observation stamped 50 minutes ahead (inside `max_clock_skew_s`) no longer blocks a
+/// robot: the correctly stamped ones after it are the edge clock going back, and are applied.
+/// With the hello's `sent_time`, such a stamp is refused outright, and a sequence number that
+/// leaps past 2^63 (or by more than 2^32) cannot end the session.
+#[tokio::test]
+async fn a_stamp_in_the_future_does_not_freeze_a_robot() {
+    let app = spawn_app().await;
+    let map = app.create_demo_map("hall").await;
+    let token = app.register("rb-1", "hall").await;
+    let mut robot = synth_robot(&map, 3);
+    let mut session = app.link("rb-1", &token, &robot).await;
+    for _ in 0..10 {
+        session.observe(robot.next_observation()).await.unwrap();
+        assert!(pose_of(&session.answers().await.unwrap()).is_some());
+    }
+    let mut ahead = robot.next_observation();
+    let t = ahead.capture_time.as_mut().unwrap();
+    t.seconds += 50 * 60;
+    session.observe(ahead).await.unwrap();
+    assert!(
+        pose_of(&session.answers().await.unwrap()).is_some(),
+        "within the server's skew"
+    );
+    for i in 0..5 {
+        session.observe(robot.next_observation()).await.unwrap();
+        let answers = session.answers().await.unwrap();
+        assert!(
+            pose_of(&answers).is_some(),
+            "observation {i} after the jump: {answers:?}"
+        );
+    }
+    // Sequence numbers that would end the session are refused, and the session goes on.
+    let mut huge = robot.next_observation();
+    huge.seq = u64::MAX;
+    expect_refused(&mut session, huge, "seq", "invalid_argument").await;
+    let mut leap = robot.next_observation();
+    leap.seq += 1 << 33;
+    expect_refused(&mut session, leap, "seq", "invalid_argument").await;
+    session.observe(robot.next_observation()).await.unwrap();
+    assert!(pose_of(&session.answers().await.unwrap()).is_some());
+    drop(session);
+
+    // A hello with the edge's clock: a stamp a minute ahead of it is refused.
+    let mut hello = robot.hello("rb-1");
+    hello.session = 77;
+    let next = robot.next_observation();
+    hello.sent_time = next.capture_time;
+    let mut session = link::open(app.grpc, &token, hello)
+        .await
+        .expect("link opens");
+    session.observe(next).await.unwrap();
+    assert!(pose_of(&session.answers().await.unwrap()).is_some());
+    let mut ahead = robot.next_observation();
+    ahead.capture_time.as_mut().unwrap().seconds += 60;
+    session.observe(ahead).await.unwrap();
+    let answers = session.answers().await.unwrap();
+    let err = error_of(&answers).expect("refused");
+    assert_eq!(
+        (err.field.as_str(), err.code.as_str()),
+        ("capture_time", "invalid_argument")
+    );
+    assert!(err.message.contains("edge_link.max_ahead_s"), "{err:?}");
+    session.observe(robot.next_observation()).await.unwrap();
+    assert!(pose_of(&session.answers().await.unwrap()).is_some());
+    app.stop().await;
+}
+
+/// Deleting a robot while it streams ends its stream with UNAVAILABLE, as the proto documents
+/// (ABORTED is for a stream superseded by another).
+#[tokio::test]
+async fn a_robot_deleted_mid_stream_ends_it_with_unavailable() {
+    let app = spawn_app().await;
+    let map = app.create_demo_map("hall").await;
+    let token = app.register("rb-1", "hall").await;
+    let mut robot = synth_robot(&map, 4);
+    let mut session = app.link("rb-1", &token, &robot).await;
+    for _ in 0..3 {
+        session.observe(robot.next_observation()).await.unwrap();
+        session.answers().await.unwrap();
+    }
+    let (status, _) = app.delete("/v1/robots/rb-1").await;
+    assert_eq!(status, StatusCode::NO_CONTENT);
+    let _ = session.observe(robot.next_observation()).await;
+    let status = session.answers().await.expect_err("the stream ends");
+    assert_eq!(status.code(), Code::Unavailable, "{status}");
     app.stop().await;
 }

@@ -22,11 +22,8 @@ async fn streamed_observations_give_a_pose_within_2_cm_and_half_a_degree() {
     for k in 1..=frames {
         link.observe(robot.next_observation()).await.unwrap();
         let answers = link.answers().await.unwrap();
-        assert_eq!(
-            ack_of(&answers),
-            Some(k),
-            "every observation is acknowledged"
-        );
+        // Acknowledgements trail what is stored, never what was sent.
+        assert!(ack_of(&answers).is_none_or(|a| a <= k), "{answers:?}");
         let pose = pose_of(&answers).expect("a pose answers each observation");
         assert_eq!(pose.seq, k);
         if k > 30 {
@@ -37,6 +34,11 @@ async fn streamed_observations_give_a_pose_within_2_cm_and_half_a_degree() {
         }
         last = Some(pose);
     }
+    let acked = link
+        .acked_up_to(frames, std::time::Duration::from_secs(5))
+        .await
+        .expect("every observation is acknowledged once stored");
+    assert_eq!(acked, frames);
     let (mean_d, mean_a) = (sum_d / n, sum_a / n);
     assert!(mean_d < 0.02, "mean position error {mean_d} m");
     assert!(mean_a < 0.5, "mean heading error {mean_a}°");

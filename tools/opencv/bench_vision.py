@@ -44,6 +44,9 @@ calls. Everything single-threaded (cv2.setNumThreads(1)), SIMD dispatch on (setU
                        lost their border padding anyway), so this is ESTIMATED as the paired
                        difference tracking(points) - tracking(1 point) per repeat, i.e. the pyramid,
                        derivative and call overhead removed. Marked "estimated": true.
+    binary_features    cv2.ORB_create(nfeatures=500, scaleFactor=2, nlevels=3, edgeThreshold=16,
+                       patchSize=31, HARRIS_SCORE).detectAndCompute(grey): the peer of the edge's
+                       binary place-recognition features (oriented corners, 256-bit steered tests).
     vo_step            a whole visual-odometry step as an OpenCV user writes it: grey, LK forward,
                        LK backward, keep points whose round trip is within 1 px,
                        estimateAffinePartial2D(RANSAC, 1 px) between kept points, and when fewer
@@ -74,6 +77,9 @@ import numpy as np
 WARMUP = 3
 LK_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01)
 GFTT = dict(qualityLevel=0.01, minDistance=10, blockSize=3, useHarrisDetector=True, k=0.04)
+# The edge's binary features' settings: 500 features, 3 levels halving, Harris ranking, 31 px patch.
+ORB = dict(nfeatures=500, scaleFactor=2.0, nlevels=3, edgeThreshold=16, patchSize=31,
+           scoreType=cv2.ORB_HARRIS_SCORE)
 FB_MAX_PX = 1.0
 
 
@@ -209,8 +215,10 @@ def main():
     lk = dict(winSize=win, maxLevel=max_level, criteria=LK_CRITERIA)
     h, w = frames[0].shape[:2]
     ops = {}
-    t = {k: [] for k in ("led_detection", "grey", "corners", "pyramid", "tracking", "tracking_prebuilt", "vo_step")}
-    blobs_per_frame, corners_per_frame, greys, corners = [], [], [], []
+    t = {k: [] for k in ("led_detection", "grey", "corners", "pyramid", "tracking", "tracking_prebuilt", "vo_step",
+                         "binary_features")}
+    orb = cv2.ORB_create(**ORB)
+    blobs_per_frame, corners_per_frame, greys, corners, orb_per_frame = [], [], [], [], []
 
     gc.disable()
     for bgr in frames:
@@ -225,6 +233,9 @@ def main():
         corners_per_frame.append(0 if c is None else len(c))
         corners.append(exactly(c, npts, (h, w)))
         t["pyramid"].append(time_calls(lambda: cv2.buildOpticalFlowPyramid(g, win, max_level), rep)[0])
+        s, kd = time_calls(lambda: orb.detectAndCompute(g, None), rep)
+        t["binary_features"].append(s)
+        orb_per_frame.append(len(kd[0]))
 
     for i in range(1, len(frames)):
         g0, g1, p0 = greys[i - 1], greys[i], corners[i - 1]
@@ -276,7 +287,7 @@ def main():
               "optimized": bool(cv2.useOptimized()), "width": w, "height": h, "frames": len(frames),
               "grey_input": grey_input, "repeat": rep, "points": npts, "window": a.window,
               "levels": a.levels, "ops": ops, "led_blobs_per_frame": blobs_per_frame,
-              "corners_per_frame": corners_per_frame,
+              "corners_per_frame": corners_per_frame, "binary_features_per_frame": orb_per_frame,
               "tracked_fraction": float(np.mean(fractions)), "vo_redetections": redetections}
     with open(a.json, "w") as f:
         json.dump(result, f, indent=2)

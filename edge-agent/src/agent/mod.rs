@@ -99,11 +99,11 @@ pub fn visual_words(
     }
 }
 
-/// The visual words of every `every`-th frame, for place recognition on the server.
+/// The visual words of every `every`-th frame, for place recognition on the server, with the
+/// features the vocabulary was trained for (windows or binary keypoints).
 pub struct WordsSource {
     vocabulary: crate::vision::words::Vocabulary,
-    extractor: crate::vision::words::FeatureExtractor,
-    features: Vec<crate::vision::words::Feature>,
+    extractor: crate::vision::words::WordExtractor,
     every: u32,
     frame: u32,
 }
@@ -116,11 +116,11 @@ impl WordsSource {
         height: usize,
         every: u32,
     ) -> Result<Self, crate::vision::words::WordsError> {
-        let params = crate::vision::words::WordParams::default();
+        let extractor =
+            crate::vision::words::WordExtractor::for_vocabulary(&vocabulary, width, height)?;
         Ok(Self {
-            extractor: crate::vision::words::FeatureExtractor::new(width, height, params)?,
+            extractor,
             vocabulary,
-            features: Vec::new(),
             every: every.max(1),
             frame: 0,
         })
@@ -135,8 +135,7 @@ impl WordsSource {
         if !(self.frame - 1).is_multiple_of(self.every) {
             return Ok(None);
         }
-        self.extractor.extract(rgb, &mut self.features)?;
-        let counts = crate::vision::words::word_counts(&self.vocabulary, &self.features);
+        let counts = self.extractor.word_counts(rgb, &self.vocabulary)?;
         Ok((!counts.is_empty()).then(|| visual_words(&self.vocabulary.id, &counts)))
     }
 }

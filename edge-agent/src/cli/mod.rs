@@ -66,7 +66,8 @@ pub fn load_palette(path: Option<&Path>) -> anyhow::Result<Option<Palette>> {
 }
 
 /// Loads a scenario: a TOML file, or one of the built-in examples by name
-/// (`abcba`, `static-lab`, `similar-lamp`, `vo-lab`, `vo-corridor`, `places`).
+/// (`abcba`, `static-lab`, `similar-lamp`, `vo-lab`, `vo-corridor`, `places`, `high-bay`,
+/// `rough-floor`).
 pub fn load_scenario(name_or_path: &str) -> anyhow::Result<Scenario> {
     let builtin = match name_or_path {
         "abcba" => Some(scenarios::ABCBA),
@@ -75,6 +76,8 @@ pub fn load_scenario(name_or_path: &str) -> anyhow::Result<Scenario> {
         "vo-lab" => Some(scenarios::VO_LAB),
         "vo-corridor" => Some(scenarios::VO_CORRIDOR),
         "places" => Some(scenarios::PLACES),
+        "high-bay" => Some(scenarios::HIGH_BAY),
+        "rough-floor" => Some(scenarios::ROUGH_FLOOR),
         _ => None,
     };
     let scenario = match builtin {

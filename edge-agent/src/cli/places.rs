@@ -2,8 +2,10 @@
 //! training a vocabulary, training samples recorded at a place, and recognition of images — against
 //! the server's REST API (an admin API key records, a viewer key recognizes).
 //!
-//! Images are PNG or JPEG, read as RGB; each image's salient windows become descriptors
-//! (`vision::words`) and, through the vocabulary downloaded from the server, word counts.
+//! Images are PNG or JPEG, read as RGB; each image's features become descriptors
+//! (`vision::words`: binary keypoints by default, or the paper's salient windows) and, through the
+//! vocabulary downloaded from the server, word counts. A vocabulary fixes the features: one trained
+//! on binary descriptors quantizes binary keypoints, one trained on windows quantizes windows.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -11,7 +13,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use super::api::Api;
-use crate::vision::words::{self, Feature, FeatureExtractor, Vocabulary, WordParams};
+use crate::vision::words::{self, FeatureKind, Vocabulary, WordExtractor};
 
 /// `asterism-edge places …`.
 #[derive(Debug, clap::Args)]
@@ -32,6 +34,10 @@ pub enum PlacesCommand {
         /// Id of the vocabulary to train.
         #[arg(long)]
         id: String,
+        /// Features: `binary` (a few hundred oriented corners, 256-bit descriptors; the default)
+        /// or `windows` (the paper's ~20 salient windows, 24 values each).
+        #[arg(long, default_value = "binary")]
+        features: FeatureKind,
     },
     /// Download a vocabulary from the server into a file (for `[places] vocabulary`).
     Vocabulary {
@@ -116,7 +122,11 @@ impl ApiArgs {
 /// Runs one `places` subcommand and prints its answer (JSON).
 pub async fn run(args: PlacesArgs) -> anyhow::Result<()> {
     let out = match args.command {
-        PlacesCommand::Descriptors { images, id } => descriptors(&images_in(&images)?, &id)?,
+        PlacesCommand::Descriptors {
+            images,
+            id,
+            features,
+        } => descriptors(&images_in(&images)?, &id, features)?,
         PlacesCommand::Vocabulary {
             id,
             out,
@@ -200,42 +210,54 @@ pub fn images_in(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     Ok(out)
 }
 
-/// The features of one image.
-fn features(path: &Path, params: &WordParams) -> anyhow::Result<Vec<Feature>> {
+/// Extracts the features of one image with an extractor of `kind` for its size (reused while the
+/// images keep one size).
+fn extract<'e>(
+    path: &Path,
+    kind: FeatureKind,
+    extractor: &'e mut Option<WordExtractor>,
+) -> anyhow::Result<&'e WordExtractor> {
     let img = image::open(path)
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
         .to_rgb8();
     let (w, h) = (img.width() as usize, img.height() as usize);
-    let mut extractor = FeatureExtractor::new(w, h, *params)?;
-    let mut out = Vec::new();
-    extractor.extract(img.as_raw(), &mut out)?;
-    Ok(out)
+    if extractor.as_ref().is_none_or(|x| x.size() != (w, h)) {
+        let fresh = WordExtractor::new(kind, w, h)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        *extractor = Some(fresh);
+    }
+    let ex = extractor.as_mut().expect("set above");
+    ex.extract(img.as_raw())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    Ok(ex)
 }
 
-/// Every descriptor of `images`, as the body of `POST /v1/vocabularies` with `id`.
-pub fn descriptors(images: &[PathBuf], id: &str) -> anyhow::Result<serde_json::Value> {
-    let params = WordParams::default();
-    let mut all: Vec<Vec<f32>> = Vec::new();
+/// Every descriptor of `images` with the features of `kind`, as the body of
+/// `POST /v1/vocabularies` with `id`.
+pub fn descriptors(
+    images: &[PathBuf],
+    id: &str,
+    kind: FeatureKind,
+) -> anyhow::Result<serde_json::Value> {
+    let mut extractor = None;
+    let mut all = Vec::new();
     for p in images {
-        all.extend(features(p, &params)?.iter().map(|f| f.descriptor.to_vec()));
+        all.extend(extract(p, kind, &mut extractor)?.descriptors());
     }
-    anyhow::ensure!(
-        !all.is_empty(),
-        "no salient windows in {} images",
-        images.len()
-    );
+    anyhow::ensure!(!all.is_empty(), "no features in {} images", images.len());
     Ok(serde_json::json!({ "id": id, "descriptors": all }))
 }
 
-/// Word counts of each image in `vocab`.
+/// Word counts of each image in `vocab`, with the features it was trained for.
 pub fn word_counts(
     images: &[PathBuf],
     vocab: &Vocabulary,
 ) -> anyhow::Result<Vec<BTreeMap<u32, u32>>> {
-    let params = WordParams::default();
+    let kind = FeatureKind::of(vocab);
+    let mut extractor = None;
     images
         .iter()
-        .map(|p| Ok(words::word_counts(vocab, &features(p, &params)?)))
+        .map(|p| Ok(extract(p, kind, &mut extractor)?.counts(vocab)))
         .collect()
 }
 
@@ -287,7 +309,7 @@ pub async fn record(
         .into_iter()
         .filter(|c| !c.is_empty())
         .collect();
-    anyhow::ensure!(!samples.is_empty(), "no image had a salient window");
+    anyhow::ensure!(!samples.is_empty(), "no image had a feature with a word");
     let body = serde_json::json!({ "vocabulary_id": vocab.id, "samples": samples });
     post(api, &format!("/maps/{map}/places/{place}/samples"), &body).await
 }
@@ -305,8 +327,8 @@ pub fn camera_word_counts(
         "places record: camera.format must be `rgb`"
     );
     let mut camera = super::camera::camera(config, crate::camera::PixelFormat::Rgb8)?;
-    let mut extractor: Option<FeatureExtractor> = None;
-    let (mut out, mut seen, mut features) = (Vec::new(), 0usize, Vec::new());
+    let mut extractor: Option<WordExtractor> = None;
+    let (mut out, mut seen) = (Vec::new(), 0usize);
     while out.len() < frames {
         let frame = match camera.capture() {
             Ok(Some(f)) => f,
@@ -322,14 +344,13 @@ pub fn camera_word_counts(
         }
         let ex = match &mut extractor {
             Some(x) => x,
-            None => extractor.insert(FeatureExtractor::new(
+            None => extractor.insert(WordExtractor::for_vocabulary(
+                vocab,
                 frame.width as usize,
                 frame.height as usize,
-                WordParams::default(),
             )?),
         };
-        ex.extract(&frame.data, &mut features)?;
-        let counts = words::word_counts(vocab, &features);
+        let counts = ex.word_counts(&frame.data, vocab)?;
         if !counts.is_empty() {
             out.push(counts);
         }

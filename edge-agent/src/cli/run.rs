@@ -124,14 +124,16 @@ fn feed_ceiling_height(agent: &mut RobotAgent, link: &EdgeLink, t_s: f64) {
     }
 }
 
-/// The hello of a robot with this mounting, in a new session.
-fn hello(robot_id: &str, mounting: &CameraMount) -> pb::Hello {
+/// The hello of a robot with this mounting and these declared bearing errors, in a new session.
+fn hello(robot_id: &str, mounting: &CameraMount, errors: pb::BearingErrors) -> pb::Hello {
     pb::Hello {
         robot_id: robot_id.to_owned(),
         software_version: env!("CARGO_PKG_VERSION").into(),
         camera: None,
         mounting: Some(asterism_proto::mounting_message(mounting)),
         session: rand::random::<u64>() | 1,
+        bearing_errors: Some(errors),
+        sent_time: None,
     }
 }
 
@@ -165,10 +167,17 @@ pub async fn run_robot(config_path: &Path) -> anyhow::Result<RunSummary> {
         };
         (SerialTrigger::open(&t.device, t.baud, serial), t.clone())
     });
-    let hello = hello(&config.server.robot_id, &m);
+    let hello = hello(
+        &config.server.robot_id,
+        &m,
+        config.mounting.bearing_errors(),
+    );
     let mut link_config = LinkConfig::new(&config.server.url, token, hello);
     link_config.tls = crate::link::LinkTls::from_config(&config.server)
         .map_err(|e| anyhow::anyhow!("config {}: {e}", config_path.display()))?;
+    // A live camera stamps frames with the host clock, so the hello carries it; a recording's
+    // stamps are its own.
+    link_config.stamp_hello = config.camera.source == "v4l";
     let link = EdgeLink::spawn(link_config);
     let mut summary = RunSummary::default();
     // A recording is paced by its time stamps; a live camera paces itself.

@@ -125,6 +125,8 @@ pub fn hello(robot_id: &str, agent: &SimAgent, scenario: &Scenario) -> pb::Hello
         }),
         mounting: Some(asterism_proto::mounting_message(m)),
         session: rand::random::<u64>() | 1,
+        bearing_errors: Some(c.mount.declared_errors()),
+        sent_time: None,
     }
 }
 

@@ -36,6 +36,10 @@ pub struct LinkConfig {
     pub seed: u64,
     /// TLS to the server (an `https://` address needs it).
     pub tls: Option<super::LinkTls>,
+    /// Stamp each hello's `sent_time` with the host clock when it is sent, so the server can
+    /// estimate this edge's clock offset (true for robots whose capture times are the host
+    /// clock; simulations and fast replays leave it off).
+    pub stamp_hello: bool,
 }
 
 impl LinkConfig {
@@ -51,6 +55,7 @@ impl LinkConfig {
             backoff_max: Duration::from_secs(10),
             seed: 1,
             tls: None,
+            stamp_hello: false,
         }
     }
 }
@@ -234,8 +239,15 @@ impl Task {
             .await
             .map_err(|e| Status::unavailable(e.to_string()))?;
         let (out, out_rx) = mpsc::channel(64);
+        let mut hello = self.config.hello.clone();
+        if self.config.stamp_hello {
+            let now = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX));
+            hello.sent_time = Some(asterism_proto::timestamp_from_ns(now));
+        }
         let hello = pb::EdgeMessage {
-            body: Some(pb::edge_message::Body::Hello(self.config.hello.clone())),
+            body: Some(pb::edge_message::Body::Hello(hello)),
         };
         let _ = out.send(hello).await;
         let mut request = Request::new(ReceiverStream::new(out_rx));

@@ -118,6 +118,7 @@ pub(crate) fn no_map() -> MapDocument {
         name: "No landmarks".into(),
         palette: Vec::new(),
         max_led_spread_m: asterism_model::map::DEFAULT_MAX_LED_SPREAD_M,
+        survey_sigma_m: None,
         landmarks: Vec::new(),
     }
 }

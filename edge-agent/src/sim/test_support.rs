@@ -70,6 +70,7 @@ pub(crate) fn dark_scenario(leds: &[[f64; 3]]) -> Scenario {
         name: "test".into(),
         palette: vec!["red".into()],
         max_led_spread_m: 1.0,
+        survey_sigma_m: None,
         landmarks: vec![Landmark {
             id: "scl-t".into(),
             leds: leds

@@ -25,6 +25,11 @@ pub struct MapDocument {
     /// farther apart belong to different landmarks.
     #[serde(default = "default_spread")]
     pub max_led_spread_m: f64,
+    /// One-σ survey error of this map's LED positions, per axis, metres (0 < σ ≤ 0.5): how well
+    /// they were measured (a tape and laser survey: a few millimetres). Absent: the server's
+    /// `[filter] fix_survey_sigma_m`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub survey_sigma_m: Option<f64>,
     /// The landmarks (SCL clusters) of the map.
     #[serde(default)]
     pub landmarks: Vec<Landmark>,

@@ -17,6 +17,7 @@ fn doc() -> MapDocument {
         name: "Lab".into(),
         palette: vec!["red".into(), "green".into()],
         max_led_spread_m: 0.5,
+        survey_sigma_m: None,
         landmarks: vec![
             Landmark {
                 id: "a".into(),
@@ -106,6 +107,27 @@ fn each_rule_names_its_field() {
     let mut d = doc();
     d.max_led_spread_m = 6.0;
     assert_eq!(first_error(&d).0, "max_led_spread_m");
+
+    for bad in [0.0, -0.001, 0.6, f64::NAN] {
+        let mut d = doc();
+        d.survey_sigma_m = Some(bad);
+        assert_eq!(first_error(&d).0, "survey_sigma_m", "{bad}");
+    }
+}
+
+#[test]
+fn a_map_may_declare_its_survey_error() {
+    let mut d = doc();
+    assert!(
+        !serde_json::to_string(&d)
+            .unwrap()
+            .contains("survey_sigma_m"),
+        "absent stays absent"
+    );
+    d.survey_sigma_m = Some(0.004);
+    assert!(validate_map(&d).is_ok());
+    let back: MapDocument = serde_json::from_str(&serde_json::to_string(&d).unwrap()).unwrap();
+    assert_eq!(back.survey_sigma_m, Some(0.004));
 }
 
 #[test]

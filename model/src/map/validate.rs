@@ -26,6 +26,8 @@ pub const MAX_NAME_LEN: usize = 200;
 pub const MAX_COORD_M: f64 = 100_000.0;
 /// Highest ceiling an LED may hang from, metres.
 pub const MAX_HEIGHT_M: f64 = 50.0;
+/// Largest allowed `survey_sigma_m`, metres.
+pub const MAX_SURVEY_SIGMA_M: f64 = 0.5;
 /// Largest allowed `max_led_spread_m`, metres.
 pub const MAX_SPREAD_M: f64 = 5.0;
 
@@ -73,6 +75,14 @@ pub fn validate_map(doc: &MapDocument) -> Result<Vec<Warning>, Vec<FieldError>> 
         errors.push(FieldError::new(
             "max_led_spread_m",
             format!("must be a number in (0, {MAX_SPREAD_M}] metres"),
+        ));
+    }
+    if let Some(s) = doc.survey_sigma_m
+        && !(s.is_finite() && s > 0.0 && s <= MAX_SURVEY_SIGMA_M)
+    {
+        errors.push(FieldError::new(
+            "survey_sigma_m",
+            format!("must be a number in (0, {MAX_SURVEY_SIGMA_M}] metres"),
         ));
     }
     if doc.landmarks.len() > MAX_LANDMARKS {

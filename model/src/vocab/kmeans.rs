@@ -1,12 +1,10 @@
-//! k-means internals of vocabulary training: k-means++ seeding, Lloyd iterations, and the
-//! breadth-first construction of the tree (see [`super::vocab::train_flat`]).
+//! k-means internals of vocabulary training over real-valued descriptors: k-means++ seeding and
+//! Lloyd iterations (see [`super::train_flat`]); the tree itself is built by [`super::tree`].
 
-use std::collections::VecDeque;
-
-use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
-use super::{Node, VocabParams};
+use super::VocabParams;
+use super::tree::{Centre, Split, plus_plus};
 
 /// Squared Euclidean distance over the common prefix of `a` and `b`.
 pub(super) fn dist2(a: &[f32], b: &[f32]) -> f32 {
@@ -50,71 +48,15 @@ impl Builder<'_> {
         sum.into_iter().map(|s| (s / n) as f32).collect()
     }
 
-    /// Builds all nodes breadth first.
-    pub(super) fn build(mut self) -> Vec<Node> {
-        let count = (self.data.len() / self.dim) as u32;
-        let all: Vec<u32> = (0..count).collect();
-        let root = Node {
-            centroid: self.mean(&all),
-            children: Vec::new(),
-            parent: None,
-            level: 0,
-        };
-        let mut nodes = vec![root];
-        let mut queue = VecDeque::from([(0u32, all)]);
-        while let Some((index, members)) = queue.pop_front() {
-            let level = nodes[index as usize].level;
-            if usize::from(level) >= self.params.depth || members.len() < self.params.branching {
-                continue;
-            }
-            let clusters = self.kmeans(&members);
-            if clusters.len() < 2 {
-                continue;
-            }
-            for (centroid, group) in clusters {
-                let child = nodes.len() as u32;
-                nodes.push(Node {
-                    centroid,
-                    children: Vec::new(),
-                    parent: Some(index),
-                    level: level + 1,
-                });
-                nodes[index as usize].children.push(child);
-                queue.push_back((child, group));
-            }
-        }
-        nodes
-    }
-
-    /// k-means++ seeding: the first centre uniformly, each next one with probability
-    /// proportional to the squared distance to the nearest centre chosen so far.
+    /// k-means++ seeding ([`plus_plus`]) with the squared Euclidean distance.
     fn seed_centres(&mut self, members: &[u32], k: usize) -> Vec<Vec<f32>> {
-        let first = members[self.rng.random_range(0..members.len())];
-        let mut centres = vec![self.point(first).to_vec()];
-        let mut d2: Vec<f64> = members
-            .iter()
-            .map(|&m| f64::from(dist2(self.point(m), &centres[0])))
-            .collect();
-        while centres.len() < k {
-            let total: f64 = d2.iter().sum();
-            let pick = if total > 0.0 {
-                let mut r = self.rng.random_range(0.0..total);
-                d2.iter()
-                    .position(|&d| {
-                        r -= d;
-                        r < 0.0
-                    })
-                    .unwrap_or(members.len() - 1)
-            } else {
-                self.rng.random_range(0..members.len())
-            };
-            let centre = self.point(members[pick]).to_vec();
-            for (d, &m) in d2.iter_mut().zip(members) {
-                *d = d.min(f64::from(dist2(self.point(m), &centre)));
-            }
-            centres.push(centre);
-        }
-        centres
+        let data = (self.data, self.dim);
+        let point = |i: u32| &data.0[i as usize * data.1..(i as usize + 1) * data.1];
+        let d2 = |a: u32, b: u32| f64::from(dist2(point(a), point(b)));
+        plus_plus(&mut self.rng, members, k, d2)
+            .into_iter()
+            .map(|m| point(m).to_vec())
+            .collect()
     }
 
     /// Assigns every member to its nearest centre; returns whether any assignment changed.
@@ -157,6 +99,25 @@ impl Builder<'_> {
             .into_iter()
             .zip(groups)
             .filter(|(_, g)| !g.is_empty())
+            .collect()
+    }
+}
+
+impl Split for Builder<'_> {
+    fn centre(&self, members: &[u32]) -> Centre {
+        Centre {
+            centroid: self.mean(members),
+            bits: Vec::new(),
+        }
+    }
+
+    fn split(&mut self, members: &[u32]) -> Vec<(Centre, Vec<u32>)> {
+        self.kmeans(members)
+            .into_iter()
+            .map(|(centroid, group)| {
+                let bits = Vec::new();
+                (Centre { centroid, bits }, group)
+            })
             .collect()
     }
 }

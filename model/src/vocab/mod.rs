@@ -5,16 +5,25 @@
 //! Training clusters the descriptors at the root into `branching` groups with k-means (k-means++
 //! seeding from a seeded ChaCha8 generator, then Lloyd iterations), and recurses into every group
 //! until `depth` levels exist below the root or a group is too small to split.
+//!
+//! Two kinds of descriptors have trees ([`Metric`]): real-valued vectors compared by Euclidean
+//! distance (k-means, [`train`]) and bit strings compared by Hamming distance (k-majority,
+//! [`train_binary`], in `binary`). Both share the tree, its words and its JSON document.
 
+mod binary;
 mod kmeans;
 #[cfg(test)]
 mod tests;
+mod tree;
+mod validate;
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+pub use binary::{hamming, parse_hex, to_hex, train_binary};
+use binary::{hex_bits, nearest_bits};
 use kmeans::{Builder, nearest};
 
 /// Smallest accepted `branching` (children per inner node).
@@ -157,13 +166,34 @@ impl VocabParams {
     }
 }
 
+/// How a vocabulary's descriptors are compared, which decides the kind of centre its nodes have.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "lowercase")]
+pub enum Metric {
+    /// Real-valued descriptors (`dim` `f32` components), squared Euclidean distance, k-means
+    /// centres in [`Node::centroid`]. The default, so documents without `metric` keep their meaning.
+    #[default]
+    L2,
+    /// Bit strings of `dim` bits (`dim` a multiple of 8), Hamming distance, k-majority centres in
+    /// [`Node::bits`].
+    Hamming,
+}
+
 /// One node of the k-means tree; its index in [`Vocabulary::nodes`] is its word.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Node {
-    /// Cluster centre, `dim` finite components in the descriptor's own units.
+    /// Cluster centre of an `l2` tree, `dim` finite components in the descriptor's own units;
+    /// empty (and omitted from JSON) in a `hamming` tree.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub centroid: Vec<f32>,
+    /// Cluster centre of a `hamming` tree: `dim / 8` bytes as a lowercase hex string (bit `i` is
+    /// bit `i % 8` of byte `i / 8`); empty (and omitted) in an `l2` tree.
+    #[serde(default, skip_serializing_if = "Vec::is_empty", with = "hex_bits")]
+    #[cfg_attr(feature = "openapi", schema(value_type = String))]
+    pub bits: Vec<u8>,
     /// Indices of the child nodes (at most `branching`); empty for a leaf.
     pub children: Vec<u32>,
     /// Index of the parent node; `None` only for the root (node 0).
@@ -175,8 +205,9 @@ pub struct Node {
 /// A trained vocabulary tree, serialised to JSON for the edge to download.
 ///
 /// JSON schema (serde field names):
-/// `{"id": string, "dim": uint, "branching": uint, "depth": uint, "nodes": [Node, …]}` where each
-/// `Node` is `{"centroid": [f32; dim], "children": [uint], "parent": uint | null, "level": uint}`.
+/// `{"id": string, "dim": uint, "branching": uint, "depth": uint, "metric": "l2" | "hamming",
+/// "nodes": [Node, …]}` where each `Node` is `{"centroid": [f32; dim]` (l2) or `"bits": hex`
+/// (hamming)`, "children": [uint], "parent": uint | null, "level": uint}`; `metric` defaults to `l2`.
 ///
 /// * Node 0 is the root: `parent: null`, `level: 0`; its centroid is the mean of all training
 ///   descriptors and takes no part in quantisation.
@@ -185,8 +216,9 @@ pub struct Node {
 /// * Leaves are the nodes with empty `children`. Leaves normally sit at level `depth`, but a
 ///   cluster with fewer descriptors than `branching` (or one that cannot be split) becomes a
 ///   leaf early, at a smaller level.
-/// * The edge quantises a descriptor by greedy descent from the root (nearest child centroid by
-///   Euclidean distance, ties to the first child) and sends the **leaf** words with their counts.
+/// * The edge quantises a descriptor by greedy descent from the root (nearest child centre by
+///   Euclidean or Hamming distance, ties to the first child) and sends the **leaf** words with
+///   their counts.
 /// * `id` identifies the tree (for trained trees a hash of its content, see [`train`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
@@ -200,6 +232,9 @@ pub struct Vocabulary {
     pub branching: usize,
     /// Maximum level of a node (levels below the root).
     pub depth: usize,
+    /// How descriptors are compared (`l2` when absent).
+    #[serde(default)]
+    pub metric: Metric,
     /// All nodes; index = word, node 0 = root.
     pub nodes: Vec<Node>,
 }
@@ -249,6 +284,19 @@ pub fn train_flat(
         });
     }
     let count = data.len() / dim;
+    check_count(count, params)?;
+    let mut builder = Builder {
+        data,
+        dim,
+        params,
+        rng: ChaCha8Rng::seed_from_u64(params.seed),
+    };
+    let nodes = tree::build(&mut builder, count as u32, params);
+    Ok(assemble(dim, Metric::L2, params, nodes))
+}
+
+/// Fails unless `count` descriptors are at least `max(params.min_descriptors, params.branching)`.
+fn check_count(count: usize, params: &VocabParams) -> Result<(), VocabError> {
     let needed = params.min_descriptors.max(params.branching);
     if count < needed {
         return Err(VocabError::TooFewDescriptors {
@@ -257,28 +305,31 @@ pub fn train_flat(
             found: count,
         });
     }
-    let builder = Builder {
-        data,
-        dim,
-        params,
-        rng: ChaCha8Rng::seed_from_u64(params.seed),
-    };
-    let nodes = builder.build();
+    Ok(())
+}
+
+/// The trained tree with its id: `kmt-{branching}x{depth}-{dim}d-{hash}` for `l2` trees,
+/// `kmaj-{branching}x{depth}-{dim}b-{hash}` for `hamming` ones (an FNV-1a hash of the tree).
+fn assemble(dim: usize, metric: Metric, params: &VocabParams, nodes: Vec<Node>) -> Vocabulary {
     let mut vocab = Vocabulary {
         id: String::new(),
         dim,
         branching: params.branching,
         depth: params.depth,
+        metric,
         nodes,
     };
+    let (kind, unit) = match metric {
+        Metric::L2 => ("kmt", "d"),
+        Metric::Hamming => ("kmaj", "b"),
+    };
     vocab.id = format!(
-        "kmt-{}x{}-{}d-{:016x}",
+        "{kind}-{}x{}-{dim}{unit}-{:016x}",
         vocab.branching,
         vocab.depth,
-        dim,
         vocab.content_hash()
     );
-    Ok(vocab)
+    vocab
 }
 
 impl Vocabulary {
@@ -317,18 +368,38 @@ impl Vocabulary {
     /// The descriptor should have `dim` components; a different length is compared over the
     /// common prefix. Use [`try_quantize`](Self::try_quantize) for untrusted input.
     pub fn quantize(&self, descriptor: &[f32]) -> u32 {
+        self.descend(|children| {
+            let centroids = children
+                .iter()
+                .map(|&c| self.nodes[c as usize].centroid.as_slice());
+            nearest(descriptor, centroids)
+        })
+    }
+
+    /// The leaf reached from the root by moving, at every inner node, to the child `pick` chooses
+    /// (an index into the node's children).
+    fn descend(&self, pick: impl Fn(&[u32]) -> usize) -> u32 {
         let mut node = 0u32;
         while let Some(n) = self.nodes.get(node as usize) {
             if n.children.is_empty() {
                 break;
             }
-            let centroids = n
-                .children
-                .iter()
-                .map(|&c| self.nodes[c as usize].centroid.as_slice());
-            node = n.children[nearest(descriptor, centroids)];
+            node = n.children[pick(&n.children)];
         }
         node
+    }
+
+    /// Quantises a bit-string descriptor (`dim / 8` bytes, see [`Metric::Hamming`]) to its leaf
+    /// word by greedy descent: nearest child by Hamming distance, ties to the first child. For an
+    /// `l2` tree every child is equally near, so the result is meaningless; check
+    /// [`Vocabulary::metric`] first.
+    pub fn quantize_bits(&self, descriptor: &[u8]) -> u32 {
+        self.descend(|children| {
+            let centres = children
+                .iter()
+                .map(|&c| self.nodes[c as usize].bits.as_slice());
+            nearest_bits(descriptor, centres)
+        })
     }
 
     /// [`quantize`](Self::quantize) after checking the descriptor's length and finiteness.
@@ -374,99 +445,8 @@ impl Vocabulary {
         for n in &self.nodes {
             eat(u64::from(n.parent.map_or(u32::MAX, |p| p)));
             n.centroid.iter().for_each(|c| eat(u64::from(c.to_bits())));
+            n.bits.iter().for_each(|&b| eat(u64::from(b)));
         }
         h
-    }
-
-    /// Checks an uploaded or imported vocabulary: header ranges, node 0 is the root, every
-    /// index in range, every non-root node listed exactly once, by its parent, one level below
-    /// it, at most `branching` children, centroids of `dim` finite components.
-    pub fn validate(&self) -> Result<(), VocabError> {
-        if self.id.is_empty() || self.id.len() > 128 {
-            return Err(invalid("vocabulary.id", "must be 1..=128 bytes"));
-        }
-        check_range("vocabulary.dim", self.dim, 1, MAX_DIM)?;
-        check_range(
-            "vocabulary.branching",
-            self.branching,
-            MIN_BRANCHING,
-            MAX_BRANCHING,
-        )?;
-        check_range("vocabulary.depth", self.depth, 1, MAX_DEPTH)?;
-        check_range("vocabulary.nodes.len()", self.nodes.len(), 1, MAX_NODES)?;
-        let root = &self.nodes[0];
-        if root.parent.is_some() || root.level != 0 {
-            return Err(invalid(
-                "vocabulary.nodes[0]",
-                "the root must have parent null and level 0",
-            ));
-        }
-        let mut listed = vec![0u32; self.nodes.len()];
-        for (i, node) in self.nodes.iter().enumerate() {
-            self.validate_node(i, node, &mut listed)?;
-        }
-        if let Some(i) = listed.iter().skip(1).position(|&n| n == 0) {
-            let reason = "is not listed among its parent's children";
-            return Err(invalid(
-                format!("vocabulary.nodes[{}].parent", i + 1),
-                reason,
-            ));
-        }
-        Ok(())
-    }
-
-    fn validate_node(&self, i: usize, node: &Node, listed: &mut [u32]) -> Result<(), VocabError> {
-        let field = format!("vocabulary.nodes[{i}]");
-        if node.centroid.len() != self.dim {
-            let (expected, found) = (self.dim, node.centroid.len());
-            return Err(VocabError::DimMismatch {
-                field: format!("{field}.centroid"),
-                expected,
-                found,
-            });
-        }
-        if let Some(k) = node.centroid.iter().position(|x| !x.is_finite()) {
-            return Err(VocabError::NonFinite {
-                field: format!("{field}.centroid[{k}]"),
-            });
-        }
-        if usize::from(node.level) > self.depth {
-            return Err(invalid(
-                format!("{field}.level"),
-                format!("{} exceeds depth {}", node.level, self.depth),
-            ));
-        }
-        if i != 0 && node.parent.is_none_or(|p| p as usize >= self.nodes.len()) {
-            return Err(invalid(
-                format!("{field}.parent"),
-                "must be the index of an existing node",
-            ));
-        }
-        check_range(
-            &format!("{field}.children.len()"),
-            node.children.len(),
-            0,
-            self.branching,
-        )?;
-        for (k, &c) in node.children.iter().enumerate() {
-            let cfield = format!("{field}.children[{k}]");
-            let Some(child) = self.nodes.get(c as usize).filter(|_| c != 0) else {
-                return Err(invalid(cfield, format!("{c} is not a non-root node index")));
-            };
-            if child.parent != Some(i as u32) {
-                return Err(invalid(cfield, format!("node {c} names another parent")));
-            }
-            if child.level != node.level + 1 {
-                return Err(invalid(
-                    cfield,
-                    format!("node {c} must be at level {}", node.level + 1),
-                ));
-            }
-            listed[c as usize] += 1;
-            if listed[c as usize] > 1 {
-                return Err(invalid(cfield, format!("node {c} is listed twice")));
-            }
-        }
-        Ok(())
     }
 }

@@ -255,6 +255,8 @@ fn validate_rejects_broken_trees_naming_the_field() {
     );
 }
 
+mod binary;
+
 #[test]
 fn validate_rejects_bad_parents_and_headers() {
     let stray = |parent| {
@@ -262,6 +264,7 @@ fn validate_rejects_bad_parents_and_headers() {
             let centroid = vec![0.0; v.dim];
             v.nodes.push(super::Node {
                 centroid,
+                bits: vec![],
                 children: vec![],
                 parent,
                 level: 1,

@@ -15,6 +15,10 @@ pub enum CovarianceError {
     /// A negative variance on the diagonal.
     #[error("diagonal (variances) must be ≥ 0")]
     NegativeVariance,
+    /// A variance larger than [`MAX_VARIANCE`]: no estimate at all, which the filter would have
+    /// to replace by something of its own.
+    #[error("variances must be ≤ 1e6 (σ of 1 km or 1000 rad); leave the estimate out instead")]
+    TooLarge,
     /// Not symmetric within 1e-9 of its largest entry.
     #[error("must be symmetric")]
     Asymmetric,
@@ -22,6 +26,9 @@ pub enum CovarianceError {
     #[error("must be positive semi-definite")]
     Indefinite,
 }
+
+/// Largest accepted variance (m² or rad²).
+pub const MAX_VARIANCE: f64 = 1e6;
 
 /// Parses a 9-value row-major covariance (m², m·rad, rad²) and checks it: finite, non-negative
 /// variances, symmetric and positive semi-definite within 1e-9 relative to its largest entry.
@@ -35,6 +42,9 @@ pub fn check_covariance(values: &[f64]) -> Result<Matrix3<f64>, CovarianceError>
     let m = Matrix3::from_row_slice(values);
     if (0..3).any(|i| m[(i, i)] < 0.0) {
         return Err(CovarianceError::NegativeVariance);
+    }
+    if (0..3).any(|i| m[(i, i)] > MAX_VARIANCE) {
+        return Err(CovarianceError::TooLarge);
     }
     let scale = m.abs().max().max(1e-12);
     if (m - m.transpose()).abs().max() > 1e-9 * scale {
@@ -73,5 +83,16 @@ mod tests {
             CovarianceError::Length(3).to_string(),
             "must have 9 values (3×3 row-major), found 3"
         );
+    }
+
+    #[test]
+    fn a_variance_of_1e300_is_refused_not_replaced() {
+        let mut v = [0.0; 9];
+        v[0] = 1e300;
+        v[4] = 1.0;
+        v[8] = 1.0;
+        assert_eq!(check_covariance(&v), Err(CovarianceError::TooLarge));
+        v[0] = MAX_VARIANCE;
+        assert!(check_covariance(&v).is_ok());
     }
 }

@@ -33,6 +33,8 @@ pub enum Command {
     StreamOpened {
         /// Camera mounting from the hello.
         mount: CameraMount,
+        /// What the hello declares about the bearings' errors, and the frame rate (Hz).
+        errors: (crate::filter::DeclaredErrors, f64),
         /// The edge's session id from the hello.
         session: u64,
         /// The stream's generation and the highest sequence number the
@@ -92,7 +94,13 @@ pub struct ActorSetup {
     pub events: Arc<EventHub>,
     /// Where fixes, relocalizations and place decisions are counted.
     pub metrics: Arc<crate::metrics::Metrics>,
+    /// The robot's durable sequence number, which the history writer moves.
+    pub durable: super::history::Durable,
 }
+
+/// Quiet time after which the newest pose, thinned out of the history, is written anyway, so
+/// that the last observations before a pause become durable (and acknowledged) soon.
+const QUIET: std::time::Duration = std::time::Duration::from_millis(200);
 
 /// Spawns the actor; returns its inbox, its pose channel and its task.
 pub fn spawn(
@@ -145,15 +153,28 @@ impl Actor {
     async fn run(mut self, mut inbox: mpsc::Receiver<Command>) {
         let robot = self.setup.robot_id.clone();
         tracing::debug!(robot = %robot, "robot actor started");
-        while let Some(cmd) = inbox.recv().await {
+        loop {
+            let cmd = tokio::select! {
+                cmd = inbox.recv() => match cmd {
+                    Some(cmd) => cmd,
+                    None => break,
+                },
+                () = tokio::time::sleep(QUIET), if self.unsent.is_some() => {
+                    if let Some(last) = self.unsent.take() {
+                        self.send_row(&last);
+                    }
+                    continue;
+                }
+            };
             match cmd {
                 Command::StreamOpened {
                     mount,
+                    errors: (declared, frame_rate_hz),
                     session,
                     reply,
                 } => {
                     self.generation += 1;
-                    self.localizer.set_mount(mount);
+                    self.localizer.set_stream(mount, &declared, frame_rate_hz);
                     let applied = self.session.stream_opened(session);
                     let _ = reply.send((self.generation, applied));
                 }
@@ -187,7 +208,16 @@ impl Actor {
         }
         let map = self.setup.map.borrow().clone();
         let now = self.setup.clock.now_ns();
+        let before = self.session.recorded_seq();
         let result = self.apply(obs, &map).map(|()| self.publish(now, false));
+        if result.is_err() && self.session.recorded_seq() > before && self.unsent.is_none() {
+            // Refused for good: the session moved on without a pose; store it soon, so the
+            // refusal is durable and acknowledged too.
+            let snapshot = self.localizer.snapshot(now);
+            if snapshot.initialized {
+                self.unsent = Some(snapshot);
+            }
+        }
         Observed {
             result,
             recorded_seq: self.session.recorded_seq(),
@@ -248,18 +278,22 @@ impl Actor {
     /// Hands a row to the history writer: appended to the history and kept
     /// as the robot's last pose.
     fn send_row(&mut self, snapshot: &PoseSnapshot) {
-        let row = PoseRow::Pose(Box::new(StoredPose {
-            robot_id: self.setup.robot_id.to_string(),
-            map_id: snapshot.map_id.to_string(),
-            x: snapshot.pose.x,
-            y: snapshot.pose.y,
-            theta: snapshot.pose.theta,
-            covariance: snapshot.covariance_row_major(),
-            stamp_ns: snapshot.stamp_ns.unwrap_or(snapshot.published_ns),
-            status: snapshot.status.as_str().to_owned(),
-            last_fix_ns: snapshot.last_fix_ns,
-            link: self.session.link_state(),
-        }));
+        let durable = Some(self.setup.durable.clone());
+        let row = PoseRow::Pose(
+            Box::new(StoredPose {
+                robot_id: self.setup.robot_id.to_string(),
+                map_id: snapshot.map_id.to_string(),
+                x: snapshot.pose.x,
+                y: snapshot.pose.y,
+                theta: snapshot.pose.theta,
+                covariance: snapshot.covariance_row_major(),
+                stamp_ns: snapshot.stamp_ns.unwrap_or(snapshot.published_ns),
+                status: snapshot.status.as_str().to_owned(),
+                last_fix_ns: snapshot.last_fix_ns,
+                link: self.session.link_state(),
+            }),
+            durable,
+        );
         if self.setup.history.try_send(row).is_err() {
             self.history_dropped += 1;
             if self.history_dropped.is_power_of_two() {

@@ -6,13 +6,17 @@
 //! and logged. Actors send at most one row per robot per history interval,
 //! and their newest pose when they stop. Dropping every sender makes the
 //! writer flush and stop, which is how graceful shutdown keeps the last poses.
+//!
+//! After each batch is written, every robot's [`Durable`] sequence number moves to the last one
+//! its stored pose records: the edge link acknowledges only up to it, so an observation the edge
+//! may drop is one whose effect survives a crash.
 
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Duration;
 
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, watch};
 use tokio::task::JoinHandle;
 
 use crate::metrics::Metrics;
@@ -51,11 +55,16 @@ pub const CHANNEL_ROWS: usize = 65_536;
 /// Most rows kept for a retry after a failed write; older ones are dropped.
 const MAX_RETAINED: usize = 200_000;
 
+/// The highest observation sequence number of a robot whose effect is stored (its last pose's
+/// link state), updated by the writer after each batch.
+pub type Durable = Arc<watch::Sender<u64>>;
+
 /// What robot actors and the fleet send the writer.
 #[derive(Debug, Clone)]
 pub enum PoseRow {
-    /// Append this pose to the history and keep it as the robot's last pose.
-    Pose(Box<StoredPose>),
+    /// Append this pose to the history and keep it as the robot's last pose; once written, the
+    /// robot's durable sequence number moves to the one its link state records.
+    Pose(Box<StoredPose>, Option<Durable>),
     /// The robot was deleted: drop its pending rows, so a robot registered
     /// again under the same id does not inherit them.
     Forget(String),
@@ -75,8 +84,8 @@ pub fn spawn(
 #[derive(Default)]
 struct Pending {
     history: Vec<StoredPose>,
-    /// Newest pose of each robot since the last flush.
-    latest: HashMap<String, StoredPose>,
+    /// Newest pose of each robot since the last flush, with where to confirm it.
+    latest: HashMap<String, (StoredPose, Option<Durable>)>,
     /// Consecutive failed writes; while non-zero only the timer retries,
     /// with back-off, instead of every new row.
     failures: u32,
@@ -121,10 +130,10 @@ async fn run(
 
 fn add(pending: &mut Pending, row: PoseRow) {
     match row {
-        PoseRow::Pose(pose) => {
+        PoseRow::Pose(pose, durable) => {
             pending
                 .latest
-                .insert(pose.robot_id.clone(), (*pose).clone());
+                .insert(pose.robot_id.clone(), ((*pose).clone(), durable));
             pending.history.push(*pose);
         }
         PoseRow::Forget(id) => {
@@ -138,7 +147,7 @@ async fn flush(store: &Store, pending: &mut Pending, metrics: &Metrics) {
     if pending.history.is_empty() && pending.latest.is_empty() {
         return;
     }
-    let latest: Vec<StoredPose> = pending.latest.values().cloned().collect();
+    let latest: Vec<StoredPose> = pending.latest.values().map(|(p, _)| p.clone()).collect();
     let started = std::time::Instant::now();
     match store.write_pose_batch(&pending.history, &latest).await {
         Ok(()) => {
@@ -152,6 +161,15 @@ async fn flush(store: &Store, pending: &mut Pending, metrics: &Metrics) {
                 robots = latest.len(),
                 "pose batch written"
             );
+            for (pose, durable) in pending.latest.values() {
+                if let (Some(d), Some(link)) = (durable, &pose.link) {
+                    d.send_if_modified(|seq| {
+                        let newer = link.last_seq > *seq;
+                        *seq = (*seq).max(link.last_seq);
+                        newer
+                    });
+                }
+            }
             pending.history.clear();
             pending.latest.clear();
             pending.failures = 0;
@@ -185,5 +203,88 @@ async fn prune(store: &Store, retention_s: u64) {
         Ok(0) => {}
         Ok(n) => tracing::info!(rows = n, retention_s, "old pose history pruned"),
         Err(e) => tracing::warn!(error = %e, "pruning pose history failed"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::store::{LinkState, RobotRecord};
+
+    /// A robot's durable sequence number moves only once its pose is written, to the sequence
+    /// number its stored link state records.
+    #[tokio::test]
+    async fn the_durable_sequence_number_follows_the_written_pose() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join("h.db")).await.unwrap();
+        let doc: asterism_model::map::MapDocument = serde_json::from_value(serde_json::json!({
+            "id": "lab", "name": "Lab", "palette": ["red", "green"], "landmarks": []
+        }))
+        .unwrap();
+        store.insert_map(&doc).await.unwrap();
+        let record = RobotRecord {
+            id: "rb".into(),
+            name: "R".into(),
+            map_id: "lab".into(),
+            token_hash: "h".into(),
+            created_ns: 1,
+        };
+        store.insert_robot(&record).await.unwrap();
+        let (tx, rx) = mpsc::channel(16);
+        let config = HistoryConfig {
+            flush_interval_ms: 3_600_000,
+            batch_rows: 2,
+            ..HistoryConfig::default()
+        };
+        let writer = spawn(store.clone(), rx, config, Arc::new(Metrics::default()));
+        let (durable_tx, mut durable) = watch::channel(0u64);
+        let durable_tx = Arc::new(durable_tx);
+        let row = |seq: u64| {
+            let link = LinkState {
+                session: 5,
+                last_seq: seq,
+                odom_stamp_ns: 1,
+                odom: [0.0; 3],
+                odom_cov: [0.0; 9],
+            };
+            PoseRow::Pose(
+                Box::new(StoredPose {
+                    robot_id: "rb".into(),
+                    map_id: "lab".into(),
+                    x: 1.0,
+                    y: 2.0,
+                    theta: 0.0,
+                    covariance: [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-3],
+                    stamp_ns: seq as i64 * 1_000_000,
+                    status: "tracking".into(),
+                    last_fix_ns: None,
+                    link: Some(link),
+                }),
+                Some(durable_tx.clone()),
+            )
+        };
+        // The flush timer's first tick is immediate: let it pass before the first row.
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        tx.send(row(7)).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        assert_eq!(
+            *durable.borrow(),
+            0,
+            "one row waits for its batch: not stored, not durable"
+        );
+        tx.send(row(9)).await.unwrap();
+        tokio::time::timeout(Duration::from_secs(5), durable.changed())
+            .await
+            .expect("the batch is written")
+            .unwrap();
+        assert_eq!(*durable.borrow(), 9);
+        let stored = store.last_poses().await.unwrap();
+        assert_eq!(
+            stored[0].link.as_ref().unwrap().last_seq,
+            9,
+            "what is durable is stored"
+        );
+        drop(tx);
+        writer.await.unwrap();
     }
 }

@@ -19,6 +19,8 @@ pub struct MapSnapshot {
     pub palette: HashMap<String, u16>,
     /// The identification index.
     pub index: LandmarkIndex,
+    /// The map's own LED survey σ (m), when its document declares one.
+    pub survey_sigma_m: Option<f64>,
     /// The landmarks the index was built from, in document order.
     landmarks: Vec<MapLandmark>,
     /// Index parameters of the map.
@@ -57,6 +59,7 @@ impl MapSnapshot {
         Ok(Self {
             id: doc.id.clone(),
             version,
+            survey_sigma_m: doc.survey_sigma_m,
             palette,
             index: LandmarkIndex::new(landmarks.clone(), &params)?,
             landmarks,

@@ -53,6 +53,9 @@ pub struct RobotLink {
     pub pose: watch::Receiver<PoseSnapshot>,
     /// The edge link's connection, written by the robot's streams.
     pub connection: Arc<ConnectionCell>,
+    /// The highest sequence number whose effect is stored: what the edge link acknowledges
+    /// once the robot has a pose (see the proto's `Ack`).
+    pub durable: watch::Receiver<u64>,
 }
 
 struct RobotEntry {
@@ -215,6 +218,11 @@ impl Fleet {
             .get(&record.map_id)
             .ok_or_else(|| FleetError::UnknownMap(record.map_id.clone()))?
             .subscribe();
+        let stored_seq = restored
+            .as_ref()
+            .and_then(|p| p.link.as_ref())
+            .map_or(0, |l| l.last_seq);
+        let (durable_tx, durable) = watch::channel(stored_seq);
         let (inbox, pose, task) = actor::spawn(actor::ActorSetup {
             robot_id: record.id.as_str().into(),
             map,
@@ -225,6 +233,7 @@ impl Fleet {
             history_interval_ns: self.history_interval_ns,
             events: self.events.clone(),
             metrics: self.metrics.clone(),
+            durable: Arc::new(durable_tx),
         });
         // A re-registered robot keeps its connection: its stream may still be open.
         let connection = reg.robots.get(&record.id).map_or_else(
@@ -236,6 +245,7 @@ impl Fleet {
             inbox,
             pose,
             connection,
+            durable,
         };
         reg.by_token
             .insert(record.token_hash.clone(), record.id.clone());

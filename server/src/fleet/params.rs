@@ -166,6 +166,8 @@ impl FilterConfig {
             common_sigma_rad: self.fix_common_sigma_rad,
             survey_sigma_m: self.fix_survey_sigma_m,
             correlated_fixes: self.fix_correlated_fixes,
+            rocking_sigma_rad: 0.0,
+            rocking_fixes: 1.0,
         }
     }
 

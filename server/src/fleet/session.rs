@@ -4,6 +4,12 @@
 //! A stream of the same non-zero session id as before continues the session: the baseline and
 //! the sequence numbers carry on, so observations buffered across a reconnect or a server restart
 //! lose no motion and are never applied twice.
+//!
+//! Edge clocks jump: a stamp more than [`CLOCK_JUMP_NS`] before the previous one, with a newer
+//! sequence number, is the edge clock stepping back (or the previous stamp having been wrong). It
+//! is logged and the session re-based on it — no motion is predicted across the jump — instead
+//! of every later observation being refused until the clock catches up. Sequence numbers may not
+//! leap more than [`MAX_SEQ_STEP`] at once, so one bad number cannot end a session.
 
 use std::sync::Arc;
 
@@ -13,6 +19,13 @@ use super::snapshot::{matrix_from_row_major, row_major};
 use super::visual::{OdomSource, VisualBaseline};
 use crate::filter::{MotionInput, MotionParams, OdomReading};
 use crate::store::LinkState;
+
+/// How far back a stamp must go to count as the edge clock jumping (1 s); a smaller step back is
+/// an out-of-order observation.
+pub const CLOCK_JUMP_NS: i64 = 1_000_000_000;
+
+/// Largest step of the sequence number over the last applied one (2^32).
+pub const MAX_SEQ_STEP: u64 = 1 << 32;
 
 /// The session state of one robot.
 pub struct Session {
@@ -96,7 +109,21 @@ impl Session {
     /// the new baseline) and refused.
     pub fn check(&mut self, obs: &ObservationInput) -> Result<Option<MotionInput>, ObsError> {
         self.check_order(obs)?;
+        if self.clock_jumped(obs) {
+            tracing::warn!(robot = %self.robot_id, seq = obs.seq, back_s = self.last_odom.as_ref().map_or(0.0, |(t0, _)| (*t0 - obs.capture_ns) as f64 * 1e-9), "edge clock jumped back; session re-based, no motion predicted across the jump");
+            self.last_odom = None;
+            self.last_source = None;
+            self.visual.reset();
+        }
         self.check_motion(obs)
+    }
+
+    /// Whether `obs` (a newer sequence number) is stamped more than [`CLOCK_JUMP_NS`] before the
+    /// previous observation.
+    fn clock_jumped(&self, obs: &ObservationInput) -> bool {
+        self.last_odom
+            .as_ref()
+            .is_some_and(|(t0, _)| t0.saturating_sub(obs.capture_ns) > CLOCK_JUMP_NS)
     }
 
     /// Records a refused observation's sequence number: it is acknowledged and not sent again.
@@ -126,8 +153,20 @@ impl Session {
                 format!("{what} sequence number {} (last applied {last})", obs.seq),
             ));
         }
+        if let Some(last) = self.last_seq
+            && obs.seq - last > MAX_SEQ_STEP
+        {
+            return Err(ObsError::invalid(
+                "seq",
+                format!(
+                    "leaps from {last} to {}: more than 2^32 at once (start a new session to renumber)",
+                    obs.seq
+                ),
+            ));
+        }
         if let Some((t0, _)) = &self.last_odom
             && obs.capture_ns <= *t0
+            && !self.clock_jumped(obs)
         {
             return Err(ObsError::new(
                 ObsCode::OutOfOrder,
@@ -232,6 +271,31 @@ mod tests {
             (ObsCode::OutOfOrder, "capture_time")
         );
         assert_eq!(s.recorded_seq(), 3);
+    }
+
+    #[test]
+    fn the_edge_clock_going_back_rebases_the_session_and_a_seq_leap_is_refused() {
+        let mut s = session();
+        s.stream_opened(7);
+        s.record(&obs(3, 100.0, 0.0));
+        // 0.5 s back: out of order. 2 s back: the clock jumped; accepted with no motion.
+        let e = s.check(&obs(4, 99.5, 0.0)).unwrap_err();
+        assert_eq!(e.field, "capture_time");
+        assert!(s.check(&obs(4, 98.0, 0.0)).unwrap().is_none());
+        s.record(&obs(4, 98.0, 0.0));
+        let u = s.check(&obs(5, 98.1, 0.1)).unwrap().expect("motion again");
+        assert!((u.s - 0.1).abs() < 1e-9, "{u:?}");
+        // A leap of more than 2^32 is refused and not recorded.
+        let e = s.check(&obs(4 + (1 << 32) + 1, 98.2, 0.1)).unwrap_err();
+        assert_eq!(
+            (e.code, e.field.as_str()),
+            (ObsCode::InvalidArgument, "seq")
+        );
+        assert_eq!(s.recorded_seq(), 4);
+        assert!(
+            s.check(&obs(4 + (1 << 32), 98.2, 0.1)).is_ok(),
+            "exactly 2^32 is allowed"
+        );
     }
 
     #[test]

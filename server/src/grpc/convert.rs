@@ -9,6 +9,14 @@ use crate::filter::{OdomReading, TrackingStatus};
 use crate::fleet::{LedInput, ObsError, ObservationInput, OdomSource, PoseSnapshot, Words};
 use asterism_model::CameraMount;
 
+/// Refusal of a stamp beyond `[limits] max_clock_skew_s` of the server clock.
+pub const AHEAD_OF_SERVER: &str =
+    "is ahead of the server clock by more than the allowed skew (limits.max_clock_skew_s)";
+/// Refusal of a stamp beyond `[edge_link] max_ahead_s` of the edge clock estimated at the hello.
+pub const AHEAD_OF_EDGE: &str = "is ahead of the edge's clock (estimated from the hello's sent_time) by more than edge_link.max_ahead_s";
+/// Sequence numbers must stay below this (2^63), so a session can always go on.
+pub const MAX_SEQ: u64 = 1 << 63;
+
 /// Most a bearing's norm may differ from 1 before it is refused.
 const BEARING_NORM_TOLERANCE: f64 = 1e-3;
 /// Smallest accepted angular uncertainty, radians.
@@ -30,6 +38,43 @@ fn finite(field: &str, v: f64) -> Result<f64, ObsError> {
     } else {
         Err(invalid(field, "must be a finite number"))
     }
+}
+
+/// Frame rate assumed for a hello that does not give one (Hz).
+pub const DEFAULT_FRAME_RATE_HZ: f64 = 30.0;
+
+/// What a hello declares about its bearings' errors, checked (each σ 0..=0.2 rad, the time
+/// constant 0..=60 s; errors name `bearing_errors.<field>`), and the stream's frame rate (the
+/// camera summary's, or [`DEFAULT_FRAME_RATE_HZ`] without one).
+pub fn bearing_errors(hello: &pb::Hello) -> Result<(crate::filter::DeclaredErrors, f64), ObsError> {
+    let e = hello.bearing_errors.unwrap_or_default();
+    let within = |field: &'static str, v: f64, max: f64| {
+        if v.is_finite() && (0.0..=max).contains(&v) {
+            Ok(v)
+        } else {
+            Err(invalid(field, format!("must be a number in [0, {max}]")))
+        }
+    };
+    let declared = crate::filter::DeclaredErrors {
+        calibration_sigma_rad: within(
+            "bearing_errors.calibration_sigma_rad",
+            e.calibration_sigma_rad,
+            0.2,
+        )?,
+        rocking_sigma_rad: within("bearing_errors.rocking_sigma_rad", e.rocking_sigma_rad, 0.2)?,
+        rocking_time_constant_s: within(
+            "bearing_errors.rocking_time_constant_s",
+            e.rocking_time_constant_s,
+            60.0,
+        )?,
+    };
+    let rate = hello
+        .camera
+        .as_ref()
+        .map(|c| c.frame_rate_hz)
+        .filter(|r| r.is_finite() && *r > 0.0 && *r <= 1000.0)
+        .unwrap_or(DEFAULT_FRAME_RATE_HZ);
+    Ok((declared, rate))
 }
 
 /// The camera mounting of a hello.
@@ -59,6 +104,8 @@ pub struct ObservationLimits {
     /// Latest accepted capture time, UNIX-epoch ns (the server clock plus
     /// the allowed skew).
     pub latest_capture_ns: i64,
+    /// Which limit `latest_capture_ns` is, for the refusal's message.
+    pub ahead_rule: &'static str,
 }
 
 /// Validates an observation and converts it.
@@ -83,10 +130,10 @@ pub fn observation(
     let capture_ns = asterism_proto::ns_from_timestamp(t)
         .ok_or_else(|| invalid("capture_time", "is out of range"))?;
     if capture_ns > limits.latest_capture_ns {
-        return Err(invalid(
-            "capture_time",
-            "is ahead of the server clock by more than the allowed skew (limits.max_clock_skew_s)",
-        ));
+        return Err(invalid("capture_time", limits.ahead_rule));
+    }
+    if o.seq >= MAX_SEQ {
+        return Err(invalid("seq", "must be below 2^63"));
     }
     let wheels = o
         .wheel_odometry
@@ -288,171 +335,4 @@ pub fn words(o: &pb::Observation) -> Result<Option<Words>, ObsError> {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn obs() -> pb::Observation {
-        pb::Observation {
-            seq: 3,
-            capture_time: Some(prost_types::Timestamp {
-                seconds: 1_800_000_000,
-                nanos: 5,
-            }),
-            wheel_odometry: Some(pb::Odometry {
-                x: 1.0,
-                y: 2.0,
-                theta: 0.5,
-                covariance: vec![1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-3],
-            }),
-            visual_odometry: None,
-            visual_odometry_stats: None,
-            words: None,
-            leds: vec![pb::LedDetection {
-                bearing_x: 0.0,
-                bearing_y: 0.6,
-                bearing_z: 0.8,
-                colour: "red".into(),
-                area_px: 30.0,
-                sigma: 1e-3,
-            }],
-        }
-    }
-
-    const LIMITS: ObservationLimits = ObservationLimits {
-        max_leds: 64,
-        latest_capture_ns: i64::MAX,
-    };
-
-    fn field(o: &pb::Observation) -> String {
-        observation(o, &LIMITS).expect_err("refused").field
-    }
-
-    #[test]
-    fn a_valid_observation_converts_exactly() {
-        let o = observation(&obs(), &LIMITS).unwrap();
-        assert_eq!(o.seq, 3);
-        assert_eq!(o.capture_ns, 1_800_000_000_000_000_005);
-        assert_eq!(
-            (o.odometry.x, o.odometry.y, o.odometry.theta),
-            (1.0, 2.0, 0.5)
-        );
-        assert_eq!(o.odometry.cov[(2, 2)], 1e-3);
-        assert_eq!(o.leds[0].bearing, Vector3::new(0.0, 0.6, 0.8));
-        assert_eq!(o.leds[0].colour, "red");
-    }
-
-    #[test]
-    fn odometry_sources_are_chosen_and_named() {
-        let mut o = obs();
-        let wheels = o.wheel_odometry.clone().unwrap();
-        // Wheels alone
-        let w = observation(&o, &LIMITS).unwrap();
-        assert_eq!((w.source, w.visual.is_none()), (OdomSource::Wheels, true));
-        // Both: the wheels predict, the visual reading rides beside them
-        o.visual_odometry = Some(pb::Odometry {
-            x: 7.0,
-            ..wheels.clone()
-        });
-        let b = observation(&o, &LIMITS).unwrap();
-        assert_eq!((b.source, b.odometry.x), (OdomSource::Wheels, 1.0));
-        assert_eq!(b.visual.unwrap().x, 7.0);
-        // Visual alone predicts
-        o.wheel_odometry = None;
-        let v = observation(&o, &LIMITS).unwrap();
-        assert_eq!((v.source, v.odometry.x), (OdomSource::Visual, 7.0));
-        assert!(v.visual.is_none());
-        o.visual_odometry.as_mut().unwrap().y = f64::NAN;
-        assert_eq!(field(&o), "visual_odometry.y");
-        o.visual_odometry.as_mut().unwrap().y = 0.0;
-        o.visual_odometry.as_mut().unwrap().covariance.pop();
-        assert_eq!(field(&o), "visual_odometry.covariance");
-        o.visual_odometry = None;
-        assert_eq!(field(&o), "wheel_odometry");
-    }
-
-    #[test]
-    fn nearly_unit_bearings_are_normalized() {
-        let mut o = obs();
-        o.leds[0].bearing_z = 0.8005;
-        let b = observation(&o, &LIMITS).unwrap().leds[0].bearing;
-        assert!((b.norm() - 1.0).abs() < 1e-15);
-    }
-
-    #[test]
-    fn each_rule_names_its_field() {
-        let mut o = obs();
-        o.seq = 0;
-        assert_eq!(field(&o), "seq");
-        let mut o = obs();
-        o.capture_time.as_mut().unwrap().nanos = 1_000_000_000;
-        assert_eq!(field(&o), "capture_time");
-        let mut o = obs();
-        o.wheel_odometry.as_mut().unwrap().theta = f64::NEG_INFINITY;
-        assert_eq!(field(&o), "wheel_odometry.theta");
-        let mut o = obs();
-        o.wheel_odometry.as_mut().unwrap().covariance.pop();
-        assert_eq!(field(&o), "wheel_odometry.covariance");
-        let mut o = obs();
-        o.wheel_odometry.as_mut().unwrap().covariance[0] = -1.0;
-        assert_eq!(field(&o), "wheel_odometry.covariance");
-        let mut o = obs();
-        o.leds[0].bearing_z = -0.8;
-        assert_eq!(field(&o), "leds[0].bearing_z");
-        let mut o = obs();
-        o.leds[0].bearing_y = 0.0;
-        o.leds[0].bearing_z = 0.0;
-        assert_eq!(field(&o), "leds[0].bearing");
-        let mut o = obs();
-        o.leds[0].area_px = f32::NAN;
-        assert_eq!(field(&o), "leds[0].area_px");
-        let mut o = obs();
-        o.leds[0].sigma = 0.0;
-        assert_eq!(field(&o), "leds[0].sigma");
-        let mut o = obs();
-        o.leds[0].colour.clear();
-        assert_eq!(field(&o), "leds[0].colour");
-        let o = obs();
-        let few = ObservationLimits {
-            max_leds: 0,
-            ..LIMITS
-        };
-        assert_eq!(observation(&o, &few).unwrap_err().field, "leds");
-        let early = ObservationLimits {
-            latest_capture_ns: 1_700_000_000_000_000_000,
-            ..LIMITS
-        };
-        assert_eq!(observation(&o, &early).unwrap_err().field, "capture_time");
-        let mut o = obs();
-        o.wheel_odometry.as_mut().unwrap().covariance =
-            vec![1.0, 2.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 1.0];
-        assert_eq!(field(&o), "wheel_odometry.covariance", "indefinite");
-    }
-
-    #[test]
-    fn mounting_is_checked() {
-        let mut hello = pb::Hello::default();
-        assert_eq!(mount(&hello).unwrap().offset_m, Vector3::zeros());
-        hello.mounting = Some(pb::Mounting {
-            camera_z: f64::NAN,
-            ..Default::default()
-        });
-        assert_eq!(mount(&hello).unwrap_err().field, "mounting.camera_z");
-        hello.mounting = Some(pb::Mounting {
-            camera_z: -1.0,
-            ..Default::default()
-        });
-        assert_eq!(mount(&hello).unwrap_err().field, "mounting");
-        hello.mounting = Some(pb::Mounting {
-            pitch: f64::INFINITY,
-            ..Default::default()
-        });
-        assert_eq!(mount(&hello).unwrap_err().field, "mounting.pitch");
-        hello.mounting = Some(pb::Mounting {
-            camera_z: 0.9,
-            roll: 0.02,
-            ..Default::default()
-        });
-        let m = mount(&hello).unwrap();
-        assert_eq!((m.offset_m.z, m.roll_rad, m.yaw_rad), (0.9, 0.02, 0.0));
-    }
-}
+mod tests;

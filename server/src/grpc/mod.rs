@@ -33,12 +33,23 @@ pub struct EdgeLinkConfig {
     /// A robot whose stream delivers nothing for this long is `connection_broken`, seconds
     /// (0.05–3600, default 5; a robot streams at its camera's frame rate).
     pub heartbeat_timeout_s: f64,
+    /// Furthest an observation may be stamped ahead of its edge's clock as estimated from the
+    /// hello's `sent_time`, seconds (0.1–3600, default 5: the network delay and the clock's drift
+    /// over a long stream, not a stamp minutes ahead, which would block every later one).
+    pub max_ahead_s: f64,
+    /// Interval of the server's HTTP/2 pings on an edge connection, seconds (1–3600, default 10).
+    pub keepalive_interval_s: f64,
+    /// A ping unanswered for this long closes the connection, seconds (1–3600, default 20).
+    pub keepalive_timeout_s: f64,
 }
 
 impl Default for EdgeLinkConfig {
     fn default() -> Self {
         Self {
             heartbeat_timeout_s: 5.0,
+            max_ahead_s: 5.0,
+            keepalive_interval_s: 10.0,
+            keepalive_timeout_s: 20.0,
         }
     }
 }
@@ -49,7 +60,28 @@ impl EdgeLinkConfig {
         if !(0.05..=3600.0).contains(&self.heartbeat_timeout_s) {
             return Err("edge_link.heartbeat_timeout_s must be in 0.05..=3600 seconds".into());
         }
+        if !(0.1..=3600.0).contains(&self.max_ahead_s) {
+            return Err("edge_link.max_ahead_s must be in 0.1..=3600 seconds".into());
+        }
+        for (name, v) in [
+            ("keepalive_interval_s", self.keepalive_interval_s),
+            ("keepalive_timeout_s", self.keepalive_timeout_s),
+        ] {
+            if !(1.0..=3600.0).contains(&v) {
+                return Err(format!("edge_link.{name} must be in 1..=3600 seconds"));
+            }
+        }
         Ok(())
+    }
+
+    /// The HTTP/2 ping interval.
+    pub fn keepalive_interval(&self) -> Duration {
+        Duration::from_secs_f64(self.keepalive_interval_s.clamp(1.0, 3600.0))
+    }
+
+    /// How long a ping may go unanswered.
+    pub fn keepalive_timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.keepalive_timeout_s.clamp(1.0, 3600.0))
     }
 
     fn heartbeat(&self) -> Duration {
@@ -64,6 +96,7 @@ pub struct EdgeLinkService {
     max_leds: usize,
     max_skew_ns: i64,
     heartbeat: Duration,
+    max_ahead_ns: i64,
 }
 
 impl EdgeLinkService {
@@ -77,12 +110,14 @@ impl EdgeLinkService {
             max_leds,
             max_skew_ns,
             heartbeat: EdgeLinkConfig::default().heartbeat(),
+            max_ahead_ns: asterism_model::time::s_to_ns(EdgeLinkConfig::default().max_ahead_s),
         }
     }
 
     /// Counts a robot's connection broken after `config.heartbeat_timeout_s` without a message.
     pub fn with_config(mut self, config: &EdgeLinkConfig) -> Self {
         self.heartbeat = config.heartbeat();
+        self.max_ahead_ns = asterism_model::time::s_to_ns(config.max_ahead_s);
         self
     }
 
@@ -124,7 +159,7 @@ impl EdgeLink for EdgeLinkService {
         let mut inbound = request.into_inner();
         let hello = match tokio::time::timeout(HELLO_TIMEOUT, inbound.message()).await {
             Err(_) => return Err(Status::deadline_exceeded("no hello within 10 s")),
-            Ok(Err(status)) => return Err(status),
+            Ok(Err(status)) => return Err(inbound_status(status)),
             Ok(Ok(None)) => return Err(Status::invalid_argument("stream ended before the hello")),
             Ok(Ok(Some(pb::EdgeMessage {
                 body: Some(pb::edge_message::Body::Hello(h)),
@@ -142,14 +177,18 @@ impl EdgeLink for EdgeLinkService {
                 robot.record.id, hello.robot_id
             )));
         }
-        let mount = convert::mount(&hello)
-            .map_err(|e| Status::invalid_argument(format!("hello.{}: {}", e.field, e.message)))?;
+        let refuse = |e: crate::fleet::ObsError| {
+            Status::invalid_argument(format!("hello.{}: {}", e.field, e.message))
+        };
+        let mount = convert::mount(&hello).map_err(refuse)?;
+        let errors = convert::bearing_errors(&hello).map_err(refuse)?;
         let (reply, opened) = oneshot::channel();
         let session = hello.session;
         robot
             .inbox
             .send(Command::StreamOpened {
                 mount,
+                errors,
                 session,
                 reply,
             })
@@ -158,7 +197,7 @@ impl EdgeLink for EdgeLinkService {
         let (generation, applied) = opened
             .await
             .map_err(|_| Status::unavailable("robot actor stopped"))?;
-        let camera = hello.camera.unwrap_or_default();
+        let camera = hello.camera.clone().unwrap_or_default();
         let tilt = hello.mounting.unwrap_or_default();
         tracing::info!(
             robot = %robot.record.id,
@@ -180,15 +219,18 @@ impl EdgeLink for EdgeLinkService {
         );
         self.fleet.connection_changed(&robot);
         let (tx, rx) = mpsc::channel(OUTBOUND);
-        let _ = tx.send(Ok(ack(applied))).await;
+        let first_ack = ack_for(&robot, applied);
+        let _ = tx.send(Ok(ack(first_ack))).await;
         let stream = Stream {
             robot: robot.clone(),
             tx,
             max_leds: self.max_leds,
             max_skew_ns: self.max_skew_ns,
+            edge_ahead_ns: edge_offset_ns(&hello, now).map(|o| o.saturating_add(self.max_ahead_ns)),
             robot_clock: self.fleet.clock().clone(),
             generation,
-            acked: applied,
+            acked: first_ack,
+            recorded: applied,
             fleet: self.fleet.clone(),
             heartbeat: self.heartbeat,
             metrics: self.fleet.metrics().clone(),
@@ -200,6 +242,24 @@ impl EdgeLink for EdgeLinkService {
 }
 
 type Outbound = mpsc::Sender<Result<pb::ServerMessage, Status>>;
+
+/// The edge clock minus the server clock at the hello (ns), from its `sent_time`; `None` without
+/// one (or with a time that does not convert).
+fn edge_offset_ns(hello: &pb::Hello, server_now_ns: i64) -> Option<i64> {
+    let sent = asterism_proto::ns_from_timestamp(hello.sent_time.as_ref()?)?;
+    Some(sent.saturating_sub(server_now_ns))
+}
+
+/// What may be acknowledged of `recorded`: for a robot with a pose, no more than its stored
+/// pose's sequence number (the edge drops what is acknowledged, so it must survive a crash);
+/// before the robot has a pose there is nothing to lose, and all of it.
+fn ack_for(robot: &RobotLink, recorded: u64) -> u64 {
+    if robot.pose.borrow().initialized {
+        recorded.min(*robot.durable.borrow())
+    } else {
+        recorded
+    }
+}
 
 fn ack(seq: u64) -> pb::ServerMessage {
     pb::ServerMessage {
@@ -213,10 +273,15 @@ struct Stream {
     tx: Outbound,
     max_leds: usize,
     max_skew_ns: i64,
+    /// The edge clock's offset from the server's, estimated at the hello, plus the allowed lead
+    /// (`[edge_link] max_ahead_s`), ns; `None` without the hello's `sent_time`.
+    edge_ahead_ns: Option<i64>,
     robot_clock: Arc<dyn Clock>,
     generation: u64,
     /// Highest sequence number acknowledged.
     acked: u64,
+    /// Highest sequence number the robot's session has recorded.
+    recorded: u64,
     fleet: Arc<Fleet>,
     /// Longest silence before the connection counts as broken.
     heartbeat: Duration,
@@ -243,6 +308,16 @@ struct Counts {
     refused: u64,
 }
 
+/// The status a broken inbound stream ends with: bytes that do not decode as the protocol's
+/// messages are the edge's fault (INVALID_ARGUMENT), not the server's (tonic says INTERNAL).
+fn inbound_status(status: Status) -> Status {
+    if status.code() == tonic::Code::Internal && status.message().contains("decode") {
+        Status::invalid_argument(format!("a message does not decode: {}", status.message()))
+    } else {
+        status
+    }
+}
+
 fn error_message(seq: u64, field: &str, message: &str) -> pb::ServerMessage {
     convert::error(seq, &ObsError::invalid(field, message))
 }
@@ -258,6 +333,7 @@ impl Stream {
                 Inbound::Message(m) => m,
                 Inbound::Closed => break Some(ConnectionState::Offline),
                 Inbound::Broken(status) => {
+                    let status = inbound_status(status);
                     tracing::warn!(robot = %id, code = ?status.code(), message = status.message(), "edge link broken");
                     let _ = self.tx.send(Err(status)).await;
                     break Some(ConnectionState::ConnectionBroken);
@@ -285,8 +361,23 @@ impl Stream {
     /// the heartbeat timeout marks its connection broken (the stream stays open and recovers with
     /// its next message).
     async fn next(&mut self, inbound: &mut Streaming<pb::EdgeMessage>) -> Inbound {
+        let mut durable = self.robot.durable.clone();
         loop {
-            match tokio::time::timeout(self.heartbeat, inbound.message()).await {
+            let received = tokio::select! {
+                r = tokio::time::timeout(self.heartbeat, inbound.message()) => r,
+                Ok(()) = durable.changed() => {
+                    // Stored since the last answer: acknowledge it now, not with the next pose.
+                    let now = self.acked.max(ack_for(&self.robot, self.recorded));
+                    if now > self.acked {
+                        self.acked = now;
+                        if self.tx.send(Ok(ack(now))).await.is_err() {
+                            return Inbound::Closed;
+                        }
+                    }
+                    continue;
+                }
+            };
+            match received {
                 Err(_) => {
                     let broken = ConnectionState::ConnectionBroken;
                     if connection::set(&self.robot.connection, self.generation, broken) {
@@ -332,7 +423,13 @@ impl Stream {
                 Err(e) if e.ends_stream() => {
                     metrics.refused(e.code.as_str());
                     tracing::info!(robot = %id, reason = %e.message, "edge link closed by the server");
-                    let _ = self.tx.send(Err(Status::aborted(e.message))).await;
+                    // As the proto documents: superseded by another stream is ABORTED, the robot
+                    // deleted (its actor gone) or the server stopping is UNAVAILABLE.
+                    let status = match e.code {
+                        crate::fleet::ObsCode::Superseded => Status::aborted(e.message),
+                        _ => Status::unavailable(e.message),
+                    };
+                    let _ = self.tx.send(Err(status)).await;
                     return None;
                 }
                 Err(e) => {
@@ -367,19 +464,54 @@ impl Stream {
     /// Validates and applies one observation; returns the pose message or
     /// the refusal. Acknowledges what the robot's session recorded.
     async fn apply(&mut self, o: &pb::Observation) -> Result<pb::ServerMessage, ObsError> {
-        let limits = convert::ObservationLimits {
+        let now = self.robot_clock.now_ns();
+        let mut limits = convert::ObservationLimits {
             max_leds: self.max_leds,
-            latest_capture_ns: self.robot_clock.now_ns().saturating_add(self.max_skew_ns),
+            latest_capture_ns: now.saturating_add(self.max_skew_ns),
+            ahead_rule: convert::AHEAD_OF_SERVER,
         };
+        if let Some(ahead) = self.edge_ahead_ns
+            && now.saturating_add(ahead) < limits.latest_capture_ns
+        {
+            limits.latest_capture_ns = now.saturating_add(ahead);
+            limits.ahead_rule = convert::AHEAD_OF_EDGE;
+        }
         let obs = convert::observation(o, &limits)?;
         let observed = self
             .fleet
             .observe(&self.robot, obs, self.generation)
             .await?;
-        self.acked = self.acked.max(observed.recorded_seq);
+        self.recorded = self.recorded.max(observed.recorded_seq);
+        self.acked = self.acked.max(ack_for(&self.robot, self.recorded));
         let snapshot = observed.result?;
         Ok(pb::ServerMessage {
             body: Some(pb::server_message::Body::Pose(convert::pose(&snapshot))),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn undecodable_messages_are_the_edges_fault_and_other_statuses_pass() {
+        let s = inbound_status(Status::internal(
+            "failed to decode Protobuf message: invalid wire type",
+        ));
+        assert_eq!(s.code(), tonic::Code::InvalidArgument);
+        assert!(s.message().contains("invalid wire type"));
+        let s = inbound_status(Status::internal("h2 protocol error"));
+        assert_eq!(s.code(), tonic::Code::Internal);
+        let s = inbound_status(Status::cancelled("gone"));
+        assert_eq!(s.code(), tonic::Code::Cancelled);
+    }
+
+    #[test]
+    fn the_edge_offset_comes_from_the_hellos_sent_time() {
+        let mut hello = pb::Hello::default();
+        assert_eq!(edge_offset_ns(&hello, 5_000_000_000), None);
+        hello.sent_time = Some(asterism_proto::timestamp_from_ns(7_000_000_000));
+        assert_eq!(edge_offset_ns(&hello, 5_000_000_000), Some(2_000_000_000));
     }
 }

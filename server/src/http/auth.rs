@@ -76,6 +76,15 @@ pub fn require_any_key(state: &AppState, headers: &HeaderMap) -> Result<(), ApiE
         .ok_or(ApiError::Unauthorized)
 }
 
+/// Paths only admin keys may even read: the API keys (their ids and roles tell an attacker
+/// which key to go after).
+pub fn is_admin_only(path: &str) -> bool {
+    path == "/v1/keys"
+        || path.starts_with("/v1/keys/")
+        || path == "/keys"
+        || path.starts_with("/keys/")
+}
+
 /// Middleware: refuses requests without a valid key (401) or whose key's role
 /// may not use the method (403).
 pub async fn require_key(
@@ -86,6 +95,9 @@ pub async fn require_key(
     let key = bearer_key(req.headers()).ok_or(ApiError::Unauthorized)?;
     let role = state.keys.role_of(key).ok_or(ApiError::Unauthorized)?;
     let reads = matches!(*req.method(), Method::GET | Method::HEAD);
+    if role != Role::Admin && is_admin_only(req.uri().path()) {
+        return Err(ApiError::Forbidden("see the API keys (admin keys only)"));
+    }
     if !reads && role != Role::Admin {
         return Err(ApiError::Forbidden(
             "change anything (viewer keys only read)",

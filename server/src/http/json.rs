@@ -24,7 +24,7 @@ where
             .headers()
             .get(header::CONTENT_TYPE)
             .and_then(|v| v.to_str().ok())
-            .is_some_and(|v| v.starts_with("application/json"));
+            .is_some_and(is_json_media_type);
         if !is_json {
             return Err(ApiError::UnsupportedMediaType(
                 "expected a body with `Content-Type: application/json`".into(),
@@ -39,6 +39,22 @@ where
         })?;
         parse(&bytes).map(ApiJson)
     }
+}
+
+/// Whether a `Content-Type` value is JSON: the media type (before any `;` parameters, case
+/// insensitive) is `application/json` or `application/<subtype>+json` — not merely a value that
+/// starts with those letters (`application/jsonpx`).
+fn is_json_media_type(value: &str) -> bool {
+    let essence = value
+        .split(';')
+        .next()
+        .unwrap_or("")
+        .trim()
+        .to_ascii_lowercase();
+    essence == "application/json"
+        || essence
+            .strip_prefix("application/")
+            .is_some_and(|sub| sub.len() > 5 && sub.ends_with("+json"))
 }
 
 /// Parses a JSON body, naming the field of a shape error.
@@ -75,6 +91,26 @@ fn field_path(path: &str, message: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn only_json_media_types_are_json() {
+        for yes in [
+            "application/json",
+            "Application/JSON; charset=utf-8",
+            "application/merge-patch+json",
+        ] {
+            assert!(is_json_media_type(yes), "{yes}");
+        }
+        for no in [
+            "application/jsonpx",
+            "application/json5",
+            "text/json",
+            "application/+json",
+            "",
+        ] {
+            assert!(!is_json_media_type(no), "{no}");
+        }
+    }
 
     #[derive(Debug, serde::Deserialize)]
     #[serde(deny_unknown_fields)]

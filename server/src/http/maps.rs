@@ -91,7 +91,7 @@ async fn create(
     ApiJson(doc): ApiJson<MapDocument>,
 ) -> Result<(StatusCode, Json<MapChanged>), ApiError> {
     let (warnings, mut snapshot) = validate(&doc)?;
-    let _guard = state.map_writes.lock().await;
+    let _guard = state.locks.map(&doc.id).await;
     let version = match state.store.insert_map(&doc).await {
         Err(StoreError::Exists) => {
             return Err(ApiError::Conflict(format!(
@@ -131,7 +131,7 @@ async fn replace(
             format!("must equal the map id in the path (`{id}`)"),
         ));
     }
-    let _guard = state.map_writes.lock().await;
+    let _guard = state.locks.map(&id).await;
     store_map(&state, doc).await.map(Json)
 }
 
@@ -164,7 +164,7 @@ async fn remove(
     Path(id): Path<String>,
 ) -> Result<StatusCode, ApiError> {
     checked("id", &id)?;
-    let _guard = state.map_writes.lock().await;
+    let _guard = state.locks.map(&id).await;
     match state.store.delete_map(&id).await {
         Err(StoreError::NotFound) => return Err(ApiError::not_found("map", &id)),
         Err(StoreError::InUse(why)) => return Err(ApiError::Conflict(why)),
@@ -213,7 +213,7 @@ async fn add_landmark(
     Path(id): Path<String>,
     ApiJson(landmark): ApiJson<Landmark>,
 ) -> Result<(StatusCode, Json<MapChanged>), ApiError> {
-    let _guard = state.map_writes.lock().await;
+    let _guard = state.locks.map(&id).await;
     let mut doc = load(&state, &id).await?;
     check_one(&doc, &landmark)?;
     if doc.landmarks.iter().any(|l| l.id == landmark.id) {
@@ -245,7 +245,7 @@ async fn update_landmark(
             format!("must equal the landmark id in the path (`{landmark_id}`)"),
         ));
     }
-    let _guard = state.map_writes.lock().await;
+    let _guard = state.locks.map(&id).await;
     let mut doc = load(&state, &id).await?;
     check_one(&doc, &landmark)?;
     let slot = doc
@@ -268,7 +268,7 @@ async fn delete_landmark(
     Path((id, landmark_id)): Path<(String, String)>,
 ) -> Result<StatusCode, ApiError> {
     checked("landmark_id", &landmark_id)?;
-    let _guard = state.map_writes.lock().await;
+    let _guard = state.locks.map(&id).await;
     let mut doc = load(&state, &id).await?;
     let before = doc.landmarks.len();
     doc.landmarks.retain(|l| l.id != landmark_id);

@@ -7,6 +7,7 @@
 mod auth;
 mod json;
 mod keys;
+pub mod locks;
 mod maps;
 mod metrics;
 pub mod openapi;
@@ -51,9 +52,8 @@ pub struct AppState {
     pub fleet: Arc<Fleet>,
     /// API keys by hash.
     pub keys: Arc<KeyCache>,
-    /// Serializes map edits (load, change, validate, store) so concurrent
-    /// edits of one map cannot lose each other's changes.
-    pub map_writes: Arc<tokio::sync::Mutex<()>>,
+    /// Per-map and per-robot write locks ([`locks::KeyedLocks`]).
+    pub locks: Arc<locks::KeyedLocks>,
     /// Place models built from the stored samples.
     pub places: Arc<crate::places::PlaceModels>,
     /// Input limits.
@@ -147,11 +147,12 @@ async fn readyz(State(state): State<AppState>) -> (StatusCode, &'static str) {
     if !state.ready.load(Ordering::Relaxed) {
         return (StatusCode::SERVICE_UNAVAILABLE, "shutting down");
     }
-    match state.store.ping().await {
+    match state.store.probe_write().await {
         Ok(()) => (StatusCode::OK, "ready"),
         Err(e) => {
-            tracing::error!(error = %e, "readiness check: database unavailable");
-            (StatusCode::SERVICE_UNAVAILABLE, "database unavailable")
+            let why = crate::store::storage_fault(&e).unwrap_or("database unavailable");
+            tracing::error!(error = %e, "readiness check: the database cannot write");
+            (StatusCode::SERVICE_UNAVAILABLE, why)
         }
     }
 }

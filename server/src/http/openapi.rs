@@ -136,10 +136,16 @@ fn standard_errors(path: &str, method: &HttpMethod, op: &Operation) -> Vec<(u16,
         .is_none_or(|s| s.iter().any(|r| *r != SecurityRequirement::default()));
     if authenticated {
         out.push((401, "No API key, or an unknown one"));
-        if !matches!(method, HttpMethod::Get) {
+        if !matches!(method, HttpMethod::Get) || super::auth::is_admin_only(path) {
             out.push((
                 403,
-                "The key's role may not do this (viewer keys only read)",
+                "The key's role may not do this (viewer keys only read; only admin keys see keys)",
+            ));
+        }
+        if !matches!(method, HttpMethod::Get) {
+            out.push((
+                503,
+                "The database cannot write (disk full, read-only, I/O): `storage_unavailable`, nothing changed",
             ));
         }
     }

@@ -165,8 +165,10 @@ async fn register(
         token_hash: secret::hash(token.expose()),
         created_ns: now_ns(),
     };
-    // Under the map lock, so the map cannot vanish between the two steps.
-    let _guard = state.map_writes.lock().await;
+    // Under the map's lock, so the map cannot vanish between the two steps, and the robot's, so a
+    // deletion of the same id cannot interleave.
+    let _map = state.locks.map(&record.map_id).await;
+    let _robot = state.locks.robot(&record.id).await;
     match state.store.insert_robot(&record).await {
         Err(StoreError::Exists) => {
             return Err(ApiError::Conflict(format!("robot `{}` exists", record.id)));
@@ -218,6 +220,10 @@ async fn remove(
     State(state): State<AppState>,
     Path(id): Path<String>,
 ) -> Result<StatusCode, ApiError> {
+    // Under the lock registration takes: a registration of the same id cannot land between the
+    // database row going and the fleet's robot going, which would leave a robot in the database
+    // that the fleet does not run.
+    let _guard = state.locks.robot(&id).await;
     find(&state, &id)?;
     match state.store.delete_robot(&id).await {
         Err(StoreError::NotFound) => return Err(ApiError::not_found("robot", &id)),

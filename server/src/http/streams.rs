@@ -130,13 +130,25 @@ pub(super) async fn websocket(
     Ok(upgrade.on_upgrade(move |socket| pump(socket, rx)))
 }
 
-/// Sends the subscriber's events until either side ends, then closes the socket.
+/// Sends the subscriber's events until either side ends, then closes the socket; a ping every
+/// 15 s keeps a quiet stream alive (as the SSE stream's keep-alive comments do).
 async fn pump(mut socket: WebSocket, mut rx: mpsc::Receiver<Out>) {
-    while let Some(o) = rx.recv().await {
-        // The data is already JSON: splice it in rather than quoting it.
-        let id = o.id.map_or_else(|| "null".to_owned(), |i| i.to_string());
-        let text = format!(r#"{{"event":"{}","id":{id},"data":{}}}"#, o.name, o.data);
-        if socket.send(Message::Text(text.into())).await.is_err() {
+    let mut ping = tokio::time::interval(std::time::Duration::from_secs(15));
+    ping.tick().await;
+    loop {
+        let message = tokio::select! {
+            o = rx.recv() => match o {
+                Some(o) => {
+                    // The data is already JSON: splice it in rather than quoting it.
+                    let id = o.id.map_or_else(|| "null".to_owned(), |i| i.to_string());
+                    let text = format!(r#"{{"event":"{}","id":{id},"data":{}}}"#, o.name, o.data);
+                    Message::Text(text.into())
+                }
+                None => break,
+            },
+            _ = ping.tick() => Message::Ping(Default::default()),
+        };
+        if socket.send(message).await.is_err() {
             return; // the client went away
         }
     }

@@ -11,14 +11,16 @@ use utoipa_axum::routes;
 
 use super::{ApiJson, AppState};
 use crate::error::{ApiError, ErrorBody};
-use crate::places::{VocabParams, Vocabulary, train};
+use crate::places::{Metric, VocabParams, Vocabulary, parse_hex, train, train_binary};
 use crate::store::StoreError;
 use asterism_model::map;
 
 /// Most descriptors in one training upload.
 pub const MAX_DESCRIPTORS: usize = 200_000;
-/// Longest descriptor.
+/// Longest real-valued descriptor (components).
 pub const MAX_DIM: usize = 256;
+/// Longest binary descriptor (bits; 64 bytes, 128 hex digits).
+pub const MAX_BITS: usize = 512;
 
 pub(super) fn routes() -> OpenApiRouter<AppState> {
     OpenApiRouter::new()
@@ -52,6 +54,8 @@ struct VocabularySummary {
     branching: usize,
     /// Levels below the root.
     depth: usize,
+    /// How descriptors are compared: `l2` (real-valued) or `hamming` (binary).
+    metric: Metric,
     /// Nodes in the tree (the root included).
     nodes: usize,
     /// Leaves: the words the edge sends.
@@ -64,8 +68,11 @@ struct VocabularySummary {
 struct TrainBody {
     /// Vocabulary id.
     id: String,
-    /// One descriptor per feature, all the same length.
-    descriptors: Vec<Vec<f32>>,
+    /// One descriptor per feature, all of one kind and length: arrays of numbers (the edge's
+    /// attention windows, trained by k-means into an `l2` tree) or lowercase hex strings of bit
+    /// strings (the edge's binary keypoints, 64 hex digits for 256 bits, trained by k-majority
+    /// into a `hamming` tree).
+    descriptors: Vec<Descriptor>,
     /// Children per node (default 8).
     #[serde(default)]
     branching: Option<usize>,
@@ -75,6 +82,104 @@ struct TrainBody {
     /// Seed of the k-means++ seeding (default 0), so training is repeatable.
     #[serde(default)]
     seed: Option<u64>,
+}
+
+/// One training descriptor: real-valued components or a hex bit string.
+// `Serialize` only so that `#[serde(untagged)]` is an attribute utoipa reads (a `oneOf`
+// schema); the body is read by the hand-written `Deserialize` below.
+#[derive(Debug, Serialize, ToSchema)]
+#[serde(untagged)]
+enum Descriptor {
+    /// Real-valued components.
+    Real(Vec<f32>),
+    /// A bit string as hex, two digits per byte (bit `i` is bit `i % 8` of byte `i / 8`).
+    Bits(String),
+}
+
+impl<'de> Deserialize<'de> for Descriptor {
+    /// An array of numbers or a string; a bad component is reported at its own index
+    /// (`descriptors[3][7]`).
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Visit;
+        impl<'de> serde::de::Visitor<'de> for Visit {
+            type Value = Descriptor;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("an array of numbers or a hex string")
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Descriptor, E> {
+                Ok(Descriptor::Bits(v.to_owned()))
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                self,
+                mut seq: A,
+            ) -> Result<Descriptor, A::Error> {
+                let mut out = Vec::with_capacity(seq.size_hint().unwrap_or(0).min(MAX_DIM));
+                while let Some(x) = seq.next_element::<f32>()? {
+                    out.push(x);
+                }
+                Ok(Descriptor::Real(out))
+            }
+        }
+        d.deserialize_any(Visit)
+    }
+}
+
+/// The uploaded descriptors, checked: all real of one length (flattened), or all binary of one
+/// length (bytes, flattened); errors name `descriptors[i]`.
+enum Training {
+    Real(Vec<Vec<f32>>),
+    Bits { bytes: usize, data: Vec<u8> },
+}
+
+fn check_descriptors(rows: Vec<Descriptor>) -> Result<Training, ApiError> {
+    if rows.is_empty() || rows.len() > MAX_DESCRIPTORS {
+        return Err(ApiError::field(
+            "descriptors",
+            format!("needs 1 to {MAX_DESCRIPTORS} descriptors"),
+        ));
+    }
+    let kind_error = |i: usize| {
+        ApiError::field(
+            format!("descriptors[{i}]"),
+            "every descriptor must be of the first one's kind (numbers or a hex string)",
+        )
+    };
+    match &rows[0] {
+        Descriptor::Real(first) => {
+            if first.is_empty() || first.len() > MAX_DIM {
+                return Err(ApiError::field(
+                    "descriptors[0]",
+                    format!("needs 1 to {MAX_DIM} values"),
+                ));
+            }
+            let real = rows.into_iter().enumerate().map(|(i, r)| match r {
+                Descriptor::Real(v) => Ok(v),
+                Descriptor::Bits(_) => Err(kind_error(i)),
+            });
+            Ok(Training::Real(real.collect::<Result<_, _>>()?))
+        }
+        Descriptor::Bits(first) => {
+            let bytes = first.len() / 2;
+            if bytes == 0 || bytes * 8 > MAX_BITS {
+                let rule = format!("needs 2 to {} hex digits", MAX_BITS / 4);
+                return Err(ApiError::field("descriptors[0]", rule));
+            }
+            let mut data = Vec::with_capacity(bytes * rows.len());
+            for (i, r) in rows.into_iter().enumerate() {
+                let Descriptor::Bits(hex) = r else {
+                    return Err(kind_error(i));
+                };
+                let field = format!("descriptors[{i}]");
+                let bits = parse_hex(&hex).map_err(|e| ApiError::field(field.clone(), e))?;
+                if bits.len() != bytes {
+                    let rule = format!("has {} bytes, the first has {bytes}", bits.len());
+                    return Err(ApiError::field(field, rule));
+                }
+                data.extend_from_slice(&bits);
+            }
+            Ok(Training::Bits { bytes, data })
+        }
+    }
 }
 
 /// Loads vocabulary `id`; the error names `field` when it does not exist.
@@ -146,12 +251,14 @@ fn summary(v: &Vocabulary) -> VocabularySummary {
         dim: v.dim,
         branching: v.branching,
         depth: v.depth,
+        metric: v.metric,
         nodes: v.nodes.len(),
         leaves: v.leaves().count(),
     }
 }
 
-/// Trains a vocabulary (a hierarchical k-means tree) from uploaded descriptors.
+/// Trains a vocabulary (a hierarchical k-means tree; k-majority for binary descriptors) from
+/// uploaded descriptors.
 #[utoipa::path(post, path = "/vocabularies", tag = "vocabularies", operation_id = "train_vocabulary",
     request_body = TrainBody,
     responses(
@@ -163,18 +270,6 @@ async fn create(
     ApiJson(body): ApiJson<TrainBody>,
 ) -> Result<(StatusCode, Json<VocabularySummary>), ApiError> {
     map::check_id("id", &body.id).map_err(|e| ApiError::Validation(vec![e]))?;
-    if body.descriptors.is_empty() || body.descriptors.len() > MAX_DESCRIPTORS {
-        return Err(ApiError::field(
-            "descriptors",
-            format!("needs 1 to {MAX_DESCRIPTORS} descriptors"),
-        ));
-    }
-    if body.descriptors[0].is_empty() || body.descriptors[0].len() > MAX_DIM {
-        return Err(ApiError::field(
-            "descriptors[0]",
-            format!("needs 1 to {MAX_DIM} values"),
-        ));
-    }
     let body_id = body.id.clone();
     let defaults = VocabParams::default();
     let params = VocabParams {
@@ -184,10 +279,14 @@ async fn create(
         ..defaults
     };
     // k-means is CPU work: off the async threads.
-    let trained = tokio::task::spawn_blocking(move || train(&body.descriptors, &params))
-        .await
-        .map_err(|e| ApiError::Internal(anyhow::anyhow!("{e}")))?
-        .map_err(|e| ApiError::field(e.field(), e.to_string()))?;
+    let training = check_descriptors(body.descriptors)?;
+    let trained = tokio::task::spawn_blocking(move || match training {
+        Training::Real(rows) => train(&rows, &params),
+        Training::Bits { bytes, data } => train_binary(&data, bytes, &params),
+    })
+    .await
+    .map_err(|e| ApiError::Internal(anyhow::anyhow!("{e}")))?
+    .map_err(|e| ApiError::field(e.field(), e.to_string()))?;
     let trained = Vocabulary {
         id: body_id,
         ..trained

@@ -20,7 +20,9 @@ pub mod models;
 pub mod tfidf;
 pub mod tree;
 
-pub use asterism_model::vocab::{Node, VocabError, VocabParams, Vocabulary, train, train_flat};
+pub use asterism_model::vocab::{
+    Metric, Node, VocabError, VocabParams, Vocabulary, parse_hex, train, train_binary, train_flat,
+};
 pub use decide::{
     Adjacency, CalibrationParams, DecisionStatus, PlaceDecision, Recognizer, RecognizerParams,
     Threshold,

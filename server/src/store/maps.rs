@@ -39,7 +39,7 @@ impl Store {
     /// Loads one map document.
     pub async fn get_map(&self, id: &str) -> Result<Option<MapRecord>, sqlx::Error> {
         let Some(row) =
-            sqlx::query("SELECT name, palette, max_led_spread_m, version FROM maps WHERE id = ?")
+            sqlx::query("SELECT name, palette, max_led_spread_m, survey_sigma_m, version FROM maps WHERE id = ?")
                 .bind(id)
                 .fetch_optional(&self.pool)
                 .await?
@@ -79,6 +79,7 @@ impl Store {
             name: row.try_get("name")?,
             palette,
             max_led_spread_m: row.try_get("max_led_spread_m")?,
+            survey_sigma_m: row.try_get("survey_sigma_m")?,
             landmarks,
         };
         Ok(Some(MapRecord {
@@ -100,13 +101,14 @@ impl Store {
         let now = now_ns();
         let palette = serde_json::to_string(&doc.palette).unwrap_or_else(|_| "[]".into());
         let res = sqlx::query(
-            "INSERT INTO maps (id, name, palette, max_led_spread_m, version, created_ns, updated_ns) \
-             VALUES (?, ?, ?, ?, 1, ?, ?)",
+            "INSERT INTO maps (id, name, palette, max_led_spread_m, survey_sigma_m, version, \
+             created_ns, updated_ns) VALUES (?, ?, ?, ?, ?, 1, ?, ?)",
         )
         .bind(&doc.id)
         .bind(&doc.name)
         .bind(palette)
         .bind(doc.max_led_spread_m)
+        .bind(doc.survey_sigma_m)
         .bind(now)
         .bind(now)
         .execute(&mut *tx)
@@ -126,12 +128,13 @@ impl Store {
         let mut tx = self.pool.begin().await?;
         let palette = serde_json::to_string(&doc.palette).unwrap_or_else(|_| "[]".into());
         let version: Option<i64> = sqlx::query_scalar(
-            "UPDATE maps SET name = ?, palette = ?, max_led_spread_m = ?, version = version + 1, \
-             updated_ns = ? WHERE id = ? RETURNING version",
+            "UPDATE maps SET name = ?, palette = ?, max_led_spread_m = ?, survey_sigma_m = ?, \
+             version = version + 1, updated_ns = ? WHERE id = ? RETURNING version",
         )
         .bind(&doc.name)
         .bind(palette)
         .bind(doc.max_led_spread_m)
+        .bind(doc.survey_sigma_m)
         .bind(now_ns())
         .bind(&doc.id)
         .fetch_optional(&mut *tx)
@@ -148,7 +151,10 @@ impl Store {
 
     /// Deletes a map; `InUse` while robots are assigned to it.
     pub async fn delete_map(&self, id: &str) -> Result<(), StoreError> {
-        let mut tx = self.pool.begin().await?;
+        // IMMEDIATE: the transaction reads before it writes, and SQLite refuses a deferred
+        // transaction's upgrade to a writer at once ("database is locked") when another writer
+        // came first, whatever the busy timeout; taking the write lock up front waits for it.
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         let robots: Vec<String> =
             sqlx::query_scalar("SELECT id FROM robots WHERE map_id = ? ORDER BY id LIMIT 5")
                 .bind(id)

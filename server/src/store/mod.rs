@@ -49,9 +49,10 @@ pub enum StoreError {
 }
 
 impl Store {
-    /// Opens (creating it if missing) the SQLite file at `path` and applies the
-    /// migrations.
+    /// Opens (creating it if missing, readable by its owner only) the SQLite file at `path` and
+    /// applies the migrations.
     pub async fn open(path: &Path) -> anyhow::Result<Self> {
+        create_private(path)?;
         let url = format!("sqlite://{}", path.display());
         let options = SqliteConnectOptions::from_str(&url)
             .with_context(|| format!("database path {}", path.display()))?
@@ -76,10 +77,49 @@ impl Store {
     pub async fn close(&self) {
         self.pool.close().await;
     }
+}
 
-    /// Runs a trivial query, for `/readyz`.
-    pub async fn ping(&self) -> Result<(), sqlx::Error> {
-        sqlx::query("SELECT 1")
+/// Creates an empty database file at `path` with mode 0600 when there is none: it holds key and
+/// token hashes and every robot's history, so other users of the machine must not read it
+/// (SQLite gives its `-wal` and `-shm` files the same mode).
+fn create_private(path: &Path) -> anyhow::Result<()> {
+    let mut options = std::fs::OpenOptions::new();
+    options.write(true).create_new(true);
+    #[cfg(unix)]
+    std::os::unix::fs::OpenOptionsExt::mode(&mut options, 0o600);
+    match options.open(path) {
+        Ok(_) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Ok(()),
+        Err(e) => Err(e).with_context(|| format!("creating database {}", path.display())),
+    }
+}
+
+/// Why the database cannot write, when `e` is a storage fault rather than a bug: SQLite's
+/// `SQLITE_FULL`, `SQLITE_READONLY`, `SQLITE_IOERR`, `SQLITE_CANTOPEN` (and their extended codes,
+/// whose low byte is the primary code), or an I/O error of the driver.
+pub fn storage_fault(e: &sqlx::Error) -> Option<&'static str> {
+    match e {
+        sqlx::Error::Io(_) => Some("an I/O error"),
+        sqlx::Error::Database(d) => {
+            let code: i64 = d.code()?.parse().ok()?;
+            match code & 0xff {
+                13 => Some("the disk is full"),
+                8 => Some("the database is read-only"),
+                10 => Some("a disk I/O error"),
+                14 => Some("the database file cannot be opened"),
+                _ => None,
+            }
+        }
+        _ => None,
+    }
+}
+
+impl Store {
+    /// Writes one row of the `readiness` table: the probe `/readyz` makes, so that it answers 503
+    /// while the database cannot write and 200 again as soon as it can.
+    pub async fn probe_write(&self) -> Result<(), sqlx::Error> {
+        sqlx::query("INSERT OR REPLACE INTO readiness (id, checked_ns) VALUES (1, ?)")
+            .bind(now_ns())
             .execute(&self.pool)
             .await
             .map(|_| ())

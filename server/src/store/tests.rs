@@ -273,3 +273,29 @@ fn cursors_round_trip_and_refuse_anything_else() {
     assert_eq!(HistoryCursor::decode("not a cursor"), None);
     assert_eq!(HistoryCursor::decode(&text[..30]), None);
 }
+
+#[cfg(unix)]
+#[tokio::test]
+async fn a_new_database_file_is_readable_by_its_owner_only() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let store = store_with_robot(&dir).await;
+    for name in ["t.db", "t.db-wal", "t.db-shm"] {
+        let path = dir.path().join(name);
+        if let Ok(meta) = std::fs::metadata(&path) {
+            assert_eq!(meta.permissions().mode() & 0o777, 0o600, "{name}");
+        } else {
+            assert_ne!(name, "t.db", "the database exists");
+        }
+    }
+    store.close().await;
+    // An existing file keeps its mode (the operator's choice).
+    let path = dir.path().join("shared.db");
+    std::fs::write(&path, b"").unwrap();
+    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o640)).unwrap();
+    Store::open(&path).await.unwrap().close().await;
+    assert_eq!(
+        std::fs::metadata(&path).unwrap().permissions().mode() & 0o777,
+        0o640
+    );
+}

@@ -1,6 +1,12 @@
 //! Accepted connections, plain or TLS, for both servers. The accept loop hands each TCP
 //! connection's TLS handshake to a task of its own (with a deadline), so a slow or silent client
 //! cannot hold up the others; finished connections reach the server through a channel.
+//!
+//! Every listener holds at most [`ConnLimits::max_connections`] connections (the loop stops
+//! accepting at the cap, leaving newcomers in the kernel's backlog), and a connection that moves
+//! no byte either way for [`ConnLimits::idle_timeout`] is closed: a raw TCP connection, a bare
+//! HTTP/2 preface or an abandoned keep-alive cannot pin a file descriptor for ever. Server-sent
+//! event and WebSocket streams send keep-alives, so idle subscribers stay.
 
 use std::io;
 use std::net::SocketAddr;
@@ -9,10 +15,13 @@ use std::sync::Arc;
 use std::task::{Context, Poll};
 use std::time::Duration;
 
+use std::future::Future;
+
 use tokio::io::{AsyncRead, AsyncWrite, ReadBuf};
 use tokio::net::{TcpListener, TcpStream};
-use tokio::sync::{Semaphore, mpsc};
+use tokio::sync::{OwnedSemaphorePermit, Semaphore, mpsc};
 use tokio::task::JoinHandle;
+use tokio::time::{Instant, Sleep};
 use tokio_rustls::TlsAcceptor;
 use tokio_rustls::server::TlsStream;
 
@@ -25,12 +34,66 @@ const MAX_HANDSHAKES: usize = 256;
 /// Connections accepted but not yet taken by the server.
 const BACKLOG: usize = 128;
 
-/// One accepted connection.
-pub enum Conn {
+/// Limits on the connections of one listener (`[limits]` settings).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ConnLimits {
+    /// Most open connections at once.
+    pub max_connections: usize,
+    /// A connection with no byte read or written for this long is closed.
+    pub idle_timeout: Duration,
+}
+
+/// The transport of an accepted connection.
+enum Io {
     /// Plain TCP.
     Plain(TcpStream),
     /// TLS over TCP.
     Tls(Box<TlsStream<TcpStream>>),
+}
+
+/// One accepted connection: its transport, its place under the listener's cap and its idle timer.
+pub struct Conn {
+    io: Io,
+    _permit: OwnedSemaphorePermit,
+    idle: Pin<Box<Sleep>>,
+    timeout: Duration,
+    /// When the idle timer was last pushed back (it is pushed back at most every 1/8 of the
+    /// timeout, not on every read).
+    pushed: Instant,
+}
+
+impl Conn {
+    fn new(io: Io, permit: OwnedSemaphorePermit, timeout: Duration) -> Self {
+        let now = Instant::now();
+        Self {
+            io,
+            _permit: permit,
+            idle: Box::pin(tokio::time::sleep_until(now + timeout)),
+            timeout,
+            pushed: now,
+        }
+    }
+
+    /// Fails once the connection has been idle for its timeout (registering the timer's waker
+    /// otherwise).
+    fn check_idle(&mut self, cx: &mut Context<'_>) -> io::Result<()> {
+        if self.idle.as_mut().poll(cx).is_ready() {
+            return Err(io::Error::new(
+                io::ErrorKind::TimedOut,
+                "connection idle too long",
+            ));
+        }
+        Ok(())
+    }
+
+    /// Bytes moved: push the idle deadline back.
+    fn active(&mut self) {
+        let now = Instant::now();
+        if now.duration_since(self.pushed) >= self.timeout / 8 {
+            self.pushed = now;
+            self.idle.as_mut().reset(now + self.timeout);
+        }
+    }
 }
 
 impl AsyncRead for Conn {
@@ -39,10 +102,17 @@ impl AsyncRead for Conn {
         cx: &mut Context<'_>,
         buf: &mut ReadBuf<'_>,
     ) -> Poll<io::Result<()>> {
-        match self.get_mut() {
-            Conn::Plain(s) => Pin::new(s).poll_read(cx, buf),
-            Conn::Tls(s) => Pin::new(s.as_mut()).poll_read(cx, buf),
+        let this = self.get_mut();
+        this.check_idle(cx)?;
+        let before = buf.filled().len();
+        let r = match &mut this.io {
+            Io::Plain(s) => Pin::new(s).poll_read(cx, buf),
+            Io::Tls(s) => Pin::new(s.as_mut()).poll_read(cx, buf),
+        };
+        if matches!(r, Poll::Ready(Ok(()))) && buf.filled().len() > before {
+            this.active();
         }
+        r
     }
 }
 
@@ -52,23 +122,29 @@ impl AsyncWrite for Conn {
         cx: &mut Context<'_>,
         buf: &[u8],
     ) -> Poll<io::Result<usize>> {
-        match self.get_mut() {
-            Conn::Plain(s) => Pin::new(s).poll_write(cx, buf),
-            Conn::Tls(s) => Pin::new(s.as_mut()).poll_write(cx, buf),
+        let this = self.get_mut();
+        this.check_idle(cx)?;
+        let r = match &mut this.io {
+            Io::Plain(s) => Pin::new(s).poll_write(cx, buf),
+            Io::Tls(s) => Pin::new(s.as_mut()).poll_write(cx, buf),
+        };
+        if matches!(r, Poll::Ready(Ok(n)) if n > 0) {
+            this.active();
         }
+        r
     }
 
     fn poll_flush(self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
-        match self.get_mut() {
-            Conn::Plain(s) => Pin::new(s).poll_flush(cx),
-            Conn::Tls(s) => Pin::new(s.as_mut()).poll_flush(cx),
+        match &mut self.get_mut().io {
+            Io::Plain(s) => Pin::new(s).poll_flush(cx),
+            Io::Tls(s) => Pin::new(s.as_mut()).poll_flush(cx),
         }
     }
 
     fn poll_shutdown(self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
-        match self.get_mut() {
-            Conn::Plain(s) => Pin::new(s).poll_shutdown(cx),
-            Conn::Tls(s) => Pin::new(s.as_mut()).poll_shutdown(cx),
+        match &mut self.get_mut().io {
+            Io::Plain(s) => Pin::new(s).poll_shutdown(cx),
+            Io::Tls(s) => Pin::new(s.as_mut()).poll_shutdown(cx),
         }
     }
 
@@ -77,25 +153,31 @@ impl AsyncWrite for Conn {
         cx: &mut Context<'_>,
         bufs: &[io::IoSlice<'_>],
     ) -> Poll<io::Result<usize>> {
-        match self.get_mut() {
-            Conn::Plain(s) => Pin::new(s).poll_write_vectored(cx, bufs),
-            Conn::Tls(s) => Pin::new(s.as_mut()).poll_write_vectored(cx, bufs),
+        let this = self.get_mut();
+        this.check_idle(cx)?;
+        let r = match &mut this.io {
+            Io::Plain(s) => Pin::new(s).poll_write_vectored(cx, bufs),
+            Io::Tls(s) => Pin::new(s.as_mut()).poll_write_vectored(cx, bufs),
+        };
+        if matches!(r, Poll::Ready(Ok(n)) if n > 0) {
+            this.active();
         }
+        r
     }
 
     fn is_write_vectored(&self) -> bool {
-        match self {
-            Conn::Plain(s) => s.is_write_vectored(),
-            Conn::Tls(s) => s.is_write_vectored(),
+        match &self.io {
+            Io::Plain(s) => s.is_write_vectored(),
+            Io::Tls(s) => s.is_write_vectored(),
         }
     }
 }
 
 impl Conn {
     fn tcp(&self) -> &TcpStream {
-        match self {
-            Conn::Plain(s) => s,
-            Conn::Tls(s) => s.get_ref().0,
+        match &self.io {
+            Io::Plain(s) => s,
+            Io::Tls(s) => s.get_ref().0,
         }
     }
 }
@@ -151,24 +233,45 @@ impl axum::serve::Listener for Incoming {
 pub fn accept(
     listener: TcpListener,
     tls: Option<Arc<Tls>>,
-    side: Side,
-    no_delay: bool,
+    (side, no_delay): (Side, bool),
+    limits: ConnLimits,
 ) -> io::Result<(Incoming, JoinHandle<()>)> {
     let local = listener.local_addr()?;
     let (tx, rx) = mpsc::channel(BACKLOG);
-    let task = tokio::spawn(accept_loop(listener, tls, side, no_delay, tx));
+    let task = tokio::spawn(accept_loop(listener, tls, (side, no_delay), limits, tx));
     Ok((Incoming { rx, local }, task))
+}
+
+/// A permit under the listener's cap, waiting (and saying so once) while the cap is reached.
+async fn slot(
+    open: &Arc<Semaphore>,
+    limits: &ConnLimits,
+    side: Side,
+) -> Option<OwnedSemaphorePermit> {
+    if let Ok(p) = open.clone().try_acquire_owned() {
+        return Some(p);
+    }
+    tracing::warn!(
+        ?side,
+        max = limits.max_connections,
+        "connection cap reached; new connections wait (limits.max_connections)"
+    );
+    open.clone().acquire_owned().await.ok()
 }
 
 async fn accept_loop(
     listener: TcpListener,
     tls: Option<Arc<Tls>>,
-    side: Side,
-    no_delay: bool,
+    (side, no_delay): (Side, bool),
+    limits: ConnLimits,
     tx: mpsc::Sender<(Conn, SocketAddr)>,
 ) {
     let handshakes = Arc::new(Semaphore::new(MAX_HANDSHAKES));
+    let open = Arc::new(Semaphore::new(limits.max_connections.max(1)));
     loop {
+        let Some(permit) = slot(&open, &limits, side).await else {
+            return;
+        };
         let (tcp, peer) = match listener.accept().await {
             Ok(c) => c,
             Err(e) => {
@@ -182,20 +285,23 @@ async fn accept_loop(
             tracing::warn!(error = %e, "cannot disable Nagle's algorithm on a connection");
         }
         let Some(tls) = &tls else {
-            if tx.send((Conn::Plain(tcp), peer)).await.is_err() {
+            let conn = Conn::new(Io::Plain(tcp), permit, limits.idle_timeout);
+            if tx.send((conn, peer)).await.is_err() {
                 return;
             }
             continue;
         };
-        let Ok(permit) = handshakes.clone().acquire_owned().await else {
+        let Ok(handshake) = handshakes.clone().acquire_owned().await else {
             return;
         };
         let (acceptor, done) = (TlsAcceptor::from(tls.current(side)), tx.clone());
+        let idle = limits.idle_timeout;
         tokio::spawn(async move {
-            let _permit = permit;
+            let _handshake = handshake;
             match tokio::time::timeout(HANDSHAKE_TIMEOUT, acceptor.accept(tcp)).await {
                 Ok(Ok(stream)) => {
-                    let _ = done.send((Conn::Tls(Box::new(stream)), peer)).await;
+                    let conn = Conn::new(Io::Tls(Box::new(stream)), permit, idle);
+                    let _ = done.send((conn, peer)).await;
                 }
                 Ok(Err(e)) => tracing::info!(%peer, error = %e, "TLS handshake refused"),
                 Err(_) => tracing::info!(%peer, "TLS handshake timed out"),

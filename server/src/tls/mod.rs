@@ -15,7 +15,7 @@ use rustls::pki_types::{CertificateDer, PrivateKeyDer};
 use rustls::server::WebPkiClientVerifier;
 use serde::{Deserialize, Serialize};
 
-pub use conn::{Conn, Incoming, accept};
+pub use conn::{Conn, ConnLimits, Incoming, accept};
 
 /// `[tls]`: where the certificates are. Absent, both listeners speak plain TCP.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]

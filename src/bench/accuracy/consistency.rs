@@ -55,6 +55,57 @@ impl Nees {
     }
 }
 
+/// How large the position errors of a run are against what their covariances predict (issue 14's
+/// "fix error within 1.3× of what its covariance predicts"): the RMS position error
+/// `√(mean ‖e_xy‖²)` against `√(mean (P_xx + P_yy))`, the RMS error an estimator whose covariances
+/// are honest shows. Their ratio is 1 for honest covariances, above 1 for overconfident ones.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ErrorVsCovariance {
+    /// Samples.
+    pub n: usize,
+    /// RMS position error against the truth, m.
+    pub rms_m: f64,
+    /// RMS position error the covariances predict, m.
+    pub predicted_m: f64,
+    /// `rms_m / predicted_m`.
+    pub ratio: f64,
+}
+
+impl ErrorVsCovariance {
+    /// The figures of estimates against the truth; samples with a non-finite or negative position
+    /// variance are left out. `None` without any sample or with a zero predicted error.
+    pub fn of(
+        samples: impl IntoIterator<Item = (Vector3<f64>, Matrix3<f64>, Vector3<f64>)>,
+    ) -> Option<Self> {
+        let (mut n, mut e2, mut p2) = (0usize, 0.0, 0.0);
+        for (est, cov, truth) in samples {
+            let trace = cov[(0, 0)] + cov[(1, 1)];
+            if !trace.is_finite() || trace < 0.0 {
+                continue;
+            }
+            n += 1;
+            e2 += (truth.x - est.x).powi(2) + (truth.y - est.y).powi(2);
+            p2 += trace;
+        }
+        if n == 0 || p2 <= 0.0 {
+            return None;
+        }
+        let (rms_m, predicted_m) = ((e2 / n as f64).sqrt(), (p2 / n as f64).sqrt());
+        Some(Self {
+            n,
+            rms_m,
+            predicted_m,
+            ratio: rms_m / predicted_m,
+        })
+    }
+
+    /// Whether the error is within `factor` of the prediction, either way
+    /// (`1/factor ≤ ratio ≤ factor`): too pessimistic a covariance is as untrue as too confident a one.
+    pub fn within(&self, factor: f64) -> bool {
+        self.ratio <= factor && self.ratio >= 1.0 / factor
+    }
+}
+
 /// `eᵀ P⁻¹ e` with `e = truth − est` (θ wrapped); `None` when `P` is not positive definite.
 pub fn nees(est: &Vector3<f64>, cov: &Matrix3<f64>, truth: &Vector3<f64>) -> Option<f64> {
     let mut e = truth - est;
@@ -96,6 +147,25 @@ mod tests {
         let d = 2.0 * std::f64::consts::PI - 6.26;
         assert!((v - d * d / 9e-4).abs() < 1e-6, "{v}");
         assert!(nees(&Vector3::zeros(), &Matrix3::zeros(), &Vector3::zeros()).is_none());
+    }
+
+    #[test]
+    fn error_against_covariance_by_hand() {
+        // Errors (3, 4) cm and (0, 0): RMS 5/√2 cm; P = diag(1, 1.5) cm² twice: predicted √2.5 cm.
+        let p = Matrix3::from_diagonal(&Vector3::new(1e-4, 1.5e-4, 1e-4));
+        let at = |x: f64, y: f64| (Vector3::zeros(), p, Vector3::new(x, y, 0.3));
+        let r = ErrorVsCovariance::of([at(0.03, 0.04), at(0.0, 0.0)]).unwrap();
+        assert_eq!(r.n, 2);
+        assert!((r.rms_m - 0.05 / 2f64.sqrt()).abs() < 1e-12, "{r:?}");
+        assert!((r.predicted_m - 2.5e-4f64.sqrt()).abs() < 1e-12, "{r:?}");
+        assert!((r.ratio - 2.236).abs() < 1e-3 && !r.within(1.3));
+        let honest = ErrorVsCovariance { ratio: 1.2, ..r };
+        let pessimistic = ErrorVsCovariance { ratio: 0.7, ..r };
+        assert!(honest.within(1.3) && !pessimistic.within(1.3));
+        assert!(
+            ErrorVsCovariance::of([(Vector3::zeros(), Matrix3::zeros(), Vector3::zeros())])
+                .is_none()
+        );
     }
 
     #[test]

@@ -14,11 +14,13 @@ use asterism_edge::sim::scenario::Scenario;
 use asterism_edge::sim::scenarios;
 
 /// The suites of `asterism bench accuracy`.
-pub const SUITES: [&str; 7] = [
+pub const SUITES: [&str; 9] = [
     "static-grid",
     "ceiling-heights",
     "same-colour-lamp",
     "abcba",
+    "high-bay",
+    "rough-floor",
     "vo-corridor",
     "places",
     "all",
@@ -66,6 +68,17 @@ pub fn suite(name: &str, grid: usize, frames: Option<usize>) -> anyhow::Result<V
         let mut s = parse(scenarios::ABCBA)?;
         cap(&mut s, frames);
         out.push(single("abcba", "a-b-c-b-a", s, true));
+    }
+    // The harder suites of issue 14: one moving robot each, nobody carries it away.
+    for (suite, run, text) in [
+        ("high-bay", "agv-loop", scenarios::HIGH_BAY),
+        ("rough-floor", "rocking-loop", scenarios::ROUGH_FLOOR),
+    ] {
+        if all || name == suite {
+            let mut s = parse(text)?;
+            cap(&mut s, frames);
+            out.push(single(suite, run, s, true));
+        }
     }
     anyhow::ensure!(
         !out.is_empty(),
@@ -189,7 +202,11 @@ mod tests {
             .collect();
         assert_eq!(z, CEILING_HEIGHTS_M.to_vec());
         assert!((heights[0].scenario.duration_s - 4.5 / 30.0).abs() < 1e-12);
-        assert_eq!(suite("all", 5, None).unwrap().len(), 9);
+        assert_eq!(suite("all", 5, None).unwrap().len(), 11);
+        let bay = suite("high-bay", 5, None).unwrap();
+        assert_eq!(bay.len(), 1);
+        assert!(bay[0].plot_trajectory && bay[0].ceiling_height_m == 5.5);
+        assert_eq!(suite("rough-floor", 5, None).unwrap().len(), 1);
         assert!(
             suite("nope", 5, None)
                 .unwrap_err()

@@ -5,7 +5,10 @@
 //! Suites ([`experiments::SUITES`]): `static-grid` (Table 1 of the landmark
 //! paper: 25 poses × 50 observations, lamps on and off), `ceiling-heights`
 //! (the grid at 2.0–4.0 m, StarGazer's Fig. 5), `same-colour-lamp` (Fig. 4),
-//! `abcba` (§4.4: path A-B-C-B-A with wheelchair odometry), `vo-corridor`
+//! `abcba` (§4.4: path A-B-C-B-A with wheelchair odometry), `high-bay` (a
+//! 5.5 m roof, a fisheye on a turned and pitched mount, an AGV at 1.5 m/s,
+//! lamps beside landmarks), `rough-floor` (strong rocking and wheel slip),
+//! `vo-corridor`
 //! (the optical-flow paper's laboratory route and corridor: wheels, visual
 //! odometry and both, without and with landmarks; see [`vo`]), `places` (the
 //! place-recognition paper's rooms and ten generated ones; see [`places`]),

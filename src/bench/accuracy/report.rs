@@ -16,7 +16,9 @@
 //!                   "orientation_deg": { "n", "mean", "rms", "p95", "max" } | null },
 //!               "odometry_final_error_m": number,  // worst robot's last frame
 //!               "fix_nees" | "ekf_nees": { "n", "mean", "band": [low, high] } | null,
-//!               "relocalizations": int } ],        // of robots nobody moved
+//!               "fix_error_vs_covariance":         // RMS fix error against √(mean P_xx + P_yy)
+//!                   { "n", "rms_m", "predicted_m", "ratio" } | null,
+//!               "relocalizations": int } ],        // nobody carries these robots away
 //!   "targets": [ { "suite", "what", "target", "measured": string, "passed": bool } ] }
 //! ```
 
@@ -24,7 +26,7 @@ use serde::Serialize;
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::consistency::Nees;
+use super::consistency::{ErrorVsCovariance, Nees};
 use super::runner::{RobotTrace, Xyt};
 use super::target::{Target, target};
 use crate::bench::metrics::{ErrorStats, PoseErrors};
@@ -62,6 +64,8 @@ pub struct RunReport {
     pub fix_nees: Option<Nees>,
     /// NEES of the EKF pose against the truth.
     pub ekf_nees: Option<Nees>,
+    /// The fixes' RMS position error against the RMS their covariances predict.
+    pub fix_error_vs_covariance: Option<ErrorVsCovariance>,
     /// Relocalizations, summed over the robots (none of them is ever carried away).
     pub relocalizations: u64,
 }
@@ -124,6 +128,9 @@ impl RunReport {
             odometry_final_error_m: final_error,
             fix_nees: Nees::of(triples(frames.clone(), |f| f.fix.zip(f.fix_cov))),
             ekf_nees: Nees::of(triples(frames.clone(), |f| f.ekf.zip(f.ekf_cov))),
+            fix_error_vs_covariance: ErrorVsCovariance::of(triples(frames.clone(), |f| {
+                f.fix.zip(f.fix_cov)
+            })),
             relocalizations: traces.iter().map(|t| t.relocalizations).sum(),
         }
     }
@@ -194,7 +201,8 @@ pub fn targets(runs: &[RunReport]) -> Vec<Target> {
         ));
     }
     // `ceiling-heights` has no ratio target: position error grows with the distance to the
-    // ceiling for any angular error, so its target is the consistency one at each height.
+    // ceiling for any angular error, so its targets are the consistency ones at each height
+    // (`consistency_targets`, every run of the suite, and the fix error against its covariance).
     if let Some(r) = runs.iter().find(|r| r.suite == "abcba") {
         let rms = r.ekf.position_m.as_ref().map_or(f64::NAN, |s| s.rms);
         out.push(target(
@@ -217,6 +225,9 @@ pub fn targets(runs: &[RunReport]) -> Vec<Target> {
     suites.dedup();
     for suite in &suites {
         out.extend(consistency_targets(suite, runs));
+        if FIX_ERROR_SUITES.contains(suite) {
+            out.push(fix_error_target(suite, runs));
+        }
     }
     for suite in suites {
         let n: usize = runs
@@ -235,8 +246,46 @@ pub fn targets(runs: &[RunReport]) -> Vec<Target> {
     out
 }
 
+/// The suites with issue 14's "fix error within 1.3× of what its covariance predicts".
+const FIX_ERROR_SUITES: [&str; 3] = ["ceiling-heights", "high-bay", "rough-floor"];
+/// How far the fixes' RMS error may be from the RMS their covariances predict, either way.
+const FIX_ERROR_FACTOR: f64 = 1.3;
+
+/// Issue 14's "fix error within 1.3× of what its covariance predicts", in every run of `suite`: the
+/// RMS position error of the fixes over `√(mean (P_xx + P_yy))` of their covariances
+/// ([`ErrorVsCovariance`]) lies in `[1/1.3, 1.3]`. A run without fixes misses it.
+fn fix_error_target(suite: &str, runs: &[RunReport]) -> Target {
+    let runs: Vec<&RunReport> = runs.iter().filter(|r| r.suite == suite).collect();
+    let measured = runs
+        .iter()
+        .map(|r| match r.fix_error_vs_covariance {
+            Some(e) => format!(
+                "{} ×{:.2} ({:.2} vs {:.2} cm)",
+                r.name,
+                e.ratio,
+                e.rms_m * 100.0,
+                e.predicted_m * 100.0
+            ),
+            None => format!("{} no fixes", r.name),
+        })
+        .collect::<Vec<_>>()
+        .join("; ");
+    let ok = runs.iter().all(|r| {
+        r.fix_error_vs_covariance
+            .is_some_and(|e| e.within(FIX_ERROR_FACTOR))
+    });
+    target(
+        suite,
+        "fix RMS error against the RMS its covariance predicts",
+        "within 1.3× every run",
+        measured,
+        ok,
+    )
+}
+
 /// The consistency targets of `suite`: the mean NEES of fixes and of the EKF inside the 95 % band
-/// of every run, and no relocalization of these robots, which nobody moves.
+/// of every run, and no relocalization of these robots, which nobody moves (standing robots) or
+/// carries away (moving ones: then every relocalization counts).
 fn consistency_targets(suite: &str, runs: &[RunReport]) -> Vec<Target> {
     let runs: Vec<&RunReport> = runs.iter().filter(|r| r.suite == suite).collect();
     let mut out = Vec::new();
@@ -346,15 +395,21 @@ fn nees_cell(n: &Option<Nees>) -> String {
 /// relocalizations.
 fn consistency_table(runs: &[RunReport]) -> String {
     let mut t = String::from(
-        "| suite | run | fix NEES mean [95 % band] | EKF NEES mean [95 % band] | relocalizations |\n|---|---|---|---|---:|\n",
+        "| suite | run | fix NEES mean [95 % band] | EKF NEES mean [95 % band] | fix RMS error / predicted (cm) | relocalizations |\n|---|---|---|---|---|---:|\n",
     );
     for r in runs {
         t.push_str(&format!(
-            "| {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} |\n",
             r.suite,
             r.name,
             nees_cell(&r.fix_nees),
             nees_cell(&r.ekf_nees),
+            r.fix_error_vs_covariance.map_or("—".into(), |e| format!(
+                "{:.2} / {:.2} (×{:.2})",
+                e.rms_m * 100.0,
+                e.predicted_m * 100.0,
+                e.ratio
+            )),
             r.relocalizations
         ));
     }

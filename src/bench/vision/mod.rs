@@ -5,8 +5,9 @@
 //! ([`frames`]). Operations: LED detection (frame to bearings; OpenCV's baseline is HSV conversion, a
 //! range mask per colour and connected components with statistics), grey conversion, Harris corners
 //! (`goodFeaturesToTrack` with the Harris detector), the tracking pyramid, Lucas–Kanade of 300 points
-//! with a 21×21 window over 4 levels (with and without building the pyramids), and the whole
-//! visual-odometry step. The peer is `tools/opencv/bench_vision.py`; without python3 and
+//! with a 21×21 window over 4 levels (with and without building the pyramids), the whole
+//! visual-odometry step, and the binary place-recognition features (`OrbExtractor`, against
+//! `cv2.ORB` with the same 500 features, 3 halving levels, Harris ranking and 31 px patch). The peer is `tools/opencv/bench_vision.py`; without python3 and
 //! opencv-python-headless the table shows Asterism's figures alone and says why.
 //!
 //! Each operation runs `repeat` times per frame; a frame's figure is its median and the table
@@ -171,7 +172,7 @@ pub fn run(opts: &VisionOptions) -> anyhow::Result<VisionReport> {
 
 /// One row per operation.
 fn compare(size: &str, ours: &ours::OurTimes, theirs: Option<&peer::PeerReport>) -> Vec<OpRow> {
-    let ops: [(&str, &Vec<f64>); 8] = [
+    let ops: [(&str, &Vec<f64>); 9] = [
         ("led_detection", &ours.led_detection),
         ("grey", &ours.grey),
         ("corners", &ours.corners),
@@ -180,6 +181,7 @@ fn compare(size: &str, ours: &ours::OurTimes, theirs: Option<&peer::PeerReport>)
         ("tracking_prebuilt", &ours.tracking_prebuilt),
         ("tracking_per_frame", &ours.tracking_per_frame),
         ("vo_step", &ours.vo_step),
+        ("binary_features", &ours.binary_features),
     ];
     ops.iter()
         .map(|(op, times)| {

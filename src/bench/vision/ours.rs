@@ -9,6 +9,7 @@ use asterism_edge::vision::gray::{GrayView, rgb_to_gray};
 use asterism_edge::vision::odometry::corners::{Corner, CornerDetector, HarrisParams};
 use asterism_edge::vision::odometry::flow::{LkParams, LkTracker, Pyramid, Track};
 use asterism_edge::vision::odometry::{VisualOdometry, VoParams};
+use asterism_edge::vision::words::{OrbExtractor, OrbParams};
 
 use super::frames::FrameSet;
 
@@ -35,6 +36,8 @@ pub struct OurTimes {
     pub tracking_per_frame: Vec<f64>,
     /// The whole visual-odometry step (grey frame to pose).
     pub vo_step: Vec<f64>,
+    /// The binary place-recognition features of a grey frame (`OrbExtractor::extract_gray`).
+    pub binary_features: Vec<f64>,
     /// LED blobs found per frame.
     pub led_blobs: Vec<usize>,
     /// Corners found per frame.
@@ -102,6 +105,8 @@ pub fn run(
         })
         .collect();
     let mut corners = Vec::new();
+    let mut orb = OrbExtractor::new(w, h, OrbParams::default())?;
+    let mut features = Vec::new();
     let mut tracks: Vec<Track> = Vec::new();
     let mut scratch = Vec::new();
     for (i, f) in set.rgb.iter().enumerate() {
@@ -126,6 +131,10 @@ pub fn run(
         out.corners_found.push(corners.len());
         out.pyramid
             .push(time(repeat, || pyr[0].build(&g).expect("sizes checked")));
+        out.binary_features.push(time(repeat, || {
+            orb.extract_gray(&greys[i], &mut features)
+                .expect("sizes checked");
+        }));
         let Some(next) = greys.get(i + 1) else {
             continue;
         };

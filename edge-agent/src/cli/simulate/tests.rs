@@ -42,6 +42,7 @@ fn map(landmarks: &[(&str, Vec<Led>)]) -> MapDocument {
         name: "Lab".into(),
         palette: vec!["red".into(), "green".into()],
         max_led_spread_m: 0.6,
+        survey_sigma_m: None,
         landmarks: landmarks
             .iter()
             .map(|(id, leds)| Landmark {

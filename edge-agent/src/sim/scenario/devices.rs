@@ -317,9 +317,29 @@ pub struct Mount {
     pub tilt_sigma_rad: f64,
     /// Correlation time of the rocking (s), a first-order Gauss–Markov process. Default 0.5.
     pub tilt_time_constant_s: f64,
+    /// The rocking σ (rad) the simulated robot declares in its hello, as its `edge.toml`
+    /// `rocking_sigma_deg` would: what its operator knows about the floor, not the truth. Default
+    /// 0: nothing declared, the server's defaults apply. The declared correlation time is
+    /// `tilt_time_constant_s`.
+    pub declared_rocking_sigma_rad: f64,
 }
 
 impl Mount {
+    /// What the robot's hello declares about its bearings: the declared rocking and its
+    /// correlation time (nothing when none is declared).
+    pub fn declared_errors(&self) -> asterism_proto::v1::BearingErrors {
+        let declared = self.declared_rocking_sigma_rad > 0.0;
+        asterism_proto::v1::BearingErrors {
+            calibration_sigma_rad: 0.0,
+            rocking_sigma_rad: self.declared_rocking_sigma_rad,
+            rocking_time_constant_s: if declared {
+                self.tilt_time_constant_s
+            } else {
+                0.0
+            },
+        }
+    }
+
     /// The nominal camera mount (offset and tilt, without the rocking).
     pub fn camera_mount(&self) -> CameraMount {
         CameraMount {
@@ -340,6 +360,7 @@ impl Default for Mount {
             yaw_rad: 0.0,
             tilt_sigma_rad: 0.0035,
             tilt_time_constant_s: 0.5,
+            declared_rocking_sigma_rad: 0.0,
         }
     }
 }
@@ -355,6 +376,12 @@ impl Mount {
         }
         finite("camera.mount.yaw_rad", &[self.yaw_rad])?;
         in_range("camera.mount.tilt_sigma_rad", self.tilt_sigma_rad, 0.0, 0.2)?;
+        in_range(
+            "camera.mount.declared_rocking_sigma_rad",
+            self.declared_rocking_sigma_rad,
+            0.0,
+            0.2,
+        )?;
         positive(
             "camera.mount.tilt_time_constant_s",
             self.tilt_time_constant_s,

@@ -48,6 +48,37 @@ fn example_scenarios_parse_and_validate() {
 }
 
 #[test]
+fn the_harder_scenarios_have_the_issues_settings() {
+    let bay = example(scenarios::HIGH_BAY);
+    assert!((5.0..=6.0).contains(&bay.ceiling.default_height_m));
+    assert_eq!(bay.camera.model, super::DistortionModel::Equidistant);
+    // 150° or more across the image width: the half-width in pixels over f is the half-angle.
+    let half_width = (bay.camera.width as f64 / 2.0) / bay.camera.fx;
+    assert!(2.0 * half_width.to_degrees() >= 150.0, "{half_width}");
+    let m = &bay.camera.mount;
+    assert!(m.yaw_rad.abs() > 1.0 && m.pitch_rad.abs() > 0.02);
+    assert_eq!(bay.robot.speed_m_per_s, 1.5);
+    assert!(!bay.robot.waypoints.is_empty() && !bay.lamps.is_empty());
+    let rough = example(scenarios::ROUGH_FLOOR);
+    assert!(
+        rough.camera.mount.tilt_sigma_rad >= 0.017,
+        "at least 1° of rocking"
+    );
+    assert!(
+        rough.odometry.slip_sigma_m_per_sqrt_m >= 0.02,
+        "a few % of slip"
+    );
+    assert!(!rough.robot.waypoints.is_empty());
+    for s in [&bay, &rough] {
+        let warnings = asterism_model::map::validate_map(&s.map_document).expect("valid map");
+        assert!(
+            warnings.is_empty(),
+            "unique colour signatures: {warnings:?}"
+        );
+    }
+}
+
+#[test]
 fn faulty_lamps_blink_from_the_seed() {
     let blinking = Lamp {
         fault_interval_s: 0.2,

@@ -80,6 +80,11 @@ impl FeatureExtractor {
         &self.params
     }
 
+    /// The frame size (width, height) in pixels.
+    pub fn size(&self) -> (usize, usize) {
+        (self.width, self.height)
+    }
+
     /// Number of grid windows per frame (columns, rows).
     pub fn grid(&self) -> (usize, usize) {
         (self.cols, self.rows)

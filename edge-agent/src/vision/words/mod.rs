@@ -68,12 +68,16 @@
 //! the vocabulary's clusters have to absorb that.
 
 mod extract;
+pub mod orb;
 mod quantize;
 mod window;
 
 pub use asterism_model::vocab::Vocabulary;
 pub use extract::FeatureExtractor;
-pub use quantize::{check_vocabulary, load_vocabulary, word_counts};
+pub use orb::{BinaryFeature, OrbExtractor, OrbParams};
+pub use quantize::{
+    FeatureKind, WordExtractor, binary_word_counts, check_vocabulary, load_vocabulary, word_counts,
+};
 
 /// Number of components of a [`Feature::descriptor`] (layout in the module docs).
 pub const DESCRIPTOR_DIM: usize = 24;

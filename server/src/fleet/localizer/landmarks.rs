@@ -73,8 +73,9 @@ impl Localizer {
         if let Some(fix) = &id.combined {
             // The solver's covariance knows only the centroid noise: add what it does not see.
             let d = self.ceiling_height_m.unwrap_or(0.0);
-            self.fix = Some((fix.pose, self.fix_errors.single(&fix.cov, d, fix.leds)));
-            let fused = self.fix_errors.for_filter(&fix.cov, d, fix.leds);
+            let errors = self.fix_errors.with_survey(map.survey_sigma_m);
+            self.fix = Some((fix.pose, errors.single(&fix.cov, d, fix.leds)));
+            let fused = errors.for_filter(&fix.cov, d, fix.leds);
             self.apply_fix(fix.pose, fused, stamp_ns);
         }
         // Lone LEDs are not part of the combined fix: each updates the

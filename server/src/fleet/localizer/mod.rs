@@ -31,6 +31,9 @@ pub struct Localizer {
     ekf_params: EkfParams,
     policy: StatusPolicy,
     identify_params: IdentifyParams,
+    /// The server's `[filter]` error magnitudes.
+    site_errors: crate::filter::FixErrors,
+    /// The magnitudes for this robot's stream (its declared errors applied).
     fix_errors: crate::filter::FixErrors,
     ekf: Option<Ekf>,
     reloc: Relocalizer,
@@ -69,6 +72,7 @@ impl Localizer {
                 .expect("relocalizer parameters validated at start"),
             policy: config.status_policy(),
             identify_params: config.identify_params(),
+            site_errors: config.fix_errors(),
             fix_errors: config.fix_errors(),
             ekf_params,
             ekf: None,
@@ -108,9 +112,16 @@ impl Localizer {
         }
     }
 
-    /// The camera mount of the robot's current stream.
-    pub fn set_mount(&mut self, mount: CameraMount) {
+    /// The camera mount of the robot's current stream, what it declared about its bearings'
+    /// errors and its frame rate (Hz).
+    pub fn set_stream(
+        &mut self,
+        mount: CameraMount,
+        declared: &crate::filter::DeclaredErrors,
+        frame_rate_hz: f64,
+    ) {
         self.mount = mount;
+        self.fix_errors = self.site_errors.for_robot(declared, frame_rate_hz);
     }
 
     /// An operator's pose (map frame) replaces the estimate (the caller validated it).

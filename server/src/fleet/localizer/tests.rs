@@ -25,6 +25,7 @@ fn map() -> MapSnapshot {
         name: "Lab".into(),
         palette: vec!["red".into(), "green".into()],
         max_led_spread_m: 0.6,
+        survey_sigma_m: None,
         landmarks: vec![Landmark {
             id: "scl-1".into(),
             leds: vec![led("red", 1.0), led("green", 1.2)],

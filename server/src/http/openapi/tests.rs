@@ -111,9 +111,11 @@ fn standard_errors_follow_the_operation_shape() {
     assert_eq!(
         op("/v1/maps", "post"),
         [
-            "201", "400", "401", "403", "409", "413", "414", "415", "422", "500"
+            "201", "400", "401", "403", "409", "413", "414", "415", "422", "500", "503"
         ]
     );
+    // Even reading the keys needs an admin key.
+    assert!(op("/v1/keys", "get").contains(&"403".to_owned()));
     // The health probes take no key.
     assert_eq!(op("/healthz", "get"), ["200", "414", "500"]);
 }
