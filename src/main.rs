@@ -38,23 +38,27 @@ enum Cmd {
 
 #[derive(Subcommand)]
 enum Bench {
-    /// Robots streaming to one server: observation-to-pose latency.
-    Fleet {
-        /// Simulated robots.
-        #[arg(long, default_value_t = 100)]
-        robots: usize,
-        /// Observations per second per robot, Hz.
-        #[arg(long, default_value_t = 30.0)]
-        rate: f64,
-        /// Seconds of streaming.
+    /// Robots streaming to one server: observation-to-pose latency, the server's CPU time.
+    Fleet(FleetArgs),
+    /// Map edits under concurrent writers: latency percentiles per kind of edit.
+    Writes {
+        /// Concurrent writers, each on a map of its own.
+        #[arg(long, default_value_t = 50)]
+        writers: usize,
+        /// Seconds of writing.
         #[arg(long, default_value_t = 10.0)]
         seconds: f64,
-        /// Live-stream (SSE) subscribers reading every robot's events meanwhile.
-        #[arg(long, default_value_t = 0)]
-        subscribers: usize,
         /// Write the report as JSON here.
         #[arg(long)]
         json: Option<std::path::PathBuf>,
+    },
+    /// The server of `bench fleet` and `bench writes`, in a process of its own (started by the
+    /// bench).
+    #[command(hide = true)]
+    ChildServer {
+        /// Its SQLite file.
+        #[arg(long)]
+        db: std::path::PathBuf,
     },
     /// The papers' accuracy experiments, end to end, against ground truth.
     Accuracy {
@@ -95,6 +99,66 @@ enum Bench {
     },
 }
 
+/// `asterism bench fleet`'s flags.
+#[derive(clap::Args)]
+struct FleetArgs {
+    /// Simulated robots.
+    #[arg(long, default_value_t = 100)]
+    robots: usize,
+    /// Observations per second per robot, Hz.
+    #[arg(long, default_value_t = 30.0)]
+    rate: f64,
+    /// Seconds of streaming.
+    #[arg(long, default_value_t = 10.0)]
+    seconds: f64,
+    /// Live-stream (SSE) subscribers reading every robot's events meanwhile.
+    #[arg(long, default_value_t = 0)]
+    subscribers: usize,
+    /// REST clients reading the robots' poses back to back meanwhile.
+    #[arg(long, default_value_t = 0)]
+    readers: usize,
+    /// Stream to this running server's REST address instead of a child server.
+    #[arg(long, requires_all = ["external_grpc", "api_key"])]
+    external: Option<SocketAddr>,
+    /// The external server's gRPC address.
+    #[arg(long, requires = "external")]
+    external_grpc: Option<SocketAddr>,
+    /// An admin API key of the external server.
+    #[arg(long, env = "ASTERISM_API_KEY", hide_env_values = true)]
+    api_key: Option<String>,
+    /// The external server's process id, to report its CPU time (same machine only).
+    #[arg(long, requires = "external")]
+    server_pid: Option<u32>,
+    /// Write the report as JSON here.
+    #[arg(long)]
+    json: Option<std::path::PathBuf>,
+}
+
+impl FleetArgs {
+    /// The bench's options: a child server unless `--external` names one.
+    fn options(self) -> anyhow::Result<asterism::bench::fleet::FleetOptions> {
+        use asterism::bench::fleet::{External, FleetOptions, FleetServer};
+        let server = match (self.external, self.external_grpc, self.api_key) {
+            (Some(http), Some(grpc), Some(api_key)) => FleetServer::External(External {
+                http,
+                grpc,
+                api_key,
+                pid: self.server_pid,
+            }),
+            _ => FleetServer::Child(std::env::current_exe()?),
+        };
+        Ok(FleetOptions {
+            server,
+            subscribers: self.subscribers,
+            readers: self.readers,
+            robots: self.robots,
+            rate_hz: self.rate,
+            seconds: self.seconds,
+            json: self.json,
+        })
+    }
+}
+
 /// Runs the command; a failure prints one line with its causes (no backtrace) and exits 1.
 #[tokio::main]
 async fn main() -> std::process::ExitCode {
@@ -114,59 +178,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
     };
     asterism_server::telemetry::init(logs, false);
     let opts = match cli.command {
-        Some(Cmd::Bench(Bench::Fleet {
-            robots,
-            rate,
-            seconds,
-            subscribers,
-            json,
-        })) => {
-            let opts = asterism::bench::fleet::FleetOptions {
-                subscribers,
-                robots,
-                rate_hz: rate,
-                seconds,
-                json,
-            };
-            asterism::bench::fleet::run(&opts).await?;
-            return Ok(());
-        }
-        Some(Cmd::Bench(Bench::Accuracy {
-            suite,
-            scenario,
-            grid,
-            frames,
-            json,
-            plots,
-        })) => {
-            let opts = asterism::bench::accuracy::AccuracyOptions {
-                suite,
-                scenario,
-                grid,
-                frames,
-                json,
-                plots,
-                progress: true,
-            };
-            asterism::bench::accuracy::run(&opts).await?;
-            return Ok(());
-        }
-        Some(Cmd::Bench(Bench::Vision {
-            frames,
-            repeat,
-            no_peer,
-            json,
-        })) => {
-            let opts = asterism::bench::vision::VisionOptions {
-                frames,
-                repeat,
-                no_peer,
-                json,
-                ..Default::default()
-            };
-            asterism::bench::vision::run(&opts)?;
-            return Ok(());
-        }
+        Some(Cmd::Bench(b)) => return bench(b).await,
         Some(Cmd::Demo {
             robots,
             http_addr,
@@ -188,4 +200,61 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         },
     };
     asterism::demo::run(opts, asterism_server::app::shutdown_signal()).await
+}
+
+/// Runs one `asterism bench …` command.
+async fn bench(b: Bench) -> anyhow::Result<()> {
+    match b {
+        Bench::Fleet(args) => asterism::bench::fleet::run(&args.options()?)
+            .await
+            .map(drop),
+        Bench::Writes {
+            writers,
+            seconds,
+            json,
+        } => {
+            let opts = asterism::bench::writes::WritesOptions {
+                exe: std::env::current_exe()?,
+                writers,
+                seconds,
+                json,
+            };
+            asterism::bench::writes::run(&opts).await.map(drop)
+        }
+        Bench::ChildServer { db } => asterism::bench::child::child_main(&db).await,
+        Bench::Accuracy {
+            suite,
+            scenario,
+            grid,
+            frames,
+            json,
+            plots,
+        } => {
+            let opts = asterism::bench::accuracy::AccuracyOptions {
+                suite,
+                scenario,
+                grid,
+                frames,
+                json,
+                plots,
+                progress: true,
+            };
+            asterism::bench::accuracy::run(&opts).await.map(drop)
+        }
+        Bench::Vision {
+            frames,
+            repeat,
+            no_peer,
+            json,
+        } => {
+            let opts = asterism::bench::vision::VisionOptions {
+                frames,
+                repeat,
+                no_peer,
+                json,
+                ..Default::default()
+            };
+            asterism::bench::vision::run(&opts).map(drop)
+        }
+    }
 }

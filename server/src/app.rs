@@ -168,11 +168,13 @@ impl Application {
                 stop_rx.clone(),
             )
         });
-        let http_server = tokio::spawn(
-            axum::serve(http_in, router)
-                .with_graceful_shutdown(stopped(stop_rx.clone()))
-                .into_future(),
-        );
+        let header_read_timeout = Duration::from_secs(self.config.limits.header_read_timeout_s);
+        let http_server = tokio::spawn(http::serve(
+            http_in,
+            router,
+            header_read_timeout,
+            stopped(stop_rx.clone()),
+        ));
         let limits = &self.config.limits;
         let service = EdgeLinkService::new(
             self.state.fleet.clone(),

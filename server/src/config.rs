@@ -98,13 +98,19 @@ pub struct Limits {
     /// clock, seconds (edge clocks drift; a stamp years ahead would block
     /// every later observation).
     pub max_clock_skew_s: u64,
-    /// Most open connections per listener (REST and gRPC each, 1..=100000, default 512);
-    /// beyond it new connections wait in the kernel's backlog. Keep it under the process's
-    /// file-descriptor limit.
+    /// Most open connections per listener (REST and gRPC each, 1..=100000, default 4096); beyond
+    /// it new connections wait in the kernel's backlog. A streaming robot holds one gRPC
+    /// connection, so this is also the most robots one server streams from. Keep both listeners'
+    /// caps under the process's file-descriptor limit.
     pub max_connections: usize,
     /// A connection that moves no byte either way for this long is closed, seconds (1..=86400,
     /// default 120). Pose streams send keep-alives every 15 s, so subscribers stay.
     pub idle_timeout_s: u64,
+    /// Longest a REST client may take to send a request's headers, seconds (1..=3600, default
+    /// 20): a client that trickles header bytes (slowloris) keeps its connection busy but is
+    /// closed at this deadline. Keep-alive connections between requests fall under
+    /// `idle_timeout_s`.
+    pub header_read_timeout_s: u64,
 }
 
 impl Default for Limits {
@@ -115,8 +121,9 @@ impl Default for Limits {
             max_leds_per_observation: 64,
             max_trajectory_rows: 10_000,
             max_clock_skew_s: 3600,
-            max_connections: 512,
+            max_connections: 4096,
             idle_timeout_s: 120,
+            header_read_timeout_s: 20,
         }
     }
 }
@@ -177,6 +184,9 @@ impl Config {
         }
         if !(1..=86_400).contains(&l.idle_timeout_s) {
             return Err("limits.idle_timeout_s must be in 1..=86400 seconds".into());
+        }
+        if !(1..=3600).contains(&l.header_read_timeout_s) {
+            return Err("limits.header_read_timeout_s must be in 1..=3600 seconds".into());
         }
         if !matches!(self.log_format.as_str(), "text" | "json") {
             return Err(format!(

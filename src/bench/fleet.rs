@@ -1,10 +1,10 @@
-//! `asterism bench fleet`: how many robots one server holds. A server runs
-//! on a temporary database; N synthetic robots (no rendering: the cost is
-//! the server's) stream observations at a fixed rate over real gRPC, and the
-//! time from sending an observation to receiving its pose is recorded.
-//! Client and server share this machine, so the figures include the load
-//! generator's own work.
+//! `asterism bench fleet`: how many robots one server holds. N synthetic robots (no rendering:
+//! the cost is the server's) stream observations at a fixed rate over real gRPC, and the time
+//! from sending an observation to receiving its pose is recorded. The server runs in a process of
+//! its own — a child on a temporary database, or an external one (`--external`) — so its CPU time
+//! per observation comes from its own process accounting, apart from the load generator's.
 
+use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -15,14 +15,39 @@ use nalgebra::Vector2;
 use serde::Serialize;
 use tokio::sync::watch;
 
+use crate::bench::child::{ChildServer, cpu_seconds};
 use crate::bench::fanout::{FanoutReport, Subscribers};
-use crate::bench::server::BenchServer;
+use crate::bench::readers::{ReadReport, Readers};
 use crate::link;
 use crate::synth::{SynthParams, SynthRobot, demo_map};
+
+/// Which server the robots stream to.
+#[derive(Debug, Clone)]
+pub enum FleetServer {
+    /// A child process: the `asterism` executable at this path run as `bench child-server`.
+    Child(PathBuf),
+    /// A server already running.
+    External(External),
+}
+
+/// A server already running, at these addresses.
+#[derive(Debug, Clone)]
+pub struct External {
+    /// REST address.
+    pub http: SocketAddr,
+    /// gRPC address.
+    pub grpc: SocketAddr,
+    /// An admin API key (the bench creates a map and its robots).
+    pub api_key: String,
+    /// Its process id, when it runs on this machine: its CPU time is then reported.
+    pub pid: Option<u32>,
+}
 
 /// What to run.
 #[derive(Debug, Clone)]
 pub struct FleetOptions {
+    /// The server.
+    pub server: FleetServer,
     /// Simulated robots.
     pub robots: usize,
     /// Observations per second per robot.
@@ -33,6 +58,8 @@ pub struct FleetOptions {
     pub json: Option<PathBuf>,
     /// Live-stream (SSE) subscribers reading every robot's events meanwhile.
     pub subscribers: usize,
+    /// REST clients reading the robots' poses back to back meanwhile.
+    pub readers: usize,
 }
 
 /// The measured figures.
@@ -48,6 +75,21 @@ pub struct FleetReport {
     pub failed: u64,
     /// Achieved throughput, observations per second.
     pub throughput_per_s: f64,
+    /// What the robots offered: robots × rate, observations per second.
+    pub offered_per_s: f64,
+    /// Throughput over what was offered.
+    pub applied_share: f64,
+    /// Which server: `child process` or the external address.
+    pub server: String,
+    /// The server's CPU time (user + system) while the robots streamed, seconds, when known.
+    pub server_cpu_s: Option<f64>,
+    /// The server's CPU time per answered observation, microseconds (REST reads, when there
+    /// are readers, are counted in it too).
+    pub server_cpu_us_per_obs: Option<f64>,
+    /// Cores the server kept busy on average while the robots streamed.
+    pub server_cores: Option<f64>,
+    /// What the REST pose readers did.
+    pub reads: ReadReport,
     /// Observation-to-pose latency percentiles, milliseconds.
     pub latency_ms: Percentiles,
     /// What the live-stream subscribers received.
@@ -69,7 +111,7 @@ pub struct Percentiles {
     pub max: f64,
 }
 
-fn percentiles(mut v: Vec<f64>) -> Percentiles {
+pub(crate) fn percentiles(mut v: Vec<f64>) -> Percentiles {
     v.sort_by(f64::total_cmp);
     let at = |q: f64| {
         v.get(((v.len() as f64 - 1.0) * q).round() as usize)
@@ -84,8 +126,54 @@ fn percentiles(mut v: Vec<f64>) -> Percentiles {
     }
 }
 
-/// Runs the benchmark, prints the table and writes the JSON.
-pub async fn run(opts: &FleetOptions) -> anyhow::Result<FleetReport> {
+/// The server under test: a child this run started, or an external one.
+enum Target {
+    Child(Box<ChildServer>),
+    External(External),
+}
+
+impl Target {
+    async fn start(server: &FleetServer) -> anyhow::Result<Self> {
+        Ok(match server {
+            FleetServer::Child(exe) => Self::Child(Box::new(ChildServer::spawn(exe).await?)),
+            FleetServer::External(e) => Self::External(e.clone()),
+        })
+    }
+
+    fn addrs(&self) -> (SocketAddr, SocketAddr, &str) {
+        match self {
+            Self::Child(c) => (c.http, c.grpc, &c.admin_key),
+            Self::External(e) => (e.http, e.grpc, &e.api_key),
+        }
+    }
+
+    fn pid(&self) -> Option<u32> {
+        match self {
+            Self::Child(c) => Some(c.pid()),
+            Self::External(e) => e.pid,
+        }
+    }
+
+    fn describe(&self) -> String {
+        match self {
+            Self::Child(_) => "child process".into(),
+            Self::External(e) => format!("external {}", e.http),
+        }
+    }
+
+    fn cpu(&self) -> anyhow::Result<Option<f64>> {
+        self.pid().map(cpu_seconds).transpose()
+    }
+
+    async fn stop(self) -> anyhow::Result<()> {
+        match self {
+            Self::Child(c) => (*c).stop().await,
+            Self::External(_) => Ok(()),
+        }
+    }
+}
+
+fn check(opts: &FleetOptions) -> anyhow::Result<()> {
     anyhow::ensure!(
         opts.robots > 0 && opts.robots <= 5000,
         "--robots must be in 1..=5000"
@@ -102,67 +190,115 @@ pub async fn run(opts: &FleetOptions) -> anyhow::Result<FleetReport> {
         opts.subscribers <= 1000,
         "--subscribers must be in 0..=1000"
     );
-    let server = BenchServer::start().await?;
-    let grpc = server.grpc;
-    let map = demo_map("bench-hall", 12, 12, 2.0);
-    let tokens = register(
-        &format!("http://{}/v1", server.http),
-        &server.admin_key,
-        &map,
-        opts.robots,
-    )
-    .await?;
+    anyhow::ensure!(opts.readers <= 256, "--readers must be in 0..=256");
+    Ok(())
+}
+
+/// What the streaming phase measured.
+struct Streamed {
+    latencies: Vec<f64>,
+    failed: u64,
+    elapsed_s: f64,
+    cpu_s: Option<f64>,
+    reads: ReadReport,
+}
+
+/// Runs the benchmark, prints the table and writes the JSON.
+pub async fn run(opts: &FleetOptions) -> anyhow::Result<FleetReport> {
+    check(opts)?;
+    let target = Target::start(&opts.server).await?;
+    let (http, grpc, key) = target.addrs();
+    let api = format!("http://{http}/v1");
+    // A run's own ids, so runs against one external server do not collide.
+    let run_id = format!("{:06x}", store::now_ns() / 1000 % 0xff_ffff);
+    let map = demo_map(&format!("bench-hall-{run_id}"), 12, 12, 2.0);
+    let prefix = format!("bench-{run_id}");
+    let tokens = register_as(&api, key, &map, opts.robots, &prefix).await?;
     // Robots connect a few at a time, as a fleet coming online does.
     let mut sessions = Vec::with_capacity(tokens.len());
     for (i, token) in tokens.iter().enumerate() {
         let robot = SynthRobot::new(&map, params(i, opts.rate_hz), store::now_ns());
-        let session = link::open(grpc, token, robot.hello(&format!("robot-{i}"))).await?;
+        let session = link::open(grpc, token, robot.hello(&format!("{prefix}-{i}"))).await?;
         sessions.push((session, robot));
     }
-    let api = format!("http://{}/v1", server.http);
-    let subscribers = Subscribers::open(&api, &server.admin_key, opts.subscribers).await?;
-    let (go_tx, go_rx) = watch::channel(false);
-    let mut tasks = Vec::new();
-    for (i, (session, robot)) in sessions.into_iter().enumerate() {
-        // Robots' cameras are not synchronized: spread their frame phases.
-        let phase = Duration::from_secs_f64(i as f64 / opts.robots as f64 / opts.rate_hz);
-        tasks.push(tokio::spawn(stream(
-            session,
-            robot,
-            opts.clone(),
-            go_rx.clone(),
-            phase,
-        )));
-    }
-    let started = Instant::now();
-    let _ = go_tx.send(true);
-    let (mut latencies, mut failed) = (Vec::new(), 0u64);
-    for t in tasks {
-        let (l, f) = t.await??;
-        latencies.extend(l);
-        failed += f;
-    }
-    let elapsed = started.elapsed().as_secs_f64();
+    let subscribers = Subscribers::open(&api, key, opts.subscribers).await?;
+    let robots = (0..opts.robots).map(|i| format!("{prefix}-{i}")).collect();
+    let streamed = stream_all(opts, sessions, &target, (&api, key, robots)).await?;
     // The last events reach the subscribers.
     tokio::time::sleep(Duration::from_millis(200)).await;
     let fanout = subscribers.finish().await?;
-    server.stop().await?;
-    let report = FleetReport {
-        robots: opts.robots,
-        rate_hz: opts.rate_hz,
-        observations: latencies.len() as u64,
-        failed,
-        throughput_per_s: latencies.len() as f64 / elapsed,
-        latency_ms: percentiles(latencies),
-        fanout,
-        machine: machine(),
-    };
+    let server = target.describe();
+    target.stop().await?;
+    let report = report(opts, streamed, fanout, server);
     print_table(&report);
     if let Some(path) = &opts.json {
         std::fs::write(path, serde_json::to_string_pretty(&report)?)
             .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(report)
+}
+
+/// Streams every robot (and runs the readers) from one start, timing the server's CPU.
+async fn stream_all(
+    opts: &FleetOptions,
+    sessions: Vec<(link::LinkSession, SynthRobot)>,
+    target: &Target,
+    (api, key, robots): (&str, &str, Vec<String>),
+) -> anyhow::Result<Streamed> {
+    let (go_tx, go_rx) = watch::channel(false);
+    let mut tasks = Vec::new();
+    for (i, (session, robot)) in sessions.into_iter().enumerate() {
+        // Robots' cameras are not synchronized: spread their frame phases.
+        let phase = Duration::from_secs_f64(i as f64 / opts.robots as f64 / opts.rate_hz);
+        let job = stream(session, robot, opts.clone(), go_rx.clone(), phase);
+        tasks.push(tokio::spawn(job));
+    }
+    let cpu_before = target.cpu()?;
+    let started = Instant::now();
+    let _ = go_tx.send(true);
+    let readers = Readers::start(api, key, robots, opts.readers);
+    let (mut latencies, mut failed) = (Vec::new(), 0u64);
+    for t in tasks {
+        let (l, f) = t.await??;
+        latencies.extend(l);
+        failed += f;
+    }
+    let reads = readers.finish().await?;
+    let elapsed_s = started.elapsed().as_secs_f64();
+    let cpu_s = match (cpu_before, target.cpu()?) {
+        (Some(a), Some(b)) => Some(b - a),
+        _ => None,
+    };
+    Ok(Streamed {
+        latencies,
+        failed,
+        elapsed_s,
+        cpu_s,
+        reads,
+    })
+}
+
+fn report(opts: &FleetOptions, s: Streamed, fanout: FanoutReport, server: String) -> FleetReport {
+    let answered = s.latencies.len() as u64;
+    let throughput = answered as f64 / s.elapsed_s;
+    let offered = opts.robots as f64 * opts.rate_hz;
+    FleetReport {
+        robots: opts.robots,
+        rate_hz: opts.rate_hz,
+        observations: answered,
+        failed: s.failed,
+        throughput_per_s: throughput,
+        offered_per_s: offered,
+        applied_share: throughput / offered,
+        server,
+        server_cpu_s: s.cpu_s,
+        server_cpu_us_per_obs: s.cpu_s.map(|c| c * 1e6 / answered.max(1) as f64),
+        server_cores: s.cpu_s.map(|c| c / s.elapsed_s),
+        reads: s.reads,
+        latency_ms: percentiles(s.latencies),
+        fanout,
+        machine: machine(),
+    }
 }
 
 fn params(i: usize, rate_hz: f64) -> SynthParams {
@@ -180,11 +316,23 @@ fn params(i: usize, rate_hz: f64) -> SynthParams {
     }
 }
 
+/// Creates `map` and robots `robot-0` … `robot-{n-1}` on it; their tokens.
 pub(crate) async fn register(
     api: &str,
     key: &str,
     map: &MapDocument,
     n: usize,
+) -> anyhow::Result<Vec<String>> {
+    register_as(api, key, map, n, "robot").await
+}
+
+/// Creates `map` and robots `{prefix}-0` … on it; their tokens.
+async fn register_as(
+    api: &str,
+    key: &str,
+    map: &MapDocument,
+    n: usize,
+    prefix: &str,
 ) -> anyhow::Result<Vec<String>> {
     let client = reqwest::Client::new();
     let res = client
@@ -200,13 +348,18 @@ pub(crate) async fn register(
     );
     let mut tokens = Vec::with_capacity(n);
     for i in 0..n {
-        let body = serde_json::json!({ "id": format!("robot-{i}"), "name": format!("Bench robot {i}"), "map_id": map.id });
+        let body = serde_json::json!({ "id": format!("{prefix}-{i}"), "name": format!("Bench robot {i}"), "map_id": map.id });
         let res = client
             .post(format!("{api}/robots"))
             .bearer_auth(key)
             .json(&body)
             .send()
             .await?;
+        anyhow::ensure!(
+            res.status().is_success(),
+            "registering robot {prefix}-{i}: {}",
+            res.text().await?
+        );
         let value: serde_json::Value = res.json().await?;
         tokens.push(value["token"].as_str().context("token")?.to_owned());
     }
@@ -270,7 +423,23 @@ fn print_table(r: &FleetReport) {
     );
     println!("{:<28} {:>12}", "observations answered", r.observations);
     println!("{:<28} {:>12}", "failed", r.failed);
+    println!("{:<28} {:>12}", "server", r.server);
+    println!("{:<28} {:>12.0}", "offered (obs/s)", r.offered_per_s);
     println!("{:<28} {:>12.0}", "throughput (obs/s)", r.throughput_per_s);
+    println!(
+        "{:<28} {:>11.1}%",
+        "applied of offered",
+        r.applied_share * 100.0
+    );
+    if let (Some(us), Some(cores)) = (r.server_cpu_us_per_obs, r.server_cores) {
+        println!("{:<28} {:>12.1}", "server CPU per obs (µs)", us);
+        println!("{:<28} {:>12.2}", "server cores busy", cores);
+    }
+    if r.reads.readers > 0 {
+        println!("{:<28} {:>12}", "REST pose readers", r.reads.readers);
+        println!("{:<28} {:>12.0}", "pose reads (per s)", r.reads.reads_per_s);
+        println!("{:<28} {:>12}", "pose reads failed", r.reads.failed);
+    }
     println!("{:<28} {:>12.2}", "latency p50 (ms)", r.latency_ms.p50);
     println!("{:<28} {:>12.2}", "latency p90 (ms)", r.latency_ms.p90);
     println!("{:<28} {:>12.2}", "latency p99 (ms)", r.latency_ms.p99);

@@ -1,9 +1,12 @@
 //! `asterism bench …`: measurements that print tables and write JSON (and plots).
 
 pub mod accuracy;
+pub mod child;
 pub mod fanout;
 pub mod fleet;
 pub mod metrics;
 pub mod plots;
+pub mod readers;
 pub mod server;
 pub mod vision;
+pub mod writes;

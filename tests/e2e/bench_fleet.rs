@@ -1,13 +1,16 @@
 //! The fleet benchmark's code path on a tiny fleet (figures are not checked
 //! against targets here; `docs/benchmarks.md` has those).
 
-use asterism::bench::fleet::{FleetOptions, run};
+use asterism::bench::fleet::{External, FleetOptions, FleetServer, run};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_fleet_benchmark_measures_a_small_fleet_and_writes_json() {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("fleet.json");
+    let exe = std::path::PathBuf::from(env!("CARGO_BIN_EXE_asterism"));
     let opts = FleetOptions {
+        server: FleetServer::Child(exe),
+        readers: 2,
         robots: 3,
         rate_hz: 20.0,
         seconds: 0.5,
@@ -31,6 +34,14 @@ async fn the_fleet_benchmark_measures_a_small_fleet_and_writes_json() {
         l.p50 > 0.0 && l.p50 <= l.p90 && l.p90 <= l.p99 && l.p99 <= l.max,
         "{l:?}"
     );
+    assert_eq!(report.server, "child process");
+    let cpu = report
+        .server_cpu_us_per_obs
+        .expect("the child's CPU time is read");
+    assert!((0.0..1e6).contains(&cpu), "{cpu}");
+    assert!(report.applied_share > 0.5, "{}", report.applied_share);
+    assert!(report.reads.reads > 0, "{:?}", report.reads);
+    assert_eq!(report.reads.failed, 0);
     let written: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(written["robots"], 3);
@@ -43,5 +54,76 @@ async fn the_fleet_benchmark_measures_a_small_fleet_and_writes_json() {
             .unwrap_err()
             .to_string()
             .contains("--robots")
+    );
+}
+
+/// `--external`: the bench streams to a server it did not start (here one in this process, whose
+/// CPU time is then this process's) and reports its CPU time from the given process id.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_fleet_benchmark_streams_to_an_external_server() {
+    let app = crate::harness::spawn_app().await;
+    let opts = FleetOptions {
+        server: FleetServer::External(External {
+            http: app.http,
+            grpc: app.grpc,
+            api_key: crate::harness::ADMIN_KEY.into(),
+            pid: Some(std::process::id()),
+        }),
+        robots: 2,
+        rate_hz: 20.0,
+        seconds: 0.5,
+        json: None,
+        subscribers: 0,
+        readers: 1,
+    };
+    let first = run(&opts).await.expect("benchmark runs");
+    assert_eq!((first.observations, first.failed), (20, 0));
+    assert!(first.server.starts_with("external 127.0.0.1:"));
+    assert!(first.server_cpu_s.is_some_and(|c| c >= 0.0));
+    // A second run on the same server uses ids of its own.
+    let second = run(&FleetOptions {
+        server: FleetServer::External(External {
+            http: app.http,
+            grpc: app.grpc,
+            api_key: crate::harness::ADMIN_KEY.into(),
+            pid: None,
+        }),
+        ..opts
+    })
+    .await
+    .expect("a second run on the same server");
+    assert_eq!(second.observations, 20);
+    assert_eq!(second.server_cpu_s, None);
+    app.stop().await;
+}
+
+/// `bench writes` on a handful of writers: every edit answered, latencies ordered, JSON written.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_writes_benchmark_times_concurrent_map_edits() {
+    use asterism::bench::writes::{WritesOptions, run};
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("writes.json");
+    let opts = WritesOptions {
+        exe: std::path::PathBuf::from(env!("CARGO_BIN_EXE_asterism")),
+        writers: 4,
+        seconds: 1.0,
+        json: Some(json.clone()),
+    };
+    let report = run(&opts).await.expect("benchmark runs");
+    let (e, c) = (&report.landmark_edits, &report.map_create_delete);
+    assert!(e.ok >= 8 && c.ok >= 2, "{e:?} {c:?}");
+    assert_eq!((e.failed, c.failed), (0, 0));
+    let l = &e.latency_ms;
+    assert!(l.p50 > 0.0 && l.p50 <= l.p99 && l.p99 <= l.max, "{l:?}");
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(written["writers"], 4);
+    let bad = WritesOptions { writers: 0, ..opts };
+    assert!(
+        run(&bad)
+            .await
+            .unwrap_err()
+            .to_string()
+            .contains("--writers")
     );
 }

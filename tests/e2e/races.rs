@@ -185,3 +185,33 @@ async fn idle_connections_are_closed_and_the_cap_makes_newcomers_wait() {
     }
     app.stop().await;
 }
+
+/// A client that trickles a request's headers a byte every 200 ms never lets the connection
+/// idle, yet it is closed at the header read deadline (1 s here), and the server still answers
+/// others meanwhile.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn trickled_headers_are_closed_at_the_header_deadline() {
+    use tokio::io::AsyncWriteExt;
+    use tokio::net::TcpStream;
+    let app = crate::harness::spawn_app_with_config(|c| {
+        c.limits.idle_timeout_s = 60;
+        c.limits.header_read_timeout_s = 1;
+    })
+    .await;
+    let mut slow = TcpStream::connect(app.http).await.unwrap();
+    slow.write_all(b"GET /healthz HTTP/1.1\r\n").await.unwrap();
+    let started = std::time::Instant::now();
+    let mut closed = false;
+    for byte in b"X-Slow: ".iter().cycle().take(40) {
+        if slow.write_all(&[*byte]).await.is_err() || closed_within(&mut slow, 0.2).await {
+            closed = true;
+            break;
+        }
+    }
+    let took = started.elapsed().as_secs_f64();
+    assert!(closed, "still open after {took:.1} s of trickled headers");
+    assert!(took < 4.0, "closed only after {took:.1} s");
+    let (status, _) = app.get("/healthz").await;
+    assert_eq!(status, StatusCode::OK);
+    app.stop().await;
+}

@@ -63,15 +63,36 @@ pub fn parse<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
     let value = serde_path_to_error::deserialize(&mut de).map_err(|e| {
         let path = e.path().to_string();
         let inner = e.into_inner();
-        if inner.is_syntax() || inner.is_eof() {
+        // serde_json reports some type errors of valid JSON as syntax errors (a number where an
+        // enum's string belongs, a map key that is not a number): those name their field too.
+        if (inner.is_syntax() || inner.is_eof()) && !is_json(bytes) {
             ApiError::BadRequest(format!("malformed JSON: {inner}"))
         } else {
-            ApiError::field(field_path(&path, &inner.to_string()), inner.to_string())
+            let message = shape_message(&inner);
+            ApiError::field(field_path(&path, &message), message)
         }
     })?;
     de.end()
         .map_err(|e| ApiError::BadRequest(format!("malformed JSON: {e}")))?;
     Ok(value)
+}
+
+/// Whether `bytes` are one well-formed JSON value.
+fn is_json(bytes: &[u8]) -> bool {
+    serde_json::from_slice::<serde::de::IgnoredAny>(bytes).is_ok()
+}
+
+/// A shape error's message, with serde_json's parser wording for the type errors it reports as
+/// syntax replaced by what the client got wrong.
+fn shape_message(e: &serde_json::Error) -> String {
+    let text = e.to_string();
+    if text.starts_with("expected ident") || text.starts_with("expected value") {
+        "invalid type: expected a string naming one of the allowed values".to_owned()
+    } else if text.contains("expected key to be a number") {
+        "invalid key: expected a whole number in quotes".to_owned()
+    } else {
+        text
+    }
 }
 
 /// The path of the field a shape error is about. serde reports a missing
@@ -140,6 +161,44 @@ mod tests {
         assert_eq!(field(r#"{"inner": [{"x": 1, "y": 2}]}"#), "inner[0].y");
         assert_eq!(field(r#"{}"#), "inner");
         assert_eq!(field(r#"[]"#), "body");
+    }
+
+    #[derive(Debug, serde::Deserialize)]
+    #[serde(rename_all = "lowercase")]
+    enum Colour {
+        Red,
+    }
+
+    #[derive(Debug, serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)]
+    struct Typed {
+        colour: Colour,
+        #[serde(default)]
+        counts: std::collections::BTreeMap<u32, u32>,
+    }
+
+    fn typed_error(body: &str) -> (String, String) {
+        match parse::<Typed>(body.as_bytes()) {
+            Err(ApiError::Validation(e)) => (e[0].field.clone(), e[0].rule.clone()),
+            other => panic!("expected a validation error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn type_errors_serde_json_calls_syntax_name_the_field() {
+        let (field, message) = typed_error(r#"{"colour": 1}"#);
+        assert_eq!(field, "colour");
+        assert!(message.contains("one of the allowed values"), "{message}");
+        let (field, message) = typed_error(r#"{"colour": "red", "counts": {"abc": 1}}"#);
+        assert!(field.starts_with("counts"), "{field}");
+        assert!(message.contains("whole number"), "{message}");
+        assert!(parse::<Typed>(br#"{"colour": "red", "counts": {"7": 2}}"#).is_ok());
+        // Not JSON at all stays a 400.
+        assert!(matches!(
+            parse::<Typed>(br#"{"colour": red}"#),
+            Err(ApiError::BadRequest(_))
+        ));
     }
 
     #[test]

@@ -15,6 +15,7 @@ mod page;
 mod place_model;
 mod places;
 mod plain_errors;
+mod serve;
 mod pose_view;
 mod robots;
 mod stream_tokens;
@@ -37,6 +38,7 @@ pub use auth::KeyCache;
 pub use json::ApiJson;
 pub use place_model::Recognition;
 pub use pose_view::{AgvPosition, PoseView};
+pub use serve::serve;
 pub use stream_tokens::StreamTokens;
 
 use crate::config::Limits;
