@@ -52,14 +52,13 @@ enum Bench {
         #[arg(long)]
         json: Option<std::path::PathBuf>,
     },
+    /// A long run: edges reconnecting at random, one server crash and restart; memory, file
+    /// descriptors, lost and duplicated observations.
+    Soak(SoakArgs),
     /// The server of `bench fleet` and `bench writes`, in a process of its own (started by the
     /// bench).
     #[command(hide = true)]
-    ChildServer {
-        /// Its SQLite file.
-        #[arg(long)]
-        db: std::path::PathBuf,
-    },
+    ChildServer(asterism::bench::child::ChildFlags),
     /// The papers' accuracy experiments, end to end, against ground truth.
     Accuracy {
         /// static-grid, ceiling-heights, same-colour-lamp, abcba, high-bay, rough-floor, vo-corridor,
@@ -159,6 +158,43 @@ impl FleetArgs {
     }
 }
 
+/// `asterism bench soak`'s flags.
+#[derive(clap::Args)]
+struct SoakArgs {
+    /// Simulated robots.
+    #[arg(long, default_value_t = 100)]
+    robots: usize,
+    /// Minutes of streaming (the server is killed and restarted half-way).
+    #[arg(long, default_value_t = 10.0)]
+    minutes: f64,
+    /// Observations per second per robot, Hz.
+    #[arg(long, default_value_t = 10.0)]
+    rate: f64,
+    /// Seconds between samples of the server's memory and file descriptors.
+    #[arg(long, default_value_t = 10.0)]
+    sample_s: f64,
+    /// Seed of the reconnection schedule.
+    #[arg(long, default_value_t = 2026)]
+    seed: u64,
+    /// Write the report as JSON here.
+    #[arg(long)]
+    json: Option<std::path::PathBuf>,
+}
+
+impl SoakArgs {
+    fn options(self) -> anyhow::Result<asterism::bench::soak::SoakOptions> {
+        Ok(asterism::bench::soak::SoakOptions {
+            exe: std::env::current_exe()?,
+            robots: self.robots,
+            minutes: self.minutes,
+            rate_hz: self.rate,
+            sample_s: self.sample_s,
+            seed: self.seed,
+            json: self.json,
+        })
+    }
+}
+
 /// Runs the command; a failure prints one line with its causes (no backtrace) and exits 1.
 #[tokio::main]
 async fn main() -> std::process::ExitCode {
@@ -221,7 +257,8 @@ async fn bench(b: Bench) -> anyhow::Result<()> {
             };
             asterism::bench::writes::run(&opts).await.map(drop)
         }
-        Bench::ChildServer { db } => asterism::bench::child::child_main(&db).await,
+        Bench::Soak(args) => asterism::bench::soak::run(&args.options()?).await.map(drop),
+        Bench::ChildServer(flags) => asterism::bench::child::child_main(&flags).await,
         Bench::Accuracy {
             suite,
             scenario,

@@ -283,6 +283,38 @@ impl SynthRobot {
     }
 }
 
+/// A hall like [`demo_map`]'s whose every landmark has a colour signature of its own, so a robot
+/// that knows nothing of its pose identifies each landmark it sees (the benchmarks' fleets). The
+/// palette grows (up to 12 colours, 364 signatures) until the 3-LED multisets cover the grid.
+pub fn unique_map(id: &str, columns: usize, rows: usize, spacing_m: f64) -> MapDocument {
+    const COLOURS: [&str; 12] = [
+        "red", "green", "blue", "yellow", "cyan", "magenta", "white", "orange", "violet", "pink",
+        "lime", "amber",
+    ];
+    let wanted = columns * rows;
+    let n = (3..=COLOURS.len())
+        .find(|&n| n * (n + 1) * (n + 2) / 6 >= wanted)
+        .unwrap_or(COLOURS.len());
+    // The sorted 3-colour multisets of the first n colours, in order.
+    let mut signatures = Vec::new();
+    for a in 0..n {
+        for b in a..n {
+            for c in b..n {
+                signatures.push([a, b, c]);
+            }
+        }
+    }
+    let mut map = demo_map(id, columns, rows, spacing_m);
+    map.palette = COLOURS[..n].iter().map(|s| (*s).into()).collect();
+    for (k, landmark) in map.landmarks.iter_mut().enumerate() {
+        let sig = signatures[k % signatures.len()];
+        for (led, c) in landmark.leds.iter_mut().zip(sig) {
+            led.colour = COLOURS[c].into();
+        }
+    }
+    map
+}
+
 /// A demo map: a grid of three-LED landmarks (red, green, blue in varying
 /// orders and mixes so their colour signatures differ) under a 2.8 m ceiling.
 pub fn demo_map(id: &str, columns: usize, rows: usize, spacing_m: f64) -> MapDocument {

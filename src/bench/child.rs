@@ -10,6 +10,7 @@ use std::time::Duration;
 use anyhow::Context;
 use asterism_server::Application;
 use asterism_server::config::Config;
+use asterism_server::secret::Secret;
 use serde::{Deserialize, Serialize};
 use tokio::io::{AsyncBufReadExt, AsyncReadExt, BufReader};
 use tokio::process::{Child, Command};
@@ -25,26 +26,64 @@ struct Ready {
 /// Longest the child may take to start listening, or to stop after its standard input closes.
 const DEADLINE: Duration = Duration::from_secs(60);
 
-/// A server running in a child process on a temporary database.
+/// How to start a child server; the defaults give a fresh temporary database on ephemeral ports.
+#[derive(Debug, Clone, Default)]
+pub struct ChildArgs {
+    /// The SQLite file (a temporary one when `None`).
+    pub db: Option<PathBuf>,
+    /// The first admin key of a fresh database (generated when `None`); the child reports it.
+    pub admin_key: Option<String>,
+    /// REST address (an ephemeral port of 127.0.0.1 when `None`).
+    pub http: Option<SocketAddr>,
+    /// gRPC address (an ephemeral port of 127.0.0.1 when `None`).
+    pub grpc: Option<SocketAddr>,
+    /// Keep a history row of every observation (`history.min_interval_ms = 0`).
+    pub every_observation: bool,
+}
+
+/// A server running in a child process.
 pub struct ChildServer {
     /// REST address.
     pub http: SocketAddr,
     /// gRPC address.
     pub grpc: SocketAddr,
-    /// The admin API key of the fresh database.
+    /// An admin API key.
     pub admin_key: String,
     child: Child,
-    _dir: tempfile::TempDir,
+    _dir: Option<tempfile::TempDir>,
 }
 
 impl ChildServer {
     /// Starts `EXE bench child-server` (`exe` is the `asterism` executable) on a fresh
-    /// database and waits until it listens.
+    /// temporary database and waits until it listens.
     pub async fn spawn(exe: &Path) -> anyhow::Result<Self> {
-        let dir = tempfile::tempdir()?;
-        let mut child = Command::new(exe)
-            .args(["bench", "child-server", "--db"])
-            .arg(dir.path().join("bench.db"))
+        Self::spawn_with(exe, &ChildArgs::default()).await
+    }
+
+    /// Starts `EXE bench child-server` as `args` say and waits until it listens.
+    pub async fn spawn_with(exe: &Path, args: &ChildArgs) -> anyhow::Result<Self> {
+        let (dir, db) = match &args.db {
+            Some(db) => (None, db.clone()),
+            None => {
+                let dir = tempfile::tempdir()?;
+                let db = dir.path().join("bench.db");
+                (Some(dir), db)
+            }
+        };
+        let mut cmd = Command::new(exe);
+        cmd.args(["bench", "child-server", "--db"]).arg(db);
+        if let Some(key) = &args.admin_key {
+            cmd.arg("--admin-key").arg(key);
+        }
+        for (flag, addr) in [("--http-addr", args.http), ("--grpc-addr", args.grpc)] {
+            if let Some(addr) = addr {
+                cmd.arg(flag).arg(addr.to_string());
+            }
+        }
+        if args.every_observation {
+            cmd.arg("--every-observation");
+        }
+        let mut child = cmd
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
@@ -65,6 +104,12 @@ impl ChildServer {
             child,
             _dir: dir,
         })
+    }
+
+    /// Kills the child with SIGKILL (no graceful stop, nothing flushed) and reaps it.
+    pub async fn kill(mut self) -> anyhow::Result<()> {
+        self.child.kill().await?;
+        Ok(())
     }
 
     /// The child's process id.
@@ -92,26 +137,49 @@ impl ChildServer {
     }
 }
 
-/// The child's side: a server on `db` (ephemeral ports of 127.0.0.1), its addresses and admin key
-/// printed as one JSON line, running until standard input closes.
-pub async fn child_main(db: &Path) -> anyhow::Result<()> {
-    let any = "127.0.0.1:0".parse()?;
-    let config = Config {
-        http_addr: any,
-        grpc_addr: any,
-        db: PathBuf::from(db),
+/// The child's flags (`asterism bench child-server …`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct ChildFlags {
+    /// Its SQLite file.
+    #[arg(long)]
+    pub db: PathBuf,
+    /// The first admin key of a fresh database.
+    #[arg(long)]
+    pub admin_key: Option<String>,
+    /// REST address.
+    #[arg(long, default_value = "127.0.0.1:0")]
+    pub http_addr: SocketAddr,
+    /// gRPC address.
+    #[arg(long, default_value = "127.0.0.1:0")]
+    pub grpc_addr: SocketAddr,
+    /// Keep a history row of every observation.
+    #[arg(long)]
+    pub every_observation: bool,
+}
+
+/// The child's side: a server as `flags` say, its addresses and an admin key printed as one
+/// JSON line, running until standard input closes.
+pub async fn child_main(flags: &ChildFlags) -> anyhow::Result<()> {
+    let mut config = Config {
+        http_addr: flags.http_addr,
+        grpc_addr: flags.grpc_addr,
+        db: flags.db.clone(),
+        admin_key: flags.admin_key.clone().map(Secret::new),
         ..Config::default()
     };
+    if flags.every_observation {
+        config.history.min_interval_ms = 0;
+    }
     let app = Application::build(config).await?;
+    let admin_key = match (&app.created_admin_key, &flags.admin_key) {
+        (Some(created), _) => created.expose().to_owned(),
+        (None, Some(given)) => given.clone(),
+        (None, None) => anyhow::bail!("the database has keys already: pass --admin-key"),
+    };
     let ready = Ready {
         http: app.http_addr(),
         grpc: app.grpc_addr(),
-        admin_key: app
-            .created_admin_key
-            .clone()
-            .context("admin key")?
-            .expose()
-            .to_owned(),
+        admin_key,
     };
     println!("{}", serde_json::to_string(&ready)?);
     app.run_until(async {

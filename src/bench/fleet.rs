@@ -19,7 +19,7 @@ use crate::bench::child::{ChildServer, cpu_seconds};
 use crate::bench::fanout::{FanoutReport, Subscribers};
 use crate::bench::readers::{ReadReport, Readers};
 use crate::link;
-use crate::synth::{SynthParams, SynthRobot, demo_map};
+use crate::synth::{SynthParams, SynthRobot, unique_map};
 
 /// Which server the robots stream to.
 #[derive(Debug, Clone)]
@@ -79,6 +79,9 @@ pub struct FleetReport {
     pub offered_per_s: f64,
     /// Throughput over what was offered.
     pub applied_share: f64,
+    /// Share of the answered observations whose pose came with a landmark fix (the full
+    /// identification and fix path ran).
+    pub fixed_share: f64,
     /// Which server: `child process` or the external address.
     pub server: String,
     /// The server's CPU time (user + system) while the robots streamed, seconds, when known.
@@ -198,6 +201,7 @@ fn check(opts: &FleetOptions) -> anyhow::Result<()> {
 struct Streamed {
     latencies: Vec<f64>,
     failed: u64,
+    fixed: u64,
     elapsed_s: f64,
     cpu_s: Option<f64>,
     reads: ReadReport,
@@ -211,7 +215,7 @@ pub async fn run(opts: &FleetOptions) -> anyhow::Result<FleetReport> {
     let api = format!("http://{http}/v1");
     // A run's own ids, so runs against one external server do not collide.
     let run_id = format!("{:06x}", store::now_ns() / 1000 % 0xff_ffff);
-    let map = demo_map(&format!("bench-hall-{run_id}"), 12, 12, 2.0);
+    let map = unique_map(&format!("bench-hall-{run_id}"), 12, 12, 2.0);
     let prefix = format!("bench-{run_id}");
     let tokens = register_as(&api, key, &map, opts.robots, &prefix).await?;
     // Robots connect a few at a time, as a fleet coming online does.
@@ -257,11 +261,12 @@ async fn stream_all(
     let started = Instant::now();
     let _ = go_tx.send(true);
     let readers = Readers::start(api, key, robots, opts.readers);
-    let (mut latencies, mut failed) = (Vec::new(), 0u64);
+    let (mut latencies, mut failed, mut fixed) = (Vec::new(), 0u64, 0u64);
     for t in tasks {
-        let (l, f) = t.await??;
+        let (l, f, x) = t.await??;
         latencies.extend(l);
         failed += f;
+        fixed += x;
     }
     let reads = readers.finish().await?;
     let elapsed_s = started.elapsed().as_secs_f64();
@@ -272,6 +277,7 @@ async fn stream_all(
     Ok(Streamed {
         latencies,
         failed,
+        fixed,
         elapsed_s,
         cpu_s,
         reads,
@@ -290,6 +296,7 @@ fn report(opts: &FleetOptions, s: Streamed, fanout: FanoutReport, server: String
         throughput_per_s: throughput,
         offered_per_s: offered,
         applied_share: throughput / offered,
+        fixed_share: s.fixed as f64 / answered.max(1) as f64,
         server,
         server_cpu_s: s.cpu_s,
         server_cpu_us_per_obs: s.cpu_s.map(|c| c * 1e6 / answered.max(1) as f64),
@@ -367,38 +374,39 @@ async fn register_as(
 }
 
 /// One robot: waits for the start and its phase, then streams at the
-/// rate; returns the latencies (ms) and the number of failed observations.
+/// rate; returns the latencies (ms), the number of failed observations and of those whose pose
+/// came with a landmark fix.
 async fn stream(
     mut session: link::LinkSession,
     mut robot: SynthRobot,
     opts: FleetOptions,
     mut go: watch::Receiver<bool>,
     phase: Duration,
-) -> anyhow::Result<(Vec<f64>, u64)> {
+) -> anyhow::Result<(Vec<f64>, u64, u64)> {
     let _ = go.wait_for(|g| *g).await;
     tokio::time::sleep(phase).await;
     let n = (opts.seconds * opts.rate_hz).ceil() as u64;
     let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / opts.rate_hz));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    let (mut latencies, mut failed) = (Vec::with_capacity(n as usize), 0u64);
+    let (mut latencies, mut failed, mut fixed) = (Vec::with_capacity(n as usize), 0u64, 0u64);
     for _ in 0..n {
         tick.tick().await;
         let sent = Instant::now();
         session.observe(robot.next_observation()).await?;
         let answers = session.answers().await?;
-        let posed = answers.iter().any(|m| {
-            matches!(
-                m.body,
-                Some(asterism_proto::v1::server_message::Body::Pose(_))
-            )
+        let pose = answers.iter().find_map(|m| match &m.body {
+            Some(asterism_proto::v1::server_message::Body::Pose(p)) => Some(p),
+            _ => None,
         });
-        if posed {
-            latencies.push(sent.elapsed().as_secs_f64() * 1e3);
-        } else {
-            failed += 1;
+        match pose {
+            Some(p) => {
+                latencies.push(sent.elapsed().as_secs_f64() * 1e3);
+                fixed += u64::from(p.fix.is_some());
+            }
+            None => failed += 1,
         }
     }
-    Ok((latencies, failed))
+    Ok((latencies, failed, fixed))
 }
 
 pub(crate) fn machine() -> String {
@@ -431,6 +439,8 @@ fn print_table(r: &FleetReport) {
         "applied of offered",
         r.applied_share * 100.0
     );
+    let fixed = r.fixed_share * 100.0;
+    println!("{:<28} {:>11.1}%", "answered with a fix", fixed);
     if let (Some(us), Some(cores)) = (r.server_cpu_us_per_obs, r.server_cores) {
         println!("{:<28} {:>12.1}", "server CPU per obs (µs)", us);
         println!("{:<28} {:>12.2}", "server cores busy", cores);

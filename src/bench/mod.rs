@@ -8,5 +8,6 @@ pub mod metrics;
 pub mod plots;
 pub mod readers;
 pub mod server;
+pub mod soak;
 pub mod vision;
 pub mod writes;

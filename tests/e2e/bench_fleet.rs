@@ -40,6 +40,7 @@ async fn the_fleet_benchmark_measures_a_small_fleet_and_writes_json() {
         .expect("the child's CPU time is read");
     assert!((0.0..1e6).contains(&cpu), "{cpu}");
     assert!(report.applied_share > 0.5, "{}", report.applied_share);
+    assert!(report.fixed_share > 0.5, "robots localize: {}", report.fixed_share);
     assert!(report.reads.reads > 0, "{:?}", report.reads);
     assert_eq!(report.reads.failed, 0);
     let written: serde_json::Value =
@@ -126,4 +127,28 @@ async fn the_writes_benchmark_times_concurrent_map_edits() {
             .to_string()
             .contains("--writers")
     );
+}
+
+/// `bench soak` for a few seconds: robots reconnect, the server is killed with SIGKILL and
+/// restarted half-way, and every acknowledged observation is in the stored history once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_soak_benchmark_loses_and_duplicates_nothing_through_a_crash() {
+    use asterism::bench::soak::{SoakOptions, run};
+    let opts = SoakOptions {
+        exe: std::path::PathBuf::from(env!("CARGO_BIN_EXE_asterism")),
+        robots: 3,
+        minutes: 0.15,
+        rate_hz: 10.0,
+        sample_s: 1.0,
+        seed: 7,
+        json: None,
+    };
+    let r = run(&opts).await.expect("soak runs");
+    assert!(r.acknowledged > 100, "{r:?}");
+    assert_eq!((r.lost, r.duplicated), (0, 0), "{r:?}");
+    assert!(r.connections >= 6, "each robot reconnects after the restart: {r:?}");
+    assert!(r.samples.iter().any(|s| s.run == 2), "the second server was sampled");
+    assert!(r.max_fds > 0);
+    let bad = SoakOptions { robots: 0, ..opts };
+    assert!(run(&bad).await.unwrap_err().to_string().contains("--robots"));
 }
