@@ -86,6 +86,23 @@ pub fn decode(data: &[u8]) -> Result<Vec<u8>, CobsError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::collection::vec;
+    use proptest::prelude::*;
+    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+
+    /// A fixed-seed runner (ChaCha, constant seed, no failure files) for the fuzz properties.
+    fn fuzz_runner(cases: u32, seed: u8) -> TestRunner {
+        let config = Config {
+            cases,
+            rng_algorithm: RngAlgorithm::ChaCha,
+            failure_persistence: None,
+            ..Config::default()
+        };
+        TestRunner::new_with_rng(
+            config,
+            TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]),
+        )
+    }
 
     fn encoded(data: &[u8]) -> Vec<u8> {
         let mut out = Vec::new();
@@ -134,5 +151,73 @@ mod tests {
                 available: 3
             })
         );
+    }
+
+    /// Fuzz: any byte string either decodes (then it held no zero, the output is no longer than
+    /// the input and re-encodes to a string that decodes to it again) or is refused with an
+    /// offset that points at the faulty byte inside it. 2000 cases, fixed seed.
+    #[test]
+    fn fuzz_arbitrary_bytes_decode_or_name_the_offset() {
+        // Raw bytes, and bytes with few zeros and many short block codes, so that more strings
+        // get past the first block.
+        let byte = prop_oneof![
+            6 => 1u8..=255,
+            1 => Just(0u8),
+            4 => 1u8..8,
+            1 => Just(0xFFu8),
+        ];
+        let data = prop_oneof![vec(any::<u8>(), 0..600), vec(byte, 0..600)];
+        fuzz_runner(2000, 0xC0)
+            .run(&data, |data| {
+                match decode(&data) {
+                    Ok(out) => {
+                        prop_assert!(!data.contains(&0));
+                        prop_assert!(out.len() <= data.len());
+                        prop_assert_eq!(decode(&encoded(&out)), Ok(out.clone()));
+                    }
+                    Err(err) => {
+                        prop_assert!(err.to_string().contains("offset"), "{}", err);
+                        match err {
+                            CobsError::ZeroByte { offset } => {
+                                prop_assert!(offset < data.len());
+                                prop_assert_eq!(data[offset], 0);
+                            }
+                            CobsError::Truncated {
+                                offset,
+                                needed,
+                                available,
+                            } => {
+                                prop_assert!(offset < data.len());
+                                prop_assert_eq!(usize::from(data[offset]), needed);
+                                prop_assert_eq!(available, data.len() - offset);
+                                prop_assert!(needed > available);
+                            }
+                        }
+                    }
+                }
+                Ok(())
+            })
+            .unwrap();
+    }
+
+    /// Fuzz: every byte string round-trips, its encoding holds no zero and costs at most one
+    /// byte per started 254-byte run. 2000 cases, fixed seed.
+    #[test]
+    fn fuzz_round_trip_of_arbitrary_data() {
+        let data = prop_oneof![
+            vec(any::<u8>(), 0..1200),
+            vec(prop_oneof![Just(0u8), 1u8..=255], 0..1200),
+            // Long zero-free runs: the 0xFF block code and its boundaries.
+            vec(1u8..=255, 250..800),
+        ];
+        fuzz_runner(2000, 0xC1)
+            .run(&data, |data| {
+                let enc = encoded(&data);
+                prop_assert!(!enc.contains(&0));
+                prop_assert!(enc.len() <= data.len() + data.len() / 254 + 1);
+                prop_assert_eq!(decode(&enc), Ok(data));
+                Ok(())
+            })
+            .unwrap();
     }
 }

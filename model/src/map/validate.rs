@@ -145,6 +145,11 @@ pub fn check_landmark(
             format!("{path}.leds"),
             format!("a landmark needs {MIN_LEDS}–{MAX_LEDS} LEDs, found {n}"),
         ));
+        // Checking each LED (and each pair) of an oversized landmark would only multiply the
+        // errors, quadratically for the pairs.
+        if n > MAX_LEDS {
+            return;
+        }
     }
     let mut all_finite = true;
     for (j, led) in landmark.leds.iter().enumerate() {

@@ -311,7 +311,12 @@ struct Counts {
 /// The status a broken inbound stream ends with: bytes that do not decode as the protocol's
 /// messages are the edge's fault (INVALID_ARGUMENT), not the server's (tonic says INTERNAL).
 fn inbound_status(status: Status) -> Status {
-    if status.code() == tonic::Code::Internal && status.message().contains("decode") {
+    // tonic reports what the edge framed wrong as INTERNAL: a message that does not decode, a
+    // truncated one ("Unexpected EOF decoding stream"), a compression flag without (or with an
+    // unknown) `grpc-encoding`.
+    let framing = ["decod", "compress", "grpc-encoding"];
+    let message = status.message().to_ascii_lowercase();
+    if status.code() == tonic::Code::Internal && framing.iter().any(|f| message.contains(f)) {
         Status::invalid_argument(format!("a message does not decode: {}", status.message()))
     } else {
         status

@@ -271,9 +271,12 @@ impl Camera {
             ));
         }
         for (f, v) in [("camera.fx", self.fx), ("camera.fy", self.fy)] {
-            positive(f, v)?;
+            in_range(f, v, 1.0, 100_000.0)?;
         }
-        finite("camera.cx", &[self.cx, self.cy])?;
+        // The principal point lies within a frame's width (height) of the image.
+        let (w, h) = (f64::from(self.width), f64::from(self.height));
+        in_range("camera.cx", self.cx, -w, 2.0 * w)?;
+        in_range("camera.cy", self.cy, -h, 2.0 * h)?;
         finite("camera.distortion", &self.distortion)?;
         let max = match self.model {
             DistortionModel::Pinhole => 0,
@@ -420,11 +423,14 @@ impl CalibrationError {
             -0.1,
             0.1,
         )?;
-        finite("camera.calibration_error.principal_px", &self.principal_px)?;
-        finite(
-            "camera.calibration_error.mount_tilt_rad",
-            &self.mount_tilt_rad,
-        )
+        // A residual, not a recalibration: a few pixels and a few degrees at most.
+        for v in self.principal_px {
+            in_range("camera.calibration_error.principal_px", v, -100.0, 100.0)?;
+        }
+        for v in self.mount_tilt_rad {
+            in_range("camera.calibration_error.mount_tilt_rad", v, -0.2, 0.2)?;
+        }
+        Ok(())
     }
 }
 

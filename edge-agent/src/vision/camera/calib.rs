@@ -86,7 +86,13 @@ impl CameraModel {
         }
         let k_inv = k
             .try_inverse()
-            .ok_or_else(|| invalid("camera_matrix", "is singular"))?;
+            .filter(|inv| inv.iter().all(|v| v.is_finite()))
+            .ok_or_else(|| {
+                invalid(
+                    "camera_matrix",
+                    "is singular or too large to invert in floating point",
+                )
+            })?;
         let field_limit = model.field_limit();
         Ok(Self {
             width,
