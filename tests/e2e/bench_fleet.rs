@@ -40,7 +40,11 @@ async fn the_fleet_benchmark_measures_a_small_fleet_and_writes_json() {
         .expect("the child's CPU time is read");
     assert!((0.0..1e6).contains(&cpu), "{cpu}");
     assert!(report.applied_share > 0.5, "{}", report.applied_share);
-    assert!(report.fixed_share > 0.5, "robots localize: {}", report.fixed_share);
+    assert!(
+        report.fixed_share > 0.5,
+        "robots localize: {}",
+        report.fixed_share
+    );
     assert!(report.reads.reads > 0, "{:?}", report.reads);
     assert_eq!(report.reads.failed, 0);
     let written: serde_json::Value =
@@ -146,9 +150,21 @@ async fn the_soak_benchmark_loses_and_duplicates_nothing_through_a_crash() {
     let r = run(&opts).await.expect("soak runs");
     assert!(r.acknowledged > 100, "{r:?}");
     assert_eq!((r.lost, r.duplicated), (0, 0), "{r:?}");
-    assert!(r.connections >= 6, "each robot reconnects after the restart: {r:?}");
-    assert!(r.samples.iter().any(|s| s.run == 2), "the second server was sampled");
+    assert!(
+        r.connections >= 6,
+        "each robot reconnects after the restart: {r:?}"
+    );
+    assert!(
+        r.samples.iter().any(|s| s.run == 2),
+        "the second server was sampled"
+    );
     assert!(r.max_fds > 0);
     let bad = SoakOptions { robots: 0, ..opts };
-    assert!(run(&bad).await.unwrap_err().to_string().contains("--robots"));
+    assert!(
+        run(&bad)
+            .await
+            .unwrap_err()
+            .to_string()
+            .contains("--robots")
+    );
 }
