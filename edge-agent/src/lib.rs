@@ -26,6 +26,8 @@ pub mod agent;
 pub mod camera;
 pub mod cli;
 pub mod config;
+#[cfg(test)]
+mod fuzzing;
 pub mod link;
 pub mod sim;
 pub mod trigger;

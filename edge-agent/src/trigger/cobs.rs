@@ -88,21 +88,6 @@ mod tests {
     use super::*;
     use proptest::collection::vec;
     use proptest::prelude::*;
-    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
-
-    /// A fixed-seed runner (ChaCha, constant seed, no failure files) for the fuzz properties.
-    fn fuzz_runner(cases: u32, seed: u8) -> TestRunner {
-        let config = Config {
-            cases,
-            rng_algorithm: RngAlgorithm::ChaCha,
-            failure_persistence: None,
-            ..Config::default()
-        };
-        TestRunner::new_with_rng(
-            config,
-            TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]),
-        )
-    }
 
     fn encoded(data: &[u8]) -> Vec<u8> {
         let mut out = Vec::new();
@@ -167,7 +152,7 @@ mod tests {
             1 => Just(0xFFu8),
         ];
         let data = prop_oneof![vec(any::<u8>(), 0..600), vec(byte, 0..600)];
-        fuzz_runner(2000, 0xC0)
+        crate::fuzzing::fuzz_runner(2000, 0xC0)
             .run(&data, |data| {
                 match decode(&data) {
                     Ok(out) => {
@@ -210,7 +195,7 @@ mod tests {
             // Long zero-free runs: the 0xFF block code and its boundaries.
             vec(1u8..=255, 250..800),
         ];
-        fuzz_runner(2000, 0xC1)
+        crate::fuzzing::fuzz_runner(2000, 0xC1)
             .run(&data, |data| {
                 let enc = encoded(&data);
                 prop_assert!(!enc.contains(&0));

@@ -3,7 +3,6 @@ use crate::sim::camera::camera_model;
 use crate::sim::scenarios;
 use proptest::collection::vec;
 use proptest::prelude::*;
-use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 use std::path::Path;
 
 const BUNDLED: [&str; 8] = [
@@ -133,19 +132,6 @@ const TOKENS: &[&str] = &[
     "\t",
 ];
 
-fn runner(seed: u8) -> TestRunner {
-    let config = Config {
-        cases: 2000,
-        rng_algorithm: RngAlgorithm::ChaCha,
-        failure_persistence: None,
-        ..Config::default()
-    };
-    TestRunner::new_with_rng(
-        config,
-        TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]),
-    )
-}
-
 /// The loader's contract on any text: no panic; a refusal says what broke (a range rule
 /// names its field path); a loaded scenario validates again and its camera builds.
 fn check_parse(text: &str) -> Result<(), TestCaseError> {
@@ -271,7 +257,9 @@ fn fuzz_arbitrary_text_loads_or_names_the_problem() {
         "[a-z_=\\[\\]{}0-9., \\n#'\"-]{0,300}",
         soup,
     ];
-    runner(0x5C).run(&text, |text| check_parse(&text)).unwrap();
+    crate::fuzzing::fuzz_runner(2000, 0x5C)
+        .run(&text, |text| check_parse(&text))
+        .unwrap();
 }
 
 /// Fuzz: every bundled scenario mutated by 1–8 edits (tokens inserted, characters deleted
@@ -284,7 +272,7 @@ fn fuzz_mutated_bundled_scenarios_load_or_name_the_problem() {
         check_parse(text).unwrap();
     }
     let input = (0..BUNDLED.len(), vec(edit(), 1..8));
-    runner(0x5D)
+    crate::fuzzing::fuzz_runner(2000, 0x5D)
         .run(&input, |(which, edits)| {
             let mut text = BUNDLED[which].to_owned();
             for e in &edits {
@@ -350,7 +338,7 @@ fn fuzz_extreme_values_in_well_formed_scenarios() {
     ];
     let values = vec((prop::sample::select(FIELDS), number), 1..4);
     let input = (prop::option::of(0..BUNDLED.len()), values);
-    runner(0x5E)
+    crate::fuzzing::fuzz_runner(2000, 0x5E)
         .run(&input, |(which, values)| {
             let base = which.map_or("", |i| BUNDLED[i]);
             let mut doc: toml_edit::DocumentMut = base.parse().expect("bundled TOML");

@@ -2,22 +2,8 @@ use super::{body_with, decode_all};
 use crate::trigger::protocol::*;
 use proptest::collection::vec;
 use proptest::prelude::*;
-use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 
 const CASES: u32 = 2000;
-
-fn runner(seed: u8) -> TestRunner {
-    let config = Config {
-        cases: CASES,
-        rng_algorithm: RngAlgorithm::ChaCha,
-        failure_persistence: None,
-        ..Config::default()
-    };
-    TestRunner::new_with_rng(
-        config,
-        TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]),
-    )
-}
 
 /// Text of at most `max` bytes of UTF-8, any characters.
 fn text(max: usize) -> impl Strategy<Value = String> {
@@ -134,7 +120,7 @@ fn check_decoded(frame: &Frame) -> Result<(), TestCaseError> {
 #[test]
 fn fuzz_valid_frames_round_trip_in_any_chunking() {
     let input = (vec(frame(), 1..6), vec(1usize..40, 1..8));
-    runner(0x71)
+    crate::fuzzing::fuzz_runner(CASES, 0x71)
         .run(&input, |(frames, sizes)| {
             let mut wire = Vec::new();
             for f in &frames {
@@ -160,7 +146,7 @@ fn fuzz_valid_frames_round_trip_in_any_chunking() {
 fn fuzz_arbitrary_streams_never_panic_and_resync() {
     let stream = prop_oneof![vec(any::<u8>(), 0..800), vec(wire_byte(), 0..800)];
     let input = (stream, vec(1usize..300, 1..8), frame());
-    runner(0x72)
+    crate::fuzzing::fuzz_runner(CASES, 0x72)
         .run(&input, |(stream, sizes, after)| {
             let whole = decode_all(&stream);
             let mut bytewise = Vec::new();
@@ -205,7 +191,7 @@ fn fuzz_bodies_with_a_valid_crc_decode_or_name_the_fault() {
     ];
     let declared = prop_oneof![4 => Just(None), 1 => any::<u8>().prop_map(Some)];
     let input = (version, kind, any::<u16>(), payload, declared);
-    runner(0x73)
+    crate::fuzzing::fuzz_runner(CASES, 0x73)
         .run(&input, |(version, kind, seq, payload, declared)| {
             let [s0, s1] = seq.to_le_bytes();
             let declared = declared.unwrap_or(payload.len() as u8);
@@ -299,7 +285,7 @@ fn fuzz_mutated_frames_never_panic_and_the_next_frame_decodes() {
         (any::<usize>(), any::<u8>()).prop_map(|(i, b)| Edit::Set(i, b)),
     ];
     let input = (vec(frame(), 1..4), vec(edit, 1..6), frame());
-    runner(0x74)
+    crate::fuzzing::fuzz_runner(CASES, 0x74)
         .run(&input, |(frames, edits, after)| {
             let mut wire = Vec::new();
             for f in &frames {

@@ -3,7 +3,6 @@ use crate::vision::Projection;
 use approx::assert_relative_eq;
 use proptest::collection::vec;
 use proptest::prelude::*;
-use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 
 fn fixture(name: &str) -> String {
     let path = format!(
@@ -261,19 +260,6 @@ const TOKENS: &[&str] = &[
     "\r\n",
 ];
 
-fn fuzz_runner(cases: u32, seed: u8) -> TestRunner {
-    let config = Config {
-        cases,
-        rng_algorithm: RngAlgorithm::ChaCha,
-        failure_persistence: None,
-        ..Config::default()
-    };
-    TestRunner::new_with_rng(
-        config,
-        TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]),
-    )
-}
-
 /// The parser's contract on any text: no panic; an error names a known key (or says why
 /// the text is not YAML); a parsed camera passes its own validation again and projects
 /// without panicking.
@@ -430,7 +416,7 @@ fn fuzz_arbitrary_text_parses_or_names_the_problem() {
         "[a-z_:\\[\\]{}0-9., \\n#&*!%'\"-]{0,300}",
         soup,
     ];
-    fuzz_runner(2000, 0xCA)
+    crate::fuzzing::fuzz_runner(2000, 0xCA)
         .run(&text, |text| check_parse(&text))
         .unwrap();
 }
@@ -446,7 +432,7 @@ fn fuzz_mutated_calibration_files_parse_or_name_the_problem() {
         check_parse(t).unwrap();
     }
     let input = (0..texts.len(), vec(edit(), 1..8));
-    fuzz_runner(2000, 0xCB)
+    crate::fuzzing::fuzz_runner(2000, 0xCB)
         .run(&input, |(which, edits)| {
             let mut text = texts[which].clone();
             for e in &edits {
@@ -493,7 +479,7 @@ fn fuzz_extreme_values_in_a_well_formed_file() {
     let d = d_len.prop_flat_map(move |n| vec(coefficient((-0.5f64..0.5).boxed()), n));
     let model = prop::sample::select(vec!["plumb_bob", "equidistant", "fisheye", "radtan"]);
     let input = ((size(), size()), k, model, d);
-    fuzz_runner(2000, 0xCC)
+    crate::fuzzing::fuzz_runner(2000, 0xCC)
         .run(&input, |((w, h), k, model, d)| {
             // `{:?}` writes NaN and inf, which the YAML reader sees as strings; both are
             // refused by the number rules.
