@@ -48,6 +48,10 @@ enum Bench {
         /// Seconds of writing.
         #[arg(long, default_value_t = 10.0)]
         seconds: f64,
+        /// Edits per second each writer offers, on a fixed schedule; 0 (the default) writes
+        /// back to back, which measures the queue at saturation.
+        #[arg(long, default_value_t = 0.0)]
+        rate: f64,
         /// Write the report as JSON here.
         #[arg(long)]
         json: Option<std::path::PathBuf>,
@@ -247,12 +251,14 @@ async fn bench(b: Bench) -> anyhow::Result<()> {
         Bench::Writes {
             writers,
             seconds,
+            rate,
             json,
         } => {
             let opts = asterism::bench::writes::WritesOptions {
                 exe: std::env::current_exe()?,
                 writers,
                 seconds,
+                rate,
                 json,
             };
             asterism::bench::writes::run(&opts).await.map(drop)

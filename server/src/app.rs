@@ -159,6 +159,7 @@ impl Application {
         let (grpc_in, grpc_accept) =
             tls::accept(self.grpc, self.tls.clone(), (Side::Grpc, true), conn_limits)?;
         let reload = tls::reload_on_hangup(self.tls.clone());
+        let checkpointer = self.state.store.spawn_checkpointer();
         let mqtt = self.config.mqtt.enabled.then(|| {
             tracing::info!(host = %self.config.mqtt.host, port = self.config.mqtt.port, version = %self.config.mqtt.version, "VDA 5050 over MQTT on");
             vda5050::spawn(
@@ -212,7 +213,7 @@ impl Application {
         }
         self.state.fleet.shutdown().await;
         finish("gRPC", grpc_server).await;
-        for task in [http_accept, grpc_accept, reload] {
+        for task in [http_accept, grpc_accept, reload, checkpointer] {
             task.abort();
         }
         drop(self.state.fleet);

@@ -22,6 +22,9 @@ pub struct WritesOptions {
     pub writers: usize,
     /// Seconds of writing.
     pub seconds: f64,
+    /// Edits per second per writer on a fixed schedule (a map creation and deletion count as
+    /// one round's extra); 0 writes back to back.
+    pub rate: f64,
     /// Where to write the JSON report.
     pub json: Option<PathBuf>,
 }
@@ -42,6 +45,8 @@ pub struct EditReport {
 pub struct WritesReport {
     /// Concurrent writers.
     pub writers: usize,
+    /// Offered edit rounds per second per writer; 0 for back to back.
+    pub rate: f64,
     /// `PUT /v1/maps/{id}/landmarks/{lid}`.
     pub landmark_edits: EditReport,
     /// `POST /v1/maps` then `DELETE /v1/maps/{id}`, each timed.
@@ -71,6 +76,10 @@ pub async fn run(opts: &WritesOptions) -> anyhow::Result<WritesReport> {
         opts.seconds > 0.0 && opts.seconds <= 600.0,
         "--seconds must be in (0, 600]"
     );
+    anyhow::ensure!(
+        opts.rate.is_finite() && (0.0..=1000.0).contains(&opts.rate),
+        "--rate must be in [0, 1000] edits per second"
+    );
     let server = ChildServer::spawn(&opts.exe).await?;
     let api = format!("http://{}/v1", server.http);
     let client = reqwest::Client::new();
@@ -92,7 +101,7 @@ pub async fn run(opts: &WritesOptions) -> anyhow::Result<WritesReport> {
                 api.clone(),
                 server.admin_key.clone(),
                 w,
-                until,
+                Schedule::new(opts, w, started, until),
             ))
         })
         .collect();
@@ -108,6 +117,7 @@ pub async fn run(opts: &WritesOptions) -> anyhow::Result<WritesReport> {
     server.stop().await?;
     let report = WritesReport {
         writers: opts.writers,
+        rate: opts.rate,
         edits_per_s: (all.edits.len() + all.churn.len()) as f64 / elapsed,
         landmark_edits: EditReport {
             ok: all.edits.len() as u64,
@@ -155,20 +165,56 @@ async fn timed<F: Future<Output = anyhow::Result<()>>>(f: F, ok: &mut Vec<f64>, 
     }
 }
 
-/// One writer: edits its map's first landmark until `until`, every tenth round also creating
-/// and deleting a map of its own.
+/// When a writer writes.
+#[derive(Clone, Copy)]
+struct Schedule {
+    /// The end of the run.
+    until: Instant,
+    /// Time between rounds' starts; `None` for back to back.
+    period: Option<Duration>,
+    /// The first round's start: writers are spread over one period, so that a fixed rate is not
+    /// offered in bursts.
+    first: Instant,
+}
+
+impl Schedule {
+    /// Writer `w`'s schedule.
+    fn new(opts: &WritesOptions, w: usize, started: Instant, until: Instant) -> Self {
+        let period = (opts.rate > 0.0).then(|| Duration::from_secs_f64(1.0 / opts.rate));
+        let first = started
+            + period
+                .unwrap_or_default()
+                .mul_f64(w as f64 / opts.writers as f64);
+        Self {
+            until,
+            period,
+            first,
+        }
+    }
+}
+
+/// One writer: edits its map's first landmark until the schedule ends, every tenth round also
+/// creating and deleting a map of its own.
 async fn writer(
     client: reqwest::Client,
     api: String,
     key: String,
     w: usize,
-    until: Instant,
+    schedule: Schedule,
 ) -> Timings {
     let mut t = Timings::default();
     let mut landmark = map(w, "w").landmarks.remove(0);
     let churn = map(w, "churn");
     let mut round = 0u64;
-    while Instant::now() < until {
+    let mut next = schedule.first;
+    while Instant::now() < schedule.until {
+        if let Some(period) = schedule.period {
+            if next >= schedule.until {
+                break;
+            }
+            tokio::time::sleep_until(next.into()).await;
+            next += period;
+        }
         round += 1;
         // A few millimetres either way: a correction an operator would make.
         let dx = if round.is_multiple_of(2) {
@@ -203,8 +249,13 @@ async fn writer(
 }
 
 fn print_table(r: &WritesReport) {
+    let offered = if r.rate > 0.0 {
+        format!("{} rounds/s each", r.rate)
+    } else {
+        "back to back".to_owned()
+    };
     println!(
-        "asterism bench writes — {} concurrent writers ({})",
+        "asterism bench writes — {} concurrent writers, {offered} ({})",
         r.writers, r.machine
     );
     println!(

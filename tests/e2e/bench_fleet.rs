@@ -112,6 +112,7 @@ async fn the_writes_benchmark_times_concurrent_map_edits() {
         exe: std::path::PathBuf::from(env!("CARGO_BIN_EXE_asterism")),
         writers: 4,
         seconds: 1.0,
+        rate: 0.0,
         json: Some(json.clone()),
     };
     let report = run(&opts).await.expect("benchmark runs");
@@ -123,6 +124,15 @@ async fn the_writes_benchmark_times_concurrent_map_edits() {
     let written: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(written["writers"], 4);
+    // At a fixed rate each writer starts at most `rate × seconds` rounds.
+    let paced = WritesOptions {
+        rate: 20.0,
+        json: None,
+        ..opts.clone()
+    };
+    let report = run(&paced).await.expect("paced benchmark runs");
+    let n = report.landmark_edits.ok;
+    assert!((40..=80).contains(&n), "{n} edits at 4 × 20 per second");
     let bad = WritesOptions { writers: 0, ..opts };
     assert!(
         run(&bad)

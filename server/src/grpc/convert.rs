@@ -32,11 +32,30 @@ fn invalid(field: impl Into<String>, message: impl Into<String>) -> ObsError {
     ObsError::invalid(field, message)
 }
 
-fn finite(field: &str, v: f64) -> Result<f64, ObsError> {
+/// A field's path in an error, named only when there is an error: the checks run for every
+/// field of every observation, and formatting paths such as `leds[3].bearing_x` up front costs
+/// an allocation each.
+trait FieldPath {
+    fn path(self) -> String;
+}
+
+impl FieldPath for &str {
+    fn path(self) -> String {
+        self.to_owned()
+    }
+}
+
+impl<F: FnOnce() -> String> FieldPath for F {
+    fn path(self) -> String {
+        self()
+    }
+}
+
+fn finite(field: impl FieldPath, v: f64) -> Result<f64, ObsError> {
     if v.is_finite() {
         Ok(v)
     } else {
-        Err(invalid(field, "must be a finite number"))
+        Err(invalid(field.path(), "must be a finite number"))
     }
 }
 
@@ -181,27 +200,27 @@ pub fn observation(
 
 /// Validates a cumulative odometry pose; `field` is `wheel_odometry` or `visual_odometry`.
 fn odometry(field: &str, o: &pb::Odometry) -> Result<OdomReading, ObsError> {
-    let x = finite(&format!("{field}.x"), o.x)?;
-    let y = finite(&format!("{field}.y"), o.y)?;
-    let theta = finite(&format!("{field}.theta"), o.theta)?;
+    let x = finite(|| format!("{field}.x"), o.x)?;
+    let y = finite(|| format!("{field}.y"), o.y)?;
+    let theta = finite(|| format!("{field}.theta"), o.theta)?;
     if x.abs() > MAX_ODOM_M || y.abs() > MAX_ODOM_M || theta.abs() > 4.0 {
         return Err(invalid(field, "position within ±1e6 m and θ within ±4 rad"));
     }
-    let cov = covariance(&format!("{field}.covariance"), &o.covariance)?;
+    let cov = covariance(|| format!("{field}.covariance"), &o.covariance)?;
     Ok(OdomReading { x, y, theta, cov })
 }
 
 /// A 9-value row-major covariance, checked by the filter's rules; errors name `field`.
-fn covariance(field: &str, v: &[f64]) -> Result<Matrix3<f64>, ObsError> {
-    crate::filter::check_covariance(v).map_err(|e| invalid(field, e.to_string()))
+fn covariance(field: impl FieldPath, v: &[f64]) -> Result<Matrix3<f64>, ObsError> {
+    crate::filter::check_covariance(v).map_err(|e| invalid(field.path(), e.to_string()))
 }
 
 fn led(i: usize, d: &pb::LedDetection) -> Result<LedInput, ObsError> {
     let path = |f: &str| format!("leds[{i}].{f}");
     let b = Vector3::new(
-        finite(&path("bearing_x"), d.bearing_x)?,
-        finite(&path("bearing_y"), d.bearing_y)?,
-        finite(&path("bearing_z"), d.bearing_z)?,
+        finite(|| path("bearing_x"), d.bearing_x)?,
+        finite(|| path("bearing_y"), d.bearing_y)?,
+        finite(|| path("bearing_z"), d.bearing_z)?,
     );
     let norm = b.norm();
     if (norm - 1.0).abs() > BEARING_NORM_TOLERANCE {
@@ -226,7 +245,7 @@ fn led(i: usize, d: &pb::LedDetection) -> Result<LedInput, ObsError> {
     if !area.is_finite() || area < 0.0 {
         return Err(invalid(path("area_px"), "must be a finite area ≥ 0"));
     }
-    let sigma = finite(&path("sigma"), d.sigma)?;
+    let sigma = finite(|| path("sigma"), d.sigma)?;
     if !(MIN_SIGMA_RAD..=MAX_SIGMA_RAD).contains(&sigma) {
         return Err(invalid(
             path("sigma"),

@@ -14,7 +14,7 @@ use utoipa_axum::routes;
 use super::{ApiJson, AppState};
 use crate::error::{ApiError, ErrorBody, FieldError};
 use crate::fleet::MapSnapshot;
-use crate::store::StoreError;
+use crate::store::{LandmarkEdit, StoreError};
 use asterism_model::map::{self, Landmark, MapDocument, MapSummary, Warning};
 
 pub(super) fn routes() -> OpenApiRouter<AppState> {
@@ -132,19 +132,37 @@ async fn replace(
         ));
     }
     let _guard = state.locks.map(&id).await;
-    store_map(&state, doc).await.map(Json)
+    store_map(&state, doc, Write::Whole).await.map(Json)
 }
 
-/// Validates and stores a replacement document, then hands it to the fleet.
-async fn store_map(state: &AppState, doc: MapDocument) -> Result<MapChanged, ApiError> {
+/// How a changed document reaches the database.
+#[derive(Clone, Copy)]
+enum Write<'a> {
+    /// The whole document replaces the stored one.
+    Whole,
+    /// Only one landmark changed: its rows alone are written.
+    Landmark(LandmarkEdit<'a>),
+}
+
+/// Validates and stores a changed document, then hands it to the fleet. The caller holds the
+/// map's lock.
+async fn store_map(
+    state: &AppState,
+    doc: MapDocument,
+    write: Write<'_>,
+) -> Result<MapChanged, ApiError> {
     let (warnings, mut snapshot) = validate(&doc)?;
-    let version = match state.store.replace_map(&doc).await {
+    let stored = match write {
+        Write::Whole => state.store.replace_map(&doc).await,
+        Write::Landmark(edit) => state.store.edit_landmark(&doc.id, edit).await,
+    };
+    let version = match stored {
         Err(StoreError::NotFound) => return Err(ApiError::not_found("map", &doc.id)),
         other => other.map_err(store_error)?,
     };
     snapshot.version = version;
     state.fleet.set_map(snapshot);
-    tracing::info!(map = %doc.id, version, landmarks = doc.landmarks.len(), "map replaced");
+    tracing::info!(map = %doc.id, version, landmarks = doc.landmarks.len(), "map changed");
     Ok(MapChanged {
         map: doc,
         version,
@@ -223,7 +241,9 @@ async fn add_landmark(
         )));
     }
     doc.landmarks.push(landmark);
-    Ok((StatusCode::CREATED, Json(store_map(&state, doc).await?)))
+    let added = doc.landmarks.last().cloned().expect("just pushed");
+    let changed = store_map(&state, doc, Write::Landmark(LandmarkEdit::Add(&added))).await?;
+    Ok((StatusCode::CREATED, Json(changed)))
 }
 
 /// Replaces one landmark of a map.
@@ -253,8 +273,14 @@ async fn update_landmark(
         .iter_mut()
         .find(|l| l.id == landmark_id)
         .ok_or_else(|| ApiError::not_found("landmark", &landmark_id))?;
-    *slot = landmark;
-    store_map(&state, doc).await.map(Json)
+    *slot = landmark.clone();
+    store_map(
+        &state,
+        doc,
+        Write::Landmark(LandmarkEdit::Replace(&landmark)),
+    )
+    .await
+    .map(Json)
 }
 
 /// Deletes one landmark of a map.
@@ -275,7 +301,12 @@ async fn delete_landmark(
     if doc.landmarks.len() == before {
         return Err(ApiError::not_found("landmark", &landmark_id));
     }
-    store_map(&state, doc).await?;
+    store_map(
+        &state,
+        doc,
+        Write::Landmark(LandmarkEdit::Delete(&landmark_id)),
+    )
+    .await?;
     Ok(StatusCode::NO_CONTENT)
 }
 

@@ -76,7 +76,7 @@ impl Store {
         .bind(key.role.as_str())
         .bind(&key.key_hash)
         .bind(key.created_ns)
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await;
         match res {
             Err(e) if is_unique_violation(&e) => Err(StoreError::Exists),
@@ -93,7 +93,7 @@ impl Store {
              (SELECT COUNT(*) FROM api_keys WHERE role = 'admin') > 1)",
         )
         .bind(id)
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await?;
         if done.rows_affected() == 1 {
             return Ok(());

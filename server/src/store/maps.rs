@@ -97,7 +97,7 @@ impl Store {
 
     /// Stores a new map; `Exists` if the id is taken. Returns its version.
     pub async fn insert_map(&self, doc: &MapDocument) -> Result<i64, StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.writer.begin().await?;
         let now = now_ns();
         let palette = serde_json::to_string(&doc.palette).unwrap_or_else(|_| "[]".into());
         let res = sqlx::query(
@@ -125,7 +125,7 @@ impl Store {
     /// Replaces an existing map whole; `NotFound` if there is none. Returns the
     /// new version.
     pub async fn replace_map(&self, doc: &MapDocument) -> Result<i64, StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.writer.begin().await?;
         let palette = serde_json::to_string(&doc.palette).unwrap_or_else(|_| "[]".into());
         let version: Option<i64> = sqlx::query_scalar(
             "UPDATE maps SET name = ?, palette = ?, max_led_spread_m = ?, survey_sigma_m = ?, \
@@ -149,12 +149,72 @@ impl Store {
         Ok(version)
     }
 
+    /// One landmark's change, written as that landmark's rows only (so an edit costs the same
+    /// in a map of 10 landmarks as in one of 10,000), with the map's version bumped in the same
+    /// transaction. `NotFound` when the map (or, for a replacement or deletion, the landmark)
+    /// does not exist. Returns the new version.
+    pub async fn edit_landmark(
+        &self,
+        map_id: &str,
+        edit: LandmarkEdit<'_>,
+    ) -> Result<i64, StoreError> {
+        let mut tx = self.writer.begin().await?;
+        let version: Option<i64> = sqlx::query_scalar(
+            "UPDATE maps SET version = version + 1, updated_ns = ? WHERE id = ? RETURNING version",
+        )
+        .bind(now_ns())
+        .bind(map_id)
+        .fetch_optional(&mut *tx)
+        .await?;
+        let version = version.ok_or(StoreError::NotFound)?;
+        match edit {
+            LandmarkEdit::Add(landmark) => {
+                let res = sqlx::query(
+                    "INSERT INTO landmarks (map_id, id, ordinal) VALUES (?, ?,                      (SELECT COALESCE(MAX(ordinal), -1) + 1 FROM landmarks WHERE map_id = ?))",
+                )
+                .bind(map_id)
+                .bind(&landmark.id)
+                .bind(map_id)
+                .execute(&mut *tx)
+                .await;
+                match res {
+                    Err(e) if is_unique_violation(&e) => return Err(StoreError::Exists),
+                    other => other?,
+                };
+                insert_leds(&mut tx, map_id, std::slice::from_ref(landmark)).await?;
+            }
+            LandmarkEdit::Replace(landmark) => {
+                let done = sqlx::query("DELETE FROM leds WHERE map_id = ? AND landmark_id = ?")
+                    .bind(map_id)
+                    .bind(&landmark.id)
+                    .execute(&mut *tx)
+                    .await?;
+                if done.rows_affected() == 0 {
+                    return Err(StoreError::NotFound);
+                }
+                insert_leds(&mut tx, map_id, std::slice::from_ref(landmark)).await?;
+            }
+            LandmarkEdit::Delete(id) => {
+                let done = sqlx::query("DELETE FROM landmarks WHERE map_id = ? AND id = ?")
+                    .bind(map_id)
+                    .bind(id)
+                    .execute(&mut *tx)
+                    .await?;
+                if done.rows_affected() == 0 {
+                    return Err(StoreError::NotFound);
+                }
+            }
+        }
+        tx.commit().await?;
+        Ok(version)
+    }
+
     /// Deletes a map; `InUse` while robots are assigned to it.
     pub async fn delete_map(&self, id: &str) -> Result<(), StoreError> {
         // IMMEDIATE: the transaction reads before it writes, and SQLite refuses a deferred
         // transaction's upgrade to a writer at once ("database is locked") when another writer
         // came first, whatever the busy timeout; taking the write lock up front waits for it.
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
         let robots: Vec<String> =
             sqlx::query_scalar("SELECT id FROM robots WHERE map_id = ? ORDER BY id LIMIT 5")
                 .bind(id)
@@ -178,6 +238,17 @@ impl Store {
     }
 }
 
+/// A change to one landmark of a map.
+#[derive(Debug, Clone, Copy)]
+pub enum LandmarkEdit<'a> {
+    /// A new landmark, after the map's others.
+    Add(&'a Landmark),
+    /// New LEDs for the landmark of the same id, which keeps its place in the map.
+    Replace(&'a Landmark),
+    /// Removes the landmark of this id with its LEDs.
+    Delete(&'a str),
+}
+
 /// Inserts landmarks and their LEDs with multi-row inserts.
 async fn insert_landmarks(
     tx: &mut sqlx::SqliteConnection,
@@ -193,6 +264,15 @@ async fn insert_landmarks(
         });
         qb.build().execute(&mut *tx).await?;
     }
+    insert_leds(tx, map_id, landmarks).await
+}
+
+/// Inserts the LEDs of `landmarks` (whose rows exist) with multi-row inserts.
+async fn insert_leds(
+    tx: &mut sqlx::SqliteConnection,
+    map_id: &str,
+    landmarks: &[Landmark],
+) -> Result<(), sqlx::Error> {
     let leds: Vec<(&str, usize, &Led)> = landmarks
         .iter()
         .flat_map(|l| {

@@ -16,20 +16,35 @@ use std::str::FromStr;
 use std::time::Duration;
 
 use anyhow::Context;
-use sqlx::SqlitePool;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::{Row, SqlitePool};
 
 pub use keys::{ApiKeyRecord, Role};
-pub use maps::MapRecord;
+pub use maps::{LandmarkEdit, MapRecord};
 pub use places::{PlaceRecord, SampleRecord};
 pub use poses::{HistoryCursor, LinkState, StoredPose};
 pub use robots::RobotRecord;
 
 /// Handle on the database; cheap to clone.
+///
+/// Reads go through a pool of [`READERS`] connections, which WAL mode lets run beside a write.
+/// Every write goes through one connection of its own, so writers queue in arrival order on
+/// the pool's fair semaphore instead of meeting SQLite's write lock, whose busy handler makes
+/// a loser sleep in growing steps of up to 100 ms (the tail latency of concurrent map edits).
 #[derive(Clone, Debug)]
 pub struct Store {
     pool: SqlitePool,
+    writer: SqlitePool,
 }
+
+/// Read connections.
+const READERS: u32 = 4;
+
+/// WAL pages past which a committing writer checkpoints itself (SQLite's default is 1,000).
+const BACKSTOP_CHECKPOINT_PAGES: u32 = 16_384;
+
+/// Time between the background checkpoints.
+const CHECKPOINT_PERIOD: Duration = Duration::from_secs(1);
 
 /// Failures of write operations that callers turn into 404/409 answers.
 #[derive(Debug, thiserror::Error)]
@@ -60,21 +75,69 @@ impl Store {
             .journal_mode(SqliteJournalMode::Wal)
             .synchronous(SqliteSynchronous::Normal)
             .foreign_keys(true)
-            .busy_timeout(Duration::from_secs(5));
-        let pool = SqlitePoolOptions::new()
-            .max_connections(4)
-            .connect_with(options)
+            .busy_timeout(Duration::from_secs(5))
+            // Checkpoints run beside the writer (`spawn_checkpointer`); a commit runs one itself
+            // only when the WAL outgrows this many pages (4 KiB each), should those fall behind.
+            .pragma("wal_autocheckpoint", BACKSTOP_CHECKPOINT_PAGES.to_string());
+        let writer = SqlitePoolOptions::new()
+            .max_connections(1)
+            .connect_with(options.clone())
             .await
             .with_context(|| format!("opening database {}", path.display()))?;
         sqlx::migrate!("../migrations")
-            .run(&pool)
+            .run(&writer)
             .await
             .context("applying database migrations")?;
-        Ok(Self { pool })
+        let pool = SqlitePoolOptions::new()
+            .max_connections(READERS)
+            .connect_with(options)
+            .await
+            .with_context(|| format!("opening database {}", path.display()))?;
+        Ok(Self { pool, writer })
+    }
+
+    /// Copies the WAL's committed pages into the database file without waiting for readers or
+    /// the writer (SQLite's PASSIVE checkpoint), on a read connection. A checkpoint run by the
+    /// committing writer, as SQLite does by default every 1,000 pages, holds that commit and
+    /// every write queued behind it for tens of milliseconds. Returns the WAL's pages and how
+    /// many of them are in the database file now.
+    pub async fn checkpoint(&self) -> Result<(i64, i64), sqlx::Error> {
+        let row = sqlx::query("PRAGMA wal_checkpoint(PASSIVE)")
+            .fetch_one(&self.pool)
+            .await?;
+        Ok((row.try_get(1)?, row.try_get(2)?))
+    }
+
+    /// Runs [`Store::checkpoint`] every second until the store closes.
+    pub fn spawn_checkpointer(&self) -> tokio::task::JoinHandle<()> {
+        let store = self.clone();
+        tokio::spawn(async move {
+            let mut every = tokio::time::interval(CHECKPOINT_PERIOD);
+            every.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            loop {
+                every.tick().await;
+                if store.pool.is_closed() {
+                    return;
+                }
+                match store.checkpoint().await {
+                    Ok((wal, done)) if wal > done => {
+                        tracing::debug!(
+                            wal_pages = wal,
+                            checkpointed = done,
+                            "WAL checkpoint partial"
+                        )
+                    }
+                    Ok(_) => {}
+                    Err(e) if store.pool.is_closed() => return drop(e),
+                    Err(e) => tracing::warn!(error = %e, "WAL checkpoint failed"),
+                }
+            }
+        })
     }
 
     /// Closes every connection (after pending writes).
     pub async fn close(&self) {
+        self.writer.close().await;
         self.pool.close().await;
     }
 }
@@ -120,7 +183,7 @@ impl Store {
     pub async fn probe_write(&self) -> Result<(), sqlx::Error> {
         sqlx::query("INSERT OR REPLACE INTO readiness (id, checked_ns) VALUES (1, ?)")
             .bind(now_ns())
-            .execute(&self.pool)
+            .execute(&self.writer)
             .await
             .map(|_| ())
     }

@@ -103,7 +103,7 @@ impl Store {
             .bind(p.updated_ns)
             .bind(&p.map_id)
             .bind(&p.id)
-            .execute(&self.pool)
+            .execute(&self.writer)
             .await
         } else {
             sqlx::query(
@@ -118,7 +118,7 @@ impl Store {
             .bind(p.created_ns)
             .bind(p.updated_ns)
             .bind(&p.map_id)
-            .execute(&self.pool)
+            .execute(&self.writer)
             .await
         };
         match res {
@@ -134,7 +134,7 @@ impl Store {
         let done = sqlx::query("DELETE FROM places WHERE map_id = ? AND id = ?")
             .bind(map_id)
             .bind(id)
-            .execute(&self.pool)
+            .execute(&self.writer)
             .await?;
         if done.rows_affected() == 0 {
             return Err(StoreError::NotFound);
@@ -148,7 +148,7 @@ impl Store {
         map_id: &str,
         edges: &[(String, String)],
     ) -> Result<(), StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.writer.begin().await?;
         sqlx::query("DELETE FROM place_adjacency WHERE map_id = ?")
             .bind(map_id)
             .execute(&mut *tx)
@@ -195,7 +195,7 @@ impl Store {
         samples: &[BTreeMap<u32, u32>],
         now_ns: i64,
     ) -> Result<u64, StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.writer.begin().await?;
         for counts in samples {
             let res = sqlx::query(
                 "INSERT INTO place_samples (map_id, place_id, vocabulary_id, counts, created_ns) \
@@ -260,7 +260,7 @@ impl Store {
         let done = sqlx::query("DELETE FROM place_samples WHERE map_id = ? AND place_id = ?")
             .bind(map_id)
             .bind(place_id)
-            .execute(&self.pool)
+            .execute(&self.writer)
             .await?;
         Ok(done.rows_affected())
     }
@@ -277,7 +277,7 @@ impl Store {
                 .bind(id)
                 .bind(document)
                 .bind(now_ns)
-                .execute(&self.pool)
+                .execute(&self.writer)
                 .await;
         match res {
             Err(e) if is_unique_violation(&e) => Err(StoreError::Exists),
@@ -308,7 +308,7 @@ impl Store {
     pub async fn delete_vocabulary(&self, id: &str) -> Result<(), StoreError> {
         let done = sqlx::query("DELETE FROM vocabularies WHERE id = ?")
             .bind(id)
-            .execute(&self.pool)
+            .execute(&self.writer)
             .await?;
         if done.rows_affected() == 0 {
             return Err(StoreError::NotFound);

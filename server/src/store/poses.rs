@@ -116,7 +116,7 @@ impl Store {
         history: &[StoredPose],
         latest: &[StoredPose],
     ) -> Result<(), sqlx::Error> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.writer.begin().await?;
         for chunk in history.chunks(CHUNK) {
             let mut qb: QueryBuilder<Sqlite> = QueryBuilder::new(
                 "INSERT INTO pose_history (robot_id, stamp_ns, map_id, x, y, theta, covariance, status) \
@@ -233,7 +233,7 @@ impl Store {
     pub async fn prune_history(&self, before_ns: i64) -> Result<u64, sqlx::Error> {
         let done = sqlx::query("DELETE FROM pose_history WHERE stamp_ns < ?")
             .bind(before_ns)
-            .execute(&self.pool)
+            .execute(&self.writer)
             .await?;
         Ok(done.rows_affected())
     }

@@ -52,7 +52,7 @@ impl Store {
         .bind(&robot.token_hash)
         .bind(robot.created_ns)
         .bind(&robot.map_id)
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await;
         match res {
             Err(e) if is_unique_violation(&e) => Err(StoreError::Exists),
@@ -66,7 +66,7 @@ impl Store {
     pub async fn delete_robot(&self, id: &str) -> Result<(), StoreError> {
         let done = sqlx::query("DELETE FROM robots WHERE id = ?")
             .bind(id)
-            .execute(&self.pool)
+            .execute(&self.writer)
             .await?;
         if done.rows_affected() == 0 {
             return Err(StoreError::NotFound);

@@ -299,3 +299,82 @@ async fn a_new_database_file_is_readable_by_its_owner_only() {
         0o640
     );
 }
+
+#[tokio::test]
+async fn landmark_edits_write_one_landmark_and_bump_the_version() {
+    use asterism_model::map::{Landmark, Led};
+    let dir = tempfile::tempdir().unwrap();
+    let store = store_with_robot(&dir).await;
+    let led = |colour: &str, x: f64| Led {
+        colour: colour.into(),
+        x,
+        y: 1.0,
+        z: 2.8,
+    };
+    let b = Landmark {
+        id: "b".into(),
+        leds: vec![led("green", 1.0), led("red", 1.2)],
+    };
+    assert_eq!(
+        store
+            .edit_landmark("lab", LandmarkEdit::Add(&b))
+            .await
+            .unwrap(),
+        2
+    );
+    assert!(matches!(
+        store.edit_landmark("lab", LandmarkEdit::Add(&b)).await,
+        Err(StoreError::Exists)
+    ));
+    let mut a = Landmark {
+        id: "a".into(),
+        leds: vec![led("red", 5.0), led("green", 5.2), led("red", 5.1)],
+    };
+    a.leds[2].y = 1.1;
+    assert_eq!(
+        store
+            .edit_landmark("lab", LandmarkEdit::Replace(&a))
+            .await
+            .unwrap(),
+        3
+    );
+    let record = store.get_map("lab").await.unwrap().unwrap();
+    assert_eq!(record.version, 3);
+    // The replaced landmark keeps its place before the added one; its LEDs are the new ones.
+    assert_eq!(record.doc.landmarks, vec![a.clone(), b.clone()]);
+    let ghost = Landmark {
+        id: "zz".into(),
+        leds: b.leds.clone(),
+    };
+    for edit in [LandmarkEdit::Replace(&ghost), LandmarkEdit::Delete("zz")] {
+        assert!(matches!(
+            store.edit_landmark("lab", edit).await,
+            Err(StoreError::NotFound)
+        ));
+    }
+    assert!(matches!(
+        store.edit_landmark("nowhere", LandmarkEdit::Add(&b)).await,
+        Err(StoreError::NotFound)
+    ));
+    store
+        .edit_landmark("lab", LandmarkEdit::Delete("a"))
+        .await
+        .unwrap();
+    let record = store.get_map("lab").await.unwrap().unwrap();
+    assert_eq!((record.version, record.doc.landmarks), (4, vec![b]));
+}
+
+#[tokio::test]
+async fn a_checkpoint_beside_the_writer_copies_the_whole_wal() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = store_with_robot(&dir).await;
+    let (wal, done) = store.checkpoint().await.unwrap();
+    assert!(wal > 0, "the map and robot are in the WAL");
+    assert_eq!(done, wal, "nothing holds the WAL back");
+    // What is written after it, the next one copies.
+    let rows: Vec<StoredPose> = (0..10).map(|i| pose("rb", 1_000 + i, i as f64)).collect();
+    store.write_pose_batch(&rows, &rows[9..]).await.unwrap();
+    let (wal2, done2) = store.checkpoint().await.unwrap();
+    assert_eq!(done2, wal2);
+    assert!(wal2 > 0);
+}
