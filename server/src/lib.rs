@@ -22,6 +22,7 @@ pub mod metrics;
 pub mod places;
 pub mod secret;
 pub mod store;
+pub mod survey;
 pub mod telemetry;
 pub mod tls;
 pub mod vda5050;
