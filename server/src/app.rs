@@ -34,6 +34,8 @@ pub struct Application {
     grpc: TcpListener,
     state: AppState,
     history: JoinHandle<()>,
+    /// The survey frames' writer.
+    survey_writer: JoinHandle<()>,
     config: Config,
     /// The listeners' TLS, when configured.
     tls: Option<Arc<Tls>>,
@@ -78,10 +80,15 @@ impl Application {
         );
         let interval_ns = i64::try_from(config.history.min_interval_ms.saturating_mul(1_000_000))
             .unwrap_or(i64::MAX);
+        let (surveys, survey_writer) = crate::fleet::recorder::SurveyRecorder::spawn(store.clone());
+        for open in store.recording_surveys().await? {
+            surveys.open(&open.map_id, &open.id);
+        }
         let places = Arc::new(PlaceModels::default());
         let fleet = Arc::new(
             Fleet::new(config.filter.clone(), clock, history_tx, interval_ns)
                 .with_metrics(metrics)
+                .with_surveys(surveys)
                 .with_places(PlaceSource {
                     store: store.clone(),
                     models: places.clone(),
@@ -110,6 +117,7 @@ impl Application {
             grpc,
             state,
             history,
+            survey_writer,
             config,
             tls,
             mqtt,
@@ -215,6 +223,10 @@ impl Application {
         finish("gRPC", grpc_server).await;
         for task in [http_accept, grpc_accept, reload, checkpointer] {
             task.abort();
+        }
+        self.state.fleet.surveys().finish();
+        if let Err(e) = self.survey_writer.await {
+            tracing::error!(error = %e, "survey frame writer failed");
         }
         drop(self.state.fleet);
         if let Err(e) = self.history.await {

@@ -26,5 +26,6 @@ mod stream_bad_input;
 mod stream_connection;
 mod stream_events;
 mod stream_pose;
+mod surveys;
 mod tls;
 mod vda5050;

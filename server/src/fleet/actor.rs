@@ -96,6 +96,8 @@ pub struct ActorSetup {
     pub metrics: Arc<crate::metrics::Metrics>,
     /// The robot's durable sequence number, which the history writer moves.
     pub durable: super::history::Durable,
+    /// Where applied observations go while a survey of the robot's map is open.
+    pub surveys: Arc<super::recorder::SurveyRecorder>,
 }
 
 /// Quiet time after which the newest pose, thinned out of the history, is written anyway, so
@@ -210,6 +212,12 @@ impl Actor {
         let now = self.setup.clock.now_ns();
         let before = self.session.recorded_seq();
         let result = self.apply(obs, &map).map(|()| self.publish(now, false));
+        if result.is_ok() {
+            let camera = self.localizer.mount().offset_m;
+            self.setup
+                .surveys
+                .record(&map.id, &self.setup.robot_id, obs, &camera);
+        }
         if result.is_err() && self.session.recorded_seq() > before && self.unsent.is_none() {
             // Refused for good: the session moved on without a pose; store it soon, so the
             // refusal is durable and acknowledged too.

@@ -14,6 +14,7 @@ mod localizer;
 mod map_snapshot;
 mod observe;
 mod params;
+pub mod recorder;
 mod session;
 mod snapshot;
 mod visual;
@@ -83,6 +84,8 @@ pub struct Fleet {
     events: Arc<EventHub>,
     /// The server's metrics.
     metrics: Arc<Metrics>,
+    /// Open surveys, which robots' applied observations are recorded into.
+    surveys: Arc<recorder::SurveyRecorder>,
 }
 
 /// Events a live stream may fall behind by before it is dropped, and that a reconnecting stream
@@ -117,6 +120,7 @@ impl Fleet {
             places: None,
             events: Arc::new(EventHub::new(EVENT_BUFFER)),
             metrics: Arc::new(Metrics::new()),
+            surveys: Arc::default(),
         }
     }
 
@@ -124,6 +128,17 @@ impl Fleet {
     pub fn with_metrics(mut self, metrics: Arc<Metrics>) -> Self {
         self.metrics = metrics;
         self
+    }
+
+    /// Records robots' observations into the surveys `surveys` has open.
+    pub fn with_surveys(mut self, surveys: Arc<recorder::SurveyRecorder>) -> Self {
+        self.surveys = surveys;
+        self
+    }
+
+    /// The survey recorder.
+    pub fn surveys(&self) -> &Arc<recorder::SurveyRecorder> {
+        &self.surveys
     }
 
     /// The server's metrics.
@@ -234,6 +249,7 @@ impl Fleet {
             events: self.events.clone(),
             metrics: self.metrics.clone(),
             durable: Arc::new(durable_tx),
+            surveys: self.surveys.clone(),
         });
         // A re-registered robot keeps its connection: its stream may still be open.
         let connection = reg.robots.get(&record.id).map_or_else(

@@ -20,6 +20,8 @@ mod robots;
 mod serve;
 mod stream_tokens;
 mod streams;
+mod survey_result;
+mod surveys;
 mod trajectory;
 mod vocabularies;
 
@@ -72,6 +74,7 @@ pub struct AppState {
 fn keyed_routes() -> OpenApiRouter<AppState> {
     OpenApiRouter::new()
         .merge(maps::routes())
+        .merge(surveys::routes())
         .merge(robots::routes())
         .merge(keys::routes())
         .merge(places::routes())

@@ -32,6 +32,7 @@ pub const API_KEY: &str = "api_key";
     modifiers(&Security),
     tags(
         (name = "maps", description = "Landmark map documents and their landmarks"),
+        (name = "surveys", description = "Maps built from the robots' own detections: survey sessions, their proposals, earlier map versions"),
         (name = "robots", description = "Robots, their poses, connections and history"),
         (name = "places", description = "Places, their samples and the place model"),
         (name = "vocabularies", description = "Visual-word vocabularies for the edges"),

@@ -126,25 +126,7 @@ impl Store {
     /// new version.
     pub async fn replace_map(&self, doc: &MapDocument) -> Result<i64, StoreError> {
         let mut tx = self.writer.begin().await?;
-        let palette = serde_json::to_string(&doc.palette).unwrap_or_else(|_| "[]".into());
-        let version: Option<i64> = sqlx::query_scalar(
-            "UPDATE maps SET name = ?, palette = ?, max_led_spread_m = ?, survey_sigma_m = ?, \
-             version = version + 1, updated_ns = ? WHERE id = ? RETURNING version",
-        )
-        .bind(&doc.name)
-        .bind(palette)
-        .bind(doc.max_led_spread_m)
-        .bind(doc.survey_sigma_m)
-        .bind(now_ns())
-        .bind(&doc.id)
-        .fetch_optional(&mut *tx)
-        .await?;
-        let version = version.ok_or(StoreError::NotFound)?;
-        sqlx::query("DELETE FROM landmarks WHERE map_id = ?")
-            .bind(&doc.id)
-            .execute(&mut *tx)
-            .await?;
-        insert_landmarks(&mut tx, &doc.id, &doc.landmarks).await?;
+        let version = replace_in(&mut tx, doc).await?;
         tx.commit().await?;
         Ok(version)
     }
@@ -236,6 +218,34 @@ impl Store {
         tx.commit().await?;
         Ok(())
     }
+}
+
+/// Replaces the map `doc.id` whole inside the transaction `tx`; `NotFound` if there is none.
+/// Returns the new version.
+pub(super) async fn replace_in(
+    tx: &mut sqlx::SqliteConnection,
+    doc: &MapDocument,
+) -> Result<i64, StoreError> {
+    let palette = serde_json::to_string(&doc.palette).unwrap_or_else(|_| "[]".into());
+    let version: Option<i64> = sqlx::query_scalar(
+        "UPDATE maps SET name = ?, palette = ?, max_led_spread_m = ?, survey_sigma_m = ?, \
+         version = version + 1, updated_ns = ? WHERE id = ? RETURNING version",
+    )
+    .bind(&doc.name)
+    .bind(palette)
+    .bind(doc.max_led_spread_m)
+    .bind(doc.survey_sigma_m)
+    .bind(now_ns())
+    .bind(&doc.id)
+    .fetch_optional(&mut *tx)
+    .await?;
+    let version = version.ok_or(StoreError::NotFound)?;
+    sqlx::query("DELETE FROM landmarks WHERE map_id = ?")
+        .bind(&doc.id)
+        .execute(&mut *tx)
+        .await?;
+    insert_landmarks(tx, &doc.id, &doc.landmarks).await?;
+    Ok(version)
 }
 
 /// A change to one landmark of a map.

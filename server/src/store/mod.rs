@@ -10,6 +10,7 @@ mod maps;
 mod places;
 mod poses;
 mod robots;
+mod surveys;
 
 use std::path::Path;
 use std::str::FromStr;
@@ -24,6 +25,7 @@ pub use maps::{LandmarkEdit, MapRecord};
 pub use places::{PlaceRecord, SampleRecord};
 pub use poses::{HistoryCursor, LinkState, StoredPose};
 pub use robots::RobotRecord;
+pub use surveys::{SurveyCounts, SurveyFrameRow, SurveyRecord};
 
 /// Handle on the database; cheap to clone.
 ///

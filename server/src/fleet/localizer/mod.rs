@@ -124,6 +124,11 @@ impl Localizer {
         self.fix_errors = self.site_errors.for_robot(declared, frame_rate_hz);
     }
 
+    /// The camera mount of the robot's current stream.
+    pub fn mount(&self) -> &CameraMount {
+        &self.mount
+    }
+
     /// An operator's pose (map frame) replaces the estimate (the caller validated it).
     pub fn set_pose(&mut self, pose: Pose2, cov: Matrix3<f64>, now_ns: i64) -> Result<(), String> {
         let ekf = Ekf::new(pose.to_vector(), cov, self.ekf_params).map_err(|e| e.to_string())?;

@@ -1,0 +1,147 @@
+//! Survey recording: while a survey of a map is open, every observation a robot on that map has
+//! applied is kept as a survey frame (odometry, camera offset, LED bearings with colour). Robot
+//! actors hand frames over without waiting; one task writes them to the store in batches.
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, RwLock};
+use std::time::Duration;
+
+use nalgebra::Vector3;
+use tokio::sync::mpsc;
+use tokio::task::JoinHandle;
+
+use super::input::ObservationInput;
+use crate::store::{Store, SurveyFrameRow};
+
+/// Frames waiting for the writer before robots' frames are dropped (and counted).
+pub const CHANNEL_FRAMES: usize = 16_384;
+
+/// Time between the writer's batches.
+const FLUSH_EVERY: Duration = Duration::from_millis(250);
+
+/// Open surveys by map, and the way to the writer.
+#[derive(Debug, Default)]
+pub struct SurveyRecorder {
+    /// Survey id by map id.
+    open: RwLock<HashMap<String, String>>,
+    /// `open.len()`, read on every observation without the lock.
+    count: AtomicUsize,
+    tx: Option<mpsc::Sender<(String, SurveyFrameRow)>>,
+    dropped: AtomicU64,
+    /// Tells the writer to write what it holds and end.
+    stop: Arc<tokio::sync::Notify>,
+}
+
+impl SurveyRecorder {
+    /// A recorder whose frames `store` keeps, and the writer task (which ends once the recorder
+    /// and every clone of its sender are dropped, after writing what it holds).
+    pub fn spawn(store: Store) -> (Arc<Self>, JoinHandle<()>) {
+        let (tx, rx) = mpsc::channel(CHANNEL_FRAMES);
+        let recorder = Arc::new(Self {
+            tx: Some(tx),
+            ..Self::default()
+        });
+        let stop = recorder.stop.clone();
+        (recorder, tokio::spawn(write(store, rx, stop)))
+    }
+
+    /// Makes the writer store the frames it was handed and end (at shutdown, after the robots
+    /// stopped).
+    pub fn finish(&self) {
+        self.stop.notify_one();
+    }
+
+    /// Starts recording `survey` for the robots of `map` (replacing an open one).
+    pub fn open(&self, map: &str, survey: &str) {
+        let mut open = self.open.write().unwrap_or_else(|e| e.into_inner());
+        open.insert(map.to_owned(), survey.to_owned());
+        self.count.store(open.len(), Ordering::Release);
+    }
+
+    /// Stops recording `survey` (if it is the one open on its map).
+    pub fn close(&self, survey: &str) {
+        let mut open = self.open.write().unwrap_or_else(|e| e.into_inner());
+        open.retain(|_, s| s != survey);
+        self.count.store(open.len(), Ordering::Release);
+    }
+
+    /// The survey recording on `map`, if any.
+    pub fn survey_of(&self, map: &str) -> Option<String> {
+        if self.count.load(Ordering::Acquire) == 0 {
+            return None;
+        }
+        let open = self.open.read().unwrap_or_else(|e| e.into_inner());
+        open.get(map).cloned()
+    }
+
+    /// Frames dropped because the writer fell behind.
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+
+    /// Keeps `obs` of `robot` (camera at `camera`, base frame) when a survey of `map` is open.
+    pub fn record(&self, map: &str, robot: &str, obs: &ObservationInput, camera: &Vector3<f64>) {
+        let (Some(tx), Some(survey)) = (&self.tx, self.survey_of(map)) else {
+            return;
+        };
+        let row = SurveyFrameRow {
+            robot_id: robot.to_owned(),
+            capture_ns: obs.capture_ns,
+            odom: [obs.odometry.x, obs.odometry.y, obs.odometry.theta],
+            camera: [camera.x, camera.y, camera.z],
+            leds: obs
+                .leds
+                .iter()
+                .map(|l| {
+                    (
+                        l.colour.clone(),
+                        l.bearing.x,
+                        l.bearing.y,
+                        l.bearing.z,
+                        l.sigma_rad,
+                    )
+                })
+                .collect(),
+        };
+        if tx.try_send((survey, row)).is_err() {
+            let n = self.dropped.fetch_add(1, Ordering::Relaxed) + 1;
+            if n.is_power_of_two() {
+                tracing::warn!(dropped = n, "survey frames dropped: the writer is behind");
+            }
+        }
+    }
+}
+
+/// Writes frames in batches per survey until the channel closes or `stop` is notified.
+async fn write(
+    store: Store,
+    mut rx: mpsc::Receiver<(String, SurveyFrameRow)>,
+    stop: Arc<tokio::sync::Notify>,
+) {
+    let mut pending: HashMap<String, Vec<SurveyFrameRow>> = HashMap::new();
+    let mut tick = tokio::time::interval(FLUSH_EVERY);
+    loop {
+        tokio::select! {
+            frame = rx.recv() => match frame {
+                Some((survey, row)) => pending.entry(survey).or_default().push(row),
+                None => break,
+            },
+            _ = tick.tick() => flush(&store, &mut pending).await,
+            () = stop.notified() => break,
+        }
+    }
+    while let Ok((survey, row)) = rx.try_recv() {
+        pending.entry(survey).or_default().push(row);
+    }
+    flush(&store, &mut pending).await;
+}
+
+async fn flush(store: &Store, pending: &mut HashMap<String, Vec<SurveyFrameRow>>) {
+    for (survey, rows) in pending.drain() {
+        if let Err(e) = store.add_survey_frames(&survey, &rows).await {
+            // A survey deleted meanwhile fails its foreign key; its frames are not wanted.
+            tracing::warn!(survey = %survey, frames = rows.len(), error = %e, "survey frames not stored");
+        }
+    }
+}

@@ -1,0 +1,286 @@
+//! Between the survey estimator and the API: recorded frames into its input, its estimate into a
+//! proposed map document with each LED's uncertainty and the differences from the current map.
+
+use std::collections::HashMap;
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use crate::locate::{Detection, MapLandmark, MapLed};
+use crate::store::SurveyFrameRow;
+use crate::survey::{Survey, SurveyFrame, SurveyParams, group};
+use asterism_model::Pose2;
+use asterism_model::map::{Landmark, Led, MapDocument};
+
+/// One surveyed LED with its uncertainty.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct SurveyedLedView {
+    /// The proposal's landmark it belongs to.
+    pub landmark: String,
+    /// Palette colour.
+    pub colour: String,
+    /// Position (map frame), metres.
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    /// 1-σ of x, y and z from the estimate's covariance, metres.
+    pub sigma_m: [f64; 3],
+    /// Bearings of it the estimate used.
+    pub sightings: usize,
+}
+
+/// How a landmark of the proposal differs from the current map.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct LandmarkChange {
+    /// Landmark id (the current map's, a reference's, or a new `survey-N`).
+    pub landmark: String,
+    /// `added`, `moved`, `unchanged` (moved less than 1 cm) or `not_seen` (in the map, not found
+    /// by the survey; kept in the proposal as it was).
+    pub change: String,
+    /// How far its centroid moved, metres (0 for `added` and `not_seen`).
+    pub moved_m: f64,
+}
+
+/// A solved survey.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct SurveyResultView {
+    /// The map as surveyed: what `apply` stores.
+    pub map: MapDocument,
+    /// Every surveyed LED with its uncertainty.
+    pub leds: Vec<SurveyedLedView>,
+    /// Differences from the map at solve time.
+    pub changes: Vec<LandmarkChange>,
+    /// The reference landmarks found, which anchor the frame; empty: the frame is the first
+    /// robot's start.
+    pub anchored_to: Vec<String>,
+    /// Keyframes the estimate used.
+    pub keyframes: usize,
+    /// Bearings it used.
+    pub bearings: usize,
+    /// RMS bearing residual in units of the bearings' σ (≈ 1 when they are right).
+    pub rms_bearing: f64,
+    /// Bearings more than 3 σ off.
+    pub outliers: usize,
+    /// Solver iterations.
+    pub iterations: usize,
+    /// Wall time of the solve, seconds.
+    pub solve_s: f64,
+}
+
+/// The map's landmarks in the estimator's terms (palette indices).
+pub fn map_landmarks(doc: &MapDocument) -> Vec<MapLandmark> {
+    let palette: HashMap<&str, u16> = doc.palette.iter().map(String::as_str).zip(0u16..).collect();
+    doc.landmarks
+        .iter()
+        .map(|l| MapLandmark {
+            id: l.id.clone(),
+            leds: l
+                .leds
+                .iter()
+                .map(|d| MapLed {
+                    colour: palette.get(d.colour.as_str()).copied().unwrap_or(u16::MAX),
+                    position: Vector3::new(d.x, d.y, d.z),
+                })
+                .collect(),
+        })
+        .collect()
+}
+
+/// Recorded rows as the estimator's frames (robots numbered in id order; LEDs of colours not in
+/// the palette left out). Returns the frames and the robot ids.
+pub fn frames(rows: &[SurveyFrameRow], doc: &MapDocument) -> (Vec<SurveyFrame>, Vec<String>) {
+    let palette: HashMap<&str, u16> = doc.palette.iter().map(String::as_str).zip(0u16..).collect();
+    let mut robots: Vec<String> = Vec::new();
+    let frames = rows
+        .iter()
+        .map(|r| {
+            if robots.last() != Some(&r.robot_id) {
+                robots.push(r.robot_id.clone());
+            }
+            SurveyFrame {
+                robot: robots.len() - 1,
+                odometry: Pose2::new(r.odom[0], r.odom[1], r.odom[2]),
+                camera: Vector3::from(r.camera),
+                detections: r
+                    .leds
+                    .iter()
+                    .filter_map(|(colour, x, y, z, sigma)| {
+                        Some(Detection {
+                            bearing: Vector3::new(*x, *y, *z),
+                            colour: *palette.get(colour.as_str())?,
+                            area_px: 0.0,
+                            sigma_rad: *sigma,
+                        })
+                    })
+                    .collect(),
+            }
+        })
+        .collect();
+    (frames, robots)
+}
+
+/// The estimator's settings for `doc`: its landmark spread, and new LEDs first placed at
+/// `ceiling_height_m`, else at the references' mean height, else 3 m.
+pub fn params(
+    doc: &MapDocument,
+    references: &[MapLandmark],
+    ceiling_height_m: Option<f64>,
+) -> SurveyParams {
+    let zs: Vec<f64> = references
+        .iter()
+        .flat_map(|l| &l.leds)
+        .map(|d| d.position.z)
+        .collect();
+    let mean = (!zs.is_empty()).then(|| zs.iter().sum::<f64>() / zs.len() as f64);
+    SurveyParams {
+        landmark_spread_m: doc.max_led_spread_m,
+        height_guess_m: ceiling_height_m.or(mean).unwrap_or(3.0),
+        ..SurveyParams::default()
+    }
+}
+
+fn centroid(leds: &[MapLed]) -> Vector3<f64> {
+    leds.iter().map(|d| d.position).sum::<Vector3<f64>>() / leds.len().max(1) as f64
+}
+
+/// Names each surveyed landmark: a matched reference's id, else the id of the current landmark
+/// of the same colours and shape within 0.5 m, else a new `survey-N`.
+fn names(survey: &Survey, current: &[MapLandmark], references: &[MapLandmark]) -> Vec<String> {
+    let colours: Vec<u16> = survey.leds.iter().map(|l| l.colour).collect();
+    let positions: Vec<Vector3<f64>> = survey.leds.iter().map(|l| l.position).collect();
+    let groups: Vec<Vec<usize>> = survey.landmarks.iter().map(|l| l.leds.clone()).collect();
+    let mut names: Vec<Option<String>> = survey
+        .landmarks
+        .iter()
+        .map(|l| l.reference.map(|r| references[r].id.clone()))
+        .collect();
+    for m in group::match_references(&groups, &colours, &positions, current, 0.03) {
+        let c = centroid(
+            &m.pairs
+                .iter()
+                .map(|&(b, _)| MapLed {
+                    colour: 0,
+                    position: positions[b],
+                })
+                .collect::<Vec<_>>(),
+        );
+        let near = (c - centroid(&current[m.reference].leds)).norm() <= 0.5;
+        if near
+            && names[m.group].is_none()
+            && !names.contains(&Some(current[m.reference].id.clone()))
+        {
+            names[m.group] = Some(current[m.reference].id.clone());
+        }
+    }
+    let mut n = 0;
+    names
+        .into_iter()
+        .map(|name| {
+            name.unwrap_or_else(|| {
+                loop {
+                    n += 1;
+                    let id = format!("survey-{n}");
+                    if !current.iter().any(|l| l.id == id) {
+                        break id;
+                    }
+                }
+            })
+        })
+        .collect()
+}
+
+/// The proposal: the surveyed landmarks (named), then the current ones the survey did not find.
+pub fn proposal(
+    doc: &MapDocument,
+    survey: &Survey,
+    references: &[MapLandmark],
+    solve_s: f64,
+) -> SurveyResultView {
+    let current = map_landmarks(doc);
+    let names = names(survey, &current, references);
+    let colour = |c: u16| doc.palette.get(usize::from(c)).cloned().unwrap_or_default();
+    let mut map = MapDocument {
+        landmarks: Vec::new(),
+        ..doc.clone()
+    };
+    let (mut leds, mut changes) = (Vec::new(), Vec::new());
+    for (landmark, name) in survey.landmarks.iter().zip(&names) {
+        let mut out = Landmark {
+            id: name.clone(),
+            leds: Vec::new(),
+        };
+        for &l in &landmark.leds {
+            let s = &survey.leds[l];
+            let sigma = [0, 1, 2].map(|i| s.covariance[(i, i)].max(0.0).sqrt());
+            out.leds.push(Led {
+                colour: colour(s.colour),
+                x: s.position.x,
+                y: s.position.y,
+                z: s.position.z,
+            });
+            leds.push(SurveyedLedView {
+                landmark: name.clone(),
+                colour: colour(s.colour),
+                x: s.position.x,
+                y: s.position.y,
+                z: s.position.z,
+                sigma_m: sigma,
+                sightings: s.sightings,
+            });
+        }
+        changes.push(change(&out, &current));
+        map.landmarks.push(out);
+    }
+    for (old, doc_landmark) in current.iter().zip(&doc.landmarks) {
+        if !names.contains(&old.id) {
+            changes.push(LandmarkChange {
+                landmark: old.id.clone(),
+                change: "not_seen".into(),
+                moved_m: 0.0,
+            });
+            map.landmarks.push(doc_landmark.clone());
+        }
+    }
+    SurveyResultView {
+        map,
+        leds,
+        changes,
+        anchored_to: survey
+            .landmarks
+            .iter()
+            .filter_map(|l| l.reference.map(|r| references[r].id.clone()))
+            .collect(),
+        keyframes: survey.poses.len(),
+        bearings: survey.bearings,
+        rms_bearing: survey.rms_bearing,
+        outliers: survey.outliers,
+        iterations: survey.iterations,
+        solve_s,
+    }
+}
+
+fn change(surveyed: &Landmark, current: &[MapLandmark]) -> LandmarkChange {
+    let c = surveyed
+        .leds
+        .iter()
+        .map(|d| Vector3::new(d.x, d.y, d.z))
+        .sum::<Vector3<f64>>()
+        / surveyed.leds.len().max(1) as f64;
+    match current.iter().find(|l| l.id == surveyed.id) {
+        None => LandmarkChange {
+            landmark: surveyed.id.clone(),
+            change: "added".into(),
+            moved_m: 0.0,
+        },
+        Some(old) => {
+            let moved = (c - centroid(&old.leds)).norm();
+            let change = if moved < 0.01 { "unchanged" } else { "moved" };
+            LandmarkChange {
+                landmark: surveyed.id.clone(),
+                change: change.into(),
+                moved_m: moved,
+            }
+        }
+    }
+}

@@ -1,0 +1,376 @@
+//! Survey routes: a survey of a map records what its robots see while they drive, is solved into
+//! a proposed map, and is applied by an operator (the replaced map stays retrievable as a
+//! version).
+
+use std::time::Instant;
+
+use axum::Json;
+use axum::extract::{Path, State};
+use axum::http::StatusCode;
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+
+use super::pose_view::rfc3339;
+use super::survey_result::{self, SurveyResultView};
+use super::{ApiJson, AppState};
+use crate::error::{ApiError, ErrorBody};
+use crate::store::{StoreError, SurveyRecord, now_ns};
+use asterism_model::map::MapDocument;
+
+/// Most reference landmarks a survey may name.
+const MAX_REFERENCES: usize = 1000;
+/// Most frames a survey solves (about 55 minutes of one robot at 30 Hz).
+pub const MAX_SOLVE_FRAMES: i64 = 100_000;
+
+pub(super) fn routes() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new()
+        .routes(routes!(list, start))
+        .routes(routes!(show, remove))
+        .routes(routes!(solve))
+        .routes(routes!(apply))
+        .routes(routes!(version))
+}
+
+/// `POST /maps/{id}/surveys`.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+struct SurveyStart {
+    /// Landmarks of the map whose positions are known and anchor the survey's frame; none: the
+    /// frame is the first robot's start.
+    #[serde(default)]
+    references: Vec<String>,
+    /// Roughly how high the LEDs are, metres above the floor (new LEDs start there; the solve
+    /// finds their true height). Default: the references' height, else 3 m.
+    #[serde(default)]
+    ceiling_height_m: Option<f64>,
+}
+
+/// A survey and what it recorded.
+#[derive(Debug, Serialize, ToSchema)]
+struct SurveyView {
+    id: String,
+    map_id: String,
+    /// `recording`, `solved`, `failed` or `applied`.
+    status: String,
+    references: Vec<String>,
+    ceiling_height_m: Option<f64>,
+    created: Option<String>,
+    updated: Option<String>,
+    /// Frames recorded.
+    frames: i64,
+    /// Robots that recorded them.
+    robots: i64,
+    /// The estimate, once solved.
+    result: Option<SurveyResultView>,
+    /// Why solving failed.
+    error: Option<String>,
+}
+
+#[derive(Debug, Serialize, ToSchema)]
+struct SurveyList {
+    surveys: Vec<SurveyView>,
+}
+
+/// Answer to applying a survey.
+#[derive(Debug, Serialize, ToSchema)]
+struct SurveyApplied {
+    /// The stored document.
+    map: MapDocument,
+    /// Its new version.
+    version: i64,
+    /// The version it replaced, kept at `GET /maps/{id}/versions/{previous_version}`.
+    previous_version: i64,
+}
+
+async fn view(state: &AppState, r: SurveyRecord) -> Result<SurveyView, ApiError> {
+    let counts = state.store.survey_counts(&r.id).await?;
+    let result = match &r.result {
+        Some(json) => Some(serde_json::from_str(json).map_err(|e| ApiError::Internal(e.into()))?),
+        None => None,
+    };
+    Ok(SurveyView {
+        id: r.id,
+        map_id: r.map_id,
+        status: r.status,
+        references: r.reference_ids,
+        ceiling_height_m: r.ceiling_height_m,
+        created: rfc3339(r.created_ns),
+        updated: rfc3339(r.updated_ns),
+        frames: counts.frames,
+        robots: counts.robots,
+        result,
+        error: r.error,
+    })
+}
+
+async fn map_doc(state: &AppState, id: &str) -> Result<MapDocument, ApiError> {
+    Ok(state
+        .store
+        .get_map(id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("map", id))?
+        .doc)
+}
+
+async fn record(state: &AppState, map: &str, id: &str) -> Result<SurveyRecord, ApiError> {
+    state
+        .store
+        .get_survey(map, id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("survey", id))
+}
+
+fn check_start(doc: &MapDocument, body: &SurveyStart) -> Result<(), ApiError> {
+    if body.references.len() > MAX_REFERENCES {
+        return Err(ApiError::field(
+            "references",
+            format!("at most {MAX_REFERENCES} landmarks"),
+        ));
+    }
+    for (i, r) in body.references.iter().enumerate() {
+        if !doc.landmarks.iter().any(|l| &l.id == r) {
+            return Err(ApiError::field(
+                format!("references[{i}]"),
+                format!("no landmark `{r}` in map `{}`", doc.id),
+            ));
+        }
+    }
+    if let Some(h) = body.ceiling_height_m
+        && !(h.is_finite() && (0.5..=50.0).contains(&h))
+    {
+        return Err(ApiError::field(
+            "ceiling_height_m",
+            "must be in [0.5, 50] metres",
+        ));
+    }
+    Ok(())
+}
+
+/// Starts a survey: from now on, every observation a robot on the map has applied is recorded.
+#[utoipa::path(post, path = "/maps/{id}/surveys", tag = "surveys", operation_id = "start_survey",
+    params(("id" = String, Path, description = "Map id")),
+    request_body = SurveyStart,
+    responses(
+        (status = 201, description = "Recording", body = SurveyView),
+        (status = 409, description = "Another survey of the map is recording", body = ErrorBody),
+    ))]
+async fn start(
+    State(state): State<AppState>,
+    Path(map): Path<String>,
+    ApiJson(body): ApiJson<SurveyStart>,
+) -> Result<(StatusCode, Json<SurveyView>), ApiError> {
+    let _guard = state.locks.map(&map).await;
+    let doc = map_doc(&state, &map).await?;
+    check_start(&doc, &body)?;
+    if let Some(open) = state.fleet.surveys().survey_of(&map) {
+        return Err(ApiError::Conflict(format!(
+            "survey `{open}` of map `{map}` is recording; solve or delete it first"
+        )));
+    }
+    let now = now_ns();
+    let r = SurveyRecord {
+        id: format!("s-{:012x}", rand::random::<u64>() >> 16),
+        map_id: map.clone(),
+        status: "recording".into(),
+        reference_ids: body.references,
+        ceiling_height_m: body.ceiling_height_m,
+        created_ns: now,
+        updated_ns: now,
+        result: None,
+        error: None,
+    };
+    state
+        .store
+        .insert_survey(&r)
+        .await
+        .map_err(super::maps::store_error)?;
+    state.fleet.surveys().open(&map, &r.id);
+    tracing::info!(map = %map, survey = %r.id, references = r.reference_ids.len(), "survey started");
+    Ok((StatusCode::CREATED, Json(view(&state, r).await?)))
+}
+
+/// The surveys of a map, oldest first.
+#[utoipa::path(get, path = "/maps/{id}/surveys", tag = "surveys", operation_id = "list_surveys",
+    params(("id" = String, Path, description = "Map id")),
+    responses((status = 200, description = "The surveys", body = SurveyList)))]
+async fn list(
+    State(state): State<AppState>,
+    Path(map): Path<String>,
+) -> Result<Json<SurveyList>, ApiError> {
+    map_doc(&state, &map).await?;
+    let mut surveys = Vec::new();
+    for r in state.store.list_surveys(&map).await? {
+        surveys.push(view(&state, r).await?);
+    }
+    Ok(Json(SurveyList { surveys }))
+}
+
+/// One survey: its progress while recording, its estimate once solved.
+#[utoipa::path(get, path = "/maps/{id}/surveys/{survey_id}", tag = "surveys", operation_id = "get_survey",
+    params(("id" = String, Path, description = "Map id"), ("survey_id" = String, Path, description = "Survey id")),
+    responses((status = 200, description = "The survey", body = SurveyView)))]
+async fn show(
+    State(state): State<AppState>,
+    Path((map, id)): Path<(String, String)>,
+) -> Result<Json<SurveyView>, ApiError> {
+    let r = record(&state, &map, &id).await?;
+    Ok(Json(view(&state, r).await?))
+}
+
+/// Deletes a survey and what it recorded (recording stops).
+#[utoipa::path(delete, path = "/maps/{id}/surveys/{survey_id}", tag = "surveys", operation_id = "delete_survey",
+    params(("id" = String, Path, description = "Map id"), ("survey_id" = String, Path, description = "Survey id")),
+    responses((status = 204, description = "Deleted")))]
+async fn remove(
+    State(state): State<AppState>,
+    Path((map, id)): Path<(String, String)>,
+) -> Result<StatusCode, ApiError> {
+    state.fleet.surveys().close(&id);
+    match state.store.delete_survey(&map, &id).await {
+        Err(StoreError::NotFound) => Err(ApiError::not_found("survey", &id)),
+        other => other
+            .map_err(super::maps::store_error)
+            .map(|()| StatusCode::NO_CONTENT),
+    }
+}
+
+/// Stops recording and estimates the map from what was recorded: the answer holds the proposal.
+#[utoipa::path(post, path = "/maps/{id}/surveys/{survey_id}/solve", tag = "surveys", operation_id = "solve_survey",
+    params(("id" = String, Path, description = "Map id"), ("survey_id" = String, Path, description = "Survey id")),
+    responses(
+        (status = 200, description = "Solved, or failed with the reason in `error`", body = SurveyView),
+        (status = 409, description = "Already applied", body = ErrorBody),
+    ))]
+async fn solve(
+    State(state): State<AppState>,
+    Path((map, id)): Path<(String, String)>,
+) -> Result<Json<SurveyView>, ApiError> {
+    let r = record(&state, &map, &id).await?;
+    if r.status == "applied" {
+        return Err(ApiError::Conflict(format!("survey `{id}` is applied")));
+    }
+    state.fleet.surveys().close(&id);
+    let frames = state.store.survey_counts(&id).await?.frames;
+    if frames > MAX_SOLVE_FRAMES {
+        return Err(ApiError::field(
+            "frames",
+            format!("{frames} recorded; at most {MAX_SOLVE_FRAMES} are solved"),
+        ));
+    }
+    let doc = map_doc(&state, &map).await?;
+    let rows = state.store.survey_frames(&id).await?;
+    let outcome = tokio::task::spawn_blocking(move || estimate(&doc, &r, &rows))
+        .await
+        .map_err(|e| ApiError::Internal(e.into()))?;
+    let (status, result, error) = match outcome {
+        Ok(view) => (
+            "solved",
+            Some(serde_json::to_string(&view).map_err(|e| ApiError::Internal(e.into()))?),
+            None,
+        ),
+        Err(why) => ("failed", None, Some(why)),
+    };
+    tracing::info!(map = %map, survey = %id, status, error = error.as_deref().unwrap_or(""), "survey solved");
+    state
+        .store
+        .finish_survey(&id, status, result.as_deref(), error.as_deref())
+        .await
+        .map_err(super::maps::store_error)?;
+    let r = record(&state, &map, &id).await?;
+    Ok(Json(view(&state, r).await?))
+}
+
+/// Runs the estimator over a survey's rows: the proposal, or why there is none.
+fn estimate(
+    doc: &MapDocument,
+    r: &SurveyRecord,
+    rows: &[crate::store::SurveyFrameRow],
+) -> Result<SurveyResultView, String> {
+    let t = Instant::now();
+    let all = survey_result::map_landmarks(doc);
+    let references: Vec<_> = all
+        .into_iter()
+        .filter(|l| r.reference_ids.contains(&l.id))
+        .collect();
+    let (frames, robots) = survey_result::frames(rows, doc);
+    if frames.is_empty() {
+        return Err(
+            "no frames were recorded: drive a robot on the map while the survey records".into(),
+        );
+    }
+    if robots.len() > 1 {
+        return Err(format!(
+            "{} robots recorded ({}); a survey is solved from one robot's drive for now",
+            robots.len(),
+            robots.join(", ")
+        ));
+    }
+    let params = survey_result::params(doc, &references, r.ceiling_height_m);
+    let survey =
+        crate::survey::survey(&frames, &[None], &references, &params).map_err(|e| e.to_string())?;
+    Ok(survey_result::proposal(
+        doc,
+        &survey,
+        &references,
+        t.elapsed().as_secs_f64(),
+    ))
+}
+
+/// Replaces the map with a solved survey's proposal; the replaced document is kept as a version.
+#[utoipa::path(post, path = "/maps/{id}/surveys/{survey_id}/apply", tag = "surveys", operation_id = "apply_survey",
+    params(("id" = String, Path, description = "Map id"), ("survey_id" = String, Path, description = "Survey id")),
+    responses(
+        (status = 200, description = "Applied", body = SurveyApplied),
+        (status = 409, description = "Not solved, or applied already", body = ErrorBody),
+    ))]
+async fn apply(
+    State(state): State<AppState>,
+    Path((map, id)): Path<(String, String)>,
+) -> Result<Json<SurveyApplied>, ApiError> {
+    let _guard = state.locks.map(&map).await;
+    let r = record(&state, &map, &id).await?;
+    let Some(json) = r.result.filter(|_| r.status == "solved") else {
+        return Err(ApiError::Conflict(format!(
+            "survey `{id}` is {}; only a solved survey is applied",
+            r.status
+        )));
+    };
+    let result: SurveyResultView =
+        serde_json::from_str(&json).map_err(|e| ApiError::Internal(e.into()))?;
+    let doc = result.map;
+    asterism_model::map::validate_map(&doc).map_err(ApiError::Validation)?;
+    let mut snapshot = crate::fleet::MapSnapshot::build(&doc, 0)
+        .map_err(|e| ApiError::field("landmarks", e.to_string()))?;
+    let previous = state.store.get_map(&map).await?.map_or(0, |m| m.version);
+    let version = state
+        .store
+        .apply_survey(&id, &doc)
+        .await
+        .map_err(super::maps::store_error)?;
+    snapshot.version = version;
+    state.fleet.set_map(snapshot);
+    tracing::info!(map = %map, survey = %id, version, previous, "survey applied");
+    Ok(Json(SurveyApplied {
+        map: doc,
+        version,
+        previous_version: previous,
+    }))
+}
+
+/// An earlier version of a map, kept when a survey replaced it.
+#[utoipa::path(get, path = "/maps/{id}/versions/{version}", tag = "surveys", operation_id = "get_map_version",
+    params(("id" = String, Path, description = "Map id"), ("version" = i64, Path, description = "Map version")),
+    responses((status = 200, description = "The document", body = MapDocument)))]
+async fn version(
+    State(state): State<AppState>,
+    Path((map, version)): Path<(String, i64)>,
+) -> Result<Json<MapDocument>, ApiError> {
+    state
+        .store
+        .map_version(&map, version)
+        .await?
+        .map(Json)
+        .ok_or_else(|| ApiError::not_found("map version", version.to_string()))
+}

@@ -1,0 +1,191 @@
+//! Survey sessions end to end: a simulated robot drives a lawnmower path under the static lab's
+//! 25 landmarks and streams its rendered, detected LEDs over gRPC while a survey of the map
+//! records; the survey is solved from one reference landmark, its proposal compared with the
+//! lab's surveyed positions, applied, and the replaced map read back as a version.
+
+use std::path::Path;
+
+use asterism_edge::agent::{SimAgent, calibrate_colours};
+use asterism_edge::sim::scenario::Scenario;
+use asterism_edge::sim::scenarios;
+use asterism_server::survey::group;
+use nalgebra::Vector3;
+use reqwest::StatusCode;
+use serde_json::{Value, json};
+
+use crate::harness::{TestApp, spawn_app};
+
+/// The static lab, lamps off, with its robot driving three rows under the grid at 0.5 m/s.
+fn scenario() -> Scenario {
+    let mut s = Scenario::parse(scenarios::STATIC_LAB, Path::new(".")).expect("scenario parses");
+    s.robot.start = [0.3, 0.6, 0.0];
+    s.robot.waypoints = vec![[5.7, 0.6], [5.7, 3.0], [0.3, 3.0], [0.3, 5.4], [5.7, 5.4]];
+    // The lab's lamps sit on scl-09 and scl-19 and drown their LEDs; here they are off.
+    s.lighting.lamps_on = false;
+    s.duration_s = 0.0;
+    s
+}
+
+/// Streams every frame of the scenario's robot; returns how many were sent.
+async fn drive(app: &TestApp, s: &Scenario, token: &str) -> usize {
+    let palette = calibrate_colours(s).expect("colours calibrate");
+    let mut agent = SimAgent::with_palette(s, asterism_server::store::now_ns(), None, palette)
+        .expect("simulated agent");
+    let hello = asterism_edge::cli::simulate::hello("surveyor", &agent, s);
+    let mut session = asterism::link::open(app.grpc, token, hello)
+        .await
+        .expect("link");
+    let mut sent = 0;
+    while let Some(frame) = agent.next_frame().expect("frame") {
+        session.observe(frame.observation).await.expect("observe");
+        session.answers().await.expect("answers");
+        sent += 1;
+    }
+    sent
+}
+
+/// (surveyed, true) positions of every surveyed LED: the true LED is the one of its colour in
+/// the landmark of its name nearest to it.
+fn led_pairs(result: &Value, truth: &Value) -> Vec<(Vector3<f64>, Vector3<f64>)> {
+    let truth: Vec<&Value> = truth["landmarks"].as_array().unwrap().iter().collect();
+    let xyz = |v: &Value| {
+        Vector3::new(
+            v["x"].as_f64().unwrap(),
+            v["y"].as_f64().unwrap(),
+            v["z"].as_f64().unwrap(),
+        )
+    };
+    result["leds"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|led| {
+            let landmark = truth
+                .iter()
+                .find(|l| l["id"] == led["landmark"])
+                .expect("named after the map");
+            let p = xyz(led);
+            let t = landmark["leds"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter(|t| t["colour"] == led["colour"])
+                .map(xyz)
+                .min_by(|a, b| (a - p).norm().total_cmp(&(b - p).norm()))
+                .expect("a true LED of its colour");
+            (p, t)
+        })
+        .collect()
+}
+
+fn rms(pairs: &[(Vector3<f64>, Vector3<f64>)]) -> f64 {
+    (pairs
+        .iter()
+        .map(|(a, b)| (a - b).norm_squared())
+        .sum::<f64>()
+        / pairs.len() as f64)
+        .sqrt()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_survey_records_a_drive_solves_it_and_applies_it_as_a_new_version() {
+    let app = spawn_app().await;
+    let s = scenario();
+    let doc = serde_json::to_value(&s.map_document).unwrap();
+    let (status, body) = app.post("/v1/maps", &doc).await;
+    assert_eq!(status, StatusCode::CREATED, "{body}");
+    let token = app.register("surveyor", "lab").await;
+
+    // Refusals name their field.
+    let (status, body) = app
+        .post("/v1/maps/lab/surveys", &json!({"references": ["nope"]}))
+        .await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{body}");
+    assert!(body.to_string().contains("references[0]"), "{body}");
+    let (status, body) = app
+        .post("/v1/maps/lab/surveys", &json!({"ceiling_height_m": -1.0}))
+        .await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{body}");
+
+    let (status, survey) = app
+        .post("/v1/maps/lab/surveys", &json!({"references": ["scl-13"]}))
+        .await;
+    assert_eq!(status, StatusCode::CREATED, "{survey}");
+    assert_eq!(survey["status"], "recording");
+    let id = survey["id"].as_str().unwrap().to_owned();
+    let (status, _) = app.post("/v1/maps/lab/surveys", &json!({})).await;
+    assert_eq!(
+        status,
+        StatusCode::CONFLICT,
+        "one survey records a map at a time"
+    );
+
+    let sent = drive(&app, &s, &token).await;
+    let path = format!("/v1/maps/lab/surveys/{id}");
+    // The writer stores frames in batches every 250 ms.
+    let mut frames = 0;
+    for _ in 0..40 {
+        frames = app.get(&path).await.1["frames"].as_i64().unwrap();
+        if frames as usize == sent {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+    }
+    assert_eq!(
+        frames as usize, sent,
+        "every applied observation is recorded"
+    );
+
+    let (status, solved) = app.post(&format!("{path}/solve"), &json!({})).await;
+    assert_eq!(status, StatusCode::OK, "{solved}");
+    assert_eq!(solved["status"], "solved", "{}", solved["error"]);
+    let result = &solved["result"];
+    assert_eq!(result["anchored_to"], json!(["scl-13"]));
+    assert_eq!(result["map"]["landmarks"].as_array().unwrap().len(), 25);
+    let pairs = led_pairs(result, &doc);
+    assert_eq!(pairs.len(), 75, "every LED once");
+    // The map's shape (after the planar fit onto the truth) comes out about 1 cm RMS: the
+    // camera's 0.2 % focal-length error and the odometry leave a scale error of ~0.5 % that only
+    // self-calibration would remove. In the reference's frame it is as good as one 20 cm
+    // landmark fixes the heading (±0.01 rad at σ 2 mm per LED: centimetres at 3 m).
+    let (from, to): (Vec<_>, Vec<_>) = pairs.iter().copied().unzip();
+    let fit = group::rigid_2d(&from, &to).unwrap();
+    let aligned: Vec<_> = pairs
+        .iter()
+        .map(|(a, b)| (group::transform_point(&fit, a), *b))
+        .collect();
+    let (shape, anchored) = (rms(&aligned), rms(&pairs));
+    eprintln!(
+        "survey: LED RMS error {:.1} mm (shape) / {:.1} mm (reference frame) over 75 LEDs, {} keyframes, {} bearings, solved in {:.2} s",
+        shape * 1e3,
+        anchored * 1e3,
+        result["keyframes"],
+        result["bearings"],
+        result["solve_s"].as_f64().unwrap()
+    );
+    assert!(
+        shape < 0.015 && anchored < 0.03,
+        "shape {shape} m, anchored {anchored} m"
+    );
+    let changes = result["changes"].as_array().unwrap();
+    assert!(
+        changes
+            .iter()
+            .all(|c| c["change"] != "added" && c["change"] != "not_seen"),
+        "{changes:?}"
+    );
+
+    let (status, applied) = app.post(&format!("{path}/apply"), &json!({})).await;
+    assert_eq!(status, StatusCode::OK, "{applied}");
+    let previous = applied["previous_version"].as_i64().unwrap();
+    assert!(applied["version"].as_i64().unwrap() > previous);
+    let (status, old) = app.get(&format!("/v1/maps/lab/versions/{previous}")).await;
+    assert_eq!(status, StatusCode::OK);
+    assert_eq!(
+        old["landmarks"], doc["landmarks"],
+        "the replaced map is kept as it was"
+    );
+    let (status, _) = app.post(&format!("{path}/apply"), &json!({})).await;
+    assert_eq!(status, StatusCode::CONFLICT, "a survey is applied once");
+    app.stop().await;
+}
