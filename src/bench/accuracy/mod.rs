@@ -21,6 +21,7 @@ pub mod places;
 pub mod places_report;
 pub mod report;
 pub mod runner;
+pub mod survey;
 pub mod target;
 pub mod vo;
 
@@ -77,9 +78,10 @@ pub async fn run(opts: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
     );
     let vo_suite = opts.scenario.is_none() && matches!(opts.suite.as_str(), "vo-corridor" | "all");
     let places_suite = opts.scenario.is_none() && matches!(opts.suite.as_str(), "places" | "all");
+    let survey_suite = opts.scenario.is_none() && opts.suite == "survey";
     let list = match &opts.scenario {
         Some(path) => vec![experiments::from_file(path, opts.frames)?],
-        None if matches!(opts.suite.as_str(), "vo-corridor" | "places") => Vec::new(),
+        None if matches!(opts.suite.as_str(), "vo-corridor" | "places" | "survey") => Vec::new(),
         None => experiments::suite(&opts.suite, opts.grid, opts.frames)?,
     };
     if let Some(dir) = &opts.plots {
@@ -114,7 +116,13 @@ pub async fn run(opts: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
     } else {
         (Vec::new(), Vec::new())
     };
+    let survey_runs = if survey_suite {
+        survey::run().await?
+    } else {
+        Vec::new()
+    };
     let mut targets = report::targets(&runs);
+    targets.extend(survey::targets(&survey_runs));
     targets.extend(vo::targets(&vo_runs));
     targets.extend(places_report::targets(&place_runs, &place_queries));
     let report = AccuracyReport {
@@ -126,6 +134,7 @@ pub async fn run(opts: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
         vo: vo_runs,
         places: place_runs,
         place_queries,
+        survey: survey_runs,
     };
     println!("{}", report::table(&report));
     println!("machine: {}; {:.0} s", report.machine, report.elapsed_s);

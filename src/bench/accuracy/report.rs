@@ -158,6 +158,9 @@ pub struct AccuracyReport {
     /// Place-recognition query time against the number of places, when the suite ran.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub place_queries: Vec<super::places::QueryTiming>,
+    /// The `survey` suite, when it ran.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub survey: Vec<super::survey::SurveyRunReport>,
 }
 
 fn mean(s: &Option<ErrorStats>) -> f64 {
@@ -370,6 +373,10 @@ pub fn table(report: &AccuracyReport) -> String {
             &report.places,
             &report.place_queries,
         ));
+    }
+    if !report.survey.is_empty() {
+        t.push('\n');
+        t.push_str(&super::survey::table(&report.survey));
     }
     t.push_str("\n| suite | target | goal | measured | met |\n|---|---|---|---|---|\n");
     for g in &report.targets {
