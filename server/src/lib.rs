@@ -4,7 +4,8 @@
 //!
 //! Layout by domain (the map document and its validation live in `asterism-model`):
 //! `locate` (landmark identification and the pose solver, pure maths), `filter` (the EKF and the
-//! checks of incoming covariances, pure maths), `places` (place recognition: TF-IDF models and
+//! checks of incoming covariances, pure maths), `survey` (maps built from the robots' detections:
+//! tracking and bundle adjustment, pure maths), `places` (place recognition: TF-IDF models and
 //! decisions, the model cache, each robot's place memory), `fleet` (robot actors — a `Session` and
 //! a `Localizer` each — and the history writer), `store` (SQLite), `http` (REST), `grpc` (the edge
 //! link: conversions only), `config` (layered settings), `app` (wiring and shutdown).

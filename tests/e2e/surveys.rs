@@ -44,10 +44,12 @@ async fn drive(app: &TestApp, s: &Scenario, token: &str) -> usize {
     sent
 }
 
-/// (surveyed, true) positions of every surveyed LED: the true LED is the one of its colour in
-/// the landmark of its name nearest to it.
-fn led_pairs(result: &Value, truth: &Value) -> Vec<(Vector3<f64>, Vector3<f64>)> {
-    let truth: Vec<&Value> = truth["landmarks"].as_array().unwrap().iter().collect();
+/// (surveyed, installed) positions of every surveyed LED: the installed LED is the one of its
+/// colour in the landmark of its name nearest to it (the simulator installs the map's LEDs with
+/// its 2 mm survey error).
+fn led_pairs(result: &Value, s: &Scenario) -> Vec<(Vector3<f64>, Vector3<f64>)> {
+    let doc = &s.map_document;
+    let installed = asterism_edge::sim::render::installed_leds(s);
     let xyz = |v: &Value| {
         Vector3::new(
             v["x"].as_f64().unwrap(),
@@ -60,19 +62,17 @@ fn led_pairs(result: &Value, truth: &Value) -> Vec<(Vector3<f64>, Vector3<f64>)>
         .unwrap()
         .iter()
         .map(|led| {
-            let landmark = truth
-                .iter()
-                .find(|l| l["id"] == led["landmark"])
-                .expect("named after the map");
             let p = xyz(led);
-            let t = landmark["leds"]
-                .as_array()
-                .unwrap()
+            let t = installed
                 .iter()
-                .filter(|t| t["colour"] == led["colour"])
-                .map(xyz)
+                .filter(|(l, i, _)| {
+                    let lm = &doc.landmarks[*l];
+                    led["landmark"] == lm.id.as_str()
+                        && led["colour"] == lm.leds[*i].colour.as_str()
+                })
+                .map(|(_, _, t)| *t)
                 .min_by(|a, b| (a - p).norm().total_cmp(&(b - p).norm()))
-                .expect("a true LED of its colour");
+                .expect("an installed LED of its landmark and colour");
             (p, t)
         })
         .collect()
@@ -135,6 +135,23 @@ async fn a_survey_records_a_drive_solves_it_and_applies_it_as_a_new_version() {
         frames as usize, sent,
         "every applied observation is recorded"
     );
+    // The site is as mapped: a full run gives no false report.
+    let (_, health) = app.get("/v1/maps/lab/health").await;
+    let judged = health["landmarks"].as_array().unwrap();
+    assert!(
+        judged
+            .iter()
+            .all(|l| l["status"] == "ok" || l["status"] == "unobserved"),
+        "{health}"
+    );
+    assert!(
+        judged.iter().filter(|l| l["status"] == "ok").count() >= 10,
+        "{health}"
+    );
+    assert!(
+        health["appeared"].as_array().unwrap().is_empty(),
+        "{health}"
+    );
 
     let (status, solved) = app.post(&format!("{path}/solve"), &json!({})).await;
     assert_eq!(status, StatusCode::OK, "{solved}");
@@ -142,7 +159,7 @@ async fn a_survey_records_a_drive_solves_it_and_applies_it_as_a_new_version() {
     let result = &solved["result"];
     assert_eq!(result["anchored_to"], json!(["scl-13"]));
     assert_eq!(result["map"]["landmarks"].as_array().unwrap().len(), 25);
-    let pairs = led_pairs(result, &doc);
+    let pairs = led_pairs(result, &s);
     assert_eq!(pairs.len(), 75, "every LED once");
     // The map's shape (after the planar fit onto the truth) comes out about 1 cm RMS: the
     // camera's 0.2 % focal-length error and the odometry leave a scale error of ~0.5 % that only
@@ -187,5 +204,92 @@ async fn a_survey_records_a_drive_solves_it_and_applies_it_as_a_new_version() {
     );
     let (status, _) = app.post(&format!("{path}/apply"), &json!({})).await;
     assert_eq!(status, StatusCode::CONFLICT, "a survey is applied once");
+    app.stop().await;
+}
+
+/// The map the server is given differs from the site: `scl-08` hangs 30 cm east of where the
+/// map has it, a landmark of the map (`ghost`) is not there, and `scl-20` is missing from the map.
+fn changed_map(s: &Scenario) -> asterism_model::map::MapDocument {
+    use asterism_model::map::{Landmark, Led};
+    let mut doc = s.map_document.clone();
+    doc.landmarks.retain(|l| l.id != "scl-20");
+    for l in doc.landmarks.iter_mut().filter(|l| l.id == "scl-08") {
+        l.leds.iter_mut().for_each(|d| d.x -= 0.3);
+    }
+    let led = |colour: &str, x: f64, y: f64| Led {
+        colour: colour.into(),
+        x,
+        y,
+        z: 2.8,
+    };
+    doc.landmarks.push(Landmark {
+        id: "ghost".into(),
+        leds: vec![
+            led("red", 2.4, 0.6),
+            led("green", 2.6, 0.6),
+            led("red", 2.4, 0.72),
+        ],
+    });
+    doc
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn map_health_reports_a_dead_a_moved_and_a_new_landmark_after_one_pass() {
+    let app = spawn_app().await;
+    let s = scenario();
+    let (status, body) = app
+        .post("/v1/maps", &serde_json::to_value(changed_map(&s)).unwrap())
+        .await;
+    assert_eq!(status, StatusCode::CREATED, "{body}");
+    let token = app.register("surveyor", "lab").await;
+    let (status, before) = app.get("/v1/maps/lab/health").await;
+    assert_eq!(status, StatusCode::OK);
+    assert!(
+        before["landmarks"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|l| l["status"] == "unobserved"),
+        "nothing judged before any robot drove: {before}"
+    );
+    drive(&app, &s, &token).await;
+    let (_, report) = app.get("/v1/maps/lab/health").await;
+    let status_of = |id: &str| {
+        report["landmarks"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|l| l["id"] == id)
+            .unwrap_or_else(|| panic!("{id} in {report}"))
+            .clone()
+    };
+    assert_eq!(status_of("ghost")["status"], "died", "{report}");
+    let moved = status_of("scl-08");
+    assert_eq!(moved["status"], "moved", "{report}");
+    let dx = moved["moved_by_m"][0].as_f64().unwrap();
+    let dy = moved["moved_by_m"][1].as_f64().unwrap();
+    assert!(
+        (dx - 0.3).abs() < 0.08 && dy.abs() < 0.08,
+        "moved by ({dx}, {dy})"
+    );
+    let appeared = report["appeared"].as_array().unwrap();
+    assert_eq!(appeared.len(), 1, "{report}");
+    let (x, y) = (
+        appeared[0]["x"].as_f64().unwrap(),
+        appeared[0]["y"].as_f64().unwrap(),
+    );
+    assert!((x - 4.27).hypot(y - 5.44) < 0.15, "appeared at ({x}, {y})");
+    // Nothing else is reported: every other landmark is ok or not judged.
+    let others_fine = report["landmarks"].as_array().unwrap().iter().all(|l| {
+        l["id"] == "ghost"
+            || l["id"] == "scl-08"
+            || l["status"] == "ok"
+            || l["status"] == "unobserved"
+    });
+    assert!(others_fine, "{report}");
+    let (status, _) = app.delete("/v1/maps/lab/health").await;
+    assert_eq!(status, StatusCode::NO_CONTENT);
+    let (_, after) = app.get("/v1/maps/lab/health").await;
+    assert!(after["appeared"].as_array().unwrap().is_empty());
     app.stop().await;
 }

@@ -132,6 +132,33 @@ struct InstalledLed {
     rgb: [f32; 3],
 }
 
+/// Mixed into the scenario seed for the installed LEDs' survey errors.
+const LED_SEED: u64 = 0x5EED_0001;
+
+/// The LEDs as installed, by (landmark, LED) index in document order: the map document's positions
+/// plus a survey error of σ = `map.survey_sigma_m` per axis, three draws of `rng` per LED.
+fn installed_positions(
+    scenario: &Scenario,
+    rng: &mut ChaCha8Rng,
+) -> Vec<(usize, usize, Vector3<f64>)> {
+    let sigma = scenario.map.survey_sigma_m;
+    let mut out = Vec::new();
+    for (li, lm) in scenario.map_document.landmarks.iter().enumerate() {
+        for (i, led) in lm.leds.iter().enumerate() {
+            let e = Vector3::new(gaussian(rng), gaussian(rng), gaussian(rng));
+            out.push((li, i, Vector3::new(led.x, led.y, led.z) + sigma * e));
+        }
+    }
+    out
+}
+
+/// Where a scenario's renderer installs its LEDs (metres, map frame), by (landmark, LED) index: the
+/// truth a survey of the site should find, which the map document misses by its survey error.
+pub fn installed_leds(scenario: &Scenario) -> Vec<(usize, usize, Vector3<f64>)> {
+    let mut rng = ChaCha8Rng::seed_from_u64(scenario.seed ^ LED_SEED);
+    installed_positions(scenario, &mut rng)
+}
+
 /// Renders camera frames of a scenario; every buffer is allocated in [`Renderer::new`].
 pub struct Renderer {
     scenario: Scenario,
@@ -173,26 +200,25 @@ impl Renderer {
                 });
             }
         }
-        let mut rng = ChaCha8Rng::seed_from_u64(scenario.seed ^ 0x5EED_0001);
-        let sigma = scenario.map.survey_sigma_m;
-        let mut leds = Vec::new();
-        for (li, lm) in scenario.map_document.landmarks.iter().enumerate() {
-            for (i, led) in lm.leds.iter().enumerate() {
-                let e = Vector3::new(gaussian(&mut rng), gaussian(&mut rng), gaussian(&mut rng));
+        let mut rng = ChaCha8Rng::seed_from_u64(scenario.seed ^ LED_SEED);
+        let leds: Vec<InstalledLed> = installed_positions(scenario, &mut rng)
+            .into_iter()
+            .map(|(landmark, index, position)| {
+                let colour = &scenario.map_document.landmarks[landmark].leds[index].colour;
                 let c = scenario
                     .leds
                     .colours
-                    .get(&led.colour)
+                    .get(colour)
                     .copied()
                     .unwrap_or([1.0; 3]);
-                leds.push(InstalledLed {
-                    landmark: li,
-                    index: i,
-                    position: Vector3::new(led.x, led.y, led.z) + sigma * e,
+                InstalledLed {
+                    landmark,
+                    index,
+                    position,
                     rgb: c.map(|v| v as f32),
-                });
-            }
-        }
+                }
+            })
+            .collect();
         let scene = Scene::new(scenario);
         Self {
             ceiling: Ceiling::new(&rays, width, &scene),

@@ -98,6 +98,8 @@ pub struct ActorSetup {
     pub durable: super::history::Durable,
     /// Where applied observations go while a survey of the robot's map is open.
     pub surveys: Arc<super::recorder::SurveyRecorder>,
+    /// Where the evidence about the map's landmarks is gathered.
+    pub health: Arc<super::health_book::HealthBook>,
 }
 
 /// Quiet time after which the newest pose, thinned out of the history, is written anyway, so
@@ -212,11 +214,12 @@ impl Actor {
         let now = self.setup.clock.now_ns();
         let before = self.session.recorded_seq();
         let result = self.apply(obs, &map).map(|()| self.publish(now, false));
-        if result.is_ok() {
+        if let Ok(pose) = &result {
             let camera = self.localizer.mount().offset_m;
             self.setup
                 .surveys
                 .record(&map.id, &self.setup.robot_id, obs, &camera);
+            self.setup.health.observe(&map, pose, obs, &camera);
         }
         if result.is_err() && self.session.recorded_seq() > before && self.unsent.is_none() {
             // Refused for good: the session moved on without a pose; store it soon, so the

@@ -8,6 +8,7 @@
 mod actor;
 pub mod connection;
 pub mod events;
+pub mod health_book;
 pub mod history;
 mod input;
 mod localizer;
@@ -86,6 +87,8 @@ pub struct Fleet {
     metrics: Arc<Metrics>,
     /// Open surveys, which robots' applied observations are recorded into.
     surveys: Arc<recorder::SurveyRecorder>,
+    /// Each map's evidence about its landmarks.
+    health: Arc<health_book::HealthBook>,
 }
 
 /// Events a live stream may fall behind by before it is dropped, and that a reconnecting stream
@@ -121,6 +124,7 @@ impl Fleet {
             events: Arc::new(EventHub::new(EVENT_BUFFER)),
             metrics: Arc::new(Metrics::new()),
             surveys: Arc::default(),
+            health: Arc::default(),
         }
     }
 
@@ -139,6 +143,11 @@ impl Fleet {
     /// The survey recorder.
     pub fn surveys(&self) -> &Arc<recorder::SurveyRecorder> {
         &self.surveys
+    }
+
+    /// The maps' landmark evidence.
+    pub fn health(&self) -> &Arc<health_book::HealthBook> {
+        &self.health
     }
 
     /// The server's metrics.
@@ -210,9 +219,15 @@ impl Fleet {
         }
     }
 
+    /// The current snapshot of map `id`, if it is loaded.
+    pub fn map_snapshot(&self, id: &str) -> Option<Arc<MapSnapshot>> {
+        self.read().maps.get(id).map(|tx| tx.borrow().clone())
+    }
+
     /// Forgets a map (no robot may be on it).
     pub fn remove_map(&self, id: &str) {
         self.write().maps.remove(id);
+        self.health.reset(id);
     }
 
     /// Starts the actor of a robot, restoring its last pose when given.
@@ -250,6 +265,7 @@ impl Fleet {
             metrics: self.metrics.clone(),
             durable: Arc::new(durable_tx),
             surveys: self.surveys.clone(),
+            health: self.health.clone(),
         });
         // A re-registered robot keeps its connection: its stream may still be open.
         let connection = reg.robots.get(&record.id).map_or_else(

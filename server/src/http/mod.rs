@@ -8,6 +8,7 @@ mod auth;
 mod json;
 mod keys;
 pub mod locks;
+mod map_health;
 mod maps;
 mod metrics;
 pub mod openapi;
@@ -75,6 +76,7 @@ fn keyed_routes() -> OpenApiRouter<AppState> {
     OpenApiRouter::new()
         .merge(maps::routes())
         .merge(surveys::routes())
+        .merge(map_health::routes())
         .merge(robots::routes())
         .merge(keys::routes())
         .merge(places::routes())

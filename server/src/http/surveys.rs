@@ -365,8 +365,13 @@ async fn apply(
     responses((status = 200, description = "The document", body = MapDocument)))]
 async fn version(
     State(state): State<AppState>,
-    Path((map, version)): Path<(String, i64)>,
+    Path((map, version)): Path<(String, String)>,
 ) -> Result<Json<MapDocument>, ApiError> {
+    let version: i64 = version
+        .parse()
+        .ok()
+        .filter(|v| *v >= 1)
+        .ok_or_else(|| ApiError::field("version", "must be a map version, an integer ≥ 1"))?;
     state
         .store
         .map_version(&map, version)

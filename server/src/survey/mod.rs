@@ -14,6 +14,7 @@ pub mod adjust;
 pub mod factors;
 mod front;
 pub mod group;
+pub mod health;
 
 #[cfg(test)]
 mod tests;

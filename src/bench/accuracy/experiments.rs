@@ -45,6 +45,9 @@ pub struct Experiment {
     pub ceiling_height_m: f64,
     /// Whether the trajectory is worth a plot (a moving robot).
     pub plot_trajectory: bool,
+    /// The map the server is given, when it is not the scenario's own (a surveyed map, to
+    /// localize on it in the scenario's world); `None`: the scenario's map document.
+    pub served_map: Option<asterism_model::map::MapDocument>,
 }
 
 /// The experiments of `suite`; `grid` is the number of static poses per
@@ -110,6 +113,7 @@ fn single(suite: &str, name: &str, scenario: Scenario, plot: bool) -> Experiment
         scenario,
         starts: Vec::new(),
         plot_trajectory: plot,
+        served_map: None,
     }
 }
 
@@ -142,7 +146,7 @@ pub fn grid_starts(n: usize) -> Vec<[f64; 3]> {
 }
 
 /// Table 1: the grid with the lamps on and with them off.
-fn static_grid(n: usize, frames: Option<usize>) -> anyhow::Result<Vec<Experiment>> {
+pub fn static_grid(n: usize, frames: Option<usize>) -> anyhow::Result<Vec<Experiment>> {
     let mut out = Vec::new();
     for lamps_on in [true, false] {
         let mut s = parse(scenarios::STATIC_LAB)?;

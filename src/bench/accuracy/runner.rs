@@ -72,7 +72,7 @@ pub fn frame_count(e: &Experiment) -> u64 {
 /// Runs `e` against a fresh server; `progress` advances one step per frame.
 pub async fn run(e: &Experiment, progress: &ProgressBar) -> anyhow::Result<Vec<RobotTrace>> {
     let server = BenchServer::start().await?;
-    let map = &e.scenario.map_document;
+    let map = e.served_map.as_ref().unwrap_or(&e.scenario.map_document);
     let starts = if e.starts.is_empty() {
         vec![e.scenario.robot.start]
     } else {

@@ -1,7 +1,8 @@
 //! The `survey` suite: a robot drives the static lab (25 three-LED landmarks) on a lawnmower path
 //! while a survey of a map that holds only one reference landmark — or none — records over the
-//! real REST and gRPC path; the survey is solved and its LEDs compared with the lab's surveyed
-//! positions, in the reference's frame and after a planar fit onto the truth (the map's shape).
+//! real REST and gRPC path; the survey is solved and its LEDs compared with where the simulator
+//! installed them (the lab's map document plus its 2 mm survey error), in the reference's frame
+//! and after a planar fit onto the truth (the map's shape).
 
 use std::path::Path;
 use std::time::Instant;
@@ -15,10 +16,13 @@ use nalgebra::Vector3;
 use serde::Serialize;
 use serde_json::{Value, json};
 
+use super::experiments;
+use super::runner;
 use super::target::{Target, target};
 use crate::bench::fleet::register;
 use crate::bench::server::BenchServer;
 use crate::link;
+use asterism_model::map::MapDocument;
 
 /// The landmark the anchored runs know.
 const REFERENCE: &str = "scl-13";
@@ -49,6 +53,10 @@ pub struct SurveyRunReport {
     pub solve_s: f64,
     /// RMS bearing residual in σ.
     pub rms_bearing: f64,
+    /// Mean fix error of the static grid on the lab's own map, m (first run only).
+    pub fix_error_true_map_m: Option<f64>,
+    /// ... and on this run's surveyed map, m.
+    pub fix_error_built_map_m: Option<f64>,
 }
 
 /// The lab with the robot on three rows under the grid at 0.5 m/s.
@@ -61,16 +69,46 @@ fn scenario(lamps_on: bool) -> anyhow::Result<Scenario> {
     Ok(s)
 }
 
-/// Runs the suite: lamps off and on, from one reference landmark and from nothing.
+/// Runs the suite: lamps off and on, from one reference landmark and from nothing; then the
+/// static grid (lamps off) localizes on the first run's map and on the lab's own.
 pub async fn run() -> anyhow::Result<Vec<SurveyRunReport>> {
     let mut out = Vec::new();
+    let mut built = None;
     for (lamps, reference) in [(false, true), (true, true), (false, false)] {
-        out.push(run_one(lamps, reference).await?);
+        let (report, map) = run_one(lamps, reference).await?;
+        built.get_or_insert(map);
+        out.push(report);
+    }
+    if let (Some(first), Some(map)) = (out.first_mut(), built) {
+        let (on_true, on_built) = localize(map).await?;
+        first.fix_error_true_map_m = Some(on_true);
+        first.fix_error_built_map_m = Some(on_built);
     }
     Ok(out)
 }
 
-async fn run_one(lamps_on: bool, with_reference: bool) -> anyhow::Result<SurveyRunReport> {
+/// Mean fix position error of the static grid (lamps off, 25 poses, 10 frames each) on the lab's
+/// map and on `built`, m.
+async fn localize(built: MapDocument) -> anyhow::Result<(f64, f64)> {
+    let mut e = experiments::static_grid(5, Some(10))?
+        .into_iter()
+        .find(|e| e.name == "lamps-off")
+        .context("the static grid's lamps-off experiment")?;
+    let mut errors = Vec::new();
+    for served in [None, Some(built)] {
+        e.served_map = served;
+        let traces = runner::run(&e, &indicatif::ProgressBar::hidden()).await?;
+        let r = super::report::RunReport::of("survey", "static-grid", e.ceiling_height_m, &traces);
+        let mean = r.fix.position_m.as_ref().map_or(f64::NAN, |s| s.mean);
+        errors.push(mean);
+    }
+    Ok((errors[0], errors[1]))
+}
+
+async fn run_one(
+    lamps_on: bool,
+    with_reference: bool,
+) -> anyhow::Result<(SurveyRunReport, MapDocument)> {
     let s = scenario(lamps_on)?;
     let server = BenchServer::start().await?;
     let api = format!("http://{}/v1", server.http);
@@ -126,7 +164,11 @@ async fn run_one(lamps_on: bool, with_reference: bool) -> anyhow::Result<SurveyR
             "no reference"
         }
     );
-    Ok(report(name, frames, &solved["result"], &s, with_reference))
+    let map: MapDocument = serde_json::from_value(solved["result"]["map"].clone())?;
+    Ok((
+        report(name, frames, &solved["result"], &s, with_reference),
+        map,
+    ))
 }
 
 /// Streams every frame of the scenario's robot; returns how many.
@@ -186,18 +228,16 @@ fn report(
                 .collect()
         })
         .unwrap_or_default();
-    let truth: Vec<(&str, &str, Vector3<f64>)> = s
-        .map_document
-        .landmarks
-        .iter()
-        .flat_map(|l| {
-            l.leds.iter().map(move |d| {
-                (
-                    l.id.as_str(),
-                    d.colour.as_str(),
-                    Vector3::new(d.x, d.y, d.z),
-                )
-            })
+    // The truth is where the LEDs are installed: the map document plus its survey error.
+    let doc = &s.map_document;
+    let truth: Vec<(&str, &str, Vector3<f64>)> = asterism_edge::sim::render::installed_leds(s)
+        .into_iter()
+        .map(|(l, i, p)| {
+            (
+                doc.landmarks[l].id.as_str(),
+                doc.landmarks[l].leds[i].colour.as_str(),
+                p,
+            )
         })
         .collect();
     // Without an anchor the map is in the robot's start frame: placed at the robot's true start
@@ -241,6 +281,8 @@ fn report(
         predicted_m: (leds.iter().map(|l| l.3).sum::<f64>() / leds.len().max(1) as f64).sqrt(),
         solve_s: result["solve_s"].as_f64().unwrap_or(f64::NAN),
         rms_bearing: result["rms_bearing"].as_f64().unwrap_or(f64::NAN),
+        fix_error_true_map_m: None,
+        fix_error_built_map_m: None,
     }
 }
 
@@ -263,6 +305,20 @@ fn whole(
 pub fn targets(runs: &[SurveyRunReport]) -> Vec<Target> {
     let mut out = Vec::new();
     for r in runs {
+        if let (Some(t), Some(b)) = (r.fix_error_true_map_m, r.fix_error_built_map_m) {
+            out.push(target(
+                "survey",
+                &format!("{}: static-grid fix error on the surveyed map", r.name),
+                "≤ 1.2 × on the true map",
+                format!(
+                    "{:.2} cm against {:.2} cm (×{:.2})",
+                    b * 100.0,
+                    t * 100.0,
+                    b / t
+                ),
+                b <= 1.2 * t,
+            ));
+        }
         out.push(target(
             "survey",
             &format!("{}: LED RMS error", r.name),
