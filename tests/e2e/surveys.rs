@@ -122,19 +122,8 @@ async fn a_survey_records_a_drive_solves_it_and_applies_it_as_a_new_version() {
 
     let sent = drive(&app, &s, &token).await;
     let path = format!("/v1/maps/lab/surveys/{id}");
-    // The writer stores frames in batches every 250 ms.
-    let mut frames = 0;
-    for _ in 0..40 {
-        frames = app.get(&path).await.1["frames"].as_i64().unwrap();
-        if frames as usize == sent {
-            break;
-        }
-        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
-    }
-    assert_eq!(
-        frames as usize, sent,
-        "every applied observation is recorded"
-    );
+    let (_, progress) = app.get(&path).await;
+    assert_eq!(progress["robots"], 1, "{progress}");
     // The site is as mapped: a full run gives no false report.
     let (_, health) = app.get("/v1/maps/lab/health").await;
     let judged = health["landmarks"].as_array().unwrap();
@@ -153,8 +142,14 @@ async fn a_survey_records_a_drive_solves_it_and_applies_it_as_a_new_version() {
         "{health}"
     );
 
+    // Solving right away: the frames still on their way to the database are stored first.
     let (status, solved) = app.post(&format!("{path}/solve"), &json!({})).await;
     assert_eq!(status, StatusCode::OK, "{solved}");
+    assert_eq!(
+        solved["frames"].as_u64(),
+        Some(sent as u64),
+        "every applied observation is recorded"
+    );
     assert_eq!(solved["status"], "solved", "{}", solved["error"]);
     let result = &solved["result"];
     assert_eq!(result["anchored_to"], json!(["scl-13"]));

@@ -20,6 +20,15 @@ pub const CHANNEL_FRAMES: usize = 16_384;
 /// Time between the writer's batches.
 const FLUSH_EVERY: Duration = Duration::from_millis(250);
 
+/// What the writer is handed.
+#[derive(Debug)]
+enum Item {
+    /// A frame of a survey.
+    Frame(String, SurveyFrameRow),
+    /// Store what came before, then answer.
+    Flush(tokio::sync::oneshot::Sender<()>),
+}
+
 /// Open surveys by map, and the way to the writer.
 #[derive(Debug, Default)]
 pub struct SurveyRecorder {
@@ -27,7 +36,7 @@ pub struct SurveyRecorder {
     open: RwLock<HashMap<String, String>>,
     /// `open.len()`, read on every observation without the lock.
     count: AtomicUsize,
-    tx: Option<mpsc::Sender<(String, SurveyFrameRow)>>,
+    tx: Option<mpsc::Sender<Item>>,
     dropped: AtomicU64,
     /// Tells the writer to write what it holds and end.
     stop: Arc<tokio::sync::Notify>,
@@ -75,6 +84,18 @@ impl SurveyRecorder {
         open.get(map).cloned()
     }
 
+    /// Waits until every frame handed over before the call is stored (before a survey is solved).
+    pub async fn flush(&self) {
+        let Some(tx) = &self.tx else {
+            return;
+        };
+        let (done, wait) = tokio::sync::oneshot::channel();
+        if tx.send(Item::Flush(done)).await.is_ok() {
+            // The writer ended (shutdown) when the answer never comes: nothing more is stored.
+            let _ = wait.await;
+        }
+    }
+
     /// Frames dropped because the writer fell behind.
     pub fn dropped(&self) -> u64 {
         self.dropped.load(Ordering::Relaxed)
@@ -104,7 +125,7 @@ impl SurveyRecorder {
                 })
                 .collect(),
         };
-        if tx.try_send((survey, row)).is_err() {
+        if tx.try_send(Item::Frame(survey, row)).is_err() {
             let n = self.dropped.fetch_add(1, Ordering::Relaxed) + 1;
             if n.is_power_of_two() {
                 tracing::warn!(dropped = n, "survey frames dropped: the writer is behind");
@@ -114,25 +135,31 @@ impl SurveyRecorder {
 }
 
 /// Writes frames in batches per survey until the channel closes or `stop` is notified.
-async fn write(
-    store: Store,
-    mut rx: mpsc::Receiver<(String, SurveyFrameRow)>,
-    stop: Arc<tokio::sync::Notify>,
-) {
+async fn write(store: Store, mut rx: mpsc::Receiver<Item>, stop: Arc<tokio::sync::Notify>) {
     let mut pending: HashMap<String, Vec<SurveyFrameRow>> = HashMap::new();
     let mut tick = tokio::time::interval(FLUSH_EVERY);
     loop {
         tokio::select! {
-            frame = rx.recv() => match frame {
-                Some((survey, row)) => pending.entry(survey).or_default().push(row),
+            item = rx.recv() => match item {
+                Some(Item::Frame(survey, row)) => pending.entry(survey).or_default().push(row),
+                Some(Item::Flush(done)) => {
+                    flush(&store, &mut pending).await;
+                    let _ = done.send(());
+                }
                 None => break,
             },
             _ = tick.tick() => flush(&store, &mut pending).await,
             () = stop.notified() => break,
         }
     }
-    while let Ok((survey, row)) = rx.try_recv() {
-        pending.entry(survey).or_default().push(row);
+    while let Ok(item) = rx.try_recv() {
+        match item {
+            Item::Frame(survey, row) => pending.entry(survey).or_default().push(row),
+            Item::Flush(done) => {
+                flush(&store, &mut pending).await;
+                let _ = done.send(());
+            }
+        }
     }
     flush(&store, &mut pending).await;
 }

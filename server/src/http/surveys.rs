@@ -227,6 +227,8 @@ async fn remove(
     State(state): State<AppState>,
     Path((map, id)): Path<(String, String)>,
 ) -> Result<StatusCode, ApiError> {
+    // Only this map's survey stops recording (the id might be another map's).
+    record(&state, &map, &id).await?;
     state.fleet.surveys().close(&id);
     match state.store.delete_survey(&map, &id).await {
         Err(StoreError::NotFound) => Err(ApiError::not_found("survey", &id)),
@@ -252,6 +254,8 @@ async fn solve(
         return Err(ApiError::Conflict(format!("survey `{id}` is applied")));
     }
     state.fleet.surveys().close(&id);
+    // Frames already handed to the writer belong to the drive: store them before reading.
+    state.fleet.surveys().flush().await;
     let frames = state.store.survey_counts(&id).await?.frames;
     if frames > MAX_SOLVE_FRAMES {
         return Err(ApiError::field(

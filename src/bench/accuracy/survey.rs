@@ -143,8 +143,7 @@ async fn run_one(
     .await?;
     let id = survey["id"].as_str().context("survey id")?.to_owned();
     let frames = drive(&s, server.grpc, &token).await?;
-    // The recorder writes every 250 ms; wait for the last batch.
-    tokio::time::sleep(std::time::Duration::from_millis(600)).await;
+    // Solving stores the frames still on their way first.
     let path = format!("/maps/{}/surveys/{id}/solve", map.id);
     let t = Instant::now();
     let solved = call(reqwest::Method::POST, path, json!({})).await?;

@@ -29,11 +29,11 @@ fn the_document_is_openapi_3_1_with_one_id_per_operation() {
     let json = serde_json::to_value(&doc).unwrap();
     assert_eq!(json["openapi"], "3.1.0");
     let ops = operations(&doc);
-    // 46 operations on 31 paths: every route of the router (the router is built from the same
+    // 55 operations on 36 paths: every route of the router (the router is built from the same
     // annotated handlers, so a route cannot be missing here), the documentation's two included.
     assert_eq!(
         ops.len(),
-        46,
+        55,
         "{:?}",
         ops.iter().map(|o| (&o.0, o.1)).collect::<Vec<_>>()
     );
