@@ -156,10 +156,10 @@ async fn a_survey_records_a_drive_solves_it_and_applies_it_as_a_new_version() {
     assert_eq!(result["map"]["landmarks"].as_array().unwrap().len(), 25);
     let pairs = led_pairs(result, &s);
     assert_eq!(pairs.len(), 75, "every LED once");
-    // The map's shape (after the planar fit onto the truth) comes out about 1 cm RMS: the
-    // camera's 0.2 % focal-length error and the odometry leave a scale error of ~0.5 % that only
-    // self-calibration would remove. In the reference's frame it is as good as one 20 cm
-    // landmark fixes the heading (±0.01 rad at σ 2 mm per LED: centimetres at 3 m).
+    // The map's shape (after the planar fit onto the truth) is within the centimetre:
+    // rocking and the camera's 0.2 % focal-length error are what is left, which only a tilt per
+    // keyframe and self-calibration would remove. In the reference's frame it is as good as one
+    // 20 cm landmark fixes the heading (±0.01 rad at σ 2 mm per LED: centimetres at 3 m).
     let (from, to): (Vec<_>, Vec<_>) = pairs.iter().copied().unzip();
     let fit = group::rigid_2d(&from, &to).unwrap();
     let aligned: Vec<_> = pairs
@@ -176,7 +176,7 @@ async fn a_survey_records_a_drive_solves_it_and_applies_it_as_a_new_version() {
         result["solve_s"].as_f64().unwrap()
     );
     assert!(
-        shape < 0.015 && anchored < 0.03,
+        shape < 0.01 && anchored < 0.03,
         "shape {shape} m, anchored {anchored} m"
     );
     let changes = result["changes"].as_array().unwrap();

@@ -96,11 +96,6 @@ impl SurveyRecorder {
         }
     }
 
-    /// Frames dropped because the writer fell behind.
-    pub fn dropped(&self) -> u64 {
-        self.dropped.load(Ordering::Relaxed)
-    }
-
     /// Keeps `obs` of `robot` (camera at `camera`, base frame) when a survey of `map` is open.
     pub fn record(&self, map: &str, robot: &str, obs: &ObservationInput, camera: &Vector3<f64>) {
         let (Some(tx), Some(survey)) = (&self.tx, self.survey_of(map)) else {

@@ -72,7 +72,7 @@ async fn export(
 }
 
 /// Validates a document against the map rules and the identification index.
-fn validate(doc: &MapDocument) -> Result<(Vec<Warning>, MapSnapshot), ApiError> {
+pub(super) fn validate(doc: &MapDocument) -> Result<(Vec<Warning>, MapSnapshot), ApiError> {
     let warnings = map::validate_map(doc).map_err(ApiError::Validation)?;
     let snapshot =
         MapSnapshot::build(doc, 0).map_err(|e| ApiError::field("landmarks", e.to_string()))?;
@@ -193,7 +193,8 @@ async fn remove(
     Ok(StatusCode::NO_CONTENT)
 }
 
-async fn load(state: &AppState, id: &str) -> Result<MapDocument, ApiError> {
+/// The stored document of map `id`; 404 when there is none.
+pub(super) async fn load(state: &AppState, id: &str) -> Result<MapDocument, ApiError> {
     checked("id", id)?;
     Ok(state
         .store

@@ -1,15 +1,15 @@
 //! Between the survey estimator and the API: recorded frames into its input, its estimate into a
 //! proposed map document with each LED's uncertainty and the differences from the current map.
 
-use std::collections::HashMap;
-
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use crate::fleet::palette_of;
 use crate::locate::{Detection, MapLandmark, MapLed};
 use crate::store::SurveyFrameRow;
-use crate::survey::{Survey, SurveyFrame, SurveyParams, group};
+use crate::survey::group::{self, centroid};
+use crate::survey::{Survey, SurveyFrame, SurveyParams};
 use asterism_model::Pose2;
 use asterism_model::map::{Landmark, Led, MapDocument};
 
@@ -70,27 +70,13 @@ pub struct SurveyResultView {
 
 /// The map's landmarks in the estimator's terms (palette indices).
 pub fn map_landmarks(doc: &MapDocument) -> Vec<MapLandmark> {
-    let palette: HashMap<&str, u16> = doc.palette.iter().map(String::as_str).zip(0u16..).collect();
-    doc.landmarks
-        .iter()
-        .map(|l| MapLandmark {
-            id: l.id.clone(),
-            leds: l
-                .leds
-                .iter()
-                .map(|d| MapLed {
-                    colour: palette.get(d.colour.as_str()).copied().unwrap_or(u16::MAX),
-                    position: Vector3::new(d.x, d.y, d.z),
-                })
-                .collect(),
-        })
-        .collect()
+    crate::fleet::map_landmarks(doc, &palette_of(doc))
 }
 
 /// Recorded rows as the estimator's frames (robots numbered in id order; LEDs of colours not in
 /// the palette left out). Returns the frames and the robot ids.
 pub fn frames(rows: &[SurveyFrameRow], doc: &MapDocument) -> (Vec<SurveyFrame>, Vec<String>) {
-    let palette: HashMap<&str, u16> = doc.palette.iter().map(String::as_str).zip(0u16..).collect();
+    let palette = palette_of(doc);
     let mut robots: Vec<String> = Vec::new();
     let frames = rows
         .iter()
@@ -108,7 +94,7 @@ pub fn frames(rows: &[SurveyFrameRow], doc: &MapDocument) -> (Vec<SurveyFrame>, 
                     .filter_map(|(colour, x, y, z, sigma)| {
                         Some(Detection {
                             bearing: Vector3::new(*x, *y, *z),
-                            colour: *palette.get(colour.as_str())?,
+                            colour: *palette.get(colour)?,
                             area_px: 0.0,
                             sigma_rad: *sigma,
                         })
@@ -138,10 +124,6 @@ pub fn params(
         height_guess_m: ceiling_height_m.or(mean).unwrap_or(3.0),
         ..SurveyParams::default()
     }
-}
-
-fn centroid(leds: &[MapLed]) -> Vector3<f64> {
-    leds.iter().map(|d| d.position).sum::<Vector3<f64>>() / leds.len().max(1) as f64
 }
 
 /// Names each surveyed landmark: a matched reference's id, else the id of the current landmark

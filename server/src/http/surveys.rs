@@ -105,15 +105,6 @@ async fn view(state: &AppState, r: SurveyRecord) -> Result<SurveyView, ApiError>
     })
 }
 
-async fn map_doc(state: &AppState, id: &str) -> Result<MapDocument, ApiError> {
-    Ok(state
-        .store
-        .get_map(id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("map", id))?
-        .doc)
-}
-
 async fn record(state: &AppState, map: &str, id: &str) -> Result<SurveyRecord, ApiError> {
     state
         .store
@@ -162,7 +153,7 @@ async fn start(
     ApiJson(body): ApiJson<SurveyStart>,
 ) -> Result<(StatusCode, Json<SurveyView>), ApiError> {
     let _guard = state.locks.map(&map).await;
-    let doc = map_doc(&state, &map).await?;
+    let doc = super::maps::load(&state, &map).await?;
     check_start(&doc, &body)?;
     if let Some(open) = state.fleet.surveys().survey_of(&map) {
         return Err(ApiError::Conflict(format!(
@@ -199,7 +190,7 @@ async fn list(
     State(state): State<AppState>,
     Path(map): Path<String>,
 ) -> Result<Json<SurveyList>, ApiError> {
-    map_doc(&state, &map).await?;
+    super::maps::load(&state, &map).await?;
     let mut surveys = Vec::new();
     for r in state.store.list_surveys(&map).await? {
         surveys.push(view(&state, r).await?);
@@ -263,7 +254,7 @@ async fn solve(
             format!("{frames} recorded; at most {MAX_SOLVE_FRAMES} are solved"),
         ));
     }
-    let doc = map_doc(&state, &map).await?;
+    let doc = super::maps::load(&state, &map).await?;
     let rows = state.store.survey_frames(&id).await?;
     let outcome = tokio::task::spawn_blocking(move || estimate(&doc, &r, &rows))
         .await
@@ -344,9 +335,7 @@ async fn apply(
     let result: SurveyResultView =
         serde_json::from_str(&json).map_err(|e| ApiError::Internal(e.into()))?;
     let doc = result.map;
-    asterism_model::map::validate_map(&doc).map_err(ApiError::Validation)?;
-    let mut snapshot = crate::fleet::MapSnapshot::build(&doc, 0)
-        .map_err(|e| ApiError::field("landmarks", e.to_string()))?;
+    let (_, mut snapshot) = super::maps::validate(&doc)?;
     let previous = state.store.get_map(&map).await?.map_or(0, |m| m.version);
     let version = state
         .store

@@ -304,17 +304,4 @@ impl Store {
         doc.map(|d| serde_json::from_str(&d).map_err(|e| sqlx::Error::Decode(Box::new(e))))
             .transpose()
     }
-
-    /// The versions kept of a map, oldest first.
-    pub async fn map_versions(&self, map_id: &str) -> Result<Vec<(i64, i64)>, sqlx::Error> {
-        let rows = sqlx::query(
-            "SELECT version, saved_ns FROM map_versions WHERE map_id = ? ORDER BY version",
-        )
-        .bind(map_id)
-        .fetch_all(&self.pool)
-        .await?;
-        rows.iter()
-            .map(|r| Ok((r.try_get("version")?, r.try_get("saved_ns")?)))
-            .collect()
-    }
 }

@@ -41,11 +41,8 @@ impl BearingFactor {
     /// The direction, in the base frame, from the camera of a robot at `pose` (map frame) to
     /// `led` (map frame, m); `None` when the LED is at the camera.
     pub fn predicted(&self, pose: &Pose2, led: &Vector3<f64>) -> Option<Vector3<f64>> {
-        let (s, c) = pose.theta.sin_cos();
-        let cam_x = pose.x + c * self.camera.x - s * self.camera.y;
-        let cam_y = pose.y + s * self.camera.x + c * self.camera.y;
-        let (vx, vy, vz) = (led.x - cam_x, led.y - cam_y, led.z - self.camera.z);
-        let v = Vector3::new(c * vx + s * vy, -s * vx + c * vy, vz);
+        let camera = super::group::transform_point(pose, &self.camera);
+        let v = super::group::rotate(-pose.theta, &(led - camera));
         let n = v.norm();
         (n > 1e-9).then(|| v / n)
     }

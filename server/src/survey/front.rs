@@ -7,6 +7,7 @@ use nalgebra::{Matrix3, Vector3};
 
 use super::adjust::Problem;
 use super::factors::{BearingFactor, OdometryFactor};
+use super::group::{rotate, transform_point};
 use super::{SurveyFrame, SurveyParams};
 
 /// An LED the front end is mapping.
@@ -155,14 +156,8 @@ pub(super) fn factor(frame: &SurveyFrame, det: usize) -> BearingFactor {
 
 /// The world ray (camera position, unit direction) of detection `det` from `pose`.
 fn ray(frame: &SurveyFrame, det: usize, pose: &Pose2) -> (Vector3<f64>, Vector3<f64>) {
-    let (s, c) = pose.theta.sin_cos();
-    let (cam, b) = (frame.camera, frame.detections[det].bearing);
-    let origin = Vector3::new(
-        pose.x + c * cam.x - s * cam.y,
-        pose.y + s * cam.x + c * cam.y,
-        cam.z,
-    );
-    let dir = Vector3::new(c * b.x - s * b.y, s * b.x + c * b.y, b.z).normalize();
+    let origin = transform_point(pose, &frame.camera);
+    let dir = rotate(pose.theta, &frame.detections[det].bearing).normalize();
     (origin, dir)
 }
 

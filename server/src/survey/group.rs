@@ -5,7 +5,7 @@
 use asterism_model::Pose2;
 use nalgebra::{Matrix2, Vector2, Vector3};
 
-use crate::locate::MapLandmark;
+use crate::locate::{MapLandmark, MapLed};
 
 /// Groups LED indices into landmarks: connected components of "within `spread_m`".
 pub fn landmarks(positions: &[Vector3<f64>], spread_m: f64) -> Vec<Vec<usize>> {
@@ -154,21 +154,30 @@ pub fn rigid_2d(from: &[Vector3<f64>], to: &[Vector3<f64>]) -> Option<Pose2> {
         return None;
     }
     let theta = sin.atan2(cos);
-    let (s, c) = theta.sin_cos();
-    let t = cb - Vector2::new(c * ca.x - s * ca.y, s * ca.x + c * ca.y);
+    let t = cb - rotate(theta, &Vector3::new(ca.x, ca.y, 0.0)).xy();
     Some(Pose2::new(t.x, t.y, theta))
 }
 
-/// `p` moved by the planar transform `t`.
+/// `p` moved by the planar transform `t` (rotated about z by `t.theta`, then shifted; z kept):
+/// a point of a robot's base frame in the map frame when `t` is the robot's pose.
 pub fn transform_point(t: &Pose2, p: &Vector3<f64>) -> Vector3<f64> {
     let (s, c) = t.theta.sin_cos();
     Vector3::new(t.x + c * p.x - s * p.y, t.y + s * p.x + c * p.y, p.z)
 }
 
+/// `v` rotated about z by `theta` (rad).
+pub fn rotate(theta: f64, v: &Vector3<f64>) -> Vector3<f64> {
+    transform_point(&Pose2::new(0.0, 0.0, theta), v)
+}
+
+/// The mean position of `leds`, metres.
+pub fn centroid(leds: &[MapLed]) -> Vector3<f64> {
+    leds.iter().map(|d| d.position).sum::<Vector3<f64>>() / leds.len().max(1) as f64
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::locate::MapLed;
 
     #[test]
     fn leds_within_the_spread_form_one_landmark() {

@@ -16,6 +16,7 @@ use std::collections::HashMap;
 use asterism_model::Pose2;
 use nalgebra::{Vector2, Vector3};
 
+use super::group::{centroid, rotate, transform_point};
 use crate::locate::MapLandmark;
 
 /// Thresholds of the health report.
@@ -126,38 +127,18 @@ pub struct Appeared {
     pub sightings: u32,
 }
 
-fn centroid(l: &MapLandmark) -> Vector3<f64> {
-    l.leds.iter().map(|d| d.position).sum::<Vector3<f64>>() / l.leds.len().max(1) as f64
-}
-
-/// The camera's optical centre in the map frame.
-fn camera_in_map(pose: &Pose2, camera: &Vector3<f64>) -> Vector3<f64> {
-    let (s, c) = pose.theta.sin_cos();
-    Vector3::new(
-        pose.x + c * camera.x - s * camera.y,
-        pose.y + s * camera.x + c * camera.y,
-        camera.z,
-    )
-}
-
 impl MapHealth {
     /// Adds one frame's evidence against `landmarks` (the map's).
     pub fn observe(&mut self, f: &HealthFrame<'_>, landmarks: &[MapLandmark], p: &HealthParams) {
         if f.pose_sigma_m.is_nan() || f.pose_sigma_m > p.max_pose_sigma_m {
             return;
         }
-        let cam = camera_in_map(&f.pose, &f.camera);
-        let (s, c) = f.pose.theta.sin_cos();
+        let cam = transform_point(&f.pose, &f.camera);
         // Each detection's ray in the map frame.
         let rays: Vec<(Vector3<f64>, u16)> = f
             .detections
             .iter()
-            .map(|(b, colour)| {
-                (
-                    Vector3::new(c * b.x - s * b.y, s * b.x + c * b.y, b.z),
-                    *colour,
-                )
-            })
+            .map(|(b, colour)| (rotate(f.pose.theta, b), *colour))
             .filter(|(w, _)| w.z >= MIN_UP_Z)
             .collect();
         // Whether some detection of `colour` meets the ceiling within MATCH_M of `at`.
@@ -169,8 +150,18 @@ impl MapHealth {
                 }
             })
         };
+        // Only landmarks a detection could reach count: a map of a whole site costs per frame
+        // what the robot's surroundings cost.
+        let reach = (1.0 - MIN_UP_Z * MIN_UP_Z).sqrt() / MIN_UP_Z;
+        let near: Vec<&MapLandmark> = landmarks
+            .iter()
+            .filter(|l| {
+                let c = centroid(&l.leds);
+                (c.xy() - cam.xy()).norm() <= (c.z - cam.z).max(0.0) * reach + NEAR_MARGIN_M
+            })
+            .collect();
         let cos_limit = p.view_half_angle_rad.cos();
-        for l in landmarks {
+        for l in near.iter().copied() {
             let inside = l.leds.iter().all(|d| {
                 let v = d.position - cam;
                 v.z > 0.0 && v.z / v.norm() >= cos_limit
@@ -189,19 +180,33 @@ impl MapHealth {
                 e.seen += u32::from(seen);
             }
         }
-        self.unexplained_leds(&rays, &cam, landmarks, p);
+        self.unexplained_leds(&rays, &cam, &near, landmarks, p);
     }
 
-    /// Counts the detections that meet the ceiling far from every mapped LED of their colour.
+    /// Counts the detections that meet the ceiling far from every mapped LED of their colour
+    /// (`near`: the landmarks within the detections' reach, of `all`).
     fn unexplained_leds(
         &mut self,
         rays: &[(Vector3<f64>, u16)],
         cam: &Vector3<f64>,
-        landmarks: &[MapLandmark],
+        near: &[&MapLandmark],
+        all: &[MapLandmark],
         p: &HealthParams,
     ) {
-        let leds: Vec<_> = landmarks.iter().flat_map(|l| &l.leds).collect();
-        let height = leds.iter().map(|d| d.position.z).sum::<f64>() / leds.len().max(1) as f64;
+        if rays.is_empty() {
+            return;
+        }
+        let leds: Vec<_> = near.iter().flat_map(|l| &l.leds).collect();
+        let mean_z = |zs: &mut dyn Iterator<Item = f64>| {
+            let (sum, n) = zs.fold((0.0, 0usize), |(s, n), z| (s + z, n + 1));
+            sum / n.max(1) as f64
+        };
+        // Unexplained LEDs are placed at the height of the map's LEDs around, or anywhere.
+        let height = if leds.is_empty() {
+            mean_z(&mut all.iter().flat_map(|l| &l.leds).map(|d| d.position.z))
+        } else {
+            mean_z(&mut leds.iter().map(|d| d.position.z))
+        };
         for (w, colour) in rays {
             let explained = leds.iter().any(|d| {
                 d.colour == *colour && {
@@ -248,7 +253,7 @@ impl MapHealth {
                 match nearest_group(l, &groups, &taken, p) {
                     Some(g) => {
                         taken[g] = true;
-                        Verdict::Moved(groups[g].position - centroid(l).xy())
+                        Verdict::Moved(groups[g].position - centroid(&l.leds).xy())
                     }
                     None => Verdict::Died,
                 }
@@ -265,7 +270,7 @@ impl MapHealth {
             .iter()
             .zip(&out)
             .filter(|(_, h)| !matches!(h.verdict, Verdict::Died | Verdict::Moved(_)))
-            .map(|(l, _)| centroid(l).xy())
+            .map(|(l, _)| centroid(&l.leds).xy())
             .collect();
         let mut appeared = Vec::new();
         for (g, taken) in groups.drain(..).zip(taken) {
@@ -342,7 +347,7 @@ fn nearest_group(
     taken: &[bool],
     p: &HealthParams,
 ) -> Option<usize> {
-    let c = centroid(l).xy();
+    let c = centroid(&l.leds).xy();
     groups
         .iter()
         .enumerate()
@@ -361,6 +366,10 @@ fn nearest_group(
 
 /// Detections flatter than this (z of the unit bearing) are not placed on the ceiling.
 const MIN_UP_Z: f64 = 0.3;
+
+/// Beyond the reach of the flattest detection, how far a landmark's centroid may lie for its LEDs
+/// to count, metres (more than any landmark's spread).
+const NEAR_MARGIN_M: f64 = 1.0;
 
 /// Farthest a detection meets the ceiling from a mapped LED for the LED to count as seen in its
 /// place, metres.

@@ -28,8 +28,7 @@ fn frame_of(
     map: &[MapLandmark],
 ) -> (Vec<(Vector3<f64>, u16)>, Vec<String>) {
     let camera = Vector3::new(0.1, 0.0, 0.4);
-    let cam = camera_in_map(pose, &camera);
-    let (s, c) = pose.theta.sin_cos();
+    let cam = transform_point(pose, &camera);
     let mut detections = Vec::new();
     let mut identified = Vec::new();
     for l in world {
@@ -40,10 +39,7 @@ fn frame_of(
                 all_in = false;
                 continue;
             }
-            detections.push((
-                Vector3::new(c * v.x + s * v.y, -s * v.x + c * v.y, v.z),
-                d.colour,
-            ));
+            detections.push((crate::survey::group::rotate(-pose.theta, &v), d.colour));
         }
         if all_in && map.iter().any(|m| m.id == l.id) {
             identified.push(l.id.clone());
