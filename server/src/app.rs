@@ -168,6 +168,7 @@ impl Application {
             tls::accept(self.grpc, self.tls.clone(), (Side::Grpc, true), conn_limits)?;
         let reload = tls::reload_on_hangup(self.tls.clone());
         let checkpointer = self.state.store.spawn_checkpointer();
+        let health_watch = self.state.fleet.spawn_health_watch();
         let mqtt = self.config.mqtt.enabled.then(|| {
             tracing::info!(host = %self.config.mqtt.host, port = self.config.mqtt.port, version = %self.config.mqtt.version, "VDA 5050 over MQTT on");
             vda5050::spawn(
@@ -221,7 +222,7 @@ impl Application {
         }
         self.state.fleet.shutdown().await;
         finish("gRPC", grpc_server).await;
-        for task in [http_accept, grpc_accept, reload, checkpointer] {
+        for task in [http_accept, grpc_accept, reload, checkpointer, health_watch] {
             task.abort();
         }
         self.state.fleet.surveys().finish();

@@ -4,7 +4,8 @@
 //!
 //! Labels are bounded: refusal reasons, fix outcomes and place statuses are fixed lists, and the
 //! only robot-id label (`asterism_robot_observations_total`) has one series per registered robot,
-//! removed with the robot.
+//! removed with the robot; the map-id labels of the map-health gauges have a series per loaded
+//! map, rebuilt at each scrape.
 
 use std::sync::atomic::{AtomicI64, AtomicU64};
 use std::time::Duration;
@@ -35,6 +36,22 @@ pub struct Robot {
 pub struct State {
     /// `online`, `offline` or `connection_broken`.
     pub state: &'static str,
+}
+
+/// A map's landmarks in one health state.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct MapStatus {
+    /// Map id.
+    pub map: String,
+    /// `ok`, `died`, `moved` or `unobserved`.
+    pub status: &'static str,
+}
+
+/// The map-id label.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct MapLabel {
+    /// Map id.
+    pub map: String,
 }
 
 /// What a localizer counted while applying observations; the actor hands it to [`Metrics`].
@@ -89,6 +106,10 @@ pub struct Metrics {
     pub robots: Family<State, Gauge>,
     /// Edges whose stream is online (set at each scrape).
     pub edges_connected: Gauge,
+    /// Each map's landmarks by health state (set at each scrape).
+    pub map_landmarks: Family<MapStatus, Gauge>,
+    /// Each map's places where LEDs appeared that no landmark explains (set at each scrape).
+    pub map_appeared: Family<MapLabel, Gauge>,
     /// Open live-stream subscribers (SSE and WebSocket).
     pub stream_subscribers: Gauge<i64, AtomicI64>,
     /// History batches written.
@@ -130,6 +151,8 @@ impl Metrics {
             place_decisions: Family::default(),
             robots: Family::default(),
             edges_connected: Gauge::default(),
+            map_landmarks: Family::default(),
+            map_appeared: Family::default(),
             stream_subscribers: Gauge::default(),
             history_batches: Counter::default(),
             history_rows: Counter::default(),
@@ -198,6 +221,16 @@ impl Metrics {
             "edges_connected",
             "Edges whose stream is online",
             self.edges_connected.clone(),
+        );
+        r.register(
+            "map_landmarks",
+            "Landmarks of each map by health state (ok, died, moved, unobserved)",
+            self.map_landmarks.clone(),
+        );
+        r.register(
+            "map_appeared_landmarks",
+            "Places of each map where LEDs appeared that no landmark explains",
+            self.map_appeared.clone(),
         );
         r.register(
             "stream_subscribers",

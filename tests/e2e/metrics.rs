@@ -69,11 +69,11 @@ async fn scrape_as(app: &TestApp, openmetrics: bool) -> HashMap<String, f64> {
         .unwrap()
 }
 
-async fn scrape(app: &TestApp) -> HashMap<String, f64> {
+pub(crate) async fn scrape(app: &TestApp) -> HashMap<String, f64> {
     scrape_as(app, true).await
 }
 
-fn value(samples: &HashMap<String, f64>, key: &str) -> f64 {
+pub(crate) fn value(samples: &HashMap<String, f64>, key: &str) -> f64 {
     *samples
         .get(key)
         .unwrap_or_else(|| panic!("no sample {key} in {samples:#?}"))

@@ -1,7 +1,8 @@
 //! The live map page in a real browser: headless Chromium, driven over WebDriver by chromedriver
 //! (Debian's `chromium` and `chromium-driver`), loads `/` from a real server with a simulated
-//! robot streaming, and the landmarks and the robot appear and the robot moves. A screenshot is
-//! saved under `target/screenshots/` for a reviewer.
+//! robot streaming, and the landmarks and the robot appear and the robot moves; with a solved
+//! survey, the page draws its LEDs with their 2σ ellipses. Screenshots are saved under
+//! `target/screenshots/` for a reviewer.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -10,11 +11,13 @@ use std::time::Duration;
 use fantoccini::{Client, ClientBuilder};
 use serde_json::{Value, json};
 
+use asterism_edge::sim::scenario::Scenario;
 use asterism_model::map::MapDocument;
 use tokio::task::JoinHandle;
 
 use crate::harness::{ADMIN_KEY, TestApp, spawn_app, synth_robot};
 use crate::services::{Service, free_port};
+use crate::surveys;
 
 /// Starts chromedriver on a free port and waits until it listens.
 async fn start_driver() -> Service {
@@ -194,5 +197,163 @@ async fn the_map_page_shows_the_landmarks_and_a_moving_robot() {
     client.close().await.expect("the session closes");
     drop(driver);
     driving.abort();
+    app.stop().await;
+}
+
+/// The survey lab's robot on its first row only (y = 0.6 m, under five landmarks): about 12 s,
+/// some 360 frames.
+fn one_row() -> Scenario {
+    let mut s = surveys::scenario();
+    s.robot.waypoints = vec![[5.7, 0.6]];
+    s
+}
+
+/// The 2σ semi-axes (major, minor) of a horizontal covariance `[xx, xy, yy]` (m²), metres: twice
+/// the square roots of its eigenvalues.
+fn semi_axes_2sigma([xx, xy, yy]: [f64; 3]) -> (f64, f64) {
+    let (mid, rad) = ((xx + yy) / 2.0, ((xx - yy) / 2.0).hypot(xy));
+    (
+        2.0 * (mid + rad).max(0.0).sqrt(),
+        2.0 * (mid - rad).max(0.0).sqrt(),
+    )
+}
+
+/// The survey LEDs drawn (their test hooks and tooltip), or null while there are none.
+const SURVEY_LEDS: &str = "const els = [...document.querySelectorAll('#map .survey-led')]; \
+     return els.length ? els.map(e => ({ landmark: e.dataset.landmark, colour: e.dataset.colour, \
+         x: parseFloat(e.dataset.x), y: parseFloat(e.dataset.y), \
+         rx: parseFloat(e.dataset.rx), ry: parseFloat(e.dataset.ry), title: e.textContent })) \
+         : null;";
+
+/// True once no survey is drawn (no ellipse, no marker, no survey line), else null.
+const NO_SURVEY: &str = "return !document.querySelector('#map .survey-led, #map .survey-mark') \
+         && document.getElementById('survey-info').hidden ? true : null;";
+
+fn f64_of(v: &Value, k: &str) -> f64 {
+    v[k].as_f64()
+        .unwrap_or_else(|| panic!("`{k}` is not a number in {v}"))
+}
+
+/// Every LED of the survey result's `leds` is drawn once, where the result has it, with the 2σ
+/// ellipse of its horizontal covariance and a tooltip naming it.
+fn assert_drawn_as_surveyed(drawn: &Value, leds: &[Value]) {
+    let drawn = drawn.as_array().expect("a list of drawn LEDs");
+    assert_eq!(
+        drawn.len(),
+        leds.len(),
+        "one ellipse per surveyed LED: {drawn:?}"
+    );
+    let mut left: Vec<&Value> = drawn.iter().collect();
+    for led in leds {
+        let at = left
+            .iter()
+            .position(|d| {
+                d["landmark"] == led["landmark"]
+                    && d["colour"] == led["colour"]
+                    && (f64_of(d, "x") - f64_of(led, "x")).abs() < 1e-6
+                    && (f64_of(d, "y") - f64_of(led, "y")).abs() < 1e-6
+            })
+            .unwrap_or_else(|| panic!("{led} is not drawn where surveyed: {left:?}"));
+        let d = left.swap_remove(at);
+        let cov: [f64; 3] = serde_json::from_value(led["cov_xy_m2"].clone()).expect("cov_xy_m2");
+        let (major, minor) = semi_axes_2sigma(cov);
+        let (rx, ry) = (f64_of(d, "rx"), f64_of(d, "ry"));
+        assert!(rx >= ry && ry > 0.0, "{d}");
+        assert!(
+            (rx - major).abs() < 1e-6 && (ry - minor).abs() < 1e-6,
+            "{d}: the 2σ semi-axes of {cov:?} are {major} and {minor} m"
+        );
+        let title = d["title"].as_str().unwrap_or_default();
+        let (landmark, colour) = (
+            led["landmark"].as_str().unwrap(),
+            led["colour"].as_str().unwrap(),
+        );
+        assert!(
+            title.contains(landmark) && title.contains(colour) && title.contains("mm"),
+            "tooltip {title:?}"
+        );
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_page_draws_a_surveys_leds_with_their_ellipses() {
+    let app = spawn_app().await;
+    let s = one_row();
+    let doc = serde_json::to_value(&s.map_document).unwrap();
+    let (status, body) = app.post("/v1/maps", &doc).await;
+    assert_eq!(status, 201, "{body}");
+    let token = app.register("surveyor", "lab").await;
+    // scl-11 hangs over the row: the result is in the map's frame, over the map's landmarks.
+    let (status, survey) = app
+        .post("/v1/maps/lab/surveys", &json!({"references": ["scl-11"]}))
+        .await;
+    assert_eq!(status, 201, "{survey}");
+    let id = survey["id"].as_str().unwrap().to_owned();
+    surveys::drive(&app, &s, &token).await;
+    let (status, solved) = app
+        .post(&format!("/v1/maps/lab/surveys/{id}/solve"), &json!({}))
+        .await;
+    assert_eq!(status, 200, "{solved}");
+    assert_eq!(solved["status"], "solved", "{}", solved["error"]);
+    let leds = solved["result"]["leds"].as_array().unwrap().clone();
+    assert!(!leds.is_empty(), "{solved}");
+
+    let driver = start_driver().await;
+    let client = browser(&driver, 1280, 800).await;
+    client
+        .goto(&format!(
+            "{}/#key={ADMIN_KEY}&map=lab&survey={id}",
+            app.base
+        ))
+        .await
+        .expect("the page loads");
+
+    // The survey the URL names is drawn, and the picker shows it.
+    let drawn = wait_for(&client, SURVEY_LEDS, 15).await;
+    assert_eq!(drawn.as_array().unwrap().len(), leds.len(), "{drawn}");
+    let picked = client
+        .execute(
+            "return document.getElementById('survey-select').value;",
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert_eq!(picked, json!(id));
+
+    // "none" takes it away; picking the survey again fetches and draws it afresh.
+    let picker = client
+        .find(fantoccini::Locator::Css("#survey-select"))
+        .await
+        .expect("the survey picker");
+    picker.select_by_value("").await.expect("a `none` option");
+    wait_for(&client, NO_SURVEY, 5).await;
+    picker
+        .select_by_value(&id)
+        .await
+        .expect("the survey's option");
+    let drawn = wait_for(&client, SURVEY_LEDS, 10).await;
+    assert_drawn_as_surveyed(&drawn, &leds);
+    let info = client
+        .execute(
+            "return document.getElementById('survey-info').textContent;",
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert!(
+        info.as_str().unwrap_or_default().contains("true scale"),
+        "{info}"
+    );
+
+    let png = client.screenshot().await.expect("a screenshot");
+    let file = screenshot_dir().join("map-page-survey.png");
+    std::fs::write(&file, &png).expect("screenshot written");
+    assert!(png.starts_with(b"\x89PNG"), "{}", file.display());
+
+    picker.select_by_value("").await.expect("a `none` option");
+    wait_for(&client, NO_SURVEY, 5).await;
+
+    client.close().await.expect("the session closes");
+    drop(driver);
     app.stop().await;
 }

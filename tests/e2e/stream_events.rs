@@ -9,20 +9,20 @@ use crate::harness::{ADMIN_KEY, TestApp, spawn_app, synth_robot};
 
 /// One SSE event: name, id and JSON data.
 #[derive(Debug)]
-struct Sse {
-    event: String,
-    id: Option<u64>,
-    data: Value,
+pub(crate) struct Sse {
+    pub(crate) event: String,
+    pub(crate) id: Option<u64>,
+    pub(crate) data: Value,
 }
 
 /// An open event stream and what it has not parsed yet.
-struct Subscriber {
+pub(crate) struct Subscriber {
     response: reqwest::Response,
     pending: String,
 }
 
 impl Subscriber {
-    async fn open(app: &TestApp, query: &str, last_event_id: Option<u64>) -> Self {
+    pub(crate) async fn open(app: &TestApp, query: &str, last_event_id: Option<u64>) -> Self {
         let mut req = reqwest::Client::new()
             .get(format!("{}/v1/poses/stream?{query}", app.base))
             .bearer_auth(ADMIN_KEY);
@@ -43,7 +43,7 @@ impl Subscriber {
     }
 
     /// The next event (keep-alive comments skipped), within 10 s.
-    async fn next(&mut self) -> Sse {
+    pub(crate) async fn next(&mut self) -> Sse {
         loop {
             if let Some(end) = self.pending.find("\n\n") {
                 let block: String = self.pending.drain(..end + 2).collect();

@@ -14,9 +14,11 @@ use reqwest::StatusCode;
 use serde_json::{Value, json};
 
 use crate::harness::{TestApp, spawn_app};
+use crate::metrics::{scrape, value};
+use crate::stream_events::Subscriber;
 
 /// The static lab, lamps off, with its robot driving three rows under the grid at 0.5 m/s.
-fn scenario() -> Scenario {
+pub(crate) fn scenario() -> Scenario {
     let mut s = Scenario::parse(scenarios::STATIC_LAB, Path::new(".")).expect("scenario parses");
     s.robot.start = [0.3, 0.6, 0.0];
     s.robot.waypoints = vec![[5.7, 0.6], [5.7, 3.0], [0.3, 3.0], [0.3, 5.4], [5.7, 5.4]];
@@ -27,7 +29,7 @@ fn scenario() -> Scenario {
 }
 
 /// Streams every frame of the scenario's robot; returns how many were sent.
-async fn drive(app: &TestApp, s: &Scenario, token: &str) -> usize {
+pub(crate) async fn drive(app: &TestApp, s: &Scenario, token: &str) -> usize {
     let palette = calibrate_colours(s).expect("colours calibrate");
     let mut agent = SimAgent::with_palette(s, asterism_server::store::now_ns(), None, palette)
         .expect("simulated agent");
@@ -247,7 +249,36 @@ async fn map_health_reports_a_dead_a_moved_and_a_new_landmark_after_one_pass() {
             .all(|l| l["status"] == "unobserved"),
         "nothing judged before any robot drove: {before}"
     );
+    // The live stream of the map tells of the changes as they are found.
+    let mut subscriber = Subscriber::open(&app, "map=lab&max_hz=1", None).await;
+    let watcher = tokio::spawn(async move {
+        loop {
+            let e = subscriber.next().await;
+            let d = &e.data;
+            if e.event == "map_health"
+                && d["died"] == json!(["ghost"])
+                && d["moved"] == json!(["scl-08"])
+                && d["appeared"] == 1
+            {
+                return e.data;
+            }
+        }
+    });
     drive(&app, &s, &token).await;
+    let event = tokio::time::timeout(std::time::Duration::from_secs(5), watcher)
+        .await
+        .expect("a map_health event within 5 s of the drive")
+        .unwrap();
+    assert_eq!(event["map_id"], "lab", "{event}");
+    let samples = scrape(&app).await;
+    for (status, n) in [("died", 1.0), ("moved", 1.0)] {
+        let key = format!("asterism_map_landmarks{{map=\"lab\",status=\"{status}\"}}");
+        assert_eq!(value(&samples, &key), n, "{key}");
+    }
+    assert_eq!(
+        value(&samples, "asterism_map_appeared_landmarks{map=\"lab\"}"),
+        1.0
+    );
     let (_, report) = app.get("/v1/maps/lab/health").await;
     let status_of = |id: &str| {
         report["landmarks"]

@@ -9,6 +9,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 use tokio::sync::{broadcast, watch};
 
 use super::connection::Connection;
+use super::health_book::HealthSummary;
 use super::snapshot::PoseSnapshot;
 
 /// What happened.
@@ -22,6 +23,8 @@ pub enum EventKind {
     Place,
     /// The edge link's connection state changed.
     Connection,
+    /// A map's died, moved or appeared landmarks changed (no robot's own event).
+    MapHealth,
 }
 
 impl EventKind {
@@ -32,6 +35,7 @@ impl EventKind {
             EventKind::Status => "status",
             EventKind::Place => "place",
             EventKind::Connection => "connection",
+            EventKind::MapHealth => "map_health",
         }
     }
 }
@@ -43,6 +47,8 @@ pub enum EventBody {
     Pose(Box<PoseSnapshot>),
     /// The robot's connection.
     Connection(Connection),
+    /// A map's health summary.
+    MapHealth(Arc<HealthSummary>),
 }
 
 /// One event.
@@ -50,7 +56,7 @@ pub enum EventBody {
 pub struct Event {
     /// Grows by one per event, from 1.
     pub id: u64,
-    /// The robot.
+    /// The robot; empty for a map's event ([`EventKind::MapHealth`]).
     pub robot_id: Arc<str>,
     /// The robot's map.
     pub map_id: Arc<str>,

@@ -1,5 +1,7 @@
 //! The evidence about each map's landmarks, gathered from the robots' observations while they
 //! localize (see `survey::health`), and the report of landmarks that died, moved or appeared.
+//! A watch sums up the verdicts of every map with new evidence once a second; a summary whose
+//! died, moved or appeared landmarks differ from the last one goes to the live streams.
 
 use std::collections::HashMap;
 use std::sync::Mutex;
@@ -10,16 +12,87 @@ use super::input::ObservationInput;
 use super::map_snapshot::MapSnapshot;
 use super::snapshot::PoseSnapshot;
 use crate::filter::TrackingStatus;
-use crate::survey::health::{Appeared, HealthFrame, HealthParams, LandmarkHealth, MapHealth};
+use crate::survey::health::{
+    Appeared, HealthFrame, HealthParams, LandmarkHealth, MapHealth, Verdict,
+};
 
 /// One observation in this many counts (by sequence number), so the evidence costs the fleet
 /// little per observation; at 30 Hz that is still 10 frames a second per robot.
 const SAMPLE_EVERY: u64 = 3;
 
+/// How often the watch sums up the maps' verdicts.
+pub const SUMMARY_EVERY: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// A map's verdicts summed up: what the live streams tell when landmarks die, move or appear.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct HealthSummary {
+    /// The map version the evidence is about.
+    pub version: i64,
+    /// Landmarks seen where the map has them.
+    pub ok: usize,
+    /// Landmarks not expected often enough to judge yet.
+    pub unobserved: usize,
+    /// Landmarks that died, by id.
+    pub died: Vec<String>,
+    /// Landmarks that moved, by id.
+    pub moved: Vec<String>,
+    /// Places where LEDs appeared that no landmark explains.
+    pub appeared: usize,
+}
+
+impl HealthSummary {
+    fn of(version: i64, report: &(Vec<LandmarkHealth>, Vec<Appeared>)) -> Self {
+        let mut s = Self {
+            version,
+            appeared: report.1.len(),
+            ..Self::default()
+        };
+        for l in &report.0 {
+            match l.verdict {
+                Verdict::Ok => s.ok += 1,
+                Verdict::Unobserved => s.unobserved += 1,
+                Verdict::Died => s.died.push(l.id.clone()),
+                Verdict::Moved(_) => s.moved.push(l.id.clone()),
+            }
+        }
+        s
+    }
+
+    /// Whether the two tell of different died, moved or appeared landmarks.
+    fn differs(&self, other: &Self) -> bool {
+        (self.version, &self.died, &self.moved, self.appeared)
+            != (other.version, &other.died, &other.moved, other.appeared)
+    }
+}
+
+/// One map's evidence and its last summary.
+#[derive(Debug)]
+struct MapEntry {
+    version: i64,
+    health: MapHealth,
+    /// Evidence arrived since the last summary.
+    fresh: bool,
+    last: HealthSummary,
+}
+
+impl MapEntry {
+    fn new(version: i64) -> Self {
+        Self {
+            version,
+            health: MapHealth::default(),
+            fresh: false,
+            last: HealthSummary {
+                version,
+                ..HealthSummary::default()
+            },
+        }
+    }
+}
+
 /// Every map's evidence.
 #[derive(Debug, Default)]
 pub struct HealthBook {
-    maps: Mutex<HashMap<String, (i64, MapHealth)>>,
+    maps: Mutex<HashMap<String, MapEntry>>,
     params: HealthParams,
 }
 
@@ -55,12 +128,32 @@ impl HealthBook {
         let mut maps = self.maps.lock().unwrap_or_else(|e| e.into_inner());
         let entry = maps
             .entry(map.id.clone())
-            .or_insert_with(|| (map.version, MapHealth::default()));
-        if entry.0 != map.version {
+            .or_insert_with(|| MapEntry::new(map.version));
+        if entry.version != map.version {
             // The map changed: evidence about its old positions no longer applies.
-            *entry = (map.version, MapHealth::default());
+            *entry = MapEntry::new(map.version);
         }
-        entry.1.observe(&frame, map.index.landmarks(), &self.params);
+        entry
+            .health
+            .observe(&frame, map.index.landmarks(), &self.params);
+        entry.fresh = true;
+    }
+
+    /// The summary of `map` when evidence arrived since the last one and its died, moved or
+    /// appeared landmarks changed; `None` otherwise.
+    pub fn changed_summary(&self, map: &MapSnapshot) -> Option<HealthSummary> {
+        let mut maps = self.maps.lock().unwrap_or_else(|e| e.into_inner());
+        let entry = maps.get_mut(&map.id)?;
+        if !std::mem::take(&mut entry.fresh) || entry.version != map.version {
+            return None;
+        }
+        let report = entry.health.report(map.index.landmarks(), &self.params);
+        let summary = HealthSummary::of(map.version, &report);
+        if !summary.differs(&entry.last) {
+            return None;
+        }
+        entry.last = summary.clone();
+        Some(summary)
     }
 
     /// The report of `map`: each landmark's verdict, and where LEDs appeared.
@@ -68,7 +161,7 @@ impl HealthBook {
         let maps = self.maps.lock().unwrap_or_else(|e| e.into_inner());
         let empty = MapHealth::default();
         let health = match maps.get(&map.id) {
-            Some((version, h)) if *version == map.version => h,
+            Some(e) if e.version == map.version => &e.health,
             _ => &empty,
         };
         health.report(map.index.landmarks(), &self.params)

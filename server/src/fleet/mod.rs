@@ -224,6 +224,44 @@ impl Fleet {
         self.read().maps.get(id).map(|tx| tx.borrow().clone())
     }
 
+    /// Every loaded map's snapshot.
+    pub fn map_snapshots(&self) -> Vec<Arc<MapSnapshot>> {
+        self.read()
+            .maps
+            .values()
+            .map(|tx| tx.borrow().clone())
+            .collect()
+    }
+
+    /// Every [`health_book::SUMMARY_EVERY`], publishes a `map_health` event for each map whose
+    /// died, moved or appeared landmarks changed. Runs until aborted.
+    pub fn spawn_health_watch(self: &Arc<Self>) -> tokio::task::JoinHandle<()> {
+        let fleet = Arc::downgrade(self);
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(health_book::SUMMARY_EVERY);
+            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            let nobody: Arc<str> = Arc::from("");
+            loop {
+                tick.tick().await;
+                let Some(fleet) = fleet.upgrade() else { return };
+                for map in fleet.map_snapshots() {
+                    let Some(summary) = fleet.health.changed_summary(&map) else {
+                        continue;
+                    };
+                    tracing::info!(
+                        map = %map.id, died = ?summary.died, moved = ?summary.moved,
+                        appeared = summary.appeared, "map health changed"
+                    );
+                    let map_id: Arc<str> = Arc::from(map.id.as_str());
+                    let body = EventBody::MapHealth(Arc::new(summary));
+                    fleet
+                        .events
+                        .publish(&nobody, &map_id, EventKind::MapHealth, body);
+                }
+            }
+        })
+    }
+
     /// Forgets a map (no robot may be on it).
     pub fn remove_map(&self, id: &str) {
         self.write().maps.remove(id);

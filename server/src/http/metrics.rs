@@ -1,7 +1,7 @@
 //! `GET /metrics`: the Prometheus scrape. A client that accepts OpenMetrics (Prometheus does) gets
 //! the OpenMetrics text format; any other gets the classic text format 0.0.4, in which a counter's
 //! `# TYPE` names its `_total` sample. The gauges of the fleet's state (robots by connection, edges
-//! online) are read at each scrape.
+//! online, each map's landmarks by health state) are read at each scrape.
 
 use axum::extract::State;
 use axum::http::{HeaderMap, header};
@@ -10,7 +10,8 @@ use axum::response::{IntoResponse, Response};
 use super::AppState;
 use crate::error::ApiError;
 use crate::fleet::ConnectionState;
-use crate::metrics::State as StateLabel;
+use crate::metrics::{MapLabel, MapStatus, Metrics, State as StateLabel};
+use crate::survey::health::Verdict;
 
 /// The media type of the OpenMetrics exposition.
 const OPENMETRICS: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
@@ -47,6 +48,7 @@ pub(super) async fn metrics(
         m.robots.get_or_create(&StateLabel { state }).set(n);
     }
     m.edges_connected.set(counts[0]);
+    map_health(&state, m);
     let openmetrics = headers
         .get(header::ACCEPT)
         .and_then(|v| v.to_str().ok())
@@ -56,6 +58,40 @@ pub(super) async fn metrics(
     } else {
         ([(header::CONTENT_TYPE, TEXT_0_0_4)], classic(&m.render())).into_response()
     })
+}
+
+/// Sets the map-health gauges from every loaded map's report (maps since deleted drop out).
+fn map_health(state: &AppState, m: &Metrics) {
+    m.map_landmarks.clear();
+    m.map_appeared.clear();
+    for map in state.fleet.map_snapshots() {
+        let (landmarks, appeared) = state.fleet.health().report(&map);
+        let mut counts = [0i64; 4];
+        for l in &landmarks {
+            counts[match l.verdict {
+                Verdict::Ok => 0,
+                Verdict::Died => 1,
+                Verdict::Moved(_) => 2,
+                Verdict::Unobserved => 3,
+            }] += 1;
+        }
+        for (status, n) in ["ok", "died", "moved", "unobserved"]
+            .into_iter()
+            .zip(counts)
+        {
+            let label = MapStatus {
+                map: map.id.clone(),
+                status,
+            };
+            m.map_landmarks.get_or_create(&label).set(n);
+        }
+        let label = MapLabel {
+            map: map.id.clone(),
+        };
+        m.map_appeared
+            .get_or_create(&label)
+            .set(i64::try_from(appeared.len()).unwrap_or(i64::MAX));
+    }
 }
 
 /// The classic text format of an OpenMetrics exposition: a counter's `# TYPE` and `# HELP` name

@@ -1,7 +1,8 @@
 //! Live pose streams: `GET /v1/poses/stream` (Server-Sent Events) and `GET /v1/poses/ws`
-//! (WebSocket) for all robots, one robot or one map, with an optional per-subscriber pose rate. Events: `pose`, `status`, `place`,
-//! `connection`, each with the robot id and the event id (SSE `id`); `Last-Event-ID` replays the
-//! events still in memory. A subscriber that falls behind is dropped after a final `dropped`
+//! (WebSocket) for all robots, one robot or one map, with an optional per-subscriber pose rate.
+//! Events: `pose`, `status`, `place`, `connection`, each with the robot id and the event id (SSE
+//! `id`), and `map_health` when a map's died, moved or appeared landmarks change (a map's event:
+//! streams of one robot do not carry it); `Last-Event-ID` replays the events still in memory. A subscriber that falls behind is dropped after a final `dropped`
 //! event that says why; no subscriber ever slows the filters.
 
 use std::collections::HashMap;
@@ -81,6 +82,7 @@ impl Filter {
         })
     }
 
+    /// Whether the subscriber wants `e`; a map's event (no robot id) never passes a robot filter.
     fn wants(&self, e: &Event) -> bool {
         self.robot.as_deref().is_none_or(|r| r == &*e.robot_id)
             && self.map.as_deref().is_none_or(|m| m == &*e.map_id)
@@ -88,7 +90,8 @@ impl Filter {
 }
 
 /// Server-Sent Events: `pose`, `status`, `place` and `connection` events, each with the robot id
-/// and a growing event id; `gap` (events missed on resume) and `dropped` (the last word to a
+/// and a growing event id; `map_health` (`map_id`, `version`, counts of `ok` and `unobserved`
+/// landmarks, the ids that `died` and `moved`, the number `appeared`) when those change; `gap` (events missed on resume) and `dropped` (the last word to a
 /// subscriber that fell behind, with the reason). `Last-Event-ID` replays what is still held.
 #[utoipa::path(get, path = "/v1/poses/stream", tag = "streams", operation_id = "pose_stream",
     params(StreamQuery,
@@ -347,6 +350,11 @@ impl Forwarder {
             }
             EventBody::Connection(c) => serde_json::json!({
                 "robot_id": robot, "connection": ConnectionView::new(c.clone()),
+            }),
+            EventBody::MapHealth(h) => serde_json::json!({
+                "map_id": &*e.map_id, "version": h.version, "ok": h.ok,
+                "unobserved": h.unobserved, "died": h.died, "moved": h.moved,
+                "appeared": h.appeared,
             }),
         }
     }

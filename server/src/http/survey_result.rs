@@ -26,6 +26,8 @@ pub struct SurveyedLedView {
     pub z: f64,
     /// 1-σ of x, y and z from the estimate's covariance, metres.
     pub sigma_m: [f64; 3],
+    /// The horizontal covariance `[xx, xy, yy]`, m² (the map page draws its 2σ ellipse).
+    pub cov_xy_m2: [f64; 3],
     /// Bearings of it the estimate used.
     pub sightings: usize,
 }
@@ -208,6 +210,11 @@ pub fn proposal(
                 y: s.position.y,
                 z: s.position.z,
                 sigma_m: sigma,
+                cov_xy_m2: [
+                    s.covariance[(0, 0)],
+                    s.covariance[(0, 1)],
+                    s.covariance[(1, 1)],
+                ],
                 sightings: s.sightings,
             });
         }

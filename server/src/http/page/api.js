@@ -2,7 +2,8 @@
 // pose stream (an EventSource reopened with a fresh token when it fails), plus the few words
 // that read the API's values. No DOM here: app.js shows what these report.
 
-const KEY_STORE = 'asterism.key', MAP_STORE = 'asterism.map';   // sessionStorage entries
+// sessionStorage entries: the API key, the map and the survey last shown
+const KEY_STORE = 'asterism.key', MAP_STORE = 'asterism.map', SURVEY_STORE = 'asterism.survey';
 const RETRY_FIRST_MS = 1000, RETRY_MAX_MS = 15000;   // stream reconnection back-off, doubling
 const DROPPED_RETRY_MS = 500, STOPPING_RETRY_MS = 5000;   // after a `dropped` event
 /** The stream's events this page follows; `dropped` is handled here, the rest by the caller. */
@@ -17,13 +18,15 @@ export const num = (v) => typeof v === 'number' && isFinite(v);
 export const hasPose = (p) => !!p && num(p.x) && num(p.y);
 /** Whether a place has a region: a polygon [[x m, y m]…] of at least 3 corners. */
 export const hasRegion = (p) => Array.isArray(p.region) && p.region.length >= 3;
-/** The 2σ ellipse of an (x, y, θ) covariance: semi-axes rx ≥ ry (m), major axis angle (rad). */
-export function ellipse2Sigma(cov) {
-  const a = cov[0], b = (cov[1] + cov[3]) / 2, c = cov[4];
-  const mid = (a + c) / 2, rad = Math.hypot((a - c) / 2, b);   // eigenvalues mid ± rad, m²
+/** The 2σ ellipse of a horizontal covariance [[xx, xy], [xy, yy]] (m²): semi-axes rx ≥ ry (m),
+ *  major axis angle (rad, from +x towards +y). */
+export function ellipse2SigmaXY(xx, xy, yy) {
+  const mid = (xx + yy) / 2, rad = Math.hypot((xx - yy) / 2, xy);   // eigenvalues mid ± rad, m²
   return { rx: 2 * Math.sqrt(Math.max(mid + rad, 0)), ry: 2 * Math.sqrt(Math.max(mid - rad, 0)),
-    angle: 0.5 * Math.atan2(2 * b, a - c) };
+    angle: 0.5 * Math.atan2(2 * xy, xx - yy) };
 }
+/** The 2σ ellipse of an (x, y, θ) covariance (3×3, row-major, m² and rad²): its x, y block's. */
+export const ellipse2Sigma = (cov) => ellipse2SigmaXY(cov[0], (cov[1] + cov[3]) / 2, cov[4]);
 /** A robot's connection state: `online`, `offline` or `connection_broken`. */
 export const connOf = (r) => (r.connection && r.connection.state) || 'offline';
 /** The edge session id (a decimal string) of a robot's connection, or null. */
@@ -33,12 +36,16 @@ export const label = (s) => String(s || '—').replace(/_/g, ' ');
 export const connLabel = (c) => (c === 'connection_broken' ? 'link lost' : label(c));
 
 // ---------- the key ----------
-/** Takes `#key=…` (and `#map=…`) from the URL into sessionStorage, then clears the fragment. */
+/** Takes `#key=…` (and `#map=…`, `#survey=…`) from the URL into sessionStorage, then clears the
+ *  fragment. A `?survey=…` query parameter picks the survey too (the fragment's wins). */
 export function readFragment() {
+  const query = new URLSearchParams(location.search).get('survey');
+  if (query) sessionStorage.setItem(SURVEY_STORE, query);
   const params = new URLSearchParams(location.hash.slice(1));
-  if (!params.has('key') && !params.has('map')) return;
+  if (!['key', 'map', 'survey'].some((k) => params.has(k))) return;
   if (params.get('key')) sessionStorage.setItem(KEY_STORE, params.get('key'));
   if (params.get('map')) sessionStorage.setItem(MAP_STORE, params.get('map'));
+  if (params.get('survey')) sessionStorage.setItem(SURVEY_STORE, params.get('survey'));
   history.replaceState(null, '', location.pathname + location.search);
 }
 /** The key kept for this tab, or null. */
@@ -52,6 +59,12 @@ export const hasKey = () => key !== null;
 /** The map last shown in this tab, or null. */
 export const savedMap = () => sessionStorage.getItem(MAP_STORE);
 export const saveMap = (id) => sessionStorage.setItem(MAP_STORE, id);
+/** The survey last shown over the map in this tab (a survey id), or null. */
+export const savedSurvey = () => sessionStorage.getItem(SURVEY_STORE);
+/** Keeps survey `id` for this tab; null or '' (none) forgets it. */
+export function saveSurvey(id) {
+  if (id) sessionStorage.setItem(SURVEY_STORE, id); else sessionStorage.removeItem(SURVEY_STORE);
+}
 /** Sets what happens when the server refuses the key (401) or its role (403). */
 export function whenRefused(fn) { onRefused = fn; }
 

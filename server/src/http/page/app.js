@@ -1,13 +1,14 @@
 // Asterism live map: a map's landmarks and places, and every robot's pose, 2σ ellipse, trail,
-// status and connection, live from the pose stream. Plain ES modules, no dependencies, nothing
-// fetched from elsewhere. This entry module holds the page's state and wires the others:
+// status and connection, live from the pose stream; on request, one of the map's surveys with
+// each surveyed LED's 2σ ellipse. Plain ES modules, no dependencies, nothing fetched from
+// elsewhere. This entry module holds the page's state and wires the others:
 //   api.js   the key, REST, stream tokens and the live stream
-//   view.js  the SVG map, pan and zoom
+//   view.js  the SVG map (and a survey's LEDs), pan and zoom
 //   panel.js the robot list, the details and the places
-import { api, isAuth, num, hasPose, sessionOf, readFragment, savedKey, useKey, hasKey,
-  savedMap, saveMap, whenRefused, followStream } from './api.js';
+import { api, isAuth, num, hasPose, sessionOf, label, readFragment, savedKey, useKey, hasKey,
+  savedMap, saveMap, savedSurvey, saveSurvey, whenRefused, followStream } from './api.js';
 import { initView, fitMap, zoomCentre, ZOOM_STEP, showLandmarks, showPlaces, markInView, drawRobot,
-  drawTrail, removeRobot } from './view.js';
+  drawTrail, removeRobot, showSurvey } from './view.js';
 import { initPanel, schedulePanel, renderPanel, renderDetails, removeItem } from './panel.js';
 
 const STREAM_HZ = 10;             // pose events per robot per second asked of the stream
@@ -27,6 +28,9 @@ const state = {
   robots: new Map(),      // id → robot record
   selected: null,         // the selected robot's id
   stream: null,           // the live stream being followed (see followStream)
+  surveys: [],            // the map's surveys (SurveyView), as last listed
+  surveyWanted: null,     // the survey id the operator picked (or the URL named); null: none
+  surveyShown: null,      // { id, status, updated } of the survey drawn, or null
 };
 
 // ---------- notices ----------
@@ -204,9 +208,10 @@ async function loadMapDoc(id, fit) {
 /** Switches to map `id`: its document, places and robots, then its live stream. */
 async function selectMap(id) {
   closeStream();
-  Object.assign(state, { mapId: id, selected: null });
+  Object.assign(state, { mapId: id, selected: null, surveys: [] });
   saveMap(id);
   $('map-select').value = id;
+  fillSurveyPicker(null); drawSurvey(null);
   for (const r of [...state.robots.values()]) dropRobot(r);
   markInView([]);
   renderPanel();
@@ -217,14 +222,16 @@ async function selectMap(id) {
     fitMap(true);   // the landmarks, places and robots, as the fit button does
     openStream();
     seedTrails();
+    loadSurveys(id).catch((e) => reportError('the surveys', e));
   } catch (e) {
     reportError(`map “${id}”`, e);
     if (!isAuth(e)) setTimeout(() => { if (state.mapId === id && !state.stream) selectMap(id); }, RETRY_MS);
   }
 }
-/** Periodic: the maps (a new version of this one reloads its document) and its places. */
+/** Periodic: the maps (a new version of this one reloads its document), its places and surveys. */
 async function refreshMaps() {
   if (!hasKey() || !state.mapId) return;
+  loadSurveys(state.mapId).catch((e) => reportError('the surveys', e));
   try {
     await loadMaps();
     const m = state.maps.find((x) => x.id === state.mapId);
@@ -232,6 +239,60 @@ async function refreshMaps() {
     state.places = await placesOf(state.mapId);
     showPlaces(state.places); schedulePanel();
   } catch (e) { reportError('the maps', e); }
+}
+
+// ---------- surveys ----------
+const surveysPath = (mapId) => `/v1/maps/${encodeURIComponent(mapId)}/surveys`;
+/** The survey picker: "none", then the map's surveys by id and status, with `value` selected;
+ *  hidden while the map has no surveys. */
+function fillSurveyPicker(value) {
+  const sel = $('survey-select');
+  sel.replaceChildren(new Option('none', ''),
+    ...state.surveys.map((s) => new Option(`${s.id} · ${label(s.status)}`, s.id)));
+  sel.value = value || '';
+  $('survey-pick').hidden = !state.surveys.length;
+  $('survey-reload').disabled = !value;
+}
+/** What survey `v` shows, or why it shows nothing yet. */
+function surveyInfo(v) {
+  const r = v.result;
+  if (v.status === 'failed') return `Survey ${v.id} failed: ${v.error || 'no reason given'}`;
+  if (!r) return `Survey ${v.id} is ${label(v.status)} (${v.frames} frames); solve it to see its LEDs.`;
+  const count = (k) => (r.changes || []).filter((c) => c.change === k).length;
+  const anchor = (r.anchored_to || []).length ? `anchored to ${r.anchored_to.join(', ')}` : 'frame: the robot’s start';
+  return `Survey ${v.id} · ${label(v.status)} · ${(r.leds || []).length} LEDs · ${count('added')} added, `
+    + `${count('moved')} moved · ${anchor} · ellipses 2σ, true scale`;
+}
+/** Draws survey `v` (a SurveyView; null: none) over the map, with its line of information. */
+function drawSurvey(v) {
+  state.surveyShown = v && { id: v.id, status: v.status, updated: v.updated };
+  showSurvey(v && v.result);
+  $('legend-survey').hidden = !(v && v.result);
+  $('survey-info').hidden = !v;
+  $('survey-info').textContent = v ? surveyInfo(v) : '';
+}
+/** `GET /v1/maps/{id}/surveys`: fills the picker, and draws the wanted survey when it is listed
+ *  and changed since drawn (solved meanwhile, say). */
+async function loadSurveys(id) {
+  const list = (await api(surveysPath(id))).surveys || [];
+  if (id !== state.mapId) return;
+  state.surveys = list;
+  const v = list.find((s) => s.id === state.surveyWanted) || null, shown = state.surveyShown;
+  fillSurveyPicker(v && v.id);
+  if (!v) { if (shown) drawSurvey(null); return; }
+  if (!shown || shown.id !== v.id || shown.status !== v.status || shown.updated !== v.updated) drawSurvey(v);
+}
+/** The operator picked survey `id` ('' for none), or asked to reload it: fetches it afresh. */
+async function pickSurvey(id) {
+  state.surveyWanted = id || null;
+  saveSurvey(state.surveyWanted);
+  $('survey-reload').disabled = !id;
+  if (!id) { drawSurvey(null); return; }
+  const mapId = state.mapId;
+  try {
+    const v = await api(`${surveysPath(mapId)}/${encodeURIComponent(id)}`);
+    if (mapId === state.mapId && state.surveyWanted === id) drawSurvey(v);
+  } catch (e) { reportError(`survey “${id}”`, e); }
 }
 
 // ---------- keys and start ----------
@@ -272,12 +333,15 @@ async function boot() {
 }
 function start() {
   readFragment();
+  state.surveyWanted = savedSurvey();
   whenRefused(onRefused);
   initAuthForm();
   initView(select);
   document.addEventListener('keydown', onKey);
   initPanel(state, select);
   $('map-select').addEventListener('change', (e) => selectMap(e.target.value));
+  $('survey-select').addEventListener('change', (e) => pickSurvey(e.target.value));
+  $('survey-reload').addEventListener('click', () => pickSurvey($('survey-select').value));
   useKey(savedKey());
   if (hasKey()) boot(); else askForKey();
 }

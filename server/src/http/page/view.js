@@ -1,14 +1,16 @@
 // Asterism live map · the SVG map: landmarks, places, robots with their 2σ ellipses and trails,
-// the grid and scale bar, and pan and zoom (drag, pinch, wheel, buttons; app.js adds the keys).
+// a survey's LEDs with theirs, the grid and scale bar, and pan and zoom (drag, pinch, wheel,
+// buttons; app.js adds the keys).
 // World units are metres (x right, y up, θ counter-clockwise); screen units are CSS pixels.
 // #world holds what scales with the map (grid lines, regions, trails, ellipses) under one
 // y-flipping transform; #overlay holds what keeps its size (labels, LEDs, robot markers).
-import { num, hasPose, hasRegion, ellipse2Sigma, connOf, connLabel } from './api.js';
+import { num, hasPose, hasRegion, ellipse2Sigma, ellipse2SigmaXY, connOf, connLabel, label } from './api.js';
 
 const SVGNS = 'http://www.w3.org/2000/svg';
 const MIN_SCALE = 2, MAX_SCALE = 3000;   // px per metre
 export const ZOOM_STEP = 1.5;            // zoom factor of the buttons and keys
 const FIT_MARGIN = { left: 56, right: 72, top: 48, bottom: 84 };   // px: clear of the buttons, scale and legend
+const SURVEY_MARK_R = 7, SURVEY_FLAG_R = 11;   // px: a survey LED's marker ring; the ring of a changed landmark's
 // Palette names tuned to glow on the dark map; other CSS colour names pass through.
 const LED_COLOURS = { red: '#ff5a5f', green: '#3ddc84', blue: '#4f8cff', yellow: '#ffd23f',
   white: '#f4f6ff', orange: '#ff9f43', cyan: '#34e0e8', magenta: '#ff5cd6', purple: '#a970ff' };
@@ -17,11 +19,15 @@ const view = { s: 60, cx: 0, cy: 0, w: 800, h: 600 };   // s: px per metre; (cx,
 let landmarks = [];       // [{ id, g, link, leds: [{ led, halo, dot }], label }]
 let places = [];          // the map's places, as served
 const drawn = new Map();  // robot id → the robot record of each robot on the map
+let surveyMarks = [];     // the survey overlay: [{ led, g }], each LED's marker (screen)
+let surveyLabels = [];    // ... and [{ text, leds }], each added or moved landmark's label (screen)
 
 // ---------- helpers ----------
 const $ = (id) => document.getElementById(id);
 export const deg = (rad) => rad * 180 / Math.PI;
 export const f3 = (v) => Number(v).toFixed(3);
+/** Metres as millimetres with one decimal. */
+const mm = (m) => (num(m) ? (m * 1000).toFixed(1) : '—');
 /** An SVG element with attributes, appended to `parent` when given. */
 function svgEl(tag, attrs, parent) {
   const e = document.createElementNS(SVGNS, tag);
@@ -52,7 +58,7 @@ function niceStep(min) {
 function applyView() {
   const { s, cx, cy, w, h } = view;
   $('world').setAttribute('transform', `matrix(${s} 0 0 ${-s} ${w / 2 - cx * s} ${h / 2 + cy * s})`);
-  renderGrid(); placeLandmarks(); placeRegionLabels();
+  renderGrid(); placeLandmarks(); placeRegionLabels(); placeSurvey();
   for (const r of drawn.values()) positionRobot(r);
   const m = niceStep(90 / s);   // a scale bar of a nice length, about 90 px long
   $('scale-bar').style.width = `${Math.round(m * s)}px`;
@@ -300,4 +306,75 @@ function positionRobot(r) {
   const [x, y] = toScreen(r.pose.x, r.pose.y), theta = num(r.pose.theta) ? r.pose.theta : 0;
   r.gfx.g.setAttribute('transform', `translate(${x.toFixed(1)} ${y.toFixed(1)})`);
   r.gfx.body.setAttribute('transform', `rotate(${(-deg(theta)).toFixed(1)})`);
+}
+
+// ---------- a survey's LEDs ----------
+/** The 2σ ellipse of a surveyed LED's horizontal covariance `cov_xy_m2` [xx, xy, yy] (m²), or of
+ *  its σ x and σ y (`sigma_m`, m) when the result has no covariance. */
+function surveyEllipse(led) {
+  const c = led.cov_xy_m2, s = led.sigma_m || [];
+  if (Array.isArray(c) && c.length === 3 && c.every(num)) return ellipse2SigmaXY(c[0], c[1], c[2]);
+  return ellipse2SigmaXY(num(s[0]) ? s[0] * s[0] : 0, 0, num(s[1]) ? s[1] * s[1] : 0);
+}
+/** A surveyed LED's tooltip: landmark, colour, σ x, y, z and the 2σ semi-axes in mm, sightings. */
+function surveyTip(led, e, change) {
+  const s = led.sigma_m || [];
+  const lines = [`${led.landmark} · ${led.colour}`, `σ x ${mm(s[0])} · y ${mm(s[1])} · z ${mm(s[2])} mm`,
+    `2σ ellipse ${mm(e.rx)} × ${mm(e.ry)} mm`, `${led.sightings ?? '—'} sightings`];
+  if (change && change.change !== 'unchanged') lines.push(label(change.change));
+  return lines.join('\n');
+}
+/**
+ * Draws a survey result's LEDs (null: removes them): each at its surveyed position with its 2σ
+ * ellipse at true scale (#survey-ellipses, world: millimetres, seen when zoomed in) and a marker
+ * of fixed screen size (#survey-marks) with a tooltip; the LEDs of landmarks the survey added or
+ * moved are ringed and their landmark labelled. Test hooks on each ellipse (`.survey-led`):
+ * data-landmark, data-colour, data-x, data-y, data-rx, data-ry (m, full precision).
+ */
+export function showSurvey(result) {
+  const world = $('survey-ellipses'), overlay = $('survey-marks');
+  world.textContent = ''; overlay.textContent = '';
+  surveyMarks = []; surveyLabels = [];
+  if (!result) return;
+  const changes = new Map((result.changes || []).map((c) => [c.landmark, c]));
+  for (const led of result.leds || []) {
+    if (!num(led.x) || !num(led.y)) continue;
+    const change = changes.get(led.landmark), kind = (change && change.change) || 'unchanged';
+    const colour = ledColour(led.colour), e = surveyEllipse(led), tip = surveyTip(led, e, change);
+    const el = svgEl('ellipse', { class: 'survey-led', cx: led.x, cy: led.y, rx: e.rx, ry: e.ry,
+      transform: `rotate(${deg(e.angle)} ${led.x} ${led.y})`, fill: colour, stroke: colour,
+      'data-landmark': led.landmark, 'data-colour': led.colour, 'data-change': kind,
+      'data-x': String(led.x), 'data-y': String(led.y), 'data-rx': String(e.rx), 'data-ry': String(e.ry) }, world);
+    svgEl('title', {}, el).textContent = tip;
+    const changed = kind === 'added' || kind === 'moved';
+    const g = svgEl('g', { class: changed ? 'survey-mark changed' : 'survey-mark',
+      'data-landmark': led.landmark, 'data-change': kind }, overlay);
+    svgEl('title', {}, g).textContent = tip;
+    if (changed) svgEl('circle', { class: 'sv-flag', r: SURVEY_FLAG_R }, g);
+    svgEl('circle', { class: 'sv-ring', r: SURVEY_MARK_R, stroke: colour }, g);
+    svgEl('circle', { class: 'sv-dot', r: 1.8, fill: colour }, g);
+    surveyMarks.push({ led, g });
+  }
+  for (const [id, c] of changes) {
+    const leds = surveyMarks.filter((m) => m.led.landmark === id).map((m) => m.led);
+    if ((c.change !== 'added' && c.change !== 'moved') || !leds.length) continue;
+    const text = svgEl('text', { class: 'sv-label', 'data-change': c.change }, overlay);
+    const cm = num(c.moved_m) ? (c.moved_m * 100).toFixed(1) : '—';
+    text.textContent = c.change === 'added' ? `${id} · new` : `${id} · moved ${cm} cm`;
+    surveyLabels.push({ text, leds });
+  }
+  placeSurvey();
+}
+/** Puts each survey LED's marker at its screen position, each label above its landmark's LEDs
+ *  (the map's own landmark label is below them). */
+function placeSurvey() {
+  for (const { led, g } of surveyMarks) {
+    const [x, y] = toScreen(led.x, led.y);
+    g.setAttribute('transform', `translate(${x.toFixed(1)} ${y.toFixed(1)})`);
+  }
+  for (const { text, leds } of surveyLabels) {
+    const pts = leds.map((l) => toScreen(l.x, l.y));
+    text.setAttribute('x', (pts.reduce((a, p) => a + p[0], 0) / pts.length).toFixed(1));
+    text.setAttribute('y', (Math.min(...pts.map((p) => p[1])) - SURVEY_FLAG_R - 6).toFixed(1));
+  }
 }
