@@ -1,18 +1,20 @@
 //! A recording replayed as a robot: the simulator writes frames (PNG with
 //! timestamps), wheel odometry (CSV), the camera calibration (ROS YAML) and
 //! the learned palette; `asterism-edge run --config edge.toml` streams it to
-//! a real server, whose final pose must match the simulator's truth.
+//! a real server, whose final pose must match the simulator's truth; `asterism-edge survey` drives
+//! a recording into a survey of the robot's map.
 
 use std::fmt::Write as _;
 use std::path::Path;
 
 use asterism_edge::agent::calibrate_colours;
 use asterism_edge::cli::run::run_robot;
+use asterism_edge::cli::survey::{SurveyArgs, survey};
 use asterism_edge::sim::scenario::{DistortionModel, Scenario};
 use asterism_edge::sim::world::{SimOptions, Simulation};
 
 use crate::edge_sim::{scenario, setup};
-use crate::harness::spawn_app;
+use crate::harness::{ADMIN_KEY, spawn_app};
 
 /// The believed calibration in the ROS camera_calibration format.
 fn calibration_yaml(s: &Scenario) -> String {
@@ -150,5 +152,67 @@ async fn a_visual_odometry_robot_replays_and_localizes() {
     let d = (pose.x - truth.0).hypot(pose.y - truth.1);
     assert!(d < 0.05, "final pose {d:.4} m from the truth");
     assert!(pose.ceiling_height_m > 0.0 || pose.landmarks_identified == 0);
+    app.stop().await;
+}
+
+/// `asterism-edge survey`: a recorded drive along the static lab's first row, from an edge.toml,
+/// into a new survey of the robot's map anchored to one landmark; solved, applied, and the
+/// replaced map kept as version 1.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_recorded_drive_surveys_the_robots_map_through_the_edge_command() {
+    let mut s = crate::surveys::scenario();
+    s.robot.waypoints = vec![[5.7, 0.6]];
+    let dir = tempfile::tempdir().unwrap();
+    let start_s = asterism_model::time::ns_to_s(asterism_server::store::now_ns());
+    record(&s, dir.path(), 300, start_s);
+    let app = spawn_app().await;
+    let token = setup(&app, &s).await;
+    let config = edge_toml(&s, app.grpc, &token, "csv = \"recording/odometry.csv\"");
+    let path = dir.path().join("edge.toml");
+    std::fs::write(&path, config).unwrap();
+    let out = dir.path().join("survey.json");
+    let args = SurveyArgs {
+        config: path,
+        api: format!("{}/v1", app.base),
+        api_key: ADMIN_KEY.into(),
+        map: None,
+        references: vec!["scl-01".into()],
+        ceiling_height_m: None,
+        solve: true,
+        apply: true,
+        out: Some(out.clone()),
+    };
+    let outcome = survey(&args, tokio::sync::watch::channel(false).1)
+        .await
+        .expect("the survey drive");
+    assert!(outcome.started, "no survey was recording, so one started");
+    assert_eq!(outcome.map_id, "lab");
+    assert_eq!((outcome.run.sent, outcome.run.acked), (300, 300));
+    let solved = outcome.solved.as_ref().expect("solved");
+    assert_eq!(solved["frames"], 300, "{solved}");
+    let landmarks: Vec<&str> = solved["result"]["map"]["landmarks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| l["id"].as_str().unwrap())
+        .collect();
+    for id in ["scl-01", "scl-06", "scl-11", "scl-16"] {
+        assert!(
+            landmarks.contains(&id),
+            "{id} surveyed and named: {landmarks:?}"
+        );
+    }
+    assert_eq!(outcome.applied_version, Some(2));
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(written["id"], outcome.survey_id.as_str());
+    let text = asterism_edge::cli::survey::summary(&outcome);
+    eprintln!("{text}");
+    assert!(
+        text.contains("(started)") && text.contains("now version 2"),
+        "{text}"
+    );
+    let (status, old) = app.get("/v1/maps/lab/versions/1").await;
+    assert_eq!(status, reqwest::StatusCode::OK, "{old}");
     app.stop().await;
 }

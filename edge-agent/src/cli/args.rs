@@ -3,7 +3,7 @@
 
 use clap::{Parser, Subcommand};
 
-use super::{calibrate, detect, flow, places, run, simulate, vo};
+use super::{calibrate, detect, flow, places, run, simulate, survey, vo};
 
 /// Asterism edge agent: trigger, camera, LED detection, streaming to the server.
 #[derive(Debug, Parser)]
@@ -23,6 +23,9 @@ pub enum Command {
     /// Run a robot from its configuration file (camera, calibration,
     /// mounting, palette, odometry, server).
     Run(run::RunArgs),
+    /// Drive the robot of a configuration into a survey of its map (the server builds the
+    /// landmark map from its detections); optionally solve and apply it.
+    Survey(survey::SurveyArgs),
     /// Drive one simulated robot against a server.
     Sim(simulate::SimArgs),
     /// Print the LED detections of still images.
@@ -43,6 +46,7 @@ impl Command {
     pub async fn run(self) -> anyhow::Result<()> {
         match self {
             Command::Run(args) => run::run(args).await,
+            Command::Survey(args) => survey::run(args).await,
             Command::Sim(args) => simulate::run(args).await,
             Command::Detect(args) => detect::run(args),
             Command::Flow(args) => flow::run(args),

@@ -1,6 +1,7 @@
 //! The `asterism-edge` commands. [`args`] is the command line ([`args::Cli`]); each command's
 //! module holds its arguments, its `run` and the functions behind it (which the tests and the
-//! benchmarks call directly): [`run`] (a robot from its `edge.toml`), [`simulate`] (`sim`: one
+//! benchmarks call directly): [`run`] (a robot from its `edge.toml`), [`survey`] (the same robot
+//! driven into a survey of its map), [`simulate`] (`sim`: one
 //! simulated robot), [`detect`], [`flow`], [`places`], [`calibrate`] (`calibrate-colors`).
 //! [`api`] is the client of the server's REST API. `main.rs` only parses the command line, sets
 //! up logging and runs the command.
@@ -14,6 +15,7 @@ pub mod flow;
 pub mod places;
 pub mod run;
 pub mod simulate;
+pub mod survey;
 pub mod vo;
 
 use std::path::Path;

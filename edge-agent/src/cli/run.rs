@@ -150,6 +150,14 @@ fn unix_now_s() -> f64 {
 /// everything. With a `[trigger]`, each frame is triggered first and stamped
 /// with the middle of the exposure the controller reports.
 pub async fn run_robot(config_path: &Path) -> anyhow::Result<RunSummary> {
+    run_robot_until(config_path, tokio::sync::watch::channel(false).1).await
+}
+
+/// [`run_robot`], but the drive also ends (between two frames) once `stop` turns true.
+pub async fn run_robot_until(
+    config_path: &Path,
+    stop: tokio::sync::watch::Receiver<bool>,
+) -> anyhow::Result<RunSummary> {
     let config = EdgeConfig::load(config_path)?;
     let token = match &config.server.token {
         Some(t) => t.clone(),
@@ -183,7 +191,7 @@ pub async fn run_robot(config_path: &Path) -> anyhow::Result<RunSummary> {
     // A recording is paced by its time stamps; a live camera paces itself.
     let pace = config.realtime && config.camera.source == "images";
     let mut previous: Option<f64> = None;
-    loop {
+    while !*stop.borrow() {
         let exposure_mid = match &mut trigger {
             Some((t, c)) => fire(t, c, unix_now_s()).await,
             None => None,
