@@ -27,6 +27,7 @@ mod point;
 mod select;
 pub mod signature;
 pub mod solver;
+pub mod tilt;
 
 #[cfg(test)]
 mod tests;
