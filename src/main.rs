@@ -66,7 +66,8 @@ enum Bench {
     /// The papers' accuracy experiments, end to end, against ground truth.
     Accuracy {
         /// static-grid, ceiling-heights, same-colour-lamp, abcba, high-bay, rough-floor, vo-corridor,
-        /// places, all (these), or survey (maps built by driving; not part of all).
+        /// places, all (these), survey (maps built by driving) or self-calibration (the camera
+        /// tilt learned while driving, then the static grid); the last two are not part of all.
         #[arg(long, default_value = "all")]
         suite: String,
         /// Run this scenario file instead of a suite.

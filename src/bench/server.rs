@@ -24,14 +24,20 @@ pub struct BenchServer {
 impl BenchServer {
     /// Starts a server on a fresh database.
     pub async fn start() -> anyhow::Result<Self> {
+        Self::start_with(|_| ()).await
+    }
+
+    /// Starts a server on a fresh database with the default configuration changed by `edit`.
+    pub async fn start_with(edit: impl FnOnce(&mut Config)) -> anyhow::Result<Self> {
         let dir = tempfile::tempdir()?;
         let any = "127.0.0.1:0".parse()?;
-        let config = Config {
+        let mut config = Config {
             http_addr: any,
             grpc_addr: any,
             db: dir.path().join("bench.db"),
             ..Config::default()
         };
+        edit(&mut config);
         let app = Application::build(config).await?;
         let key = app.created_admin_key.clone().context("admin key")?;
         let (http, grpc) = (app.http_addr(), app.grpc_addr());

@@ -45,6 +45,9 @@ pub struct FilterConfig {
     /// Consecutive fixes a common error is shared by: its share of a fix's covariance is counted
     /// this many times when the filter fuses the fix (≥ 1).
     pub fix_correlated_fixes: f64,
+    /// Learn each robot's residual camera tilt from its own fixes and correct its bearings by it
+    /// (`locate::tilt`).
+    pub self_calibration: bool,
 }
 
 impl Default for FilterConfig {
@@ -67,6 +70,7 @@ impl Default for FilterConfig {
             fix_common_sigma_rad: 0.003,
             fix_survey_sigma_m: 0.003,
             fix_correlated_fixes: 10.0,
+            self_calibration: true,
         }
     }
 }
@@ -158,6 +162,15 @@ impl FilterConfig {
             consistent_fixes: self.relocalize_after_fixes,
             ..RelocalizerParams::default()
         }
+    }
+
+    /// How a robot's camera tilt is learned (its rocking and the map's survey σ are set per
+    /// stream and map); `None` with self-calibration off.
+    pub fn tilt_params(&self) -> Option<crate::locate::tilt::TiltParams> {
+        self.self_calibration.then(|| crate::locate::tilt::TiltParams {
+            survey_sigma_m: self.fix_survey_sigma_m,
+            ..Default::default()
+        })
     }
 
     /// The error sources a fix's solver does not see.

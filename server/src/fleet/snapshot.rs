@@ -39,6 +39,8 @@ pub struct PoseSnapshot {
     pub ceiling_height_m: Option<f64>,
     /// The room decision after the last observation with visual words.
     pub place: Option<crate::places::PlaceView>,
+    /// The camera tilt learned from the robot's fixes (self-calibration on).
+    pub tilt: Option<crate::locate::tilt::TiltEstimate>,
 }
 
 impl PoseSnapshot {
@@ -59,6 +61,7 @@ impl PoseSnapshot {
             fix: None,
             ceiling_height_m: None,
             place: None,
+            tilt: None,
         }
     }
 

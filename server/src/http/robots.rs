@@ -55,6 +55,33 @@ struct RobotView {
     pose: PoseView,
     /// Its edge link.
     connection: ConnectionView,
+    /// The camera tilt the server learned from the robot's own fixes and corrects its bearings
+    /// by; null with `filter.self_calibration` off.
+    camera_tilt: Option<CameraTiltView>,
+}
+
+/// A robot's learned camera tilt.
+#[derive(Serialize, ToSchema)]
+struct CameraTiltView {
+    /// The correction about the robot's x axis (roll), degrees.
+    roll_deg: f64,
+    /// ... about its y axis (pitch), degrees.
+    pitch_deg: f64,
+    /// 1-σ of each, degrees.
+    sigma_deg: [f64; 2],
+    /// Fixed frames it rests on (the robot counts a frame after it moved 5 cm or turned 0.05 rad).
+    frames: u64,
+}
+
+impl CameraTiltView {
+    fn new(e: &crate::locate::tilt::TiltEstimate) -> Self {
+        Self {
+            roll_deg: e.tilt_rad.x.to_degrees(),
+            pitch_deg: e.tilt_rad.y.to_degrees(),
+            sigma_deg: [0, 1].map(|i| e.cov[(i, i)].max(0.0).sqrt().to_degrees()),
+            frames: e.frames,
+        }
+    }
 }
 
 /// The robots, for `GET /robots`.
@@ -90,18 +117,15 @@ fn view(state: &AppState, link: &RobotLink) -> RobotView {
     let now = state.fleet.clock().now_ns();
     let r = &link.record;
     let c = link.connection.borrow().clone();
+    let pose = link.pose.borrow();
     RobotView {
         id: r.id.clone(),
         name: r.name.clone(),
         map_id: r.map_id.clone(),
         created: rfc3339(r.created_ns),
-        pose: PoseView::new(
-            &r.id,
-            &link.pose.borrow(),
-            &state.fleet.config().status_policy(),
-            now,
-        ),
+        pose: PoseView::new(&r.id, &pose, &state.fleet.config().status_policy(), now),
         connection: ConnectionView::new(c),
+        camera_tilt: pose.tilt.as_ref().map(CameraTiltView::new),
     }
 }
 

@@ -21,6 +21,7 @@ pub mod places;
 pub mod places_report;
 pub mod report;
 pub mod runner;
+pub mod self_calibration;
 pub mod survey;
 pub mod target;
 pub mod vo;
@@ -79,9 +80,16 @@ pub async fn run(opts: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
     let vo_suite = opts.scenario.is_none() && matches!(opts.suite.as_str(), "vo-corridor" | "all");
     let places_suite = opts.scenario.is_none() && matches!(opts.suite.as_str(), "places" | "all");
     let survey_suite = opts.scenario.is_none() && opts.suite == "survey";
+    let self_calibration_suite = opts.scenario.is_none() && opts.suite == "self-calibration";
     let list = match &opts.scenario {
         Some(path) => vec![experiments::from_file(path, opts.frames)?],
-        None if matches!(opts.suite.as_str(), "vo-corridor" | "places" | "survey") => Vec::new(),
+        None if matches!(
+            opts.suite.as_str(),
+            "vo-corridor" | "places" | "survey" | "self-calibration"
+        ) =>
+        {
+            Vec::new()
+        }
         None => experiments::suite(&opts.suite, opts.grid, opts.frames)?,
     };
     if let Some(dir) = &opts.plots {
@@ -121,8 +129,14 @@ pub async fn run(opts: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
     } else {
         Vec::new()
     };
+    let self_calibration_runs = if self_calibration_suite {
+        self_calibration::run().await?
+    } else {
+        Vec::new()
+    };
     let mut targets = report::targets(&runs);
     targets.extend(survey::targets(&survey_runs));
+    targets.extend(self_calibration::targets(&self_calibration_runs));
     targets.extend(vo::targets(&vo_runs));
     targets.extend(places_report::targets(&place_runs, &place_queries));
     let report = AccuracyReport {
@@ -135,6 +149,7 @@ pub async fn run(opts: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
         places: place_runs,
         place_queries,
         survey: survey_runs,
+        self_calibration: self_calibration_runs,
     };
     println!("{}", report::table(&report));
     println!("machine: {}; {:.0} s", report.machine, report.elapsed_s);

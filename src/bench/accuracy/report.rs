@@ -161,6 +161,9 @@ pub struct AccuracyReport {
     /// The `survey` suite, when it ran.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub survey: Vec<super::survey::SurveyRunReport>,
+    /// The `self-calibration` suite, when it ran.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub self_calibration: Vec<super::self_calibration::SelfCalibrationRun>,
 }
 
 fn mean(s: &Option<ErrorStats>) -> f64 {
@@ -377,6 +380,9 @@ pub fn table(report: &AccuracyReport) -> String {
     if !report.survey.is_empty() {
         t.push('\n');
         t.push_str(&super::survey::table(&report.survey));
+    }
+    if !report.self_calibration.is_empty() {
+        t.push_str(&super::self_calibration::table(&report.self_calibration));
     }
     t.push_str("\n| suite | target | goal | measured | met |\n|---|---|---|---|---|\n");
     for g in &report.targets {

@@ -86,16 +86,29 @@ pub async fn run(e: &Experiment, progress: &ProgressBar) -> anyhow::Result<Vec<R
         let mut s = e.scenario.clone();
         s.robot.start = *start;
         s.seed = e.scenario.seed.wrapping_add(i as u64 * 7919);
-        let agent = SimAgent::with_palette(&s, store::now_ns(), None, palette.clone())?;
-        let session =
-            link::open(server.grpc, token, hello(&format!("robot-{i}"), &agent, &s)).await?;
-        let before = server.relocalizations().await?;
-        let mut trace = drive(agent, session, *start, progress).await?;
-        trace.relocalizations = server.relocalizations().await?.saturating_sub(before);
-        traces.push(trace);
+        let robot = format!("robot-{i}");
+        traces.push(stream_robot(&server, token, &robot, &s, &palette, progress).await?);
     }
     server.stop().await?;
     Ok(traces)
+}
+
+/// Streams every frame of scenario `s` as robot `robot` (token `token`) in a new session, with
+/// the relocalizations the server counted meanwhile.
+pub async fn stream_robot(
+    server: &BenchServer,
+    token: &str,
+    robot: &str,
+    s: &asterism_edge::sim::scenario::Scenario,
+    palette: &asterism_edge::vision::Palette,
+    progress: &ProgressBar,
+) -> anyhow::Result<RobotTrace> {
+    let agent = SimAgent::with_palette(s, store::now_ns(), None, palette.clone())?;
+    let session = link::open(server.grpc, token, hello(robot, &agent, s)).await?;
+    let before = server.relocalizations().await?;
+    let mut trace = drive(agent, session, s.robot.start, progress).await?;
+    trace.relocalizations = server.relocalizations().await?.saturating_sub(before);
+    Ok(trace)
 }
 
 /// Streams every frame of one robot, one observation at a time.

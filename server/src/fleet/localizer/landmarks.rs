@@ -9,7 +9,8 @@ use super::Localizer;
 use crate::filter::{Ekf, UpdateOutcome};
 use crate::fleet::map_snapshot::MapSnapshot;
 use crate::fleet::visual::ceiling_height;
-use crate::locate::{LandmarkIndex, identify};
+use crate::locate::tilt::{TiltParams, TiltSample};
+use crate::locate::{LandmarkIndex, Sighting, identify};
 
 impl Localizer {
     /// Identifies landmarks and feeds fixes or single-LED points to the EKF.
@@ -71,6 +72,7 @@ impl Localizer {
             self.mount.offset_m.z,
         );
         if let Some(fix) = &id.combined {
+            self.learn_tilt(index, &id.sightings, &fix.pose, map.survey_sigma_m);
             // The solver's covariance knows only the centroid noise: add what it does not see.
             let d = self.ceiling_height_m.unwrap_or(0.0);
             let errors = self.fix_errors.with_survey(map.survey_sigma_m);
@@ -119,6 +121,38 @@ impl Localizer {
         let index = Arc::new(map.subset(&ids)?);
         self.place_index = Some((place.to_string(), map.version, index.clone()));
         Some(index)
+    }
+
+    /// Counts a fixed frame's identified LEDs towards the camera's tilt.
+    fn learn_tilt(
+        &mut self,
+        index: &LandmarkIndex,
+        sightings: &[Sighting],
+        pose: &Vector3<f64>,
+        survey_sigma_m: Option<f64>,
+    ) {
+        let Some(params) = &self.tilt_params else {
+            return;
+        };
+        let params = TiltParams {
+            survey_sigma_m: survey_sigma_m.unwrap_or(params.survey_sigma_m),
+            ..*params
+        };
+        let samples: Vec<TiltSample> = sightings
+            .iter()
+            .flat_map(|s| {
+                let leds = &index.landmark(s.landmark).leds;
+                s.pairs.iter().map(move |&(led, det)| (leds[led].position, det))
+            })
+            .map(|(map, det)| TiltSample {
+                map,
+                bearing: self.detections[det].bearing,
+                sigma_rad: self.detections[det].sigma_rad,
+            })
+            .collect();
+        let camera = self.mount.offset_m;
+        self.tilt
+            .add_frame(pose, &camera, &samples, &self.tilt_applied, &params);
     }
 
     fn apply_fix(&mut self, z: Vector3<f64>, r: Matrix3<f64>, stamp_ns: i64) {

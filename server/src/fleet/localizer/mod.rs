@@ -12,13 +12,14 @@ mod tests;
 use std::sync::Arc;
 
 use asterism_model::{CameraMount, Pose2};
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, Vector2, Vector3};
 
 use super::input::{ObsCode, ObsError, ObservationInput};
 use super::map_snapshot::MapSnapshot;
 use super::params::FilterConfig;
 use super::snapshot::{PoseSnapshot, matrix_from_row_major};
 use crate::filter::{Ekf, EkfParams, MotionInput, Relocalizer, StatusPolicy, TrackingStatus};
+use crate::locate::tilt::{self, TiltCalibration, TiltEstimate, TiltParams};
 use crate::locate::{Detection, IdentifyParams, LandmarkIndex};
 use crate::metrics::Tally;
 use crate::places::{PlaceMemory, PlaceView};
@@ -53,6 +54,12 @@ pub struct Localizer {
     detections: Vec<Detection>,
     /// What happened since the last [`Localizer::take_tally`], for the metrics.
     tally: Tally,
+    /// How the camera's tilt is learned (`None`: not at all).
+    tilt_params: Option<TiltParams>,
+    /// The camera's tilt learned so far (reset when the robot's mount changes).
+    tilt: TiltCalibration,
+    /// The tilt correction applied to the current observation's bearings, rad.
+    tilt_applied: Vector2<f64>,
 }
 
 impl Localizer {
@@ -90,6 +97,9 @@ impl Localizer {
             tally: Tally::default(),
             fix: None,
             detections: Vec::new(),
+            tilt_params: config.tilt_params(),
+            tilt: TiltCalibration::default(),
+            tilt_applied: Vector2::zeros(),
         };
         if let Some(p) = restored {
             localizer.restore(p);
@@ -120,8 +130,21 @@ impl Localizer {
         declared: &crate::filter::DeclaredErrors,
         frame_rate_hz: f64,
     ) {
+        if mount != self.mount && self.tilt != TiltCalibration::default() {
+            tracing::info!(robot = %self.robot_id, "camera mount changed; its learned tilt is forgotten");
+            self.tilt = TiltCalibration::default();
+        }
         self.mount = mount;
         self.fix_errors = self.site_errors.for_robot(declared, frame_rate_hz);
+        if let Some(p) = &mut self.tilt_params {
+            p.rocking_sigma_rad = self.fix_errors.rocking_sigma_rad;
+            p.rocking_frames = self.fix_errors.rocking_fixes;
+        }
+    }
+
+    /// The camera tilt learned from the robot's fixes, when self-calibration is on.
+    pub fn tilt_estimate(&self) -> Option<TiltEstimate> {
+        self.tilt_params.as_ref().map(|p| self.tilt.estimate(p))
     }
 
     /// The camera mount of the robot's current stream.
@@ -158,6 +181,7 @@ impl Localizer {
         s.fix = self.fix;
         s.ceiling_height_m = self.ceiling_height_m;
         s.place.clone_from(&self.place);
+        s.tilt = self.tilt_estimate();
         s
     }
 
@@ -169,6 +193,7 @@ impl Localizer {
         map: &MapSnapshot,
     ) -> Result<(), ObsError> {
         self.detections.clear();
+        self.tilt_applied = self.tilt_estimate().map_or(Vector2::zeros(), |e| e.tilt_rad);
         for (i, led) in obs.leds.iter().enumerate() {
             let Some(&colour) = map.palette.get(&led.colour) else {
                 return Err(ObsError::new(
@@ -178,7 +203,7 @@ impl Localizer {
                 ));
             };
             self.detections.push(Detection {
-                bearing: led.bearing,
+                bearing: tilt::corrected(&led.bearing, &self.tilt_applied),
                 colour,
                 area_px: led.area_px,
                 sigma_rad: led.sigma_rad,

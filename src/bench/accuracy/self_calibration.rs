@@ -1,0 +1,204 @@
+//! The `self-calibration` suite: one robot of the static lab first drives its three rows (about a
+//! minute, localizing on the lab's map as usual, while the server learns its camera's tilt from
+//! its own fixes), then stands at the static grid's 25 poses (51 frames each) as the same robot.
+//! The grid's fix error is compared with the same protocol on a server whose self-calibration is
+//! off (the peer), lamps off and on, under the scenario's error sources (0.2 % focal length,
+//! 0.5 px principal point, 1 mrad mount tilt per axis, 0.1° rocking, 2 mm survey). A last run
+//! keeps only the mount tilt, so the learned tilt can be held against the truth: the correction
+//! that undoes a mount believed `e` too far is −e.
+
+use std::path::Path;
+
+use anyhow::Context;
+use asterism_edge::agent::calibrate_colours;
+use asterism_edge::sim::scenario::Scenario;
+use asterism_edge::sim::scenarios;
+use serde::Serialize;
+use serde_json::Value;
+
+use super::experiments::grid_starts;
+use super::report::RunReport;
+use super::runner::{RobotTrace, stream_robot};
+use super::target::{Target, target};
+use crate::bench::fleet::register;
+use crate::bench::server::BenchServer;
+
+/// One run of the suite.
+#[derive(Debug, Clone, Serialize)]
+pub struct SelfCalibrationRun {
+    /// `lamps off`, `lamps on`, `mount tilt only`, with or without self-calibration.
+    pub name: String,
+    /// Whether the server learned the tilt.
+    pub self_calibration: bool,
+    /// Frames of the drive before the grid.
+    pub drive_frames: usize,
+    /// Fixes over the grid.
+    pub grid_fixes: usize,
+    /// Mean and 95th-percentile fix position error over the grid, m.
+    pub fix_mean_m: f64,
+    pub fix_p95_m: f64,
+    /// The learned correction (roll, pitch) after the grid, degrees, with its 1-σ.
+    pub tilt_deg: Option<[f64; 2]>,
+    pub tilt_sigma_deg: Option<[f64; 2]>,
+    /// Frames the learned tilt rests on.
+    pub tilt_frames: Option<u64>,
+    /// The correction that undoes the scenario's mount error, degrees (mount-only run).
+    pub true_tilt_deg: Option<[f64; 2]>,
+}
+
+/// The lab for the suite: lamps as given, the errors as in the scenario or only the mount tilt.
+fn lab(lamps_on: bool, mount_only: bool) -> anyhow::Result<Scenario> {
+    let mut s = Scenario::parse(scenarios::STATIC_LAB, Path::new("."))?;
+    s.lighting.lamps_on = lamps_on;
+    if mount_only {
+        s.camera.calibration_error.focal_fraction = 0.0;
+        s.camera.calibration_error.principal_px = [0.0, 0.0];
+    }
+    Ok(s)
+}
+
+/// Runs the suite.
+pub async fn run() -> anyhow::Result<Vec<SelfCalibrationRun>> {
+    let mut out = Vec::new();
+    for (lamps_on, mount_only, on) in [
+        (false, false, true),
+        (false, false, false),
+        (true, false, true),
+        (true, false, false),
+        (false, true, true),
+    ] {
+        out.push(run_one(lamps_on, mount_only, on).await?);
+    }
+    Ok(out)
+}
+
+async fn run_one(
+    lamps_on: bool,
+    mount_only: bool,
+    self_calibration: bool,
+) -> anyhow::Result<SelfCalibrationRun> {
+    let s = lab(lamps_on, mount_only)?;
+    let server = BenchServer::start_with(|c| c.filter.self_calibration = self_calibration).await?;
+    let api = format!("http://{}/v1", server.http);
+    let token = register(&api, &server.admin_key, &s.map_document, 1)
+        .await?
+        .remove(0);
+    let palette = calibrate_colours(&s)?;
+    let hidden = indicatif::ProgressBar::hidden();
+    let mut drive = s.clone();
+    drive.robot.start = [0.3, 0.6, 0.0];
+    drive.robot.waypoints = vec![[5.7, 0.6], [5.7, 3.0], [0.3, 3.0], [0.3, 5.4], [5.7, 5.4]];
+    drive.duration_s = 0.0;
+    let driven = stream_robot(&server, &token, "robot-0", &drive, &palette, &hidden).await?;
+    let mut traces: Vec<RobotTrace> = Vec::new();
+    for (i, start) in grid_starts(5).into_iter().enumerate() {
+        let mut pose = s.clone();
+        pose.robot.start = start;
+        pose.seed = s.seed.wrapping_add(i as u64 * 7919);
+        traces.push(stream_robot(&server, &token, "robot-0", &pose, &palette, &hidden).await?);
+    }
+    let robot = robot_view(&api, &server.admin_key).await?;
+    server.stop().await?;
+    let report = RunReport::of("self-calibration", "grid", s.ceiling.default_height_m, &traces);
+    let fix = report
+        .fix
+        .position_m
+        .as_ref()
+        .context("the grid made no fix")?;
+    let tilt = &robot["camera_tilt"];
+    let pair = |v: &Value| Some([v[0].as_f64()?, v[1].as_f64()?]);
+    let e = s.camera.calibration_error.mount_tilt_rad;
+    let name = match (lamps_on, mount_only) {
+        (_, true) => "mount tilt only",
+        (true, _) => "lamps on",
+        (false, _) => "lamps off",
+    };
+    Ok(SelfCalibrationRun {
+        name: name.into(),
+        self_calibration,
+        drive_frames: driven.frames.len(),
+        grid_fixes: report.fixes,
+        fix_mean_m: fix.mean,
+        fix_p95_m: fix.p95,
+        tilt_deg: tilt["roll_deg"]
+            .as_f64()
+            .zip(tilt["pitch_deg"].as_f64())
+            .map(|(r, p)| [r, p]),
+        tilt_sigma_deg: pair(&tilt["sigma_deg"]),
+        tilt_frames: tilt["frames"].as_u64(),
+        true_tilt_deg: mount_only.then(|| [-e[0].to_degrees(), -e[1].to_degrees()]),
+    })
+}
+
+/// `GET /v1/robots/robot-0`.
+async fn robot_view(api: &str, key: &str) -> anyhow::Result<Value> {
+    let res = reqwest::Client::new()
+        .get(format!("{api}/robots/robot-0"))
+        .bearer_auth(key)
+        .send()
+        .await?;
+    anyhow::ensure!(res.status().is_success(), "robot-0: {}", res.status());
+    Ok(res.json().await?)
+}
+
+/// The suite's table.
+pub fn table(runs: &[SelfCalibrationRun]) -> String {
+    let mut t = String::from(
+        "\nself-calibration: a drive of the lab's three rows, then the static grid as the same robot\n\
+         | run | self-calibration | drive frames | grid fixes | fix mean / p95 (cm) | learned tilt roll, pitch (°) | σ (°) | frames | true (°) |\n\
+         |---|---|---:|---:|---:|---:|---:|---:|---:|\n",
+    );
+    let deg = |v: Option<[f64; 2]>| v.map_or("—".into(), |[a, b]| format!("{a:.4}, {b:.4}"));
+    for r in runs {
+        t.push_str(&format!(
+            "| {} | {} | {} | {} | {:.2} / {:.2} | {} | {} | {} | {} |\n",
+            r.name,
+            if r.self_calibration { "on" } else { "off" },
+            r.drive_frames,
+            r.grid_fixes,
+            r.fix_mean_m * 100.0,
+            r.fix_p95_m * 100.0,
+            deg(r.tilt_deg),
+            deg(r.tilt_sigma_deg),
+            r.tilt_frames.map_or("—".into(), |f| f.to_string()),
+            deg(r.true_tilt_deg),
+        ));
+    }
+    t
+}
+
+/// The suite's targets: the grid's mean fix error with self-calibration, against the peer, and the
+/// mount tilt recovered.
+pub fn targets(runs: &[SelfCalibrationRun]) -> Vec<Target> {
+    let mut out = Vec::new();
+    for r in runs.iter().filter(|r| r.self_calibration) {
+        let peer = runs
+            .iter()
+            .find(|p| !p.self_calibration && p.name == r.name);
+        let versus = peer.map_or(String::new(), |p| {
+            format!(
+                " (without: {:.2} cm, ×{:.2})",
+                p.fix_mean_m * 100.0,
+                r.fix_mean_m / p.fix_mean_m
+            )
+        });
+        out.push(target(
+            "self-calibration",
+            &format!("static-grid fix mean error, {}", r.name),
+            "≤ 0.5 cm",
+            format!("{:.2} cm{versus}", r.fix_mean_m * 100.0),
+            r.fix_mean_m <= 0.005,
+        ));
+        if let (Some(t), Some(l)) = (r.true_tilt_deg, r.tilt_deg) {
+            let err = (t[0] - l[0]).abs().max((t[1] - l[1]).abs());
+            out.push(target(
+                "self-calibration",
+                "mount tilt recovered",
+                "within 0.02°",
+                format!("{err:.4}° off (worst axis)"),
+                err <= 0.02,
+            ));
+        }
+    }
+    out
+}
