@@ -23,6 +23,7 @@ pub mod report;
 pub mod runner;
 pub mod self_calibration;
 pub mod survey;
+mod survey_compare;
 pub mod target;
 pub mod vo;
 

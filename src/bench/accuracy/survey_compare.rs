@@ -1,0 +1,136 @@
+//! How a solved survey compares with the site: its LEDs paired with where the simulator
+//! installed them (the map document plus its survey error), in the map's frame and after a planar
+//! fit onto the truth (the map's shape), and the landmarks found whole.
+
+use asterism_edge::sim::scenario::Scenario;
+use asterism_model::map::MapDocument;
+use asterism_server::survey::group;
+use nalgebra::Vector3;
+use serde_json::Value;
+
+use super::survey::SurveyRunReport;
+
+fn xyz(v: &Value) -> Vector3<f64> {
+    let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+    Vector3::new(f("x"), f("y"), f("z"))
+}
+
+fn rms(pairs: &[(Vector3<f64>, Vector3<f64>)]) -> f64 {
+    (pairs
+        .iter()
+        .map(|(a, b)| (a - b).norm_squared())
+        .sum::<f64>()
+        / pairs.len().max(1) as f64)
+        .sqrt()
+}
+
+/// Compares a solved survey with the site's truth.
+pub(super) fn report(
+    name: String,
+    frames: usize,
+    result: &Value,
+    s: &Scenario,
+    anchored: bool,
+) -> SurveyRunReport {
+    let leds: Vec<(String, String, Vector3<f64>, f64)> = result["leds"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .map(|l| {
+                    let sigma = l["sigma_m"].as_array().map_or(f64::NAN, |s| {
+                        s.iter()
+                            .map(|v| v.as_f64().unwrap_or(0.0).powi(2))
+                            .sum::<f64>()
+                    });
+                    (
+                        l["landmark"].as_str().unwrap_or("").to_owned(),
+                        l["colour"].as_str().unwrap_or("").to_owned(),
+                        xyz(l),
+                        sigma,
+                    )
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    // The truth is where the LEDs are installed: the map document plus its survey error.
+    let doc = &s.map_document;
+    let truth: Vec<(&str, &str, Vector3<f64>)> = asterism_edge::sim::render::installed_leds(s)
+        .into_iter()
+        .map(|(l, i, p)| {
+            (
+                doc.landmarks[l].id.as_str(),
+                doc.landmarks[l].leds[i].colour.as_str(),
+                p,
+            )
+        })
+        .collect();
+    // Without an anchor the map is in the robot's start frame: placed at the robot's true start
+    // to pair its LEDs with the truth; then measured both ways from the pairs.
+    let positions: Vec<Vector3<f64>> = leds.iter().map(|l| l.2).collect();
+    let [x, y, theta] = s.robot.start;
+    let coarse = (!anchored).then(|| asterism_model::Pose2::new(x, y, theta));
+    let placed = |p: &Vector3<f64>| coarse.as_ref().map_or(*p, |t| group::transform_point(t, p));
+    let pairs: Vec<(Vector3<f64>, Vector3<f64>, &str)> = leds
+        .iter()
+        .zip(&positions)
+        .filter_map(|((_, colour, _, _), p)| {
+            let q = placed(p);
+            truth
+                .iter()
+                .filter(|t| t.1 == colour)
+                .min_by(|a, b| (a.2 - q).norm().total_cmp(&(b.2 - q).norm()))
+                .map(|t| (*p, t.2, t.0))
+        })
+        .collect();
+    let frame_pairs: Vec<_> = pairs.iter().map(|(p, t, _)| (placed(p), *t)).collect();
+    let (from, to): (Vec<_>, Vec<_>) = pairs.iter().map(|(p, t, _)| (*p, *t)).unzip();
+    let shape_pairs: Vec<_> = group::rigid_2d(&from, &to)
+        .map(|fit| {
+            pairs
+                .iter()
+                .map(|(p, t, _)| (group::transform_point(&fit, p), *t))
+                .collect()
+        })
+        .unwrap_or_default();
+    SurveyRunReport {
+        name,
+        frames,
+        keyframes: result["keyframes"].as_u64().unwrap_or(0),
+        bearings: result["bearings"].as_u64().unwrap_or(0),
+        leds: leds.len(),
+        landmarks: result["map"]["landmarks"].as_array().map_or(0, |a| a.len()),
+        landmarks_whole: whole(&leds, &pairs, doc),
+        true_landmarks: doc.landmarks.len(),
+        true_leds: doc.landmarks.iter().map(|l| l.leds.len()).sum(),
+        rms_frame_m: rms(&frame_pairs),
+        rms_shape_m: rms(&shape_pairs),
+        predicted_m: (leds.iter().map(|l| l.3).sum::<f64>() / leds.len().max(1) as f64).sqrt(),
+        solve_s: result["solve_s"].as_f64().unwrap_or(f64::NAN),
+        rms_bearing: result["rms_bearing"].as_f64().unwrap_or(f64::NAN),
+        fix_error_true_map_m: None,
+        fix_error_built_map_m: None,
+    }
+}
+
+/// True landmarks whose LEDs each were paired once, all from one surveyed landmark.
+fn whole(
+    leds: &[(String, String, Vector3<f64>, f64)],
+    pairs: &[(Vector3<f64>, Vector3<f64>, &str)],
+    doc: &MapDocument,
+) -> usize {
+    let mut by_truth: std::collections::HashMap<&str, Vec<&str>> = std::collections::HashMap::new();
+    for ((surveyed, ..), (_, _, truth)) in leds.iter().zip(pairs) {
+        by_truth.entry(truth).or_default().push(surveyed.as_str());
+    }
+    by_truth
+        .iter()
+        .filter(|(truth, v)| {
+            let n = doc
+                .landmarks
+                .iter()
+                .find(|l| l.id == **truth)
+                .map_or(0, |l| l.leds.len());
+            v.len() == n && v.iter().all(|s| *s == v[0])
+        })
+        .count()
+}
