@@ -28,12 +28,17 @@ pub(crate) fn scenario() -> Scenario {
     s
 }
 
-/// Streams every frame of the scenario's robot; returns how many were sent.
+/// Streams every frame of the scenario's robot as `surveyor`; returns how many were sent.
 pub(crate) async fn drive(app: &TestApp, s: &Scenario, token: &str) -> usize {
+    drive_as(app, s, "surveyor", token).await
+}
+
+/// Streams every frame of the scenario's robot as `robot_id`; returns how many were sent.
+async fn drive_as(app: &TestApp, s: &Scenario, robot_id: &str, token: &str) -> usize {
     let palette = calibrate_colours(s).expect("colours calibrate");
     let mut agent = SimAgent::with_palette(s, asterism_server::store::now_ns(), None, palette)
         .expect("simulated agent");
-    let hello = asterism_edge::cli::simulate::hello("surveyor", &agent, s);
+    let hello = asterism_edge::cli::simulate::hello(robot_id, &agent, s);
     let mut session = asterism::link::open(app.grpc, token, hello)
         .await
         .expect("link");
@@ -201,6 +206,78 @@ async fn a_survey_records_a_drive_solves_it_and_applies_it_as_a_new_version() {
     );
     let (status, _) = app.post(&format!("{path}/apply"), &json!({})).await;
     assert_eq!(status, StatusCode::CONFLICT, "a survey is applied once");
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_robots_survey_overlapping_parts_of_the_lab_into_one_map() {
+    let app = spawn_app().await;
+    let s = scenario();
+    let doc = serde_json::to_value(&s.map_document).unwrap();
+    let (status, body) = app.post("/v1/maps", &doc).await;
+    assert_eq!(status, StatusCode::CREATED, "{body}");
+    let (token_a, token_b) = (
+        app.register("surveyor-a", "lab").await,
+        app.register("surveyor-b", "lab").await,
+    );
+    // Robot A drives the first two rows; robot B starts elsewhere, facing the other way, and
+    // drives the last row: both see the landmarks between (y = 4.2). Each odometry starts at
+    // its own origin; the survey knows neither start.
+    let mut a = s.clone();
+    a.robot.waypoints = vec![[5.7, 0.6], [5.7, 3.0], [0.3, 3.0]];
+    let mut b = s.clone();
+    b.seed += 1;
+    b.robot.start = [5.7, 5.4, std::f64::consts::PI];
+    b.robot.waypoints = vec![[0.3, 5.4]];
+    let (_, survey) = app
+        .post("/v1/maps/lab/surveys", &json!({"references": ["scl-13"]}))
+        .await;
+    let path = format!("/v1/maps/lab/surveys/{}", survey["id"].as_str().unwrap());
+    let (sent_a, sent_b) = tokio::join!(
+        drive_as(&app, &a, "surveyor-a", &token_a),
+        drive_as(&app, &b, "surveyor-b", &token_b)
+    );
+    let (status, solved) = app.post(&format!("{path}/solve"), &json!({})).await;
+    assert_eq!(status, StatusCode::OK, "{solved}");
+    assert_eq!(solved["status"], "solved", "{}", solved["error"]);
+    assert_eq!(solved["frames"].as_u64(), Some((sent_a + sent_b) as u64));
+    assert_eq!(solved["robots"], 2, "{solved}");
+    let result = &solved["result"];
+    assert_eq!(result["robots"], 2, "both robots placed");
+    assert_eq!(result["unplaced_robots"], json!([]));
+    assert_eq!(result["anchored_to"], json!(["scl-13"]));
+    // Every landmark whole and every LED once, whichever robots saw it.
+    let landmarks = result["map"]["landmarks"].as_array().unwrap();
+    assert_eq!(landmarks.len(), 25, "{landmarks:?}");
+    assert!(
+        landmarks
+            .iter()
+            .all(|l| l["leds"].as_array().unwrap().len() == 3)
+    );
+    let pairs = led_pairs(result, &s);
+    assert_eq!(pairs.len(), 75, "every LED once");
+    let (from, to): (Vec<_>, Vec<_>) = pairs.iter().copied().unzip();
+    let fit = group::rigid_2d(&from, &to).unwrap();
+    let aligned: Vec<_> = pairs
+        .iter()
+        .map(|(a, b)| (group::transform_point(&fit, a), *b))
+        .collect();
+    let (shape, anchored) = (rms(&aligned), rms(&pairs));
+    eprintln!(
+        "two-robot survey: LED RMS error {:.1} mm (shape) / {:.1} mm (reference frame) over 75 LEDs, {} + {} frames, {} keyframes, {} bearings, solved in {:.2} s",
+        shape * 1e3,
+        anchored * 1e3,
+        sent_a,
+        sent_b,
+        result["keyframes"],
+        result["bearings"],
+        result["solve_s"].as_f64().unwrap()
+    );
+    // The one-robot drive's bounds (1 cm shape, 3 cm in the reference's frame) with a margin.
+    assert!(
+        shape < 0.012 && anchored < 0.035,
+        "shape {shape} m, anchored {anchored} m"
+    );
     app.stop().await;
 }
 

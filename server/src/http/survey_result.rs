@@ -56,6 +56,11 @@ pub struct SurveyResultView {
     /// The reference landmarks found, which anchor the frame; empty: the frame is the first
     /// robot's start.
     pub anchored_to: Vec<String>,
+    /// Robots that recorded but never relocalized on the map the others built (no whole landmark
+    /// of it seen): their frames are left out of the estimate.
+    pub unplaced_robots: Vec<String>,
+    /// Robots whose frames the estimate used.
+    pub robots: usize,
     /// Keyframes the estimate used.
     pub keyframes: usize,
     /// Bearings it used.
@@ -75,8 +80,9 @@ pub fn map_landmarks(doc: &MapDocument) -> Vec<MapLandmark> {
     crate::fleet::map_landmarks(doc, &palette_of(doc))
 }
 
-/// Recorded rows as the estimator's frames (robots numbered in id order; LEDs of colours not in
-/// the palette left out). Returns the frames and the robot ids.
+/// Recorded rows as the estimator's frames (robots numbered in the order their rows come, which
+/// the store sorts by robot id; LEDs of colours not in the palette left out). Returns the frames
+/// and the robot ids.
 pub fn frames(rows: &[SurveyFrameRow], doc: &MapDocument) -> (Vec<SurveyFrame>, Vec<String>) {
     let palette = palette_of(doc);
     let mut robots: Vec<String> = Vec::new();
@@ -175,10 +181,12 @@ fn names(survey: &Survey, current: &[MapLandmark], references: &[MapLandmark]) -
 }
 
 /// The proposal: the surveyed landmarks (named), then the current ones the survey did not find.
+/// `robots` are the recording robots' ids, as [`frames`] numbered them.
 pub fn proposal(
     doc: &MapDocument,
     survey: &Survey,
     references: &[MapLandmark],
+    robots: &[String],
     solve_s: f64,
 ) -> SurveyResultView {
     let current = map_landmarks(doc);
@@ -240,6 +248,12 @@ pub fn proposal(
             .iter()
             .filter_map(|l| l.reference.map(|r| references[r].id.clone()))
             .collect(),
+        unplaced_robots: survey
+            .unplaced_robots
+            .iter()
+            .map(|&r| robots.get(r).cloned().unwrap_or_else(|| format!("#{r}")))
+            .collect(),
+        robots: robots.len() - survey.unplaced_robots.len(),
         keyframes: survey.poses.len(),
         bearings: survey.bearings,
         rms_bearing: survey.rms_bearing,

@@ -295,22 +295,24 @@ fn estimate(
             "no frames were recorded: drive a robot on the map while the survey records".into(),
         );
     }
-    if robots.len() > 1 {
-        return Err(format!(
-            "{} robots recorded ({}); a survey is solved from one robot's drive for now",
-            robots.len(),
-            robots.join(", ")
-        ));
-    }
     let params = survey_result::params(doc, &references, r.ceiling_height_m);
     let survey =
         crate::survey::survey(&frames, &[None], &references, &params).map_err(|e| e.to_string())?;
-    Ok(survey_result::proposal(
+    let view = survey_result::proposal(
         doc,
         &survey,
         &references,
+        &robots,
         t.elapsed().as_secs_f64(),
-    ))
+    );
+    if !view.unplaced_robots.is_empty() {
+        tracing::warn!(
+            survey = %r.id,
+            unplaced = %view.unplaced_robots.join(", "),
+            "robots never saw a whole landmark of the map the others built; their frames are left out"
+        );
+    }
+    Ok(view)
 }
 
 /// Replaces the map with a solved survey's proposal; the replaced document is kept as a version.

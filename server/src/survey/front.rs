@@ -19,6 +19,9 @@ pub(super) struct LedTrack {
     rays: Vec<(Vector3<f64>, Vector3<f64>)>,
     /// Current position estimate, metres.
     pub position: Vector3<f64>,
+    /// Whether the position comes from an adjustment ([`Front::settle`]) rather than from the
+    /// front end's own tracking.
+    settled: bool,
 }
 
 impl LedTrack {
@@ -44,21 +47,59 @@ pub(super) struct Front {
     pub robots: Vec<usize>,
 }
 
-/// Builds the initial problem from every robot's frames (each robot's in time order). Robot
-/// `r` starts at `starts[r]`.
-pub(super) fn build(frames: &[&[SurveyFrame]], starts: &[Pose2], params: &SurveyParams) -> Front {
-    let mut front = Front {
-        problem: Problem::default(),
-        leds: Vec::new(),
-        robots: Vec::new(),
-    };
-    for (robot, (track, start)) in frames.iter().zip(starts).enumerate() {
-        let before = front.problem.poses.len();
-        run_track(&mut front, track, *start, params);
-        let added = front.problem.poses.len() - before;
-        front.robots.extend(std::iter::repeat_n(robot, added));
+impl Front {
+    /// An empty front end: no poses, no LEDs.
+    pub fn new() -> Self {
+        Self {
+            problem: Problem::default(),
+            leds: Vec::new(),
+            robots: Vec::new(),
+        }
     }
-    front
+
+    /// Adds robot `robot`'s frames (in time order), its first frame at `start`: keyframes,
+    /// their bearings to the LEDs mapped so far (any robot's) and new LEDs.
+    pub fn add_track(
+        &mut self,
+        robot: usize,
+        frames: &[SurveyFrame],
+        start: Pose2,
+        params: &SurveyParams,
+    ) {
+        let before = self.problem.poses.len();
+        run_track(self, frames, start, params);
+        let added = self.problem.poses.len() - before;
+        self.robots.extend(std::iter::repeat_n(robot, added));
+    }
+
+    /// The LEDs seen at least `min_sightings` times: (position in m, colour).
+    pub fn mapped(&self, min_sightings: usize) -> (Vec<Vector3<f64>>, Vec<u16>) {
+        self.leds
+            .iter()
+            .filter(|l| l.rays.len() >= min_sightings)
+            .map(|l| (l.position, l.colour))
+            .unzip()
+    }
+
+    /// Moves the poses and LEDs onto an estimate (`poses`, and `leds[l]` for the LEDs it holds):
+    /// each LED's rays are recast from the new poses, so later sightings refine the estimate
+    /// instead of pulling back towards the front end's own.
+    pub fn settle(&mut self, poses: &[Pose2], leds: &[Option<Vector3<f64>>]) {
+        self.problem.poses.copy_from_slice(poses);
+        for (track, led) in self.leds.iter_mut().zip(leds) {
+            track.rays.clear();
+            if let Some(p) = led {
+                track.position = *p;
+                track.settled = true;
+            }
+        }
+        for (pose, led, f) in &self.problem.bearings {
+            let pose = &self.problem.poses[*pose];
+            let origin = transform_point(pose, &f.camera);
+            let dir = rotate(pose.theta, &f.bearing).normalize();
+            self.leds[*led].rays.push((origin, dir));
+        }
+    }
 }
 
 fn run_track(front: &mut Front, frames: &[SurveyFrame], start: Pose2, params: &SurveyParams) {
@@ -89,7 +130,8 @@ fn run_track(front: &mut Front, frames: &[SurveyFrame], start: Pose2, params: &S
 }
 
 /// The pose that best explains the frame's bearings of mature LEDs, starting from (and held to)
-/// the odometry's prediction.
+/// the odometry's prediction. When two or more settled LEDs are in view only they count: a
+/// robot placed on an adjusted map follows that map, not the LEDs its own drift placed.
 fn correct(
     front: &Front,
     frame: &SurveyFrame,
@@ -99,10 +141,18 @@ fn correct(
 ) -> Pose2 {
     let mut pose = predicted;
     for _ in 0..2 {
-        let pairs: Vec<(usize, usize)> = associate(front, frame, &pose, params)
+        let mut pairs: Vec<(usize, usize)> = associate(front, frame, &pose, params)
             .into_iter()
             .filter(|&(_, l)| front.leds[l].mature(params.min_spread_rad))
             .collect();
+        if pairs
+            .iter()
+            .filter(|&&(_, l)| front.leds[l].settled)
+            .count()
+            >= 2
+        {
+            pairs.retain(|&(_, l)| front.leds[l].settled);
+        }
         if pairs.len() < 2 {
             return pose;
         }
@@ -214,6 +264,7 @@ fn record(front: &mut Front, frame: &SurveyFrame, index: usize, params: &SurveyP
                     colour: frame.detections[det].colour,
                     rays: Vec::new(),
                     position: origin + dir * (depth / dir.z.max(0.1)),
+                    settled: false,
                 });
                 front.leds.len() - 1
             }

@@ -1,20 +1,29 @@
 //! Survey: a landmark map built from the robots' own detections instead of a tape survey (pure
 //! maths: no I/O).
 //!
-//! Robots drive through the site streaming odometry and LED bearings with colour. The front end
-//! ([`front`]) picks keyframes, tracks the robots over the LEDs mapped so far and starts new
-//! ones; the bundle adjustment ([`adjust`]) then estimates every keyframe pose and every LED
-//! position jointly from all bearings and odometry increments (robust Huber loss on the
-//! bearings). LEDs closer than a landmark's spread become landmarks ([`group`]). The frame is the
-//! first robot's start, or — when reference landmarks are given and found — the map's: the built
-//! landmarks that match the references by colours and shape fix the planar transform, and the
-//! references' LEDs then enter the adjustment as priors.
+//! One or more robots drive through the site streaming odometry and LED bearings with colour.
+//! The front end ([`front`]) picks keyframes, tracks each robot over the LEDs mapped so far (by
+//! any robot: a second robot's sightings of an LED the first mapped are bearings of that one
+//! LED) and starts new ones; the bundle adjustment ([`adjust`]) then estimates every keyframe
+//! pose and every LED position jointly from all bearings and each robot's odometry increments
+//! (robust Huber loss on the bearings). LEDs closer than a landmark's spread become landmarks
+//! ([`group`]).
+//!
+//! The frame is the first robot's start, or — when reference landmarks are given and found —
+//! the map's: the built landmarks that match the references by colours and shape fix the planar
+//! transform, and the references' LEDs then enter the adjustment as priors. Another robot starts
+//! where it is told to, or else is relocalized ([`relocate`]): its frames are scanned in time
+//! order until one sees whole landmarks of the map built so far (colours and shape, through the
+//! localizer's identification), the pose of that frame is carried back to its first frame
+//! through its odometry, and its track joins the front end. A frame whose landmarks disagree on
+//! the pose is passed over; a robot that never relocalizes is left out and reported.
 
 pub mod adjust;
 pub mod factors;
 mod front;
 pub mod group;
 pub mod health;
+mod relocate;
 
 #[cfg(test)]
 mod tests;
@@ -115,7 +124,8 @@ pub struct Survey {
     pub leds: Vec<SurveyedLed>,
     /// The LEDs grouped into landmarks.
     pub landmarks: Vec<SurveyedLandmark>,
-    /// Keyframe poses (robot, pose in the map frame), in the order given.
+    /// Keyframe poses (robot, pose in the map frame): robot by robot in the order they were
+    /// placed (known starts first), each robot's in time order.
     pub poses: Vec<(usize, Pose2)>,
     /// Bearings used.
     pub bearings: usize,
@@ -127,22 +137,23 @@ pub struct Survey {
     pub iterations: usize,
     /// Reference landmarks that anchor the frame; 0 when it is the first robot's start.
     pub anchored_to: usize,
+    /// Robots with frames but no known start that never relocalized on the map: their frames
+    /// are left out of the estimate.
+    pub unplaced_robots: Vec<usize>,
 }
 
 /// Why a survey could not be estimated.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SurveyError {
-    /// The adjustment failed.
+    /// The adjustment failed (also when no robot with a start recorded anything).
     #[error(transparent)]
     Adjust(#[from] AdjustError),
-    /// A robot other than the first has no start pose.
-    #[error("robot {0} has no start pose; only the first robot may start at the survey's origin")]
-    NoStart(usize),
 }
 
 /// Estimates the map surveyed by `frames` (each robot's in time order). `starts[r]` is robot
-/// `r`'s start pose when known (robot 0's defaults to the origin); `references` are landmarks
-/// whose positions are known.
+/// `r`'s start pose when known (robot 0's defaults to the origin; any other robot without one is
+/// relocalized on the map, or reported in [`Survey::unplaced_robots`]); `references` are
+/// landmarks whose positions are known.
 pub fn survey(
     frames: &[SurveyFrame],
     starts: &[Option<Pose2>],
@@ -153,26 +164,17 @@ pub fn survey(
     let tracks: Vec<Vec<SurveyFrame>> = (0..robots)
         .map(|r| frames.iter().filter(|f| f.robot == r).cloned().collect())
         .collect();
-    let mut start_poses = Vec::with_capacity(robots);
-    for r in 0..robots {
-        match (starts.get(r).copied().flatten(), r) {
-            (Some(p), _) => start_poses.push(p),
-            (None, 0) => start_poses.push(Pose2::new(0.0, 0.0, 0.0)),
-            (None, r) => return Err(SurveyError::NoStart(r)),
-        }
-    }
-    let slices: Vec<&[SurveyFrame]> = tracks.iter().map(Vec::as_slice).collect();
-    let built = front::build(&slices, &start_poses, params);
-    let robots = built.robots.clone();
-    let (mut problem, colours) = prune(built, params);
-    // Each robot's first keyframe is held at its start until references hold the frame.
-    problem.pose_priors = (0..robots.len())
-        .filter(|&k| k == 0 || robots[k] != robots[k - 1])
-        .map(|k| (k, start_poses[robots[k]], 1e-4, 1e-4))
+    let known: Vec<Option<Pose2>> = (0..robots)
+        .map(|r| match (starts.get(r).copied().flatten(), r) {
+            (None, 0) => Some(Pose2::new(0.0, 0.0, 0.0)),
+            (start, _) => start,
+        })
         .collect();
-    add_height_priors(&mut problem, params);
+    let (built, unplaced_robots, settling) = place_robots(&tracks, &known, params);
+    let robots = built.robots.clone();
+    let (mut problem, colours, _) = problem_of(&built, &known, params);
     let mut adjusted = adjust::adjust(&mut problem, &params.adjust)?;
-    let mut iterations = adjusted.iterations;
+    let mut iterations = settling + adjusted.iterations;
     let mut groups = group::landmarks(&problem.leds, params.landmark_spread_m);
     let matches = group::match_references(
         &groups,
@@ -203,7 +205,76 @@ pub fn survey(
         robots: &robots,
         adjusted: &adjusted,
     };
-    Ok(estimate.result(groups, &matched, iterations))
+    let mut result = estimate.result(groups, &matched, iterations);
+    result.unplaced_robots = unplaced_robots;
+    Ok(result)
+}
+
+/// Runs the front end over every robot that can be placed: first those with a known start (in
+/// robot order), then, one at a time, any other robot that relocalizes on the map built so far
+/// (the lowest-numbered that does, again until none does). Before each relocalization the front
+/// end is settled onto the adjustment of what it holds, so that the next robot is placed and
+/// tracked in a map whose scale is the odometry's, not the front end's drift. Returns the front
+/// end, the robots with frames that were never placed, and the settling adjustments' iterations.
+fn place_robots(
+    tracks: &[Vec<SurveyFrame>],
+    known: &[Option<Pose2>],
+    params: &SurveyParams,
+) -> (front::Front, Vec<usize>, usize) {
+    let mut built = front::Front::new();
+    let mut waiting = Vec::new();
+    for (r, track) in tracks.iter().enumerate() {
+        match known[r] {
+            Some(start) => built.add_track(r, track, start, params),
+            None if !track.is_empty() => waiting.push(r),
+            None => {}
+        }
+    }
+    let mut iterations = 0;
+    while !waiting.is_empty() {
+        iterations += settle(&mut built, known, params);
+        let (positions, colours) = built.mapped(params.min_sightings);
+        let placed = waiting.iter().enumerate().find_map(|(i, &r)| {
+            relocate::relocalize(&positions, &colours, &tracks[r], params).map(|s| (i, s))
+        });
+        let Some((i, start)) = placed else {
+            break;
+        };
+        let r = waiting.remove(i);
+        built.add_track(r, &tracks[r], start, params);
+    }
+    (built, waiting, iterations)
+}
+
+/// Adjusts what the front end holds and moves it onto the estimate; returns the iterations (0
+/// when the adjustment fails: the front end is then left as it was).
+fn settle(built: &mut front::Front, known: &[Option<Pose2>], params: &SurveyParams) -> usize {
+    let (mut problem, _, kept) = problem_of(built, known, params);
+    let Ok(adjusted) = adjust::adjust(&mut problem, &params.adjust) else {
+        return 0;
+    };
+    let leds: Vec<Option<Vector3<f64>>> = kept.iter().map(|k| k.map(|l| problem.leds[l])).collect();
+    built.settle(&problem.poses, &leds);
+    adjusted.iterations
+}
+
+/// The adjustment's problem from the front end: LEDs seen fewer than `min_sightings` times
+/// dropped, each known start holding its robot's first keyframe (a relocalized robot is held by
+/// the LEDs it shares with the others), a weak height prior on every LED. Returns it, its LEDs'
+/// colours, and for each front-end LED its index in the problem.
+fn problem_of(
+    built: &front::Front,
+    known: &[Option<Pose2>],
+    params: &SurveyParams,
+) -> (adjust::Problem, Vec<u16>, Vec<Option<usize>>) {
+    let (mut problem, colours, kept) = prune(built, params);
+    let robots = &built.robots;
+    problem.pose_priors = (0..robots.len())
+        .filter(|&k| k == 0 || robots[k] != robots[k - 1])
+        .filter_map(|k| known[robots[k]].map(|start| (k, start, 1e-4, 1e-4)))
+        .collect();
+    add_height_priors(&mut problem, params);
+    (problem, colours, kept)
 }
 
 /// A weak prior on every LED's height (σ 1 m about the guess): it only matters for an LED seen
@@ -214,31 +285,33 @@ fn add_height_priors(problem: &mut adjust::Problem, params: &SurveyParams) {
     problem.led_priors = (0..problem.leds.len()).map(|l| (l, prior, sigma)).collect();
 }
 
-/// Drops LEDs seen fewer than `min_sightings` times and renumbers the rest.
-fn prune(built: front::Front, params: &SurveyParams) -> (adjust::Problem, Vec<u16>) {
-    let mut problem = built.problem;
+/// Drops LEDs seen fewer than `min_sightings` times and renumbers the rest; returns the problem,
+/// its LEDs' colours and each front-end LED's new index.
+fn prune(
+    built: &front::Front,
+    params: &SurveyParams,
+) -> (adjust::Problem, Vec<u16>, Vec<Option<usize>>) {
+    let mut problem = built.problem.clone();
     let mut count = vec![0usize; built.leds.len()];
     for (_, l, _) in &problem.bearings {
         count[*l] += 1;
     }
-    let mut renumber = vec![usize::MAX; built.leds.len()];
+    let mut renumber = vec![None; built.leds.len()];
     let mut leds = Vec::new();
     let mut colours = Vec::new();
     for (l, track) in built.leds.iter().enumerate() {
         if count[l] >= params.min_sightings {
-            renumber[l] = leds.len();
+            renumber[l] = Some(leds.len());
             leds.push(track.position);
             colours.push(track.colour);
         }
     }
     problem.leds = leds;
-    problem.bearings = problem
-        .bearings
+    problem.bearings = std::mem::take(&mut problem.bearings)
         .into_iter()
-        .filter(|(_, l, _)| renumber[*l] != usize::MAX)
-        .map(|(a, l, f)| (a, renumber[l], f))
+        .filter_map(|(a, l, f)| renumber[l].map(|l| (a, l, f)))
         .collect();
-    (problem, colours)
+    (problem, colours, renumber)
 }
 
 /// The planar transform from the survey's frame to the references', from every matched LED.
@@ -330,6 +403,7 @@ impl Estimate<'_> {
             outliers: self.adjusted.outliers,
             iterations,
             anchored_to: matched.len(),
+            unplaced_robots: Vec::new(),
         }
     }
 }

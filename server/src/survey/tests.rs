@@ -52,11 +52,17 @@ fn site() -> Vec<MapLandmark> {
 
 /// True poses of a lawnmower path over the grid at 0.5 m/s, 30 Hz: three rows 3 m apart.
 fn path() -> Vec<Pose2> {
+    lawnmower(&[0.0, 3.0, 6.0], false)
+}
+
+/// True poses at 0.5 m/s, 30 Hz along rows at `ys` between x = −0.5 and 6.5 (the first
+/// westward if `west_first`), each followed by a sideways step to the next row (the last by
+/// 3 m), turning on the way.
+fn lawnmower(ys: &[f64], west_first: bool) -> Vec<Pose2> {
     let mut poses = Vec::new();
     let step = 0.5 / 30.0;
-    for row in 0..3 {
-        let y = 3.0 * row as f64;
-        let (from, to, theta) = if row % 2 == 0 {
+    for (row, &y) in ys.iter().enumerate() {
+        let (from, to, theta) = if (row % 2 == 0) != west_first {
             (-0.5, 6.5, 0.0)
         } else {
             (6.5, -0.5, std::f64::consts::PI)
@@ -66,11 +72,11 @@ fn path() -> Vec<Pose2> {
             let x = from + (to - from) * k as f64 / n;
             poses.push(Pose2::new(x, y, theta));
         }
-        // A sideways step to the next row, turning on the way.
+        let next = ys.get(row + 1).copied().unwrap_or(y + 3.0);
         for k in 0..45 {
             let f = k as f64 / 45.0;
-            let x = to;
-            poses.push(Pose2::new(x, y + 3.0 * f, theta + std::f64::consts::PI * f));
+            let (x, turn) = (to, std::f64::consts::PI * f);
+            poses.push(Pose2::new(x, y + (next - y) * f, theta + turn));
         }
     }
     poses
@@ -79,9 +85,20 @@ fn path() -> Vec<Pose2> {
 /// The frames a robot on `truth` records: odometry integrated from increments with 1 % scale
 /// error and heading noise, bearings with σ 1 mrad, LEDs within 55° of straight up.
 fn frames(truth: &[Pose2], landmarks: &[MapLandmark], seed: u64) -> Vec<SurveyFrame> {
+    robot_frames(0, Pose2::new(0.0, 0.0, 0.0), truth, landmarks, seed)
+}
+
+/// [`frames`] of robot `robot`, whose odometry reads `odometry_origin` at its first frame.
+fn robot_frames(
+    robot: usize,
+    odometry_origin: Pose2,
+    truth: &[Pose2],
+    landmarks: &[MapLandmark],
+    seed: u64,
+) -> Vec<SurveyFrame> {
     let mut noise = Noise(seed);
     let camera = Vector3::new(0.1, 0.0, 0.4);
-    let mut odo = Pose2::new(0.0, 0.0, 0.0);
+    let mut odo = odometry_origin;
     let mut out = Vec::new();
     for (k, pose) in truth.iter().enumerate() {
         if k > 0 {
@@ -113,7 +130,7 @@ fn frames(truth: &[Pose2], landmarks: &[MapLandmark], seed: u64) -> Vec<SurveyFr
             });
         }
         out.push(SurveyFrame {
-            robot: 0,
+            robot,
             odometry: odo,
             camera,
             detections,
@@ -126,6 +143,11 @@ fn frames(truth: &[Pose2], landmarks: &[MapLandmark], seed: u64) -> Vec<SurveyFr
 /// planar rigid transform that best fits the survey onto the truth ("after anchoring": what is
 /// left is the map's shape error, not where its frame sits).
 fn errors(truth: &[MapLandmark], survey: &Survey) -> Vec<f64> {
+    fitted_errors(truth, survey).1
+}
+
+/// [`errors`] and the planar transform from the survey's frame onto the truth's.
+fn fitted_errors(truth: &[MapLandmark], survey: &Survey) -> (Pose2, Vec<f64>) {
     let pairs: Vec<(Vector3<f64>, Vector3<f64>)> = truth
         .iter()
         .flat_map(|l| &l.leds)
@@ -141,10 +163,11 @@ fn errors(truth: &[MapLandmark], survey: &Survey) -> Vec<f64> {
         .collect();
     let (from, to): (Vec<_>, Vec<_>) = pairs.iter().copied().unzip();
     let fit = group::rigid_2d(&from, &to).expect("enough LEDs");
-    pairs
+    let e = pairs
         .iter()
         .map(|(s, t)| (group::transform_point(&fit, s) - t).norm())
-        .collect()
+        .collect();
+    (fit, e)
 }
 
 fn rms(v: &[f64]) -> f64 {
@@ -245,14 +268,124 @@ fn without_references_the_map_is_in_the_first_robots_start_frame() {
     assert!((scale - 1.01).abs() < 0.004, "scale {scale}");
 }
 
+/// How far a surveyed pose (moved by `fit`) is from the nearest of `truth`: metres, and radians
+/// to that nearest pose's heading.
+fn pose_error(fit: &Pose2, pose: &Pose2, truth: &[Pose2]) -> (f64, f64) {
+    let p = fit.compose(pose);
+    let near = truth
+        .iter()
+        .min_by(|a, b| {
+            (a.x - p.x)
+                .hypot(a.y - p.y)
+                .total_cmp(&(b.x - p.x).hypot(b.y - p.y))
+        })
+        .expect("a true path");
+    let d = (near.x - p.x).hypot(near.y - p.y);
+    (d, asterism_model::wrap_angle(p.theta - near.theta).abs())
+}
+
 #[test]
-fn a_second_robot_needs_a_start() {
-    let frame = SurveyFrame {
-        robot: 1,
-        odometry: Pose2::new(0.0, 0.0, 0.0),
-        camera: Vector3::zeros(),
-        detections: Vec::new(),
+fn a_second_robot_with_an_unknown_start_is_relocalized_and_shares_the_leds() {
+    let site = site();
+    // Robot 0 drives the south rows, robot 1 the north ones the other way; the middle row is
+    // seen by both. Robot 1's odometry has its own, arbitrary origin.
+    let (truth0, truth1) = (lawnmower(&[0.0, 1.5], false), lawnmower(&[6.0, 4.5], true));
+    let mut frames = frames(&truth0, &site, 7);
+    frames.extend(robot_frames(
+        1,
+        Pose2::new(-12.0, 40.0, 2.3),
+        &truth1,
+        &site,
+        13,
+    ));
+    let params = SurveyParams {
+        landmark_spread_m: 0.3,
+        ..SurveyParams::default()
     };
-    let err = survey(&[frame], &[None, None], &[], &SurveyParams::default()).unwrap_err();
-    assert_eq!(err, SurveyError::NoStart(1));
+    let t = std::time::Instant::now();
+    let survey = survey(&frames, &[None, None], &[site[12].clone()], &params).unwrap();
+    let solve_s = t.elapsed().as_secs_f64();
+    assert!(survey.unplaced_robots.is_empty());
+    assert_eq!(survey.anchored_to, 1);
+    // One physical LED is one surveyed LED, whichever robots saw it.
+    assert_eq!(survey.leds.len(), 75, "every LED once");
+    assert_eq!(survey.landmarks.len(), 25);
+    assert!(survey.landmarks.iter().all(|l| l.leds.len() == 3));
+    let (fit, e) = fitted_errors(&site, &survey);
+    let (rms_m, worst) = (rms(&e), e.iter().copied().fold(0.0, f64::max));
+    let mut keyframes = [0usize; 2];
+    let (mut worst_pose, mut worst_turn) = (0.0f64, 0.0f64);
+    for (robot, pose) in &survey.poses {
+        keyframes[*robot] += 1;
+        let truth = if *robot == 0 { &truth0 } else { &truth1 };
+        let (d, turn) = pose_error(&fit, pose, truth);
+        (worst_pose, worst_turn) = (worst_pose.max(d), worst_turn.max(turn));
+    }
+    let first1 = survey.poses.iter().find(|(r, _)| *r == 1).unwrap().1;
+    let start = fit.compose(&first1);
+    let start_error = (start.x - truth1[0].x).hypot(start.y - truth1[0].y);
+    eprintln!(
+        "two robots: LED RMS {:.1} mm, worst {:.1} mm (shape), keyframes {keyframes:?}, worst pose \
+         {:.1} mm / {:.1} mrad, robot 1 start off by {:.1} mm, rms bearing {:.2}, {solve_s:.1} s",
+        rms_m * 1e3,
+        worst * 1e3,
+        worst_pose * 1e3,
+        worst_turn * 1e3,
+        start_error * 1e3,
+        survey.rms_bearing
+    );
+    // As good as one robot over the whole site (1 cm RMS, 3 cm worst), with a margin.
+    assert!(
+        rms_m < 0.012 && worst < 0.035,
+        "RMS {rms_m} m, worst {worst} m"
+    );
+    assert!(survey.rms_bearing < 1.3, "{}", survey.rms_bearing);
+    assert!(keyframes[1] > 100, "{keyframes:?}");
+    assert!(
+        worst_pose < 0.03 && worst_turn < 0.02,
+        "{worst_pose} m, {worst_turn} rad"
+    );
+    assert!(start_error < 0.03, "robot 1 starts {start_error} m off");
+}
+
+#[test]
+fn a_robot_that_never_sees_a_mapped_landmark_is_left_out_and_reported() {
+    let site = site();
+    let truth0: Vec<Pose2> = lawnmower(&[0.0], false).into_iter().take(200).collect();
+    // Robot 1 drives under landmarks of the same colours but another shape, far away.
+    let elsewhere: Vec<MapLandmark> = site
+        .iter()
+        .map(|l| MapLandmark {
+            id: l.id.clone(),
+            leds: l
+                .leds
+                .iter()
+                .enumerate()
+                .map(|(i, d)| MapLed {
+                    colour: d.colour,
+                    position: d.position
+                        + Vector3::new(100.0 + 0.1 * i as f64, 0.1 * i as f64, 0.0),
+                })
+                .collect(),
+        })
+        .collect();
+    let truth1: Vec<Pose2> = truth0
+        .iter()
+        .map(|p| Pose2::new(p.x + 100.0, p.y, p.theta))
+        .collect();
+    let mut frames = frames(&truth0, &site, 3);
+    frames.extend(robot_frames(
+        1,
+        Pose2::new(5.0, 5.0, 1.0),
+        &truth1,
+        &elsewhere,
+        5,
+    ));
+    let params = SurveyParams {
+        landmark_spread_m: 0.3,
+        ..SurveyParams::default()
+    };
+    let survey = survey(&frames, &[None, None], &[], &params).unwrap();
+    assert_eq!(survey.unplaced_robots, vec![1]);
+    assert!(survey.poses.iter().all(|(r, _)| *r == 0));
 }
