@@ -11,10 +11,12 @@
 //! ```
 //!
 //! which is solved exactly in O(K·J²) for K poses and J LEDs, loop closures included (they only
-//! show up in `B`). `S⁻¹` is the LEDs' marginal covariance.
+//! show up in `B`). `S⁻¹` is the LEDs' marginal covariance. Each robot's camera tilt (two angles,
+//! when asked for) joins the LEDs on the far side of the arrow: it couples with every pose and
+//! LED of its robot's bearings, so `C` is dense there, which `S` is anyway.
 
 use asterism_model::Pose2;
-use nalgebra::{DMatrix, DVector, Matrix3, Matrix3xX, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix2, Matrix3, Matrix3xX, SMatrix, Vector2, Vector3};
 
 use super::factors::{BearingFactor, OdometryFactor, huber_weight};
 
@@ -33,6 +35,13 @@ pub struct Problem {
     pub pose_priors: Vec<(usize, Pose2, f64, f64)>,
     /// (LED, prior position, σ per axis in m).
     pub led_priors: Vec<(usize, Vector3<f64>, Vector3<f64>)>,
+    /// Per pose, the robot it belongs to (read only with `tilts`).
+    pub pose_robot: Vec<usize>,
+    /// Each robot's camera tilt correction (about base x, then y, radians; as `locate::tilt`),
+    /// estimated with the rest; empty: every camera is taken as calibrated.
+    pub tilts: Vec<Vector2<f64>>,
+    /// σ of the zero-mean prior on each tilt angle, radians (> 0 with `tilts`).
+    pub tilt_sigma_rad: f64,
 }
 
 /// How the solver runs.
@@ -69,6 +78,8 @@ pub struct Adjusted {
     pub outliers: usize,
     /// Marginal covariance of each LED, m².
     pub led_covariances: Vec<Matrix3<f64>>,
+    /// Marginal covariance of each robot's tilt, rad² (empty without tilts).
+    pub tilt_covariances: Vec<Matrix2<f64>>,
 }
 
 /// Why the problem could not be solved.
@@ -95,8 +106,11 @@ struct Normal {
     pose_diag: Vec<Matrix3<f64>>,
     /// `pose_off[k]` = H(k + 1, k).
     pose_off: Vec<Matrix3<f64>>,
-    led_diag: Vec<Matrix3<f64>>,
-    /// H(pose, LED), 3K × 3J.
+    /// H over the far side: the LEDs (3J), then the robots' tilts (2 each).
+    far: DMatrix<f64>,
+    /// LEDs on the far side.
+    leds: usize,
+    /// H(pose, far side), 3K × (3J + 2R).
     cross: DMatrix<f64>,
     grad: DVector<f64>,
     cost: f64,
@@ -134,7 +148,7 @@ pub fn adjust(problem: &mut Problem, params: &AdjustParams) -> Result<Adjusted, 
             }
         }
     }
-    let led_covariances = marginals(&normal).ok_or(AdjustError::Singular)?;
+    let (led_covariances, tilt_covariances) = marginals(&normal).ok_or(AdjustError::Singular)?;
     let (rms_bearing, outliers) = bearing_stats(problem);
     Ok(Adjusted {
         cost: normal.cost,
@@ -142,6 +156,7 @@ pub fn adjust(problem: &mut Problem, params: &AdjustParams) -> Result<Adjusted, 
         rms_bearing,
         outliers,
         led_covariances,
+        tilt_covariances,
     })
 }
 
@@ -153,7 +168,11 @@ fn check(p: &Problem) -> Result<(), AdjustError> {
     let ok = p.bearings.iter().all(|&(a, l, _)| a < k && l < j)
         && p.odometry.iter().all(|&(a, _)| a + 1 < k)
         && p.pose_priors.iter().all(|&(a, ..)| a < k)
-        && p.led_priors.iter().all(|&(l, ..)| l < j);
+        && p.led_priors.iter().all(|&(l, ..)| l < j)
+        && (p.tilts.is_empty()
+            || (p.pose_robot.len() == k
+                && p.pose_robot.iter().all(|&r| r < p.tilts.len())
+                && p.tilt_sigma_rad > 0.0));
     ok.then_some(()).ok_or(AdjustError::BadIndex)
 }
 
@@ -166,11 +185,19 @@ fn rho(r: f64, k: f64) -> f64 {
     }
 }
 
+/// The whitened residual of bearing `(a, l, f)`, through its robot's tilt when tilts are solved.
+fn bearing_residual(p: &Problem, a: usize, l: usize, f: &BearingFactor) -> Vector2<f64> {
+    match p.tilts.get(p.pose_robot.get(a).copied().unwrap_or(usize::MAX)) {
+        Some(t) => f.residual_tilted(&p.poses[a], &p.leds[l], t),
+        None => f.residual(&p.poses[a], &p.leds[l]),
+    }
+}
+
 fn cost(p: &Problem, params: &AdjustParams) -> f64 {
     let bearings: f64 = p
         .bearings
         .iter()
-        .map(|(a, l, f)| rho(f.residual(&p.poses[*a], &p.leds[*l]).norm(), params.huber_k))
+        .map(|(a, l, f)| rho(bearing_residual(p, *a, *l, f).norm(), params.huber_k))
         .sum();
     let odometry: f64 = p
         .odometry
@@ -201,31 +228,28 @@ fn prior_cost(p: &Problem) -> f64 {
         .iter()
         .map(|(l, prior, s)| 0.5 * (p.leds[*l] - prior).component_div(s).norm_squared())
         .sum();
-    poses + leds
+    let tilts: f64 = p
+        .tilts
+        .iter()
+        .map(|t| 0.5 * (t / p.tilt_sigma_rad).norm_squared())
+        .sum();
+    poses + leds + tilts
 }
 
 fn linearize(p: &Problem, params: &AdjustParams) -> Normal {
     let (k, j) = (p.poses.len(), p.leds.len());
+    let m = 3 * j + 2 * p.tilts.len();
     let mut n = Normal {
         pose_diag: vec![Matrix3::zeros(); k],
         pose_off: vec![Matrix3::zeros(); k.saturating_sub(1)],
-        led_diag: vec![Matrix3::zeros(); j],
-        cross: DMatrix::zeros(3 * k, 3 * j),
-        grad: DVector::zeros(3 * (k + j)),
+        far: DMatrix::zeros(m, m),
+        leds: j,
+        cross: DMatrix::zeros(3 * k, m),
+        grad: DVector::zeros(3 * k + m),
         cost: 0.0,
     };
     for (a, l, f) in &p.bearings {
-        let (r, jac) = f.linearize(&p.poses[*a], &p.leds[*l]);
-        let norm = r.norm();
-        let w = huber_weight(norm, params.huber_k);
-        n.cost += rho(norm, params.huber_k);
-        let (jp, jl) = (jac.fixed_columns::<3>(0), jac.fixed_columns::<3>(3));
-        n.pose_diag[*a] += jp.tr_mul(&jp) * w;
-        n.led_diag[*l] += jl.tr_mul(&jl) * w;
-        let mut block = n.cross.fixed_view_mut::<3, 3>(3 * a, 3 * l);
-        block += jp.tr_mul(&jl) * w;
-        add3(&mut n.grad, 3 * a, &(jp.tr_mul(&r) * w));
-        add3(&mut n.grad, 3 * (k + l), &(jl.tr_mul(&r) * w));
+        add_bearing(&mut n, p, (*a, *l, f), params);
     }
     for (a, f) in &p.odometry {
         let (r, jac) = f.linearize(&p.poses[*a], &p.poses[a + 1]);
@@ -248,10 +272,60 @@ fn linearize(p: &Problem, params: &AdjustParams) -> Normal {
         let r = (p.leds[*l] - prior).component_div(s);
         let inv = s.map(|v| 1.0 / v);
         n.cost += 0.5 * r.norm_squared();
-        n.led_diag[*l] += Matrix3::from_diagonal(&inv.component_mul(&inv));
+        let mut block = n.far.fixed_view_mut::<3, 3>(3 * l, 3 * l);
+        block += Matrix3::from_diagonal(&inv.component_mul(&inv));
         add3(&mut n.grad, 3 * (k + l), &r.component_mul(&inv));
     }
+    let w = 1.0 / p.tilt_sigma_rad.powi(2);
+    for (r, t) in p.tilts.iter().enumerate() {
+        let at = 3 * j + 2 * r;
+        n.cost += 0.5 * w * t.norm_squared();
+        for i in 0..2 {
+            n.far[(at + i, at + i)] += w;
+            n.grad[3 * k + at + i] += w * t[i];
+        }
+    }
     n
+}
+
+/// Adds one bearing's Huber-weighted terms (with its robot's tilt when tilts are solved).
+fn add_bearing(n: &mut Normal, p: &Problem, (a, l, f): (usize, usize, &BearingFactor), params: &AdjustParams) {
+    let k = p.poses.len();
+    let robot = p.pose_robot.get(a).copied().filter(|&r| r < p.tilts.len());
+    let (r, jac): (Vector2<f64>, SMatrix<f64, 2, 8>) = match robot {
+        Some(rb) => f.linearize_tilted(&p.poses[a], &p.leds[l], &p.tilts[rb]),
+        None => {
+            let (r, j6) = f.linearize(&p.poses[a], &p.leds[l]);
+            let mut j8 = SMatrix::<f64, 2, 8>::zeros();
+            j8.fixed_columns_mut::<6>(0).copy_from(&j6);
+            (r, j8)
+        }
+    };
+    let norm = r.norm();
+    let w = huber_weight(norm, params.huber_k);
+    n.cost += rho(norm, params.huber_k);
+    let (jp, jl) = (jac.fixed_columns::<3>(0), jac.fixed_columns::<3>(3));
+    n.pose_diag[a] += jp.tr_mul(&jp) * w;
+    let mut block = n.far.fixed_view_mut::<3, 3>(3 * l, 3 * l);
+    block += jl.tr_mul(&jl) * w;
+    let mut block = n.cross.fixed_view_mut::<3, 3>(3 * a, 3 * l);
+    block += jp.tr_mul(&jl) * w;
+    add3(&mut n.grad, 3 * a, &(jp.tr_mul(&r) * w));
+    add3(&mut n.grad, 3 * (k + l), &(jl.tr_mul(&r) * w));
+    let Some(rb) = robot else { return };
+    let jt = jac.fixed_columns::<2>(6);
+    let at = 3 * n.leds + 2 * rb;
+    let mut block = n.far.fixed_view_mut::<2, 2>(at, at);
+    block += jt.tr_mul(&jt) * w;
+    let lt = jl.tr_mul(&jt) * w;
+    let mut block = n.far.fixed_view_mut::<3, 2>(3 * l, at);
+    block += lt;
+    let mut block = n.far.fixed_view_mut::<2, 3>(at, 3 * l);
+    block += lt.transpose();
+    let mut block = n.cross.fixed_view_mut::<3, 2>(3 * a, at);
+    block += jp.tr_mul(&jt) * w;
+    let mut seg = n.grad.fixed_rows_mut::<2>(3 * k + at);
+    seg += jt.tr_mul(&r) * w;
 }
 
 fn add3(v: &mut DVector<f64>, at: usize, x: &Vector3<f64>) {
@@ -307,12 +381,11 @@ fn factor_poses(n: &Normal, lambda: f64) -> Option<PoseFactor> {
     Some(PoseFactor { diag, sub, w })
 }
 
-/// `S = C − Wᵀ W` over the LEDs.
+/// `S = C − Wᵀ W` over the far side (LEDs and tilts), `C`'s diagonal damped.
 fn schur(n: &Normal, f: &PoseFactor, lambda: f64) -> DMatrix<f64> {
-    let mut s = -f.w.tr_mul(&f.w);
-    for (l, c) in n.led_diag.iter().enumerate() {
-        let mut block = s.fixed_view_mut::<3, 3>(3 * l, 3 * l);
-        block += damped(c, lambda);
+    let mut s = &n.far - f.w.tr_mul(&f.w);
+    for i in 0..n.far.nrows() {
+        s[(i, i)] += lambda * n.far[(i, i)] + 1e-12;
     }
     s
 }
@@ -363,18 +436,27 @@ fn stepped(p: &Problem, step: &DVector<f64>) -> Problem {
     for (l, led) in out.leds.iter_mut().enumerate() {
         *led += step.fixed_rows::<3>(3 * (k + l));
     }
+    let j = p.leds.len();
+    for (r, tilt) in out.tilts.iter_mut().enumerate() {
+        *tilt += step.fixed_rows::<2>(3 * (k + j) + 2 * r);
+    }
     out
 }
 
-/// Each LED's 3 × 3 block of S⁻¹, undamped.
-fn marginals(n: &Normal) -> Option<Vec<Matrix3<f64>>> {
+/// Each LED's 3 × 3 block and each tilt's 2 × 2 block of S⁻¹, undamped.
+type Marginals = (Vec<Matrix3<f64>>, Vec<Matrix2<f64>>);
+
+fn marginals(n: &Normal) -> Option<Marginals> {
     let f = factor_poses(n, 0.0)?;
     let inv = schur(n, &f, 0.0).cholesky()?.inverse();
-    Some(
-        (0..n.led_diag.len())
-            .map(|l| inv.fixed_view::<3, 3>(3 * l, 3 * l).into_owned())
-            .collect(),
-    )
+    let leds = (0..n.leds)
+        .map(|l| inv.fixed_view::<3, 3>(3 * l, 3 * l).into_owned())
+        .collect();
+    let tilts = (3 * n.leds..inv.nrows())
+        .step_by(2)
+        .map(|at| inv.fixed_view::<2, 2>(at, at).into_owned())
+        .collect();
+    Some((leds, tilts))
 }
 
 fn bearing_stats(p: &Problem) -> (f64, usize) {
@@ -384,7 +466,7 @@ fn bearing_stats(p: &Problem) -> (f64, usize) {
     let norms: Vec<f64> = p
         .bearings
         .iter()
-        .map(|(a, l, f)| f.residual(&p.poses[*a], &p.leds[*l]).norm())
+        .map(|(a, l, f)| bearing_residual(p, *a, *l, f).norm())
         .collect();
     // Each bearing residual has two components.
     let rms = (norms.iter().map(|r| r * r).sum::<f64>() / (2.0 * norms.len() as f64)).sqrt();

@@ -3,7 +3,7 @@
 //! a residual of 1 is one standard deviation.
 
 use asterism_model::{Pose2, wrap_angle};
-use nalgebra::{SMatrix, SVector, Vector2, Vector3};
+use nalgebra::{Rotation3, SMatrix, SVector, Vector2, Vector3};
 
 /// One LED bearing from one pose.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -57,6 +57,46 @@ impl BearingFactor {
             }
             None => Vector2::repeat(1.0 / self.sigma_rad),
         }
+    }
+
+    /// Whitened residual when the camera's bearings need the tilt correction `tilt` (about base x,
+    /// then y, radians; as `locate::tilt`): the measured bearing is the corrected one turned back.
+    pub fn residual_tilted(
+        &self,
+        pose: &Pose2,
+        led: &Vector3<f64>,
+        tilt: &Vector2<f64>,
+    ) -> Vector2<f64> {
+        match self.predicted(pose, led) {
+            Some(u) => {
+                let seen = Rotation3::from_euler_angles(tilt.x, tilt.y, 0.0).inverse() * u;
+                Vector2::new(self.tangent[0].dot(&seen), self.tangent[1].dot(&seen))
+                    / self.sigma_rad
+            }
+            None => Vector2::repeat(1.0 / self.sigma_rad),
+        }
+    }
+
+    /// [`BearingFactor::residual_tilted`] and its Jacobian with respect to (x, y, θ, led x, led y,
+    /// led z, tilt x, tilt y), by central differences.
+    pub fn linearize_tilted(
+        &self,
+        pose: &Pose2,
+        led: &Vector3<f64>,
+        tilt: &Vector2<f64>,
+    ) -> (Vector2<f64>, SMatrix<f64, 2, 8>) {
+        let r = self.residual_tilted(pose, led, tilt);
+        let params = SVector::<f64, 8>::from_column_slice(&[
+            pose.x, pose.y, pose.theta, led.x, led.y, led.z, tilt.x, tilt.y,
+        ]);
+        let eval = |p: &SVector<f64, 8>| {
+            self.residual_tilted(
+                &Pose2::new(p[0], p[1], p[2]),
+                &Vector3::new(p[3], p[4], p[5]),
+                &Vector2::new(p[6], p[7]),
+            )
+        };
+        (r, central_jacobian(&params, eval))
     }
 
     /// Residual and its Jacobian with respect to (x, y, θ, led x, led y, led z), by central
@@ -156,13 +196,13 @@ impl OdometryFactor {
 }
 
 /// ∂f/∂p by central differences with a step of 1e-6 per parameter.
-fn central_jacobian<const M: usize>(
-    params: &SVector<f64, 6>,
-    f: impl Fn(&SVector<f64, 6>) -> SVector<f64, M>,
-) -> SMatrix<f64, M, 6> {
+fn central_jacobian<const M: usize, const N: usize>(
+    params: &SVector<f64, N>,
+    f: impl Fn(&SVector<f64, N>) -> SVector<f64, M>,
+) -> SMatrix<f64, M, N> {
     const H: f64 = 1e-6;
-    let mut j = SMatrix::<f64, M, 6>::zeros();
-    for i in 0..6 {
+    let mut j = SMatrix::<f64, M, N>::zeros();
+    for i in 0..N {
         let (mut up, mut down) = (*params, *params);
         up[i] += H;
         down[i] -= H;

@@ -20,7 +20,7 @@ pub mod health;
 mod tests;
 
 use asterism_model::Pose2;
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 
 use crate::locate::{Detection, MapLandmark};
 pub use adjust::{AdjustError, AdjustParams, Adjusted};
@@ -64,6 +64,9 @@ pub struct SurveyParams {
     pub shape_tolerance_m: f64,
     /// σ of a reference LED's surveyed position, metres.
     pub reference_sigma_m: f64,
+    /// σ of the prior on each robot's camera tilt, radians; each robot's tilt is estimated with
+    /// the map when > 0.
+    pub tilt_sigma_rad: f64,
     /// The adjustment's settings.
     pub adjust: AdjustParams,
 }
@@ -81,6 +84,7 @@ impl Default for SurveyParams {
             landmark_spread_m: 0.5,
             shape_tolerance_m: 0.03,
             reference_sigma_m: 0.002,
+            tilt_sigma_rad: 0.01,
             adjust: AdjustParams::default(),
         }
     }
@@ -127,6 +131,9 @@ pub struct Survey {
     pub iterations: usize,
     /// Reference landmarks that anchor the frame; 0 when it is the first robot's start.
     pub anchored_to: usize,
+    /// Each robot's camera tilt correction (about base x, then y, radians) with its covariance
+    /// (rad²); empty when tilts are not estimated.
+    pub tilts: Vec<(Vector2<f64>, Matrix2<f64>)>,
 }
 
 /// Why a survey could not be estimated.
@@ -171,6 +178,11 @@ pub fn survey(
         .map(|k| (k, start_poses[robots[k]], 1e-4, 1e-4))
         .collect();
     add_height_priors(&mut problem, params);
+    if params.tilt_sigma_rad > 0.0 {
+        problem.pose_robot.clone_from(&robots);
+        problem.tilts = vec![Vector2::zeros(); start_poses.len()];
+        problem.tilt_sigma_rad = params.tilt_sigma_rad;
+    }
     let mut adjusted = adjust::adjust(&mut problem, &params.adjust)?;
     let mut iterations = adjusted.iterations;
     let mut groups = group::landmarks(&problem.leds, params.landmark_spread_m);
@@ -330,6 +342,12 @@ impl Estimate<'_> {
             outliers: self.adjusted.outliers,
             iterations,
             anchored_to: matched.len(),
+            tilts: problem
+                .tilts
+                .iter()
+                .copied()
+                .zip(self.adjusted.tilt_covariances.iter().copied())
+                .collect(),
         }
     }
 }

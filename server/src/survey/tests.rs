@@ -256,3 +256,34 @@ fn a_second_robot_needs_a_start() {
     let err = survey(&[frame], &[None, None], &[], &SurveyParams::default()).unwrap_err();
     assert_eq!(err, SurveyError::NoStart(1));
 }
+
+/// The frames as a camera tilted against its believed mount records them: every bearing turned
+/// back by the correction `tilt` (about base x, then y, radians) that would undo it.
+fn tilted(mut frames: Vec<SurveyFrame>, tilt: Vector2<f64>) -> Vec<SurveyFrame> {
+    let back = nalgebra::Rotation3::from_euler_angles(tilt.x, tilt.y, 0.0).inverse();
+    for d in frames.iter_mut().flat_map(|f| &mut f.detections) {
+        d.bearing = back * d.bearing;
+    }
+    frames
+}
+
+#[test]
+fn a_robots_camera_tilt_is_estimated_with_the_map() {
+    let site = site();
+    let truth = Vector2::new(2.0e-3, -1.5e-3);
+    let frames = tilted(frames(&path(), &site, 7), truth);
+    let params = SurveyParams {
+        landmark_spread_m: 0.3,
+        ..SurveyParams::default()
+    };
+    let survey = survey(&frames, &[None], &[site[12].clone()], &params).unwrap();
+    assert_eq!((survey.leds.len(), survey.landmarks.len()), (75, 25));
+    let (tilt, cov) = survey.tilts[0];
+    assert!(
+        (tilt - truth).norm() < 3e-4,
+        "estimated {tilt:?} for {truth:?}"
+    );
+    assert!(cov[(0, 0)].sqrt() < 3e-4 && cov[(1, 1)].sqrt() < 3e-4, "{cov:?}");
+    let e = errors(&site, &survey);
+    assert!(rms(&e) < 0.01, "shape RMS {} m", rms(&e));
+}
