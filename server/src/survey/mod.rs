@@ -29,7 +29,7 @@ mod relocate;
 mod tests;
 
 use asterism_model::Pose2;
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 
 use crate::locate::{Detection, MapLandmark};
 pub use adjust::{AdjustError, AdjustParams, Adjusted};
@@ -73,6 +73,9 @@ pub struct SurveyParams {
     pub shape_tolerance_m: f64,
     /// σ of a reference LED's surveyed position, metres.
     pub reference_sigma_m: f64,
+    /// σ of the prior on each robot's camera tilt, radians; each robot's tilt is estimated with
+    /// the map when > 0.
+    pub tilt_sigma_rad: f64,
     /// The adjustment's settings.
     pub adjust: AdjustParams,
 }
@@ -90,6 +93,7 @@ impl Default for SurveyParams {
             landmark_spread_m: 0.5,
             shape_tolerance_m: 0.03,
             reference_sigma_m: 0.002,
+            tilt_sigma_rad: 0.01,
             adjust: AdjustParams::default(),
         }
     }
@@ -140,6 +144,9 @@ pub struct Survey {
     /// Robots with frames but no known start that never relocalized on the map: their frames
     /// are left out of the estimate.
     pub unplaced_robots: Vec<usize>,
+    /// Each robot's camera tilt correction (about base x, then y, radians) with its covariance
+    /// (rad²); empty when tilts are not estimated.
+    pub tilts: Vec<(Vector2<f64>, Matrix2<f64>)>,
 }
 
 /// Why a survey could not be estimated.
@@ -274,6 +281,12 @@ fn problem_of(
         .filter_map(|k| known[robots[k]].map(|start| (k, start, 1e-4, 1e-4)))
         .collect();
     add_height_priors(&mut problem, params);
+    if params.tilt_sigma_rad > 0.0 {
+        // Each robot's camera tilt is solved with the map.
+        problem.pose_robot.clone_from(robots);
+        problem.tilts = vec![Vector2::zeros(); known.len()];
+        problem.tilt_sigma_rad = params.tilt_sigma_rad;
+    }
     (problem, colours, kept)
 }
 
@@ -404,6 +417,12 @@ impl Estimate<'_> {
             iterations,
             anchored_to: matched.len(),
             unplaced_robots: Vec::new(),
+            tilts: problem
+                .tilts
+                .iter()
+                .copied()
+                .zip(self.adjusted.tilt_covariances.iter().copied())
+                .collect(),
         }
     }
 }
