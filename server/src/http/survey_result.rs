@@ -32,6 +32,19 @@ pub struct SurveyedLedView {
     pub sightings: usize,
 }
 
+/// A robot's camera tilt as the survey estimated it.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct SurveyedTiltView {
+    /// Robot id.
+    pub robot: String,
+    /// The correction about the robot's x axis (roll), degrees.
+    pub roll_deg: f64,
+    /// ... about its y axis (pitch), degrees.
+    pub pitch_deg: f64,
+    /// 1-σ of each, degrees.
+    pub sigma_deg: [f64; 2],
+}
+
 /// How a landmark of the proposal differs from the current map.
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
 pub struct LandmarkChange {
@@ -61,6 +74,9 @@ pub struct SurveyResultView {
     pub unplaced_robots: Vec<String>,
     /// Robots whose frames the estimate used.
     pub robots: usize,
+    /// Each used robot's camera tilt, estimated with the map (the bearings' correction).
+    #[serde(default)]
+    pub camera_tilts: Vec<SurveyedTiltView>,
     /// Keyframes the estimate used.
     pub keyframes: usize,
     /// Bearings it used.
@@ -254,6 +270,18 @@ pub fn proposal(
             .map(|&r| robots.get(r).cloned().unwrap_or_else(|| format!("#{r}")))
             .collect(),
         robots: robots.len() - survey.unplaced_robots.len(),
+        camera_tilts: survey
+            .tilts
+            .iter()
+            .enumerate()
+            .filter(|(r, _)| !survey.unplaced_robots.contains(r))
+            .map(|(r, (t, cov))| SurveyedTiltView {
+                robot: robots.get(r).cloned().unwrap_or_else(|| format!("#{r}")),
+                roll_deg: t.x.to_degrees(),
+                pitch_deg: t.y.to_degrees(),
+                sigma_deg: [0, 1].map(|i| cov[(i, i)].max(0.0).sqrt().to_degrees()),
+            })
+            .collect(),
         keyframes: survey.poses.len(),
         bearings: survey.bearings,
         rms_bearing: survey.rms_bearing,

@@ -37,6 +37,44 @@ pub fn landmarks(positions: &[Vector3<f64>], spread_m: f64) -> Vec<Vec<usize>> {
         groups[slot[r]].push(i);
     }
     groups
+        .into_iter()
+        .flat_map(|g| split_wide(g, positions, spread_m))
+        .collect()
+}
+
+/// A chain of LEDs each within `spread_m` of the next may still be wider than a landmark can be:
+/// such a group is split by complete linkage (clusters merge while every pair in them stays within
+/// `spread_m`), so no landmark of a proposal breaks the map's spread.
+fn split_wide(group: Vec<usize>, positions: &[Vector3<f64>], spread_m: f64) -> Vec<Vec<usize>> {
+    let dist = |a: usize, b: usize| (positions[a] - positions[b]).norm();
+    let wide = group
+        .iter()
+        .enumerate()
+        .any(|(i, &a)| group[i + 1..].iter().any(|&b| dist(a, b) > spread_m));
+    if !wide {
+        return vec![group];
+    }
+    let mut clusters: Vec<Vec<usize>> = group.into_iter().map(|i| vec![i]).collect();
+    loop {
+        let mut best: Option<(f64, usize, usize)> = None;
+        for i in 0..clusters.len() {
+            for j in i + 1..clusters.len() {
+                let d = clusters[i]
+                    .iter()
+                    .flat_map(|&a| clusters[j].iter().map(move |&b| (a, b)))
+                    .map(|(a, b)| dist(a, b))
+                    .fold(0.0, f64::max);
+                if d <= spread_m && best.is_none_or(|(bd, ..)| d < bd) {
+                    best = Some((d, i, j));
+                }
+            }
+        }
+        let Some((_, i, j)) = best else {
+            return clusters;
+        };
+        let merged = clusters.swap_remove(j);
+        clusters[i].extend(merged);
+    }
 }
 
 /// The assignment of a built landmark's LEDs to a reference's (same colours, same shape):
@@ -180,14 +218,16 @@ mod tests {
     use super::*;
 
     #[test]
-    fn leds_within_the_spread_form_one_landmark() {
+    fn leds_within_the_spread_form_one_landmark_and_a_wider_chain_is_split() {
         let p = [
             Vector3::new(0.0, 0.0, 3.0),
             Vector3::new(0.1, 0.0, 3.0),
             Vector3::new(2.0, 0.0, 3.0),
             Vector3::new(0.2, 0.05, 3.0),
         ];
-        assert_eq!(landmarks(&p, 0.15), vec![vec![0, 1, 3], vec![2]]);
+        assert_eq!(landmarks(&p, 0.25), vec![vec![0, 1, 3], vec![2]]);
+        // A chain wider than the spread (0 and 3 are 0.206 m apart) is split where it is widest.
+        assert_eq!(landmarks(&p, 0.15), vec![vec![0, 1], vec![3], vec![2]]);
     }
 
     #[test]

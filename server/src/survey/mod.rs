@@ -23,6 +23,7 @@ pub mod factors;
 mod front;
 pub mod group;
 pub mod health;
+pub mod loops;
 mod relocate;
 
 #[cfg(test)]
@@ -73,6 +74,9 @@ pub struct SurveyParams {
     pub shape_tolerance_m: f64,
     /// σ of a reference LED's surveyed position, metres.
     pub reference_sigma_m: f64,
+    /// Farthest a landmark mapped a second time may lie from its first copy to be merged into it
+    /// (loop closure), metres.
+    pub loop_radius_m: f64,
     /// σ of the prior on each robot's camera tilt, radians; each robot's tilt is estimated with
     /// the map when > 0.
     pub tilt_sigma_rad: f64,
@@ -93,6 +97,7 @@ impl Default for SurveyParams {
             landmark_spread_m: 0.5,
             shape_tolerance_m: 0.03,
             reference_sigma_m: 0.002,
+            loop_radius_m: 1.0,
             tilt_sigma_rad: 0.01,
             adjust: AdjustParams::default(),
         }
@@ -180,8 +185,9 @@ pub fn survey(
     let (built, unplaced_robots, settling) = place_robots(&tracks, &known, params);
     let robots = built.robots.clone();
     let (mut problem, colours, _) = problem_of(&built, &known, params);
-    let mut adjusted = adjust::adjust(&mut problem, &params.adjust)?;
-    let mut iterations = settling + adjusted.iterations;
+    let adjusted = adjust::adjust(&mut problem, &params.adjust)?;
+    let (mut adjusted, colours, closing) = close_loops(&mut problem, colours, adjusted, params)?;
+    let mut iterations = settling + closing;
     let mut groups = group::landmarks(&problem.leds, params.landmark_spread_m);
     let matches = group::match_references(
         &groups,
@@ -288,6 +294,33 @@ fn problem_of(
         problem.tilt_sigma_rad = params.tilt_sigma_rad;
     }
     (problem, colours, kept)
+}
+
+/// Merges landmarks the front end mapped twice (see [`loops`]) and adjusts again, up to three
+/// rounds; returns the adjustment, the LEDs' colours and the iterations run.
+fn close_loops(
+    problem: &mut adjust::Problem,
+    mut colours: Vec<u16>,
+    mut adjusted: Adjusted,
+    params: &SurveyParams,
+) -> Result<(Adjusted, Vec<u16>, usize), SurveyError> {
+    let mut iterations = adjusted.iterations;
+    let p = loops::LoopParams {
+        radius_m: params.loop_radius_m,
+        tolerance_m: params.shape_tolerance_m,
+        spread_m: params.landmark_spread_m,
+    };
+    for _ in 0..3 {
+        let pairs = loops::copies(problem, &colours, &p);
+        if pairs.is_empty() {
+            break;
+        }
+        colours = loops::merge(problem, &colours, &pairs);
+        add_height_priors(problem, params);
+        adjusted = adjust::adjust(problem, &params.adjust)?;
+        iterations += adjusted.iterations;
+    }
+    Ok((adjusted, colours, iterations))
 }
 
 /// A weak prior on every LED's height (σ 1 m about the guess): it only matters for an LED seen

@@ -4,8 +4,8 @@
 //! The grid's fix error is compared with the same protocol on a server whose self-calibration is
 //! off (the peer), lamps off and on, under the scenario's error sources (0.2 % focal length,
 //! 0.5 px principal point, 1 mrad mount tilt per axis, 0.1° rocking, 2 mm survey). A last run
-//! keeps only the mount tilt, so the learned tilt can be held against the truth: the correction
-//! that undoes a mount believed `e` too far is −e.
+//! keeps only the mount tilt, so the learned tilt can be held against the truth (the correction
+//! that undoes a mount believed `e` too far is −e), after one pass and after three.
 
 use std::path::Path;
 
@@ -30,6 +30,8 @@ pub struct SelfCalibrationRun {
     pub name: String,
     /// Whether the server learned the tilt.
     pub self_calibration: bool,
+    /// Passes over the lab's three rows before the grid.
+    pub drive_passes: usize,
     /// Frames of the drive before the grid.
     pub drive_frames: usize,
     /// Fixes over the grid.
@@ -60,14 +62,15 @@ fn lab(lamps_on: bool, mount_only: bool) -> anyhow::Result<Scenario> {
 /// Runs the suite.
 pub async fn run() -> anyhow::Result<Vec<SelfCalibrationRun>> {
     let mut out = Vec::new();
-    for (lamps_on, mount_only, on) in [
-        (false, false, true),
-        (false, false, false),
-        (true, false, true),
-        (true, false, false),
-        (false, true, true),
+    for (lamps_on, mount_only, on, passes) in [
+        (false, false, true, 1),
+        (false, false, false, 1),
+        (true, false, true, 1),
+        (true, false, false, 1),
+        (false, true, true, 1),
+        (false, true, true, 3),
     ] {
-        out.push(run_one(lamps_on, mount_only, on).await?);
+        out.push(run_one(lamps_on, mount_only, on, passes).await?);
     }
     Ok(out)
 }
@@ -76,6 +79,7 @@ async fn run_one(
     lamps_on: bool,
     mount_only: bool,
     self_calibration: bool,
+    passes: usize,
 ) -> anyhow::Result<SelfCalibrationRun> {
     let s = lab(lamps_on, mount_only)?;
     let server = BenchServer::start_with(|c| c.filter.self_calibration = self_calibration).await?;
@@ -89,7 +93,12 @@ async fn run_one(
     drive.robot.start = [0.3, 0.6, 0.0];
     drive.robot.waypoints = vec![[5.7, 0.6], [5.7, 3.0], [0.3, 3.0], [0.3, 5.4], [5.7, 5.4]];
     drive.duration_s = 0.0;
-    let driven = stream_robot(&server, &token, "robot-0", &drive, &palette, &hidden).await?;
+    let mut drive_frames = 0;
+    for pass in 0..passes {
+        drive.seed = s.seed.wrapping_add(1_000_003 * pass as u64);
+        let driven = stream_robot(&server, &token, "robot-0", &drive, &palette, &hidden).await?;
+        drive_frames += driven.frames.len();
+    }
     let mut traces: Vec<RobotTrace> = Vec::new();
     for (i, start) in grid_starts(5).into_iter().enumerate() {
         let mut pose = s.clone();
@@ -116,7 +125,8 @@ async fn run_one(
     Ok(SelfCalibrationRun {
         name: name.into(),
         self_calibration,
-        drive_frames: driven.frames.len(),
+        drive_passes: passes,
+        drive_frames,
         grid_fixes: report.fixes,
         fix_mean_m: fix.mean,
         fix_p95_m: fix.p95,
@@ -145,15 +155,16 @@ async fn robot_view(api: &str, key: &str) -> anyhow::Result<Value> {
 pub fn table(runs: &[SelfCalibrationRun]) -> String {
     let mut t = String::from(
         "\nself-calibration: a drive of the lab's three rows, then the static grid as the same robot\n\
-         | run | self-calibration | drive frames | grid fixes | fix mean / p95 (cm) | learned tilt roll, pitch (°) | σ (°) | frames | true (°) |\n\
+         | run | self-calibration | drive passes (frames) | grid fixes | fix mean / p95 (cm) | learned tilt roll, pitch (°) | σ (°) | counted frames | true (°) |\n\
          |---|---|---:|---:|---:|---:|---:|---:|---:|\n",
     );
     let deg = |v: Option<[f64; 2]>| v.map_or("—".into(), |[a, b]| format!("{a:.4}, {b:.4}"));
     for r in runs {
         t.push_str(&format!(
-            "| {} | {} | {} | {} | {:.2} / {:.2} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} ({}) | {} | {:.2} / {:.2} | {} | {} | {} | {} |\n",
             r.name,
             if r.self_calibration { "on" } else { "off" },
+            r.drive_passes,
             r.drive_frames,
             r.grid_fixes,
             r.fix_mean_m * 100.0,
@@ -175,6 +186,7 @@ pub fn targets(runs: &[SelfCalibrationRun]) -> Vec<Target> {
         let peer = runs
             .iter()
             .find(|p| !p.self_calibration && p.name == r.name);
+        let label = format!("{}, {} pass(es)", r.name, r.drive_passes);
         let versus = peer.map_or(String::new(), |p| {
             format!(
                 " (without: {:.2} cm, ×{:.2})",
@@ -184,7 +196,7 @@ pub fn targets(runs: &[SelfCalibrationRun]) -> Vec<Target> {
         });
         out.push(target(
             "self-calibration",
-            &format!("static-grid fix mean error, {}", r.name),
+            &format!("static-grid fix mean error, {label}"),
             "≤ 0.5 cm",
             format!("{:.2} cm{versus}", r.fix_mean_m * 100.0),
             r.fix_mean_m <= 0.005,
@@ -193,7 +205,7 @@ pub fn targets(runs: &[SelfCalibrationRun]) -> Vec<Target> {
             let err = (t[0] - l[0]).abs().max((t[1] - l[1]).abs());
             out.push(target(
                 "self-calibration",
-                "mount tilt recovered",
+                &format!("mount tilt recovered, {label}"),
                 "within 0.02°",
                 format!("{err:.4}° off (worst axis)"),
                 err <= 0.02,
