@@ -167,10 +167,11 @@ impl FilterConfig {
     /// How a robot's camera tilt is learned (its rocking and the map's survey σ are set per
     /// stream and map); `None` with self-calibration off.
     pub fn tilt_params(&self) -> Option<crate::locate::tilt::TiltParams> {
-        self.self_calibration.then(|| crate::locate::tilt::TiltParams {
-            survey_sigma_m: self.fix_survey_sigma_m,
-            ..Default::default()
-        })
+        self.self_calibration
+            .then(|| crate::locate::tilt::TiltParams {
+                survey_sigma_m: self.fix_survey_sigma_m,
+                ..Default::default()
+            })
     }
 
     /// The error sources a fix's solver does not see.

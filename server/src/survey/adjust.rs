@@ -187,7 +187,10 @@ fn rho(r: f64, k: f64) -> f64 {
 
 /// The whitened residual of bearing `(a, l, f)`, through its robot's tilt when tilts are solved.
 fn bearing_residual(p: &Problem, a: usize, l: usize, f: &BearingFactor) -> Vector2<f64> {
-    match p.tilts.get(p.pose_robot.get(a).copied().unwrap_or(usize::MAX)) {
+    match p
+        .tilts
+        .get(p.pose_robot.get(a).copied().unwrap_or(usize::MAX))
+    {
         Some(t) => f.residual_tilted(&p.poses[a], &p.leds[l], t),
         None => f.residual(&p.poses[a], &p.leds[l]),
     }
@@ -289,7 +292,12 @@ fn linearize(p: &Problem, params: &AdjustParams) -> Normal {
 }
 
 /// Adds one bearing's Huber-weighted terms (with its robot's tilt when tilts are solved).
-fn add_bearing(n: &mut Normal, p: &Problem, (a, l, f): (usize, usize, &BearingFactor), params: &AdjustParams) {
+fn add_bearing(
+    n: &mut Normal,
+    p: &Problem,
+    (a, l, f): (usize, usize, &BearingFactor),
+    params: &AdjustParams,
+) {
     let k = p.poses.len();
     let robot = p.pose_robot.get(a).copied().filter(|&r| r < p.tilts.len());
     let (r, jac): (Vector2<f64>, SMatrix<f64, 2, 8>) = match robot {

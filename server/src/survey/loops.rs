@@ -141,7 +141,23 @@ mod tests {
         assert_eq!(merged, [1, 3]);
         assert_eq!(p.leds.len(), 2);
         let seen: Vec<(usize, usize)> = p.bearings.iter().map(|(k, l, _)| (*k, *l)).collect();
-        assert_eq!(seen, [(0, 0), (1, 0), (2, 0), (0, 1), (1, 1), (2, 1), (7, 0), (8, 0), (9, 0), (7, 1), (8, 1), (9, 1)]);
+        assert_eq!(
+            seen,
+            [
+                (0, 0),
+                (1, 0),
+                (2, 0),
+                (0, 1),
+                (1, 1),
+                (2, 1),
+                (7, 0),
+                (8, 0),
+                (9, 0),
+                (7, 1),
+                (8, 1),
+                (9, 1)
+            ]
+        );
     }
 
     #[test]

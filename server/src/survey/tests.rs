@@ -416,7 +416,10 @@ fn a_robots_camera_tilt_is_estimated_with_the_map() {
         (tilt - truth).norm() < 3e-4,
         "estimated {tilt:?} for {truth:?}"
     );
-    assert!(cov[(0, 0)].sqrt() < 3e-4 && cov[(1, 1)].sqrt() < 3e-4, "{cov:?}");
+    assert!(
+        cov[(0, 0)].sqrt() < 3e-4 && cov[(1, 1)].sqrt() < 3e-4,
+        "{cov:?}"
+    );
     let e = errors(&site, &survey);
     assert!(rms(&e) < 0.01, "shape RMS {} m", rms(&e));
 }

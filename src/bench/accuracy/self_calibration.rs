@@ -108,7 +108,12 @@ async fn run_one(
     }
     let robot = robot_view(&api, &server.admin_key).await?;
     server.stop().await?;
-    let report = RunReport::of("self-calibration", "grid", s.ceiling.default_height_m, &traces);
+    let report = RunReport::of(
+        "self-calibration",
+        "grid",
+        s.ceiling.default_height_m,
+        &traces,
+    );
     let fix = report
         .fix
         .position_m

@@ -142,7 +142,9 @@ impl Localizer {
             .iter()
             .flat_map(|s| {
                 let leds = &index.landmark(s.landmark).leds;
-                s.pairs.iter().map(move |&(led, det)| (leds[led].position, det))
+                s.pairs
+                    .iter()
+                    .map(move |&(led, det)| (leds[led].position, det))
             })
             .map(|(map, det)| TiltSample {
                 map,

@@ -193,7 +193,9 @@ impl Localizer {
         map: &MapSnapshot,
     ) -> Result<(), ObsError> {
         self.detections.clear();
-        self.tilt_applied = self.tilt_estimate().map_or(Vector2::zeros(), |e| e.tilt_rad);
+        self.tilt_applied = self
+            .tilt_estimate()
+            .map_or(Vector2::zeros(), |e| e.tilt_rad);
         for (i, led) in obs.leds.iter().enumerate() {
             let Some(&colour) = map.palette.get(&led.colour) else {
                 return Err(ObsError::new(
