@@ -86,6 +86,24 @@ enum Bench {
         #[arg(long)]
         plots: Option<std::path::PathBuf>,
     },
+    /// The survey adjustment's linear solve beside a general sparse and a dense Cholesky.
+    SurveySolver {
+        /// Synthetic sites of n × n landmarks, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "5,8,11")]
+        sizes: Vec<usize>,
+        /// Timed runs per solver (the median is reported).
+        #[arg(long, default_value_t = 5)]
+        repeat: usize,
+        /// Skip the dense and the LEDs-first solvers above this many unknowns.
+        #[arg(long, default_value_t = 4000)]
+        max_dense_unknowns: usize,
+        /// Write the report as JSON here.
+        #[arg(long)]
+        json: Option<std::path::PathBuf>,
+        /// Write the SVG plot here.
+        #[arg(long)]
+        plot: Option<std::path::PathBuf>,
+    },
     /// Per-frame time of the vision kernels beside OpenCV's, single-threaded.
     Vision {
         /// Frames per resolution.
@@ -284,6 +302,24 @@ async fn bench(b: Bench) -> anyhow::Result<()> {
                 progress: true,
             };
             asterism::bench::accuracy::run(&opts).await.map(drop)
+        }
+        Bench::SurveySolver {
+            sizes,
+            repeat,
+            max_dense_unknowns,
+            json,
+            plot,
+        } => {
+            let opts = asterism::bench::survey_solver::SolverOptions {
+                sizes,
+                repeat,
+                max_dense_unknowns,
+                json,
+                plot,
+            };
+            tokio::task::spawn_blocking(move || asterism::bench::survey_solver::run(&opts))
+                .await?
+                .map(drop)
         }
         Bench::Vision {
             frames,

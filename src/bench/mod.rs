@@ -9,5 +9,6 @@ pub mod plots;
 pub mod readers;
 pub mod server;
 pub mod soak;
+pub mod survey_solver;
 pub mod vision;
 pub mod writes;

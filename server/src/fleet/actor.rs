@@ -302,6 +302,7 @@ impl Actor {
                 status: snapshot.status.as_str().to_owned(),
                 last_fix_ns: snapshot.last_fix_ns,
                 link: self.session.link_state(),
+                camera_tilt: self.localizer.tilt_state(),
             }),
             durable,
         );

@@ -259,6 +259,7 @@ mod tests {
                     status: "tracking".into(),
                     last_fix_ns: None,
                     link: Some(link),
+                    camera_tilt: None,
                 }),
                 Some(durable_tx.clone()),
             )

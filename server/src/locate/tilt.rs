@@ -80,6 +80,19 @@ pub struct TiltEstimate {
     pub frames: u64,
 }
 
+/// What [`TiltCalibration`] has learned, as plain numbers to store and restore.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TiltState {
+    /// Summed information, `[xx, xy, yy]`, rad⁻².
+    pub info: [f64; 3],
+    /// Summed information-weighted tilt, rad⁻¹.
+    pub weighted: [f64; 2],
+    /// Frames counted.
+    pub frames: u64,
+    /// Pose of the last counted frame (x m, y m, θ rad).
+    pub last_pose: Option<[f64; 3]>,
+}
+
 /// The running self-calibration of one robot's camera.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct TiltCalibration {
@@ -98,6 +111,33 @@ pub fn corrected(bearing: &Vector3<f64>, tilt_rad: &Vector2<f64>) -> Vector3<f64
 }
 
 impl TiltCalibration {
+    /// What it has learned, to store.
+    pub fn state(&self) -> TiltState {
+        TiltState {
+            info: [self.info[(0, 0)], self.info[(0, 1)], self.info[(1, 1)]],
+            weighted: [self.weighted.x, self.weighted.y],
+            frames: self.frames,
+            last_pose: self.last_pose.map(|p| [p.x, p.y, p.z]),
+        }
+    }
+
+    /// The calibration that had learned `s`; `None` when `s` is not finite or its information
+    /// is not positive semi-definite (a damaged row).
+    pub fn from_state(s: &TiltState) -> Option<Self> {
+        let [xx, xy, yy] = s.info;
+        let finite = s.info.iter().chain(&s.weighted).all(|v| v.is_finite())
+            && s.last_pose.is_none_or(|p| p.iter().all(|v| v.is_finite()));
+        if !finite || xx < 0.0 || yy < 0.0 || xx * yy < xy * xy {
+            return None;
+        }
+        Some(Self {
+            info: Matrix2::new(xx, xy, xy, yy),
+            weighted: Vector2::new(s.weighted[0], s.weighted[1]),
+            frames: s.frames,
+            last_pose: s.last_pose.map(Vector3::from),
+        })
+    }
+
     /// The current estimate under `params`' prior.
     pub fn estimate(&self, params: &TiltParams) -> TiltEstimate {
         let prior = Matrix2::identity() / params.prior_sigma_rad.powi(2);

@@ -74,9 +74,12 @@ pub struct StoredPose {
     pub last_fix_ns: Option<i64>,
     /// The edge session's state (kept with the last pose only).
     pub link: Option<LinkState>,
+    /// The camera tilt learned so far (kept with the last pose only; `None` leaves the stored
+    /// one as it is).
+    pub camera_tilt: Option<crate::locate::tilt::TiltState>,
 }
 
-/// Rows per multi-row insert: 9 parameters each, far below SQLite's 32,766.
+/// Rows per multi-row insert: at most 11 parameters each, far below SQLite's 32,766.
 const CHUNK: usize = 500;
 
 fn cov_json(c: &[f64; 9]) -> String {
@@ -102,6 +105,10 @@ fn decode(r: &sqlx::sqlite::SqliteRow, robot_id: Option<&str>) -> Result<StoredP
         last_fix_ns: r.try_get("last_fix_ns").unwrap_or(None),
         link: r
             .try_get::<Option<String>, _>("link_state")
+            .unwrap_or(None)
+            .and_then(|s| serde_json::from_str(&s).ok()),
+        camera_tilt: r
+            .try_get::<Option<String>, _>("camera_tilt")
             .unwrap_or(None)
             .and_then(|s| serde_json::from_str(&s).ok()),
     })
@@ -137,7 +144,7 @@ impl Store {
         }
         for chunk in latest.chunks(CHUNK) {
             let mut qb: QueryBuilder<Sqlite> = QueryBuilder::new(
-                "INSERT INTO robot_last_pose (robot_id, map_id, x, y, theta, covariance, stamp_ns, status, last_fix_ns, link_state) \
+                "INSERT INTO robot_last_pose (robot_id, map_id, x, y, theta, covariance, stamp_ns, status, last_fix_ns, link_state, camera_tilt) \
                  SELECT v.* FROM (",
             );
             qb.push_values(chunk, |mut b, p| {
@@ -150,14 +157,16 @@ impl Store {
                     .push_bind(p.stamp_ns)
                     .push_bind(&p.status)
                     .push_bind(p.last_fix_ns)
-                    .push_bind(p.link.and_then(|l| serde_json::to_string(&l).ok()));
+                    .push_bind(p.link.and_then(|l| serde_json::to_string(&l).ok()))
+                    .push_bind(p.camera_tilt.and_then(|t| serde_json::to_string(&t).ok()));
             });
             qb.push(
                 ") AS v WHERE v.column1 IN (SELECT id FROM robots) \
                  ON CONFLICT (robot_id) DO UPDATE SET map_id = excluded.map_id, x = excluded.x, \
                  y = excluded.y, theta = excluded.theta, covariance = excluded.covariance, \
                  stamp_ns = excluded.stamp_ns, status = excluded.status, last_fix_ns = excluded.last_fix_ns, \
-                 link_state = excluded.link_state",
+                 link_state = excluded.link_state, \
+                 camera_tilt = COALESCE(excluded.camera_tilt, robot_last_pose.camera_tilt)",
             );
             qb.build().execute(&mut *tx).await?;
         }
@@ -167,8 +176,8 @@ impl Store {
     /// Every robot's last pose, for restoring filters at start.
     pub async fn last_poses(&self) -> Result<Vec<StoredPose>, sqlx::Error> {
         let rows = sqlx::query(
-            "SELECT robot_id, map_id, x, y, theta, covariance, stamp_ns, status, last_fix_ns, link_state \
-             FROM robot_last_pose ORDER BY robot_id",
+            "SELECT robot_id, map_id, x, y, theta, covariance, stamp_ns, status, last_fix_ns, link_state, \
+             camera_tilt FROM robot_last_pose ORDER BY robot_id",
         )
         .fetch_all(&self.pool)
         .await?;

@@ -43,6 +43,7 @@ fn pose(robot: &str, stamp_ns: i64, x: f64) -> StoredPose {
             odom: [0.1, 0.2, 0.3],
             odom_cov: [0.0; 9],
         }),
+        camera_tilt: None,
     }
 }
 
@@ -62,6 +63,7 @@ async fn batches_write_history_and_last_poses_and_skip_unknown_robots() {
     assert_eq!(all.len(), 1200, "chunked multi-row inserts keep every row");
     let expected = StoredPose {
         link: None,
+        camera_tilt: None,
         last_fix_ns: None,
         ..rows[0].clone()
     };
@@ -79,6 +81,48 @@ async fn batches_write_history_and_last_poses_and_skip_unknown_robots() {
     assert_eq!(
         window.iter().map(|p| p.stamp_ns).collect::<Vec<_>>(),
         [1_100, 1_101, 1_102]
+    );
+}
+
+#[tokio::test]
+async fn the_learned_camera_tilt_is_kept_with_the_last_pose_until_a_new_one_comes() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = store_with_robot(&dir).await;
+    let tilt = crate::locate::tilt::TiltState {
+        info: [4.0e6, -1.0e5, 3.0e6],
+        weighted: [1.1e3, -2.3e3],
+        frames: 417,
+        last_pose: Some([1.25, -0.5, 3.0]),
+    };
+    let with_tilt = StoredPose {
+        camera_tilt: Some(tilt),
+        ..pose("rb", 10, 1.0)
+    };
+    store.write_pose_batch(&[], &[with_tilt]).await.unwrap();
+    assert_eq!(store.last_poses().await.unwrap()[0].camera_tilt, Some(tilt));
+    // A later row without one (self-calibration off) leaves it; a new one replaces it.
+    store
+        .write_pose_batch(&[], &[pose("rb", 11, 2.0)])
+        .await
+        .unwrap();
+    let last = store.last_poses().await.unwrap().remove(0);
+    assert_eq!(
+        (last.x, last.camera_tilt),
+        (2.0, Some(tilt)),
+        "exact round trip"
+    );
+    let newer = crate::locate::tilt::TiltState {
+        frames: 418,
+        ..tilt
+    };
+    let row = StoredPose {
+        camera_tilt: Some(newer),
+        ..pose("rb", 12, 3.0)
+    };
+    store.write_pose_batch(&[], &[row]).await.unwrap();
+    assert_eq!(
+        store.last_poses().await.unwrap()[0].camera_tilt,
+        Some(newer)
     );
 }
 

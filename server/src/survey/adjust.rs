@@ -20,6 +20,9 @@ use nalgebra::{DMatrix, DVector, Matrix2, Matrix3, Matrix3xX, SMatrix, Vector2, 
 
 use super::factors::{BearingFactor, OdometryFactor, huber_weight};
 
+mod system;
+pub use system::LinearSystem;
+
 /// The unknowns and the measurements between them.
 #[derive(Debug, Clone, Default)]
 pub struct Problem {

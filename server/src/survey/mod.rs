@@ -25,6 +25,7 @@ pub mod group;
 pub mod health;
 pub mod loops;
 mod relocate;
+pub mod synthetic;
 
 #[cfg(test)]
 mod tests;
@@ -294,6 +295,16 @@ fn problem_of(
         problem.tilt_sigma_rad = params.tilt_sigma_rad;
     }
     (problem, colours, kept)
+}
+
+/// The problem the adjustment starts from for one robot's `frames` (its start the origin): the
+/// front end's keyframes and LEDs with the priors [`survey`] gives them, for benchmarks of the
+/// adjustment's solver.
+pub fn initial_problem(frames: &[SurveyFrame], params: &SurveyParams) -> adjust::Problem {
+    let known = [Some(Pose2::new(0.0, 0.0, 0.0))];
+    let track: Vec<SurveyFrame> = frames.iter().filter(|f| f.robot == 0).cloned().collect();
+    let (built, _, _) = place_robots(&[track], &known, params);
+    problem_of(&built, &known, params).0
 }
 
 /// Merges landmarks the front end mapped twice (see [`loops`]) and adjusts again, up to three

@@ -60,6 +60,8 @@ pub struct Localizer {
     tilt: TiltCalibration,
     /// The tilt correction applied to the current observation's bearings, rad.
     tilt_applied: Vector2<f64>,
+    /// Whether a stream declared its mount since this localizer was made.
+    streamed: bool,
 }
 
 impl Localizer {
@@ -100,6 +102,7 @@ impl Localizer {
             tilt_params: config.tilt_params(),
             tilt: TiltCalibration::default(),
             tilt_applied: Vector2::zeros(),
+            streamed: false,
         };
         if let Some(p) = restored {
             localizer.restore(p);
@@ -108,6 +111,9 @@ impl Localizer {
     }
 
     fn restore(&mut self, p: &StoredPose) {
+        if let Some(t) = p.camera_tilt.as_ref().and_then(TiltCalibration::from_state) {
+            self.tilt = t;
+        }
         let cov = matrix_from_row_major(&p.covariance);
         match Ekf::new(Vector3::new(p.x, p.y, p.theta), cov, self.ekf_params) {
             Ok(ekf) => {
@@ -130,16 +136,25 @@ impl Localizer {
         declared: &crate::filter::DeclaredErrors,
         frame_rate_hz: f64,
     ) {
-        if mount != self.mount && self.tilt != TiltCalibration::default() {
+        // The tilt was learned with the mount of this server's earlier streams; after a restart
+        // (restored from the store) the first stream's mount is taken as that one.
+        if self.streamed && mount != self.mount && self.tilt != TiltCalibration::default() {
             tracing::info!(robot = %self.robot_id, "camera mount changed; its learned tilt is forgotten");
             self.tilt = TiltCalibration::default();
         }
+        self.streamed = true;
         self.mount = mount;
         self.fix_errors = self.site_errors.for_robot(declared, frame_rate_hz);
         if let Some(p) = &mut self.tilt_params {
             p.rocking_sigma_rad = self.fix_errors.rocking_sigma_rad;
             p.rocking_frames = self.fix_errors.rocking_fixes;
         }
+    }
+
+    /// What the camera's self-calibration learned, to store with the last pose (self-calibration
+    /// on).
+    pub fn tilt_state(&self) -> Option<tilt::TiltState> {
+        self.tilt_params.is_some().then(|| self.tilt.state())
     }
 
     /// The camera tilt learned from the robot's fixes, when self-calibration is on.

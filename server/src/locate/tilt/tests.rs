@@ -187,3 +187,31 @@ fn two_leds_are_needed_and_leds_below_the_camera_are_left_out() {
     ];
     assert!(frame_information(&pose, &CAMERA, &low, 0.002).is_none());
 }
+
+#[test]
+fn the_state_round_trips_and_a_damaged_one_is_refused() {
+    let truth = Vector2::new(1.0e-3, -2.0e-3);
+    let params = TiltParams::default();
+    let mut cal = TiltCalibration::default();
+    for pose in drive().iter().take(40) {
+        let seen = frame(pose, &truth);
+        let zero = Vector2::zeros();
+        cal.add_frame(
+            &fix(&seen, &zero),
+            &CAMERA,
+            &samples(&seen, &zero),
+            &zero,
+            &params,
+        );
+    }
+    let back = TiltCalibration::from_state(&cal.state()).expect("a sound state");
+    assert_eq!(back, cal);
+    let mut bad = cal.state();
+    bad.info = [1.0, 2.0, 1.0];
+    assert!(
+        TiltCalibration::from_state(&bad).is_none(),
+        "not positive semi-definite"
+    );
+    bad.info = [f64::NAN, 0.0, 1.0];
+    assert!(TiltCalibration::from_state(&bad).is_none(), "not finite");
+}
