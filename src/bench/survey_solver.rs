@@ -102,13 +102,15 @@ fn one_size(n: usize, opts: &SolverOptions) -> anyhow::Result<SolverRow> {
     let (h, b) = system.dense();
     let unknowns = system.unknowns();
     let poses_first: Vec<usize> = (0..unknowns).collect();
-    let (sparse_ms, xs) = median(opts.repeat, || sparse_solve(&h, &b, &poses_first))?;
+    let sparse = Reordered::new(&h, &b, &poses_first);
+    let (sparse_ms, xs) = median(opts.repeat, || sparse.solve())?;
     let mut differences = vec![relative(&xs, &x)];
     let small = unknowns <= opts.max_dense_unknowns;
     let sparse_leds_first_ms = if small {
         let pose_unknowns = 3 * problem.poses.len();
         let leds_first: Vec<usize> = (pose_unknowns..unknowns).chain(0..pose_unknowns).collect();
-        let (ms, xl) = median(opts.repeat, || sparse_solve(&h, &b, &leds_first))?;
+        let system = Reordered::new(&h, &b, &leds_first);
+        let (ms, xl) = median(opts.repeat, || system.solve())?;
         differences.push(relative(&xl, &x));
         Some(ms)
     } else {
@@ -151,27 +153,42 @@ fn median(
     Ok((times[times.len() / 2], answer.context("no run")?))
 }
 
-/// Solves `h x = b` with nalgebra-sparse's Cholesky, the unknowns taken in `order`
-/// (`order[i]` is the original index of the i-th unknown).
-fn sparse_solve(h: &DMatrix<f64>, b: &DVector<f64>, order: &[usize]) -> Option<DVector<f64>> {
-    let n = order.len();
-    let mut coo = CooMatrix::new(n, n);
-    for (j, &oj) in order.iter().enumerate() {
-        for (i, &oi) in order.iter().enumerate() {
-            let v = h[(oi, oj)];
-            if v != 0.0 {
-                coo.push(i, j, v);
+/// `h x = b` for nalgebra-sparse, the unknowns taken in `order` (`order[i]` is the original index
+/// of the i-th unknown); built once, outside the timing.
+struct Reordered<'a> {
+    csc: CscMatrix<f64>,
+    rhs: DMatrix<f64>,
+    order: &'a [usize],
+}
+
+impl<'a> Reordered<'a> {
+    fn new(h: &DMatrix<f64>, b: &DVector<f64>, order: &'a [usize]) -> Self {
+        let n = order.len();
+        let mut coo = CooMatrix::new(n, n);
+        for (j, &oj) in order.iter().enumerate() {
+            for (i, &oi) in order.iter().enumerate() {
+                let v = h[(oi, oj)];
+                if v != 0.0 {
+                    coo.push(i, j, v);
+                }
             }
         }
+        Self {
+            csc: CscMatrix::from(&coo),
+            rhs: DMatrix::from_fn(n, 1, |i, _| b[order[i]]),
+            order,
+        }
     }
-    let csc = CscMatrix::from(&coo);
-    let rhs = DMatrix::from_fn(n, 1, |i, _| b[order[i]]);
-    let y = CscCholesky::factor(&csc).ok()?.solve(&rhs);
-    let mut x = DVector::zeros(n);
-    for (i, &oi) in order.iter().enumerate() {
-        x[oi] = y[(i, 0)];
+
+    /// Factors (symbolic and numeric) and solves, in the original order.
+    fn solve(&self) -> Option<DVector<f64>> {
+        let y = CscCholesky::factor(&self.csc).ok()?.solve(&self.rhs);
+        let mut x = DVector::zeros(self.order.len());
+        for (i, &oi) in self.order.iter().enumerate() {
+            x[oi] = y[(i, 0)];
+        }
+        Some(x)
     }
-    Some(x)
 }
 
 fn relative(x: &DVector<f64>, reference: &DVector<f64>) -> f64 {

@@ -239,3 +239,37 @@ fn a_failed_bench_prints_one_message_without_a_backtrace() {
     );
     assert!(!stderr.contains("backtrace"), "{stderr}");
 }
+
+/// `asterism bench survey-solver` on a small site: every solver gives the arrow solve's step, and
+/// the report and plot are written.
+#[test]
+fn the_survey_solver_benchmark_agrees_with_its_peers_and_writes_json_and_a_plot() {
+    use asterism::bench::survey_solver::{SolverOptions, run};
+    let dir = tempfile::tempdir().unwrap();
+    let opts = SolverOptions {
+        sizes: vec![3],
+        repeat: 1,
+        max_dense_unknowns: 4000,
+        json: Some(dir.path().join("solver.json")),
+        plot: Some(dir.path().join("solver.svg")),
+    };
+    let report = run(&opts).expect("the benchmark runs");
+    let row = &report.rows[0];
+    assert_eq!((row.landmarks, row.leds), (9, 27), "{row:?}");
+    assert!(row.dense_ms.is_some() && row.sparse_leds_first_ms.is_some());
+    assert!(row.max_relative_difference < 1e-9, "{row:?}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("solver.json")).unwrap())
+            .unwrap();
+    assert_eq!(json["rows"][0]["unknowns"], row.unknowns);
+    assert!(
+        std::fs::read_to_string(dir.path().join("solver.svg"))
+            .unwrap()
+            .contains("<svg")
+    );
+    let bad = SolverOptions {
+        sizes: vec![40],
+        ..opts
+    };
+    assert!(run(&bad).unwrap_err().to_string().contains("--sizes"));
+}

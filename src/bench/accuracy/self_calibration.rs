@@ -219,3 +219,43 @@ pub fn targets(runs: &[SelfCalibrationRun]) -> Vec<Target> {
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(name: &str, on: bool, mean_cm: f64, tilt: Option<[f64; 2]>) -> SelfCalibrationRun {
+        SelfCalibrationRun {
+            name: name.into(),
+            self_calibration: on,
+            drive_passes: 1,
+            drive_frames: 1880,
+            grid_fixes: 1300,
+            fix_mean_m: mean_cm / 100.0,
+            fix_p95_m: 0.0,
+            tilt_deg: tilt,
+            tilt_sigma_deg: None,
+            tilt_frames: None,
+            true_tilt_deg: tilt.map(|_| [-0.0573, 0.0573]),
+        }
+    }
+
+    #[test]
+    fn targets_hold_each_run_against_its_peer_and_the_tilt_against_the_truth() {
+        let runs = [
+            run("lamps off", true, 0.45, None),
+            run("lamps off", false, 0.9, None),
+            run("mount tilt only", true, 0.6, Some([-0.05, 0.08])),
+        ];
+        let t = targets(&runs);
+        assert_eq!(t.len(), 3);
+        assert!(t[0].passed && t[0].measured.contains("×0.50"), "{:?}", t[0]);
+        assert!(!t[1].passed);
+        // Worst axis: |0.0573 − 0.08| = 0.0227° > 0.02°.
+        assert!(
+            !t[2].passed && t[2].measured.starts_with("0.0227"),
+            "{:?}",
+            t[2]
+        );
+    }
+}
