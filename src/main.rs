@@ -88,7 +88,7 @@ enum Bench {
     },
     /// The survey adjustment's linear solve beside a general sparse and a dense Cholesky.
     SurveySolver {
-        /// Synthetic sites of n × n landmarks, comma-separated.
+        /// Synthetic sites of n × n landmarks (2 to 12), comma-separated.
         #[arg(long, value_delimiter = ',', default_value = "5,8,11")]
         sizes: Vec<usize>,
         /// Timed runs per solver (the median is reported).

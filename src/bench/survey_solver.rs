@@ -62,8 +62,8 @@ pub struct SolverReport {
 /// Runs the benchmark, prints the table, writes the JSON and the plot.
 pub fn run(opts: &SolverOptions) -> anyhow::Result<SolverReport> {
     anyhow::ensure!(
-        opts.sizes.iter().all(|n| (2..=20).contains(n)),
-        "--sizes must be in 2..=20"
+        opts.sizes.iter().all(|n| (2..=12).contains(n)),
+        "--sizes must be in 2..=12 (the matrix is also laid out dense: 0.5 GB at 11)"
     );
     anyhow::ensure!(
         (1..=100).contains(&opts.repeat),

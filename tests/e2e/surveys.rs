@@ -390,8 +390,25 @@ async fn map_health_reports_a_dead_a_moved_and_a_new_landmark_after_one_pass() {
             || l["status"] == "unobserved"
     });
     assert!(others_fine, "{report}");
+    let mut subscriber = Subscriber::open(&app, "map=lab&max_hz=1", None).await;
     let (status, _) = app.delete("/v1/maps/lab/health").await;
     assert_eq!(status, StatusCode::NO_CONTENT);
+    // The streams hear that the verdicts are gone.
+    let cleared = tokio::time::timeout(std::time::Duration::from_secs(5), async {
+        loop {
+            let e = subscriber.next().await;
+            if e.event == "map_health" {
+                return e.data;
+            }
+        }
+    })
+    .await
+    .expect("a map_health event after the reset");
+    assert_eq!(
+        (&cleared["died"], &cleared["moved"], &cleared["appeared"]),
+        (&json!([]), &json!([]), &json!(0)),
+        "{cleared}"
+    );
     let (_, after) = app.get("/v1/maps/lab/health").await;
     assert!(after["appeared"].as_array().unwrap().is_empty());
     app.stop().await;

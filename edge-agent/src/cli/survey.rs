@@ -26,7 +26,8 @@ pub struct SurveyArgs {
     /// An admin API key (or ASTERISM_API_KEY): starting and solving a survey change the server.
     #[arg(long, env = "ASTERISM_API_KEY", hide_env_values = true)]
     pub api_key: String,
-    /// The map to survey; default: the map the robot is registered on.
+    /// The map to survey; default: the map the robot is registered on (a robot's observations
+    /// are recorded only into surveys of its own map, so another one is refused).
     #[arg(long)]
     pub map: Option<String>,
     /// A landmark of the map whose position is known and anchors the survey (repeatable); only
@@ -36,7 +37,8 @@ pub struct SurveyArgs {
     /// Roughly how high the LEDs hang, metres (only for a new survey).
     #[arg(long)]
     pub ceiling_height_m: Option<f64>,
-    /// Solve the survey after the drive and print its summary.
+    /// Solve the survey after the drive and print its summary. Solving ends the survey's
+    /// recording for every robot: with several robots, only the last to finish solves.
     #[arg(long)]
     pub solve: bool,
     /// Apply the solved proposal as the map's new version (needs `--solve`).
@@ -92,9 +94,13 @@ pub async fn survey(
         url: args.api.clone(),
         key: args.api_key.clone(),
     };
+    let robot = &config.server.robot_id;
+    let own = robot_map(&api, robot).await?;
     let map_id = match &args.map {
-        Some(m) => m.clone(),
-        None => robot_map(&api, &config.server.robot_id).await?,
+        Some(m) if *m != own => anyhow::bail!(
+            "--map {m}: robot `{robot}` is registered on map `{own}`, and only its own map's surveys record its observations"
+        ),
+        _ => own,
     };
     let (survey_id, started) = join_or_start(&api, &map_id, args).await?;
     tracing::info!(map = %map_id, survey = %survey_id, started, "surveying");
@@ -210,6 +216,13 @@ pub fn summary(o: &SurveyOutcome) -> String {
             let r = &s["result"];
             let count = |k: &str| r[k].as_array().map_or(0, Vec::len);
             let changes = r["changes"].as_array().cloned().unwrap_or_default();
+            let names = |v: &Value| -> Vec<String> {
+                v.as_array()
+                    .into_iter()
+                    .flatten()
+                    .filter_map(|x| x.as_str().map(str::to_owned))
+                    .collect()
+            };
             let changed = |c: &str| changes.iter().filter(|x| x["change"] == c).count();
             let anchors: Vec<&str> = r["anchored_to"]
                 .as_array()
@@ -226,7 +239,7 @@ pub fn summary(o: &SurveyOutcome) -> String {
                 "solved: {} landmarks ({} LEDs) surveyed from {} robot(s), anchored to {anchor}, RMS bearing {:.2} σ, {:.2} s\n",
                 changes.len() - changed("not_seen"),
                 count("leds"),
-                s["robots"],
+                r["robots"],
                 r["rms_bearing"].as_f64().unwrap_or(f64::NAN),
                 r["solve_s"].as_f64().unwrap_or(f64::NAN),
             ));
@@ -237,6 +250,21 @@ pub fn summary(o: &SurveyOutcome) -> String {
                 changed("unchanged"),
                 changed("not_seen")
             ));
+            let unplaced = names(&r["unplaced_robots"]);
+            if !unplaced.is_empty() {
+                out.push_str(&format!(
+                    "left out (never relocalized on the map): {}\n",
+                    unplaced.join(", ")
+                ));
+            }
+            for t in r["camera_tilts"].as_array().into_iter().flatten() {
+                out.push_str(&format!(
+                    "camera tilt of {}: roll {:.3}°, pitch {:.3}°\n",
+                    t["robot"].as_str().unwrap_or("?"),
+                    t["roll_deg"].as_f64().unwrap_or(f64::NAN),
+                    t["pitch_deg"].as_f64().unwrap_or(f64::NAN),
+                ));
+            }
         }
     }
     if let Some(v) = o.applied_version {
@@ -276,8 +304,11 @@ mod tests {
     #[test]
     fn a_solved_survey_counts_its_landmarks_leds_and_changes() {
         let solved = json!({
-            "robots": 2,
+            "robots": 3,
             "result": {
+                "robots": 2,
+                "unplaced_robots": ["rb-3"],
+                "camera_tilts": [{"robot": "rb-1", "roll_deg": 0.0571, "pitch_deg": -0.05}],
                 "map": {"landmarks": [{}, {}]},
                 "leds": [{}, {}, {}, {}, {}, {}],
                 "anchored_to": ["scl-13"],
@@ -297,6 +328,8 @@ mod tests {
             lines[2],
             "changes: 1 added, 1 moved, 0 unchanged, 1 not seen"
         );
-        assert_eq!(lines[3], "applied: map lab is now version 4");
+        assert_eq!(lines[3], "left out (never relocalized on the map): rb-3");
+        assert_eq!(lines[4], "camera tilt of rb-1: roll 0.057°, pitch -0.050°");
+        assert_eq!(lines[5], "applied: map lab is now version 4");
     }
 }

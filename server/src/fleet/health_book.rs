@@ -130,8 +130,14 @@ impl HealthBook {
             .entry(map.id.clone())
             .or_insert_with(|| MapEntry::new(map.version));
         if entry.version != map.version {
-            // The map changed: evidence about its old positions no longer applies.
-            *entry = MapEntry::new(map.version);
+            // The map changed: evidence about its old positions no longer applies. The last
+            // summary stays, so the streams hear that its verdicts are gone.
+            let last = std::mem::take(&mut entry.last);
+            *entry = MapEntry {
+                fresh: true,
+                last,
+                ..MapEntry::new(map.version)
+            };
         }
         entry
             .health
@@ -144,7 +150,16 @@ impl HealthBook {
     pub fn changed_summary(&self, map: &MapSnapshot) -> Option<HealthSummary> {
         let mut maps = self.maps.lock().unwrap_or_else(|e| e.into_inner());
         let entry = maps.get_mut(&map.id)?;
-        if !std::mem::take(&mut entry.fresh) || entry.version != map.version {
+        if entry.version != map.version {
+            // The map changed since the evidence: it starts afresh, and the streams hear so.
+            let last = std::mem::take(&mut entry.last);
+            *entry = MapEntry {
+                fresh: true,
+                last,
+                ..MapEntry::new(map.version)
+            };
+        }
+        if !std::mem::take(&mut entry.fresh) {
             return None;
         }
         let report = entry.health.report(map.index.landmarks(), &self.params);
@@ -167,8 +182,18 @@ impl HealthBook {
         health.report(map.index.landmarks(), &self.params)
     }
 
-    /// Forgets the evidence of `map` (a fresh start after the site changed).
+    /// Forgets the evidence of `map` (a fresh start after the site changed); the next summary
+    /// tells the streams its verdicts are gone.
     pub fn reset(&self, map: &str) {
+        let mut maps = self.maps.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(entry) = maps.get_mut(map) {
+            entry.health = MapHealth::default();
+            entry.fresh = true;
+        }
+    }
+
+    /// Forgets `map` altogether (it was deleted).
+    pub fn remove(&self, map: &str) {
         self.maps
             .lock()
             .unwrap_or_else(|e| e.into_inner())

@@ -265,7 +265,7 @@ impl Fleet {
     /// Forgets a map (no robot may be on it).
     pub fn remove_map(&self, id: &str) {
         self.write().maps.remove(id);
-        self.health.reset(id);
+        self.health.remove(id);
     }
 
     /// Starts the actor of a robot, restoring its last pose when given.

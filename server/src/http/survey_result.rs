@@ -27,6 +27,7 @@ pub struct SurveyedLedView {
     /// 1-σ of x, y and z from the estimate's covariance, metres.
     pub sigma_m: [f64; 3],
     /// The horizontal covariance `[xx, xy, yy]`, m² (the map page draws its 2σ ellipse).
+    #[serde(default)]
     pub cov_xy_m2: [f64; 3],
     /// Bearings of it the estimate used.
     pub sightings: usize,
@@ -71,8 +72,10 @@ pub struct SurveyResultView {
     pub anchored_to: Vec<String>,
     /// Robots that recorded but never relocalized on the map the others built (no whole landmark
     /// of it seen): their frames are left out of the estimate.
+    #[serde(default)]
     pub unplaced_robots: Vec<String>,
     /// Robots whose frames the estimate used.
+    #[serde(default)]
     pub robots: usize,
     /// Each used robot's camera tilt, estimated with the map (the bearings' correction).
     #[serde(default)]

@@ -4,8 +4,9 @@
 //! Such a copy has three tells, all needed: its LEDs have the colours of the first copy's, each LED
 //! and its copy were never seen from one keyframe (two LEDs of one landmark are seen together, an
 //! LED and its copy never are), and the whole copy sits at one offset from the original (every LED
-//! of a landmark shifted alike, within `tolerance_m`). Two or more LEDs must agree on the offset:
-//! one lone LED and a same-coloured neighbour could be anything. The merged problem is adjusted
+//! of a landmark shifted alike, within `tolerance_m`). Two or more LEDs must agree on the offset —
+//! one lone LED and a same-coloured neighbour could be anything — and those that agree are merged
+//! (a copy's LEDs that were never seen twice stay as they are). The merged problem is adjusted
 //! again, and the loop is closed.
 
 use std::collections::HashSet;
@@ -54,7 +55,11 @@ pub fn copies(problem: &Problem, colours: &[u16], p: &LoopParams) -> Vec<(usize,
         // The other LEDs of the same landmark copied by the same offset.
         let mut group = vec![(a, b)];
         for &(c, d, o) in &candidates[i + 1..] {
-            let fresh = !used[c] && !used[d] && group.iter().all(|&(x, y)| x != c && y != d);
+            let fresh = !used[c]
+                && !used[d]
+                && group
+                    .iter()
+                    .all(|&(x, y)| x != c && x != d && y != c && y != d);
             let near = (problem.leds[c] - problem.leds[a]).norm() <= p.spread_m;
             if fresh && near && (o - offset).norm() <= p.tolerance_m {
                 group.push((c, d));
@@ -79,6 +84,17 @@ pub fn merge(problem: &mut Problem, colours: &[u16], pairs: &[(usize, usize)]) -
     let mut target: Vec<usize> = (0..n).collect();
     for &(keep, copy) in pairs {
         target[copy] = keep;
+    }
+    // A kept LED may itself be a copy of an earlier one: follow the chain to its end.
+    for l in 0..n {
+        let mut t = target[l];
+        for _ in 0..n {
+            if target[t] == t {
+                break;
+            }
+            t = target[t];
+        }
+        target[l] = t;
     }
     let mut renumber = vec![usize::MAX; n];
     let (mut leds, mut kept_colours) = (Vec::new(), Vec::new());
@@ -157,6 +173,43 @@ mod tests {
                 (8, 1),
                 (9, 1)
             ]
+        );
+    }
+
+    #[test]
+    fn a_landmark_mapped_three_times_ends_as_one() {
+        // The same two LEDs mapped at 0, +0.3 m and +0.6 m from keyframes that never overlap.
+        let mut p = problem(&[
+            (1.2, 1.15, &[0, 1]),
+            (1.45, 1.15, &[0, 1]),
+            (1.5, 1.15, &[4, 5]),
+            (1.75, 1.15, &[4, 5]),
+            (1.8, 1.15, &[8, 9]),
+            (2.05, 1.15, &[8, 9]),
+        ]);
+        let colours = [1, 3, 1, 3, 1, 3];
+        let mut rounds = 0;
+        let mut colours = colours.to_vec();
+        loop {
+            let pairs = copies(&p, &colours, &PARAMS);
+            if pairs.is_empty() {
+                break;
+            }
+            for &(keep, copy) in &pairs {
+                assert!(
+                    pairs
+                        .iter()
+                        .all(|&(k, c)| k != copy && c != keep || (k, c) == (keep, copy))
+                );
+            }
+            colours = merge(&mut p, &colours, &pairs);
+            rounds += 1;
+        }
+        assert_eq!((p.leds.len(), colours.as_slice()), (2, &[1u16, 3][..]));
+        assert!(rounds <= 2);
+        assert!(
+            p.bearings.iter().all(|(_, l, _)| *l < 2),
+            "every bearing on a kept LED"
         );
     }
 

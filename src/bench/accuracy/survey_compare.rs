@@ -70,25 +70,26 @@ pub(super) fn report(
     let [x, y, theta] = s.robot.start;
     let coarse = (!anchored).then(|| asterism_model::Pose2::new(x, y, theta));
     let placed = |p: &Vector3<f64>| coarse.as_ref().map_or(*p, |t| group::transform_point(t, p));
-    let pairs: Vec<(Vector3<f64>, Vector3<f64>, &str)> = leds
+    // (surveyed position, true position, true landmark, surveyed landmark).
+    let pairs: Vec<(Vector3<f64>, Vector3<f64>, &str, &str)> = leds
         .iter()
         .zip(&positions)
-        .filter_map(|((_, colour, _, _), p)| {
+        .filter_map(|((surveyed, colour, _, _), p)| {
             let q = placed(p);
             truth
                 .iter()
                 .filter(|t| t.1 == colour)
                 .min_by(|a, b| (a.2 - q).norm().total_cmp(&(b.2 - q).norm()))
-                .map(|t| (*p, t.2, t.0))
+                .map(|t| (*p, t.2, t.0, surveyed.as_str()))
         })
         .collect();
-    let frame_pairs: Vec<_> = pairs.iter().map(|(p, t, _)| (placed(p), *t)).collect();
-    let (from, to): (Vec<_>, Vec<_>) = pairs.iter().map(|(p, t, _)| (*p, *t)).unzip();
+    let frame_pairs: Vec<_> = pairs.iter().map(|(p, t, ..)| (placed(p), *t)).collect();
+    let (from, to): (Vec<_>, Vec<_>) = pairs.iter().map(|(p, t, ..)| (*p, *t)).unzip();
     let shape_pairs: Vec<_> = group::rigid_2d(&from, &to)
         .map(|fit| {
             pairs
                 .iter()
-                .map(|(p, t, _)| (group::transform_point(&fit, p), *t))
+                .map(|(p, t, ..)| (group::transform_point(&fit, p), *t))
                 .collect()
         })
         .unwrap_or_default();
@@ -99,7 +100,7 @@ pub(super) fn report(
         bearings: result["bearings"].as_u64().unwrap_or(0),
         leds: leds.len(),
         landmarks: result["map"]["landmarks"].as_array().map_or(0, |a| a.len()),
-        landmarks_whole: whole(&leds, &pairs, doc),
+        landmarks_whole: whole(&pairs, doc),
         true_landmarks: doc.landmarks.len(),
         true_leds: doc.landmarks.iter().map(|l| l.leds.len()).sum(),
         rms_frame_m: rms(&frame_pairs),
@@ -113,14 +114,10 @@ pub(super) fn report(
 }
 
 /// True landmarks whose LEDs each were paired once, all from one surveyed landmark.
-fn whole(
-    leds: &[(String, String, Vector3<f64>, f64)],
-    pairs: &[(Vector3<f64>, Vector3<f64>, &str)],
-    doc: &MapDocument,
-) -> usize {
+fn whole(pairs: &[(Vector3<f64>, Vector3<f64>, &str, &str)], doc: &MapDocument) -> usize {
     let mut by_truth: std::collections::HashMap<&str, Vec<&str>> = std::collections::HashMap::new();
-    for ((surveyed, ..), (_, _, truth)) in leds.iter().zip(pairs) {
-        by_truth.entry(truth).or_default().push(surveyed.as_str());
+    for (_, _, truth, surveyed) in pairs {
+        by_truth.entry(truth).or_default().push(surveyed);
     }
     by_truth
         .iter()

@@ -72,13 +72,16 @@ impl Localizer {
             self.mount.offset_m.z,
         );
         if let Some(fix) = &id.combined {
-            self.learn_tilt(index, &id.sightings, &fix.pose, map.survey_sigma_m);
             // The solver's covariance knows only the centroid noise: add what it does not see.
             let d = self.ceiling_height_m.unwrap_or(0.0);
             let errors = self.fix_errors.with_survey(map.survey_sigma_m);
             self.fix = Some((fix.pose, errors.single(&fix.cov, d, fix.leds)));
             let fused = errors.for_filter(&fix.cov, d, fix.leds);
-            self.apply_fix(fix.pose, fused, stamp_ns);
+            // Only a fix the filter took teaches the camera's tilt: a gated one may be a
+            // misidentification.
+            if self.apply_fix(fix.pose, fused, stamp_ns) {
+                self.learn_tilt(index, &id.sightings, &fix.pose, map.survey_sigma_m);
+            }
         }
         // Lone LEDs are not part of the combined fix: each updates the
         // filter through its bearing (gated inside the EKF).
@@ -157,7 +160,8 @@ impl Localizer {
             .add_frame(pose, &camera, &samples, &self.tilt_applied, &params);
     }
 
-    fn apply_fix(&mut self, z: Vector3<f64>, r: Matrix3<f64>, stamp_ns: i64) {
+    /// Fuses (or starts the filter with) a fix; true when the filter accepted it as an update.
+    fn apply_fix(&mut self, z: Vector3<f64>, r: Matrix3<f64>, stamp_ns: i64) -> bool {
         let Some(ekf) = &mut self.ekf else {
             match Ekf::new(z, r, self.ekf_params) {
                 Ok(ekf) => {
@@ -169,13 +173,14 @@ impl Localizer {
                     tracing::debug!(robot = %self.robot_id, error = %e, "fix unusable for initialization")
                 }
             }
-            return;
+            return false;
         };
         match ekf.update_pose(&z, &r) {
             UpdateOutcome::Accepted { .. } => {
                 self.tally.fixes_accepted += 1;
                 self.reloc.on_accepted_fix();
                 self.last_fix_ns = Some(stamp_ns);
+                return true;
             }
             UpdateOutcome::Gated { mahalanobis2 } => {
                 self.tally.fixes_gated += 1;
@@ -183,7 +188,7 @@ impl Localizer {
                 if let Some((x, p)) = self.reloc.on_gated_fix(&z, &r) {
                     if let Err(e) = ekf.reset(x, p) {
                         tracing::warn!(robot = %self.robot_id, error = %e, "relocalization failed");
-                        return;
+                        return false;
                     }
                     self.last_fix_ns = Some(stamp_ns);
                     self.tally.relocalizations += 1;
@@ -195,5 +200,6 @@ impl Localizer {
                 tracing::debug!(robot = %self.robot_id, %reason, "landmark fix rejected");
             }
         }
+        false
     }
 }
