@@ -94,6 +94,18 @@ fn rms(pairs: &[(Vector3<f64>, Vector3<f64>)]) -> f64 {
         .sqrt()
 }
 
+/// RMS error of the (surveyed, installed) pairs after the planar fit onto the truth (the map's
+/// shape) and as they are (the map's frame), m.
+fn shape_and_frame_rms(pairs: &[(Vector3<f64>, Vector3<f64>)]) -> (f64, f64) {
+    let (from, to): (Vec<_>, Vec<_>) = pairs.iter().copied().unzip();
+    let fit = group::rigid_2d(&from, &to).unwrap();
+    let aligned: Vec<_> = pairs
+        .iter()
+        .map(|(a, b)| (group::transform_point(&fit, a), *b))
+        .collect();
+    (rms(&aligned), rms(pairs))
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_survey_records_a_drive_solves_it_and_applies_it_as_a_new_version() {
     let app = spawn_app().await;
@@ -167,13 +179,7 @@ async fn a_survey_records_a_drive_solves_it_and_applies_it_as_a_new_version() {
     // rocking and the camera's 0.2 % focal-length error are what is left, which only a tilt per
     // keyframe and self-calibration would remove. In the reference's frame it is as good as one
     // 20 cm landmark fixes the heading (±0.01 rad at σ 2 mm per LED: centimetres at 3 m).
-    let (from, to): (Vec<_>, Vec<_>) = pairs.iter().copied().unzip();
-    let fit = group::rigid_2d(&from, &to).unwrap();
-    let aligned: Vec<_> = pairs
-        .iter()
-        .map(|(a, b)| (group::transform_point(&fit, a), *b))
-        .collect();
-    let (shape, anchored) = (rms(&aligned), rms(&pairs));
+    let (shape, anchored) = shape_and_frame_rms(&pairs);
     eprintln!(
         "survey: LED RMS error {:.1} mm (shape) / {:.1} mm (reference frame) over 75 LEDs, {} keyframes, {} bearings, solved in {:.2} s",
         shape * 1e3,
@@ -256,13 +262,7 @@ async fn two_robots_survey_overlapping_parts_of_the_lab_into_one_map() {
     );
     let pairs = led_pairs(result, &s);
     assert_eq!(pairs.len(), 75, "every LED once");
-    let (from, to): (Vec<_>, Vec<_>) = pairs.iter().copied().unzip();
-    let fit = group::rigid_2d(&from, &to).unwrap();
-    let aligned: Vec<_> = pairs
-        .iter()
-        .map(|(a, b)| (group::transform_point(&fit, a), *b))
-        .collect();
-    let (shape, anchored) = (rms(&aligned), rms(&pairs));
+    let (shape, anchored) = shape_and_frame_rms(&pairs);
     eprintln!(
         "two-robot survey: LED RMS error {:.1} mm (shape) / {:.1} mm (reference frame) over 75 LEDs, {} + {} frames, {} keyframes, {} bearings, solved in {:.2} s",
         shape * 1e3,

@@ -41,7 +41,8 @@ pub struct HealthSummary {
 }
 
 impl HealthSummary {
-    fn of(version: i64, report: &(Vec<LandmarkHealth>, Vec<Appeared>)) -> Self {
+    /// The summary of a report of map version `version`.
+    pub fn of(version: i64, report: &(Vec<LandmarkHealth>, Vec<Appeared>)) -> Self {
         let mut s = Self {
             version,
             appeared: report.1.len(),

@@ -10,8 +10,8 @@ use axum::response::{IntoResponse, Response};
 use super::AppState;
 use crate::error::ApiError;
 use crate::fleet::ConnectionState;
+use crate::fleet::health_book::HealthSummary;
 use crate::metrics::{MapLabel, MapStatus, Metrics, State as StateLabel};
-use crate::survey::health::Verdict;
 
 /// The media type of the OpenMetrics exposition.
 const OPENMETRICS: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
@@ -65,16 +65,9 @@ fn map_health(state: &AppState, m: &Metrics) {
     m.map_landmarks.clear();
     m.map_appeared.clear();
     for map in state.fleet.map_snapshots() {
-        let (landmarks, appeared) = state.fleet.health().report(&map);
-        let mut counts = [0i64; 4];
-        for l in &landmarks {
-            counts[match l.verdict {
-                Verdict::Ok => 0,
-                Verdict::Died => 1,
-                Verdict::Moved(_) => 2,
-                Verdict::Unobserved => 3,
-            }] += 1;
-        }
+        let h = HealthSummary::of(map.version, &state.fleet.health().report(&map));
+        let count = |n: usize| i64::try_from(n).unwrap_or(i64::MAX);
+        let counts = [h.ok, h.died.len(), h.moved.len(), h.unobserved];
         for (status, n) in ["ok", "died", "moved", "unobserved"]
             .into_iter()
             .zip(counts)
@@ -83,14 +76,12 @@ fn map_health(state: &AppState, m: &Metrics) {
                 map: map.id.clone(),
                 status,
             };
-            m.map_landmarks.get_or_create(&label).set(n);
+            m.map_landmarks.get_or_create(&label).set(count(n));
         }
         let label = MapLabel {
             map: map.id.clone(),
         };
-        m.map_appeared
-            .get_or_create(&label)
-            .set(i64::try_from(appeared.len()).unwrap_or(i64::MAX));
+        m.map_appeared.get_or_create(&label).set(count(h.appeared));
     }
 }
 

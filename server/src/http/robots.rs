@@ -75,10 +75,11 @@ struct CameraTiltView {
 
 impl CameraTiltView {
     fn new(e: &crate::locate::tilt::TiltEstimate) -> Self {
+        let ([roll_deg, pitch_deg], sigma_deg) = crate::locate::tilt::degrees(&e.tilt_rad, &e.cov);
         Self {
-            roll_deg: e.tilt_rad.x.to_degrees(),
-            pitch_deg: e.tilt_rad.y.to_degrees(),
-            sigma_deg: [0, 1].map(|i| e.cov[(i, i)].max(0.0).sqrt().to_degrees()),
+            roll_deg,
+            pitch_deg,
+            sigma_deg,
             frames: e.frames,
         }
     }

@@ -278,11 +278,14 @@ pub fn proposal(
             .iter()
             .enumerate()
             .filter(|(r, _)| !survey.unplaced_robots.contains(r))
-            .map(|(r, (t, cov))| SurveyedTiltView {
-                robot: robots.get(r).cloned().unwrap_or_else(|| format!("#{r}")),
-                roll_deg: t.x.to_degrees(),
-                pitch_deg: t.y.to_degrees(),
-                sigma_deg: [0, 1].map(|i| cov[(i, i)].max(0.0).sqrt().to_degrees()),
+            .map(|(r, (t, cov))| {
+                let ([roll_deg, pitch_deg], sigma_deg) = crate::locate::tilt::degrees(t, cov);
+                SurveyedTiltView {
+                    robot: robots.get(r).cloned().unwrap_or_else(|| format!("#{r}")),
+                    roll_deg,
+                    pitch_deg,
+                    sigma_deg,
+                }
             })
             .collect(),
         keyframes: survey.poses.len(),

@@ -105,9 +105,22 @@ pub struct TiltCalibration {
     last_pose: Option<Vector3<f64>>,
 }
 
+/// The rotation of the tilt correction `tilt_rad` (about base x, then y), radians.
+pub fn rotation(tilt_rad: &Vector2<f64>) -> Rotation3<f64> {
+    Rotation3::from_euler_angles(tilt_rad.x, tilt_rad.y, 0.0)
+}
+
 /// Turns `bearing` (base frame) by the tilt correction `tilt_rad` (about x, then y), radians.
 pub fn corrected(bearing: &Vector3<f64>, tilt_rad: &Vector2<f64>) -> Vector3<f64> {
-    Rotation3::from_euler_angles(tilt_rad.x, tilt_rad.y, 0.0) * bearing
+    rotation(tilt_rad) * bearing
+}
+
+/// A tilt (rad) and its covariance (rad²) in degrees: (roll, pitch) and their 1-σ.
+pub fn degrees(tilt_rad: &Vector2<f64>, cov: &Matrix2<f64>) -> ([f64; 2], [f64; 2]) {
+    (
+        [tilt_rad.x.to_degrees(), tilt_rad.y.to_degrees()],
+        [0, 1].map(|i| cov[(i, i)].max(0.0).sqrt().to_degrees()),
+    )
 }
 
 impl TiltCalibration {

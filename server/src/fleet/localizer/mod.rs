@@ -211,6 +211,7 @@ impl Localizer {
         self.tilt_applied = self
             .tilt_estimate()
             .map_or(Vector2::zeros(), |e| e.tilt_rad);
+        let turn = tilt::rotation(&self.tilt_applied);
         for (i, led) in obs.leds.iter().enumerate() {
             let Some(&colour) = map.palette.get(&led.colour) else {
                 return Err(ObsError::new(
@@ -220,7 +221,7 @@ impl Localizer {
                 ));
             };
             self.detections.push(Detection {
-                bearing: tilt::corrected(&led.bearing, &self.tilt_applied),
+                bearing: turn * led.bearing,
                 colour,
                 area_px: led.area_px,
                 sigma_rad: led.sigma_rad,
