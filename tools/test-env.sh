@@ -2,7 +2,8 @@
 # Sets up everything the tests need beyond the Rust toolchain, on a fresh Debian or Ubuntu machine:
 # - Debian packages, installed with apt-get when missing (as root, or through sudo):
 #   chromium and chromium-driver (the live map page's browser test), mosquitto (VDA 5050 over MQTT),
-#   systemd (systemd-analyze verifies deploy/), python3-venv;
+#   systemd (systemd-analyze verifies deploy/), python3-venv, postgresql (the PostgreSQL store and the
+#   two-server failover tests start clusters of their own through tools/postgres.sh);
 # - the Python environment under target/py (tools/python-env.sh: OpenCV peer, schemathesis,
 #   openapi-spec-validator, prometheus_client, jsonschema).
 # The tests start and stop their own services on free ports; nothing is left running.
@@ -15,6 +16,7 @@ command -v chromium >/dev/null 2>&1 || missing="$missing chromium"
 command -v chromedriver >/dev/null 2>&1 || missing="$missing chromium-driver"
 { [ -x /usr/sbin/mosquitto ] || command -v mosquitto >/dev/null 2>&1; } || missing="$missing mosquitto"
 command -v systemd-analyze >/dev/null 2>&1 || missing="$missing systemd"
+ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || missing="$missing postgresql"
 if [ -n "$missing" ]; then
   if [ "$(id -u)" -eq 0 ]; then
     sudo=""

@@ -70,7 +70,7 @@ impl Store {
     /// Stores a new key; `Exists` if the id or hash is taken.
     pub async fn insert_key(&self, key: &ApiKeyRecord) -> Result<(), StoreError> {
         let res = sqlx::query(
-            "INSERT INTO api_keys (id, role, key_hash, created_ns) VALUES (?, ?, ?, ?)",
+            "INSERT INTO api_keys (id, role, key_hash, created_ns) VALUES ($1, $2, $3, $4)",
         )
         .bind(&key.id)
         .bind(key.role.as_str())
@@ -89,7 +89,7 @@ impl Store {
         // One statement, so two concurrent deletes cannot remove the last
         // two admin keys.
         let done = sqlx::query(
-            "DELETE FROM api_keys WHERE id = ? AND (role <> 'admin' OR \
+            "DELETE FROM api_keys WHERE id = $1 AND (role <> 'admin' OR \
              (SELECT COUNT(*) FROM api_keys WHERE role = 'admin') > 1)",
         )
         .bind(id)
@@ -98,7 +98,7 @@ impl Store {
         if done.rows_affected() == 1 {
             return Ok(());
         }
-        let exists: Option<String> = sqlx::query_scalar("SELECT id FROM api_keys WHERE id = ?")
+        let exists: Option<String> = sqlx::query_scalar("SELECT id FROM api_keys WHERE id = $1")
             .bind(id)
             .fetch_optional(&self.pool)
             .await?;

@@ -39,7 +39,7 @@ impl Store {
     /// Loads one map document.
     pub async fn get_map(&self, id: &str) -> Result<Option<MapRecord>, sqlx::Error> {
         let Some(row) =
-            sqlx::query("SELECT name, palette, max_led_spread_m, survey_sigma_m, version FROM maps WHERE id = ?")
+            sqlx::query("SELECT name, palette, max_led_spread_m, survey_sigma_m, version FROM maps WHERE id = $1")
                 .bind(id)
                 .fetch_optional(&self.pool)
                 .await?
@@ -52,7 +52,7 @@ impl Store {
         let leds = sqlx::query(
             "SELECT l.id AS lid, d.colour, d.x, d.y, d.z FROM landmarks l \
              JOIN leds d ON d.map_id = l.map_id AND d.landmark_id = l.id \
-             WHERE l.map_id = ? ORDER BY l.ordinal, d.ordinal",
+             WHERE l.map_id = $1 ORDER BY l.ordinal, d.ordinal",
         )
         .bind(id)
         .fetch_all(&self.pool)
@@ -102,7 +102,7 @@ impl Store {
         let palette = serde_json::to_string(&doc.palette).unwrap_or_else(|_| "[]".into());
         let res = sqlx::query(
             "INSERT INTO maps (id, name, palette, max_led_spread_m, survey_sigma_m, version, \
-             created_ns, updated_ns) VALUES (?, ?, ?, ?, ?, 1, ?, ?)",
+             created_ns, updated_ns) VALUES ($1, $2, $3, $4, $5, 1, $6, $7)",
         )
         .bind(&doc.id)
         .bind(&doc.name)
@@ -142,7 +142,7 @@ impl Store {
     ) -> Result<i64, StoreError> {
         let mut tx = self.writer.begin().await?;
         let version: Option<i64> = sqlx::query_scalar(
-            "UPDATE maps SET version = version + 1, updated_ns = ? WHERE id = ? RETURNING version",
+            "UPDATE maps SET version = version + 1, updated_ns = $1 WHERE id = $2 RETURNING version",
         )
         .bind(now_ns())
         .bind(map_id)
@@ -152,7 +152,7 @@ impl Store {
         match edit {
             LandmarkEdit::Add(landmark) => {
                 let res = sqlx::query(
-                    "INSERT INTO landmarks (map_id, id, ordinal) VALUES (?, ?,                      (SELECT COALESCE(MAX(ordinal), -1) + 1 FROM landmarks WHERE map_id = ?))",
+                    "INSERT INTO landmarks (map_id, id, ordinal) VALUES ($1, $2,                      (SELECT COALESCE(MAX(ordinal), -1) + 1 FROM landmarks WHERE map_id = $3))",
                 )
                 .bind(map_id)
                 .bind(&landmark.id)
@@ -166,7 +166,7 @@ impl Store {
                 insert_leds(&mut tx, map_id, std::slice::from_ref(landmark)).await?;
             }
             LandmarkEdit::Replace(landmark) => {
-                let done = sqlx::query("DELETE FROM leds WHERE map_id = ? AND landmark_id = ?")
+                let done = sqlx::query("DELETE FROM leds WHERE map_id = $1 AND landmark_id = $2")
                     .bind(map_id)
                     .bind(&landmark.id)
                     .execute(&mut *tx)
@@ -177,7 +177,7 @@ impl Store {
                 insert_leds(&mut tx, map_id, std::slice::from_ref(landmark)).await?;
             }
             LandmarkEdit::Delete(id) => {
-                let done = sqlx::query("DELETE FROM landmarks WHERE map_id = ? AND id = ?")
+                let done = sqlx::query("DELETE FROM landmarks WHERE map_id = $1 AND id = $2")
                     .bind(map_id)
                     .bind(id)
                     .execute(&mut *tx)
@@ -193,12 +193,10 @@ impl Store {
 
     /// Deletes a map; `InUse` while robots are assigned to it.
     pub async fn delete_map(&self, id: &str) -> Result<(), StoreError> {
-        // IMMEDIATE: the transaction reads before it writes, and SQLite refuses a deferred
-        // transaction's upgrade to a writer at once ("database is locked") when another writer
-        // came first, whatever the busy timeout; taking the write lock up front waits for it.
-        let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
+        // The transaction reads before it writes (see `begin_write`).
+        let mut tx = self.begin_write().await?;
         let robots: Vec<String> =
-            sqlx::query_scalar("SELECT id FROM robots WHERE map_id = ? ORDER BY id LIMIT 5")
+            sqlx::query_scalar("SELECT id FROM robots WHERE map_id = $1 ORDER BY id LIMIT 5")
                 .bind(id)
                 .fetch_all(&mut *tx)
                 .await?;
@@ -208,7 +206,7 @@ impl Store {
                 robots.join(", ")
             )));
         }
-        let done = sqlx::query("DELETE FROM maps WHERE id = ?")
+        let done = sqlx::query("DELETE FROM maps WHERE id = $1")
             .bind(id)
             .execute(&mut *tx)
             .await?;
@@ -223,13 +221,13 @@ impl Store {
 /// Replaces the map `doc.id` whole inside the transaction `tx`; `NotFound` if there is none.
 /// Returns the new version.
 pub(super) async fn replace_in(
-    tx: &mut sqlx::SqliteConnection,
+    tx: &mut sqlx::AnyConnection,
     doc: &MapDocument,
 ) -> Result<i64, StoreError> {
     let palette = serde_json::to_string(&doc.palette).unwrap_or_else(|_| "[]".into());
     let version: Option<i64> = sqlx::query_scalar(
-        "UPDATE maps SET name = ?, palette = ?, max_led_spread_m = ?, survey_sigma_m = ?, \
-         version = version + 1, updated_ns = ? WHERE id = ? RETURNING version",
+        "UPDATE maps SET name = $1, palette = $2, max_led_spread_m = $3, survey_sigma_m = $4, \
+         version = version + 1, updated_ns = $5 WHERE id = $6 RETURNING version",
     )
     .bind(&doc.name)
     .bind(palette)
@@ -240,7 +238,7 @@ pub(super) async fn replace_in(
     .fetch_optional(&mut *tx)
     .await?;
     let version = version.ok_or(StoreError::NotFound)?;
-    sqlx::query("DELETE FROM landmarks WHERE map_id = ?")
+    sqlx::query("DELETE FROM landmarks WHERE map_id = $1")
         .bind(&doc.id)
         .execute(&mut *tx)
         .await?;
@@ -261,25 +259,29 @@ pub enum LandmarkEdit<'a> {
 
 /// Inserts landmarks and their LEDs with multi-row inserts.
 async fn insert_landmarks(
-    tx: &mut sqlx::SqliteConnection,
+    tx: &mut sqlx::AnyConnection,
     map_id: &str,
     landmarks: &[Landmark],
 ) -> Result<(), sqlx::Error> {
-    // SQLite allows 32,766 bound parameters per statement; stay well below.
+    // SQLite allows 32,766 bound parameters per statement, PostgreSQL 65,535; stay well below.
     let ordered: Vec<(i64, &Landmark)> = (0i64..).zip(landmarks.iter()).collect();
     for chunk in ordered.chunks(1000) {
-        let mut qb = sqlx::QueryBuilder::new("INSERT INTO landmarks (map_id, id, ordinal) ");
-        qb.push_values(chunk.iter(), |mut b, (ordinal, l)| {
-            b.push_bind(map_id).push_bind(&l.id).push_bind(*ordinal);
-        });
-        qb.build().execute(&mut *tx).await?;
+        let sql = format!(
+            "INSERT INTO landmarks (map_id, id, ordinal) {}",
+            super::sql::values(chunk.len(), 3)
+        );
+        let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
+        for (ordinal, l) in chunk {
+            q = q.bind(map_id).bind(&l.id).bind(*ordinal);
+        }
+        q.execute(&mut *tx).await?;
     }
     insert_leds(tx, map_id, landmarks).await
 }
 
 /// Inserts the LEDs of `landmarks` (whose rows exist) with multi-row inserts.
 async fn insert_leds(
-    tx: &mut sqlx::SqliteConnection,
+    tx: &mut sqlx::AnyConnection,
     map_id: &str,
     landmarks: &[Landmark],
 ) -> Result<(), sqlx::Error> {
@@ -293,19 +295,22 @@ async fn insert_leds(
         })
         .collect();
     for chunk in leds.chunks(1000) {
-        let mut qb = sqlx::QueryBuilder::new(
-            "INSERT INTO leds (map_id, landmark_id, ordinal, colour, x, y, z) ",
+        let sql = format!(
+            "INSERT INTO leds (map_id, landmark_id, ordinal, colour, x, y, z) {}",
+            super::sql::values(chunk.len(), 7)
         );
-        qb.push_values(chunk.iter(), |mut b, (lid, j, d)| {
-            b.push_bind(map_id)
-                .push_bind(*lid)
-                .push_bind(i64::try_from(*j).unwrap_or(0))
-                .push_bind(&d.colour)
-                .push_bind(d.x)
-                .push_bind(d.y)
-                .push_bind(d.z);
-        });
-        qb.build().execute(&mut *tx).await?;
+        let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
+        for (lid, j, d) in chunk {
+            q = q
+                .bind(map_id)
+                .bind(*lid)
+                .bind(i64::try_from(*j).unwrap_or(0))
+                .bind(&d.colour)
+                .bind(d.x)
+                .bind(d.y)
+                .bind(d.z);
+        }
+        q.execute(&mut *tx).await?;
     }
     Ok(())
 }

@@ -1,26 +1,36 @@
-//! SQLite storage through sqlx: maps, robots, API keys, last poses, pose
-//! history, places and vocabularies. Migrations in `migrations/` are embedded and applied at start; the
-//! database runs in WAL mode so readers never block the history writer.
+//! Storage through sqlx's runtime-generic driver: maps, robots, API keys, last poses, pose
+//! history, places, vocabularies, surveys and the servers' robot leases, on an embedded SQLite
+//! file (the default: one server per site) or on PostgreSQL (several servers sharing one
+//! database, see `docs/scaling.md`). Every query is written once, in the SQL both engines speak
+//! (`$N` parameters, `ON CONFLICT`, `RETURNING`); the migrations differ only in column types
+//! (`migrations/sqlite/`, `migrations/postgres/`) and are embedded and applied at start. SQLite
+//! runs in WAL mode so readers never block the history writer.
 //!
 //! Nothing here is on the per-observation path: robot actors keep their state
 //! in memory and the history writer batches rows (see `fleet::history`).
 
 mod keys;
+mod leases;
+mod location;
 mod maps;
 mod places;
 mod poses;
 mod robots;
+#[cfg(any(test, feature = "test-support"))]
+pub mod scratch;
+mod sql;
 mod surveys;
 
 use std::path::Path;
-use std::str::FromStr;
 use std::time::Duration;
 
 use anyhow::Context;
-use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
-use sqlx::{Row, SqlitePool};
+use sqlx::any::AnyPoolOptions;
+use sqlx::{AnyPool, Executor, Row};
 
 pub use keys::{ApiKeyRecord, Role};
+pub use leases::{Acquired, LeaseRecord, ServerRecord};
+pub use location::{Engine, Location};
 pub use maps::{LandmarkEdit, MapRecord};
 pub use places::{PlaceRecord, SampleRecord};
 pub use poses::{HistoryCursor, LinkState, StoredPose};
@@ -33,10 +43,14 @@ pub use surveys::{SurveyCounts, SurveyFrameRow, SurveyRecord};
 /// Every write goes through one connection of its own, so writers queue in arrival order on
 /// the pool's fair semaphore instead of meeting SQLite's write lock, whose busy handler makes
 /// a loser sleep in growing steps of up to 100 ms (the tail latency of concurrent map edits).
+/// PostgreSQL keeps the same shape, so a server's writes stay in the order it made them.
 #[derive(Clone, Debug)]
 pub struct Store {
-    pool: SqlitePool,
-    writer: SqlitePool,
+    pool: AnyPool,
+    writer: AnyPool,
+    engine: Engine,
+    /// The writes that only the lease holder may make (see [`Store::fence_owner`]).
+    fence: Option<std::sync::Arc<str>>,
 }
 
 /// Read connections.
@@ -47,6 +61,9 @@ const BACKSTOP_CHECKPOINT_PAGES: u32 = 16_384;
 
 /// Time between the background checkpoints.
 const CHECKPOINT_PERIOD: Duration = Duration::from_secs(1);
+
+/// How long a connection attempt to PostgreSQL may take.
+const CONNECT_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// Failures of write operations that callers turn into 404/409 answers.
 #[derive(Debug, thiserror::Error)]
@@ -66,54 +83,89 @@ pub enum StoreError {
 }
 
 impl Store {
-    /// Opens (creating it if missing, readable by its owner only) the SQLite file at `path` and
-    /// applies the migrations.
-    pub async fn open(path: &Path) -> anyhow::Result<Self> {
-        create_private(path)?;
-        let url = format!("sqlite://{}", path.display());
-        let options = SqliteConnectOptions::from_str(&url)
-            .with_context(|| format!("database path {}", path.display()))?
-            .create_if_missing(true)
-            .journal_mode(SqliteJournalMode::Wal)
-            .synchronous(SqliteSynchronous::Normal)
-            .foreign_keys(true)
-            .busy_timeout(Duration::from_secs(5))
-            // Checkpoints run beside the writer (`spawn_checkpointer`); a commit runs one itself
-            // only when the WAL outgrows this many pages (4 KiB each), should those fall behind.
-            .pragma("wal_autocheckpoint", BACKSTOP_CHECKPOINT_PAGES.to_string());
-        let writer = SqlitePoolOptions::new()
-            .max_connections(1)
-            .connect_with(options.clone())
+    /// Opens the database at `location` — a SQLite file path (created if missing, readable by its
+    /// owner only), a `sqlite://` URL or a `postgres://` URL — and applies the migrations.
+    pub async fn open(location: &Path) -> anyhow::Result<Self> {
+        Self::connect(&Location::parse(location)?).await
+    }
+
+    /// Opens the database at `location` and applies the migrations.
+    pub async fn connect(location: &Location) -> anyhow::Result<Self> {
+        sqlx::any::install_default_drivers();
+        let (url, engine) = match location {
+            Location::Sqlite(path) => {
+                create_private(path)?;
+                (format!("sqlite://{}", path.display()), Engine::Sqlite)
+            }
+            Location::Postgres(url) => (url.clone(), Engine::Postgres),
+        };
+        let shown = location.to_string();
+        let writer = pool_options(engine, 1)
+            .connect(&url)
             .await
-            .with_context(|| format!("opening database {}", path.display()))?;
-        sqlx::migrate!("../migrations")
-            .run(&writer)
+            .with_context(|| format!("opening database {shown}"))?;
+        let migrated = match engine {
+            Engine::Sqlite => sqlx::migrate!("../migrations/sqlite").run(&writer).await,
+            Engine::Postgres => sqlx::migrate!("../migrations/postgres").run(&writer).await,
+        };
+        migrated.context("applying database migrations")?;
+        let pool = pool_options(engine, READERS)
+            .connect(&url)
             .await
-            .context("applying database migrations")?;
-        let pool = SqlitePoolOptions::new()
-            .max_connections(READERS)
-            .connect_with(options)
-            .await
-            .with_context(|| format!("opening database {}", path.display()))?;
-        Ok(Self { pool, writer })
+            .with_context(|| format!("opening database {shown}"))?;
+        Ok(Self {
+            pool,
+            writer,
+            engine,
+            fence: None,
+        })
+    }
+
+    /// Which engine this store runs on.
+    pub fn engine(&self) -> Engine {
+        self.engine
+    }
+
+    /// From now on, writes of robots' last poses land only while server `owner` holds the
+    /// robot's lease, so a server that lost a robot to another cannot overwrite the newer state
+    /// with its own older one (several servers on one database).
+    pub fn fence_owner(mut self, owner: &str) -> Self {
+        self.fence = Some(owner.into());
+        self
+    }
+
+    /// Begins a write transaction. SQLite's is IMMEDIATE: a transaction that reads before it
+    /// writes would otherwise be refused its upgrade to a writer at once ("database is locked")
+    /// when another writer came first, whatever the busy timeout.
+    async fn begin_write(&self) -> Result<sqlx::Transaction<'static, sqlx::Any>, sqlx::Error> {
+        match self.engine {
+            Engine::Sqlite => self.writer.begin_with("BEGIN IMMEDIATE").await,
+            Engine::Postgres => self.writer.begin().await,
+        }
     }
 
     /// Copies the WAL's committed pages into the database file without waiting for readers or
     /// the writer (SQLite's PASSIVE checkpoint), on a read connection. A checkpoint run by the
     /// committing writer, as SQLite does by default every 1,000 pages, holds that commit and
     /// every write queued behind it for tens of milliseconds. Returns the WAL's pages and how
-    /// many of them are in the database file now.
+    /// many of them are in the database file now; PostgreSQL checkpoints by itself (0, 0).
     pub async fn checkpoint(&self) -> Result<(i64, i64), sqlx::Error> {
+        if self.engine != Engine::Sqlite {
+            return Ok((0, 0));
+        }
         let row = sqlx::query("PRAGMA wal_checkpoint(PASSIVE)")
             .fetch_one(&self.pool)
             .await?;
         Ok((row.try_get(1)?, row.try_get(2)?))
     }
 
-    /// Runs [`Store::checkpoint`] every second until the store closes.
+    /// Runs [`Store::checkpoint`] every second until the store closes (SQLite only).
     pub fn spawn_checkpointer(&self) -> tokio::task::JoinHandle<()> {
         let store = self.clone();
         tokio::spawn(async move {
+            if store.engine != Engine::Sqlite {
+                return;
+            }
             let mut every = tokio::time::interval(CHECKPOINT_PERIOD);
             every.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
             loop {
@@ -144,6 +196,29 @@ impl Store {
     }
 }
 
+/// A pool of at most `connections` connections to `engine`; SQLite's get WAL mode, NORMAL
+/// synchronous, foreign keys, a 5 s busy timeout and the backstop checkpoint size at connect.
+fn pool_options(engine: Engine, connections: u32) -> AnyPoolOptions {
+    let options = AnyPoolOptions::new()
+        .max_connections(connections)
+        .acquire_timeout(CONNECT_TIMEOUT);
+    match engine {
+        Engine::Postgres => options,
+        Engine::Sqlite => options.after_connect(|conn, _| {
+            Box::pin(async move {
+                // Checkpoints run beside the writer (`spawn_checkpointer`); a commit runs one
+                // itself only when the WAL outgrows this many pages (4 KiB each).
+                let pragmas = format!(
+                    "PRAGMA journal_mode = WAL; PRAGMA synchronous = NORMAL; \
+                     PRAGMA foreign_keys = ON; PRAGMA busy_timeout = 5000; \
+                     PRAGMA wal_autocheckpoint = {BACKSTOP_CHECKPOINT_PAGES};"
+                );
+                conn.execute(sqlx::AssertSqlSafe(pragmas)).await.map(drop)
+            })
+        }),
+    }
+}
+
 /// Creates an empty database file at `path` with mode 0600 when there is none: it holds key and
 /// token hashes and every robot's history, so other users of the machine must not read it
 /// (SQLite gives its `-wal` and `-shm` files the same mode).
@@ -161,10 +236,16 @@ fn create_private(path: &Path) -> anyhow::Result<()> {
 
 /// Why the database cannot write, when `e` is a storage fault rather than a bug: SQLite's
 /// `SQLITE_FULL`, `SQLITE_READONLY`, `SQLITE_IOERR`, `SQLITE_CANTOPEN` (and their extended codes,
-/// whose low byte is the primary code), or an I/O error of the driver.
+/// whose low byte is the primary code), PostgreSQL's insufficient-resources (`53…`), read-only
+/// (`25006`), system-error (`58…`) and connection (`08…`) classes, an I/O error of the driver or a
+/// pool that cannot reach the database.
 pub fn storage_fault(e: &sqlx::Error) -> Option<&'static str> {
     match e {
         sqlx::Error::Io(_) => Some("an I/O error"),
+        sqlx::Error::PoolTimedOut => Some("the database cannot be reached"),
+        sqlx::Error::Database(d) if d.try_downcast_ref::<sqlx::sqlite::SqliteError>().is_none() => {
+            postgres_fault(d.code()?.as_ref())
+        }
         sqlx::Error::Database(d) => {
             let code: i64 = d.code()?.parse().ok()?;
             match code & 0xff {
@@ -183,11 +264,26 @@ impl Store {
     /// Writes one row of the `readiness` table: the probe `/readyz` makes, so that it answers 503
     /// while the database cannot write and 200 again as soon as it can.
     pub async fn probe_write(&self) -> Result<(), sqlx::Error> {
-        sqlx::query("INSERT OR REPLACE INTO readiness (id, checked_ns) VALUES (1, ?)")
-            .bind(now_ns())
-            .execute(&self.writer)
-            .await
-            .map(|_| ())
+        sqlx::query(
+            "INSERT INTO readiness (id, checked_ns) VALUES (1, $1) \
+             ON CONFLICT (id) DO UPDATE SET checked_ns = excluded.checked_ns",
+        )
+        .bind(now_ns())
+        .execute(&self.writer)
+        .await
+        .map(|_| ())
+    }
+}
+
+/// What a PostgreSQL SQLSTATE `code` says of the storage, when it is a fault of it.
+fn postgres_fault(code: &str) -> Option<&'static str> {
+    match code {
+        "53100" => Some("the disk is full"),
+        "25006" => Some("the database is read-only"),
+        c if c.starts_with("53") => Some("the database is out of resources"),
+        c if c.starts_with("58") => Some("a disk I/O error"),
+        c if c.starts_with("08") || c.starts_with("57P") => Some("the database cannot be reached"),
+        _ => None,
     }
 }
 
@@ -204,3 +300,5 @@ pub fn now_ns() -> i64 {
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_leases;

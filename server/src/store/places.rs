@@ -36,7 +36,7 @@ pub struct SampleRecord {
     pub counts: BTreeMap<u32, u32>,
 }
 
-fn decode_place(r: &sqlx::sqlite::SqliteRow) -> Result<PlaceRecord, sqlx::Error> {
+fn decode_place(r: &sqlx::any::AnyRow) -> Result<PlaceRecord, sqlx::Error> {
     let json = |col: &str| -> Result<Option<String>, sqlx::Error> { r.try_get(col) };
     let bad = |e: serde_json::Error| sqlx::Error::Decode(Box::new(e));
     let landmarks: String = r.try_get("landmarks")?;
@@ -59,7 +59,7 @@ impl Store {
     pub async fn list_places(&self, map_id: &str) -> Result<Vec<PlaceRecord>, sqlx::Error> {
         let rows = sqlx::query(
             "SELECT map_id, id, name, landmarks, region, created_ns, updated_ns \
-             FROM places WHERE map_id = ? ORDER BY id",
+             FROM places WHERE map_id = $1 ORDER BY id",
         )
         .bind(map_id)
         .fetch_all(&self.pool)
@@ -75,7 +75,7 @@ impl Store {
     ) -> Result<Option<PlaceRecord>, sqlx::Error> {
         let row = sqlx::query(
             "SELECT map_id, id, name, landmarks, region, created_ns, updated_ns \
-             FROM places WHERE map_id = ? AND id = ?",
+             FROM places WHERE map_id = $1 AND id = $2",
         )
         .bind(map_id)
         .bind(id)
@@ -94,8 +94,8 @@ impl Store {
             .map(|r| serde_json::to_string(r).expect("numbers serialize"));
         let res = if replace {
             sqlx::query(
-                "UPDATE places SET name = ?, landmarks = ?, region = ?, updated_ns = ? \
-                 WHERE map_id = ? AND id = ?",
+                "UPDATE places SET name = $1, landmarks = $2, region = $3, updated_ns = $4 \
+                 WHERE map_id = $5 AND id = $6",
             )
             .bind(&p.name)
             .bind(&landmarks)
@@ -108,7 +108,7 @@ impl Store {
         } else {
             sqlx::query(
                 "INSERT INTO places (map_id, id, name, landmarks, region, created_ns, updated_ns) \
-                 SELECT ?, ?, ?, ?, ?, ?, ? WHERE EXISTS (SELECT 1 FROM maps WHERE id = ?)",
+                 SELECT $1, $2, $3, $4, $5, $6, $7 WHERE EXISTS (SELECT 1 FROM maps WHERE id = $8)",
             )
             .bind(&p.map_id)
             .bind(&p.id)
@@ -131,7 +131,7 @@ impl Store {
 
     /// Deletes a place with its samples and edges; `NotFound` if unknown.
     pub async fn delete_place(&self, map_id: &str, id: &str) -> Result<(), StoreError> {
-        let done = sqlx::query("DELETE FROM places WHERE map_id = ? AND id = ?")
+        let done = sqlx::query("DELETE FROM places WHERE map_id = $1 AND id = $2")
             .bind(map_id)
             .bind(id)
             .execute(&self.writer)
@@ -149,14 +149,14 @@ impl Store {
         edges: &[(String, String)],
     ) -> Result<(), StoreError> {
         let mut tx = self.writer.begin().await?;
-        sqlx::query("DELETE FROM place_adjacency WHERE map_id = ?")
+        sqlx::query("DELETE FROM place_adjacency WHERE map_id = $1")
             .bind(map_id)
             .execute(&mut *tx)
             .await?;
         for (a, b) in edges {
             let (a, b) = if a < b { (a, b) } else { (b, a) };
             let res = sqlx::query(
-                "INSERT OR IGNORE INTO place_adjacency (map_id, a, b) VALUES (?, ?, ?)",
+                "INSERT INTO place_adjacency (map_id, a, b) VALUES ($1, $2, $3) ON CONFLICT DO NOTHING",
             )
             .bind(map_id)
             .bind(a)
@@ -177,7 +177,7 @@ impl Store {
 
     /// The adjacency edges of `map_id`, each with a < b.
     pub async fn adjacency(&self, map_id: &str) -> Result<Vec<(String, String)>, sqlx::Error> {
-        let rows = sqlx::query("SELECT a, b FROM place_adjacency WHERE map_id = ? ORDER BY a, b")
+        let rows = sqlx::query("SELECT a, b FROM place_adjacency WHERE map_id = $1 ORDER BY a, b")
             .bind(map_id)
             .fetch_all(&self.pool)
             .await?;
@@ -199,7 +199,7 @@ impl Store {
         for counts in samples {
             let res = sqlx::query(
                 "INSERT INTO place_samples (map_id, place_id, vocabulary_id, counts, created_ns) \
-                 VALUES (?, ?, ?, ?, ?)",
+                 VALUES ($1, $2, $3, $4, $5)",
             )
             .bind(map_id)
             .bind(place_id)
@@ -217,7 +217,7 @@ impl Store {
             }
         }
         let n: i64 = sqlx::query_scalar(
-            "SELECT COUNT(*) FROM place_samples WHERE map_id = ? AND place_id = ? AND vocabulary_id = ?",
+            "SELECT COUNT(*) FROM place_samples WHERE map_id = $1 AND place_id = $2 AND vocabulary_id = $3",
         )
         .bind(map_id)
         .bind(place_id)
@@ -236,7 +236,7 @@ impl Store {
     ) -> Result<Vec<SampleRecord>, sqlx::Error> {
         let rows = sqlx::query(
             "SELECT place_id, vocabulary_id, counts FROM place_samples \
-             WHERE map_id = ? AND vocabulary_id = ? ORDER BY place_id, id",
+             WHERE map_id = $1 AND vocabulary_id = $2 ORDER BY place_id, id",
         )
         .bind(map_id)
         .bind(vocabulary_id)
@@ -257,7 +257,7 @@ impl Store {
 
     /// Deletes every sample of a place (before re-recording it); returns how many.
     pub async fn clear_samples(&self, map_id: &str, place_id: &str) -> Result<u64, sqlx::Error> {
-        let done = sqlx::query("DELETE FROM place_samples WHERE map_id = ? AND place_id = ?")
+        let done = sqlx::query("DELETE FROM place_samples WHERE map_id = $1 AND place_id = $2")
             .bind(map_id)
             .bind(place_id)
             .execute(&self.writer)
@@ -273,7 +273,7 @@ impl Store {
         now_ns: i64,
     ) -> Result<(), StoreError> {
         let res =
-            sqlx::query("INSERT INTO vocabularies (id, document, created_ns) VALUES (?, ?, ?)")
+            sqlx::query("INSERT INTO vocabularies (id, document, created_ns) VALUES ($1, $2, $3)")
                 .bind(id)
                 .bind(document)
                 .bind(now_ns)
@@ -288,7 +288,7 @@ impl Store {
 
     /// A vocabulary document, `None` when unknown.
     pub async fn vocabulary(&self, id: &str) -> Result<Option<String>, sqlx::Error> {
-        sqlx::query_scalar("SELECT document FROM vocabularies WHERE id = ?")
+        sqlx::query_scalar("SELECT document FROM vocabularies WHERE id = $1")
             .bind(id)
             .fetch_optional(&self.pool)
             .await
@@ -306,7 +306,7 @@ impl Store {
 
     /// Deletes a vocabulary and the samples recorded in it; `NotFound` if unknown.
     pub async fn delete_vocabulary(&self, id: &str) -> Result<(), StoreError> {
-        let done = sqlx::query("DELETE FROM vocabularies WHERE id = ?")
+        let done = sqlx::query("DELETE FROM vocabularies WHERE id = $1")
             .bind(id)
             .execute(&self.writer)
             .await?;

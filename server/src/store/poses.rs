@@ -1,7 +1,7 @@
 //! Last poses (restored at start) and pose history (written in batches).
 
 use serde::{Deserialize, Serialize};
-use sqlx::{QueryBuilder, Row, Sqlite};
+use sqlx::Row;
 
 use super::Store;
 
@@ -79,14 +79,14 @@ pub struct StoredPose {
     pub camera_tilt: Option<crate::locate::tilt::TiltState>,
 }
 
-/// Rows per multi-row insert: at most 11 parameters each, far below SQLite's 32,766.
+/// Rows per multi-row insert: at most 11 parameters each, far below SQLite's 32,766 and PostgreSQL's 65,535.
 const CHUNK: usize = 500;
 
 fn cov_json(c: &[f64; 9]) -> String {
     serde_json::to_string(c).unwrap_or_else(|_| "[]".into())
 }
 
-fn decode(r: &sqlx::sqlite::SqliteRow, robot_id: Option<&str>) -> Result<StoredPose, sqlx::Error> {
+fn decode(r: &sqlx::any::AnyRow, robot_id: Option<&str>) -> Result<StoredPose, sqlx::Error> {
     let cov: String = r.try_get("covariance")?;
     let covariance: [f64; 9] =
         serde_json::from_str(&cov).map_err(|e| sqlx::Error::Decode(Box::new(e)))?;
@@ -125,52 +125,89 @@ impl Store {
     ) -> Result<(), sqlx::Error> {
         let mut tx = self.writer.begin().await?;
         for chunk in history.chunks(CHUNK) {
-            let mut qb: QueryBuilder<Sqlite> = QueryBuilder::new(
+            // The ninth column orders the rows, so rows of one stamp keep their order in
+            // `rowid` (PostgreSQL's semi-join would not keep the VALUES order by itself).
+            let sql = format!(
                 "INSERT INTO pose_history (robot_id, stamp_ns, map_id, x, y, theta, covariance, status) \
-                 SELECT v.* FROM (",
+                 SELECT v.column1, v.column2, v.column3, v.column4, v.column5, v.column6, \
+                 v.column7, v.column8 FROM ({}) AS v WHERE v.column1 IN (SELECT id FROM robots) \
+                 ORDER BY v.column9",
+                super::sql::values(chunk.len(), 9)
             );
-            qb.push_values(chunk, |mut b, p| {
-                b.push_bind(&p.robot_id)
-                    .push_bind(p.stamp_ns)
-                    .push_bind(&p.map_id)
-                    .push_bind(p.x)
-                    .push_bind(p.y)
-                    .push_bind(p.theta)
-                    .push_bind(cov_json(&p.covariance))
-                    .push_bind(&p.status);
-            });
-            qb.push(") AS v WHERE v.column1 IN (SELECT id FROM robots)");
-            qb.build().execute(&mut *tx).await?;
+            let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
+            for (i, p) in (0i64..).zip(chunk) {
+                q = q
+                    .bind(&p.robot_id)
+                    .bind(p.stamp_ns)
+                    .bind(&p.map_id)
+                    .bind(p.x)
+                    .bind(p.y)
+                    .bind(p.theta)
+                    .bind(cov_json(&p.covariance))
+                    .bind(&p.status)
+                    .bind(i);
+            }
+            q.execute(&mut *tx).await?;
         }
         for chunk in latest.chunks(CHUNK) {
-            let mut qb: QueryBuilder<Sqlite> = QueryBuilder::new(
-                "INSERT INTO robot_last_pose (robot_id, map_id, x, y, theta, covariance, stamp_ns, status, last_fix_ns, link_state, camera_tilt) \
-                 SELECT v.* FROM (",
-            );
-            qb.push_values(chunk, |mut b, p| {
-                b.push_bind(&p.robot_id)
-                    .push_bind(&p.map_id)
-                    .push_bind(p.x)
-                    .push_bind(p.y)
-                    .push_bind(p.theta)
-                    .push_bind(cov_json(&p.covariance))
-                    .push_bind(p.stamp_ns)
-                    .push_bind(&p.status)
-                    .push_bind(p.last_fix_ns)
-                    .push_bind(p.link.and_then(|l| serde_json::to_string(&l).ok()))
-                    .push_bind(p.camera_tilt.and_then(|t| serde_json::to_string(&t).ok()));
-            });
-            qb.push(
-                ") AS v WHERE v.column1 IN (SELECT id FROM robots) \
-                 ON CONFLICT (robot_id) DO UPDATE SET map_id = excluded.map_id, x = excluded.x, \
-                 y = excluded.y, theta = excluded.theta, covariance = excluded.covariance, \
-                 stamp_ns = excluded.stamp_ns, status = excluded.status, last_fix_ns = excluded.last_fix_ns, \
-                 link_state = excluded.link_state, \
-                 camera_tilt = COALESCE(excluded.camera_tilt, robot_last_pose.camera_tilt)",
-            );
-            qb.build().execute(&mut *tx).await?;
+            let mut q = sqlx::query(sqlx::AssertSqlSafe(self.last_pose_upsert(chunk.len())));
+            for p in chunk {
+                q = q
+                    .bind(&p.robot_id)
+                    .bind(&p.map_id)
+                    .bind(p.x)
+                    .bind(p.y)
+                    .bind(p.theta)
+                    .bind(cov_json(&p.covariance))
+                    .bind(p.stamp_ns)
+                    .bind(&p.status)
+                    .bind(p.last_fix_ns)
+                    .bind(p.link.and_then(|l| serde_json::to_string(&l).ok()))
+                    .bind(p.camera_tilt.and_then(|t| serde_json::to_string(&t).ok()));
+            }
+            if let Some(owner) = &self.fence {
+                q = q.bind(owner.as_ref());
+            }
+            q.execute(&mut *tx).await?;
         }
         tx.commit().await
+    }
+
+    /// The upsert of `rows` last poses (11 parameters each). With a fence, a robot's existing
+    /// row changes only while the fence's server holds its lease (the parameter after the rows).
+    fn last_pose_upsert(&self, rows: usize) -> String {
+        let fence = match self.fence {
+            Some(_) => format!(
+                " WHERE EXISTS (SELECT 1 FROM robot_leases WHERE robot_leases.robot_id = \
+                 excluded.robot_id AND robot_leases.owner = ${})",
+                rows * 11 + 1
+            ),
+            None => String::new(),
+        };
+        format!(
+            "INSERT INTO robot_last_pose (robot_id, map_id, x, y, theta, covariance, stamp_ns, status, \
+             last_fix_ns, link_state, camera_tilt) \
+             SELECT v.* FROM ({}) AS v WHERE v.column1 IN (SELECT id FROM robots) \
+             ON CONFLICT (robot_id) DO UPDATE SET map_id = excluded.map_id, x = excluded.x, \
+             y = excluded.y, theta = excluded.theta, covariance = excluded.covariance, \
+             stamp_ns = excluded.stamp_ns, status = excluded.status, last_fix_ns = excluded.last_fix_ns, \
+             link_state = excluded.link_state, \
+             camera_tilt = COALESCE(excluded.camera_tilt, robot_last_pose.camera_tilt){fence}",
+            super::sql::values(rows, 11)
+        )
+    }
+
+    /// One robot's last pose, if it has one: what a server that takes over the robot continues
+    /// from.
+    pub async fn last_pose(&self, robot_id: &str) -> Result<Option<StoredPose>, sqlx::Error> {
+        let row = sqlx::query(
+            "SELECT robot_id, map_id, x, y, theta, covariance, stamp_ns, status, last_fix_ns, link_state, \
+             camera_tilt FROM robot_last_pose WHERE robot_id = $1",
+        )
+        .bind(robot_id)
+        .fetch_optional(&self.pool)
+        .await?;
+        row.as_ref().map(|r| decode(r, None)).transpose()
     }
 
     /// Every robot's last pose, for restoring filters at start.
@@ -215,8 +252,8 @@ impl Store {
         });
         let rows = sqlx::query(
             "SELECT rowid, map_id, x, y, theta, covariance, stamp_ns, status FROM pose_history \
-             WHERE robot_id = ? AND stamp_ns >= ? AND stamp_ns <= ? AND (stamp_ns, rowid) > (?, ?) \
-             ORDER BY stamp_ns, rowid LIMIT ?",
+             WHERE robot_id = $1 AND stamp_ns >= $2 AND stamp_ns <= $3 AND (stamp_ns, rowid) > ($4, $5) \
+             ORDER BY stamp_ns, rowid LIMIT $6",
         )
         .bind(robot_id)
         .bind(since_ns)
@@ -240,7 +277,7 @@ impl Store {
 
     /// Deletes history rows older than `before_ns`; returns how many.
     pub async fn prune_history(&self, before_ns: i64) -> Result<u64, sqlx::Error> {
-        let done = sqlx::query("DELETE FROM pose_history WHERE stamp_ns < ?")
+        let done = sqlx::query("DELETE FROM pose_history WHERE stamp_ns < $1")
             .bind(before_ns)
             .execute(&self.writer)
             .await?;

@@ -19,7 +19,7 @@ pub struct RobotRecord {
     pub created_ns: i64,
 }
 
-fn decode(r: &sqlx::sqlite::SqliteRow) -> Result<RobotRecord, sqlx::Error> {
+fn decode(r: &sqlx::any::AnyRow) -> Result<RobotRecord, sqlx::Error> {
     Ok(RobotRecord {
         id: r.try_get("id")?,
         name: r.try_get("name")?,
@@ -44,7 +44,7 @@ impl Store {
     pub async fn insert_robot(&self, robot: &RobotRecord) -> Result<(), StoreError> {
         let res = sqlx::query(
             "INSERT INTO robots (id, name, map_id, token_hash, created_ns) \
-             SELECT ?, ?, ?, ?, ? WHERE EXISTS (SELECT 1 FROM maps WHERE id = ?)",
+             SELECT $1, $2, $3, $4, $5 WHERE EXISTS (SELECT 1 FROM maps WHERE id = $6)",
         )
         .bind(&robot.id)
         .bind(&robot.name)
@@ -64,7 +64,7 @@ impl Store {
 
     /// Deletes a robot with its poses and history; `NotFound` if unknown.
     pub async fn delete_robot(&self, id: &str) -> Result<(), StoreError> {
-        let done = sqlx::query("DELETE FROM robots WHERE id = ?")
+        let done = sqlx::query("DELETE FROM robots WHERE id = $1")
             .bind(id)
             .execute(&self.writer)
             .await?;

@@ -52,7 +52,7 @@ pub struct SurveyCounts {
     pub robots: i64,
 }
 
-fn record(r: &sqlx::sqlite::SqliteRow) -> Result<SurveyRecord, sqlx::Error> {
+fn record(r: &sqlx::any::AnyRow) -> Result<SurveyRecord, sqlx::Error> {
     let refs: String = r.try_get("reference_ids")?;
     Ok(SurveyRecord {
         id: r.try_get("id")?,
@@ -80,7 +80,7 @@ impl Store {
         let refs = serde_json::to_string(&s.reference_ids).unwrap_or_else(|_| "[]".into());
         let res = sqlx::query(
             "INSERT INTO surveys (id, map_id, status, reference_ids, ceiling_height_m, created_ns, \
-             updated_ns) SELECT ?, ?, ?, ?, ?, ?, ? WHERE EXISTS (SELECT 1 FROM maps WHERE id = ?)",
+             updated_ns) SELECT $1, $2, $3, $4, $5, $6, $7 WHERE EXISTS (SELECT 1 FROM maps WHERE id = $8)",
         )
         .bind(&s.id)
         .bind(&s.map_id)
@@ -109,7 +109,7 @@ impl Store {
         let row = sqlx::query(concat!(
             "SELECT ",
             columns!(),
-            " FROM surveys WHERE map_id = ? AND id = ?"
+            " FROM surveys WHERE map_id = $1 AND id = $2"
         ))
         .bind(map_id)
         .bind(id)
@@ -123,7 +123,7 @@ impl Store {
         let rows = sqlx::query(concat!(
             "SELECT ",
             columns!(),
-            " FROM surveys WHERE map_id = ? ORDER BY created_ns, id"
+            " FROM surveys WHERE map_id = $1 ORDER BY created_ns, id"
         ))
         .bind(map_id)
         .fetch_all(&self.pool)
@@ -152,7 +152,7 @@ impl Store {
         error: Option<&str>,
     ) -> Result<(), StoreError> {
         let done = sqlx::query(
-            "UPDATE surveys SET status = ?, result = ?, error = ?, updated_ns = ? WHERE id = ?",
+            "UPDATE surveys SET status = $1, result = $2, error = $3, updated_ns = $4 WHERE id = $5",
         )
         .bind(status)
         .bind(result)
@@ -169,7 +169,7 @@ impl Store {
 
     /// Deletes a survey with its frames; `NotFound` if unknown.
     pub async fn delete_survey(&self, map_id: &str, id: &str) -> Result<(), StoreError> {
-        let done = sqlx::query("DELETE FROM surveys WHERE map_id = ? AND id = ?")
+        let done = sqlx::query("DELETE FROM surveys WHERE map_id = $1 AND id = $2")
             .bind(map_id)
             .bind(id)
             .execute(&self.writer)
@@ -189,24 +189,27 @@ impl Store {
         let mut tx = self.writer.begin().await?;
         // 11 parameters a row; SQLite allows 32,766 a statement.
         for chunk in frames.chunks(500) {
-            let mut qb = sqlx::QueryBuilder::new(
-                "INSERT OR IGNORE INTO survey_frames (survey_id, robot_id, capture_ns, odom_x, \
-                 odom_y, odom_theta, camera_x, camera_y, camera_z, leds) ",
+            let sql = format!(
+                "INSERT INTO survey_frames (survey_id, robot_id, capture_ns, odom_x, odom_y, \
+                 odom_theta, camera_x, camera_y, camera_z, leds) {} ON CONFLICT DO NOTHING",
+                super::sql::values(chunk.len(), 10)
             );
-            qb.push_values(chunk, |mut b, f| {
+            let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
+            for f in chunk {
                 let leds = serde_json::to_string(&f.leds).unwrap_or_else(|_| "[]".into());
-                b.push_bind(survey_id)
-                    .push_bind(&f.robot_id)
-                    .push_bind(f.capture_ns)
-                    .push_bind(f.odom[0])
-                    .push_bind(f.odom[1])
-                    .push_bind(f.odom[2])
-                    .push_bind(f.camera[0])
-                    .push_bind(f.camera[1])
-                    .push_bind(f.camera[2])
-                    .push_bind(leds);
-            });
-            qb.build().execute(&mut *tx).await?;
+                q = q
+                    .bind(survey_id)
+                    .bind(&f.robot_id)
+                    .bind(f.capture_ns)
+                    .bind(f.odom[0])
+                    .bind(f.odom[1])
+                    .bind(f.odom[2])
+                    .bind(f.camera[0])
+                    .bind(f.camera[1])
+                    .bind(f.camera[2])
+                    .bind(leds);
+            }
+            q.execute(&mut *tx).await?;
         }
         tx.commit().await
     }
@@ -215,7 +218,7 @@ impl Store {
     pub async fn survey_frames(&self, survey_id: &str) -> Result<Vec<SurveyFrameRow>, sqlx::Error> {
         let rows = sqlx::query(
             "SELECT robot_id, capture_ns, odom_x, odom_y, odom_theta, camera_x, camera_y, \
-             camera_z, leds FROM survey_frames WHERE survey_id = ? ORDER BY robot_id, capture_ns",
+             camera_z, leds FROM survey_frames WHERE survey_id = $1 ORDER BY robot_id, capture_ns",
         )
         .bind(survey_id)
         .fetch_all(&self.pool)
@@ -247,7 +250,7 @@ impl Store {
     pub async fn survey_counts(&self, survey_id: &str) -> Result<SurveyCounts, sqlx::Error> {
         let row = sqlx::query(
             "SELECT COUNT(*) AS frames, COUNT(DISTINCT robot_id) AS robots FROM survey_frames \
-             WHERE survey_id = ?",
+             WHERE survey_id = $1",
         )
         .bind(survey_id)
         .fetch_one(&self.pool)
@@ -270,7 +273,9 @@ impl Store {
             serde_json::to_string(&old.doc).map_err(|e| sqlx::Error::Decode(Box::new(e)))?;
         let mut tx = self.writer.begin().await?;
         sqlx::query(
-            "INSERT OR REPLACE INTO map_versions (map_id, version, document, saved_ns) VALUES (?, ?, ?, ?)",
+            "INSERT INTO map_versions (map_id, version, document, saved_ns) VALUES ($1, $2, $3, $4) \
+             ON CONFLICT (map_id, version) DO UPDATE SET document = excluded.document, \
+             saved_ns = excluded.saved_ns",
         )
         .bind(&doc.id)
         .bind(old.version)
@@ -279,7 +284,7 @@ impl Store {
         .execute(&mut *tx)
         .await?;
         let version = super::maps::replace_in(&mut tx, doc).await?;
-        sqlx::query("UPDATE surveys SET status = 'applied', updated_ns = ? WHERE id = ?")
+        sqlx::query("UPDATE surveys SET status = 'applied', updated_ns = $1 WHERE id = $2")
             .bind(now_ns())
             .bind(survey_id)
             .execute(&mut *tx)
@@ -295,7 +300,7 @@ impl Store {
         version: i64,
     ) -> Result<Option<MapDocument>, sqlx::Error> {
         let doc: Option<String> = sqlx::query_scalar(
-            "SELECT document FROM map_versions WHERE map_id = ? AND version = ?",
+            "SELECT document FROM map_versions WHERE map_id = $1 AND version = $2",
         )
         .bind(map_id)
         .bind(version)

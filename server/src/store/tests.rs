@@ -1,11 +1,53 @@
-//! Storage against a real SQLite file: batches, last poses, retention.
+//! Storage against a real SQLite file and a real PostgreSQL database (`on_both!`: the same test
+//! body on each engine): batches, last poses, retention, places, surveys, leases.
 
 use super::*;
 use asterism_model::map::MapDocument;
 use std::collections::BTreeMap;
 
-async fn store_with_robot(dir: &tempfile::TempDir) -> Store {
-    let store = Store::open(&dir.path().join("t.db")).await.unwrap();
+/// Runs the test body `$name(engine)` once on SQLite and once on PostgreSQL.
+macro_rules! on_both {
+    ($name:ident) => {
+        mod $name {
+            #[tokio::test]
+            async fn sqlite() {
+                super::$name(super::Engine::Sqlite).await
+            }
+            #[tokio::test]
+            async fn postgres() {
+                super::$name(super::Engine::Postgres).await
+            }
+        }
+    };
+}
+
+/// A fresh, empty store on `engine` (and the temporary directory of a SQLite file).
+pub(super) async fn fresh_store(engine: Engine) -> (Store, Option<tempfile::TempDir>) {
+    match engine {
+        Engine::Sqlite => {
+            let dir = tempfile::tempdir().unwrap();
+            let store = Store::open(&dir.path().join("t.db")).await.unwrap();
+            (store, Some(dir))
+        }
+        Engine::Postgres => {
+            let url = scratch::fresh_database().await;
+            (Store::open(Path::new(&url)).await.unwrap(), None)
+        }
+    }
+}
+
+/// A store on `engine` with map `lab` and robot `rb` on it.
+async fn store_with_robot(engine: Engine) -> (Store, Option<tempfile::TempDir>) {
+    let (store, dir) = fresh_store(engine).await;
+    (with_robot(store).await, dir)
+}
+
+/// A SQLite store in `dir` with map `lab` and robot `rb` on it.
+async fn sqlite_with_robot(dir: &tempfile::TempDir) -> Store {
+    with_robot(Store::open(&dir.path().join("t.db")).await.unwrap()).await
+}
+
+async fn with_robot(store: Store) -> Store {
     let doc: MapDocument = serde_json::from_value(serde_json::json!({
         "id": "lab", "name": "Lab", "palette": ["red", "green"],
         "landmarks": [{"id": "a", "leds": [
@@ -47,10 +89,9 @@ fn pose(robot: &str, stamp_ns: i64, x: f64) -> StoredPose {
     }
 }
 
-#[tokio::test]
-async fn batches_write_history_and_last_poses_and_skip_unknown_robots() {
-    let dir = tempfile::tempdir().unwrap();
-    let store = store_with_robot(&dir).await;
+on_both!(batches_write_history_and_last_poses_and_skip_unknown_robots);
+async fn batches_write_history_and_last_poses_and_skip_unknown_robots(engine: Engine) {
+    let (store, _dir) = store_with_robot(engine).await;
     let rows: Vec<StoredPose> = (0..1200).map(|i| pose("rb", 1_000 + i, i as f64)).collect();
     let ghost = pose("deleted-robot", 5, 0.0);
     let mut history = rows.clone();
@@ -84,10 +125,9 @@ async fn batches_write_history_and_last_poses_and_skip_unknown_robots() {
     );
 }
 
-#[tokio::test]
-async fn the_learned_camera_tilt_is_kept_with_the_last_pose_until_a_new_one_comes() {
-    let dir = tempfile::tempdir().unwrap();
-    let store = store_with_robot(&dir).await;
+on_both!(the_learned_camera_tilt_is_kept_with_the_last_pose_until_a_new_one_comes);
+async fn the_learned_camera_tilt_is_kept_with_the_last_pose_until_a_new_one_comes(engine: Engine) {
+    let (store, _dir) = store_with_robot(engine).await;
     let tilt = crate::locate::tilt::TiltState {
         info: [4.0e6, -1.0e5, 3.0e6],
         weighted: [1.1e3, -2.3e3],
@@ -126,10 +166,9 @@ async fn the_learned_camera_tilt_is_kept_with_the_last_pose_until_a_new_one_come
     );
 }
 
-#[tokio::test]
-async fn retention_prunes_only_old_rows() {
-    let dir = tempfile::tempdir().unwrap();
-    let store = store_with_robot(&dir).await;
+on_both!(retention_prunes_only_old_rows);
+async fn retention_prunes_only_old_rows(engine: Engine) {
+    let (store, _dir) = store_with_robot(engine).await;
     let rows: Vec<StoredPose> = (0..10).map(|i| pose("rb", i * 100, 0.0)).collect();
     store.write_pose_batch(&rows, &[]).await.unwrap();
     assert_eq!(store.prune_history(500).await.unwrap(), 5);
@@ -138,10 +177,9 @@ async fn retention_prunes_only_old_rows() {
     assert_eq!(left.len(), 5);
 }
 
-#[tokio::test]
-async fn deleting_a_robot_removes_its_poses_and_a_map_in_use_stays() {
-    let dir = tempfile::tempdir().unwrap();
-    let store = store_with_robot(&dir).await;
+on_both!(deleting_a_robot_removes_its_poses_and_a_map_in_use_stays);
+async fn deleting_a_robot_removes_its_poses_and_a_map_in_use_stays(engine: Engine) {
+    let (store, _dir) = store_with_robot(engine).await;
     assert!(matches!(
         store.delete_map("lab").await,
         Err(StoreError::InUse(_))
@@ -178,10 +216,9 @@ fn place(id: &str) -> PlaceRecord {
     }
 }
 
-#[tokio::test]
-async fn places_adjacency_samples_and_vocabularies_round_trip() {
-    let dir = tempfile::tempdir().unwrap();
-    let store = store_with_robot(&dir).await;
+on_both!(places_adjacency_samples_and_vocabularies_round_trip);
+async fn places_adjacency_samples_and_vocabularies_round_trip(engine: Engine) {
+    let (store, _dir) = store_with_robot(engine).await;
     store.put_place(&place("lobby"), false).await.unwrap();
     store.put_place(&place("robot-lab"), false).await.unwrap();
     assert!(matches!(
@@ -267,10 +304,9 @@ async fn places_adjacency_samples_and_vocabularies_round_trip() {
     assert!(store.vocabulary("v1").await.unwrap().is_none());
 }
 
-#[tokio::test]
-async fn pages_follow_their_cursors_through_rows_of_equal_stamps() {
-    let dir = tempfile::tempdir().unwrap();
-    let store = store_with_robot(&dir).await;
+on_both!(pages_follow_their_cursors_through_rows_of_equal_stamps);
+async fn pages_follow_their_cursors_through_rows_of_equal_stamps(engine: Engine) {
+    let (store, _dir) = store_with_robot(engine).await;
     // Seven rows, three of them at one stamp.
     let stamps = [10, 20, 20, 20, 30, 40, 50];
     let rows: Vec<StoredPose> = stamps
@@ -323,7 +359,7 @@ fn cursors_round_trip_and_refuse_anything_else() {
 async fn a_new_database_file_is_readable_by_its_owner_only() {
     use std::os::unix::fs::PermissionsExt;
     let dir = tempfile::tempdir().unwrap();
-    let store = store_with_robot(&dir).await;
+    let store = sqlite_with_robot(&dir).await;
     for name in ["t.db", "t.db-wal", "t.db-shm"] {
         let path = dir.path().join(name);
         if let Ok(meta) = std::fs::metadata(&path) {
@@ -344,11 +380,10 @@ async fn a_new_database_file_is_readable_by_its_owner_only() {
     );
 }
 
-#[tokio::test]
-async fn landmark_edits_write_one_landmark_and_bump_the_version() {
+on_both!(landmark_edits_write_one_landmark_and_bump_the_version);
+async fn landmark_edits_write_one_landmark_and_bump_the_version(engine: Engine) {
     use asterism_model::map::{Landmark, Led};
-    let dir = tempfile::tempdir().unwrap();
-    let store = store_with_robot(&dir).await;
+    let (store, _dir) = store_with_robot(engine).await;
     let led = |colour: &str, x: f64| Led {
         colour: colour.into(),
         x,
@@ -411,7 +446,7 @@ async fn landmark_edits_write_one_landmark_and_bump_the_version() {
 #[tokio::test]
 async fn a_checkpoint_beside_the_writer_copies_the_whole_wal() {
     let dir = tempfile::tempdir().unwrap();
-    let store = store_with_robot(&dir).await;
+    let store = sqlite_with_robot(&dir).await;
     let (wal, done) = store.checkpoint().await.unwrap();
     assert!(wal > 0, "the map and robot are in the WAL");
     assert_eq!(done, wal, "nothing holds the WAL back");
