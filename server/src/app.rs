@@ -15,6 +15,7 @@ use tokio::sync::{mpsc, watch};
 use tokio::task::JoinHandle;
 
 use crate::clock::{Clock, SystemClock};
+use crate::cluster::{self, Cluster};
 use crate::config::Config;
 use crate::fleet::{Fleet, MapSnapshot, PlaceSource, history};
 use crate::grpc::EdgeLinkService;
@@ -43,6 +44,8 @@ pub struct Application {
     mqtt: Option<vda5050::Settings>,
     /// The admin key created at this start, if the database had no key.
     pub created_admin_key: Option<Secret>,
+    /// This server's membership of the servers sharing its database.
+    cluster: Arc<Cluster>,
 }
 
 impl Application {
@@ -67,7 +70,8 @@ impl Application {
             true => Some(vda5050::Settings::new(&config.mqtt).map_err(|e| anyhow::anyhow!(e))?),
             false => None,
         };
-        let store = Store::open(&config.db).await?;
+        let server_id = cluster::new_server_id();
+        let store = Store::open(&config.db).await?.fence_owner(&server_id);
         let created_admin_key = bootstrap_admin_key(&store, config.admin_key.as_ref()).await?;
         let keys = Arc::new(KeyCache::new(&store.list_keys().await?));
         let (history_tx, history_rx) = mpsc::channel(history::CHANNEL_ROWS);
@@ -101,6 +105,13 @@ impl Application {
         let grpc = TcpListener::bind(config.grpc_addr)
             .await
             .with_context(|| format!("binding the gRPC address {}", config.grpc_addr))?;
+        let cluster = Cluster::join(
+            store.clone(),
+            fleet.clone(),
+            &config.cluster,
+            (server_id, grpc.local_addr().unwrap_or(config.grpc_addr)),
+        )
+        .await?;
         let state = AppState {
             store,
             fleet,
@@ -122,6 +133,7 @@ impl Application {
             tls,
             mqtt,
             created_admin_key,
+            cluster,
         })
     }
 
@@ -169,6 +181,10 @@ impl Application {
         let reload = tls::reload_on_hangup(self.tls.clone());
         let checkpointer = self.state.store.spawn_checkpointer();
         let health_watch = self.state.fleet.spawn_health_watch();
+        let membership = self.cluster.spawn(cluster::Caches {
+            keys: self.state.keys.clone(),
+            places: self.state.places.clone(),
+        });
         let mqtt = self.config.mqtt.enabled.then(|| {
             tracing::info!(host = %self.config.mqtt.host, port = self.config.mqtt.port, version = %self.config.mqtt.version, "VDA 5050 over MQTT on");
             vda5050::spawn(
@@ -192,6 +208,7 @@ impl Application {
             limits.max_clock_skew_s,
         )
         .with_config(&self.config.edge_link)
+        .with_cluster(self.cluster.clone())
         .into_server(limits.max_grpc_message_bytes);
         let grpc_server = tokio::spawn(
             tonic::transport::Server::builder()
@@ -222,7 +239,7 @@ impl Application {
         }
         self.state.fleet.shutdown().await;
         finish("gRPC", grpc_server).await;
-        for task in [http_accept, grpc_accept, reload, checkpointer, health_watch] {
+        for task in [http_accept, grpc_accept, reload, checkpointer, health_watch, membership] {
             task.abort();
         }
         self.state.fleet.surveys().finish();
@@ -233,6 +250,8 @@ impl Application {
         if let Err(e) = self.history.await {
             tracing::error!(error = %e, "pose history writer failed");
         }
+        // Last, once every pose is stored: another server may take the robots at once.
+        self.cluster.leave().await;
         self.state.store.close().await;
         tracing::info!("stopped");
         Ok(())

@@ -23,7 +23,9 @@ pub struct Config {
     pub http_addr: SocketAddr,
     /// gRPC (edge link) listen address.
     pub grpc_addr: SocketAddr,
-    /// SQLite database file, created if missing.
+    /// The database: a SQLite file (created if missing; a plain path or `sqlite://PATH`) or a
+    /// PostgreSQL URL (`postgres://USER:PASSWORD@HOST:PORT/DATABASE`), which several servers
+    /// may share (see `docs/scaling.md`).
     pub db: PathBuf,
     /// Log filter (`info`, `asterism_server=debug`, …; `RUST_LOG` syntax).
     pub log_level: String,
@@ -45,6 +47,8 @@ pub struct Config {
     pub tls: Option<crate::tls::TlsConfig>,
     /// VDA 5050 over MQTT.
     pub mqtt: crate::vda5050::MqttConfig,
+    /// Several servers on one database: robot leases and the following of other servers' edits.
+    pub cluster: crate::cluster::ClusterConfig,
 }
 
 /// `[metrics]`: the Prometheus endpoint.
@@ -78,6 +82,7 @@ impl Default for Config {
             metrics: MetricsConfig::default(),
             tls: None,
             mqtt: crate::vda5050::MqttConfig::default(),
+            cluster: crate::cluster::ClusterConfig::default(),
         }
     }
 }
@@ -143,7 +148,7 @@ pub struct Flags {
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
     pub grpc_addr: Option<SocketAddr>,
-    /// SQLite database file [default: asterism.db].
+    /// Database: a SQLite file or a postgres:// URL [default: asterism.db].
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
     pub db: Option<PathBuf>,
@@ -160,6 +165,8 @@ impl Config {
         self.filter.validate()?;
         self.edge_link.validate()?;
         self.mqtt.validate()?;
+        self.cluster.validate()?;
+        crate::store::Location::parse(&self.db).map_err(|e| e.to_string())?;
         let h = &self.history;
         if h.batch_rows == 0 || h.batch_rows > 100_000 {
             return Err("history.batch_rows must be in 1..=100000".into());
@@ -247,7 +254,8 @@ fn is_setting(key: &str) -> bool {
 }
 
 /// The top-level keys of [`Config`] (a test checks the list against the struct).
-const TOP_LEVEL_SETTINGS: [&str; 13] = [
+const TOP_LEVEL_SETTINGS: [&str; 14] = [
+    "cluster",
     "http_addr",
     "grpc_addr",
     "db",

@@ -60,6 +60,15 @@ pub enum Command {
         /// The new snapshot, or why the pose was refused.
         reply: oneshot::Sender<Result<PoseSnapshot, String>>,
     },
+    /// Continue from a state read back from the database (another server served the robot
+    /// meanwhile, or serves it now): filter, session and durable sequence number as stored, any
+    /// stream of the robot on this server superseded, nothing of the old state written.
+    Restore {
+        /// The stored state.
+        pose: Box<StoredPose>,
+        /// Told once the actor continues from it.
+        reply: Option<oneshot::Sender<()>>,
+    },
     /// Stop the actor (robot deleted or server shutting down).
     Stop,
 }
@@ -194,6 +203,12 @@ impl Actor {
                     let result = self.localizer.set_pose(pose, cov, now);
                     let _ = reply.send(result.map(|()| self.publish(now, true)));
                 }
+                Command::Restore { pose, reply } => {
+                    self.restore(&pose);
+                    if let Some(reply) = reply {
+                        let _ = reply.send(());
+                    }
+                }
                 Command::Stop => break,
             }
         }
@@ -233,6 +248,24 @@ impl Actor {
             result,
             recorded_seq: self.session.recorded_seq(),
         }
+    }
+
+    /// Continues from `p` (see [`Command::Restore`]).
+    fn restore(&mut self, p: &StoredPose) {
+        let config = &self.setup.config;
+        let map_id: Arc<str> = self.setup.map.borrow().id.as_str().into();
+        let robot = self.setup.robot_id.clone();
+        self.session = Session::new(robot.clone(), config, p.link.as_ref());
+        self.localizer = Localizer::new(robot, map_id, config, Some(p));
+        self.generation += 1;
+        self.unsent = None;
+        self.last_history_ns = i64::MIN;
+        self.setup
+            .durable
+            .send_replace(p.link.as_ref().map_or(0, |l| l.last_seq));
+        let snapshot = self.localizer.snapshot(self.setup.clock.now_ns());
+        let previous = self.pose_tx.send_replace(snapshot.clone());
+        self.publish_events(&previous, &snapshot);
     }
 
     /// The session's checks, then the localizer; on a refusal nothing but the session's

@@ -18,6 +18,7 @@ use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status, Streaming};
 
 use crate::clock::Clock;
+use crate::cluster::Cluster;
 use crate::fleet::{Command, ConnectionState, Fleet, ObsError, RobotLink, connection};
 use crate::secret;
 
@@ -97,6 +98,8 @@ pub struct EdgeLinkService {
     max_skew_ns: i64,
     heartbeat: Duration,
     max_ahead_ns: i64,
+    /// The servers sharing the database: a stream runs its robot only with the robot's lease.
+    cluster: Option<Arc<Cluster>>,
 }
 
 impl EdgeLinkService {
@@ -111,7 +114,14 @@ impl EdgeLinkService {
             max_skew_ns,
             heartbeat: EdgeLinkConfig::default().heartbeat(),
             max_ahead_ns: asterism_model::time::s_to_ns(EdgeLinkConfig::default().max_ahead_s),
+            cluster: None,
         }
+    }
+
+    /// Runs a robot's stream only while this server holds the robot's lease in `cluster`.
+    pub fn with_cluster(mut self, cluster: Arc<Cluster>) -> Self {
+        self.cluster = Some(cluster);
+        self
     }
 
     /// Counts a robot's connection broken after `config.heartbeat_timeout_s` without a message.
@@ -126,6 +136,24 @@ impl EdgeLinkService {
         EdgeLinkServer::new(self)
             .max_decoding_message_size(max_message_bytes)
             .max_encoding_message_size(max_message_bytes)
+    }
+
+    /// Takes `robot`'s lease for a new stream; UNAVAILABLE (the edge tries its next server)
+    /// while another live server holds it or the database cannot be reached.
+    async fn claim(&self, robot: &RobotLink) -> Result<Option<LeaseGuard>, Status> {
+        let Some(cluster) = &self.cluster else {
+            return Ok(None);
+        };
+        match cluster.claim(robot).await {
+            Ok(()) => Ok(Some(LeaseGuard {
+                cluster: cluster.clone(),
+                robot: robot.record.id.clone(),
+            })),
+            Err(e) => {
+                tracing::info!(robot = %robot.record.id, error = %e, "edge link refused: no lease");
+                Err(Status::unavailable(e.to_string()))
+            }
+        }
     }
 
     fn authenticate(&self, metadata: &tonic::metadata::MetadataMap) -> Result<RobotLink, Status> {
@@ -182,6 +210,7 @@ impl EdgeLink for EdgeLinkService {
         };
         let mount = convert::mount(&hello).map_err(refuse)?;
         let errors = convert::bearing_errors(&hello).map_err(refuse)?;
+        let lease = self.claim(&robot).await?;
         let (reply, opened) = oneshot::channel();
         let session = hello.session;
         robot
@@ -235,6 +264,7 @@ impl EdgeLink for EdgeLinkService {
             heartbeat: self.heartbeat,
             metrics: self.fleet.metrics().clone(),
             robot_observations: self.fleet.metrics().robot_counter(&robot.record.id),
+            _lease: lease,
         };
         tokio::spawn(stream.serve(inbound));
         Ok(Response::new(ReceiverStream::new(rx)))
@@ -289,6 +319,20 @@ struct Stream {
     metrics: Arc<crate::metrics::Metrics>,
     /// This robot's series of `asterism_robot_observations_total`, looked up once per stream.
     robot_observations: prometheus_client::metrics::counter::Counter,
+    /// The robot's lease, held for the stream's life.
+    _lease: Option<LeaseGuard>,
+}
+
+/// A stream's hold on its robot's lease: released when the stream ends (dropped).
+struct LeaseGuard {
+    cluster: Arc<Cluster>,
+    robot: String,
+}
+
+impl Drop for LeaseGuard {
+    fn drop(&mut self) {
+        self.cluster.stream_ended(&self.robot);
+    }
 }
 
 /// What the stream read next.

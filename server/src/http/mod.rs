@@ -40,7 +40,7 @@ use utoipa_swagger_ui::SwaggerUi;
 pub use auth::KeyCache;
 pub use json::ApiJson;
 pub use place_model::Recognition;
-pub use pose_view::{AgvPosition, PoseView};
+pub use pose_view::{AgvPosition, PoseView, rfc3339};
 pub use serve::serve;
 pub use stream_tokens::StreamTokens;
 

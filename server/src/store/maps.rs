@@ -95,6 +95,16 @@ impl Store {
             .await
     }
 
+    /// Every map's id and version, by id (what a server compares its loaded maps with).
+    pub async fn map_versions(&self) -> Result<Vec<(String, i64)>, sqlx::Error> {
+        let rows = sqlx::query("SELECT id, version FROM maps ORDER BY id")
+            .fetch_all(&self.pool)
+            .await?;
+        rows.iter()
+            .map(|r| Ok((r.try_get("id")?, r.try_get("version")?)))
+            .collect()
+    }
+
     /// Stores a new map; `Exists` if the id is taken. Returns its version.
     pub async fn insert_map(&self, doc: &MapDocument) -> Result<i64, StoreError> {
         let mut tx = self.writer.begin().await?;

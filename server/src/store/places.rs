@@ -315,4 +315,30 @@ impl Store {
         }
         Ok(())
     }
+
+    /// A fingerprint of each map's places and training samples, and of the vocabularies
+    /// (`""`): counts and latest change times, which change with every edit (what a server
+    /// compares its place models with).
+    pub async fn place_fingerprints(&self) -> Result<Vec<(String, [i64; 4])>, sqlx::Error> {
+        let rows = sqlx::query(
+            "SELECT m.id AS map_id, \
+             (SELECT COUNT(*) FROM places p WHERE p.map_id = m.id) AS places, \
+             (SELECT COALESCE(MAX(p.updated_ns), 0) FROM places p WHERE p.map_id = m.id) AS edited, \
+             (SELECT COUNT(*) FROM place_samples s WHERE s.map_id = m.id) AS samples, \
+             (SELECT COALESCE(MAX(s.id), 0) FROM place_samples s WHERE s.map_id = m.id) AS sampled \
+             FROM maps m UNION ALL SELECT '', COUNT(*), COALESCE(MAX(created_ns), 0), 0, 0 \
+             FROM vocabularies ORDER BY 1",
+        )
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                let n = |c: &str| r.try_get::<i64, _>(c);
+                Ok((
+                    r.try_get("map_id")?,
+                    [n("places")?, n("edited")?, n("samples")?, n("sampled")?],
+                ))
+            })
+            .collect()
+    }
 }

@@ -166,7 +166,7 @@ impl Store {
                     .bind(p.camera_tilt.and_then(|t| serde_json::to_string(&t).ok()));
             }
             if let Some(owner) = &self.fence {
-                q = q.bind(owner.as_ref());
+                q = q.bind(owner.as_ref()).bind(super::now_ns());
             }
             q.execute(&mut *tx).await?;
         }
@@ -174,13 +174,15 @@ impl Store {
     }
 
     /// The upsert of `rows` last poses (11 parameters each). With a fence, a robot's existing
-    /// row changes only while the fence's server holds its lease (the parameter after the rows).
+    /// row changes only while no other server holds a live lease on it (the fence's server and
+    /// the time are the two parameters after the rows).
     fn last_pose_upsert(&self, rows: usize) -> String {
         let fence = match self.fence {
             Some(_) => format!(
-                " WHERE EXISTS (SELECT 1 FROM robot_leases WHERE robot_leases.robot_id = \
-                 excluded.robot_id AND robot_leases.owner = ${})",
-                rows * 11 + 1
+                " WHERE NOT EXISTS (SELECT 1 FROM robot_leases WHERE robot_leases.robot_id = \
+                 excluded.robot_id AND robot_leases.owner <> ${} AND robot_leases.expires_ns > ${})",
+                rows * 11 + 1,
+                rows * 11 + 2
             ),
             None => String::new(),
         };

@@ -208,12 +208,15 @@ async fn a_fenced_server_cannot_overwrite_the_pose_of_a_robot_it_lost(engine: En
     };
     let a = store.clone().fence_owner("A");
     let b = store.clone().fence_owner("B");
-    store.acquire_lease("r1", "A", S, 10 * S).await.unwrap();
+    let now = now_ns();
+    store.acquire_lease("r1", "A", now, now + 60 * S).await.unwrap();
     a.write_pose_batch(&[], &[pose(1.0, 1)]).await.unwrap();
     a.write_pose_batch(&[], &[pose(2.0, 2)]).await.unwrap();
     assert_eq!(store.last_pose("r1").await.unwrap().unwrap().x, 2.0);
+    // A's lease lapses (A stopped renewing it) and B takes it over.
+    store.release_lease("r1", "A").await.unwrap();
     store
-        .acquire_lease("r1", "B", 11 * S, 20 * S)
+        .acquire_lease("r1", "B", now, now + 60 * S)
         .await
         .unwrap();
     b.write_pose_batch(&[], &[pose(3.0, 3)]).await.unwrap();
@@ -221,6 +224,10 @@ async fn a_fenced_server_cannot_overwrite_the_pose_of_a_robot_it_lost(engine: En
     a.write_pose_batch(&[], &[pose(2.5, 4)]).await.unwrap();
     assert_eq!(store.last_pose("r1").await.unwrap().unwrap().x, 3.0);
     assert_eq!(store.last_pose("r2").await.unwrap(), None);
+    // Once B's lease lapses, anyone may write (an operator's pose on a robot nobody serves).
+    store.release_lease("r1", "B").await.unwrap();
+    a.write_pose_batch(&[], &[pose(4.0, 5)]).await.unwrap();
+    assert_eq!(store.last_pose("r1").await.unwrap().unwrap().x, 4.0);
 }
 
 on_both!(liveness_locks_show_whether_their_holder_lives);
@@ -237,7 +244,16 @@ async fn liveness_locks_show_whether_their_holder_lives(engine: Engine) {
             assert_eq!(store.liveness_lock_held(7).await.unwrap(), Some(true));
             assert_eq!(store.liveness_lock_held(8).await.unwrap(), Some(false));
             conn.close().await.unwrap();
-            assert_eq!(store.liveness_lock_held(7).await.unwrap(), Some(false));
+            // The database frees the lock as soon as the closed connection's backend exits.
+            let mut held = Some(true);
+            for _ in 0..100 {
+                held = store.liveness_lock_held(7).await.unwrap();
+                if held == Some(false) {
+                    break;
+                }
+                tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+            }
+            assert_eq!(held, Some(false));
         }
     }
 }

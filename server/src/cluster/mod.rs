@@ -1,0 +1,389 @@
+//! Several servers on one database: which server runs each robot's filter, and how the others
+//! learn of edits.
+//!
+//! A robot's filter runs on the server holding its lease (`robot_leases`): taken when the robot's
+//! stream opens, renewed by the server's heartbeat while the stream is open, released when it
+//! ends. A stream that reaches a server while another, live server holds the lease is refused
+//! (`UNAVAILABLE`), and the edge tries its next address. A server takes a lease that lapsed at
+//! once, and one whose holder is dead (stopped, silent for a lease time, or — on PostgreSQL — no
+//! longer holding its liveness lock, which the database frees the moment that server's process
+//! dies); it then continues from the robot's last durable state, read back from the database,
+//! and the edge replays what was not acknowledged. Writes of robots' last poses are fenced on
+//! the leases (`Store::fence_owner`), so a server that lost a robot cannot overwrite it.
+//!
+//! Every server answers REST for every robot: the robots it does not serve follow the database
+//! (`sync`), as do maps, robots, API keys, place models and open surveys edited on other servers.
+
+mod sync;
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+use tokio::task::JoinHandle;
+
+use crate::fleet::{Command, Fleet, RobotLink};
+use crate::store::{Acquired, Engine, LeaseRecord, ServerRecord, Store, now_ns};
+pub use sync::Caches;
+
+/// `[cluster]`: leases and the following of other servers' edits.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ClusterConfig {
+    /// How long a robot's lease outlives its server's last heartbeat, seconds (2–300, default
+    /// 10): the longest a robot waits for another server after its server stops answering
+    /// without its process ending (a process that ends is noticed at once on PostgreSQL).
+    pub lease_ttl_s: f64,
+    /// How often a server looks for edits made on other servers and follows the robots it does
+    /// not serve, milliseconds (100–10,000, default 500; PostgreSQL only: a SQLite file has one
+    /// server).
+    pub sync_interval_ms: u64,
+    /// The name this server registers under, for people (default: the host name).
+    pub name: Option<String>,
+}
+
+impl Default for ClusterConfig {
+    fn default() -> Self {
+        Self {
+            lease_ttl_s: 10.0,
+            sync_interval_ms: 500,
+            name: None,
+        }
+    }
+}
+
+impl ClusterConfig {
+    /// Checks the ranges; the error names the setting.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(2.0..=300.0).contains(&self.lease_ttl_s) {
+            return Err("cluster.lease_ttl_s must be in 2..=300 seconds".into());
+        }
+        if !(100..=10_000).contains(&self.sync_interval_ms) {
+            return Err("cluster.sync_interval_ms must be in 100..=10000 milliseconds".into());
+        }
+        if let Some(n) = &self.name
+            && (n.is_empty() || n.len() > 128 || n.chars().any(char::is_control))
+        {
+            return Err("cluster.name must be 1–128 printable characters".into());
+        }
+        Ok(())
+    }
+}
+
+/// Why a stream may not run its robot here.
+#[derive(Debug, thiserror::Error)]
+pub enum ClaimError {
+    /// Another, live server holds the robot's lease.
+    #[error(
+        "robot `{robot}` is served by server {owner} (lease held until {until}); connect to \
+         another address"
+    )]
+    Held {
+        /// The robot.
+        robot: String,
+        /// The holder, as `name (grpc address)`.
+        owner: String,
+        /// When the lease lapses unless renewed, RFC 3339.
+        until: String,
+    },
+    /// The database failed.
+    #[error("the robot's lease could not be taken: {0}")]
+    Db(#[from] sqlx::Error),
+}
+
+/// This server's membership.
+pub struct Cluster {
+    store: Store,
+    fleet: Arc<Fleet>,
+    me: ServerRecord,
+    ttl_ns: i64,
+    sync_every: Duration,
+    /// Open streams per robot on this server; a robot's lease is held while its count is > 0.
+    streams: Mutex<HashMap<String, usize>>,
+    /// Each robot's lease holder as last read (robots nobody serves are absent).
+    owners: Mutex<HashMap<String, String>>,
+    /// PostgreSQL: the connection holding this server's liveness lock.
+    liveness: tokio::sync::Mutex<Option<sqlx::AnyConnection>>,
+}
+
+impl Cluster {
+    /// Registers this server as `id` ([`new_server_id`]; the store's fence, see
+    /// `Store::fence_owner`) listening for edges on `grpc_addr` and, on PostgreSQL, takes its
+    /// liveness lock. On SQLite, the only server of its file, every earlier server's
+    /// registration is marked stopped (it was this one before a restart).
+    pub async fn join(
+        store: Store,
+        fleet: Arc<Fleet>,
+        config: &ClusterConfig,
+        (id, grpc_addr): (String, std::net::SocketAddr),
+    ) -> anyhow::Result<Arc<Self>> {
+        let now = now_ns();
+        let key = rand::random_range(1..i32::MAX);
+        let me = ServerRecord {
+            id,
+            name: config.name.clone().unwrap_or_else(host_name),
+            grpc_addr: grpc_addr.to_string(),
+            lock_key: (store.engine() == Engine::Postgres).then_some(i64::from(key)),
+            started_ns: now,
+            heartbeat_ns: now,
+            stopped_ns: None,
+        };
+        let liveness = store.hold_liveness_lock(key).await?;
+        if store.engine() == Engine::Sqlite {
+            for s in store.servers().await? {
+                if s.stopped_ns.is_none() {
+                    store.stop_server(&s.id, now).await?;
+                }
+            }
+        }
+        store.register_server(&me).await?;
+        tracing::info!(server = %me.id, name = %me.name, engine = ?store.engine(), "server registered");
+        Ok(Arc::new(Self {
+            store,
+            fleet,
+            ttl_ns: (config.lease_ttl_s * 1e9) as i64,
+            sync_every: Duration::from_millis(config.sync_interval_ms),
+            me,
+            streams: Mutex::default(),
+            owners: Mutex::default(),
+            liveness: tokio::sync::Mutex::new(liveness),
+        }))
+    }
+
+    /// This server's id.
+    pub fn id(&self) -> &str {
+        &self.me.id
+    }
+
+    /// The server holding `robot_id`'s lease as last read, if any.
+    pub fn owner_of(&self, robot_id: &str) -> Option<String> {
+        lock(&self.owners).get(robot_id).cloned()
+    }
+
+    /// Takes `robot`'s lease for a stream opening on this server. When this server takes it
+    /// from another (or afresh), the robot's actor first continues from its last durable state
+    /// in the database. Every successful claim must be followed by [`Cluster::stream_ended`].
+    pub async fn claim(&self, robot: &RobotLink) -> Result<(), ClaimError> {
+        let id = robot.record.id.as_str();
+        *lock(&self.streams).entry(id.to_owned()).or_default() += 1;
+        let result = self.take(robot).await;
+        if result.is_err() {
+            self.forget_stream(id);
+        }
+        result
+    }
+
+    async fn take(&self, robot: &RobotLink) -> Result<(), ClaimError> {
+        let id = robot.record.id.as_str();
+        for attempt in 0..2 {
+            let now = now_ns();
+            let got = self
+                .store
+                .acquire_lease(id, &self.me.id, now, now + self.ttl_ns)
+                .await?;
+            match got {
+                Acquired::Renewed => return Ok(()),
+                Acquired::Taken { epoch, from } => {
+                    tracing::info!(robot = %id, epoch, from = from.as_deref().unwrap_or("nobody"), "robot lease taken");
+                    lock(&self.owners).insert(id.to_owned(), self.me.id.clone());
+                    self.continue_from_store(robot).await?;
+                    return Ok(());
+                }
+                Acquired::Held(lease) if attempt == 0 && self.is_dead(&lease.owner, now).await? => {
+                    tracing::warn!(robot = %id, dead = %lease.owner, "lease holder is dead; its leases are freed");
+                    self.store.stop_server(&lease.owner, now).await?;
+                }
+                Acquired::Held(lease) => return Err(self.held(id, &lease).await),
+            }
+        }
+        unreachable!("the second attempt returns")
+    }
+
+    /// Restores `robot`'s actor from its stored last pose, if it has one.
+    async fn continue_from_store(&self, robot: &RobotLink) -> Result<(), sqlx::Error> {
+        let Some(pose) = self.store.last_pose(&robot.record.id).await? else {
+            return Ok(());
+        };
+        let (reply, done) = tokio::sync::oneshot::channel();
+        let restore = Command::Restore {
+            pose: Box::new(pose),
+            reply: Some(reply),
+        };
+        if robot.inbox.send(restore).await.is_ok() {
+            let _ = done.await;
+        }
+        Ok(())
+    }
+
+    /// Whether server `id` is dead at `now_ns`: unknown, stopped, silent for a lease time, or
+    /// (PostgreSQL) without its liveness lock.
+    async fn is_dead(&self, id: &str, now_ns: i64) -> Result<bool, sqlx::Error> {
+        let Some(s) = self.store.servers().await?.into_iter().find(|s| s.id == id) else {
+            return Ok(true);
+        };
+        if s.stopped_ns.is_some() || s.heartbeat_ns < now_ns - self.ttl_ns {
+            return Ok(true);
+        }
+        match s.lock_key.and_then(|k| i32::try_from(k).ok()) {
+            Some(key) => Ok(self.store.liveness_lock_held(key).await? == Some(false)),
+            None => Ok(false),
+        }
+    }
+
+    /// The refusal naming the live holder of `lease`.
+    async fn held(&self, robot: &str, lease: &LeaseRecord) -> ClaimError {
+        let servers = self.store.servers().await.unwrap_or_default();
+        let owner = servers.iter().find(|s| s.id == lease.owner).map_or_else(
+            || lease.owner.clone(),
+            |s| format!("{} ({}, {})", s.id, s.name, s.grpc_addr),
+        );
+        ClaimError::Held {
+            robot: robot.to_owned(),
+            owner,
+            until: crate::http::rfc3339(lease.expires_ns).unwrap_or_default(),
+        }
+    }
+
+    /// A stream of `robot_id` claimed with [`Cluster::claim`] ended; the last one releases the
+    /// lease (in the background), so another server may take the robot at once.
+    pub fn stream_ended(self: &Arc<Self>, robot_id: &str) {
+        if !self.forget_stream(robot_id) {
+            return;
+        }
+        let cluster = self.clone();
+        let robot = robot_id.to_owned();
+        tokio::spawn(async move {
+            match cluster.store.release_lease(&robot, &cluster.me.id).await {
+                Ok(released) => tracing::debug!(robot = %robot, released, "robot lease released"),
+                Err(e) => tracing::warn!(robot = %robot, error = %e, "robot lease not released; it lapses"),
+            }
+        });
+    }
+
+    /// Counts one stream of `robot_id` less; whether it was the last.
+    fn forget_stream(&self, robot_id: &str) -> bool {
+        let mut streams = lock(&self.streams);
+        match streams.get_mut(robot_id) {
+            Some(n) if *n > 1 => {
+                *n -= 1;
+                false
+            }
+            Some(_) => {
+                streams.remove(robot_id);
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Runs the heartbeat (every fifth of the lease time) and, on PostgreSQL, the following of
+    /// other servers' edits (`sync_interval_ms`) until aborted.
+    pub fn spawn(self: &Arc<Self>, caches: Caches) -> JoinHandle<()> {
+        let cluster = self.clone();
+        tokio::spawn(async move {
+            let beat_every = Duration::from_nanos((cluster.ttl_ns / 5).max(1) as u64);
+            let mut beat = tokio::time::interval(beat_every);
+            let mut sync = tokio::time::interval(cluster.sync_every);
+            beat.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            sync.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            let follow = cluster.store.engine() == Engine::Postgres;
+            let mut state = sync::Seen::default();
+            loop {
+                tokio::select! {
+                    _ = beat.tick() => cluster.heartbeat().await,
+                    _ = sync.tick(), if follow => {
+                        if let Err(e) = sync::run(&cluster, &caches, &mut state).await {
+                            tracing::warn!(error = %e, "following other servers' edits failed");
+                        }
+                    }
+                }
+            }
+        })
+    }
+
+    /// Renews this server's leases; a robot whose lease another server took while its stream
+    /// is open here continues from the database, which ends that stream.
+    async fn heartbeat(&self) {
+        self.keep_liveness_lock().await;
+        let now = now_ns();
+        let held = match self.store.heartbeat(&self.me.id, now, now + self.ttl_ns).await {
+            Ok(held) => held,
+            Err(e) => return tracing::warn!(error = %e, "heartbeat failed; leases lapse unless renewed"),
+        };
+        let lost: Vec<String> = {
+            let streams = lock(&self.streams);
+            streams
+                .keys()
+                .filter(|r| !held.contains(r))
+                .cloned()
+                .collect()
+        };
+        for robot in lost {
+            let Some(link) = self.fleet.robot(&robot) else {
+                continue;
+            };
+            // A claim between the heartbeat's read and now holds the lease again.
+            if let Ok(Some(l)) = self.store.lease(&robot).await
+                && l.owner == self.me.id
+                && l.expires_ns > now
+            {
+                continue;
+            }
+            tracing::warn!(robot = %robot, "robot lease lost to another server; its stream here ends");
+            lock(&self.streams).remove(&robot);
+            if let Err(e) = self.continue_from_store(&link).await {
+                tracing::warn!(robot = %robot, error = %e, "reading the robot's state back failed");
+            }
+        }
+    }
+
+    /// PostgreSQL: checks the liveness lock's connection and takes the lock again on a new
+    /// one when it broke (until then, other servers may count this one dead).
+    async fn keep_liveness_lock(&self) {
+        let Some(key) = self.me.lock_key.and_then(|k| i32::try_from(k).ok()) else {
+            return;
+        };
+        let mut conn = self.liveness.lock().await;
+        if let Some(c) = conn.as_mut()
+            && sqlx::Connection::ping(c).await.is_ok()
+        {
+            return;
+        }
+        tracing::warn!("the liveness lock's connection broke; taking the lock again");
+        match self.store.hold_liveness_lock(key).await {
+            Ok(c) => *conn = c,
+            Err(e) => tracing::warn!(error = %e, "liveness lock not taken"),
+        }
+    }
+
+    /// Leaves the cluster at shutdown: marks this server stopped, which lets its leases lapse
+    /// at once, and drops the liveness lock.
+    pub async fn leave(&self) {
+        if let Err(e) = self.store.stop_server(&self.me.id, now_ns()).await {
+            tracing::warn!(error = %e, "could not mark this server stopped; its leases lapse");
+        }
+        if let Some(c) = self.liveness.lock().await.take() {
+            let _ = sqlx::Connection::close(c).await;
+        }
+    }
+}
+
+/// A new server id: 16 random hex digits (a restarted server is a new one).
+pub fn new_server_id() -> String {
+    format!("{:016x}", rand::random::<u64>())
+}
+
+/// The host name, or `asterism` when it cannot be read.
+fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .or_else(|_| std::fs::read_to_string("/etc/hostname"))
+        .map(|s| s.trim().to_owned())
+        .ok()
+        .filter(|s| !s.is_empty())
+        .unwrap_or_else(|| "asterism".into())
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}

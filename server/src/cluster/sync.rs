@@ -1,0 +1,203 @@
+//! Following the database on a server that shares it: maps, robots, API keys, place models and
+//! open surveys edited through other servers, the lease holders, and the poses of the robots
+//! other servers serve (for REST and the live streams here). One pass every
+//! `cluster.sync_interval_ms`; each step compares what the database holds with what this server
+//! has loaded and changes only what differs.
+
+use std::collections::{HashMap, HashSet};
+use std::sync::Arc;
+
+use anyhow::Context;
+
+use super::{Cluster, lock};
+use crate::fleet::{Command, MapSnapshot};
+use crate::http::KeyCache;
+use crate::places::PlaceModels;
+use crate::store::{ApiKeyRecord, now_ns};
+
+/// The caches of the REST side that edits on other servers make stale.
+#[derive(Clone)]
+pub struct Caches {
+    /// API keys.
+    pub keys: Arc<KeyCache>,
+    /// Place models built from the places and samples.
+    pub places: Arc<PlaceModels>,
+}
+
+/// What the last pass saw, so the next changes only what differs.
+#[derive(Default)]
+pub struct Seen {
+    keys: Vec<(String, String)>,
+    places: HashMap<String, [i64; 4]>,
+    surveys: HashSet<(String, String)>,
+}
+
+/// One pass.
+pub async fn run(cluster: &Cluster, caches: &Caches, seen: &mut Seen) -> anyhow::Result<()> {
+    let live = maps(cluster).await.context("maps")?;
+    robots(cluster).await.context("robots")?;
+    for gone in live {
+        if cluster.fleet.robots().iter().all(|r| r.record.map_id != gone) {
+            tracing::info!(map = %gone, "map deleted on another server");
+            cluster.fleet.remove_map(&gone);
+        }
+    }
+    keys(cluster, caches, seen).await.context("API keys")?;
+    places(cluster, caches, seen).await.context("places")?;
+    surveys(cluster, seen).await.context("surveys")?;
+    follow(cluster).await.context("poses")?;
+    Ok(())
+}
+
+/// Loads the maps whose version differs from the loaded one; returns the loaded maps that are
+/// no longer in the database (removed once no robot is on them).
+async fn maps(cluster: &Cluster) -> anyhow::Result<Vec<String>> {
+    let stored = cluster.store.map_versions().await?;
+    let ids: HashSet<&str> = stored.iter().map(|(id, _)| id.as_str()).collect();
+    for (id, version) in &stored {
+        let loaded = cluster.fleet.map_snapshot(id).map(|m| m.version);
+        if loaded == Some(*version) {
+            continue;
+        }
+        let Some(rec) = cluster.store.get_map(id).await? else {
+            continue;
+        };
+        let snapshot = MapSnapshot::build(&rec.doc, rec.version)
+            .with_context(|| format!("map `{id}` does not build an index"))?;
+        tracing::info!(map = %id, version = rec.version, "map changed on another server");
+        cluster.fleet.set_map(snapshot);
+    }
+    Ok(cluster
+        .fleet
+        .map_snapshots()
+        .iter()
+        .filter(|m| !ids.contains(m.id.as_str()))
+        .map(|m| m.id.clone())
+        .collect())
+}
+
+/// Starts robots registered elsewhere, restarts those whose registration changed (token, map,
+/// name) and stops those deleted.
+async fn robots(cluster: &Cluster) -> anyhow::Result<()> {
+    let stored = cluster.store.list_robots().await?;
+    let loaded: HashMap<String, crate::store::RobotRecord> = cluster
+        .fleet
+        .robots()
+        .into_iter()
+        .map(|l| (l.record.id.clone(), l.record))
+        .collect();
+    for r in &stored {
+        if loaded.get(&r.id) == Some(r) {
+            continue;
+        }
+        let pose = cluster.store.last_pose(&r.id).await?;
+        tracing::info!(robot = %r.id, "robot registered or changed on another server");
+        if let Err(e) = cluster.fleet.add_robot(r.clone(), pose) {
+            tracing::warn!(robot = %r.id, error = %e, "robot from another server not started");
+        }
+    }
+    let ids: HashSet<&str> = stored.iter().map(|r| r.id.as_str()).collect();
+    for id in loaded.keys().filter(|id| !ids.contains(id.as_str())) {
+        tracing::info!(robot = %id, "robot deleted on another server");
+        cluster.fleet.remove_robot(id);
+    }
+    Ok(())
+}
+
+/// Replaces the API keys when the stored set changed.
+async fn keys(cluster: &Cluster, caches: &Caches, seen: &mut Seen) -> anyhow::Result<()> {
+    let stored: Vec<ApiKeyRecord> = cluster.store.list_keys().await?;
+    let now: Vec<(String, String)> = stored
+        .iter()
+        .map(|k| (k.id.clone(), k.key_hash.clone()))
+        .collect();
+    if now != seen.keys {
+        caches.keys.replace(&stored);
+        seen.keys = now;
+    }
+    Ok(())
+}
+
+/// Drops the place models of maps whose places or samples changed (all of them when the
+/// vocabularies did); they are rebuilt when next needed.
+async fn places(cluster: &Cluster, caches: &Caches, seen: &mut Seen) -> anyhow::Result<()> {
+    let now: HashMap<String, [i64; 4]> =
+        cluster.store.place_fingerprints().await?.into_iter().collect();
+    if seen.places.is_empty() {
+        seen.places = now;
+        return Ok(());
+    }
+    if now.get("") != seen.places.get("") {
+        caches.places.invalidate_all();
+    } else {
+        for (map, print) in &now {
+            if seen.places.get(map) != Some(print) {
+                caches.places.invalidate(map);
+            }
+        }
+    }
+    seen.places = now;
+    Ok(())
+}
+
+/// Opens the surveys recording in the database and closes those that stopped.
+async fn surveys(cluster: &Cluster, seen: &mut Seen) -> anyhow::Result<()> {
+    let now: HashSet<(String, String)> = cluster
+        .store
+        .recording_surveys()
+        .await?
+        .into_iter()
+        .map(|s| (s.map_id, s.id))
+        .collect();
+    let recorder = cluster.fleet.surveys();
+    for (map, id) in now.difference(&seen.surveys) {
+        recorder.open(map, id);
+    }
+    for (_, id) in seen.surveys.difference(&now) {
+        recorder.close(id);
+    }
+    seen.surveys = now;
+    Ok(())
+}
+
+/// Reads the lease holders, and moves each robot that streams on no stream here to its stored
+/// state when that is another server's newer one.
+async fn follow(cluster: &Cluster) -> anyhow::Result<()> {
+    let now = now_ns();
+    let owners: HashMap<String, String> = cluster
+        .store
+        .leases()
+        .await?
+        .into_iter()
+        .filter(|l| l.expires_ns > now)
+        .map(|l| (l.robot_id, l.owner))
+        .collect();
+    let stored = cluster.store.last_poses().await?;
+    *lock(&cluster.owners) = owners.clone();
+    for pose in stored {
+        let Some(link) = cluster.fleet.robot(&pose.robot_id) else {
+            continue;
+        };
+        let served_elsewhere = owners.get(&pose.robot_id).is_some_and(|o| *o != cluster.me.id);
+        let local = link.pose.borrow().stamp_ns;
+        let newer = match local {
+            Some(t) if served_elsewhere => t != pose.stamp_ns,
+            Some(t) => pose.stamp_ns > t,
+            None => true,
+        };
+        if !newer {
+            continue;
+        }
+        // Under the streams' lock: a stream claiming the robot now queues after this restore.
+        let streams = lock(&cluster.streams);
+        if streams.contains_key(&pose.robot_id) {
+            continue;
+        }
+        let restore = Command::Restore {
+            pose: Box::new(pose),
+            reply: None,
+        };
+        let _ = link.inbox.try_send(restore);
+    }
+    Ok(())
+}
