@@ -151,6 +151,14 @@ struct FleetArgs {
     /// The external server's process id, to report its CPU time (same machine only).
     #[arg(long, requires = "external")]
     server_pid: Option<u32>,
+    /// Child servers sharing one database (`--db postgres://…` when more than one); robots are
+    /// spread over them in turn.
+    #[arg(long, default_value_t = 1, conflicts_with = "external")]
+    servers: usize,
+    /// The child servers' database: a SQLite file or a postgres:// URL [default: a temporary
+    /// SQLite file].
+    #[arg(long, conflicts_with = "external")]
+    db: Option<std::path::PathBuf>,
     /// Write the report as JSON here.
     #[arg(long)]
     json: Option<std::path::PathBuf>,
@@ -167,7 +175,11 @@ impl FleetArgs {
                 api_key,
                 pid: self.server_pid,
             }),
-            _ => FleetServer::Child(std::env::current_exe()?),
+            _ => FleetServer::Children {
+                exe: std::env::current_exe()?,
+                servers: self.servers,
+                db: self.db,
+            },
         };
         Ok(FleetOptions {
             server,

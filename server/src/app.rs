@@ -239,7 +239,14 @@ impl Application {
         }
         self.state.fleet.shutdown().await;
         finish("gRPC", grpc_server).await;
-        for task in [http_accept, grpc_accept, reload, checkpointer, health_watch, membership] {
+        for task in [
+            http_accept,
+            grpc_accept,
+            reload,
+            checkpointer,
+            health_watch,
+            membership,
+        ] {
             task.abort();
         }
         self.state.fleet.surveys().finish();

@@ -15,8 +15,8 @@ use nalgebra::Vector2;
 use serde::Serialize;
 use tokio::sync::watch;
 
-use crate::bench::child::{ChildServer, cpu_seconds};
 use crate::bench::fanout::{FanoutReport, Subscribers};
+use crate::bench::fleet_target::Target;
 use crate::bench::readers::{ReadReport, Readers};
 use crate::link;
 use crate::synth::{SynthParams, SynthRobot, unique_map};
@@ -26,6 +26,16 @@ use crate::synth::{SynthParams, SynthRobot, unique_map};
 pub enum FleetServer {
     /// A child process: the `asterism` executable at this path run as `bench child-server`.
     Child(PathBuf),
+    /// `servers` child processes of the `asterism` executable `exe` sharing the database `db`
+    /// (a PostgreSQL URL when there are several); robot `i` streams to server `i mod servers`.
+    Children {
+        /// The `asterism` executable.
+        exe: PathBuf,
+        /// How many servers (1–8).
+        servers: usize,
+        /// Their database (a temporary SQLite file when `None`).
+        db: Option<PathBuf>,
+    },
     /// A server already running.
     External(External),
 }
@@ -82,8 +92,11 @@ pub struct FleetReport {
     /// Share of the answered observations whose pose came with a landmark fix (the full
     /// identification and fix path ran).
     pub fixed_share: f64,
-    /// Which server: `child process` or the external address.
+    /// Which server: `child process`, `N child processes on one database` or the external
+    /// address.
     pub server: String,
+    /// Servers the robots were spread over.
+    pub servers: usize,
     /// The server's CPU time (user + system) while the robots streamed, seconds, when known.
     pub server_cpu_s: Option<f64>,
     /// The server's CPU time per answered observation, microseconds (REST reads, when there
@@ -129,53 +142,6 @@ pub(crate) fn percentiles(mut v: Vec<f64>) -> Percentiles {
     }
 }
 
-/// The server under test: a child this run started, or an external one.
-enum Target {
-    Child(Box<ChildServer>),
-    External(External),
-}
-
-impl Target {
-    async fn start(server: &FleetServer) -> anyhow::Result<Self> {
-        Ok(match server {
-            FleetServer::Child(exe) => Self::Child(Box::new(ChildServer::spawn(exe).await?)),
-            FleetServer::External(e) => Self::External(e.clone()),
-        })
-    }
-
-    fn addrs(&self) -> (SocketAddr, SocketAddr, &str) {
-        match self {
-            Self::Child(c) => (c.http, c.grpc, &c.admin_key),
-            Self::External(e) => (e.http, e.grpc, &e.api_key),
-        }
-    }
-
-    fn pid(&self) -> Option<u32> {
-        match self {
-            Self::Child(c) => Some(c.pid()),
-            Self::External(e) => e.pid,
-        }
-    }
-
-    fn describe(&self) -> String {
-        match self {
-            Self::Child(_) => "child process".into(),
-            Self::External(e) => format!("external {}", e.http),
-        }
-    }
-
-    fn cpu(&self) -> anyhow::Result<Option<f64>> {
-        self.pid().map(cpu_seconds).transpose()
-    }
-
-    async fn stop(self) -> anyhow::Result<()> {
-        match self {
-            Self::Child(c) => (*c).stop().await,
-            Self::External(_) => Ok(()),
-        }
-    }
-}
-
 fn check(opts: &FleetOptions) -> anyhow::Result<()> {
     anyhow::ensure!(
         opts.robots > 0 && opts.robots <= 5000,
@@ -211,18 +177,20 @@ struct Streamed {
 pub async fn run(opts: &FleetOptions) -> anyhow::Result<FleetReport> {
     check(opts)?;
     let target = Target::start(&opts.server).await?;
-    let (http, grpc, key) = target.addrs();
+    let (http, _, key) = target.addrs(0);
     let api = format!("http://{http}/v1");
     // A run's own ids, so runs against one external server do not collide.
     let run_id = format!("{:06x}", store::now_ns() / 1000 % 0xff_ffff);
     let map = unique_map(&format!("bench-hall-{run_id}"), 12, 12, 2.0);
     let prefix = format!("bench-{run_id}");
     let tokens = register_as(&api, key, &map, opts.robots, &prefix).await?;
-    // Robots connect a few at a time, as a fleet coming online does.
+    // Robots connect a few at a time, as a fleet coming online does; robot `i` to server
+    // `i mod servers` (which learns of robots registered on the first within its sync interval).
     let mut sessions = Vec::with_capacity(tokens.len());
     for (i, token) in tokens.iter().enumerate() {
         let robot = SynthRobot::new(&map, params(i, opts.rate_hz), store::now_ns());
-        let session = link::open(grpc, token, robot.hello(&format!("{prefix}-{i}"))).await?;
+        let (_, grpc, _) = target.addrs(i);
+        let session = open_when_known(grpc, token, robot.hello(&format!("{prefix}-{i}"))).await?;
         sessions.push((session, robot));
     }
     let subscribers = Subscribers::open(&api, key, opts.subscribers).await?;
@@ -231,7 +199,7 @@ pub async fn run(opts: &FleetOptions) -> anyhow::Result<FleetReport> {
     // The last events reach the subscribers.
     tokio::time::sleep(Duration::from_millis(200)).await;
     let fanout = subscribers.finish().await?;
-    let server = target.describe();
+    let server = (target.describe(), target.servers());
     target.stop().await?;
     let report = report(opts, streamed, fanout, server);
     print_table(&report);
@@ -240,6 +208,25 @@ pub async fn run(opts: &FleetOptions) -> anyhow::Result<FleetReport> {
             .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(report)
+}
+
+/// Opens a robot's stream, retrying for up to 5 s while the server does not know the token yet
+/// (a robot registered on another server of the same database).
+async fn open_when_known(
+    grpc: SocketAddr,
+    token: &str,
+    hello: asterism_proto::v1::Hello,
+) -> anyhow::Result<link::LinkSession> {
+    let deadline = Instant::now() + Duration::from_secs(5);
+    loop {
+        match link::open(grpc, token, hello.clone()).await {
+            Ok(session) => return Ok(session),
+            Err(s) if s.code() == tonic::Code::Unauthenticated && Instant::now() < deadline => {
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+            Err(s) => return Err(s.into()),
+        }
+    }
 }
 
 /// Streams every robot (and runs the readers) from one start, timing the server's CPU.
@@ -284,7 +271,12 @@ async fn stream_all(
     })
 }
 
-fn report(opts: &FleetOptions, s: Streamed, fanout: FanoutReport, server: String) -> FleetReport {
+fn report(
+    opts: &FleetOptions,
+    s: Streamed,
+    fanout: FanoutReport,
+    (server, servers): (String, usize),
+) -> FleetReport {
     let answered = s.latencies.len() as u64;
     let throughput = answered as f64 / s.elapsed_s;
     let offered = opts.robots as f64 * opts.rate_hz;
@@ -298,6 +290,7 @@ fn report(opts: &FleetOptions, s: Streamed, fanout: FanoutReport, server: String
         applied_share: throughput / offered,
         fixed_share: s.fixed as f64 / answered.max(1) as f64,
         server,
+        servers,
         server_cpu_s: s.cpu_s,
         server_cpu_us_per_obs: s.cpu_s.map(|c| c * 1e6 / answered.max(1) as f64),
         server_cores: s.cpu_s.map(|c| c / s.elapsed_s),

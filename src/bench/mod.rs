@@ -4,6 +4,7 @@ pub mod accuracy;
 pub mod child;
 pub mod fanout;
 pub mod fleet;
+mod fleet_target;
 pub mod metrics;
 pub mod plots;
 pub mod readers;

@@ -64,8 +64,7 @@ async fn a_server_killed_with_sigkill_loses_nothing_it_acknowledged() {
     if let Ok(db) = std::env::var(CHILD_DB) {
         return serve_as_child(&db).await;
     }
-    let dir = tempfile::tempdir().unwrap();
-    let db = dir.path().join("crash.db");
+    let (db, _dir) = crate::harness::fresh_db().await;
     let (mut child, http, grpc) = start(&db);
     let client = reqwest::Client::new();
     let post = |path: &str, body: serde_json::Value| {

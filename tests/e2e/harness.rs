@@ -1,8 +1,10 @@
 //! `spawn_app()`: a server of its own for each test, on port 0, with its own
-//! temporary database, and request helpers.
+//! temporary database, and request helpers. The database is a SQLite file, or, with
+//! `ASTERISM_TEST_POSTGRES` set (`.ci/run`'s second pass), a fresh PostgreSQL database on that
+//! server ([`fresh_db`]).
 
 use std::net::SocketAddr;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use asterism::link::{self, LinkSession};
@@ -32,12 +34,21 @@ pub struct TestApp {
     _dir: Option<tempfile::TempDir>,
 }
 
+/// A fresh, empty database for a test: a SQLite file in a temporary directory (returned with
+/// it), or a new PostgreSQL database when `ASTERISM_TEST_POSTGRES` names a server.
+pub async fn fresh_db() -> (PathBuf, Option<tempfile::TempDir>) {
+    if std::env::var(store::scratch::ENV).is_ok_and(|v| !v.is_empty()) {
+        return (PathBuf::from(store::scratch::fresh_database().await), None);
+    }
+    let dir = tempfile::tempdir().expect("temporary directory");
+    (dir.path().join("asterism.db"), Some(dir))
+}
+
 /// A server on a fresh temporary database.
 pub async fn spawn_app() -> TestApp {
-    let dir = tempfile::tempdir().expect("temporary directory");
-    let db = dir.path().join("asterism.db");
+    let (db, dir) = fresh_db().await;
     let mut app = spawn_app_at(&db).await;
-    app._dir = Some(dir);
+    app._dir = dir;
     app
 }
 
@@ -54,12 +65,12 @@ pub async fn spawn_app_with_clock(db: &Path, clock: Arc<dyn Clock>) -> TestApp {
 
 /// A server on a temporary database with `edit` applied to its configuration.
 pub async fn spawn_app_with_config(edit: impl FnOnce(&mut Config)) -> TestApp {
-    let dir = tempfile::tempdir().expect("temporary directory");
+    let (db, dir) = fresh_db().await;
     let any: SocketAddr = "127.0.0.1:0".parse().unwrap();
-    let mut config = test_config(&dir.path().join("asterism.db"), any, any);
+    let mut config = test_config(&db, any, any);
     edit(&mut config);
     let mut app = start(config, Arc::new(SystemClock)).await;
-    app._dir = Some(dir);
+    app._dir = dir;
     app
 }
 

@@ -9,6 +9,7 @@ mod crash;
 mod deploy_units;
 mod edge_replay;
 mod edge_sim;
+mod failover;
 mod harness;
 mod metrics;
 mod page_browser;

@@ -6,8 +6,7 @@ use crate::harness::{pose_of, spawn_app_at, synth_robot};
 
 #[tokio::test]
 async fn restart_keeps_maps_robots_last_poses_and_history() {
-    let dir = tempfile::tempdir().unwrap();
-    let db = dir.path().join("fleet.db");
+    let (db, _dir) = crate::harness::fresh_db().await;
     let app = spawn_app_at(&db).await;
     let map = app.create_demo_map("hall").await;
     let token = app.register("rb-1", "hall").await;
@@ -89,8 +88,7 @@ async fn a_session_resumed_after_a_restart_loses_no_odometry() {
 
     // The same robot, with the server stopped after 60 observations; the
     // edge buffers 60 more and replays them when the server is back.
-    let dir = tempfile::tempdir().unwrap();
-    let db = dir.path().join("fleet.db");
+    let (db, _dir) = crate::harness::fresh_db().await;
     let app = spawn_app_at(&db).await;
     app.create_demo_map("hall").await;
     let token = app.register("rb-1", "hall").await;

@@ -190,7 +190,9 @@ impl Cluster {
                     self.continue_from_store(robot).await?;
                     return Ok(());
                 }
-                Acquired::Held(lease) if attempt == 0 && self.is_dead(&lease.owner, now).await? => {
+                Acquired::Held(lease)
+                    if attempt == 0 && self.is_dead(&lease.owner, now).await? =>
+                {
                     tracing::warn!(robot = %id, dead = %lease.owner, "lease holder is dead; its leases are freed");
                     self.store.stop_server(&lease.owner, now).await?;
                 }
@@ -256,7 +258,9 @@ impl Cluster {
         tokio::spawn(async move {
             match cluster.store.release_lease(&robot, &cluster.me.id).await {
                 Ok(released) => tracing::debug!(robot = %robot, released, "robot lease released"),
-                Err(e) => tracing::warn!(robot = %robot, error = %e, "robot lease not released; it lapses"),
+                Err(e) => {
+                    tracing::warn!(robot = %robot, error = %e, "robot lease not released; it lapses")
+                }
             }
         });
     }
@@ -307,9 +311,15 @@ impl Cluster {
     async fn heartbeat(&self) {
         self.keep_liveness_lock().await;
         let now = now_ns();
-        let held = match self.store.heartbeat(&self.me.id, now, now + self.ttl_ns).await {
+        let held = match self
+            .store
+            .heartbeat(&self.me.id, now, now + self.ttl_ns)
+            .await
+        {
             Ok(held) => held,
-            Err(e) => return tracing::warn!(error = %e, "heartbeat failed; leases lapse unless renewed"),
+            Err(e) => {
+                return tracing::warn!(error = %e, "heartbeat failed; leases lapse unless renewed");
+            }
         };
         let lost: Vec<String> = {
             let streams = lock(&self.streams);

@@ -37,7 +37,12 @@ pub async fn run(cluster: &Cluster, caches: &Caches, seen: &mut Seen) -> anyhow:
     let live = maps(cluster).await.context("maps")?;
     robots(cluster).await.context("robots")?;
     for gone in live {
-        if cluster.fleet.robots().iter().all(|r| r.record.map_id != gone) {
+        if cluster
+            .fleet
+            .robots()
+            .iter()
+            .all(|r| r.record.map_id != gone)
+        {
             tracing::info!(map = %gone, "map deleted on another server");
             cluster.fleet.remove_map(&gone);
         }
@@ -121,8 +126,12 @@ async fn keys(cluster: &Cluster, caches: &Caches, seen: &mut Seen) -> anyhow::Re
 /// Drops the place models of maps whose places or samples changed (all of them when the
 /// vocabularies did); they are rebuilt when next needed.
 async fn places(cluster: &Cluster, caches: &Caches, seen: &mut Seen) -> anyhow::Result<()> {
-    let now: HashMap<String, [i64; 4]> =
-        cluster.store.place_fingerprints().await?.into_iter().collect();
+    let now: HashMap<String, [i64; 4]> = cluster
+        .store
+        .place_fingerprints()
+        .await?
+        .into_iter()
+        .collect();
     if seen.places.is_empty() {
         seen.places = now;
         return Ok(());
@@ -178,7 +187,9 @@ async fn follow(cluster: &Cluster) -> anyhow::Result<()> {
         let Some(link) = cluster.fleet.robot(&pose.robot_id) else {
             continue;
         };
-        let served_elsewhere = owners.get(&pose.robot_id).is_some_and(|o| *o != cluster.me.id);
+        let served_elsewhere = owners
+            .get(&pose.robot_id)
+            .is_some_and(|o| *o != cluster.me.id);
         let local = link.pose.borrow().stamp_ns;
         let newer = match local {
             Some(t) if served_elsewhere => t != pose.stamp_ns,

@@ -209,7 +209,10 @@ async fn a_fenced_server_cannot_overwrite_the_pose_of_a_robot_it_lost(engine: En
     let a = store.clone().fence_owner("A");
     let b = store.clone().fence_owner("B");
     let now = now_ns();
-    store.acquire_lease("r1", "A", now, now + 60 * S).await.unwrap();
+    store
+        .acquire_lease("r1", "A", now, now + 60 * S)
+        .await
+        .unwrap();
     a.write_pose_batch(&[], &[pose(1.0, 1)]).await.unwrap();
     a.write_pose_batch(&[], &[pose(2.0, 2)]).await.unwrap();
     assert_eq!(store.last_pose("r1").await.unwrap().unwrap().x, 2.0);

@@ -1,0 +1,109 @@
+//! The servers `asterism bench fleet` streams to: children this run started (one, or several
+//! sharing one database), or an external one.
+
+use std::net::SocketAddr;
+use std::path::Path;
+
+use crate::bench::child::{ChildArgs, ChildServer, cpu_seconds};
+use crate::bench::fleet::{External, FleetServer};
+
+/// The admin key the bench's children share (a database that several of them open has one).
+const CHILDREN_KEY: &str = "ak_bench_fleet_children_admin_key";
+
+/// The servers under test.
+pub(crate) enum Target {
+    /// Children this run started, in robot order.
+    Children(Vec<ChildServer>),
+    /// A server already running.
+    External(External),
+}
+
+impl Target {
+    /// Starts what `server` names.
+    pub(crate) async fn start(server: &FleetServer) -> anyhow::Result<Self> {
+        Ok(match server {
+            FleetServer::Child(exe) => Self::Children(vec![ChildServer::spawn(exe).await?]),
+            FleetServer::Children { exe, servers, db } => {
+                Self::Children(children(exe, *servers, db.as_deref()).await?)
+            }
+            FleetServer::External(e) => Self::External(e.clone()),
+        })
+    }
+
+    /// REST and gRPC addresses and admin key of the server robot `i` streams to.
+    pub(crate) fn addrs(&self, i: usize) -> (SocketAddr, SocketAddr, &str) {
+        match self {
+            Self::Children(c) => {
+                let c = &c[i % c.len()];
+                (c.http, c.grpc, &c.admin_key)
+            }
+            Self::External(e) => (e.http, e.grpc, &e.api_key),
+        }
+    }
+
+    /// How many servers the robots are spread over.
+    pub(crate) fn servers(&self) -> usize {
+        match self {
+            Self::Children(c) => c.len(),
+            Self::External(_) => 1,
+        }
+    }
+
+    /// What the report calls it.
+    pub(crate) fn describe(&self) -> String {
+        match self {
+            Self::Children(c) if c.len() == 1 => "child process".into(),
+            Self::Children(c) => format!("{} child processes on one database", c.len()),
+            Self::External(e) => format!("external {}", e.http),
+        }
+    }
+
+    /// CPU time the servers used so far (all children together), seconds, when known.
+    pub(crate) fn cpu(&self) -> anyhow::Result<Option<f64>> {
+        match self {
+            Self::Children(c) => c
+                .iter()
+                .map(|c| cpu_seconds(c.pid()))
+                .sum::<anyhow::Result<f64>>()
+                .map(Some),
+            Self::External(e) => e.pid.map(cpu_seconds).transpose(),
+        }
+    }
+
+    /// Stops the children.
+    pub(crate) async fn stop(self) -> anyhow::Result<()> {
+        if let Self::Children(children) = self {
+            for c in children {
+                c.stop().await?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `n` children on `db` (one shared admin key), or one on a temporary database.
+async fn children(exe: &Path, n: usize, db: Option<&Path>) -> anyhow::Result<Vec<ChildServer>> {
+    anyhow::ensure!((1..=8).contains(&n), "--servers must be in 1..=8");
+    let Some(db) = db else {
+        anyhow::ensure!(
+            n == 1,
+            "--servers {n} needs --db postgres://… (one database they share)"
+        );
+        return Ok(vec![ChildServer::spawn(exe).await?]);
+    };
+    let shared = n > 1;
+    anyhow::ensure!(
+        !shared || db.to_string_lossy().starts_with("postgres"),
+        "--servers {n}: several servers share a PostgreSQL database, not a SQLite file"
+    );
+    let args = ChildArgs {
+        db: Some(db.to_owned()),
+        admin_key: Some(CHILDREN_KEY.into()),
+        ..ChildArgs::default()
+    };
+    let mut out = Vec::with_capacity(n);
+    for _ in 0..n {
+        out.push(ChildServer::spawn_with(exe, &args).await?);
+    }
+    Ok(out)
+}
