@@ -4,9 +4,11 @@
 //! ```toml
 //! [server]
 //! url = "http://127.0.0.1:50051"   # the server's gRPC address
+//! # urls = ["http://a:50051", "http://b:50051"]  # instead of url: 1–16 servers that share one
+//! #                                # database, for failover (the link tries them in turn)
 //! robot_id = "wheelchair-1"
 //! token = "rt_…"                   # or ASTERISM_ROBOT_TOKEN
-//! # url = "https://fleet.example:50051"  # TLS: then ca_file is required
+//! # url = "https://fleet.example:50051"  # TLS: then ca_file is required (for every https address)
 //! # ca_file = "ca.crt"             # CA the server's certificate chains to (PEM)
 //! # client_cert = "robot.crt"      # mutual TLS: this robot's certificate and key (PEM)
 //! # client_key = "robot.key"
@@ -63,6 +65,9 @@ use asterism_model::CameraMount;
 use nalgebra::Vector3;
 use serde::Deserialize;
 
+mod server;
+pub use server::{MAX_URLS, ServerConfig};
+
 /// The whole file.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -93,26 +98,6 @@ pub struct EdgeConfig {
 
 fn yes() -> bool {
     true
-}
-
-/// `[server]`.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ServerConfig {
-    /// gRPC address, e.g. `http://127.0.0.1:50051`.
-    pub url: String,
-    /// The robot's id as registered.
-    pub robot_id: String,
-    /// The robot's token; `ASTERISM_ROBOT_TOKEN` when absent.
-    pub token: Option<String>,
-    /// CA certificate(s), PEM, that the server's certificate must chain to (`https://` URLs).
-    pub ca_file: Option<PathBuf>,
-    /// This robot's client certificate, PEM, for servers that ask for one (mutual TLS).
-    pub client_cert: Option<PathBuf>,
-    /// Its private key, PEM.
-    pub client_key: Option<PathBuf>,
-    /// The name in the server's certificate, when it is not the URL's host.
-    pub server_name: Option<String>,
 }
 
 /// `[camera]`: a recording or a live device.
@@ -322,6 +307,7 @@ impl EdgeConfig {
 
     /// Checks the fields that serde cannot; the error names the field.
     fn validate(&self) -> anyhow::Result<()> {
+        self.server.validate()?;
         let c = &self.camera;
         match c.source.as_str() {
             "images" => anyhow::ensure!(
@@ -398,7 +384,7 @@ mod tests {
     fn the_example_robot_configuration_loads() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/edge.toml");
         let c = EdgeConfig::load(&path).unwrap();
-        assert!(c.server.url.starts_with("https://"));
+        assert!(c.server.addresses()[0].starts_with("https://"));
         assert_eq!(c.camera.source, "v4l");
         let tls = crate::link::LinkTls::from_config(&c.server);
         // The example's certificate paths do not exist here: the error names the setting.
@@ -477,5 +463,26 @@ mod tests {
         assert_eq!((c.camera.width, c.camera.height), (640, 480));
         let t = c.trigger.unwrap();
         assert_eq!((t.baud, t.exposure_s, t.timeout_ms), (115_200, 0.005, 50));
+    }
+
+    #[test]
+    fn a_list_of_servers_loads_and_its_entries_are_checked_at_load() {
+        let rest = "robot_id = \"r\"\n[camera]\nimages = \"f\"\ncalibration = \"c.yaml\"\n\
+                    [odometry]\ncsv = \"o.csv\"\n";
+        let c = load(&format!(
+            "[server]\nurls = [\"http://a:1\", \"http://b:1\"]\n{rest}"
+        ))
+        .unwrap();
+        assert_eq!(c.server.addresses(), ["http://a:1", "http://b:1"]);
+        let err = format!(
+            "{:#}",
+            load(&format!(
+                "[server]\nurls = [\"http://a:1\", \"b:1\"]\n{rest}"
+            ))
+            .unwrap_err()
+        );
+        assert!(err.contains("edge.toml: server.urls[1]"), "{err}");
+        let err = format!("{:#}", load(&format!("[server]\n{rest}")).unwrap_err());
+        assert!(err.contains("server.url"), "{err}");
     }
 }

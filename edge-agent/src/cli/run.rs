@@ -180,7 +180,7 @@ pub async fn run_robot_until(
         &m,
         config.mounting.bearing_errors(),
     );
-    let mut link_config = LinkConfig::new(&config.server.url, token, hello);
+    let mut link_config = LinkConfig::with_servers(config.server.addresses(), token, hello);
     link_config.tls = crate::link::LinkTls::from_config(&config.server)
         .map_err(|e| anyhow::anyhow!("config {}: {e}", config_path.display()))?;
     // A live camera stamps frames with the host clock, so the hello carries it; a recording's

@@ -1,26 +1,30 @@
 //! The streaming client: one task per robot that keeps the edge link to the
 //! server open, streams an observation per frame, trims the replay buffer on
-//! acknowledgements, reconnects with exponential back-off and jitter, and
-//! replays what the server has not acknowledged, in order.
+//! acknowledgements, reconnects — to the next of its servers when there are
+//! several, with exponential back-off and jitter once each has failed (the rule
+//! is in [`super::failover`]) — and replays what the server has not
+//! acknowledged, in order.
 
 use std::time::Duration;
 
 use asterism_proto::v1 as pb;
 use pb::edge_link_client::EdgeLinkClient;
-use rand::{RngExt, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use tokio::sync::{mpsc, watch};
 use tokio::task::JoinHandle;
+use tokio::time::Instant;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Code, Request, Status, Streaming};
 
 use super::buffer::{BufferStats, ReplayBuffer};
+use super::failover::{Backoff, Outcome, Rotation};
 
 /// How to reach the server and how to behave when it is away.
 #[derive(Debug, Clone)]
 pub struct LinkConfig {
-    /// Server gRPC address, e.g. `http://127.0.0.1:50051`.
-    pub server: String,
+    /// Server gRPC addresses, e.g. `http://127.0.0.1:50051`, of servers that share one
+    /// database: the link starts with the first and moves on in turn when one fails
+    /// ([`super::failover`]). An empty list stops the link at once.
+    pub servers: Vec<String>,
     /// The robot's token (from its registration).
     pub token: String,
     /// The hello sent at the start of every stream (its `session` should be
@@ -43,11 +47,21 @@ pub struct LinkConfig {
 }
 
 impl LinkConfig {
-    /// Settings with the defaults: 4 MiB buffer, back-off 0.2 s doubling up
-    /// to 10 s.
+    /// Settings for one server with the defaults: 4 MiB buffer, back-off 0.2 s
+    /// doubling up to 10 s.
     pub fn new(server: impl Into<String>, token: impl Into<String>, hello: pb::Hello) -> Self {
+        Self::with_servers([server], token, hello)
+    }
+
+    /// Settings for several servers that share one database, tried in this order, with the
+    /// defaults of [`Self::new`].
+    pub fn with_servers<S: Into<String>>(
+        servers: impl IntoIterator<Item = S>,
+        token: impl Into<String>,
+        hello: pb::Hello,
+    ) -> Self {
         Self {
-            server: server.into(),
+            servers: servers.into_iter().map(Into::into).collect(),
             token: token.into(),
             hello,
             buffer_bytes: 4 << 20,
@@ -67,6 +81,9 @@ pub struct LinkStatus {
     pub connected: bool,
     /// Connections made so far.
     pub connects: u64,
+    /// The address of the open stream, or while there is none the one last tried (`None`
+    /// before the first attempt).
+    pub server: Option<String>,
     /// Observations waiting for an acknowledgement.
     pub unacked: usize,
     /// Highest sequence number acknowledged.
@@ -131,25 +148,6 @@ impl EdgeLink {
     }
 }
 
-/// Exponential back-off with full jitter.
-struct Backoff {
-    initial: Duration,
-    max: Duration,
-    attempt: u32,
-    rng: ChaCha8Rng,
-}
-
-impl Backoff {
-    fn next(&mut self) -> Duration {
-        let cap = self
-            .initial
-            .saturating_mul(1u32 << self.attempt.min(16))
-            .min(self.max);
-        self.attempt = self.attempt.saturating_add(1);
-        cap.mul_f64(self.rng.random_range(0.5..=1.0))
-    }
-}
-
 struct Task {
     config: LinkConfig,
     rx: mpsc::Receiver<pb::Observation>,
@@ -167,12 +165,8 @@ async fn run(
     pose_tx: watch::Sender<Option<pb::PoseEstimate>>,
     status_tx: watch::Sender<LinkStatus>,
 ) {
-    let mut backoff = Backoff {
-        initial: config.backoff_initial,
-        max: config.backoff_max,
-        attempt: 0,
-        rng: ChaCha8Rng::seed_from_u64(config.seed),
-    };
+    let mut backoff = Backoff::new(config.backoff_initial, config.backoff_max, config.seed);
+    let mut rotation = Rotation::new(config.servers.len());
     let buffer = ReplayBuffer::new(config.buffer_bytes);
     let mut task = Task {
         config,
@@ -183,20 +177,42 @@ async fn run(
         status: LinkStatus::default(),
         closing: false,
     };
+    if task.config.servers.is_empty() {
+        tracing::error!("the edge link has no server address; it stops");
+        task.status.last_error = Some("no server address to connect to".into());
+        task.publish();
+        return;
+    }
     loop {
-        match task.connect().await {
+        let from = rotation.index();
+        let (outcome, reason) = match task.connect(from).await {
             Ok((out, inbound)) => {
-                backoff.attempt = 0;
-                if task.stream(out, inbound).await {
+                rotation.opened();
+                let opened = Instant::now();
+                let Some(status) = task.stream(out, inbound).await else {
                     return;
-                }
+                };
+                let lasted = opened.elapsed();
+                (
+                    Outcome::of(status.code(), Some(lasted)),
+                    task.failed(&status),
+                )
             }
-            Err(status) => task.failed(&status),
-        }
+            Err(status) => (Outcome::of(status.code(), None), task.failed(&status)),
+        };
         if task.closing && task.buffer.is_empty() {
             return;
         }
-        task.wait(backoff.next()).await;
+        let next = rotation.after(outcome);
+        let delay = next
+            .backoff_step
+            .map_or(Duration::ZERO, |step| backoff.delay(step));
+        if next.index != from {
+            task.switching(from, next.index, &reason, delay);
+        }
+        if !delay.is_zero() {
+            task.wait(delay).await;
+        }
     }
 }
 
@@ -207,26 +223,49 @@ impl Task {
         self.status_tx.send_replace(self.status.clone());
     }
 
-    fn failed(&mut self, status: &Status) {
+    /// Logs a move from address `from` to address `to`, after `delay`, and why.
+    fn switching(&self, from: usize, to: usize, reason: &str, delay: Duration) {
+        let servers = &self.config.servers;
+        tracing::warn!(
+            from = %servers[from],
+            to = %servers[to],
+            reason,
+            delay_ms = delay.as_millis(),
+            "edge link switches to the next server"
+        );
+    }
+
+    /// Records a failed attempt or a broken stream; returns the reason, for people.
+    fn failed(&mut self, status: &Status) -> String {
         let what = match status.code() {
             Code::Unauthenticated | Code::PermissionDenied => {
                 "the server refused the robot's token"
             }
+            Code::Unavailable if status.message().contains("lease") => {
+                "another server holds the robot's lease"
+            }
             Code::Unavailable => "cannot reach the server",
             _ => "the server ended the stream",
         };
-        tracing::warn!(server = %self.config.server, code = ?status.code(), message = status.message(), "{what}; retrying");
+        let server = self.status.server.as_deref().unwrap_or_default();
+        tracing::warn!(server, code = ?status.code(), message = status.message(), "{what}; retrying");
+        let reason = format!("{what}: {}", status.message());
         self.status.connected = false;
-        self.status.last_error = Some(format!("{what}: {}", status.message()));
+        self.status.last_error = Some(reason.clone());
         self.publish();
+        reason
     }
 
-    /// Opens a stream and sends the hello; returns the outbound sender and
-    /// the inbound stream after the session's first ack.
+    /// Opens a stream to address `index` and sends the hello; returns the
+    /// outbound sender and the inbound stream after the session's first ack.
     async fn connect(
         &mut self,
+        index: usize,
     ) -> Result<(mpsc::Sender<pb::EdgeMessage>, Streaming<pb::ServerMessage>), Status> {
-        let mut endpoint = tonic::transport::Endpoint::from_shared(self.config.server.clone())
+        let address = self.config.servers[index].clone();
+        self.status.server = Some(address.clone());
+        self.publish();
+        let mut endpoint = tonic::transport::Endpoint::from_shared(address.clone())
             .map_err(|e| Status::invalid_argument(format!("server address: {e}")))?
             .connect_timeout(Duration::from_secs(5));
         if let Some(tls) = &self.config.tls {
@@ -274,7 +313,7 @@ impl Task {
         self.status.connected = true;
         self.status.connects += 1;
         self.status.last_error = None;
-        tracing::info!(server = %self.config.server, acked = self.status.acked, replay = self.buffer.len(), "edge link connected");
+        tracing::info!(server = %address, acked = self.status.acked, replay = self.buffer.len(), "edge link connected");
         self.publish();
         Ok((out, inbound))
     }
@@ -285,25 +324,26 @@ impl Task {
     }
 
     /// Replays the buffer, then streams until the stream breaks (returns
-    /// false: reconnect) or the producer is gone and everything is
-    /// acknowledged (returns true: done).
+    /// how: reconnect) or the producer is gone and everything is
+    /// acknowledged (returns `None`: done).
     async fn stream(
         &mut self,
         out: mpsc::Sender<pb::EdgeMessage>,
         mut inbound: Streaming<pb::ServerMessage>,
-    ) -> bool {
+    ) -> Option<Status> {
+        let closed = || Some(Status::unavailable("the server closed the stream"));
         let wrap = |o: pb::Observation| pb::EdgeMessage {
             body: Some(pb::edge_message::Body::Observation(o)),
         };
         let replay: Vec<pb::Observation> = self.buffer.iter().cloned().collect();
         for o in replay {
             if out.send(wrap(o)).await.is_err() {
-                return false;
+                return closed();
             }
         }
         loop {
             if self.closing && self.buffer.is_empty() {
-                return true;
+                return None;
             }
             tokio::select! {
                 o = self.rx.recv(), if !self.closing => match o {
@@ -311,21 +351,15 @@ impl Task {
                         self.buffer.push(o.clone());
                         self.publish();
                         if out.send(wrap(o)).await.is_err() {
-                            return false;
+                            return closed();
                         }
                     }
                     None => self.closing = true,
                 },
                 m = inbound.message() => match m {
                     Ok(Some(m)) => self.handle(m),
-                    Ok(None) => {
-                        self.failed(&Status::unavailable("the server ended the stream"));
-                        return false;
-                    }
-                    Err(status) => {
-                        self.failed(&status);
-                        return false;
-                    }
+                    Ok(None) => return Some(Status::unavailable("the server ended the stream")),
+                    Err(status) => return Some(status),
                 },
             }
         }

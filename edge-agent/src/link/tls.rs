@@ -15,23 +15,32 @@ pub struct LinkTls {
 }
 
 impl LinkTls {
-    /// The TLS of `[server]`: `None` for an `http://` URL; an `https://` URL needs `ca_file`, and
-    /// `client_cert` and `client_key` come together. Errors name the setting.
+    /// The TLS of `[server]`: `None` when every address is `http://`; an `https://` address
+    /// needs `ca_file`, and `client_cert` and `client_key` come together. The settings serve
+    /// every address, so with any of them set every address must be `https://` (a list never
+    /// mixes the two). Errors name the setting and, for a list, the address (`server.urls[i]`).
     pub fn from_config(s: &ServerConfig) -> anyhow::Result<Option<Self>> {
-        let https = s.url.starts_with("https://");
+        let addresses = s.addresses();
+        let https = |a: &String| a.starts_with("https://");
         let read = |field: &str, p: &std::path::Path| {
             std::fs::read(p).map_err(|e| anyhow::anyhow!("server.{field} {}: {e}", p.display()))
         };
-        if !https {
-            anyhow::ensure!(
-                s.ca_file.is_none() && s.client_cert.is_none() && s.client_key.is_none(),
-                "server.ca_file, client_cert and client_key need an https:// server.url"
+        let tls_set = s.ca_file.is_some() || s.client_cert.is_some() || s.client_key.is_some();
+        if tls_set && let Some(i) = addresses.iter().position(|a| !https(a)) {
+            anyhow::bail!(
+                "server.ca_file, client_cert and client_key need an https:// {}",
+                s.address_field(i)
             );
-            return Ok(None);
         }
+        let Some(first) = addresses.iter().position(https) else {
+            return Ok(None);
+        };
         let ca = match &s.ca_file {
             Some(p) => read("ca_file", p)?,
-            None => anyhow::bail!("server.ca_file is required with an https:// server.url"),
+            None => anyhow::bail!(
+                "server.ca_file is required with an https:// {}",
+                s.address_field(first)
+            ),
         };
         let identity = match (&s.client_cert, &s.client_key) {
             (Some(c), Some(k)) => Some((read("client_cert", c)?, read("client_key", k)?)),
@@ -66,15 +75,14 @@ mod tests {
     use super::*;
 
     fn server(url: &str) -> ServerConfig {
-        ServerConfig {
-            url: url.into(),
-            robot_id: "r".into(),
-            token: None,
-            ca_file: None,
-            client_cert: None,
-            client_key: None,
-            server_name: None,
-        }
+        ServerConfig::with_url(url, "r")
+    }
+
+    fn servers(urls: &[&str]) -> ServerConfig {
+        let mut s = server("http://unused:1");
+        s.url = None;
+        s.urls = Some(urls.iter().map(|u| u.to_string()).collect());
+        s
     }
 
     fn error(s: &ServerConfig) -> String {
@@ -109,5 +117,28 @@ mod tests {
         let tls = LinkTls::from_config(&s).unwrap().unwrap();
         assert_eq!(tls.ca, b"CA PEM");
         assert!(tls.identity.is_some());
+    }
+
+    #[test]
+    fn every_https_address_of_a_list_follows_the_rules() {
+        assert!(
+            LinkTls::from_config(&servers(&["http://a:1", "http://b:1"]))
+                .unwrap()
+                .is_none()
+        );
+        let err = error(&servers(&["http://a:1", "https://b:1"]));
+        assert!(err.contains("server.ca_file is required with an https:// server.urls[1]"));
+        let dir = tempfile::tempdir().unwrap();
+        let ca = dir.path().join("ca.crt");
+        std::fs::write(&ca, "CA PEM").unwrap();
+        let mut s = servers(&["https://a:1", "http://b:1"]);
+        s.ca_file = Some(ca.clone());
+        assert!(error(&s).contains("need an https:// server.urls[1]"));
+        let mut s = servers(&["https://a:1", "https://b:1"]);
+        s.ca_file = Some(ca);
+        s.client_key = Some(dir.path().join("robot.key"));
+        assert!(error(&s).contains("come together"));
+        s.client_key = None;
+        assert!(LinkTls::from_config(&s).unwrap().is_some());
     }
 }
