@@ -57,11 +57,19 @@ pub async fn run(cluster: &Cluster, caches: &Caches, seen: &mut Seen) -> anyhow:
 /// Loads the maps whose version differs from the loaded one; returns the loaded maps that are
 /// no longer in the database (removed once no robot is on them).
 async fn maps(cluster: &Cluster) -> anyhow::Result<Vec<String>> {
+    // What is loaded is read before the database: a map created here meanwhile (stored, then
+    // loaded) is then in the database's answer, never taken for one deleted elsewhere.
+    let loaded: HashMap<String, i64> = cluster
+        .fleet
+        .map_snapshots()
+        .iter()
+        .map(|m| (m.id.clone(), m.version))
+        .collect();
     let stored = cluster.store.map_versions().await?;
     let ids: HashSet<&str> = stored.iter().map(|(id, _)| id.as_str()).collect();
     for (id, version) in &stored {
-        let loaded = cluster.fleet.map_snapshot(id).map(|m| m.version);
-        if loaded == Some(*version) {
+        let current = cluster.fleet.map_snapshot(id).map(|m| m.version);
+        if current.is_some_and(|v| v >= *version) {
             continue;
         }
         let Some(rec) = cluster.store.get_map(id).await? else {
@@ -69,28 +77,34 @@ async fn maps(cluster: &Cluster) -> anyhow::Result<Vec<String>> {
         };
         let snapshot = MapSnapshot::build(&rec.doc, rec.version)
             .with_context(|| format!("map `{id}` does not build an index"))?;
+        // Never back: an edit made here while this pass read may have loaded a newer one.
+        if cluster
+            .fleet
+            .map_snapshot(id)
+            .is_some_and(|m| m.version >= rec.version)
+        {
+            continue;
+        }
         tracing::info!(map = %id, version = rec.version, "map changed on another server");
         cluster.fleet.set_map(snapshot);
     }
-    Ok(cluster
-        .fleet
-        .map_snapshots()
-        .iter()
-        .filter(|m| !ids.contains(m.id.as_str()))
-        .map(|m| m.id.clone())
+    Ok(loaded
+        .into_keys()
+        .filter(|id| !ids.contains(id.as_str()))
         .collect())
 }
 
 /// Starts robots registered elsewhere, restarts those whose registration changed (token, map,
 /// name) and stops those deleted.
 async fn robots(cluster: &Cluster) -> anyhow::Result<()> {
-    let stored = cluster.store.list_robots().await?;
+    // Loaded first, then stored (see `maps`): a robot registered here meanwhile is in both.
     let loaded: HashMap<String, crate::store::RobotRecord> = cluster
         .fleet
         .robots()
         .into_iter()
         .map(|l| (l.record.id.clone(), l.record))
         .collect();
+    let stored = cluster.store.list_robots().await?;
     for r in &stored {
         if loaded.get(&r.id) == Some(r) {
             continue;
@@ -109,17 +123,24 @@ async fn robots(cluster: &Cluster) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Replaces the API keys when the stored set changed.
+/// Adds the keys stored since the last pass and removes those deleted since (a difference of
+/// the database's answers, so a key made here between the two is never dropped).
 async fn keys(cluster: &Cluster, caches: &Caches, seen: &mut Seen) -> anyhow::Result<()> {
     let stored: Vec<ApiKeyRecord> = cluster.store.list_keys().await?;
     let now: Vec<(String, String)> = stored
         .iter()
         .map(|k| (k.id.clone(), k.key_hash.clone()))
         .collect();
-    if now != seen.keys {
-        caches.keys.replace(&stored);
-        seen.keys = now;
+    for k in stored
+        .iter()
+        .filter(|k| !seen.keys.contains(&(k.id.clone(), k.key_hash.clone())))
+    {
+        caches.keys.insert(k);
     }
+    for (id, _) in seen.keys.iter().filter(|k| !now.contains(k)) {
+        caches.keys.remove_id(id);
+    }
+    seen.keys = now;
     Ok(())
 }
 

@@ -39,15 +39,6 @@ impl KeyCache {
             .insert(k.key_hash.clone(), (k.id.clone(), k.role));
     }
 
-    /// Holds exactly `keys` from now on (another server added or removed some).
-    pub fn replace(&self, keys: &[ApiKeyRecord]) {
-        let fresh: HashMap<String, (String, Role)> = keys
-            .iter()
-            .map(|k| (k.key_hash.clone(), (k.id.clone(), k.role)))
-            .collect();
-        *self.by_hash.write().unwrap_or_else(|e| e.into_inner()) = fresh;
-    }
-
     /// Removes the key with this id.
     pub fn remove_id(&self, id: &str) {
         self.by_hash
