@@ -122,6 +122,7 @@ impl Application {
             limits: config.limits.clone(),
             metrics: config.metrics.clone(),
             ready: Arc::new(AtomicBool::new(true)),
+            cluster: cluster.clone(),
         };
         Ok(Self {
             http,

@@ -223,6 +223,18 @@ async fn a_robot_fails_over_to_the_second_server_when_the_first_is_killed() {
     );
     let (s, v) = rest(&back, reqwest::Method::GET, "/robots/rb", None).await;
     assert_eq!(s, 200, "{v}");
+    assert_eq!(v["served_by"], survivor.id.as_str(), "{v}");
+    // An operator's pose belongs to the server running the filter.
+    let pose = json!({"x": 1.0, "y": 1.0, "theta": 0.0});
+    let (s, e) = rest(&back, reqwest::Method::POST, "/robots/rb/pose", Some(pose)).await;
+    assert_eq!(s, 409, "{e}");
+    assert!(
+        e["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains(&survivor.id),
+        "{e}"
+    );
     let (bx, by) = (
         v["pose"]["x"].as_f64().unwrap(),
         v["pose"]["y"].as_f64().unwrap(),

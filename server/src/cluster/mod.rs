@@ -174,32 +174,35 @@ impl Cluster {
         result
     }
 
+    /// Asks for the lease; frees a dead holder's leases once and asks again.
     async fn take(&self, robot: &RobotLink) -> Result<(), ClaimError> {
         let id = robot.record.id.as_str();
-        for attempt in 0..2 {
+        let mut freed = false;
+        loop {
             let now = now_ns();
             let got = self
                 .store
                 .acquire_lease(id, &self.me.id, now, now + self.ttl_ns)
                 .await?;
             match got {
-                Acquired::Renewed => return Ok(()),
+                Acquired::Renewed => {
+                    lock(&self.owners).insert(id.to_owned(), self.me.id.clone());
+                    return Ok(());
+                }
                 Acquired::Taken { epoch, from } => {
                     tracing::info!(robot = %id, epoch, from = from.as_deref().unwrap_or("nobody"), "robot lease taken");
                     lock(&self.owners).insert(id.to_owned(), self.me.id.clone());
                     self.continue_from_store(robot).await?;
                     return Ok(());
                 }
-                Acquired::Held(lease)
-                    if attempt == 0 && self.is_dead(&lease.owner, now).await? =>
-                {
+                Acquired::Held(lease) if !freed && self.is_dead(&lease.owner, now).await? => {
                     tracing::warn!(robot = %id, dead = %lease.owner, "lease holder is dead; its leases are freed");
                     self.store.stop_server(&lease.owner, now).await?;
+                    freed = true;
                 }
                 Acquired::Held(lease) => return Err(self.held(id, &lease).await),
             }
         }
-        unreachable!("the second attempt returns")
     }
 
     /// Restores `robot`'s actor from its stored last pose, if it has one.
@@ -255,6 +258,12 @@ impl Cluster {
         }
         let cluster = self.clone();
         let robot = robot_id.to_owned();
+        {
+            let mut owners = lock(&self.owners);
+            if owners.get(robot_id) == Some(&self.me.id) {
+                owners.remove(robot_id);
+            }
+        }
         tokio::spawn(async move {
             match cluster.store.release_lease(&robot, &cluster.me.id).await {
                 Ok(released) => tracing::debug!(robot = %robot, released, "robot lease released"),
@@ -396,4 +405,63 @@ fn host_name() -> String {
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn settings_out_of_range_are_refused_naming_them() {
+        assert!(ClusterConfig::default().validate().is_ok());
+        let bad = [
+            (
+                ClusterConfig {
+                    lease_ttl_s: 1.0,
+                    ..Default::default()
+                },
+                "cluster.lease_ttl_s",
+            ),
+            (
+                ClusterConfig {
+                    lease_ttl_s: f64::NAN,
+                    ..Default::default()
+                },
+                "cluster.lease_ttl_s",
+            ),
+            (
+                ClusterConfig {
+                    sync_interval_ms: 50,
+                    ..Default::default()
+                },
+                "cluster.sync_interval_ms",
+            ),
+            (
+                ClusterConfig {
+                    name: Some(String::new()),
+                    ..Default::default()
+                },
+                "cluster.name",
+            ),
+            (
+                ClusterConfig {
+                    name: Some("a\nb".into()),
+                    ..Default::default()
+                },
+                "cluster.name",
+            ),
+        ];
+        for (config, field) in bad {
+            let e = config.validate().unwrap_err();
+            assert!(e.starts_with(field), "{e}");
+        }
+    }
+
+    #[test]
+    fn server_ids_are_sixteen_hex_digits_and_differ() {
+        let (a, b) = (new_server_id(), new_server_id());
+        assert_eq!(a.len(), 16);
+        assert!(a.chars().all(|c| c.is_ascii_hexdigit()));
+        assert_ne!(a, b);
+    }
 }

@@ -69,6 +69,8 @@ pub struct AppState {
     pub ready: Arc<AtomicBool>,
     /// Short-lived tokens for live streams opened without a header (browsers).
     pub stream_tokens: Arc<StreamTokens>,
+    /// This server's membership of the servers sharing the database.
+    pub cluster: Arc<crate::cluster::Cluster>,
 }
 
 /// The routes under `/v1` that take an API key in the header.

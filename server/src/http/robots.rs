@@ -58,6 +58,10 @@ struct RobotView {
     /// The camera tilt the server learned from the robot's own fixes and corrects its bearings
     /// by; null with `filter.self_calibration` off.
     camera_tilt: Option<CameraTiltView>,
+    /// The server running the robot's filter (holding its lease), by its id (logged at its
+    /// start, "server registered"); null while no server streams it. Servers sharing a database
+    /// answer for every robot; a robot served by another is as that server last stored it.
+    served_by: Option<String>,
 }
 
 /// A robot's learned camera tilt.
@@ -127,6 +131,7 @@ fn view(state: &AppState, link: &RobotLink) -> RobotView {
         pose: PoseView::new(&r.id, &pose, &state.fleet.config().status_policy(), now),
         connection: ConnectionView::new(c),
         camera_tilt: pose.tilt.as_ref().map(CameraTiltView::new),
+        served_by: state.cluster.owner_of(&r.id),
     }
 }
 
@@ -323,6 +328,7 @@ fn estimate_cov(state: &AppState, p: &PoseEstimate) -> Result<Matrix3<f64>, ApiE
     request_body = PoseEstimate,
     responses(
         (status = 200, description = "The pose the filter now holds", body = PoseView),
+        (status = 409, description = "Another server runs the robot's filter: set it there", body = ErrorBody),
         (status = 503, description = "The robot is being removed", body = ErrorBody),
     ))]
 async fn set_pose(
@@ -331,6 +337,15 @@ async fn set_pose(
     ApiJson(p): ApiJson<PoseEstimate>,
 ) -> Result<Json<PoseView>, ApiError> {
     let link = find(&state, &id)?;
+    if let Some(owner) = state
+        .cluster
+        .owner_of(&id)
+        .filter(|o| o != state.cluster.id())
+    {
+        return Err(ApiError::Conflict(format!(
+            "robot `{id}` is served by server {owner}; set its pose through that server"
+        )));
+    }
     for (field, v) in [("x", p.x), ("y", p.y), ("theta", p.theta)] {
         if !v.is_finite() || v.abs() > map::MAX_COORD_M {
             return Err(ApiError::field(
