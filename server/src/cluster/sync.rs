@@ -110,9 +110,14 @@ async fn robots(cluster: &Cluster) -> anyhow::Result<()> {
             continue;
         }
         let pose = cluster.store.last_pose(&r.id).await?;
-        tracing::info!(robot = %r.id, "robot registered or changed on another server");
-        if let Err(e) = cluster.fleet.add_robot(r.clone(), pose) {
-            tracing::warn!(robot = %r.id, error = %e, "robot from another server not started");
+        match cluster.fleet.adopt_robot(r.clone(), pose) {
+            Ok(Some(_)) => {
+                tracing::info!(robot = %r.id, "robot registered or changed on another server")
+            }
+            Ok(None) => {}
+            Err(e) => {
+                tracing::warn!(robot = %r.id, error = %e, "robot from another server not started")
+            }
         }
     }
     let ids: HashSet<&str> = stored.iter().map(|r| r.id.as_str()).collect();

@@ -274,6 +274,28 @@ impl Fleet {
         record: RobotRecord,
         restored: Option<StoredPose>,
     ) -> Result<RobotLink, FleetError> {
+        self.start_robot(record, restored, false)
+            .map(|l| l.expect("always started"))
+    }
+
+    /// Starts the actor of a robot registered or changed on another server, unless the robot
+    /// runs here already with this very registration (started meanwhile by a REST call here):
+    /// checked under the registry's lock, so a running actor and its streams are never replaced
+    /// for nothing. `None` when it was left alone.
+    pub fn adopt_robot(
+        &self,
+        record: RobotRecord,
+        restored: Option<StoredPose>,
+    ) -> Result<Option<RobotLink>, FleetError> {
+        self.start_robot(record, restored, true)
+    }
+
+    fn start_robot(
+        &self,
+        record: RobotRecord,
+        restored: Option<StoredPose>,
+        unless_current: bool,
+    ) -> Result<Option<RobotLink>, FleetError> {
         let history = self
             .history
             .lock()
@@ -281,6 +303,14 @@ impl Fleet {
             .clone()
             .ok_or(FleetError::ShuttingDown)?;
         let mut reg = self.write();
+        if unless_current
+            && reg
+                .robots
+                .get(&record.id)
+                .is_some_and(|e| e.link.record == record)
+        {
+            return Ok(None);
+        }
         let map = reg
             .maps
             .get(&record.map_id)
@@ -329,7 +359,7 @@ impl Fleet {
                 reg.by_token.remove(&old.link.record.token_hash);
             }
         }
-        Ok(link)
+        Ok(Some(link))
     }
 
     /// Stops and forgets a robot's actor.

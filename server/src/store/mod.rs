@@ -298,6 +298,23 @@ pub fn now_ns() -> i64 {
     i64::try_from(now).unwrap_or(i64::MAX)
 }
 
+/// Runs the test body `$name(engine)` once on SQLite and once on PostgreSQL (the store's tests).
+#[cfg(test)]
+macro_rules! on_both {
+    ($name:ident) => {
+        mod $name {
+            #[tokio::test]
+            async fn sqlite() {
+                super::$name(super::Engine::Sqlite).await
+            }
+            #[tokio::test]
+            async fn postgres() {
+                super::$name(super::Engine::Postgres).await
+            }
+        }
+    };
+}
+
 #[cfg(test)]
 mod tests;
 #[cfg(test)]

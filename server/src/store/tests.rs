@@ -5,22 +5,6 @@ use super::*;
 use asterism_model::map::MapDocument;
 use std::collections::BTreeMap;
 
-/// Runs the test body `$name(engine)` once on SQLite and once on PostgreSQL.
-macro_rules! on_both {
-    ($name:ident) => {
-        mod $name {
-            #[tokio::test]
-            async fn sqlite() {
-                super::$name(super::Engine::Sqlite).await
-            }
-            #[tokio::test]
-            async fn postgres() {
-                super::$name(super::Engine::Postgres).await
-            }
-        }
-    };
-}
-
 /// A fresh, empty store on `engine` (and the temporary directory of a SQLite file).
 pub(super) async fn fresh_store(engine: Engine) -> (Store, Option<tempfile::TempDir>) {
     match engine {
@@ -37,7 +21,7 @@ pub(super) async fn fresh_store(engine: Engine) -> (Store, Option<tempfile::Temp
 }
 
 /// A store on `engine` with map `lab` and robot `rb` on it.
-async fn store_with_robot(engine: Engine) -> (Store, Option<tempfile::TempDir>) {
+pub(super) async fn store_with_robot(engine: Engine) -> (Store, Option<tempfile::TempDir>) {
     let (store, dir) = fresh_store(engine).await;
     (with_robot(store).await, dir)
 }

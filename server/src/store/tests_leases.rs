@@ -1,38 +1,14 @@
 //! Robot leases and servers on both engines: taking, renewing, lapsing, releasing, fencing and
 //! PostgreSQL's liveness locks.
 
-use super::tests::fresh_store;
+use super::tests::store_with_robot;
 use super::*;
 use sqlx::Connection;
 
 const S: i64 = 1_000_000_000;
 
-/// Runs the test body `$name(engine)` once on SQLite and once on PostgreSQL.
-macro_rules! on_both {
-    ($name:ident) => {
-        mod $name {
-            #[tokio::test]
-            async fn sqlite() {
-                super::$name(super::Engine::Sqlite).await
-            }
-            #[tokio::test]
-            async fn postgres() {
-                super::$name(super::Engine::Postgres).await
-            }
-        }
-    };
-}
-
 async fn with_robots(engine: Engine) -> (Store, Option<tempfile::TempDir>) {
-    let (store, dir) = fresh_store(engine).await;
-    let doc: asterism_model::map::MapDocument = serde_json::from_value(serde_json::json!({
-        "id": "lab", "name": "Lab", "palette": ["red", "green"],
-        "landmarks": [{"id": "a", "leds": [
-            {"colour": "red", "x": 0.0, "y": 0.0, "z": 2.8},
-            {"colour": "green", "x": 0.2, "y": 0.0, "z": 2.8}]}]
-    }))
-    .unwrap();
-    store.insert_map(&doc).await.unwrap();
+    let (store, dir) = store_with_robot(engine).await;
     for id in ["r1", "r2"] {
         let robot = RobotRecord {
             id: id.into(),
