@@ -229,6 +229,8 @@ impl Application {
         shutdown.await;
         tracing::info!("shutting down");
         self.state.ready.store(false, Ordering::Relaxed);
+        // No more following or heartbeats: the robots stop here, their leases go with their streams.
+        membership.abort();
         // Live streams end first, so HTTP connections can drain.
         self.state.fleet.events().close();
         let _ = stop_tx.send(true);

@@ -14,6 +14,7 @@
 //! Every server answers REST for every robot: the robots it does not serve follow the database
 //! (`sync`), as do maps, robots, API keys, place models and open surveys edited on other servers.
 
+mod heartbeat;
 mod sync;
 
 use std::collections::HashMap;
@@ -101,6 +102,9 @@ pub struct Cluster {
     sync_every: Duration,
     /// Open streams per robot on this server; a robot's lease is held while its count is > 0.
     streams: Mutex<HashMap<String, usize>>,
+    /// Taken by every change of this server's leases (claims, releases, the heartbeat), so none
+    /// of them acts on what another is halfway through.
+    claims: tokio::sync::Mutex<()>,
     /// Each robot's lease holder as last read (robots nobody serves are absent).
     owners: Mutex<HashMap<String, String>>,
     /// PostgreSQL: the connection holding this server's liveness lock.
@@ -146,6 +150,7 @@ impl Cluster {
             sync_every: Duration::from_millis(config.sync_interval_ms),
             me,
             streams: Mutex::default(),
+            claims: tokio::sync::Mutex::new(()),
             owners: Mutex::default(),
             liveness: tokio::sync::Mutex::new(liveness),
         }))
@@ -166,12 +171,25 @@ impl Cluster {
     /// in the database. Every successful claim must be followed by [`Cluster::stream_ended`].
     pub async fn claim(&self, robot: &RobotLink) -> Result<(), ClaimError> {
         let id = robot.record.id.as_str();
-        *lock(&self.streams).entry(id.to_owned()).or_default() += 1;
+        let _claims = self.claims.lock().await;
         let result = self.take(robot).await;
-        if result.is_err() {
-            self.forget_stream(id);
+        if result.is_ok() {
+            *lock(&self.streams).entry(id.to_owned()).or_default() += 1;
         }
         result
+    }
+
+    /// Makes this server the robot's last lease holder for an operator's pose while no stream
+    /// of it is open anywhere (so the pose it stores is not refused by the fence and the next
+    /// server to take the robot continues from it); `Held` while another live server streams it.
+    pub async fn claim_for_pose(&self, robot: &RobotLink) -> Result<(), ClaimError> {
+        let id = robot.record.id.as_str();
+        let _claims = self.claims.lock().await;
+        self.take(robot).await?;
+        if !lock(&self.streams).contains_key(id) {
+            self.store.release_lease(id, &self.me.id).await?;
+        }
+        Ok(())
     }
 
     /// Asks for the lease; frees a dead holder's leases once and asks again.
@@ -192,7 +210,7 @@ impl Cluster {
                 Acquired::Taken { epoch, from } => {
                     tracing::info!(robot = %id, epoch, from = from.as_deref().unwrap_or("nobody"), "robot lease taken");
                     lock(&self.owners).insert(id.to_owned(), self.me.id.clone());
-                    self.continue_from_store(robot).await?;
+                    self.continue_from_store(robot, false).await?;
                     return Ok(());
                 }
                 Acquired::Held(lease) if !freed && self.is_dead(&lease.owner, now).await? => {
@@ -205,14 +223,21 @@ impl Cluster {
         }
     }
 
-    /// Restores `robot`'s actor from its stored last pose, if it has one.
-    async fn continue_from_store(&self, robot: &RobotLink) -> Result<(), sqlx::Error> {
-        let Some(pose) = self.store.last_pose(&robot.record.id).await? else {
+    /// Restores `robot`'s actor from its stored last pose, which also ends any stream of it
+    /// here; a robot with none is restarted afresh when `afresh`, else left as it is (nobody
+    /// stored a state it should continue from).
+    async fn continue_from_store(
+        &self,
+        robot: &RobotLink,
+        afresh: bool,
+    ) -> Result<(), sqlx::Error> {
+        let pose = self.store.last_pose(&robot.record.id).await?;
+        if pose.is_none() && !afresh {
             return Ok(());
-        };
+        }
         let (reply, done) = tokio::sync::oneshot::channel();
         let restore = Command::Restore {
-            pose: Box::new(pose),
+            pose: pose.map(Box::new),
             reply: Some(reply),
         };
         if robot.inbox.send(restore).await.is_ok() {
@@ -258,17 +283,22 @@ impl Cluster {
         }
         let cluster = self.clone();
         let robot = robot_id.to_owned();
-        {
-            let mut owners = lock(&self.owners);
-            if owners.get(robot_id) == Some(&self.me.id) {
-                owners.remove(robot_id);
-            }
-        }
         tokio::spawn(async move {
+            let _claims = cluster.claims.lock().await;
+            // A new stream may have claimed the robot again meanwhile: it keeps the lease.
+            if lock(&cluster.streams).contains_key(&robot) {
+                return;
+            }
+            {
+                let mut owners = lock(&cluster.owners);
+                if owners.get(&robot) == Some(&cluster.me.id) {
+                    owners.remove(&robot);
+                }
+            }
             match cluster.store.release_lease(&robot, &cluster.me.id).await {
                 Ok(released) => tracing::debug!(robot = %robot, released, "robot lease released"),
                 Err(e) => {
-                    tracing::warn!(robot = %robot, error = %e, "robot lease not released; it lapses")
+                    tracing::warn!(robot = %robot, error = %e, "robot lease not released; the next heartbeat releases it")
                 }
             }
         });
@@ -291,89 +321,35 @@ impl Cluster {
     }
 
     /// Runs the heartbeat (every fifth of the lease time) and, on PostgreSQL, the following of
-    /// other servers' edits (`sync_interval_ms`) until aborted.
+    /// other servers' edits (`sync_interval_ms`), each in a task of its own, until aborted.
     pub fn spawn(self: &Arc<Self>, caches: Caches) -> JoinHandle<()> {
         let cluster = self.clone();
         tokio::spawn(async move {
-            let beat_every = Duration::from_nanos((cluster.ttl_ns / 5).max(1) as u64);
-            let mut beat = tokio::time::interval(beat_every);
-            let mut sync = tokio::time::interval(cluster.sync_every);
-            beat.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-            sync.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-            let follow = cluster.store.engine() == Engine::Postgres;
+            let beating = cluster.clone();
+            let beat = tokio::spawn(async move {
+                let every = Duration::from_nanos((beating.ttl_ns / 5).max(1) as u64);
+                let mut tick = tokio::time::interval(every);
+                tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+                loop {
+                    tick.tick().await;
+                    beating.heartbeat().await;
+                }
+            });
+            // Aborting this task drops the guard, which ends the heartbeat too.
+            let _beat = AbortOnDrop(beat);
+            if cluster.store.engine() != Engine::Postgres {
+                return std::future::pending().await;
+            }
+            let mut tick = tokio::time::interval(cluster.sync_every);
+            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
             let mut state = sync::Seen::default();
             loop {
-                tokio::select! {
-                    _ = beat.tick() => cluster.heartbeat().await,
-                    _ = sync.tick(), if follow => {
-                        if let Err(e) = sync::run(&cluster, &caches, &mut state).await {
-                            tracing::warn!(error = %e, "following other servers' edits failed");
-                        }
-                    }
+                tick.tick().await;
+                if let Err(e) = sync::run(&cluster, &caches, &mut state).await {
+                    tracing::warn!(error = %e, "following other servers' edits failed");
                 }
             }
         })
-    }
-
-    /// Renews this server's leases; a robot whose lease another server took while its stream
-    /// is open here continues from the database, which ends that stream.
-    async fn heartbeat(&self) {
-        self.keep_liveness_lock().await;
-        let now = now_ns();
-        let held = match self
-            .store
-            .heartbeat(&self.me.id, now, now + self.ttl_ns)
-            .await
-        {
-            Ok(held) => held,
-            Err(e) => {
-                return tracing::warn!(error = %e, "heartbeat failed; leases lapse unless renewed");
-            }
-        };
-        let lost: Vec<String> = {
-            let streams = lock(&self.streams);
-            streams
-                .keys()
-                .filter(|r| !held.contains(r))
-                .cloned()
-                .collect()
-        };
-        for robot in lost {
-            let Some(link) = self.fleet.robot(&robot) else {
-                continue;
-            };
-            // A claim between the heartbeat's read and now holds the lease again.
-            if let Ok(Some(l)) = self.store.lease(&robot).await
-                && l.owner == self.me.id
-                && l.expires_ns > now
-            {
-                continue;
-            }
-            tracing::warn!(robot = %robot, "robot lease lost to another server; its stream here ends");
-            lock(&self.streams).remove(&robot);
-            if let Err(e) = self.continue_from_store(&link).await {
-                tracing::warn!(robot = %robot, error = %e, "reading the robot's state back failed");
-            }
-        }
-    }
-
-    /// PostgreSQL: checks the liveness lock's connection and takes the lock again on a new
-    /// one when it broke (until then, other servers may count this one dead).
-    async fn keep_liveness_lock(&self) {
-        let Some(key) = self.me.lock_key.and_then(|k| i32::try_from(k).ok()) else {
-            return;
-        };
-        let mut conn = self.liveness.lock().await;
-        if let Some(c) = conn.as_mut()
-            && sqlx::Connection::ping(c).await.is_ok()
-        {
-            return;
-        }
-        tracing::warn!("the liveness lock's connection broke; taking the lock again");
-        match self.store.hold_liveness_lock(key).await {
-            Ok(c) => *conn = c,
-            Err(e) => tracing::warn!(error = %e, "liveness lock not taken"),
-        }
     }
 
     /// Leaves the cluster at shutdown: marks this server stopped, which lets its leases lapse
@@ -401,6 +377,15 @@ fn host_name() -> String {
         .ok()
         .filter(|s| !s.is_empty())
         .unwrap_or_else(|| "asterism".into())
+}
+
+/// Aborts its task when dropped.
+struct AbortOnDrop(JoinHandle<()>);
+
+impl Drop for AbortOnDrop {
+    fn drop(&mut self) {
+        self.0.abort();
+    }
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {

@@ -208,7 +208,16 @@ async fn follow(cluster: &Cluster) -> anyhow::Result<()> {
         .map(|l| (l.robot_id, l.owner))
         .collect();
     let stored = cluster.store.last_poses().await?;
-    *lock(&cluster.owners) = owners.clone();
+    {
+        // The robots streaming here are this server's whatever the read said: a claim may have
+        // come between it and now.
+        let streams = lock(&cluster.streams);
+        let mut fresh = owners.clone();
+        for robot in streams.keys() {
+            fresh.insert(robot.clone(), cluster.me.id.clone());
+        }
+        *lock(&cluster.owners) = fresh;
+    }
     for pose in stored {
         let Some(link) = cluster.fleet.robot(&pose.robot_id) else {
             continue;
@@ -231,7 +240,7 @@ async fn follow(cluster: &Cluster) -> anyhow::Result<()> {
             continue;
         }
         let restore = Command::Restore {
-            pose: Box::new(pose),
+            pose: Some(Box::new(pose)),
             reply: None,
         };
         let _ = link.inbox.try_send(restore);

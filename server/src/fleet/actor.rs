@@ -64,8 +64,8 @@ pub enum Command {
     /// meanwhile, or serves it now): filter, session and durable sequence number as stored, any
     /// stream of the robot on this server superseded, nothing of the old state written.
     Restore {
-        /// The stored state.
-        pose: Box<StoredPose>,
+        /// The stored state; `None` starts afresh (the robot has none).
+        pose: Option<Box<StoredPose>>,
         /// Told once the actor continues from it.
         reply: Option<oneshot::Sender<()>>,
     },
@@ -204,7 +204,7 @@ impl Actor {
                     let _ = reply.send(result.map(|()| self.publish(now, true)));
                 }
                 Command::Restore { pose, reply } => {
-                    self.restore(&pose);
+                    self.restore(pose.as_deref());
                     if let Some(reply) = reply {
                         let _ = reply.send(());
                     }
@@ -250,19 +250,20 @@ impl Actor {
         }
     }
 
-    /// Continues from `p` (see [`Command::Restore`]).
-    fn restore(&mut self, p: &StoredPose) {
+    /// Continues from `p`, or afresh (see [`Command::Restore`]).
+    fn restore(&mut self, p: Option<&StoredPose>) {
         let config = &self.setup.config;
         let map_id: Arc<str> = self.setup.map.borrow().id.as_str().into();
         let robot = self.setup.robot_id.clone();
-        self.session = Session::new(robot.clone(), config, p.link.as_ref());
-        self.localizer = Localizer::new(robot, map_id, config, Some(p));
+        let link = p.and_then(|p| p.link.as_ref());
+        self.session = Session::new(robot.clone(), config, link);
+        self.localizer = Localizer::new(robot, map_id, config, p);
         self.generation += 1;
         self.unsent = None;
         self.last_history_ns = i64::MIN;
         self.setup
             .durable
-            .send_replace(p.link.as_ref().map_or(0, |l| l.last_seq));
+            .send_replace(link.map_or(0, |l| l.last_seq));
         let snapshot = self.localizer.snapshot(self.setup.clock.now_ns());
         let previous = self.pose_tx.send_replace(snapshot.clone());
         self.publish_events(&previous, &snapshot);

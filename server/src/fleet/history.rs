@@ -150,7 +150,7 @@ async fn flush(store: &Store, pending: &mut Pending, metrics: &Metrics) {
     let latest: Vec<StoredPose> = pending.latest.values().map(|(p, _)| p.clone()).collect();
     let started = std::time::Instant::now();
     match store.write_pose_batch(&pending.history, &latest).await {
-        Ok(()) => {
+        Ok(written) => {
             metrics
                 .history_write
                 .observe(started.elapsed().as_secs_f64());
@@ -161,7 +161,12 @@ async fn flush(store: &Store, pending: &mut Pending, metrics: &Metrics) {
                 robots = latest.len(),
                 "pose batch written"
             );
+            // Only what was written is durable: a last pose the fence refused (another server
+            // took the robot) is not acknowledged.
             for (pose, durable) in pending.latest.values() {
+                if !written.contains(&pose.robot_id) {
+                    continue;
+                }
                 if let (Some(d), Some(link)) = (durable, &pose.link) {
                     d.send_if_modified(|seq| {
                         let newer = link.last_seq > *seq;

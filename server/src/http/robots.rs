@@ -328,7 +328,7 @@ fn estimate_cov(state: &AppState, p: &PoseEstimate) -> Result<Matrix3<f64>, ApiE
     request_body = PoseEstimate,
     responses(
         (status = 200, description = "The pose the filter now holds", body = PoseView),
-        (status = 409, description = "Another server runs the robot's filter: set it there", body = ErrorBody),
+        (status = 409, description = "The robot streams to another server: set it there", body = ErrorBody),
         (status = 503, description = "The robot is being removed", body = ErrorBody),
     ))]
 async fn set_pose(
@@ -337,15 +337,6 @@ async fn set_pose(
     ApiJson(p): ApiJson<PoseEstimate>,
 ) -> Result<Json<PoseView>, ApiError> {
     let link = find(&state, &id)?;
-    if let Some(owner) = state
-        .cluster
-        .owner_of(&id)
-        .filter(|o| o != state.cluster.id())
-    {
-        return Err(ApiError::Conflict(format!(
-            "robot `{id}` is served by server {owner}; set its pose through that server"
-        )));
-    }
     for (field, v) in [("x", p.x), ("y", p.y), ("theta", p.theta)] {
         if !v.is_finite() || v.abs() > map::MAX_COORD_M {
             return Err(ApiError::field(
@@ -355,6 +346,17 @@ async fn set_pose(
         }
     }
     let cov = estimate_cov(&state, &p)?;
+    // The pose is this server's to store only while no other server streams the robot.
+    match state.cluster.claim_for_pose(&link).await {
+        Ok(()) => {}
+        Err(crate::cluster::ClaimError::Held { owner, until, .. }) => {
+            return Err(ApiError::Conflict(format!(
+                "robot `{id}` streams to server {owner} (lease until {until}); set its pose \
+                 through that server"
+            )));
+        }
+        Err(crate::cluster::ClaimError::Db(e)) => return Err(e.into()),
+    }
     let (reply, answer) = oneshot::channel();
     let pose = Pose2::new(p.x, p.y, p.theta);
     link.inbox

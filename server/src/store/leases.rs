@@ -134,7 +134,8 @@ impl Store {
         Ok(done.rows_affected())
     }
 
-    /// Server `id`'s heartbeat: records `now_ns` and extends every lease it holds to
+    /// Server `id`'s heartbeat: records `now_ns` (and that it lives, should another server have
+    /// marked it stopped) and extends every lease it holds to
     /// `expires_ns` (not those it released). Returns the robots it still holds (a lease taken over by another server is
     /// not among them).
     pub async fn heartbeat(
@@ -144,7 +145,8 @@ impl Store {
         expires_ns: i64,
     ) -> Result<Vec<String>, sqlx::Error> {
         let mut tx = self.writer.begin().await?;
-        sqlx::query("UPDATE servers SET heartbeat_ns = $1 WHERE id = $2")
+        // A server another took for dead while it lived (a long pause) is alive again.
+        sqlx::query("UPDATE servers SET heartbeat_ns = $1, stopped_ns = NULL WHERE id = $2")
             .bind(now_ns)
             .bind(id)
             .execute(&mut *tx)
@@ -251,7 +253,8 @@ impl Store {
 
     /// PostgreSQL: a connection of its own holding the session advisory lock `key`, which the
     /// database frees the moment that connection ends — its server's process exiting, killed
-    /// or not. `None` on SQLite, which has no such locks (one server per file).
+    /// or not; an error when another connection holds it. `None` on SQLite, which has no such
+    /// locks (one server per file).
     pub async fn hold_liveness_lock(
         &self,
         key: i32,
@@ -260,11 +263,18 @@ impl Store {
             return Ok(None);
         }
         let mut conn = self.pool.acquire().await?.detach();
-        sqlx::query("SELECT pg_advisory_lock($1, $2)")
+        // Never waits: a backend of this server's broken connection may hold it a little longer.
+        let taken: bool = sqlx::query_scalar("SELECT pg_try_advisory_lock($1, $2)")
             .bind(LIVENESS_CLASS)
             .bind(key)
-            .execute(&mut conn)
+            .fetch_one(&mut conn)
             .await?;
+        if !taken {
+            let _ = sqlx::Connection::close(conn).await;
+            return Err(sqlx::Error::Protocol(format!(
+                "liveness lock {key} is held by another connection"
+            )));
+        }
         Ok(Some(conn))
     }
 

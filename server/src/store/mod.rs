@@ -127,8 +127,9 @@ impl Store {
     }
 
     /// From now on, writes of robots' last poses by server `owner` land only while no other
-    /// server holds a live lease on the robot, so a server that lost a robot to another cannot
-    /// overwrite the newer state with its own older one (several servers on one database).
+    /// server is the last to have taken the robot's lease, so a server that lost a robot to
+    /// another cannot overwrite the newer state with its own older one (several servers on one
+    /// database).
     pub fn fence_owner(mut self, owner: &str) -> Self {
         self.fence = Some(owner.into());
         self

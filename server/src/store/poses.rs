@@ -1,5 +1,7 @@
 //! Last poses (restored at start) and pose history (written in batches).
 
+use std::collections::HashSet;
+
 use serde::{Deserialize, Serialize};
 use sqlx::Row;
 
@@ -117,12 +119,13 @@ fn decode(r: &sqlx::any::AnyRow, robot_id: Option<&str>) -> Result<StoredPose, s
 impl Store {
     /// Writes a batch: every row into the history, and the newest row of each
     /// robot as its last pose, in one transaction with multi-row inserts.
-    /// Rows of robots deleted meanwhile are skipped.
+    /// Rows of robots deleted meanwhile are skipped, as are last poses the fence refuses; the
+    /// answer is the robots whose last pose was written (what may be acknowledged).
     pub async fn write_pose_batch(
         &self,
         history: &[StoredPose],
         latest: &[StoredPose],
-    ) -> Result<(), sqlx::Error> {
+    ) -> Result<HashSet<String>, sqlx::Error> {
         let mut tx = self.writer.begin().await?;
         for chunk in history.chunks(CHUNK) {
             // The ninth column orders the rows, so rows of one stamp keep their order in
@@ -149,8 +152,9 @@ impl Store {
             }
             q.execute(&mut *tx).await?;
         }
+        let mut written = HashSet::with_capacity(latest.len());
         for chunk in latest.chunks(CHUNK) {
-            let mut q = sqlx::query(sqlx::AssertSqlSafe(self.last_pose_upsert(chunk.len())));
+            let mut q = sqlx::query_scalar(sqlx::AssertSqlSafe(self.last_pose_upsert(chunk.len())));
             for p in chunk {
                 q = q
                     .bind(&p.robot_id)
@@ -166,23 +170,24 @@ impl Store {
                     .bind(p.camera_tilt.and_then(|t| serde_json::to_string(&t).ok()));
             }
             if let Some(owner) = &self.fence {
-                q = q.bind(owner.as_ref()).bind(super::now_ns());
+                q = q.bind(owner.as_ref());
             }
-            q.execute(&mut *tx).await?;
+            written.extend(q.fetch_all(&mut *tx).await?);
         }
-        tx.commit().await
+        tx.commit().await?;
+        Ok(written)
     }
 
-    /// The upsert of `rows` last poses (11 parameters each). With a fence, a robot's existing
-    /// row changes only while no other server holds a live lease on it (the fence's server and
-    /// the time are the two parameters after the rows).
+    /// The upsert of `rows` last poses (11 parameters each), returning the robots written. With
+    /// a fence, a robot's existing row changes only while no other server is the last to have
+    /// held its lease (the fence's server is the parameter after the rows): the last holder
+    /// owns the robot's state until another server takes the lease, even after releasing it.
     fn last_pose_upsert(&self, rows: usize) -> String {
         let fence = match self.fence {
             Some(_) => format!(
                 " WHERE NOT EXISTS (SELECT 1 FROM robot_leases WHERE robot_leases.robot_id = \
-                 excluded.robot_id AND robot_leases.owner <> ${} AND robot_leases.expires_ns > ${})",
-                rows * 11 + 1,
-                rows * 11 + 2
+                 excluded.robot_id AND robot_leases.owner <> ${})",
+                rows * 11 + 1
             ),
             None => String::new(),
         };
@@ -194,7 +199,8 @@ impl Store {
              y = excluded.y, theta = excluded.theta, covariance = excluded.covariance, \
              stamp_ns = excluded.stamp_ns, status = excluded.status, last_fix_ns = excluded.last_fix_ns, \
              link_state = excluded.link_state, \
-             camera_tilt = COALESCE(excluded.camera_tilt, robot_last_pose.camera_tilt){fence}",
+             camera_tilt = COALESCE(excluded.camera_tilt, robot_last_pose.camera_tilt){fence} \
+             RETURNING robot_id",
             super::sql::values(rows, 11)
         )
     }

@@ -203,9 +203,18 @@ async fn a_fenced_server_cannot_overwrite_the_pose_of_a_robot_it_lost(engine: En
     a.write_pose_batch(&[], &[pose(2.5, 4)]).await.unwrap();
     assert_eq!(store.last_pose("r1").await.unwrap().unwrap().x, 3.0);
     assert_eq!(store.last_pose("r2").await.unwrap(), None);
-    // Once B's lease lapses, anyone may write (an operator's pose on a robot nobody serves).
+    // B, the last holder, keeps the robot's state after releasing the lease; A writes again only
+    // once it takes the lease itself.
     store.release_lease("r1", "B").await.unwrap();
-    a.write_pose_batch(&[], &[pose(4.0, 5)]).await.unwrap();
+    let refused = a.write_pose_batch(&[], &[pose(4.0, 5)]).await.unwrap();
+    assert!(refused.is_empty(), "a fenced write is not reported written");
+    assert_eq!(store.last_pose("r1").await.unwrap().unwrap().x, 3.0);
+    store
+        .acquire_lease("r1", "A", now, now + 60 * S)
+        .await
+        .unwrap();
+    let written = a.write_pose_batch(&[], &[pose(4.0, 5)]).await.unwrap();
+    assert!(written.contains("r1"));
     assert_eq!(store.last_pose("r1").await.unwrap().unwrap().x, 4.0);
 }
 
