@@ -7,6 +7,7 @@
 //! after which the stream goes on.
 
 pub mod convert;
+mod lease;
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -136,24 +137,6 @@ impl EdgeLinkService {
         EdgeLinkServer::new(self)
             .max_decoding_message_size(max_message_bytes)
             .max_encoding_message_size(max_message_bytes)
-    }
-
-    /// Takes `robot`'s lease for a new stream; UNAVAILABLE (the edge tries its next server)
-    /// while another live server holds it or the database cannot be reached.
-    async fn claim(&self, robot: &RobotLink) -> Result<Option<LeaseGuard>, Status> {
-        let Some(cluster) = &self.cluster else {
-            return Ok(None);
-        };
-        match cluster.claim(robot).await {
-            Ok(()) => Ok(Some(LeaseGuard {
-                cluster: cluster.clone(),
-                robot: robot.record.id.clone(),
-            })),
-            Err(e) => {
-                tracing::info!(robot = %robot.record.id, error = %e, "edge link refused: no lease");
-                Err(Status::unavailable(e.to_string()))
-            }
-        }
     }
 
     fn authenticate(&self, metadata: &tonic::metadata::MetadataMap) -> Result<RobotLink, Status> {
@@ -320,19 +303,7 @@ struct Stream {
     /// This robot's series of `asterism_robot_observations_total`, looked up once per stream.
     robot_observations: prometheus_client::metrics::counter::Counter,
     /// The robot's lease, held for the stream's life.
-    _lease: Option<LeaseGuard>,
-}
-
-/// A stream's hold on its robot's lease: released when the stream ends (dropped).
-struct LeaseGuard {
-    cluster: Arc<Cluster>,
-    robot: String,
-}
-
-impl Drop for LeaseGuard {
-    fn drop(&mut self) {
-        self.cluster.stream_ended(&self.robot);
-    }
+    _lease: Option<lease::LeaseGuard>,
 }
 
 /// What the stream read next.
