@@ -28,6 +28,9 @@ use crate::fleet::{Command, Fleet, RobotLink};
 use crate::store::{Acquired, Engine, LeaseRecord, ServerRecord, Store, now_ns};
 pub use sync::Caches;
 
+/// How long a stopped server's registration is kept, ns (a day).
+const SERVERS_KEPT_NS: i64 = 86_400 * 1_000_000_000;
+
 /// `[cluster]`: leases and the following of other servers' edits.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -142,6 +145,8 @@ impl Cluster {
             }
         }
         store.register_server(&me).await?;
+        // Registrations of servers stopped more than a day ago are history nobody reads.
+        store.prune_servers(now - SERVERS_KEPT_NS).await?;
         tracing::info!(server = %me.id, name = %me.name, engine = ?store.engine(), "server registered");
         Ok(Arc::new(Self {
             store,
@@ -154,11 +159,6 @@ impl Cluster {
             owners: Mutex::default(),
             liveness: tokio::sync::Mutex::new(liveness),
         }))
-    }
-
-    /// This server's id.
-    pub fn id(&self) -> &str {
-        &self.me.id
     }
 
     /// The server holding `robot_id`'s lease as last read, if any.

@@ -48,14 +48,6 @@ impl Location {
         }
         Ok(Self::Sqlite(PathBuf::from(path)))
     }
-
-    /// The engine it names.
-    pub fn engine(&self) -> Engine {
-        match self {
-            Self::Sqlite(_) => Engine::Sqlite,
-            Self::Postgres(_) => Engine::Postgres,
-        }
-    }
 }
 
 /// The location for logs and errors: a PostgreSQL URL's password is shown as `***`.
@@ -94,7 +86,7 @@ mod tests {
         let url = Location::parse(Path::new("sqlite:///var/lib/a.db")).unwrap();
         assert_eq!(url, Location::Sqlite("/var/lib/a.db".into()));
         let pg = Location::parse(Path::new("postgres://u:p@db:5432/fleet")).unwrap();
-        assert_eq!(pg.engine(), Engine::Postgres);
+        assert!(matches!(pg, Location::Postgres(_)));
         let pg = Location::parse(Path::new("postgresql://db/fleet")).unwrap();
         assert_eq!(pg, Location::Postgres("postgresql://db/fleet".into()));
     }
