@@ -31,8 +31,10 @@ const DRAIN: Duration = Duration::from_secs(5);
 
 /// A built server, listening on both addresses.
 pub struct Application {
-    http: TcpListener,
-    grpc: TcpListener,
+    /// The REST listener, until the server starts.
+    http: Option<TcpListener>,
+    /// The gRPC listener, until the server starts.
+    grpc: Option<TcpListener>,
     state: AppState,
     history: JoinHandle<()>,
     /// The survey frames' writer.
@@ -74,30 +76,7 @@ impl Application {
         let store = Store::open(&config.db).await?.fence_owner(&server_id);
         let created_admin_key = bootstrap_admin_key(&store, config.admin_key.as_ref()).await?;
         let keys = Arc::new(KeyCache::new(&store.list_keys().await?));
-        let (history_tx, history_rx) = mpsc::channel(history::CHANNEL_ROWS);
-        let metrics = Arc::new(crate::metrics::Metrics::new());
-        let history = history::spawn(
-            store.clone(),
-            history_rx,
-            config.history.clone(),
-            metrics.clone(),
-        );
-        let interval_ns = i64::try_from(config.history.min_interval_ms.saturating_mul(1_000_000))
-            .unwrap_or(i64::MAX);
-        let (surveys, survey_writer) = crate::fleet::recorder::SurveyRecorder::spawn(store.clone());
-        for open in store.recording_surveys().await? {
-            surveys.open(&open.map_id, &open.id);
-        }
-        let places = Arc::new(PlaceModels::default());
-        let fleet = Arc::new(
-            Fleet::new(config.filter.clone(), clock, history_tx, interval_ns)
-                .with_metrics(metrics)
-                .with_surveys(surveys)
-                .with_places(PlaceSource {
-                    store: store.clone(),
-                    models: places.clone(),
-                }),
-        );
+        let (fleet, places, history, survey_writer) = start_fleet(&config, &store, clock).await?;
         restore(&store, &fleet).await?;
         let http = TcpListener::bind(config.http_addr)
             .await
@@ -125,8 +104,8 @@ impl Application {
             cluster: cluster.clone(),
         };
         Ok(Self {
-            http,
-            grpc,
+            http: Some(http),
+            grpc: Some(grpc),
             state,
             history,
             survey_writer,
@@ -145,12 +124,18 @@ impl Application {
 
     /// The bound REST address (useful when the port was 0).
     pub fn http_addr(&self) -> SocketAddr {
-        self.http.local_addr().unwrap_or(self.config.http_addr)
+        self.http
+            .as_ref()
+            .and_then(|l| l.local_addr().ok())
+            .unwrap_or(self.config.http_addr)
     }
 
     /// The bound gRPC address.
     pub fn grpc_addr(&self) -> SocketAddr {
-        self.grpc.local_addr().unwrap_or(self.config.grpc_addr)
+        self.grpc
+            .as_ref()
+            .and_then(|l| l.local_addr().ok())
+            .unwrap_or(self.config.grpc_addr)
     }
 
     /// Serves until `shutdown` completes, then stops gracefully: stops
@@ -161,27 +146,39 @@ impl Application {
         shutdown: impl Future<Output = ()> + Send,
     ) -> anyhow::Result<()> {
         let (stop_tx, stop_rx) = watch::channel(false);
-        let stopped = |mut rx: watch::Receiver<bool>| async move {
-            let _ = rx.wait_for(|s| *s).await;
+        let tasks = self.start(stop_rx)?;
+        let scheme = if self.tls.is_some() {
+            "TLS"
+        } else {
+            "plain TCP"
         };
+        tracing::info!(http = %self.config.http_addr, grpc = %self.config.grpc_addr, transport = scheme, "asterism-server running");
+        shutdown.await;
+        self.shut_down(tasks, stop_tx).await;
+        Ok(())
+    }
+
+    /// Starts the listeners' servers and the background tasks; they stop when `stop` turns true.
+    fn start(&mut self, stop: watch::Receiver<bool>) -> anyhow::Result<Tasks> {
         let router = http::router(self.state.clone());
         let conn_limits = tls::ConnLimits {
             max_connections: self.config.limits.max_connections,
             idle_timeout: std::time::Duration::from_secs(self.config.limits.idle_timeout_s),
         };
         let (http_in, http_accept) = tls::accept(
-            self.http,
+            self.http.take().context("the REST listener was taken")?,
             self.tls.clone(),
             (Side::Rest, false),
             conn_limits,
         )?;
         // Nagle off on the edge link: an observation's answer is a few small HTTP/2 frames,
         // which Nagle and delayed ACKs would otherwise hold for up to 40 ms.
-        let (grpc_in, grpc_accept) =
-            tls::accept(self.grpc, self.tls.clone(), (Side::Grpc, true), conn_limits)?;
-        let reload = tls::reload_on_hangup(self.tls.clone());
-        let checkpointer = self.state.store.spawn_checkpointer();
-        let health_watch = self.state.fleet.spawn_health_watch();
+        let (grpc_in, grpc_accept) = tls::accept(
+            self.grpc.take().context("the gRPC listener was taken")?,
+            self.tls.clone(),
+            (Side::Grpc, true),
+            conn_limits,
+        )?;
         let membership = self.cluster.spawn(cluster::Caches {
             keys: self.state.keys.clone(),
             places: self.state.places.clone(),
@@ -192,16 +189,37 @@ impl Application {
                 self.state.fleet.clone(),
                 self.mqtt.take().expect("MQTT settings checked at build"),
                 self.state.fleet.clock().clone(),
-                stop_rx.clone(),
+                stop.clone(),
             )
         });
         let header_read_timeout = Duration::from_secs(self.config.limits.header_read_timeout_s);
-        let http_server = tokio::spawn(http::serve(
+        let http = tokio::spawn(http::serve(
             http_in,
             router,
             header_read_timeout,
-            stopped(stop_rx.clone()),
+            stopped(stop.clone()),
         ));
+        Ok(Tasks {
+            http,
+            grpc: self.spawn_grpc(grpc_in, stop),
+            mqtt,
+            membership,
+            background: vec![
+                http_accept,
+                grpc_accept,
+                tls::reload_on_hangup(self.tls.clone()),
+                self.state.store.spawn_checkpointer(),
+                self.state.fleet.spawn_health_watch(),
+            ],
+        })
+    }
+
+    /// The edge link's gRPC server on `incoming`, until `stop` turns true.
+    fn spawn_grpc(
+        &self,
+        incoming: tls::Incoming,
+        stop: watch::Receiver<bool>,
+    ) -> JoinHandle<Result<(), tonic::transport::Error>> {
         let limits = &self.config.limits;
         let service = EdgeLinkService::new(
             self.state.fleet.clone(),
@@ -211,45 +229,36 @@ impl Application {
         .with_config(&self.config.edge_link)
         .with_cluster(self.cluster.clone())
         .into_server(limits.max_grpc_message_bytes);
-        let grpc_server = tokio::spawn(
+        tokio::spawn(
             tonic::transport::Server::builder()
                 // HTTP/2 pings find edges that vanished without closing (a robot powered off
                 // mid-stream, a half-open TCP connection) and end their connections.
                 .http2_keepalive_interval(Some(self.config.edge_link.keepalive_interval()))
                 .http2_keepalive_timeout(Some(self.config.edge_link.keepalive_timeout()))
                 .add_service(service)
-                .serve_with_incoming_shutdown(grpc_in.into_stream(), stopped(stop_rx)),
-        );
-        let scheme = if self.tls.is_some() {
-            "TLS"
-        } else {
-            "plain TCP"
-        };
-        tracing::info!(http = %self.config.http_addr, grpc = %self.config.grpc_addr, transport = scheme, "asterism-server running");
-        shutdown.await;
+                .serve_with_incoming_shutdown(incoming.into_stream(), stopped(stop)),
+        )
+    }
+
+    /// Shuts down in order so nothing is lost: streams and connections first, then the robots,
+    /// the writers (the pose history last), the lease registration and the database.
+    async fn shut_down(self, tasks: Tasks, stop: watch::Sender<bool>) {
         tracing::info!("shutting down");
         self.state.ready.store(false, Ordering::Relaxed);
         // No more following or heartbeats: the robots stop here, their leases go with their streams.
-        membership.abort();
+        tasks.membership.abort();
         // Live streams end first, so HTTP connections can drain.
         self.state.fleet.events().close();
-        let _ = stop_tx.send(true);
-        finish("HTTP", http_server).await;
-        if let Some(task) = mqtt
+        let _ = stop.send(true);
+        finish("HTTP", tasks.http).await;
+        if let Some(task) = tasks.mqtt
             && let Err(e) = task.await
         {
             tracing::error!(error = %e, "VDA 5050 publisher failed");
         }
         self.state.fleet.shutdown().await;
-        finish("gRPC", grpc_server).await;
-        for task in [
-            http_accept,
-            grpc_accept,
-            reload,
-            checkpointer,
-            health_watch,
-            membership,
-        ] {
+        finish("gRPC", tasks.grpc).await;
+        for task in tasks.background {
             task.abort();
         }
         self.state.fleet.surveys().finish();
@@ -264,8 +273,61 @@ impl Application {
         self.cluster.leave().await;
         self.state.store.close().await;
         tracing::info!("stopped");
-        Ok(())
     }
+}
+
+/// What a running server has started.
+struct Tasks {
+    /// The REST server.
+    http: JoinHandle<std::io::Result<()>>,
+    /// The edge link's gRPC server.
+    grpc: JoinHandle<Result<(), tonic::transport::Error>>,
+    /// The VDA 5050 publisher, when enabled.
+    mqtt: Option<JoinHandle<()>>,
+    /// Following the other servers and the lease heartbeat.
+    membership: JoinHandle<()>,
+    /// Accept loops, certificate reloads, WAL checkpoints and the map-health watch.
+    background: Vec<JoinHandle<()>>,
+}
+
+/// Resolves once `stop` turns true.
+async fn stopped(mut stop: watch::Receiver<bool>) {
+    let _ = stop.wait_for(|s| *s).await;
+}
+
+/// The fleet on `store`, with its pose-history writer, its survey recorder (the surveys still
+/// recording reopened) and its place models; returns it with the place models and the two
+/// writers' tasks (the robots are restored afterwards).
+async fn start_fleet(
+    config: &Config,
+    store: &Store,
+    clock: Arc<dyn Clock>,
+) -> anyhow::Result<(Arc<Fleet>, Arc<PlaceModels>, JoinHandle<()>, JoinHandle<()>)> {
+    let (history_tx, history_rx) = mpsc::channel(history::CHANNEL_ROWS);
+    let metrics = Arc::new(crate::metrics::Metrics::new());
+    let history = history::spawn(
+        store.clone(),
+        history_rx,
+        config.history.clone(),
+        metrics.clone(),
+    );
+    let interval_ns =
+        i64::try_from(config.history.min_interval_ms.saturating_mul(1_000_000)).unwrap_or(i64::MAX);
+    let (surveys, survey_writer) = crate::fleet::recorder::SurveyRecorder::spawn(store.clone());
+    for open in store.recording_surveys().await? {
+        surveys.open(&open.map_id, &open.id);
+    }
+    let places = Arc::new(PlaceModels::default());
+    let fleet = Arc::new(
+        Fleet::new(config.filter.clone(), clock, history_tx, interval_ns)
+            .with_metrics(metrics)
+            .with_surveys(surveys)
+            .with_places(PlaceSource {
+                store: store.clone(),
+                models: places.clone(),
+            }),
+    );
+    Ok((fleet, places, history, survey_writer))
 }
 
 /// Warns about each listener bound beyond the loopback interface without TLS: robot traffic and

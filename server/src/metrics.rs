@@ -122,6 +122,9 @@ pub struct Metrics {
     pub history_retries: Counter,
     /// Database calls that found SQLite busy or locked past its busy timeout.
     pub sqlite_busy: Counter<u64, AtomicU64>,
+    /// Held by a scrape from setting the state gauges to rendering them, so two scrapes at once
+    /// never render the other's half-rebuilt map gauges.
+    pub scrape: std::sync::Mutex<()>,
 }
 
 /// Buckets for latencies from 50 µs to about 3.3 s.
@@ -158,6 +161,7 @@ impl Metrics {
             history_rows: Counter::default(),
             history_write: Histogram::new(latency_buckets()),
             history_retries: Counter::default(),
+            scrape: std::sync::Mutex::new(()),
             sqlite_busy: Counter::default(),
         };
         m.register();

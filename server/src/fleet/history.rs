@@ -155,12 +155,14 @@ async fn flush(store: &Store, pending: &mut Pending, metrics: &Metrics) {
                 .history_write
                 .observe(started.elapsed().as_secs_f64());
             metrics.history_batches.inc();
-            metrics.history_rows.inc_by(pending.history.len() as u64);
-            tracing::debug!(
-                rows = pending.history.len(),
-                robots = latest.len(),
-                "pose batch written"
-            );
+            // The fence refuses a robot's history rows with its last pose.
+            let rows = pending
+                .history
+                .iter()
+                .filter(|p| written.contains(&p.robot_id))
+                .count();
+            metrics.history_rows.inc_by(rows as u64);
+            tracing::debug!(rows, robots = latest.len(), "pose batch written");
             // Only what was written is durable: a last pose the fence refused (another server
             // took the robot) is not acknowledged.
             for (pose, durable) in pending.latest.values() {

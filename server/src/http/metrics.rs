@@ -32,6 +32,8 @@ pub(super) async fn metrics(
         super::auth::require_any_key(&state, &headers)?;
     }
     let m = state.fleet.metrics();
+    // A poisoned lock only means a scrape panicked; the gauges are rebuilt below anyway.
+    let _scrape = m.scrape.lock().unwrap_or_else(|e| e.into_inner());
     let mut counts = [0i64; 3];
     for link in state.fleet.robots() {
         let i = match link.connection.borrow().state {

@@ -9,7 +9,7 @@ use crate::fleet::palette_of;
 use crate::locate::{Detection, MapLandmark, MapLed};
 use crate::store::SurveyFrameRow;
 use crate::survey::group::{self, centroid};
-use crate::survey::{Survey, SurveyFrame, SurveyParams};
+use crate::survey::{Survey, SurveyFrame, SurveyParams, SurveyedLed};
 use asterism_model::Pose2;
 use asterism_model::map::{Landmark, Led, MapDocument};
 
@@ -223,27 +223,13 @@ pub fn proposal(
         };
         for &l in &landmark.leds {
             let s = &survey.leds[l];
-            let sigma = [0, 1, 2].map(|i| s.covariance[(i, i)].max(0.0).sqrt());
             out.leds.push(Led {
                 colour: colour(s.colour),
                 x: s.position.x,
                 y: s.position.y,
                 z: s.position.z,
             });
-            leds.push(SurveyedLedView {
-                landmark: name.clone(),
-                colour: colour(s.colour),
-                x: s.position.x,
-                y: s.position.y,
-                z: s.position.z,
-                sigma_m: sigma,
-                cov_xy_m2: [
-                    s.covariance[(0, 0)],
-                    s.covariance[(0, 1)],
-                    s.covariance[(1, 1)],
-                ],
-                sightings: s.sightings,
-            });
+            leds.push(led_view(name, s, colour(s.colour)));
         }
         changes.push(change(&out, &current));
         map.landmarks.push(out);
@@ -273,21 +259,7 @@ pub fn proposal(
             .map(|&r| robots.get(r).cloned().unwrap_or_else(|| format!("#{r}")))
             .collect(),
         robots: robots.len() - survey.unplaced_robots.len(),
-        camera_tilts: survey
-            .tilts
-            .iter()
-            .enumerate()
-            .filter(|(r, _)| !survey.unplaced_robots.contains(r))
-            .map(|(r, (t, cov))| {
-                let ([roll_deg, pitch_deg], sigma_deg) = crate::locate::tilt::degrees(t, cov);
-                SurveyedTiltView {
-                    robot: robots.get(r).cloned().unwrap_or_else(|| format!("#{r}")),
-                    roll_deg,
-                    pitch_deg,
-                    sigma_deg,
-                }
-            })
-            .collect(),
+        camera_tilts: camera_tilts(survey, robots),
         keyframes: survey.poses.len(),
         bearings: survey.bearings,
         rms_bearing: survey.rms_bearing,
@@ -295,6 +267,43 @@ pub fn proposal(
         iterations: survey.iterations,
         solve_s,
     }
+}
+
+/// One surveyed LED as the proposal shows it, with its σ and horizontal covariance.
+fn led_view(landmark: &str, s: &SurveyedLed, colour: String) -> SurveyedLedView {
+    SurveyedLedView {
+        landmark: landmark.to_owned(),
+        colour,
+        x: s.position.x,
+        y: s.position.y,
+        z: s.position.z,
+        sigma_m: [0, 1, 2].map(|i| s.covariance[(i, i)].max(0.0).sqrt()),
+        cov_xy_m2: [
+            s.covariance[(0, 0)],
+            s.covariance[(0, 1)],
+            s.covariance[(1, 1)],
+        ],
+        sightings: s.sightings,
+    }
+}
+
+/// The camera tilt estimated for each placed robot, in degrees with σ; `robots` names them.
+fn camera_tilts(survey: &Survey, robots: &[String]) -> Vec<SurveyedTiltView> {
+    survey
+        .tilts
+        .iter()
+        .enumerate()
+        .filter(|(r, _)| !survey.unplaced_robots.contains(r))
+        .map(|(r, (t, cov))| {
+            let ([roll_deg, pitch_deg], sigma_deg) = crate::locate::tilt::degrees(t, cov);
+            SurveyedTiltView {
+                robot: robots.get(r).cloned().unwrap_or_else(|| format!("#{r}")),
+                roll_deg,
+                pitch_deg,
+                sigma_deg,
+            }
+        })
+        .collect()
 }
 
 fn change(surveyed: &Landmark, current: &[MapLandmark]) -> LandmarkChange {

@@ -128,16 +128,7 @@ impl Store {
     ) -> Result<HashSet<String>, sqlx::Error> {
         let mut tx = self.writer.begin().await?;
         for chunk in history.chunks(CHUNK) {
-            // The ninth column orders the rows, so rows of one stamp keep their order in
-            // `rowid` (PostgreSQL's semi-join would not keep the VALUES order by itself).
-            let sql = format!(
-                "INSERT INTO pose_history (robot_id, stamp_ns, map_id, x, y, theta, covariance, status) \
-                 SELECT v.column1, v.column2, v.column3, v.column4, v.column5, v.column6, \
-                 v.column7, v.column8 FROM ({}) AS v WHERE v.column1 IN (SELECT id FROM robots) \
-                 ORDER BY v.column9",
-                super::sql::values(chunk.len(), 9)
-            );
-            let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
+            let mut q = sqlx::query(sqlx::AssertSqlSafe(self.history_insert(chunk.len())));
             for (i, p) in (0i64..).zip(chunk) {
                 q = q
                     .bind(&p.robot_id)
@@ -149,6 +140,9 @@ impl Store {
                     .bind(cov_json(&p.covariance))
                     .bind(&p.status)
                     .bind(i);
+            }
+            if let Some(owner) = &self.fence {
+                q = q.bind(owner.as_ref());
             }
             q.execute(&mut *tx).await?;
         }
@@ -176,6 +170,28 @@ impl Store {
         }
         tx.commit().await?;
         Ok(written)
+    }
+
+    /// The insert of `rows` history rows (9 parameters each). The ninth column orders the rows,
+    /// so rows of one stamp keep their order in `rowid` (PostgreSQL's semi-join would not keep
+    /// the VALUES order by itself). With a fence, a robot's rows land only while no other server
+    /// is the last to have held its lease (the parameter after the rows), as its last pose does.
+    fn history_insert(&self, rows: usize) -> String {
+        let fence = match self.fence {
+            Some(_) => format!(
+                " AND NOT EXISTS (SELECT 1 FROM robot_leases WHERE robot_leases.robot_id = \
+                 v.column1 AND robot_leases.owner <> ${})",
+                rows * 9 + 1
+            ),
+            None => String::new(),
+        };
+        format!(
+            "INSERT INTO pose_history (robot_id, stamp_ns, map_id, x, y, theta, covariance, status) \
+             SELECT v.column1, v.column2, v.column3, v.column4, v.column5, v.column6, v.column7, \
+             v.column8 FROM ({}) AS v WHERE v.column1 IN (SELECT id FROM robots){fence} \
+             ORDER BY v.column9",
+            super::sql::values(rows, 9)
+        )
     }
 
     /// The upsert of `rows` last poses (11 parameters each), returning the robots written. With

@@ -166,8 +166,8 @@ async fn a_stopped_server_s_leases_are_free_at_once(engine: Engine) {
     assert_eq!(store.servers().await.unwrap().len(), 1);
 }
 
-on_both!(a_fenced_server_cannot_overwrite_the_pose_of_a_robot_it_lost);
-async fn a_fenced_server_cannot_overwrite_the_pose_of_a_robot_it_lost(engine: Engine) {
+on_both!(a_fenced_server_cannot_overwrite_the_state_of_a_robot_it_lost);
+async fn a_fenced_server_cannot_overwrite_the_state_of_a_robot_it_lost(engine: Engine) {
     let (store, _dir) = with_robots(engine).await;
     let pose = |x: f64, stamp_ns: i64| StoredPose {
         robot_id: "r1".into(),
@@ -189,8 +189,12 @@ async fn a_fenced_server_cannot_overwrite_the_pose_of_a_robot_it_lost(engine: En
         .acquire_lease("r1", "A", now, now + 60 * S)
         .await
         .unwrap();
-    a.write_pose_batch(&[], &[pose(1.0, 1)]).await.unwrap();
-    a.write_pose_batch(&[], &[pose(2.0, 2)]).await.unwrap();
+    a.write_pose_batch(&[pose(1.0, 1)], &[pose(1.0, 1)])
+        .await
+        .unwrap();
+    a.write_pose_batch(&[pose(2.0, 2)], &[pose(2.0, 2)])
+        .await
+        .unwrap();
     assert_eq!(store.last_pose("r1").await.unwrap().unwrap().x, 2.0);
     // A's lease lapses (A stopped renewing it) and B takes it over.
     store.release_lease("r1", "A").await.unwrap();
@@ -198,10 +202,21 @@ async fn a_fenced_server_cannot_overwrite_the_pose_of_a_robot_it_lost(engine: En
         .acquire_lease("r1", "B", now, now + 60 * S)
         .await
         .unwrap();
-    b.write_pose_batch(&[], &[pose(3.0, 3)]).await.unwrap();
-    // A's late batch (older state) is refused by the fence; B's stands.
-    a.write_pose_batch(&[], &[pose(2.5, 4)]).await.unwrap();
+    b.write_pose_batch(&[pose(3.0, 3)], &[pose(3.0, 3)])
+        .await
+        .unwrap();
+    // A's late batch (older state) is refused by the fence, history rows and all; B's stands.
+    a.write_pose_batch(&[pose(2.5, 4)], &[pose(2.5, 4)])
+        .await
+        .unwrap();
     assert_eq!(store.last_pose("r1").await.unwrap().unwrap().x, 3.0);
+    let history = store.trajectory("r1", 0, i64::MAX, 100).await.unwrap();
+    let xs: Vec<f64> = history.iter().map(|p| p.x).collect();
+    assert_eq!(
+        xs,
+        [1.0, 2.0, 3.0],
+        "the stale server's history row is fenced off"
+    );
     assert_eq!(store.last_pose("r2").await.unwrap(), None);
     // B, the last holder, keeps the robot's state after releasing the lease; A writes again only
     // once it takes the lease itself.
@@ -213,9 +228,15 @@ async fn a_fenced_server_cannot_overwrite_the_pose_of_a_robot_it_lost(engine: En
         .acquire_lease("r1", "A", now, now + 60 * S)
         .await
         .unwrap();
-    let written = a.write_pose_batch(&[], &[pose(4.0, 5)]).await.unwrap();
+    let written = a
+        .write_pose_batch(&[pose(4.0, 5)], &[pose(4.0, 5)])
+        .await
+        .unwrap();
     assert!(written.contains("r1"));
     assert_eq!(store.last_pose("r1").await.unwrap().unwrap().x, 4.0);
+    let history = store.trajectory("r1", 0, i64::MAX, 100).await.unwrap();
+    assert_eq!(history.last().map(|p| p.x), Some(4.0));
+    assert_eq!(history.len(), 4);
 }
 
 on_both!(liveness_locks_show_whether_their_holder_lives);

@@ -10,7 +10,7 @@ use crate::filter::{Ekf, UpdateOutcome};
 use crate::fleet::map_snapshot::MapSnapshot;
 use crate::fleet::visual::ceiling_height;
 use crate::locate::tilt::{TiltParams, TiltSample};
-use crate::locate::{LandmarkIndex, Sighting, identify};
+use crate::locate::{Identification, LandmarkIndex, Sighting, identify};
 
 impl Localizer {
     /// Identifies landmarks and feeds fixes or single-LED points to the EKF.
@@ -22,25 +22,40 @@ impl Localizer {
         if self.detections.is_empty() {
             return;
         }
-        let prediction = self.ekf.as_ref().map(|e| (e.state(), e.covariance()));
         let restricted = self.restricted_index(map);
         let index = restricted.as_deref().unwrap_or(&map.index);
-        let mut id = identify(
+        let id = self.identify_in(index, restricted.is_some());
+        self.note_identified(index, &id);
+        if let Some(fix) = &id.combined {
+            // The solver's covariance knows only the centroid noise: add what it does not see.
+            let d = self.ceiling_height_m.unwrap_or(0.0);
+            let errors = self.fix_errors.with_survey(map.survey_sigma_m);
+            self.fix = Some((fix.pose, errors.single(&fix.cov, d, fix.leds)));
+            let fused = errors.for_filter(&fix.cov, d, fix.leds);
+            // Only a fix the filter took teaches the camera's tilt: a gated one may be a
+            // misidentification.
+            if self.apply_fix(fix.pose, fused, stamp_ns) {
+                self.learn_tilt(index, &id.sightings, &fix.pose, map.survey_sigma_m);
+            }
+        }
+        self.apply_points(&id, stamp_ns);
+    }
+
+    /// Identifies the frame's detections in `index`, around the filter's prediction. When the
+    /// index is the recognized room's (`restricted`) and nothing fits the prediction, the robot
+    /// was carried away: identify again without it, and let the gate and the relocalizer judge
+    /// the fixes.
+    fn identify_in(&self, index: &LandmarkIndex, restricted: bool) -> Identification {
+        let prediction = self.ekf.as_ref().map(|e| (e.state(), e.covariance()));
+        let id = identify(
             index,
             &self.detections,
             &self.mount,
             prediction.as_ref().map(|(x, p)| (x, p)),
             &self.identify_params,
         );
-        if restricted.is_some()
-            && prediction.is_some()
-            && id.sightings.is_empty()
-            && id.points.is_empty()
-        {
-            // The recognized room's landmarks do not fit where the filter thinks the robot is (it
-            // was carried away): identify them without the prediction, and let the gate and the
-            // relocalizer judge the fixes.
-            id = identify(
+        if restricted && prediction.is_some() && id.sightings.is_empty() && id.points.is_empty() {
+            return identify(
                 index,
                 &self.detections,
                 &self.mount,
@@ -48,6 +63,12 @@ impl Localizer {
                 &self.identify_params,
             );
         }
+        id
+    }
+
+    /// Counts what the frame identified and refused, and keeps the ids of the landmarks in view
+    /// and the ceiling height they give.
+    fn note_identified(&mut self, index: &LandmarkIndex, id: &Identification) {
         self.landmarks_identified =
             u32::try_from(id.sightings.len() + id.points.len()).unwrap_or(u32::MAX);
         self.tally.ambiguous += id.rejected.ambiguous as u64;
@@ -71,20 +92,11 @@ impl Localizer {
             identified.chain(id.points.iter().map(|p| p.landmark)),
             self.mount.offset_m.z,
         );
-        if let Some(fix) = &id.combined {
-            // The solver's covariance knows only the centroid noise: add what it does not see.
-            let d = self.ceiling_height_m.unwrap_or(0.0);
-            let errors = self.fix_errors.with_survey(map.survey_sigma_m);
-            self.fix = Some((fix.pose, errors.single(&fix.cov, d, fix.leds)));
-            let fused = errors.for_filter(&fix.cov, d, fix.leds);
-            // Only a fix the filter took teaches the camera's tilt: a gated one may be a
-            // misidentification.
-            if self.apply_fix(fix.pose, fused, stamp_ns) {
-                self.learn_tilt(index, &id.sightings, &fix.pose, map.survey_sigma_m);
-            }
-        }
-        // Lone LEDs are not part of the combined fix: each updates the
-        // filter through its bearing (gated inside the EKF).
+    }
+
+    /// Lone LEDs are not part of the combined fix: each updates the filter through its bearing
+    /// (gated inside the EKF).
+    fn apply_points(&mut self, id: &Identification, stamp_ns: i64) {
         if let Some(ekf) = &mut self.ekf {
             for p in &id.points {
                 if ekf
