@@ -19,6 +19,7 @@ pub mod filter;
 pub mod fleet;
 pub mod grpc;
 pub mod http;
+pub mod keys;
 pub mod locate;
 pub mod metrics;
 pub mod places;

@@ -17,41 +17,10 @@ use tokio::sync::watch;
 
 use crate::bench::fanout::{FanoutReport, Subscribers};
 use crate::bench::fleet_target::Target;
+pub use crate::bench::fleet_target::{External, FleetServer};
 use crate::bench::readers::{ReadReport, Readers};
 use crate::link;
 use crate::synth::{SynthParams, SynthRobot, unique_map};
-
-/// Which server the robots stream to.
-#[derive(Debug, Clone)]
-pub enum FleetServer {
-    /// A child process: the `asterism` executable at this path run as `bench child-server`.
-    Child(PathBuf),
-    /// `servers` child processes of the `asterism` executable `exe` sharing the database `db`
-    /// (a PostgreSQL URL when there are several); robot `i` streams to server `i mod servers`.
-    Children {
-        /// The `asterism` executable.
-        exe: PathBuf,
-        /// How many servers (1–8).
-        servers: usize,
-        /// Their database (a temporary SQLite file when `None`).
-        db: Option<PathBuf>,
-    },
-    /// A server already running.
-    External(External),
-}
-
-/// A server already running, at these addresses.
-#[derive(Debug, Clone)]
-pub struct External {
-    /// REST address.
-    pub http: SocketAddr,
-    /// gRPC address.
-    pub grpc: SocketAddr,
-    /// An admin API key (the bench creates a map and its robots).
-    pub api_key: String,
-    /// Its process id, when it runs on this machine: its CPU time is then reported.
-    pub pid: Option<u32>,
-}
 
 /// What to run.
 #[derive(Debug, Clone)]

@@ -2,10 +2,41 @@
 //! sharing one database), or an external one.
 
 use std::net::SocketAddr;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use crate::bench::child::{ChildArgs, ChildServer, cpu_seconds};
-use crate::bench::fleet::{External, FleetServer};
+
+/// Which server the robots stream to.
+#[derive(Debug, Clone)]
+pub enum FleetServer {
+    /// A child process: the `asterism` executable at this path run as `bench child-server`.
+    Child(PathBuf),
+    /// `servers` child processes of the `asterism` executable `exe` sharing the database `db`
+    /// (a PostgreSQL URL when there are several); robot `i` streams to server `i mod servers`.
+    Children {
+        /// The `asterism` executable.
+        exe: PathBuf,
+        /// How many servers (1–8).
+        servers: usize,
+        /// Their database (a temporary SQLite file when `None`).
+        db: Option<PathBuf>,
+    },
+    /// A server already running.
+    External(External),
+}
+
+/// A server already running, at these addresses.
+#[derive(Debug, Clone)]
+pub struct External {
+    /// REST address.
+    pub http: SocketAddr,
+    /// gRPC address.
+    pub grpc: SocketAddr,
+    /// An admin API key (the bench creates a map and its robots).
+    pub api_key: String,
+    /// Its process id, when it runs on this machine: its CPU time is then reported.
+    pub pid: Option<u32>,
+}
 
 /// The admin key the bench's children share (a database that several of them open has one).
 const CHILDREN_KEY: &str = "ak_bench_fleet_children_admin_key";

@@ -271,7 +271,7 @@ impl Cluster {
         ClaimError::Held {
             robot: robot.to_owned(),
             owner,
-            until: crate::http::rfc3339(lease.expires_ns).unwrap_or_default(),
+            until: crate::clock::rfc3339(lease.expires_ns).unwrap_or_default(),
         }
     }
 

@@ -11,7 +11,7 @@ use anyhow::Context;
 
 use super::{Cluster, lock};
 use crate::fleet::{Command, MapSnapshot};
-use crate::http::KeyCache;
+use crate::keys::KeyCache;
 use crate::places::PlaceModels;
 use crate::store::{ApiKeyRecord, now_ns};
 

@@ -1,8 +1,5 @@
-//! API keys: the in-memory cache of key hashes and the middleware that checks
-//! them. Reading (GET, HEAD) needs any key; everything else needs `admin`.
-
-use std::collections::HashMap;
-use std::sync::RwLock;
+//! API keys on REST: the middleware that checks them against the key cache. Reading (GET,
+//! HEAD) needs any key; everything else needs `admin`.
 
 use axum::extract::{Request, State};
 use axum::http::{HeaderMap, Method, header};
@@ -11,52 +8,7 @@ use axum::response::Response;
 
 use super::AppState;
 use crate::error::ApiError;
-use crate::secret;
-use crate::store::{ApiKeyRecord, Role};
-
-/// Key id and role by key hash, loaded at start and kept in step with the
-/// database by the keys API.
-#[derive(Debug, Default)]
-pub struct KeyCache {
-    by_hash: RwLock<HashMap<String, (String, Role)>>,
-}
-
-impl KeyCache {
-    /// A cache holding `keys`.
-    pub fn new(keys: &[ApiKeyRecord]) -> Self {
-        let cache = Self::default();
-        for k in keys {
-            cache.insert(k);
-        }
-        cache
-    }
-
-    /// Adds a key.
-    pub fn insert(&self, k: &ApiKeyRecord) {
-        self.by_hash
-            .write()
-            .unwrap_or_else(|e| e.into_inner())
-            .insert(k.key_hash.clone(), (k.id.clone(), k.role));
-    }
-
-    /// Removes the key with this id.
-    pub fn remove_id(&self, id: &str) {
-        self.by_hash
-            .write()
-            .unwrap_or_else(|e| e.into_inner())
-            .retain(|_, (kid, _)| kid != id);
-    }
-
-    /// The role of a presented key.
-    pub fn role_of(&self, key: &str) -> Option<Role> {
-        let hash = secret::hash(key);
-        self.by_hash
-            .read()
-            .unwrap_or_else(|e| e.into_inner())
-            .get(&hash)
-            .map(|(_, role)| *role)
-    }
-}
+use crate::store::Role;
 
 /// The key of an `Authorization: Bearer <key>` header.
 pub fn bearer_key(headers: &HeaderMap) -> Option<&str> {

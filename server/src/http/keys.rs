@@ -9,8 +9,8 @@ use utoipa::ToSchema;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
-use super::pose_view::rfc3339;
 use super::{ApiJson, AppState};
+use crate::clock::rfc3339;
 use crate::error::{ApiError, ErrorBody};
 use crate::secret;
 use crate::store::{ApiKeyRecord, Role, StoreError, now_ns};

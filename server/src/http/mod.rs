@@ -37,10 +37,9 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 use utoipa_swagger_ui::SwaggerUi;
 
-pub use auth::KeyCache;
 pub use json::ApiJson;
 pub use place_model::Recognition;
-pub use pose_view::{AgvPosition, PoseView, rfc3339};
+pub use pose_view::{AgvPosition, PoseView};
 pub use serve::serve;
 pub use stream_tokens::StreamTokens;
 
@@ -56,7 +55,7 @@ pub struct AppState {
     /// The running robots and maps.
     pub fleet: Arc<Fleet>,
     /// API keys by hash.
-    pub keys: Arc<KeyCache>,
+    pub keys: Arc<crate::keys::KeyCache>,
     /// Per-map and per-robot write locks ([`locks::KeyedLocks`]).
     pub locks: Arc<locks::KeyedLocks>,
     /// Place models built from the stored samples.
@@ -80,6 +79,7 @@ fn keyed_routes() -> OpenApiRouter<AppState> {
         .merge(surveys::routes())
         .merge(map_health::routes())
         .merge(robots::routes())
+        .routes(routes!(trajectory::trajectory))
         .merge(keys::routes())
         .merge(places::routes())
         .merge(place_model::routes())

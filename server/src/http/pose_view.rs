@@ -1,9 +1,8 @@
 //! The pose JSON served to fleet managers, with a VDA 5050 `agvPosition`.
 
 use serde::Serialize;
-use time::OffsetDateTime;
-use time::format_description::well_known::Rfc3339;
 
+use crate::clock::rfc3339;
 use crate::filter::{StatusPolicy, deviation_range_m, localization_score};
 use crate::fleet::PoseSnapshot;
 
@@ -80,14 +79,6 @@ pub struct AgvPosition {
     pub localization_score: f64,
     /// Deviation of the position, metres (2σ of the largest axis).
     pub deviation_range: f64,
-}
-
-/// Formats UNIX-epoch nanoseconds as RFC 3339.
-pub fn rfc3339(ns: i64) -> Option<String> {
-    OffsetDateTime::from_unix_timestamp_nanos(i128::from(ns))
-        .ok()?
-        .format(&Rfc3339)
-        .ok()
 }
 
 impl PoseView {

@@ -1,5 +1,6 @@
 //! Robot routes: registration (the token is shown once), listing with the
-//! latest poses and connections, deletion, the pose (its history is in `trajectory`).
+//! latest poses and connections, deletion, the pose (its history is in `trajectory`, whose
+//! routes the router adds beside these).
 
 use axum::Json;
 use axum::extract::{Path, State};
@@ -11,8 +12,8 @@ use utoipa::ToSchema;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
-use super::pose_view::rfc3339;
 use super::{ApiJson, AppState, PoseView};
+use crate::clock::rfc3339;
 use crate::error::{ApiError, ErrorBody};
 use crate::fleet::{Command, RobotLink};
 use crate::secret;
@@ -25,7 +26,6 @@ pub(super) fn routes() -> OpenApiRouter<AppState> {
         .routes(routes!(list, register))
         .routes(routes!(show, remove))
         .routes(routes!(pose, set_pose))
-        .routes(routes!(super::trajectory::trajectory))
 }
 
 /// A robot to register.

@@ -12,9 +12,9 @@ use utoipa::ToSchema;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
-use super::pose_view::rfc3339;
 use super::survey_result::{self, SurveyResultView};
 use super::{ApiJson, AppState};
+use crate::clock::rfc3339;
 use crate::error::{ApiError, ErrorBody};
 use crate::store::{StoreError, SurveyRecord, now_ns};
 use asterism_model::map::MapDocument;

@@ -13,9 +13,9 @@ use time::format_description::well_known::Rfc3339;
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 
-use super::pose_view::rfc3339;
 use super::robots::find;
 use super::{AppState, present};
+use crate::clock::rfc3339;
 use crate::error::ApiError;
 use crate::store::{HistoryCursor, Store, StoredPose};
 

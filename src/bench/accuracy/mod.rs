@@ -22,6 +22,7 @@ pub mod places_report;
 pub mod report;
 pub mod runner;
 pub mod self_calibration;
+pub mod summary;
 pub mod survey;
 mod survey_compare;
 pub mod target;
@@ -35,8 +36,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::bench::plots::{Series, SeriesStyle, lines_svg, trajectory_svg};
 use experiments::Experiment;
-use report::{AccuracyReport, RunReport};
+use report::RunReport;
 use runner::RobotTrace;
+use summary::AccuracyReport;
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -152,7 +154,7 @@ pub async fn run(opts: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
         survey: survey_runs,
         self_calibration: self_calibration_runs,
     };
-    println!("{}", report::table(&report));
+    println!("{}", summary::table(&report));
     println!("machine: {}; {:.0} s", report.machine, report.elapsed_s);
     if let Some(path) = &opts.json {
         std::fs::write(path, serde_json::to_string_pretty(&report)?)

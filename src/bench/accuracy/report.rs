@@ -1,26 +1,6 @@
-//! The accuracy report: per-run error statistics for fixes, odometry and the
-//! EKF, the issue's targets checked against them, the printed table and the
-//! JSON document.
-//!
-//! # JSON schema (`--json FILE`)
-//! ```text
-//! { "machine": string, "command": string, "elapsed_s": number,
-//!   "runs": [ { "suite", "name": string, "ceiling_height_m": number, "robots": int,
-//!               "frames": int,            // observations streamed
-//!               "fixes": int,             // observations that gave a landmark fix
-//!               "identified": int,        // landmark identifications (ids × frames)
-//!               "misidentified": int,     // identified ids with no lit LED in the frame
-//!               "refused": int,           // observations the server refused
-//!               "fix" | "odometry" | "ekf": {
-//!                   "position_m":      { "n", "mean", "rms", "p95", "max" } | null,
-//!                   "orientation_deg": { "n", "mean", "rms", "p95", "max" } | null },
-//!               "odometry_final_error_m": number,  // worst robot's last frame
-//!               "fix_nees" | "ekf_nees": { "n", "mean", "band": [low, high] } | null,
-//!               "fix_error_vs_covariance":         // RMS fix error against √(mean P_xx + P_yy)
-//!                   { "n", "rms_m", "predicted_m", "ratio" } | null,
-//!               "relocalizations": int } ],        // nobody carries these robots away
-//!   "targets": [ { "suite", "what", "target", "measured": string, "passed": bool } ] }
-//! ```
+//! Per-run figures of the localization suites: error statistics for fixes, odometry and the
+//! EKF, their consistency, the targets checked against them, and their tables (the whole report
+//! and its JSON schema: [`super::summary`]).
 
 use serde::Serialize;
 
@@ -134,36 +114,6 @@ impl RunReport {
             relocalizations: traces.iter().map(|t| t.relocalizations).sum(),
         }
     }
-}
-
-/// The whole report.
-#[derive(Debug, Clone, Serialize)]
-pub struct AccuracyReport {
-    /// CPU and cores.
-    pub machine: String,
-    /// The command line that produced it.
-    pub command: String,
-    /// Wall time of the whole run, s.
-    pub elapsed_s: f64,
-    /// Every experiment.
-    pub runs: Vec<RunReport>,
-    /// The targets of the suites that ran.
-    pub targets: Vec<Target>,
-    /// The `vo-corridor` suite, when it ran.
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    pub vo: Vec<super::vo::VoRunReport>,
-    /// The `places` suite, when it ran.
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    pub places: Vec<super::places::PlacesRunReport>,
-    /// Place-recognition query time against the number of places, when the suite ran.
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    pub place_queries: Vec<super::places::QueryTiming>,
-    /// The `survey` suite, when it ran.
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    pub survey: Vec<super::survey::SurveyRunReport>,
-    /// The `self-calibration` suite, when it ran.
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    pub self_calibration: Vec<super::self_calibration::SelfCalibrationRun>,
 }
 
 fn mean(s: &Option<ErrorStats>) -> f64 {
@@ -337,14 +287,14 @@ fn deg(s: &Option<ErrorStats>, f: fn(&ErrorStats) -> f64) -> String {
     s.as_ref().map_or("—".into(), |s| format!("{:.3}", f(s)))
 }
 
-/// The table as Markdown (printed, and pasted into docs/benchmarks.md).
-pub fn table(report: &AccuracyReport) -> String {
+/// The runs' error table and their consistency table, as Markdown (empty without runs).
+pub fn runs_table(runs: &[RunReport]) -> String {
     let mut t = String::new();
-    if !report.runs.is_empty() {
+    if !runs.is_empty() {
         t.push_str(
         "| suite | run | frames | fixes | misid. | fix mean / RMS / p95 / max (cm) | fix θ mean / RMS / max (°) | odometry mean / final (cm) | EKF mean / RMS / p95 / max (cm) | EKF θ mean / max (°) |\n|---|---|---:|---:|---:|---|---|---|---|---|\n",
     );
-        for r in &report.runs {
+        for r in runs {
             let (f, fo, e, eo) = (
                 &r.fix.position_m,
                 &r.fix.orientation_deg,
@@ -362,35 +312,9 @@ pub fn table(report: &AccuracyReport) -> String {
         ));
         }
     }
-    if !report.runs.is_empty() {
+    if !runs.is_empty() {
         t.push('\n');
-        t.push_str(&consistency_table(&report.runs));
-    }
-    if !report.vo.is_empty() {
-        t.push('\n');
-        t.push_str(&super::vo::table(&report.vo));
-    }
-    if !report.places.is_empty() {
-        t.push('\n');
-        t.push_str(&super::places_report::table(
-            &report.places,
-            &report.place_queries,
-        ));
-    }
-    if !report.survey.is_empty() {
-        t.push('\n');
-        t.push_str(&super::survey::table(&report.survey));
-    }
-    if !report.self_calibration.is_empty() {
-        t.push_str(&super::self_calibration::table(&report.self_calibration));
-    }
-    t.push_str("\n| suite | target | goal | measured | met |\n|---|---|---|---|---|\n");
-    for g in &report.targets {
-        let met = if g.passed { "yes" } else { "**missed**" };
-        t.push_str(&format!(
-            "| {} | {} | {} | {} | {met} |\n",
-            g.suite, g.what, g.target, g.measured
-        ));
+        t.push_str(&consistency_table(runs));
     }
     t
 }

@@ -11,53 +11,17 @@ use anyhow::Context;
 use asterism_edge::agent::{SimAgent, calibrate_colours};
 use asterism_edge::sim::scenario::Scenario;
 use asterism_edge::sim::scenarios;
-use serde::Serialize;
 use serde_json::{Value, json};
 
 use super::experiments;
 use super::runner;
 use super::survey_compare;
+pub use super::survey_compare::SurveyRunReport;
 use super::target::{Target, target};
 use crate::bench::fleet::register;
 use crate::bench::server::BenchServer;
 use crate::link;
 use asterism_model::map::MapDocument;
-
-/// One survey run.
-#[derive(Debug, Clone, Serialize)]
-pub struct SurveyRunReport {
-    /// `lamps on` / `lamps off`, with or without the reference.
-    pub name: String,
-    /// Frames streamed.
-    pub frames: usize,
-    /// Keyframes and bearings the estimate used.
-    pub keyframes: u64,
-    pub bearings: u64,
-    /// LEDs and landmarks found (the lab has 75 and 25).
-    pub leds: usize,
-    pub landmarks: usize,
-    /// True landmarks found exactly once with all their LEDs.
-    pub landmarks_whole: usize,
-    /// The site's landmarks and LEDs.
-    pub true_landmarks: usize,
-    pub true_leds: usize,
-    /// LED RMS error in the map's frame (the reference's; without one, the start frame placed at
-    /// the robot's true start), m.
-    pub rms_frame_m: f64,
-    /// LED RMS error after the planar fit onto the truth, m.
-    pub rms_shape_m: f64,
-    /// RMS of the LEDs' predicted 1-σ (trace of the covariance), m.
-    pub predicted_m: f64,
-    /// The solve's wall time on the server, s.
-    pub solve_s: f64,
-    /// RMS bearing residual in σ.
-    pub rms_bearing: f64,
-    /// Mean localization error on the site's own map, m: the static grid's fixes in the lab (first
-    /// run only), the EKF along the path in `abcba`.
-    pub fix_error_true_map_m: Option<f64>,
-    /// ... and on this run's surveyed map, m.
-    pub fix_error_built_map_m: Option<f64>,
-}
 
 /// A site to survey: its scenario (robot path included) and the landmark that anchors it.
 struct Site {

@@ -8,7 +8,43 @@ use asterism_server::survey::group;
 use nalgebra::Vector3;
 use serde_json::Value;
 
-use super::survey::SurveyRunReport;
+use serde::Serialize;
+
+/// One survey run.
+#[derive(Debug, Clone, Serialize)]
+pub struct SurveyRunReport {
+    /// `lamps on` / `lamps off`, with or without the reference.
+    pub name: String,
+    /// Frames streamed.
+    pub frames: usize,
+    /// Keyframes and bearings the estimate used.
+    pub keyframes: u64,
+    pub bearings: u64,
+    /// LEDs and landmarks found (the lab has 75 and 25).
+    pub leds: usize,
+    pub landmarks: usize,
+    /// True landmarks found exactly once with all their LEDs.
+    pub landmarks_whole: usize,
+    /// The site's landmarks and LEDs.
+    pub true_landmarks: usize,
+    pub true_leds: usize,
+    /// LED RMS error in the map's frame (the reference's; without one, the start frame placed at
+    /// the robot's true start), m.
+    pub rms_frame_m: f64,
+    /// LED RMS error after the planar fit onto the truth, m.
+    pub rms_shape_m: f64,
+    /// RMS of the LEDs' predicted 1-σ (trace of the covariance), m.
+    pub predicted_m: f64,
+    /// The solve's wall time on the server, s.
+    pub solve_s: f64,
+    /// RMS bearing residual in σ.
+    pub rms_bearing: f64,
+    /// Mean localization error on the site's own map, m: the static grid's fixes in the lab (first
+    /// run only), the EKF along the path in `abcba`.
+    pub fix_error_true_map_m: Option<f64>,
+    /// ... and on this run's surveyed map, m.
+    pub fix_error_built_map_m: Option<f64>,
+}
 
 fn xyz(v: &Value) -> Vector3<f64> {
     let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
