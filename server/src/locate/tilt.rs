@@ -91,6 +91,10 @@ pub struct TiltState {
     pub frames: u64,
     /// Pose of the last counted frame (x m, y m, θ rad).
     pub last_pose: Option<[f64; 3]>,
+    /// The camera mount the tilt was learned with: offset x, y, z (m), roll, pitch, yaw (rad);
+    /// `None` when not known (states stored before it was kept).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mount: Option<[f64; 6]>,
 }
 
 /// The running self-calibration of one robot's camera.
@@ -131,6 +135,7 @@ impl TiltCalibration {
             weighted: [self.weighted.x, self.weighted.y],
             frames: self.frames,
             last_pose: self.last_pose.map(|p| [p.x, p.y, p.z]),
+            mount: None,
         }
     }
 

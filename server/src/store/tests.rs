@@ -117,6 +117,7 @@ async fn the_learned_camera_tilt_is_kept_with_the_last_pose_until_a_new_one_come
         weighted: [1.1e3, -2.3e3],
         frames: 417,
         last_pose: Some([1.25, -0.5, 3.0]),
+        mount: Some([0.1, -0.05, 0.42, 0.003, -0.002, std::f64::consts::FRAC_PI_2]),
     };
     let with_tilt = StoredPose {
         camera_tilt: Some(tilt),

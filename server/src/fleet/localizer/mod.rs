@@ -60,8 +60,9 @@ pub struct Localizer {
     tilt: TiltCalibration,
     /// The tilt correction applied to the current observation's bearings, rad.
     tilt_applied: Vector2<f64>,
-    /// Whether a stream declared its mount since this localizer was made.
-    streamed: bool,
+    /// The camera mount the learned tilt belongs to: the stored one, else the first stream's. A
+    /// stream that declares another forgets the tilt.
+    tilt_mount: Option<CameraMount>,
 }
 
 impl Localizer {
@@ -102,7 +103,7 @@ impl Localizer {
             tilt_params: config.tilt_params(),
             tilt: TiltCalibration::default(),
             tilt_applied: Vector2::zeros(),
-            streamed: false,
+            tilt_mount: None,
         };
         if let Some(p) = restored {
             localizer.restore(p);
@@ -111,8 +112,11 @@ impl Localizer {
     }
 
     fn restore(&mut self, p: &StoredPose) {
-        if let Some(t) = p.camera_tilt.as_ref().and_then(TiltCalibration::from_state) {
+        if let Some(state) = &p.camera_tilt
+            && let Some(t) = TiltCalibration::from_state(state)
+        {
             self.tilt = t;
+            self.tilt_mount = state.mount.map(mount_from);
         }
         let cov = matrix_from_row_major(&p.covariance);
         match Ekf::new(Vector3::new(p.x, p.y, p.theta), cov, self.ekf_params) {
@@ -136,13 +140,15 @@ impl Localizer {
         declared: &crate::filter::DeclaredErrors,
         frame_rate_hz: f64,
     ) {
-        // The tilt was learned with the mount of this server's earlier streams; after a restart
-        // (restored from the store) the first stream's mount is taken as that one.
-        if self.streamed && mount != self.mount && self.tilt != TiltCalibration::default() {
+        // The tilt was learned with the stored mount or this server's earlier streams' (a state
+        // stored without its mount takes the first stream's as that one).
+        if self.tilt_mount.as_ref().is_some_and(|m| *m != mount)
+            && self.tilt != TiltCalibration::default()
+        {
             tracing::info!(robot = %self.robot_id, "camera mount changed; its learned tilt is forgotten");
             self.tilt = TiltCalibration::default();
         }
-        self.streamed = true;
+        self.tilt_mount = Some(mount);
         self.mount = mount;
         self.fix_errors = self.site_errors.for_robot(declared, frame_rate_hz);
         if let Some(p) = &mut self.tilt_params {
@@ -154,7 +160,10 @@ impl Localizer {
     /// What the camera's self-calibration learned, to store with the last pose (self-calibration
     /// on).
     pub fn tilt_state(&self) -> Option<tilt::TiltState> {
-        self.tilt_params.is_some().then(|| self.tilt.state())
+        self.tilt_params.is_some().then(|| tilt::TiltState {
+            mount: self.tilt_mount.as_ref().map(mount_array),
+            ..self.tilt.state()
+        })
     }
 
     /// The camera tilt learned from the robot's fixes, when self-calibration is on.
@@ -285,5 +294,21 @@ impl Localizer {
             tracing::info!(robot = %self.robot_id, from = self.status.as_str(), to = status.as_str(), reason, "status changed");
             self.status = status;
         }
+    }
+}
+
+/// A mount as the stored tilt state keeps it: offset x, y, z (m), roll, pitch, yaw (rad).
+fn mount_array(m: &CameraMount) -> [f64; 6] {
+    let o = m.offset_m;
+    [o.x, o.y, o.z, m.roll_rad, m.pitch_rad, m.yaw_rad]
+}
+
+/// The mount of [`mount_array`]'s numbers.
+fn mount_from(a: [f64; 6]) -> CameraMount {
+    CameraMount {
+        offset_m: Vector3::new(a[0], a[1], a[2]),
+        roll_rad: a[3],
+        pitch_rad: a[4],
+        yaw_rad: a[5],
     }
 }

@@ -1,5 +1,5 @@
 //! The localizer on its own: a landmark fix initializes it, an unknown colour is refused, an
-//! operator's pose replaces the estimate.
+//! operator's pose replaces the estimate, a learned camera tilt is kept with its mount.
 
 use std::f64::consts::FRAC_PI_2;
 
@@ -116,4 +116,70 @@ fn an_operator_pose_replaces_the_estimate() {
         theta: 0.0,
     };
     assert!(l.set_pose(nan, Matrix3::identity(), 43).is_err());
+}
+
+/// A localizer restored from a stored pose whose learned tilt (417 frames) was learned with
+/// `mount` (`None`: a state stored before the mount was kept).
+fn restored_with_tilt(mount: Option<[f64; 6]>) -> Localizer {
+    let stored = StoredPose {
+        robot_id: "r1".into(),
+        map_id: "lab".into(),
+        x: 1.0,
+        y: 1.0,
+        theta: 0.0,
+        covariance: [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-4],
+        stamp_ns: 1_000,
+        status: "tracking".into(),
+        last_fix_ns: None,
+        link: None,
+        camera_tilt: Some(tilt::TiltState {
+            info: [4.0e6, 0.0, 4.0e6],
+            weighted: [4.0e3, -8.0e3],
+            frames: 417,
+            last_pose: Some([1.0, 1.0, 0.0]),
+            mount,
+        }),
+    };
+    Localizer::new(
+        "r1".into(),
+        "lab".into(),
+        &FilterConfig::default(),
+        Some(&stored),
+    )
+}
+
+fn frames_after_stream(mut l: Localizer, mount: CameraMount) -> u64 {
+    l.set_stream(mount, &crate::filter::DeclaredErrors::default(), 30.0);
+    l.tilt_state().map_or(0, |s| s.frames)
+}
+
+#[test]
+fn a_learned_tilt_is_kept_with_its_mount_and_forgotten_after_a_remount() {
+    let installed = CameraMount {
+        offset_m: Vector3::new(0.1, 0.0, 0.4),
+        pitch_rad: 0.01,
+        ..CameraMount::default()
+    };
+    let remounted = CameraMount {
+        pitch_rad: 0.02,
+        ..installed
+    };
+    let stored = Some([0.1, 0.0, 0.4, 0.0, 0.01, 0.0]);
+    // Restarted (or taken over by another server) with the camera as it was: the tilt stays.
+    assert_eq!(
+        frames_after_stream(restored_with_tilt(stored), installed),
+        417
+    );
+    // Remounted while no server ran it: the stored mount tells, and the tilt is forgotten.
+    assert_eq!(
+        frames_after_stream(restored_with_tilt(stored), remounted),
+        0
+    );
+    // A state stored without its mount takes the first stream's as its own...
+    let mut l = restored_with_tilt(None);
+    l.set_stream(installed, &crate::filter::DeclaredErrors::default(), 30.0);
+    let state = l.tilt_state().unwrap();
+    assert_eq!((state.frames, state.mount), (417, stored));
+    // ...and forgets the tilt when a later stream declares another.
+    assert_eq!(frames_after_stream(l, remounted), 0);
 }
