@@ -209,6 +209,12 @@ async fn places_are_trained_recognized_exported_and_imported() {
     bad["adjacency"] = json!([["lobby", "lobby"]]);
     let (s, b) = app.post("/v1/maps/lab/places/import", &bad).await;
     assert_eq!(field_of(s, &b), "adjacency[0]");
+    let mut twice = export.clone();
+    let first = twice["places"][0].clone();
+    twice["places"].as_array_mut().unwrap().push(first);
+    let (s, b) = app.post("/v1/maps/lab/places/import", &twice).await;
+    let last = export["places"].as_array().unwrap().len();
+    assert_eq!(field_of(s, &b), format!("places[{last}].id"));
     let (s, b) = app.post("/v1/maps/lab/places/import", &export).await;
     assert_eq!(s, StatusCode::OK, "{b}");
     let (_, b) = app

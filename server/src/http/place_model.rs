@@ -235,7 +235,8 @@ async fn export(
 }
 
 /// Replaces the map's places, edges and samples with an export (vocabularies must exist). The
-/// whole export is checked before anything is replaced.
+/// whole export is checked before anything is replaced, and stored in one transaction: the map
+/// keeps its old model unless all of the new one is stored.
 #[utoipa::path(post, path = "/maps/{map}/places/import", tag = "places", operation_id = "import_places",
     params(("map" = String, Path, description = "Map id")),
     request_body = PlacesExport,
@@ -245,6 +246,51 @@ async fn import(
     Path(map_id): Path<String>,
     ApiJson(body): ApiJson<PlacesExport>,
 ) -> Result<Json<Imported>, ApiError> {
+    let edges = check_import(&state, &map_id, &body).await?;
+    let now = crate::store::now_ns();
+    let places: Vec<PlaceRecord> = body
+        .places
+        .iter()
+        .map(|p| PlaceRecord {
+            map_id: map_id.clone(),
+            id: p.id.clone(),
+            name: p.name.clone(),
+            landmarks: p.landmarks.clone(),
+            region: p.region.clone(),
+            created_ns: now,
+            updated_ns: now,
+        })
+        .collect();
+    let samples: Vec<_> = body
+        .samples
+        .iter()
+        .map(|s| (s.place_id.as_str(), s.vocabulary_id.as_str(), &s.counts))
+        .collect();
+    // One transaction: the map keeps its old model unless all of the new one is stored.
+    state
+        .store
+        .import_place_model(&map_id, &places, &edges, &samples, now)
+        .await
+        .map_err(|e| match e {
+            crate::store::StoreError::NotFound => ApiError::not_found("map", &map_id),
+            e => super::maps::store_error(e),
+        })?;
+    state.places.invalidate(&map_id);
+    tracing::info!(map = %map_id, places = body.places.len(), samples = body.samples.len(), "places imported");
+    Ok(Json(Imported {
+        places: body.places.len(),
+        edges: edges.len(),
+        samples: body.samples.len(),
+    }))
+}
+
+/// Checks an import against the map, its vocabularies and itself before anything is stored; the
+/// adjacency edges to store.
+async fn check_import(
+    state: &AppState,
+    map_id: &str,
+    body: &PlacesExport,
+) -> Result<Vec<(String, String)>, ApiError> {
     for (i, s) in body.samples.iter().enumerate() {
         if !body.places.iter().any(|p| p.id == s.place_id) {
             return Err(ApiError::field(
@@ -253,7 +299,7 @@ async fn import(
             ));
         }
         let v = super::vocabularies::load(
-            &state,
+            state,
             &s.vocabulary_id,
             &format!("samples[{i}].vocabulary_id"),
         )
@@ -261,59 +307,16 @@ async fn import(
         check_counts(&format!("samples[{i}].counts"), &s.counts, &v)?;
     }
     for (i, p) in body.places.iter().enumerate() {
-        super::places::check_place_at(&state, &map_id, p, &format!("places[{i}]")).await?;
+        if body.places[..i].iter().any(|q| q.id == p.id) {
+            return Err(ApiError::field(
+                format!("places[{i}].id"),
+                format!("`{}` is in `places` twice", p.id),
+            ));
+        }
+        super::places::check_place_at(state, map_id, p, &format!("places[{i}]")).await?;
     }
     let ids: Vec<&str> = body.places.iter().map(|p| p.id.as_str()).collect();
-    let edges = super::places::check_edges(&map_id, &ids, &body.adjacency, "adjacency")?;
-    for p in state.store.list_places(&map_id).await? {
-        state
-            .store
-            .delete_place(&map_id, &p.id)
-            .await
-            .map_err(super::maps::store_error)?;
-    }
-    let now = crate::store::now_ns();
-    for p in &body.places {
-        let record = PlaceRecord {
-            map_id: map_id.clone(),
-            id: p.id.clone(),
-            name: p.name.clone(),
-            landmarks: p.landmarks.clone(),
-            region: p.region.clone(),
-            created_ns: now,
-            updated_ns: now,
-        };
-        state
-            .store
-            .put_place(&record, false)
-            .await
-            .map_err(super::maps::store_error)?;
-    }
-    state
-        .store
-        .set_adjacency(&map_id, &edges)
-        .await
-        .map_err(super::maps::store_error)?;
-    for s in &body.samples {
-        state
-            .store
-            .add_samples(
-                &map_id,
-                &s.place_id,
-                &s.vocabulary_id,
-                std::slice::from_ref(&s.counts),
-                now,
-            )
-            .await
-            .map_err(super::maps::store_error)?;
-    }
-    state.places.invalidate(&map_id);
-    tracing::info!(map = %map_id, places = body.places.len(), samples = body.samples.len(), "places imported");
-    Ok(Json(Imported {
-        places: body.places.len(),
-        edges: edges.len(),
-        samples: body.samples.len(),
-    }))
+    super::places::check_edges(map_id, &ids, &body.adjacency, "adjacency")
 }
 
 impl From<ModelError> for ApiError {

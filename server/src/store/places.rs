@@ -105,26 +105,15 @@ impl Store {
             .bind(&p.id)
             .execute(&self.writer)
             .await
+            .map(|done| done.rows_affected())
         } else {
-            sqlx::query(
-                "INSERT INTO places (map_id, id, name, landmarks, region, created_ns, updated_ns) \
-                 SELECT $1, $2, $3, $4, $5, $6, $7 WHERE EXISTS (SELECT 1 FROM maps WHERE id = $8)",
-            )
-            .bind(&p.map_id)
-            .bind(&p.id)
-            .bind(&p.name)
-            .bind(&landmarks)
-            .bind(&region)
-            .bind(p.created_ns)
-            .bind(p.updated_ns)
-            .bind(&p.map_id)
-            .execute(&self.writer)
-            .await
+            let mut conn = self.writer.acquire().await?;
+            insert_place(&mut conn, p).await
         };
         match res {
             Err(e) if is_unique_violation(&e) => Err(StoreError::Exists),
             Err(e) => Err(e.into()),
-            Ok(done) if done.rows_affected() == 0 => Err(StoreError::NotFound),
+            Ok(0) => Err(StoreError::NotFound),
             Ok(_) => Ok(()),
         }
     }
@@ -149,27 +138,48 @@ impl Store {
         edges: &[(String, String)],
     ) -> Result<(), StoreError> {
         let mut tx = self.writer.begin().await?;
-        sqlx::query("DELETE FROM place_adjacency WHERE map_id = $1")
+        replace_edges(&mut tx, map_id, edges).await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// Replaces the place model of `map_id` in one transaction: every place (with its samples and
+    /// edges) goes, then `places`, `edges` and `samples` (place, vocabulary, counts) are stored;
+    /// nothing changes when any of it fails. `NotFound` if the map is unknown, `InUse` for an edge
+    /// or sample naming an unknown place or vocabulary.
+    pub async fn import_place_model(
+        &self,
+        map_id: &str,
+        places: &[PlaceRecord],
+        edges: &[(String, String)],
+        samples: &[(&str, &str, &BTreeMap<u32, u32>)],
+        now_ns: i64,
+    ) -> Result<(), StoreError> {
+        let mut tx = self.writer.begin().await?;
+        sqlx::query("DELETE FROM places WHERE map_id = $1")
             .bind(map_id)
             .execute(&mut *tx)
             .await?;
-        for (a, b) in edges {
-            let (a, b) = if a < b { (a, b) } else { (b, a) };
-            let res = sqlx::query(
-                "INSERT INTO place_adjacency (map_id, a, b) VALUES ($1, $2, $3) ON CONFLICT DO NOTHING",
-            )
-            .bind(map_id)
-            .bind(a)
-            .bind(b)
-            .execute(&mut *tx)
-            .await;
-            match res {
-                Err(sqlx::Error::Database(d)) if d.is_foreign_key_violation() => {
-                    return Err(StoreError::InUse(format!("edge {a}–{b}: unknown place")));
+        for p in places {
+            match insert_place(&mut tx, p).await {
+                Err(e) if is_unique_violation(&e) => {
+                    return Err(StoreError::InUse(format!("place `{}` twice", p.id)));
                 }
                 Err(e) => return Err(e.into()),
+                Ok(0) => return Err(StoreError::NotFound),
                 Ok(_) => {}
             }
+        }
+        replace_edges(&mut tx, map_id, edges).await?;
+        for &(place, vocabulary, counts) in samples {
+            insert_sample(&mut tx, (map_id, place, vocabulary), counts, now_ns)
+                .await
+                .map_err(|e| match e {
+                    StoreError::NotFound => StoreError::InUse(format!(
+                        "sample of `{place}` in `{vocabulary}`: unknown place or vocabulary"
+                    )),
+                    e => e,
+                })?;
         }
         tx.commit().await?;
         Ok(())
@@ -197,24 +207,7 @@ impl Store {
     ) -> Result<u64, StoreError> {
         let mut tx = self.writer.begin().await?;
         for counts in samples {
-            let res = sqlx::query(
-                "INSERT INTO place_samples (map_id, place_id, vocabulary_id, counts, created_ns) \
-                 VALUES ($1, $2, $3, $4, $5)",
-            )
-            .bind(map_id)
-            .bind(place_id)
-            .bind(vocabulary_id)
-            .bind(serde_json::to_string(counts).expect("numbers serialize"))
-            .bind(now_ns)
-            .execute(&mut *tx)
-            .await;
-            match res {
-                Err(sqlx::Error::Database(d)) if d.is_foreign_key_violation() => {
-                    return Err(StoreError::NotFound);
-                }
-                Err(e) => return Err(e.into()),
-                Ok(_) => {}
-            }
+            insert_sample(&mut tx, (map_id, place_id, vocabulary_id), counts, now_ns).await?;
         }
         let n: i64 = sqlx::query_scalar(
             "SELECT COUNT(*) FROM place_samples WHERE map_id = $1 AND place_id = $2 AND vocabulary_id = $3",
@@ -340,5 +333,87 @@ impl Store {
                 ))
             })
             .collect()
+    }
+}
+
+/// Inserts `p` on `conn` unless its map is unknown; the rows inserted (0 or 1).
+async fn insert_place(conn: &mut sqlx::AnyConnection, p: &PlaceRecord) -> Result<u64, sqlx::Error> {
+    let landmarks = serde_json::to_string(&p.landmarks).expect("strings serialize");
+    let region = p
+        .region
+        .as_ref()
+        .map(|r| serde_json::to_string(r).expect("numbers serialize"));
+    let done = sqlx::query(
+        "INSERT INTO places (map_id, id, name, landmarks, region, created_ns, updated_ns) \
+         SELECT $1, $2, $3, $4, $5, $6, $7 WHERE EXISTS (SELECT 1 FROM maps WHERE id = $8)",
+    )
+    .bind(&p.map_id)
+    .bind(&p.id)
+    .bind(&p.name)
+    .bind(&landmarks)
+    .bind(&region)
+    .bind(p.created_ns)
+    .bind(p.updated_ns)
+    .bind(&p.map_id)
+    .execute(conn)
+    .await?;
+    Ok(done.rows_affected())
+}
+
+/// Replaces the adjacency edges of `map_id` on `conn` (each pair once, either order); `InUse`
+/// for an edge naming an unknown place.
+async fn replace_edges(
+    conn: &mut sqlx::AnyConnection,
+    map_id: &str,
+    edges: &[(String, String)],
+) -> Result<(), StoreError> {
+    sqlx::query("DELETE FROM place_adjacency WHERE map_id = $1")
+        .bind(map_id)
+        .execute(&mut *conn)
+        .await?;
+    for (a, b) in edges {
+        let (a, b) = if a < b { (a, b) } else { (b, a) };
+        let res = sqlx::query(
+            "INSERT INTO place_adjacency (map_id, a, b) VALUES ($1, $2, $3) ON CONFLICT DO NOTHING",
+        )
+        .bind(map_id)
+        .bind(a)
+        .bind(b)
+        .execute(&mut *conn)
+        .await;
+        match res {
+            Err(sqlx::Error::Database(d)) if d.is_foreign_key_violation() => {
+                return Err(StoreError::InUse(format!("edge {a}–{b}: unknown place")));
+            }
+            Err(e) => return Err(e.into()),
+            Ok(_) => {}
+        }
+    }
+    Ok(())
+}
+
+/// Inserts one training sample of `(map, place, vocabulary)` on `conn`; `NotFound` when the
+/// place or the vocabulary is unknown.
+async fn insert_sample(
+    conn: &mut sqlx::AnyConnection,
+    (map_id, place_id, vocabulary_id): (&str, &str, &str),
+    counts: &BTreeMap<u32, u32>,
+    now_ns: i64,
+) -> Result<(), StoreError> {
+    let res = sqlx::query(
+        "INSERT INTO place_samples (map_id, place_id, vocabulary_id, counts, created_ns) \
+         VALUES ($1, $2, $3, $4, $5)",
+    )
+    .bind(map_id)
+    .bind(place_id)
+    .bind(vocabulary_id)
+    .bind(serde_json::to_string(counts).expect("numbers serialize"))
+    .bind(now_ns)
+    .execute(conn)
+    .await;
+    match res {
+        Err(sqlx::Error::Database(d)) if d.is_foreign_key_violation() => Err(StoreError::NotFound),
+        Err(e) => Err(e.into()),
+        Ok(_) => Ok(()),
     }
 }

@@ -442,3 +442,48 @@ async fn a_checkpoint_beside_the_writer_copies_the_whole_wal() {
     assert_eq!(done2, wal2);
     assert!(wal2 > 0);
 }
+
+on_both!(a_place_model_import_replaces_all_of_the_old_one_or_nothing);
+async fn a_place_model_import_replaces_all_of_the_old_one_or_nothing(engine: Engine) {
+    let (store, _dir) = store_with_robot(engine).await;
+    store.insert_vocabulary("v1", "{}", 7).await.unwrap();
+    let counts = BTreeMap::from([(3u32, 2u32)]);
+    let pair = |a: &str, b: &str| (a.to_string(), b.to_string());
+    let old = [place("lobby"), place("dock")];
+    let edges = [pair("lobby", "dock")];
+    let samples = [("lobby", "v1", &counts), ("dock", "v1", &counts)];
+    store
+        .import_place_model("lab", &old, &edges, &samples, 9)
+        .await
+        .unwrap();
+    // A model whose last sample names an unknown vocabulary is refused whole.
+    let new = [place("attic")];
+    let bad = [("attic", "v1", &counts), ("attic", "nope", &counts)];
+    let refused = store.import_place_model("lab", &new, &[], &bad, 10).await;
+    assert!(matches!(refused, Err(StoreError::InUse(_))), "{refused:?}");
+    let ids = |places: Vec<PlaceRecord>| places.into_iter().map(|p| p.id).collect::<Vec<_>>();
+    assert_eq!(
+        ids(store.list_places("lab").await.unwrap()),
+        ["dock", "lobby"]
+    );
+    assert_eq!(
+        store.adjacency("lab").await.unwrap(),
+        [pair("dock", "lobby")]
+    );
+    assert_eq!(store.samples("lab", "v1").await.unwrap().len(), 2);
+    // A good one replaces places, edges and samples together; an unknown map changes nothing.
+    store
+        .import_place_model("lab", &new, &[], &bad[..1], 11)
+        .await
+        .unwrap();
+    assert_eq!(ids(store.list_places("lab").await.unwrap()), ["attic"]);
+    assert!(store.adjacency("lab").await.unwrap().is_empty());
+    let samples = store.samples("lab", "v1").await.unwrap();
+    assert_eq!((samples.len(), samples[0].place_id.as_str()), (1, "attic"));
+    let mut elsewhere = place("x");
+    elsewhere.map_id = "no-map".into();
+    let gone = store
+        .import_place_model("no-map", &[elsewhere], &[], &[], 12)
+        .await;
+    assert!(matches!(gone, Err(StoreError::NotFound)), "{gone:?}");
+}
