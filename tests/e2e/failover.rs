@@ -22,7 +22,8 @@ const FRAMES: usize = 200;
 /// The observation after which the first server is killed.
 const KILL_AFTER: usize = 80;
 
-async fn start(db: &str) -> ChildServer {
+/// A server child on `db` with the harness's admin key.
+pub(crate) async fn start(db: &str) -> ChildServer {
     let exe = PathBuf::from(env!("CARGO_BIN_EXE_asterism"));
     let args = ChildArgs {
         db: Some(PathBuf::from(db)),
@@ -34,7 +35,8 @@ async fn start(db: &str) -> ChildServer {
         .expect("a server child starts")
 }
 
-async fn rest(
+/// `method path` on `server`'s REST API with the admin key: the status and the JSON answer.
+pub(crate) async fn rest(
     server: &ChildServer,
     method: reqwest::Method,
     path: &str,
@@ -138,7 +140,10 @@ async fn a_robot_fails_over_to_the_second_server_when_the_first_is_killed() {
 }
 
 /// Map `hall` (`doc`) and robot `rb` through `server`; the robot's token.
-async fn register(server: &ChildServer, doc: &asterism_model::map::MapDocument) -> String {
+pub(crate) async fn register(
+    server: &ChildServer,
+    doc: &asterism_model::map::MapDocument,
+) -> String {
     let map = serde_json::to_value(doc).unwrap();
     let (s, b) = rest(server, reqwest::Method::POST, "/maps", Some(map)).await;
     assert_eq!(s, 201, "{b}");

@@ -12,9 +12,11 @@
 //! the leases (`Store::fence_owner`), so a server that lost a robot cannot overwrite it.
 //!
 //! Every server answers REST for every robot: the robots it does not serve follow the database
-//! (`sync`), as do maps, robots, API keys, place models and open surveys edited on other servers.
+//! (`sync`), as do maps, robots, API keys, place models and open surveys edited on other servers;
+//! a survey solved on one server waits for the frames the others still hold (`surveys`).
 
 mod heartbeat;
+mod surveys;
 mod sync;
 
 use std::collections::HashMap;
@@ -252,6 +254,11 @@ impl Cluster {
         let Some(s) = self.store.servers().await?.into_iter().find(|s| s.id == id) else {
             return Ok(true);
         };
+        self.record_is_dead(&s, now_ns).await
+    }
+
+    /// Whether the server registered as `s` is dead at `now_ns` (see [`Cluster::is_dead`]).
+    async fn record_is_dead(&self, s: &ServerRecord, now_ns: i64) -> Result<bool, sqlx::Error> {
         if s.stopped_ns.is_some() || s.heartbeat_ns < now_ns - self.ttl_ns {
             return Ok(true);
         }

@@ -30,6 +30,8 @@ pub struct Seen {
     keys: Vec<(String, String)>,
     places: HashMap<String, [i64; 4]>,
     surveys: HashSet<(String, String)>,
+    /// Surveys being solved whose frames this server has stored.
+    flushed: HashSet<String>,
 }
 
 /// One pass.
@@ -192,6 +194,18 @@ async fn surveys(cluster: &Cluster, seen: &mut Seen) -> anyhow::Result<()> {
         recorder.close(id);
     }
     seen.surveys = now;
+    // A survey being solved (on any server) is recorded nowhere: once this server's frames of it
+    // are stored, the solving server may read them.
+    let solving: HashSet<String> = cluster.store.solving_surveys().await?.into_iter().collect();
+    for id in solving.difference(&seen.flushed) {
+        recorder.close(id);
+        recorder.flush().await;
+        cluster
+            .store
+            .note_survey_flushed(id, &cluster.me.id)
+            .await?;
+    }
+    seen.flushed = solving;
     Ok(())
 }
 

@@ -52,7 +52,8 @@ struct SurveyStart {
 struct SurveyView {
     id: String,
     map_id: String,
-    /// `recording`, `solved`, `failed` or `applied`.
+    /// `recording`, `solving` (while its solve runs; a solve cut off by a crash leaves it so: solve
+    /// it again), `solved`, `failed` or `applied`.
     status: String,
     references: Vec<String>,
     ceiling_height_m: Option<f64>,
@@ -244,15 +245,16 @@ async fn solve(
     if r.status == "applied" {
         return Err(ApiError::Conflict(format!("survey `{id}` is applied")));
     }
-    state.fleet.surveys().close(&id);
-    // Frames already handed to the writer belong to the drive: store them before reading.
-    state.fleet.surveys().flush().await;
+    stop_recording(&state, &r).await?;
     let frames = state.store.survey_counts(&id).await?.frames;
     if frames > MAX_SOLVE_FRAMES {
-        return Err(ApiError::field(
-            "frames",
-            format!("{frames} recorded; at most {MAX_SOLVE_FRAMES} are solved"),
-        ));
+        let why = format!("{frames} recorded; at most {MAX_SOLVE_FRAMES} are solved");
+        state
+            .store
+            .finish_survey(&id, "failed", None, Some(&why))
+            .await
+            .map_err(super::maps::store_error)?;
+        return Err(ApiError::field("frames", why));
     }
     let doc = super::maps::load(&state, &map).await?;
     let rows = state.store.survey_frames(&id).await?;
@@ -275,6 +277,20 @@ async fn solve(
         .map_err(super::maps::store_error)?;
     let r = record(&state, &map, &id).await?;
     Ok(Json(view(&state, r).await?))
+}
+
+/// Ends the recording of survey `r` everywhere and waits for its frames: this server's (already
+/// handed to the writer) and those other servers still hold (see `cluster::surveys`).
+async fn stop_recording(state: &AppState, r: &SurveyRecord) -> Result<(), ApiError> {
+    state.fleet.surveys().close(&r.id);
+    if r.status == "recording" && state.store.stop_recording(&r.id).await? {
+        let missing = state.cluster.wait_for_survey_frames(&r.id).await?;
+        if !missing.is_empty() {
+            tracing::warn!(survey = %r.id, servers = ?missing, "solving without the frames these servers may still hold: they did not answer in time");
+        }
+    }
+    state.fleet.surveys().flush().await;
+    Ok(())
 }
 
 /// Runs the estimator over a survey's rows: the proposal, or why there is none.

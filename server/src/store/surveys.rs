@@ -167,6 +167,58 @@ impl Store {
         Ok(())
     }
 
+    /// Stops a recording survey for its solve (status `solving`); false when it was not recording.
+    pub async fn stop_recording(&self, id: &str) -> Result<bool, sqlx::Error> {
+        let done = sqlx::query(
+            "UPDATE surveys SET status = 'solving', updated_ns = $1 \
+             WHERE id = $2 AND status = 'recording'",
+        )
+        .bind(now_ns())
+        .bind(id)
+        .execute(&self.writer)
+        .await?;
+        Ok(done.rows_affected() > 0)
+    }
+
+    /// The ids of the surveys being solved.
+    pub async fn solving_surveys(&self) -> Result<Vec<String>, sqlx::Error> {
+        sqlx::query_scalar("SELECT id FROM surveys WHERE status = 'solving' ORDER BY id")
+            .fetch_all(&self.pool)
+            .await
+    }
+
+    /// Notes that `server_id` stopped recording `survey_id` and stored every frame it held of it
+    /// (a survey deleted meanwhile needs no note).
+    pub async fn note_survey_flushed(
+        &self,
+        survey_id: &str,
+        server_id: &str,
+    ) -> Result<(), sqlx::Error> {
+        let res = sqlx::query(
+            "INSERT INTO survey_flushes (survey_id, server_id) VALUES ($1, $2) \
+             ON CONFLICT DO NOTHING",
+        )
+        .bind(survey_id)
+        .bind(server_id)
+        .execute(&self.writer)
+        .await;
+        match res {
+            Err(sqlx::Error::Database(d)) if d.is_foreign_key_violation() => Ok(()),
+            Err(e) => Err(e),
+            Ok(_) => Ok(()),
+        }
+    }
+
+    /// The servers that noted [`Store::note_survey_flushed`] for `survey_id`.
+    pub async fn survey_flushes(&self, survey_id: &str) -> Result<Vec<String>, sqlx::Error> {
+        sqlx::query_scalar(
+            "SELECT server_id FROM survey_flushes WHERE survey_id = $1 ORDER BY server_id",
+        )
+        .bind(survey_id)
+        .fetch_all(&self.pool)
+        .await
+    }
+
     /// Deletes a survey with its frames; `NotFound` if unknown.
     pub async fn delete_survey(&self, map_id: &str, id: &str) -> Result<(), StoreError> {
         let done = sqlx::query("DELETE FROM surveys WHERE map_id = $1 AND id = $2")

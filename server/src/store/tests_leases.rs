@@ -1,5 +1,5 @@
-//! Robot leases and servers on both engines: taking, renewing, lapsing, releasing, fencing and
-//! PostgreSQL's liveness locks.
+//! Robot leases and servers on both engines: taking, renewing, lapsing, releasing, fencing,
+//! PostgreSQL's liveness locks, and the notes of servers that stored a solving survey's frames.
 
 use super::tests::store_with_robot;
 use super::*;
@@ -265,4 +265,38 @@ async fn liveness_locks_show_whether_their_holder_lives(engine: Engine) {
             assert_eq!(held, Some(false));
         }
     }
+}
+
+on_both!(a_survey_being_solved_collects_the_servers_that_stored_their_frames);
+async fn a_survey_being_solved_collects_the_servers_that_stored_their_frames(engine: Engine) {
+    let (store, _dir) = with_robots(engine).await;
+    let survey = SurveyRecord {
+        id: "s-1".into(),
+        map_id: "lab".into(),
+        status: "recording".into(),
+        reference_ids: Vec::new(),
+        ceiling_height_m: None,
+        created_ns: 1,
+        updated_ns: 1,
+        result: None,
+        error: None,
+    };
+    store.insert_survey(&survey).await.unwrap();
+    assert!(store.solving_surveys().await.unwrap().is_empty());
+    assert!(
+        store.stop_recording("s-1").await.unwrap(),
+        "it was recording"
+    );
+    assert!(!store.stop_recording("s-1").await.unwrap(), "once");
+    assert_eq!(store.solving_surveys().await.unwrap(), ["s-1"]);
+    assert!(store.recording_surveys().await.unwrap().is_empty());
+    store.note_survey_flushed("s-1", "B").await.unwrap();
+    store.note_survey_flushed("s-1", "B").await.unwrap();
+    store.note_survey_flushed("s-1", "A").await.unwrap();
+    assert_eq!(store.survey_flushes("s-1").await.unwrap(), ["A", "B"]);
+    // A survey deleted meanwhile needs no note, and its notes go with it.
+    store.note_survey_flushed("gone", "A").await.unwrap();
+    store.delete_survey("lab", "s-1").await.unwrap();
+    assert!(store.survey_flushes("s-1").await.unwrap().is_empty());
+    assert!(store.solving_surveys().await.unwrap().is_empty());
 }
