@@ -3,19 +3,21 @@
 //! took, and keeps the PostgreSQL liveness lock.
 
 use super::{Cluster, lock};
-use crate::store::now_ns;
 
 impl Cluster {
     /// One beat, under the claims' lock (no claim or release is halfway through).
     pub(super) async fn heartbeat(&self) {
         self.keep_liveness_lock().await;
         let _claims = self.claims.lock().await;
-        let now = now_ns();
-        let held = match self
-            .store
-            .heartbeat(&self.me.id, now, now + self.ttl_ns)
-            .await
-        {
+        let held = match self.store.clock_ns().await {
+            Ok(now) => {
+                self.store
+                    .heartbeat(&self.me.id, now, now + self.ttl_ns)
+                    .await
+            }
+            Err(e) => Err(e),
+        };
+        let held = match held {
             Ok(held) => held,
             Err(e) => {
                 return tracing::warn!(error = %e, "heartbeat failed; leases lapse unless renewed");

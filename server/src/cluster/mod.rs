@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 use tokio::task::JoinHandle;
 
 use crate::fleet::{Command, Fleet, RobotLink};
-use crate::store::{Acquired, Engine, LeaseRecord, ServerRecord, Store, now_ns};
+use crate::store::{Acquired, Engine, LeaseRecord, ServerRecord, Store};
 pub use sync::Caches;
 
 /// How long a stopped server's registration is kept, ns (a day).
@@ -127,7 +127,7 @@ impl Cluster {
         config: &ClusterConfig,
         (id, grpc_addr): (String, std::net::SocketAddr),
     ) -> anyhow::Result<Arc<Self>> {
-        let now = now_ns();
+        let now = store.clock_ns().await?;
         let key = rand::random_range(1..i32::MAX);
         let me = ServerRecord {
             id,
@@ -199,7 +199,7 @@ impl Cluster {
         let id = robot.record.id.as_str();
         let mut freed = false;
         loop {
-            let now = now_ns();
+            let now = self.store.clock_ns().await?;
             let got = self
                 .store
                 .acquire_lease(id, &self.me.id, now, now + self.ttl_ns)
@@ -362,7 +362,11 @@ impl Cluster {
     /// Leaves the cluster at shutdown: marks this server stopped, which lets its leases lapse
     /// at once, and drops the liveness lock.
     pub async fn leave(&self) {
-        if let Err(e) = self.store.stop_server(&self.me.id, now_ns()).await {
+        let stopped = match self.store.clock_ns().await {
+            Ok(now) => self.store.stop_server(&self.me.id, now).await,
+            Err(e) => Err(e),
+        };
+        if let Err(e) = stopped {
             tracing::warn!(error = %e, "could not mark this server stopped; its leases lapse");
         }
         if let Some(c) = self.liveness.lock().await.take() {

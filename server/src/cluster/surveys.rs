@@ -8,7 +8,7 @@ use std::collections::HashSet;
 use std::time::{Duration, Instant};
 
 use super::Cluster;
-use crate::store::{Engine, now_ns};
+use crate::store::Engine;
 
 /// How often the solving server looks for the other servers' notes.
 const POLL: Duration = Duration::from_millis(50);
@@ -39,7 +39,7 @@ impl Cluster {
             .await?
             .into_iter()
             .collect();
-        let now = now_ns();
+        let now = self.store.clock_ns().await?;
         let mut missing = Vec::new();
         for s in self.store.servers().await? {
             if s.id != self.me.id && !noted.contains(&s.id) && !self.record_is_dead(&s, now).await?

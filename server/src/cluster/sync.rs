@@ -13,7 +13,7 @@ use super::{Cluster, lock};
 use crate::fleet::{Command, MapSnapshot};
 use crate::keys::KeyCache;
 use crate::places::PlaceModels;
-use crate::store::{ApiKeyRecord, now_ns};
+use crate::store::ApiKeyRecord;
 
 /// The caches of the REST side that edits on other servers make stale.
 #[derive(Clone)]
@@ -212,7 +212,7 @@ async fn surveys(cluster: &Cluster, seen: &mut Seen) -> anyhow::Result<()> {
 /// Reads the lease holders, and moves each robot that streams on no stream here to its stored
 /// state when that is another server's newer one.
 async fn follow(cluster: &Cluster) -> anyhow::Result<()> {
-    let now = now_ns();
+    let now = cluster.store.clock_ns().await?;
     let owners: HashMap<String, String> = cluster
         .store
         .leases()

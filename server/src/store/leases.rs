@@ -3,7 +3,7 @@
 
 use sqlx::Row;
 
-use super::{Engine, Store};
+use super::{Engine, Store, now_ns};
 
 /// A server's registration.
 #[derive(Debug, Clone, PartialEq)]
@@ -97,6 +97,22 @@ impl Store {
         .execute(&self.writer)
         .await
         .map(drop)
+    }
+
+    /// Now on the clock that stamps leases and heartbeats, UNIX-epoch ns: PostgreSQL's, which
+    /// every server sharing the database reads, so the servers' own clocks need not agree; on
+    /// SQLite, whose file has one server, this machine's.
+    pub async fn clock_ns(&self) -> Result<i64, sqlx::Error> {
+        match self.engine {
+            Engine::Sqlite => Ok(now_ns()),
+            Engine::Postgres => {
+                sqlx::query_scalar(
+                    "SELECT CAST(EXTRACT(EPOCH FROM clock_timestamp()) * 1000000000 AS BIGINT)",
+                )
+                .fetch_one(&self.pool)
+                .await
+            }
+        }
     }
 
     /// Every registered server, oldest first.

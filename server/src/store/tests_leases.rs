@@ -300,3 +300,14 @@ async fn a_survey_being_solved_collects_the_servers_that_stored_their_frames(eng
     assert!(store.survey_flushes("s-1").await.unwrap().is_empty());
     assert!(store.solving_surveys().await.unwrap().is_empty());
 }
+
+on_both!(leases_are_stamped_by_the_database_clock);
+async fn leases_are_stamped_by_the_database_clock(engine: Engine) {
+    let (store, _dir) = store_with_robot(engine).await;
+    let before = now_ns();
+    let first = store.clock_ns().await.unwrap();
+    let second = store.clock_ns().await.unwrap();
+    // The database runs on this machine here, so its clock reads this one's within a second.
+    assert!((first - before).abs() < S, "{first} against {before}");
+    assert!(second >= first);
+}
