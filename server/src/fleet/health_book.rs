@@ -4,7 +4,7 @@
 //! died, moved or appeared landmarks differ from the last one goes to the live streams.
 
 use std::collections::HashMap;
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex, RwLock};
 
 use nalgebra::Vector3;
 
@@ -88,12 +88,31 @@ impl MapEntry {
             },
         }
     }
+
+    /// Starts afresh when the map changed to `version`: evidence about its old positions no
+    /// longer applies. The last summary stays, so the streams hear that its verdicts are gone.
+    fn follow(&mut self, version: i64) {
+        if self.version != version {
+            let last = std::mem::take(&mut self.last);
+            *self = Self {
+                fresh: true,
+                last,
+                ..Self::new(version)
+            };
+        }
+    }
 }
 
-/// Every map's evidence.
+/// Locks one map's entry (a poisoned lock only means an observer panicked: the evidence stands).
+fn lock(entry: &Mutex<MapEntry>) -> std::sync::MutexGuard<'_, MapEntry> {
+    entry.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Every map's evidence, each map under a lock of its own (the robots of one map, its summary and
+/// its scrapes wait only for each other).
 #[derive(Debug, Default)]
 pub struct HealthBook {
-    maps: Mutex<HashMap<String, MapEntry>>,
+    maps: RwLock<HashMap<String, Arc<Mutex<MapEntry>>>>,
     params: HealthParams,
 }
 
@@ -126,20 +145,9 @@ impl HealthBook {
             detections: &detections,
             identified: &pose.landmark_ids,
         };
-        let mut maps = self.maps.lock().unwrap_or_else(|e| e.into_inner());
-        let entry = maps
-            .entry(map.id.clone())
-            .or_insert_with(|| MapEntry::new(map.version));
-        if entry.version != map.version {
-            // The map changed: evidence about its old positions no longer applies. The last
-            // summary stays, so the streams hear that its verdicts are gone.
-            let last = std::mem::take(&mut entry.last);
-            *entry = MapEntry {
-                fresh: true,
-                last,
-                ..MapEntry::new(map.version)
-            };
-        }
+        let entry = self.entry(map);
+        let mut entry = lock(&entry);
+        entry.follow(map.version);
         entry
             .health
             .observe(&frame, map.index.landmarks(), &self.params);
@@ -149,17 +157,9 @@ impl HealthBook {
     /// The summary of `map` when evidence arrived since the last one and its died, moved or
     /// appeared landmarks changed; `None` otherwise.
     pub fn changed_summary(&self, map: &MapSnapshot) -> Option<HealthSummary> {
-        let mut maps = self.maps.lock().unwrap_or_else(|e| e.into_inner());
-        let entry = maps.get_mut(&map.id)?;
-        if entry.version != map.version {
-            // The map changed since the evidence: it starts afresh, and the streams hear so.
-            let last = std::mem::take(&mut entry.last);
-            *entry = MapEntry {
-                fresh: true,
-                last,
-                ..MapEntry::new(map.version)
-            };
-        }
+        let entry = self.existing(&map.id)?;
+        let mut entry = lock(&entry);
+        entry.follow(map.version);
         if !std::mem::take(&mut entry.fresh) {
             return None;
         }
@@ -174,20 +174,21 @@ impl HealthBook {
 
     /// The report of `map`: each landmark's verdict, and where LEDs appeared.
     pub fn report(&self, map: &MapSnapshot) -> (Vec<LandmarkHealth>, Vec<Appeared>) {
-        let maps = self.maps.lock().unwrap_or_else(|e| e.into_inner());
-        let empty = MapHealth::default();
-        let health = match maps.get(&map.id) {
-            Some(e) if e.version == map.version => &e.health,
-            _ => &empty,
-        };
-        health.report(map.index.landmarks(), &self.params)
+        let landmarks = map.index.landmarks();
+        if let Some(entry) = self.existing(&map.id) {
+            let entry = lock(&entry);
+            if entry.version == map.version {
+                return entry.health.report(landmarks, &self.params);
+            }
+        }
+        MapHealth::default().report(landmarks, &self.params)
     }
 
     /// Forgets the evidence of `map` (a fresh start after the site changed); the next summary
     /// tells the streams its verdicts are gone.
     pub fn reset(&self, map: &str) {
-        let mut maps = self.maps.lock().unwrap_or_else(|e| e.into_inner());
-        if let Some(entry) = maps.get_mut(map) {
+        if let Some(entry) = self.existing(map) {
+            let mut entry = lock(&entry);
             entry.health = MapHealth::default();
             entry.fresh = true;
         }
@@ -196,8 +197,25 @@ impl HealthBook {
     /// Forgets `map` altogether (it was deleted).
     pub fn remove(&self, map: &str) {
         self.maps
-            .lock()
+            .write()
             .unwrap_or_else(|e| e.into_inner())
             .remove(map);
+    }
+
+    /// The entry of `map`, if it has one.
+    fn existing(&self, map: &str) -> Option<Arc<Mutex<MapEntry>>> {
+        let maps = self.maps.read().unwrap_or_else(|e| e.into_inner());
+        maps.get(map).cloned()
+    }
+
+    /// The entry of `map`, made at its version when it has none.
+    fn entry(&self, map: &MapSnapshot) -> Arc<Mutex<MapEntry>> {
+        if let Some(entry) = self.existing(&map.id) {
+            return entry;
+        }
+        let mut maps = self.maps.write().unwrap_or_else(|e| e.into_inner());
+        maps.entry(map.id.clone())
+            .or_insert_with(|| Arc::new(Mutex::new(MapEntry::new(map.version))))
+            .clone()
     }
 }
