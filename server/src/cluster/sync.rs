@@ -198,7 +198,7 @@ async fn surveys(cluster: &Cluster, seen: &mut Seen) -> anyhow::Result<()> {
     // are stored, the solving server may read them.
     let solving: HashSet<String> = cluster.store.solving_surveys().await?.into_iter().collect();
     for id in solving.difference(&seen.flushed) {
-        recorder.close(id);
+        recorder.end(id);
         recorder.flush().await;
         cluster
             .store

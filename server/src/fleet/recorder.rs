@@ -2,7 +2,7 @@
 //! applied is kept as a survey frame (odometry, camera offset, LED bearings with colour). Robot
 //! actors hand frames over without waiting; one task writes them to the store in batches.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, RwLock};
 use std::time::Duration;
@@ -29,11 +29,21 @@ enum Item {
     Flush(tokio::sync::oneshot::Sender<()>),
 }
 
+/// The surveys recording, and those that never record again (being solved or solved).
+#[derive(Debug, Default)]
+struct Recording {
+    /// Survey id by map id.
+    by_map: HashMap<String, String>,
+    /// Surveys ended by a solve: opening them again does nothing (a pass over the database that
+    /// read them as recording before the solve cannot reopen them).
+    ended: HashSet<String>,
+}
+
 /// Open surveys by map, and the way to the writer.
 #[derive(Debug, Default)]
 pub struct SurveyRecorder {
-    /// Survey id by map id.
-    open: RwLock<HashMap<String, String>>,
+    /// Survey id by map id, and the surveys ended for good.
+    open: RwLock<Recording>,
     /// `open.len()`, read on every observation without the lock.
     count: AtomicUsize,
     tx: Option<mpsc::Sender<Item>>,
@@ -64,15 +74,27 @@ impl SurveyRecorder {
     /// Starts recording `survey` for the robots of `map` (replacing an open one).
     pub fn open(&self, map: &str, survey: &str) {
         let mut open = self.open.write().unwrap_or_else(|e| e.into_inner());
-        open.insert(map.to_owned(), survey.to_owned());
-        self.count.store(open.len(), Ordering::Release);
+        if open.ended.contains(survey) {
+            return;
+        }
+        open.by_map.insert(map.to_owned(), survey.to_owned());
+        self.count.store(open.by_map.len(), Ordering::Release);
     }
 
-    /// Stops recording `survey` (if it is the one open on its map).
+    /// Stops recording `survey` (if it is the one open on its map). Once this returns, no frame
+    /// of it is handed to the writer any more.
     pub fn close(&self, survey: &str) {
         let mut open = self.open.write().unwrap_or_else(|e| e.into_inner());
-        open.retain(|_, s| s != survey);
-        self.count.store(open.len(), Ordering::Release);
+        open.by_map.retain(|_, s| s != survey);
+        self.count.store(open.by_map.len(), Ordering::Release);
+    }
+
+    /// Stops recording `survey` for good (it is being solved): it is never opened again.
+    pub fn end(&self, survey: &str) {
+        let mut open = self.open.write().unwrap_or_else(|e| e.into_inner());
+        open.by_map.retain(|_, s| s != survey);
+        open.ended.insert(survey.to_owned());
+        self.count.store(open.by_map.len(), Ordering::Release);
     }
 
     /// The survey recording on `map`, if any.
@@ -81,7 +103,7 @@ impl SurveyRecorder {
             return None;
         }
         let open = self.open.read().unwrap_or_else(|e| e.into_inner());
-        open.get(map).cloned()
+        open.by_map.get(map).cloned()
     }
 
     /// Waits until every frame handed over before the call is stored (before a survey is solved).
@@ -98,7 +120,16 @@ impl SurveyRecorder {
 
     /// Keeps `obs` of `robot` (camera at `camera`, base frame) when a survey of `map` is open.
     pub fn record(&self, map: &str, robot: &str, obs: &ObservationInput, camera: &Vector3<f64>) {
-        let (Some(tx), Some(survey)) = (&self.tx, self.survey_of(map)) else {
+        let Some(tx) = &self.tx else {
+            return;
+        };
+        if self.count.load(Ordering::Acquire) == 0 {
+            return;
+        }
+        // Held until the frame is handed over, so a `close` that returned has no frame of its
+        // survey still on the way to the writer (the flush after it stores them all).
+        let open = self.open.read().unwrap_or_else(|e| e.into_inner());
+        let Some(survey) = open.by_map.get(map).cloned() else {
             return;
         };
         let row = SurveyFrameRow {
@@ -165,5 +196,31 @@ async fn flush(store: &Store, pending: &mut HashMap<String, Vec<SurveyFrameRow>>
             // A survey deleted meanwhile fails its foreign key; its frames are not wanted.
             tracing::warn!(survey = %survey, frames = rows.len(), error = %e, "survey frames not stored");
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_survey_ended_by_its_solve_is_never_opened_again() {
+        let recorder = SurveyRecorder::default();
+        recorder.open("lab", "s-1");
+        assert_eq!(recorder.survey_of("lab").as_deref(), Some("s-1"));
+        recorder.close("s-1");
+        assert_eq!(recorder.survey_of("lab"), None);
+        // Closed (deleted, or stopped elsewhere) it may open again; ended it may not.
+        recorder.open("lab", "s-1");
+        recorder.end("s-1");
+        assert_eq!(recorder.survey_of("lab"), None);
+        recorder.open("lab", "s-1");
+        assert_eq!(
+            recorder.survey_of("lab"),
+            None,
+            "a pass that read it as recording"
+        );
+        recorder.open("lab", "s-2");
+        assert_eq!(recorder.survey_of("lab").as_deref(), Some("s-2"));
     }
 }

@@ -53,7 +53,8 @@ struct SurveyView {
     id: String,
     map_id: String,
     /// `recording`, `solving` (while its solve runs; a solve cut off by a crash leaves it so: solve
-    /// it again), `solved`, `failed` or `applied`.
+    /// it again), `solved`, `failed` (with the reason in `error`, also when a solve ended with an
+    /// error after the recording stopped) or `applied`.
     status: String,
     references: Vec<String>,
     ceiling_height_m: Option<f64>,
@@ -245,18 +246,34 @@ async fn solve(
     if r.status == "applied" {
         return Err(ApiError::Conflict(format!("survey `{id}` is applied")));
     }
-    stop_recording(&state, &r).await?;
-    let frames = state.store.survey_counts(&id).await?.frames;
-    if frames > MAX_SOLVE_FRAMES {
-        let why = format!("{frames} recorded; at most {MAX_SOLVE_FRAMES} are solved");
-        state
+    if let Err(e) = solve_recorded(&state, &map, r).await {
+        // The recording has stopped: the survey says why this solve ended (it may be solved again).
+        let why = e.to_string();
+        if let Err(f) = state
             .store
             .finish_survey(&id, "failed", None, Some(&why))
             .await
-            .map_err(super::maps::store_error)?;
-        return Err(ApiError::field("frames", why));
+        {
+            tracing::warn!(survey = %id, error = ?f, "could not mark the survey failed");
+        }
+        return Err(e);
     }
-    let doc = super::maps::load(&state, &map).await?;
+    let r = record(&state, &map, &id).await?;
+    Ok(Json(view(&state, r).await?))
+}
+
+/// Stops survey `r`'s recording, waits for its frames, estimates the map and stores the outcome.
+async fn solve_recorded(state: &AppState, map: &str, r: SurveyRecord) -> Result<(), ApiError> {
+    stop_recording(state, &r).await?;
+    let id = r.id.clone();
+    let frames = state.store.survey_counts(&id).await?.frames;
+    if frames > MAX_SOLVE_FRAMES {
+        return Err(ApiError::field(
+            "frames",
+            format!("{frames} recorded; at most {MAX_SOLVE_FRAMES} are solved"),
+        ));
+    }
+    let doc = super::maps::load(state, map).await?;
     let rows = state.store.survey_frames(&id).await?;
     let outcome = tokio::task::spawn_blocking(move || estimate(&doc, &r, &rows))
         .await
@@ -274,16 +291,16 @@ async fn solve(
         .store
         .finish_survey(&id, status, result.as_deref(), error.as_deref())
         .await
-        .map_err(super::maps::store_error)?;
-    let r = record(&state, &map, &id).await?;
-    Ok(Json(view(&state, r).await?))
+        .map_err(super::maps::store_error)
 }
 
 /// Ends the recording of survey `r` everywhere and waits for its frames: this server's (already
 /// handed to the writer) and those other servers still hold (see `cluster::surveys`).
 async fn stop_recording(state: &AppState, r: &SurveyRecord) -> Result<(), ApiError> {
-    state.fleet.surveys().close(&r.id);
-    if r.status == "recording" && state.store.stop_recording(&r.id).await? {
+    state.fleet.surveys().end(&r.id);
+    // Another solve may have stopped it first (or an earlier one failed): wait all the same.
+    if matches!(r.status.as_str(), "recording" | "solving") {
+        state.store.stop_recording(&r.id).await?;
         let missing = state.cluster.wait_for_survey_frames(&r.id).await?;
         if !missing.is_empty() {
             tracing::warn!(survey = %r.id, servers = ?missing, "solving without the frames these servers may still hold: they did not answer in time");

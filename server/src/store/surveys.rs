@@ -12,7 +12,7 @@ pub struct SurveyRecord {
     pub id: String,
     /// The map it surveys.
     pub map_id: String,
-    /// `recording`, `solved`, `failed` or `applied`.
+    /// `recording`, `solving`, `solved`, `failed` or `applied`.
     pub status: String,
     /// Landmarks of the map whose positions anchor it.
     pub reference_ids: Vec<String>,
