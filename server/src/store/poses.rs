@@ -172,19 +172,25 @@ impl Store {
         Ok(written)
     }
 
+    /// With a fence, the condition that lets a write of the robot in column `robot` land: no
+    /// other server than the fence's (parameter `$param`) is the robot's last lease holder.
+    fn fence_on(&self, robot: &str, param: usize) -> Option<String> {
+        self.fence.as_ref().map(|_| {
+            format!(
+                "NOT EXISTS (SELECT 1 FROM robot_leases WHERE robot_leases.robot_id = {robot} \
+                 AND robot_leases.owner <> ${param})"
+            )
+        })
+    }
+
     /// The insert of `rows` history rows (9 parameters each). The ninth column orders the rows,
     /// so rows of one stamp keep their order in `rowid` (PostgreSQL's semi-join would not keep
     /// the VALUES order by itself). With a fence, a robot's rows land only while no other server
     /// is the last to have held its lease (the parameter after the rows), as its last pose does.
     fn history_insert(&self, rows: usize) -> String {
-        let fence = match self.fence {
-            Some(_) => format!(
-                " AND NOT EXISTS (SELECT 1 FROM robot_leases WHERE robot_leases.robot_id = \
-                 v.column1 AND robot_leases.owner <> ${})",
-                rows * 9 + 1
-            ),
-            None => String::new(),
-        };
+        let fence = self
+            .fence_on("v.column1", rows * 9 + 1)
+            .map_or_else(String::new, |f| format!(" AND {f}"));
         format!(
             "INSERT INTO pose_history (robot_id, stamp_ns, map_id, x, y, theta, covariance, status) \
              SELECT v.column1, v.column2, v.column3, v.column4, v.column5, v.column6, v.column7, \
@@ -199,14 +205,9 @@ impl Store {
     /// held its lease (the fence's server is the parameter after the rows): the last holder
     /// owns the robot's state until another server takes the lease, even after releasing it.
     fn last_pose_upsert(&self, rows: usize) -> String {
-        let fence = match self.fence {
-            Some(_) => format!(
-                " WHERE NOT EXISTS (SELECT 1 FROM robot_leases WHERE robot_leases.robot_id = \
-                 excluded.robot_id AND robot_leases.owner <> ${})",
-                rows * 11 + 1
-            ),
-            None => String::new(),
-        };
+        let fence = self
+            .fence_on("excluded.robot_id", rows * 11 + 1)
+            .map_or_else(String::new, |f| format!(" WHERE {f}"));
         format!(
             "INSERT INTO robot_last_pose (robot_id, map_id, x, y, theta, covariance, stamp_ns, status, \
              last_fix_ns, link_state, camera_tilt) \
