@@ -19,15 +19,24 @@ use crate::harness::{ADMIN_KEY, TestApp, spawn_app, synth_robot};
 use crate::services::{Service, free_port};
 use crate::surveys;
 
-/// Starts chromedriver on a free port and waits until it listens.
+/// Starts chromedriver on a free port and waits until it listens; tries another port when the
+/// one picked was taken in between.
 async fn start_driver() -> Service {
-    let port = free_port();
-    Service::start(
-        Command::new("chromedriver").arg(format!("--port={port}")),
-        port,
-        "Debian: apt-get install chromium chromium-driver",
-    )
-    .await
+    let mut why = Vec::new();
+    for _ in 0..3 {
+        let port = free_port();
+        match Service::try_start(
+            Command::new("chromedriver").arg(format!("--port={port}")),
+            port,
+            "Debian: apt-get install chromium chromium-driver",
+        )
+        .await
+        {
+            Ok(driver) => return driver,
+            Err(e) => why.push(e),
+        }
+    }
+    panic!("chromedriver did not start: {why:?}");
 }
 
 fn driver_url(driver: &Service) -> String {
@@ -57,17 +66,84 @@ async fn browser(driver: &Service, width: u32, height: u32) -> Client {
         .expect("a Chromium session")
 }
 
-/// Runs `script` in the page until it returns something other than null, for up to `secs`.
+/// Runs `script` in the page until it returns something other than null, for up to `secs` of
+/// wall time (generous: the tests share two cores with the rest of the suite).
 async fn wait_for(client: &Client, script: &str, secs: u64) -> Value {
-    for _ in 0..secs * 10 {
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(secs);
+    loop {
         let v = client.execute(script, vec![]).await.expect("script runs");
         if !v.is_null() {
             return v;
+        }
+        if tokio::time::Instant::now() >= deadline {
+            break;
         }
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
     let html = client.source().await.unwrap_or_default();
     panic!("`{script}` stayed null for {secs} s; the page:\n{html}");
+}
+
+/// The robot's drawn position (m) once it is `min_m` or more from `from`, within `secs`; the
+/// page's position and the distance when it never gets that far.
+async fn wait_until_moved(client: &Client, from: &Value, min_m: f64, secs: u64) -> Value {
+    let xy = |v: &Value| (v[0].as_f64().unwrap(), v[1].as_f64().unwrap());
+    let (x0, y0) = xy(from);
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(secs);
+    let mut last = from.clone();
+    while tokio::time::Instant::now() < deadline {
+        let v = client.execute(ROBOT_XY, vec![]).await.expect("script runs");
+        if !v.is_null() {
+            let (x, y) = xy(&v);
+            if (x - x0).hypot(y - y0) >= min_m {
+                return v;
+            }
+            last = v;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let (x, y) = xy(&last);
+    panic!(
+        "the drawn robot moved only {:.3} m in {secs} s: {from} → {last}",
+        (x - x0).hypot(y - y0)
+    );
+}
+
+const DETAILS: &str = "const d = document.getElementById('robot-details'); \
+     return d && d.textContent.includes('amr-1') ? d.textContent : null;";
+
+/// Clicks the robot's marker until the details panel shows it, and returns the panel's text. The
+/// marker moves while WebDriver aims (under load a click can land beside it), and a redraw can
+/// replace it between find and click: each try finds it afresh and clicks again, as a person would.
+async fn click_robot(client: &Client) -> Value {
+    let css = fantoccini::Locator::Css("g.robot[data-id=\"amr-1\"]");
+    let mut why = Vec::new();
+    for _ in 0..8 {
+        let clicked = match client.find(css).await {
+            Ok(robot) => robot.click().await.map_err(|e| format!("click: {e}")),
+            Err(e) => Err(format!("find: {e}")),
+        };
+        for _ in 0..10 {
+            let v = client.execute(DETAILS, vec![]).await.expect("script runs");
+            if !v.is_null() {
+                if !why.is_empty() {
+                    eprintln!(
+                        "page: the details showed after {} missed tries: {why:?}",
+                        why.len()
+                    );
+                }
+                return v;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        why.push(
+            clicked
+                .err()
+                .unwrap_or_else(|| "clicked; no details".to_owned()),
+        );
+    }
+    let html = client.source().await.unwrap_or_default();
+    panic!("clicking the robot's marker never showed its details: {why:?}; the page:\n{html}");
 }
 
 /// Streams a synthetic robot's observations at its own frame rate (30 Hz) until aborted.
@@ -104,7 +180,7 @@ const ROBOT_XY: &str = "const g = document.querySelector('g.robot[data-id=\"amr-
      return g && g.dataset.x !== undefined && g.dataset.x !== '' \
          ? [parseFloat(g.dataset.x), parseFloat(g.dataset.y)] : null;";
 
-#[tokio::test]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_map_page_shows_the_landmarks_and_a_moving_robot() {
     let app = spawn_app().await;
     let map = app.create_demo_map("hall").await;
@@ -129,7 +205,7 @@ async fn the_map_page_shows_the_landmarks_and_a_moving_robot() {
         &client,
         "const s = document.getElementById('stream-state'); \
          return s && s.textContent.trim() === 'live' ? true : null;",
-        15,
+        30,
     )
     .await;
 
@@ -138,7 +214,7 @@ async fn the_map_page_shows_the_landmarks_and_a_moving_robot() {
         &client,
         "const ids = [...document.querySelectorAll('#map g.landmark')].map(g => g.dataset.id); \
          return ids.length ? ids.sort() : null;",
-        15,
+        30,
     )
     .await;
     let mut expected: Vec<&str> = map.landmarks.iter().map(|l| l.id.as_str()).collect();
@@ -159,34 +235,18 @@ async fn the_map_page_shows_the_landmarks_and_a_moving_robot() {
         &client,
         "return document.querySelector('#regions [data-id=\"east-bay\"]') \
              && document.getElementById('map').textContent.includes('East bay') ? true : null;",
-        10,
+        30,
     )
     .await;
 
-    // The robot appears and moves (0.5 m/s on its circle).
-    let first = wait_for(&client, ROBOT_XY, 20).await;
-    tokio::time::sleep(Duration::from_secs(2)).await;
-    let later = wait_for(&client, ROBOT_XY, 5).await;
-    let d = (later[0].as_f64().unwrap() - first[0].as_f64().unwrap())
-        .hypot(later[1].as_f64().unwrap() - first[1].as_f64().unwrap());
-    assert!(
-        d > 0.3,
-        "the robot moved {d:.3} m in 2 s: {first} → {later}"
-    );
+    // The robot appears and moves (0.5 m/s on its circle, 1 m in 2 s at full speed: the wait
+    // leaves room for a loaded machine, where the simulated robot streams more slowly).
+    let first = wait_for(&client, ROBOT_XY, 30).await;
+    let later = wait_until_moved(&client, &first, 0.3, 30).await;
+    eprintln!("page: the drawn robot went from {first} to {later}");
 
     // Clicking it shows its details.
-    let robot = client
-        .find(fantoccini::Locator::Css("g.robot[data-id=\"amr-1\"]"))
-        .await
-        .expect("the robot is drawn");
-    robot.click().await.expect("the robot takes a click");
-    let details = wait_for(
-        &client,
-        "const d = document.getElementById('robot-details'); \
-         return d && d.textContent.includes('amr-1') ? d.textContent : null;",
-        5,
-    )
-    .await;
+    let details = click_robot(&client).await;
     assert!(details.as_str().unwrap().contains("amr-1"), "{details}");
 
     let png = client.screenshot().await.expect("a screenshot");
@@ -309,7 +369,7 @@ async fn the_page_draws_a_surveys_leds_with_their_ellipses() {
         .expect("the page loads");
 
     // The survey the URL names is drawn, and the picker shows it.
-    let drawn = wait_for(&client, SURVEY_LEDS, 15).await;
+    let drawn = wait_for(&client, SURVEY_LEDS, 30).await;
     assert_eq!(drawn.as_array().unwrap().len(), leds.len(), "{drawn}");
     let picked = client
         .execute(
@@ -326,12 +386,12 @@ async fn the_page_draws_a_surveys_leds_with_their_ellipses() {
         .await
         .expect("the survey picker");
     picker.select_by_value("").await.expect("a `none` option");
-    wait_for(&client, NO_SURVEY, 5).await;
+    wait_for(&client, NO_SURVEY, 30).await;
     picker
         .select_by_value(&id)
         .await
         .expect("the survey's option");
-    let drawn = wait_for(&client, SURVEY_LEDS, 10).await;
+    let drawn = wait_for(&client, SURVEY_LEDS, 30).await;
     assert_drawn_as_surveyed(&drawn, &leds);
     let info = client
         .execute(
@@ -351,7 +411,7 @@ async fn the_page_draws_a_surveys_leds_with_their_ellipses() {
     assert!(png.starts_with(b"\x89PNG"), "{}", file.display());
 
     picker.select_by_value("").await.expect("a `none` option");
-    wait_for(&client, NO_SURVEY, 5).await;
+    wait_for(&client, NO_SURVEY, 30).await;
 
     client.close().await.expect("the session closes");
     drop(driver);

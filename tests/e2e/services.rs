@@ -27,20 +27,37 @@ impl Service {
     /// Starts `command` (output discarded) and waits until it accepts TCP connections on `port`;
     /// `install` says what to install when it cannot start.
     pub async fn start(command: &mut Command, port: u16, install: &str) -> Self {
+        match Self::try_start(command, port, install).await {
+            Ok(service) => service,
+            Err(why) => panic!("{command:?}: {why}"),
+        }
+    }
+
+    /// Starts `command` as [`Service::start`] does, but says why when it exits before it listens
+    /// (e.g. another process took the free port in between) or does not listen within 30 s.
+    pub async fn try_start(
+        command: &mut Command,
+        port: u16,
+        install: &str,
+    ) -> Result<Self, String> {
         let child = command
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
             .unwrap_or_else(|e| panic!("{command:?}: {e} ({install})"));
         // Made before the wait, so a service that never listens is still killed.
-        let service = Self { child, port };
-        for _ in 0..200 {
+        let mut service = Self { child, port };
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+        while tokio::time::Instant::now() < deadline {
+            if let Ok(Some(status)) = service.child.try_wait() {
+                return Err(format!("exited with {status} before listening on {port}"));
+            }
             if std::net::TcpStream::connect(("127.0.0.1", port)).is_ok() {
-                return service;
+                return Ok(service);
             }
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
-        panic!("{command:?} did not listen on {port}");
+        Err(format!("did not listen on {port} within 30 s"))
     }
 }
 
