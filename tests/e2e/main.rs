@@ -10,6 +10,7 @@ mod deploy_units;
 mod edge_replay;
 mod edge_sim;
 mod failover;
+mod failover_edits;
 mod failover_surveys;
 mod harness;
 mod metrics;

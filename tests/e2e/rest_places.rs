@@ -30,7 +30,11 @@ fn field_of(status: StatusCode, body: &Value) -> String {
 
 /// Trains vocabulary `v1` on [`descriptors`] and records two samples per room of `map`: room `c`
 /// sees mostly word `c`, every room a little of word 3. Returns the cluster → leaf-word table.
-async fn train_rooms(app: &crate::harness::TestApp, map: &str, rooms: &[&str]) -> [u32; 4] {
+pub(crate) async fn train_rooms(
+    app: &crate::harness::TestApp,
+    map: &str,
+    rooms: &[&str],
+) -> [u32; 4] {
     let body = json!({"id": "v1", "descriptors": descriptors(), "branching": 4, "depth": 1});
     let (s, b) = app.post("/v1/vocabularies", &body).await;
     assert_eq!(s, StatusCode::CREATED, "{b}");
