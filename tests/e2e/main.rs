@@ -20,6 +20,7 @@ mod rest_auth;
 mod rest_maps;
 mod rest_openapi;
 mod rest_places;
+mod rest_places_robots;
 mod rest_robots;
 mod rest_trajectory;
 mod restart;
