@@ -66,12 +66,18 @@ pub async fn spawn_app_with_clock(db: &Path, clock: Arc<dyn Clock>) -> TestApp {
 /// A server on a temporary database with `edit` applied to its configuration.
 pub async fn spawn_app_with_config(edit: impl FnOnce(&mut Config)) -> TestApp {
     let (db, dir) = fresh_db().await;
-    let any: SocketAddr = "127.0.0.1:0".parse().unwrap();
-    let mut config = test_config(&db, any, any);
-    edit(&mut config);
-    let mut app = start(config, Arc::new(SystemClock)).await;
+    let mut app = spawn_app_at_with_config(&db, edit).await;
     app._dir = dir;
     app
+}
+
+/// A server on the database `db` (which may exist already) with `edit` applied to its
+/// configuration.
+pub async fn spawn_app_at_with_config(db: &Path, edit: impl FnOnce(&mut Config)) -> TestApp {
+    let any: SocketAddr = "127.0.0.1:0".parse().unwrap();
+    let mut config = test_config(db, any, any);
+    edit(&mut config);
+    start(config, Arc::new(SystemClock)).await
 }
 
 /// A server on `db` listening on the given addresses (to restart a server

@@ -2,7 +2,7 @@
 
 use reqwest::StatusCode;
 
-use crate::harness::{pose_of, spawn_app_at, synth_robot};
+use crate::harness::{pose_of, spawn_app_at, spawn_app_at_with_config, synth_robot};
 
 #[tokio::test]
 async fn restart_keeps_maps_robots_last_poses_and_history() {
@@ -127,6 +127,68 @@ async fn a_session_resumed_after_a_restart_loses_no_odometry() {
     for (a, b) in last.covariance.iter().zip(&reference.covariance) {
         assert!((a - b).abs() < 1e-12, "{a} vs {b}");
     }
+    drop(link);
+    app.stop().await;
+}
+
+/// An edge that restarts numbers its observations afresh in a new session. What the server
+/// acknowledges of the new session is what it stored of it, not what an earlier session reached:
+/// here a server that writes its history only at shutdown acknowledges none of the new
+/// session's observations while it runs, though the robot's stored pose is 60 observations into
+/// the old session, and has them all stored once it stops.
+#[tokio::test]
+async fn a_new_session_is_acknowledged_only_as_far_as_it_is_stored() {
+    let map = asterism::synth::demo_map("hall", 4, 3, 2.0);
+    let (db, _dir) = crate::harness::fresh_db().await;
+    let app = spawn_app_at(&db).await;
+    app.create_demo_map("hall").await;
+    let token = app.register("rb-1", "hall").await;
+    let robot = |seed| {
+        let params = asterism::synth::SynthParams {
+            seed,
+            ..Default::default()
+        };
+        asterism::synth::SynthRobot::new(&map, params, asterism_server::store::now_ns())
+    };
+    let mut first = robot(77);
+    let mut link = app.link("rb-1", &token, &first).await;
+    for _ in 0..60 {
+        link.observe(first.next_observation()).await.unwrap();
+        link.answers().await.unwrap();
+    }
+    drop(link);
+    app.stop().await;
+
+    // Nothing is written until the server stops: no flush tick within the test (the first is
+    // at once, before the stream), no full batch.
+    let app = spawn_app_at_with_config(&db, |c| {
+        c.history.flush_interval_ms = 60_000;
+        c.history.batch_rows = 100_000;
+    })
+    .await;
+    let mut second = robot(78);
+    let hello = second.hello("rb-1");
+    assert_ne!(hello.session, first.hello("rb-1").session);
+    let mut link = app.link("rb-1", &token, &second).await;
+    assert_eq!(link.applied, 0, "a new session starts afresh");
+    for _ in 0..30 {
+        link.observe(second.next_observation()).await.unwrap();
+        let answers = link.answers().await.unwrap();
+        assert!(pose_of(&answers).is_some(), "{answers:?}");
+    }
+    assert_eq!(
+        link.acked, 0,
+        "nothing of the new session is stored yet, so nothing of it is acknowledged"
+    );
+    drop(link);
+    app.stop().await;
+
+    let app = spawn_app_at(&db).await;
+    let link = app.link("rb-1", &token, &second).await;
+    assert_eq!(
+        link.applied, 30,
+        "the new session's rows were stored at shutdown"
+    );
     drop(link);
     app.stop().await;
 }

@@ -189,6 +189,13 @@ impl Actor {
                     self.generation += 1;
                     self.localizer.set_stream(mount, &declared, frame_rate_hz);
                     let applied = self.session.stream_opened(session);
+                    if applied == 0 {
+                        // A new session (or one with nothing recorded): nothing of it is stored
+                        // yet, whatever an earlier session reached.
+                        self.setup
+                            .durable
+                            .send_replace(super::history::DurableSeq { session, seq: 0 });
+                    }
                     let _ = reply.send((self.generation, applied));
                 }
                 Command::Observe {
@@ -263,7 +270,7 @@ impl Actor {
         self.last_history_ns = i64::MIN;
         self.setup
             .durable
-            .send_replace(link.map_or(0, |l| l.last_seq));
+            .send_replace(super::history::DurableSeq::of(link));
         let snapshot = self.localizer.snapshot(self.setup.clock.now_ns());
         let previous = self.pose_tx.send_replace(snapshot.clone());
         self.publish_events(&previous, &snapshot);

@@ -55,9 +55,29 @@ pub const CHANNEL_ROWS: usize = 65_536;
 /// Most rows kept for a retry after a failed write; older ones are dropped.
 const MAX_RETAINED: usize = 200_000;
 
-/// The highest observation sequence number of a robot whose effect is stored (its last pose's
-/// link state), updated by the writer after each batch.
-pub type Durable = Arc<watch::Sender<u64>>;
+/// The highest observation sequence number of a robot's current edge session whose effect is
+/// stored (its last pose's link state). A new session numbers its observations afresh, so the
+/// number belongs to its session: rows of an earlier session never move it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct DurableSeq {
+    /// The edge session (`Hello.session`) the number counts in.
+    pub session: u64,
+    /// Highest sequence number of that session whose effect is stored (0: none).
+    pub seq: u64,
+}
+
+impl DurableSeq {
+    /// Where a stored link state stands (nothing stored: session 0, nothing durable).
+    pub fn of(link: Option<&crate::store::LinkState>) -> Self {
+        link.map_or_else(Self::default, |l| Self {
+            session: l.session,
+            seq: l.last_seq,
+        })
+    }
+}
+
+/// A robot's [`DurableSeq`], updated by the writer after each batch.
+pub type Durable = Arc<watch::Sender<DurableSeq>>;
 
 /// What robot actors and the fleet send the writer.
 #[derive(Debug, Clone)]
@@ -170,9 +190,11 @@ async fn flush(store: &Store, pending: &mut Pending, metrics: &Metrics) {
                     continue;
                 }
                 if let (Some(d), Some(link)) = (durable, &pose.link) {
-                    d.send_if_modified(|seq| {
-                        let newer = link.last_seq > *seq;
-                        *seq = (*seq).max(link.last_seq);
+                    d.send_if_modified(|d| {
+                        let newer = link.session == d.session && link.last_seq > d.seq;
+                        if newer {
+                            d.seq = link.last_seq;
+                        }
                         newer
                     });
                 }
@@ -244,7 +266,8 @@ mod tests {
             ..HistoryConfig::default()
         };
         let writer = spawn(store.clone(), rx, config, Arc::new(Metrics::default()));
-        let (durable_tx, mut durable) = watch::channel(0u64);
+        let session = |seq: u64| DurableSeq { session: 5, seq };
+        let (durable_tx, mut durable) = watch::channel(session(0));
         let durable_tx = Arc::new(durable_tx);
         let row = |seq: u64| {
             let link = LinkState {
@@ -277,7 +300,7 @@ mod tests {
         tokio::time::sleep(Duration::from_millis(100)).await;
         assert_eq!(
             *durable.borrow(),
-            0,
+            session(0),
             "one row waits for its batch: not stored, not durable"
         );
         tx.send(row(9)).await.unwrap();
@@ -285,7 +308,7 @@ mod tests {
             .await
             .expect("the batch is written")
             .unwrap();
-        assert_eq!(*durable.borrow(), 9);
+        assert_eq!(*durable.borrow(), session(9));
         let stored = store.last_poses().await.unwrap();
         assert_eq!(
             stored[0].link.as_ref().unwrap().last_seq,

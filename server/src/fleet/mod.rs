@@ -57,7 +57,7 @@ pub struct RobotLink {
     pub connection: Arc<ConnectionCell>,
     /// The highest sequence number whose effect is stored: what the edge link acknowledges
     /// once the robot has a pose (see the proto's `Ack`).
-    pub durable: watch::Receiver<u64>,
+    pub durable: watch::Receiver<history::DurableSeq>,
 }
 
 struct RobotEntry {
@@ -316,11 +316,8 @@ impl Fleet {
             .get(&record.map_id)
             .ok_or_else(|| FleetError::UnknownMap(record.map_id.clone()))?
             .subscribe();
-        let stored_seq = restored
-            .as_ref()
-            .and_then(|p| p.link.as_ref())
-            .map_or(0, |l| l.last_seq);
-        let (durable_tx, durable) = watch::channel(stored_seq);
+        let stored = history::DurableSeq::of(restored.as_ref().and_then(|p| p.link.as_ref()));
+        let (durable_tx, durable) = watch::channel(stored);
         let (inbox, pose, task) = actor::spawn(actor::ActorSetup {
             robot_id: record.id.as_str().into(),
             map,

@@ -20,7 +20,7 @@ pub(super) type Outbound = mpsc::Sender<Result<pb::ServerMessage, Status>>;
 /// before the robot has a pose there is nothing to lose, and all of it.
 pub(super) fn ack_for(robot: &RobotLink, recorded: u64) -> u64 {
     if robot.pose.borrow().initialized {
-        recorded.min(*robot.durable.borrow())
+        recorded.min(robot.durable.borrow().seq)
     } else {
         recorded
     }
