@@ -13,6 +13,8 @@
 //! # client_cert = "robot.crt"      # mutual TLS: this robot's certificate and key (PEM)
 //! # client_key = "robot.key"
 //! # server_name = "fleet.example"  # the name in the server's certificate, if not the URL's host
+//! # keepalive_interval_s = 10.0    # HTTP/2 ping interval, s (0.1–600)
+//! # keepalive_timeout_s = 20.0     # a ping unanswered this long ends the stream: next address
 //!
 //! [camera]
 //! source = "images"                # "images" (a recording) or "v4l" (a live device)

@@ -1,11 +1,13 @@
 //! The edge link against fake servers that share one "database" (the highest stored sequence
 //! number): a server that refuses the robot with UNAVAILABLE (another holds its lease) hands it to
 //! the next address at once, and a server that dies under an open stream costs no back-off — the
-//! next server acknowledges the replayed observations within 3 s. The back-off is set to 30 s, so
-//! any wait would fail the tests.
+//! next server acknowledges the replayed observations within 3 s; a server that hangs behind a
+//! network that silently stops carrying anything (a frozen TCP relay) is given up when its HTTP/2
+//! ping goes unanswered, and the next server gets the replay. The back-off is set to 30 s, so any
+//! wait would fail the tests.
 
 use std::net::SocketAddr;
-use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -186,6 +188,101 @@ async fn a_killed_server_costs_no_back_off_and_the_next_gets_the_replay() {
     );
     assert_eq!(status.connects, 2);
     assert_eq!(*a.seen.lock().unwrap(), [1, 2]);
+    assert_eq!(
+        *b.seen.lock().unwrap(),
+        [3, 4],
+        "the replay starts after the last ack"
+    );
+    link.close(Duration::from_secs(1)).await;
+}
+
+/// A TCP relay to `upstream` that can be frozen: from then on it carries nothing either way and
+/// answers nothing, but keeps every connection open — a hung server, or a network that drops
+/// everything silently. Returns its address and the switch.
+fn freezable_relay(upstream: &str) -> (String, Arc<AtomicBool>) {
+    let (l, address) = listener();
+    let upstream = upstream.trim_start_matches("http://").to_owned();
+    let frozen = Arc::new(AtomicBool::new(false));
+    let switch = frozen.clone();
+    tokio::spawn(async move {
+        let l = tokio::net::TcpListener::from_std(l).unwrap();
+        while let Ok((down, _)) = l.accept().await {
+            let up = tokio::net::TcpStream::connect(&upstream).await.unwrap();
+            let (dr, dw) = down.into_split();
+            let (ur, uw) = up.into_split();
+            tokio::spawn(carry(dr, uw, frozen.clone()));
+            tokio::spawn(carry(ur, dw, frozen.clone()));
+        }
+    });
+    (address, switch)
+}
+
+/// Copies `from` to `to` until either closes; once `frozen`, holds both open and copies nothing.
+async fn carry(
+    mut from: tokio::net::tcp::OwnedReadHalf,
+    mut to: tokio::net::tcp::OwnedWriteHalf,
+    frozen: Arc<AtomicBool>,
+) {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut buf = vec![0u8; 16 * 1024];
+    loop {
+        let n = match from.read(&mut buf).await {
+            Ok(0) | Err(_) => return,
+            Ok(n) => n,
+        };
+        if frozen.load(Ordering::SeqCst) {
+            // Both halves stay open, in scope, for good.
+            std::future::pending::<()>().await;
+        }
+        if to.write_all(&buf[..n]).await.is_err() {
+            return;
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_server_that_hangs_is_given_up_at_its_unanswered_ping() {
+    let progress = Arc::new(AtomicU64::new(0));
+    let a = Fake {
+        progress: progress.clone(),
+        ..Default::default()
+    };
+    let b = Fake {
+        progress,
+        ..Default::default()
+    };
+    let (a_addr, frozen) = freezable_relay(&spawn(a.clone()));
+    let b_addr = spawn(b.clone());
+    let mut c = config([&a_addr, &b_addr]);
+    c.keepalive_interval = Duration::from_millis(200);
+    c.keepalive_timeout = Duration::from_millis(500);
+    let link = EdgeLink::spawn(c);
+    for seq in 1..=2 {
+        link.send(observation(seq)).await.unwrap();
+    }
+    assert!(link.wait_acked(2, Duration::from_secs(3)).await);
+    // Longer than failover::STABLE_STREAM, so the move costs no back-off.
+    tokio::time::sleep(Duration::from_millis(1200)).await;
+    frozen.store(true, Ordering::SeqCst);
+    for seq in 3..=4 {
+        link.send(observation(seq)).await.unwrap();
+    }
+    assert!(
+        link.wait_acked(4, Duration::from_secs(5)).await,
+        "still waiting on the hung server: {:?}",
+        link.status.borrow()
+    );
+    let status = link.status.borrow().clone();
+    assert_eq!(
+        status.server.as_deref(),
+        Some(b_addr.as_str()),
+        "{status:?}"
+    );
+    assert_eq!(
+        *a.seen.lock().unwrap(),
+        [1, 2],
+        "the hung server saw no more"
+    );
     assert_eq!(
         *b.seen.lock().unwrap(),
         [3, 4],

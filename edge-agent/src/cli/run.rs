@@ -186,6 +186,10 @@ pub async fn run_robot_until(
     // A live camera stamps frames with the host clock, so the hello carries it; a recording's
     // stamps are its own.
     link_config.stamp_hello = config.camera.source == "v4l";
+    (
+        link_config.keepalive_interval,
+        link_config.keepalive_timeout,
+    ) = config.server.keepalive();
     let link = EdgeLink::spawn(link_config);
     let mut summary = RunSummary::default();
     // A recording is paced by its time stamps; a live camera paces itself.

@@ -32,7 +32,18 @@ pub struct ServerConfig {
     /// The name in the servers' certificates, when it is not the address's host (one name for
     /// every address of `urls`).
     pub server_name: Option<String>,
+    /// Seconds between HTTP/2 pings on the stream (default [`KEEPALIVE_INTERVAL_S`]): a server
+    /// that hangs, or a network that drops everything silently, is noticed by an unanswered ping.
+    pub keepalive_interval_s: Option<f64>,
+    /// Seconds a ping may go unanswered before the stream is given up and the link moves to the
+    /// next address (default [`KEEPALIVE_TIMEOUT_S`]).
+    pub keepalive_timeout_s: Option<f64>,
 }
+
+/// Default `server.keepalive_interval_s`.
+pub const KEEPALIVE_INTERVAL_S: f64 = 10.0;
+/// Default `server.keepalive_timeout_s`.
+pub const KEEPALIVE_TIMEOUT_S: f64 = 20.0;
 
 impl ServerConfig {
     /// A section with one address (`url`) and no token or TLS, for tests and tools.
@@ -46,7 +57,18 @@ impl ServerConfig {
             client_cert: None,
             client_key: None,
             server_name: None,
+            keepalive_interval_s: None,
+            keepalive_timeout_s: None,
         }
+    }
+
+    /// The HTTP/2 ping interval and the time a ping may go unanswered (the defaults where unset).
+    pub fn keepalive(&self) -> (std::time::Duration, std::time::Duration) {
+        let secs = std::time::Duration::from_secs_f64;
+        (
+            secs(self.keepalive_interval_s.unwrap_or(KEEPALIVE_INTERVAL_S)),
+            secs(self.keepalive_timeout_s.unwrap_or(KEEPALIVE_TIMEOUT_S)),
+        )
     }
 
     /// The gRPC addresses in the order the link tries them: `url` alone, or `urls`.
@@ -90,6 +112,17 @@ impl ServerConfig {
                 );
             }
             (Some(_), None) => {}
+        }
+        for (field, value) in [
+            ("server.keepalive_interval_s", self.keepalive_interval_s),
+            ("server.keepalive_timeout_s", self.keepalive_timeout_s),
+        ] {
+            if let Some(v) = value {
+                anyhow::ensure!(
+                    (0.1..=600.0).contains(&v),
+                    "{field}: must be in 0.1..=600 seconds, got {v}"
+                );
+            }
         }
         let addresses = self.addresses();
         for (i, address) in addresses.iter().enumerate() {
@@ -203,6 +236,28 @@ mod tests {
             let err = error(&body);
             assert!(
                 err.starts_with(field) && err.contains(rule),
+                "{body}: {err}"
+            );
+        }
+    }
+
+    #[test]
+    fn keepalive_defaults_and_limits() {
+        let s = server("url = \"http://a:1\"").unwrap();
+        let secs = std::time::Duration::from_secs_f64;
+        assert_eq!(s.keepalive(), (secs(10.0), secs(20.0)));
+        let s = server("url = \"http://a:1\"\nkeepalive_interval_s = 2.5\nkeepalive_timeout_s = 4")
+            .unwrap();
+        s.validate().unwrap();
+        assert_eq!(s.keepalive(), (secs(2.5), secs(4.0)));
+        for (body, field) in [
+            ("keepalive_interval_s = 0.0", "server.keepalive_interval_s"),
+            ("keepalive_timeout_s = 601", "server.keepalive_timeout_s"),
+            ("keepalive_timeout_s = nan", "server.keepalive_timeout_s"),
+        ] {
+            let err = error(&format!("url = \"http://a:1\"\n{body}"));
+            assert!(
+                err.starts_with(field) && err.contains("0.1..=600"),
                 "{body}: {err}"
             );
         }

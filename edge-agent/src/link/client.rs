@@ -44,11 +44,17 @@ pub struct LinkConfig {
     /// estimate this edge's clock offset (true for robots whose capture times are the host
     /// clock; simulations and fast replays leave it off).
     pub stamp_hello: bool,
+    /// Time between HTTP/2 pings on the connection, open stream or not.
+    pub keepalive_interval: Duration,
+    /// How long a ping may go unanswered before the connection, and its stream, is given up: a
+    /// server that hangs or a network that drops everything silently ends the stream here, and
+    /// the link moves to the next address.
+    pub keepalive_timeout: Duration,
 }
 
 impl LinkConfig {
     /// Settings for one server with the defaults: 4 MiB buffer, back-off 0.2 s
-    /// doubling up to 10 s.
+    /// doubling up to 10 s, a ping every 10 s that must be answered within 20 s.
     pub fn new(server: impl Into<String>, token: impl Into<String>, hello: pb::Hello) -> Self {
         Self::with_servers([server], token, hello)
     }
@@ -70,6 +76,8 @@ impl LinkConfig {
             seed: 1,
             tls: None,
             stamp_hello: false,
+            keepalive_interval: Duration::from_secs(10),
+            keepalive_timeout: Duration::from_secs(20),
         }
     }
 }
@@ -267,7 +275,11 @@ impl Task {
         self.publish();
         let mut endpoint = tonic::transport::Endpoint::from_shared(address.clone())
             .map_err(|e| Status::invalid_argument(format!("server address: {e}")))?
-            .connect_timeout(Duration::from_secs(5));
+            .connect_timeout(Duration::from_secs(5))
+            .http2_keep_alive_interval(self.config.keepalive_interval)
+            .keep_alive_timeout(self.config.keepalive_timeout)
+            .keep_alive_while_idle(true)
+            .tcp_keepalive(Some(self.config.keepalive_interval));
         if let Some(tls) = &self.config.tls {
             endpoint = endpoint
                 .tls_config(tls.client_config())
