@@ -13,16 +13,30 @@ use crate::store::{ApiKeyRecord, Role};
 #[derive(Debug, Default)]
 pub struct KeyCache {
     by_hash: RwLock<HashMap<String, (String, Role)>>,
+    /// The (id, hash) pairs it was loaded with, where following the database starts from.
+    loaded: Vec<(String, String)>,
 }
 
 impl KeyCache {
     /// A cache holding `keys`.
     pub fn new(keys: &[ApiKeyRecord]) -> Self {
-        let cache = Self::default();
+        let cache = Self {
+            loaded: keys
+                .iter()
+                .map(|k| (k.id.clone(), k.key_hash.clone()))
+                .collect(),
+            ..Self::default()
+        };
         for k in keys {
             cache.insert(k);
         }
         cache
+    }
+
+    /// The (id, hash) pairs of the keys it was loaded with: a key of them that is gone from the
+    /// database when another server is first followed was deleted there meanwhile.
+    pub fn loaded(&self) -> &[(String, String)] {
+        &self.loaded
     }
 
     /// Adds a key.

@@ -349,7 +349,7 @@ impl Cluster {
             }
             let mut tick = tokio::time::interval(cluster.sync_every);
             tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-            let mut state = sync::Seen::default();
+            let mut state = sync::Seen::starting_from(&caches);
             loop {
                 tick.tick().await;
                 if let Err(e) = sync::run(&cluster, &caches, &mut state).await {

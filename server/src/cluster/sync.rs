@@ -32,11 +32,24 @@ pub struct Seen {
     surveys: HashSet<(String, String)>,
     /// Surveys being solved whose frames this server has stored.
     flushed: HashSet<String>,
+    /// Map versions that do not build an index here (warned of once).
+    unbuildable: HashSet<(String, i64)>,
+}
+
+impl Seen {
+    /// Where following starts: the API keys the cache was loaded with (so a key deleted on
+    /// another server between the load and the first pass is removed here too).
+    pub fn starting_from(caches: &Caches) -> Self {
+        Self {
+            keys: caches.keys.loaded().to_vec(),
+            ..Self::default()
+        }
+    }
 }
 
 /// One pass.
 pub async fn run(cluster: &Cluster, caches: &Caches, seen: &mut Seen) -> anyhow::Result<()> {
-    let live = maps(cluster).await.context("maps")?;
+    let live = maps(cluster, seen).await.context("maps")?;
     robots(cluster).await.context("robots")?;
     for gone in live {
         if cluster
@@ -58,7 +71,7 @@ pub async fn run(cluster: &Cluster, caches: &Caches, seen: &mut Seen) -> anyhow:
 
 /// Loads the maps whose version differs from the loaded one; returns the loaded maps that are
 /// no longer in the database (removed once no robot is on them).
-async fn maps(cluster: &Cluster) -> anyhow::Result<Vec<String>> {
+async fn maps(cluster: &Cluster, seen: &mut Seen) -> anyhow::Result<Vec<String>> {
     // What is loaded is read before the database: a map created here meanwhile (stored, then
     // loaded) is then in the database's answer, never taken for one deleted elsewhere.
     let loaded: HashMap<String, i64> = cluster
@@ -77,8 +90,17 @@ async fn maps(cluster: &Cluster) -> anyhow::Result<Vec<String>> {
         let Some(rec) = cluster.store.get_map(id).await? else {
             continue;
         };
-        let snapshot = MapSnapshot::build(&rec.doc, rec.version)
-            .with_context(|| format!("map `{id}` does not build an index"))?;
+        // One map this build cannot index (e.g. stored by a newer server during an upgrade) must
+        // not stop the rest of the pass: keys, robots and poses still follow.
+        let snapshot = match MapSnapshot::build(&rec.doc, rec.version) {
+            Ok(s) => s,
+            Err(e) => {
+                if seen.unbuildable.insert((id.clone(), rec.version)) {
+                    tracing::warn!(map = %id, version = rec.version, error = %e, "map changed on another server does not build an index here; keeping the loaded one");
+                }
+                continue;
+            }
+        };
         // Never back: an edit made here while this pass read may have loaded a newer one.
         if cluster
             .fleet
