@@ -19,7 +19,8 @@ mod heartbeat;
 mod surveys;
 mod sync;
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -105,8 +106,12 @@ pub struct Cluster {
     me: ServerRecord,
     ttl_ns: i64,
     sync_every: Duration,
-    /// Open streams per robot on this server; a robot's lease is held while its count is > 0.
-    streams: Mutex<HashMap<String, usize>>,
+    /// The claims of the open streams per robot on this server (never an empty set); a robot's
+    /// lease is held while it has one. A lost lease clears the robot's claims, so a stream of
+    /// it that ends later cannot take a newer stream's claim with it.
+    streams: Mutex<HashMap<String, HashSet<u64>>>,
+    /// The next claim's number.
+    next_claim: AtomicU64,
     /// Taken by every change of this server's leases (claims, releases, the heartbeat), so none
     /// of them acts on what another is halfway through.
     claims: tokio::sync::Mutex<()>,
@@ -157,6 +162,7 @@ impl Cluster {
             sync_every: Duration::from_millis(config.sync_interval_ms),
             me,
             streams: Mutex::default(),
+            next_claim: AtomicU64::new(1),
             claims: tokio::sync::Mutex::new(()),
             owners: Mutex::default(),
             liveness: tokio::sync::Mutex::new(liveness),
@@ -170,15 +176,18 @@ impl Cluster {
 
     /// Takes `robot`'s lease for a stream opening on this server. When this server takes it
     /// from another (or afresh), the robot's actor first continues from its last durable state
-    /// in the database. Every successful claim must be followed by [`Cluster::stream_ended`].
-    pub async fn claim(&self, robot: &RobotLink) -> Result<(), ClaimError> {
+    /// in the database. Returns the stream's claim, which must be given back with
+    /// [`Cluster::stream_ended`].
+    pub async fn claim(&self, robot: &RobotLink) -> Result<u64, ClaimError> {
         let id = robot.record.id.as_str();
         let _claims = self.claims.lock().await;
-        let result = self.take(robot).await;
-        if result.is_ok() {
-            *lock(&self.streams).entry(id.to_owned()).or_default() += 1;
-        }
-        result
+        self.take(robot).await?;
+        let claim = self.next_claim.fetch_add(1, Ordering::Relaxed);
+        lock(&self.streams)
+            .entry(id.to_owned())
+            .or_default()
+            .insert(claim);
+        Ok(claim)
     }
 
     /// Makes this server the robot's last lease holder for an operator's pose while no stream
@@ -282,10 +291,11 @@ impl Cluster {
         }
     }
 
-    /// A stream of `robot_id` claimed with [`Cluster::claim`] ended; the last one releases the
-    /// lease (in the background), so another server may take the robot at once.
-    pub fn stream_ended(self: &Arc<Self>, robot_id: &str) {
-        if !self.forget_stream(robot_id) {
+    /// A stream of `robot_id` whose [`Cluster::claim`] was `claim` ended; the last one releases
+    /// the lease (in the background), so another server may take the robot at once. A claim the
+    /// heartbeat cleared (the lease was lost meanwhile) releases nothing.
+    pub fn stream_ended(self: &Arc<Self>, robot_id: &str, claim: u64) {
+        if !self.forget_stream(robot_id, claim) {
             return;
         }
         let cluster = self.clone();
@@ -311,20 +321,10 @@ impl Cluster {
         });
     }
 
-    /// Counts one stream of `robot_id` less; whether it was the last.
-    fn forget_stream(&self, robot_id: &str) -> bool {
-        let mut streams = lock(&self.streams);
-        match streams.get_mut(robot_id) {
-            Some(n) if *n > 1 => {
-                *n -= 1;
-                false
-            }
-            Some(_) => {
-                streams.remove(robot_id);
-                true
-            }
-            None => false,
-        }
+    /// Gives back `claim` of `robot_id`; whether it was the robot's last (a claim already
+    /// cleared is not).
+    fn forget_stream(&self, robot_id: &str, claim: u64) -> bool {
+        give_back(&mut lock(&self.streams), robot_id, claim)
     }
 
     /// Runs the heartbeat (every fifth of the lease time) and, on PostgreSQL, the following of
@@ -399,6 +399,23 @@ impl Drop for AbortOnDrop {
     }
 }
 
+/// Removes `claim` from `robot_id`'s claims in `streams` (dropping the robot once it has none);
+/// whether that was its last claim. A claim not there (cleared when the lease was lost) changes
+/// nothing.
+fn give_back(streams: &mut HashMap<String, HashSet<u64>>, robot_id: &str, claim: u64) -> bool {
+    let Some(claims) = streams.get_mut(robot_id) else {
+        return false;
+    };
+    if !claims.remove(&claim) {
+        return false;
+    }
+    if claims.is_empty() {
+        streams.remove(robot_id);
+        return true;
+    }
+    false
+}
+
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
@@ -451,6 +468,29 @@ mod tests {
             let e = config.validate().unwrap_err();
             assert!(e.starts_with(field), "{e}");
         }
+    }
+
+    /// Two streams of one robot: the lease goes with the last. A stream whose claim the
+    /// heartbeat cleared (the lease was lost) and that ends after a new stream claimed the robot
+    /// again takes nothing of the new claim.
+    #[test]
+    fn a_claim_given_back_late_leaves_a_newer_claim_alone() {
+        let mut streams: HashMap<String, HashSet<u64>> = HashMap::new();
+        streams.entry("rb".into()).or_default().extend([1, 2]);
+        assert!(!give_back(&mut streams, "rb", 1), "stream 2 still holds it");
+        assert!(give_back(&mut streams, "rb", 2), "the last stream releases");
+        assert!(streams.is_empty());
+
+        streams.entry("rb".into()).or_default().insert(3);
+        streams.remove("rb"); // the heartbeat: lease lost
+        streams.entry("rb".into()).or_default().insert(4); // a new stream claims it again
+        assert!(
+            !give_back(&mut streams, "rb", 3),
+            "the old stream releases nothing"
+        );
+        assert_eq!(streams["rb"], HashSet::from([4]));
+        assert!(!give_back(&mut streams, "other", 4));
+        assert!(give_back(&mut streams, "rb", 4));
     }
 
     #[test]

@@ -17,9 +17,10 @@ impl EdgeLinkService {
             return Ok(None);
         };
         match cluster.claim(robot).await {
-            Ok(()) => Ok(Some(LeaseGuard {
+            Ok(claim) => Ok(Some(LeaseGuard {
                 cluster: cluster.clone(),
                 robot: robot.record.id.clone(),
+                claim,
             })),
             Err(e) => {
                 tracing::info!(robot = %robot.record.id, error = %e, "edge link refused: no lease");
@@ -33,10 +34,12 @@ impl EdgeLinkService {
 pub(super) struct LeaseGuard {
     cluster: Arc<Cluster>,
     robot: String,
+    /// The stream's claim (see [`Cluster::claim`]).
+    claim: u64,
 }
 
 impl Drop for LeaseGuard {
     fn drop(&mut self) {
-        self.cluster.stream_ended(&self.robot);
+        self.cluster.stream_ended(&self.robot, self.claim);
     }
 }
