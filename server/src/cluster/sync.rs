@@ -219,15 +219,21 @@ async fn surveys(cluster: &Cluster, seen: &mut Seen) -> anyhow::Result<()> {
     // A survey being solved (on any server) is recorded nowhere: once this server's frames of it
     // are stored, the solving server may read them.
     let solving: HashSet<String> = cluster.store.solving_surveys().await?.into_iter().collect();
+    let mut flushed: HashSet<String> = seen.flushed.intersection(&solving).cloned().collect();
     for id in solving.difference(&seen.flushed) {
         recorder.end(id);
-        recorder.flush().await;
+        if !recorder.flush().await {
+            // Not noted: the solving server waits for this server's frames, the next pass retries.
+            tracing::warn!(survey = %id, "survey frames not all stored yet; the next pass tries again");
+            continue;
+        }
         cluster
             .store
             .note_survey_flushed(id, &cluster.me.id)
             .await?;
+        flushed.insert(id.clone());
     }
-    seen.flushed = solving;
+    seen.flushed = flushed;
     Ok(())
 }
 

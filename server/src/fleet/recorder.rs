@@ -25,8 +25,8 @@ const FLUSH_EVERY: Duration = Duration::from_millis(250);
 enum Item {
     /// A frame of a survey.
     Frame(String, SurveyFrameRow),
-    /// Store what came before, then answer.
-    Flush(tokio::sync::oneshot::Sender<()>),
+    /// Store what came before, then answer whether all of it is stored.
+    Flush(tokio::sync::oneshot::Sender<bool>),
 }
 
 /// The surveys recording, and those that never record again (being solved or solved).
@@ -106,16 +106,18 @@ impl SurveyRecorder {
         open.by_map.get(map).cloned()
     }
 
-    /// Waits until every frame handed over before the call is stored (before a survey is solved).
-    pub async fn flush(&self) {
+    /// Waits until every frame handed over before the call is stored (before a survey is
+    /// solved); false when some could not be written (they are kept and tried again).
+    pub async fn flush(&self) -> bool {
         let Some(tx) = &self.tx else {
-            return;
+            return true;
         };
         let (done, wait) = tokio::sync::oneshot::channel();
-        if tx.send(Item::Flush(done)).await.is_ok() {
-            // The writer ended (shutdown) when the answer never comes: nothing more is stored.
-            let _ = wait.await;
+        if tx.send(Item::Flush(done)).await.is_err() {
+            return true;
         }
+        // The writer ended (shutdown) when the answer never comes: it stored what it could.
+        wait.await.unwrap_or(true)
     }
 
     /// Keeps `obs` of `robot` (camera at `camera`, base frame) when a survey of `map` is open.
@@ -169,12 +171,13 @@ async fn write(store: Store, mut rx: mpsc::Receiver<Item>, stop: Arc<tokio::sync
             item = rx.recv() => match item {
                 Some(Item::Frame(survey, row)) => pending.entry(survey).or_default().push(row),
                 Some(Item::Flush(done)) => {
-                    flush(&store, &mut pending).await;
-                    let _ = done.send(());
+                    let _ = done.send(flush(&store, &mut pending).await);
                 }
                 None => break,
             },
-            _ = tick.tick() => flush(&store, &mut pending).await,
+            _ = tick.tick() => {
+                flush(&store, &mut pending).await;
+            }
             () = stop.notified() => break,
         }
     }
@@ -182,26 +185,71 @@ async fn write(store: Store, mut rx: mpsc::Receiver<Item>, stop: Arc<tokio::sync
         match item {
             Item::Frame(survey, row) => pending.entry(survey).or_default().push(row),
             Item::Flush(done) => {
-                flush(&store, &mut pending).await;
-                let _ = done.send(());
+                let _ = done.send(flush(&store, &mut pending).await);
             }
         }
     }
     flush(&store, &mut pending).await;
 }
 
-async fn flush(store: &Store, pending: &mut HashMap<String, Vec<SurveyFrameRow>>) {
-    for (survey, rows) in pending.drain() {
-        if let Err(e) = store.add_survey_frames(&survey, &rows).await {
-            // A survey deleted meanwhile fails its foreign key; its frames are not wanted.
-            tracing::warn!(survey = %survey, frames = rows.len(), error = %e, "survey frames not stored");
+/// Most frames kept per survey for a retry after failed writes; older ones are dropped.
+const MAX_RETAINED: usize = 100_000;
+
+/// Writes every survey's pending frames; whether all were stored. Frames whose write failed stay
+/// pending for the next flush (the newest [`MAX_RETAINED`] per survey), except those of a survey
+/// deleted meanwhile (its foreign key fails), which are not wanted.
+async fn flush(store: &Store, pending: &mut HashMap<String, Vec<SurveyFrameRow>>) -> bool {
+    let mut all = true;
+    let mut kept = HashMap::new();
+    for (survey, mut rows) in pending.drain() {
+        let Err(e) = store.add_survey_frames(&survey, &rows).await else {
+            continue;
+        };
+        let gone = e
+            .as_database_error()
+            .is_some_and(|d| d.is_foreign_key_violation());
+        if gone {
+            tracing::warn!(survey = %survey, frames = rows.len(), "survey frames not stored: the survey is gone");
+            continue;
         }
+        all = false;
+        if rows.len() > MAX_RETAINED {
+            let drop = rows.len() - MAX_RETAINED;
+            rows.drain(..drop);
+            tracing::warn!(survey = %survey, dropped = drop, "survey frame backlog too long; oldest frames dropped");
+        }
+        tracing::warn!(survey = %survey, frames = rows.len(), error = %e, "survey frames not stored; kept for the next try");
+        kept.insert(survey, rows);
     }
+    *pending = kept;
+    all
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Frames whose write fails stay pending for the next flush and the flush says so; the
+    /// frames of a survey that is gone (its foreign key fails) are dropped.
+    #[tokio::test]
+    async fn frames_that_fail_to_write_are_kept_and_those_of_a_gone_survey_are_not() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join("r.db")).await.unwrap();
+        let row = SurveyFrameRow {
+            robot_id: "rb".into(),
+            capture_ns: 1,
+            odom: [0.0; 3],
+            camera: [0.0; 3],
+            leds: vec![("red".into(), 0.0, 0.0, 1.0, 0.01)],
+        };
+        let mut pending = HashMap::from([("gone".to_owned(), vec![row.clone()])]);
+        assert!(flush(&store, &mut pending).await, "nothing left to store");
+        assert!(pending.is_empty(), "a gone survey's frames are not kept");
+        store.close().await;
+        pending.insert("s-1".into(), vec![row.clone(), row]);
+        assert!(!flush(&store, &mut pending).await, "the database is closed");
+        assert_eq!(pending["s-1"].len(), 2, "kept for the next try");
+    }
 
     #[test]
     fn a_survey_ended_by_its_solve_is_never_opened_again() {

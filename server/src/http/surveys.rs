@@ -306,7 +306,11 @@ async fn stop_recording(state: &AppState, r: &SurveyRecord) -> Result<(), ApiErr
             tracing::warn!(survey = %r.id, servers = ?missing, "solving without the frames these servers may still hold: they did not answer in time");
         }
     }
-    state.fleet.surveys().flush().await;
+    if !state.fleet.surveys().flush().await {
+        return Err(ApiError::StorageUnavailable(
+            "this server's survey frames could not be stored yet; solve again".into(),
+        ));
+    }
     Ok(())
 }
 
