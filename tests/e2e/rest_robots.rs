@@ -53,6 +53,35 @@ async fn robots_are_registered_listed_and_deleted() {
     app.stop().await;
 }
 
+/// An operator's pose is in the database when its answer comes (the next server to take the
+/// robot continues from it), not a history flush later; and it leaves no lease behind.
+#[tokio::test]
+async fn an_operators_pose_is_stored_before_it_is_answered() {
+    let (db, _dir) = crate::harness::fresh_db().await;
+    let app = crate::harness::spawn_app_at(&db).await;
+    app.create_demo_map("hall").await;
+    app.register("rb-1", "hall").await;
+    let (status, pose) = app
+        .post(
+            "/v1/robots/rb-1/pose",
+            &json!({ "x": 2.25, "y": 1.5, "theta": 0.5 }),
+        )
+        .await;
+    assert_eq!(status, StatusCode::OK, "{pose}");
+    let store = asterism_server::store::Store::open(&db).await.unwrap();
+    let stored = store.last_pose("rb-1").await.unwrap();
+    let leases = store.leases().await.unwrap();
+    store.close().await;
+    let stored = stored.expect("the operator's pose is stored");
+    assert_eq!((stored.x, stored.y, stored.theta), (2.25, 1.5, 0.5));
+    let now = asterism_server::store::now_ns();
+    assert!(
+        leases.iter().all(|l| l.expires_ns <= now),
+        "no lease held for a robot that streams nowhere: {leases:?}"
+    );
+    app.stop().await;
+}
+
 #[tokio::test]
 async fn an_operator_sets_the_initial_pose() {
     let app = spawn_app().await;

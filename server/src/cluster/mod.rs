@@ -193,14 +193,24 @@ impl Cluster {
     /// Makes this server the robot's last lease holder for an operator's pose while no stream
     /// of it is open anywhere (so the pose it stores is not refused by the fence and the next
     /// server to take the robot continues from it); `Held` while another live server streams it.
+    /// The lease is held until [`Cluster::pose_stored`], so no other server takes the robot
+    /// before the pose is in the database.
     pub async fn claim_for_pose(&self, robot: &RobotLink) -> Result<(), ClaimError> {
-        let id = robot.record.id.as_str();
         let _claims = self.claims.lock().await;
-        self.take(robot).await?;
-        if !lock(&self.streams).contains_key(id) {
-            self.store.release_lease(id, &self.me.id).await?;
+        self.take(robot).await
+    }
+
+    /// The operator's pose of [`Cluster::claim_for_pose`] is stored (or given up): the lease
+    /// goes unless a stream of the robot opened here meanwhile (a lease left held lapses, and
+    /// the heartbeat releases it).
+    pub async fn pose_stored(&self, robot_id: &str) {
+        let _claims = self.claims.lock().await;
+        if lock(&self.streams).contains_key(robot_id) {
+            return;
         }
-        Ok(())
+        if let Err(e) = self.store.release_lease(robot_id, &self.me.id).await {
+            tracing::warn!(robot = %robot_id, error = %e, "robot lease not released after an operator's pose; the next heartbeat releases it");
+        }
     }
 
     /// Asks for the lease; frees a dead holder's leases once and asks again.

@@ -80,7 +80,7 @@ impl DurableSeq {
 pub type Durable = Arc<watch::Sender<DurableSeq>>;
 
 /// What robot actors and the fleet send the writer.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub enum PoseRow {
     /// Append this pose to the history and keep it as the robot's last pose; once written, the
     /// robot's durable sequence number moves to the one its link state records.
@@ -88,6 +88,9 @@ pub enum PoseRow {
     /// The robot was deleted: drop its pending rows, so a robot registered
     /// again under the same id does not inherit them.
     Forget(String),
+    /// Write everything handed over before, then answer whether all of it is stored (an
+    /// operator's pose is durable before its lease is let go).
+    Flush(tokio::sync::oneshot::Sender<bool>),
 }
 
 /// Starts the writer; it runs until every sender of `rx` is dropped, then
@@ -126,6 +129,10 @@ async fn run(
     loop {
         tokio::select! {
             row = rx.recv() => match row {
+                Some(PoseRow::Flush(done)) => {
+                    flush(&store, &mut pending, &metrics).await;
+                    let _ = done.send(pending.history.is_empty() && pending.latest.is_empty());
+                }
                 Some(row) => {
                     add(&mut pending, row);
                     if pending.history.len() >= batch && pending.failures == 0 {
@@ -159,6 +166,10 @@ fn add(pending: &mut Pending, row: PoseRow) {
         PoseRow::Forget(id) => {
             pending.history.retain(|p| p.robot_id != id);
             pending.latest.remove(&id);
+        }
+        // Answered by the writer's loop; one met anywhere else finds nothing more to wait for.
+        PoseRow::Flush(done) => {
+            let _ = done.send(true);
         }
     }
 }

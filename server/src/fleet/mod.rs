@@ -385,6 +385,24 @@ impl Fleet {
         }
     }
 
+    /// Waits until every pose row handed to the history writer before the call is stored;
+    /// false when some could not be written yet (the writer keeps them and tries again).
+    pub async fn flush_history(&self) -> bool {
+        let history = self
+            .history
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone();
+        let Some(tx) = history else {
+            return true;
+        };
+        let (done, stored) = tokio::sync::oneshot::channel();
+        if tx.send(PoseRow::Flush(done)).await.is_err() {
+            return true;
+        }
+        stored.await.unwrap_or(true)
+    }
+
     /// The robot with this id.
     pub fn robot(&self, id: &str) -> Option<RobotLink> {
         self.read().robots.get(id).map(|e| e.link.clone())

@@ -264,6 +264,30 @@ async fn remove(
     Ok(StatusCode::NO_CONTENT)
 }
 
+/// Sets the robot's pose in its actor and waits until the row it writes is stored, so the next
+/// server to take the robot continues from it. A pose applied but not yet stored (the database
+/// failing) is answered all the same: the writer keeps the row and tries again.
+async fn set_pose_durably(
+    state: &AppState,
+    link: &crate::fleet::RobotLink,
+    pose: Pose2,
+    cov: nalgebra::Matrix3<f64>,
+) -> Result<crate::fleet::PoseSnapshot, ApiError> {
+    let (reply, answer) = oneshot::channel();
+    link.inbox
+        .send(Command::SetPose { pose, cov, reply })
+        .await
+        .map_err(|_| ApiError::Unavailable("robot is being removed".into()))?;
+    let snapshot = answer
+        .await
+        .map_err(|_| ApiError::Unavailable("robot actor stopped".into()))?
+        .map_err(|why| ApiError::field("covariance", why))?;
+    if !state.fleet.flush_history().await {
+        tracing::warn!(robot = %link.record.id, "operator's pose applied but not stored yet; the history writer retries");
+    }
+    Ok(snapshot)
+}
+
 /// A robot's latest pose.
 #[utoipa::path(get, path = "/robots/{id}/pose", tag = "robots", operation_id = "get_pose",
     params(("id" = String, Path, description = "Robot id")),
@@ -357,16 +381,9 @@ async fn set_pose(
         }
         Err(crate::cluster::ClaimError::Db(e)) => return Err(e.into()),
     }
-    let (reply, answer) = oneshot::channel();
-    let pose = Pose2::new(p.x, p.y, p.theta);
-    link.inbox
-        .send(Command::SetPose { pose, cov, reply })
-        .await
-        .map_err(|_| ApiError::Unavailable("robot is being removed".into()))?;
-    let snapshot = answer
-        .await
-        .map_err(|_| ApiError::Unavailable("robot actor stopped".into()))?
-        .map_err(|why| ApiError::field("covariance", why))?;
+    let snapshot = set_pose_durably(&state, &link, Pose2::new(p.x, p.y, p.theta), cov).await;
+    state.cluster.pose_stored(&id).await;
+    let snapshot = snapshot?;
     let now = state.fleet.clock().now_ns();
     Ok(Json(PoseView::new(
         &id,
