@@ -108,6 +108,20 @@ fn spawn_killable(fake: Fake) -> (String, tokio::runtime::Runtime) {
     (address, rt)
 }
 
+/// Two fake servers that acknowledge everything and share one "database".
+fn two_sharing_a_database() -> (Fake, Fake) {
+    let progress = Arc::new(AtomicU64::new(0));
+    let a = Fake {
+        progress: progress.clone(),
+        ..Default::default()
+    };
+    let b = Fake {
+        progress,
+        ..Default::default()
+    };
+    (a, b)
+}
+
 fn config(servers: [&str; 2]) -> LinkConfig {
     let hello = pb::Hello {
         robot_id: "r".into(),
@@ -153,15 +167,7 @@ async fn a_server_that_refuses_the_lease_hands_the_robot_to_the_next_at_once() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_killed_server_costs_no_back_off_and_the_next_gets_the_replay() {
-    let progress = Arc::new(AtomicU64::new(0));
-    let a = Fake {
-        progress: progress.clone(),
-        ..Default::default()
-    };
-    let b = Fake {
-        progress,
-        ..Default::default()
-    };
+    let (a, b) = two_sharing_a_database();
     let (a_addr, a_runtime) = spawn_killable(a.clone());
     let b_addr = spawn(b.clone());
     let link = EdgeLink::spawn(config([&a_addr, &b_addr]));
@@ -242,15 +248,7 @@ async fn carry(
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_server_that_hangs_is_given_up_at_its_unanswered_ping() {
-    let progress = Arc::new(AtomicU64::new(0));
-    let a = Fake {
-        progress: progress.clone(),
-        ..Default::default()
-    };
-    let b = Fake {
-        progress,
-        ..Default::default()
-    };
+    let (a, b) = two_sharing_a_database();
     let (a_addr, frozen) = freezable_relay(&spawn(a.clone()));
     let b_addr = spawn(b.clone());
     let mut c = config([&a_addr, &b_addr]);

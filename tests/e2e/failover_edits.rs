@@ -13,7 +13,7 @@ use reqwest::{Method, StatusCode};
 use serde_json::{Value, json};
 
 use crate::harness::{TestApp, pose_of, spawn_app_at};
-use crate::rest_places::train_rooms;
+use crate::rest_places::{create_rooms, train_rooms};
 
 /// What the issue allows for an edit to reach the other servers.
 const WITHIN: Duration = Duration::from_secs(1);
@@ -214,14 +214,8 @@ async fn api_keys(first: &TestApp, second: &TestApp) {
 /// Three rooms trained through the first; the second builds their place model; a room deleted
 /// through the first leaves the second's model.
 async fn places(first: &TestApp, second: &TestApp) {
-    let rooms = ["robot-lab", "north-lab", "lobby"];
-    for id in rooms {
-        let (s, b) = first
-            .post("/v1/maps/hall/places", &json!({"id": id, "name": id}))
-            .await;
-        assert_eq!(s, StatusCode::CREATED, "{b}");
-    }
-    train_rooms(first, "hall", &rooms).await;
+    create_rooms(first, "hall").await;
+    train_rooms(first, "hall", &["robot-lab", "north-lab", "lobby"]).await;
     let model_places = || async {
         let (s, v): (StatusCode, Value) =
             second.get("/v1/maps/hall/places/model?vocabulary=v1").await;

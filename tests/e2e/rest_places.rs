@@ -29,6 +29,24 @@ fn field_of(status: StatusCode, body: &Value) -> String {
         .to_owned()
 }
 
+/// Creates the three rooms the places tests train on map `map`: `robot-lab` (Robot Lab),
+/// `north-lab` (North Lab) and `lobby` (Lobby).
+pub(crate) async fn create_rooms(app: &crate::harness::TestApp, map: &str) {
+    for (id, name) in [
+        ("robot-lab", "Robot Lab"),
+        ("north-lab", "North Lab"),
+        ("lobby", "Lobby"),
+    ] {
+        let (s, b) = app
+            .post(
+                &format!("/v1/maps/{map}/places"),
+                &json!({"id": id, "name": name}),
+            )
+            .await;
+        assert_eq!(s, StatusCode::CREATED, "{b}");
+    }
+}
+
 /// Trains vocabulary `v1` on [`descriptors`] and records two samples per room of `map`: room `c`
 /// sees mostly word `c`, every room a little of word 3. Returns the cluster → leaf-word table.
 pub(crate) async fn train_rooms(
@@ -62,16 +80,7 @@ async fn places_are_trained_recognized_exported_and_imported() {
     let app = spawn_app().await;
     app.create_demo_map("lab").await;
     // Places: CRUD and validation.
-    for (id, name) in [
-        ("robot-lab", "Robot Lab"),
-        ("north-lab", "North Lab"),
-        ("lobby", "Lobby"),
-    ] {
-        let (s, b) = app
-            .post("/v1/maps/lab/places", &json!({"id": id, "name": name}))
-            .await;
-        assert_eq!(s, StatusCode::CREATED, "{b}");
-    }
+    create_rooms(&app, "lab").await;
     let (s, b) = app
         .post("/v1/maps/lab/places", &json!({"id": "lobby", "name": "x"}))
         .await;

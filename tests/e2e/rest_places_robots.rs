@@ -6,7 +6,7 @@ use reqwest::StatusCode;
 use serde_json::{Value, json};
 
 use crate::harness::spawn_app;
-use crate::rest_places::train_rooms;
+use crate::rest_places::{create_rooms, train_rooms};
 
 /// Observations carrying visual words get the robot's room back over gRPC and in the REST pose;
 /// a jump to a non-adjacent room is flagged as a probable new place, not believed.
@@ -14,16 +14,7 @@ use crate::rest_places::train_rooms;
 async fn streamed_words_give_the_robots_room() {
     let app = spawn_app().await;
     let map = app.create_demo_map("lab").await;
-    for (id, name) in [
-        ("robot-lab", "Robot Lab"),
-        ("north-lab", "North Lab"),
-        ("lobby", "Lobby"),
-    ] {
-        let (s, b) = app
-            .post("/v1/maps/lab/places", &json!({"id": id, "name": name}))
-            .await;
-        assert_eq!(s, StatusCode::CREATED, "{b}");
-    }
+    create_rooms(&app, "lab").await;
     app.put(
         "/v1/maps/lab/places/adjacency",
         &json!({"edges": [["robot-lab", "north-lab"]]}),

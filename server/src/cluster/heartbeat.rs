@@ -9,15 +9,13 @@ impl Cluster {
     pub(super) async fn heartbeat(&self) {
         self.keep_liveness_lock().await;
         let _claims = self.claims.lock().await;
-        let held = match self.store.clock_ns().await {
-            Ok(now) => {
-                self.store
-                    .heartbeat(&self.me.id, now, now + self.ttl_ns)
-                    .await
-            }
-            Err(e) => Err(e),
+        let beat = async {
+            let now = self.store.clock_ns().await?;
+            self.store
+                .heartbeat(&self.me.id, now, now + self.ttl_ns)
+                .await
         };
-        let held = match held {
+        let held = match beat.await {
             Ok(held) => held,
             Err(e) => {
                 return tracing::warn!(error = %e, "heartbeat failed; leases lapse unless renewed");

@@ -372,11 +372,11 @@ impl Cluster {
     /// Leaves the cluster at shutdown: marks this server stopped, which lets its leases lapse
     /// at once, and drops the liveness lock.
     pub async fn leave(&self) {
-        let stopped = match self.store.clock_ns().await {
-            Ok(now) => self.store.stop_server(&self.me.id, now).await,
-            Err(e) => Err(e),
+        let stop = async {
+            let now = self.store.clock_ns().await?;
+            self.store.stop_server(&self.me.id, now).await
         };
-        if let Err(e) = stopped {
+        if let Err(e) = stop.await {
             tracing::warn!(error = %e, "could not mark this server stopped; its leases lapse");
         }
         if let Some(c) = self.liveness.lock().await.take() {

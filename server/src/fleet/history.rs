@@ -16,7 +16,7 @@ use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Duration;
 
-use tokio::sync::{mpsc, watch};
+use tokio::sync::{mpsc, oneshot, watch};
 use tokio::task::JoinHandle;
 
 use crate::metrics::Metrics;
@@ -90,7 +90,21 @@ pub enum PoseRow {
     Forget(String),
     /// Write everything handed over before, then answer whether all of it is stored (an
     /// operator's pose is durable before its lease is let go).
-    Flush(tokio::sync::oneshot::Sender<bool>),
+    Flush(oneshot::Sender<bool>),
+}
+
+/// Asks a writer behind `tx` to store everything handed over before (the request `ask` makes
+/// from the answer's sender) and waits: whether all of it is stored. A writer that has ended
+/// (shutdown) stored what it could: true.
+pub(super) async fn flush_barrier<T>(
+    tx: &mpsc::Sender<T>,
+    ask: impl FnOnce(oneshot::Sender<bool>) -> T,
+) -> bool {
+    let (done, stored) = oneshot::channel();
+    if tx.send(ask(done)).await.is_err() {
+        return true;
+    }
+    stored.await.unwrap_or(true)
 }
 
 /// Starts the writer; it runs until every sender of `rx` is dropped, then
@@ -114,6 +128,13 @@ struct Pending {
     failures: u32,
 }
 
+impl Pending {
+    /// Nothing waits to be written.
+    fn is_empty(&self) -> bool {
+        self.history.is_empty() && self.latest.is_empty()
+    }
+}
+
 async fn run(
     store: Store,
     mut rx: mpsc::Receiver<PoseRow>,
@@ -129,13 +150,11 @@ async fn run(
     loop {
         tokio::select! {
             row = rx.recv() => match row {
-                Some(PoseRow::Flush(done)) => {
-                    flush(&store, &mut pending, &metrics).await;
-                    let _ = done.send(pending.history.is_empty() && pending.latest.is_empty());
-                }
                 Some(row) => {
-                    add(&mut pending, row);
-                    if pending.history.len() >= batch && pending.failures == 0 {
+                    if let Some(done) = add(&mut pending, row) {
+                        flush(&store, &mut pending, &metrics).await;
+                        let _ = done.send(pending.is_empty());
+                    } else if pending.history.len() >= batch && pending.failures == 0 {
                         flush(&store, &mut pending, &metrics).await;
                     }
                 }
@@ -155,7 +174,9 @@ async fn run(
     tracing::info!("pose history flushed");
 }
 
-fn add(pending: &mut Pending, row: PoseRow) {
+/// Takes `row` into `pending`; a flush request is handed back for the caller to answer once it
+/// has written.
+fn add(pending: &mut Pending, row: PoseRow) -> Option<oneshot::Sender<bool>> {
     match row {
         PoseRow::Pose(pose, durable) => {
             pending
@@ -167,11 +188,9 @@ fn add(pending: &mut Pending, row: PoseRow) {
             pending.history.retain(|p| p.robot_id != id);
             pending.latest.remove(&id);
         }
-        // Answered by the writer's loop; one met anywhere else finds nothing more to wait for.
-        PoseRow::Flush(done) => {
-            let _ = done.send(true);
-        }
+        PoseRow::Flush(done) => return Some(done),
     }
+    None
 }
 
 async fn flush(store: &Store, pending: &mut Pending, metrics: &Metrics) {

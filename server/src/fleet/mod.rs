@@ -55,8 +55,8 @@ pub struct RobotLink {
     pub pose: watch::Receiver<PoseSnapshot>,
     /// The edge link's connection, written by the robot's streams.
     pub connection: Arc<ConnectionCell>,
-    /// The highest sequence number whose effect is stored: what the edge link acknowledges
-    /// once the robot has a pose (see the proto's `Ack`).
+    /// The highest sequence number of the current edge session whose effect is stored: what
+    /// the edge link acknowledges once the robot has a pose (see the proto's `Ack`).
     pub durable: watch::Receiver<history::DurableSeq>,
 }
 
@@ -393,14 +393,10 @@ impl Fleet {
             .lock()
             .unwrap_or_else(|e| e.into_inner())
             .clone();
-        let Some(tx) = history else {
-            return true;
-        };
-        let (done, stored) = tokio::sync::oneshot::channel();
-        if tx.send(PoseRow::Flush(done)).await.is_err() {
-            return true;
+        match history {
+            Some(tx) => history::flush_barrier(&tx, PoseRow::Flush).await,
+            None => true,
         }
-        stored.await.unwrap_or(true)
     }
 
     /// The robot with this id.

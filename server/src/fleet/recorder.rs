@@ -109,15 +109,10 @@ impl SurveyRecorder {
     /// Waits until every frame handed over before the call is stored (before a survey is
     /// solved); false when some could not be written (they are kept and tried again).
     pub async fn flush(&self) -> bool {
-        let Some(tx) = &self.tx else {
-            return true;
-        };
-        let (done, wait) = tokio::sync::oneshot::channel();
-        if tx.send(Item::Flush(done)).await.is_err() {
-            return true;
+        match &self.tx {
+            Some(tx) => super::history::flush_barrier(tx, Item::Flush).await,
+            None => true,
         }
-        // The writer ended (shutdown) when the answer never comes: it stored what it could.
-        wait.await.unwrap_or(true)
     }
 
     /// Keeps `obs` of `robot` (camera at `camera`, base frame) when a survey of `map` is open.
