@@ -108,6 +108,8 @@ impl OdometrySource {
 pub struct LiveOdometry {
     history: Arc<Mutex<VecDeque<OdomSample>>>,
     local: SocketAddr,
+    /// Every accepted sample, as it arrives (for the robot-side pose output).
+    arrivals: tokio::sync::broadcast::Sender<OdomSample>,
 }
 
 impl LiveOdometry {
@@ -121,6 +123,8 @@ impl LiveOdometry {
         let local = socket.local_addr()?;
         let history = Arc::new(Mutex::new(VecDeque::with_capacity(LIVE_HISTORY)));
         let shared = Arc::clone(&history);
+        let (arrivals, _) = tokio::sync::broadcast::channel(LIVE_HISTORY);
+        let announce = arrivals.clone();
         tokio::spawn(async move {
             let mut buf = vec![0u8; MAX_DATAGRAM];
             loop {
@@ -133,12 +137,24 @@ impl LiveOdometry {
                 };
                 let text = String::from_utf8_lossy(&buf[..n]);
                 for line in text.lines().map(str::trim).filter(|l| !l.is_empty()) {
-                    push(&shared, line, from);
+                    if let Some(sample) = push(&shared, line, from) {
+                        let _ = announce.send(sample);
+                    }
                 }
             }
         });
         tracing::info!(%local, "listening for odometry");
-        Ok(Self { history, local })
+        Ok(Self {
+            history,
+            local,
+            arrivals,
+        })
+    }
+
+    /// Every sample accepted from now on, in arrival order (a receiver more than
+    /// [`LIVE_HISTORY`] samples behind is told it lagged).
+    pub fn subscribe(&self) -> tokio::sync::broadcast::Receiver<OdomSample> {
+        self.arrivals.subscribe()
     }
 
     /// The bound address (useful with port 0).
@@ -158,24 +174,25 @@ impl LiveOdometry {
     }
 }
 
-/// Adds one received line to the history.
-fn push(history: &Mutex<VecDeque<OdomSample>>, line: &str, from: SocketAddr) {
+/// Adds one received line to the history; returns the sample when it was accepted.
+fn push(history: &Mutex<VecDeque<OdomSample>>, line: &str, from: SocketAddr) -> Option<OdomSample> {
     let sample = match parse_odometry_line(line) {
         Ok(s) => s,
         Err(reason) => {
             tracing::warn!(%from, line, reason, "odometry line dropped");
-            return;
+            return None;
         }
     };
     let mut h = history.lock().unwrap_or_else(|p| p.into_inner());
     if h.back().is_some_and(|last| sample.t_s <= last.t_s) {
         tracing::warn!(%from, t_s = sample.t_s, "odometry line dropped: time does not increase");
-        return;
+        return None;
     }
     if h.len() == LIVE_HISTORY {
         h.pop_front();
     }
     h.push_back(sample);
+    Some(sample)
 }
 
 /// Reads a whole recording (see the module doc for the line format; a
