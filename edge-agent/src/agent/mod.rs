@@ -14,8 +14,8 @@ mod robot;
 mod simulated;
 
 pub use odometry::{
-    LIVE_HISTORY, LIVE_STALE_S, LiveOdometry, OdomSample, OdometrySource, odometry_at,
-    parse_odometry_line, read_odometry,
+    LIVE_HISTORY, LIVE_STALE_S, LiveOdometry, OdomSample, OdometryFeed, OdometrySource,
+    odometry_at, parse_odometry_line, read_odometry,
 };
 pub use robot::{Next, RobotAgent};
 pub use simulated::{SimAgent, SimAgentError, SimFrame, calibrate_colours};

@@ -1,5 +1,6 @@
 //! Where a robot's wheel odometry comes from: a recorded CSV file, or the
-//! robot's own software live over UDP.
+//! robot's own software live over UDP (or ROS 2 `nav_msgs/Odometry`, which
+//! `pose_out::ros2` feeds in through [`LiveOdometry::fed`]).
 //!
 //! Both speak the same line: `t_s,x,y,theta,var_x,var_y,var_theta` — the
 //! capture-clock time (UNIX-epoch seconds), the cumulative pose in the
@@ -151,6 +152,24 @@ impl LiveOdometry {
         })
     }
 
+    /// A live source that its caller feeds (the robot's ROS 2 `/odom`): the handle, and the feed
+    /// that pushes each sample into it (same history, same checks as UDP lines). It has no
+    /// socket: its [`Self::local_addr`] is `0.0.0.0:0`.
+    pub fn fed() -> (Self, OdometryFeed) {
+        let history = Arc::new(Mutex::new(VecDeque::with_capacity(LIVE_HISTORY)));
+        let (arrivals, _) = tokio::sync::broadcast::channel(LIVE_HISTORY);
+        let feed = OdometryFeed {
+            history: Arc::clone(&history),
+            arrivals: arrivals.clone(),
+        };
+        let live = Self {
+            history,
+            local: SocketAddr::from(([0, 0, 0, 0], 0)),
+            arrivals,
+        };
+        (live, feed)
+    }
+
     /// Every sample accepted from now on, in arrival order (a receiver more than
     /// [`LIVE_HISTORY`] samples behind is told it lagged).
     pub fn subscribe(&self) -> tokio::sync::broadcast::Receiver<OdomSample> {
@@ -183,16 +202,48 @@ fn push(history: &Mutex<VecDeque<OdomSample>>, line: &str, from: SocketAddr) -> 
             return None;
         }
     };
-    let mut h = history.lock().unwrap_or_else(|p| p.into_inner());
-    if h.back().is_some_and(|last| sample.t_s <= last.t_s) {
+    if !accept(history, sample) {
         tracing::warn!(%from, t_s = sample.t_s, "odometry line dropped: time does not increase");
         return None;
+    }
+    Some(sample)
+}
+
+/// Adds one sample to the history unless its time does not increase (then false).
+fn accept(history: &Mutex<VecDeque<OdomSample>>, sample: OdomSample) -> bool {
+    let mut h = history.lock().unwrap_or_else(|p| p.into_inner());
+    if h.back().is_some_and(|last| sample.t_s <= last.t_s) {
+        return false;
     }
     if h.len() == LIVE_HISTORY {
         h.pop_front();
     }
     h.push_back(sample);
-    Some(sample)
+    true
+}
+
+/// The sending side of a live source that is fed sample by sample ([`LiveOdometry::fed`]).
+#[derive(Debug)]
+pub struct OdometryFeed {
+    history: Arc<Mutex<VecDeque<OdomSample>>>,
+    arrivals: tokio::sync::broadcast::Sender<OdomSample>,
+}
+
+impl OdometryFeed {
+    /// Adds one sample and announces it; false (nothing added) when its time does not
+    /// increase.
+    pub fn push(&self, sample: OdomSample) -> bool {
+        if !accept(&self.history, sample) {
+            return false;
+        }
+        let _ = self.arrivals.send(sample);
+        true
+    }
+
+    /// Whether every [`LiveOdometry`] handle of this source is gone.
+    pub fn is_closed(&self) -> bool {
+        Arc::strong_count(&self.history) == 1
+    }
 }
 
 /// Reads a whole recording (see the module doc for the line format; a
