@@ -41,7 +41,7 @@ fn calibration_yaml(s: &Scenario) -> String {
 
 /// Records `frames` frames of the scenario into `dir`; returns the truth of
 /// the last frame (x, y, θ).
-fn record(s: &Scenario, dir: &Path, frames: usize, start_s: f64) -> (f64, f64, f64) {
+pub fn record(s: &Scenario, dir: &Path, frames: usize, start_s: f64) -> (f64, f64, f64) {
     let images = dir.join("recording");
     std::fs::create_dir_all(&images).unwrap();
     let mut sim = Simulation::from_scenario(s, SimOptions::default()).unwrap();
@@ -90,7 +90,7 @@ fn record(s: &Scenario, dir: &Path, frames: usize, start_s: f64) -> (f64, f64, f
 
 /// `edge.toml` for the recording in `dir`, streaming to `grpc` with `token`; `odometry` is the body
 /// of the `[odometry]` section.
-fn edge_toml(s: &Scenario, grpc: std::net::SocketAddr, token: &str, odometry: &str) -> String {
+pub fn edge_toml(s: &Scenario, grpc: std::net::SocketAddr, token: &str, odometry: &str) -> String {
     let m = &s.camera.believed().mount;
     format!(
         "realtime = false\n[server]\nurl = \"http://{}\"\nrobot_id = \"wheelchair-1\"\ntoken = \"{token}\"\n[camera]\nimages = \"recording\"\nformat = \"rgb\"\ncalibration = \"camera.yaml\"\n[mounting]\noffset_m = [{}, {}, {}]\nroll_deg = {}\npitch_deg = {}\nyaw_deg = {}\n[detector]\npalette = \"palette.json\"\n[odometry]\n{odometry}\n",

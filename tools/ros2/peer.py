@@ -5,8 +5,8 @@ rmw_cyclonedds_cpp writes it.
 
 It subscribes `<ns>/asterism/pose` and `<ns>/tf` by topic name (not through the built-in discovery
 readers, which crashed this binding here), publishes `<ns>/odom` from a recorded odometry CSV
-(`t_s,x,y,theta,var_x,var_y,var_theta`, paced in real time from the moment the edge's subscription
-matches, `--lead-s` ahead, then standing still at the last sample), and publishes `<ns>/initialpose`
+(`t_s,x,y,theta,var_x,var_y,var_theta`, paced in real time from the moment `--readers` subscriptions of
+the edge match, `--lead-s` ahead, then standing still at the last sample), and publishes `<ns>/initialpose`
 when told on standard input. It prints one JSON object per line:
 
   {"event": "ready"}                      entities made
@@ -19,7 +19,8 @@ when told on standard input. It prints one JSON object per line:
 Standard input takes one JSON object per line: {"initialpose": {"x": m, "y": m, "theta": rad}} or
 {"quit": true} (end of input also quits).
 
-Usage: peer.py --domain D --namespace robot_0 --odometry odometry.csv [--lead-s 3] [--rate-hz 30]
+Usage: peer.py --domain D --namespace robot_0 --odometry odometry.csv [--readers 1] [--lead-s 3]
+               [--rate-hz 30]
 """
 
 import argparse
@@ -201,12 +202,14 @@ def odometry_message(row):
     )
 
 
-def publish_odometry(writer, rows, lead_s, rate_hz, stop):
-    """Waits for the edge's subscription, then sends the rows paced by their stamps, `lead_s`
-    ahead, then the last row again at `rate_hz` with increasing stamps until `stop`."""
-    while not stop.is_set() and not writer.get_matched_subscriptions():
+def publish_odometry(writer, rows, readers, lead_s, rate_hz, stop):
+    """Waits for `readers` subscriptions of the edge, then sends the rows paced by their stamps,
+    `lead_s` ahead, then the last row again at `rate_hz` with increasing stamps until `stop`."""
+    while not stop.is_set() and len(writer.get_matched_subscriptions()) < readers:
         time.sleep(0.01)
-    if stop.is_set():
+    # Matching is seen from each side on its own: give the edge's reader time to match this
+    # writer too, or the first samples are lost there.
+    if stop.wait(0.2):
         return
     emit({"event": "odom_matched"})
     start = time.monotonic()
@@ -308,6 +311,7 @@ def main():
     ap.add_argument("--domain", type=int, required=True)
     ap.add_argument("--namespace", required=True, help="without the leading slash: robot_0")
     ap.add_argument("--odometry", required=True)
+    ap.add_argument("--readers", type=int, default=1, help="odometry subscriptions to wait for")
     ap.add_argument("--lead-s", type=float, default=3.0)
     ap.add_argument("--rate-hz", type=float, default=30.0)
     args = ap.parse_args()
@@ -327,7 +331,7 @@ def main():
     threads = [
         threading.Thread(
             target=publish_odometry,
-            args=(odom_writer, rows, args.lead_s, args.rate_hz, stop),
+            args=(odom_writer, rows, args.readers, args.lead_s, args.rate_hz, stop),
             daemon=True,
         ),
         threading.Thread(target=read_loop, args=(pose_reader, tf_reader, stop), daemon=True),
