@@ -279,6 +279,7 @@ impl SynthRobot {
             session: self.params.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1,
             bearing_errors: None,
             sent_time: None,
+            motion_limits: None,
         }
     }
 }

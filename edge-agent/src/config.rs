@@ -46,15 +46,33 @@
 //! [detector]
 //! palette = "palette.json"         # from `asterism-edge calibrate-colors`; omit for monochrome
 //!
+//! # [motion]                       # optional: this robot's own limits, sent in its hello; the
+//! # max_speed_m_s = 1.5            # server refuses faster odometry as a jump (default: its
+//! # max_turn_rate_rad_s = 3.0      # [filter] max_speed_m_s and max_turn_rate_rad_s)
+//!
 //! [odometry]
 //! mode = "wheels"                  # "wheels", "visual" (ceiling optical flow, no encoders) or "both"
 //! # wheels and both need exactly one of:
 //! csv = "recording/odometry.csv"   # a recording: t_s,x,y,theta,var_x,var_y,var_theta per line
 //! # udp = "127.0.0.1:7700"         # live: the robot's software sends the same lines as datagrams
+//! # ros2 = "odom"                  # live: nav_msgs/Odometry on this ROS 2 topic (in the namespace
+//! #                                # and domain of [pose_out.ros2], which it needs)
 //!
 //! # [visual_odometry]              # visual and both: settings (vision::odometry::VoParams, all optional)
 //! # ceiling_height_m = 2.5         # above the camera, until landmarks give it
 //! # max_tracks = 300
+//!
+//! # [pose_out]                     # the robot-side pose (docs/robot.md), all optional:
+//! # udp = "127.0.0.1:9870"         # one JSON datagram per pose to this address
+//! # link_timeout_s = 3.0           # no server pose this long: status link_lost
+//! # (and tracking_age_s, blend_s, gate_chi2, history_s, map_frame, odom_frame, base_frame)
+//!
+//! # [pose_out.ros2]                # ROS 2: <ns>/asterism/pose, map → odom on <ns>/tf, /diagnostics,
+//! # domain_id = 0                  # <ns>/initialpose in (docs/robot.md); default ROS_DOMAIN_ID
+//! # namespace = "/wheelchair_1"    # default: the robot id made a ROS name
+//! # rest_url = "http://127.0.0.1:8080"  # the server's REST API, for /initialpose
+//! # api_key = "ak_…"               # admin key for it, or ASTERISM_API_KEY
+//! # (and enabled, pose_topic, tf_topic, diagnostics_topic, initialpose_topic, transform_tolerance_s)
 //!
 //! # [places]                       # optional: visual words for place recognition
 //! # vocabulary = "rooms.json"      # from GET /v1/vocabularies/{id}
@@ -67,7 +85,9 @@ use asterism_model::CameraMount;
 use nalgebra::Vector3;
 use serde::Deserialize;
 
+mod motion;
 mod server;
+pub use motion::MotionConfig;
 pub use server::{MAX_URLS, ServerConfig};
 
 /// The whole file.
@@ -86,11 +106,17 @@ pub struct EdgeConfig {
     pub detector: DetectorConfig,
     /// Where odometry comes from.
     pub odometry: OdometryConfig,
+    /// The robot's own top speed and turn rate (the server's defaults without them).
+    #[serde(default)]
+    pub motion: MotionConfig,
     /// Visual odometry settings (used with `odometry.mode` = `visual` or `both`).
     #[serde(default)]
     pub visual_odometry: crate::vision::odometry::VoParams,
     /// The IR trigger controller; frames are not triggered without it.
     pub trigger: Option<TriggerConfig>,
+    /// The robot-side pose: its sinks and its link-loss behaviour.
+    #[serde(default)]
+    pub pose_out: crate::pose_out::PoseOutConfig,
     /// Visual words for place recognition; none are sent without it.
     pub places: Option<PlacesConfig>,
     /// Pace frames by their capture times (false: as fast as the server answers).
@@ -267,6 +293,9 @@ pub struct OdometryConfig {
     pub csv: Option<PathBuf>,
     /// Address to receive live odometry datagrams on (same lines as the CSV).
     pub udp: Option<std::net::SocketAddr>,
+    /// ROS 2 topic of the robot's `nav_msgs/Odometry` (relative names in `[pose_out.ros2]`'s
+    /// namespace), e.g. `odom`.
+    pub ros2: Option<String>,
 }
 
 impl EdgeConfig {
@@ -330,16 +359,26 @@ impl EdgeConfig {
             c.rate_hz.is_finite() && c.rate_hz > 0.0 && c.rate_hz <= 240.0,
             "camera.rate_hz must be in (0, 240]"
         );
+        self.motion.validate()?;
         let o = &self.odometry;
+        let sources = [o.csv.is_some(), o.udp.is_some(), o.ros2.is_some()];
         if o.mode.wheels() {
             anyhow::ensure!(
-                o.csv.is_some() != o.udp.is_some(),
-                "odometry needs exactly one of `csv` and `udp` (mode = wheels or both)"
+                sources.iter().filter(|s| **s).count() == 1,
+                "odometry needs exactly one of `csv` and `udp` (or `ros2`) (mode = wheels or both)"
             );
         } else {
             anyhow::ensure!(
-                o.csv.is_none() && o.udp.is_none(),
-                "odometry.csv and odometry.udp are for wheel odometry; mode = \"visual\" uses neither"
+                !sources.contains(&true),
+                "odometry.csv, odometry.udp and odometry.ros2 are for wheel odometry; mode = \"visual\" uses none"
+            );
+        }
+        if let Some(topic) = &o.ros2 {
+            crate::pose_out::ros2::topic_name(topic)
+                .map_err(|rule| anyhow::anyhow!("odometry.ros2 {rule}"))?;
+            anyhow::ensure!(
+                self.pose_out.ros2_enabled().is_some(),
+                "odometry.ros2 needs a [pose_out.ros2] section (enabled): its domain and namespace"
             );
         }
         if o.mode.visual() {
@@ -347,6 +386,7 @@ impl EdgeConfig {
                 .validate()
                 .map_err(|e| anyhow::anyhow!("visual_odometry: {e}"))?;
         }
+        self.pose_out.validate().map_err(anyhow::Error::msg)?;
         if let Some(p) = &self.places {
             anyhow::ensure!(
                 (1..=1000).contains(&p.every_frames),

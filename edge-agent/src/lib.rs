@@ -12,6 +12,9 @@
 //! - [`agent`]: frames and odometry to observations, for a real robot
 //!   ([`agent::RobotAgent`]) and a simulated one ([`agent::SimAgent`]).
 //! - [`link`]: the stream to the server with its replay buffer.
+//! - [`pose_out`]: the robot's own pose at its odometry's rate — the server's pose as a
+//!   `map → odom` correction composed with the odometry, through link loss — and its sinks
+//!   (UDP JSON).
 //! - [`sim`]: the simulator — scenario files, robot and odometry models, the
 //!   frame renderer.
 //! - [`config`]: a robot's `edge.toml`; [`cli`]: the `asterism-edge` commands.
@@ -29,6 +32,7 @@ pub mod config;
 #[cfg(test)]
 mod fuzzing;
 pub mod link;
+pub mod pose_out;
 pub mod sim;
 pub mod trigger;
 pub mod vision;

@@ -52,7 +52,7 @@ pub async fn setup(app: &TestApp, scenario: &Scenario) -> String {
 }
 
 /// Waits until the link has every observation acknowledged.
-async fn drained(link: &EdgeLink, seq: u64) {
+pub async fn drained(link: &EdgeLink, seq: u64) {
     let ok = link.wait_acked(seq, Duration::from_secs(30)).await;
     assert!(ok, "acknowledged up to {seq}: {:?}", *link.status.borrow());
 }
@@ -70,7 +70,7 @@ async fn stream(agent: &mut SimAgent, link: &EdgeLink, n: usize) -> Vec<SimFrame
     frames
 }
 
-fn link_config(app: &TestApp, token: &str, agent: &SimAgent, scenario: &Scenario) -> LinkConfig {
+pub fn link_config(app: &TestApp, token: &str, agent: &SimAgent, scenario: &Scenario) -> LinkConfig {
     let mut config = LinkConfig::new(
         format!("http://{}", app.grpc),
         token,
@@ -82,7 +82,7 @@ fn link_config(app: &TestApp, token: &str, agent: &SimAgent, scenario: &Scenario
 }
 
 /// Waits for the server's pose of observation `seq`.
-async fn pose_with_seq(link: &EdgeLink, seq: u64) -> pb::PoseEstimate {
+pub async fn pose_with_seq(link: &EdgeLink, seq: u64) -> pb::PoseEstimate {
     let mut poses = link.poses.clone();
     let wait = poses.wait_for(|p| p.as_ref().is_some_and(|p| p.seq >= seq));
     match tokio::time::timeout(Duration::from_secs(20), wait).await {

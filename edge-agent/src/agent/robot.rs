@@ -20,8 +20,9 @@ use asterism_model::CameraMount;
 pub enum Next {
     /// An observation and its capture time (UNIX-epoch s).
     Observation(Box<pb::Observation>, f64),
-    /// A frame was captured but had no odometry, so nothing is sent.
-    Dropped,
+    /// A frame was captured at this time (UNIX-epoch s) but had no odometry, so nothing is
+    /// sent.
+    Dropped(f64),
     /// The camera has no more frames (a recording's end).
     End,
 }
@@ -37,6 +38,8 @@ pub struct RobotAgent {
     format: PixelFormat,
     gray: Vec<u8>,
     words: Option<super::WordsSource>,
+    /// How the last frame's visual-odometry step went (`None` before one, or without VO).
+    last_visual: Option<VoStats>,
 }
 
 impl RobotAgent {
@@ -78,6 +81,7 @@ impl RobotAgent {
             format,
             gray: Vec::new(),
             words: None,
+            last_visual: None,
         })
     }
 
@@ -97,6 +101,12 @@ impl RobotAgent {
         );
         self.words = Some(super::WordsSource::new(vocabulary, w, h, every)?);
         Ok(self)
+    }
+
+    /// How the visual odometry's step of the last observation went (with the reason a degraded
+    /// step was not measured), `None` without visual odometry.
+    pub fn last_visual_step(&self) -> Option<&VoStats> {
+        self.last_visual.as_ref()
     }
 
     /// The ceiling height above the camera (m) the server measured from landmarks at `t_s`
@@ -129,7 +139,7 @@ impl RobotAgent {
                     Some(o) => Some(o),
                     None => {
                         tracing::warn!(capture_time_s = t, "frame dropped: no odometry for it");
-                        return Ok(Next::Dropped);
+                        return Ok(Next::Dropped(t));
                     }
                 },
                 None => None,
@@ -181,6 +191,7 @@ impl RobotAgent {
         if let Some(reason) = stats.reason {
             tracing::debug!(t_s, reason, "visual odometry step degraded");
         }
+        self.last_visual = Some(stats);
         Ok(Some((vo.pose(), stats)))
     }
 }

@@ -79,6 +79,20 @@ impl ImageSequence {
     pub fn is_empty(&self) -> bool {
         self.files.is_empty()
     }
+
+    /// The first and last capture time of `timestamps.txt` (s), or `None` when the frames are
+    /// stamped from the start time and rate instead.
+    pub fn recorded_times(&self) -> Option<(f64, f64)> {
+        let t = self.times_s.as_ref()?;
+        Some((*t.first()?, *t.last()?))
+    }
+
+    /// The size of the first frame, pixels (read from its header, without decoding it).
+    pub fn frame_size(&self) -> Result<(u32, u32), CameraError> {
+        let first = &self.files[0];
+        image::image_dimensions(first)
+            .map_err(|e| unreadable(first, format!("cannot read the image: {e}")))
+    }
 }
 
 /// Reads `n` increasing finite times, one per line.
@@ -174,6 +188,10 @@ mod tests {
     fn the_real_ceiling_frames_play_back_in_order() {
         let mut cam = ImageSequence::open(&cycloid(), PixelFormat::Gray8, 1000.0, 30.0).unwrap();
         assert_eq!(cam.len(), 100);
+        assert_eq!(
+            (cam.frame_size().unwrap(), cam.recorded_times()),
+            ((640, 480), None)
+        );
         let first = cam.capture().unwrap().unwrap();
         assert_eq!(
             (first.width, first.height, first.data.len()),
@@ -205,6 +223,7 @@ mod tests {
         )
         .unwrap();
         let mut cam = ImageSequence::open(dir.path(), PixelFormat::Rgb8, 0.0, 30.0).unwrap();
+        assert_eq!(cam.recorded_times(), Some((10.0, 11.0)));
         let a = cam.capture().unwrap().unwrap();
         assert_eq!((a.capture_time_s, a.data.len()), (10.0, 640 * 480 * 3));
         let err = cam.capture().unwrap_err().to_string();

@@ -2,7 +2,8 @@
 //! frames from the configured camera, bearings through its calibration and
 //! mounting, odometry from the configured source, streamed to the server.
 //! The camera is a recording (a folder of frames) or a Video4Linux device;
-//! odometry a recorded CSV or live UDP datagrams from the robot's software;
+//! odometry a recorded CSV, live UDP datagrams from the robot's software or
+//! its ROS 2 `nav_msgs/Odometry`;
 //! with a `[trigger]` each frame fires the IR trigger controller first.
 
 use std::path::{Path, PathBuf};
@@ -10,11 +11,12 @@ use std::time::Duration;
 
 use asterism_proto::v1 as pb;
 
-use super::camera::camera;
+use super::camera::{camera, unix_now_s};
 use crate::agent::{LiveOdometry, Next, OdometrySource, RobotAgent, read_odometry};
 use crate::camera::PixelFormat;
 use crate::config::{EdgeConfig, TriggerConfig};
 use crate::link::{EdgeLink, LinkConfig};
+use crate::pose_out::PoseStatus;
 use crate::trigger::serial::Port;
 use crate::trigger::serial::SerialConfig;
 use crate::trigger::{SerialTrigger, Trigger, TriggerRequest};
@@ -51,8 +53,10 @@ pub struct RunSummary {
 }
 
 /// Builds the agent from the configuration (binding the live odometry
-/// socket when configured).
-pub async fn agent(config: &EdgeConfig) -> anyhow::Result<(RobotAgent, CameraMount)> {
+/// socket when configured); returns it with its mounting and wheel odometry source.
+pub async fn agent(
+    config: &EdgeConfig,
+) -> anyhow::Result<(RobotAgent, CameraMount, Option<OdometrySource>)> {
     let c = &config.camera;
     let format = if c.format == "gray" {
         PixelFormat::Gray8
@@ -70,15 +74,21 @@ pub async fn agent(config: &EdgeConfig) -> anyhow::Result<(RobotAgent, CameraMou
         (false, _, _) => None,
         (true, Some(csv), _) => Some(OdometrySource::Recorded(read_odometry(csv)?)),
         (true, None, Some(addr)) => Some(OdometrySource::Live(LiveOdometry::bind(addr).await?)),
-        (true, None, None) => anyhow::bail!("odometry needs `csv` or `udp`"),
+        (true, None, None) => match (&o.ros2, config.pose_out.ros2_enabled()) {
+            (Some(topic), Some(ros2)) => Some(OdometrySource::Live(
+                crate::pose_out::ros2::odometry(ros2, &config.server.robot_id, topic)?,
+            )),
+            _ => anyhow::bail!("odometry needs `csv`, `udp` or `ros2`"),
+        },
     };
     let visual = o.mode.visual().then_some(config.visual_odometry);
+    let source = odometry.clone();
     let mut agent = RobotAgent::new(camera, format, model, mounting, palette, odometry, visual)?;
     if let Some(p) = &config.places {
         let vocab = super::places::load_vocabulary(&p.vocabulary)?;
         agent = agent.with_words(vocab, p.every_frames)?;
     }
-    Ok((agent, mounting))
+    Ok((agent, mounting, source))
 }
 
 /// Fires the trigger for the next frame; the middle of its exposure
@@ -124,8 +134,14 @@ fn feed_ceiling_height(agent: &mut RobotAgent, link: &EdgeLink, t_s: f64) {
     }
 }
 
-/// The hello of a robot with this mounting and these declared bearing errors, in a new session.
-fn hello(robot_id: &str, mounting: &CameraMount, errors: pb::BearingErrors) -> pb::Hello {
+/// The hello of a robot with this mounting, these declared bearing errors and motion limits, in
+/// a new session.
+fn hello(
+    robot_id: &str,
+    mounting: &CameraMount,
+    errors: pb::BearingErrors,
+    limits: pb::MotionLimits,
+) -> pb::Hello {
     pb::Hello {
         robot_id: robot_id.to_owned(),
         software_version: env!("CARGO_PKG_VERSION").into(),
@@ -134,15 +150,8 @@ fn hello(robot_id: &str, mounting: &CameraMount, errors: pb::BearingErrors) -> p
         session: rand::random::<u64>() | 1,
         bearing_errors: Some(errors),
         sent_time: None,
+        motion_limits: Some(limits),
     }
-}
-
-/// The host clock, UNIX-epoch seconds (the trigger's capture clock).
-fn unix_now_s() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or_default()
 }
 
 /// Runs the configured robot until its camera ends (a recording) or the
@@ -168,7 +177,7 @@ pub async fn run_robot_until(
             )
         })?,
     };
-    let (mut agent, m) = agent(&config).await?;
+    let (mut agent, m, source) = agent(&config).await?;
     let mut trigger = config.trigger.as_ref().map(|t| {
         let serial = SerialConfig {
             exchange_timeout: Duration::from_millis(t.timeout_ms),
@@ -179,6 +188,7 @@ pub async fn run_robot_until(
         &config.server.robot_id,
         &m,
         config.mounting.bearing_errors(),
+        config.motion.message(),
     );
     let mut link_config = LinkConfig::with_servers(config.server.addresses(), token, hello);
     link_config.tls = crate::link::LinkTls::from_config(&config.server)
@@ -191,25 +201,42 @@ pub async fn run_robot_until(
         link_config.keepalive_timeout,
     ) = config.server.keepalive();
     let link = EdgeLink::spawn(link_config);
+    let (pose_out, mut feed) = crate::pose_out::start(
+        &config.pose_out,
+        &config.server.robot_id,
+        config.odometry.mode,
+        source.as_ref(),
+        &link,
+    )
+    .await?;
     let mut summary = RunSummary::default();
-    // A recording is paced by its time stamps; a live camera paces itself.
+    // A recording is paced by its time stamps (each frame sent when its time has come since the
+    // first, so the time spent on frames does not add up; a gap is waited for at most 1 s); a
+    // live camera paces itself.
     let pace = config.realtime && config.camera.source == "images";
     let mut previous: Option<f64> = None;
+    let mut due = tokio::time::Instant::now();
     while !*stop.borrow() {
         let exposure_mid = match &mut trigger {
             Some((t, c)) => fire(t, c, unix_now_s()).await,
             None => None,
         };
+        // A dropped frame (no odometry for it) is paced too: a recording keeps its time.
         let (obs, t) = match agent.next_observation(exposure_mid)? {
-            Next::Observation(obs, t) => (*obs, t),
-            Next::Dropped => continue,
+            Next::Observation(obs, t) => (Some(*obs), t),
+            Next::Dropped(t) => (None, t),
             Next::End => break,
         };
         if pace && let Some(p) = previous {
-            tokio::time::sleep(Duration::from_secs_f64((t - p).clamp(0.0, 1.0))).await;
+            due += Duration::from_secs_f64((t - p).clamp(0.0, 1.0));
+            tokio::time::sleep_until(due).await;
+        } else {
+            due = tokio::time::Instant::now();
         }
         previous = Some(t);
+        let Some(obs) = obs else { continue };
         feed_ceiling_height(&mut agent, &link, t);
+        feed.frame(&obs, t, &pose_out).await;
         link.send(obs).await?;
         summary.sent += 1;
         if !config.realtime {
@@ -221,9 +248,11 @@ pub async fn run_robot_until(
     link.wait_acked(summary.sent, Duration::from_secs(10)).await;
     summary.acked = link.status.borrow().acked;
     summary.last_pose = link.poses.borrow().clone();
+    let robot_side = pose_out.latest().borrow().as_ref().map(|p| p.status);
     tracing::info!(
         sent = summary.sent,
         acked = summary.acked,
+        robot_side = robot_side.map_or("none", PoseStatus::as_str),
         "recording streamed"
     );
     link.close(Duration::from_secs(1)).await;

@@ -127,6 +127,7 @@ pub fn hello(robot_id: &str, agent: &SimAgent, scenario: &Scenario) -> pb::Hello
         session: rand::random::<u64>() | 1,
         bearing_errors: Some(c.mount.declared_errors()),
         sent_time: None,
+        motion_limits: None,
     }
 }
 

@@ -1,16 +1,19 @@
 //! `asterism-edge vo --images DIR [--calibration F] [--roll-deg/--pitch-deg] [--ceiling-height-m H]
 //! --json`: the visual odometry over a recorded sequence, the way a user checks it on their own
 //! recording. Prints every step (motion, tracks, inliers, residual, whether it was measured and why
-//! not) and the cumulative pose with its covariance.
+//! not) and the cumulative pose with its covariance. The frames go through the same robot agent
+//! as `asterism-edge run`'s, and the figures are read from the observations it would send, so
+//! the two cannot disagree.
 
 use std::path::{Path, PathBuf};
 
+use asterism_proto::v1 as pb;
 use serde::Serialize;
 
-use crate::camera::{Camera, ImageSequence, PixelFormat};
+use crate::agent::{Next, RobotAgent};
+use crate::camera::{ImageSequence, PixelFormat};
 use crate::vision::CameraModel;
-use crate::vision::gray::GrayView;
-use crate::vision::odometry::{VisualOdometry, VoParams};
+use crate::vision::odometry::VoParams;
 
 /// `asterism-edge vo`.
 #[derive(Debug, clap::Args)]
@@ -111,43 +114,52 @@ fn camera(args: &VoArgs, width: u32, height: u32) -> anyhow::Result<CameraModel>
     CameraModel::pinhole(width, height, f, f, cx, cy).map_err(|e| anyhow::anyhow!("{e}"))
 }
 
-/// Runs the visual odometry over `args.images`.
+/// Runs the visual odometry over `args.images` through the robot agent that `run` streams with
+/// (a visual-odometry robot without wheels), so what it reports is what the server is sent: each
+/// step is read back from the observation's cumulative `visual_odometry` pose.
 pub fn vo(args: &VoArgs) -> anyhow::Result<VoReport> {
-    let mut frames = open(&args.images, args.rate_hz)?;
+    let frames = open(&args.images, args.rate_hz)?;
+    let (width, height) = frames
+        .frame_size()
+        .map_err(|e| anyhow::anyhow!("--images {}: {e}", args.images.display()))?;
     let params = VoParams {
         ceiling_height_m: args.ceiling_height_m,
         saturation_dn: args.saturation,
         ..VoParams::default()
     };
-    let mut vo: Option<VisualOdometry> = None;
+    let model = camera(args, width, height)?;
+    let mut agent = RobotAgent::new(
+        Box::new(frames),
+        PixelFormat::Gray8,
+        model,
+        args.tilt.mount(),
+        None,
+        None,
+        Some(params),
+    )?;
     let mut steps = Vec::new();
-    let (mut n, mut path_m, mut last) = (0, 0.0, asterism_model::Pose2::default());
-    while let Some(f) = frames.capture()? {
-        let odometry = match &mut vo {
-            Some(v) => v,
-            None => {
-                let model = camera(args, f.width, f.height)?;
-                let mounting = args.tilt.mount();
-                vo.insert(VisualOdometry::new(model, mounting, params)?)
-            }
+    let (mut n, mut path_m, mut last) = (0, 0.0, None::<pb::Odometry>);
+    loop {
+        let (obs, t_s) = match agent.next_observation(None)? {
+            Next::Observation(obs, t) => (obs, t),
+            Next::Dropped(_) => continue,
+            Next::End => break,
         };
-        let view = GrayView {
-            data: &f.data,
-            width: f.width as usize,
-            height: f.height as usize,
-        };
-        let stats = odometry.step(&view, f.capture_time_s)?;
-        let pose = odometry.pose().pose;
-        if n > 0 {
-            let (c, s) = (last.theta.cos(), last.theta.sin());
-            let (gx, gy) = (pose.x - last.x, pose.y - last.y);
+        let pose = obs
+            .visual_odometry
+            .clone()
+            .ok_or_else(|| anyhow::anyhow!("the agent sent no visual odometry"))?;
+        let stats = agent.last_visual_step().copied().unwrap_or_default();
+        if let Some(prev) = &last {
+            let (c, s) = (prev.theta.cos(), prev.theta.sin());
+            let (gx, gy) = (pose.x - prev.x, pose.y - prev.y);
             path_m += gx.hypot(gy);
             steps.push(StepReport {
                 frame: n,
-                t_s: f.capture_time_s,
+                t_s,
                 dx_m: c * gx + s * gy,
                 dy_m: -s * gx + c * gy,
-                dtheta_rad: asterism_model::wrap_angle(pose.theta - last.theta),
+                dtheta_rad: asterism_model::wrap_angle(pose.theta - prev.theta),
                 tracked: stats.tracked,
                 inliers: stats.inliers,
                 rms_residual_m: stats.rms_residual_m,
@@ -155,18 +167,16 @@ pub fn vo(args: &VoArgs) -> anyhow::Result<VoReport> {
                 reason: stats.reason,
             });
         }
-        last = pose;
+        last = Some(pose);
         n += 1;
     }
-    let end = vo
-        .map(|v| v.pose())
-        .ok_or_else(|| anyhow::anyhow!("no frames"))?;
+    let end = last.ok_or_else(|| anyhow::anyhow!("no frames"))?;
     Ok(VoReport {
         frames: n,
         measured: steps.iter().filter(|s| s.measured).count(),
         path_m,
-        pose: [end.pose.x, end.pose.y, end.pose.theta],
-        covariance: std::array::from_fn(|i| end.cov[(i / 3, i % 3)]),
+        pose: [end.x, end.y, end.theta],
+        covariance: std::array::from_fn(|i| end.covariance.get(i).copied().unwrap_or(f64::NAN)),
         steps,
     })
 }

@@ -210,28 +210,30 @@ impl Ekf {
         if !u.is_finite() {
             return Err(FilterError::NonFinite("motion input"));
         }
-        let s = u.s;
+        let (s, l) = (u.s, u.lateral);
         // φ = θ_{t−1} + ω_t
         let phi = self.x[StateIndex::Theta.idx()] + u.omega;
         let (sin_phi, cos_phi) = phi.sin_cos();
-        // X̄_t = f(X_{t−1}, u_t)   (eq. 11)
+        // the displacement s (cos φ, sin φ) + l (−sin φ, cos φ), and its derivative by φ
+        let (dx, dy) = (s * cos_phi - l * sin_phi, s * sin_phi + l * cos_phi);
+        // X̄_t = f(X_{t−1}, u_t)   (eq. 11, with the sideways displacement l)
         let x_pred = State::new(
-            self.x[StateIndex::X.idx()] + s * cos_phi,
-            self.x[StateIndex::Y.idx()] + s * sin_phi,
+            self.x[StateIndex::X.idx()] + dx,
+            self.x[StateIndex::Y.idx()] + dy,
             wrap_angle(phi),
         );
         // A = ∂f/∂X_{t−1}   (eq. 17, with θ_{t−1})
         #[rustfmt::skip]
         let a = Cov::new(
-            1.0, 0.0, -s * sin_phi,
-            0.0, 1.0, s * cos_phi,
+            1.0, 0.0, -dy,
+            0.0, 1.0, dx,
             0.0, 0.0, 1.0,
         );
         // B = ∂f/∂u_t   (eq. 18)
         #[rustfmt::skip]
         let b = Matrix3x2::new(
-            cos_phi, -s * sin_phi,
-            sin_phi, s * cos_phi,
+            cos_phi, -dy,
+            sin_phi, dx,
             0.0, 1.0,
         );
         let (var_s, var_omega, var_lateral) = self.process_variances(u);
@@ -302,7 +304,7 @@ impl Ekf {
     /// (σ_s², σ_ω², σ_lat²) of an input, each raised to its per-metre / per-radian minimum.
     fn process_variances(&self, u: &MotionInput) -> (f64, f64, f64) {
         let p = &self.params;
-        let (ds, dw) = (u.s.abs(), u.omega.abs());
+        let (ds, dw) = (u.s.hypot(u.lateral), u.omega.abs());
         let var_s = u.var_s.max(p.min_var_s_per_m * ds);
         let var_omega = u
             .var_omega

@@ -9,9 +9,10 @@
 //! K = Σw (Σw + Σv)⁻¹,   u = uw + K (uv − uw),   Σ = (I − K) Σw
 //! ```
 //!
-//! [`MotionInput`] keeps s, ω and the sideways displacement uncorrelated, so this is three scalar
-//! updates: `K_s = σ²_s,w / (σ²_s,w + σ²_s,v)` and so on. The sideways displacement is zero in both
-//! models, so only its variance combines.
+//! [`MotionInput`] keeps s, ω and the sideways displacement l uncorrelated, so this is three scalar
+//! updates: `K_s = σ²_s,w / (σ²_s,w + σ²_s,v)` and so on. The gate below looks at s and ω only:
+//! wheels measure almost no sideways motion and say so with a tiny variance, so l would gate out
+//! every visual step of a robot that skids a little, which is what fusing it is for.
 //!
 //! The two disagree when one source is wrong (a wheel slipping on a wet floor; visual odometry under
 //! a flickering lamp). The squared Mahalanobis distance of the difference,
@@ -74,10 +75,16 @@ impl MotionInput {
             self.omega + dw,
             measured.var_omega,
         );
-        let (_, var_lateral) = scalar_update(0.0, self.var_lateral, 0.0, measured.var_lateral);
+        let (lateral, var_lateral) = scalar_update(
+            self.lateral,
+            self.var_lateral,
+            measured.lateral,
+            measured.var_lateral,
+        );
         let fused = MotionInput {
             s,
             omega: asterism_model::wrap_angle(omega),
+            lateral,
             var_s,
             var_omega,
             var_lateral,
@@ -94,6 +101,7 @@ mod tests {
         MotionInput {
             s,
             omega,
+            lateral: 0.0,
             var_s,
             var_omega,
             var_lateral,

@@ -13,17 +13,20 @@
 //!   (negative when driving backwards). Not `|d|`: a source that jitters from reading to reading
 //!   (visual odometry does, by a few millimetres, its errors cancelling in the cumulative pose) would
 //!   add the jitter's magnitude to every step — creeping forward while standing or turning in
-//!   place — where the projection's error averages out. The sideways remainder is the lateral
-//!   noise below.
+//!   place — where the projection's error averages out;
+//! * `l = d · n` (m), the sideways component, `n = (−sin ψ, cos ψ)`: so `d = s t + l n` exactly.
+//!   A differential-drive robot's wheels give almost none (the chord of an arc), but a
+//!   holonomic base, a skidding one, or visual odometry measuring a camera whose forward is not
+//!   the robot's does move sideways, and the prediction must not drop that motion.
 //!
 //! The increment's noise `Q` is what the odometry added between the two readings. If the odometry
 //! propagates its covariance with the same model, `Σ_c = F Σ_p Fᵀ + Q` with `F` the Jacobian of
 //! eq. 17 evaluated in the odom frame (`ψ = θ_p + ω`):
 //!
 //! ```text
-//! F = | 1  0  −s sin ψ |        Q = Σ_c − F Σ_p Fᵀ
-//!     | 0  1   s cos ψ |
-//!     | 0  0   1       |
+//! F = | 1  0  −s sin ψ − l cos ψ |        Q = Σ_c − F Σ_p Fᵀ
+//!     | 0  1   s cos ψ − l sin ψ |
+//!     | 0  0   1                 |
 //! ```
 //!
 //! Subtracting `F Σ_p Fᵀ` rather than `Σ_p` matters: the plain difference `Σ_c − Σ_p` also contains the
@@ -38,12 +41,12 @@
 //! `σ_lat²` along `n` is, in the (t, n, θ) frame,
 //!
 //! ```text
-//! | σ_s²   0                  0     |
-//! | 0      s² σ_ω² + σ_lat²   s σ_ω² |
-//! | 0      s σ_ω²             σ_ω²   |
+//! | σ_s² + l² σ_ω²   −l s σ_ω²          −l σ_ω² |
+//! | −l s σ_ω²        s² σ_ω² + σ_lat²    s σ_ω² |
+//! | −l σ_ω²          s σ_ω²              σ_ω²   |
 //! ```
 //!
-//! so matching the diagonal gives `σ_s² = tᵀ Q_xy t`, `σ_ω² = Q_θθ` and
+//! so matching the diagonal gives `σ_s² = max(tᵀ Q_xy t − l² σ_ω², 0)`, `σ_ω² = Q_θθ` and
 //! `σ_lat² = max(nᵀ Q_xy n − s² σ_ω², 0)`. Correlations are dropped. Each variance is then raised to
 //! its floor in [`MotionParams`] so that later algebra never meets an exact zero.
 
@@ -98,14 +101,17 @@ impl Default for MotionParams {
     }
 }
 
-/// The control input u = (s, ω) of eq. 11 with its noise: the robot first turns by ω, then travels
-/// s along its new heading.
+/// The control input u = (s, ω) of eq. 11 with its noise, and the sideways displacement l: the robot
+/// first turns by ω, then travels s along its new heading and l to the left of it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MotionInput {
     /// Signed travelled distance, m (negative when driving backwards).
     pub s: f64,
     /// Heading change, rad (wrapped to (−π, π]).
     pub omega: f64,
+    /// Sideways displacement, m, to the left of the new heading (zero for a robot that cannot
+    /// move sideways).
+    pub lateral: f64,
     /// Variance of s, m².
     pub var_s: f64,
     /// Variance of ω, rad².
@@ -149,22 +155,23 @@ impl MotionInput {
         let omega = wrap_angle(cur.theta - prev.theta);
         // ψ = θ_p + ω, the direction of travel in the odom frame under eq. 11
         let psi = prev.theta + omega;
-        // s = d · (cos ψ, sin ψ)
-        let s = d.x * psi.cos() + d.y * psi.sin();
-        let q = increment_noise(&prev.cov, &cur.cov, s, psi);
         let (sin_psi, cos_psi) = psi.sin_cos();
         let t = Vector2::new(cos_psi, sin_psi);
         let n = Vector2::new(-sin_psi, cos_psi);
+        // s = d · t,  l = d · n
+        let (s, lateral) = (d.dot(&t), d.dot(&n));
+        let q = increment_noise(&prev.cov, &cur.cov, &d);
         let q_xy = q.fixed_view::<2, 2>(0, 0).into_owned();
         // σ_ω² = Q_θθ
         let var_omega = q[(2, 2)];
-        // σ_s² = tᵀ Q_xy t
-        let var_s = t.dot(&(q_xy * t));
+        // σ_s² = tᵀ Q_xy t − l² σ_ω²
+        let var_s = t.dot(&(q_xy * t)) - lateral * lateral * var_omega;
         // σ_lat² = nᵀ Q_xy n − s² σ_ω²
         let var_lateral = n.dot(&(q_xy * n)) - s * s * var_omega;
         Ok(Self {
             s,
             omega,
+            lateral,
             var_s: var_s.max(params.min_var_s_m2),
             var_omega: var_omega.max(params.min_var_omega_rad2),
             var_lateral: var_lateral.max(params.min_var_lateral_m2),
@@ -176,6 +183,7 @@ impl MotionInput {
         [
             self.s,
             self.omega,
+            self.lateral,
             self.var_s,
             self.var_omega,
             self.var_lateral,
@@ -185,19 +193,19 @@ impl MotionInput {
     }
 }
 
-/// `Q = Σ_c − F Σ_p Fᵀ`, symmetrized, negative eigenvalues clamped to zero.
+/// `Q = Σ_c − F Σ_p Fᵀ` for the displacement `d` (odom frame, m), symmetrized, negative
+/// eigenvalues clamped to zero.
 fn increment_noise(
     cov_prev: &Matrix3<f64>,
     cov_cur: &Matrix3<f64>,
-    s: f64,
-    psi: f64,
+    d: &Vector2<f64>,
 ) -> Matrix3<f64> {
-    let (sin_psi, cos_psi) = psi.sin_cos();
-    // F = ∂f/∂X in the odom frame (eq. 17)
+    // F = ∂f/∂X in the odom frame (eq. 17 with d = s t + l n: −s sin ψ − l cos ψ = −d_y, and
+    // s cos ψ − l sin ψ = d_x)
     #[rustfmt::skip]
     let f = Matrix3::new(
-        1.0, 0.0, -s * sin_psi,
-        0.0, 1.0, s * cos_psi,
+        1.0, 0.0, -d.y,
+        0.0, 1.0, d.x,
         0.0, 0.0, 1.0,
     );
     // Q = Σ_c − F Σ_p Fᵀ
@@ -270,6 +278,25 @@ mod tests {
         .unwrap();
         assert_eq!(u.s, 0.0);
         assert!(close(u.omega, 2.0 * PI - 6.0), "{u:?}");
+    }
+
+    #[test]
+    fn a_sideways_step_is_kept_as_lateral_motion() {
+        // Facing +y, moving 0.3 m to −x (the robot's left) while turning 0.1 rad: d = s t + l n.
+        let prev = reading(1.0, 1.0, FRAC_PI_2, diag(0.0, 0.0, 0.0));
+        let cur = reading(0.7, 1.0, FRAC_PI_2 + 0.1, diag(0.002, 0.003, 0.001));
+        let u = MotionInput::from_odometry(&prev, &cur).unwrap();
+        let psi = FRAC_PI_2 + 0.1;
+        let (t, n) = ((psi.cos(), psi.sin()), (-psi.sin(), psi.cos()));
+        assert!(close(u.s * t.0 + u.lateral * n.0, -0.3), "{u:?}");
+        assert!(close(u.s * t.1 + u.lateral * n.1, 0.0), "{u:?}");
+        assert!(u.lateral > 0.29 && u.s.abs() < 0.04, "{u:?}");
+        // σ_s² = tᵀ Q t − l² σ_ω² (Σ_p = 0, so Q = Σ_c)
+        let q_tt = 0.002 * t.0 * t.0 + 0.003 * t.1 * t.1;
+        assert!(
+            close(u.var_s, (q_tt - u.lateral.powi(2) * 0.001).max(1e-10)),
+            "{u:?}"
+        );
     }
 
     #[test]

@@ -96,7 +96,7 @@ impl Relocalizer {
             // The main filter refuses the same input; nothing to follow.
             return;
         }
-        shadow.travel_since_fix_m += u.s.abs();
+        shadow.travel_since_fix_m += u.s.hypot(u.lateral);
         if shadow.travel_since_fix_m > self.params.max_travel_between_fixes_m {
             self.shadow = None;
         }
@@ -175,6 +175,7 @@ mod tests {
         MotionInput {
             s: 0.0,
             omega: 0.0,
+            lateral: 0.0,
             var_s: 0.0,
             var_omega: 0.0,
             var_lateral: 0.0,

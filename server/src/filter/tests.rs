@@ -350,6 +350,7 @@ fn apply(ekf: &mut Ekf, op: &Op) {
             let u = MotionInput {
                 s,
                 omega,
+                lateral: 0.0,
                 var_s: a,
                 var_omega: b,
                 var_lateral: c,

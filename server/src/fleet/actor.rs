@@ -35,6 +35,8 @@ pub enum Command {
         mount: CameraMount,
         /// What the hello declares about the bearings' errors, and the frame rate (Hz).
         errors: (crate::filter::DeclaredErrors, f64),
+        /// The robot's own top speed and turn rate from the hello.
+        limits: super::MotionLimits,
         /// The edge's session id from the hello.
         session: u64,
         /// The stream's generation and the highest sequence number the
@@ -183,12 +185,14 @@ impl Actor {
                 Command::StreamOpened {
                     mount,
                     errors: (declared, frame_rate_hz),
+                    limits,
                     session,
                     reply,
                 } => {
                     self.generation += 1;
                     self.localizer.set_stream(mount, &declared, frame_rate_hz);
                     let applied = self.session.stream_opened(session);
+                    self.session.set_limits(limits);
                     if applied == 0 {
                         // A new session (or one with nothing recorded): nothing of it is stored
                         // yet, whatever an earlier session reached.

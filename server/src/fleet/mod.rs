@@ -35,7 +35,7 @@ pub use localizer::Localizer;
 pub use map_snapshot::{MapSnapshot, map_landmarks, palette_of};
 pub use observe::PlaceSource;
 pub use params::FilterConfig;
-pub use session::Session;
+pub use session::{MotionLimits, Session};
 pub use snapshot::{PoseSnapshot, matrix_from_row_major, row_major};
 pub use visual::OdomSource;
 

@@ -27,12 +27,24 @@ pub const CLOCK_JUMP_NS: i64 = 1_000_000_000;
 /// Largest step of the sequence number over the last applied one (2^32).
 pub const MAX_SEQ_STEP: u64 = 1 << 32;
 
+/// A robot's own top speed and turn rate, as its hello declares them (`motion_limits`); either
+/// absent keeps the server's `[filter]` value for it.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct MotionLimits {
+    /// Fastest the robot drives, m/s.
+    pub max_speed_m_s: Option<f64>,
+    /// Fastest the robot turns, rad/s.
+    pub max_turn_rate_rad_s: Option<f64>,
+}
+
 /// The session state of one robot.
 pub struct Session {
     robot_id: Arc<str>,
     /// Fastest plausible motion, from the filter settings.
     max_speed_m_s: f64,
     max_turn_rate_rad_s: f64,
+    /// What the current stream's hello declared instead.
+    declared: MotionLimits,
     jump_slack_m: f64,
     jump_slack_rad: f64,
     id: u64,
@@ -51,6 +63,7 @@ impl Session {
             robot_id,
             max_speed_m_s: config.max_speed_m_s,
             max_turn_rate_rad_s: config.max_turn_rate_rad_s,
+            declared: MotionLimits::default(),
             jump_slack_m: config.jump_slack_m,
             jump_slack_rad: config.jump_slack_rad,
             id: 0,
@@ -84,6 +97,37 @@ impl Session {
             self.visual.reset();
         }
         self.last_seq.unwrap_or(0)
+    }
+
+    /// The top speed and turn rate the current stream's hello declared (each absent: the server's
+    /// `[filter]` value).
+    pub fn set_limits(&mut self, limits: MotionLimits) {
+        self.declared = limits;
+    }
+
+    /// The top speed (m/s) the jump check allows and the setting it comes from.
+    fn speed_limit(&self) -> (f64, &'static str) {
+        match self.declared.max_speed_m_s {
+            Some(v) => (
+                v,
+                "the robot's declared top speed (edge.toml [motion] max_speed_m_s)",
+            ),
+            None => (self.max_speed_m_s, "the server's filter.max_speed_m_s"),
+        }
+    }
+
+    /// The turn rate (rad/s) the jump check allows and the setting it comes from.
+    fn turn_limit(&self) -> (f64, &'static str) {
+        match self.declared.max_turn_rate_rad_s {
+            Some(v) => (
+                v,
+                "the robot's declared turn rate (edge.toml [motion] max_turn_rate_rad_s)",
+            ),
+            None => (
+                self.max_turn_rate_rad_s,
+                "the server's filter.max_turn_rate_rad_s",
+            ),
+        }
     }
 
     /// Highest sequence number recorded (applied, or refused for good), 0 before any.
@@ -190,24 +234,34 @@ impl Session {
             return Ok(None);
         }
         let dt = asterism_model::time::ns_to_s(obs.capture_ns - t0);
-        let max_s = self.max_speed_m_s * dt + self.jump_slack_m;
-        let max_w = self.max_turn_rate_rad_s * dt + self.jump_slack_rad;
+        let ((speed, speed_from), (turn, turn_from)) = (self.speed_limit(), self.turn_limit());
+        let max_s = speed * dt + self.jump_slack_m;
+        let max_w = turn * dt + self.jump_slack_rad;
         let params = MotionParams {
             max_step_m: max_s,
             ..MotionParams::default()
         };
         let distance = (obs.odometry.x - prev.x).hypot(obs.odometry.y - prev.y);
+        let omega = asterism_model::wrap_angle(obs.odometry.theta - prev.theta);
         let u = MotionInput::from_odometry_with(prev, &obs.odometry, &params).ok();
-        let omega = u.as_ref().map_or(0.0, |u| u.omega);
         if u.is_none() || distance > max_s || omega.abs() > max_w {
             self.record(obs);
             self.visual.reset();
             tracing::warn!(robot = %self.robot_id, seq = obs.seq, distance, omega, dt, "odometry jump refused; baseline reset");
+            let over = if distance > max_s {
+                format!(
+                    "{max_s:.3} m: {speed} m/s from {speed_from} over {dt:.3} s plus the server's filter.jump_slack_m; raise the robot's top speed if it really drives this fast"
+                )
+            } else {
+                format!(
+                    "{max_w:.3} rad: {turn} rad/s from {turn_from} over {dt:.3} s plus the server's filter.jump_slack_rad; raise the robot's turn rate if it really turns this fast"
+                )
+            };
             return Err(ObsError::new(
                 ObsCode::OdometryJump,
                 obs.source.field(),
                 format!(
-                    "odometry moved {distance:.3} m and {:.3} rad in {dt:.3} s, more than the robot can (limits {max_s:.3} m, {max_w:.3} rad); prediction skipped and odometry baseline reset",
+                    "odometry moved {distance:.3} m and {:.3} rad in {dt:.3} s, more than the robot can (limit {over}); prediction skipped and odometry baseline reset",
                     omega.abs()
                 ),
             ));
@@ -315,6 +369,43 @@ mod tests {
             .unwrap()
             .expect("motion from the new baseline");
         assert!((u.s - 0.1).abs() < 1e-9, "{u:?}");
+    }
+
+    #[test]
+    fn a_jump_names_the_setting_and_a_robots_own_top_speed_lifts_it() {
+        let mut s = session();
+        s.stream_opened(7);
+        s.record(&obs(1, 0.0, 0.0));
+        // 0.2 m and a 0.5 rad turn in 1/30 s: 6 m/s is over the server's 3 m/s.
+        let mut fast = obs(2, 1.0 / 30.0, 0.2);
+        fast.odometry.theta = 0.5;
+        let e = s.check(&fast).unwrap_err();
+        assert!(
+            e.message.contains("0.500 rad") && e.message.contains("filter.max_speed_m_s"),
+            "the real turn and the setting: {}",
+            e.message
+        );
+        // The robot declares 8 m/s in its hello: the same step passes.
+        s.set_limits(MotionLimits {
+            max_speed_m_s: Some(8.0),
+            max_turn_rate_rad_s: None,
+        });
+        let mut next = obs(3, 2.0 / 30.0, 0.4);
+        next.odometry.theta = 0.5;
+        let u = s.check(&next).unwrap().expect("motion");
+        // 0.2 m along x while heading 0.5 rad: forward 0.2 cos 0.5, sideways −0.2 sin 0.5.
+        assert!((u.s - 0.2 * 0.5f64.cos()).abs() < 1e-9, "{u:?}");
+        assert!((u.lateral + 0.2 * 0.5f64.sin()).abs() < 1e-9, "{u:?}");
+        s.record(&next);
+        // A turn faster than the server's turn rate names that setting instead.
+        let mut spin = obs(4, 3.0 / 30.0, 0.4);
+        spin.odometry.theta = 1.5;
+        let e = s.check(&spin).unwrap_err();
+        assert!(
+            e.message.contains("filter.max_turn_rate_rad_s"),
+            "{}",
+            e.message
+        );
     }
 
     #[test]

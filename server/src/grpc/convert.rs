@@ -96,6 +96,26 @@ pub fn bearing_errors(hello: &pb::Hello) -> Result<(crate::filter::DeclaredError
     Ok((declared, rate))
 }
 
+/// The top speed and turn rate a hello declares, checked (each 0..=100; 0 or absent keeps the
+/// server's `[filter]` value; errors name `motion_limits.<field>`).
+pub fn motion_limits(hello: &pb::Hello) -> Result<crate::fleet::MotionLimits, ObsError> {
+    let m = hello.motion_limits.unwrap_or_default();
+    let declared = |field: &'static str, v: f64| {
+        if v.is_finite() && (0.0..=100.0).contains(&v) {
+            Ok((v > 0.0).then_some(v))
+        } else {
+            Err(invalid(
+                field,
+                "must be a number in [0, 100] (0: the server's default)",
+            ))
+        }
+    };
+    Ok(crate::fleet::MotionLimits {
+        max_speed_m_s: declared("motion_limits.max_speed_m_s", m.max_speed_m_s)?,
+        max_turn_rate_rad_s: declared("motion_limits.max_turn_rate_rad_s", m.max_turn_rate_rad_s)?,
+    })
+}
+
 /// The camera mounting of a hello.
 pub fn mount(hello: &pb::Hello) -> Result<CameraMount, ObsError> {
     let m = hello.mounting.unwrap_or_default();

@@ -114,6 +114,7 @@ impl EdgeLink for EdgeLinkService {
         };
         let mount = convert::mount(&hello).map_err(refuse)?;
         let errors = convert::bearing_errors(&hello).map_err(refuse)?;
+        let limits = convert::motion_limits(&hello).map_err(refuse)?;
         let lease = self.claim(&robot).await?;
         let (reply, opened) = oneshot::channel();
         let session = hello.session;
@@ -122,6 +123,7 @@ impl EdgeLink for EdgeLinkService {
             .send(Command::StreamOpened {
                 mount,
                 errors,
+                limits,
                 session,
                 reply,
             })

@@ -19,9 +19,10 @@
 //!    leans on its other sources instead of believing it.
 //! 5. Corners are detected again when the tracks thin out, away from the surviving ones.
 //!
-//! The cumulative covariance is propagated with the Jacobian the server's filter uses to recover each
-//! increment's noise (`F` of eq. 17 with `ψ = θ + Δθ` and `s = d · (cos ψ, sin ψ)`), so what the
-//! server subtracts is exactly the step noise added here.
+//! The cumulative covariance is propagated with the Jacobian of the composition, which is the one
+//! the server's filter uses to recover each increment's noise (`F` of eq. 17 with the whole
+//! displacement `d`, forward and sideways), so what the server subtracts is exactly the step
+//! noise added here.
 
 use nalgebra::{Matrix2, Matrix3, Rotation2, Vector2, Vector3};
 
@@ -375,13 +376,11 @@ impl VisualOdometry {
         let theta = pose.theta;
         let r = Rotation2::new(theta);
         let d = r * Vector2::new(step.delta.x, step.delta.y);
-        // ψ = θ + Δθ and s = d · (cos ψ, sin ψ): the increment as the server's eq. 17 Jacobian sees it
-        let psi = theta + step.delta.z;
-        let s = d.x * psi.cos() + d.y * psi.sin();
+        // F = ∂(pose ⊕ step)/∂pose: the displacement d turns with θ
         #[rustfmt::skip]
         let f = Matrix3::new(
-            1.0, 0.0, -s * psi.sin(),
-            0.0, 1.0, s * psi.cos(),
+            1.0, 0.0, -d.y,
+            0.0, 1.0, d.x,
             0.0, 0.0, 1.0,
         );
         // G rotates the step's (dx, dy) into the odometry frame

@@ -33,6 +33,7 @@ fn input(s: f64, omega: f64, var_s: f64, var_omega: f64, var_lateral: f64) -> Mo
     MotionInput {
         s,
         omega,
+        lateral: 0.0,
         var_s,
         var_omega,
         var_lateral,
@@ -65,6 +66,27 @@ fn predict_exact_numbers() {
     ];
     assert_mat_close(&ekf.covariance(), &want, 1e-15);
     assert!((p01 - 0.012600669625063584).abs() < 1e-15);
+}
+
+#[test]
+fn a_sideways_input_moves_the_robot_to_its_left() {
+    let mut ekf = Ekf::new(
+        State::new(1.0, 2.0, 0.0),
+        diag3(0.01, 0.02, 0.03),
+        no_min_noise(),
+    )
+    .unwrap();
+    let u = MotionInput {
+        lateral: 0.5,
+        ..input(0.0, 0.0, 0.04, 0.01, 0.0009)
+    };
+    ekf.predict(&u).unwrap();
+    let x = ekf.state();
+    assert!((x[0] - 1.0).abs() < 1e-15 && (x[1] - 2.5).abs() < 1e-15 && x[2] == 0.0);
+    // A = [[1,0,−0.5],[0,1,0],[0,0,1]], B = [[1,−0.5],[0,0],[0,1]], n = (0, 1, 0):
+    // P̄00 = 0.01 + 0.25·0.03 + 0.04 + 0.25·0.01, P̄02 = −0.5·0.03 − 0.5·0.01, P̄11 = 0.02 + 0.0009
+    let want = [[0.06, 0.0, -0.02], [0.0, 0.0209, 0.0], [-0.02, 0.0, 0.04]];
+    assert_mat_close(&ekf.covariance(), &want, 1e-15);
 }
 
 #[test]

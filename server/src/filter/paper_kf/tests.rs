@@ -237,6 +237,7 @@ fn the_servers_ekf_matches_the_papers_kf() {
         let u = MotionInput {
             s,
             omega: w,
+            lateral: 0.0,
             var_s,
             var_omega: var_w,
             var_lateral: 0.0,

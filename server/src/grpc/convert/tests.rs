@@ -240,3 +240,22 @@ fn mounting_is_checked() {
 /// through the validation. Fixed-seed runners (ChaCha, constant seed, no failure files), 2000
 /// cases each.
 mod fuzz;
+
+#[test]
+fn a_hellos_motion_limits_are_checked_and_zero_keeps_the_default() {
+    let hello = |max_speed_m_s: f64, max_turn_rate_rad_s: f64| pb::Hello {
+        motion_limits: Some(pb::MotionLimits {
+            max_speed_m_s,
+            max_turn_rate_rad_s,
+        }),
+        ..Default::default()
+    };
+    let l = motion_limits(&hello(8.0, 0.0)).unwrap();
+    assert_eq!((l.max_speed_m_s, l.max_turn_rate_rad_s), (Some(8.0), None));
+    let none = motion_limits(&pb::Hello::default()).unwrap();
+    assert_eq!(none, crate::fleet::MotionLimits::default());
+    let e = motion_limits(&hello(-1.0, 0.0)).unwrap_err();
+    assert_eq!(e.field, "motion_limits.max_speed_m_s");
+    let e = motion_limits(&hello(1.0, f64::NAN)).unwrap_err();
+    assert_eq!(e.field, "motion_limits.max_turn_rate_rad_s");
+}

@@ -107,6 +107,49 @@ fn a_textureless_ceiling_degrades_with_a_wide_covariance() {
 }
 
 #[test]
+fn a_sideways_step_composes_with_the_exact_jacobian() {
+    let mut vo =
+        VisualOdometry::new(pinhole(), CameraMount::default(), VoParams::default()).unwrap();
+    let prior = Matrix3::from_diagonal(&Vector3::new(1e-4, 2e-4, 3e-4));
+    vo.pose = super::VoPose {
+        pose: Pose2::new(1.0, 2.0, 0.7),
+        cov: prior,
+    };
+    let noise = Matrix3::from_diagonal(&Vector3::new(4e-6, 5e-6, 6e-6));
+    let step = super::Step {
+        delta: Vector3::new(0.05, 0.2, 0.01),
+        cov: noise,
+    };
+    vo.compose(&step);
+    // pose ⊕ step = (p + R(θ) δ, θ + δθ); its Jacobians by central differences.
+    let compose = |x: Vector3<f64>, d: Vector3<f64>| {
+        let (s, c) = x.z.sin_cos();
+        Vector3::new(x.x + c * d.x - s * d.y, x.y + s * d.x + c * d.y, x.z + d.z)
+    };
+    let (x0, d0) = (Vector3::new(1.0, 2.0, 0.7), step.delta);
+    let numeric = |by_pose: bool| {
+        let mut j = Matrix3::zeros();
+        for k in 0..3 {
+            let e = Vector3::ith(k, 1e-6);
+            let (plus, minus) = if by_pose {
+                (compose(x0 + e, d0), compose(x0 - e, d0))
+            } else {
+                (compose(x0, d0 + e), compose(x0, d0 - e))
+            };
+            j.set_column(k, &((plus - minus) / 2e-6));
+        }
+        j
+    };
+    let (f, g) = (numeric(true), numeric(false));
+    let want = f * prior * f.transpose() + g * noise * g.transpose();
+    let got = vo.pose().cov;
+    assert!((got - want).abs().max() < 1e-12, "{got}\n{want}");
+    let p = vo.pose().pose;
+    let end = compose(x0, d0);
+    assert!((p.x - end.x).abs() < 1e-12 && (p.y - end.y).abs() < 1e-12);
+}
+
+#[test]
 fn landmark_heights_are_used_while_fresh() {
     let mut vo =
         VisualOdometry::new(pinhole(), CameraMount::default(), VoParams::default()).unwrap();

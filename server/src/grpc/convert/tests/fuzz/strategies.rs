@@ -261,6 +261,7 @@ pub(super) fn hello_strategy() -> impl Strategy<Value = pb::Hello> {
                     session,
                     bearing_errors,
                     sent_time,
+                    motion_limits: None,
                 }
             },
         )
