@@ -66,8 +66,9 @@ enum Bench {
     /// The papers' accuracy experiments, end to end, against ground truth.
     Accuracy {
         /// static-grid, ceiling-heights, same-colour-lamp, abcba, high-bay, rough-floor, vo-corridor,
-        /// places, all (these), survey (maps built by driving) or self-calibration (the camera
-        /// tilt learned while driving, then the static grid); the last two are not part of all.
+        /// places, all (these), survey (maps built by driving), self-calibration (the camera
+        /// tilt learned while driving, then the static grid) or calibration (a drive swept over
+        /// calibration error, lens, mount and ceiling height); the last three are not part of all.
         #[arg(long, default_value = "all")]
         suite: String,
         /// Run this scenario file instead of a suite.
@@ -85,6 +86,10 @@ enum Bench {
         /// Write SVG plots into this folder.
         #[arg(long)]
         plots: Option<std::path::PathBuf>,
+        /// The servers' `filter.self_calibration` (`true` or `false`) for every run that does not
+        /// set its own (default: the server's default).
+        #[arg(long)]
+        self_calibration: Option<bool>,
     },
     /// The survey adjustment's linear solve beside a general sparse and a dense Cholesky.
     SurveySolver {
@@ -303,6 +308,7 @@ async fn bench(b: Bench) -> anyhow::Result<()> {
             frames,
             json,
             plots,
+            self_calibration,
         } => {
             let opts = asterism::bench::accuracy::AccuracyOptions {
                 suite,
@@ -312,6 +318,7 @@ async fn bench(b: Bench) -> anyhow::Result<()> {
                 json,
                 plots,
                 progress: true,
+                self_calibration,
             };
             asterism::bench::accuracy::run(&opts).await.map(drop)
         }

@@ -7,6 +7,14 @@
 //!   the LEDs above the camera);
 //! - the landmarks' survey error, per LED, averages over the fix's LEDs.
 //!
+//! The common error grows off the vertical. A bearing `u` meets the ceiling `d` above the camera
+//! at `d s` with the slope `s = u_xy / u_z`; an angular error `ε` of the bearing moves that point by
+//! `d ε (1 + |s|²)` along `s` (the elevation's change, `1 / cos² α`) and `d ε √(1 + |s|²)` across it
+//! (the azimuth's, `1 / cos α`), so its covariance is `(d ε)² (1 + |s|²) (I + s sᵀ)` — the shape the
+//! centroid noise of a ray has too ([`crate::locate::bearing::Ray`]). A landmark 60° off the axis of
+//! a wide lens carries four times the shift of one overhead along `s`; a covariance that left this
+//! out believed such fixes up to sixteen times too much ([`off_axis_shape`]).
+//!
 //! A single fix's covariance gets both ([`FixErrors::single`]). The filter fuses fix after fix, and
 //! the common part does not average out over the frames that share it, so the covariance the EKF
 //! is given multiplies that part by the number of consecutive fixes it is shared by
@@ -19,7 +27,7 @@
 //! ([`FixErrors::with_survey`]). Rocking is a tilt of its own, added to the calibration error and
 //! shared by the frames within its correlation time.
 
-use nalgebra::Matrix3;
+use nalgebra::{Matrix2, Matrix3, Rotation2, Vector3};
 
 /// Magnitudes of the error sources (`[filter]` settings, refined per robot and per map).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -70,23 +78,35 @@ impl FixErrors {
     }
 
     /// The covariance of one fix: the solver's `cov` from `leds` LEDs `height_m` above the camera,
-    /// with the common and survey errors added to its position block.
-    pub fn single(&self, cov: &Matrix3<f64>, height_m: f64, leds: usize) -> Matrix3<f64> {
-        self.with(cov, height_m, leds, (1.0, 1.0))
+    /// with the common and survey errors added to its position block; `off_axis` is the shape of
+    /// the common error in the map frame ([`off_axis_shape`]; the identity straight overhead).
+    pub fn single(
+        &self,
+        cov: &Matrix3<f64>,
+        height_m: f64,
+        leds: usize,
+        off_axis: &Matrix2<f64>,
+    ) -> Matrix3<f64> {
+        self.with(cov, (height_m, leds, off_axis), (1.0, 1.0))
     }
 
     /// The covariance to fuse the fix with: as [`FixErrors::single`] with the common part counted
     /// [`FixErrors::correlated_fixes`] times.
-    pub fn for_filter(&self, cov: &Matrix3<f64>, height_m: f64, leds: usize) -> Matrix3<f64> {
+    pub fn for_filter(
+        &self,
+        cov: &Matrix3<f64>,
+        height_m: f64,
+        leds: usize,
+        off_axis: &Matrix2<f64>,
+    ) -> Matrix3<f64> {
         let factors = (self.correlated_fixes.max(1.0), self.rocking_fixes.max(1.0));
-        self.with(cov, height_m, leds, factors)
+        self.with(cov, (height_m, leds, off_axis), factors)
     }
 
     fn with(
         &self,
         cov: &Matrix3<f64>,
-        height_m: f64,
-        leds: usize,
+        (height_m, leds, off_axis): (f64, usize, &Matrix2<f64>),
         (common_factor, rocking_factor): (f64, f64),
     ) -> Matrix3<f64> {
         let d = height_m.max(0.0);
@@ -94,10 +114,34 @@ impl FixErrors {
             + (d * self.rocking_sigma_rad).powi(2) * rocking_factor;
         let survey = self.survey_sigma_m.powi(2) / leds.max(1) as f64;
         let mut out = *cov;
-        out[(0, 0)] += common + survey;
-        out[(1, 1)] += common + survey;
+        let mut xy = out.fixed_view_mut::<2, 2>(0, 0);
+        xy += off_axis * common + Matrix2::identity() * survey;
         out
     }
+}
+
+/// The shape of a common angular error's shift on the ceiling for a fix from `bearings` (unit,
+/// base frame, pointing up) of a robot heading `theta_rad`, in the map frame: the mean over the
+/// bearings of `(1 + |s|²) (I + s sᵀ)` with `s = u_xy / u_z`, turned by the heading (module docs).
+/// The identity without bearings (or for bearings straight up); bearings not pointing up are left
+/// out.
+pub fn off_axis_shape(bearings: &[Vector3<f64>], theta_rad: f64) -> Matrix2<f64> {
+    let mut sum = Matrix2::zeros();
+    let mut n = 0usize;
+    for u in bearings
+        .iter()
+        .filter(|u| u.z > 0.0 && u.iter().all(|v| v.is_finite()))
+    {
+        let s = u.xy() / u.z;
+        sum += (Matrix2::identity() + s * s.transpose()) * (1.0 + s.norm_squared());
+        n += 1;
+    }
+    if n == 0 {
+        return Matrix2::identity();
+    }
+    let r = Rotation2::new(theta_rad);
+    let base = sum / n as f64;
+    r.matrix() * base * r.matrix().transpose()
 }
 
 #[cfg(test)]
@@ -115,7 +159,7 @@ mod tests {
         };
         let cov = Matrix3::from_diagonal(&nalgebra::Vector3::new(1e-6, 2e-6, 3e-6));
         // 2.5 m above the camera: (2.5 · 0.002)² = 2.5e-5; survey 0.004² / 4 LEDs = 4e-6.
-        let one = e.single(&cov, 2.5, 4);
+        let one = e.single(&cov, 2.5, 4, &Matrix2::identity());
         assert!((one[(0, 0)] - (1e-6 + 2.5e-5 + 4e-6)).abs() < 1e-15);
         assert!((one[(1, 1)] - (2e-6 + 2.5e-5 + 4e-6)).abs() < 1e-15);
         assert_eq!(
@@ -123,7 +167,7 @@ mod tests {
             3e-6,
             "the heading is left as the solver has it"
         );
-        let fused = e.for_filter(&cov, 2.5, 4);
+        let fused = e.for_filter(&cov, 2.5, 4, &Matrix2::identity());
         assert!((fused[(0, 0)] - (1e-6 + 2.5e-4 + 4e-6)).abs() < 1e-15);
     }
 
@@ -148,11 +192,11 @@ mod tests {
         assert_eq!(site.for_robot(&DeclaredErrors::default(), 30.0), site);
         let zero = Matrix3::zeros();
         // 2 m above the camera, 3 LEDs: (2·0.001)² + (2·0.02)² + 0.003² / 3 on each axis.
-        let one = robot.single(&zero, 2.0, 3);
+        let one = robot.single(&zero, 2.0, 3, &Matrix2::identity());
         let expected = 4e-6 + 1.6e-3 + 3e-6;
         assert!((one[(0, 0)] - expected).abs() < 1e-15, "{}", one[(0, 0)]);
         // Fused: the calibration part ×10, the rocking part ×15.
-        let fused = robot.for_filter(&zero, 2.0, 3);
+        let fused = robot.for_filter(&zero, 2.0, 3, &Matrix2::identity());
         let expected = 4e-5 + 2.4e-2 + 3e-6;
         assert!(
             (fused[(1, 1)] - expected).abs() < 1e-12,
@@ -160,8 +204,41 @@ mod tests {
             fused[(1, 1)]
         );
         // A map's own survey σ replaces the site's; none keeps it.
-        let mapped = robot.with_survey(Some(0.03)).single(&zero, 0.0, 1);
+        let mapped = robot
+            .with_survey(Some(0.03))
+            .single(&zero, 0.0, 1, &Matrix2::identity());
         assert!((mapped[(0, 0)] - 9e-4).abs() < 1e-15);
         assert_eq!(robot.with_survey(None), robot);
+    }
+
+    #[test]
+    fn the_common_error_grows_off_the_vertical() {
+        // 45° off the vertical along base x: s = (1, 0), (1 + 1) (I + diag(1, 0)) = diag(4, 2).
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let shape = off_axis_shape(&[Vector3::new(h, 0.0, h)], 0.0);
+        let close = |m: &Matrix2<f64>, want: [f64; 4]| {
+            m.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-12)
+        };
+        assert!(close(&shape, [4.0, 0.0, 0.0, 2.0]), "{shape}");
+        // Heading +y: the long axis is the map's y.
+        let turned = off_axis_shape(&[Vector3::new(h, 0.0, h)], std::f64::consts::FRAC_PI_2);
+        assert!(close(&turned, [2.0, 0.0, 0.0, 4.0]), "{turned}");
+        // Straight up, none at all, or only downward bearings: the identity.
+        for b in [vec![Vector3::z()], vec![], vec![-Vector3::z()]] {
+            assert!(close(&off_axis_shape(&b, 0.3), [1.0, 0.0, 0.0, 1.0]));
+        }
+        // The mean of two: overhead and 45° along y: (I + diag(2, 4)) / 2 = diag(1.5, 2.5).
+        let two = off_axis_shape(&[Vector3::z(), Vector3::new(0.0, h, h)], 0.0);
+        assert!(close(&two, [1.5, 0.0, 0.0, 2.5]), "{two}");
+        // In a fix 2 m below the LEDs with a 1 mrad common error: (2 · 0.001)² · diag(4, 2).
+        let e = FixErrors {
+            common_sigma_rad: 0.001,
+            survey_sigma_m: 0.0,
+            correlated_fixes: 1.0,
+            rocking_sigma_rad: 0.0,
+            rocking_fixes: 1.0,
+        };
+        let one = e.single(&Matrix3::zeros(), 2.0, 3, &shape);
+        assert!((one[(0, 0)] - 1.6e-5).abs() < 1e-18 && (one[(1, 1)] - 8e-6).abs() < 1e-18);
     }
 }

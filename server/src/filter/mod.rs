@@ -31,7 +31,7 @@ use nalgebra::{SMatrix, SVector};
 
 pub use covariance::{CovarianceError, check_covariance};
 pub use ekf::{Ekf, EkfParams, UpdateOutcome};
-pub use fix_errors::{DeclaredErrors, FixErrors};
+pub use fix_errors::{DeclaredErrors, FixErrors, off_axis_shape};
 pub use fuse::{DEFAULT_FUSION_GATE, FusionOutcome};
 pub use motion::{MotionInput, MotionParams, OdomReading};
 pub use relocalize::{Relocalizer, RelocalizerParams};

@@ -46,7 +46,9 @@ pub struct FilterConfig {
     /// this many times when the filter fuses the fix (≥ 1).
     pub fix_correlated_fixes: f64,
     /// Learn each robot's residual camera tilt from its own fixes and correct its bearings by it
-    /// (`locate::tilt`).
+    /// (`locate::tilt`). Off by default: the estimate tells a tilt from a pose error only through
+    /// how the shift grows off-axis, which a focal-length or distortion error also changes, so on
+    /// a camera whose calibration is rougher than the lab's it learns a wrong tilt.
     pub self_calibration: bool,
 }
 
@@ -70,7 +72,7 @@ impl Default for FilterConfig {
             fix_common_sigma_rad: 0.003,
             fix_survey_sigma_m: 0.003,
             fix_correlated_fixes: 10.0,
-            self_calibration: true,
+            self_calibration: false,
         }
     }
 }

@@ -48,6 +48,8 @@ pub struct Experiment {
     /// The map the server is given, when it is not the scenario's own (a surveyed map, to
     /// localize on it in the scenario's world); `None`: the scenario's map document.
     pub served_map: Option<asterism_model::map::MapDocument>,
+    /// The server's `filter.self_calibration` for this experiment; `None`: the server's default.
+    pub self_calibration: Option<bool>,
 }
 
 /// The experiments of `suite`; `grid` is the number of static poses per
@@ -72,7 +74,7 @@ pub fn suite(name: &str, grid: usize, frames: Option<usize>) -> anyhow::Result<V
         cap(&mut s, frames);
         out.push(single("abcba", "a-b-c-b-a", s, true));
     }
-    // The harder suites of issue 14: one moving robot each, nobody carries it away.
+    // The harder suites: one moving robot each, nobody carries it away.
     for (suite, run, text) in [
         ("high-bay", "agv-loop", scenarios::HIGH_BAY),
         ("rough-floor", "rocking-loop", scenarios::ROUGH_FLOOR),
@@ -114,6 +116,7 @@ fn single(suite: &str, name: &str, scenario: Scenario, plot: bool) -> Experiment
         starts: Vec::new(),
         plot_trajectory: plot,
         served_map: None,
+        self_calibration: None,
     }
 }
 

@@ -12,9 +12,11 @@
 //! (the optical-flow paper's laboratory route and corridor: wheels, visual
 //! odometry and both, without and with landmarks; see [`vo`]), `places` (the
 //! place-recognition paper's rooms and ten generated ones; see [`places`]),
-//! and `all`.
+//! and `all`; apart from `all`: `survey` (maps built by driving), `self-calibration` (the camera's
+//! tilt learned while driving) and `calibration` (the calibration-error sweep of [`calibration`]).
 //! Any scenario file runs with `--scenario FILE`.
 
+pub mod calibration;
 pub mod consistency;
 pub mod experiments;
 pub mod places;
@@ -57,6 +59,9 @@ pub struct AccuracyOptions {
     pub plots: Option<PathBuf>,
     /// Show progress bars.
     pub progress: bool,
+    /// The server's `filter.self_calibration` for every experiment that does not set its own;
+    /// `None`: the server's default.
+    pub self_calibration: Option<bool>,
 }
 
 impl Default for AccuracyOptions {
@@ -69,6 +74,7 @@ impl Default for AccuracyOptions {
             json: None,
             plots: None,
             progress: true,
+            self_calibration: None,
         }
     }
 }
@@ -93,8 +99,16 @@ pub async fn run(opts: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
         {
             Vec::new()
         }
+        None if opts.suite == calibration::SUITE => calibration::suite(opts.frames)?,
         None => experiments::suite(&opts.suite, opts.grid, opts.frames)?,
     };
+    let list: Vec<Experiment> = list
+        .into_iter()
+        .map(|mut e| {
+            e.self_calibration = e.self_calibration.or(opts.self_calibration);
+            e
+        })
+        .collect();
     if let Some(dir) = &opts.plots {
         std::fs::create_dir_all(dir).with_context(|| format!("plots folder {}", dir.display()))?;
     }
@@ -140,6 +154,7 @@ pub async fn run(opts: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
     let mut targets = report::targets(&runs);
     targets.extend(survey::targets(&survey_runs));
     targets.extend(self_calibration::targets(&self_calibration_runs));
+    targets.extend(calibration::targets(&runs));
     targets.extend(vo::targets(&vo_runs));
     targets.extend(places_report::targets(&place_runs, &place_queries));
     let report = AccuracyReport {

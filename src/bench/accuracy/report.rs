@@ -120,7 +120,7 @@ fn mean(s: &Option<ErrorStats>) -> f64 {
     s.as_ref().map_or(f64::NAN, |s| s.mean)
 }
 
-/// Checks the issue's targets on the runs present.
+/// Checks the accuracy targets on the runs present.
 pub fn targets(runs: &[RunReport]) -> Vec<Target> {
     let mut out = Vec::new();
     let find = |suite: &str, name: &str| runs.iter().find(|r| r.suite == suite && r.name == name);
@@ -202,12 +202,18 @@ pub fn targets(runs: &[RunReport]) -> Vec<Target> {
     out
 }
 
-/// The suites with issue 14's "fix error within 1.3× of what its covariance predicts".
-const FIX_ERROR_SUITES: [&str; 3] = ["ceiling-heights", "high-bay", "rough-floor"];
+/// The suites with the target "fix error within 1.3× of what its covariance predicts".
+const FIX_ERROR_SUITES: [&str; 5] = [
+    "ceiling-heights",
+    "high-bay",
+    "rough-floor",
+    super::calibration::SUITE,
+    super::calibration::SUITE_SELF,
+];
 /// How far the fixes' RMS error may be from the RMS their covariances predict, either way.
 const FIX_ERROR_FACTOR: f64 = 1.3;
 
-/// Issue 14's "fix error within 1.3× of what its covariance predicts", in every run of `suite`: the
+/// The target "fix error within 1.3× of what its covariance predicts", in every run of `suite`: the
 /// RMS position error of the fixes over `√(mean (P_xx + P_yy))` of their covariances
 /// ([`ErrorVsCovariance`]) lies in `[1/1.3, 1.3]`. A run without fixes misses it.
 fn fix_error_target(suite: &str, runs: &[RunReport]) -> Target {

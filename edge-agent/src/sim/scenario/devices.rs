@@ -316,7 +316,7 @@ pub struct Mount {
     /// Nominal yaw about base z (rad). Default 0.
     pub yaw_rad: f64,
     /// σ of the robot body's roll and pitch from rocking (rad), each axis. Default 0.0035 (0.2°): a person
-    /// shifting on a wheelchair seat, or an AGV on an uneven floor (issue 4).
+    /// shifting on a wheelchair seat, or an AGV on an uneven floor.
     pub tilt_sigma_rad: f64,
     /// Correlation time of the rocking (s), a first-order Gauss–Markov process. Default 0.5.
     pub tilt_time_constant_s: f64,
@@ -325,15 +325,19 @@ pub struct Mount {
     /// 0: nothing declared, the server's defaults apply. The declared correlation time is
     /// `tilt_time_constant_s`.
     pub declared_rocking_sigma_rad: f64,
+    /// The residual calibration σ (rad) the simulated robot declares in its hello, as its
+    /// `edge.toml` `calibration_sigma_deg` would. Default 0: nothing declared, the server's
+    /// `filter.fix_common_sigma_rad` applies.
+    pub declared_calibration_sigma_rad: f64,
 }
 
 impl Mount {
-    /// What the robot's hello declares about its bearings: the declared rocking and its
-    /// correlation time (nothing when none is declared).
+    /// What the robot's hello declares about its bearings: the declared calibration σ, the
+    /// declared rocking and its correlation time (nothing when none is declared).
     pub fn declared_errors(&self) -> asterism_proto::v1::BearingErrors {
         let declared = self.declared_rocking_sigma_rad > 0.0;
         asterism_proto::v1::BearingErrors {
-            calibration_sigma_rad: 0.0,
+            calibration_sigma_rad: self.declared_calibration_sigma_rad,
             rocking_sigma_rad: self.declared_rocking_sigma_rad,
             rocking_time_constant_s: if declared {
                 self.tilt_time_constant_s
@@ -364,6 +368,7 @@ impl Default for Mount {
             tilt_sigma_rad: 0.0035,
             tilt_time_constant_s: 0.5,
             declared_rocking_sigma_rad: 0.0,
+            declared_calibration_sigma_rad: 0.0,
         }
     }
 }
@@ -384,6 +389,12 @@ impl Mount {
             self.declared_rocking_sigma_rad,
             0.0,
             0.2,
+        )?;
+        in_range(
+            "camera.mount.declared_calibration_sigma_rad",
+            self.declared_calibration_sigma_rad,
+            0.0,
+            0.1,
         )?;
         positive(
             "camera.mount.tilt_time_constant_s",

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use nalgebra::{Matrix3, Vector3};
 
 use super::Localizer;
-use crate::filter::{Ekf, UpdateOutcome};
+use crate::filter::{Ekf, UpdateOutcome, off_axis_shape};
 use crate::fleet::map_snapshot::MapSnapshot;
 use crate::fleet::visual::ceiling_height;
 use crate::locate::tilt::{TiltParams, TiltSample};
@@ -30,8 +30,14 @@ impl Localizer {
             // The solver's covariance knows only the centroid noise: add what it does not see.
             let d = self.ceiling_height_m.unwrap_or(0.0);
             let errors = self.fix_errors.with_survey(map.survey_sigma_m);
-            self.fix = Some((fix.pose, errors.single(&fix.cov, d, fix.leds)));
-            let fused = errors.for_filter(&fix.cov, d, fix.leds);
+            let bearings: Vec<Vector3<f64>> = id
+                .sightings
+                .iter()
+                .flat_map(|s| s.pairs.iter().map(|&(_, det)| self.detections[det].bearing))
+                .collect();
+            let shape = off_axis_shape(&bearings, fix.pose.z);
+            self.fix = Some((fix.pose, errors.single(&fix.cov, d, fix.leds, &shape)));
+            let fused = errors.for_filter(&fix.cov, d, fix.leds, &shape);
             // Only a fix the filter took teaches the camera's tilt: a gated one may be a
             // misidentification.
             if self.apply_fix(fix.pose, fused, stamp_ns) {

@@ -140,12 +140,11 @@ fn restored_with_tilt(mount: Option<[f64; 6]>) -> Localizer {
             mount,
         }),
     };
-    Localizer::new(
-        "r1".into(),
-        "lab".into(),
-        &FilterConfig::default(),
-        Some(&stored),
-    )
+    let learning = FilterConfig {
+        self_calibration: true,
+        ..FilterConfig::default()
+    };
+    Localizer::new("r1".into(), "lab".into(), &learning, Some(&stored))
 }
 
 fn frames_after_stream(mut l: Localizer, mount: CameraMount) -> u64 {

@@ -2,6 +2,7 @@
 //! covariances. Every random input comes from a fixed seed.
 
 mod bearing;
+mod calibration;
 mod identify;
 mod index;
 mod large_map;

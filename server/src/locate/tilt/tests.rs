@@ -215,3 +215,64 @@ fn the_state_round_trips_and_a_damaged_one_is_refused() {
     bad.info = [f64::NAN, 0.0, 1.0];
     assert!(TiltCalibration::from_state(&bad).is_none(), "not finite");
 }
+
+/// What a camera pitched by `pitch` about base y sees from `pose` when its focal length is
+/// believed `focal` too long (a fraction) and it is tilted by `tilt`: each bearing's angle from
+/// the optical axis is scaled by 1/(1 + focal) (a pinhole: tan α shrinks), LEDs within 60° of
+/// the optical axis.
+fn frame_with_focal(
+    pose: &Vector3<f64>,
+    tilt: &Vector2<f64>,
+    pitch: f64,
+    focal: f64,
+) -> Vec<(Vector3<f64>, Vector3<f64>)> {
+    let axis = Rotation3::from_euler_angles(0.0, pitch, 0.0) * Vector3::z();
+    frame(pose, tilt)
+        .into_iter()
+        .filter_map(|(m, u)| {
+            let alpha = u.dot(&axis).clamp(-1.0, 1.0).acos();
+            if alpha > 60f64.to_radians() {
+                return None;
+            }
+            let side = u - axis * u.dot(&axis);
+            if side.norm() < 1e-12 {
+                return Some((m, u));
+            }
+            let believed = (alpha.tan() / (1.0 + focal)).atan();
+            let v = axis * believed.cos() + side.normalize() * believed.sin();
+            Some((m, v))
+        })
+        .collect()
+}
+
+/// Why learning the tilt is off by default: a focal-length error alone — no tilt at all — grows
+/// the bearings' error off the axis the way a tilt's shift grows, and turns with the robot as a
+/// tilt does, so the estimate learns a tilt that is not there and is sure of it (beyond 2.5 of its
+/// own σ); the bearings it then corrects are moved by that wrong tilt at every fix.
+#[test]
+fn a_focal_length_error_alone_teaches_a_tilt_that_is_not_there() {
+    let params = TiltParams::default();
+    for (pitch, focal) in [(0.0, 0.004), (0.035, 0.004), (0.035, -0.004)] {
+        let mut cal = TiltCalibration::default();
+        let mut applied = Vector2::zeros();
+        for pose in drive().iter().chain(drive().iter()) {
+            let seen = frame_with_focal(pose, &Vector2::zeros(), pitch, focal);
+            let fixed = fix(&seen, &applied);
+            cal.add_frame(
+                &fixed,
+                &CAMERA,
+                &samples(&seen, &applied),
+                &applied,
+                &params,
+            );
+            applied = cal.estimate(&params).tilt_rad;
+        }
+        let e = cal.estimate(&params);
+        let sigma = e.cov.diagonal().map(f64::sqrt).max();
+        let learned = e.tilt_rad.norm();
+        assert!(
+            learned > 1e-4 && learned > 2.5 * sigma,
+            "pitch {pitch}, focal {focal}: learned {learned} rad, σ {sigma} rad"
+        );
+    }
+}
