@@ -1,4 +1,4 @@
-//! The simulator and the LED detector together (issue 3, "Tests"): rendered frames of the example
+//! The simulator and the LED detector together: rendered frames of the example
 //! scenarios are run through colour-mode detection and the bearing pipeline, and compared with the
 //! renderer's ground truth. Everything is deterministic (scenario seeds).
 

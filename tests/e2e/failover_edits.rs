@@ -15,7 +15,7 @@ use serde_json::{Value, json};
 use crate::harness::{TestApp, pose_of, spawn_app_at};
 use crate::rest_places::{create_rooms, train_rooms};
 
-/// What the issue allows for an edit to reach the other servers.
+/// What the product allows for an edit to reach the other servers.
 const WITHIN: Duration = Duration::from_secs(1);
 
 /// Polls `check` every 20 ms until it returns true; the time it took, or a panic naming `what`

@@ -175,7 +175,7 @@ async fn a_survey_records_a_drive_solves_it_and_applies_it_as_a_new_version() {
     assert_eq!(result["map"]["landmarks"].as_array().unwrap().len(), 25);
     let pairs = led_pairs(result, &s);
     assert_eq!(pairs.len(), 75, "every LED once");
-    // The map's shape (after the planar fit onto the truth) is within the centimetre:
+    // The map's shape (after the planar fit onto the truth) is within a centimetre:
     // rocking and the camera's 0.2 % focal-length error are what is left, which only a tilt per
     // keyframe and self-calibration would remove. In the reference's frame it is as good as one
     // 20 cm landmark fixes the heading (±0.01 rad at σ 2 mm per LED: centimetres at 3 m).

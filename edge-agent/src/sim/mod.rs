@@ -48,8 +48,8 @@ pub mod scenarios {
     /// The place-recognition paper's three rooms and a control corridor under one ceiling.
     pub const PLACES: &str = include_str!("scenarios/places.toml");
     /// A 5.5 m high-bay roof, a fisheye on a turned and pitched mount, an AGV at 1.5 m/s, lamps
-    /// beside landmarks (issue 14).
+    /// beside landmarks.
     pub const HIGH_BAY: &str = include_str!("scenarios/high-bay.toml");
-    /// A robot rocking strongly over a broken floor, with its wheels slipping (issue 14).
+    /// A robot rocking strongly over a broken floor, with its wheels slipping.
     pub const ROUGH_FLOOR: &str = include_str!("scenarios/rough-floor.toml");
 }

@@ -66,7 +66,7 @@ pub struct Scenario {
     pub name: String,
     /// Seed of every random process (noise, tilt, slip, survey error). Default 1: runs are reproducible.
     pub seed: u64,
-    /// Camera frame rate (Hz). Default 30: a common machine-vision rate and the target.
+    /// Camera frame rate (Hz). Default 30: a common machine-vision rate and the target rate.
     pub frame_rate_hz: f64,
     /// Simulated duration (s); 0 = until the robot finished its path, plus one second. Default 0.
     pub duration_s: f64,

@@ -55,7 +55,7 @@ impl Nees {
     }
 }
 
-/// How large the position errors of a run are against what their covariances predict (issue 14's
+/// How large the position errors of a run are against what their covariances predict (the target's
 /// "fix error within 1.3× of what its covariance predicts"): the RMS position error
 /// `√(mean ‖e_xy‖²)` against `√(mean (P_xx + P_yy))`, the RMS error an estimator whose covariances
 /// are honest shows. Their ratio is 1 for honest covariances, above 1 for overconfident ones.

@@ -91,7 +91,7 @@ fn conditions_table(runs: &[PlacesRunReport]) -> String {
     t
 }
 
-/// The targets on the default (binary) feature path: ≥ 95 % of held-out frames with both
+/// The targets on the default (binary) feature path: ≥ 95 % of held-out frames with both
 /// of the paper's scorings (L1 is reported beside them), the controls rejected, the rearranged room recognized, a query under 1 ms with 100
 /// places and under 5 ms with 1,000.
 pub fn targets(runs: &[PlacesRunReport], timing: &[QueryTiming]) -> Vec<Target> {

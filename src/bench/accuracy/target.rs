@@ -2,7 +2,7 @@
 
 use serde::Serialize;
 
-/// One target of the issue, checked.
+/// One accuracy target, checked.
 #[derive(Debug, Clone, Serialize)]
 pub struct Target {
     /// Suite it belongs to.

@@ -376,7 +376,7 @@ pub fn mode_name(m: OdometryMode) -> &'static str {
     }
 }
 
-/// The targets: visual odometry alone drifts less than 2 % of the distance; with landmarks
+/// The targets: visual odometry alone drifts less than 2 % of the distance; with landmarks
 /// and the filter the error stays bounded (every variant's largest error under 15 cm).
 pub fn targets(runs: &[VoRunReport]) -> Vec<super::target::Target> {
     let mut out = Vec::new();

@@ -84,7 +84,7 @@ pub struct VisionReport {
     pub peer: String,
     /// Every row.
     pub rows: Vec<OpRow>,
-    /// The targets.
+    /// The performance targets.
     pub targets: Vec<crate::bench::accuracy::target::Target>,
     /// LED blobs per frame (Asterism, OpenCV) at 640×480, for a sanity comparison.
     pub led_blobs: (Vec<usize>, Vec<usize>),

@@ -73,7 +73,7 @@ fn score(steps: &[Option<(f64, f64)>]) -> (f64, f64, f64) {
     (measured, diffs[diffs.len() / 2], ours / theirs)
 }
 
-/// Prints the figures of `command` and checks the targets on them.
+/// Prints the figures of `command` and checks the targets on them.
 fn meets_the_targets(command: &str, steps: &[Option<(f64, f64)>]) {
     let (measured, median, path) = score(steps);
     eprintln!(

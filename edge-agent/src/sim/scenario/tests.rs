@@ -48,7 +48,7 @@ fn example_scenarios_parse_and_validate() {
 }
 
 #[test]
-fn the_harder_scenarios_have_the_issues_settings() {
+fn the_harder_scenarios_have_their_documented_settings() {
     let bay = example(scenarios::HIGH_BAY);
     assert!((5.0..=6.0).contains(&bay.ceiling.default_height_m));
     assert_eq!(bay.camera.model, super::DistortionModel::Equidistant);

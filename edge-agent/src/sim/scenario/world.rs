@@ -15,7 +15,7 @@ pub struct MapSource {
     pub path: Option<String>,
     /// σ (m) of the difference between where each LED really is and where the map says it is, drawn once
     /// per LED and axis from the seed. Default 0.002: a tape-and-laser survey of a ceiling is good to a few
-    /// millimetres (issue 4 asks for this error source).
+    /// millimetres.
     pub survey_sigma_m: f64,
 }
 
