@@ -125,6 +125,8 @@ fn odometry_rows(csv: &Path) -> Vec<[f64; 4]> {
 struct Received {
     poses: Vec<Value>,
     tfs: Vec<Value>,
+    /// The diagnostic statuses.
+    diagnostics: Vec<Value>,
     /// The peer's other lines.
     events: Vec<Value>,
     initial: Option<(f64, f64, f64)>,
@@ -171,6 +173,9 @@ fn take(got: &mut Received, v: Value) {
         got.poses.push(p.clone());
     } else if let Some(t) = v.get("tf") {
         got.tfs.extend(t.as_array().unwrap().iter().cloned());
+    } else if let Some(d) = v.get("diagnostics") {
+        got.diagnostics
+            .extend(d.as_array().unwrap().iter().cloned());
     } else {
         got.events.push(v);
     }
@@ -279,6 +284,26 @@ async fn a_robot_speaks_ros2_with_an_independent_dds_implementation() {
     let checked = check_tf(&got, &rows);
     assert!(checked >= 30, "{checked} poses checked against /tf");
 
+    // Diagnostics: about this robot, throttled (once a second and on a change of status), and
+    // OK while tracking.
+    let map_id = s.map_document.id.as_str();
+    let d = &got.diagnostics;
+    assert!(
+        !d.is_empty() && d.len() * 5 < got.poses.len(),
+        "{} diagnostics",
+        d.len()
+    );
+    assert!(
+        d.iter()
+            .all(|st| st["name"] == "asterism: wheelchair-1 localization"
+                && st["hardware_id"] == "wheelchair-1")
+    );
+    assert!(
+        d.iter().any(|st| st["level"] == 0
+            && st["values"]["status"] == "tracking"
+            && st["values"]["map_id"] == map_id),
+        "{d:?}"
+    );
     // The latest robot-side pose rests on the server's latest pose.
     let (status, rest) = app.get("/v1/robots/wheelchair-1/pose").await;
     assert_eq!(status, reqwest::StatusCode::OK, "{rest}");
@@ -301,12 +326,13 @@ async fn a_robot_speaks_ros2_with_an_independent_dds_implementation() {
         "the server's pose is {truth_m:.4} m from the truth"
     );
     eprintln!(
-        "ROS 2: {} of {FRAMES} frames sent, {} poses and {} transforms received, {checked} \
-         checked against /tf; robot-side {d:.4} m / {a:.5} rad from REST, REST {truth_m:.4} m \
+        "ROS 2: {} of {FRAMES} frames sent, {} poses, {} transforms and {} diagnostics received, \
+         {checked} poses checked against /tf; robot-side {d:.4} m / {a:.5} rad from REST, REST {truth_m:.4} m \
          from the truth",
         summary.sent,
         got.poses.len(),
-        got.tfs.len()
+        got.tfs.len(),
+        got.diagnostics.len()
     );
 
     // The /initialpose reached the server as the operator's pose: stored in its history with

@@ -3,7 +3,7 @@ binding, no ROS installation) with ROS 2's wire names — topics `rt/<ns>/...`, 
 `geometry_msgs::msg::dds_::PoseWithCovarianceStamped_` and so on, plain CDR (XCDR1) as
 rmw_cyclonedds_cpp writes it.
 
-It subscribes `<ns>/asterism/pose` and `<ns>/tf` by topic name (not through the built-in discovery
+It subscribes `<ns>/asterism/pose`, `<ns>/tf` and `/diagnostics` by topic name (not through the built-in discovery
 readers, which crashed this binding here), publishes `<ns>/odom` from a recorded odometry CSV
 (`t_s,x,y,theta,var_x,var_y,var_theta`, paced in real time from the moment `--readers` subscriptions of
 the edge match, `--lead-s` ahead, then standing still at the last sample), and publishes `<ns>/initialpose`
@@ -14,6 +14,7 @@ when told on standard input. It prints one JSON object per line:
   {"event": "odom_done", "sent": n}       the recording's samples are all sent (standstill follows)
   {"pose": {"sec", "nanosec", "frame_id", "x", "y", "z", "qx", "qy", "qz", "qw", "covariance"}}
   {"tf": [{"sec", "nanosec", "frame_id", "child_frame_id", "x", "y", "z", "qx", "qy", "qz", "qw"}]}
+  {"diagnostics": [{"sec", "nanosec", "level", "name", "message", "hardware_id", "values": {k: v}}]}
   {"event": "initialpose_sent"}
 
 Standard input takes one JSON object per line: {"initialpose": {"x": m, "y": m, "theta": rad}} or
@@ -131,6 +132,27 @@ class Odometry(IdlStruct, typename="nav_msgs::msg::dds_::Odometry_"):
     child_frame_id: str
     pose: PoseWithCovariance
     twist: TwistWithCovariance
+
+
+@dataclass
+class KeyValue(IdlStruct, typename="diagnostic_msgs::msg::dds_::KeyValue_"):
+    key: str
+    value: str
+
+
+@dataclass
+class DiagnosticStatus(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticStatus_"):
+    level: types.uint8
+    name: str
+    message: str
+    hardware_id: str
+    values: types.sequence[KeyValue]
+
+
+@dataclass
+class DiagnosticArray(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticArray_"):
+    header: Header
+    status: types.sequence[DiagnosticStatus]
 
 
 # RViz's "2D Pose Estimate" covariance: x, y variance 0.25 m², yaw (π/12)² rad².
@@ -266,9 +288,28 @@ def tf_json(m):
     ]
 
 
-def read_loop(pose_reader, tf_reader, stop):
+def diagnostics_json(m):
+    return [
+        {
+            "sec": m.header.stamp.sec,
+            "nanosec": m.header.stamp.nanosec,
+            "level": s.level,
+            "name": s.name,
+            "message": s.message,
+            "hardware_id": s.hardware_id,
+            "values": {kv.key: kv.value for kv in s.values},
+        }
+        for s in m.status
+    ]
+
+
+def read_loop(pose_reader, tf_reader, diagnostics_reader, stop):
     while not stop.is_set():
         got = False
+        for m in diagnostics_reader.take(N=100):
+            if isinstance(m, DiagnosticArray):
+                emit({"diagnostics": diagnostics_json(m)})
+                got = True
         for m in pose_reader.take(N=100):
             if isinstance(m, PoseWithCovarianceStamped):
                 emit({"pose": pose_json(m)})
@@ -323,6 +364,8 @@ def main():
     initial_topic = Topic(dp, f"rt/{ns}/initialpose", PoseWithCovarianceStamped)
     pose_reader = DataReader(dp, pose_topic, qos=qos(True, 100, transient_local=True))
     tf_reader = DataReader(dp, tf_topic, qos=qos(True, 100))
+    diagnostics_topic = Topic(dp, "rt/diagnostics", DiagnosticArray)
+    diagnostics_reader = DataReader(dp, diagnostics_topic, qos=qos(True, 100))
     odom_writer = DataWriter(dp, odom_topic, qos=qos(True, 100))
     initial_writer = DataWriter(dp, initial_topic, qos=qos(True, 10))
     rows = read_csv(args.odometry)
@@ -334,7 +377,11 @@ def main():
             args=(odom_writer, rows, args.readers, args.lead_s, args.rate_hz, stop),
             daemon=True,
         ),
-        threading.Thread(target=read_loop, args=(pose_reader, tf_reader, stop), daemon=True),
+        threading.Thread(
+            target=read_loop,
+            args=(pose_reader, tf_reader, diagnostics_reader, stop),
+            daemon=True,
+        ),
     ]
     for t in threads:
         t.start()
