@@ -5,7 +5,7 @@
 #   systemd (systemd-analyze verifies deploy/), python3-venv, postgresql (the PostgreSQL store and the
 #   two-server failover tests start clusters of their own through tools/postgres.sh);
 # - the Python environment under target/py (tools/python-env.sh: OpenCV peer, schemathesis,
-#   openapi-spec-validator, prometheus_client, jsonschema).
+#   openapi-spec-validator, prometheus_client, jsonschema, cyclonedds).
 # The tests start and stop their own services on free ports; nothing is left running.
 # Safe to run again: it only installs what is missing.
 set -eu
