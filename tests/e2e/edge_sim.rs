@@ -12,6 +12,7 @@ use asterism_edge::agent::{SimAgent, SimFrame};
 use asterism_edge::cli::api::Api;
 use asterism_edge::cli::simulate::{SimulateOptions, ensure_map, prepare, simulate};
 use asterism_edge::link::{EdgeLink, LinkConfig};
+use asterism_edge::pose_out::PoseOutConfig;
 use asterism_edge::sim::scenario::Scenario;
 use asterism_edge::sim::scenarios;
 use asterism_model::map::MapDocument;
@@ -70,7 +71,12 @@ async fn stream(agent: &mut SimAgent, link: &EdgeLink, n: usize) -> Vec<SimFrame
     frames
 }
 
-pub fn link_config(app: &TestApp, token: &str, agent: &SimAgent, scenario: &Scenario) -> LinkConfig {
+pub fn link_config(
+    app: &TestApp,
+    token: &str,
+    agent: &SimAgent,
+    scenario: &Scenario,
+) -> LinkConfig {
     let mut config = LinkConfig::new(
         format!("http://{}", app.grpc),
         token,
@@ -183,6 +189,7 @@ async fn sim_creates_its_map_and_registers_its_robot_over_rest() {
     let app = crate::harness::spawn_app().await;
     let scenario = scenario();
     let map_id = scenario.map_document.id.clone();
+    let poses = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let api = Api {
         url: format!("{}/v1", app.base),
         key: ADMIN_KEY.into(),
@@ -195,11 +202,27 @@ async fn sim_creates_its_map_and_registers_its_robot_over_rest() {
         realtime: false,
         frames: Some(40),
         report_every: 1000,
+        pose_out: PoseOutConfig {
+            udp: Some(poses.local_addr().unwrap()),
+            ..PoseOutConfig::default()
+        },
     };
     let summary = simulate(&scenario, &opts, now_ns())
         .await
         .expect("sim runs");
     assert_eq!((summary.sent, summary.acked), (40, 40));
+    // The robot-side pose went out as UDP JSON, one datagram per frame's odometry.
+    let mut buf = vec![0u8; 4096];
+    let mut statuses = Vec::new();
+    while let Ok(Ok(n)) =
+        tokio::time::timeout(Duration::from_millis(200), poses.recv(&mut buf)).await
+    {
+        let doc: serde_json::Value = serde_json::from_slice(&buf[..n]).unwrap();
+        assert_eq!(doc["robot_id"], "sim-1");
+        statuses.push(doc["status"].as_str().unwrap().to_owned());
+    }
+    assert_eq!(statuses.len(), 40, "{statuses:?}");
+    assert!(statuses.iter().any(|s| s == "tracking"), "{statuses:?}");
     let (status, map) = app.get(&format!("/v1/maps/{map_id}")).await;
     assert_eq!(status, reqwest::StatusCode::OK, "{map}");
     let map: MapDocument = serde_json::from_value(map).unwrap();

@@ -11,6 +11,10 @@
 //! `--token` it registers the robot on that map (an admin key) and prints its
 //! token, which the server shows only this once; with one it checks that the
 //! robot is on that map.
+//!
+//! The robot-side pose (`pose_out`, docs/robot.md) runs on the simulated wheel odometry: over
+//! ROS 2 by default (`/<robot id>/asterism/pose` and `/tf` on `ROS_DOMAIN_ID`, else domain 0;
+//! `--no-ros2` turns it off), and as UDP JSON with `--pose-udp`.
 
 use std::time::Duration;
 
@@ -21,8 +25,11 @@ use reqwest::StatusCode;
 
 use super::api::Api;
 use super::run::RunSummary;
+use crate::agent::OdometryMode;
 use crate::agent::SimAgent;
 use crate::link::{EdgeLink, LinkConfig};
+use crate::pose_out::PoseOutConfig;
+use crate::pose_out::ros2::Ros2Config;
 use crate::sim::scenario::Scenario;
 
 /// LED positions of the scenario's and the server's map closer than this are the same, m.
@@ -60,6 +67,13 @@ pub struct SimArgs {
     /// Stop after this many frames.
     #[arg(long)]
     pub frames: Option<u64>,
+    /// Send each robot-side pose as one JSON datagram to this address (docs/robot.md).
+    #[arg(long)]
+    pub pose_udp: Option<std::net::SocketAddr>,
+    /// Do not publish the robot-side pose over ROS 2 (published by default on ROS_DOMAIN_ID,
+    /// else domain 0, in the namespace of the robot id made a ROS name).
+    #[arg(long)]
+    pub no_ros2: bool,
 }
 
 /// Prints the scenario's map (`--print-map`), or drives the simulated robot.
@@ -77,7 +91,15 @@ pub async fn run(args: SimArgs) -> anyhow::Result<()> {
         realtime: !args.fast,
         frames: args.frames,
         report_every: 30,
+        pose_out: PoseOutConfig {
+            udp: args.pose_udp,
+            ros2: (!args.no_ros2 && crate::pose_out::ros2::BUILT).then(Ros2Config::default),
+            ..PoseOutConfig::default()
+        },
     };
+    opts.pose_out.validate().map_err(|e| {
+        anyhow::anyhow!("{e} (--pose-udp sets pose_out.udp, --no-ros2 turns pose_out.ros2 off)")
+    })?;
     let start = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH)?;
     simulate(&scenario, &opts, i64::try_from(start.as_nanos())?).await?;
     Ok(())
@@ -106,6 +128,8 @@ pub struct SimulateOptions {
     pub frames: Option<u64>,
     /// Log a comparison with the truth every this many frames.
     pub report_every: u64,
+    /// The robot-side pose's sinks (`PoseOutConfig::default()`: none).
+    pub pose_out: PoseOutConfig,
 }
 
 /// The hello of a simulated robot.
@@ -153,6 +177,15 @@ pub async fn simulate(
         hello(&opts.robot_id, &agent, scenario),
     );
     let link = EdgeLink::spawn(config);
+    // The simulated robot streams wheel odometry: each observation's feeds the robot-side pose.
+    let (pose_out, mut feed) = crate::pose_out::start(
+        &opts.pose_out,
+        &opts.robot_id,
+        OdometryMode::Wheels,
+        None,
+        &link,
+    )
+    .await?;
     let period = Duration::from_secs_f64(1.0 / scenario.frame_rate_hz);
     let mut tick = tokio::time::interval(period);
     let mut summary = RunSummary::default();
@@ -163,6 +196,13 @@ pub async fn simulate(
         let Some(frame) = agent.next_frame()? else {
             break;
         };
+        let t_s = frame
+            .observation
+            .capture_time
+            .as_ref()
+            .and_then(asterism_proto::ns_from_timestamp)
+            .map_or(0.0, asterism_model::time::ns_to_s);
+        feed.frame(&frame.observation, t_s, &pose_out).await;
         link.send(frame.observation).await?;
         summary.sent += 1;
         if !opts.realtime {

@@ -91,6 +91,7 @@ async fn without_a_token_or_an_api_key_sim_says_what_it_needs() {
         realtime: false,
         frames: Some(1),
         report_every: 30,
+        pose_out: Default::default(),
     };
     let err = simulate(&scenario, &opts, 0).await.unwrap_err();
     assert_eq!(
