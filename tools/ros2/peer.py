@@ -170,12 +170,12 @@ def emit(obj):
         sys.stdout.flush()
 
 
-def qos(reliable, depth, transient_local=False):
+def qos(reliable, depth):
     policies = [
         Policy.Reliability.Reliable(duration(seconds=1))
         if reliable
         else Policy.Reliability.BestEffort,
-        Policy.Durability.TransientLocal if transient_local else Policy.Durability.Volatile,
+        Policy.Durability.Volatile,
         Policy.History.KeepLast(depth),
         Policy.DataRepresentation(use_cdrv0_representation=True),
     ]
@@ -362,7 +362,7 @@ def main():
     tf_topic = Topic(dp, f"rt/{ns}/tf", TFMessage)
     odom_topic = Topic(dp, f"rt/{ns}/odom", Odometry)
     initial_topic = Topic(dp, f"rt/{ns}/initialpose", PoseWithCovarianceStamped)
-    pose_reader = DataReader(dp, pose_topic, qos=qos(True, 100, transient_local=True))
+    pose_reader = DataReader(dp, pose_topic, qos=qos(True, 100))
     tf_reader = DataReader(dp, tf_topic, qos=qos(True, 100))
     diagnostics_topic = Topic(dp, "rt/diagnostics", DiagnosticArray)
     diagnostics_reader = DataReader(dp, diagnostics_topic, qos=qos(True, 100))

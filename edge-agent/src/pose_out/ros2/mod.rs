@@ -3,7 +3,7 @@
 //!
 //! | topic (default) | type | QoS | |
 //! |---|---|---|---|
-//! | `<ns>/asterism/pose` | `geometry_msgs/PoseWithCovarianceStamped` | reliable, transient local, 10 | out: `map → base_link`, frame `map` |
+//! | `<ns>/asterism/pose` | `geometry_msgs/PoseWithCovarianceStamped` | reliable, volatile, 10 | out: `map → base_link`, frame `map` |
 //! | `<ns>/tf` | `tf2_msgs/TFMessage` | reliable, volatile, 100 | out: `map → odom` |
 //! | `/diagnostics` | `diagnostic_msgs/DiagnosticArray` | reliable, volatile, 10 | out: link and localization state, 1 Hz and on change |
 //! | `<ns>/initialpose` | `geometry_msgs/PoseWithCovarianceStamped` | reliable, volatile, 10 | in: the operator's pose (RViz), to the server over REST |

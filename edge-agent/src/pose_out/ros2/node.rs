@@ -139,19 +139,16 @@ impl RobotNode {
     }
 }
 
-/// Reliable, volatile, the last `depth` kept: a ROS 2 publisher's default (RViz's
-/// `/initialpose`, diagnostics; `/tf` with depth 100 as tf2's broadcaster).
+/// Reliable, volatile, the last `depth` kept: a ROS 2 publisher's default (the pose, RViz's
+/// `/initialpose`, diagnostics; `/tf` with depth 100 as tf2's broadcaster). The pose is not
+/// transient-local as AMCL's `amcl_pose` is: it comes with every odometry sample, so a late
+/// subscriber has the next within one odometry period, and a latched writer with no reader yet
+/// would hand it every pose since its start.
 pub fn reliable(depth: usize) -> QosProfile {
     QosProfile::publisher_default()
         .reliability_reliable(WhenFull::DEFAULT)
         .durability(Durability::Volatile)
         .history(History::KeepLast { depth })
-}
-
-/// Reliable and transient-local, the last `depth` kept: AMCL's `amcl_pose`, so a subscriber
-/// that joins late still gets the latest pose (it matches volatile subscribers too).
-pub fn latched(depth: usize) -> QosProfile {
-    reliable(depth).durability(Durability::TransientLocal)
 }
 
 /// Best effort, volatile, the last `depth` kept: a subscriber that matches both reliable and

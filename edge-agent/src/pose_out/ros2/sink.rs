@@ -14,7 +14,7 @@ use tokio::task::JoinHandle;
 use super::config::Ros2Config;
 use super::convert::{diagnostics_message, operator_pose, pose_message, tf_message};
 use super::msgs::{DiagnosticArray, PoseWithCovarianceStamped, TfMessage};
-use super::node::{RobotNode, latched, reliable};
+use super::node::{RobotNode, reliable};
 use crate::pose_out::{FrameIds, PoseStatus, RobotPose};
 
 /// The DDS type of the pose and of `/initialpose`.
@@ -58,7 +58,7 @@ pub fn spawn_ros2(
             "pose_out.ros2.pose_topic",
             &config.pose_topic,
             POSE_TYPE,
-            &latched(10),
+            &reliable(10),
         )?,
         tf: node.publisher(
             "pose_out.ros2.tf_topic",
