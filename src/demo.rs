@@ -3,7 +3,8 @@
 //! 3 m apart) created over REST, and several simulated robots driving the
 //! A-B-C-B-A path — each rendering its camera frames, detecting the LEDs and
 //! streaming over gRPC like a real robot. It prints the URLs and the admin
-//! key, and every few seconds each robot's served pose beside the truth.
+//! key, and every few seconds each robot's served pose beside the truth. Each
+//! robot's own pose (`pose_out`) goes out over ROS 2 unless turned off.
 
 use std::net::SocketAddr;
 use std::path::Path;
@@ -11,9 +12,12 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use anyhow::{Context, bail};
+use asterism_edge::agent::OdometryMode;
 use asterism_edge::agent::SimAgent;
 use asterism_edge::cli::simulate::hello;
 use asterism_edge::link::{EdgeLink, LinkConfig};
+use asterism_edge::pose_out::PoseOutConfig;
+use asterism_edge::pose_out::ros2::{self, Ros2Config};
 use asterism_edge::sim::scenario::Scenario;
 use asterism_edge::sim::scenarios;
 use asterism_edge::sim::world::{SharedIr, ir_world};
@@ -35,6 +39,9 @@ pub struct DemoOptions {
     pub report_every_s: u64,
     /// Seconds between the robots' starts.
     pub stagger_s: f64,
+    /// Publish each robot's own pose over ROS 2 (`ROS_DOMAIN_ID`, else 0; in the namespace of
+    /// its id made a ROS name), when the build has it.
+    pub ros2: bool,
 }
 
 /// Latest truth and served pose of one simulated robot.
@@ -107,6 +114,10 @@ pub async fn run(
             ir,
             slot: i,
             delay,
+            pose_out: PoseOutConfig {
+                ros2: (opts.ros2 && ros2::BUILT).then(Ros2Config::default),
+                ..PoseOutConfig::default()
+            },
         };
         robots.push(tokio::spawn(drive(grpc, robot, tracks.clone())));
     }
@@ -118,6 +129,13 @@ pub async fn run(
         key.expose(),
         key.expose()
     );
+    if opts.ros2 && ros2::BUILT {
+        let domain = Ros2Config::default().domain().map_err(anyhow::Error::msg)?;
+        println!(
+            "  ROS 2 (domain {domain}): ros2 topic echo /robot_0/asterism/pose; map → odom on \
+             /robot_0/tf (--no-ros2 turns it off)"
+        );
+    }
     tokio::select! {
         _ = shutdown => {}
         _ = report_loop(tracks, opts.report_every_s) => {}
@@ -156,6 +174,8 @@ struct DemoRobot {
     slot: usize,
     /// When it starts after the demo.
     delay: Duration,
+    /// Where its own pose goes.
+    pose_out: PoseOutConfig,
 }
 
 /// Drives one simulated robot in real time through its path; at the end the robot is parked at
@@ -176,6 +196,25 @@ async fn run_path(grpc: SocketAddr, robot: &DemoRobot, tracks: &Tracks) -> anyho
         robot.token.clone(),
         hello(&robot.id, &agent, scenario),
     ));
+    // The robot's own pose on its wheel odometry, from each observation; a sink that cannot
+    // start (no DDS here) leaves the robot driving without it.
+    use asterism_edge::pose_out::start;
+    let (pose_out, mut feed) = match start(
+        &robot.pose_out,
+        &robot.id,
+        OdometryMode::Wheels,
+        None,
+        &link,
+    )
+    .await
+    {
+        Ok(started) => started,
+        Err(e) => {
+            tracing::warn!(robot = %robot.id, error = %e, "the robot's own pose is not published");
+            let none = PoseOutConfig::default();
+            start(&none, &robot.id, OdometryMode::Wheels, None, &link).await?
+        }
+    };
     let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / scenario.frame_rate_hz));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     loop {
@@ -185,6 +224,13 @@ async fn run_path(grpc: SocketAddr, robot: &DemoRobot, tracks: &Tracks) -> anyho
             return Ok(());
         };
         let leds = frame.observation.leds.len();
+        let t_s = frame
+            .observation
+            .capture_time
+            .as_ref()
+            .and_then(asterism_proto::ns_from_timestamp)
+            .map_or(0.0, asterism_model::time::ns_to_s);
+        feed.frame(&frame.observation, t_s, &pose_out).await;
         link.send(frame.observation).await?;
         let t = frame.step.truth;
         let served = link.poses.borrow().clone();

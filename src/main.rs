@@ -33,6 +33,10 @@ enum Cmd {
         /// Seconds between the robots' starts.
         #[arg(long, default_value_t = 8.0)]
         stagger_s: f64,
+        /// Do not publish the robots' own poses over ROS 2 (published by default on
+        /// ROS_DOMAIN_ID, else domain 0: /robot_0/asterism/pose, /robot_0/tf, …).
+        #[arg(long)]
+        no_ros2: bool,
     },
 }
 
@@ -260,12 +264,14 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             http_addr,
             grpc_addr,
             stagger_s,
+            no_ros2,
         }) => DemoOptions {
             robots,
             http_addr,
             grpc_addr,
             stagger_s,
             report_every_s: 5,
+            ros2: !no_ros2,
         },
         None => DemoOptions {
             robots: 3,
@@ -273,6 +279,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             grpc_addr: "127.0.0.1:50051".parse()?,
             stagger_s: 8.0,
             report_every_s: 5,
+            ros2: true,
         },
     };
     asterism::demo::run(opts, asterism_server::app::shutdown_signal()).await
