@@ -254,7 +254,8 @@ async fn main() -> std::process::ExitCode {
 async fn run(cli: Cli) -> anyhow::Result<()> {
     let logs = match cli.command {
         Some(Cmd::Bench(_)) => "warn",
-        _ => "warn,asterism_server=info",
+        // ros2-client warns that ROS_DISTRO is unset: normal here, no ROS is installed.
+        _ => "warn,asterism_server=info,ros2_client::distributions=error",
     };
     asterism_server::telemetry::init(logs, false);
     let opts = match cli.command {

@@ -25,10 +25,13 @@ async fn main() -> ExitCode {
     }
 }
 
-/// Logs to stderr through the `--log-level` filter.
+/// Logs to stderr through the `--log-level` filter. ros2-client's warning that `ROS_DISTRO` is
+/// unset (or another distribution's) is left out: the edge needs no ROS installation, and its
+/// messages are the same on the wire for every distribution.
 fn init_logging(filter: &str) -> anyhow::Result<()> {
     let filter = tracing_subscriber::EnvFilter::try_new(filter)
-        .map_err(|e| anyhow::anyhow!("--log-level `{filter}`: {e}"))?;
+        .map_err(|e| anyhow::anyhow!("--log-level `{filter}`: {e}"))?
+        .add_directive("ros2_client::distributions=error".parse()?);
     tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
