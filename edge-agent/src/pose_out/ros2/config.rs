@@ -45,8 +45,8 @@ pub struct Ros2Config {
     /// newest `odom → base_link` find it until the next one (AMCL's `transform_tolerance`).
     /// Default 0.1.
     pub transform_tolerance_s: f64,
-    /// The server's REST API (`http://host:port`), where `/initialpose` goes as the operator's
-    /// pose; without it `/initialpose` is not subscribed.
+    /// The server's REST API (`http://host:port`; no TLS), where `/initialpose` goes as the
+    /// operator's pose; without it `/initialpose` is not subscribed.
     pub rest_url: Option<String>,
     /// An admin API key for `rest_url`; `ASTERISM_API_KEY` when absent.
     pub api_key: Option<String>,
@@ -118,11 +118,13 @@ impl Ros2Config {
                 "pose_out.ros2.transform_tolerance_s must be in [0, 10] s, got {t}"
             ));
         }
+        // The edge's HTTP client is built without TLS (as for `places`).
         if let Some(url) = &self.rest_url
-            && !(url.starts_with("http://") || url.starts_with("https://"))
+            && !url.starts_with("http://")
         {
             return Err(format!(
-                "pose_out.ros2.rest_url must be an http:// or https:// address, got `{url}`"
+                "pose_out.ros2.rest_url must be an http:// address (the edge's REST client has \
+                 no TLS), got `{url}`"
             ));
         }
         Ok(())
@@ -286,6 +288,7 @@ mod tests {
                 "pose_out.ros2.transform_tolerance_s",
             ),
             ("rest_url = \"127.0.0.1:8080\"", "pose_out.ros2.rest_url"),
+            ("rest_url = \"https://fleet:8443\"", "no TLS"),
             ("qos = 1", "qos"),
         ];
         for (body, field) in cases {
