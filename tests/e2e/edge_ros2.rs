@@ -10,11 +10,12 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
+use asterism_edge::sim::scenario::Scenario;
 use serde_json::{Value, json};
 
 use crate::edge_replay::{edge_toml, record};
 use crate::edge_sim::{scenario, setup};
-use crate::harness::{ADMIN_KEY, spawn_app};
+use crate::harness::{ADMIN_KEY, TestApp, spawn_app};
 
 /// Frames of the recording (6 s at 30 Hz).
 const FRAMES: usize = 180;
@@ -221,6 +222,109 @@ fn check_tf(got: &Received, rows: &[[f64; 4]]) -> usize {
     checked
 }
 
+/// Every pose: in the map frame, the 6×6 covariance with z not estimated, stamped with an
+/// odometry sample the peer sent (a recording row, or the standstill after it).
+fn check_poses(got: &Received, rows: &[[f64; 4]]) {
+    let last_row = rows.last().unwrap()[0];
+    for p in &got.poses {
+        assert_eq!(p["frame_id"], "map");
+        assert_eq!(p["z"], 0.0);
+        let cov = p["covariance"].as_array().unwrap();
+        assert_eq!(cov.len(), 36);
+        assert_eq!(cov[14], 1.0e6, "z: not estimated");
+        assert!(cov[0].as_f64().unwrap() > 0.0 && cov[35].as_f64().unwrap() > 0.0);
+        let t = stamp_s(p);
+        assert!(
+            t > last_row || rows.iter().any(|r| (r[0] - t).abs() < 1e-6),
+            "pose stamp {t} is no odometry sample's"
+        );
+    }
+}
+
+/// Diagnostics: about this robot, throttled (once a second and on a change of status), and OK
+/// while tracking on `map_id`.
+fn check_diagnostics(got: &Received, map_id: &str) {
+    let d = &got.diagnostics;
+    assert!(
+        !d.is_empty() && d.len() * 5 < got.poses.len(),
+        "{} diagnostics",
+        d.len()
+    );
+    assert!(
+        d.iter()
+            .all(|st| st["name"] == "asterism: wheelchair-1 localization"
+                && st["hardware_id"] == "wheelchair-1")
+    );
+    assert!(
+        d.iter().any(|st| st["level"] == 0
+            && st["values"]["status"] == "tracking"
+            && st["values"]["map_id"] == map_id),
+        "{d:?}"
+    );
+}
+
+/// The latest robot-side pose against the server's REST pose (the robot stands still at the
+/// end, so they agree); returns the distance (m) and the heading difference (rad).
+fn check_against_rest(got: &Received, rest: &Value) -> (f64, f64) {
+    let last = got
+        .poses
+        .iter()
+        .max_by(|a, b| stamp_s(a).total_cmp(&stamp_s(b)))
+        .unwrap();
+    let d = (last["x"].as_f64().unwrap() - rest["x"].as_f64().unwrap())
+        .hypot(last["y"].as_f64().unwrap() - rest["y"].as_f64().unwrap());
+    let a = asterism_model::wrap_angle(yaw(last) - rest["theta"].as_f64().unwrap()).abs();
+    assert!(
+        d < 0.05 && a < 0.035,
+        "robot-side {last} vs REST {rest}: {d:.4} m, {a:.4} rad"
+    );
+    (d, a)
+}
+
+/// The `/initialpose` reached the server as the operator's pose: stored in its history, once,
+/// with RViz's covariance.
+async fn check_initial_pose(app: &TestApp, (x, y, theta): (f64, f64, f64)) {
+    let (status, history) = app
+        .get("/v1/robots/wheelchair-1/trajectory?format=ndjson")
+        .await;
+    assert_eq!(status, reqwest::StatusCode::OK);
+    let text = history
+        .as_str()
+        .map(str::to_owned)
+        .unwrap_or(history.to_string());
+    let operator: Vec<Value> = text
+        .lines()
+        .map(|l| serde_json::from_str::<Value>(l).unwrap())
+        .filter(|r| {
+            (r["x"].as_f64().unwrap() - x).abs() < 1e-9
+                && (r["y"].as_f64().unwrap() - y).abs() < 1e-9
+        })
+        .collect();
+    assert_eq!(
+        operator.len(),
+        1,
+        "the operator's pose in the history:\n{text}"
+    );
+    let row = &operator[0];
+    assert!(
+        (row["theta"].as_f64().unwrap() - theta).abs() < 1e-9,
+        "{row}"
+    );
+    assert_eq!(row["covariance"][0], 0.25, "{row}");
+    assert_eq!(row["covariance"][8], 0.068_538_919_452_009_42, "{row}");
+}
+
+/// `edge.toml` of the recording: paced (realtime: the frames meet the odometry the peer sends
+/// at its own pace), the ROS 2 odometry, and ROS 2 on `domain` with `/initialpose` to `app`.
+fn ros2_edge_toml(s: &Scenario, app: &TestApp, token: &str, domain: u32) -> String {
+    edge_toml(s, app.grpc, token, "ros2 = \"odom\"").replace("realtime = false\n", "")
+        + &format!(
+            "[pose_out]\nblend_s = 0.2\n[pose_out.ros2]\ndomain_id = {domain}\n\
+             transform_tolerance_s = {TOLERANCE_S}\nrest_url = \"{}\"\napi_key = \"{ADMIN_KEY}\"\n",
+            app.base
+        )
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_robot_speaks_ros2_with_an_independent_dds_implementation() {
     let s = scenario();
@@ -230,16 +334,8 @@ async fn a_robot_speaks_ros2_with_an_independent_dds_implementation() {
     let app = spawn_app().await;
     let token = setup(&app, &s).await;
     let domain = domain_id();
-    // Paced (realtime): the frames meet the odometry the peer sends at its own pace.
-    let config = edge_toml(&s, app.grpc, &token, "ros2 = \"odom\"")
-        .replace("realtime = false\n", "")
-        + &format!(
-            "[pose_out]\nblend_s = 0.2\n[pose_out.ros2]\ndomain_id = {domain}\n\
-             transform_tolerance_s = {TOLERANCE_S}\nrest_url = \"{}\"\napi_key = \"{ADMIN_KEY}\"\n",
-            app.base
-        );
     let path = dir.path().join("edge.toml");
-    std::fs::write(&path, config).unwrap();
+    std::fs::write(&path, ros2_edge_toml(&s, &app, &token, domain)).unwrap();
     let csv = dir.path().join("recording/odometry.csv");
     let rows = odometry_rows(&csv);
     let mut peer = Peer::start(domain, &csv, dir.path());
@@ -266,104 +362,29 @@ async fn a_robot_speaks_ros2_with_an_independent_dds_implementation() {
         got.poses.len(),
         peer.stderr()
     );
-    let last_row = rows.last().unwrap()[0];
-    for p in &got.poses {
-        assert_eq!(p["frame_id"], "map");
-        assert_eq!(p["z"], 0.0);
-        let cov = p["covariance"].as_array().unwrap();
-        assert_eq!(cov.len(), 36);
-        assert_eq!(cov[14], 1.0e6, "z: not estimated");
-        assert!(cov[0].as_f64().unwrap() > 0.0 && cov[35].as_f64().unwrap() > 0.0);
-        // Stamped with the odometry sample it rests on.
-        let t = stamp_s(p);
-        assert!(
-            t > last_row || rows.iter().any(|r| (r[0] - t).abs() < 1e-6),
-            "pose stamp {t} is no odometry sample's"
-        );
-    }
+    check_poses(&got, &rows);
     let checked = check_tf(&got, &rows);
     assert!(checked >= 30, "{checked} poses checked against /tf");
-
-    // Diagnostics: about this robot, throttled (once a second and on a change of status), and
-    // OK while tracking.
-    let map_id = s.map_document.id.as_str();
-    let d = &got.diagnostics;
-    assert!(
-        !d.is_empty() && d.len() * 5 < got.poses.len(),
-        "{} diagnostics",
-        d.len()
-    );
-    assert!(
-        d.iter()
-            .all(|st| st["name"] == "asterism: wheelchair-1 localization"
-                && st["hardware_id"] == "wheelchair-1")
-    );
-    assert!(
-        d.iter().any(|st| st["level"] == 0
-            && st["values"]["status"] == "tracking"
-            && st["values"]["map_id"] == map_id),
-        "{d:?}"
-    );
-    // The latest robot-side pose rests on the server's latest pose.
+    check_diagnostics(&got, s.map_document.id.as_str());
     let (status, rest) = app.get("/v1/robots/wheelchair-1/pose").await;
     assert_eq!(status, reqwest::StatusCode::OK, "{rest}");
-    let last = got
-        .poses
-        .iter()
-        .max_by(|a, b| stamp_s(a).total_cmp(&stamp_s(b)))
-        .unwrap();
-    let d = (last["x"].as_f64().unwrap() - rest["x"].as_f64().unwrap())
-        .hypot(last["y"].as_f64().unwrap() - rest["y"].as_f64().unwrap());
-    let a = asterism_model::wrap_angle(yaw(last) - rest["theta"].as_f64().unwrap()).abs();
-    assert!(
-        d < 0.05 && a < 0.035,
-        "robot-side {last} vs REST {rest}: {d:.4} m, {a:.4} rad"
-    );
-    let (rx, ry) = (rest["x"].as_f64().unwrap(), rest["y"].as_f64().unwrap());
-    let truth_m = (rx - truth.0).hypot(ry - truth.1);
+    let (d, a) = check_against_rest(&got, &rest);
+    let truth_m =
+        (rest["x"].as_f64().unwrap() - truth.0).hypot(rest["y"].as_f64().unwrap() - truth.1);
     assert!(
         truth_m < 0.05,
         "the server's pose is {truth_m:.4} m from the truth"
     );
     eprintln!(
         "ROS 2: {} of {FRAMES} frames sent, {} poses, {} transforms and {} diagnostics received, \
-         {checked} poses checked against /tf; robot-side {d:.4} m / {a:.5} rad from REST, REST {truth_m:.4} m \
-         from the truth",
+         {checked} poses checked against /tf; robot-side {d:.4} m / {a:.5} rad from REST, REST \
+         {truth_m:.4} m from the truth",
         summary.sent,
         got.poses.len(),
         got.tfs.len(),
         got.diagnostics.len()
     );
-
-    // The /initialpose reached the server as the operator's pose: stored in its history with
-    // RViz's covariance.
-    let (ix, iy, it) = got.initial.expect("an /initialpose was sent");
-    let (status, history) = app
-        .get("/v1/robots/wheelchair-1/trajectory?format=ndjson")
-        .await;
-    assert_eq!(status, reqwest::StatusCode::OK);
-    let text = history
-        .as_str()
-        .map(str::to_owned)
-        .unwrap_or(history.to_string());
-    let operator: Vec<Value> = text
-        .lines()
-        .map(|l| serde_json::from_str::<Value>(l).unwrap())
-        .filter(|r| {
-            (r["x"].as_f64().unwrap() - ix).abs() < 1e-9
-                && (r["y"].as_f64().unwrap() - iy).abs() < 1e-9
-        })
-        .collect();
-    assert_eq!(
-        operator.len(),
-        1,
-        "the operator's pose in the history:\n{text}"
-    );
-    let row = &operator[0];
-    assert!((row["theta"].as_f64().unwrap() - it).abs() < 1e-9, "{row}");
-    assert_eq!(row["covariance"][0], 0.25, "{row}");
-    assert_eq!(row["covariance"][8], 0.068_538_919_452_009_42, "{row}");
-
+    check_initial_pose(&app, got.initial.expect("an /initialpose was sent")).await;
     peer.send(&json!({"quit": true}));
     app.stop().await;
 }
