@@ -63,11 +63,14 @@ impl RobotNode {
         let name = NodeName::new(&namespace, NODE_NAME).map_err(|e| {
             anyhow::anyhow!("pose_out.ros2.namespace `{namespace}` is not a ROS namespace: {e:?}")
         })?;
-        let mut node = context(domain)?
-            .new_node(name, NodeOptions::new().enable_rosout(false))
-            .map_err(|e| {
-                anyhow::anyhow!("pose_out.ros2: ROS 2 node {namespace}/{NODE_NAME}: {e:?}")
-            })?;
+        // No parameters to serve (the settings are edge.toml's) and no rosout: per robot, a
+        // dozen DDS endpoints fewer.
+        let options = NodeOptions::new()
+            .enable_rosout(false)
+            .start_parameter_services(false);
+        let mut node = context(domain)?.new_node(name, options).map_err(|e| {
+            anyhow::anyhow!("pose_out.ros2: ROS 2 node {namespace}/{NODE_NAME}: {e:?}")
+        })?;
         let spinner = node
             .spinner()
             .map_err(|e| anyhow::anyhow!("pose_out.ros2: node spinner: {e:?}"))?;
