@@ -113,6 +113,9 @@ enum Bench {
         #[arg(long)]
         plot: Option<std::path::PathBuf>,
     },
+    /// The robot's own pose (the edge's pose output): extrapolated against the raw server answers,
+    /// through a link loss, and capture to robot over UDP for N robots.
+    RobotPose(RobotPoseArgs),
     /// Per-frame time of the vision kernels beside OpenCV's, single-threaded.
     Vision {
         /// Frames per resolution.
@@ -128,6 +131,29 @@ enum Bench {
         #[arg(long)]
         json: Option<std::path::PathBuf>,
     },
+}
+
+/// `asterism bench robot-pose`'s flags.
+#[derive(clap::Args)]
+struct RobotPoseArgs {
+    /// Speed of the rendered robot (the ABCBA wheelchair), m/s.
+    #[arg(long, default_value_t = 1.0)]
+    speed: f64,
+    /// Link losses of 10 s, each from a later point of the path.
+    #[arg(long, default_value_t = 3)]
+    outages: usize,
+    /// Robots streaming at once for capture to robot over UDP, comma-separated (one run each).
+    #[arg(long, value_delimiter = ',', default_value = "10")]
+    robots: Vec<usize>,
+    /// Each robot's odometry rate, which the pose output follows, Hz.
+    #[arg(long, default_value_t = 100.0)]
+    odom_rate: f64,
+    /// Seconds of streaming per UDP run.
+    #[arg(long, default_value_t = 10.0)]
+    seconds: f64,
+    /// Write the report as JSON here.
+    #[arg(long)]
+    json: Option<std::path::PathBuf>,
 }
 
 /// `asterism bench fleet`'s flags.
@@ -347,6 +373,18 @@ async fn bench(b: Bench) -> anyhow::Result<()> {
             tokio::task::spawn_blocking(move || asterism::bench::survey_solver::run(&opts))
                 .await?
                 .map(drop)
+        }
+        Bench::RobotPose(a) => {
+            let opts = asterism::bench::robot_pose::RobotPoseOptions {
+                exe: std::env::current_exe()?,
+                speed_m_per_s: a.speed,
+                outages: a.outages,
+                robots: a.robots,
+                odom_rate_hz: a.odom_rate,
+                seconds: a.seconds,
+                json: a.json,
+            };
+            asterism::bench::robot_pose::run(&opts).await.map(drop)
         }
         Bench::Vision {
             frames,

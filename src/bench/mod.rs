@@ -8,6 +8,7 @@ mod fleet_target;
 pub mod metrics;
 pub mod plots;
 pub mod readers;
+pub mod robot_pose;
 pub mod server;
 pub mod soak;
 pub mod survey_solver;
