@@ -74,6 +74,10 @@
 //! # api_key = "ak_…"               # admin key for it, or ASTERISM_API_KEY
 //! # (and enabled, pose_topic, tf_topic, diagnostics_topic, initialpose_topic, transform_tolerance_s)
 //!
+//! # [imu]                          # optional: level the bearings by the robot's roll and pitch
+//! # udp = "127.0.0.1:9871"         # lines t_s,roll_rad,pitch_rad (docs/robot.md)
+//! # max_age_s = 0.05               # a reading holds this long after its time
+//!
 //! # [places]                       # optional: visual words for place recognition
 //! # vocabulary = "rooms.json"      # from GET /v1/vocabularies/{id}
 //! # every_frames = 10              # send the words of one frame in this many
@@ -119,6 +123,8 @@ pub struct EdgeConfig {
     pub pose_out: crate::pose_out::PoseOutConfig,
     /// Visual words for place recognition; none are sent without it.
     pub places: Option<PlacesConfig>,
+    /// An IMU's roll and pitch to level the bearings by; none without it.
+    pub imu: Option<ImuConfig>,
     /// Pace frames by their capture times (false: as fast as the server answers).
     #[serde(default = "yes")]
     pub realtime: bool,
@@ -267,6 +273,22 @@ pub struct DetectorConfig {
     pub palette: Option<PathBuf>,
 }
 
+/// `[imu]`: roll and pitch lines (`t_s,roll_rad,pitch_rad`, `crate::agent::imu`) that level each
+/// frame's bearings before they are sent.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImuConfig {
+    /// The UDP address to receive the lines on.
+    pub udp: std::net::SocketAddr,
+    /// How long a reading holds after its time, s (0–1; the IMU's latency). Default 0.05.
+    #[serde(default = "imu_max_age")]
+    pub max_age_s: f64,
+}
+
+fn imu_max_age() -> f64 {
+    0.05
+}
+
 /// `[places]`: visual words for the server's place recognition.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -391,6 +413,13 @@ impl EdgeConfig {
             anyhow::ensure!(
                 (1..=1000).contains(&p.every_frames),
                 "places.every_frames must be in [1, 1000]"
+            );
+        }
+        if let Some(i) = &self.imu {
+            anyhow::ensure!(
+                (0.0..=1.0).contains(&i.max_age_s),
+                "imu.max_age_s must be in [0, 1] s (got {})",
+                i.max_age_s
             );
         }
         if let Some(t) = &self.trigger {

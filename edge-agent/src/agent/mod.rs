@@ -9,6 +9,7 @@
 //! and [`SimAgent`] (module `simulated`), a simulated robot's — frames
 //! rendered by the simulator (`crate::sim`) with its ground truth.
 
+pub mod imu;
 mod odometry;
 mod robot;
 mod simulated;

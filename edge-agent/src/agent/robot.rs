@@ -40,6 +40,8 @@ pub struct RobotAgent {
     words: Option<super::WordsSource>,
     /// How the last frame's visual-odometry step went (`None` before one, or without VO).
     last_visual: Option<VoStats>,
+    /// The IMU that levels the bearings, and how many frames it had no reading for.
+    imu: Option<(super::imu::LiveImu, u64)>,
 }
 
 impl RobotAgent {
@@ -82,6 +84,7 @@ impl RobotAgent {
             gray: Vec::new(),
             words: None,
             last_visual: None,
+            imu: None,
         })
     }
 
@@ -101,6 +104,12 @@ impl RobotAgent {
         );
         self.words = Some(super::WordsSource::new(vocabulary, w, h, every)?);
         Ok(self)
+    }
+
+    /// Levels every frame's bearings by `imu`'s roll and pitch at its exposure (`super::imu`).
+    pub fn with_imu(mut self, imu: super::imu::LiveImu) -> Self {
+        self.imu = Some((imu, 0));
+        self
     }
 
     /// How the visual odometry's step of the last observation went (with the reason a degraded
@@ -150,6 +159,7 @@ impl RobotAgent {
                     .pipeline
                     .process_gray(&frame.data, &mut self.bearings)?,
             }
+            self.level(t);
             let visual = self.visual_step(&frame.data, t)?;
             let cov = wheels.map(|o| Matrix3::from_diagonal(&o.var.into()));
             let wheels = wheels.zip(cov.as_ref()).map(|(o, c)| (o.pose, c));
@@ -166,6 +176,32 @@ impl RobotAgent {
 }
 
 impl RobotAgent {
+    /// Levels the frame's bearings by the IMU's roll and pitch at `t_s`; without a reading for
+    /// it (the IMU stopped or lags more than its `max_age_s`) they go unlevelled, and that is
+    /// logged (the first time, then every 100th).
+    fn level(&mut self, t_s: f64) {
+        let Some((imu, missed)) = &mut self.imu else {
+            return;
+        };
+        match imu.at(t_s) {
+            Some((roll, pitch)) => {
+                for b in &mut self.bearings {
+                    b.bearing = super::imu::level_bearing(&b.bearing, roll, pitch);
+                }
+            }
+            None => {
+                if *missed % 100 == 0 {
+                    tracing::warn!(
+                        capture_time_s = t_s,
+                        frames = *missed + 1,
+                        "no IMU reading for the frame: its bearings are sent unlevelled"
+                    );
+                }
+                *missed += 1;
+            }
+        }
+    }
+
     /// The visual-odometry step of a frame (`data` in the camera's pixel format) exposed at `t_s`.
     fn visual_step(&mut self, data: &[u8], t_s: f64) -> anyhow::Result<Option<(VoPose, VoStats)>> {
         let Some(vo) = &mut self.vo else {

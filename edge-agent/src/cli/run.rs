@@ -88,6 +88,9 @@ pub async fn agent(
         let vocab = super::places::load_vocabulary(&p.vocabulary)?;
         agent = agent.with_words(vocab, p.every_frames)?;
     }
+    if let Some(i) = &config.imu {
+        agent = agent.with_imu(crate::agent::imu::LiveImu::bind(i.udp, i.max_age_s).await?);
+    }
     Ok((agent, mounting, source))
 }
 
