@@ -159,13 +159,13 @@ pub fn tables(r: &RobotPoseReport) -> String {
 fn udp_table(rows: &[UdpRow]) -> String {
     let mut t = String::from(
         "\nCapture to robot over UDP\n\n\
-         | robots | odometry (Hz) | datagrams | received | capture → server pose at the edge p50 / p99 (ms) | capture → UDP p50 / p99 / max (ms) | jitter p50 / p99 (ms) | added by the output p99 (ms) | p99 < 15 ms | jitter p99 < 2 ms |\n\
-         |---:|---:|---:|---:|---:|---:|---:|---:|---|---|\n",
+         | robots | odometry (Hz) | datagrams | received | capture → server pose at the edge p50 / p99 (ms) | capture → UDP p50 / p99 / max (ms) | jitter p50 / p99 (ms) | added by the output p99 (ms) | cores: edge / server / others | p99 < 15 ms | jitter p99 < 2 ms |\n\
+         |---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|\n",
     );
     let met = |ok: bool| if ok { "met" } else { "**missed**" };
     for u in rows {
         t.push_str(&format!(
-            "| {} | {:.0} | {} | {:.1} % | {:.2} / {:.2} | {:.2} / {:.2} / {:.1} | {:.2} / {:.2} | {:.2} | {} | {} |\n",
+            "| {} | {:.0} | {} | {:.1} % | {:.2} / {:.2} | {:.2} / {:.2} / {:.1} | {:.2} / {:.2} | {:.2} | {:.2} / {:.2} / {:.2} | {} | {} |\n",
             u.robots,
             u.odom_rate_hz,
             u.datagrams,
@@ -178,6 +178,9 @@ fn udp_table(rows: &[UdpRow]) -> String {
             u.jitter_ms.p50,
             u.jitter_ms.p99,
             u.added_jitter_ms.p99,
+            u.edge_cores,
+            u.server_cores,
+            u.other_cores,
             met(u.capture_to_udp_ms.p99 < TARGET_P99_MS),
             met(u.jitter_ms.p99 < TARGET_JITTER_MS),
         ));
@@ -206,6 +209,22 @@ pub fn first_arrivals(arrivals: &[Arrival]) -> Vec<(u64, i64)> {
         }
     }
     out
+}
+
+/// CPU time the whole machine spent busy (user, nice, system, irq, softirq) from the first line
+/// of `/proc/stat`, s (100 ticks a second).
+pub fn machine_busy_s(stat: &str) -> Option<f64> {
+    let line = stat.lines().next()?.strip_prefix("cpu ")?;
+    let ticks: Vec<u64> = line
+        .split_whitespace()
+        .map(str::parse)
+        .collect::<Result<_, _>>()
+        .ok()?;
+    let busy = [0, 1, 2, 5, 6]
+        .iter()
+        .map(|&i| ticks.get(i))
+        .sum::<Option<u64>>()?;
+    Some(busy as f64 / 100.0)
 }
 
 /// The simulator's truth at each capture stamp, in stamp order: (UNIX s, pose, forward speed m/s).
@@ -271,6 +290,14 @@ mod tests {
             assert!((got - want).abs() < 1e-9, "{j:?}");
         }
         assert!(jitter_ms(&[5], 10.0).is_empty());
+    }
+
+    #[test]
+    fn the_machine_is_busy_for_everything_but_idle_iowait_and_steal() {
+        let stat = "cpu  1000 20 300 5000 40 6 70 800 0 0\ncpu0 1 2 3 4 5 6 7 8 0 0\n";
+        assert_eq!(machine_busy_s(stat), Some(13.96));
+        assert_eq!(machine_busy_s("cpu0 1 2 3"), None);
+        assert_eq!(machine_busy_s("cpu  1 2"), None);
     }
 
     #[test]

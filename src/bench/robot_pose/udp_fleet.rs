@@ -10,6 +10,8 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
+use anyhow::Context;
+
 use asterism_edge::link::{EdgeLink, LinkConfig};
 use asterism_edge::pose_out::udp::{UdpLabels, spawn_udp};
 use asterism_edge::pose_out::{FrameIds, OdomPose, OdometrySourceKind, PoseOutParams, PoseOutput};
@@ -22,8 +24,8 @@ use tokio::net::UdpSocket;
 use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
 
-use super::{first_arrivals, jitter_ms};
-use crate::bench::child::ChildServer;
+use super::{first_arrivals, jitter_ms, machine_busy_s};
+use crate::bench::child::{ChildServer, cpu_seconds};
 use crate::bench::fleet::{Percentiles, percentiles, register};
 use crate::synth::{SynthParams, SynthRobot, unique_map};
 
@@ -67,6 +69,12 @@ pub struct UdpRow {
     /// |interval between datagrams − interval between their odometry stamps|: what the pose
     /// output, the JSON and the socket add to the odometry's own timing, ms.
     pub added_jitter_ms: Percentiles,
+    /// Cores the bench's own process (every robot's edge stack and socket) kept busy meanwhile.
+    pub edge_cores: f64,
+    /// Cores the server's process kept busy meanwhile.
+    pub server_cores: f64,
+    /// Cores every other process of the machine kept busy meanwhile.
+    pub other_cores: f64,
 }
 
 /// A datagram as the robot's socket saw it.
@@ -128,12 +136,38 @@ pub async fn run(opts: &UdpOptions) -> anyhow::Result<UdpRow> {
             .await?,
         );
     }
+    let cores = cores_busy(&[std::process::id(), server.pid()], go, opts.seconds).await?;
     let mut recorded = Vec::with_capacity(jobs.len());
     for job in jobs {
         recorded.push(job.await??);
     }
     server.stop().await?;
-    Ok(summarize(opts, go_ns, &recorded))
+    let mut row = summarize(opts, go_ns, &recorded);
+    (row.edge_cores, row.server_cores, row.other_cores) = (cores[0], cores[1], cores[2]);
+    Ok(row)
+}
+
+/// Cores each process of `pids` kept busy over `seconds` from `from` (its CPU time over the wall
+/// time), then the cores every other process of the machine kept busy.
+async fn cores_busy(pids: &[u32], from: Instant, seconds: f64) -> anyhow::Result<Vec<f64>> {
+    let machine = || -> anyhow::Result<f64> {
+        let stat = std::fs::read_to_string("/proc/stat")?;
+        machine_busy_s(&stat).context("parsing /proc/stat")
+    };
+    tokio::time::sleep_until(from.into()).await;
+    let mut before: Vec<f64> = pids
+        .iter()
+        .map(|&p| cpu_seconds(p))
+        .collect::<Result<_, _>>()?;
+    before.push(machine()?);
+    tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
+    let mut out = Vec::with_capacity(pids.len() + 1);
+    for (&p, b) in pids.iter().zip(&before) {
+        out.push((cpu_seconds(p)? - b) / seconds);
+    }
+    let ours: f64 = out.iter().sum();
+    out.push(((machine()? - before[pids.len()]) / seconds - ours).max(0.0));
+    Ok(out)
 }
 
 /// When a robot's clocks start.
@@ -306,5 +340,8 @@ fn summarize(opts: &UdpOptions, go_ns: i64, recorded: &[Recorded]) -> UdpRow {
         capture_to_server_pose_ms: percentiles(to_link),
         jitter_ms: percentiles(jitter),
         added_jitter_ms: percentiles(added),
+        edge_cores: 0.0,
+        server_cores: 0.0,
+        other_cores: 0.0,
     }
 }
