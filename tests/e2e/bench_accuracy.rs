@@ -19,7 +19,11 @@ async fn a_small_static_grid_localizes_within_loose_bounds_and_writes_json_and_p
         ..AccuracyOptions::default()
     };
     let report = run(&opts).await.expect("benchmark runs");
-    assert_eq!(report.runs.len(), 2, "lamps on and off");
+    assert_eq!(
+        report.runs.len(),
+        4,
+        "lamps on and off, without and with the IMU"
+    );
     for r in &report.runs {
         assert_eq!((r.robots, r.frames), (4, 32), "{}", r.name);
         assert!(r.fixes >= 28, "{}: {} fixes of 32", r.name, r.fixes);

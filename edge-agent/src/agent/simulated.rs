@@ -72,6 +72,8 @@ pub struct SimAgent {
     vo_last: Option<(VoPose, VoStats)>,
     gray: Vec<u8>,
     words: Option<super::WordsSource>,
+    /// The IMU whose roll and pitch level the bearings (`[imu]` in the scenario).
+    imu: Option<crate::sim::imu::ImuModel>,
 }
 
 impl SimAgent {
@@ -137,6 +139,9 @@ impl SimAgent {
             vo_last: None,
             gray: Vec::new(),
             words: None,
+            imu: scenario
+                .imu
+                .map(|i| crate::sim::imu::ImuModel::new(i, scenario.seed)),
         })
     }
 
@@ -205,6 +210,12 @@ impl SimAgent {
                 .process_difference(lit, dark, &mut self.bearings)?;
         } else {
             self.pipeline.process(lit, &mut self.bearings)?;
+        }
+        if let Some(imu) = &mut self.imu {
+            let (roll, pitch) = imu.measure(step.time_s, step.tilt);
+            for b in &mut self.bearings {
+                b.bearing = super::imu::level_bearing(&b.bearing, roll, pitch);
+            }
         }
         if let Some(vo) = &mut self.vo {
             rgb_to_gray(lit, &mut self.gray);

@@ -21,6 +21,7 @@
 //! - [`render`]: frames and their LED ground truth. [`world`]: the per-frame loop.
 
 pub mod camera;
+pub mod imu;
 pub mod mount;
 pub mod noise;
 pub mod odometry;

@@ -15,10 +15,12 @@
 //! | `[robot]`, `[odometry]` | [`Robot`], [`Odometry`] | path following and wheel odometry errors |
 
 mod devices;
+mod imu;
 mod motion;
 mod world;
 
 pub use devices::{CalibrationError, Camera, DistortionModel, Flash, Leds, Mount};
+pub use imu::Imu;
 pub use motion::{Odometry, OdometryAllowance, Robot, SteeringMode};
 pub use world::{Ceiling, CeilingRegion, Lamp, Lighting, MapSource, Texture, Vent};
 
@@ -86,6 +88,8 @@ pub struct Scenario {
     pub robot: Robot,
     /// Wheel odometry and its errors; defaults in [`Odometry`].
     pub odometry: Odometry,
+    /// An IMU measuring the body's rocking, for the edge's tilt compensation. Default none.
+    pub imu: Option<Imu>,
     /// The parsed map document (filled by [`Scenario::parse`] from `[map]`; not a TOML field).
     #[serde(skip)]
     pub map_document: MapDocument,
@@ -106,6 +110,7 @@ impl Default for Scenario {
             camera: Camera::default(),
             robot: Robot::default(),
             odometry: Odometry::default(),
+            imu: None,
             map_document: no_map(),
         }
     }
@@ -182,6 +187,9 @@ impl Scenario {
             ));
         }
         self.robot.validate()?;
+        if let Some(imu) = &self.imu {
+            imu.validate()?;
+        }
         self.odometry.validate()
     }
 }

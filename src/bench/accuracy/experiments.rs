@@ -10,7 +10,7 @@
 
 use std::path::Path;
 
-use asterism_edge::sim::scenario::Scenario;
+use asterism_edge::sim::scenario::{Imu, Scenario};
 use asterism_edge::sim::scenarios;
 
 /// The suites of `asterism bench accuracy`.
@@ -90,7 +90,31 @@ pub fn suite(name: &str, grid: usize, frames: Option<usize>) -> anyhow::Result<V
         "unknown suite `{name}`: one of {}",
         SUITES.join(", ")
     );
+    let twins: Vec<Experiment> = out
+        .iter()
+        .filter(|e| IMU_SUITES.contains(&e.suite.as_str()))
+        .map(with_imu)
+        .collect();
+    out.extend(twins);
     Ok(out)
+}
+
+/// The suites whose robots rock, run again with an IMU levelling the bearings (`…-imu`).
+pub const IMU_SUITES: [&str; 4] = ["static-grid", "abcba", "high-bay", "rough-floor"];
+
+/// The same experiment with the robot's IMU levelling its bearings, named `…-imu`: the simulator's
+/// default IMU ([`Imu`]), the robot declaring as its rocking what the IMU leaves of it.
+pub fn with_imu(e: &Experiment) -> Experiment {
+    let mut out = e.clone();
+    out.name = format!("{}-imu", e.name);
+    let imu = Imu::default();
+    let m = &mut out.scenario.camera.mount;
+    if m.declared_rocking_sigma_rad > 0.0 {
+        m.declared_rocking_sigma_rad =
+            imu.residual_sigma_rad(m.tilt_sigma_rad, m.tilt_time_constant_s);
+    }
+    out.scenario.imu = Some(imu);
+    out
 }
 
 /// An experiment from any scenario file.
@@ -199,7 +223,9 @@ mod tests {
     #[test]
     fn suites_have_the_papers_shapes() {
         let grid = suite("static-grid", 5, None).unwrap();
-        assert_eq!(grid.len(), 2);
+        assert_eq!(grid.len(), 4, "lamps on and off, without and with the IMU");
+        assert_eq!(grid[2].name, "lamps-on-imu");
+        assert!(grid[2].scenario.imu.is_some() && grid[0].scenario.imu.is_none());
         assert_eq!(grid[0].starts.len(), 25);
         assert!(grid[0].scenario.lighting.lamps_on && !grid[1].scenario.lighting.lamps_on);
         let heights = suite("ceiling-heights", 2, Some(5)).unwrap();
@@ -209,11 +235,18 @@ mod tests {
             .collect();
         assert_eq!(z, CEILING_HEIGHTS_M.to_vec());
         assert!((heights[0].scenario.duration_s - 4.5 / 30.0).abs() < 1e-12);
-        assert_eq!(suite("all", 5, None).unwrap().len(), 11);
+        assert_eq!(suite("all", 5, None).unwrap().len(), 16);
         let bay = suite("high-bay", 5, None).unwrap();
-        assert_eq!(bay.len(), 1);
+        assert_eq!(bay.len(), 2);
         assert!(bay[0].plot_trajectory && bay[0].ceiling_height_m == 5.5);
-        assert_eq!(suite("rough-floor", 5, None).unwrap().len(), 1);
+        let rough = suite("rough-floor", 5, None).unwrap();
+        assert_eq!(rough.len(), 2);
+        // The robot declares what the IMU leaves of its rocking.
+        let (m0, m1) = (
+            &rough[0].scenario.camera.mount,
+            &rough[1].scenario.camera.mount,
+        );
+        assert!(m1.declared_rocking_sigma_rad < 0.5 * m0.declared_rocking_sigma_rad);
         assert!(
             suite("nope", 5, None)
                 .unwrap_err()

@@ -156,6 +156,7 @@ pub fn targets(runs: &[RunReport]) -> Vec<Target> {
             ratio <= 1.1,
         ));
     }
+    out.extend(imu_targets(runs));
     // `ceiling-heights` has no ratio target: position error grows with the distance to the
     // ceiling for any angular error, so its targets are the consistency ones at each height
     // (`consistency_targets`, every run of the suite, and the fix error against its covariance).
@@ -198,6 +199,39 @@ pub fn targets(runs: &[RunReport]) -> Vec<Target> {
             n.to_string(),
             n == 0,
         ));
+    }
+    out
+}
+
+/// The IMU's targets: the rough floor's fix error with it at most half of without it, and the
+/// static grid's mean fix error with it ≤ 0.5 cm (the best published colour-LED figure is 0.54 cm).
+fn imu_targets(runs: &[RunReport]) -> Vec<Target> {
+    let find = |suite: &str, name: &str| runs.iter().find(|r| r.suite == suite && r.name == name);
+    let mut out = Vec::new();
+    if let (Some(without), Some(with)) = (
+        find("rough-floor", "rocking-loop"),
+        find("rough-floor", "rocking-loop-imu"),
+    ) {
+        let (a, b) = (mean(&without.fix.position_m), mean(&with.fix.position_m));
+        out.push(target(
+            "rough-floor",
+            "fix mean error with the IMU against without",
+            "≤ ×0.5",
+            format!("{:.2} vs {:.2} cm (×{:.2})", b * 100.0, a * 100.0, b / a),
+            b <= 0.5 * a,
+        ));
+    }
+    for name in ["lamps-on-imu", "lamps-off-imu"] {
+        if let Some(r) = find("static-grid", name) {
+            let p = mean(&r.fix.position_m);
+            out.push(target(
+                "static-grid",
+                &format!("fix mean error, {name}"),
+                "≤ 0.5 cm",
+                format!("{:.2} cm", p * 100.0),
+                p <= 0.005,
+            ));
+        }
     }
     out
 }
