@@ -77,14 +77,7 @@ pub async fn run(opts: &RobotPoseOptions) -> anyhow::Result<RobotPoseReport> {
         opts.seconds > 2.0 && opts.seconds <= 600.0,
         "--seconds must be in (2, 600]"
     );
-    let extrapolation = drive::extrapolation(opts.speed_m_per_s, 44).await?;
-    let mut link_loss = Vec::new();
-    for i in 0..opts.outages {
-        let from_s = 4.0 + 2.5 * i as f64;
-        link_loss.push(
-            drive::link_loss(opts.speed_m_per_s, 44 + i as u64, from_s, &[0.0, 2.0, 10.0]).await?,
-        );
-    }
+    // The UDP runs first: they are timed, and the drives' figures do not depend on the load.
     let mut udp = Vec::new();
     for &robots in &opts.robots {
         let o = UdpOptions {
@@ -94,6 +87,14 @@ pub async fn run(opts: &RobotPoseOptions) -> anyhow::Result<RobotPoseReport> {
             seconds: opts.seconds,
         };
         udp.push(udp_fleet::run(&o).await?);
+    }
+    let extrapolation = drive::extrapolation(opts.speed_m_per_s, 44).await?;
+    let mut link_loss = Vec::new();
+    for i in 0..opts.outages {
+        let from_s = 4.0 + 2.5 * i as f64;
+        link_loss.push(
+            drive::link_loss(opts.speed_m_per_s, 44 + i as u64, from_s, &[0.0, 2.0, 10.0]).await?,
+        );
     }
     let report = RobotPoseReport {
         machine: crate::bench::fleet::machine(),
