@@ -75,7 +75,8 @@
 //! # (and enabled, pose_topic, tf_topic, diagnostics_topic, initialpose_topic, transform_tolerance_s)
 //!
 //! # [imu]                          # optional: level the bearings by the robot's roll and pitch
-//! # udp = "127.0.0.1:9871"         # lines t_s,roll_rad,pitch_rad (docs/robot.md)
+//! # udp = "127.0.0.1:9871"         # lines t_s,roll_rad,pitch_rad (docs/robot.md), or
+//! # ros2 = "imu"                   # the robot's sensor_msgs/Imu (with [pose_out.ros2])
 //! # max_age_s = 0.05               # a reading holds this long after its time
 //!
 //! # [places]                       # optional: visual words for place recognition
@@ -278,8 +279,11 @@ pub struct DetectorConfig {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ImuConfig {
-    /// The UDP address to receive the lines on.
-    pub udp: std::net::SocketAddr,
+    /// The UDP address to receive the lines on (this or `ros2`).
+    pub udp: Option<std::net::SocketAddr>,
+    /// The robot's `sensor_msgs/Imu` topic, relative to its ROS 2 namespace (this or `udp`;
+    /// needs `[pose_out.ros2]`).
+    pub ros2: Option<String>,
     /// How long a reading holds after its time, s (0–1; the IMU's latency). Default 0.05.
     #[serde(default = "imu_max_age")]
     pub max_age_s: f64,
@@ -417,6 +421,14 @@ impl EdgeConfig {
         }
         if let Some(i) = &self.imu {
             anyhow::ensure!(
+                i.udp.is_some() != i.ros2.is_some(),
+                "imu needs exactly one of `udp` or `ros2`"
+            );
+            anyhow::ensure!(
+                i.ros2.is_none() || self.pose_out.ros2_enabled().is_some(),
+                "imu.ros2 needs a [pose_out.ros2] section (the ROS 2 domain and namespace)"
+            );
+            anyhow::ensure!(
                 (0.0..=1.0).contains(&i.max_age_s),
                 "imu.max_age_s must be in [0, 1] s (got {})",
                 i.max_age_s
@@ -518,6 +530,32 @@ mod tests {
         ];
         for (body, field) in cases {
             let err = format!("{:#}", load(&format!("{SERVER}{cam}{body}")).unwrap_err());
+            assert!(err.contains(field), "{field}: {err}");
+        }
+    }
+
+    #[test]
+    fn an_imu_takes_exactly_one_source() {
+        let base = format!(
+            "{SERVER}[camera]\nimages = \"f\"\ncalibration = \"c.yaml\"\n[odometry]\nmode = \"visual\"\n"
+        );
+        let c = load(&format!("{base}[imu]\nudp = \"127.0.0.1:9871\"\n")).unwrap();
+        let imu = c.imu.unwrap();
+        assert_eq!((imu.udp.unwrap().port(), imu.max_age_s), (9871, 0.05));
+        let cases = [
+            ("[imu]\n", "exactly one of `udp` or `ros2`"),
+            (
+                "[imu]\nudp = \"127.0.0.1:9871\"\nros2 = \"imu\"\n",
+                "exactly one of `udp` or `ros2`",
+            ),
+            ("[imu]\nros2 = \"imu\"\n", "[pose_out.ros2]"),
+            (
+                "[imu]\nudp = \"127.0.0.1:9871\"\nmax_age_s = 2.0\n",
+                "imu.max_age_s",
+            ),
+        ];
+        for (body, field) in cases {
+            let err = format!("{:#}", load(&format!("{base}{body}")).unwrap_err());
             assert!(err.contains(field), "{field}: {err}");
         }
     }

@@ -153,6 +153,22 @@ impl LiveImu {
         })
     }
 
+    /// A source its caller feeds (the robot's ROS 2 `sensor_msgs/Imu`): the handle and the feed
+    /// that pushes each reading into it (the same checks as UDP lines). Its
+    /// [`Self::local_addr`] is `0.0.0.0:0`.
+    pub fn fed(max_age_s: f64) -> (Self, ImuFeed) {
+        let history = Arc::new(Mutex::new(VecDeque::with_capacity(IMU_HISTORY)));
+        let feed = ImuFeed {
+            history: Arc::clone(&history),
+        };
+        let live = Self {
+            history,
+            local: SocketAddr::from(([0, 0, 0, 0], 0)),
+            max_age_s,
+        };
+        (live, feed)
+    }
+
     /// The bound address (useful with port 0).
     pub fn local_addr(&self) -> SocketAddr {
         self.local
@@ -174,15 +190,40 @@ fn push(history: &Mutex<VecDeque<ImuSample>>, line: &str, from: SocketAddr) {
             return;
         }
     };
+    if !accept(history, sample) {
+        tracing::warn!(%from, t_s = sample.t_s, "IMU line dropped: time does not increase");
+    }
+}
+
+/// Adds one reading unless its time does not increase (then false).
+fn accept(history: &Mutex<VecDeque<ImuSample>>, sample: ImuSample) -> bool {
     let mut h = history.lock().unwrap_or_else(|p| p.into_inner());
     if h.back().is_some_and(|last| sample.t_s <= last.t_s) {
-        tracing::warn!(%from, t_s = sample.t_s, "IMU line dropped: time does not increase");
-        return;
+        return false;
     }
     if h.len() == IMU_HISTORY {
         h.pop_front();
     }
     h.push_back(sample);
+    true
+}
+
+/// The sending side of an IMU source fed reading by reading ([`LiveImu::fed`]).
+#[derive(Debug)]
+pub struct ImuFeed {
+    history: Arc<Mutex<VecDeque<ImuSample>>>,
+}
+
+impl ImuFeed {
+    /// Adds one reading; false (nothing added) when its time does not increase.
+    pub fn push(&self, sample: ImuSample) -> bool {
+        accept(&self.history, sample)
+    }
+
+    /// Whether every [`LiveImu`] handle of this source is gone.
+    pub fn is_closed(&self) -> bool {
+        Arc::strong_count(&self.history) == 1
+    }
 }
 
 #[cfg(test)]

@@ -89,7 +89,14 @@ pub async fn agent(
         agent = agent.with_words(vocab, p.every_frames)?;
     }
     if let Some(i) = &config.imu {
-        agent = agent.with_imu(crate::agent::imu::LiveImu::bind(i.udp, i.max_age_s).await?);
+        let imu = match (&i.udp, &i.ros2, config.pose_out.ros2_enabled()) {
+            (Some(addr), _, _) => crate::agent::imu::LiveImu::bind(*addr, i.max_age_s).await?,
+            (None, Some(topic), Some(ros2)) => {
+                crate::pose_out::ros2::imu(ros2, &config.server.robot_id, topic, i.max_age_s)?
+            }
+            _ => anyhow::bail!("imu needs `udp`, or `ros2` with a [pose_out.ros2] section"),
+        };
+        agent = agent.with_imu(imu);
     }
     Ok((agent, mounting, source))
 }

@@ -18,6 +18,7 @@ use super::msgs::{
     TransformStamped,
 };
 use crate::agent::OdomSample;
+use crate::agent::imu::{ImuSample, MAX_TILT_RAD};
 use crate::pose_out::{FrameIds, PoseStatus, RobotPose};
 
 /// The variance of z, roll and pitch in every published covariance (m², rad²).
@@ -221,6 +222,36 @@ pub fn odom_sample(m: &Odometry) -> Result<OdomSample, &'static str> {
         return Err("pose covariance has a negative or non-finite variance of x, y or yaw");
     }
     Ok(sample)
+}
+
+/// The roll and pitch sample of a `sensor_msgs/Imu`: its stamp and the roll and pitch of its
+/// orientation (REP-103, `R = Rz(yaw) Ry(pitch) Rx(roll)`, any norm); the error says what is
+/// wrong (an orientation the IMU marks as absent with `orientation_covariance[0] = -1`, no
+/// rotation, a tilt beyond ±0.5 rad).
+pub fn imu_sample(m: &super::msgs::Imu) -> Result<ImuSample, &'static str> {
+    if m.orientation_covariance[0] == -1.0 {
+        return Err("the IMU gives no orientation (orientation_covariance[0] = -1)");
+    }
+    let q = &m.orientation;
+    let n = (q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w).sqrt();
+    if !(n.is_finite() && n > 1e-6) {
+        return Err("orientation is not a rotation");
+    }
+    let (x, y, z, w) = (q.x / n, q.y / n, q.z / n, q.w / n);
+    let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
+    let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
+    let t_s = seconds(m.header.stamp);
+    if t_s <= 0.0 {
+        return Err("stamp is not a positive time");
+    }
+    if roll.abs() > MAX_TILT_RAD || pitch.abs() > MAX_TILT_RAD {
+        return Err("roll or pitch beyond ±0.5 rad");
+    }
+    Ok(ImuSample {
+        t_s,
+        roll_rad: roll,
+        pitch_rad: pitch,
+    })
 }
 
 /// An operator's pose, as the server's REST API takes it (`POST /v1/robots/{id}/pose`).

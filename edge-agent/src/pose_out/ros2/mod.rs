@@ -16,6 +16,8 @@
 
 mod config;
 pub mod convert;
+#[cfg(feature = "ros2")]
+mod imu;
 pub mod msgs;
 #[cfg(feature = "ros2")]
 mod node;
@@ -27,6 +29,8 @@ mod sink;
 mod tests;
 
 pub use config::{MAX_DOMAIN_ID, Ros2Config, full_topic, robot_namespace, ros_name, topic_name};
+#[cfg(feature = "ros2")]
+pub use imu::IMU_TYPE;
 #[cfg(feature = "ros2")]
 pub use node::{NODE_NAME, RobotNode};
 #[cfg(feature = "ros2")]
@@ -50,5 +54,23 @@ pub fn odometry(
     {
         let _ = (config, robot_id, topic);
         anyhow::bail!("odometry.ros2: this build has no ROS 2 (the cargo feature `ros2`)")
+    }
+}
+
+/// The robot's `sensor_msgs/Imu` on `topic` (`[imu] ros2`, relative to the namespace) in the
+/// domain and namespace of `config`, as the roll and pitch that level the bearings (a reading
+/// holds for `max_age_s`); the error names the setting.
+pub fn imu(
+    config: &Ros2Config,
+    robot_id: &str,
+    topic: &str,
+    max_age_s: f64,
+) -> anyhow::Result<crate::agent::imu::LiveImu> {
+    #[cfg(feature = "ros2")]
+    return imu::ros2_imu(config, robot_id, topic, max_age_s);
+    #[cfg(not(feature = "ros2"))]
+    {
+        let _ = (config, robot_id, topic, max_age_s);
+        anyhow::bail!("imu.ros2: this build has no ROS 2 (the cargo feature `ros2`)")
     }
 }

@@ -236,3 +236,22 @@ pub struct DiagnosticArray {
     /// The statuses.
     pub status: Vec<DiagnosticStatus>,
 }
+
+/// `sensor_msgs/msg/Imu`: only the orientation is used (its roll and pitch).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Imu {
+    /// Stamp and the IMU's frame.
+    pub header: Header,
+    /// Orientation of the body in a gravity-aligned frame.
+    pub orientation: Quaternion,
+    /// Its covariance (rad², row-major about x, y, z); `[0] = -1` when there is no orientation.
+    pub orientation_covariance: [f64; 9],
+    /// Angular velocity, rad/s.
+    pub angular_velocity: Vector3,
+    /// Its covariance.
+    pub angular_velocity_covariance: [f64; 9],
+    /// Linear acceleration, m/s².
+    pub linear_acceleration: Vector3,
+    /// Its covariance.
+    pub linear_acceleration_covariance: [f64; 9],
+}

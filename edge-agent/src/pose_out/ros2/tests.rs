@@ -294,3 +294,49 @@ fn rviz_initial_poses_become_operator_poses_in_the_map_frame_only() {
             .contains("pose_out.map_frame")
     );
 }
+
+#[test]
+fn an_imus_orientation_gives_its_roll_and_pitch() {
+    // R = Rz(1.0) Ry(0.1) Rx(0.05), scaled by 2 (any norm is a rotation).
+    let q = nalgebra::UnitQuaternion::from_euler_angles(0.05, 0.1, 1.0);
+    let mut m = Imu {
+        header: Header {
+            stamp: Time {
+                sec: 1_700_000_000,
+                nanosec: 500_000_000,
+            },
+            frame_id: "imu_link".into(),
+        },
+        orientation: Quaternion {
+            x: 2.0 * q.i,
+            y: 2.0 * q.j,
+            z: 2.0 * q.k,
+            w: 2.0 * q.w,
+        },
+        ..Imu::default()
+    };
+    let s = imu_sample(&m).unwrap();
+    assert_eq!(s.t_s, 1_700_000_000.5);
+    assert!(
+        (s.roll_rad - 0.05).abs() < 1e-12 && (s.pitch_rad - 0.1).abs() < 1e-12,
+        "{s:?}"
+    );
+    m.orientation_covariance[0] = -1.0;
+    assert!(imu_sample(&m).unwrap_err().contains("no orientation"));
+    m.orientation_covariance[0] = 0.0;
+    m.orientation = Quaternion {
+        x: 0.0,
+        y: 0.0,
+        z: 0.0,
+        w: 0.0,
+    };
+    assert!(imu_sample(&m).unwrap_err().contains("not a rotation"));
+    let tipped = nalgebra::UnitQuaternion::from_euler_angles(0.6, 0.0, 0.0);
+    m.orientation = Quaternion {
+        x: tipped.i,
+        y: tipped.j,
+        z: tipped.k,
+        w: tipped.w,
+    };
+    assert!(imu_sample(&m).unwrap_err().contains("0.5 rad"));
+}
