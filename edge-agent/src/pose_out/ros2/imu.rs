@@ -1,11 +1,11 @@
 //! The robot's `sensor_msgs/Imu` (`[imu] ros2 = "imu"`) as the roll and pitch that level the
 //! bearings: each message becomes one reading of a [`LiveImu`], exactly as a UDP IMU line does.
 
-use futures::StreamExt;
 use ros2_client::dds::Subscription;
 
 use super::config::Ros2Config;
 use super::convert::imu_sample;
+use super::inbound::{Taken, receive_each};
 use super::msgs::Imu;
 use super::node::{RobotNode, best_effort};
 use crate::agent::imu::{ImuFeed, LiveImu};
@@ -37,27 +37,15 @@ pub fn ros2_imu(
 }
 
 async fn receive(sub: Subscription<Imu>, feed: ImuFeed, topic: &str) {
-    let stream = sub.async_stream();
-    futures::pin_mut!(stream);
-    let mut dropped = 0u64;
-    while let Some(message) = stream.next().await {
+    receive_each(sub, topic, "IMU", |m| {
         if feed.is_closed() {
-            return;
+            return Taken::Closed;
         }
-        let why = match message {
-            Ok((m, _)) => match imu_sample(&m) {
-                Ok(sample) if feed.push(sample) => continue,
-                Ok(_) => "time does not increase",
-                Err(why) => why,
-            },
-            Err(e) => {
-                tracing::warn!(topic, error = ?e, "IMU message not read");
-                continue;
-            }
-        };
-        if dropped.is_multiple_of(100) {
-            tracing::warn!(topic, why, dropped, "IMU message dropped");
+        match imu_sample(m) {
+            Ok(sample) if feed.push(sample) => Taken::Used,
+            Ok(_) => Taken::Refused("time does not increase"),
+            Err(why) => Taken::Refused(why),
         }
-        dropped += 1;
-    }
+    })
+    .await;
 }

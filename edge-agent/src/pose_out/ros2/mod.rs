@@ -18,6 +18,8 @@ mod config;
 pub mod convert;
 #[cfg(feature = "ros2")]
 mod imu;
+#[cfg(feature = "ros2")]
+mod inbound;
 pub mod msgs;
 #[cfg(feature = "ros2")]
 mod node;

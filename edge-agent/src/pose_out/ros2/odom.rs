@@ -2,11 +2,11 @@
 //! message becomes one sample of a [`LiveOdometry`], exactly as a UDP odometry line does, so the
 //! frames' odometry and the robot-side pose both run on it.
 
-use futures::StreamExt;
 use ros2_client::dds::Subscription;
 
 use super::config::Ros2Config;
 use super::convert::odom_sample;
+use super::inbound::{Taken, receive_each};
 use super::msgs::Odometry;
 use super::node::{RobotNode, best_effort};
 use crate::agent::{LiveOdometry, OdometryFeed};
@@ -37,27 +37,15 @@ pub fn ros2_odometry(
 }
 
 async fn receive(sub: Subscription<Odometry>, feed: OdometryFeed, topic: &str) {
-    let stream = sub.async_stream();
-    futures::pin_mut!(stream);
-    let mut dropped = 0u64;
-    while let Some(message) = stream.next().await {
+    receive_each(sub, topic, "odometry", |m| {
         if feed.is_closed() {
-            return;
+            return Taken::Closed;
         }
-        let why = match message {
-            Ok((m, _)) => match odom_sample(&m) {
-                Ok(sample) if feed.push(sample) => continue,
-                Ok(_) => "time does not increase",
-                Err(why) => why,
-            },
-            Err(e) => {
-                tracing::warn!(topic, error = ?e, "odometry message not read");
-                continue;
-            }
-        };
-        if dropped.is_multiple_of(100) {
-            tracing::warn!(topic, why, dropped, "odometry message dropped");
+        match odom_sample(m) {
+            Ok(sample) if feed.push(sample) => Taken::Used,
+            Ok(_) => Taken::Refused("time does not increase"),
+            Err(why) => Taken::Refused(why),
         }
-        dropped += 1;
-    }
+    })
+    .await;
 }
