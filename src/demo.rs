@@ -224,13 +224,7 @@ async fn run_path(grpc: SocketAddr, robot: &DemoRobot, tracks: &Tracks) -> anyho
             return Ok(());
         };
         let leds = frame.observation.leds.len();
-        let t_s = frame
-            .observation
-            .capture_time
-            .as_ref()
-            .and_then(asterism_proto::ns_from_timestamp)
-            .map_or(0.0, asterism_model::time::ns_to_s);
-        feed.frame(&frame.observation, t_s, &pose_out).await;
+        feed.frame(&frame.observation, &pose_out).await;
         link.send(frame.observation).await?;
         let t = frame.step.truth;
         let served = link.poses.borrow().clone();

@@ -42,7 +42,7 @@ impl Robot {
     /// observation to the server.
     async fn drive(&mut self) -> SimFrame {
         let f = self.agent.next_frame().unwrap().expect("the path goes on");
-        self.feed.frame(&f.observation, 0.0, &self.output).await;
+        self.feed.frame(&f.observation, &self.output).await;
         self.link.send(f.observation.clone()).await.unwrap();
         self.sent = f.observation.seq;
         f
@@ -254,11 +254,11 @@ async fn the_robot_side_pose_goes_out_over_udp_and_rides_through_a_server_outage
         .iter()
         .take_while(|s| **s == PoseStatus::Tracking)
         .count();
-    let rest_of = &statuses[still..];
+    let after_notice = &statuses[still..];
     assert!(
         still <= 3
-            && !rest_of.contains(&PoseStatus::Tracking)
-            && rest_of.first() == Some(&PoseStatus::DeadReckoning),
+            && !after_notice.contains(&PoseStatus::Tracking)
+            && after_notice.first() == Some(&PoseStatus::DeadReckoning),
         "{statuses:?}"
     );
     let end = outage.last().unwrap();

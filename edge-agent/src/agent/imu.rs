@@ -197,15 +197,7 @@ fn push(history: &Mutex<VecDeque<ImuSample>>, line: &str, from: SocketAddr) {
 
 /// Adds one reading unless its time does not increase (then false).
 fn accept(history: &Mutex<VecDeque<ImuSample>>, sample: ImuSample) -> bool {
-    let mut h = history.lock().unwrap_or_else(|p| p.into_inner());
-    if h.back().is_some_and(|last| sample.t_s <= last.t_s) {
-        return false;
-    }
-    if h.len() == IMU_HISTORY {
-        h.pop_front();
-    }
-    h.push_back(sample);
-    true
+    super::odometry::push_newer(history, sample, |s| s.t_s, IMU_HISTORY)
 }
 
 /// The sending side of an IMU source fed reading by reading ([`LiveImu::fed`]).

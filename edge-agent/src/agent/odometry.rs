@@ -211,11 +211,23 @@ fn push(history: &Mutex<VecDeque<OdomSample>>, line: &str, from: SocketAddr) -> 
 
 /// Adds one sample to the history unless its time does not increase (then false).
 fn accept(history: &Mutex<VecDeque<OdomSample>>, sample: OdomSample) -> bool {
+    push_newer(history, sample, |s| s.t_s, LIVE_HISTORY)
+}
+
+/// Appends `sample` to a history of at most `cap` samples in increasing time (`t_s` reads a
+/// sample's time, s), dropping the oldest when full; false (nothing added) when its time does not
+/// increase. Shared by every live source (odometry, IMU).
+pub(crate) fn push_newer<T>(
+    history: &Mutex<VecDeque<T>>,
+    sample: T,
+    t_s: fn(&T) -> f64,
+    cap: usize,
+) -> bool {
     let mut h = history.lock().unwrap_or_else(|p| p.into_inner());
-    if h.back().is_some_and(|last| sample.t_s <= last.t_s) {
+    if h.back().is_some_and(|last| t_s(&sample) <= t_s(last)) {
         return false;
     }
-    if h.len() == LIVE_HISTORY {
+    if h.len() == cap {
         h.pop_front();
     }
     h.push_back(sample);

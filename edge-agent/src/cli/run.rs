@@ -246,7 +246,7 @@ pub async fn run_robot_until(
         previous = Some(t);
         let Some(obs) = obs else { continue };
         feed_ceiling_height(&mut agent, &link, t);
-        feed.frame(&obs, t, &pose_out).await;
+        feed.frame(&obs, &pose_out).await;
         link.send(obs).await?;
         summary.sent += 1;
         if !config.realtime {

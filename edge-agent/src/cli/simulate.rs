@@ -196,13 +196,7 @@ pub async fn simulate(
         let Some(frame) = agent.next_frame()? else {
             break;
         };
-        let t_s = frame
-            .observation
-            .capture_time
-            .as_ref()
-            .and_then(asterism_proto::ns_from_timestamp)
-            .map_or(0.0, asterism_model::time::ns_to_s);
-        feed.frame(&frame.observation, t_s, &pose_out).await;
+        feed.frame(&frame.observation, &pose_out).await;
         link.send(frame.observation).await?;
         summary.sent += 1;
         if !opts.realtime {

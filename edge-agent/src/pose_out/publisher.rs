@@ -211,19 +211,24 @@ pub fn server_pose_of(p: &pb::PoseEstimate) -> Result<ServerPose, &'static str> 
 
 /// The odometry an observation carries, of `kind`, at its capture time.
 pub fn odometry_of_observation(o: &pb::Observation, kind: OdometrySourceKind) -> Option<OdomPose> {
-    let ns = o
-        .capture_time
-        .as_ref()
-        .and_then(asterism_proto::ns_from_timestamp)?;
+    let t_s = capture_time_s(o)?;
     let odometry = match kind {
         OdometrySourceKind::Wheels => o.wheel_odometry.as_ref()?,
         OdometrySourceKind::Visual => o.visual_odometry.as_ref()?,
     };
     Some(OdomPose {
-        t_s: asterism_model::time::ns_to_s(ns),
+        t_s,
         pose: Pose2::new(odometry.x, odometry.y, odometry.theta),
         cov: matrix(&odometry.covariance)?,
     })
+}
+
+/// An observation's capture time, UNIX-epoch s (`None` without a valid one).
+fn capture_time_s(o: &pb::Observation) -> Option<f64> {
+    o.capture_time
+        .as_ref()
+        .and_then(asterism_proto::ns_from_timestamp)
+        .map(asterism_model::time::ns_to_s)
 }
 
 /// A 3×3 matrix from 9 row-major values.
@@ -294,12 +299,13 @@ pub fn frame_feed(
 }
 
 impl FrameFeed {
-    /// Sends the odometry due with observation `o` (captured at `t_s`) before it is streamed, so
-    /// the server's answer finds it in the history.
-    pub async fn frame(&mut self, o: &pb::Observation, t_s: f64, output: &PoseOutput) {
+    /// Sends the odometry due with observation `o` (up to its capture time) before it is
+    /// streamed, so the server's answer finds it in the history.
+    pub async fn frame(&mut self, o: &pb::Observation, output: &PoseOutput) {
         match self {
             Self::Live(_) => {}
             Self::Recorded(samples, next) => {
+                let Some(t_s) = capture_time_s(o) else { return };
                 while let Some(s) = samples.get(*next).filter(|s| s.t_s <= t_s) {
                     output.odometry(odom_pose_of(s)).await;
                     *next += 1;

@@ -125,11 +125,14 @@ impl FixErrors {
 /// bearings of `(1 + |s|²) (I + s sᵀ)` with `s = u_xy / u_z`, turned by the heading (module docs).
 /// The identity without bearings (or for bearings straight up); bearings not pointing up are left
 /// out.
-pub fn off_axis_shape(bearings: &[Vector3<f64>], theta_rad: f64) -> Matrix2<f64> {
+pub fn off_axis_shape(
+    bearings: impl IntoIterator<Item = Vector3<f64>>,
+    theta_rad: f64,
+) -> Matrix2<f64> {
     let mut sum = Matrix2::zeros();
     let mut n = 0usize;
     for u in bearings
-        .iter()
+        .into_iter()
         .filter(|u| u.z > 0.0 && u.iter().all(|v| v.is_finite()))
     {
         let s = u.xy() / u.z;
@@ -215,20 +218,20 @@ mod tests {
     fn the_common_error_grows_off_the_vertical() {
         // 45° off the vertical along base x: s = (1, 0), (1 + 1) (I + diag(1, 0)) = diag(4, 2).
         let h = std::f64::consts::FRAC_1_SQRT_2;
-        let shape = off_axis_shape(&[Vector3::new(h, 0.0, h)], 0.0);
+        let shape = off_axis_shape([Vector3::new(h, 0.0, h)], 0.0);
         let close = |m: &Matrix2<f64>, want: [f64; 4]| {
             m.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-12)
         };
         assert!(close(&shape, [4.0, 0.0, 0.0, 2.0]), "{shape}");
         // Heading +y: the long axis is the map's y.
-        let turned = off_axis_shape(&[Vector3::new(h, 0.0, h)], std::f64::consts::FRAC_PI_2);
+        let turned = off_axis_shape([Vector3::new(h, 0.0, h)], std::f64::consts::FRAC_PI_2);
         assert!(close(&turned, [2.0, 0.0, 0.0, 4.0]), "{turned}");
         // Straight up, none at all, or only downward bearings: the identity.
         for b in [vec![Vector3::z()], vec![], vec![-Vector3::z()]] {
-            assert!(close(&off_axis_shape(&b, 0.3), [1.0, 0.0, 0.0, 1.0]));
+            assert!(close(&off_axis_shape(b, 0.3), [1.0, 0.0, 0.0, 1.0]));
         }
         // The mean of two: overhead and 45° along y: (I + diag(2, 4)) / 2 = diag(1.5, 2.5).
-        let two = off_axis_shape(&[Vector3::z(), Vector3::new(0.0, h, h)], 0.0);
+        let two = off_axis_shape([Vector3::z(), Vector3::new(0.0, h, h)], 0.0);
         assert!(close(&two, [1.5, 0.0, 0.0, 2.5]), "{two}");
         // In a fix 2 m below the LEDs with a 1 mrad common error: (2 · 0.001)² · diag(4, 2).
         let e = FixErrors {

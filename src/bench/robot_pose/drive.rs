@@ -101,7 +101,7 @@ impl Robot {
         let stamp_s = asterism_model::time::ns_to_s(stamp_ns);
         self.truths
             .push(stamp_s, f.step.truth, f.step.twist.v.abs());
-        self.feed.frame(&f.observation, 0.0, &self.output).await;
+        self.feed.frame(&f.observation, &self.output).await;
         let seq = f.observation.seq;
         self.link.send(f.observation.clone()).await?;
         let withheld = *self.withhold.borrow();

@@ -30,12 +30,11 @@ impl Localizer {
             // The solver's covariance knows only the centroid noise: add what it does not see.
             let d = self.ceiling_height_m.unwrap_or(0.0);
             let errors = self.fix_errors.with_survey(map.survey_sigma_m);
-            let bearings: Vec<Vector3<f64>> = id
+            let bearings = id
                 .sightings
                 .iter()
-                .flat_map(|s| s.pairs.iter().map(|&(_, det)| self.detections[det].bearing))
-                .collect();
-            let shape = off_axis_shape(&bearings, fix.pose.z);
+                .flat_map(|s| s.pairs.iter().map(|&(_, det)| self.detections[det].bearing));
+            let shape = off_axis_shape(bearings, fix.pose.z);
             self.fix = Some((fix.pose, errors.single(&fix.cov, d, fix.leds, &shape)));
             let fused = errors.for_filter(&fix.cov, d, fix.leds, &shape);
             // Only a fix the filter took teaches the camera's tilt: a gated one may be a

@@ -156,7 +156,7 @@ fn fix_error(
         &fix.cov,
         d,
         points.len(),
-        &off_axis_shape(&bearings, fix.pose.z),
+        &off_axis_shape(bearings.iter().copied(), fix.pose.z),
     );
     (
         fix.pose.xy() - pose.xy(),

@@ -78,6 +78,23 @@ fn drive() -> Vec<Vector3<f64>> {
     out
 }
 
+/// The estimate after driving [`drive`] twice, each frame's LEDs as `seen` gives them for the
+/// pose, the bearings corrected online by the estimate so far.
+fn learn_while_driving(
+    seen: impl Fn(&Vector3<f64>) -> Vec<(Vector3<f64>, Vector3<f64>)>,
+    params: &TiltParams,
+) -> TiltEstimate {
+    let mut cal = TiltCalibration::default();
+    let mut applied = Vector2::zeros();
+    for pose in drive().iter().chain(drive().iter()) {
+        let seen = seen(pose);
+        let fixed = fix(&seen, &applied);
+        cal.add_frame(&fixed, &CAMERA, &samples(&seen, &applied), &applied, params);
+        applied = cal.estimate(params).tilt_rad;
+    }
+    cal.estimate(params)
+}
+
 #[test]
 fn a_correction_turns_the_bearing_about_x_then_y() {
     let up = Vector3::z();
@@ -100,21 +117,7 @@ fn without_frames_the_estimate_is_the_prior() {
 fn a_driving_robot_learns_its_cameras_tilt_online() {
     let truth = Vector2::new(1.0e-3, -2.0e-3);
     let params = TiltParams::default();
-    let mut cal = TiltCalibration::default();
-    let mut applied = Vector2::zeros();
-    for pose in drive().iter().chain(drive().iter()) {
-        let seen = frame(pose, &truth);
-        let fixed = fix(&seen, &applied);
-        cal.add_frame(
-            &fixed,
-            &CAMERA,
-            &samples(&seen, &applied),
-            &applied,
-            &params,
-        );
-        applied = cal.estimate(&params).tilt_rad;
-    }
-    let e = cal.estimate(&params);
+    let e = learn_while_driving(|pose| frame(pose, &truth), &params);
     assert!(
         (e.tilt_rad - truth).norm() < 2e-5,
         "learned {:?} for {truth:?}",
@@ -253,21 +256,10 @@ fn frame_with_focal(
 fn a_focal_length_error_alone_teaches_a_tilt_that_is_not_there() {
     let params = TiltParams::default();
     for (pitch, focal) in [(0.0, 0.004), (0.035, 0.004), (0.035, -0.004)] {
-        let mut cal = TiltCalibration::default();
-        let mut applied = Vector2::zeros();
-        for pose in drive().iter().chain(drive().iter()) {
-            let seen = frame_with_focal(pose, &Vector2::zeros(), pitch, focal);
-            let fixed = fix(&seen, &applied);
-            cal.add_frame(
-                &fixed,
-                &CAMERA,
-                &samples(&seen, &applied),
-                &applied,
-                &params,
-            );
-            applied = cal.estimate(&params).tilt_rad;
-        }
-        let e = cal.estimate(&params);
+        let e = learn_while_driving(
+            |pose| frame_with_focal(pose, &Vector2::zeros(), pitch, focal),
+            &params,
+        );
         let sigma = e.cov.diagonal().map(f64::sqrt).max();
         let learned = e.tilt_rad.norm();
         assert!(
