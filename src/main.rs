@@ -114,7 +114,7 @@ enum Bench {
         plot: Option<std::path::PathBuf>,
     },
     /// The robot's own pose (the edge's pose output): extrapolated against the raw server answers,
-    /// through a link loss, and capture to robot over UDP for N robots.
+    /// through a link loss, and capture to robot over UDP and DDS for N robots.
     RobotPose(RobotPoseArgs),
     /// Per-frame time of the vision kernels beside OpenCV's, single-threaded.
     Vision {
@@ -142,9 +142,13 @@ struct RobotPoseArgs {
     /// Link losses of 10 s, each from a later point of the path.
     #[arg(long, default_value_t = 3)]
     outages: usize,
-    /// Robots streaming at once for capture to robot over UDP, comma-separated (one run each).
+    /// Robots streaming at once for capture to robot, comma-separated (one run each per transport).
     #[arg(long, value_delimiter = ',', default_value = "10")]
     robots: Vec<usize>,
+    /// How the poses reach the robot's subscriber in those runs: `udp`, `dds` or both,
+    /// comma-separated (DDS on a domain of the bench's own: `ROS_DOMAIN_ID` + 1, else 101..=200).
+    #[arg(long, value_delimiter = ',', default_value = "udp,dds")]
+    transports: Vec<asterism::bench::robot_pose::udp_fleet::Transport>,
     /// Each robot's odometry rate, which the pose output follows, Hz.
     #[arg(long, default_value_t = 100.0)]
     odom_rate: f64,
@@ -380,6 +384,7 @@ async fn bench(b: Bench) -> anyhow::Result<()> {
                 speed_m_per_s: a.speed,
                 outages: a.outages,
                 robots: a.robots,
+                transports: a.transports,
                 odom_rate_hz: a.odom_rate,
                 seconds: a.seconds,
                 json: a.json,

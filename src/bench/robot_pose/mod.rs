@@ -5,10 +5,12 @@
 //!    instant, beside the newest raw server answer held until the next (zero-order hold).
 //! 2. **Link loss** ([`drive::link_loss`]): the server's answers withheld for 10 s of driving; the
 //!    robot-side pose's error after 2 s and 10 s against its own σ.
-//! 3. **Capture to robot over UDP** ([`udp_fleet::run`]): N synthetic robots with the edge's link,
-//!    pose output and UDP sink each; capture stamp → datagram at a plain socket, and the output's
-//!    jitter at the odometry rate.
+//! 3. **Capture to robot over UDP and DDS** ([`udp_fleet::run`]): N synthetic robots with the edge's
+//!    link, pose output and a UDP or ROS 2 sink each; capture stamp → datagram at a plain socket
+//!    or message at a DDS subscriber of its own ([`dds_probe`]), and the output's jitter at the
+//!    odometry rate.
 
+pub mod dds_probe;
 pub mod drive;
 pub mod udp_fleet;
 
@@ -19,7 +21,7 @@ use asterism_model::Pose2;
 use serde::Serialize;
 
 use drive::{ExtrapolationRow, LossRow};
-use udp_fleet::{Arrival, UdpOptions, UdpRow};
+use udp_fleet::{Arrival, Transport, UdpOptions, UdpRow};
 
 /// Target: capture → robot p99 at 100 robots, ms.
 pub const TARGET_P99_MS: f64 = 15.0;
@@ -35,8 +37,10 @@ pub struct RobotPoseOptions {
     pub speed_m_per_s: f64,
     /// Link losses, each from a later point of the path.
     pub outages: usize,
-    /// Robot counts of the UDP part, one run each.
+    /// Robot counts of the capture-to-robot part, one run each per transport.
     pub robots: Vec<usize>,
+    /// Transports of the capture-to-robot part, in the order run.
+    pub transports: Vec<Transport>,
     /// Odometry rate of the UDP part, Hz.
     pub odom_rate_hz: f64,
     /// Seconds of streaming per UDP run.
@@ -52,7 +56,7 @@ pub struct RobotPoseReport {
     pub command: String,
     pub extrapolation: ExtrapolationRow,
     pub link_loss: Vec<LossRow>,
-    pub udp: Vec<UdpRow>,
+    pub capture_to_robot: Vec<UdpRow>,
 }
 
 /// Runs the three parts, prints the tables, writes the JSON.
@@ -77,16 +81,24 @@ pub async fn run(opts: &RobotPoseOptions) -> anyhow::Result<RobotPoseReport> {
         opts.seconds > 2.0 && opts.seconds <= 600.0,
         "--seconds must be in (2, 600]"
     );
-    // The UDP runs first: they are timed, and the drives' figures do not depend on the load.
-    let mut udp = Vec::new();
+    anyhow::ensure!(
+        !opts.transports.is_empty() || opts.robots.is_empty(),
+        "--transports must name udp, dds or both"
+    );
+    // The capture-to-robot runs first: they are timed, and the drives' figures do not depend on
+    // the load.
+    let mut capture_to_robot = Vec::new();
     for &robots in &opts.robots {
-        let o = UdpOptions {
-            exe: opts.exe.clone(),
-            robots,
-            odom_rate_hz: opts.odom_rate_hz,
-            seconds: opts.seconds,
-        };
-        udp.push(udp_fleet::run(&o).await?);
+        for &transport in &opts.transports {
+            let o = UdpOptions {
+                transport,
+                exe: opts.exe.clone(),
+                robots,
+                odom_rate_hz: opts.odom_rate_hz,
+                seconds: opts.seconds,
+            };
+            capture_to_robot.push(udp_fleet::run(&o).await?);
+        }
     }
     let extrapolation = drive::extrapolation(opts.speed_m_per_s, 44).await?;
     let mut link_loss = Vec::new();
@@ -101,7 +113,7 @@ pub async fn run(opts: &RobotPoseOptions) -> anyhow::Result<RobotPoseReport> {
         command: std::env::args().collect::<Vec<_>>().join(" "),
         extrapolation,
         link_loss,
-        udp,
+        capture_to_robot,
     };
     println!("{}", tables(&report));
     if let Some(path) = &opts.json {
@@ -152,37 +164,38 @@ pub fn tables(r: &RobotPoseReport) -> String {
             ));
         }
     }
-    t.push_str(&udp_table(&r.udp));
+    t.push_str(&capture_table(&r.capture_to_robot));
     t.push_str(&format!("\nmachine: {}\n", r.machine));
     t
 }
 
-fn udp_table(rows: &[UdpRow]) -> String {
+fn capture_table(rows: &[UdpRow]) -> String {
     let mut t = String::from(
-        "\nCapture to robot over UDP\n\n\
-         | robots | odometry (Hz) | datagrams | received | capture → server pose at the edge p50 / p99 (ms) | capture → UDP p50 / p99 / max (ms) | jitter p50 / p99 (ms) | added by the output p99 (ms) | cores: edge / server / others | p99 < 15 ms | jitter p99 < 2 ms |\n\
-         |---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|\n",
+        "\nCapture to robot\n\n\
+         | transport | robots | odometry (Hz) | messages | received | capture → server pose at the edge p50 / p99 (ms) | capture → robot p50 / p99 / max (ms) | jitter p50 / p99 (ms) | added by the output p99 (ms) | cores: edge / server / others | p99 < 15 ms | jitter p99 < 2 ms |\n\
+         |---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|\n",
     );
     let met = |ok: bool| if ok { "met" } else { "**missed**" };
     for u in rows {
         t.push_str(&format!(
-            "| {} | {:.0} | {} | {:.1} % | {:.2} / {:.2} | {:.2} / {:.2} / {:.1} | {:.2} / {:.2} | {:.2} | {:.2} / {:.2} / {:.2} | {} | {} |\n",
+            "| {} | {} | {:.0} | {} | {:.1} % | {:.2} / {:.2} | {:.2} / {:.2} / {:.1} | {:.2} / {:.2} | {:.2} | {:.2} / {:.2} / {:.2} | {} | {} |\n",
+            u.transport.name(),
             u.robots,
             u.odom_rate_hz,
             u.datagrams,
             u.received_share * 100.0,
             u.capture_to_server_pose_ms.p50,
             u.capture_to_server_pose_ms.p99,
-            u.capture_to_udp_ms.p50,
-            u.capture_to_udp_ms.p99,
-            u.capture_to_udp_ms.max,
+            u.capture_to_robot_ms.p50,
+            u.capture_to_robot_ms.p99,
+            u.capture_to_robot_ms.max,
             u.jitter_ms.p50,
             u.jitter_ms.p99,
             u.added_jitter_ms.p99,
             u.edge_cores,
             u.server_cores,
             u.other_cores,
-            met(u.capture_to_udp_ms.p99 < TARGET_P99_MS),
+            met(u.capture_to_robot_ms.p99 < TARGET_P99_MS),
             met(u.jitter_ms.p99 < TARGET_JITTER_MS),
         ));
     }

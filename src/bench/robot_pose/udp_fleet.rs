@@ -1,10 +1,13 @@
-//! Capture to robot over UDP for N robots at once. The server runs in a process of its own (as in
-//! `bench fleet`); each robot is a synthetic one ([`SynthRobot`], no rendering: a 30 Hz camera on a
-//! circle under the 12 × 12 hall of unique signatures) with the edge's own [`EdgeLink`],
-//! [`PoseOutput`] and UDP sink, fed by a wheel odometry of its own at `odom_rate_hz` (the true path,
-//! stamped with the host clock when it is read), and a plain socket that receives its datagrams.
-//! Capture stamps are the host clock at the frame's scheduled time, so capture → datagram is the
-//! whole way: the link, the server, the wait for the next odometry sample, the JSON and the socket.
+//! Capture to robot for N robots at once, over UDP or DDS. The server runs in a process of its own
+//! (as in `bench fleet`); each robot is a synthetic one ([`SynthRobot`], no rendering: a 30 Hz
+//! camera on a circle under the 12 × 12 hall of unique signatures) with the edge's own
+//! [`EdgeLink`], [`PoseOutput`] and one sink, fed by a wheel odometry of its own at `odom_rate_hz`
+//! (the true path, stamped with the host clock when it is read). Over UDP a plain socket receives
+//! the robot's datagrams; over DDS the edge's ROS 2 sink publishes (every robot's node in the
+//! process's one participant, as the demo does) and the subscriber of [`dds_probe`], a participant
+//! of its own, receives. Capture stamps are the host clock at the frame's scheduled time, so
+//! capture → robot is the whole way: the link, the server, the wait for the next odometry sample,
+//! the encoding and the transport.
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -13,6 +16,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 
 use asterism_edge::link::{EdgeLink, LinkConfig};
+use asterism_edge::pose_out::ros2::spawn_ros2;
 use asterism_edge::pose_out::udp::{UdpLabels, spawn_udp};
 use asterism_edge::pose_out::{FrameIds, OdomPose, OdometrySourceKind, PoseOutParams, PoseOutput};
 use asterism_model::time::{ns_to_s, s_to_ns};
@@ -24,6 +28,7 @@ use tokio::net::UdpSocket;
 use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
 
+use super::dds_probe::{self, Probe};
 use super::{first_arrivals, jitter_ms, machine_busy_s};
 use crate::bench::child::{ChildServer, cpu_seconds};
 use crate::bench::fleet::{Percentiles, percentiles, register};
@@ -34,9 +39,43 @@ const FRAME_RATE_HZ: f64 = 30.0;
 /// Seconds left out at the start (connections, the first fixes).
 const WARM_UP_S: f64 = 1.0;
 
+/// How the robot-side pose reaches the robot's subscriber.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Transport {
+    /// JSON datagrams to a plain socket (`[pose_out] udp`).
+    Udp,
+    /// ROS 2 `PoseWithCovarianceStamped` over DDS (`[pose_out.ros2]`), with `/tf` and
+    /// diagnostics beside it as on a robot.
+    Dds,
+}
+
+impl Transport {
+    /// Its name in the tables and flags.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Udp => "udp",
+            Self::Dds => "dds",
+        }
+    }
+}
+
+impl std::str::FromStr for Transport {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "udp" => Ok(Self::Udp),
+            "dds" => Ok(Self::Dds),
+            other => Err(format!("a transport is `udp` or `dds`, got `{other}`")),
+        }
+    }
+}
+
 /// One run's settings.
 #[derive(Debug, Clone)]
 pub struct UdpOptions {
+    /// How the poses reach the robot.
+    pub transport: Transport,
     /// The `asterism` executable (the server's process).
     pub exe: PathBuf,
     /// Robots.
@@ -50,21 +89,24 @@ pub struct UdpOptions {
 /// What one run measured.
 #[derive(Debug, Serialize)]
 pub struct UdpRow {
+    /// How the poses reached the robot.
+    pub transport: Transport,
     /// Robots.
     pub robots: usize,
     /// Odometry rate, Hz.
     pub odom_rate_hz: f64,
-    /// Datagrams received after the warm-up.
+    /// Datagrams (or DDS messages) received after the warm-up.
     pub datagrams: usize,
-    /// Datagrams received over those the odometry offered after the warm-up.
+    /// Those received over those the odometry offered after the warm-up.
     pub received_share: f64,
     /// Server poses that reached a robot's socket after the warm-up.
     pub poses: usize,
-    /// Capture stamp → the first datagram carrying that frame's server pose at the socket, ms.
-    pub capture_to_udp_ms: Percentiles,
+    /// Capture stamp → the first datagram (message) carrying that frame's server pose at the
+    /// robot's socket (subscriber), ms.
+    pub capture_to_robot_ms: Percentiles,
     /// Capture stamp → the server's pose of that frame at the edge's link, ms.
     pub capture_to_server_pose_ms: Percentiles,
-    /// |interval between datagrams − 1 / rate| at the socket, ms.
+    /// |interval between datagrams − 1 / rate| at the socket (subscriber), ms.
     pub jitter_ms: Percentiles,
     /// |interval between datagrams − interval between their odometry stamps|: what the pose
     /// output, the JSON and the socket add to the odometry's own timing, ms.
@@ -77,7 +119,7 @@ pub struct UdpRow {
     pub other_cores: f64,
 }
 
-/// A datagram as the robot's socket saw it.
+/// A datagram (a DDS message) as the robot's socket (subscriber) saw it.
 #[derive(Debug, Clone, Copy)]
 pub struct Arrival {
     /// Host clock at reception, UNIX ns.
@@ -110,6 +152,10 @@ pub async fn run(opts: &UdpOptions) -> anyhow::Result<UdpRow> {
         Instant::now() + lead,
         now_ns() + s_to_ns(lead.as_secs_f64()),
     );
+    let mut probe = match opts.transport {
+        Transport::Dds => Some(Probe::new(dds_probe::bench_domain())?),
+        Transport::Udp => None,
+    };
     let mut jobs = Vec::with_capacity(opts.robots);
     for (i, token) in tokens.iter().enumerate() {
         let phase_s = i as f64 / opts.robots as f64 / FRAME_RATE_HZ;
@@ -128,10 +174,11 @@ pub async fn run(opts: &UdpOptions) -> anyhow::Result<UdpRow> {
         };
         jobs.push(
             spawn_robot(
-                robot,
-                SynthRobot::new(&map, params, start_ns),
+                i,
+                (robot, SynthRobot::new(&map, params, start_ns)),
                 config,
                 clock,
+                probe.as_mut(),
             )
             .await?,
         );
@@ -193,29 +240,26 @@ fn params(i: usize) -> SynthParams {
     }
 }
 
-/// Starts one robot: its camera, odometry, link, pose output, UDP sink and receiving socket.
+/// Starts robot `index`: its camera, odometry, link, pose output, sink and receiver (a socket, or
+/// a subscription of `probe`).
 async fn spawn_robot(
-    mut camera: SynthRobot,
-    wheels: SynthRobot,
+    index: usize,
+    (mut camera, wheels): (SynthRobot, SynthRobot),
     config: LinkConfig,
     clock: Clock,
+    probe: Option<&mut Probe>,
 ) -> anyhow::Result<JoinHandle<anyhow::Result<Recorded>>> {
-    let socket = UdpSocket::bind("127.0.0.1:0").await?;
-    let target: SocketAddr = socket.local_addr()?;
     let link = EdgeLink::spawn(config);
     let output = PoseOutput::spawn(
         PoseOutParams::default(),
         link.poses.clone(),
         link.status.clone(),
     );
-    let labels = UdpLabels {
-        robot_id: "robot".into(),
-        frames: FrameIds::default(),
-        odometry: OdometrySourceKind::Wheels,
-    };
-    let udp = spawn_udp(target, labels, output.subscribe()).await?;
     let end = clock.go + Duration::from_secs_f64(clock.opts.seconds);
-    let received = receive(socket, end + Duration::from_millis(300));
+    let (received, sink) = match probe {
+        Some(probe) => receive_dds(index, &output, probe, end)?,
+        None => receive_udp(&output, end).await?,
+    };
     let server_poses = watch_poses(link.poses.clone(), end);
     let odometry = tokio::spawn(odometry(wheels, output.feed(), clock.clone(), end));
     Ok(tokio::spawn(async move {
@@ -231,10 +275,50 @@ async fn spawn_robot(
         let recorded = (received.await?, server_poses.await?);
         odometry.await?;
         drop(output);
-        udp.abort();
+        sink.abort();
         link.close(Duration::from_millis(200)).await;
         Ok(recorded)
     }))
+}
+
+/// The arrivals at a robot's side, and the sink that sends them.
+type Receiving = (JoinHandle<Vec<Arrival>>, JoinHandle<()>);
+
+/// The UDP sink of `output` to a plain socket that reads until a little after `end`.
+async fn receive_udp(output: &PoseOutput, end: Instant) -> anyhow::Result<Receiving> {
+    let socket = UdpSocket::bind("127.0.0.1:0").await?;
+    let target: SocketAddr = socket.local_addr()?;
+    let labels = UdpLabels {
+        robot_id: "robot".into(),
+        frames: FrameIds::default(),
+        odometry: OdometrySourceKind::Wheels,
+    };
+    let sink = spawn_udp(target, labels, output.subscribe()).await?;
+    Ok((receive(socket, end + Duration::from_millis(300)), sink))
+}
+
+/// The ROS 2 sink of `output` as robot `robot-{index}` on the probe's domain, and the probe's
+/// subscription to its pose until a little after `end`.
+fn receive_dds(
+    index: usize,
+    output: &PoseOutput,
+    probe: &mut Probe,
+    end: Instant,
+) -> anyhow::Result<Receiving> {
+    let robot_id = format!("robot-{index}");
+    let config = dds_probe::sink_config(probe.domain());
+    let until = end + Duration::from_millis(300);
+    let messages = probe.subscribe(&config, &robot_id, until)?;
+    let seqs = dds_probe::seq_by_stamp(output.subscribe(), until);
+    let sink = spawn_ros2(&config, &robot_id, FrameIds::default(), output.subscribe())?;
+    let arrivals = tokio::spawn(async move {
+        let (received, seqs) = (
+            messages.await.unwrap_or_default(),
+            seqs.await.unwrap_or_default(),
+        );
+        dds_probe::arrivals(&received, &seqs)
+    });
+    Ok((arrivals, sink))
 }
 
 /// Wheel odometry at the odometry rate until `end`: the true path, stamped when read, with a
@@ -331,12 +415,13 @@ fn summarize(opts: &UdpOptions, go_ns: i64, recorded: &[Recorded]) -> UdpRow {
     }
     let offered = opts.robots as f64 * (opts.seconds - WARM_UP_S) * opts.odom_rate_hz;
     UdpRow {
+        transport: opts.transport,
         robots: opts.robots,
         odom_rate_hz: opts.odom_rate_hz,
         datagrams,
         received_share: datagrams as f64 / offered,
         poses: to_udp.len(),
-        capture_to_udp_ms: percentiles(to_udp),
+        capture_to_robot_ms: percentiles(to_udp),
         capture_to_server_pose_ms: percentiles(to_link),
         jitter_ms: percentiles(jitter),
         added_jitter_ms: percentiles(added),

@@ -34,7 +34,7 @@ pub use config::{MAX_DOMAIN_ID, Ros2Config, full_topic, robot_namespace, ros_nam
 #[cfg(feature = "ros2")]
 pub use imu::IMU_TYPE;
 #[cfg(feature = "ros2")]
-pub use node::{NODE_NAME, RobotNode};
+pub use node::{NODE_NAME, RobotNode, best_effort, reliable};
 #[cfg(feature = "ros2")]
 pub use odom::ODOMETRY_TYPE;
 #[cfg(feature = "ros2")]
