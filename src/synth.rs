@@ -280,6 +280,7 @@ impl SynthRobot {
             bearing_errors: None,
             sent_time: None,
             motion_limits: None,
+            ir_reach: None,
         }
     }
 }

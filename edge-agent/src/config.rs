@@ -33,6 +33,8 @@
 //! # robot_code = 7                 # this robot's IR code
 //! # exposure_s = 0.005             # exposure the controller strobes
 //! # timeout_ms = 50                # longest exchange
+//! # ir_range_m = 6.0               # the IR link's slant range and the landmarks' cone, sent in
+//! # ir_cone_half_angle_deg = 60.0  # the hello: a landmark out of reach is dark, not misread
 //!
 //! [mounting]                       # the camera's optical centre and tilt on the robot
 //! offset_m = [0.1, 0.0, 0.9]       # base frame: x forward, y left, z up
@@ -92,8 +94,10 @@ use serde::Deserialize;
 
 mod motion;
 mod server;
+mod trigger;
 pub use motion::MotionConfig;
 pub use server::{MAX_URLS, ServerConfig};
+pub use trigger::TriggerConfig;
 
 /// The whole file.
 #[derive(Debug, Clone, Deserialize)]
@@ -174,37 +178,6 @@ fn vga_width() -> u32 {
 
 fn vga_height() -> u32 {
     480
-}
-
-/// `[trigger]`: the IR trigger controller on a serial port.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TriggerConfig {
-    /// Serial device, e.g. `/dev/ttyACM0`.
-    pub device: String,
-    /// Bit rate, bit/s.
-    #[serde(default = "baud")]
-    pub baud: u32,
-    /// This robot's IR trigger code.
-    pub robot_code: u16,
-    /// Exposure the controller strobes, seconds.
-    #[serde(default = "five_ms")]
-    pub exposure_s: f64,
-    /// Longest request-to-shutter exchange, milliseconds (1–1000).
-    #[serde(default = "fifty")]
-    pub timeout_ms: u64,
-}
-
-fn baud() -> u32 {
-    115_200
-}
-
-fn five_ms() -> f64 {
-    0.005
-}
-
-fn fifty() -> u64 {
-    50
 }
 
 fn rgb() -> String {
@@ -435,18 +408,7 @@ impl EdgeConfig {
             );
         }
         if let Some(t) = &self.trigger {
-            let (lo, hi) = (
-                crate::trigger::MIN_EXPOSURE_S,
-                crate::trigger::MAX_EXPOSURE_S,
-            );
-            anyhow::ensure!(
-                (lo..=hi).contains(&t.exposure_s),
-                "trigger.exposure_s must be in [{lo}, {hi}] s"
-            );
-            anyhow::ensure!(
-                (1..=1000).contains(&t.timeout_ms),
-                "trigger.timeout_ms must be in [1, 1000]"
-            );
+            t.validate()?;
         }
         Ok(())
     }

@@ -52,6 +52,21 @@ async fn unknown_wrong_or_missing_tokens_are_refused() {
         "names the field: {err}"
     );
 
+    let mut reach = robot.hello("rb-1");
+    reach.ir_reach = Some(pb::IrReach {
+        range_m: 6.0,
+        cone_half_angle_rad: 2.0,
+    });
+    let err = link::open(app.grpc, &token, reach)
+        .await
+        .err()
+        .expect("refused");
+    assert_eq!(err.code(), Code::InvalidArgument, "{err}");
+    assert!(
+        err.message().contains("hello.ir_reach.cone_half_angle_rad"),
+        "names the field: {err}"
+    );
+
     let mut client = EdgeLinkClient::connect(format!("http://{}", app.grpc))
         .await
         .unwrap();

@@ -151,6 +151,7 @@ fn hello(
     mounting: &CameraMount,
     errors: pb::BearingErrors,
     limits: pb::MotionLimits,
+    ir_reach: Option<pb::IrReach>,
 ) -> pb::Hello {
     pb::Hello {
         robot_id: robot_id.to_owned(),
@@ -161,6 +162,7 @@ fn hello(
         bearing_errors: Some(errors),
         sent_time: None,
         motion_limits: Some(limits),
+        ir_reach,
     }
 }
 
@@ -199,6 +201,7 @@ pub async fn run_robot_until(
         &m,
         config.mounting.bearing_errors(),
         config.motion.message(),
+        config.trigger.as_ref().and_then(TriggerConfig::ir_reach),
     );
     let mut link_config = LinkConfig::with_servers(config.server.addresses(), token, hello);
     link_config.tls = crate::link::LinkTls::from_config(&config.server)
@@ -281,6 +284,8 @@ mod tests {
             robot_code: 7,
             exposure_s: 0.004,
             timeout_ms: 50,
+            ir_range_m: None,
+            ir_cone_half_angle_deg: None,
         }
     }
 

@@ -152,7 +152,17 @@ pub fn hello(robot_id: &str, agent: &SimAgent, scenario: &Scenario) -> pb::Hello
         bearing_errors: Some(c.mount.declared_errors()),
         sent_time: None,
         motion_limits: None,
+        ir_reach: ir_reach(&scenario.leds.flash),
     }
+}
+
+/// The reach of a simulated robot's IR trigger: its scenario's IR link when the landmarks flash
+/// on its trigger, none when they run free (every landmark in view is lit).
+fn ir_reach(flash: &crate::sim::scenario::Flash) -> Option<pb::IrReach> {
+    flash.synchronized.then(|| pb::IrReach {
+        range_m: flash.ir_range_m,
+        cone_half_angle_rad: flash.ir_cone_half_angle_deg.to_radians(),
+    })
 }
 
 /// Runs the robot until the scenario ends (or `frames`), then waits up to

@@ -37,6 +37,8 @@ pub enum Command {
         errors: (crate::filter::DeclaredErrors, f64),
         /// The robot's own top speed and turn rate from the hello.
         limits: super::MotionLimits,
+        /// How far the robot's IR trigger reaches, from the hello.
+        reach: Option<crate::locate::IrReach>,
         /// The edge's session id from the hello.
         session: u64,
         /// The stream's generation and the highest sequence number the
@@ -186,11 +188,13 @@ impl Actor {
                     mount,
                     errors: (declared, frame_rate_hz),
                     limits,
+                    reach,
                     session,
                     reply,
                 } => {
                     self.generation += 1;
-                    self.localizer.set_stream(mount, &declared, frame_rate_hz);
+                    self.localizer
+                        .set_stream(mount, &declared, frame_rate_hz, reach);
                     let applied = self.session.stream_opened(session);
                     self.session.set_limits(limits);
                     if applied == 0 {

@@ -116,6 +116,42 @@ pub fn motion_limits(hello: &pb::Hello) -> Result<crate::fleet::MotionLimits, Ob
     })
 }
 
+/// Longest IR range a hello may declare, metres.
+pub const MAX_IR_RANGE_M: f64 = 100.0;
+
+/// The IR reach a hello declares, checked (range in [0, 100] m, half-angle in [0, π/2] rad; a
+/// zero field or none leaves the reach unknown; errors name `ir_reach.<field>`).
+pub fn ir_reach(hello: &pb::Hello) -> Result<Option<crate::locate::IrReach>, ObsError> {
+    let Some(r) = hello.ir_reach else {
+        return Ok(None);
+    };
+    let within = |field: &'static str, v: f64, hi: f64, rule: &'static str| {
+        if v.is_finite() && (0.0..=hi).contains(&v) {
+            Ok(v)
+        } else {
+            Err(invalid(field, rule))
+        }
+    };
+    let range_m = within(
+        "ir_reach.range_m",
+        r.range_m,
+        MAX_IR_RANGE_M,
+        "must be a number in [0, 100] m (0: unknown)",
+    )?;
+    let cone = within(
+        "ir_reach.cone_half_angle_rad",
+        r.cone_half_angle_rad,
+        std::f64::consts::FRAC_PI_2,
+        "must be a number in [0, π/2] rad (0: unknown)",
+    )?;
+    Ok(
+        (range_m > 0.0 && cone > 0.0).then_some(crate::locate::IrReach {
+            range_m,
+            cone_half_angle_rad: cone,
+        }),
+    )
+}
+
 /// The camera mounting of a hello.
 pub fn mount(hello: &pb::Hello) -> Result<CameraMount, ObsError> {
     let m = hello.mounting.unwrap_or_default();

@@ -115,6 +115,7 @@ impl EdgeLink for EdgeLinkService {
         let mount = convert::mount(&hello).map_err(refuse)?;
         let errors = convert::bearing_errors(&hello).map_err(refuse)?;
         let limits = convert::motion_limits(&hello).map_err(refuse)?;
+        let reach = convert::ir_reach(&hello).map_err(refuse)?;
         let lease = self.claim(&robot).await?;
         let (reply, opened) = oneshot::channel();
         let session = hello.session;
@@ -124,6 +125,7 @@ impl EdgeLink for EdgeLinkService {
                 mount,
                 errors,
                 limits,
+                reach,
                 session,
                 reply,
             })

@@ -134,7 +134,9 @@ pub fn identify(
     let mut out = Identification::default();
     out.rejected.over_limit = detections.len() - n;
     let detections = &detections[..n];
-    let prediction = prediction.and_then(|(p, c)| Prediction::new(p, c));
+    let prediction = prediction
+        .and_then(|(p, c)| Prediction::new(p, c))
+        .map(|p| p.with_reach(params.ir_reach, mount.offset_m.z));
     let mut reasons = vec![None; n];
     let rays = prepare_rays(detections, mount, params, &mut reasons);
     let scene = Scene {
@@ -146,7 +148,7 @@ pub fn identify(
     let mut hyps = Vec::new();
     let (usable, clustered) = scan_heights(&scene, &mut hyps, &mut reasons);
     let mut accepted = Vec::new();
-    let refused = select::resolve(&hyps, prediction.as_ref(), params, &mut accepted);
+    let refused = select::resolve(index, &hyps, prediction.as_ref(), params, &mut accepted);
     mark(&mut reasons, refused.ambiguous, Reason::Ambiguous);
     mark(&mut reasons, refused.gated, Reason::Gated);
     drop_repeated_landmarks(&hyps, &mut accepted, &mut reasons);

@@ -7,7 +7,9 @@
 //! 2. [`identify()`]: group those points into clusters, match clusters to map landmarks by colour signature
 //!    and inter-LED distances through a [`LandmarkIndex`] built once per map version, assign detections
 //!    to LEDs, reject clusters whose geometry does not fit, resolve look-alike landmarks with the predicted
-//!    pose, and identify lone LEDs by gating against the prediction.
+//!    pose, and identify lone LEDs by gating against the prediction; with the robot's IR reach
+//!    ([`reach`]), lone LEDs and weak or competing matches only for landmarks its trigger can
+//!    light from there.
 //! 3. [`solver`]: the paper's closed form (eqs. 1–3) for two LEDs and a weighted least-squares rigid fit
 //!    for more, each with a covariance.
 //!
@@ -24,6 +26,7 @@ pub mod index;
 mod matching;
 pub mod params;
 mod point;
+pub mod reach;
 mod select;
 pub mod signature;
 pub mod solver;
@@ -41,6 +44,7 @@ pub use index::{
 };
 pub use params::{IdentifyParams, MAX_DETECTIONS, ParamError};
 pub use point::PointSighting;
+pub use reach::IrReach;
 pub use signature::{MAX_LEDS_PER_LANDMARK, Signature};
 pub use solver::{Correspondence, Fix, SolveError, SolverParams};
 

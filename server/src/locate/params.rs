@@ -3,6 +3,7 @@
 use thiserror::Error;
 
 use super::bearing::BearingParams;
+use super::reach::IrReach;
 use super::solver::SolverParams;
 
 /// Most detections one observation may carry (one bit each in the per-observation masks).
@@ -50,6 +51,10 @@ pub struct IdentifyParams {
     /// Largest rms residual of the combined fit over all landmarks, metres; above it the sightings
     /// disagree and no combined fix is given. Default 0.10.
     pub max_combined_rms_m: f64,
+    /// How far the robot's IR trigger reaches (from its hello): with a prediction, lone LEDs and
+    /// weak or competing matches are taken only for landmarks it can light. `None` (the default):
+    /// every landmark in view may be lit.
+    pub ir_reach: Option<IrReach>,
 }
 
 impl Default for IdentifyParams {
@@ -72,6 +77,7 @@ impl Default for IdentifyParams {
             ambiguity_ratio: 2.0,
             point_gate_chi2: 9.21,
             max_combined_rms_m: 0.10,
+            ir_reach: None,
         }
     }
 }

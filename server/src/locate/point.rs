@@ -4,7 +4,8 @@
 //! and compared with where the prediction puts the LED in the base frame, b̂ = R(θ̂)ᵀ (m − t̂). With
 //! H = ∂b̂/∂(x, y, θ) = [−Rᵀ | ∂Rᵀ/∂θ (m − t̂)], the innovation covariance is S = H P Hᵀ + C and the
 //! gate is νᵀ S⁻¹ ν ≤ `point_gate_chi2`, ν = b − b̂. The detection is identified only when exactly one
-//! LED passes the gate.
+//! LED passes the gate. When the robot declared its IR reach, the LEDs of landmarks its trigger
+//! cannot light from the prediction ([`super::reach`]) are no candidates: they are dark.
 
 use nalgebra::{Matrix2, Matrix2x3, Vector2};
 
@@ -59,6 +60,9 @@ pub(super) fn identify_point(
     let mut found: Option<PointSighting> = None;
     for r in index.leds_with_colour(colour) {
         let (landmark, led) = (r.landmark as usize, usize::from(r.led));
+        if !prediction.may_light(index.landmark(landmark)) {
+            continue;
+        }
         let m = index.landmark(landmark).leds[led].position;
         let Ok(p) = ray.at_height(m.z, &params.bearing) else {
             continue;

@@ -12,8 +12,11 @@
 
 use nalgebra::{Matrix3, Vector3};
 
+use super::MapLandmark;
+use super::index::LandmarkIndex;
 use super::matching::Hypothesis;
 use super::params::IdentifyParams;
+use super::reach::{IrReach, ReachTest};
 use super::solver::{Fix, symmetrize};
 use asterism_model::wrap_angle;
 
@@ -22,6 +25,8 @@ use asterism_model::wrap_angle;
 pub(super) struct Prediction {
     pub pose: Vector3<f64>,
     pub cov: Matrix3<f64>,
+    /// Which landmarks the robot's IR trigger can light from there, when it declared its reach.
+    pub reach: Option<ReachTest>,
 }
 
 impl Prediction {
@@ -35,7 +40,24 @@ impl Prediction {
         Some(Self {
             pose,
             cov: symmetrize(cov),
+            reach: None,
         })
+    }
+
+    /// This prediction with the reach test of `reach` for a camera `camera_height_m` above the
+    /// floor (the receiver is taken at the camera).
+    pub fn with_reach(mut self, reach: Option<IrReach>, camera_height_m: f64) -> Self {
+        self.reach = reach.map(|r| {
+            let xy = self.cov.fixed_view::<2, 2>(0, 0).into_owned();
+            let max_var = xy.symmetric_eigenvalues().max();
+            ReachTest::new(r, self.pose.xy(), max_var, camera_height_m)
+        });
+        self
+    }
+
+    /// Whether `landmark` may be lit from here (always, without a declared reach).
+    pub fn may_light(&self, landmark: &MapLandmark) -> bool {
+        self.reach.is_none_or(|r| r.may_light(landmark))
     }
 
     /// d² = Δᵀ (P + C_fix)⁻¹ Δ with Δθ wrapped; `None` when P + C_fix is not positive definite.
@@ -60,6 +82,7 @@ pub(super) struct Refused {
 /// Appends to `accepted` the indices of the hypotheses that win their conflict groups and returns the
 /// detections of the groups that were refused.
 pub(super) fn resolve(
+    index: &LandmarkIndex,
     hyps: &[Hypothesis],
     prediction: Option<&Prediction>,
     params: &IdentifyParams,
@@ -86,7 +109,7 @@ pub(super) fn resolve(
     for root in (0..hyps.len()).filter(|&i| alive[i] && roots[i] == i) {
         let members = (root..hyps.len()).filter(|&i| alive[i] && roots[i] == root);
         let dets = members.clone().fold(0, |m, i| m | hyps[i].dets);
-        match choose(hyps, members, prediction, params) {
+        match choose(index, hyps, members, prediction, params) {
             Choice::Winner(w) => accepted.push(w),
             Choice::Ambiguous => refused.ambiguous |= dets,
             Choice::Gated => refused.gated |= dets,
@@ -103,6 +126,7 @@ enum Choice {
 
 /// The winner of one conflict group, if there is a clear one.
 fn choose(
+    index: &LandmarkIndex,
     hyps: &[Hypothesis],
     members: impl Iterator<Item = usize> + Clone,
     prediction: Option<&Prediction>,
@@ -112,7 +136,15 @@ fn choose(
     let (Some(first), second) = (ranked.next(), ranked.next()) else {
         return Choice::Ambiguous;
     };
-    let d2 = |i: usize, p: &Prediction| p.mahalanobis2(&hyps[i].fix).unwrap_or(f64::INFINITY);
+    // A landmark the robot's trigger cannot light from the prediction is dark: a match to it
+    // (of blobs that are something else) is as far off as can be.
+    let d2 = |i: usize, p: &Prediction| {
+        if p.may_light(index.landmark(hyps[i].landmark)) {
+            p.mahalanobis2(&hyps[i].fix).unwrap_or(f64::INFINITY)
+        } else {
+            f64::INFINITY
+        }
+    };
     if second.is_none() {
         // Two LEDs check a single distance: a stray blob can pair with an LED to mimic another
         // landmark, so such a weak match must not contradict the prediction.

@@ -133,13 +133,15 @@ impl Localizer {
     }
 
     /// The camera mount of the robot's current stream, what it declared about its bearings'
-    /// errors and its frame rate (Hz).
+    /// errors, its frame rate (Hz) and how far its IR trigger reaches.
     pub fn set_stream(
         &mut self,
         mount: CameraMount,
         declared: &crate::filter::DeclaredErrors,
         frame_rate_hz: f64,
+        reach: Option<crate::locate::IrReach>,
     ) {
+        self.identify_params.ir_reach = reach;
         // The tilt was learned with the stored mount or this server's earlier streams' (a state
         // stored without its mount takes the first stream's as that one).
         if self.tilt_mount.as_ref().is_some_and(|m| *m != mount)

@@ -148,7 +148,7 @@ fn restored_with_tilt(mount: Option<[f64; 6]>) -> Localizer {
 }
 
 fn frames_after_stream(mut l: Localizer, mount: CameraMount) -> u64 {
-    l.set_stream(mount, &crate::filter::DeclaredErrors::default(), 30.0);
+    l.set_stream(mount, &crate::filter::DeclaredErrors::default(), 30.0, None);
     l.tilt_state().map_or(0, |s| s.frames)
 }
 
@@ -176,7 +176,12 @@ fn a_learned_tilt_is_kept_with_its_mount_and_forgotten_after_a_remount() {
     );
     // A state stored without its mount takes the first stream's as its own...
     let mut l = restored_with_tilt(None);
-    l.set_stream(installed, &crate::filter::DeclaredErrors::default(), 30.0);
+    l.set_stream(
+        installed,
+        &crate::filter::DeclaredErrors::default(),
+        30.0,
+        None,
+    );
     let state = l.tilt_state().unwrap();
     assert_eq!((state.frames, state.mount), (417, stored));
     // ...and forgets the tilt when a later stream declares another.

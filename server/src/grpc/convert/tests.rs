@@ -259,3 +259,25 @@ fn a_hellos_motion_limits_are_checked_and_zero_keeps_the_default() {
     let e = motion_limits(&hello(1.0, f64::NAN)).unwrap_err();
     assert_eq!(e.field, "motion_limits.max_turn_rate_rad_s");
 }
+
+#[test]
+fn the_ir_reach_is_checked_and_a_zero_field_leaves_it_unknown() {
+    let hello = |range_m: f64, cone_half_angle_rad: f64| pb::Hello {
+        ir_reach: Some(pb::IrReach {
+            range_m,
+            cone_half_angle_rad,
+        }),
+        ..Default::default()
+    };
+    let r = ir_reach(&hello(6.0, 1.0)).unwrap().unwrap();
+    assert_eq!((r.range_m, r.cone_half_angle_rad), (6.0, 1.0));
+    assert_eq!(ir_reach(&pb::Hello::default()).unwrap(), None);
+    assert_eq!(ir_reach(&hello(0.0, 1.0)).unwrap(), None);
+    assert_eq!(ir_reach(&hello(6.0, 0.0)).unwrap(), None);
+    let e = ir_reach(&hello(101.0, 1.0)).unwrap_err();
+    assert_eq!(e.field, "ir_reach.range_m");
+    let e = ir_reach(&hello(6.0, 1.6)).unwrap_err();
+    assert_eq!(e.field, "ir_reach.cone_half_angle_rad");
+    let e = ir_reach(&hello(f64::NAN, 1.0)).unwrap_err();
+    assert_eq!(e.field, "ir_reach.range_m");
+}

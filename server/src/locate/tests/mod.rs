@@ -6,5 +6,6 @@ mod calibration;
 mod identify;
 mod index;
 mod large_map;
+mod reach;
 mod sim;
 mod solver;

@@ -262,6 +262,7 @@ pub(super) fn hello_strategy() -> impl Strategy<Value = pb::Hello> {
                     bearing_errors,
                     sent_time,
                     motion_limits: None,
+                    ir_reach: None,
                 }
             },
         )
