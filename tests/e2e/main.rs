@@ -34,5 +34,6 @@ mod stream_connection;
 mod stream_events;
 mod stream_pose;
 mod surveys;
+mod surveys_guards;
 mod tls;
 mod vda5050;

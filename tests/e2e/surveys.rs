@@ -34,7 +34,7 @@ pub(crate) async fn drive(app: &TestApp, s: &Scenario, token: &str) -> usize {
 }
 
 /// Streams every frame of the scenario's robot as `robot_id`; returns how many were sent.
-async fn drive_as(app: &TestApp, s: &Scenario, robot_id: &str, token: &str) -> usize {
+pub(crate) async fn drive_as(app: &TestApp, s: &Scenario, robot_id: &str, token: &str) -> usize {
     let palette = calibrate_colours(s).expect("colours calibrate");
     let mut agent = SimAgent::with_palette(s, asterism_server::store::now_ns(), None, palette)
         .expect("simulated agent");

@@ -21,6 +21,7 @@ mod robots;
 mod serve;
 mod stream_tokens;
 mod streams;
+mod survey_apply;
 mod survey_result;
 mod surveys;
 mod trajectory;

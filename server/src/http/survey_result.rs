@@ -8,6 +8,7 @@ use utoipa::ToSchema;
 use crate::fleet::palette_of;
 use crate::locate::{Detection, MapLandmark, MapLed};
 use crate::store::SurveyFrameRow;
+use crate::survey::checks;
 use crate::survey::group::{self, centroid};
 use crate::survey::{Survey, SurveyFrame, SurveyParams, SurveyedLed};
 use asterism_model::Pose2;
@@ -67,9 +68,18 @@ pub struct SurveyResultView {
     pub leds: Vec<SurveyedLedView>,
     /// Differences from the map at solve time.
     pub changes: Vec<LandmarkChange>,
-    /// The reference landmarks found, which anchor the frame; empty: the frame is the first
-    /// robot's start.
+    /// The map version the solve read: `changes` are against it, and `apply` refuses the
+    /// proposal once the map has another version (solve again). Absent from proposals stored
+    /// before the version was recorded, which `apply` refuses too.
+    #[serde(default)]
+    pub map_version: Option<i64>,
+    /// The reference landmarks found, which anchor the frame; empty: the survey was started
+    /// without references and the frame is the first robot's start (a survey with references
+    /// that found none of them fails instead).
     pub anchored_to: Vec<String>,
+    /// The references the survey did not find (the frame rests on the others).
+    #[serde(default)]
+    pub references_not_seen: Vec<String>,
     /// Robots that recorded but never relocalized on the map the others built (no whole landmark
     /// of it seen): their frames are left out of the estimate.
     #[serde(default)]
@@ -210,6 +220,12 @@ pub fn proposal(
 ) -> SurveyResultView {
     let current = map_landmarks(doc);
     let names = names(survey, &current, references);
+    let anchored_to: Vec<String> = survey
+        .landmarks
+        .iter()
+        .filter_map(|l| l.reference.map(|r| references[r].id.clone()))
+        .collect();
+    let reference_ids: Vec<String> = references.iter().map(|r| r.id.clone()).collect();
     let colour = |c: u16| doc.palette.get(usize::from(c)).cloned().unwrap_or_default();
     let mut map = MapDocument {
         landmarks: Vec::new(),
@@ -248,11 +264,9 @@ pub fn proposal(
         map,
         leds,
         changes,
-        anchored_to: survey
-            .landmarks
-            .iter()
-            .filter_map(|l| l.reference.map(|r| references[r].id.clone()))
-            .collect(),
+        map_version: None,
+        anchored_to: anchored_to.clone(),
+        references_not_seen: checks::references_not_seen(&reference_ids, &anchored_to),
         unplaced_robots: survey
             .unplaced_robots
             .iter()

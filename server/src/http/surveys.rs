@@ -16,7 +16,8 @@ use super::survey_result::{self, SurveyResultView};
 use super::{ApiJson, AppState};
 use crate::clock::rfc3339;
 use crate::error::{ApiError, ErrorBody};
-use crate::store::{StoreError, SurveyRecord, now_ns};
+use crate::store::{MapRecord, StoreError, SurveyRecord, now_ns};
+use crate::survey::checks;
 use asterism_model::map::MapDocument;
 
 /// Most reference landmarks a survey may name.
@@ -29,16 +30,16 @@ pub(super) fn routes() -> OpenApiRouter<AppState> {
         .routes(routes!(list, start))
         .routes(routes!(show, remove))
         .routes(routes!(solve))
-        .routes(routes!(apply))
-        .routes(routes!(version))
+        .merge(super::survey_apply::routes())
 }
 
 /// `POST /maps/{id}/surveys`.
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 struct SurveyStart {
-    /// Landmarks of the map whose positions are known and anchor the survey's frame; none: the
-    /// frame is the first robot's start.
+    /// Landmarks of the map whose positions are known and anchor the survey's frame (at most
+    /// 1000); the solve fails when it finds none of them. None: the frame is the first robot's
+    /// start, and the proposal is applied only to a map without landmarks.
     #[serde(default)]
     references: Vec<String>,
     /// Roughly how high the LEDs are, metres above the floor (new LEDs start there; the solve
@@ -53,8 +54,10 @@ struct SurveyView {
     id: String,
     map_id: String,
     /// `recording`, `solving` (while its solve runs; a solve cut off by a crash leaves it so: solve
-    /// it again), `solved`, `failed` (with the reason in `error`, also when a solve ended with an
-    /// error after the recording stopped) or `applied`.
+    /// it again), `solved`, `failed` (with the reason in `error`: no frames, a reference no longer
+    /// in the map, references of which none was found — the estimate would be in the first
+    /// robot's start frame — or a solve that ended with an error after the recording stopped) or
+    /// `applied`.
     status: String,
     references: Vec<String>,
     ceiling_height_m: Option<f64>,
@@ -73,17 +76,6 @@ struct SurveyView {
 #[derive(Debug, Serialize, ToSchema)]
 struct SurveyList {
     surveys: Vec<SurveyView>,
-}
-
-/// Answer to applying a survey.
-#[derive(Debug, Serialize, ToSchema)]
-struct SurveyApplied {
-    /// The stored document.
-    map: MapDocument,
-    /// Its new version.
-    version: i64,
-    /// The version it replaced, kept at `GET /maps/{id}/versions/{previous_version}`.
-    previous_version: i64,
 }
 
 async fn view(state: &AppState, r: SurveyRecord) -> Result<SurveyView, ApiError> {
@@ -107,7 +99,11 @@ async fn view(state: &AppState, r: SurveyRecord) -> Result<SurveyView, ApiError>
     })
 }
 
-async fn record(state: &AppState, map: &str, id: &str) -> Result<SurveyRecord, ApiError> {
+pub(super) async fn record(
+    state: &AppState,
+    map: &str,
+    id: &str,
+) -> Result<SurveyRecord, ApiError> {
     state
         .store
         .get_survey(map, id)
@@ -235,7 +231,9 @@ async fn remove(
 #[utoipa::path(post, path = "/maps/{id}/surveys/{survey_id}/solve", tag = "surveys", operation_id = "solve_survey",
     params(("id" = String, Path, description = "Map id"), ("survey_id" = String, Path, description = "Survey id")),
     responses(
-        (status = 200, description = "Solved, or failed with the reason in `error`", body = SurveyView),
+        (status = 200, description = "Solved (the proposal in `result`, with the map version it \
+            was solved against), or `failed` with the reason in `error` — among them a survey with \
+            references that found none, named in the reason", body = SurveyView),
         (status = 409, description = "Already applied", body = ErrorBody),
     ))]
 async fn solve(
@@ -273,9 +271,14 @@ async fn solve_recorded(state: &AppState, map: &str, r: SurveyRecord) -> Result<
             format!("{frames} recorded; at most {MAX_SOLVE_FRAMES} are solved"),
         ));
     }
-    let doc = super::maps::load(state, map).await?;
+    // The document and its version come from one read: the proposal records what it saw.
+    let current = state
+        .store
+        .get_map(map)
+        .await?
+        .ok_or_else(|| ApiError::not_found("map", map))?;
     let rows = state.store.survey_frames(&id).await?;
-    let outcome = tokio::task::spawn_blocking(move || estimate(&doc, &r, &rows))
+    let outcome = tokio::task::spawn_blocking(move || estimate(&current, &r, &rows))
         .await
         .map_err(|e| ApiError::Internal(e.into()))?;
     let (status, result, error) = match outcome {
@@ -314,13 +317,26 @@ async fn stop_recording(state: &AppState, r: &SurveyRecord) -> Result<(), ApiErr
     Ok(())
 }
 
-/// Runs the estimator over a survey's rows: the proposal, or why there is none.
+/// Runs the estimator over a survey's rows against the map as `current` holds it: the proposal
+/// (recording the map version it saw), or why there is none — no frames, a reference deleted
+/// from the map, or references given of which none was found.
 fn estimate(
-    doc: &MapDocument,
+    current: &MapRecord,
     r: &SurveyRecord,
     rows: &[crate::store::SurveyFrameRow],
 ) -> Result<SurveyResultView, String> {
     let t = Instant::now();
+    let doc = &current.doc;
+    let missing = checks::missing_references(&r.reference_ids, doc);
+    if !missing.is_empty() {
+        let verb = if missing.len() == 1 { "is" } else { "are" };
+        return Err(format!(
+            "reference {} {verb} no longer a landmark of map `{}`; start a new survey with \
+             references the map holds",
+            checks::quoted(&missing),
+            doc.id
+        ));
+    }
     let all = survey_result::map_landmarks(doc);
     let references: Vec<_> = all
         .into_iter()
@@ -335,13 +351,17 @@ fn estimate(
     let params = survey_result::params(doc, &references, r.ceiling_height_m);
     let survey =
         crate::survey::survey(&frames, &[None], &references, &params).map_err(|e| e.to_string())?;
-    let view = survey_result::proposal(
+    let mut view = survey_result::proposal(
         doc,
         &survey,
         &references,
         &robots,
         t.elapsed().as_secs_f64(),
     );
+    if let Some(why) = checks::unanchored(&r.reference_ids, &view.anchored_to) {
+        return Err(why);
+    }
+    view.map_version = Some(current.version);
     if !view.unplaced_robots.is_empty() {
         tracing::warn!(
             survey = %r.id,
@@ -350,64 +370,4 @@ fn estimate(
         );
     }
     Ok(view)
-}
-
-/// Replaces the map with a solved survey's proposal; the replaced document is kept as a version.
-#[utoipa::path(post, path = "/maps/{id}/surveys/{survey_id}/apply", tag = "surveys", operation_id = "apply_survey",
-    params(("id" = String, Path, description = "Map id"), ("survey_id" = String, Path, description = "Survey id")),
-    responses(
-        (status = 200, description = "Applied", body = SurveyApplied),
-        (status = 409, description = "Not solved, or applied already", body = ErrorBody),
-    ))]
-async fn apply(
-    State(state): State<AppState>,
-    Path((map, id)): Path<(String, String)>,
-) -> Result<Json<SurveyApplied>, ApiError> {
-    let _guard = state.locks.map(&map).await;
-    let r = record(&state, &map, &id).await?;
-    let Some(json) = r.result.filter(|_| r.status == "solved") else {
-        return Err(ApiError::Conflict(format!(
-            "survey `{id}` is {}; only a solved survey is applied",
-            r.status
-        )));
-    };
-    let result: SurveyResultView =
-        serde_json::from_str(&json).map_err(|e| ApiError::Internal(e.into()))?;
-    let doc = result.map;
-    let (_, mut snapshot) = super::maps::validate(&doc)?;
-    let previous = state.store.get_map(&map).await?.map_or(0, |m| m.version);
-    let version = state
-        .store
-        .apply_survey(&id, &doc)
-        .await
-        .map_err(super::maps::store_error)?;
-    snapshot.version = version;
-    state.fleet.set_map(snapshot);
-    tracing::info!(map = %map, survey = %id, version, previous, "survey applied");
-    Ok(Json(SurveyApplied {
-        map: doc,
-        version,
-        previous_version: previous,
-    }))
-}
-
-/// An earlier version of a map, kept when a survey replaced it.
-#[utoipa::path(get, path = "/maps/{id}/versions/{version}", tag = "surveys", operation_id = "get_map_version",
-    params(("id" = String, Path, description = "Map id"), ("version" = i64, Path, description = "Map version")),
-    responses((status = 200, description = "The document", body = MapDocument)))]
-async fn version(
-    State(state): State<AppState>,
-    Path((map, version)): Path<(String, String)>,
-) -> Result<Json<MapDocument>, ApiError> {
-    let version: i64 = version
-        .parse()
-        .ok()
-        .filter(|v| *v >= 1)
-        .ok_or_else(|| ApiError::field("version", "must be a map version, an integer ≥ 1"))?;
-    state
-        .store
-        .map_version(&map, version)
-        .await?
-        .map(Json)
-        .ok_or_else(|| ApiError::not_found("map version", version.to_string()))
 }

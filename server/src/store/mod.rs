@@ -35,7 +35,7 @@ pub use maps::{LandmarkEdit, MapRecord};
 pub use places::{PlaceRecord, SampleRecord};
 pub use poses::{HistoryCursor, LinkState, StoredPose};
 pub use robots::RobotRecord;
-pub use surveys::{SurveyCounts, SurveyFrameRow, SurveyRecord};
+pub use surveys::{SurveyApply, SurveyCounts, SurveyFrameRow, SurveyRecord};
 
 /// Handle on the database; cheap to clone.
 ///

@@ -52,6 +52,23 @@ pub struct SurveyCounts {
     pub robots: i64,
 }
 
+/// What [`Store::apply_survey`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SurveyApply {
+    /// The proposal is the map now, at this version.
+    Applied {
+        /// The map's new version.
+        version: i64,
+    },
+    /// Nothing changed: the map is no longer at the expected version.
+    MapChanged {
+        /// The version it is at.
+        version: i64,
+    },
+    /// Nothing changed: the survey is no longer `solved` (applied or solved again meanwhile).
+    NotSolved,
+}
+
 fn record(r: &sqlx::any::AnyRow) -> Result<SurveyRecord, sqlx::Error> {
     let refs: String = r.try_get("reference_ids")?;
     Ok(SurveyRecord {
@@ -313,17 +330,52 @@ impl Store {
         })
     }
 
-    /// Replaces a map with `doc`, keeping the document it replaces as a version of its own, and
-    /// marks the survey applied, in one transaction. Returns the new version.
+    /// Replaces a map with `doc` if it is still at `expected_version` and survey `survey_id` is
+    /// still `solved`, keeping the document it replaces as a version of its own and marking the
+    /// survey applied, in one transaction (the map row is held at that version, so an edit on
+    /// another server in between is found).
     pub async fn apply_survey(
         &self,
         survey_id: &str,
         doc: &MapDocument,
-    ) -> Result<i64, StoreError> {
+        expected_version: i64,
+    ) -> Result<SurveyApply, StoreError> {
         let old = self.get_map(&doc.id).await?.ok_or(StoreError::NotFound)?;
+        if old.version != expected_version {
+            return Ok(SurveyApply::MapChanged {
+                version: old.version,
+            });
+        }
         let saved =
             serde_json::to_string(&old.doc).map_err(|e| sqlx::Error::Decode(Box::new(e)))?;
-        let mut tx = self.writer.begin().await?;
+        let mut tx = self.begin_write().await?;
+        let held =
+            sqlx::query("UPDATE maps SET updated_ns = updated_ns WHERE id = $1 AND version = $2")
+                .bind(&doc.id)
+                .bind(expected_version)
+                .execute(&mut *tx)
+                .await?;
+        if held.rows_affected() == 0 {
+            tx.rollback().await?;
+            let version = self
+                .get_map(&doc.id)
+                .await?
+                .ok_or(StoreError::NotFound)?
+                .version;
+            return Ok(SurveyApply::MapChanged { version });
+        }
+        let marked = sqlx::query(
+            "UPDATE surveys SET status = 'applied', updated_ns = $1 \
+             WHERE id = $2 AND status = 'solved'",
+        )
+        .bind(now_ns())
+        .bind(survey_id)
+        .execute(&mut *tx)
+        .await?;
+        if marked.rows_affected() == 0 {
+            tx.rollback().await?;
+            return Ok(SurveyApply::NotSolved);
+        }
         sqlx::query(
             "INSERT INTO map_versions (map_id, version, document, saved_ns) VALUES ($1, $2, $3, $4) \
              ON CONFLICT (map_id, version) DO UPDATE SET document = excluded.document, \
@@ -336,13 +388,8 @@ impl Store {
         .execute(&mut *tx)
         .await?;
         let version = super::maps::replace_in(&mut tx, doc).await?;
-        sqlx::query("UPDATE surveys SET status = 'applied', updated_ns = $1 WHERE id = $2")
-            .bind(now_ns())
-            .bind(survey_id)
-            .execute(&mut *tx)
-            .await?;
         tx.commit().await?;
-        Ok(version)
+        Ok(SurveyApply::Applied { version })
     }
 
     /// An earlier version of a map, kept when a survey replaced it.

@@ -174,6 +174,16 @@ pub fn match_references(
     out
 }
 
+/// Whether landmarks `a` and `b` look the same to identification: their LEDs pair up colour for
+/// colour with every pairwise distance within `tolerance_m` (the test [`match_references`] uses),
+/// wherever each hangs.
+pub fn same_colours_and_shape(a: &MapLandmark, b: &MapLandmark, tolerance_m: f64) -> bool {
+    let colours: Vec<u16> = a.leds.iter().map(|l| l.colour).collect();
+    let positions: Vec<Vector3<f64>> = a.leds.iter().map(|l| l.position).collect();
+    let leds: Vec<usize> = (0..a.leds.len()).collect();
+    fit_shape(&leds, &colours, &positions, b).is_some_and(|(_, worst)| worst <= tolerance_m)
+}
+
 /// The planar rigid transform T (x, y, θ) that best maps `from` onto `to` in x and y (least
 /// squares, Kabsch); `None` with fewer than two distinct points.
 pub fn rigid_2d(from: &[Vector3<f64>], to: &[Vector3<f64>]) -> Option<Pose2> {

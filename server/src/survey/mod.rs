@@ -19,6 +19,7 @@
 //! the pose is passed over; a robot that never relocalizes is left out and reported.
 
 pub mod adjust;
+pub mod checks;
 pub mod factors;
 mod front;
 pub mod group;
