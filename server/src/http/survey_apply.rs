@@ -181,3 +181,111 @@ async fn version(
         .map(Json)
         .ok_or_else(|| ApiError::not_found("map version", version.to_string()))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    /// A map `lab` with the static lab's palette and landmarks `ids` (scl-01's shape, 1.2 m
+    /// apart), at `version`.
+    fn map(ids: &[&str], version: i64) -> MapRecord {
+        let landmarks: Vec<_> = ids
+            .iter()
+            .enumerate()
+            .map(|(i, id)| {
+                let x = 0.6 + 1.2 * i as f64;
+                json!({"id": id, "leds": [
+                    {"colour": "red", "x": x, "y": 0.6, "z": 2.8},
+                    {"colour": "red", "x": x + 0.2, "y": 0.6, "z": 2.8},
+                    {"colour": "green", "x": x, "y": 0.72, "z": 2.8}]})
+            })
+            .collect();
+        let doc = json!({"id": "lab", "name": "lab", "palette": ["red", "green", "blue"],
+            "max_led_spread_m": 0.4, "landmarks": landmarks});
+        MapRecord {
+            doc: serde_json::from_value(doc).unwrap(),
+            version,
+        }
+    }
+
+    /// A solved proposal of `doc` against `map_version`, anchored to `anchored_to`.
+    fn proposal(
+        doc: &MapDocument,
+        map_version: Option<i64>,
+        anchored_to: &[&str],
+    ) -> SurveyResultView {
+        serde_json::from_value(json!({
+            "map": doc, "leds": [], "changes": [], "map_version": map_version,
+            "anchored_to": anchored_to, "keyframes": 10, "bearings": 100, "rms_bearing": 1.0,
+            "outliers": 0, "iterations": 5, "solve_s": 0.1
+        }))
+        .unwrap()
+    }
+
+    fn refusal(r: Result<(), ApiError>) -> String {
+        match r {
+            Err(ApiError::Conflict(why)) => why,
+            other => panic!("a 409, not {other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_proposal_of_the_current_version_in_the_maps_frame_passes() {
+        let current = map(&["scl-01"], 3);
+        let p = proposal(&current.doc, Some(3), &["scl-01"]);
+        assert!(check("s-1", &p, &current).is_ok());
+    }
+
+    #[test]
+    fn a_proposal_of_another_version_or_of_none_is_refused_naming_them() {
+        let current = map(&["scl-01"], 3);
+        let why = refusal(check(
+            "s-1",
+            &proposal(&current.doc, Some(2), &["scl-01"]),
+            &current,
+        ));
+        assert!(
+            why.contains("version 2") && why.contains("version 3"),
+            "{why}"
+        );
+        let why = refusal(check(
+            "s-1",
+            &proposal(&current.doc, None, &["scl-01"]),
+            &current,
+        ));
+        assert!(why.contains("solve it again"), "{why}");
+    }
+
+    #[test]
+    fn an_unanchored_proposal_applies_only_to_a_map_without_landmarks() {
+        let current = map(&["scl-01", "scl-02"], 1);
+        let why = refusal(check(
+            "s-1",
+            &proposal(&current.doc, Some(1), &[]),
+            &current,
+        ));
+        assert!(
+            why.contains("without references") && why.contains("2 landmarks"),
+            "{why}"
+        );
+        let empty = map(&[], 1);
+        let built = map(&["survey-1"], 1).doc;
+        assert!(check("s-1", &proposal(&built, Some(1), &[]), &empty).is_ok());
+    }
+
+    #[test]
+    fn a_proposal_adding_a_look_alike_is_refused_naming_both_and_the_signature() {
+        let current = map(&["scl-01"], 1);
+        let doc = map(&["scl-01", "survey-1"], 1).doc;
+        let why = refusal(check(
+            "s-1",
+            &proposal(&doc, Some(1), &["scl-01"]),
+            &current,
+        ));
+        assert!(
+            why.contains("`survey-1` repeats `scl-01` (already in the map), colour signature [green, red, red]"),
+            "{why}"
+        );
+    }
+}
