@@ -167,7 +167,6 @@ async fn apply_refuses_a_proposal_solved_against_an_older_map_and_one_adding_a_c
     let (path, solved) = survey_once(&app, &doc, "row", json!({"references": ["scl-01"]})).await;
     assert_eq!(solved["status"], "solved", "{}", solved["error"]);
     assert_eq!(solved["result"]["anchored_to"], json!(["scl-01"]));
-    assert_eq!(solved["result"]["map_version"], 1);
 
     // A landmark added after the solve: applying the proposal would drop it.
     let late = json!({"id": "late", "leds": [
@@ -185,6 +184,10 @@ async fn apply_refuses_a_proposal_solved_against_an_older_map_and_one_adding_a_c
     assert!(
         ids(&map).contains(&"late".to_owned()),
         "nothing was applied"
+    );
+    assert_eq!(
+        solved["result"]["map_version"], 1,
+        "the version the solve saw"
     );
 
     // Solved again, the proposal keeps `late`, but it holds scl-06 twice.
