@@ -5,6 +5,7 @@
 //! of a landmark — and where it is right (no references over a map without landmarks).
 
 use asterism_edge::sim::scenario::Scenario;
+use asterism_model::map::MapDocument;
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 
@@ -35,6 +36,23 @@ async fn survey_once(app: &TestApp, doc: &Value, robot: &str, start: Value) -> (
     let (status, solved) = app.post(&format!("{path}/solve"), &json!({})).await;
     assert_eq!(status, StatusCode::OK, "{solved}");
     (path, solved)
+}
+
+/// Solves the survey at `path` again from its recorded frames; returns the answer, solved.
+async fn solve_again(app: &TestApp, path: &str) -> Value {
+    let (status, solved) = app.post(&format!("{path}/solve"), &json!({})).await;
+    assert_eq!(status, StatusCode::OK, "{solved}");
+    assert_eq!(solved["status"], "solved", "{}", solved["error"]);
+    solved
+}
+
+/// `doc` as JSON with landmark `id` moved `dx` metres east (the site keeps it where it was).
+fn shifted_east(doc: &MapDocument, id: &str, dx: f64) -> Value {
+    let mut doc = doc.clone();
+    for l in doc.landmarks.iter_mut().filter(|l| l.id == id) {
+        l.leds.iter_mut().for_each(|d| d.x += dx);
+    }
+    serde_json::to_value(doc).unwrap()
 }
 
 /// The message of an error answer.
@@ -156,14 +174,7 @@ async fn apply_refuses_a_proposal_solved_against_an_older_map_and_one_adding_a_c
     // The map has scl-06 0.6 m east of where it hangs: the survey finds it where it is, too far
     // from the map's entry to take its name, so the proposal adds it as a new landmark and keeps
     // the map's entry, not seen, beside it.
-    let mut doc = serde_json::to_value(&scenario().map_document).unwrap();
-    for l in doc["landmarks"].as_array_mut().unwrap() {
-        if l["id"] == "scl-06" {
-            for led in l["leds"].as_array_mut().unwrap() {
-                led["x"] = json!(led["x"].as_f64().unwrap() + 0.6);
-            }
-        }
-    }
+    let doc = shifted_east(&scenario().map_document, "scl-06", 0.6);
     let (path, solved) = survey_once(&app, &doc, "row", json!({"references": ["scl-01"]})).await;
     assert_eq!(solved["status"], "solved", "{}", solved["error"]);
     assert_eq!(solved["result"]["anchored_to"], json!(["scl-01"]));
@@ -191,9 +202,7 @@ async fn apply_refuses_a_proposal_solved_against_an_older_map_and_one_adding_a_c
     );
 
     // Solved again, the proposal keeps `late`, but it holds scl-06 twice.
-    let (status, solved) = app.post(&format!("{path}/solve"), &json!({})).await;
-    assert_eq!(status, StatusCode::OK, "{solved}");
-    assert_eq!(solved["status"], "solved", "{}", solved["error"]);
+    let solved = solve_again(&app, &path).await;
     let result = &solved["result"];
     assert_eq!(result["map_version"], 2);
     assert!(ids(&result["map"]).contains(&"late".to_owned()));
@@ -210,8 +219,7 @@ async fn apply_refuses_a_proposal_solved_against_an_older_map_and_one_adding_a_c
     // With the stale entry deleted and the survey solved again, the proposal applies.
     let (status, _) = app.delete("/v1/maps/lab/landmarks/scl-06").await;
     assert_eq!(status, StatusCode::NO_CONTENT);
-    let (_, solved) = app.post(&format!("{path}/solve"), &json!({})).await;
-    assert_eq!(solved["status"], "solved", "{}", solved["error"]);
+    let solved = solve_again(&app, &path).await;
     let (status, applied) = app.post(&format!("{path}/apply"), &json!({})).await;
     assert_eq!(status, StatusCode::OK, "{applied}");
     assert_eq!(

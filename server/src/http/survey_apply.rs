@@ -87,7 +87,8 @@ async fn apply(
         }
         SurveyApply::NotSolved => {
             return Err(ApiError::Conflict(format!(
-                "survey `{id}` was applied or solved again meanwhile; only a solved survey is applied"
+                "survey `{id}` changed while it was being applied (applied, deleted or failed by \
+                 another request); nothing was applied"
             )));
         }
     };

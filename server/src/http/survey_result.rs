@@ -226,40 +226,7 @@ pub fn proposal(
         .filter_map(|l| l.reference.map(|r| references[r].id.clone()))
         .collect();
     let reference_ids: Vec<String> = references.iter().map(|r| r.id.clone()).collect();
-    let colour = |c: u16| doc.palette.get(usize::from(c)).cloned().unwrap_or_default();
-    let mut map = MapDocument {
-        landmarks: Vec::new(),
-        ..doc.clone()
-    };
-    let (mut leds, mut changes) = (Vec::new(), Vec::new());
-    for (landmark, name) in survey.landmarks.iter().zip(&names) {
-        let mut out = Landmark {
-            id: name.clone(),
-            leds: Vec::new(),
-        };
-        for &l in &landmark.leds {
-            let s = &survey.leds[l];
-            out.leds.push(Led {
-                colour: colour(s.colour),
-                x: s.position.x,
-                y: s.position.y,
-                z: s.position.z,
-            });
-            leds.push(led_view(name, s, colour(s.colour)));
-        }
-        changes.push(change(&out, &current));
-        map.landmarks.push(out);
-    }
-    for (old, doc_landmark) in current.iter().zip(&doc.landmarks) {
-        if !names.contains(&old.id) {
-            changes.push(LandmarkChange {
-                landmark: old.id.clone(),
-                change: "not_seen".into(),
-                moved_m: 0.0,
-            });
-            map.landmarks.push(doc_landmark.clone());
-        }
-    }
+    let (map, leds, changes) = surveyed_map(doc, survey, &current, &names);
     SurveyResultView {
         map,
         leds,
@@ -281,6 +248,51 @@ pub fn proposal(
         iterations: survey.iterations,
         solve_s,
     }
+}
+
+/// The proposed document of `doc` surveyed as `survey` (its landmarks named `names`, then the
+/// `current` ones it did not find), every surveyed LED, and each landmark's change.
+fn surveyed_map(
+    doc: &MapDocument,
+    survey: &Survey,
+    current: &[MapLandmark],
+    names: &[String],
+) -> (MapDocument, Vec<SurveyedLedView>, Vec<LandmarkChange>) {
+    let colour = |c: u16| doc.palette.get(usize::from(c)).cloned().unwrap_or_default();
+    let mut map = MapDocument {
+        landmarks: Vec::new(),
+        ..doc.clone()
+    };
+    let (mut leds, mut changes) = (Vec::new(), Vec::new());
+    for (landmark, name) in survey.landmarks.iter().zip(names) {
+        let mut out = Landmark {
+            id: name.clone(),
+            leds: Vec::new(),
+        };
+        for &l in &landmark.leds {
+            let s = &survey.leds[l];
+            out.leds.push(Led {
+                colour: colour(s.colour),
+                x: s.position.x,
+                y: s.position.y,
+                z: s.position.z,
+            });
+            leds.push(led_view(name, s, colour(s.colour)));
+        }
+        changes.push(change(&out, current));
+        map.landmarks.push(out);
+    }
+    for (old, doc_landmark) in current.iter().zip(&doc.landmarks) {
+        if !names.contains(&old.id) {
+            changes.push(LandmarkChange {
+                landmark: old.id.clone(),
+                change: "not_seen".into(),
+                moved_m: 0.0,
+            });
+            map.landmarks.push(doc_landmark.clone());
+        }
+    }
+    (map, leds, changes)
 }
 
 /// One surveyed LED as the proposal shows it, with its σ and horizontal covariance.

@@ -362,6 +362,9 @@ fn estimate(
         return Err(why);
     }
     view.map_version = Some(current.version);
+    for d in checks::duplicates(&view.map, doc, params.shape_tolerance_m) {
+        tracing::warn!(survey = %r.id, duplicate = %d, "the proposal adds a look-alike landmark; apply will refuse it");
+    }
     if !view.unplaced_robots.is_empty() {
         tracing::warn!(
             survey = %r.id,
