@@ -320,3 +320,5 @@ macro_rules! on_both {
 mod tests;
 #[cfg(test)]
 mod tests_leases;
+#[cfg(test)]
+mod tests_surveys;
