@@ -8,6 +8,7 @@ use utoipa::ToSchema;
 use crate::fleet::palette_of;
 use crate::locate::{Detection, MapLandmark, MapLed};
 use crate::store::SurveyFrameRow;
+use crate::survey::checks;
 use crate::survey::group::{self, centroid};
 use crate::survey::{Survey, SurveyFrame, SurveyParams, SurveyedLed};
 use asterism_model::Pose2;
@@ -67,9 +68,18 @@ pub struct SurveyResultView {
     pub leds: Vec<SurveyedLedView>,
     /// Differences from the map at solve time.
     pub changes: Vec<LandmarkChange>,
-    /// The reference landmarks found, which anchor the frame; empty: the frame is the first
-    /// robot's start.
+    /// The map version the solve read: `changes` are against it, and `apply` refuses the
+    /// proposal once the map has another version (solve again). Absent from proposals stored
+    /// before the version was recorded, which `apply` refuses too.
+    #[serde(default)]
+    pub map_version: Option<i64>,
+    /// The reference landmarks found, which anchor the frame; empty: the survey was started
+    /// without references and the frame is the first robot's start (a survey with references
+    /// that found none of them fails instead).
     pub anchored_to: Vec<String>,
+    /// The references the survey did not find (the frame rests on the others).
+    #[serde(default)]
+    pub references_not_seen: Vec<String>,
     /// Robots that recorded but never relocalized on the map the others built (no whole landmark
     /// of it seen): their frames are left out of the estimate.
     #[serde(default)]
@@ -210,49 +220,20 @@ pub fn proposal(
 ) -> SurveyResultView {
     let current = map_landmarks(doc);
     let names = names(survey, &current, references);
-    let colour = |c: u16| doc.palette.get(usize::from(c)).cloned().unwrap_or_default();
-    let mut map = MapDocument {
-        landmarks: Vec::new(),
-        ..doc.clone()
-    };
-    let (mut leds, mut changes) = (Vec::new(), Vec::new());
-    for (landmark, name) in survey.landmarks.iter().zip(&names) {
-        let mut out = Landmark {
-            id: name.clone(),
-            leds: Vec::new(),
-        };
-        for &l in &landmark.leds {
-            let s = &survey.leds[l];
-            out.leds.push(Led {
-                colour: colour(s.colour),
-                x: s.position.x,
-                y: s.position.y,
-                z: s.position.z,
-            });
-            leds.push(led_view(name, s, colour(s.colour)));
-        }
-        changes.push(change(&out, &current));
-        map.landmarks.push(out);
-    }
-    for (old, doc_landmark) in current.iter().zip(&doc.landmarks) {
-        if !names.contains(&old.id) {
-            changes.push(LandmarkChange {
-                landmark: old.id.clone(),
-                change: "not_seen".into(),
-                moved_m: 0.0,
-            });
-            map.landmarks.push(doc_landmark.clone());
-        }
-    }
+    let anchored_to: Vec<String> = survey
+        .landmarks
+        .iter()
+        .filter_map(|l| l.reference.map(|r| references[r].id.clone()))
+        .collect();
+    let reference_ids: Vec<String> = references.iter().map(|r| r.id.clone()).collect();
+    let (map, leds, changes) = surveyed_map(doc, survey, &current, &names);
     SurveyResultView {
         map,
         leds,
         changes,
-        anchored_to: survey
-            .landmarks
-            .iter()
-            .filter_map(|l| l.reference.map(|r| references[r].id.clone()))
-            .collect(),
+        map_version: None,
+        anchored_to: anchored_to.clone(),
+        references_not_seen: checks::references_not_seen(&reference_ids, &anchored_to),
         unplaced_robots: survey
             .unplaced_robots
             .iter()
@@ -267,6 +248,51 @@ pub fn proposal(
         iterations: survey.iterations,
         solve_s,
     }
+}
+
+/// The proposed document of `doc` surveyed as `survey` (its landmarks named `names`, then the
+/// `current` ones it did not find), every surveyed LED, and each landmark's change.
+fn surveyed_map(
+    doc: &MapDocument,
+    survey: &Survey,
+    current: &[MapLandmark],
+    names: &[String],
+) -> (MapDocument, Vec<SurveyedLedView>, Vec<LandmarkChange>) {
+    let colour = |c: u16| doc.palette.get(usize::from(c)).cloned().unwrap_or_default();
+    let mut map = MapDocument {
+        landmarks: Vec::new(),
+        ..doc.clone()
+    };
+    let (mut leds, mut changes) = (Vec::new(), Vec::new());
+    for (landmark, name) in survey.landmarks.iter().zip(names) {
+        let mut out = Landmark {
+            id: name.clone(),
+            leds: Vec::new(),
+        };
+        for &l in &landmark.leds {
+            let s = &survey.leds[l];
+            out.leds.push(Led {
+                colour: colour(s.colour),
+                x: s.position.x,
+                y: s.position.y,
+                z: s.position.z,
+            });
+            leds.push(led_view(name, s, colour(s.colour)));
+        }
+        changes.push(change(&out, current));
+        map.landmarks.push(out);
+    }
+    for (old, doc_landmark) in current.iter().zip(&doc.landmarks) {
+        if !names.contains(&old.id) {
+            changes.push(LandmarkChange {
+                landmark: old.id.clone(),
+                change: "not_seen".into(),
+                moved_m: 0.0,
+            });
+            map.landmarks.push(doc_landmark.clone());
+        }
+    }
+    (map, leds, changes)
 }
 
 /// One surveyed LED as the proposal shows it, with its σ and horizontal covariance.

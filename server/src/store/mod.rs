@@ -35,7 +35,7 @@ pub use maps::{LandmarkEdit, MapRecord};
 pub use places::{PlaceRecord, SampleRecord};
 pub use poses::{HistoryCursor, LinkState, StoredPose};
 pub use robots::RobotRecord;
-pub use surveys::{SurveyCounts, SurveyFrameRow, SurveyRecord};
+pub use surveys::{SurveyApply, SurveyCounts, SurveyFrameRow, SurveyRecord};
 
 /// Handle on the database; cheap to clone.
 ///
@@ -320,3 +320,5 @@ macro_rules! on_both {
 mod tests;
 #[cfg(test)]
 mod tests_leases;
+#[cfg(test)]
+mod tests_surveys;
