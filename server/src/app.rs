@@ -95,10 +95,14 @@ impl Application {
         let state = AppState {
             store,
             fleet,
-            keys,
+            keys: keys.clone(),
             locks: Arc::new(crate::http::locks::KeyedLocks::default()),
             places,
-            stream_tokens: Arc::new(http::StreamTokens::default()),
+            stream_tokens: Arc::new(http::StreamTokens::new(
+                keys.clone(),
+                config.limits.max_stream_tokens_per_key,
+                config.limits.max_stream_tokens,
+            )),
             limits: config.limits.clone(),
             metrics: config.metrics.clone(),
             ready: Arc::new(AtomicBool::new(true)),

@@ -116,6 +116,12 @@ pub struct Limits {
     /// closed at this deadline. Keep-alive connections between requests fall under
     /// `idle_timeout_s`.
     pub header_read_timeout_s: u64,
+    /// Most live stream tokens one API key holds (1..=100000, default 100); beyond it that key's
+    /// minting is refused (409) until one expires, while other keys still mint.
+    pub max_stream_tokens_per_key: usize,
+    /// Most live stream tokens of all keys together (1..=1000000, default 10000, at least
+    /// `max_stream_tokens_per_key`).
+    pub max_stream_tokens: usize,
 }
 
 impl Default for Limits {
@@ -129,7 +135,28 @@ impl Default for Limits {
             max_connections: 4096,
             idle_timeout_s: 120,
             header_read_timeout_s: 20,
+            max_stream_tokens_per_key: 100,
+            max_stream_tokens: 10_000,
         }
+    }
+}
+
+impl Limits {
+    /// Checks the stream-token caps; the error names the setting.
+    fn validate_stream_tokens(&self) -> Result<(), String> {
+        if !(1..=100_000).contains(&self.max_stream_tokens_per_key) {
+            return Err("limits.max_stream_tokens_per_key must be in 1..=100000".into());
+        }
+        if !(1..=1_000_000).contains(&self.max_stream_tokens) {
+            return Err("limits.max_stream_tokens must be in 1..=1000000".into());
+        }
+        if self.max_stream_tokens < self.max_stream_tokens_per_key {
+            return Err(format!(
+                "limits.max_stream_tokens ({}) must be at least limits.max_stream_tokens_per_key ({})",
+                self.max_stream_tokens, self.max_stream_tokens_per_key
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -195,6 +222,7 @@ impl Config {
         if !(1..=3600).contains(&l.header_read_timeout_s) {
             return Err("limits.header_read_timeout_s must be in 1..=3600 seconds".into());
         }
+        l.validate_stream_tokens()?;
         if !matches!(self.log_format.as_str(), "text" | "json") {
             return Err(format!(
                 "log_format must be `text` or `json` (got `{}`)",
@@ -397,6 +425,20 @@ mod tests {
             ..Config::default()
         };
         assert!(c.validate().unwrap_err().contains("admin_key"));
+        let mut c = Config::default();
+        c.limits.max_stream_tokens_per_key = 0;
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .contains("limits.max_stream_tokens_per_key")
+        );
+        c.limits.max_stream_tokens_per_key = 50;
+        c.limits.max_stream_tokens = 10;
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .contains("limits.max_stream_tokens (")
+        );
     }
 
     #[test]

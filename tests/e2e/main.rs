@@ -32,6 +32,7 @@ mod storage;
 mod stream_bad_input;
 mod stream_connection;
 mod stream_events;
+mod stream_limits;
 mod stream_pose;
 mod surveys;
 mod tls;

@@ -3,10 +3,13 @@
 //! Events: `pose`, `status`, `place`, `connection`, each with the robot id and the event id (SSE
 //! `id`), and `map_health` when a map's died, moved or appeared landmarks change (a map's event:
 //! streams of one robot do not carry it); `Last-Event-ID` replays the events still in memory. A subscriber that falls behind is dropped after a final `dropped`
-//! event that says why; no subscriber ever slows the filters.
+//! event that says why; no subscriber ever slows the filters. A stream lasts no longer than the
+//! API key that opened it (directly or through a stream token): deleting the key ends it with a
+//! `dropped` event of reason `key_deleted`.
 
 use std::collections::HashMap;
 use std::convert::Infallible;
+use std::sync::Arc;
 use std::time::Duration;
 
 use axum::extract::rejection::QueryRejection;
@@ -27,7 +30,7 @@ use asterism_model::map;
 
 mod forward;
 
-use forward::{Forwarder, Out};
+use forward::{Forwarder, Grant, Out};
 
 /// SSE events buffered per subscriber before the network; beyond them it lags in the hub.
 const SUBSCRIBER_BUFFER: usize = 64;
@@ -172,7 +175,7 @@ fn open(
             return Err(ApiError::field("query", e.body_text()));
         }
     };
-    authorize(state, headers, q.token.as_deref())?;
+    let key_hash = authorize(state, headers, q.token.as_deref())?;
     let filter = Filter::check(&q)?;
     let after = last_event_id(headers, &q)?;
     let subscription = state.fleet.events().subscribe(after);
@@ -183,6 +186,11 @@ fn open(
         clock: state.fleet.clock().clone(),
         last_pose: HashMap::new(),
         tx,
+        grant: Grant {
+            keys: state.keys.clone(),
+            removals: state.keys.removals(),
+            key_hash,
+        },
     };
     let (subscribers, closed) = (
         state.fleet.metrics().stream_subscribers.clone(),
@@ -217,13 +225,21 @@ fn last_event_id(headers: &HeaderMap, q: &StreamQuery) -> Result<Option<u64>, Ap
         .map_err(|_| ApiError::field(field, "must be the id of an earlier event"))
 }
 
-/// Any API key in the `Authorization` header, or a live stream token in `token`.
-fn authorize(state: &AppState, headers: &HeaderMap, token: Option<&str>) -> Result<(), ApiError> {
+/// Any API key in the `Authorization` header, or a live stream token in `token`: the hash of
+/// the key the stream then belongs to (a token's is the key that minted it).
+fn authorize(
+    state: &AppState,
+    headers: &HeaderMap,
+    token: Option<&str>,
+) -> Result<Arc<str>, ApiError> {
     let now = state.fleet.clock().now_ns();
-    if token.is_some_and(|t| state.stream_tokens.valid(t, now)) {
-        return Ok(());
+    if let Some(holder) = token.and_then(|t| state.stream_tokens.holder(t, now)) {
+        return Ok(holder);
     }
-    super::auth::require_any_key(state, headers)
+    super::auth::bearer_key(headers)
+        .and_then(|k| state.keys.identify(k))
+        .map(|(hash, _)| hash.into())
+        .ok_or(ApiError::Unauthorized)
 }
 
 #[cfg(test)]

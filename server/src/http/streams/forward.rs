@@ -40,6 +40,32 @@ pub(super) struct Forwarder {
     /// When the last pose event of each robot went out.
     pub(super) last_pose: HashMap<Arc<str>, Instant>,
     pub(super) tx: mpsc::Sender<Out>,
+    /// The API key the stream belongs to; the stream ends when it is deleted.
+    pub(super) grant: Grant,
+}
+
+/// The API key a stream was opened with, and the cache that says whether it still exists.
+pub(super) struct Grant {
+    pub(super) keys: Arc<crate::keys::KeyCache>,
+    /// Changes whenever a key is removed.
+    pub(super) removals: tokio::sync::watch::Receiver<u64>,
+    /// The hash of the key.
+    pub(super) key_hash: Arc<str>,
+}
+
+impl Grant {
+    /// Resolves once the key is gone (at once when it already is).
+    async fn revoked(&mut self) {
+        loop {
+            if !self.keys.holds(&self.key_hash) {
+                return;
+            }
+            if self.removals.changed().await.is_err() {
+                // The cache is gone with the server; the stream ends through `closed`.
+                return std::future::pending().await;
+            }
+        }
+    }
 }
 
 impl Forwarder {
@@ -65,13 +91,17 @@ impl Forwarder {
         }
         loop {
             let e = tokio::select! {
-                e = live.recv() => Some(e),
-                _ = closed.wait_for(|c| *c) => None,
+                e = live.recv() => Ok(e),
+                _ = closed.wait_for(|c| *c) => Err(("server_stopping", "the server is stopping")),
+                () = self.grant.revoked() => Err(("key_deleted", "the API key that opened this stream was deleted")),
             };
-            let Some(e) = e else {
-                self.last_word("server_stopping", "the server is stopping")
-                    .await;
-                return;
+            let e = match e {
+                Ok(e) => e,
+                Err((reason, message)) => {
+                    tracing::info!(reason, "live stream ended");
+                    self.last_word(reason, message).await;
+                    return;
+                }
             };
             match e {
                 Ok(e) => {
@@ -184,12 +214,36 @@ mod tests {
     use crate::fleet::{Connection, EventHub};
 
     fn forwarder(filter: Filter, tx: mpsc::Sender<Out>) -> Forwarder {
+        forwarder_of(filter, tx, &test_keys())
+    }
+
+    /// A cache holding the one key `ak_test` (id `test`).
+    fn test_keys() -> Arc<crate::keys::KeyCache> {
+        let record = crate::store::ApiKeyRecord {
+            id: "test".into(),
+            role: crate::store::Role::Viewer,
+            key_hash: crate::secret::hash("ak_test"),
+            created_ns: 0,
+        };
+        Arc::new(crate::keys::KeyCache::new(&[record]))
+    }
+
+    fn forwarder_of(
+        filter: Filter,
+        tx: mpsc::Sender<Out>,
+        keys: &Arc<crate::keys::KeyCache>,
+    ) -> Forwarder {
         Forwarder {
             filter,
             policy: StatusPolicy::default(),
             clock: Arc::new(ManualClock::new(0)),
             last_pose: HashMap::new(),
             tx,
+            grant: Grant {
+                keys: keys.clone(),
+                removals: keys.removals(),
+                key_hash: crate::secret::hash("ak_test").into(),
+            },
         }
     }
 
@@ -269,6 +323,25 @@ mod tests {
         let ids: Vec<Option<u64>> = vec![rx.recv().await.unwrap().id, rx.recv().await.unwrap().id];
         assert_eq!(ids, [Some(4), Some(5)]);
         hub.close();
+        task.await.unwrap();
+    }
+
+    #[tokio::test]
+    async fn deleting_the_key_ends_its_stream_with_a_reason() {
+        let hub = EventHub::new(16);
+        let keys = test_keys();
+        let (tx, mut rx) = mpsc::channel(16);
+        let forward = forwarder_of(all(), tx, &keys);
+        let task = tokio::spawn(forward.run(hub.subscribe(None), hub.closed()));
+        publish(&hub, "rb", 1);
+        assert_eq!(rx.recv().await.unwrap().name, "connection");
+        keys.remove_id("test");
+        let o = rx.recv().await.unwrap();
+        assert_eq!(
+            (o.name, json(&o)["reason"].clone()),
+            ("dropped", serde_json::json!("key_deleted"))
+        );
+        assert!(rx.recv().await.is_none(), "the stream ends");
         task.await.unwrap();
     }
 }
