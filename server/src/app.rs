@@ -74,7 +74,9 @@ impl Application {
             false => None,
         };
         let server_id = cluster::new_server_id();
-        let store = Store::open(&config.db).await?.fence_owner(&server_id);
+        let store = Store::open_with(&config.db, &config.storage)
+            .await?
+            .fence_owner(&server_id);
         let created_admin_key = bootstrap_admin_key(&store, config.admin_key.as_ref()).await?;
         let keys = Arc::new(KeyCache::new(&store.list_keys().await?));
         let (fleet, places, history, survey_writer) = start_fleet(&config, &store, clock).await?;

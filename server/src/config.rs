@@ -27,6 +27,8 @@ pub struct Config {
     /// PostgreSQL URL (`postgres://USER:PASSWORD@HOST:PORT/DATABASE`), which several servers
     /// may share (see `docs/scaling.md`).
     pub db: PathBuf,
+    /// How long requests wait on the database.
+    pub storage: crate::store::StorageConfig,
     /// Log filter (`info`, `asterism_server=debug`, …; `RUST_LOG` syntax).
     pub log_level: String,
     /// Log format: `text` or `json`.
@@ -72,6 +74,7 @@ impl Default for Config {
             http_addr: SocketAddr::from(([127, 0, 0, 1], 8080)),
             grpc_addr: SocketAddr::from(([127, 0, 0, 1], 50051)),
             db: PathBuf::from("asterism.db"),
+            storage: crate::store::StorageConfig::default(),
             log_level: "info".into(),
             log_format: "text".into(),
             admin_key: None,
@@ -193,6 +196,7 @@ impl Config {
         self.edge_link.validate()?;
         self.mqtt.validate()?;
         self.cluster.validate()?;
+        self.storage.validate()?;
         crate::store::Location::parse(&self.db).map_err(|e| e.to_string())?;
         let h = &self.history;
         if h.batch_rows == 0 || h.batch_rows > 100_000 {
@@ -282,11 +286,12 @@ fn is_setting(key: &str) -> bool {
 }
 
 /// The top-level keys of [`Config`] (a test checks the list against the struct).
-const TOP_LEVEL_SETTINGS: [&str; 14] = [
+const TOP_LEVEL_SETTINGS: [&str; 15] = [
     "cluster",
     "http_addr",
     "grpc_addr",
     "db",
+    "storage",
     "log_level",
     "log_format",
     "admin_key",

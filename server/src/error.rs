@@ -45,8 +45,9 @@ pub enum ApiError {
     /// The server is shutting down or overloaded (503).
     #[error("{0}")]
     Unavailable(String),
-    /// The database cannot take writes — disk full, read-only, an I/O error (503,
-    /// `storage_unavailable`); the reason says which. Nothing was changed.
+    /// The database cannot take the call — disk full, read-only, an I/O error, gone for longer
+    /// than `storage.timeout_ms` (503, `storage_unavailable`); the reason says which. Nothing was
+    /// changed; a read's answer is reworded as a read's by `http::plain_errors::storage_reads`.
     #[error("the database cannot write: {0}; nothing was changed")]
     StorageUnavailable(String),
     /// Anything else; logged, shown as a bare 500.
@@ -105,13 +106,18 @@ impl From<sqlx::Error> for ApiError {
     fn from(e: sqlx::Error) -> Self {
         match crate::store::storage_fault(&e) {
             Some(reason) => {
-                tracing::error!(error = %e, reason, "database write failed");
+                tracing::error!(error = %e, reason, "database call failed");
                 Self::StorageUnavailable(reason.into())
             }
             None => Self::Internal(e.into()),
         }
     }
 }
+
+/// The reason of a `storage_unavailable` answer, kept beside it so that a read's answer can say
+/// that the database cannot be read rather than that nothing was changed.
+#[derive(Debug, Clone)]
+pub struct StorageFault(pub String);
 
 /// The body of every 4xx and 5xx answer.
 #[derive(Debug, Serialize, utoipa::ToSchema)]
@@ -162,10 +168,19 @@ impl IntoResponse for ApiError {
             other => tracing::info!(code = other.code(), error = %other, "request refused"),
         }
         let mut body = ErrorBody::new(self.code(), self.to_string());
+        let fault = match &self {
+            Self::StorageUnavailable(reason) => Some(StorageFault(reason.clone())),
+            _ => None,
+        };
         if let Self::Validation(errors) = self {
             body.error.field = errors.first().map(|e| e.field.clone());
             body.error.details = errors;
         }
-        (status, Json(body)).into_response()
+        let mut response = (status, Json(body)).into_response();
+        if let Some(fault) = fault {
+            // For the layer that words a read's answer as a read's (`plain_errors`).
+            response.extensions_mut().insert(fault);
+        }
+        response
     }
 }

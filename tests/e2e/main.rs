@@ -29,6 +29,7 @@ mod restart;
 mod robot_pose;
 mod services;
 mod storage;
+mod storage_outage;
 mod stream_bad_input;
 mod stream_connection;
 mod stream_events;

@@ -1,6 +1,8 @@
 //! Storage faults against a real server whose database lives on a 3 MB tmpfs: a full disk
 //! answers a typed `storage_unavailable` 503 naming the reason, and the server recovers without
-//! a restart once space returns (`/readyz`, which probes with a write, is 200 again).
+//! a restart once space returns (`/readyz`, which probes with a write, is 200 again). A database
+//! that hangs instead (another process holding SQLite's write lock) makes `/readyz` answer the same
+//! typed 503 within `storage.timeout_ms`.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -97,5 +99,68 @@ async fn a_full_disk_answers_storage_unavailable_and_recovers_without_a_restart(
         .await
         .unwrap();
     assert_eq!(ready.status(), StatusCode::OK);
+    app.stop().await;
+}
+
+/// Another process holding the SQLite database's write lock (`BEGIN IMMEDIATE` in Python's
+/// `sqlite3`, as a backup tool or a shell left in a transaction would), killed on drop.
+struct WriteLock(std::process::Child);
+
+impl WriteLock {
+    fn take(db: &Path) -> Self {
+        use std::io::BufRead;
+        let script = "import sqlite3, sys, time\n\
+            c = sqlite3.connect(sys.argv[1], isolation_level=None)\n\
+            c.execute('BEGIN IMMEDIATE')\n\
+            print('locked', flush=True)\n\
+            time.sleep(60)\n";
+        let mut child = Command::new(asterism::bench::vision::peer::python())
+            .args(["-c", script])
+            .arg(db)
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .expect("python runs");
+        let mut line = String::new();
+        std::io::BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        assert_eq!(line.trim(), "locked");
+        Self(child)
+    }
+}
+
+impl Drop for WriteLock {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// A database that hangs rather than refuses: while another process holds the write lock,
+/// `/readyz` answers the typed 503 within `storage.timeout_ms` (not after SQLite's 5 s busy
+/// timeout, and not as `internal`), reads go on, and readiness returns with the lock.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_held_write_lock_makes_readyz_answer_storage_unavailable_within_a_second() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("asterism.db");
+    let app = spawn_app_with_config(|c| c.db = db.clone()).await;
+    let (status, body) = app.post("/v1/maps", &map("before", 10)).await;
+    assert_eq!(status, StatusCode::CREATED, "{body}");
+    let lock = WriteLock::take(&db);
+    let started = std::time::Instant::now();
+    let (status, body) = app.call(reqwest::Method::GET, "/readyz", None, None).await;
+    let took = started.elapsed();
+    eprintln!(
+        "held write lock: /readyz answered {status} after {} ms",
+        took.as_millis()
+    );
+    assert_eq!(status, StatusCode::SERVICE_UNAVAILABLE, "{body}");
+    assert_eq!(body["error"]["code"], "storage_unavailable", "{body}");
+    assert!(took < std::time::Duration::from_secs(1), "{body}");
+    let (status, _) = app.get("/v1/maps/before").await;
+    assert_eq!(status, StatusCode::OK, "reads go on beside the lock");
+    drop(lock);
+    let (status, body) = app.call(reqwest::Method::GET, "/readyz", None, None).await;
+    assert_eq!((status, body), (StatusCode::OK, json!("ready")));
     app.stop().await;
 }

@@ -121,6 +121,7 @@ pub fn router(state: AppState) -> Router {
     routes
         .merge(SwaggerUi::new("/docs").url("/openapi.json", openapi::finish(doc)))
         .fallback(not_found)
+        .layer(axum::middleware::from_fn(plain_errors::storage_reads))
         .layer(axum::middleware::from_fn(plain_errors::uri_limit))
         .layer(axum::middleware::map_response(plain_errors::json_errors))
         .layer(DefaultBodyLimit::max(state.limits.max_body_bytes))
@@ -145,23 +146,31 @@ async fn healthz() -> &'static str {
     "ok"
 }
 
-/// Readiness: the database answers and shutdown has not begun.
+/// Readiness: the database takes a write within `storage.timeout_ms` and shutdown has not begun.
 #[utoipa::path(get, path = "/readyz", tag = "health", operation_id = "readyz", security(()),
     responses(
         (status = 200, description = "Ready", body = String, content_type = "text/plain"),
-        (status = 503, description = "Shutting down, or the database is unavailable", body = String,
-            content_type = "text/plain"),
+        (status = 503, description = "Shutting down (`unavailable`), or the database cannot \
+            write or does not answer in time (`storage_unavailable`)",
+            body = crate::error::ErrorBody),
     ))]
-async fn readyz(State(state): State<AppState>) -> (StatusCode, &'static str) {
+async fn readyz(State(state): State<AppState>) -> axum::response::Response {
+    use axum::response::IntoResponse;
     if !state.ready.load(Ordering::Relaxed) {
-        return (StatusCode::SERVICE_UNAVAILABLE, "shutting down");
+        return crate::error::ApiError::Unavailable("the server is shutting down".into())
+            .into_response();
     }
     match state.store.probe_write().await {
-        Ok(()) => (StatusCode::OK, "ready"),
+        Ok(()) => (StatusCode::OK, "ready").into_response(),
         Err(e) => {
-            let why = crate::store::storage_fault(&e).unwrap_or("database unavailable");
-            tracing::error!(error = %e, "readiness check: the database cannot write");
-            (StatusCode::SERVICE_UNAVAILABLE, why)
+            let why = crate::store::storage_fault(&e).unwrap_or("the database failed");
+            let within = state.store.timeout().as_millis();
+            tracing::error!(error = %e, reason = why, timeout_ms = within, "readiness check: the database cannot write");
+            let message = format!(
+                "not ready: the database cannot write: {why} (the probe waits {within} ms at most)"
+            );
+            let body = crate::error::ErrorBody::new("storage_unavailable", message);
+            (StatusCode::SERVICE_UNAVAILABLE, axum::Json(body)).into_response()
         }
     }
 }

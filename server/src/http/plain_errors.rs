@@ -6,11 +6,11 @@
 
 use axum::body::to_bytes;
 use axum::extract::Request;
-use axum::http::{StatusCode, header};
+use axum::http::{Method, StatusCode, header};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 
-use crate::error::ErrorBody;
+use crate::error::{ErrorBody, StorageFault};
 
 /// Longest plain-text body kept as the message, bytes.
 const MAX_MESSAGE: usize = 4096;
@@ -29,6 +29,22 @@ pub async fn uri_limit(request: Request, next: Next) -> Response {
         return (StatusCode::URI_TOO_LONG, axum::Json(body)).into_response();
     }
     next.run(request).await
+}
+
+/// Middleware: a read (GET, HEAD) that met a database it cannot reach is told so, instead of
+/// the writes' "cannot write; nothing was changed"; the code stays `storage_unavailable`.
+pub async fn storage_reads(request: Request, next: Next) -> Response {
+    let reads = matches!(*request.method(), Method::GET | Method::HEAD);
+    let response = next.run(request).await;
+    let Some(StorageFault(reason)) = response.extensions().get::<StorageFault>().cloned() else {
+        return response;
+    };
+    if !reads {
+        return response;
+    }
+    let message = format!("the database cannot be read: {reason}; try again once it is back");
+    let body = ErrorBody::new("storage_unavailable", message);
+    (response.status(), axum::Json(body)).into_response()
 }
 
 /// Middleware: a 4xx or 5xx answer that is not JSON becomes `{"error": {"code", "message"}}`.

@@ -9,6 +9,7 @@
 //! Nothing here is on the per-observation path: robot actors keep their state
 //! in memory and the history writer batches rows (see `fleet::history`).
 
+mod config;
 mod keys;
 mod leases;
 mod location;
@@ -28,6 +29,7 @@ use anyhow::Context;
 use sqlx::any::AnyPoolOptions;
 use sqlx::{AnyPool, Executor, Row};
 
+pub use config::StorageConfig;
 pub use keys::{ApiKeyRecord, Role};
 pub use leases::{Acquired, LeaseRecord, ServerRecord};
 pub use location::{Engine, Location};
@@ -51,6 +53,8 @@ pub struct Store {
     engine: Engine,
     /// The writes that only the lease holder may make (see [`Store::fence_owner`]).
     fence: Option<std::sync::Arc<str>>,
+    /// Longest a call waits for a connection, and the readiness probe's deadline.
+    timeout: Duration,
 }
 
 /// Read connections.
@@ -62,7 +66,7 @@ const BACKSTOP_CHECKPOINT_PAGES: u32 = 16_384;
 /// Time between the background checkpoints.
 const CHECKPOINT_PERIOD: Duration = Duration::from_secs(1);
 
-/// How long a connection attempt to PostgreSQL may take.
+/// How long the first connection, which applies the migrations at start, may take to open.
 const CONNECT_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// Failures of write operations that callers turn into 404/409 answers.
@@ -84,13 +88,22 @@ pub enum StoreError {
 
 impl Store {
     /// Opens the database at `location` — a SQLite file path (created if missing, readable by its
-    /// owner only), a `sqlite://` URL or a `postgres://` URL — and applies the migrations.
+    /// owner only), a `sqlite://` URL or a `postgres://` URL — and applies the migrations, with
+    /// the default `[storage]` settings.
     pub async fn open(location: &Path) -> anyhow::Result<Self> {
-        Self::connect(&Location::parse(location)?).await
+        Self::connect(&Location::parse(location)?, &StorageConfig::default()).await
     }
 
-    /// Opens the database at `location` and applies the migrations.
-    pub async fn connect(location: &Location) -> anyhow::Result<Self> {
+    /// [`Store::open`] with `storage`'s settings.
+    pub async fn open_with(location: &Path, storage: &StorageConfig) -> anyhow::Result<Self> {
+        Self::connect(&Location::parse(location)?, storage).await
+    }
+
+    /// Opens the database at `location` and applies the migrations. The migrations run on a
+    /// connection of their own that may take [`CONNECT_TIMEOUT`] to open (a database that is
+    /// still starting); the pools that serve requests wait at most `storage.timeout_ms` for a
+    /// connection and open theirs when first needed.
+    pub async fn connect(location: &Location, storage: &StorageConfig) -> anyhow::Result<Self> {
         sqlx::any::install_default_drivers();
         let (url, engine) = match location {
             Location::Sqlite(path) => {
@@ -100,24 +113,32 @@ impl Store {
             Location::Postgres(url) => (url.clone(), Engine::Postgres),
         };
         let shown = location.to_string();
-        let writer = pool_options(engine, 1)
+        let migrator = pool_options(engine, 1, CONNECT_TIMEOUT)
             .connect(&url)
             .await
             .with_context(|| format!("opening database {shown}"))?;
         let migrated = match engine {
-            Engine::Sqlite => sqlx::migrate!("../migrations/sqlite").run(&writer).await,
-            Engine::Postgres => sqlx::migrate!("../migrations/postgres").run(&writer).await,
+            Engine::Sqlite => sqlx::migrate!("../migrations/sqlite").run(&migrator).await,
+            Engine::Postgres => {
+                sqlx::migrate!("../migrations/postgres")
+                    .run(&migrator)
+                    .await
+            }
         };
+        migrator.close().await;
         migrated.context("applying database migrations")?;
-        let pool = pool_options(engine, READERS)
-            .connect(&url)
-            .await
-            .with_context(|| format!("opening database {shown}"))?;
+        let timeout = storage.timeout();
+        let open = |connections| {
+            pool_options(engine, connections, timeout)
+                .connect_lazy(&url)
+                .with_context(|| format!("opening database {shown}"))
+        };
         Ok(Self {
-            pool,
-            writer,
+            writer: open(1)?,
+            pool: open(READERS)?,
             engine,
             fence: None,
+            timeout,
         })
     }
 
@@ -197,12 +218,13 @@ impl Store {
     }
 }
 
-/// A pool of at most `connections` connections to `engine`; SQLite's get WAL mode, NORMAL
-/// synchronous, foreign keys, a 5 s busy timeout and the backstop checkpoint size at connect.
-fn pool_options(engine: Engine, connections: u32) -> AnyPoolOptions {
+/// A pool of at most `connections` connections to `engine` that waits at most `acquire` for one
+/// (reconnection attempts included); SQLite's get WAL mode, NORMAL synchronous, foreign keys, a
+/// 5 s busy timeout and the backstop checkpoint size at connect.
+fn pool_options(engine: Engine, connections: u32, acquire: Duration) -> AnyPoolOptions {
     let options = AnyPoolOptions::new()
         .max_connections(connections)
-        .acquire_timeout(CONNECT_TIMEOUT);
+        .acquire_timeout(acquire);
     match engine {
         Engine::Postgres => options,
         Engine::Sqlite => options.after_connect(|conn, _| {
@@ -263,16 +285,25 @@ pub fn storage_fault(e: &sqlx::Error) -> Option<&'static str> {
 
 impl Store {
     /// Writes one row of the `readiness` table: the probe `/readyz` makes, so that it answers 503
-    /// while the database cannot write and 200 again as soon as it can.
+    /// while the database cannot write and 200 again as soon as it can. It gives up after
+    /// `storage.timeout_ms` (connection and query together) with [`sqlx::Error::PoolTimedOut`],
+    /// so a database that hangs without refusing is reported as fast as one that is gone.
     pub async fn probe_write(&self) -> Result<(), sqlx::Error> {
-        sqlx::query(
+        let probe = sqlx::query(
             "INSERT INTO readiness (id, checked_ns) VALUES (1, $1) \
              ON CONFLICT (id) DO UPDATE SET checked_ns = excluded.checked_ns",
         )
         .bind(now_ns())
-        .execute(&self.writer)
-        .await
-        .map(|_| ())
+        .execute(&self.writer);
+        match tokio::time::timeout(self.timeout, probe).await {
+            Ok(done) => done.map(drop),
+            Err(_) => Err(sqlx::Error::PoolTimedOut),
+        }
+    }
+
+    /// How long a call waits for a connection (`storage.timeout_ms`).
+    pub fn timeout(&self) -> Duration {
+        self.timeout
     }
 }
 
