@@ -168,9 +168,12 @@ impl Application {
     /// Starts the listeners' servers and the background tasks; they stop when `stop` turns true.
     fn start(&mut self, stop: watch::Receiver<bool>) -> anyhow::Result<Tasks> {
         let router = http::router(self.state.clone());
+        let limits = &self.config.limits;
         let conn_limits = tls::ConnLimits {
-            max_connections: self.config.limits.max_connections,
-            idle_timeout: std::time::Duration::from_secs(self.config.limits.idle_timeout_s),
+            max_connections: limits.max_connections,
+            idle_timeout: std::time::Duration::from_secs(limits.idle_timeout_s),
+            max_per_address: limits.max_connections_per_address,
+            max_handshakes_per_address: limits.max_handshakes_per_address,
         };
         let (http_in, http_accept) = tls::accept(
             self.http.take().context("the REST listener was taken")?,

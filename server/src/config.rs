@@ -111,6 +111,14 @@ pub struct Limits {
     /// connection, so this is also the most robots one server streams from. Keep both listeners'
     /// caps under the process's file-descriptor limit.
     pub max_connections: usize,
+    /// Most open connections of one client address per listener (1..=100000, default 256):
+    /// beyond it the address's newest connection is closed at once, so one client cannot take
+    /// the file descriptors of all (raise it for many robots behind one NAT address).
+    pub max_connections_per_address: usize,
+    /// Most TLS handshakes in progress from one client address (1..=256, default 64, of the 256
+    /// the server runs at once): beyond it the address's newest connection is closed at once, so
+    /// silent TLS clients of one address cannot stall everybody's handshakes.
+    pub max_handshakes_per_address: usize,
     /// A connection that moves no byte either way for this long is closed, seconds (1..=86400,
     /// default 120). Pose streams send keep-alives every 15 s, so subscribers stay.
     pub idle_timeout_s: u64,
@@ -136,6 +144,8 @@ impl Default for Limits {
             max_trajectory_rows: 10_000,
             max_clock_skew_s: 3600,
             max_connections: 4096,
+            max_connections_per_address: 256,
+            max_handshakes_per_address: 64,
             idle_timeout_s: 120,
             header_read_timeout_s: 20,
             max_stream_tokens_per_key: 100,
@@ -227,6 +237,12 @@ impl Config {
             return Err("limits.header_read_timeout_s must be in 1..=3600 seconds".into());
         }
         l.validate_stream_tokens()?;
+        if !(1..=100_000).contains(&l.max_connections_per_address) {
+            return Err("limits.max_connections_per_address must be in 1..=100000".into());
+        }
+        if !(1..=256).contains(&l.max_handshakes_per_address) {
+            return Err("limits.max_handshakes_per_address must be in 1..=256".into());
+        }
         if !matches!(self.log_format.as_str(), "text" | "json") {
             return Err(format!(
                 "log_format must be `text` or `json` (got `{}`)",
@@ -444,6 +460,13 @@ mod tests {
                 .unwrap_err()
                 .contains("limits.max_stream_tokens (")
         );
+        let mut c = Config::default();
+        c.limits.max_handshakes_per_address = 257;
+        let err = c.validate().unwrap_err();
+        assert!(err.contains("limits.max_handshakes_per_address"), "{err}");
+        let mut c = Config::default();
+        c.storage.timeout_ms = 10;
+        assert!(c.validate().unwrap_err().contains("storage.timeout_ms"));
     }
 
     #[test]

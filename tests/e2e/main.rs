@@ -5,6 +5,7 @@
 mod bench_accuracy;
 mod bench_fleet;
 mod bench_vision;
+mod connection_limits;
 mod crash;
 mod deploy_units;
 mod edge_real_frames;

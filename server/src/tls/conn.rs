@@ -7,6 +7,12 @@
 //! no byte either way for [`ConnLimits::idle_timeout`] is closed: a raw TCP connection, a bare
 //! HTTP/2 preface or an abandoned keep-alive cannot pin a file descriptor for ever. Server-sent
 //! event and WebSocket streams send keep-alives, so idle subscribers stay.
+//!
+//! Each client address holds at most [`ConnLimits::max_per_address`] of those connections and
+//! [`ConnLimits::max_handshakes_per_address`] of the TLS handshakes in progress; a connection
+//! beyond its address's share is closed as soon as it is accepted. So one address flooding the
+//! port with half-open or silent TLS connections exhausts neither the file descriptors nor the
+//! handshake slots, and the loop keeps accepting everybody else's connections at once.
 
 use std::io;
 use std::net::SocketAddr;
@@ -25,7 +31,11 @@ use tokio::time::{Instant, Sleep};
 use tokio_rustls::TlsAcceptor;
 use tokio_rustls::server::TlsStream;
 
+use super::peers::{AddressSlot, PerAddress};
 use super::{Side, Tls};
+
+/// A connection's places: under the listener's cap and under its address's share.
+type Admitted = (OwnedSemaphorePermit, AddressSlot);
 
 /// Longest a TLS handshake may take.
 const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(10);
@@ -41,6 +51,10 @@ pub struct ConnLimits {
     pub max_connections: usize,
     /// A connection with no byte read or written for this long is closed.
     pub idle_timeout: Duration,
+    /// Most open connections of one client address.
+    pub max_per_address: usize,
+    /// Most TLS handshakes in progress of one client address.
+    pub max_handshakes_per_address: usize,
 }
 
 /// The transport of an accepted connection.
@@ -55,6 +69,7 @@ enum Io {
 pub struct Conn {
     io: Io,
     _permit: OwnedSemaphorePermit,
+    _address: AddressSlot,
     idle: Pin<Box<Sleep>>,
     timeout: Duration,
     /// When the idle timer was last pushed back (it is pushed back at most every 1/8 of the
@@ -63,11 +78,12 @@ pub struct Conn {
 }
 
 impl Conn {
-    fn new(io: Io, permit: OwnedSemaphorePermit, timeout: Duration) -> Self {
+    fn new(io: Io, (permit, address): Admitted, timeout: Duration) -> Self {
         let now = Instant::now();
         Self {
             io,
             _permit: permit,
+            _address: address,
             idle: Box::pin(tokio::time::sleep_until(now + timeout)),
             timeout,
             pushed: now,
@@ -259,19 +275,43 @@ async fn slot(
     open.clone().acquire_owned().await.ok()
 }
 
-async fn accept_loop(
-    listener: TcpListener,
-    tls: Option<Arc<Tls>>,
-    (side, no_delay): (Side, bool),
-    limits: ConnLimits,
-    tx: mpsc::Sender<(Conn, SocketAddr)>,
-) {
-    let handshakes = Arc::new(Semaphore::new(MAX_HANDSHAKES));
-    let open = Arc::new(Semaphore::new(limits.max_connections.max(1)));
+/// The listener's caps: open connections, handshakes, and each address's share of both.
+struct Caps {
+    open: Arc<Semaphore>,
+    handshakes: Arc<Semaphore>,
+    per_address: Arc<PerAddress>,
+    handshakes_per_address: Arc<PerAddress>,
+}
+
+impl Caps {
+    fn new(limits: &ConnLimits) -> Self {
+        Self {
+            open: Arc::new(Semaphore::new(limits.max_connections.max(1))),
+            handshakes: Arc::new(Semaphore::new(MAX_HANDSHAKES)),
+            per_address: PerAddress::new(
+                "connections",
+                "limits.max_connections_per_address",
+                limits.max_per_address,
+            ),
+            handshakes_per_address: PerAddress::new(
+                "TLS handshakes",
+                "limits.max_handshakes_per_address",
+                limits.max_handshakes_per_address,
+            ),
+        }
+    }
+}
+
+/// The next connection whose address is within its share, with its places; the connections of
+/// addresses beyond theirs are closed on the way. `None` once the listener is closed.
+async fn admit(
+    listener: &TcpListener,
+    caps: &Caps,
+    limits: &ConnLimits,
+    side: Side,
+) -> Option<(TcpStream, SocketAddr, Admitted)> {
+    let permit = slot(&caps.open, limits, side).await?;
     loop {
-        let Some(permit) = slot(&open, &limits, side).await else {
-            return;
-        };
         let (tcp, peer) = match listener.accept().await {
             Ok(c) => c,
             Err(e) => {
@@ -281,34 +321,74 @@ async fn accept_loop(
                 continue;
             }
         };
+        match caps.per_address.try_take(peer.ip()) {
+            Some(address) => return Some((tcp, peer, (permit, address))),
+            // Closed at once: its descriptor is free again for the next client.
+            None => drop(tcp),
+        }
+    }
+}
+
+async fn accept_loop(
+    listener: TcpListener,
+    tls: Option<Arc<Tls>>,
+    (side, no_delay): (Side, bool),
+    limits: ConnLimits,
+    tx: mpsc::Sender<(Conn, SocketAddr)>,
+) {
+    let caps = Caps::new(&limits);
+    loop {
+        let Some((tcp, peer, admitted)) = admit(&listener, &caps, &limits, side).await else {
+            return;
+        };
         if no_delay && let Err(e) = tcp.set_nodelay(true) {
             tracing::warn!(error = %e, "cannot disable Nagle's algorithm on a connection");
         }
         let Some(tls) = &tls else {
-            let conn = Conn::new(Io::Plain(tcp), permit, limits.idle_timeout);
+            let conn = Conn::new(Io::Plain(tcp), admitted, limits.idle_timeout);
             if tx.send((conn, peer)).await.is_err() {
                 return;
             }
             continue;
         };
-        let Ok(handshake) = handshakes.clone().acquire_owned().await else {
+        // An address that holds its share of handshakes waits for none: its newest is closed.
+        let Some(own) = caps.handshakes_per_address.try_take(peer.ip()) else {
+            continue;
+        };
+        let Ok(handshake) = caps.handshakes.clone().acquire_owned().await else {
             return;
         };
-        let (acceptor, done) = (TlsAcceptor::from(tls.current(side)), tx.clone());
-        let idle = limits.idle_timeout;
-        tokio::spawn(async move {
-            let _handshake = handshake;
-            match tokio::time::timeout(HANDSHAKE_TIMEOUT, acceptor.accept(tcp)).await {
-                Ok(Ok(stream)) => {
-                    let conn = Conn::new(Io::Tls(Box::new(stream)), permit, idle);
-                    let _ = done.send((conn, peer)).await;
-                }
-                Ok(Err(e)) => tracing::info!(%peer, error = %e, "TLS handshake refused"),
-                Err(_) => tracing::info!(%peer, "TLS handshake timed out"),
-            }
-        });
+        let acceptor = TlsAcceptor::from(tls.current(side));
+        tokio::spawn(handshake_then_hand_over(
+            (acceptor, tcp, peer),
+            (handshake, own),
+            admitted,
+            limits.idle_timeout,
+            tx.clone(),
+        ));
         if tx.is_closed() {
             return;
         }
+    }
+}
+
+/// Runs one TLS handshake (within [`HANDSHAKE_TIMEOUT`], holding its handshake slots) and hands
+/// the connection to the server.
+async fn handshake_then_hand_over(
+    (acceptor, tcp, peer): (TlsAcceptor, TcpStream, SocketAddr),
+    slots: (OwnedSemaphorePermit, AddressSlot),
+    admitted: Admitted,
+    idle: Duration,
+    done: mpsc::Sender<(Conn, SocketAddr)>,
+) {
+    let handshake = tokio::time::timeout(HANDSHAKE_TIMEOUT, acceptor.accept(tcp)).await;
+    drop(slots);
+    match handshake {
+        Ok(Ok(stream)) => {
+            let conn = Conn::new(Io::Tls(Box::new(stream)), admitted, idle);
+            let _ = done.send((conn, peer)).await;
+        }
+        Ok(Err(e)) => tracing::info!(%peer, error = %e, "TLS handshake refused"),
+        Err(_) => tracing::info!(%peer, "TLS handshake timed out"),
     }
 }

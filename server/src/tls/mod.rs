@@ -4,6 +4,7 @@
 //! theirs, so robot streams stay up across a certificate renewal.
 
 mod conn;
+mod peers;
 
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, RwLock};
