@@ -1,8 +1,8 @@
 //! Storage faults against a real server whose database lives on a 3 MB tmpfs: a full disk
 //! answers a typed `storage_unavailable` 503 naming the reason, and the server recovers without
 //! a restart once space returns (`/readyz`, which probes with a write, is 200 again). A database
-//! that hangs instead (another process holding SQLite's write lock) makes `/readyz` answer the same
-//! typed 503 within `storage.timeout_ms`.
+//! that hangs instead (another process holding SQLite's write lock) makes `/readyz` and writes answer
+//! the same typed 503 within `storage.timeout_ms`.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -137,8 +137,9 @@ impl Drop for WriteLock {
 }
 
 /// A database that hangs rather than refuses: while another process holds the write lock,
-/// `/readyz` answers the typed 503 within `storage.timeout_ms` (not after SQLite's 5 s busy
-/// timeout, and not as `internal`), reads go on, and readiness returns with the lock.
+/// `/readyz` and writes answer the typed 503 within `storage.timeout_ms` (not after SQLite's
+/// former 5 s busy timeout, and not as `internal`), reads go on, and readiness returns with the
+/// lock.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_held_write_lock_makes_readyz_answer_storage_unavailable_within_a_second() {
     let dir = tempfile::tempdir().unwrap();
@@ -159,6 +160,16 @@ async fn a_held_write_lock_makes_readyz_answer_storage_unavailable_within_a_seco
     assert!(took < std::time::Duration::from_secs(1), "{body}");
     let (status, _) = app.get("/v1/maps/before").await;
     assert_eq!(status, StatusCode::OK, "reads go on beside the lock");
+    let started = std::time::Instant::now();
+    let (status, body) = app.post("/v1/maps", &map("during", 10)).await;
+    let took = started.elapsed();
+    eprintln!(
+        "held write lock: a write answered {status} after {} ms",
+        took.as_millis()
+    );
+    assert_eq!(status, StatusCode::SERVICE_UNAVAILABLE, "{body}");
+    assert_eq!(body["error"]["code"], "storage_unavailable", "{body}");
+    assert!(took < std::time::Duration::from_secs(1), "{body}");
     drop(lock);
     let (status, body) = app.call(reqwest::Method::GET, "/readyz", None, None).await;
     assert_eq!((status, body), (StatusCode::OK, json!("ready")));

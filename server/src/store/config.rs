@@ -13,7 +13,9 @@ pub struct StorageConfig {
     /// Longest a database call waits for a connection, milliseconds (50..=60000, default 750):
     /// the pools' acquire timeout, which bounds the reconnection attempts during an outage, and
     /// the deadline of the `/readyz` probe. Writes and `/readyz` answer `storage_unavailable`
-    /// within it once the database is gone; a busy database makes writes queue up to it.
+    /// within it once the database is gone; a busy database makes writes queue up to it. On
+    /// SQLite it is the busy timeout as well: a write waits that long for a lock another
+    /// process holds.
     pub timeout_ms: u64,
 }
 

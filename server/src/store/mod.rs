@@ -220,20 +220,22 @@ impl Store {
 
 /// A pool of at most `connections` connections to `engine` that waits at most `acquire` for one
 /// (reconnection attempts included); SQLite's get WAL mode, NORMAL synchronous, foreign keys, a
-/// 5 s busy timeout and the backstop checkpoint size at connect.
+/// busy timeout of `acquire` too (another process holding the write lock delays a write that
+/// long, no longer) and the backstop checkpoint size at connect.
 fn pool_options(engine: Engine, connections: u32, acquire: Duration) -> AnyPoolOptions {
     let options = AnyPoolOptions::new()
         .max_connections(connections)
         .acquire_timeout(acquire);
+    let busy_ms = acquire.as_millis();
     match engine {
         Engine::Postgres => options,
-        Engine::Sqlite => options.after_connect(|conn, _| {
+        Engine::Sqlite => options.after_connect(move |conn, _| {
             Box::pin(async move {
                 // Checkpoints run beside the writer (`spawn_checkpointer`); a commit runs one
                 // itself only when the WAL outgrows this many pages (4 KiB each).
                 let pragmas = format!(
                     "PRAGMA journal_mode = WAL; PRAGMA synchronous = NORMAL; \
-                     PRAGMA foreign_keys = ON; PRAGMA busy_timeout = 5000; \
+                     PRAGMA foreign_keys = ON; PRAGMA busy_timeout = {busy_ms}; \
                      PRAGMA wal_autocheckpoint = {BACKSTOP_CHECKPOINT_PAGES};"
                 );
                 conn.execute(sqlx::AssertSqlSafe(pragmas)).await.map(drop)
@@ -258,14 +260,17 @@ fn create_private(path: &Path) -> anyhow::Result<()> {
 }
 
 /// Why the database cannot write, when `e` is a storage fault rather than a bug: SQLite's
-/// `SQLITE_FULL`, `SQLITE_READONLY`, `SQLITE_IOERR`, `SQLITE_CANTOPEN` (and their extended codes,
+/// `SQLITE_FULL`, `SQLITE_READONLY`, `SQLITE_IOERR`, `SQLITE_CANTOPEN`, `SQLITE_BUSY` and
+/// `SQLITE_LOCKED` past the busy timeout (and their extended codes,
 /// whose low byte is the primary code), PostgreSQL's insufficient-resources (`53…`), read-only
 /// (`25006`), system-error (`58…`) and connection (`08…`) classes, an I/O error of the driver or a
 /// pool that cannot reach the database.
 pub fn storage_fault(e: &sqlx::Error) -> Option<&'static str> {
     match e {
         sqlx::Error::Io(_) => Some("an I/O error"),
-        sqlx::Error::PoolTimedOut => Some("the database cannot be reached"),
+        sqlx::Error::PoolTimedOut => {
+            Some("the database did not answer in time (unreachable or locked)")
+        }
         sqlx::Error::Database(d) if d.try_downcast_ref::<sqlx::sqlite::SqliteError>().is_none() => {
             postgres_fault(d.code()?.as_ref())
         }
@@ -273,6 +278,7 @@ pub fn storage_fault(e: &sqlx::Error) -> Option<&'static str> {
             let code: i64 = d.code()?.parse().ok()?;
             match code & 0xff {
                 13 => Some("the disk is full"),
+                5 | 6 => Some("another process holds the database's lock"),
                 8 => Some("the database is read-only"),
                 10 => Some("a disk I/O error"),
                 14 => Some("the database file cannot be opened"),
