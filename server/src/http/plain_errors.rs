@@ -92,3 +92,51 @@ fn code(status: StatusCode) -> &'static str {
         _ => "bad_request",
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use axum::Router;
+    use axum::body::Body;
+    use axum::routing::get;
+    use tower::ServiceExt;
+
+    use super::*;
+    use crate::error::ApiError;
+
+    /// The code and message of `method /` on a route that meets a full disk either way.
+    async fn answer(method: Method) -> (StatusCode, serde_json::Value) {
+        let fault = || async { ApiError::StorageUnavailable("the disk is full".into()) };
+        let app = Router::new()
+            .route("/", get(fault).post(fault))
+            .layer(axum::middleware::from_fn(storage_reads));
+        let request = Request::builder()
+            .method(method)
+            .uri("/")
+            .body(Body::empty())
+            .unwrap();
+        let response = app.oneshot(request).await.unwrap();
+        let status = response.status();
+        let bytes = to_bytes(response.into_body(), MAX_MESSAGE).await.unwrap();
+        (status, serde_json::from_slice(&bytes).unwrap())
+    }
+
+    #[tokio::test]
+    async fn a_read_that_meets_a_storage_fault_says_it_cannot_read() {
+        let (status, body) = answer(Method::GET).await;
+        assert_eq!(status, StatusCode::SERVICE_UNAVAILABLE);
+        assert_eq!(body["error"]["code"], "storage_unavailable");
+        let message = body["error"]["message"].as_str().unwrap();
+        assert!(
+            message.contains("cannot be read: the disk is full"),
+            "{message}"
+        );
+        assert!(
+            !message.contains("write") && !message.contains("changed"),
+            "{message}"
+        );
+        let (status, body) = answer(Method::POST).await;
+        assert_eq!(status, StatusCode::SERVICE_UNAVAILABLE);
+        let message = body["error"]["message"].as_str().unwrap();
+        assert!(message.contains("cannot write") && message.contains("nothing was changed"));
+    }
+}
