@@ -48,6 +48,8 @@ pub struct StreamTokens {
     keys: Arc<KeyCache>,
     max_per_key: usize,
     max_total: usize,
+    /// Refusals so far (logged at the first and every 1,024th, not one line each of a flood).
+    refused: std::sync::atomic::AtomicU64,
 }
 
 impl StreamTokens {
@@ -59,7 +61,17 @@ impl StreamTokens {
             keys,
             max_per_key,
             max_total,
+            refused: std::sync::atomic::AtomicU64::new(0),
         }
+    }
+
+    /// Counts a refusal; true when it is one to log.
+    fn note_refusal(&self) -> bool {
+        let n = self
+            .refused
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+            + 1;
+        n == 1 || n.is_multiple_of(1024)
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<String, Live>> {
@@ -136,7 +148,9 @@ pub(super) async fn mint(
             MintRefused::KeyFull(n) => ("this key holds", n, "limits.max_stream_tokens_per_key"),
             MintRefused::ServerFull(n) => ("the server holds", n, "limits.max_stream_tokens"),
         };
-        tracing::debug!(limit = field, cap = n, "stream token refused");
+        if state.stream_tokens.note_refusal() {
+            tracing::warn!(limit = field, cap = n, "stream token refused: the cap is reached");
+        }
         ApiError::Conflict(format!(
             "{what} {n} live stream tokens (`{field}`); reuse one, or try again within {TOKEN_TTL_S} s"
         ))
