@@ -186,11 +186,7 @@ fn open(
         clock: state.fleet.clock().clone(),
         last_pose: HashMap::new(),
         tx,
-        grant: Grant {
-            keys: state.keys.clone(),
-            removals: state.keys.removals(),
-            key_hash,
-        },
+        grant: Grant::new(state.keys.clone(), key_hash),
     };
     let (subscribers, closed) = (
         state.fleet.metrics().stream_subscribers.clone(),

@@ -46,27 +46,51 @@ pub(super) struct Forwarder {
 
 /// The API key a stream was opened with, and the cache that says whether it still exists.
 pub(super) struct Grant {
-    pub(super) keys: Arc<crate::keys::KeyCache>,
+    keys: Arc<crate::keys::KeyCache>,
     /// Changes whenever a key is removed.
-    pub(super) removals: tokio::sync::watch::Receiver<u64>,
+    removals: tokio::sync::watch::Receiver<u64>,
     /// The hash of the key.
-    pub(super) key_hash: Arc<str>,
+    key_hash: Arc<str>,
 }
 
 impl Grant {
-    /// Resolves once the key is gone (at once when it already is).
+    /// The grant of the key whose hash is `key_hash` in `keys`.
+    pub(super) fn new(keys: Arc<crate::keys::KeyCache>, key_hash: Arc<str>) -> Self {
+        let mut removals = keys.removals();
+        // The first wait looks at once: the key may have gone since it was checked.
+        removals.mark_changed();
+        Self {
+            keys,
+            removals,
+            key_hash,
+        }
+    }
+
+    /// Resolves once the key is gone. The cache is looked at only when a key was removed, not
+    /// for every event.
     async fn revoked(&mut self) {
         loop {
-            if !self.keys.holds(&self.key_hash) {
-                return;
-            }
             if self.removals.changed().await.is_err() {
                 // The cache is gone with the server; the stream ends through `closed`.
                 return std::future::pending().await;
             }
+            if !self.keys.holds(&self.key_hash) {
+                return;
+            }
         }
     }
 }
+
+/// Why a live stream ends before its subscriber goes: the `dropped` event's reason and message.
+type Ending = (&'static str, &'static str);
+
+/// The server is stopping.
+const STOPPING: Ending = ("server_stopping", "the server is stopping");
+/// The key that opened the stream was deleted.
+const KEY_DELETED: Ending = (
+    "key_deleted",
+    "the API key that opened this stream was deleted",
+);
 
 impl Forwarder {
     /// Forwards the subscription's replay, then its live events, until the subscriber goes,
@@ -92,13 +116,15 @@ impl Forwarder {
         loop {
             let e = tokio::select! {
                 e = live.recv() => Ok(e),
-                _ = closed.wait_for(|c| *c) => Err(("server_stopping", "the server is stopping")),
-                () = self.grant.revoked() => Err(("key_deleted", "the API key that opened this stream was deleted")),
+                _ = closed.wait_for(|c| *c) => Err(STOPPING),
+                () = self.grant.revoked() => Err(KEY_DELETED),
             };
             let e = match e {
                 Ok(e) => e,
                 Err((reason, message)) => {
-                    tracing::info!(reason, "live stream ended");
+                    if reason == KEY_DELETED.0 {
+                        tracing::info!("live stream ended: its API key was deleted");
+                    }
                     self.last_word(reason, message).await;
                     return;
                 }
@@ -239,11 +265,7 @@ mod tests {
             clock: Arc::new(ManualClock::new(0)),
             last_pose: HashMap::new(),
             tx,
-            grant: Grant {
-                keys: keys.clone(),
-                removals: keys.removals(),
-                key_hash: crate::secret::hash("ak_test").into(),
-            },
+            grant: Grant::new(keys.clone(), crate::secret::hash("ak_test").into()),
         }
     }
 
@@ -343,5 +365,12 @@ mod tests {
         );
         assert!(rx.recv().await.is_none(), "the stream ends");
         task.await.unwrap();
+
+        // A stream whose key went between its check and its start ends at once.
+        let (tx, mut rx) = mpsc::channel(16);
+        let late = forwarder_of(all(), tx, &keys);
+        tokio::spawn(late.run(hub.subscribe(None), hub.closed()));
+        let o = rx.recv().await.unwrap();
+        assert_eq!(json(&o)["reason"], "key_deleted");
     }
 }
