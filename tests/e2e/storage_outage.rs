@@ -2,7 +2,8 @@
 //! `tools/postgres.sh`, not the shared one `ASTERISM_TEST_POSTGRES` names) is stopped under a
 //! running server. `/readyz` and writes answer 503 `storage_unavailable` within a second
 //! (`storage.timeout_ms`, 750 ms by default), a read that needs the database says that it cannot
-//! read, and what the server holds in memory (robots, their poses, the API keys) is still served.
+//! read, and what the server holds in memory (robots, their poses, the API keys) is still served;
+//! once the cluster is back the server is ready again without a restart.
 //! Skipped unless `ASTERISM_TEST_POSTGRES` is set (the PostgreSQL pass of `.ci/run`).
 
 use std::path::{Path, PathBuf};
@@ -20,6 +21,7 @@ const WITHIN: Duration = Duration::from_secs(1);
 /// A PostgreSQL cluster of this test's own, stopped (and removed) on drop.
 struct OwnCluster {
     dir: PathBuf,
+    port: u16,
     url: String,
 }
 
@@ -47,7 +49,7 @@ impl OwnCluster {
             String::from_utf8_lossy(&out.stderr)
         );
         let url = String::from_utf8(out.stdout).unwrap().trim().to_owned();
-        Self { dir, url }
+        Self { dir, port, url }
     }
 
     /// Stops the cluster at once (SIGQUIT to its postmaster), as a crash of the database would.
@@ -58,6 +60,45 @@ impl OwnCluster {
             .status()
             .unwrap();
         assert!(status.success());
+    }
+}
+
+impl OwnCluster {
+    /// Starts the stopped cluster again on its port, with its data (`pg_ctl start`, as the
+    /// `postgres` user when the test runs as root, as `tools/postgres.sh` does).
+    fn restart(&self) {
+        let bin = std::fs::read_dir("/usr/lib/postgresql")
+            .unwrap()
+            .filter_map(|e| e.ok().map(|e| e.path().join("bin")))
+            .max()
+            .expect("a PostgreSQL installation");
+        let pg_ctl = bin.join("pg_ctl");
+        let root = Command::new("id")
+            .arg("-u")
+            .output()
+            .is_ok_and(|o| o.stdout.starts_with(b"0\n"));
+        let mut command = if root {
+            let mut c = Command::new("runuser");
+            c.args(["-u", "postgres", "--"]).arg(&pg_ctl);
+            c
+        } else {
+            Command::new(&pg_ctl)
+        };
+        let options = format!(
+            "-p {} -k {} -c listen_addresses=127.0.0.1",
+            self.port,
+            self.dir.display()
+        );
+        let status = command
+            .arg("-D")
+            .arg(self.dir.join("data"))
+            .arg("-l")
+            .arg(self.dir.join("server.log"))
+            .args(["-w", "-t", "30", "-o", &options, "start"])
+            .stdout(std::process::Stdio::null())
+            .status()
+            .unwrap();
+        assert!(status.success(), "the cluster starts again");
     }
 }
 
@@ -134,5 +175,15 @@ async fn a_postgres_outage_answers_storage_unavailable_within_a_second() {
         assert_eq!(status, 200, "{path}: {body}");
         assert!(took < WITHIN, "{path} took {} ms", took.as_millis());
     }
+
+    // The database returns: the server reconnects by itself.
+    cluster.restart();
+    let back = Instant::now();
+    while app.call(Method::GET, "/readyz", None, None).await.0 != StatusCode::OK {
+        assert!(back.elapsed() < Duration::from_secs(10), "ready again");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let (status, body) = app.post("/v1/maps", &map).await;
+    assert_eq!(status, StatusCode::CREATED, "{body}");
     app.stop().await;
 }
