@@ -142,7 +142,7 @@ fn unavailable(what: &str, (status, body, took): (u16, Value, Duration)) -> Stri
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_postgres_outage_answers_storage_unavailable_within_a_second() {
-    if std::env::var(asterism_server::store::scratch::ENV).is_err() {
+    if !std::env::var(asterism_server::store::scratch::ENV).is_ok_and(|v| !v.is_empty()) {
         eprintln!("skipped: ASTERISM_TEST_POSTGRES is not set");
         return;
     }
