@@ -74,7 +74,9 @@ impl Application {
             false => None,
         };
         let server_id = cluster::new_server_id();
-        let store = Store::open(&config.db).await?.fence_owner(&server_id);
+        let store = Store::open_with(&config.db, &config.storage)
+            .await?
+            .fence_owner(&server_id);
         let created_admin_key = bootstrap_admin_key(&store, config.admin_key.as_ref()).await?;
         let keys = Arc::new(KeyCache::new(&store.list_keys().await?));
         let (fleet, places, history, survey_writer) = start_fleet(&config, &store, clock).await?;
@@ -95,10 +97,14 @@ impl Application {
         let state = AppState {
             store,
             fleet,
-            keys,
+            keys: keys.clone(),
             locks: Arc::new(crate::http::locks::KeyedLocks::default()),
             places,
-            stream_tokens: Arc::new(http::StreamTokens::default()),
+            stream_tokens: Arc::new(http::StreamTokens::new(
+                keys.clone(),
+                config.limits.max_stream_tokens_per_key,
+                config.limits.max_stream_tokens,
+            )),
             limits: config.limits.clone(),
             metrics: config.metrics.clone(),
             ready: Arc::new(AtomicBool::new(true)),
@@ -162,9 +168,12 @@ impl Application {
     /// Starts the listeners' servers and the background tasks; they stop when `stop` turns true.
     fn start(&mut self, stop: watch::Receiver<bool>) -> anyhow::Result<Tasks> {
         let router = http::router(self.state.clone());
+        let limits = &self.config.limits;
         let conn_limits = tls::ConnLimits {
-            max_connections: self.config.limits.max_connections,
-            idle_timeout: std::time::Duration::from_secs(self.config.limits.idle_timeout_s),
+            max_connections: limits.max_connections,
+            idle_timeout: std::time::Duration::from_secs(limits.idle_timeout_s),
+            max_per_address: limits.max_connections_per_address,
+            max_handshakes_per_address: limits.max_handshakes_per_address,
         };
         let (http_in, http_accept) = tls::accept(
             self.http.take().context("the REST listener was taken")?,

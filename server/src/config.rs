@@ -27,6 +27,8 @@ pub struct Config {
     /// PostgreSQL URL (`postgres://USER:PASSWORD@HOST:PORT/DATABASE`), which several servers
     /// may share (see `docs/scaling.md`).
     pub db: PathBuf,
+    /// How long requests wait on the database.
+    pub storage: crate::store::StorageConfig,
     /// Log filter (`info`, `asterism_server=debug`, …; `RUST_LOG` syntax).
     pub log_level: String,
     /// Log format: `text` or `json`.
@@ -72,6 +74,7 @@ impl Default for Config {
             http_addr: SocketAddr::from(([127, 0, 0, 1], 8080)),
             grpc_addr: SocketAddr::from(([127, 0, 0, 1], 50051)),
             db: PathBuf::from("asterism.db"),
+            storage: crate::store::StorageConfig::default(),
             log_level: "info".into(),
             log_format: "text".into(),
             admin_key: None,
@@ -108,6 +111,14 @@ pub struct Limits {
     /// connection, so this is also the most robots one server streams from. Keep both listeners'
     /// caps under the process's file-descriptor limit.
     pub max_connections: usize,
+    /// Most open connections of one client address per listener (1..=100000, default 256):
+    /// beyond it the address's newest connection is closed at once, so one client cannot take
+    /// the file descriptors of all (raise it for many robots behind one NAT address).
+    pub max_connections_per_address: usize,
+    /// Most TLS handshakes in progress from one client address (1..=256, default 64, of the 256
+    /// the server runs at once): beyond it the address's newest connection is closed at once, so
+    /// silent TLS clients of one address cannot stall everybody's handshakes.
+    pub max_handshakes_per_address: usize,
     /// A connection that moves no byte either way for this long is closed, seconds (1..=86400,
     /// default 120). Pose streams send keep-alives every 15 s, so subscribers stay.
     pub idle_timeout_s: u64,
@@ -116,6 +127,12 @@ pub struct Limits {
     /// closed at this deadline. Keep-alive connections between requests fall under
     /// `idle_timeout_s`.
     pub header_read_timeout_s: u64,
+    /// Most live stream tokens one API key holds (1..=100000, default 100); beyond it that key's
+    /// minting is refused (409) until one expires, while other keys still mint.
+    pub max_stream_tokens_per_key: usize,
+    /// Most live stream tokens of all keys together (1..=1000000, default 10000, at least
+    /// `max_stream_tokens_per_key`).
+    pub max_stream_tokens: usize,
 }
 
 impl Default for Limits {
@@ -127,9 +144,32 @@ impl Default for Limits {
             max_trajectory_rows: 10_000,
             max_clock_skew_s: 3600,
             max_connections: 4096,
+            max_connections_per_address: 256,
+            max_handshakes_per_address: 64,
             idle_timeout_s: 120,
             header_read_timeout_s: 20,
+            max_stream_tokens_per_key: 100,
+            max_stream_tokens: 10_000,
         }
+    }
+}
+
+impl Limits {
+    /// Checks the stream-token caps; the error names the setting.
+    fn validate_stream_tokens(&self) -> Result<(), String> {
+        if !(1..=100_000).contains(&self.max_stream_tokens_per_key) {
+            return Err("limits.max_stream_tokens_per_key must be in 1..=100000".into());
+        }
+        if !(1..=1_000_000).contains(&self.max_stream_tokens) {
+            return Err("limits.max_stream_tokens must be in 1..=1000000".into());
+        }
+        if self.max_stream_tokens < self.max_stream_tokens_per_key {
+            return Err(format!(
+                "limits.max_stream_tokens ({}) must be at least limits.max_stream_tokens_per_key ({})",
+                self.max_stream_tokens, self.max_stream_tokens_per_key
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -166,6 +206,7 @@ impl Config {
         self.edge_link.validate()?;
         self.mqtt.validate()?;
         self.cluster.validate()?;
+        self.storage.validate()?;
         crate::store::Location::parse(&self.db).map_err(|e| e.to_string())?;
         let h = &self.history;
         if h.batch_rows == 0 || h.batch_rows > 100_000 {
@@ -194,6 +235,13 @@ impl Config {
         }
         if !(1..=3600).contains(&l.header_read_timeout_s) {
             return Err("limits.header_read_timeout_s must be in 1..=3600 seconds".into());
+        }
+        l.validate_stream_tokens()?;
+        if !(1..=100_000).contains(&l.max_connections_per_address) {
+            return Err("limits.max_connections_per_address must be in 1..=100000".into());
+        }
+        if !(1..=256).contains(&l.max_handshakes_per_address) {
+            return Err("limits.max_handshakes_per_address must be in 1..=256".into());
         }
         if !matches!(self.log_format.as_str(), "text" | "json") {
             return Err(format!(
@@ -254,11 +302,12 @@ fn is_setting(key: &str) -> bool {
 }
 
 /// The top-level keys of [`Config`] (a test checks the list against the struct).
-const TOP_LEVEL_SETTINGS: [&str; 14] = [
+const TOP_LEVEL_SETTINGS: [&str; 15] = [
     "cluster",
     "http_addr",
     "grpc_addr",
     "db",
+    "storage",
     "log_level",
     "log_format",
     "admin_key",
@@ -397,6 +446,27 @@ mod tests {
             ..Config::default()
         };
         assert!(c.validate().unwrap_err().contains("admin_key"));
+        let mut c = Config::default();
+        c.limits.max_stream_tokens_per_key = 0;
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .contains("limits.max_stream_tokens_per_key")
+        );
+        c.limits.max_stream_tokens_per_key = 50;
+        c.limits.max_stream_tokens = 10;
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .contains("limits.max_stream_tokens (")
+        );
+        let mut c = Config::default();
+        c.limits.max_handshakes_per_address = 257;
+        let err = c.validate().unwrap_err();
+        assert!(err.contains("limits.max_handshakes_per_address"), "{err}");
+        let mut c = Config::default();
+        c.storage.timeout_ms = 10;
+        assert!(c.validate().unwrap_err().contains("storage.timeout_ms"));
     }
 
     #[test]

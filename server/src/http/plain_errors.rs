@@ -6,11 +6,11 @@
 
 use axum::body::to_bytes;
 use axum::extract::Request;
-use axum::http::{StatusCode, header};
+use axum::http::{Method, StatusCode, header};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 
-use crate::error::ErrorBody;
+use crate::error::{ErrorBody, StorageFault};
 
 /// Longest plain-text body kept as the message, bytes.
 const MAX_MESSAGE: usize = 4096;
@@ -29,6 +29,22 @@ pub async fn uri_limit(request: Request, next: Next) -> Response {
         return (StatusCode::URI_TOO_LONG, axum::Json(body)).into_response();
     }
     next.run(request).await
+}
+
+/// Middleware: a read (GET, HEAD) that met a database it cannot reach is told so, instead of
+/// the writes' "cannot write; nothing was changed"; the code stays `storage_unavailable`.
+pub async fn storage_reads(request: Request, next: Next) -> Response {
+    let reads = matches!(*request.method(), Method::GET | Method::HEAD);
+    let response = next.run(request).await;
+    let Some(StorageFault(reason)) = response.extensions().get::<StorageFault>().cloned() else {
+        return response;
+    };
+    if !reads {
+        return response;
+    }
+    let message = format!("the database cannot be read: {reason}; try again once it is back");
+    let body = ErrorBody::new("storage_unavailable", message);
+    (response.status(), axum::Json(body)).into_response()
 }
 
 /// Middleware: a 4xx or 5xx answer that is not JSON becomes `{"error": {"code", "message"}}`.
@@ -74,5 +90,53 @@ fn code(status: StatusCode) -> &'static str {
         StatusCode::REQUEST_TIMEOUT => "timeout",
         s if s.is_server_error() => "internal",
         _ => "bad_request",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use axum::Router;
+    use axum::body::Body;
+    use axum::routing::get;
+    use tower::ServiceExt;
+
+    use super::*;
+    use crate::error::ApiError;
+
+    /// The code and message of `method /` on a route that meets a full disk either way.
+    async fn answer(method: Method) -> (StatusCode, serde_json::Value) {
+        let fault = || async { ApiError::StorageUnavailable("the disk is full".into()) };
+        let app = Router::new()
+            .route("/", get(fault).post(fault))
+            .layer(axum::middleware::from_fn(storage_reads));
+        let request = Request::builder()
+            .method(method)
+            .uri("/")
+            .body(Body::empty())
+            .unwrap();
+        let response = app.oneshot(request).await.unwrap();
+        let status = response.status();
+        let bytes = to_bytes(response.into_body(), MAX_MESSAGE).await.unwrap();
+        (status, serde_json::from_slice(&bytes).unwrap())
+    }
+
+    #[tokio::test]
+    async fn a_read_that_meets_a_storage_fault_says_it_cannot_read() {
+        let (status, body) = answer(Method::GET).await;
+        assert_eq!(status, StatusCode::SERVICE_UNAVAILABLE);
+        assert_eq!(body["error"]["code"], "storage_unavailable");
+        let message = body["error"]["message"].as_str().unwrap();
+        assert!(
+            message.contains("cannot be read: the disk is full"),
+            "{message}"
+        );
+        assert!(
+            !message.contains("write") && !message.contains("changed"),
+            "{message}"
+        );
+        let (status, body) = answer(Method::POST).await;
+        assert_eq!(status, StatusCode::SERVICE_UNAVAILABLE);
+        let message = body["error"]["message"].as_str().unwrap();
+        assert!(message.contains("cannot write") && message.contains("nothing was changed"));
     }
 }

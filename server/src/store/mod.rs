@@ -9,6 +9,7 @@
 //! Nothing here is on the per-observation path: robot actors keep their state
 //! in memory and the history writer batches rows (see `fleet::history`).
 
+mod config;
 mod keys;
 mod leases;
 mod location;
@@ -28,6 +29,7 @@ use anyhow::Context;
 use sqlx::any::AnyPoolOptions;
 use sqlx::{AnyPool, Executor, Row};
 
+pub use config::StorageConfig;
 pub use keys::{ApiKeyRecord, Role};
 pub use leases::{Acquired, LeaseRecord, ServerRecord};
 pub use location::{Engine, Location};
@@ -51,6 +53,8 @@ pub struct Store {
     engine: Engine,
     /// The writes that only the lease holder may make (see [`Store::fence_owner`]).
     fence: Option<std::sync::Arc<str>>,
+    /// Longest a call waits for a connection, and the readiness probe's deadline.
+    timeout: Duration,
 }
 
 /// Read connections.
@@ -62,7 +66,7 @@ const BACKSTOP_CHECKPOINT_PAGES: u32 = 16_384;
 /// Time between the background checkpoints.
 const CHECKPOINT_PERIOD: Duration = Duration::from_secs(1);
 
-/// How long a connection attempt to PostgreSQL may take.
+/// How long the first connection, which applies the migrations at start, may take to open.
 const CONNECT_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// Failures of write operations that callers turn into 404/409 answers.
@@ -84,13 +88,22 @@ pub enum StoreError {
 
 impl Store {
     /// Opens the database at `location` — a SQLite file path (created if missing, readable by its
-    /// owner only), a `sqlite://` URL or a `postgres://` URL — and applies the migrations.
+    /// owner only), a `sqlite://` URL or a `postgres://` URL — and applies the migrations, with
+    /// the default `[storage]` settings.
     pub async fn open(location: &Path) -> anyhow::Result<Self> {
-        Self::connect(&Location::parse(location)?).await
+        Self::connect(&Location::parse(location)?, &StorageConfig::default()).await
     }
 
-    /// Opens the database at `location` and applies the migrations.
-    pub async fn connect(location: &Location) -> anyhow::Result<Self> {
+    /// [`Store::open`] with `storage`'s settings.
+    pub async fn open_with(location: &Path, storage: &StorageConfig) -> anyhow::Result<Self> {
+        Self::connect(&Location::parse(location)?, storage).await
+    }
+
+    /// Opens the database at `location` and applies the migrations. The migrations run on a
+    /// connection of their own that may take [`CONNECT_TIMEOUT`] to open (a database that is
+    /// still starting); the pools that serve requests wait at most `storage.timeout_ms` for a
+    /// connection and open theirs when first needed.
+    pub async fn connect(location: &Location, storage: &StorageConfig) -> anyhow::Result<Self> {
         sqlx::any::install_default_drivers();
         let (url, engine) = match location {
             Location::Sqlite(path) => {
@@ -100,24 +113,32 @@ impl Store {
             Location::Postgres(url) => (url.clone(), Engine::Postgres),
         };
         let shown = location.to_string();
-        let writer = pool_options(engine, 1)
+        let migrator = pool_options(engine, 1, CONNECT_TIMEOUT)
             .connect(&url)
             .await
             .with_context(|| format!("opening database {shown}"))?;
         let migrated = match engine {
-            Engine::Sqlite => sqlx::migrate!("../migrations/sqlite").run(&writer).await,
-            Engine::Postgres => sqlx::migrate!("../migrations/postgres").run(&writer).await,
+            Engine::Sqlite => sqlx::migrate!("../migrations/sqlite").run(&migrator).await,
+            Engine::Postgres => {
+                sqlx::migrate!("../migrations/postgres")
+                    .run(&migrator)
+                    .await
+            }
         };
+        migrator.close().await;
         migrated.context("applying database migrations")?;
-        let pool = pool_options(engine, READERS)
-            .connect(&url)
-            .await
-            .with_context(|| format!("opening database {shown}"))?;
+        let timeout = storage.timeout();
+        let open = |connections| {
+            pool_options(engine, connections, timeout)
+                .connect_lazy(&url)
+                .with_context(|| format!("opening database {shown}"))
+        };
         Ok(Self {
-            pool,
-            writer,
+            writer: open(1)?,
+            pool: open(READERS)?,
             engine,
             fence: None,
+            timeout,
         })
     }
 
@@ -197,21 +218,24 @@ impl Store {
     }
 }
 
-/// A pool of at most `connections` connections to `engine`; SQLite's get WAL mode, NORMAL
-/// synchronous, foreign keys, a 5 s busy timeout and the backstop checkpoint size at connect.
-fn pool_options(engine: Engine, connections: u32) -> AnyPoolOptions {
+/// A pool of at most `connections` connections to `engine` that waits at most `acquire` for one
+/// (reconnection attempts included); SQLite's get WAL mode, NORMAL synchronous, foreign keys, a
+/// busy timeout of `acquire` too (another process holding the write lock delays a write that
+/// long, no longer) and the backstop checkpoint size at connect.
+fn pool_options(engine: Engine, connections: u32, acquire: Duration) -> AnyPoolOptions {
     let options = AnyPoolOptions::new()
         .max_connections(connections)
-        .acquire_timeout(CONNECT_TIMEOUT);
+        .acquire_timeout(acquire);
+    let busy_ms = acquire.as_millis();
     match engine {
         Engine::Postgres => options,
-        Engine::Sqlite => options.after_connect(|conn, _| {
+        Engine::Sqlite => options.after_connect(move |conn, _| {
             Box::pin(async move {
                 // Checkpoints run beside the writer (`spawn_checkpointer`); a commit runs one
                 // itself only when the WAL outgrows this many pages (4 KiB each).
                 let pragmas = format!(
                     "PRAGMA journal_mode = WAL; PRAGMA synchronous = NORMAL; \
-                     PRAGMA foreign_keys = ON; PRAGMA busy_timeout = 5000; \
+                     PRAGMA foreign_keys = ON; PRAGMA busy_timeout = {busy_ms}; \
                      PRAGMA wal_autocheckpoint = {BACKSTOP_CHECKPOINT_PAGES};"
                 );
                 conn.execute(sqlx::AssertSqlSafe(pragmas)).await.map(drop)
@@ -236,14 +260,17 @@ fn create_private(path: &Path) -> anyhow::Result<()> {
 }
 
 /// Why the database cannot write, when `e` is a storage fault rather than a bug: SQLite's
-/// `SQLITE_FULL`, `SQLITE_READONLY`, `SQLITE_IOERR`, `SQLITE_CANTOPEN` (and their extended codes,
+/// `SQLITE_FULL`, `SQLITE_READONLY`, `SQLITE_IOERR`, `SQLITE_CANTOPEN`, `SQLITE_BUSY` and
+/// `SQLITE_LOCKED` past the busy timeout (and their extended codes,
 /// whose low byte is the primary code), PostgreSQL's insufficient-resources (`53…`), read-only
 /// (`25006`), system-error (`58…`) and connection (`08…`) classes, an I/O error of the driver or a
 /// pool that cannot reach the database.
 pub fn storage_fault(e: &sqlx::Error) -> Option<&'static str> {
     match e {
         sqlx::Error::Io(_) => Some("an I/O error"),
-        sqlx::Error::PoolTimedOut => Some("the database cannot be reached"),
+        sqlx::Error::PoolTimedOut => {
+            Some("the database did not answer in time (unreachable or locked)")
+        }
         sqlx::Error::Database(d) if d.try_downcast_ref::<sqlx::sqlite::SqliteError>().is_none() => {
             postgres_fault(d.code()?.as_ref())
         }
@@ -251,6 +278,7 @@ pub fn storage_fault(e: &sqlx::Error) -> Option<&'static str> {
             let code: i64 = d.code()?.parse().ok()?;
             match code & 0xff {
                 13 => Some("the disk is full"),
+                5 | 6 => Some("another process holds the database's lock"),
                 8 => Some("the database is read-only"),
                 10 => Some("a disk I/O error"),
                 14 => Some("the database file cannot be opened"),
@@ -263,16 +291,25 @@ pub fn storage_fault(e: &sqlx::Error) -> Option<&'static str> {
 
 impl Store {
     /// Writes one row of the `readiness` table: the probe `/readyz` makes, so that it answers 503
-    /// while the database cannot write and 200 again as soon as it can.
+    /// while the database cannot write and 200 again as soon as it can. It gives up after
+    /// `storage.timeout_ms` (connection and query together) with [`sqlx::Error::PoolTimedOut`],
+    /// so a database that hangs without refusing is reported as fast as one that is gone.
     pub async fn probe_write(&self) -> Result<(), sqlx::Error> {
-        sqlx::query(
+        let probe = sqlx::query(
             "INSERT INTO readiness (id, checked_ns) VALUES (1, $1) \
              ON CONFLICT (id) DO UPDATE SET checked_ns = excluded.checked_ns",
         )
         .bind(now_ns())
-        .execute(&self.writer)
-        .await
-        .map(|_| ())
+        .execute(&self.writer);
+        match tokio::time::timeout(self.timeout, probe).await {
+            Ok(done) => done.map(drop),
+            Err(_) => Err(sqlx::Error::PoolTimedOut),
+        }
+    }
+
+    /// How long a call waits for a connection (`storage.timeout_ms`).
+    pub fn timeout(&self) -> Duration {
+        self.timeout
     }
 }
 

@@ -40,7 +40,57 @@ pub(super) struct Forwarder {
     /// When the last pose event of each robot went out.
     pub(super) last_pose: HashMap<Arc<str>, Instant>,
     pub(super) tx: mpsc::Sender<Out>,
+    /// The API key the stream belongs to; the stream ends when it is deleted.
+    pub(super) grant: Grant,
 }
+
+/// The API key a stream was opened with, and the cache that says whether it still exists.
+pub(super) struct Grant {
+    keys: Arc<crate::keys::KeyCache>,
+    /// Changes whenever a key is removed.
+    removals: tokio::sync::watch::Receiver<u64>,
+    /// The hash of the key.
+    key_hash: Arc<str>,
+}
+
+impl Grant {
+    /// The grant of the key whose hash is `key_hash` in `keys`.
+    pub(super) fn new(keys: Arc<crate::keys::KeyCache>, key_hash: Arc<str>) -> Self {
+        let mut removals = keys.removals();
+        // The first wait looks at once: the key may have gone since it was checked.
+        removals.mark_changed();
+        Self {
+            keys,
+            removals,
+            key_hash,
+        }
+    }
+
+    /// Resolves once the key is gone. The cache is looked at only when a key was removed, not
+    /// for every event.
+    async fn revoked(&mut self) {
+        loop {
+            if self.removals.changed().await.is_err() {
+                // The cache is gone with the server; the stream ends through `closed`.
+                return std::future::pending().await;
+            }
+            if !self.keys.holds(&self.key_hash) {
+                return;
+            }
+        }
+    }
+}
+
+/// Why a live stream ends before its subscriber goes: the `dropped` event's reason and message.
+type Ending = (&'static str, &'static str);
+
+/// The server is stopping.
+const STOPPING: Ending = ("server_stopping", "the server is stopping");
+/// The key that opened the stream was deleted.
+const KEY_DELETED: Ending = (
+    "key_deleted",
+    "the API key that opened this stream was deleted",
+);
 
 impl Forwarder {
     /// Forwards the subscription's replay, then its live events, until the subscriber goes,
@@ -65,13 +115,19 @@ impl Forwarder {
         }
         loop {
             let e = tokio::select! {
-                e = live.recv() => Some(e),
-                _ = closed.wait_for(|c| *c) => None,
+                e = live.recv() => Ok(e),
+                _ = closed.wait_for(|c| *c) => Err(STOPPING),
+                () = self.grant.revoked() => Err(KEY_DELETED),
             };
-            let Some(e) = e else {
-                self.last_word("server_stopping", "the server is stopping")
-                    .await;
-                return;
+            let e = match e {
+                Ok(e) => e,
+                Err((reason, message)) => {
+                    if reason == KEY_DELETED.0 {
+                        tracing::info!("live stream ended: its API key was deleted");
+                    }
+                    self.last_word(reason, message).await;
+                    return;
+                }
             };
             match e {
                 Ok(e) => {
@@ -184,12 +240,32 @@ mod tests {
     use crate::fleet::{Connection, EventHub};
 
     fn forwarder(filter: Filter, tx: mpsc::Sender<Out>) -> Forwarder {
+        forwarder_of(filter, tx, &test_keys())
+    }
+
+    /// A cache holding the one key `ak_test` (id `test`).
+    fn test_keys() -> Arc<crate::keys::KeyCache> {
+        let record = crate::store::ApiKeyRecord {
+            id: "test".into(),
+            role: crate::store::Role::Viewer,
+            key_hash: crate::secret::hash("ak_test"),
+            created_ns: 0,
+        };
+        Arc::new(crate::keys::KeyCache::new(&[record]))
+    }
+
+    fn forwarder_of(
+        filter: Filter,
+        tx: mpsc::Sender<Out>,
+        keys: &Arc<crate::keys::KeyCache>,
+    ) -> Forwarder {
         Forwarder {
             filter,
             policy: StatusPolicy::default(),
             clock: Arc::new(ManualClock::new(0)),
             last_pose: HashMap::new(),
             tx,
+            grant: Grant::new(keys.clone(), crate::secret::hash("ak_test").into()),
         }
     }
 
@@ -270,5 +346,31 @@ mod tests {
         assert_eq!(ids, [Some(4), Some(5)]);
         hub.close();
         task.await.unwrap();
+    }
+
+    #[tokio::test]
+    async fn deleting_the_key_ends_its_stream_with_a_reason() {
+        let hub = EventHub::new(16);
+        let keys = test_keys();
+        let (tx, mut rx) = mpsc::channel(16);
+        let forward = forwarder_of(all(), tx, &keys);
+        let task = tokio::spawn(forward.run(hub.subscribe(None), hub.closed()));
+        publish(&hub, "rb", 1);
+        assert_eq!(rx.recv().await.unwrap().name, "connection");
+        keys.remove_id("test");
+        let o = rx.recv().await.unwrap();
+        assert_eq!(
+            (o.name, json(&o)["reason"].clone()),
+            ("dropped", serde_json::json!("key_deleted"))
+        );
+        assert!(rx.recv().await.is_none(), "the stream ends");
+        task.await.unwrap();
+
+        // A stream whose key went between its check and its start ends at once.
+        let (tx, mut rx) = mpsc::channel(16);
+        let late = forwarder_of(all(), tx, &keys);
+        tokio::spawn(late.run(hub.subscribe(None), hub.closed()));
+        let o = rx.recv().await.unwrap();
+        assert_eq!(json(&o)["reason"], "key_deleted");
     }
 }
