@@ -94,6 +94,10 @@ enum Bench {
         /// set its own (default: the server's default).
         #[arg(long)]
         self_calibration: Option<bool>,
+        /// The servers' `filter.fix_bias_considered` (`true` or `false`) for every run (default:
+        /// the server's default).
+        #[arg(long)]
+        bias_considered: Option<bool>,
     },
     /// The survey adjustment's linear solve beside a general sparse and a dense Cholesky.
     SurveySolver {
@@ -347,6 +351,7 @@ async fn bench(b: Bench) -> anyhow::Result<()> {
             json,
             plots,
             self_calibration,
+            bias_considered,
         } => {
             let opts = asterism::bench::accuracy::AccuracyOptions {
                 suite,
@@ -357,6 +362,7 @@ async fn bench(b: Bench) -> anyhow::Result<()> {
                 plots,
                 progress: true,
                 self_calibration,
+                bias_considered,
             };
             asterism::bench::accuracy::run(&opts).await.map(drop)
         }

@@ -7,6 +7,9 @@
 //!   heading innovation wrapped and the covariance updated in Joseph form.
 //! * Single-LED fixes: `h(X) = R(θ)ᵀ (L − p)`, the LED's horizontal position in the base frame.
 //!
+//! * The fixes' shared error (calibration residual, survey) is a considered bias (Schmidt–Kalman,
+//!   [`bias`]): fix after fix of one place does not make the filter surer than that error allows.
+//!
 //! Every fix is gated on its squared Mahalanobis distance `d² = νᵀ S⁻¹ ν` against a chi-square
 //! threshold, so a misidentified landmark cannot drag the estimate away. Inputs with NaN/∞ are refused
 //! and leave the filter untouched; after every step P is symmetrized, its eigenvalues are kept
@@ -20,99 +23,13 @@ use super::linalg::{
 use super::{Cov, FilterError, MotionInput, State, StateIndex};
 use asterism_model::wrap_angle;
 
+mod bias;
+mod params;
 #[cfg(test)]
 mod tests;
 
-/// Tuning of an [`Ekf`]. The defaults suit a wheeled indoor robot with wheel odometry and
-/// centimetre-level landmark fixes.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EkfParams {
-    /// Gate for pose fixes: largest accepted squared Mahalanobis distance (chi-square, 3 dof).
-    /// Default 16.266 (p = 0.999).
-    pub gate_pose_chi2: f64,
-    /// Gate for single-LED fixes: largest accepted squared Mahalanobis distance (chi-square, 2 dof).
-    /// Default 13.816 (p = 0.999).
-    pub gate_point_chi2: f64,
-    /// Minimum variance of s per metre travelled, m²/m: `σ_s² ≥ k |s|`. Default 1e-4
-    /// (σ = 1 cm after 1 m). Odometry covariances are often optimistic.
-    pub min_var_s_per_m: f64,
-    /// Minimum sideways variance per metre travelled, m²/m. Default 1e-4.
-    pub min_var_lateral_per_m: f64,
-    /// Minimum variance of ω per radian turned, rad²/rad: `σ_ω² ≥ k_r |ω| + k_m |s|`.
-    /// Default 1e-3 (σ ≈ 1.8° after one radian).
-    pub min_var_omega_per_rad: f64,
-    /// Minimum variance of ω per metre travelled, rad²/m (heading drift while driving straight).
-    /// Default 1e-4 (σ ≈ 0.6° after 1 m).
-    pub min_var_omega_per_m: f64,
-    /// Floor of the x and y variances of P and of a fix's R, m². Default 1e-8 (σ = 0.1 mm).
-    pub min_var_xy_m2: f64,
-    /// Floor of the θ variance of P and of a fix's R, rad². Default 1e-8.
-    pub min_var_theta_rad2: f64,
-    /// Cap of the x and y variances of P, m². Default 1e4 (σ = 100 m).
-    pub max_var_xy_m2: f64,
-    /// Cap of the θ variance of P, rad². Default π² (a heading that is not known at all).
-    pub max_var_theta_rad2: f64,
-}
-
-impl Default for EkfParams {
-    fn default() -> Self {
-        Self {
-            gate_pose_chi2: 16.266,
-            gate_point_chi2: 13.816,
-            min_var_s_per_m: 1e-4,
-            min_var_lateral_per_m: 1e-4,
-            min_var_omega_per_rad: 1e-3,
-            min_var_omega_per_m: 1e-4,
-            min_var_xy_m2: 1e-8,
-            min_var_theta_rad2: 1e-8,
-            max_var_xy_m2: 1e4,
-            max_var_theta_rad2: std::f64::consts::PI * std::f64::consts::PI,
-        }
-    }
-}
-
-impl EkfParams {
-    /// Checks every field: gates > 0, minimum noises ≥ 0, floors > 0, caps ≥ floors, all finite.
-    /// The error names the first field out of range.
-    pub fn validate(&self) -> Result<(), FilterError> {
-        let positive = [
-            (self.gate_pose_chi2, "gate_pose_chi2"),
-            (self.gate_point_chi2, "gate_point_chi2"),
-            (self.min_var_xy_m2, "min_var_xy_m2"),
-            (self.min_var_theta_rad2, "min_var_theta_rad2"),
-        ];
-        let non_negative = [
-            (self.min_var_s_per_m, "min_var_s_per_m"),
-            (self.min_var_lateral_per_m, "min_var_lateral_per_m"),
-            (self.min_var_omega_per_rad, "min_var_omega_per_rad"),
-            (self.min_var_omega_per_m, "min_var_omega_per_m"),
-        ];
-        let caps = [
-            (self.max_var_xy_m2, self.min_var_xy_m2, "max_var_xy_m2"),
-            (
-                self.max_var_theta_rad2,
-                self.min_var_theta_rad2,
-                "max_var_theta_rad2",
-            ),
-        ];
-        for (v, name) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(FilterError::InvalidParam(name));
-            }
-        }
-        for (v, name) in non_negative {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(FilterError::InvalidParam(name));
-            }
-        }
-        for (cap, floor, name) in caps {
-            if !(cap.is_finite() && cap >= floor) {
-                return Err(FilterError::InvalidParam(name));
-            }
-        }
-        Ok(())
-    }
-}
+use bias::Bias;
+pub use params::EkfParams;
 
 /// What became of a fix given to [`Ekf::update_pose`] or [`Ekf::update_point`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -148,6 +65,8 @@ impl UpdateOutcome {
 struct Linearized<const M: usize> {
     nu: SVector<f64, M>,
     h: SMatrix<f64, M, 3>,
+    /// ∂h/∂b: how the fixes' common error (x, y in the map frame) enters the measurement.
+    hb: SMatrix<f64, M, 2>,
     r: SMatrix<f64, M, M>,
 }
 
@@ -157,6 +76,8 @@ pub struct Ekf {
     x: State,
     p: Cov,
     params: EkfParams,
+    /// The fixes' common error, considered.
+    bias: Bias,
 }
 
 impl Ekf {
@@ -169,6 +90,7 @@ impl Ekf {
             x: State::zeros(),
             p: Cov::identity(),
             params,
+            bias: Bias::default(),
         };
         ekf.reset(x0, p0)?;
         Ok(ekf)
@@ -201,6 +123,7 @@ impl Ekf {
         self.x = x;
         self.x[StateIndex::Theta.idx()] = wrap_angle(x[StateIndex::Theta.idx()]);
         self.p = self.condition(&p);
+        self.bias.forget();
         Ok(())
     }
 
@@ -250,6 +173,7 @@ impl Ekf {
         }
         self.x = x_pred;
         self.p = self.condition(&p_pred);
+        self.bias.predict(&a, u, &self.params);
         Ok(())
     }
 
@@ -260,6 +184,38 @@ impl Ekf {
             Ok(lin) => self.fuse(&lin, self.params.gate_pose_chi2),
             Err(e) => UpdateOutcome::Rejected(e),
         }
+    }
+
+    /// Fuses a pose fix as [`Ekf::update_pose`] whose position also carries an error common to the
+    /// fixes of the last metre or so (the camera's calibration residual, the LEDs' survey: the
+    /// same while the robot sees the same landmarks from about the same place), of covariance
+    /// `bias_cov` (m², map frame x, y); `r` is the rest, independent from fix to fix. The common
+    /// error is a considered state (Schmidt–Kalman): it is not estimated, but its covariance and
+    /// its cross-covariance with the state are carried, so fix after fix of a standing robot
+    /// leaves the filter as unsure of its position as the common error makes it, not surer.
+    pub fn update_pose_biased(
+        &mut self,
+        z: &Vector3<f64>,
+        r: &Matrix3<f64>,
+        bias_cov: &Matrix2<f64>,
+    ) -> UpdateOutcome {
+        if !all_finite(bias_cov) {
+            return UpdateOutcome::Rejected(FilterError::NonFinite("fix bias covariance"));
+        }
+        self.bias.set_covariance(bias_cov);
+        match self.pose_innovation(z, r) {
+            Ok(mut lin) => {
+                lin.hb = SMatrix::<f64, 3, 2>::identity();
+                self.fuse(&lin, self.params.gate_pose_chi2)
+            }
+            Err(e) => UpdateOutcome::Rejected(e),
+        }
+    }
+
+    /// The fixes from now on carry another shared error (the robot sees other landmarks than its
+    /// last fixes did): the state's correlation with the old one no longer matters.
+    pub fn new_bias(&mut self) {
+        self.bias.forget();
     }
 
     /// Squared Mahalanobis distance `νᵀ S⁻¹ ν` of a pose fix against the current estimate, without
@@ -339,6 +295,7 @@ impl Ekf {
         Ok(Linearized {
             nu,
             h: Matrix3::identity(),
+            hb: SMatrix::zeros(),
             r,
         })
     }
@@ -376,55 +333,73 @@ impl Ekf {
         let floor = self.params.min_var_xy_m2;
         let r = clamp_eigenvalues2(r, floor);
         let r = floor_and_cap_diagonal(&r, &[floor; 2], &[f64::INFINITY; 2]);
-        Ok(Linearized { nu, h: jac, r })
+        // The LED's apparent position moves with the fixes' common error as with the robot's.
+        let hb = jac.fixed_view::<2, 2>(0, 0).into_owned();
+        Ok(Linearized { nu, h: jac, hb, r })
     }
 
-    /// d² = νᵀ S⁻¹ ν with S = H P̄ Hᵀ + R; `None` when S is not invertible.
+    /// d² = νᵀ S⁻¹ ν for the gate, with S = H P̄ Hᵀ + Hb B Hbᵀ + R: the bias's covariance but
+    /// not the state's correlation with it, which would claim the next fix repeats the last
+    /// ones' error; when the robot sees its landmarks anew that claim no longer holds, and a gate
+    /// that trusted it would refuse good fixes. `None` when S is not invertible.
     fn mahalanobis2<const M: usize>(&self, lin: &Linearized<M>) -> Option<f64> {
-        let s_inv = self.innovation_cov_inverse(&lin.h, &lin.r)?;
+        let (h, hb) = (&lin.h, &lin.hb);
+        let s =
+            symmetrize(&(h * self.p * h.transpose() + lin.r + hb * self.bias.b * hb.transpose()));
+        let s_inv = symmetrize(&s.cholesky()?.inverse());
         let d2 = lin.nu.dot(&(s_inv * lin.nu));
         d2.is_finite().then_some(d2)
     }
 
-    /// S⁻¹ = (H P̄ Hᵀ + R)⁻¹ through a Cholesky factorization; `None` when S is not positive definite.
+    /// S⁻¹ = (H P̄ Hᵀ + R + the considered bias's terms, [`Bias::innovation`])⁻¹ through a
+    /// Cholesky factorization; `None` when S is not positive definite.
     fn innovation_cov_inverse<const M: usize>(
         &self,
-        h: &SMatrix<f64, M, 3>,
-        r: &SMatrix<f64, M, M>,
+        lin: &Linearized<M>,
     ) -> Option<SMatrix<f64, M, M>> {
-        // S = H P̄ Hᵀ + R
-        let s = symmetrize(&(h * self.p * h.transpose() + r));
+        let s = self.innovation_cov(lin);
         // S⁻¹
         let s_inv = symmetrize(&s.cholesky()?.inverse());
         all_finite(&s_inv).then_some(s_inv)
     }
 
+    /// S = H P̄ Hᵀ + R + H C Hbᵀ + Hb Cᵀ Hᵀ + Hb B Hbᵀ, symmetrized.
+    fn innovation_cov<const M: usize>(&self, lin: &Linearized<M>) -> SMatrix<f64, M, M> {
+        let (h, r) = (&lin.h, &lin.r);
+        symmetrize(&(h * self.p * h.transpose() + r + self.bias.innovation(h, &lin.hb)))
+    }
+
     /// Gated EKF update (eqs. 20–22) with innovation ν, Jacobian H and measurement covariance R.
     fn fuse<const M: usize>(&mut self, lin: &Linearized<M>, gate_chi2: f64) -> UpdateOutcome {
-        let Linearized { nu, h, r } = *lin;
-        let Some(s_inv) = self.innovation_cov_inverse(&h, &r) else {
+        let Linearized { nu, h, hb, r } = *lin;
+        let Some(s_inv) = self.innovation_cov_inverse(lin) else {
             return UpdateOutcome::Rejected(FilterError::SingularInnovation);
         };
-        // d² = νᵀ S⁻¹ ν
-        let d2 = nu.dot(&(s_inv * nu));
-        if !d2.is_finite() {
+        let Some(d2) = self.mahalanobis2(lin) else {
             return UpdateOutcome::Rejected(FilterError::SingularInnovation);
-        }
+        };
         if d2 > gate_chi2 {
             return UpdateOutcome::Gated { mahalanobis2: d2 };
         }
-        // K = P̄ Hᵀ S⁻¹   (eq. 20)
-        let k = self.p * h.transpose() * s_inv;
+        // K = (P̄ Hᵀ + C Hbᵀ) S⁻¹   (eq. 20, with the considered bias)
+        let k = (self.p * h.transpose() + self.bias.c * hb.transpose()) * s_inv;
         // X = X̄ + K ν   (eq. 21)
         let mut x = self.x + k * nu;
         x[StateIndex::Theta.idx()] = wrap_angle(x[StateIndex::Theta.idx()]);
-        // I − K H
-        let i_kh = Cov::identity() - k * h;
-        // P = (I − K H) P̄ (I − K H)ᵀ + K R Kᵀ   (eq. 22, Joseph form)
-        let p = i_kh * self.p * i_kh.transpose() + k * r * k.transpose();
+        let p = if self.bias.is_zero() {
+            // I − K H
+            let i_kh = Cov::identity() - k * h;
+            // P = (I − K H) P̄ (I − K H)ᵀ + K R Kᵀ   (eq. 22, Joseph form)
+            i_kh * self.p * i_kh.transpose() + k * r * k.transpose()
+        } else {
+            // P = P̄ − K S Kᵀ (the Schmidt update; the Joseph form has no room for the bias)
+            let s = self.innovation_cov(lin);
+            symmetrize(&(self.p - k * s * k.transpose()))
+        };
         if !all_finite(&x) || !all_finite(&p) {
             return UpdateOutcome::Rejected(FilterError::NonFinite("updated state"));
         }
+        self.bias.update(&k, &h, &hb);
         self.x = x;
         self.p = self.condition(&p);
         UpdateOutcome::Accepted { mahalanobis2: d2 }

@@ -16,10 +16,14 @@
 //! out believed such fixes up to sixteen times too much ([`off_axis_shape`]).
 //!
 //! A single fix's covariance gets both ([`FixErrors::single`]). The filter fuses fix after fix, and
-//! the common part does not average out over the frames that share it, so the covariance the EKF
-//! is given multiplies that part by the number of consecutive fixes it is shared by
+//! the common part does not average out over the frames that share it. By default the covariance
+//! the EKF is given multiplies that part by the number of consecutive fixes it is shared by
 //! ([`FixErrors::for_filter`]): after that many fixes the filter is exactly as sure of it as one
-//! frame makes it, instead of that many times surer.
+//! frame makes it, instead of that many times surer. With `[filter] fix_bias_considered` the
+//! filter is given the two apart instead ([`FixErrors::split`]): the independent part as the fix's
+//! covariance, the shared one as the covariance of a bias every fix of the stretch carries, which
+//! the EKF considers (`Ekf::update_pose_biased`): a standing robot's thousandth fix leaves it as
+//! unsure of its position as the shared error makes it, however many fixes came before.
 //!
 //! The magnitudes are server-wide (`[filter]`), and per robot and per map where they are known
 //! better there: a robot declares its calibration residual and how it rocks in its hello
@@ -36,8 +40,10 @@ pub struct FixErrors {
     pub common_sigma_rad: f64,
     /// One-σ survey error of an LED's map position, per axis, m.
     pub survey_sigma_m: f64,
-    /// Consecutive fixes a common error is shared by (≥ 1).
+    /// Consecutive fixes a common error is shared by (≥ 1), when it is not considered.
     pub correlated_fixes: f64,
+    /// Whether the filter considers the shared error as a bias ([`FixErrors::for_ekf`]).
+    pub considered: bool,
     /// One-σ tilt from the robot rocking, rad (0 when none is declared).
     pub rocking_sigma_rad: f64,
     /// Consecutive fixes one rocking tilt is shared by (≥ 1).
@@ -103,6 +109,46 @@ impl FixErrors {
         self.with(cov, (height_m, leds, off_axis), factors)
     }
 
+    /// What the EKF is given for a fix: its independent covariance and the shared one it
+    /// considers as a bias ([`FixErrors::split`]) when [`FixErrors::considered`], else
+    /// [`FixErrors::for_filter`] and no shared part.
+    pub fn for_ekf(
+        &self,
+        cov: &Matrix3<f64>,
+        height_m: f64,
+        leds: usize,
+        off_axis: &Matrix2<f64>,
+    ) -> (Matrix3<f64>, Matrix2<f64>) {
+        if self.considered {
+            self.split(cov, height_m, leds, off_axis)
+        } else {
+            let fused = self.for_filter(cov, height_m, leds, off_axis);
+            (fused, Matrix2::zeros())
+        }
+    }
+
+    /// The fix's covariance for the filter split in two: the part independent from fix to fix
+    /// (the solver's, and the rocking counted [`FixErrors::rocking_fixes`] times: the filter
+    /// would otherwise be that many times surer of the tilt the frames of one rocking share) and the position error it shares with the fixes around it (the
+    /// calibration residual and the survey, m², map frame), which the filter considers as a bias
+    /// ([`crate::filter::Ekf::update_pose_biased`]) instead of counting it again.
+    pub fn split(
+        &self,
+        cov: &Matrix3<f64>,
+        height_m: f64,
+        leds: usize,
+        off_axis: &Matrix2<f64>,
+    ) -> (Matrix3<f64>, Matrix2<f64>) {
+        let d = height_m.max(0.0);
+        let mut white = *cov;
+        let rocking = (d * self.rocking_sigma_rad).powi(2) * self.rocking_fixes.max(1.0);
+        let mut xy = white.fixed_view_mut::<2, 2>(0, 0);
+        xy += off_axis * rocking;
+        let survey = self.survey_sigma_m.powi(2) / leds.max(1) as f64;
+        let shared = off_axis * (d * self.common_sigma_rad).powi(2) + Matrix2::identity() * survey;
+        (white, shared)
+    }
+
     fn with(
         &self,
         cov: &Matrix3<f64>,
@@ -157,6 +203,7 @@ mod tests {
             common_sigma_rad: 0.002,
             survey_sigma_m: 0.004,
             correlated_fixes: 10.0,
+            considered: false,
             rocking_sigma_rad: 0.0,
             rocking_fixes: 1.0,
         };
@@ -170,8 +217,14 @@ mod tests {
             3e-6,
             "the heading is left as the solver has it"
         );
-        let fused = e.for_filter(&cov, 2.5, 4, &Matrix2::identity());
+        // By default the common part counted 10 times, nothing considered.
+        let (fused, none) = e.for_ekf(&cov, 2.5, 4, &Matrix2::identity());
         assert!((fused[(0, 0)] - (1e-6 + 2.5e-4 + 4e-6)).abs() < 1e-15);
+        assert_eq!(none, Matrix2::zeros());
+        // Considered: the solver's alone, and the rest shared.
+        let (white, shared) = e.split(&cov, 2.5, 4, &Matrix2::identity());
+        assert_eq!(white, cov);
+        assert!((shared[(0, 0)] - (2.5e-5 + 4e-6)).abs() < 1e-15 && shared[(0, 1)] == 0.0);
     }
 
     #[test]
@@ -180,6 +233,7 @@ mod tests {
             common_sigma_rad: 0.003,
             survey_sigma_m: 0.003,
             correlated_fixes: 10.0,
+            considered: true,
             rocking_sigma_rad: 0.0,
             rocking_fixes: 1.0,
         };
@@ -198,13 +252,14 @@ mod tests {
         let one = robot.single(&zero, 2.0, 3, &Matrix2::identity());
         let expected = 4e-6 + 1.6e-3 + 3e-6;
         assert!((one[(0, 0)] - expected).abs() < 1e-15, "{}", one[(0, 0)]);
-        // Fused: the calibration part ×10, the rocking part ×15.
-        let fused = robot.for_filter(&zero, 2.0, 3, &Matrix2::identity());
-        let expected = 4e-5 + 2.4e-2 + 3e-6;
+        // For the filter (considered): the rocking ×15 independent, the calibration and survey
+        // shared.
+        let (white, shared) = robot.for_ekf(&zero, 2.0, 3, &Matrix2::identity());
+        assert!((white[(1, 1)] - 2.4e-2).abs() < 1e-12, "{}", white[(1, 1)]);
         assert!(
-            (fused[(1, 1)] - expected).abs() < 1e-12,
+            (shared[(1, 1)] - (4e-6 + 3e-6)).abs() < 1e-15,
             "{}",
-            fused[(1, 1)]
+            shared[(1, 1)]
         );
         // A map's own survey σ replaces the site's; none keeps it.
         let mapped = robot
@@ -238,6 +293,7 @@ mod tests {
             common_sigma_rad: 0.001,
             survey_sigma_m: 0.0,
             correlated_fixes: 1.0,
+            considered: false,
             rocking_sigma_rad: 0.0,
             rocking_fixes: 1.0,
         };

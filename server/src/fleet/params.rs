@@ -43,8 +43,19 @@ pub struct FilterConfig {
     /// One-σ survey error of an LED's map position, per axis, m.
     pub fix_survey_sigma_m: f64,
     /// Consecutive fixes a common error is shared by: its share of a fix's covariance is counted
-    /// this many times when the filter fuses the fix (≥ 1).
+    /// this many times when the filter fuses the fix (≥ 1). Not used with `fix_bias_considered`.
     pub fix_correlated_fixes: f64,
+    /// Carry the fixes' shared error (calibration residual, survey) in each robot's filter as a
+    /// considered bias (Schmidt–Kalman, `filter::Ekf::update_pose_biased`) instead of counting it
+    /// `fix_correlated_fixes` times. Off by default: its covariance is honest (the EKF's NEES
+    /// falls ×2–13 on every suite), but on a moving robot it trusts a stretch's fixes to share
+    /// one error and follows new fixes more slowly, so some drives lose accuracy.
+    pub fix_bias_considered: bool,
+    /// How far a robot drives before its fixes' shared error is another, m: the considered bias
+    /// decays by e⁻¹ over this distance.
+    pub fix_bias_correlation_m: f64,
+    /// The same for turning on the spot, rad.
+    pub fix_bias_correlation_rad: f64,
     /// Learn each robot's residual camera tilt from its own fixes and correct its bearings by it
     /// (`locate::tilt`). Off by default: the estimate tells a tilt from a pose error only through
     /// how the shift grows off-axis, which a focal-length or distortion error also changes, so on
@@ -72,6 +83,9 @@ impl Default for FilterConfig {
             fix_common_sigma_rad: 0.003,
             fix_survey_sigma_m: 0.003,
             fix_correlated_fixes: 10.0,
+            fix_bias_considered: false,
+            fix_bias_correlation_m: ekf.bias_correlation_m,
+            fix_bias_correlation_rad: ekf.bias_correlation_rad,
             self_calibration: false,
         }
     }
@@ -116,6 +130,22 @@ impl FilterConfig {
         {
             return Err("filter.fix_correlated_fixes must be in [1, 1000]".into());
         }
+        for (name, v, hi) in [
+            (
+                "fix_bias_correlation_m",
+                self.fix_bias_correlation_m,
+                1000.0,
+            ),
+            (
+                "fix_bias_correlation_rad",
+                self.fix_bias_correlation_rad,
+                100.0,
+            ),
+        ] {
+            if !(v.is_finite() && (0.01..=hi).contains(&v)) {
+                return Err(format!("filter.{name} must be in [0.01, {hi}] (got {v})"));
+            }
+        }
         if self.fix_common_sigma_rad > 0.1 || self.fix_survey_sigma_m > 1.0 {
             return Err(
                 "filter.fix_common_sigma_rad must be ≤ 0.1 rad and filter.fix_survey_sigma_m ≤ 1 m"
@@ -145,6 +175,8 @@ impl FilterConfig {
             min_var_s_per_m: self.min_process_var_per_m,
             min_var_lateral_per_m: self.min_process_var_per_m,
             min_var_omega_per_rad: self.min_process_var_per_rad,
+            bias_correlation_m: self.fix_bias_correlation_m,
+            bias_correlation_rad: self.fix_bias_correlation_rad,
             ..EkfParams::default()
         }
     }
@@ -182,6 +214,7 @@ impl FilterConfig {
             common_sigma_rad: self.fix_common_sigma_rad,
             survey_sigma_m: self.fix_survey_sigma_m,
             correlated_fixes: self.fix_correlated_fixes,
+            considered: self.fix_bias_considered,
             rocking_sigma_rad: 0.0,
             rocking_fixes: 1.0,
         }

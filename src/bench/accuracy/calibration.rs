@@ -115,6 +115,7 @@ pub fn suite(frames: Option<usize>) -> anyhow::Result<Vec<Experiment>> {
                 plot_trajectory: false,
                 served_map: None,
                 self_calibration: learn,
+                bias_considered: None,
             });
         }
     }

@@ -50,6 +50,8 @@ pub struct Experiment {
     pub served_map: Option<asterism_model::map::MapDocument>,
     /// The server's `filter.self_calibration` for this experiment; `None`: the server's default.
     pub self_calibration: Option<bool>,
+    /// The server's `filter.fix_bias_considered` for this experiment; `None`: the server's default.
+    pub bias_considered: Option<bool>,
 }
 
 /// The experiments of `suite`; `grid` is the number of static poses per
@@ -141,6 +143,7 @@ fn single(suite: &str, name: &str, scenario: Scenario, plot: bool) -> Experiment
         plot_trajectory: plot,
         served_map: None,
         self_calibration: None,
+        bias_considered: None,
     }
 }
 

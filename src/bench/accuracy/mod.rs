@@ -62,6 +62,9 @@ pub struct AccuracyOptions {
     /// The server's `filter.self_calibration` for every experiment that does not set its own;
     /// `None`: the server's default.
     pub self_calibration: Option<bool>,
+    /// The server's `filter.fix_bias_considered` for every experiment that does not set its own;
+    /// `None`: the server's default.
+    pub bias_considered: Option<bool>,
 }
 
 impl Default for AccuracyOptions {
@@ -75,6 +78,7 @@ impl Default for AccuracyOptions {
             plots: None,
             progress: true,
             self_calibration: None,
+            bias_considered: None,
         }
     }
 }
@@ -106,6 +110,7 @@ pub async fn run(opts: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
         .into_iter()
         .map(|mut e| {
             e.self_calibration = e.self_calibration.or(opts.self_calibration);
+            e.bias_considered = e.bias_considered.or(opts.bias_considered);
             e
         })
         .collect();

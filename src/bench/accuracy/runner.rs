@@ -71,9 +71,15 @@ pub fn frame_count(e: &Experiment) -> u64 {
 
 /// Runs `e` against a fresh server; `progress` advances one step per frame.
 pub async fn run(e: &Experiment, progress: &ProgressBar) -> anyhow::Result<Vec<RobotTrace>> {
-    let server = match e.self_calibration {
-        Some(on) => BenchServer::start_with(|c| c.filter.self_calibration = on).await?,
-        None => BenchServer::start().await?,
+    let server = match (e.self_calibration, e.bias_considered) {
+        (None, None) => BenchServer::start().await?,
+        (learn, bias) => {
+            BenchServer::start_with(|c| {
+                c.filter.self_calibration = learn.unwrap_or(c.filter.self_calibration);
+                c.filter.fix_bias_considered = bias.unwrap_or(c.filter.fix_bias_considered);
+            })
+            .await?
+        }
     };
     let map = e.served_map.as_ref().unwrap_or(&e.scenario.map_document);
     let starts = if e.starts.is_empty() {

@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix2, Matrix3, Vector3};
 
 use super::Localizer;
 use crate::filter::{Ekf, UpdateOutcome, off_axis_shape};
@@ -36,7 +36,8 @@ impl Localizer {
                 .flat_map(|s| s.pairs.iter().map(|&(_, det)| self.detections[det].bearing));
             let shape = off_axis_shape(bearings, fix.pose.z);
             self.fix = Some((fix.pose, errors.single(&fix.cov, d, fix.leds, &shape)));
-            let fused = errors.for_filter(&fix.cov, d, fix.leds, &shape);
+            let fused = errors.for_ekf(&fix.cov, d, fix.leds, &shape);
+            self.note_bias_landmarks(index, &id.sightings);
             // Only a fix the filter took teaches the camera's tilt: a gated one may be a
             // misidentification.
             if self.apply_fix(fix.pose, fused, stamp_ns) {
@@ -177,8 +178,33 @@ impl Localizer {
             .add_frame(pose, &camera, &samples, &self.tilt_applied, &params);
     }
 
-    /// Fuses (or starts the filter with) a fix; true when the filter accepted it as an update.
-    fn apply_fix(&mut self, z: Vector3<f64>, r: Matrix3<f64>, stamp_ns: i64) -> bool {
+    /// Keeps the landmarks of this fix; when it shares none with the last fix's, the filter's
+    /// considered bias is another one.
+    fn note_bias_landmarks(&mut self, index: &LandmarkIndex, sightings: &[Sighting]) {
+        let ids: Vec<String> = sightings
+            .iter()
+            .map(|s| index.landmark(s.landmark).id.clone())
+            .collect();
+        if !ids.iter().any(|id| self.bias_landmarks.contains(id))
+            && let Some(ekf) = &mut self.ekf
+        {
+            ekf.new_bias();
+        }
+        self.bias_landmarks = ids;
+    }
+
+    /// Fuses (or starts the filter with) a fix whose covariance is `white` from fix to fix plus
+    /// `shared` with the fixes around it (position, m²); true when the filter accepted it as an
+    /// update. A new filter, and the relocalizer's, take the two together.
+    fn apply_fix(
+        &mut self,
+        z: Vector3<f64>,
+        (white, shared): (Matrix3<f64>, Matrix2<f64>),
+        stamp_ns: i64,
+    ) -> bool {
+        let mut r = white;
+        let mut xy = r.fixed_view_mut::<2, 2>(0, 0);
+        xy += shared;
         let Some(ekf) = &mut self.ekf else {
             match Ekf::new(z, r, self.ekf_params) {
                 Ok(ekf) => {
@@ -192,7 +218,7 @@ impl Localizer {
             }
             return false;
         };
-        match ekf.update_pose(&z, &r) {
+        match ekf.update_pose_biased(&z, &white, &shared) {
             UpdateOutcome::Accepted { .. } => {
                 self.tally.fixes_accepted += 1;
                 self.reloc.on_accepted_fix();

@@ -50,6 +50,9 @@ pub struct Localizer {
     seq: u64,
     landmarks_identified: u32,
     landmark_ids: Vec<String>,
+    /// The landmarks of the last fix given to the filter: a fix sharing none of them carries
+    /// another shared error.
+    bias_landmarks: Vec<String>,
     fix: Option<(Vector3<f64>, Matrix3<f64>)>,
     detections: Vec<Detection>,
     /// What happened since the last [`Localizer::take_tally`], for the metrics.
@@ -97,6 +100,7 @@ impl Localizer {
             seq: 0,
             landmarks_identified: 0,
             landmark_ids: Vec::new(),
+            bias_landmarks: Vec::new(),
             tally: Tally::default(),
             fix: None,
             detections: Vec::new(),

@@ -148,6 +148,7 @@ fn fix_error(
         common_sigma_rad: case.declared_sigma_rad(),
         survey_sigma_m: 0.0,
         correlated_fixes: 1.0,
+        considered: false,
         rocking_sigma_rad: 0.0,
         rocking_fixes: 1.0,
     };
