@@ -7,10 +7,9 @@ use std::collections::{HashMap, HashSet};
 use std::fmt;
 
 use asterism_model::map::{self, MapDocument};
-use nalgebra::Vector3;
 
 use super::group;
-use crate::locate::{MapLandmark, MapLed};
+use crate::locate::MapLandmark;
 
 /// The ids of `references` that are not landmarks of `doc` (deleted since the survey started),
 /// in the order given.
@@ -176,27 +175,7 @@ impl LookAlikes<'_> {
 /// The landmarks of `doc` with colours as indices of its palette (`u16::MAX` for a colour not in
 /// it, which then matches only itself).
 fn landmarks_of(doc: &MapDocument) -> Vec<MapLandmark> {
-    let index = |colour: &str| {
-        doc.palette
-            .iter()
-            .position(|p| p == colour)
-            .and_then(|i| u16::try_from(i).ok())
-            .unwrap_or(u16::MAX)
-    };
-    doc.landmarks
-        .iter()
-        .map(|l| MapLandmark {
-            id: l.id.clone(),
-            leds: l
-                .leds
-                .iter()
-                .map(|d| MapLed {
-                    colour: index(&d.colour),
-                    position: Vector3::new(d.x, d.y, d.z),
-                })
-                .collect(),
-        })
-        .collect()
+    crate::fleet::map_landmarks(doc, &crate::fleet::palette_of(doc))
 }
 
 /// The largest distance between two LEDs of `l`, metres.
