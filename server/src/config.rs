@@ -467,6 +467,14 @@ mod tests {
         let mut c = Config::default();
         c.storage.timeout_ms = 10;
         assert!(c.validate().unwrap_err().contains("storage.timeout_ms"));
+        let mut c = Config::default();
+        c.filter.fix_bias_correlation_m = 0.0;
+        let err = c.validate().unwrap_err();
+        assert!(err.contains("filter.fix_bias_correlation_m"), "{err}");
+        let mut c = Config::default();
+        c.filter.fix_bias_correlation_rad = f64::INFINITY;
+        let err = c.validate().unwrap_err();
+        assert!(err.contains("filter.fix_bias_correlation_rad"), "{err}");
     }
 
     #[test]

@@ -28,8 +28,6 @@ use nalgebra::{Rotation3, Vector3};
 pub const IMU_HISTORY: usize = 500;
 /// Largest |roll| or |pitch| accepted, rad (29°): beyond it the robot is tipping over, not rocking.
 pub const MAX_TILT_RAD: f64 = 0.5;
-/// Longest datagram read, bytes.
-const MAX_DATAGRAM: usize = 4096;
 
 /// One IMU reading.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -129,22 +127,13 @@ impl LiveImu {
         let local = socket.local_addr()?;
         let history = Arc::new(Mutex::new(VecDeque::with_capacity(IMU_HISTORY)));
         let shared = Arc::clone(&history);
-        tokio::spawn(async move {
-            let mut buf = vec![0u8; MAX_DATAGRAM];
-            loop {
-                let (n, from) = match socket.recv_from(&mut buf).await {
-                    Ok(r) => r,
-                    Err(e) => {
-                        tracing::warn!(error = %e, "IMU socket");
-                        continue;
-                    }
-                };
-                let text = String::from_utf8_lossy(&buf[..n]);
-                for line in text.lines().map(str::trim).filter(|l| !l.is_empty()) {
-                    push(&shared, line, from);
-                }
-            }
-        });
+        tokio::spawn(super::odometry::receive_lines(
+            socket,
+            "IMU socket",
+            move |line, from| {
+                push(&shared, line, from);
+            },
+        ));
         tracing::info!(%local, "listening for IMU roll and pitch");
         Ok(Self {
             history,

@@ -126,24 +126,15 @@ impl LiveOdometry {
         let shared = Arc::clone(&history);
         let (arrivals, _) = tokio::sync::broadcast::channel(LIVE_HISTORY);
         let announce = arrivals.clone();
-        tokio::spawn(async move {
-            let mut buf = vec![0u8; MAX_DATAGRAM];
-            loop {
-                let (n, from) = match socket.recv_from(&mut buf).await {
-                    Ok(r) => r,
-                    Err(e) => {
-                        tracing::warn!(error = %e, "odometry socket");
-                        continue;
-                    }
-                };
-                let text = String::from_utf8_lossy(&buf[..n]);
-                for line in text.lines().map(str::trim).filter(|l| !l.is_empty()) {
-                    if let Some(sample) = push(&shared, line, from) {
-                        let _ = announce.send(sample);
-                    }
+        tokio::spawn(receive_lines(
+            socket,
+            "odometry socket",
+            move |line, from| {
+                if let Some(sample) = push(&shared, line, from) {
+                    let _ = announce.send(sample);
                 }
-            }
-        });
+            },
+        ));
         tracing::info!(%local, "listening for odometry");
         Ok(Self {
             history,
@@ -212,6 +203,30 @@ fn push(history: &Mutex<VecDeque<OdomSample>>, line: &str, from: SocketAddr) -> 
 /// Adds one sample to the history unless its time does not increase (then false).
 fn accept(history: &Mutex<VecDeque<OdomSample>>, sample: OdomSample) -> bool {
     push_newer(history, sample, |s| s.t_s, LIVE_HISTORY)
+}
+
+/// Hands every non-empty line of every datagram `socket` receives to `each` (with the sender),
+/// forever; receive errors are logged (`what` names the socket) and the loop goes on. Shared by
+/// every live UDP source (odometry, IMU).
+pub(crate) async fn receive_lines(
+    socket: tokio::net::UdpSocket,
+    what: &'static str,
+    mut each: impl FnMut(&str, SocketAddr),
+) {
+    let mut buf = vec![0u8; MAX_DATAGRAM];
+    loop {
+        let (n, from) = match socket.recv_from(&mut buf).await {
+            Ok(r) => r,
+            Err(e) => {
+                tracing::warn!(error = %e, "{what}");
+                continue;
+            }
+        };
+        let text = String::from_utf8_lossy(&buf[..n]);
+        for line in text.lines().map(str::trim).filter(|l| !l.is_empty()) {
+            each(line, from);
+        }
+    }
 }
 
 /// Appends `sample` to a history of at most `cap` samples in increasing time (`t_s` reads a

@@ -128,6 +128,9 @@ pub struct LandmarkInfo {
     pub signature: Signature,
     /// Mean height of its LEDs above the floor, metres.
     pub mean_height_m: f64,
+    /// The mean of its LEDs' positions (map frame, m): where its IR link sits
+    /// ([`super::reach`]).
+    pub centre_m: nalgebra::Vector3<f64>,
     /// Index of its [`HeightGroup`] in [`LandmarkIndex::height_groups`].
     pub height_group: usize,
     /// Largest horizontal distance between two of its LEDs, metres.
@@ -360,6 +363,7 @@ fn landmark_info(lm: &MapLandmark, params: &IndexParams) -> Result<LandmarkInfo,
     Ok(LandmarkInfo {
         signature,
         mean_height_m: zs.sum::<f64>() / k as f64,
+        centre_m: super::reach::centre(lm),
         height_group: 0,
         spread_m,
         leds: k,

@@ -60,7 +60,7 @@ pub(super) fn identify_point(
     let mut found: Option<PointSighting> = None;
     for r in index.leds_with_colour(colour) {
         let (landmark, led) = (r.landmark as usize, usize::from(r.led));
-        if !prediction.may_light(index.landmark(landmark)) {
+        if !prediction.may_light(index.info(landmark)) {
             continue;
         }
         let m = index.landmark(landmark).leds[led].position;

@@ -78,10 +78,10 @@ impl ReachTest {
         }
     }
 
-    /// Whether `landmark` may be lit.
-    pub fn may_light(&self, landmark: &MapLandmark) -> bool {
+    /// Whether a landmark centred at `centre_m` (map frame, m; [`centre`]) may be lit.
+    pub fn may_light(&self, centre_m: &Vector3<f64>) -> bool {
         self.reach
-            .may_light(&self.receiver_m, &centre(landmark), self.margin_m)
+            .may_light(&self.receiver_m, centre_m, self.margin_m)
     }
 }
 
@@ -153,8 +153,8 @@ mod tests {
         // 9.5 m off, 8.660 m reached: 0.84 m to make up; 0.25 m fixed + 3σ.
         let sure = ReachTest::new(reach(), Vector2::zeros(), 0.01f64.powi(2), 0.5);
         assert!((sure.margin_m - 0.28).abs() < 1e-12);
-        assert!(!sure.may_light(&landmark));
+        assert!(!sure.may_light(&centre(&landmark)));
         let lost = ReachTest::new(reach(), Vector2::zeros(), 0.2f64.powi(2), 0.5);
-        assert!(lost.may_light(&landmark));
+        assert!(lost.may_light(&centre(&landmark)));
     }
 }

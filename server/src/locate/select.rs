@@ -12,8 +12,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::MapLandmark;
-use super::index::LandmarkIndex;
+use super::index::{LandmarkIndex, LandmarkInfo};
 use super::matching::Hypothesis;
 use super::params::IdentifyParams;
 use super::reach::{IrReach, ReachTest};
@@ -55,9 +54,9 @@ impl Prediction {
         self
     }
 
-    /// Whether `landmark` may be lit from here (always, without a declared reach).
-    pub fn may_light(&self, landmark: &MapLandmark) -> bool {
-        self.reach.is_none_or(|r| r.may_light(landmark))
+    /// Whether the landmark of `info` may be lit from here (always, without a declared reach).
+    pub fn may_light(&self, info: &LandmarkInfo) -> bool {
+        self.reach.is_none_or(|r| r.may_light(&info.centre_m))
     }
 
     /// d² = Δᵀ (P + C_fix)⁻¹ Δ with Δθ wrapped; `None` when P + C_fix is not positive definite.
@@ -139,7 +138,7 @@ fn choose(
     // A landmark the robot's trigger cannot light from the prediction is dark: a match to it
     // (of blobs that are something else) is as far off as can be.
     let d2 = |i: usize, p: &Prediction| {
-        if p.may_light(index.landmark(hyps[i].landmark)) {
+        if p.may_light(index.info(hyps[i].landmark)) {
             p.mahalanobis2(&hyps[i].fix).unwrap_or(f64::INFINITY)
         } else {
             f64::INFINITY

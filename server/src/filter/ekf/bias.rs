@@ -39,6 +39,8 @@ pub(super) struct Bias {
     pub b: Matrix2<f64>,
     /// B^½, m.
     root: Matrix2<f64>,
+    /// Its pseudo-inverse (directions without bias carry no correlation), 1/m.
+    root_pinv: Matrix2<f64>,
     /// Cε = C B^-½ (m, rad).
     normalized: Matrix3x2<f64>,
     /// C = E[e bᵀ] with e = X − X̂ (m², rad·m).
@@ -50,6 +52,7 @@ impl Default for Bias {
         Self {
             b: Matrix2::zeros(),
             root: Matrix2::zeros(),
+            root_pinv: Matrix2::zeros(),
             normalized: Matrix3x2::zeros(),
             c: Matrix3x2::zeros(),
         }
@@ -72,11 +75,26 @@ impl Bias {
     /// The bias's covariance from now on (symmetrized; negative directions dropped), the state's
     /// correlation with it kept.
     pub fn set_covariance(&mut self, b: &Matrix2<f64>) {
+        if *b == Matrix2::zeros() {
+            (self.b, self.root, self.root_pinv) = (*b, *b, *b);
+            self.c = Matrix3x2::zeros();
+            return;
+        }
         let e = ((b + b.transpose()) * 0.5).symmetric_eigen();
         let v = e.eigenvectors;
         let var = e.eigenvalues.map(|x| x.max(0.0));
         self.b = v * Matrix2::from_diagonal(&var) * v.transpose();
-        self.root = v * Matrix2::from_diagonal(&var.map(f64::sqrt)) * v.transpose();
+        let sd = var.map(f64::sqrt);
+        let largest = sd.amax();
+        let inv = sd.map(|x| {
+            if x > 1e-9 * largest && x > 0.0 {
+                1.0 / x
+            } else {
+                0.0
+            }
+        });
+        self.root = v * Matrix2::from_diagonal(&sd) * v.transpose();
+        self.root_pinv = v * Matrix2::from_diagonal(&inv) * v.transpose();
         self.c = self.normalized * self.root;
     }
 
@@ -97,12 +115,18 @@ impl Bias {
         h: &SMatrix<f64, M, 3>,
         hb: &SMatrix<f64, M, 2>,
     ) {
+        if self.is_zero() {
+            return;
+        }
         self.c -= k * (h * self.c + hb * self.b);
         self.normalize();
     }
 
     /// After a prediction with Jacobian `a` for the motion `u`: `C ← A C φ`.
     pub fn predict(&mut self, a: &Matrix3<f64>, u: &MotionInput, params: &EkfParams) {
+        if self.c == Matrix3x2::zeros() {
+            return;
+        }
         let d = u.s.hypot(u.lateral).abs();
         let phi =
             (-d / params.bias_correlation_m - u.omega.abs() / params.bias_correlation_rad).exp();
@@ -110,19 +134,9 @@ impl Bias {
         self.normalize();
     }
 
-    /// Cε = C B^-½, through the pseudo-inverse (directions without bias carry no correlation).
+    /// Cε = C B^-½.
     fn normalize(&mut self) {
-        let e = self.root.symmetric_eigen();
-        let largest = e.eigenvalues.amax();
-        let inv = e.eigenvalues.map(|x| {
-            if x > 1e-9 * largest && x > 0.0 {
-                1.0 / x
-            } else {
-                0.0
-            }
-        });
-        let pinv = e.eigenvectors * Matrix2::from_diagonal(&inv) * e.eigenvectors.transpose();
-        self.normalized = self.c * pinv;
+        self.normalized = self.c * self.root_pinv;
     }
 }
 

@@ -178,19 +178,20 @@ impl Localizer {
             .add_frame(pose, &camera, &samples, &self.tilt_applied, &params);
     }
 
-    /// Keeps the landmarks of this fix; when it shares none with the last fix's, the filter's
-    /// considered bias is another one.
+    /// With the bias considered, keeps the landmarks of this fix; when it shares none with the
+    /// last fix's, the filter's considered bias is another one.
     fn note_bias_landmarks(&mut self, index: &LandmarkIndex, sightings: &[Sighting]) {
-        let ids: Vec<String> = sightings
-            .iter()
-            .map(|s| index.landmark(s.landmark).id.clone())
-            .collect();
-        if !ids.iter().any(|id| self.bias_landmarks.contains(id))
+        if !self.fix_errors.considered {
+            return;
+        }
+        let ids = || sightings.iter().map(|s| &index.landmark(s.landmark).id);
+        if !ids().any(|id| self.bias_landmarks.contains(id))
             && let Some(ekf) = &mut self.ekf
         {
             ekf.new_bias();
         }
-        self.bias_landmarks = ids;
+        self.bias_landmarks.clear();
+        self.bias_landmarks.extend(ids().cloned());
     }
 
     /// Fuses (or starts the filter with) a fix whose covariance is `white` from fix to fix plus
