@@ -35,6 +35,8 @@ struct Robot {
     output: PoseOutput,
     feed: FrameFeed,
     sent: u64,
+    /// The capture time of the last frame driven, UNIX-epoch s.
+    last_t_s: f64,
 }
 
 impl Robot {
@@ -45,6 +47,8 @@ impl Robot {
         self.feed.frame(&f.observation, &self.output).await;
         self.link.send(f.observation.clone()).await.unwrap();
         self.sent = f.observation.seq;
+        let t = f.observation.capture_time.as_ref().expect("a capture time");
+        self.last_t_s = t.seconds as f64 + f64::from(t.nanos) * 1e-9;
         f
     }
 }
@@ -69,15 +73,37 @@ fn collect(mut rx: broadcast::Receiver<RobotPose>) -> mpsc::UnboundedReceiver<Ro
     out
 }
 
-/// Every robot-side pose collected since the last call.
-async fn published(rx: &mut mpsc::UnboundedReceiver<RobotPose>) -> Vec<RobotPose> {
-    // The collector is a task of its own: give it the poses of the frames just driven.
-    tokio::time::sleep(Duration::from_millis(200)).await;
+/// Every robot-side pose collected since the last call, through the one published for the
+/// odometry of `t_s` (UNIX-epoch s): the collector is a task of its own and may lag the driving.
+async fn published(rx: &mut mpsc::UnboundedReceiver<RobotPose>, t_s: f64) -> Vec<RobotPose> {
     let mut out = Vec::new();
-    while let Ok(p) = rx.try_recv() {
+    loop {
+        let Ok(Some(p)) = tokio::time::timeout(Duration::from_secs(20), rx.recv()).await else {
+            panic!("no pose for the odometry of {t_s} after {}", out.len());
+        };
+        let done = p.stamp_s >= t_s - 1e-6;
         out.push(p);
+        if done {
+            return out;
+        }
     }
-    out
+}
+
+/// Waits until the link says its stream is closed; returns how long that took.
+async fn link_closed(link: &EdgeLink) -> Duration {
+    let start = std::time::Instant::now();
+    let mut status = link.status.clone();
+    let wait = status.wait_for(|s| !s.connected);
+    if tokio::time::timeout(Duration::from_secs(10), wait)
+        .await
+        .is_err()
+    {
+        panic!(
+            "the link did not notice the server gone within 10 s: {:?}",
+            *link.status.borrow()
+        );
+    }
+    start.elapsed()
 }
 
 /// Waits until the robot-side pose rests on the server's pose of `seq` with `status`.
@@ -184,6 +210,7 @@ async fn the_robot_side_pose_goes_out_over_udp_and_rides_through_a_server_outage
         output,
         feed,
         sent: 0,
+        last_t_s: 0.0,
     };
 
     // Driving with the server up: the datagrams carry the server's pose, REST's names and units.
@@ -230,35 +257,35 @@ async fn the_robot_side_pose_goes_out_over_udp_and_rides_through_a_server_outage
             .all(|(a, b)| (a - b).abs() < 0.5 * a.abs().max(1e-6)),
         "UDP {udp_cov:?} vs REST {rest_cov:?}"
     );
-    published(&mut rx).await;
+    published(&mut rx, robot.last_t_s).await;
 
     // The server stops for 10 s of driving: the pose goes on by dead reckoning and says so.
     let (http, grpc) = (app.http, app.grpc);
     app.stop().await;
+    // The link notices the server gone (the stream ends with the server); a pose published
+    // after that never claims `tracking`, and `link_lost` follows `dead_reckoning` after the
+    // link timeout.
+    let noticed = link_closed(&robot.link).await;
+    assert!(
+        noticed < Duration::from_secs(5),
+        "noticed after {noticed:?}"
+    );
     let mut truth = None;
     for _ in 0..DOWN {
         truth = Some(robot.drive().await.step.truth);
         // as a robot drives: the sinks keep up
         tokio::time::sleep(Duration::from_millis(1)).await;
     }
-    let outage = published(&mut rx).await;
+    let outage = published(&mut rx, robot.last_t_s).await;
     assert!(
         outage.len() >= DOWN - 5,
         "{} poses in {DOWN} frames",
         outage.len()
     );
     let statuses: Vec<PoseStatus> = outage.iter().map(|p| p.status).collect();
-    // The link notices the server gone within a frame or two; from then on no pose claims
-    // `tracking`, and `link_lost` follows `dead_reckoning` after the link timeout.
-    let still = statuses
-        .iter()
-        .take_while(|s| **s == PoseStatus::Tracking)
-        .count();
-    let after_notice = &statuses[still..];
     assert!(
-        still <= 3
-            && !after_notice.contains(&PoseStatus::Tracking)
-            && after_notice.first() == Some(&PoseStatus::DeadReckoning),
+        !statuses.contains(&PoseStatus::Tracking)
+            && statuses.first() == Some(&PoseStatus::DeadReckoning),
         "{statuses:?}"
     );
     let end = outage.last().unwrap();
@@ -291,7 +318,7 @@ async fn the_robot_side_pose_goes_out_over_udp_and_rides_through_a_server_outage
         pose_with_seq(&robot.link, robot.sent).await;
     }
     let rejoined = robot_side(&robot.output, robot.sent - 1, PoseStatus::Tracking).await;
-    let after = published(&mut rx).await;
+    let after = published(&mut rx, robot.last_t_s).await;
     let step = largest_correction_step(&after);
     assert!(
         step <= 11.34f64.sqrt(),

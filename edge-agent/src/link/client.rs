@@ -252,6 +252,9 @@ impl Task {
             Code::Unavailable if status.message().contains("lease") => {
                 "another server holds the robot's lease"
             }
+            Code::Unavailable if status.message().contains("shutting down") => {
+                "the server is shutting down"
+            }
             Code::Unavailable => "cannot reach the server",
             _ => "the server ended the stream",
         };

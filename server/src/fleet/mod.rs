@@ -89,6 +89,8 @@ pub struct Fleet {
     surveys: Arc<recorder::SurveyRecorder>,
     /// Each map's evidence about its landmarks.
     health: Arc<health_book::HealthBook>,
+    /// Turns true when the server starts shutting down: the edge streams end at once.
+    stopping: watch::Sender<bool>,
 }
 
 /// Events a live stream may fall behind by before it is dropped, and that a reconnecting stream
@@ -125,7 +127,13 @@ impl Fleet {
             metrics: Arc::new(Metrics::new()),
             surveys: Arc::default(),
             health: Arc::default(),
+            stopping: watch::Sender::new(false),
         }
+    }
+
+    /// Turns true when the server starts shutting down (see [`Fleet::shutdown`]).
+    pub fn stopping(&self) -> watch::Receiver<bool> {
+        self.stopping.subscribe()
     }
 
     /// Counts into `metrics` (shared with the history writer) instead of a registry of its own.
@@ -419,9 +427,10 @@ impl Fleet {
         all
     }
 
-    /// Stops every actor and releases the history channel, so the writer
-    /// flushes and ends.
+    /// Ends the edge streams (their edges reconnect, to another server where there is one),
+    /// stops every actor and releases the history channel, so the writer flushes and ends.
     pub async fn shutdown(&self) {
+        self.stopping.send_replace(true);
         self.history
             .lock()
             .unwrap_or_else(|e| e.into_inner())

@@ -159,6 +159,7 @@ impl EdgeLink for EdgeLinkService {
             recorded: applied,
             fleet: self.fleet.clone(),
             heartbeat: self.heartbeat,
+            stopping: self.fleet.stopping(),
             metrics: self.fleet.metrics().clone(),
             robot_observations: self.fleet.metrics().robot_counter(&robot.record.id),
             _lease: lease,

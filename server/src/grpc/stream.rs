@@ -6,7 +6,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use asterism_proto::v1 as pb;
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, watch};
 use tonic::{Status, Streaming};
 
 use super::{convert, lease};
@@ -51,6 +51,8 @@ pub(super) struct Stream {
     pub(super) fleet: Arc<Fleet>,
     /// Longest silence before the connection counts as broken.
     pub(super) heartbeat: Duration,
+    /// Turns true when the server starts shutting down.
+    pub(super) stopping: watch::Receiver<bool>,
     /// The server's metrics.
     pub(super) metrics: Arc<crate::metrics::Metrics>,
     /// This robot's series of `asterism_robot_observations_total`, looked up once per stream.
@@ -67,6 +69,8 @@ enum Inbound {
     Closed,
     /// The call broke.
     Broken(Status),
+    /// The server is shutting down.
+    Stopping,
 }
 
 /// Messages of one stream, for the log.
@@ -105,6 +109,14 @@ impl Stream {
             let msg = match self.next(&mut inbound).await {
                 Inbound::Message(m) => m,
                 Inbound::Closed => break Some(ConnectionState::Offline),
+                Inbound::Stopping => {
+                    // The edge reconnects (to another server where there is one) and replays
+                    // what was not acknowledged; its state is the next server's to say.
+                    tracing::info!(robot = %id, "edge link closed: the server is shutting down");
+                    let status = Status::unavailable("the server is shutting down");
+                    let _ = self.tx.send(Err(status)).await;
+                    break None;
+                }
                 Inbound::Broken(status) => {
                     let status = inbound_status(status);
                     tracing::warn!(robot = %id, code = ?status.code(), message = status.message(), "edge link broken");
@@ -136,7 +148,11 @@ impl Stream {
     async fn next(&mut self, inbound: &mut Streaming<pb::EdgeMessage>) -> Inbound {
         let mut durable = self.robot.durable.clone();
         loop {
+            if *self.stopping.borrow_and_update() {
+                return Inbound::Stopping;
+            }
             let received = tokio::select! {
+                Ok(()) = self.stopping.changed() => continue,
                 r = tokio::time::timeout(self.heartbeat, inbound.message()) => r,
                 Ok(()) = durable.changed() => {
                     // Stored since the last answer: acknowledge it now, not with the next pose.
