@@ -7,12 +7,14 @@
 //! inter-LED distances (each detection re-intersected at its candidate LED's own height); every LED
 //! assignment whose rigid fit passes the residual test is a hypothesis. A cluster that fails whole is
 //! retried without each one of its detections in turn (a stray blob such as a lamp next to a landmark);
+//! blobs whose areas differ by more than `max_area_ratio` are not one landmark's LEDs;
 //! one that fits `max_hypotheses` or more is refused as ambiguous.
 //!
 //! Hypotheses are then settled (see `select`): one explaining a strict subset of another's detections
 //! is dropped; competing ones need the predicted pose (Mahalanobis gate plus gap and ratio tests) or
 //! are refused; with a prediction, a lone two-LED match must also pass the gate. Detections that are
-//! alone at every height are identified as single LEDs by gating against the prediction. Finally one
+//! alone at every height are identified as single LEDs by gating against the prediction, unless
+//! their blob is many times the frame's landmark LEDs' (a lamp). Finally one
 //! rigid fit over the LEDs of all sightings gives the combined fix.
 //!
 //! Every considered detection ends up in exactly one place: a sighting, a point sighting, or one count
@@ -50,7 +52,8 @@ pub struct Sighting {
 pub struct RejectCounts {
     /// Beyond `max_detections`.
     pub over_limit: usize,
-    /// Blob area outside [`min_area_px`, `max_area_px`] or not finite.
+    /// Blob area outside [`min_area_px`, `max_area_px`] or not finite, or a lone blob more than
+    /// `max_area_ratio` times the largest LED blob of the frame's landmarks (stray light).
     pub bad_area: usize,
     /// Bearing refused (not finite, not unit, not upward, bad σ) or no ceiling height above the camera.
     pub bad_bearing: usize,
@@ -313,7 +316,19 @@ fn take_points(
     reasons: &mut [Option<Reason>],
 ) -> u64 {
     let mut found: Vec<PointSighting> = Vec::new();
+    // A lone blob many times larger than every LED of the frame's landmarks is stray light.
+    let largest_led = out
+        .sightings
+        .iter()
+        .flat_map(|s| s.pairs.iter().map(|&(_, d)| scene.detections[d].area_px))
+        .fold(None, |m: Option<f32>, a| Some(m.map_or(a, |m| m.max(a))));
     for i in bits(lone) {
+        if largest_led
+            .is_some_and(|l| scene.detections[i].area_px > scene.params.max_area_ratio * l)
+        {
+            mark(reasons, 1 << i, Reason::BadArea);
+            continue;
+        }
         let Some(ray) = &scene.rays[i] else { continue };
         let colour = scene.detections[i].colour;
         match identify_point(scene.index, i, colour, ray, prediction, scene.params) {

@@ -73,6 +73,9 @@ pub(super) fn match_cluster(
         *slot = d as u8;
     }
     let dets = &dets[..n];
+    if !areas_alike(scene, dets) {
+        return Outcome::Geometry;
+    }
     let colours = dets
         .iter()
         .map(|&d| scene.detections[usize::from(d)].colour);
@@ -105,6 +108,18 @@ pub(super) fn match_cluster(
     } else {
         Outcome::Geometry
     }
+}
+
+/// Whether the blobs `dets` are alike enough in area to be one landmark's LEDs (see
+/// `IdentifyParams::max_area_ratio`): a lamp's blob beside two LEDs is not.
+fn areas_alike(scene: &Scene, dets: &[u8]) -> bool {
+    let areas = dets
+        .iter()
+        .map(|&d| scene.detections[usize::from(d)].area_px);
+    let (lo, hi) = areas.fold((f32::INFINITY, 0.0f32), |(lo, hi), a| {
+        (lo.min(a), hi.max(a))
+    });
+    hi <= scene.params.max_area_ratio * lo
 }
 
 /// The cluster's diameter at the group height and the tolerance for comparing it with a map diameter.

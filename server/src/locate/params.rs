@@ -21,6 +21,10 @@ pub struct IdentifyParams {
     pub min_area_px: f32,
     /// Largest accepted blob area, pixels. Default 100 000.
     pub max_area_px: f32,
+    /// Largest ratio of blob areas that can all be LEDs: within one landmark's detections (its LEDs
+    /// are at about the same distance and of one make), and of a lone LED to the largest LED blob of
+    /// the frame's identified landmarks. A lamp's blob is many times an LED's. Default 4.
+    pub max_area_ratio: f32,
     /// Detections considered per observation (≤ [`MAX_DETECTIONS`]); the rest count as `over_limit`.
     /// Default 64.
     pub max_detections: usize,
@@ -64,6 +68,7 @@ impl Default for IdentifyParams {
             solver: SolverParams::default(),
             min_area_px: 1.0,
             max_area_px: 100_000.0,
+            max_area_ratio: 4.0,
             max_detections: MAX_DETECTIONS,
             link_margin_m: 0.15,
             dist_tol_m: 0.02,
@@ -141,6 +146,9 @@ impl IdentifyParams {
         }
         if !(self.min_area_px >= 0.0 && self.max_area_px >= self.min_area_px) {
             return err("max_area_px", "must be >= min_area_px >= 0");
+        }
+        if !(self.max_area_ratio.is_finite() && self.max_area_ratio >= 1.0) {
+            return err("max_area_ratio", "must be finite and >= 1");
         }
         if !(1..=MAX_DETECTIONS).contains(&self.max_detections) {
             return err("max_detections", "must be in 1..=64");

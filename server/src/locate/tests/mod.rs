@@ -9,3 +9,4 @@ mod large_map;
 mod reach;
 mod sim;
 mod solver;
+mod stray_light;
