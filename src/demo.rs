@@ -1,7 +1,7 @@
 //! The demo: a server on a temporary embedded SQLite file, the landmark map
 //! of the landmark paper's §4.4 run (three SCLs of two LEDs each, more than
 //! 3 m apart) created over REST, and several simulated robots driving the
-//! A-B-C-B-A path — each rendering its camera frames, detecting the LEDs and
+//! A-B-C-B-A path lap after lap until it is stopped — each rendering its camera frames, detecting the LEDs and
 //! streaming over gRPC like a real robot. It prints the URLs and the admin
 //! key, and every few seconds each robot's served pose beside the truth. Each
 //! robot's own pose (`pose_out`) goes out over ROS 2 unless turned off.
@@ -101,6 +101,9 @@ pub async fn run(
             .to_owned();
         let mut own = scenario.clone();
         own.seed = scenario.seed + i as u64;
+        // A demo keeps going: the path ends where it starts, so the robots drive it lap after
+        // lap until the demo is stopped.
+        own.robot.laps = 0;
         let delay = Duration::from_secs_f64(opts.stagger_s * i as f64);
         let ir = SharedIr {
             world: world.clone(),
@@ -187,7 +190,8 @@ async fn drive(grpc: SocketAddr, robot: DemoRobot, tracks: Tracks) -> anyhow::Re
     Ok(())
 }
 
-/// Streams the robot's frames at its frame rate until its path ends, then closes the link.
+/// Streams the robot's frames at its frame rate until its path ends (never, on the demo's endless
+/// laps), then closes the link.
 async fn run_path(grpc: SocketAddr, robot: &DemoRobot, tracks: &Tracks) -> anyhow::Result<()> {
     let scenario = &robot.scenario;
     let mut agent = SimAgent::with_ir(scenario, store::now_ns(), Some(robot.ir.clone()))?;

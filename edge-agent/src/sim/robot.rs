@@ -42,6 +42,8 @@ pub struct RobotSim {
     twist: Twist,
     time_s: f64,
     next: usize,
+    /// Laps of the waypoints finished.
+    laps_done: u32,
     phase: Phase,
     pause_left_s: f64,
     /// Start of the current segment (m), for pure pursuit.
@@ -63,6 +65,7 @@ impl RobotSim {
             twist: Twist::default(),
             time_s: 0.0,
             next: 0,
+            laps_done: 0,
             phase,
             pause_left_s: 0.0,
             segment_start: [start.x, start.y],
@@ -89,7 +92,7 @@ impl RobotSim {
         self.phase
     }
 
-    /// Index of the waypoint being approached (= number reached so far).
+    /// Index of the waypoint being approached (= number reached so far in this lap).
     pub fn next_waypoint(&self) -> usize {
         self.next
     }
@@ -141,6 +144,12 @@ impl RobotSim {
     fn reached(&mut self, target: [f64; 2]) {
         self.next += 1;
         self.segment_start = target;
+        if self.next >= self.cfg.waypoints.len() {
+            self.laps_done = self.laps_done.saturating_add(1);
+            if self.cfg.laps == 0 || self.laps_done < self.cfg.laps {
+                self.next = 0;
+            }
+        }
         self.phase = if self.next >= self.cfg.waypoints.len() {
             Phase::Finished
         } else if self.cfg.pause_s > 0.0 {
@@ -209,16 +218,28 @@ impl RobotSim {
         [a[0] + s * ux, a[1] + s * uy]
     }
 
-    /// Upper bound (s) on the time to finish the path: distance and turning at full rates, pauses, plus 1 s.
+    /// Upper bound (s) on the time to finish the path, every lap of it: distance and turning at
+    /// full rates, pauses, plus 1 s. Infinite when the laps are endless (`laps = 0`).
     pub fn path_time_estimate(cfg: &Robot) -> f64 {
-        let mut t = 1.0;
-        let mut p = [cfg.start[0], cfg.start[1]];
-        for w in &cfg.waypoints {
-            t += (w[0] - p[0]).hypot(w[1] - p[1]) / cfg.speed_m_per_s;
-            t += std::f64::consts::PI / cfg.turn_rate_rad_per_s + cfg.pause_s;
-            p = *w;
+        if cfg.laps == 0 && !cfg.waypoints.is_empty() {
+            return f64::INFINITY;
         }
-        t
+        let leg = |a: [f64; 2], b: &[f64; 2]| {
+            (b[0] - a[0]).hypot(b[1] - a[1]) / cfg.speed_m_per_s
+                + std::f64::consts::PI / cfg.turn_rate_rad_per_s
+                + cfg.pause_s
+        };
+        let lap = |from: [f64; 2]| {
+            let mut p = from;
+            cfg.waypoints.iter().fold(0.0, |t, w| {
+                let t = t + leg(p, w);
+                p = *w;
+                t
+            })
+        };
+        let first = lap([cfg.start[0], cfg.start[1]]);
+        let again = cfg.waypoints.last().map_or(0.0, |&last| lap(last));
+        1.0 + first + f64::from(cfg.laps.saturating_sub(1)) * again
     }
 }
 

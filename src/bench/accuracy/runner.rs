@@ -65,8 +65,8 @@ pub fn frame_count(e: &Experiment) -> u64 {
     } else {
         asterism_edge::sim::robot::RobotSim::path_time_estimate(&s.robot)
     };
-    let per_robot = (end * s.frame_rate_hz).floor() as u64 + 1;
-    per_robot * e.starts.len().max(1) as u64
+    let per_robot = ((end * s.frame_rate_hz).floor() as u64).saturating_add(1);
+    per_robot.saturating_mul(e.starts.len().max(1) as u64)
 }
 
 /// Runs `e` against a fresh server; `progress` advances one step per frame.

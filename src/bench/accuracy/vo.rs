@@ -339,7 +339,7 @@ pub(super) fn landmark_centres(s: &Scenario) -> Vec<(f64, f64)> {
 /// Frames a scenario will render (for the progress bar).
 pub fn frame_count(s: &Scenario, frames: Option<usize>) -> u64 {
     let end = asterism_edge::sim::robot::RobotSim::path_time_estimate(&s.robot);
-    let n = (end * s.frame_rate_hz).floor() as u64 + 1;
+    let n = ((end * s.frame_rate_hz).floor() as u64).saturating_add(1);
     frames.map_or(n, |f| n.min(f as u64))
 }
 

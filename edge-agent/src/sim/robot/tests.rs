@@ -53,3 +53,33 @@ fn smooth_mode_reaches_the_last_waypoint() {
     let p = robot.pose();
     assert!(p.x.hypot(p.y - 3.0) < cfg.goal_tolerance_m, "{p:?}");
 }
+
+#[test]
+fn laps_drive_the_waypoints_again_from_the_last_back_to_the_first() {
+    // A square from its corner (0, 0): one lap is 4 m, and each lap ends where the next begins.
+    let square = |laps| Robot {
+        waypoints: vec![[1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.0, 0.0]],
+        laps,
+        ..Robot::default()
+    };
+    let mut one = RobotSim::new(&square(1));
+    drive(&mut one, None, 100.0);
+    let mut three = RobotSim::new(&square(3));
+    let poses = drive(&mut three, None, 100.0);
+    assert_eq!(three.phase(), Phase::Finished);
+    let corner_visits = poses
+        .windows(2)
+        .filter(|w| w[0].x.hypot(w[0].y - 1.0) > 1e-6 && w[1].x.hypot(w[1].y - 1.0) <= 1e-6)
+        .count();
+    assert_eq!(corner_visits, 3, "the corner (0, 1) once a lap");
+    // Three laps take three times one lap plus the quarter turn at the start of laps two and three.
+    let turns = 2.0 * std::f64::consts::FRAC_PI_2 / square(3).turn_rate_rad_per_s;
+    let extra = three.time_s() - 3.0 * one.time_s();
+    assert!((extra - turns).abs() < 0.1, "{extra} s beyond three laps");
+    // The estimate bounds every lap, and endless laps never end.
+    assert!(RobotSim::path_time_estimate(&square(3)) > three.time_s());
+    assert!(RobotSim::path_time_estimate(&square(0)).is_infinite());
+    let mut endless = RobotSim::new(&square(0));
+    drive(&mut endless, None, 60.0);
+    assert_ne!(endless.phase(), Phase::Finished);
+}

@@ -23,6 +23,9 @@ pub struct Robot {
     pub start: [f64; 3],
     /// Waypoints `[[x, y], ...]` (m, map frame), visited in order. Default none: the robot stands still.
     pub waypoints: Vec<[f64; 2]>,
+    /// Times the robot drives its waypoints, each lap from the last waypoint back to the first;
+    /// 0 drives them until the run is stopped (a demo's robots). Default 1.
+    pub laps: u32,
     /// Cruise speed (m/s). Default 0.5: a wheelchair at a slow walking pace.
     pub speed_m_per_s: f64,
     /// Turn rate when turning in place, and the limit otherwise (rad/s). Default 0.8.
@@ -49,6 +52,7 @@ impl Default for Robot {
         Self {
             start: [0.0, 0.0, 0.0],
             waypoints: Vec::new(),
+            laps: 1,
             speed_m_per_s: 0.5,
             turn_rate_rad_per_s: 0.8,
             mode: SteeringMode::TurnThenDrive,
