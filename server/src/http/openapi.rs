@@ -14,6 +14,9 @@ use utoipa::{Modify, OpenApi as _};
 
 use crate::error::ErrorBody;
 
+mod rules;
+pub use rules::{ID_PATTERN, NAME_PATTERN};
+
 /// Name of the bearer-key security scheme.
 pub const API_KEY: &str = "api_key";
 
@@ -104,10 +107,11 @@ fn documentation_paths(doc: &mut OpenApi) {
         .add_path_operation("/docs/", vec![HttpMethod::Get], ui);
 }
 
-/// Completes a document built by the router: adds the documentation's own routes and every
-/// operation's standard error answers.
+/// Completes a document built by the router: adds the documentation's own routes, the id and
+/// version rules, and every operation's standard error answers.
 pub fn finish(mut doc: OpenApi) -> OpenApi {
     documentation_paths(&mut doc);
+    rules::state(&mut doc);
     for (path, item) in doc.paths.paths.iter_mut() {
         let ops = [
             (HttpMethod::Get, item.get.as_mut()),

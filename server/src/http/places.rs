@@ -127,9 +127,7 @@ pub(super) async fn check_place_at(
         e.field = at("id");
         ApiError::Validation(vec![e])
     })?;
-    if p.name.trim().is_empty() || p.name.len() > 200 {
-        return Err(ApiError::field(at("name"), "must be 1 to 200 characters"));
-    }
+    map::check_name(&at("name"), &p.name).map_err(|e| ApiError::Validation(vec![e]))?;
     let record = state
         .store
         .get_map(map_id)
@@ -163,6 +161,14 @@ pub(super) async fn check_place_at(
     Ok(())
 }
 
+/// Checks the ids of a path (`(parameter, value)`), naming the first that breaks the id rule.
+fn path_ids(ids: &[(&str, &str)]) -> Result<(), ApiError> {
+    for (field, id) in ids {
+        map::check_id(field, id).map_err(|e| ApiError::Validation(vec![e]))?;
+    }
+    Ok(())
+}
+
 /// Lists a map's places.
 #[utoipa::path(get, path = "/maps/{map}/places", tag = "places", operation_id = "list_places",
     params(("map" = String, Path, description = "Map id")),
@@ -171,6 +177,7 @@ async fn list(
     State(state): State<AppState>,
     Path(map_id): Path<String>,
 ) -> Result<Json<PlaceList>, ApiError> {
+    path_ids(&[("map", &map_id)])?;
     let places = state
         .store
         .list_places(&map_id)
@@ -189,6 +196,7 @@ async fn show(
     State(state): State<AppState>,
     Path((map_id, id)): Path<(String, String)>,
 ) -> Result<Json<PlaceBody>, ApiError> {
+    path_ids(&[("map", &map_id), ("id", &id)])?;
     let p = state
         .store
         .get_place(&map_id, &id)
@@ -313,6 +321,7 @@ async fn adjacency(
     State(state): State<AppState>,
     Path(map_id): Path<String>,
 ) -> Result<Json<AdjacencyBody>, ApiError> {
+    path_ids(&[("map", &map_id)])?;
     let edges = state.store.adjacency(&map_id).await?;
     Ok(Json(AdjacencyBody {
         edges: edges.into_iter().map(|(a, b)| [a, b]).collect(),
@@ -353,7 +362,7 @@ struct SamplesBody {
     /// The vocabulary the words belong to.
     vocabulary_id: String,
     /// One word → count object per observation (keys are leaf word ids).
-    #[schema(value_type = Vec<BTreeMap<String, u32>>)]
+    #[schema(value_type = Vec<BTreeMap<String, u32>>, min_items = 1, max_items = 10_000)]
     samples: Vec<BTreeMap<u32, u32>>,
 }
 

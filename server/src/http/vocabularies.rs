@@ -72,6 +72,7 @@ struct TrainBody {
     /// attention windows, trained by k-means into an `l2` tree) or lowercase hex strings of bit
     /// strings (the edge's binary keypoints, 64 hex digits for 256 bits, trained by k-majority
     /// into a `hamming` tree).
+    #[schema(min_items = 1, max_items = 200_000)]
     descriptors: Vec<Descriptor>,
     /// Children per node (default 8).
     #[serde(default)]

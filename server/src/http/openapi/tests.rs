@@ -119,3 +119,59 @@ fn standard_errors_follow_the_operation_shape() {
     // The health probes take no key.
     assert_eq!(op("/healthz", "get"), ["200", "414", "500"]);
 }
+
+#[test]
+fn the_id_name_and_version_rules_are_stated_where_the_server_enforces_them() {
+    let json = serde_json::to_value(openapi()).unwrap();
+    let param = |path: &str, method: &str, name: &str| {
+        json["paths"][path][method]["parameters"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["name"] == name)
+            .unwrap_or_else(|| panic!("{method} {path} has no {name}"))["schema"]
+            .clone()
+    };
+    let id = param("/v1/robots/{id}", "get", "id");
+    assert_eq!(id["pattern"], openapi::ID_PATTERN);
+    assert_eq!(
+        (id["minLength"].as_u64(), id["maxLength"].as_u64()),
+        (Some(1), Some(64))
+    );
+    assert_eq!(
+        param("/v1/maps/{map}/places", "get", "map")["pattern"],
+        openapi::ID_PATTERN
+    );
+    assert_eq!(
+        param("/v1/maps/{id}/versions/{version}", "get", "version")["minimum"],
+        1
+    );
+    // Body properties: a robot's id, its map's id and its name.
+    let robot = &json["components"]["schemas"]["NewRobot"]["properties"];
+    assert_eq!(robot["id"]["pattern"], openapi::ID_PATTERN);
+    assert_eq!(robot["map_id"]["pattern"], openapi::ID_PATTERN);
+    assert_eq!(robot["name"]["maxLength"], 200);
+    // The patterns say what the server's checks say.
+    let id_re = regex::Regex::new(openapi::ID_PATTERN).unwrap();
+    for (s, ok) in [
+        ("robot-1", true),
+        ("a.b_c", true),
+        ("-x", false),
+        ("ü", false),
+        ("", false),
+    ] {
+        let checked = asterism_model::map::check_id("id", s).is_ok();
+        assert_eq!((id_re.is_match(s), checked), (ok, ok), "{s:?}");
+    }
+    let name_re = regex::Regex::new(openapi::NAME_PATTERN).unwrap();
+    for (s, ok) in [
+        ("Hall 1", true),
+        ("Zoë", true),
+        ("  ", false),
+        ("a\u{7}b", false),
+        ("x\u{85}", false),
+    ] {
+        let checked = asterism_model::map::check_name("name", s).is_ok();
+        assert_eq!((name_re.is_match(s), checked), (ok, ok), "{s:?}");
+    }
+}
