@@ -81,8 +81,12 @@ pub struct StoredPose {
     pub camera_tilt: Option<crate::locate::tilt::TiltState>,
 }
 
-/// Rows per multi-row insert: at most 11 parameters each, far below SQLite's 32,766 and PostgreSQL's 65,535.
-const CHUNK: usize = 500;
+/// Rows per multi-row insert (at most 11 parameters each). Kept small: SQLite finds a numbered
+/// parameter by a linear scan of the statement's names, and sqlx looks up every one when it
+/// binds, so binding a statement of n parameters costs n² / 2 steps (500 rows took a quarter
+/// of a busy server's CPU); at 32 rows a batch is a few statements, each prepared once and
+/// cached (a batch's last, shorter chunk is one of 31 more).
+const CHUNK: usize = 32;
 
 fn cov_json(c: &[f64; 9]) -> String {
     serde_json::to_string(c).unwrap_or_else(|_| "[]".into())
