@@ -245,6 +245,12 @@ impl Application {
                 // mid-stream, a half-open TCP connection) and end their connections.
                 .http2_keepalive_interval(Some(self.config.edge_link.keepalive_interval()))
                 .http2_keepalive_timeout(Some(self.config.edge_link.keepalive_timeout()))
+                // Wider receive windows: an edge's observations (a few hundred bytes each) are
+                // granted back in one WINDOW_UPDATE per 128 KiB (some 300 observations) instead
+                // of one per 32 KiB of the default 64 KiB window, on the stream and on the
+                // connection; what one connection can make the server buffer stays bounded.
+                .initial_stream_window_size(Some(EDGE_STREAM_WINDOW))
+                .initial_connection_window_size(Some(EDGE_CONNECTION_WINDOW))
                 .add_service(service)
                 .serve_with_incoming_shutdown(incoming.into_stream(), stopped(stop)),
         )
@@ -285,6 +291,11 @@ impl Application {
         tracing::info!("stopped");
     }
 }
+
+/// The HTTP/2 receive window of one edge stream, bytes (a robot has one stream a connection).
+const EDGE_STREAM_WINDOW: u32 = 256 << 10;
+/// The HTTP/2 receive window of one edge connection, bytes.
+const EDGE_CONNECTION_WINDOW: u32 = 256 << 10;
 
 /// What a running server has started.
 struct Tasks {

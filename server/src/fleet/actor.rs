@@ -80,8 +80,9 @@ pub enum Command {
 /// The answer to an observation.
 #[derive(Debug)]
 pub struct Observed {
-    /// The new pose, or why the observation was refused.
-    pub result: Result<PoseSnapshot, ObsError>,
+    /// The new pose (shared with REST readers and live streams), or why the observation was
+    /// refused.
+    pub result: Result<Arc<PoseSnapshot>, ObsError>,
     /// Highest sequence number the session has recorded (applied, or
     /// refused for good): what the stream acknowledges.
     pub recorded_seq: u64,
@@ -124,7 +125,7 @@ pub fn spawn(
     setup: ActorSetup,
 ) -> (
     mpsc::Sender<Command>,
-    watch::Receiver<PoseSnapshot>,
+    watch::Receiver<Arc<PoseSnapshot>>,
     tokio::task::JoinHandle<()>,
 ) {
     let (tx, rx) = mpsc::channel(INBOX);
@@ -136,7 +137,7 @@ pub fn spawn(
         restored.and_then(|p| p.link.as_ref()),
     );
     let localizer = Localizer::new(setup.robot_id.clone(), map_id, &setup.config, restored);
-    let (pose_tx, pose_rx) = watch::channel(localizer.snapshot(setup.clock.now_ns()));
+    let (pose_tx, pose_rx) = watch::channel(Arc::new(localizer.snapshot(setup.clock.now_ns())));
     let actor = Actor {
         session,
         localizer,
@@ -155,14 +156,14 @@ struct Actor {
     session: Session,
     localizer: Localizer,
     setup: ActorSetup,
-    pose_tx: watch::Sender<PoseSnapshot>,
+    pose_tx: watch::Sender<Arc<PoseSnapshot>>,
     /// Generation of the current stream.
     generation: u64,
     /// Capture time of the last history row, ns.
     last_history_ns: i64,
     /// The newest pose when it is not in the history yet (thinned out by
     /// the history interval); written when the actor stops.
-    unsent: Option<PoseSnapshot>,
+    unsent: Option<Arc<PoseSnapshot>>,
     history_dropped: u64,
 }
 
@@ -216,7 +217,7 @@ impl Actor {
                 Command::SetPose { pose, cov, reply } => {
                     let now = self.setup.clock.now_ns();
                     let result = self.localizer.set_pose(pose, cov, now);
-                    let _ = reply.send(result.map(|()| self.publish(now, true)));
+                    let _ = reply.send(result.map(|()| (*self.publish(now, true)).clone()));
                 }
                 Command::Restore { pose, reply } => {
                     self.restore(pose.as_deref());
@@ -256,7 +257,7 @@ impl Actor {
             // refusal is durable and acknowledged too.
             let snapshot = self.localizer.snapshot(now);
             if snapshot.initialized {
-                self.unsent = Some(snapshot);
+                self.unsent = Some(Arc::new(snapshot));
             }
         }
         Observed {
@@ -279,7 +280,7 @@ impl Actor {
         self.setup
             .durable
             .send_replace(super::history::DurableSeq::of(link));
-        let snapshot = self.localizer.snapshot(self.setup.clock.now_ns());
+        let snapshot = Arc::new(self.localizer.snapshot(self.setup.clock.now_ns()));
         let previous = self.pose_tx.send_replace(snapshot.clone());
         self.publish_events(&previous, &snapshot);
     }
@@ -298,9 +299,10 @@ impl Actor {
         Ok(())
     }
 
-    /// Publishes the current pose to REST readers, the live streams and the history writer.
-    fn publish(&mut self, now_ns: i64, force_history: bool) -> PoseSnapshot {
-        let snapshot = self.localizer.snapshot(now_ns);
+    /// Publishes the current pose to REST readers, the live streams and the history writer:
+    /// one snapshot, shared by all of them.
+    fn publish(&mut self, now_ns: i64, force_history: bool) -> Arc<PoseSnapshot> {
+        let snapshot = Arc::new(self.localizer.snapshot(now_ns));
         let previous = self.pose_tx.send_replace(snapshot.clone());
         self.publish_events(&previous, &snapshot);
         if snapshot.initialized {
@@ -321,9 +323,9 @@ impl Actor {
     }
 
     /// The pose event, and status and place events when those changed.
-    fn publish_events(&self, previous: &PoseSnapshot, now: &PoseSnapshot) {
+    fn publish_events(&self, previous: &PoseSnapshot, now: &Arc<PoseSnapshot>) {
         let (robot, map) = (&self.setup.robot_id, &now.map_id);
-        let body = || EventBody::Pose(Box::new(now.clone()));
+        let body = || EventBody::Pose(now.clone());
         let events = &self.setup.events;
         events.publish(robot, map, EventKind::Pose, body());
         if previous.status != now.status {

@@ -43,8 +43,8 @@ impl EventKind {
 /// The state an event reports.
 #[derive(Debug, Clone)]
 pub enum EventBody {
-    /// The robot's pose snapshot (pose, status and place events).
-    Pose(Box<PoseSnapshot>),
+    /// The robot's pose snapshot (pose, status and place events), the one REST reads too.
+    Pose(Arc<PoseSnapshot>),
     /// The robot's connection.
     Connection(Connection),
     /// A map's health summary.

@@ -52,7 +52,7 @@ pub struct RobotLink {
     /// The actor's inbox.
     pub inbox: mpsc::Sender<Command>,
     /// The latest pose.
-    pub pose: watch::Receiver<PoseSnapshot>,
+    pub pose: watch::Receiver<Arc<PoseSnapshot>>,
     /// The edge link's connection, written by the robot's streams.
     pub connection: Arc<ConnectionCell>,
     /// The highest sequence number of the current edge session whose effect is stored: what
@@ -402,6 +402,15 @@ impl Fleet {
     /// The robot with this id.
     pub fn robot(&self, id: &str) -> Option<RobotLink> {
         self.read().robots.get(id).map(|e| e.link.clone())
+    }
+
+    /// The latest pose of the robot with this id, without copying its registration (REST's pose
+    /// reads).
+    pub fn pose_of(&self, id: &str) -> Option<Arc<PoseSnapshot>> {
+        self.read()
+            .robots
+            .get(id)
+            .map(|e| e.link.pose.borrow().clone())
     }
 
     /// The robot whose token hashes to `token_hash`.

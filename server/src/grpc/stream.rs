@@ -2,15 +2,18 @@
 //! by the robot's actor, each answered with an acknowledgement and the new pose (or an error
 //! naming the field), and the robot's connection state kept as the stream goes.
 
+use std::pin::Pin;
 use std::sync::Arc;
 use std::time::Duration;
 
 use asterism_proto::v1 as pb;
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, watch};
+use tokio::time::{Instant, Sleep};
 use tonic::{Status, Streaming};
 
 use super::{convert, lease};
 use crate::clock::Clock;
+use crate::fleet::history::DurableSeq;
 use crate::fleet::{ConnectionState, Fleet, ObsError, RobotLink, connection};
 
 pub(super) type Outbound = mpsc::Sender<Result<pb::ServerMessage, Status>>;
@@ -44,7 +47,7 @@ pub(super) struct Stream {
     pub(super) edge_ahead_ns: Option<i64>,
     pub(super) robot_clock: Arc<dyn Clock>,
     pub(super) generation: u64,
-    /// Highest sequence number acknowledged.
+    /// Highest sequence number acknowledged (sent to the edge).
     pub(super) acked: u64,
     /// Highest sequence number the robot's session has recorded.
     pub(super) recorded: u64,
@@ -60,20 +63,34 @@ pub(super) struct Stream {
 }
 
 /// What the stream read next.
+// A message is far larger than the other variants, but it is moved once, not boxed: one
+// allocation fewer per message.
+#[allow(clippy::large_enum_variant)]
 enum Inbound {
-    /// A message (boxed: a message is far larger than the other variants).
-    Message(Box<pb::EdgeMessage>),
+    /// A message.
+    Message(pb::EdgeMessage),
     /// The edge ended its half of the call.
     Closed,
     /// The call broke.
     Broken(Status),
 }
 
+/// The answers to one message, in order: at most two (an error and its acknowledgement, or an
+/// acknowledgement that moved and the pose).
+type Answers = [Option<pb::ServerMessage>; 2];
+
 /// Messages of one stream, for the log.
 #[derive(Default)]
 struct Counts {
     applied: u64,
     refused: u64,
+}
+
+/// When the stream last heard from the edge, and the timer that checks it: armed for the
+/// heartbeat timeout after the last message, but moved only when it fires, not per message.
+struct Quiet {
+    last_message: Instant,
+    timer: Pin<Box<Sleep>>,
 }
 
 /// The status a broken inbound stream ends with: bytes that do not decode as the protocol's
@@ -99,15 +116,19 @@ impl Stream {
     /// Reads the stream until it ends; returns when the edge hangs up, the stream breaks, is
     /// superseded or the robot goes away, and leaves the robot's connection state as it ended.
     pub(super) async fn serve(mut self, mut inbound: Streaming<pb::EdgeMessage>) {
-        let id = self.robot.record.id.clone();
         let mut counts = Counts::default();
+        let mut durable = self.robot.durable.clone();
+        let mut quiet = Quiet {
+            last_message: Instant::now(),
+            timer: Box::pin(tokio::time::sleep(self.heartbeat)),
+        };
         let end = loop {
-            let msg = match self.next(&mut inbound).await {
+            let msg = match self.next(&mut inbound, &mut durable, &mut quiet).await {
                 Inbound::Message(m) => m,
                 Inbound::Closed => break Some(ConnectionState::Offline),
                 Inbound::Broken(status) => {
                     let status = inbound_status(status);
-                    tracing::warn!(robot = %id, code = ?status.code(), message = status.message(), "edge link broken");
+                    tracing::warn!(robot = %self.robot.record.id, code = ?status.code(), message = status.message(), "edge link broken");
                     let _ = self.tx.send(Err(status)).await;
                     break Some(ConnectionState::ConnectionBroken);
                 }
@@ -117,10 +138,11 @@ impl Stream {
                 break None;
             };
             if !self.send_all(out).await {
-                tracing::info!(robot = %id, applied = counts.applied, refused = counts.refused, "edge link closed by the edge");
+                tracing::info!(robot = %self.robot.record.id, applied = counts.applied, refused = counts.refused, "edge link closed by the edge");
                 break Some(ConnectionState::ConnectionBroken);
             }
         };
+        let id = &self.robot.record.id;
         if let Some(state) = end
             && connection::set(&self.robot.connection, self.generation, state)
         {
@@ -132,101 +154,138 @@ impl Stream {
 
     /// The next message of the stream. Each one marks the robot as seen; a silence longer than
     /// the heartbeat timeout marks its connection broken (the stream stays open and recovers with
-    /// its next message).
-    async fn next(&mut self, inbound: &mut Streaming<pb::EdgeMessage>) -> Inbound {
-        let mut durable = self.robot.durable.clone();
+    /// its next message). What becomes durable meanwhile is acknowledged at once.
+    async fn next(
+        &mut self,
+        inbound: &mut Streaming<pb::EdgeMessage>,
+        durable: &mut watch::Receiver<DurableSeq>,
+        quiet: &mut Quiet,
+    ) -> Inbound {
         loop {
-            let received = tokio::select! {
-                r = tokio::time::timeout(self.heartbeat, inbound.message()) => r,
+            tokio::select! {
+                received = inbound.message() => {
+                    quiet.last_message = Instant::now();
+                    return self.received(received);
+                }
                 Ok(()) = durable.changed() => {
                     // Stored since the last answer: acknowledge it now, not with the next pose.
-                    let now = self.acked.max(ack_for(&self.robot, self.recorded));
-                    if now > self.acked {
-                        self.acked = now;
-                        if self.tx.send(Ok(ack(now))).await.is_err() {
-                            return Inbound::Closed;
-                        }
-                    }
-                    continue;
-                }
-            };
-            match received {
-                Err(_) => {
-                    let broken = ConnectionState::ConnectionBroken;
-                    if connection::set(&self.robot.connection, self.generation, broken) {
-                        tracing::warn!(robot = %self.robot.record.id, timeout_s = self.heartbeat.as_secs_f64(), "no message within the heartbeat timeout: connection broken");
-                        self.fleet.connection_changed(&self.robot);
-                    }
-                }
-                Ok(Ok(Some(m))) => {
-                    let now = self.robot_clock.now_ns();
-                    if let Some(was) =
-                        connection::seen(&self.robot.connection, self.generation, now)
+                    if let Some(a) = self.ack_if_moved()
+                        && self.tx.send(Ok(a)).await.is_err()
                     {
-                        tracing::info!(robot = %self.robot.record.id, from = was.as_str(), "edge link delivering again: online");
-                        self.fleet.connection_changed(&self.robot);
+                        return Inbound::Closed;
                     }
-                    return Inbound::Message(Box::new(m));
                 }
-                Ok(Ok(None)) => return Inbound::Closed,
-                Ok(Err(status)) => return Inbound::Broken(status),
+                () = quiet.timer.as_mut() => {
+                    let due = quiet.last_message + self.heartbeat;
+                    let now = Instant::now();
+                    if now >= due {
+                        self.went_quiet();
+                        quiet.timer.as_mut().reset(now + self.heartbeat);
+                    } else {
+                        quiet.timer.as_mut().reset(due);
+                    }
+                }
             }
         }
     }
 
-    /// The answers to one message; `None` when the stream must end (superseded, robot gone).
-    async fn handle(
-        &mut self,
-        msg: Box<pb::EdgeMessage>,
-        counts: &mut Counts,
-    ) -> Option<Vec<pb::ServerMessage>> {
-        let id = self.robot.record.id.clone();
-        let metrics = self.metrics.clone();
-        let arrived = std::time::Instant::now();
-        if matches!(msg.body, Some(pb::edge_message::Body::Observation(_))) {
-            metrics.observations_received.inc();
+    /// What a read from the stream gave.
+    fn received(&self, received: Result<Option<pb::EdgeMessage>, Status>) -> Inbound {
+        match received {
+            Ok(Some(m)) => {
+                let now = self.robot_clock.now_ns();
+                if let Some(was) = connection::seen(&self.robot.connection, self.generation, now) {
+                    tracing::info!(robot = %self.robot.record.id, from = was.as_str(), "edge link delivering again: online");
+                    self.fleet.connection_changed(&self.robot);
+                }
+                Inbound::Message(m)
+            }
+            Ok(None) => Inbound::Closed,
+            Err(status) => Inbound::Broken(status),
         }
+    }
+
+    /// No message within the heartbeat timeout: the connection counts as broken.
+    fn went_quiet(&self) {
+        let broken = ConnectionState::ConnectionBroken;
+        if connection::set(&self.robot.connection, self.generation, broken) {
+            tracing::warn!(robot = %self.robot.record.id, timeout_s = self.heartbeat.as_secs_f64(), "no message within the heartbeat timeout: connection broken");
+            self.fleet.connection_changed(&self.robot);
+        }
+    }
+
+    /// An acknowledgement of what may be acknowledged now, when that is more than was sent.
+    fn ack_if_moved(&mut self) -> Option<pb::ServerMessage> {
+        let now = ack_for(&self.robot, self.recorded);
+        (now > self.acked).then(|| {
+            self.acked = now;
+            ack(now)
+        })
+    }
+
+    /// An acknowledgement of what may be acknowledged now, sent whether it moved or not (the
+    /// answer to a refused message ends with one).
+    fn ack_now(&mut self) -> pb::ServerMessage {
+        self.acked = self.acked.max(ack_for(&self.robot, self.recorded));
+        ack(self.acked)
+    }
+
+    /// The answers to one message; `None` when the stream must end (superseded, robot gone).
+    async fn handle(&mut self, msg: pb::EdgeMessage, counts: &mut Counts) -> Option<Answers> {
+        let arrived = std::time::Instant::now();
         Some(match msg.body {
-            Some(pb::edge_message::Body::Observation(o)) => match self.apply(&o).await {
-                Ok(pose) => {
-                    counts.applied += 1;
-                    metrics.applied(&self.robot_observations, arrived.elapsed());
-                    vec![ack(self.acked), pose]
+            Some(pb::edge_message::Body::Observation(o)) => {
+                self.metrics.observations_received.inc();
+                match self.apply(&o).await {
+                    Ok(pose) => {
+                        counts.applied += 1;
+                        self.metrics
+                            .applied(&self.robot_observations, arrived.elapsed());
+                        // An acknowledgement goes first only when it moved: most poses carry
+                        // none (acks trail the poses by the history's flush interval).
+                        [self.ack_if_moved(), Some(pose)]
+                    }
+                    Err(e) if e.ends_stream() => {
+                        self.end_stream(e).await;
+                        return None;
+                    }
+                    Err(e) => {
+                        counts.refused += 1;
+                        self.metrics.refused(e.code.as_str());
+                        tracing::warn!(robot = %self.robot.record.id, seq = o.seq, field = %e.field, code = %e.code, refused = counts.refused, "observation refused: {}", e.message);
+                        [Some(convert::error(o.seq, &e)), Some(self.ack_now())]
+                    }
                 }
-                Err(e) if e.ends_stream() => {
-                    metrics.refused(e.code.as_str());
-                    tracing::info!(robot = %id, reason = %e.message, "edge link closed by the server");
-                    // As the proto documents: superseded by another stream is ABORTED, the robot
-                    // deleted (its actor gone) or the server stopping is UNAVAILABLE.
-                    let status = match e.code {
-                        crate::fleet::ObsCode::Superseded => Status::aborted(e.message),
-                        _ => Status::unavailable(e.message),
-                    };
-                    let _ = self.tx.send(Err(status)).await;
-                    return None;
-                }
-                Err(e) => {
-                    counts.refused += 1;
-                    metrics.refused(e.code.as_str());
-                    tracing::warn!(robot = %id, seq = o.seq, field = %e.field, code = %e.code, refused = counts.refused, "observation refused: {}", e.message);
-                    vec![convert::error(o.seq, &e), ack(self.acked)]
-                }
-            },
+            }
             Some(pb::edge_message::Body::Hello(_)) => {
                 counts.refused += 1;
                 let only_first = "only the first message of a stream may be a hello";
-                vec![error_message(0, "hello", only_first), ack(self.acked)]
+                let refusal = error_message(0, "hello", only_first);
+                [Some(refusal), Some(self.ack_now())]
             }
             None => {
                 counts.refused += 1;
-                vec![error_message(0, "body", "empty message"), ack(self.acked)]
+                let refusal = error_message(0, "body", "empty message");
+                [Some(refusal), Some(self.ack_now())]
             }
         })
     }
 
+    /// Ends the stream with the status the proto documents: superseded by another stream is
+    /// ABORTED, the robot deleted (its actor gone) or the server stopping is UNAVAILABLE.
+    async fn end_stream(&self, e: ObsError) {
+        self.metrics.refused(e.code.as_str());
+        tracing::info!(robot = %self.robot.record.id, reason = %e.message, "edge link closed by the server");
+        let status = match e.code {
+            crate::fleet::ObsCode::Superseded => Status::aborted(e.message),
+            _ => Status::unavailable(e.message),
+        };
+        let _ = self.tx.send(Err(status)).await;
+    }
+
     /// Sends the answers; false when the edge no longer listens.
-    async fn send_all(&self, out: Vec<pb::ServerMessage>) -> bool {
-        for m in out {
+    async fn send_all(&self, out: Answers) -> bool {
+        for m in out.into_iter().flatten() {
             if self.tx.send(Ok(m)).await.is_err() {
                 return false;
             }
@@ -234,8 +293,8 @@ impl Stream {
         true
     }
 
-    /// Validates and applies one observation; returns the pose message or
-    /// the refusal. Acknowledges what the robot's session recorded.
+    /// Validates and applies one observation; returns the pose message or the refusal. Notes
+    /// what the robot's session recorded (the next acknowledgement's bound).
     async fn apply(&mut self, o: &pb::Observation) -> Result<pb::ServerMessage, ObsError> {
         let now = self.robot_clock.now_ns();
         let mut limits = convert::ObservationLimits {
@@ -255,7 +314,6 @@ impl Stream {
             .observe(&self.robot, obs, self.generation)
             .await?;
         self.recorded = self.recorded.max(observed.recorded_seq);
-        self.acked = self.acked.max(ack_for(&self.robot, self.recorded));
         let snapshot = observed.result?;
         Ok(pb::ServerMessage {
             body: Some(pb::server_message::Body::Pose(convert::pose(&snapshot))),

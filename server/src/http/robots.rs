@@ -296,8 +296,14 @@ async fn pose(
     State(state): State<AppState>,
     Path(id): Path<String>,
 ) -> Result<Json<PoseView>, ApiError> {
-    let link = find(&state, &id)?;
-    Ok(Json(view(&state, &link).pose))
+    map::check_id("id", &id).map_err(|e| ApiError::Validation(vec![e]))?;
+    let pose = state
+        .fleet
+        .pose_of(&id)
+        .ok_or_else(|| ApiError::not_found("robot", &id))?;
+    let policy = state.fleet.config().status_policy();
+    let now = state.fleet.clock().now_ns();
+    Ok(Json(PoseView::new(&id, &pose, &policy, now)))
 }
 
 /// An operator's pose: x, y in metres, θ in radians, and either a full
