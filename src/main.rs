@@ -202,6 +202,10 @@ struct FleetArgs {
     /// SQLite file].
     #[arg(long, conflicts_with = "external")]
     db: Option<std::path::PathBuf>,
+    /// Run the child servers on these cores only (a `taskset -c` list, e.g. `0`); run the bench
+    /// itself under `taskset -c` on the others, so the load generator has cores of its own.
+    #[arg(long, conflicts_with = "external")]
+    server_cpus: Option<String>,
     /// Write the report as JSON here.
     #[arg(long)]
     json: Option<std::path::PathBuf>,
@@ -232,6 +236,7 @@ impl FleetArgs {
             rate_hz: self.rate,
             seconds: self.seconds,
             json: self.json,
+            server_cpus: self.server_cpus,
         })
     }
 }

@@ -39,6 +39,8 @@ pub struct ChildArgs {
     pub grpc: Option<SocketAddr>,
     /// Keep a history row of every observation (`history.min_interval_ms = 0`).
     pub every_observation: bool,
+    /// The cores the child runs on, a `taskset -c` list (e.g. `0`); `None` leaves it free.
+    pub cpus: Option<String>,
 }
 
 /// A server running in a child process.
@@ -70,7 +72,15 @@ impl ChildServer {
                 (Some(dir), db)
             }
         };
-        let mut cmd = Command::new(exe);
+        // `taskset` runs the executable in its own place (same process id), on those cores.
+        let mut cmd = match &args.cpus {
+            Some(cpus) => {
+                let mut c = Command::new("taskset");
+                c.arg("-c").arg(cpus).arg(exe);
+                c
+            }
+            None => Command::new(exe),
+        };
         cmd.args(["bench", "child-server", "--db"]).arg(db);
         if let Some(key) = &args.admin_key {
             cmd.arg("--admin-key").arg(key);

@@ -2,7 +2,9 @@
 //! the cost is the server's) stream observations at a fixed rate over real gRPC, and the time
 //! from sending an observation to receiving its pose is recorded. The server runs in a process of
 //! its own — a child on a temporary database, or an external one (`--external`) — so its CPU time
-//! per observation comes from its own process accounting, apart from the load generator's.
+//! per observation comes from its own process accounting, apart from the load generator's
+//! (`load`), whose own CPU time is reported beside it. `--server-cpus` pins the child to cores of
+//! its own (run the bench itself under `taskset` on the others).
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -13,13 +15,13 @@ use asterism_model::map::MapDocument;
 use asterism_server::store;
 use nalgebra::Vector2;
 use serde::Serialize;
-use tokio::sync::watch;
 
+use crate::bench::child::cpu_seconds;
 use crate::bench::fanout::{FanoutReport, Subscribers};
 use crate::bench::fleet_target::Target;
 pub use crate::bench::fleet_target::{External, FleetServer};
+use crate::bench::load::{self, LoadRobot};
 use crate::bench::readers::{ReadReport, Readers};
-use crate::link;
 use crate::synth::{SynthParams, SynthRobot, unique_map};
 
 /// What to run.
@@ -39,6 +41,8 @@ pub struct FleetOptions {
     pub subscribers: usize,
     /// REST clients reading the robots' poses back to back meanwhile.
     pub readers: usize,
+    /// The cores child servers run on (`taskset -c` list, e.g. `0`); `None` leaves them free.
+    pub server_cpus: Option<String>,
 }
 
 /// The measured figures.
@@ -73,6 +77,15 @@ pub struct FleetReport {
     pub server_cpu_us_per_obs: Option<f64>,
     /// Cores the server kept busy on average while the robots streamed.
     pub server_cores: Option<f64>,
+    /// The cores the server may run on (its `Cpus_allowed_list`), when known.
+    pub server_cpus: Option<String>,
+    /// The load generator's own CPU time (this process: robots, readers, subscribers) while
+    /// the robots streamed, seconds.
+    pub generator_cpu_s: f64,
+    /// Cores the load generator kept busy on average.
+    pub generator_cores: f64,
+    /// The cores the load generator may run on (its `Cpus_allowed_list`).
+    pub generator_cpus: Option<String>,
     /// What the REST pose readers did.
     pub reads: ReadReport,
     /// Observation-to-pose latency percentiles, milliseconds.
@@ -139,13 +152,19 @@ struct Streamed {
     fixed: u64,
     elapsed_s: f64,
     cpu_s: Option<f64>,
+    generator_cpu_s: f64,
     reads: ReadReport,
 }
+
+/// Tasks driving the robots' streams (each sends and reads for a share of the robots).
+const DRIVERS: usize = 4;
+/// Time from the go to the first frames, for the drivers to start.
+const LEAD: Duration = Duration::from_millis(100);
 
 /// Runs the benchmark, prints the table and writes the JSON.
 pub async fn run(opts: &FleetOptions) -> anyhow::Result<FleetReport> {
     check(opts)?;
-    let target = Target::start(&opts.server).await?;
+    let target = Target::start(&opts.server, opts.server_cpus.as_deref()).await?;
     let (http, _, key) = target.addrs(0);
     let api = format!("http://{http}/v1");
     // A run's own ids, so runs against one external server do not collide.
@@ -155,20 +174,26 @@ pub async fn run(opts: &FleetOptions) -> anyhow::Result<FleetReport> {
     let tokens = register_as(&api, key, &map, opts.robots, &prefix).await?;
     // Robots connect a few at a time, as a fleet coming online does; robot `i` to server
     // `i mod servers` (which learns of robots registered on the first within its sync interval).
-    let mut sessions = Vec::with_capacity(tokens.len());
+    let frames = (opts.seconds * opts.rate_hz).ceil() as usize;
+    let mut robots = Vec::with_capacity(tokens.len());
     for (i, token) in tokens.iter().enumerate() {
-        let robot = SynthRobot::new(&map, params(i, opts.rate_hz), store::now_ns());
+        let mut synth = SynthRobot::new(&map, params(i, opts.rate_hz), store::now_ns());
+        let hello = synth.hello(&format!("{prefix}-{i}"));
+        let observations = (0..frames).map(|_| synth.next_observation()).collect();
         let (_, grpc, _) = target.addrs(i);
-        let session = open_when_known(grpc, token, robot.hello(&format!("{prefix}-{i}"))).await?;
-        sessions.push((session, robot));
+        robots.push(open_when_known(grpc, i, token, hello, observations).await?);
     }
     let subscribers = Subscribers::open(&api, key, opts.subscribers).await?;
-    let robots = (0..opts.robots).map(|i| format!("{prefix}-{i}")).collect();
-    let streamed = stream_all(opts, sessions, &target, (&api, key, robots)).await?;
+    let ids = (0..opts.robots).map(|i| format!("{prefix}-{i}")).collect();
+    let streamed = stream_all(opts, robots, &target, (&api, key, ids)).await?;
     // The last events reach the subscribers.
     tokio::time::sleep(Duration::from_millis(200)).await;
     let fanout = subscribers.finish().await?;
-    let server = (target.describe(), target.servers());
+    let server = Served {
+        describe: target.describe(),
+        servers: target.servers(),
+        cpus: target.cpus(),
+    };
     target.stop().await?;
     let report = report(opts, streamed, fanout, server);
     print_table(&report);
@@ -179,53 +204,62 @@ pub async fn run(opts: &FleetOptions) -> anyhow::Result<FleetReport> {
     Ok(report)
 }
 
-/// Opens a robot's stream, retrying for up to 5 s while the server does not know the token yet
-/// (a robot registered on another server of the same database).
+/// Opens robot `i`'s stream, retrying for up to 5 s while the server does not know the token
+/// yet (a robot registered on another server of the same database).
 async fn open_when_known(
     grpc: SocketAddr,
+    i: usize,
     token: &str,
     hello: asterism_proto::v1::Hello,
-) -> anyhow::Result<link::LinkSession> {
+    observations: Vec<asterism_proto::v1::Observation>,
+) -> anyhow::Result<LoadRobot> {
     let deadline = Instant::now() + Duration::from_secs(5);
+    let source = load::source_for(grpc, i);
     loop {
-        match link::open(grpc, token, hello.clone()).await {
-            Ok(session) => return Ok(session),
-            Err(s) if s.code() == tonic::Code::Unauthenticated && Instant::now() < deadline => {
+        match load::open(grpc, source, token, hello.clone(), observations.clone()).await {
+            Ok(robot) => return Ok(robot),
+            Err(e) if Instant::now() < deadline && is_unknown_token(&e) => {
                 tokio::time::sleep(Duration::from_millis(100)).await;
             }
-            Err(s) => return Err(s.into()),
+            Err(e) => return Err(e.context(format!("opening robot {i}'s stream"))),
         }
     }
 }
 
-/// Streams every robot (and runs the readers) from one start, timing the server's CPU.
+/// Whether opening a stream failed because the server does not know the token (yet):
+/// UNAUTHENTICATED, gRPC status 16.
+fn is_unknown_token(e: &anyhow::Error) -> bool {
+    e.to_string().starts_with("grpc-status 16:")
+}
+
+/// Streams every robot (and runs the readers) from one start, timing the server's and the
+/// load generator's CPU.
 async fn stream_all(
     opts: &FleetOptions,
-    sessions: Vec<(link::LinkSession, SynthRobot)>,
+    robots: Vec<LoadRobot>,
     target: &Target,
-    (api, key, robots): (&str, &str, Vec<String>),
+    (api, key, ids): (&str, &str, Vec<String>),
 ) -> anyhow::Result<Streamed> {
-    let (go_tx, go_rx) = watch::channel(false);
-    let mut tasks = Vec::new();
-    for (i, (session, robot)) in sessions.into_iter().enumerate() {
-        // Robots' cameras are not synchronized: spread their frame phases.
-        let phase = Duration::from_secs_f64(i as f64 / opts.robots as f64 / opts.rate_hz);
-        let job = stream(session, robot, opts.clone(), go_rx.clone(), phase);
-        tasks.push(tokio::spawn(job));
-    }
+    let period = Duration::from_secs_f64(1.0 / opts.rate_hz);
+    // Robots' cameras are not synchronized: spread their frame phases.
+    let phases: Vec<Duration> = (0..robots.len())
+        .map(|i| period.mul_f64(i as f64 / opts.robots as f64))
+        .collect();
     let cpu_before = target.cpu()?;
-    let started = Instant::now();
-    let _ = go_tx.send(true);
-    let readers = Readers::start(api, key, robots, opts.readers);
+    let own_before = cpu_seconds(std::process::id())?;
+    let started = tokio::time::Instant::now() + LEAD;
+    let drivers = load::drive_all(robots, &phases, DRIVERS, started, period);
+    let readers = Readers::start(api, key, ids, opts.readers);
     let (mut latencies, mut failed, mut fixed) = (Vec::new(), 0u64, 0u64);
-    for t in tasks {
-        let (l, f, x) = t.await??;
-        latencies.extend(l);
-        failed += f;
-        fixed += x;
+    for d in drivers {
+        let d = d.await?;
+        latencies.extend(d.latencies);
+        failed += d.failed;
+        fixed += d.fixed;
     }
     let reads = readers.finish().await?;
     let elapsed_s = started.elapsed().as_secs_f64();
+    let generator_cpu_s = cpu_seconds(std::process::id())? - own_before;
     let cpu_s = match (cpu_before, target.cpu()?) {
         (Some(a), Some(b)) => Some(b - a),
         _ => None,
@@ -236,18 +270,24 @@ async fn stream_all(
         fixed,
         elapsed_s,
         cpu_s,
+        generator_cpu_s,
         reads,
     })
 }
 
-fn report(
-    opts: &FleetOptions,
-    s: Streamed,
-    fanout: FanoutReport,
-    (server, servers): (String, usize),
-) -> FleetReport {
+/// What the report says of the servers.
+struct Served {
+    describe: String,
+    servers: usize,
+    cpus: Option<String>,
+}
+
+/// The report: throughput is what was answered over the streaming window (answers that came
+/// in the drain after it count), the applied share that over what the robots sent.
+fn report(opts: &FleetOptions, s: Streamed, fanout: FanoutReport, server: Served) -> FleetReport {
     let answered = s.latencies.len() as u64;
-    let throughput = answered as f64 / s.elapsed_s;
+    let frames = (opts.seconds * opts.rate_hz).ceil();
+    let throughput = answered as f64 * opts.rate_hz / frames;
     let offered = opts.robots as f64 * opts.rate_hz;
     FleetReport {
         robots: opts.robots,
@@ -256,18 +296,31 @@ fn report(
         failed: s.failed,
         throughput_per_s: throughput,
         offered_per_s: offered,
-        applied_share: throughput / offered,
+        applied_share: answered as f64 / (opts.robots as f64 * frames),
         fixed_share: s.fixed as f64 / answered.max(1) as f64,
-        server,
-        servers,
+        server: server.describe,
+        servers: server.servers,
         server_cpu_s: s.cpu_s,
         server_cpu_us_per_obs: s.cpu_s.map(|c| c * 1e6 / answered.max(1) as f64),
         server_cores: s.cpu_s.map(|c| c / s.elapsed_s),
+        server_cpus: server.cpus,
+        generator_cpu_s: s.generator_cpu_s,
+        generator_cores: s.generator_cpu_s / s.elapsed_s,
+        generator_cpus: cpus_allowed(std::process::id()),
         reads: s.reads,
         latency_ms: percentiles(s.latencies),
         fanout,
         machine: machine(),
     }
+}
+
+/// The cores process `pid` may run on (`Cpus_allowed_list` of `/proc/PID/status`).
+pub(crate) fn cpus_allowed(pid: u32) -> Option<String> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+        .map(|v| v.trim().to_owned())
 }
 
 fn params(i: usize, rate_hz: f64) -> SynthParams {
@@ -335,42 +388,6 @@ async fn register_as(
     Ok(tokens)
 }
 
-/// One robot: waits for the start and its phase, then streams at the
-/// rate; returns the latencies (ms), the number of failed observations and of those whose pose
-/// came with a landmark fix.
-async fn stream(
-    mut session: link::LinkSession,
-    mut robot: SynthRobot,
-    opts: FleetOptions,
-    mut go: watch::Receiver<bool>,
-    phase: Duration,
-) -> anyhow::Result<(Vec<f64>, u64, u64)> {
-    let _ = go.wait_for(|g| *g).await;
-    tokio::time::sleep(phase).await;
-    let n = (opts.seconds * opts.rate_hz).ceil() as u64;
-    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / opts.rate_hz));
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    let (mut latencies, mut failed, mut fixed) = (Vec::with_capacity(n as usize), 0u64, 0u64);
-    for _ in 0..n {
-        tick.tick().await;
-        let sent = Instant::now();
-        session.observe(robot.next_observation()).await?;
-        let answers = session.answers().await?;
-        let pose = answers.iter().find_map(|m| match &m.body {
-            Some(asterism_proto::v1::server_message::Body::Pose(p)) => Some(p),
-            _ => None,
-        });
-        match pose {
-            Some(p) => {
-                latencies.push(sent.elapsed().as_secs_f64() * 1e3);
-                fixed += u64::from(p.fix.is_some());
-            }
-            None => failed += 1,
-        }
-    }
-    Ok((latencies, failed, fixed))
-}
-
 pub(crate) fn machine() -> String {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
@@ -407,6 +424,20 @@ fn print_table(r: &FleetReport) {
         println!("{:<28} {:>12.1}", "server CPU per obs (µs)", us);
         println!("{:<28} {:>12.2}", "server cores busy", cores);
     }
+    let cpus = |c: &Option<String>| c.clone().unwrap_or_else(|| "?".into());
+    println!(
+        "{:<28} {:>12}",
+        "server cores allowed",
+        cpus(&r.server_cpus)
+    );
+    let per_obs = r.generator_cpu_s * 1e6 / r.observations.max(1) as f64;
+    println!("{:<28} {:>12.1}", "generator CPU per obs (µs)", per_obs);
+    println!("{:<28} {:>12.2}", "generator cores busy", r.generator_cores);
+    println!(
+        "{:<28} {:>12}",
+        "generator cores allowed",
+        cpus(&r.generator_cpus)
+    );
     if r.reads.readers > 0 {
         println!("{:<28} {:>12}", "REST pose readers", r.reads.readers);
         println!("{:<28} {:>12.0}", "pose reads (per s)", r.reads.reads_per_s);

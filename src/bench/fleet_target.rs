@@ -50,12 +50,18 @@ pub(crate) enum Target {
 }
 
 impl Target {
-    /// Starts what `server` names.
-    pub(crate) async fn start(server: &FleetServer) -> anyhow::Result<Self> {
+    /// Starts what `server` names, children on the cores `cpus` lists (`taskset -c`) when given.
+    pub(crate) async fn start(server: &FleetServer, cpus: Option<&str>) -> anyhow::Result<Self> {
+        let on_cpus = ChildArgs {
+            cpus: cpus.map(str::to_owned),
+            ..ChildArgs::default()
+        };
         Ok(match server {
-            FleetServer::Child(exe) => Self::Children(vec![ChildServer::spawn(exe).await?]),
+            FleetServer::Child(exe) => {
+                Self::Children(vec![ChildServer::spawn_with(exe, &on_cpus).await?])
+            }
             FleetServer::Children { exe, servers, db } => {
-                Self::Children(children(exe, *servers, db.as_deref()).await?)
+                Self::Children(children(exe, *servers, db.as_deref(), on_cpus).await?)
             }
             FleetServer::External(e) => Self::External(e.clone()),
         })
@@ -101,6 +107,15 @@ impl Target {
         }
     }
 
+    /// The cores the (first) server may run on, when it runs on this machine.
+    pub(crate) fn cpus(&self) -> Option<String> {
+        let pid = match self {
+            Self::Children(c) => c.first().map(ChildServer::pid),
+            Self::External(e) => e.pid,
+        }?;
+        crate::bench::fleet::cpus_allowed(pid)
+    }
+
     /// Stops the children.
     pub(crate) async fn stop(self) -> anyhow::Result<()> {
         if let Self::Children(children) = self {
@@ -112,15 +127,21 @@ impl Target {
     }
 }
 
-/// `n` children on `db` (one shared admin key), or one on a temporary database.
-async fn children(exe: &Path, n: usize, db: Option<&Path>) -> anyhow::Result<Vec<ChildServer>> {
+/// `n` children on `db` (one shared admin key), or one on a temporary database; `base` says
+/// where they run.
+async fn children(
+    exe: &Path,
+    n: usize,
+    db: Option<&Path>,
+    base: ChildArgs,
+) -> anyhow::Result<Vec<ChildServer>> {
     anyhow::ensure!((1..=8).contains(&n), "--servers must be in 1..=8");
     let Some(db) = db else {
         anyhow::ensure!(
             n == 1,
             "--servers {n} needs --db postgres://… (one database they share)"
         );
-        return Ok(vec![ChildServer::spawn(exe).await?]);
+        return Ok(vec![ChildServer::spawn_with(exe, &base).await?]);
     };
     let shared = n > 1;
     anyhow::ensure!(
@@ -130,7 +151,7 @@ async fn children(exe: &Path, n: usize, db: Option<&Path>) -> anyhow::Result<Vec
     let args = ChildArgs {
         db: Some(db.to_owned()),
         admin_key: Some(CHILDREN_KEY.into()),
-        ..ChildArgs::default()
+        ..base
     };
     let mut out = Vec::with_capacity(n);
     for _ in 0..n {

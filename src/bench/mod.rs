@@ -5,6 +5,7 @@ pub mod child;
 pub mod fanout;
 pub mod fleet;
 mod fleet_target;
+mod load;
 pub mod metrics;
 pub mod plots;
 pub mod readers;

@@ -16,6 +16,7 @@ async fn the_fleet_benchmark_measures_a_small_fleet_and_writes_json() {
         seconds: 0.5,
         json: Some(json.clone()),
         subscribers: 2,
+        server_cpus: None,
     };
     let report = run(&opts).await.expect("benchmark runs");
     assert_eq!(
@@ -80,6 +81,7 @@ async fn the_fleet_benchmark_streams_to_an_external_server() {
         json: None,
         subscribers: 0,
         readers: 1,
+        server_cpus: None,
     };
     let first = run(&opts).await.expect("benchmark runs");
     assert_eq!((first.observations, first.failed), (20, 0));
