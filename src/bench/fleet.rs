@@ -388,18 +388,22 @@ async fn register_as(
     Ok(tokens)
 }
 
+/// The CPU's name and the machine's cores (all of them, whatever cores this process may use).
 pub(crate) fn machine() -> String {
-    let cpu = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("model name"))
-                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_owned())
-        })
-        .unwrap_or_else(|| "unknown CPU".into());
-    let cores = std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(0);
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let cpu = info
+        .lines()
+        .find(|l| l.starts_with("model name"))
+        .map_or_else(
+            || "unknown CPU".into(),
+            |l| l.split(':').nth(1).unwrap_or("").trim().to_owned(),
+        );
+    let listed = info.lines().filter(|l| l.starts_with("processor")).count();
+    let cores = if listed > 0 {
+        listed
+    } else {
+        std::thread::available_parallelism().map_or(0, |n| n.get())
+    };
     format!("{cpu}, {cores} cores")
 }
 
