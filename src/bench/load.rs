@@ -88,21 +88,7 @@ pub(crate) async fn open(
     hello: pb::Hello,
     observations: Vec<pb::Observation>,
 ) -> anyhow::Result<LoadRobot> {
-    let socket = tokio::net::TcpSocket::new_v4()?;
-    if let Some(ip) = source {
-        socket.bind(SocketAddr::new(ip, 0))?;
-    }
-    let tcp = socket.connect(server).await.context("connecting")?;
-    tcp.set_nodelay(true)?;
-    let (client, connection) = h2::client::Builder::new()
-        .initial_window_size(WINDOW)
-        .initial_connection_window_size(WINDOW)
-        .handshake::<_, Bytes>(tcp)
-        .await?;
-    tokio::spawn(async move {
-        let _ = connection.await;
-    });
-    let mut client = client.ready().await?;
+    let mut client = connect(server, source).await?;
     let request = http::Request::builder()
         .method("POST")
         .uri(format!("http://{server}/asterism.v1.EdgeLink/Link"))
@@ -116,33 +102,10 @@ pub(crate) async fn open(
     };
     send.send_data(grpc_frame(&hello), false)?;
     let response = response.await?;
-    anyhow::ensure!(response.status() == 200, "HTTP {}", response.status());
-    // A refused call is answered with its status in the headers alone.
-    let header = |name: &str| {
-        response
-            .headers()
-            .get(name)
-            .and_then(|v| v.to_str().ok())
-            .map(str::to_owned)
-    };
-    if let Some(code) = header("grpc-status") {
-        let message = header("grpc-message").unwrap_or_default();
-        anyhow::bail!("grpc-status {code}: {message}");
-    }
+    refused(&response)?;
     let mut answers = Answers(response.into_body());
     let mut pending = BytesMut::new();
-    let first = loop {
-        if let Some(m) = take_frame(&mut pending) {
-            break pb::ServerMessage::decode(m)?;
-        }
-        let chunk = answers
-            .0
-            .data()
-            .await
-            .context("the stream ended before its ack")??;
-        answers.0.flow_control().release_capacity(chunk.len())?;
-        pending.extend_from_slice(&chunk);
-    };
+    let first = first_answer(&mut answers, &mut pending).await?;
     anyhow::ensure!(
         matches!(first.body, Some(pb::server_message::Body::Ack(_))),
         "expected the session's ack first, got {first:?}"
@@ -164,6 +127,66 @@ pub(crate) async fn open(
         pending,
         phase: Duration::ZERO,
     })
+}
+
+/// An HTTP/2 connection to `server` from `source` (Nagle off, wide receive windows), its I/O
+/// driven by a task of its own, ready for a request.
+async fn connect(
+    server: SocketAddr,
+    source: Option<IpAddr>,
+) -> anyhow::Result<h2::client::SendRequest<Bytes>> {
+    let socket = tokio::net::TcpSocket::new_v4()?;
+    if let Some(ip) = source {
+        socket.bind(SocketAddr::new(ip, 0))?;
+    }
+    let tcp = socket.connect(server).await.context("connecting")?;
+    tcp.set_nodelay(true)?;
+    let (client, connection) = h2::client::Builder::new()
+        .initial_window_size(WINDOW)
+        .initial_connection_window_size(WINDOW)
+        .handshake::<_, Bytes>(tcp)
+        .await?;
+    tokio::spawn(async move {
+        let _ = connection.await;
+    });
+    Ok(client.ready().await?)
+}
+
+/// The call's refusal, when the server answered with a status in the headers alone
+/// (`grpc-status N: message`).
+fn refused(response: &http::Response<h2::RecvStream>) -> anyhow::Result<()> {
+    anyhow::ensure!(response.status() == 200, "HTTP {}", response.status());
+    let header = |name: &str| {
+        response
+            .headers()
+            .get(name)
+            .and_then(|v| v.to_str().ok())
+            .map(str::to_owned)
+    };
+    if let Some(code) = header("grpc-status") {
+        let message = header("grpc-message").unwrap_or_default();
+        anyhow::bail!("grpc-status {code}: {message}");
+    }
+    Ok(())
+}
+
+/// The stream's first message; what follows it stays in `pending`.
+async fn first_answer(
+    answers: &mut Answers,
+    pending: &mut BytesMut,
+) -> anyhow::Result<pb::ServerMessage> {
+    loop {
+        if let Some(m) = take_frame(pending) {
+            return Ok(pb::ServerMessage::decode(m)?);
+        }
+        let chunk = answers
+            .0
+            .data()
+            .await
+            .context("the stream ended before its ack")??;
+        answers.0.flow_control().release_capacity(chunk.len())?;
+        pending.extend_from_slice(&chunk);
+    }
 }
 
 /// A robot's answer bytes as a stream that [`SelectAll`] polls only when woken.
