@@ -39,6 +39,9 @@ pub struct ChildArgs {
     pub grpc: Option<SocketAddr>,
     /// Keep a history row of every observation (`history.min_interval_ms = 0`).
     pub every_observation: bool,
+    /// `limits.max_connections_per_address` (the server's default when `None`): a load
+    /// generator on this machine connects every robot from one address.
+    pub max_connections_per_address: Option<usize>,
 }
 
 /// A server running in a child process.
@@ -82,6 +85,9 @@ impl ChildServer {
         }
         if args.every_observation {
             cmd.arg("--every-observation");
+        }
+        if let Some(n) = args.max_connections_per_address {
+            cmd.arg("--max-connections-per-address").arg(n.to_string());
         }
         let mut child = cmd
             .stdin(Stdio::piped())
@@ -155,6 +161,9 @@ pub struct ChildFlags {
     /// Keep a history row of every observation.
     #[arg(long)]
     pub every_observation: bool,
+    /// `limits.max_connections_per_address`.
+    #[arg(long)]
+    pub max_connections_per_address: Option<usize>,
 }
 
 /// The child's side: a server as `flags` say, its addresses and an admin key printed as one
@@ -169,6 +178,9 @@ pub async fn child_main(flags: &ChildFlags) -> anyhow::Result<()> {
     };
     if flags.every_observation {
         config.history.min_interval_ms = 0;
+    }
+    if let Some(n) = flags.max_connections_per_address {
+        config.limits.max_connections_per_address = n;
     }
     let app = Application::build(config).await?;
     let admin_key = match (&app.created_admin_key, &flags.admin_key) {

@@ -270,7 +270,8 @@ fn report(
     }
 }
 
-fn params(i: usize, rate_hz: f64) -> SynthParams {
+/// The synthetic robot `i` of a fleet: a 0.8 m circle in one of 10 × 10 cells 2 m apart.
+pub(crate) fn params(i: usize, rate_hz: f64) -> SynthParams {
     let cell = Vector2::new(
         (i % 10) as f64 * 2.0 + 2.0,
         ((i / 10) % 10) as f64 * 2.0 + 2.0,
@@ -303,8 +304,16 @@ async fn register_as(
     n: usize,
     prefix: &str,
 ) -> anyhow::Result<Vec<String>> {
-    let client = reqwest::Client::new();
-    let res = client
+    create_map(api, key, map).await?;
+    let robots: Vec<(String, String)> = (0..n)
+        .map(|i| (format!("{prefix}-{i}"), format!("Bench robot {i}")))
+        .collect();
+    register_robots(api, key, &map.id, &robots).await
+}
+
+/// Creates `map` over REST.
+pub(crate) async fn create_map(api: &str, key: &str, map: &MapDocument) -> anyhow::Result<()> {
+    let res = reqwest::Client::new()
         .post(format!("{api}/maps"))
         .bearer_auth(key)
         .json(map)
@@ -315,9 +324,20 @@ async fn register_as(
         "creating the map: {}",
         res.text().await?
     );
-    let mut tokens = Vec::with_capacity(n);
-    for i in 0..n {
-        let body = serde_json::json!({ "id": format!("{prefix}-{i}"), "name": format!("Bench robot {i}"), "map_id": map.id });
+    Ok(())
+}
+
+/// Registers robots `(id, name)` on map `map_id`; their tokens.
+pub(crate) async fn register_robots(
+    api: &str,
+    key: &str,
+    map_id: &str,
+    robots: &[(String, String)],
+) -> anyhow::Result<Vec<String>> {
+    let client = reqwest::Client::new();
+    let mut tokens = Vec::with_capacity(robots.len());
+    for (id, name) in robots {
+        let body = serde_json::json!({ "id": id, "name": name, "map_id": map_id });
         let res = client
             .post(format!("{api}/robots"))
             .bearer_auth(key)
@@ -326,7 +346,7 @@ async fn register_as(
             .await?;
         anyhow::ensure!(
             res.status().is_success(),
-            "registering robot {prefix}-{i}: {}",
+            "registering robot {id}: {}",
             res.text().await?
         );
         let value: serde_json::Value = res.json().await?;

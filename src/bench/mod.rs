@@ -1,9 +1,11 @@
 //! `asterism bench …`: measurements that print tables and write JSON (and plots).
 
 pub mod accuracy;
+pub mod browser;
 pub mod child;
 pub mod fanout;
 pub mod fleet;
+pub mod fleet_load;
 mod fleet_target;
 pub mod metrics;
 pub mod plots;

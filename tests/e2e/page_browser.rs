@@ -5,10 +5,10 @@
 //! `target/screenshots/` for a reviewer.
 
 use std::path::PathBuf;
-use std::process::Command;
 use std::time::Duration;
 
-use fantoccini::{Client, ClientBuilder};
+use asterism::bench::browser::Driver;
+use fantoccini::Client;
 use serde_json::{Value, json};
 
 use asterism_edge::sim::scenario::Scenario;
@@ -16,72 +16,27 @@ use asterism_model::map::MapDocument;
 use tokio::task::JoinHandle;
 
 use crate::harness::{ADMIN_KEY, TestApp, spawn_app, synth_robot};
-use crate::services::{Service, free_port};
 use crate::surveys;
 
-/// Starts chromedriver on a free port and waits until it listens; tries another port when the
-/// one picked was taken in between.
-async fn start_driver() -> Service {
-    let mut why = Vec::new();
-    for _ in 0..3 {
-        let port = free_port();
-        match Service::try_start(
-            Command::new("chromedriver").arg(format!("--port={port}")),
-            port,
-            "Debian: apt-get install chromium chromium-driver",
-        )
-        .await
-        {
-            Ok(driver) => return driver,
-            Err(e) => why.push(e),
-        }
-    }
-    panic!("chromedriver did not start: {why:?}");
+/// Starts chromedriver (panics when it cannot: the test needs it).
+pub(crate) async fn start_driver() -> Driver {
+    Driver::start().await.unwrap_or_else(|e| panic!("{e:#}"))
 }
 
-fn driver_url(driver: &Service) -> String {
-    format!("http://127.0.0.1:{}", driver.port)
-}
-
-/// A headless Chromium session that fetches nothing but what the page asks for.
-async fn browser(driver: &Service, width: u32, height: u32) -> Client {
-    let mut options = json!({
-        "args": [
-            "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-            "--disable-background-networking", "--disable-extensions", "--disable-sync",
-            "--no-first-run", "--hide-scrollbars", format!("--window-size={width},{height}"),
-        ]
-    });
-    if std::path::Path::new("/usr/bin/chromium").exists() {
-        options["binary"] = json!("/usr/bin/chromium");
-    }
-    let caps = json!({ "goog:chromeOptions": options });
-    let Value::Object(caps) = caps else {
-        unreachable!()
-    };
-    ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
-        .capabilities(caps)
-        .connect(&driver_url(driver))
+/// A headless Chromium session of `width` × `height` CSS pixels.
+pub(crate) async fn browser(driver: &Driver, width: u32, height: u32) -> Client {
+    driver
+        .browser(width, height)
         .await
-        .expect("a Chromium session")
+        .unwrap_or_else(|e| panic!("{e:#}"))
 }
 
 /// Runs `script` in the page until it returns something other than null, for up to `secs` of
 /// wall time (generous: the tests share two cores with the rest of the suite).
-async fn wait_for(client: &Client, script: &str, secs: u64) -> Value {
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(secs);
-    loop {
-        let v = client.execute(script, vec![]).await.expect("script runs");
-        if !v.is_null() {
-            return v;
-        }
-        if tokio::time::Instant::now() >= deadline {
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-    let html = client.source().await.unwrap_or_default();
-    panic!("`{script}` stayed null for {secs} s; the page:\n{html}");
+pub(crate) async fn wait_for(client: &Client, script: &str, secs: u64) -> Value {
+    asterism::bench::browser::wait_for(client, script, secs)
+        .await
+        .unwrap_or_else(|e| panic!("{e:#}"))
 }
 
 /// The robot's drawn position (m) once it is `min_m` or more from `from`, within `secs`; the
@@ -167,7 +122,7 @@ fn drive(app: &TestApp, map: &MapDocument, robot_id: &str, token: &str) -> JoinH
 }
 
 /// Where the screenshots go: `target/screenshots/`.
-fn screenshot_dir() -> PathBuf {
+pub(crate) fn screenshot_dir() -> PathBuf {
     let target = std::env::var_os("CARGO_TARGET_DIR")
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target"));
