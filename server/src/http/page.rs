@@ -20,6 +20,11 @@ const ASSETS: &[(&str, &str, &str)] = &[
     ("api.js", JS, include_str!("page/api.js")),
     ("view.js", JS, include_str!("page/view.js")),
     ("panel.js", JS, include_str!("page/panel.js")),
+    ("fleet.js", JS, include_str!("page/fleet.js")),
+    ("frame.js", JS, include_str!("page/frame.js")),
+    ("labels.js", JS, include_str!("page/labels.js")),
+    ("robots.js", JS, include_str!("page/robots.js")),
+    ("filters.js", JS, include_str!("page/filters.js")),
 ];
 
 const JS: &str = "text/javascript; charset=utf-8";
@@ -52,7 +57,8 @@ pub(super) async fn index() -> Response {
 /// One of the page's style sheets or scripts.
 #[utoipa::path(get, path = "/assets/{name}", tag = "page", operation_id = "page_asset",
     security(()),
-    params(("name" = String, Path, description = "`app.css`, `app.js`, `api.js`, `view.js` or `panel.js`")),
+    params(("name" = String, Path, description = "`app.css`, or one of the page's scripts: `app.js`, `api.js`, \
+        `fleet.js`, `frame.js`, `view.js`, `robots.js`, `labels.js`, `panel.js`, `filters.js`")),
     responses(
         (status = 200, description = "The file", body = String,
             content(("text/css"), ("text/javascript"))),

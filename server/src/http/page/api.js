@@ -92,7 +92,8 @@ export async function api(path, method = 'GET') {
  * Follows map `mapId`'s live stream until `close()`: mints a stream token, opens the SSE
  * stream at `maxHz` pose events per robot per second, and on an error or a `dropped` event
  * reopens it with a fresh token (EventSource would retry with the old, soon expired one),
- * resuming after the last event received.
+ * resuming after the last event received. `setMaxHz(hz)` reopens it at another rate the same
+ * way; `maxHz()` is the rate asked.
  *   on:       { pose, status, place, connection, gap } handlers, each given the event's JSON
  *   onState:  called with `connecting`, `live` or `reconnecting`
  *   onNotice: called with a short text for people
@@ -100,6 +101,7 @@ export async function api(path, method = 'GET') {
 export function followStream(mapId, { maxHz, on, onState, onNotice }) {
   let es = null, timer = null, closed = false;
   let retryMs = RETRY_FIRST_MS, lastEventId = null;
+  let attempt = 0;   // the latest connect: an earlier one still minting its token gives up
 
   function stop() {
     clearTimeout(timer);
@@ -113,13 +115,14 @@ export function followStream(mapId, { maxHz, on, onState, onNotice }) {
     retryMs = Math.min(retryMs * 2, RETRY_MAX_MS);
   }
   async function connect(resume) {
+    const mine = ++attempt;
     onState(resume ? 'reconnecting' : 'connecting');
     let token;
     try { token = (await api('/v1/stream-tokens', 'POST')).token; } catch (e) {
-      if (!closed && !isAuth(e)) retry();   // a refused key is onRefused's business
+      if (!closed && mine === attempt && !isAuth(e)) retry();   // a refused key is onRefused's business
       return;
     }
-    if (closed) return;
+    if (closed || mine !== attempt) return;
     const q = new URLSearchParams({ token, map: mapId, max_hz: String(maxHz) });
     if (resume && lastEventId) q.set('last_event_id', lastEventId);
     const source = es = new EventSource(`/v1/poses/stream?${q}`);
@@ -139,5 +142,14 @@ export function followStream(mapId, { maxHz, on, onState, onNotice }) {
   }
 
   connect(false);
-  return { close() { closed = true; stop(); } };
+  return {
+    close() { closed = true; stop(); },
+    maxHz: () => maxHz,
+    setMaxHz(hz) {
+      if (hz === maxHz || closed) return;
+      maxHz = hz;
+      stop();
+      connect(true);
+    },
+  };
 }

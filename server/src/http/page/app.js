@@ -1,22 +1,31 @@
 // Asterism live map: a map's landmarks and places, and every robot's pose, 2σ ellipse, trail,
 // status and connection, live from the pose stream; on request, one of the map's surveys with
 // each surveyed LED's 2σ ellipse. Plain ES modules, no dependencies, nothing fetched from
-// elsewhere. This entry module holds the page's state and wires the others:
-//   api.js   the key, REST, stream tokens and the live stream
-//   view.js  the SVG map (and a survey's LEDs), pan and zoom
-//   panel.js the robot list, the details and the places
+// elsewhere. Stream events only change the page's state; the map is redrawn once per animation
+// frame for the robots that changed (frame.js), the panel a few times a second. This entry
+// module holds the page's state and wires the others:
+//   api.js     the key, REST, stream tokens and the live stream
+//   fleet.js   natural order, filters, summary counts, the budgets per robot count
+//   view.js    the SVG map (and a survey's LEDs), pan and zoom; robots.js the robots on it
+//   labels.js  labels that never collide
+//   panel.js   the robot list, the details and the places; filters.js the summary and filters
 import { api, isAuth, num, hasPose, sessionOf, label, readFragment, savedKey, useKey, hasKey,
   savedMap, saveMap, savedSurvey, saveSurvey, whenRefused, followStream } from './api.js';
-import { initView, fitMap, zoomCentre, ZOOM_STEP, showLandmarks, showPlaces, markInView, drawRobot,
-  drawTrail, removeRobot, showSurvey } from './view.js';
+import { initView, fitMap, zoomCentre, ZOOM_STEP, showLandmarks, showPlaces, markInView, showSurvey,
+  centreOn, mapLabels, overlayBounds } from './view.js';
+import { drawRobot, drawTrail, removeRobot, repositionRobots, robotLabels } from './robots.js';
+import { placeLabels } from './labels.js';
+import { onFrame, requestFrame } from './frame.js';
+import { byName, matches, streamHz, trailMax, trailStepMs, NO_FILTER } from './fleet.js';
 import { initPanel, schedulePanel, renderPanel, renderDetails, removeItem } from './panel.js';
+import { initFilters } from './filters.js';
 
-const STREAM_HZ = 10;             // pose events per robot per second asked of the stream
-const TRAIL_S = 60, TRAIL_MAX = 300, TRAIL_STEP_MS = 200;  // trail: seconds, points, ms between points
+const TRAIL_S = 60;               // trail: seconds (points and their spacing: fleet.js)
 const ROBOTS_REFRESH_MS = 15000;  // REST refresh of the robots (aged statuses, new robots)
 const MAPS_REFRESH_MS = 30000;    // REST refresh of the maps, the map document and its places
 const RETRY_MS = 5000;            // before loading again what failed to load
 const UNKNOWN_ROBOT_MS = 500;     // before reloading the robots for one the stream names first
+const SEED_AT_ONCE = 4;           // trajectory reads in flight while the trails are seeded
 
 /**
  * The page's state. A robot record is { id, name, map_id, pose, connection, poseAt (ms, when the
@@ -27,6 +36,10 @@ const state = {
   maps: [], mapId: null, docVersion: null, places: [],   // docVersion: of the map document shown
   robots: new Map(),      // id → robot record
   selected: null,         // the selected robot's id
+  follow: false,          // the map keeps the selected robot in its centre
+  hovered: null,          // the id of the robot under the pointer
+  filter: { ...NO_FILTER },   // the list's and the map's filter (fleet.js)
+  events: 0,              // stream events received since the page started
   stream: null,           // the live stream being followed (see followStream)
   surveys: [],            // the map's surveys (SurveyView), as last listed
   surveyWanted: null,     // the survey id the operator picked (or the URL named); null: none
@@ -80,42 +93,71 @@ function initAuthForm() {
 function robotRecord(id) {
   if (!state.robots.has(id)) {
     state.robots.set(id, { id, name: id, map_id: state.mapId, pose: null, connection: null,
-      poseAt: 0, poseSession: null, trail: [] });
+      poseAt: 0, poseSession: null, trail: [], trailChanged: false });
+    sortRobots();
   }
   return state.robots.get(id);
 }
-/** Redraws a robot on the map (and its landmarks in view when selected), the panel soon. */
-function redraw(r) {
-  const selected = state.selected === r.id;
-  drawRobot(r, selected);
-  if (selected) markInView(r.pose && r.pose.landmarks_in_view);
+let order = null;   // the robot records by name in natural order, sorted when next asked for
+Object.defineProperty(state, 'order', { get: () => order || (order = [...state.robots.values()].sort(byName)) });
+function sortRobots() { order = null; }
+const dirty = new Set();   // ids of the robots to redraw in the next frame
+/** Redraws a robot on the map in the next frame, the panel soon. */
+function redraw(r) { dirty.add(r.id); requestFrame(); }
+/** Redraws every robot (the filter or the selection changed). */
+function redrawAll() { for (const id of state.robots.keys()) dirty.add(id); requestFrame(); }
+/** Once per frame: the robots that changed, the followed robot, then the labels. */
+function drawFrame() {
+  if (!dirty.size) return;
+  for (const id of dirty) {
+    const r = state.robots.get(id);
+    if (!r) continue;
+    const selected = state.selected === id, hidden = !selected && !matches(r, state.filter, state.places);
+    drawRobot(r, { selected, hidden, trail: r.trailChanged });
+    r.trailChanged = false;
+    if (selected) {
+      markInView(r.pose && r.pose.landmarks_in_view);
+      if (state.follow && hasPose(r.pose)) centreOn(r.pose.x, r.pose.y);
+    }
+  }
+  dirty.clear();
   schedulePanel();
 }
+function layoutLabels() {
+  const map = mapLabels(), [first, rest] = robotLabels(state.order, state.selected, state.hovered);
+  placeLabels([...first, ...map.early, ...rest, ...map.late], overlayBounds());
+}
+onFrame('data', drawFrame);
+onFrame('labels', layoutLabels);
 /** Whether pose `p` is older than the one shown: a lower `seq` in the same edge session (a new
  *  session numbers its observations afresh). A REST answer can be older than the stream. */
 function isOlder(r, p) {
   return !!r.pose && num(p.seq) && num(r.pose.seq) && p.seq < r.pose.seq && r.poseSession === sessionOf(r);
 }
 /** A new pose (REST or stream), unless older than the one shown: extends the trail
- *  (points ≥ TRAIL_STEP_MS apart) and redraws the robot. */
+ *  (points spaced by fleet.js's trailStepMs) and redraws the robot. */
 function setPose(r, p) {
   if (!p || isOlder(r, p)) return;
   Object.assign(r, { pose: p, poseAt: Date.now(), poseSession: sessionOf(r) });
   const last = r.trail[r.trail.length - 1];
-  if (hasPose(p) && (!last || r.poseAt - last[2] >= TRAIL_STEP_MS)) r.trail.push([p.x, p.y, r.poseAt]);
-  pruneTrail(r);
+  if (hasPose(p) && (!last || r.poseAt - last[2] >= trailStepMs(state.robots.size))) {
+    r.trail.push([p.x, p.y, r.poseAt]);
+    r.trailChanged = true;
+  }
+  if (pruneTrail(r)) r.trailChanged = true;
   redraw(r);
 }
-/** Drops trail points older than TRAIL_S or beyond TRAIL_MAX; true when some went. */
+/** Drops trail points older than TRAIL_S or beyond the points a robot may keep for this many
+ *  robots (fleet.js); true when some went. */
 function pruneTrail(r) {
   const old = Date.now() - TRAIL_S * 1000;
   let n = 0;
   while (n < r.trail.length && r.trail[n][2] < old) n++;
-  n = Math.max(n, r.trail.length - TRAIL_MAX);
+  n = Math.max(n, r.trail.length - trailMax(state.robots.size));
   if (n > 0) r.trail.splice(0, n);
   return n > 0;
 }
-function dropRobot(r) { removeRobot(r); removeItem(r); state.robots.delete(r.id); }
+function dropRobot(r) { removeRobot(r); removeItem(r); state.robots.delete(r.id); dirty.delete(r.id); sortRobots(); }
 /** `GET /v1/robots`: merges the robots of the current map, drops those gone or moved away. */
 async function loadRobots() {
   const mapId = state.mapId, { robots } = await api('/v1/robots');
@@ -124,35 +166,63 @@ async function loadRobots() {
   for (const v of here) {
     const r = Object.assign(robotRecord(v.id), { name: v.name, map_id: v.map_id, connection: v.connection });
     setPose(r, v.pose);
+    redraw(r);
   }
-  for (const r of [...state.robots.values()]) if (!here.some((v) => v.id === r.id)) dropRobot(r);
+  const ids = new Set(here.map((v) => v.id));
+  for (const r of [...state.robots.values()]) if (!ids.has(r.id)) dropRobot(r);
+  sortRobots();
   if (state.selected && !state.robots.has(state.selected)) select(null);
+  if (state.stream) state.stream.setMaxHz(streamHz(state.robots.size));
 }
-/** Starts each robot's trail with its stored poses of the last TRAIL_S seconds (best effort). */
+/** Starts each robot's trail with its stored poses of the last TRAIL_S seconds (best effort),
+ *  SEED_AT_ONCE robots at a time so a large fleet does not queue its history reads at once. */
 async function seedTrails() {
   const since = new Date(Date.now() - TRAIL_S * 1000).toISOString(), mapId = state.mapId;
-  await Promise.all([...state.robots.values()].map(async (r) => {
-    const path = `/v1/robots/${encodeURIComponent(r.id)}/trajectory?since=${encodeURIComponent(since)}&limit=1000`;
-    const page = await api(path).catch(() => null);
-    const rows = page ? page.poses.filter((q) => q.map_id === mapId && hasPose(q)) : [];
-    if (!rows.length || mapId !== state.mapId) return;
-    // Stamps are on the edge clock: place them relative to the newest, which is about now.
-    const newest = Date.parse(rows[rows.length - 1].stamp), now = Date.now(), seeded = [];
-    for (const q of rows) {
-      const t = now - (newest - Date.parse(q.stamp));
-      if (!seeded.length || t - seeded[seeded.length - 1][2] >= TRAIL_STEP_MS) seeded.push([q.x, q.y, t]);
-    }
-    r.trail = seeded.concat(r.trail.filter((q) => q[2] > now));
-    pruneTrail(r);
-    if (hasPose(r.pose)) drawTrail(r);
-  }));
+  const queue = [...state.robots.values()];
+  const next = async () => {
+    for (let r = queue.shift(); r && mapId === state.mapId; r = queue.shift()) await seedTrail(r, since, mapId);
+  };
+  await Promise.all(Array.from({ length: SEED_AT_ONCE }, next));
 }
-/** Selects robot `id` (null or unknown: none) on the map and in the panel. */
+async function seedTrail(r, since, mapId) {
+  const path = `/v1/robots/${encodeURIComponent(r.id)}/trajectory?since=${encodeURIComponent(since)}&limit=1000`;
+  const page = await api(path).catch(() => null);
+  const rows = page ? page.poses.filter((q) => q.map_id === mapId && hasPose(q)) : [];
+  if (!rows.length || mapId !== state.mapId) return;
+  // Stamps are on the edge clock: place them relative to the newest, which is about now.
+  const newest = Date.parse(rows[rows.length - 1].stamp), now = Date.now(), seeded = [];
+  const step = trailStepMs(state.robots.size);
+  for (const q of rows) {
+    const t = now - (newest - Date.parse(q.stamp));
+    if (!seeded.length || t - seeded[seeded.length - 1][2] >= step) seeded.push([q.x, q.y, t]);
+  }
+  r.trail = seeded.concat(r.trail.filter((q) => q[2] > now));
+  pruneTrail(r);
+  r.trailChanged = true;
+  redraw(r);
+}
+/** Selects robot `id` (null or unknown: none) on the map and in the panel; the map follows it. */
 function select(id) {
   const prev = state.selected;
   state.selected = id && state.robots.has(id) ? id : null;
+  state.follow = !!state.selected;
   for (const rid of new Set([prev, state.selected])) if (state.robots.has(rid)) redraw(state.robots.get(rid));
   if (!state.selected) markInView([]);
+  renderPanel();
+}
+/** The world positions of the robots the map shows (the fit includes them). */
+const shownPoints = () => state.order.filter((r) => hasPose(r.pose)
+  && (r.id === state.selected || matches(r, state.filter, state.places))).map((r) => [r.pose.x, r.pose.y]);
+/** Follows the selected robot on the map, or stops (the operator dragged the map). */
+function setFollow(on) {
+  state.follow = on && !!state.selected;
+  if (state.follow) redraw(state.robots.get(state.selected));
+  renderDetails();
+}
+/** The filter changed: the list and the map show the robots that pass it. */
+function onFilter(filter) {
+  state.filter = filter;
+  redrawAll();
   renderPanel();
 }
 
@@ -168,7 +238,7 @@ function streamRobot(id) {
 /** Merges a partial pose (status or place event) and redraws. */
 function patchPose(id, fields) { const r = streamRobot(id); r.pose = { ...(r.pose || {}), ...fields }; redraw(r); }
 const STREAM_HANDLERS = {
-  pose: (d) => setPose(streamRobot(d.robot_id), d),
+  pose: (d) => { state.events++; setPose(streamRobot(d.robot_id), d); },
   status: (d) => patchPose(d.robot_id, { status: d.status }),
   place: (d) => patchPose(d.robot_id, { place: d.place }),
   connection: (d) => { const r = streamRobot(d.robot_id); r.connection = d.connection; redraw(r); },
@@ -179,7 +249,7 @@ const STREAM_HANDLERS = {
 };
 function openStream() {
   closeStream();
-  state.stream = followStream(state.mapId, { maxHz: STREAM_HZ, on: STREAM_HANDLERS,
+  state.stream = followStream(state.mapId, { maxHz: streamHz(state.robots.size), on: STREAM_HANDLERS,
     onState: setStreamState, onNotice: (text) => showBanner(text, true) });
 }
 function closeStream() { if (state.stream) { state.stream.close(); state.stream = null; } }
@@ -208,7 +278,8 @@ async function loadMapDoc(id, fit) {
 /** Switches to map `id`: its document, places and robots, then its live stream. */
 async function selectMap(id) {
   closeStream();
-  Object.assign(state, { mapId: id, selected: null, surveys: [] });
+  Object.assign(state, { mapId: id, selected: null, follow: false, hovered: null, surveys: [],
+    filter: { ...state.filter, place: '' } });
   saveMap(id);
   $('map-select').value = id;
   fillSurveyPicker(null); drawSurvey(null);
@@ -296,10 +367,10 @@ async function pickSurvey(id) {
 }
 
 // ---------- keys and start ----------
-/** Page shortcuts: + and − zoom, F or 0 fits the map, Escape closes the details. */
+/** Page shortcuts: + and − zoom, F or 0 fits the map, / searches, Escape closes the details. */
 function onKey(e) {
   if (e.target.closest('input, select, textarea') || e.ctrlKey || e.metaKey || e.altKey) return;
-  if (e.key === '+' || e.key === '=') zoomCentre(ZOOM_STEP);
+  if (e.key === '/') { e.preventDefault(); $('robot-search').focus(); } else if (e.key === '+' || e.key === '=') zoomCentre(ZOOM_STEP);
   else if (e.key === '-') zoomCentre(1 / ZOOM_STEP);
   else if (e.key === 'f' || e.key === '0') fitMap(true);
   else if (e.key === 'Escape') select(null);
@@ -312,9 +383,12 @@ function startTimers() {
     if (hasKey() && state.mapId) loadRobots().catch((e) => reportError('the robots', e));
   }, ROBOTS_REFRESH_MS);
   setInterval(refreshMaps, MAPS_REFRESH_MS);
-  setInterval(() => {   // trails age out, ages tick
+  setInterval(() => {   // trails age out, ages tick, the stream's figures for people and benches
     for (const r of state.robots.values()) if (pruneTrail(r) && hasPose(r.pose)) drawTrail(r);
     renderDetails();
+    const c = $('conn'), hz = state.stream ? state.stream.maxHz() : 0;
+    c.dataset.events = String(state.events); c.dataset.maxHz = String(hz);
+    c.title = hz ? `Live pose stream · at most ${hz} poses a second per robot` : 'Live pose stream';
   }, 1000);
 }
 /** With a key: the maps, then the remembered (or first) map, and the refresh timers. */
@@ -336,9 +410,11 @@ function start() {
   state.surveyWanted = savedSurvey();
   whenRefused(onRefused);
   initAuthForm();
-  initView(select);
+  initView({ select, hover: (id) => { state.hovered = id; requestFrame(); }, panned: () => setFollow(false),
+    scaled: repositionRobots, points: shownPoints });
   document.addEventListener('keydown', onKey);
-  initPanel(state, select);
+  initPanel(state, { select, follow: setFollow });
+  initFilters(state, onFilter);
   $('map-select').addEventListener('change', (e) => selectMap(e.target.value));
   $('survey-select').addEventListener('change', (e) => pickSurvey(e.target.value));
   $('survey-reload').addEventListener('click', () => pickSurvey($('survey-select').value));

@@ -1,13 +1,17 @@
-// Asterism live map · the side panel: the robot list, the selected robot's details and the
-// places with the robots in them. Rendered from the page's state (see app.js) at most every
-// RENDER_MS, and every second for the ages.
+// Asterism live map · the side panel: the robot list (natural order, filtered), the selected
+// robot's details and the places with the robots in them. Rendered from the page's state (see
+// app.js) at most every RENDER_MS, and every second for the ages; list items are built once and
+// written only where their text changed.
 import { num, hasPose, hasRegion, ellipse2Sigma, connOf, connLabel, label, sessionOf } from './api.js';
 import { deg, f3, hue, markOccupied } from './view.js';
+import { matches, placeOf as placeIn, statusOf } from './fleet.js';
+import { renderSummary } from './filters.js';
 
-const RENDER_MS = 200;   // least time between two renders for stream updates
-let model = null;        // the page's state: { robots: Map id → record, selected, places }
-let select = () => {};   // selects a robot by id (null: none)
+const RENDER_MS = 250;   // least time between two renders for stream updates
+let model = null;        // the page's state: { robots, order, selected, follow, filter, places }
+let actions = { select: () => {}, follow: () => {} };   // select(id or null), follow(on)
 let timer = null;        // a pending render
+let listed = [];         // the list items in the order last shown
 
 // ---------- helpers ----------
 const $ = (id) => document.getElementById(id);
@@ -31,26 +35,9 @@ function fmtTime(iso) {
   return `${new Date(t).toLocaleTimeString()} (${fmtAge(Math.max(0, (Date.now() - t) / 1000))} ago)`;
 }
 const plural = (n, word) => `${n} ${word}${n === 1 ? '' : 's'}`;
-const sortedRobots = () => [...model.robots.values()].sort((a, b) => a.id.localeCompare(b.id));
 
-/** Whether world point (x, y) lies inside polygon [[x, y]…] (even-odd rule). */
-function inPolygon(x, y, poly) {
-  let inside = false;
-  for (let i = 0, j = poly.length - 1; i < poly.length; j = i++) {
-    const [xi, yi] = poly[i], [xj, yj] = poly[j];
-    if ((yi > y) !== (yj > y) && x < (xj - xi) * (y - yi) / (yj - yi) + xi) inside = !inside;
-  }
-  return inside;
-}
-/** The place whose region holds world point (x, y), or null. */
-const regionAt = (x, y) => model.places.find((p) => hasRegion(p) && inPolygon(x, y, p.region)) || null;
 /** The robot's place: the recognized one, else the region its pose lies in, else null. */
-function placeOf(r) {
-  const p = r.pose && r.pose.place;
-  if (p && p.id) return { id: p.id, name: p.name || p.id, how: 'recognized' };
-  const g = hasPose(r.pose) ? regionAt(r.pose.x, r.pose.y) : null;
-  return g && { id: g.id, name: g.name, how: 'by region' };
-}
+const placeOf = (r) => placeIn(r, model.places);
 /** When the server last heard from the robot: its `last_seen`, or a later pose while online. */
 function lastSeen(r) {
   const seen = Date.parse(r.connection && r.connection.last_seen) || 0;
@@ -59,46 +46,68 @@ function lastSeen(r) {
 }
 
 // ---------- rendering ----------
-/** Wires the panel to the page's state; `onSelect(id)` selects a robot (null: none). */
-export function initPanel(state, onSelect) {
+/** Wires the panel to the page's state; `on`: { select(id or null), follow(on) }. */
+export function initPanel(state, on) {
   model = state;
-  select = onSelect;
-  $('details-close').addEventListener('click', () => onSelect(null));
+  actions = on;
+  $('details-close').addEventListener('click', () => on.select(null));
+  $('details-follow').addEventListener('click', () => on.follow(!model.follow));
 }
 /** Renders soon, once for any number of calls within RENDER_MS. */
 export function schedulePanel() {
   if (!timer) timer = setTimeout(() => { timer = null; renderPanel(); }, RENDER_MS);
 }
-export function renderPanel() { renderRobotList(); renderDetails(); renderPlaceList(); }
+export function renderPanel() {
+  clearTimeout(timer); timer = null;
+  renderSummary(); renderRobotList(); renderDetails(); renderPlaceList();
+}
 
-/** One list item per robot, built once and updated in place (no flicker, focus kept). */
+/** Sets `el`'s text unless it is already that. */
+function text(el, t) { if (el.textContent !== t) el.textContent = t; }
+/** The robots that pass the filter, in natural order, one item each: built once, written where
+ *  changed, moved only when the order changed (no flicker, focus and scroll kept). */
 function renderRobotList() {
-  const robots = sortedRobots();
-  $('robot-count').textContent = robots.length || '';
-  $('robot-empty').hidden = robots.length > 0;
-  for (const r of robots) {
-    if (!r.item) r.item = robotItem(r);
-    const { li, name, status, conn: connEl, sub } = r.item;
-    $('robot-list').appendChild(li);   // keeps the sorted order
-    const p = r.pose || {}, conn = connOf(r), place = placeOf(r);
-    Object.assign(li.dataset, { id: r.id, status: p.status || 'uninitialized', connection: conn });
-    li.classList.toggle('selected', model.selected === r.id);
-    name.textContent = r.name;
-    status.textContent = label(p.status);
-    connEl.className = `badge ri-conn conn-${conn}`;
-    connEl.textContent = connLabel(conn);
-    sub.textContent = `${r.id} · ${hasPose(p) ? (place ? place.name : 'no place') : 'no pose yet'}`;
+  const all = model.order, shown = all.filter((r) => matches(r, model.filter, model.places));
+  text($('robot-count'), all.length ? (shown.length === all.length ? `${all.length}` : `${shown.length} of ${all.length}`) : '');
+  $('robot-empty').hidden = shown.length > 0;
+  $('robot-empty').textContent = all.length ? 'No robot matches the filter.' : 'No robots on this map.';
+  const items = shown.map((r) => r.item || (r.item = robotItem(r)));
+  if (items.length !== listed.length || items.some((it, k) => it !== listed[k])) {
+    $('robot-list').replaceChildren(...items.map((it) => it.li));
+    listed = items;
   }
+  for (const r of shown) fillItem(r);
+}
+/** Writes a list item's name, badges and line under it where they changed. */
+function fillItem(r) {
+  const { li, name, status, conn: connEl, sub, last } = r.item;
+  const p = r.pose || {}, st = statusOf(r), conn = connOf(r), place = placeOf(r);
+  const line = `${r.id} · ${hasPose(p) ? (place ? place.name : 'no place') : 'no pose yet'}`;
+  const key = `${r.name}\n${st}\n${conn}\n${line}\n${model.selected === r.id}`;
+  if (key === last.key) return;
+  last.key = key;
+  Object.assign(li.dataset, { id: r.id, status: st, connection: conn });
+  li.classList.toggle('selected', model.selected === r.id);
+  text(name, r.name);
+  text(status, st === 'uninitialized' ? 'no pose' : label(st));
+  connEl.className = `badge ri-conn conn-${conn}`;
+  text(connEl, connLabel(conn));
+  text(sub, line);
 }
 /** A robot's list item from the #robot-item template. */
 function robotItem(r) {
   const li = $('robot-item').content.firstElementChild.cloneNode(true);
-  li.querySelector('button').addEventListener('click', () => select(r.id));
+  li.querySelector('button').addEventListener('click', () => actions.select(r.id));
   const [name, status, conn, sub] = ['.ri-name', '.ri-status', '.ri-conn', '.ri-sub'].map((q) => li.querySelector(q));
-  return { li, name, status, conn, sub };
+  return { li, name, status, conn, sub, last: { key: null } };
 }
 /** Removes a robot's list item (the robot left the map). */
-export function removeItem(r) { if (r.item) { r.item.li.remove(); r.item = null; } }
+export function removeItem(r) {
+  if (!r.item) return;
+  r.item.li.remove();
+  listed = listed.filter((it) => it !== r.item);
+  r.item = null;
+}
 
 /** Standard deviation i of the covariance's diagonal (0: x, 4: y in m; 8: θ in rad). */
 const sigma = (p, i) => Math.sqrt(p.covariance[i]);
@@ -140,6 +149,9 @@ export function renderDetails() {
   $('details-empty').hidden = !!r;
   body.hidden = !r;
   if (!r) return;
+  const follow = $('details-follow');
+  follow.setAttribute('aria-pressed', String(model.follow));
+  follow.textContent = model.follow ? 'Following' : 'Follow';
   const p = r.pose || {};
   $('details-badges').dataset.status = p.status || 'uninitialized';
   body.querySelector('[data-k="connection"]').className = `badge conn-${connOf(r)}`;
@@ -157,7 +169,7 @@ function renderPlaceList() {
   list.textContent = '';
   $('place-count').textContent = places.length || '';
   $('place-empty').hidden = places.length > 0;
-  const robots = sortedRobots().map((r) => [r, placeOf(r)]);
+  const robots = model.order.map((r) => [r, placeOf(r)]);
   for (const pl of places) {
     const inside = robots.filter(([, p]) => p && p.id === pl.id).map(([r]) => r.id);
     const li = htmlEl('li', 'place-item', null, list);

@@ -1,24 +1,31 @@
-// Asterism live map · the SVG map: landmarks, places, robots with their 2σ ellipses and trails,
-// a survey's LEDs with theirs, the grid and scale bar, and pan and zoom (drag, pinch, wheel,
-// buttons; app.js adds the keys).
+// Asterism live map · the SVG map: landmarks, places, a survey's LEDs with their 2σ ellipses,
+// the grid and scale bar, and pan and zoom (drag, pinch, wheel, buttons; app.js adds the keys);
+// robots.js draws the robots, labels.js places every label.
 // World units are metres (x right, y up, θ counter-clockwise); screen units are CSS pixels.
 // #world holds what scales with the map (grid lines, regions, trails, ellipses) under one
-// y-flipping transform; #overlay holds what keeps its size (labels, LEDs, robot markers).
-import { num, hasPose, hasRegion, ellipse2Sigma, ellipse2SigmaXY, connOf, connLabel, label } from './api.js';
+// y-flipping transform; #overlay holds what keeps its size (labels, LEDs, robot markers) in
+// overlay pixels, (x·s, −y·s) for world (x, y) at s px/m, under a translation: a pan moves only
+// that translation, and the overlay's content is laid out again only when the zoom changes.
+import { num, hasRegion, ellipse2SigmaXY, label } from './api.js';
+import { onFrame, requestFrame } from './frame.js';
+import { hideLabel } from './labels.js';
 
 const SVGNS = 'http://www.w3.org/2000/svg';
 const MIN_SCALE = 2, MAX_SCALE = 3000;   // px per metre
 export const ZOOM_STEP = 1.5;            // zoom factor of the buttons and keys
 const FIT_MARGIN = { left: 56, right: 72, top: 48, bottom: 84 };   // px: clear of the buttons, scale and legend
 const SURVEY_MARK_R = 7, SURVEY_FLAG_R = 11;   // px: a survey LED's marker ring; the ring of a changed landmark's
+const LANDMARK_IDS_MIN_SCALE = 40;   // px per metre: landmark ids are shown from this zoom on
+const LABEL_MARGIN = 60;             // px beyond the visible area where labels are still placed
 // Palette names tuned to glow on the dark map; other CSS colour names pass through.
 const LED_COLOURS = { red: '#ff5a5f', green: '#3ddc84', blue: '#4f8cff', yellow: '#ffd23f',
   white: '#f4f6ff', orange: '#ff9f43', cyan: '#34e0e8', magenta: '#ff5cd6', purple: '#a970ff' };
 
 const view = { s: 60, cx: 0, cy: 0, w: 800, h: 600 };   // s: px per metre; (cx, cy): centre, m
-let landmarks = [];       // [{ id, g, link, leds: [{ led, halo, dot }], label }]
+let laidOutAt = null;     // the scale the overlay's content was last laid out for
+let landmarks = [];       // [{ id, g, link, leds: [{ led, halo, dot }], label, at }]
 let places = [];          // the map's places, as served
-const drawn = new Map();  // robot id → the robot record of each robot on the map
+let hooks = { scaled: () => {}, panned: () => {}, points: () => [] };   // see initView
 let surveyMarks = [];     // the survey overlay: [{ led, g }], each LED's marker (screen)
 let surveyLabels = [];    // ... and [{ text, leds }], each added or moved landmark's label (screen)
 
@@ -29,7 +36,7 @@ export const f3 = (v) => Number(v).toFixed(3);
 /** Metres as millimetres with one decimal. */
 const mm = (m) => (num(m) ? (m * 1000).toFixed(1) : '—');
 /** An SVG element with attributes, appended to `parent` when given. */
-function svgEl(tag, attrs, parent) {
+export function svgEl(tag, attrs, parent) {
   const e = document.createElementNS(SVGNS, tag);
   for (const k in attrs) e.setAttribute(k, attrs[k]);
   return parent ? parent.appendChild(e) : e;
@@ -45,39 +52,60 @@ export function hue(id) {
   return [212, 262, 188, 292, 236, 320, 200, 276][h % 8];
 }
 
-// ---------- world ↔ screen, grid, scale ----------
+// ---------- world ↔ screen ↔ overlay, grid, scale ----------
 function toScreen(x, y) { return [view.w / 2 + (x - view.cx) * view.s, view.h / 2 - (y - view.cy) * view.s]; }
 function toWorld(px, py) { return [view.cx + (px - view.w / 2) / view.s, view.cy - (py - view.h / 2) / view.s]; }
+/** World (x, y) m in overlay pixels. */
+export const toOverlay = (x, y) => [x * view.s, -y * view.s];
+/** The overlay's translation: screen = overlay + shift. */
+const shift = () => [view.w / 2 - view.cx * view.s, view.h / 2 + view.cy * view.s];
+/** The visible area, with a margin, in overlay pixels: where labels are placed. */
+export function overlayBounds() {
+  const [tx, ty] = shift(), m = LABEL_MARGIN;
+  return { x0: -tx - m, y0: -ty - m, x1: view.w - tx + m, y1: view.h - ty + m };
+}
 const clampScale = (s) => Math.min(MAX_SCALE, Math.max(MIN_SCALE, s));
 /** The smallest "nice" step (1, 2 or 5 × 10^k) of at least `min`. */
 function niceStep(min) {
   const p = Math.pow(10, Math.floor(Math.log10(min)));
   return [1, 2, 5, 10].map((k) => k * p).find((s) => s >= min);
 }
-/** Redraws what depends on the view: the world transform (y flipped), grid and screen marks. */
+/** Redraws what depends on the view: the world transform (y flipped), the overlay's
+ *  translation (and its content when the zoom changed), the grid and the scale bar. */
 function applyView() {
-  const { s, cx, cy, w, h } = view;
+  const { s, cx, cy, w, h } = view, [tx, ty] = shift();
   $('world').setAttribute('transform', `matrix(${s} 0 0 ${-s} ${w / 2 - cx * s} ${h / 2 + cy * s})`);
-  renderGrid(); placeLandmarks(); placeRegionLabels(); placeSurvey();
-  for (const r of drawn.values()) positionRobot(r);
+  $('overlay').setAttribute('transform', `translate(${tx.toFixed(1)} ${ty.toFixed(1)})`);
+  if (laidOutAt !== s) {
+    laidOutAt = s;
+    placeLandmarks(); placeSurvey(); hooks.scaled();
+  }
+  renderGrid();
   const m = niceStep(90 / s);   // a scale bar of a nice length, about 90 px long
   $('scale-bar').style.width = `${Math.round(m * s)}px`;
   $('scale-label').textContent = m >= 1 ? `${m} m` : `${Math.round(m * 100)} cm`;
 }
 let viewQueued = false;
-/** applyView at the next frame, once however often asked. */
-function requestView() {
-  if (viewQueued) return;
-  viewQueued = true;
-  requestAnimationFrame(() => { viewQueued = false; applyView(); });
+/** applyView in the next frame, once however often asked. */
+function requestView() { viewQueued = true; requestFrame(); }
+onFrame('view', () => { if (viewQueued) { viewQueued = false; applyView(); } });
+/** Centres the view on world point (x, y) m, the zoom kept (following a robot). */
+export function centreOn(x, y) {
+  if (Math.abs(x - view.cx) * view.s < 0.5 && Math.abs(y - view.cy) * view.s < 0.5) return;
+  view.cx = x; view.cy = y;
+  requestView();
 }
+let gridLabels = [];   // [{ el, text, at }]: the grid's edge labels, placed with the others
 /** The metre grid over the visible area (lines ≥ 40 px and ≥ 1 m apart) with edge labels. */
 function renderGrid() {
-  const grid = $('grid'), labels = $('grid-labels');
-  grid.textContent = ''; labels.textContent = '';
+  const grid = $('grid'), labels = $('grid-labels'), [tx, ty] = shift();
+  grid.textContent = ''; labels.textContent = ''; gridLabels = [];
   const step = niceStep(Math.max(1, 40 / view.s));
   const [x0, y1] = toWorld(0, 0), [x1, y0] = toWorld(view.w, view.h);
-  const text = (x, y, m) => { svgEl('text', { x, y, class: 'grid-label' }, labels).textContent = `${+m.toFixed(6)} m`; };
+  const text = (x, y, m) => {
+    const el = svgEl('text', { class: 'label grid-label' }, labels);
+    gridLabels.push({ el, text: `${+m.toFixed(6)} m`, kind: 'fixed', at: [x - tx, y - ty] });
+  };
   for (let i = Math.ceil(x0 / step); i * step <= x1; i++) {
     svgEl('line', { x1: i * step, y1: y0, x2: i * step, y2: y1, class: i ? '' : 'axis' }, grid);
     const px = toScreen(i * step, 0)[0] + 4;
@@ -102,20 +130,20 @@ function zoomAt(px, py, factor) {
 export const zoomCentre = (factor) => zoomAt(view.w / 2, view.h / 2, factor);
 /** Fits the view to world points [[x, y]…] inside FIT_MARGIN, centred in the free area. */
 function fitTo(pts) {
-  if (!pts.length) { Object.assign(view, { s: 60, cx: 0, cy: 0 }); applyView(); return; }
+  if (!pts.length) { Object.assign(view, { s: 60, cx: 0, cy: 0 }); requestView(); return; }
   const { left, right, top, bottom } = FIT_MARGIN, xs = pts.map((p) => p[0]), ys = pts.map((p) => p[1]);
   const [x0, x1, y0, y1] = [Math.min(...xs), Math.max(...xs), Math.min(...ys), Math.max(...ys)];
   view.s = clampScale(Math.min((view.w - left - right) / Math.max(x1 - x0, 1), (view.h - top - bottom) / Math.max(y1 - y0, 1)));
   view.cx = (x0 + x1) / 2 + (right - left) / 2 / view.s;
   view.cy = (y0 + y1) / 2 + (top - bottom) / 2 / view.s;
-  applyView();
+  requestView();
 }
 /** Fits the LEDs and place regions, plus the robots with `withRobots` (or when there are none). */
 export function fitMap(withRobots) {
   const pts = [];
   for (const m of landmarks) for (const { led } of m.leds) pts.push([led.x, led.y]);
   for (const p of places) for (const q of p.region || []) pts.push(q);
-  if (withRobots || !pts.length) for (const r of drawn.values()) pts.push([r.pose.x, r.pose.y]);
+  if (withRobots || !pts.length) pts.push(...hooks.points());
   fitTo(pts);
 }
 
@@ -138,7 +166,7 @@ function onPointerMove(e) {
   const now = [...pointers.values()], g = gesture;
   if (now.length === 1 && g.pts.length === 1) {
     const dx = now[0][0] - g.pts[0][0], dy = now[0][1] - g.pts[0][1];
-    if (Math.hypot(dx, dy) > 4) { dragged = true; $('map').classList.add('dragging'); }
+    if (Math.hypot(dx, dy) > 4 && !dragged) { dragged = true; $('map').classList.add('dragging'); hooks.panned(); }
     view.cx = g.cx - dx / g.s; view.cy = g.cy + dy / g.s;
   } else if (now.length >= 2 && g.pts.length >= 2) {
     const mid = (p) => [(p[0][0] + p[1][0]) / 2, (p[0][1] + p[1][1]) / 2];
@@ -155,9 +183,20 @@ function onPointerUp(e) {
   if (!pointers.delete(e.pointerId)) return;
   if (pointers.size) startGesture(); else { gesture = null; $('map').classList.remove('dragging'); }
 }
-/** Wires the map's input; `onSelect(id)` is called when a robot is clicked. */
-export function initView(onSelect) {
-  const map = $('map');
+/**
+ * Wires the map's input. `on`: { select(id) when a robot is clicked, hover(id or null) as the
+ * pointer enters and leaves one, panned() when the operator drags the map, scaled() after the
+ * zoom changed (the overlay's content is laid out again), points() the robots' world positions
+ * for the fit }.
+ */
+export function initView(on) {
+  hooks = { ...hooks, ...on };
+  const onSelect = on.select, map = $('map');
+  map.addEventListener('pointerover', (e) => { const g = e.target.closest('.robot'); if (g) on.hover(g.dataset.id); });
+  map.addEventListener('pointerout', (e) => {
+    const g = e.target.closest('.robot');
+    if (g && !(e.relatedTarget && g.contains(e.relatedTarget))) on.hover(null);
+  });
   map.addEventListener('pointerdown', (e) => {
     if (e.pointerType === 'mouse' && e.button !== 0) return;
     pointers.set(e.pointerId, localPoint(e)); dragged = false; startGesture();
@@ -181,7 +220,7 @@ export function initView(onSelect) {
   // Keep the view's size in step with the layout (the world centre stays put).
   const resize = () => {
     const b = $('map-wrap').getBoundingClientRect();
-    if (b.width && b.height) { view.w = b.width; view.h = b.height; applyView(); }
+    if (b.width && b.height) { view.w = b.width; view.h = b.height; requestView(); }
   };
   new ResizeObserver(resize).observe($('map-wrap'));
   resize();
@@ -199,24 +238,21 @@ export function showLandmarks(doc) {
     const leds = lm.leds.map((led) => ({ led,
       halo: svgEl('circle', { class: 'led-halo', r: 10, fill: ledColour(led.colour) }, g),
       dot: svgEl('circle', { class: 'led', r: 5, fill: ledColour(led.colour), 'data-colour': led.colour }, g) }));
-    const text = svgEl('text', { class: 'lm-label' }, g);
-    text.textContent = lm.id;
-    return { id: lm.id, g, link, leds, label: text };
+    const text = svgEl('text', { class: 'label lm-label' }, g);
+    return { id: lm.id, g, link, leds, label: text, at: null };
   });
   requestView();
 }
-/** Puts every LED at its screen position, and each landmark's id under its LEDs. */
+/** Puts every LED at its overlay position; each landmark's id is anchored under its LEDs. */
 function placeLandmarks() {
   for (const m of landmarks) {
     const pts = m.leds.map(({ led, halo, dot }) => {
-      const [x, y] = toScreen(led.x, led.y);
+      const [x, y] = toOverlay(led.x, led.y);
       for (const c of [halo, dot]) { c.setAttribute('cx', x.toFixed(1)); c.setAttribute('cy', y.toFixed(1)); }
       return [x, y];
     });
     m.link.setAttribute('points', pts.map((p) => p.join(',')).join(' '));
-    if (!pts.length) continue;
-    m.label.setAttribute('x', (pts.reduce((a, p) => a + p[0], 0) / pts.length).toFixed(1));
-    m.label.setAttribute('y', (Math.max(...pts.map((p) => p[1])) + 24).toFixed(1));
+    m.at = pts.length ? [pts.reduce((a, p) => a + p[0], 0) / pts.length, Math.max(...pts.map((p) => p[1]))] : null;
   }
 }
 /** Highlights the landmarks with these ids (the selected robot's landmarks in view). */
@@ -233,80 +269,34 @@ export function showPlaces(list) {
     const h = hue(p.id);
     svgEl('polygon', { class: 'region', 'data-id': p.id, points: p.region.map((q) => q.join(',')).join(' '),
       fill: `hsla(${h}, 70%, 60%, .08)`, stroke: `hsla(${h}, 70%, 65%, .55)` }, regions);
-    svgEl('text', { class: 'region-label', 'data-id': p.id, fill: `hsl(${h}, 75%, 75%)` }, labels).textContent = p.name;
+    svgEl('text', { class: 'label region-label', 'data-id': p.id, fill: `hsl(${h}, 75%, 75%)` }, labels).textContent = p.name;
   }
-  placeRegionLabels();
+  requestView();
 }
 /** Outlines a place's region more strongly while a robot is in it. */
 export function markOccupied(placeId, occupied) {
   const poly = $('regions').querySelector(`[data-id="${CSS.escape(placeId)}"]`);
   if (poly) poly.dataset.occupied = String(occupied);
 }
-/** Each region's name just inside its top edge. */
-function placeRegionLabels() {
-  for (const t of $('region-labels').children) {
-    const p = places.find((q) => q.id === t.dataset.id);
-    const [x, y] = toScreen(p.region.reduce((a, q) => a + q[0], 0) / p.region.length, Math.max(...p.region.map((q) => q[1])));
-    t.setAttribute('x', x.toFixed(1)); t.setAttribute('y', (y + 18).toFixed(1));
-  }
+/** Each region's name, anchored just inside its top edge. */
+function regionLabels() {
+  return [...$('region-labels').children].flatMap((el) => {
+    const p = places.find((q) => q.id === el.dataset.id);
+    if (!p) return [];
+    const [x, y] = toOverlay(p.region.reduce((a, q) => a + q[0], 0) / p.region.length, Math.max(...p.region.map((q) => q[1])));
+    return [{ el, text: p.name, kind: 'fixed', at: [x, y + 18] }];
+  });
+}
+/** The map's own labels for labels.js: places and grid first (`early`), survey notes and
+ *  landmark ids (`late`; the ids only from LANDMARK_IDS_MIN_SCALE on). */
+export function mapLabels() {
+  const lm = view.s >= LANDMARK_IDS_MIN_SCALE ? landmarks.filter((m) => m.at)
+    .map((m) => ({ el: m.label, text: m.id, kind: 'below', at: m.at })) : [];
+  if (view.s < LANDMARK_IDS_MIN_SCALE) for (const m of landmarks) hideLabel(m.label);
+  const survey = surveyLabels.map((l) => ({ el: l.text, text: l.label, kind: 'fixed', at: l.at }));
+  return { early: [...regionLabels(), ...gridLabels], late: [...survey, ...lm] };
 }
 
-// ---------- robots ----------
-/** The robot's SVG: trail and ellipse (world), marker with ring, hull and labels (screen). */
-function createRobot(r) {
-  const g = svgEl('g', { class: 'robot', 'data-id': r.id }, $('robots'));
-  svgEl('circle', { class: 'hit', r: 20 }, g);
-  svgEl('circle', { class: 'ring', r: 17 }, g);
-  const body = svgEl('g', {}, g);
-  svgEl('path', { class: 'hull', d: 'M13,0 L-8,-9 L-4,0 L-8,9 Z' }, body);
-  r.gfx = { g, body,
-    trail: svgEl('polyline', { class: 'trail', 'data-id': r.id }, $('trails')),
-    ellipse: svgEl('ellipse', { class: 'cov', 'data-id': r.id }, $('ellipses')),
-    label: svgEl('text', { class: 'r-label', x: 16, y: -10 }, g),
-    sub: svgEl('text', { class: 'r-sub', x: 16, y: 22 }, g) };
-  drawn.set(r.id, r);
-}
-/** Removes a robot's SVG (no pose, or gone from the map). */
-export function removeRobot(r) {
-  if (!r.gfx) return;
-  for (const k of ['g', 'trail', 'ellipse']) r.gfx[k].remove();
-  r.gfx = null;
-  drawn.delete(r.id);
-}
-/** Draws a robot: marker, ellipse and trail, with the test hooks data-x/data-y (m). */
-export function drawRobot(r, selected) {
-  if (!hasPose(r.pose)) { removeRobot(r); return; }
-  if (!r.gfx) createRobot(r);
-  const p = r.pose, conn = connOf(r), { g, ellipse, trail } = r.gfx;
-  for (const e of [g, ellipse, trail]) {
-    e.dataset.status = p.status || 'uninitialized'; e.dataset.connection = conn;
-    e.classList.toggle('selected', selected);
-  }
-  g.setAttribute('data-x', f3(p.x));
-  g.setAttribute('data-y', f3(p.y));
-  r.gfx.label.textContent = r.id;
-  r.gfx.sub.textContent = conn === 'online' ? '' : connLabel(conn);
-  positionRobot(r);
-  if (Array.isArray(p.covariance)) {
-    const e = ellipse2Sigma(p.covariance);
-    const at = { cx: p.x, cy: p.y, rx: e.rx, ry: e.ry, transform: `rotate(${deg(e.angle)} ${p.x} ${p.y})` };
-    for (const k in at) ellipse.setAttribute(k, at[k]);
-  }
-  drawTrail(r);
-  if (selected && g.nextSibling) g.parentNode.appendChild(g);   // the selected robot on top
-}
-/** The trail polyline: the kept points [x, y, ms], then the current position. */
-export function drawTrail(r) {
-  if (!r.gfx) return;
-  const pts = r.trail.map((q) => `${f3(q[0])},${f3(q[1])}`);
-  r.gfx.trail.setAttribute('points', pts.concat(`${f3(r.pose.x)},${f3(r.pose.y)}`).join(' '));
-}
-/** The marker at the robot's screen position, turned to its heading (screen y points down). */
-function positionRobot(r) {
-  const [x, y] = toScreen(r.pose.x, r.pose.y), theta = num(r.pose.theta) ? r.pose.theta : 0;
-  r.gfx.g.setAttribute('transform', `translate(${x.toFixed(1)} ${y.toFixed(1)})`);
-  r.gfx.body.setAttribute('transform', `rotate(${(-deg(theta)).toFixed(1)})`);
-}
 
 // ---------- a survey's LEDs ----------
 /** The 2σ ellipse of a surveyed LED's horizontal covariance `cov_xy_m2` [xx, xy, yy] (m²), or of
@@ -358,23 +348,23 @@ export function showSurvey(result) {
   for (const [id, c] of changes) {
     const leds = surveyMarks.filter((m) => m.led.landmark === id).map((m) => m.led);
     if ((c.change !== 'added' && c.change !== 'moved') || !leds.length) continue;
-    const text = svgEl('text', { class: 'sv-label', 'data-change': c.change }, overlay);
+    const text = svgEl('text', { class: 'label sv-label', 'data-change': c.change }, overlay);
     const cm = num(c.moved_m) ? (c.moved_m * 100).toFixed(1) : '—';
-    text.textContent = c.change === 'added' ? `${id} · new` : `${id} · moved ${cm} cm`;
-    surveyLabels.push({ text, leds });
+    const words = c.change === 'added' ? `${id} · new` : `${id} · moved ${cm} cm`;
+    surveyLabels.push({ text, label: words, leds, at: null });
   }
   placeSurvey();
+  requestView();
 }
-/** Puts each survey LED's marker at its screen position, each label above its landmark's LEDs
- *  (the map's own landmark label is below them). */
+/** Puts each survey LED's marker at its overlay position, and anchors each label above its
+ *  landmark's LEDs (the map's own landmark label is below them). */
 function placeSurvey() {
   for (const { led, g } of surveyMarks) {
-    const [x, y] = toScreen(led.x, led.y);
+    const [x, y] = toOverlay(led.x, led.y);
     g.setAttribute('transform', `translate(${x.toFixed(1)} ${y.toFixed(1)})`);
   }
-  for (const { text, leds } of surveyLabels) {
-    const pts = leds.map((l) => toScreen(l.x, l.y));
-    text.setAttribute('x', (pts.reduce((a, p) => a + p[0], 0) / pts.length).toFixed(1));
-    text.setAttribute('y', (Math.min(...pts.map((p) => p[1])) - SURVEY_FLAG_R - 6).toFixed(1));
+  for (const l of surveyLabels) {
+    const pts = l.leds.map((q) => toOverlay(q.x, q.y));
+    l.at = [pts.reduce((a, p) => a + p[0], 0) / pts.length, Math.min(...pts.map((p) => p[1])) - SURVEY_FLAG_R - 6];
   }
 }
