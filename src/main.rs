@@ -44,6 +44,8 @@ enum Cmd {
 enum Bench {
     /// Robots streaming to one server: observation-to-pose latency, the server's CPU time.
     Fleet(FleetArgs),
+    /// The live map page in headless Chromium with N robots streaming: frame rate and JS heap.
+    Page(PageArgs),
     /// Map edits under concurrent writers: latency percentiles per kind of edit.
     Writes {
         /// Concurrent writers, each on a map of its own.
@@ -236,6 +238,54 @@ impl FleetArgs {
     }
 }
 
+/// `asterism bench page`'s flags.
+#[derive(clap::Args)]
+struct PageArgs {
+    /// Simulated robots streaming.
+    #[arg(long, default_value_t = 300)]
+    robots: usize,
+    /// Observations per second per robot, Hz.
+    #[arg(long, default_value_t = 30.0)]
+    rate: f64,
+    /// Seconds measured, after the warm-up.
+    #[arg(long, default_value_t = 300.0)]
+    seconds: f64,
+    /// Seconds of streaming with every robot drawn before measuring.
+    #[arg(long, default_value_t = 20.0)]
+    warmup_s: f64,
+    /// Seconds between samples of the JS heap and the frame rate.
+    #[arg(long, default_value_t = 10.0)]
+    sample_s: f64,
+    /// Browser window width, CSS pixels.
+    #[arg(long, default_value_t = 1440)]
+    width: u32,
+    /// Browser window height, CSS pixels.
+    #[arg(long, default_value_t = 900)]
+    height: u32,
+    /// Write the report as JSON here.
+    #[arg(long)]
+    json: Option<std::path::PathBuf>,
+    /// Write a PNG screenshot of the page here at the end.
+    #[arg(long)]
+    screenshot: Option<std::path::PathBuf>,
+}
+
+impl PageArgs {
+    fn options(self) -> anyhow::Result<asterism::bench::page::PageOptions> {
+        Ok(asterism::bench::page::PageOptions {
+            exe: std::env::current_exe()?,
+            robots: self.robots,
+            rate_hz: self.rate,
+            seconds: self.seconds,
+            warmup_s: self.warmup_s,
+            sample_s: self.sample_s,
+            window: (self.width, self.height),
+            json: self.json,
+            screenshot: self.screenshot,
+        })
+    }
+}
+
 /// `asterism bench soak`'s flags.
 #[derive(clap::Args)]
 struct SoakArgs {
@@ -326,6 +376,7 @@ async fn bench(b: Bench) -> anyhow::Result<()> {
         Bench::Fleet(args) => asterism::bench::fleet::run(&args.options()?)
             .await
             .map(drop),
+        Bench::Page(args) => asterism::bench::page::run(&args.options()?).await.map(drop),
         Bench::Writes {
             writers,
             seconds,

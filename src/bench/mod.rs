@@ -8,6 +8,7 @@ pub mod fleet;
 pub mod fleet_load;
 mod fleet_target;
 pub mod metrics;
+pub mod page;
 pub mod plots;
 pub mod readers;
 pub mod robot_pose;

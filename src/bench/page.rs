@@ -1,0 +1,383 @@
+//! `asterism bench page`: the live map page at fleet scale, measured in a real browser. A child
+//! server, `bench fleet`'s hall and N of its synthetic robots streaming at a fixed rate over gRPC;
+//! headless Chromium (over WebDriver) shows the map page with every robot live. The page's own
+//! animation frames are timed (`requestAnimationFrame` intervals), and its JavaScript heap is read
+//! through the DevTools protocol after a garbage collection, every sample period for the run.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use fantoccini::Client;
+use serde::Serialize;
+use serde_json::{Value, json};
+
+use crate::bench::browser::{Driver, wait_for};
+use crate::bench::child::{ChildArgs, ChildServer};
+use crate::bench::fleet::{machine, percentiles};
+use crate::bench::fleet_load::{FleetLoad, create_hall, register};
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct PageOptions {
+    /// The `asterism` executable (the child server is this executable run again).
+    pub exe: PathBuf,
+    /// Simulated robots streaming.
+    pub robots: usize,
+    /// Observations per second per robot, Hz.
+    pub rate_hz: f64,
+    /// Seconds measured (after the warm-up).
+    pub seconds: f64,
+    /// Seconds after every robot is drawn before measuring.
+    pub warmup_s: f64,
+    /// Seconds between two samples of the heap and the frames.
+    pub sample_s: f64,
+    /// Browser window, CSS pixels.
+    pub window: (u32, u32),
+    /// Where to write the JSON report.
+    pub json: Option<PathBuf>,
+    /// Where to write a PNG screenshot of the page at the end (a robot selected).
+    pub screenshot: Option<PathBuf>,
+}
+
+/// One sample period.
+#[derive(Debug, Serialize)]
+pub struct Sample {
+    /// Seconds since the measurement started.
+    pub t_s: f64,
+    /// Animation frames in the period.
+    pub frames: usize,
+    /// Frames per second over the period.
+    pub fps: f64,
+    /// Median interval between frames, milliseconds.
+    pub median_frame_ms: f64,
+    /// JavaScript heap in use after a garbage collection, bytes (`Runtime.getHeapUsage`).
+    pub heap_bytes: f64,
+    /// Stream events the page received per second over the period.
+    pub events_per_s: f64,
+}
+
+/// The measured figures.
+#[derive(Debug, Serialize)]
+pub struct PageReport {
+    /// Robots streaming.
+    pub robots: usize,
+    /// Rate per robot, Hz.
+    pub rate_hz: f64,
+    /// Pose events per robot per second the page asked the stream for (`max_hz`).
+    pub page_max_hz: f64,
+    /// Seconds measured.
+    pub seconds: f64,
+    /// Frames per second from the median frame interval of the whole run.
+    pub fps_median: f64,
+    /// Frame interval percentiles over the whole run, milliseconds.
+    pub frame_ms: crate::bench::fleet::Percentiles,
+    /// Share of frames longer than 50 ms.
+    pub long_frames_share: f64,
+    /// Heap at the first and last sample, the largest, bytes.
+    pub heap_first_bytes: f64,
+    /// Heap at the last sample, bytes.
+    pub heap_last_bytes: f64,
+    /// Largest heap sample, bytes.
+    pub heap_max_bytes: f64,
+    /// Last over first sample, minus one.
+    pub heap_growth: f64,
+    /// Robots drawn on the map at the end.
+    pub robots_drawn: u64,
+    /// Robot and landmark labels shown at the end (the rest collide and wait for hover).
+    pub labels_shown: u64,
+    /// Observations the robots had answered per second over the run.
+    pub observations_per_s: f64,
+    /// Every sample.
+    pub samples: Vec<Sample>,
+    /// The browser.
+    pub browser: String,
+    /// The machine the figures come from.
+    pub machine: String,
+}
+
+/// Times every animation frame of the page into `window.__frameGaps` (ms), emptied by each read.
+const METER: &str = "if (!window.__frameGaps) { window.__frameGaps = []; let last = 0; \
+     const tick = (t) => { if (last) window.__frameGaps.push(t - last); last = t; \
+       requestAnimationFrame(tick); }; requestAnimationFrame(tick); } return true;";
+/// The frame intervals since the last read, and the page's stream figures.
+const READ: &str = "const gaps = window.__frameGaps; window.__frameGaps = []; \
+     const c = document.getElementById('conn').dataset; \
+     return { gaps, events: Number(c.events || 0), maxHz: Number(c.maxHz || 0) };";
+/// The robots drawn and the labels shown.
+const COUNTS: &str = "return { robots: document.querySelectorAll('#robots g.robot:not([hidden])').length, \
+     labels: document.querySelectorAll('#map text.label[data-shown=\"true\"]').length };";
+
+fn check(o: &PageOptions) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        (1..=5000).contains(&o.robots),
+        "--robots must be in 1..=5000"
+    );
+    anyhow::ensure!(
+        o.rate_hz > 0.0 && o.rate_hz <= 200.0,
+        "--rate must be in (0, 200] Hz"
+    );
+    anyhow::ensure!(
+        o.seconds >= o.sample_s && o.seconds <= 3600.0,
+        "--seconds must be in [--sample-s, 3600]"
+    );
+    anyhow::ensure!(
+        o.sample_s >= 1.0 && o.sample_s <= 600.0,
+        "--sample-s must be in [1, 600]"
+    );
+    anyhow::ensure!(
+        (0.0..=600.0).contains(&o.warmup_s),
+        "--warmup-s must be in [0, 600]"
+    );
+    Ok(())
+}
+
+/// Runs the benchmark, prints the table, writes the JSON and the screenshot.
+pub async fn run(opts: &PageOptions) -> anyhow::Result<PageReport> {
+    check(opts)?;
+    // Every robot connects from this machine's one address: room for all of them.
+    let args = ChildArgs {
+        max_connections_per_address: Some(opts.robots + 64),
+        ..ChildArgs::default()
+    };
+    let server = ChildServer::spawn_with(&opts.exe, &args).await?;
+    let api = format!("http://{}/v1", server.http);
+    let map = create_hall(&api, &server.admin_key, "hall").await?;
+    let robots = register(
+        &api,
+        &server.admin_key,
+        &map.id,
+        ("amr", "Bench robot"),
+        0..opts.robots,
+    )
+    .await?;
+    let load = FleetLoad::start(server.grpc, &map, &robots, opts.rate_hz).await?;
+    let driver = Driver::start().await?;
+    let (w, h) = opts.window;
+    let client = driver.browser(w, h).await?;
+    let url = format!(
+        "http://{}/#key={}&map={}",
+        server.http, server.admin_key, map.id
+    );
+    let measured = measure(opts, &driver, &client, &url, &load).await;
+    let _ = client.close().await;
+    drop(driver);
+    load.stop().await;
+    server.stop().await?;
+    let report = measured?;
+    print_table(&report);
+    if let Some(path) = &opts.json {
+        std::fs::write(path, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(report)
+}
+
+/// Loads the page, waits for every robot, warms up, samples, then takes the screenshot.
+async fn measure(
+    opts: &PageOptions,
+    driver: &Driver,
+    client: &Client,
+    url: &str,
+    load: &FleetLoad,
+) -> anyhow::Result<PageReport> {
+    client.goto(url).await?;
+    let all_drawn = format!(
+        "return document.getElementById('stream-state').textContent.trim() === 'live' \
+         && document.querySelectorAll('#robots g.robot').length >= {} ? true : null;",
+        opts.robots
+    );
+    wait_for(client, &all_drawn, 120).await?;
+    tokio::time::sleep(Duration::from_secs_f64(opts.warmup_s)).await;
+    client.execute(METER, vec![]).await?;
+    let (answered0, started) = (load.answered(), Instant::now());
+    let mut run = Run::default();
+    read(client, &mut run).await?; // the counts start from here
+    run.gaps.clear();
+    run.events_at_sample = run.events;
+    while started.elapsed().as_secs_f64() + 1e-3 < opts.seconds {
+        tokio::time::sleep(Duration::from_secs_f64(opts.sample_s)).await;
+        let t_s = started.elapsed().as_secs_f64();
+        let heap = heap_after_gc(driver, client).await?;
+        read(client, &mut run).await?;
+        run.close_sample(t_s, heap);
+    }
+    let elapsed = started.elapsed().as_secs_f64();
+    let obs_per_s = (load.answered() - answered0) as f64 / elapsed;
+    let counts = client.execute(COUNTS, vec![]).await?;
+    if let Some(path) = &opts.screenshot {
+        screenshot(client, path).await?;
+    }
+    let browser = client
+        .capabilities()
+        .and_then(|c| c.get("browserVersion").cloned())
+        .map(|v| format!("Chromium {}", v.as_str().unwrap_or("?")))
+        .unwrap_or_else(|| "Chromium".into());
+    Ok(run.report(opts, elapsed, obs_per_s, &counts, browser))
+}
+
+/// The samples so far and the frame intervals of the period open.
+#[derive(Default)]
+struct Run {
+    gaps: Vec<f64>,
+    all_gaps: Vec<f64>,
+    samples: Vec<Sample>,
+    events: f64,
+    events_at_sample: f64,
+    t_last: f64,
+    max_hz: f64,
+}
+
+impl Run {
+    fn close_sample(&mut self, t_s: f64, heap_bytes: f64) {
+        let gaps = std::mem::take(&mut self.gaps);
+        let period = (t_s - self.t_last).max(1e-3);
+        let median_frame_ms = percentiles(gaps.clone()).p50;
+        self.samples.push(Sample {
+            t_s,
+            frames: gaps.len(),
+            fps: gaps.len() as f64 / period,
+            median_frame_ms,
+            heap_bytes,
+            events_per_s: (self.events - self.events_at_sample) / period,
+        });
+        self.all_gaps.extend(gaps);
+        self.events_at_sample = self.events;
+        self.t_last = t_s;
+    }
+
+    fn report(
+        self,
+        opts: &PageOptions,
+        seconds: f64,
+        observations_per_s: f64,
+        counts: &Value,
+        browser: String,
+    ) -> PageReport {
+        let heaps: Vec<f64> = self.samples.iter().map(|s| s.heap_bytes).collect();
+        let first = heaps.first().copied().unwrap_or(f64::NAN);
+        let last = heaps.last().copied().unwrap_or(f64::NAN);
+        let long = self.all_gaps.iter().filter(|g| **g > 50.0).count();
+        let frame_ms = percentiles(self.all_gaps.clone());
+        PageReport {
+            robots: opts.robots,
+            rate_hz: opts.rate_hz,
+            page_max_hz: self.max_hz,
+            seconds,
+            fps_median: 1000.0 / frame_ms.p50,
+            long_frames_share: long as f64 / self.all_gaps.len().max(1) as f64,
+            frame_ms,
+            heap_first_bytes: first,
+            heap_last_bytes: last,
+            heap_max_bytes: heaps.iter().copied().fold(f64::NAN, f64::max),
+            heap_growth: last / first - 1.0,
+            robots_drawn: counts["robots"].as_u64().unwrap_or(0),
+            labels_shown: counts["labels"].as_u64().unwrap_or(0),
+            observations_per_s,
+            samples: self.samples,
+            browser,
+            machine: machine(),
+        }
+    }
+}
+
+/// Adds the frame intervals since the last read and the page's event count to `run`.
+async fn read(client: &Client, run: &mut Run) -> anyhow::Result<()> {
+    let v = client.execute(READ, vec![]).await?;
+    let gaps = v["gaps"].as_array().context("frame intervals")?;
+    run.gaps.extend(gaps.iter().filter_map(Value::as_f64));
+    run.events = v["events"].as_f64().unwrap_or(0.0);
+    run.max_hz = v["maxHz"].as_f64().unwrap_or(0.0);
+    Ok(())
+}
+
+/// The page's JavaScript heap in use after a full garbage collection, bytes.
+async fn heap_after_gc(driver: &Driver, client: &Client) -> anyhow::Result<f64> {
+    driver
+        .cdp(client, "HeapProfiler.collectGarbage", json!({}))
+        .await?;
+    let usage = driver
+        .cdp(client, "Runtime.getHeapUsage", json!({}))
+        .await?;
+    usage["usedSize"]
+        .as_f64()
+        .context("Runtime.getHeapUsage has no usedSize")
+}
+
+/// Selects the first robot of the list (its details show, the map follows it) and saves a PNG.
+async fn screenshot(client: &Client, path: &std::path::Path) -> anyhow::Result<()> {
+    client
+        .execute(
+            "const b = document.querySelector('#robot-list li:not([hidden]) button'); \
+             if (b) b.click(); return true;",
+            vec![],
+        )
+        .await?;
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let png = client.screenshot().await?;
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)?;
+    }
+    std::fs::write(path, png).with_context(|| format!("writing {}", path.display()))
+}
+
+fn print_table(r: &PageReport) {
+    println!(
+        "asterism bench page — {} robots at {} Hz, {:.0} s ({}; {})",
+        r.robots, r.rate_hz, r.seconds, r.browser, r.machine
+    );
+    let mib = |b: f64| b / (1024.0 * 1024.0);
+    println!("{:<32} {:>10.2}", "page max_hz per robot", r.page_max_hz);
+    println!(
+        "{:<32} {:>10.0}",
+        "observations answered (/s)", r.observations_per_s
+    );
+    println!(
+        "{:<32} {:>10.1}",
+        "frames per second (median)", r.fps_median
+    );
+    println!("{:<32} {:>10.1}", "frame interval p50 (ms)", r.frame_ms.p50);
+    println!("{:<32} {:>10.1}", "frame interval p90 (ms)", r.frame_ms.p90);
+    println!("{:<32} {:>10.1}", "frame interval p99 (ms)", r.frame_ms.p99);
+    println!(
+        "{:<32} {:>9.2}%",
+        "frames over 50 ms",
+        r.long_frames_share * 100.0
+    );
+    println!(
+        "{:<32} {:>10.2}",
+        "JS heap first (MiB)",
+        mib(r.heap_first_bytes)
+    );
+    println!(
+        "{:<32} {:>10.2}",
+        "JS heap last (MiB)",
+        mib(r.heap_last_bytes)
+    );
+    println!(
+        "{:<32} {:>10.2}",
+        "JS heap max (MiB)",
+        mib(r.heap_max_bytes)
+    );
+    println!(
+        "{:<32} {:>9.1}%",
+        "JS heap last vs first",
+        r.heap_growth * 100.0
+    );
+    println!("{:<32} {:>10}", "robots drawn", r.robots_drawn);
+    println!("{:<32} {:>10}", "labels shown", r.labels_shown);
+    println!(
+        "{:>8} {:>7} {:>8} {:>10} {:>10}",
+        "t (s)", "fps", "p50 ms", "heap MiB", "events/s"
+    );
+    for s in &r.samples {
+        println!(
+            "{:>8.0} {:>7.1} {:>8.1} {:>10.2} {:>10.0}",
+            s.t_s,
+            s.fps,
+            s.median_frame_ms,
+            mib(s.heap_bytes),
+            s.events_per_s
+        );
+    }
+}
