@@ -18,6 +18,7 @@ mod failover_surveys;
 mod harness;
 mod metrics;
 mod page_browser;
+mod page_fleet;
 mod races;
 mod rest_auth;
 mod rest_maps;
