@@ -57,6 +57,19 @@ pub struct Sample {
     pub events_per_s: f64,
 }
 
+/// Shares of wall time the page's main thread spent, over the measured run (0–1).
+#[derive(Debug, Default, Serialize)]
+pub struct MainThread {
+    /// Any task (`TaskDuration`).
+    pub tasks: f64,
+    /// Running scripts (`ScriptDuration`).
+    pub scripts: f64,
+    /// Recalculating styles (`RecalcStyleDuration`).
+    pub style: f64,
+    /// Layout (`LayoutDuration`).
+    pub layout: f64,
+}
+
 /// The measured figures.
 #[derive(Debug, Serialize)]
 pub struct PageReport {
@@ -88,6 +101,9 @@ pub struct PageReport {
     pub labels_shown: u64,
     /// Observations the robots had answered per second over the run.
     pub observations_per_s: f64,
+    /// Share of the run the page's main thread spent on tasks, scripts, style and layout
+    /// (`Performance.getMetrics`).
+    pub main_thread: MainThread,
     /// Every sample.
     pub samples: Vec<Sample>,
     /// The browser.
@@ -104,6 +120,15 @@ const METER: &str = "if (!window.__frameGaps) { window.__frameGaps = []; let las
 const READ: &str = "const gaps = window.__frameGaps; window.__frameGaps = []; \
      const c = document.getElementById('conn').dataset; \
      return { gaps, events: Number(c.events || 0), maxHz: Number(c.maxHz || 0) };";
+/// Clicks, in the list, the robot nearest the mean position of those drawn.
+const SELECT_MIDDLE: &str = "const at = [...document.querySelectorAll('#robots g.robot')] \
+       .map((g) => [g.dataset.id, Number(g.dataset.x), Number(g.dataset.y)]); \
+     if (!at.length) return false; \
+     const mx = at.reduce((a, p) => a + p[1], 0) / at.length, my = at.reduce((a, p) => a + p[2], 0) / at.length; \
+     const d = (p) => Math.hypot(p[1] - mx, p[2] - my); \
+     const id = at.reduce((a, p) => (d(p) < d(a) ? p : a))[0]; \
+     const b = document.querySelector(`#robot-list li[data-id=\"${CSS.escape(id)}\"] button`); \
+     if (b) { b.scrollIntoView({ block: 'center' }); b.click(); } return !!b;";
 /// The robots drawn and the labels shown.
 const COUNTS: &str = "return { robots: document.querySelectorAll('#robots g.robot:not([hidden])').length, \
      labels: document.querySelectorAll('#map text.label[data-shown=\"true\"]').length };";
@@ -190,6 +215,8 @@ async fn measure(
     wait_for(client, &all_drawn, 120).await?;
     tokio::time::sleep(Duration::from_secs_f64(opts.warmup_s)).await;
     client.execute(METER, vec![]).await?;
+    driver.cdp(client, "Performance.enable", json!({})).await?;
+    let busy0 = busy(driver, client).await?;
     let (answered0, started) = (load.answered(), Instant::now());
     let mut run = Run::default();
     read(client, &mut run).await?; // the counts start from here
@@ -203,17 +230,62 @@ async fn measure(
         run.close_sample(t_s, heap);
     }
     let elapsed = started.elapsed().as_secs_f64();
-    let obs_per_s = (load.answered() - answered0) as f64 / elapsed;
-    let counts = client.execute(COUNTS, vec![]).await?;
+    let busy1 = busy(driver, client).await?;
+    let share = |k: usize| (busy1[k] - busy0[k]) / elapsed;
+    let ended = Ended {
+        seconds: elapsed,
+        observations_per_s: (load.answered() - answered0) as f64 / elapsed,
+        counts: client.execute(COUNTS, vec![]).await?,
+        browser: browser_version(client),
+        main_thread: MainThread {
+            tasks: share(0),
+            scripts: share(1),
+            style: share(2),
+            layout: share(3),
+        },
+    };
     if let Some(path) = &opts.screenshot {
         screenshot(client, path).await?;
     }
-    let browser = client
+    Ok(run.report(opts, ended))
+}
+
+/// "Chromium VERSION", as the WebDriver session reports it.
+fn browser_version(client: &Client) -> String {
+    client
         .capabilities()
         .and_then(|c| c.get("browserVersion").cloned())
         .map(|v| format!("Chromium {}", v.as_str().unwrap_or("?")))
-        .unwrap_or_else(|| "Chromium".into());
-    Ok(run.report(opts, elapsed, obs_per_s, &counts, browser))
+        .unwrap_or_else(|| "Chromium".into())
+}
+
+/// What the end of the run measured.
+struct Ended {
+    seconds: f64,
+    observations_per_s: f64,
+    counts: Value,
+    browser: String,
+    main_thread: MainThread,
+}
+
+/// The page's main thread time so far, seconds: tasks, scripts, style, layout.
+async fn busy(driver: &Driver, client: &Client) -> anyhow::Result<[f64; 4]> {
+    let m = driver
+        .cdp(client, "Performance.getMetrics", json!({}))
+        .await?;
+    let list = m["metrics"].as_array().context("Performance.getMetrics")?;
+    let get = |name: &str| {
+        list.iter()
+            .find(|v| v["name"] == name)
+            .and_then(|v| v["value"].as_f64())
+            .unwrap_or(0.0)
+    };
+    Ok([
+        get("TaskDuration"),
+        get("ScriptDuration"),
+        get("RecalcStyleDuration"),
+        get("LayoutDuration"),
+    ])
 }
 
 /// The samples so far and the frame intervals of the period open.
@@ -246,14 +318,7 @@ impl Run {
         self.t_last = t_s;
     }
 
-    fn report(
-        self,
-        opts: &PageOptions,
-        seconds: f64,
-        observations_per_s: f64,
-        counts: &Value,
-        browser: String,
-    ) -> PageReport {
+    fn report(self, opts: &PageOptions, end: Ended) -> PageReport {
         let heaps: Vec<f64> = self.samples.iter().map(|s| s.heap_bytes).collect();
         let first = heaps.first().copied().unwrap_or(f64::NAN);
         let last = heaps.last().copied().unwrap_or(f64::NAN);
@@ -263,7 +328,7 @@ impl Run {
             robots: opts.robots,
             rate_hz: opts.rate_hz,
             page_max_hz: self.max_hz,
-            seconds,
+            seconds: end.seconds,
             fps_median: 1000.0 / frame_ms.p50,
             long_frames_share: long as f64 / self.all_gaps.len().max(1) as f64,
             frame_ms,
@@ -271,11 +336,12 @@ impl Run {
             heap_last_bytes: last,
             heap_max_bytes: heaps.iter().copied().fold(f64::NAN, f64::max),
             heap_growth: last / first - 1.0,
-            robots_drawn: counts["robots"].as_u64().unwrap_or(0),
-            labels_shown: counts["labels"].as_u64().unwrap_or(0),
-            observations_per_s,
+            robots_drawn: end.counts["robots"].as_u64().unwrap_or(0),
+            labels_shown: end.counts["labels"].as_u64().unwrap_or(0),
+            observations_per_s: end.observations_per_s,
+            main_thread: end.main_thread,
             samples: self.samples,
-            browser,
+            browser: end.browser,
             machine: machine(),
         }
     }
@@ -304,15 +370,10 @@ async fn heap_after_gc(driver: &Driver, client: &Client) -> anyhow::Result<f64> 
         .context("Runtime.getHeapUsage has no usedSize")
 }
 
-/// Selects the first robot of the list (its details show, the map follows it) and saves a PNG.
+/// Selects the robot nearest the middle of the fleet (its details show, the map follows it and
+/// stays on the fleet) and saves a PNG.
 async fn screenshot(client: &Client, path: &std::path::Path) -> anyhow::Result<()> {
-    client
-        .execute(
-            "const b = document.querySelector('#robot-list li:not([hidden]) button'); \
-             if (b) b.click(); return true;",
-            vec![],
-        )
-        .await?;
+    client.execute(SELECT_MIDDLE, vec![]).await?;
     tokio::time::sleep(Duration::from_secs(2)).await;
     let png = client.screenshot().await?;
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -364,6 +425,15 @@ fn print_table(r: &PageReport) {
         "JS heap last vs first",
         r.heap_growth * 100.0
     );
+    let pct = |x: f64| x * 100.0;
+    println!(
+        "{:<32} {:>9.1}%",
+        "main thread busy",
+        pct(r.main_thread.tasks)
+    );
+    println!("{:<32} {:>9.1}%", "  scripts", pct(r.main_thread.scripts));
+    println!("{:<32} {:>9.1}%", "  style", pct(r.main_thread.style));
+    println!("{:<32} {:>9.1}%", "  layout", pct(r.main_thread.layout));
     println!("{:<32} {:>10}", "robots drawn", r.robots_drawn);
     println!("{:<32} {:>10}", "labels shown", r.labels_shown);
     println!(
