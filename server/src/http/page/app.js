@@ -12,7 +12,7 @@
 import { api, isAuth, num, hasPose, sessionOf, label, readFragment, savedKey, useKey, hasKey,
   savedMap, saveMap, savedSurvey, saveSurvey, whenRefused, followStream } from './api.js';
 import { initView, fitMap, zoomCentre, ZOOM_STEP, showLandmarks, showPlaces, markInView, showSurvey,
-  centreOn, mapLabels, overlayBounds } from './view.js';
+  centreOn, mapLabels, overlayBounds, overlayObstacles } from './view.js';
 import { drawRobot, drawTrail, removeRobot, repositionRobots, robotLabels } from './robots.js';
 import { placeLabels } from './labels.js';
 import { onFrame, requestFrame } from './frame.js';
@@ -125,7 +125,7 @@ function drawFrame() {
 }
 function layoutLabels() {
   const map = mapLabels(), [first, rest] = robotLabels(state.order, state.selected, state.hovered);
-  placeLabels([...first, ...map.early, ...rest, ...map.late], overlayBounds());
+  placeLabels([...first, ...map.early, ...rest, ...map.late], overlayBounds(), overlayObstacles());
 }
 onFrame('data', drawFrame);
 onFrame('labels', layoutLabels);

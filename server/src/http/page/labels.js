@@ -78,11 +78,13 @@ function show(it, box) {
 /**
  * Places labels in the order given. A label is { el: its <text>, text, kind: robot | below |
  * fixed, at: [x, y] its anchor (px), must: shown even when it overlaps (the selected robot) }.
- * `bounds` { x0, y0, x1, y1 } is the visible area: a label whose anchor is outside is hidden.
+ * `bounds` { x0, y0, x1, y1 } is the visible area: a label whose anchor is outside is hidden;
+ * no label overlaps a box { x, y, w, h } of `obstacles` (the map's buttons and legend).
  * A `fixed` label's `at` is its text's origin (x, y as SVG has them).
  */
-export function placeLabels(labels, bounds) {
+export function placeLabels(labels, bounds, obstacles = []) {
   const grid = new Map();
+  for (const b of obstacles) insert(grid, b);
   let shown = 0;
   for (const it of labels) {
     if (it.el.textContent !== it.text) it.el.textContent = it.text;

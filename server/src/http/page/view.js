@@ -59,6 +59,19 @@ function toWorld(px, py) { return [view.cx + (px - view.w / 2) / view.s, view.cy
 export const toOverlay = (x, y) => [x * view.s, -y * view.s];
 /** The overlay's translation: screen = overlay + shift. */
 const shift = () => [view.w / 2 - view.cx * view.s, view.h / 2 + view.cy * view.s];
+/** What sits over the map (buttons, scale, legend): no label goes under them. */
+const CONTROLS = ['.map-tools', '.map-foot', '.legend'];
+let controls = [];   // their boxes, screen px, as of the last resize
+function measureControls(wrap) {
+  controls = CONTROLS.flatMap((q) => [...document.querySelectorAll(q)]).map((e) => e.getBoundingClientRect())
+    .filter((b) => b.width && b.height)
+    .map((b) => ({ x: b.left - wrap.left, y: b.top - wrap.top, w: b.width, h: b.height }));
+}
+/** Those boxes in overlay pixels. */
+export function overlayObstacles() {
+  const [tx, ty] = shift();
+  return controls.map((b) => ({ x: b.x - tx, y: b.y - ty, w: b.w, h: b.h }));
+}
 /** The visible area, with a margin, in overlay pixels: where labels are placed. */
 export function overlayBounds() {
   const [tx, ty] = shift(), m = LABEL_MARGIN;
@@ -221,8 +234,10 @@ export function initView(on) {
   const resize = () => {
     const b = $('map-wrap').getBoundingClientRect();
     if (b.width && b.height) { view.w = b.width; view.h = b.height; requestView(); }
+    measureControls(b);
   };
   new ResizeObserver(resize).observe($('map-wrap'));
+  for (const q of CONTROLS) for (const e of document.querySelectorAll(q)) new ResizeObserver(resize).observe(e);
   resize();
 }
 
