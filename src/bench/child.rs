@@ -41,6 +41,9 @@ pub struct ChildArgs {
     pub every_observation: bool,
     /// The cores the child runs on, a `taskset -c` list (e.g. `0`); `None` leaves it free.
     pub cpus: Option<String>,
+    /// `limits.max_connections_per_address` (the server's default when `None`): a load
+    /// generator on this machine connects every robot from one address.
+    pub max_connections_per_address: Option<usize>,
 }
 
 /// A server running in a child process.
@@ -92,6 +95,9 @@ impl ChildServer {
         }
         if args.every_observation {
             cmd.arg("--every-observation");
+        }
+        if let Some(n) = args.max_connections_per_address {
+            cmd.arg("--max-connections-per-address").arg(n.to_string());
         }
         let mut child = cmd
             .stdin(Stdio::piped())
@@ -165,6 +171,9 @@ pub struct ChildFlags {
     /// Keep a history row of every observation.
     #[arg(long)]
     pub every_observation: bool,
+    /// `limits.max_connections_per_address`.
+    #[arg(long)]
+    pub max_connections_per_address: Option<usize>,
 }
 
 /// The child's side: a server as `flags` say, its addresses and an admin key printed as one
@@ -179,6 +188,9 @@ pub async fn child_main(flags: &ChildFlags) -> anyhow::Result<()> {
     };
     if flags.every_observation {
         config.history.min_interval_ms = 0;
+    }
+    if let Some(n) = flags.max_connections_per_address {
+        config.limits.max_connections_per_address = n;
     }
     let app = Application::build(config).await?;
     let admin_key = match (&app.created_admin_key, &flags.admin_key) {
