@@ -19,7 +19,8 @@ pub struct MapDocument {
     /// Human-readable name.
     pub name: String,
     /// The colour classes LEDs may use (`["red", "green", "blue"]`). The edge's
-    /// colour calibration uses the same names.
+    /// colour calibration uses the same names. 1–32 distinct names, each an id.
+    #[cfg_attr(feature = "openapi", schema(min_items = 1, max_items = 32))]
     pub palette: Vec<String>,
     /// Largest distance between two LEDs of one landmark, metres. Detections
     /// farther apart belong to different landmarks.

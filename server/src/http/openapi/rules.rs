@@ -1,13 +1,14 @@
 //! The rules the server enforces on identifiers, stated in the document so that a client generated
 //! from it sends only what the server takes: every id (a path or query parameter, or a body or
 //! answer property named `id` or `…_id`) is 1–64 characters of letters, digits, `.`, `_` or `-`,
-//! starting with a letter or digit (`asterism_model::map::check_id`); a `name` is 1–200
+//! starting with a letter or digit (`asterism_model::map::check_id`), and so is each colour of a
+//! map's palette; a `name` is 1–200
 //! characters without control characters and not only white space (`check_name`); a map version is
 //! an integer ≥ 1.
 
 use asterism_model::map::{MAX_ID_LEN, MAX_NAME_LEN};
 use utoipa::openapi::path::{Operation, Parameter, ParameterIn};
-use utoipa::openapi::schema::{Object, Schema, SchemaType, Type};
+use utoipa::openapi::schema::{ArrayItems, Object, Schema, SchemaType, Type};
 use utoipa::openapi::{OpenApi, RefOr};
 
 /// [`asterism_model::map::check_id`]'s rule as an ECMA-262 pattern (the length is stated apart).
@@ -104,6 +105,13 @@ fn walk(schema: &mut RefOr<Schema>) {
                     && let RefOr::T(Schema::Object(p)) = property
                 {
                     name_rule(p);
+                } else if name == "palette"
+                    && let RefOr::T(Schema::Array(a)) = property
+                    && let ArrayItems::RefOrSchema(items) = &mut a.items
+                    && let RefOr::T(Schema::Object(colour)) = items.as_mut()
+                {
+                    id_rule(colour);
+                    a.unique_items = true;
                 }
                 walk(property);
             }
@@ -114,7 +122,7 @@ fn walk(schema: &mut RefOr<Schema>) {
             }
         }
         Schema::Array(a) => {
-            if let utoipa::openapi::schema::ArrayItems::RefOrSchema(items) = &mut a.items {
+            if let ArrayItems::RefOrSchema(items) = &mut a.items {
                 walk(items);
             }
         }

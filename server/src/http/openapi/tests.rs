@@ -151,6 +151,18 @@ fn the_id_name_and_version_rules_are_stated_where_the_server_enforces_them() {
     assert_eq!(robot["id"]["pattern"], openapi::ID_PATTERN);
     assert_eq!(robot["map_id"]["pattern"], openapi::ID_PATTERN);
     assert_eq!(robot["name"]["maxLength"], 200);
+    let palette = &json["components"]["schemas"]["MapDocument"]["properties"]["palette"];
+    assert_eq!(
+        (palette["minItems"].as_u64(), palette["maxItems"].as_u64()),
+        (Some(1), Some(32))
+    );
+    assert_eq!(
+        (&palette["uniqueItems"], &palette["items"]["pattern"]),
+        (
+            &serde_json::json!(true),
+            &serde_json::json!(openapi::ID_PATTERN)
+        )
+    );
     // The patterns say what the server's checks say.
     let id_re = regex::Regex::new(openapi::ID_PATTERN).unwrap();
     for (s, ok) in [
