@@ -164,26 +164,40 @@ fn the_id_name_and_version_rules_are_stated_where_the_server_enforces_them() {
         )
     );
     // The patterns say what the server's checks say.
-    let id_re = regex::Regex::new(openapi::ID_PATTERN).unwrap();
-    for (s, ok) in [
+    let id_cases = [
         ("robot-1", true),
         ("a.b_c", true),
         ("-x", false),
         ("ü", false),
         ("", false),
-    ] {
-        let checked = asterism_model::map::check_id("id", s).is_ok();
-        assert_eq!((id_re.is_match(s), checked), (ok, ok), "{s:?}");
-    }
-    let name_re = regex::Regex::new(openapi::NAME_PATTERN).unwrap();
-    for (s, ok) in [
+    ];
+    agree(
+        openapi::ID_PATTERN,
+        asterism_model::map::check_id,
+        &id_cases,
+    );
+    let name_cases = [
         ("Hall 1", true),
         ("Zoë", true),
         ("  ", false),
         ("a\u{7}b", false),
         ("x\u{85}", false),
-    ] {
-        let checked = asterism_model::map::check_name("name", s).is_ok();
-        assert_eq!((name_re.is_match(s), checked), (ok, ok), "{s:?}");
+    ];
+    agree(
+        openapi::NAME_PATTERN,
+        asterism_model::map::check_name,
+        &name_cases,
+    );
+}
+
+/// Asserts that `pattern` and the server's `check` both take exactly the cases marked true.
+fn agree<E>(pattern: &str, check: fn(&str, &str) -> Result<(), E>, cases: &[(&str, bool)]) {
+    let re = regex::Regex::new(pattern).unwrap();
+    for &(s, ok) in cases {
+        assert_eq!(
+            (re.is_match(s), check("field", s).is_ok()),
+            (ok, ok),
+            "{s:?}"
+        );
     }
 }

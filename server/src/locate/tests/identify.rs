@@ -5,13 +5,13 @@ use super::sim::{self, assert_accounted, assert_pose, landmark, triangle};
 use crate::locate::index::{IndexParams, LandmarkIndex};
 use crate::locate::{Detection, Identification, IdentifyParams, MapLandmark, MapLed, identify};
 
-const SIGMA: f64 = 0.001;
+pub(super) const SIGMA: f64 = 0.001;
 
 fn index(landmarks: Vec<MapLandmark>) -> LandmarkIndex {
     LandmarkIndex::new(landmarks, &IndexParams::default()).unwrap()
 }
 
-fn mount() -> CameraMount {
+pub(super) fn mount() -> CameraMount {
     sim::mount(0.1, 0.0, 0.4)
 }
 
@@ -29,7 +29,7 @@ fn all_leds(idx: &LandmarkIndex, landmarks: &[usize]) -> Vec<(usize, usize)> {
         .collect()
 }
 
-fn run(
+pub(super) fn run(
     idx: &LandmarkIndex,
     dets: &[Detection],
     pred: Option<(&Vector3<f64>, &Matrix3<f64>)>,

@@ -1,27 +1,11 @@
 //! Stray light told from LEDs by blob area: a lamp's blob is many times an LED's.
 
-use asterism_model::CameraMount;
 use nalgebra::{Matrix3, Vector3};
 
-use super::sim::{self, assert_accounted, assert_pose, triangle};
+use super::identify::{SIGMA, mount, run};
+use super::sim::{self, assert_pose, triangle};
 use crate::locate::index::{IndexParams, LandmarkIndex};
-use crate::locate::{Detection, Identification, IdentifyParams, identify};
-
-const SIGMA: f64 = 0.001;
-
-fn mount() -> CameraMount {
-    sim::mount(0.1, 0.0, 0.4)
-}
-
-fn run(
-    idx: &LandmarkIndex,
-    dets: &[Detection],
-    pred: Option<(&Vector3<f64>, &Matrix3<f64>)>,
-) -> Identification {
-    let id = identify(idx, dets, &mount(), pred, &IdentifyParams::default());
-    assert_accounted(&id, dets.len());
-    id
-}
+use crate::locate::{Detection, IdentifyParams};
 
 /// Detections of landmark `l`'s LEDs `which`, seen from `pose`, each of `area_px`.
 fn leds_of(
