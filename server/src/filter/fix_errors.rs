@@ -93,7 +93,7 @@ impl FixErrors {
         leds: usize,
         off_axis: &Matrix2<f64>,
     ) -> Matrix3<f64> {
-        self.with(cov, (height_m, leds, off_axis), (1.0, 1.0))
+        self.with(cov, (height_m, leds, off_axis), (1.0, 1.0), 1.0)
     }
 
     /// The covariance to fuse the fix with: as [`FixErrors::single`] with the common part counted
@@ -106,7 +106,7 @@ impl FixErrors {
         off_axis: &Matrix2<f64>,
     ) -> Matrix3<f64> {
         let factors = (self.correlated_fixes.max(1.0), self.rocking_fixes.max(1.0));
-        self.with(cov, (height_m, leds, off_axis), factors)
+        self.with(cov, (height_m, leds, off_axis), factors, 1.0)
     }
 
     /// What the EKF is given for a fix: its independent covariance and the shared one it
@@ -139,26 +139,34 @@ impl FixErrors {
         leds: usize,
         off_axis: &Matrix2<f64>,
     ) -> (Matrix3<f64>, Matrix2<f64>) {
-        let d = height_m.max(0.0);
-        let mut white = *cov;
-        let rocking = (d * self.rocking_sigma_rad).powi(2) * self.rocking_fixes.max(1.0);
-        let mut xy = white.fixed_view_mut::<2, 2>(0, 0);
-        xy += off_axis * rocking;
-        let survey = self.survey_sigma_m.powi(2) / leds.max(1) as f64;
-        let shared = off_axis * (d * self.common_sigma_rad).powi(2) + Matrix2::identity() * survey;
-        (white, shared)
+        let white = self.with(
+            cov,
+            (height_m, leds, off_axis),
+            (0.0, self.rocking_fixes.max(1.0)),
+            0.0,
+        );
+        let shared = self.with(
+            &Matrix3::zeros(),
+            (height_m, leds, off_axis),
+            (1.0, 0.0),
+            1.0,
+        );
+        (white, shared.fixed_view::<2, 2>(0, 0).into_owned())
     }
 
+    /// `cov` with the common error counted `common_factor` times, the rocking `rocking_factor`
+    /// times and the survey `survey_factor` times added to its position block.
     fn with(
         &self,
         cov: &Matrix3<f64>,
         (height_m, leds, off_axis): (f64, usize, &Matrix2<f64>),
         (common_factor, rocking_factor): (f64, f64),
+        survey_factor: f64,
     ) -> Matrix3<f64> {
         let d = height_m.max(0.0);
         let common = (d * self.common_sigma_rad).powi(2) * common_factor
             + (d * self.rocking_sigma_rad).powi(2) * rocking_factor;
-        let survey = self.survey_sigma_m.powi(2) / leds.max(1) as f64;
+        let survey = self.survey_sigma_m.powi(2) / leds.max(1) as f64 * survey_factor;
         let mut out = *cov;
         let mut xy = out.fixed_view_mut::<2, 2>(0, 0);
         xy += off_axis * common + Matrix2::identity() * survey;
