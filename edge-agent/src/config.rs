@@ -88,7 +88,7 @@
 
 use std::path::{Path, PathBuf};
 
-use asterism_model::CameraMount;
+use asterism_model::{CameraMount, SettingError};
 use nalgebra::Vector3;
 use serde::Deserialize;
 
@@ -336,81 +336,113 @@ impl EdgeConfig {
     }
 
     /// Checks the fields that serde cannot; the error names the field.
-    fn validate(&self) -> anyhow::Result<()> {
+    fn validate(&self) -> Result<(), SettingError> {
         self.server.validate()?;
-        let c = &self.camera;
-        match c.source.as_str() {
-            "images" => anyhow::ensure!(
-                c.images.is_some(),
-                "camera.images is required with source = \"images\""
-            ),
-            "v4l" => anyhow::ensure!(
-                c.device.is_some(),
-                "camera.device is required with source = \"v4l\""
-            ),
-            other => anyhow::bail!("camera.source must be `images` or `v4l`, got `{other}`"),
-        }
-        anyhow::ensure!(
-            matches!(c.format.as_str(), "rgb" | "gray"),
-            "camera.format must be `rgb` or `gray`"
-        );
-        anyhow::ensure!(
-            c.rate_hz.is_finite() && c.rate_hz > 0.0 && c.rate_hz <= 240.0,
-            "camera.rate_hz must be in (0, 240]"
-        );
+        self.validate_camera()?;
         self.motion.validate()?;
-        let o = &self.odometry;
-        let sources = [o.csv.is_some(), o.udp.is_some(), o.ros2.is_some()];
-        if o.mode.wheels() {
-            anyhow::ensure!(
-                sources.iter().filter(|s| **s).count() == 1,
-                "odometry needs exactly one of `csv` and `udp` (or `ros2`) (mode = wheels or both)"
-            );
-        } else {
-            anyhow::ensure!(
-                !sources.contains(&true),
-                "odometry.csv, odometry.udp and odometry.ros2 are for wheel odometry; mode = \"visual\" uses none"
-            );
-        }
-        if let Some(topic) = &o.ros2 {
-            crate::pose_out::ros2::topic_name(topic)
-                .map_err(|rule| anyhow::anyhow!("odometry.ros2 {rule}"))?;
-            anyhow::ensure!(
-                self.pose_out.ros2_enabled().is_some(),
-                "odometry.ros2 needs a [pose_out.ros2] section (enabled): its domain and namespace"
-            );
-        }
-        if o.mode.visual() {
-            self.visual_odometry
-                .validate()
-                .map_err(|e| anyhow::anyhow!("visual_odometry: {e}"))?;
-        }
-        self.pose_out.validate().map_err(anyhow::Error::msg)?;
+        self.validate_odometry()?;
+        self.pose_out.validate()?;
         if let Some(p) = &self.places {
-            anyhow::ensure!(
+            SettingError::ensure(
                 (1..=1000).contains(&p.every_frames),
-                "places.every_frames must be in [1, 1000]"
-            );
+                "places.every_frames",
+                "must be in [1, 1000]",
+            )?;
         }
-        if let Some(i) = &self.imu {
-            anyhow::ensure!(
-                i.udp.is_some() != i.ros2.is_some(),
-                "imu needs exactly one of `udp` or `ros2`"
-            );
-            anyhow::ensure!(
-                i.ros2.is_none() || self.pose_out.ros2_enabled().is_some(),
-                "imu.ros2 needs a [pose_out.ros2] section (the ROS 2 domain and namespace)"
-            );
-            anyhow::ensure!(
-                (0.0..=1.0).contains(&i.max_age_s),
-                "imu.max_age_s must be in [0, 1] s (got {})",
-                i.max_age_s
-            );
-        }
+        self.validate_imu()?;
         if let Some(t) = &self.trigger {
             t.validate()?;
         }
         Ok(())
+    }
+
+    /// `[camera]`: its source and what that source needs, the pixel format, the rate.
+    fn validate_camera(&self) -> Result<(), SettingError> {
+        let c = &self.camera;
+        match c.source.as_str() {
+            "images" => SettingError::ensure(
+                c.images.is_some(),
+                "camera.images",
+                "is required with source = \"images\"",
+            )?,
+            "v4l" => SettingError::ensure(
+                c.device.is_some(),
+                "camera.device",
+                "is required with source = \"v4l\"",
+            )?,
+            other => {
+                return Err(SettingError::new(
+                    "camera.source",
+                    format!("must be `images` or `v4l`, got `{other}`"),
+                ));
+            }
+        }
+        SettingError::ensure(
+            matches!(c.format.as_str(), "rgb" | "gray"),
+            "camera.format",
+            "must be `rgb` or `gray`",
+        )?;
+        SettingError::ensure(
+            c.rate_hz.is_finite() && c.rate_hz > 0.0 && c.rate_hz <= 240.0,
+            "camera.rate_hz",
+            "must be in (0, 240]",
+        )
+    }
+
+    /// `[odometry]` (one wheel source for the wheel modes, none for visual) and
+    /// `[visual_odometry]`.
+    fn validate_odometry(&self) -> Result<(), SettingError> {
+        let o = &self.odometry;
+        let sources = [o.csv.is_some(), o.udp.is_some(), o.ros2.is_some()];
+        if o.mode.wheels() {
+            SettingError::ensure(
+                sources.iter().filter(|s| **s).count() == 1,
+                "odometry",
+                "needs exactly one of `csv` and `udp` (or `ros2`) (mode = wheels or both)",
+            )?;
+        } else {
+            SettingError::ensure(
+                !sources.contains(&true),
+                "odometry.mode",
+                "= \"visual\" uses none of odometry.csv, odometry.udp and odometry.ros2 (they \
+                 are for wheel odometry)",
+            )?;
+        }
+        if let Some(topic) = &o.ros2 {
+            crate::pose_out::ros2::topic_name(topic)
+                .map_err(|rule| SettingError::new("odometry.ros2", rule))?;
+            SettingError::ensure(
+                self.pose_out.ros2_enabled().is_some(),
+                "odometry.ros2",
+                "needs a [pose_out.ros2] section (enabled): its domain and namespace",
+            )?;
+        }
+        if o.mode.visual() {
+            self.visual_odometry
+                .validate()
+                .map_err(|e| SettingError::new("visual_odometry", format!("has {e}")))?;
+        }
+        Ok(())
+    }
+
+    /// `[imu]`: one source, ROS 2 only with a ROS 2 section, the age a reading holds.
+    fn validate_imu(&self) -> Result<(), SettingError> {
+        let Some(i) = &self.imu else { return Ok(()) };
+        SettingError::ensure(
+            i.udp.is_some() != i.ros2.is_some(),
+            "imu",
+            "needs exactly one of `udp` or `ros2`",
+        )?;
+        SettingError::ensure(
+            i.ros2.is_none() || self.pose_out.ros2_enabled().is_some(),
+            "imu.ros2",
+            "needs a [pose_out.ros2] section (the ROS 2 domain and namespace)",
+        )?;
+        SettingError::ensure(
+            (0.0..=1.0).contains(&i.max_age_s),
+            "imu.max_age_s",
+            format!("must be in [0, 1] s (got {})", i.max_age_s),
+        )
     }
 }
 

@@ -10,6 +10,7 @@
 //!   `Timestamp`.
 //! - [`CameraMount`]: where and how the upward camera sits on the robot.
 //! - [`FieldError`]: a broken rule and the field path it names.
+//! - [`SettingError`]: a configuration setting out of its rule, for every settings `validate()`.
 //!
 //! Pure data and maths: no runtime, no database, no web framework and no protobuf types, so both
 //! sides of the edge link and every test can use it on its own.
@@ -20,9 +21,11 @@ mod error;
 pub mod map;
 mod mount;
 mod pose;
+mod setting;
 pub mod time;
 pub mod vocab;
 
 pub use error::FieldError;
 pub use mount::CameraMount;
 pub use pose::{Pose2, wrap_angle};
+pub use setting::SettingError;

@@ -7,6 +7,7 @@
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
+use asterism_model::SettingError;
 use figment::Figment;
 use figment::providers::{Env, Format, Serialized, Toml};
 use serde::{Deserialize, Serialize};
@@ -156,20 +157,80 @@ impl Default for Limits {
 
 impl Limits {
     /// Checks the stream-token caps; the error names the setting.
-    fn validate_stream_tokens(&self) -> Result<(), String> {
-        if !(1..=100_000).contains(&self.max_stream_tokens_per_key) {
-            return Err("limits.max_stream_tokens_per_key must be in 1..=100000".into());
-        }
-        if !(1..=1_000_000).contains(&self.max_stream_tokens) {
-            return Err("limits.max_stream_tokens must be in 1..=1000000".into());
-        }
+    fn validate_stream_tokens(&self) -> Result<(), SettingError> {
+        SettingError::in_range(
+            "limits.max_stream_tokens_per_key",
+            self.max_stream_tokens_per_key,
+            1..=100_000,
+            "",
+        )?;
+        SettingError::in_range(
+            "limits.max_stream_tokens",
+            self.max_stream_tokens,
+            1..=1_000_000,
+            "",
+        )?;
         if self.max_stream_tokens < self.max_stream_tokens_per_key {
-            return Err(format!(
-                "limits.max_stream_tokens ({}) must be at least limits.max_stream_tokens_per_key ({})",
-                self.max_stream_tokens, self.max_stream_tokens_per_key
+            return Err(SettingError::new(
+                "limits.max_stream_tokens",
+                format!(
+                    "({}) must be at least limits.max_stream_tokens_per_key ({})",
+                    self.max_stream_tokens, self.max_stream_tokens_per_key
+                ),
             ));
         }
         Ok(())
+    }
+
+    /// Checks the limits; the error names the setting.
+    fn validate(&self) -> Result<(), SettingError> {
+        let l = self;
+        for (field, v) in [
+            ("limits.max_body_bytes", l.max_body_bytes),
+            ("limits.max_grpc_message_bytes", l.max_grpc_message_bytes),
+        ] {
+            if v < 1024 {
+                return Err(SettingError::new(field, "must be ≥ 1024 bytes"));
+            }
+        }
+        SettingError::in_range(
+            "limits.max_leds_per_observation",
+            l.max_leds_per_observation,
+            1..=1024,
+            "",
+        )?;
+        if l.max_trajectory_rows == 0 {
+            return Err(SettingError::new(
+                "limits.max_trajectory_rows",
+                "must be ≥ 1",
+            ));
+        }
+        SettingError::in_range("limits.max_connections", l.max_connections, 1..=100_000, "")?;
+        SettingError::in_range(
+            "limits.idle_timeout_s",
+            l.idle_timeout_s,
+            1..=86_400,
+            "seconds",
+        )?;
+        SettingError::in_range(
+            "limits.header_read_timeout_s",
+            l.header_read_timeout_s,
+            1..=3600,
+            "seconds",
+        )?;
+        l.validate_stream_tokens()?;
+        SettingError::in_range(
+            "limits.max_connections_per_address",
+            l.max_connections_per_address,
+            1..=100_000,
+            "",
+        )?;
+        SettingError::in_range(
+            "limits.max_handshakes_per_address",
+            l.max_handshakes_per_address,
+            1..=256,
+            "",
+        )
     }
 }
 
@@ -201,58 +262,36 @@ pub struct Flags {
 impl Config {
     /// Checks the settings that defaults and types cannot; the error names
     /// the setting.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SettingError> {
         self.filter.validate()?;
         self.edge_link.validate()?;
         self.mqtt.validate()?;
         self.cluster.validate()?;
         self.storage.validate()?;
-        crate::store::Location::parse(&self.db).map_err(|e| e.to_string())?;
+        crate::store::Location::parse(&self.db)
+            .map_err(|e| SettingError::new("db", format!("is not usable: {e}")))?;
         let h = &self.history;
-        if h.batch_rows == 0 || h.batch_rows > 100_000 {
-            return Err("history.batch_rows must be in 1..=100000".into());
-        }
-        if !(10..=60_000).contains(&h.flush_interval_ms) {
-            return Err("history.flush_interval_ms must be in 10..=60000".into());
-        }
-        let l = &self.limits;
-        if l.max_body_bytes < 1024 || l.max_grpc_message_bytes < 1024 {
-            return Err(
-                "limits.max_body_bytes and limits.max_grpc_message_bytes must be ≥ 1024".into(),
-            );
-        }
-        if l.max_leds_per_observation == 0 || l.max_leds_per_observation > 1024 {
-            return Err("limits.max_leds_per_observation must be in 1..=1024".into());
-        }
-        if l.max_trajectory_rows == 0 {
-            return Err("limits.max_trajectory_rows must be ≥ 1".into());
-        }
-        if !(1..=100_000).contains(&l.max_connections) {
-            return Err("limits.max_connections must be in 1..=100000".into());
-        }
-        if !(1..=86_400).contains(&l.idle_timeout_s) {
-            return Err("limits.idle_timeout_s must be in 1..=86400 seconds".into());
-        }
-        if !(1..=3600).contains(&l.header_read_timeout_s) {
-            return Err("limits.header_read_timeout_s must be in 1..=3600 seconds".into());
-        }
-        l.validate_stream_tokens()?;
-        if !(1..=100_000).contains(&l.max_connections_per_address) {
-            return Err("limits.max_connections_per_address must be in 1..=100000".into());
-        }
-        if !(1..=256).contains(&l.max_handshakes_per_address) {
-            return Err("limits.max_handshakes_per_address must be in 1..=256".into());
-        }
+        SettingError::in_range("history.batch_rows", h.batch_rows, 1..=100_000, "")?;
+        SettingError::in_range(
+            "history.flush_interval_ms",
+            h.flush_interval_ms,
+            10..=60_000,
+            "milliseconds",
+        )?;
+        self.limits.validate()?;
         if !matches!(self.log_format.as_str(), "text" | "json") {
-            return Err(format!(
-                "log_format must be `text` or `json` (got `{}`)",
-                self.log_format
+            return Err(SettingError::new(
+                "log_format",
+                format!("must be `text` or `json` (got `{}`)", self.log_format),
             ));
         }
         if let Some(k) = &self.admin_key
             && k.expose().len() < 16
         {
-            return Err("admin_key must be at least 16 characters".into());
+            return Err(SettingError::new(
+                "admin_key",
+                "must be at least 16 characters",
+            ));
         }
         Ok(())
     }
@@ -435,46 +474,56 @@ mod tests {
             assert!(err.contains("htp_addr"), "{err}");
             Ok(())
         });
+        let refused = |c: &Config| c.validate().expect_err("refused").field;
         let mut c = Config::default();
         c.filter.max_speed_m_s = f64::NAN;
-        assert!(c.validate().unwrap_err().contains("filter.max_speed_m_s"));
+        assert_eq!(refused(&c), "filter.max_speed_m_s");
         let mut c = Config::default();
         c.history.batch_rows = 0;
-        assert!(c.validate().unwrap_err().contains("history.batch_rows"));
+        assert_eq!(refused(&c), "history.batch_rows");
         let c = Config {
             admin_key: Some(Secret::new("short")),
             ..Config::default()
         };
-        assert!(c.validate().unwrap_err().contains("admin_key"));
+        assert_eq!(refused(&c), "admin_key");
         let mut c = Config::default();
         c.limits.max_stream_tokens_per_key = 0;
-        assert!(
-            c.validate()
-                .unwrap_err()
-                .contains("limits.max_stream_tokens_per_key")
-        );
+        assert_eq!(refused(&c), "limits.max_stream_tokens_per_key");
         c.limits.max_stream_tokens_per_key = 50;
         c.limits.max_stream_tokens = 10;
+        let err = c.validate().unwrap_err();
+        assert_eq!(err.field, "limits.max_stream_tokens");
         assert!(
-            c.validate()
-                .unwrap_err()
-                .contains("limits.max_stream_tokens (")
+            err.rule.contains("limits.max_stream_tokens_per_key"),
+            "{err}"
         );
         let mut c = Config::default();
         c.limits.max_handshakes_per_address = 257;
-        let err = c.validate().unwrap_err();
-        assert!(err.contains("limits.max_handshakes_per_address"), "{err}");
+        assert_eq!(
+            c.validate().unwrap_err().to_string(),
+            "limits.max_handshakes_per_address must be in 1..=256"
+        );
+        let mut c = Config::default();
+        c.limits.max_grpc_message_bytes = 1023;
+        assert_eq!(refused(&c), "limits.max_grpc_message_bytes");
         let mut c = Config::default();
         c.storage.timeout_ms = 10;
-        assert!(c.validate().unwrap_err().contains("storage.timeout_ms"));
+        assert_eq!(refused(&c), "storage.timeout_ms");
         let mut c = Config::default();
         c.filter.fix_bias_correlation_m = 0.0;
-        let err = c.validate().unwrap_err();
-        assert!(err.contains("filter.fix_bias_correlation_m"), "{err}");
+        assert_eq!(refused(&c), "filter.fix_bias_correlation_m");
         let mut c = Config::default();
         c.filter.fix_bias_correlation_rad = f64::INFINITY;
-        let err = c.validate().unwrap_err();
-        assert!(err.contains("filter.fix_bias_correlation_rad"), "{err}");
+        assert_eq!(refused(&c), "filter.fix_bias_correlation_rad");
+        let mut c = Config::default();
+        c.filter.fix_survey_sigma_m = 2.0;
+        assert_eq!(refused(&c), "filter.fix_survey_sigma_m");
+        let mut c = Config::default();
+        c.edge_link.keepalive_timeout_s = 0.5;
+        assert_eq!(
+            c.validate().unwrap_err().to_string(),
+            "edge_link.keepalive_timeout_s must be in 1..=3600 seconds"
+        );
     }
 
     #[test]

@@ -2,6 +2,7 @@
 //! check holds this robot to its own limits instead of the fleet-wide `[filter]` ones: a fast
 //! robot's real motion is not refused as a jump, and a slow one's glitches are.
 
+use asterism_model::SettingError;
 use serde::Deserialize;
 
 /// Largest top speed (m/s) or turn rate (rad/s) a robot may declare.
@@ -19,16 +20,17 @@ pub struct MotionConfig {
 
 impl MotionConfig {
     /// Checks both limits; the error names the field.
-    pub fn validate(&self) -> anyhow::Result<()> {
+    pub fn validate(&self) -> Result<(), SettingError> {
         for (field, v) in [
-            ("max_speed_m_s", self.max_speed_m_s),
-            ("max_turn_rate_rad_s", self.max_turn_rate_rad_s),
+            ("motion.max_speed_m_s", self.max_speed_m_s),
+            ("motion.max_turn_rate_rad_s", self.max_turn_rate_rad_s),
         ] {
             if let Some(v) = v {
-                anyhow::ensure!(
+                SettingError::ensure(
                     v.is_finite() && v > 0.0 && v <= MAX_DECLARED,
-                    "motion.{field} must be in (0, {MAX_DECLARED}] (got {v})"
-                );
+                    field,
+                    format!("must be in (0, {MAX_DECLARED}] (got {v})"),
+                )?;
             }
         }
         Ok(())
@@ -56,8 +58,8 @@ mod tests {
         for bad in ["max_speed_m_s = 0.0", "max_turn_rate_rad_s = 101.0"] {
             let m: MotionConfig = toml::from_str(bad).unwrap();
             let field = bad.split(' ').next().unwrap();
-            let e = m.validate().unwrap_err().to_string();
-            assert!(e.contains(&format!("motion.{field}")), "{e}");
+            let e = m.validate().unwrap_err();
+            assert_eq!(e.field, format!("motion.{field}"), "{e}");
         }
         assert!(toml::from_str::<MotionConfig>("top_speed = 3.0").is_err());
     }

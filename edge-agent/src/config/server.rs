@@ -3,6 +3,7 @@
 
 use std::path::PathBuf;
 
+use asterism_model::SettingError;
 use serde::Deserialize;
 
 /// The most addresses `server.urls` may list.
@@ -92,24 +93,34 @@ impl ServerConfig {
 
     /// Checks the addresses: exactly one of `url` and `urls`; 1 to [`MAX_URLS`] addresses, each
     /// `http://` or `https://`, a valid URI, and none twice. The error names the field.
-    pub fn validate(&self) -> anyhow::Result<()> {
+    pub fn validate(&self) -> Result<(), SettingError> {
         match (&self.url, &self.urls) {
             (Some(_), Some(_)) => {
-                anyhow::bail!("server.url and server.urls: give one of them, not both")
+                return Err(SettingError::new(
+                    "server.urls",
+                    "must not be given with server.url: give one of them, not both",
+                ));
             }
-            (None, None) => anyhow::bail!(
-                "server.url (one address) or server.urls (a list for failover) is required"
-            ),
+            (None, None) => {
+                return Err(SettingError::new(
+                    "server.url",
+                    "(one address) or server.urls (a list for failover) is required",
+                ));
+            }
             (None, Some(urls)) => {
-                anyhow::ensure!(
+                SettingError::ensure(
                     !urls.is_empty(),
-                    "server.urls[0]: the list is empty; give at least one address"
-                );
-                anyhow::ensure!(
+                    "server.urls[0]",
+                    "is missing: the list is empty; give at least one address",
+                )?;
+                SettingError::ensure(
                     urls.len() <= MAX_URLS,
-                    "server.urls[{MAX_URLS}]: at most {MAX_URLS} addresses, got {}",
-                    urls.len()
-                );
+                    &format!("server.urls[{MAX_URLS}]"),
+                    format!(
+                        "is too many: at most {MAX_URLS} addresses, got {}",
+                        urls.len()
+                    ),
+                )?;
             }
             (Some(_), None) => {}
         }
@@ -118,22 +129,26 @@ impl ServerConfig {
             ("server.keepalive_timeout_s", self.keepalive_timeout_s),
         ] {
             if let Some(v) = value {
-                anyhow::ensure!(
+                SettingError::ensure(
                     (0.1..=600.0).contains(&v),
-                    "{field}: must be in 0.1..=600 seconds, got {v}"
-                );
+                    field,
+                    format!("must be in 0.1..=600 seconds, got {v}"),
+                )?;
             }
         }
         let addresses = self.addresses();
         for (i, address) in addresses.iter().enumerate() {
             let field = self.address_field(i);
-            check_address(address).map_err(|e| anyhow::anyhow!("{field}: {e}"))?;
+            check_address(address).map_err(|e| SettingError::new(&field, format!("{e:#}")))?;
             let key = same_address_key(address);
             if let Some(first) = addresses[..i]
                 .iter()
                 .position(|a| same_address_key(a) == key)
             {
-                anyhow::bail!("{field}: `{address}` is already server.urls[{first}]");
+                return Err(SettingError::new(
+                    field,
+                    format!("`{address}` is already server.urls[{first}]"),
+                ));
             }
         }
         Ok(())
@@ -193,7 +208,10 @@ mod tests {
     #[test]
     fn both_or_neither_is_an_error_naming_the_fields() {
         let both = error("url = \"http://a:1\"\nurls = [\"http://b:1\"]");
-        assert!(both.contains("server.url and server.urls"), "{both}");
+        assert!(
+            both.starts_with("server.urls must not be given with server.url"),
+            "{both}"
+        );
         let neither = error("");
         assert!(neither.contains("server.url") && neither.contains("server.urls"));
     }

@@ -4,6 +4,7 @@
 //! only for landmarks the trigger can light, and a lamp beside a dark landmark is not misread as
 //! its LED.
 
+use asterism_model::SettingError;
 use serde::Deserialize;
 
 /// Longest IR range a robot may declare, metres.
@@ -47,36 +48,40 @@ fn fifty() -> u64 {
 
 impl TriggerConfig {
     /// Checks every field; the error names it.
-    pub fn validate(&self) -> anyhow::Result<()> {
+    pub fn validate(&self) -> Result<(), SettingError> {
         let (lo, hi) = (
             crate::trigger::MIN_EXPOSURE_S,
             crate::trigger::MAX_EXPOSURE_S,
         );
-        anyhow::ensure!(
+        SettingError::ensure(
             (lo..=hi).contains(&self.exposure_s),
-            "trigger.exposure_s must be in [{lo}, {hi}] s"
-        );
-        anyhow::ensure!(
+            "trigger.exposure_s",
+            format!("must be in [{lo}, {hi}] s"),
+        )?;
+        SettingError::ensure(
             (1..=1000).contains(&self.timeout_ms),
-            "trigger.timeout_ms must be in [1, 1000]"
-        );
+            "trigger.timeout_ms",
+            "must be in [1, 1000]",
+        )?;
         if let Some(r) = self.ir_range_m {
-            anyhow::ensure!(
+            SettingError::ensure(
                 r.is_finite() && r > 0.0 && r <= MAX_IR_RANGE_M,
-                "trigger.ir_range_m must be in (0, {MAX_IR_RANGE_M}] m (got {r})"
-            );
+                "trigger.ir_range_m",
+                format!("must be in (0, {MAX_IR_RANGE_M}] m (got {r})"),
+            )?;
         }
         if let Some(a) = self.ir_cone_half_angle_deg {
-            anyhow::ensure!(
+            SettingError::ensure(
                 a.is_finite() && a > 0.0 && a <= 90.0,
-                "trigger.ir_cone_half_angle_deg must be in (0, 90] degrees (got {a})"
-            );
+                "trigger.ir_cone_half_angle_deg",
+                format!("must be in (0, 90] degrees (got {a})"),
+            )?;
         }
-        anyhow::ensure!(
+        SettingError::ensure(
             self.ir_range_m.is_some() == self.ir_cone_half_angle_deg.is_some(),
-            "trigger.ir_range_m and trigger.ir_cone_half_angle_deg go together (the reach is both)"
-        );
-        Ok(())
+            "trigger.ir_cone_half_angle_deg",
+            "goes together with trigger.ir_range_m (the reach is both)",
+        )
     }
 
     /// The hello's `ir_reach`, when both of its fields are set.
@@ -125,11 +130,11 @@ mod tests {
                 "ir_range_m = 5.0\nir_cone_half_angle_deg = 91.0\n",
                 "trigger.ir_cone_half_angle_deg",
             ),
-            ("ir_range_m = 5.0\n", "go together"),
+            ("ir_range_m = 5.0\n", "trigger.ir_cone_half_angle_deg"),
             ("exposure_s = 0.5\n", "trigger.exposure_s"),
         ] {
-            let e = parse(extra).validate().unwrap_err().to_string();
-            assert!(e.contains(field), "{extra}: {e}");
+            let e = parse(extra).validate().unwrap_err();
+            assert_eq!(e.field, field, "{extra}: {e}");
         }
     }
 }

@@ -17,6 +17,7 @@
 
 use std::net::SocketAddr;
 
+use asterism_model::SettingError;
 use serde::Deserialize;
 
 use super::PoseOutParams;
@@ -118,7 +119,7 @@ impl PoseOutConfig {
     }
 
     /// Checks every field against its range; the error names the field (`pose_out.…`).
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SettingError> {
         let ranges = [
             ("tracking_age_s", self.tracking_age_s, 0.01, 60.0),
             ("link_timeout_s", self.link_timeout_s, 0.1, 600.0),
@@ -128,22 +129,29 @@ impl PoseOutConfig {
         ];
         for (field, value, lo, hi) in ranges {
             if !(value.is_finite() && (lo..=hi).contains(&value)) {
-                return Err(format!(
-                    "pose_out.{field} must be in [{lo}, {hi}], got {value}"
+                return Err(SettingError::new(
+                    format!("pose_out.{field}"),
+                    format!("must be in [{lo}, {hi}], got {value}"),
                 ));
             }
         }
         if self.link_timeout_s < self.tracking_age_s {
-            return Err(format!(
-                "pose_out.link_timeout_s ({}) must be at least pose_out.tracking_age_s ({})",
-                self.link_timeout_s, self.tracking_age_s
+            return Err(SettingError::new(
+                "pose_out.link_timeout_s",
+                format!(
+                    "({}) must be at least pose_out.tracking_age_s ({})",
+                    self.link_timeout_s, self.tracking_age_s
+                ),
             ));
         }
         if let Some(addr) = self.udp
             && (addr.port() == 0 || addr.ip().is_unspecified())
         {
-            return Err(format!(
-                "pose_out.udp must be an address to send to (a host and a port other than 0), got {addr}"
+            return Err(SettingError::new(
+                "pose_out.udp",
+                format!(
+                    "must be an address to send to (a host and a port other than 0), got {addr}"
+                ),
             ));
         }
         for (field, id) in [
@@ -151,14 +159,17 @@ impl PoseOutConfig {
             ("odom_frame", &self.odom_frame),
             ("base_frame", &self.base_frame),
         ] {
-            frame_id(id).map_err(|rule| format!("pose_out.{field} {rule}, got `{id}`"))?;
+            frame_id(id).map_err(|rule| {
+                SettingError::new(format!("pose_out.{field}"), format!("{rule}, got `{id}`"))
+            })?;
         }
         if let Some(r) = &self.ros2 {
             r.validate()?;
             if r.enabled && !super::ros2::BUILT {
-                return Err(
-                    "pose_out.ros2: this build has no ROS 2 (the cargo feature `ros2`)".into(),
-                );
+                return Err(SettingError::new(
+                    "pose_out.ros2.enabled",
+                    "needs a build with ROS 2 (the cargo feature `ros2`)",
+                ));
             }
         }
         Ok(())
@@ -189,7 +200,7 @@ mod tests {
 
     fn parse(text: &str) -> Result<PoseOutConfig, String> {
         let c: PoseOutConfig = toml::from_str(text).map_err(|e| e.to_string())?;
-        c.validate().map(|()| c)
+        c.validate().map(|()| c).map_err(|e| e.to_string())
     }
 
     #[test]

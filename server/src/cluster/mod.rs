@@ -24,6 +24,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use asterism_model::SettingError;
 use serde::{Deserialize, Serialize};
 use tokio::task::JoinHandle;
 
@@ -62,17 +63,26 @@ impl Default for ClusterConfig {
 
 impl ClusterConfig {
     /// Checks the ranges; the error names the setting.
-    pub fn validate(&self) -> Result<(), String> {
-        if !(2.0..=300.0).contains(&self.lease_ttl_s) {
-            return Err("cluster.lease_ttl_s must be in 2..=300 seconds".into());
-        }
-        if !(100..=10_000).contains(&self.sync_interval_ms) {
-            return Err("cluster.sync_interval_ms must be in 100..=10000 milliseconds".into());
-        }
+    pub fn validate(&self) -> Result<(), SettingError> {
+        SettingError::in_range(
+            "cluster.lease_ttl_s",
+            self.lease_ttl_s,
+            2.0..=300.0,
+            "seconds",
+        )?;
+        SettingError::in_range(
+            "cluster.sync_interval_ms",
+            self.sync_interval_ms,
+            100..=10_000,
+            "milliseconds",
+        )?;
         if let Some(n) = &self.name
             && (n.is_empty() || n.len() > 128 || n.chars().any(char::is_control))
         {
-            return Err("cluster.name must be 1–128 printable characters".into());
+            return Err(SettingError::new(
+                "cluster.name",
+                "must be 1–128 printable characters",
+            ));
         }
         Ok(())
     }
@@ -476,7 +486,7 @@ mod tests {
         ];
         for (config, field) in bad {
             let e = config.validate().unwrap_err();
-            assert!(e.starts_with(field), "{e}");
+            assert_eq!(e.field, field, "{e}");
         }
     }
 

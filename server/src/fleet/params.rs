@@ -1,6 +1,7 @@
 //! Filter, identification and plausibility settings of the robot actors
 //! (the `[filter]` section of the configuration).
 
+use asterism_model::SettingError;
 use serde::{Deserialize, Serialize};
 
 use crate::filter::{EkfParams, RelocalizerParams, StatusPolicy};
@@ -93,7 +94,70 @@ impl Default for FilterConfig {
 
 impl FilterConfig {
     /// Checks every setting; the error names the first one out of range.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SettingError> {
+        self.validate_signs()?;
+        if !(self.fix_correlated_fixes.is_finite()
+            && (1.0..=1000.0).contains(&self.fix_correlated_fixes))
+        {
+            return Err(SettingError::new(
+                "filter.fix_correlated_fixes",
+                "must be in [1, 1000]",
+            ));
+        }
+        for (name, v, hi) in [
+            (
+                "fix_bias_correlation_m",
+                self.fix_bias_correlation_m,
+                1000.0,
+            ),
+            (
+                "fix_bias_correlation_rad",
+                self.fix_bias_correlation_rad,
+                100.0,
+            ),
+        ] {
+            if !(v.is_finite() && (0.01..=hi).contains(&v)) {
+                return Err(SettingError::new(
+                    format!("filter.{name}"),
+                    format!("must be in [0.01, {hi}] (got {v})"),
+                ));
+            }
+        }
+        if self.fix_common_sigma_rad > 0.1 {
+            return Err(SettingError::new(
+                "filter.fix_common_sigma_rad",
+                "must be ≤ 0.1 rad",
+            ));
+        }
+        if self.fix_survey_sigma_m > 1.0 {
+            return Err(SettingError::new(
+                "filter.fix_survey_sigma_m",
+                "must be ≤ 1 m",
+            ));
+        }
+        if self.relocalize_after_fixes < 2 {
+            return Err(SettingError::new(
+                "filter.relocalize_after_fixes",
+                "must be ≥ 2",
+            ));
+        }
+        if self.lost_after_s < self.tracking_timeout_s {
+            return Err(SettingError::new(
+                "filter.lost_after_s",
+                "must not be shorter than filter.tracking_timeout_s",
+            ));
+        }
+        self.ekf_params()
+            .validate()
+            .map_err(|e| SettingError::new("filter", e.to_string()))?;
+        self.relocalizer_params()
+            .validate()
+            .map_err(|e| SettingError::new("filter", e.to_string()))?;
+        Ok(())
+    }
+
+    /// The settings that must be finite and positive, or finite and not negative.
+    fn validate_signs(&self) -> Result<(), SettingError> {
         let positive = [
             ("max_speed_m_s", self.max_speed_m_s),
             ("max_turn_rate_rad_s", self.max_turn_rate_rad_s),
@@ -113,59 +177,20 @@ impl FilterConfig {
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!(
-                    "filter.{name} must be a finite number > 0 (got {v})"
+                return Err(SettingError::new(
+                    format!("filter.{name}"),
+                    format!("must be a finite number > 0 (got {v})"),
                 ));
             }
         }
         for (name, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(format!(
-                    "filter.{name} must be a finite number ≥ 0 (got {v})"
+                return Err(SettingError::new(
+                    format!("filter.{name}"),
+                    format!("must be a finite number ≥ 0 (got {v})"),
                 ));
             }
         }
-        if !(self.fix_correlated_fixes.is_finite()
-            && (1.0..=1000.0).contains(&self.fix_correlated_fixes))
-        {
-            return Err("filter.fix_correlated_fixes must be in [1, 1000]".into());
-        }
-        for (name, v, hi) in [
-            (
-                "fix_bias_correlation_m",
-                self.fix_bias_correlation_m,
-                1000.0,
-            ),
-            (
-                "fix_bias_correlation_rad",
-                self.fix_bias_correlation_rad,
-                100.0,
-            ),
-        ] {
-            if !(v.is_finite() && (0.01..=hi).contains(&v)) {
-                return Err(format!("filter.{name} must be in [0.01, {hi}] (got {v})"));
-            }
-        }
-        if self.fix_common_sigma_rad > 0.1 || self.fix_survey_sigma_m > 1.0 {
-            return Err(
-                "filter.fix_common_sigma_rad must be ≤ 0.1 rad and filter.fix_survey_sigma_m ≤ 1 m"
-                    .into(),
-            );
-        }
-        if self.relocalize_after_fixes < 2 {
-            return Err("filter.relocalize_after_fixes must be ≥ 2".into());
-        }
-        if self.lost_after_s < self.tracking_timeout_s {
-            return Err(
-                "filter.lost_after_s must not be shorter than filter.tracking_timeout_s".into(),
-            );
-        }
-        self.ekf_params()
-            .validate()
-            .map_err(|e| format!("filter: {e}"))?;
-        self.relocalizer_params()
-            .validate()
-            .map_err(|e| format!("filter: {e}"))?;
         Ok(())
     }
 

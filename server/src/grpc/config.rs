@@ -2,6 +2,8 @@
 
 use std::time::Duration;
 
+use asterism_model::SettingError;
+
 /// `[edge_link]`: how the server watches the robots' streams.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -32,20 +34,20 @@ impl Default for EdgeLinkConfig {
 
 impl EdgeLinkConfig {
     /// Checks the ranges; the error names the setting.
-    pub fn validate(&self) -> Result<(), String> {
-        if !(0.05..=3600.0).contains(&self.heartbeat_timeout_s) {
-            return Err("edge_link.heartbeat_timeout_s must be in 0.05..=3600 seconds".into());
-        }
-        if !(0.1..=3600.0).contains(&self.max_ahead_s) {
-            return Err("edge_link.max_ahead_s must be in 0.1..=3600 seconds".into());
-        }
+    pub fn validate(&self) -> Result<(), SettingError> {
+        let s = "seconds";
+        SettingError::in_range(
+            "edge_link.heartbeat_timeout_s",
+            self.heartbeat_timeout_s,
+            0.05..=3600.0,
+            s,
+        )?;
+        SettingError::in_range("edge_link.max_ahead_s", self.max_ahead_s, 0.1..=3600.0, s)?;
         for (name, v) in [
-            ("keepalive_interval_s", self.keepalive_interval_s),
-            ("keepalive_timeout_s", self.keepalive_timeout_s),
+            ("edge_link.keepalive_interval_s", self.keepalive_interval_s),
+            ("edge_link.keepalive_timeout_s", self.keepalive_timeout_s),
         ] {
-            if !(1.0..=3600.0).contains(&v) {
-                return Err(format!("edge_link.{name} must be in 1..=3600 seconds"));
-            }
+            SettingError::in_range(name, v, 1.0..=3600.0, s)?;
         }
         Ok(())
     }

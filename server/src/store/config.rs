@@ -4,6 +4,7 @@
 
 use std::time::Duration;
 
+use asterism_model::SettingError;
 use serde::{Deserialize, Serialize};
 
 /// `[storage]` settings.
@@ -32,11 +33,14 @@ impl StorageConfig {
     }
 
     /// Checks the settings; the error names the field.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SettingError> {
         if !(50..=60_000).contains(&self.timeout_ms) {
-            return Err(format!(
-                "storage.timeout_ms must be in 50..=60000 milliseconds (got {})",
-                self.timeout_ms
+            return Err(SettingError::new(
+                "storage.timeout_ms",
+                format!(
+                    "must be in 50..=60000 milliseconds (got {})",
+                    self.timeout_ms
+                ),
             ));
         }
         Ok(())

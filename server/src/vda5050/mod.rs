@@ -11,6 +11,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
+use asterism_model::SettingError;
 use rumqttc::{LastWill, MqttOptions, TlsConfiguration, Transport};
 use serde::{Deserialize, Serialize};
 use tokio::sync::watch;
@@ -72,10 +73,11 @@ impl Default for MqttConfig {
 }
 
 /// A topic level: no MQTT wildcard or separator, not empty.
-fn check_level(field: &str, v: &str) -> Result<(), String> {
+fn check_level(field: &str, v: &str) -> Result<(), SettingError> {
     if v.is_empty() || v.len() > 128 || v.contains(['/', '+', '#', '\0']) {
-        return Err(format!(
-            "mqtt.{field} must be 1–128 characters without `/`, `+`, `#` (got `{v}`)"
+        return Err(SettingError::new(
+            format!("mqtt.{field}"),
+            format!("must be 1–128 characters without `/`, `+`, `#` (got `{v}`)"),
         ));
     }
     Ok(())
@@ -83,30 +85,31 @@ fn check_level(field: &str, v: &str) -> Result<(), String> {
 
 impl MqttConfig {
     /// Checks the settings; the error names the field.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SettingError> {
         if !self.enabled {
             return Ok(());
         }
         Version::parse(&self.version).ok_or_else(|| {
-            format!(
-                "mqtt.version must be `2.1.0` or `3.0.0` (got `{}`)",
-                self.version
+            SettingError::new(
+                "mqtt.version",
+                format!("must be `2.1.0` or `3.0.0` (got `{}`)", self.version),
             )
         })?;
         check_level("interface_name", &self.interface_name)?;
         check_level("manufacturer", &self.manufacturer)?;
         check_level("client_id_prefix", &self.client_id_prefix)?;
         if self.host.is_empty() {
-            return Err("mqtt.host must not be empty".into());
+            return Err(SettingError::new("mqtt.host", "must not be empty"));
         }
         if !(self.visualization_hz > 0.0 && self.visualization_hz <= 50.0) {
-            return Err("mqtt.visualization_hz must be in (0, 50]".into());
+            return Err(SettingError::new(
+                "mqtt.visualization_hz",
+                "must be in (0, 50]",
+            ));
         }
-        if !(1..=3600).contains(&self.keep_alive_s) {
-            return Err("mqtt.keep_alive_s must be in 1..=3600".into());
-        }
+        SettingError::in_range("mqtt.keep_alive_s", self.keep_alive_s, 1..=3600, "")?;
         if self.password.is_some() && self.username.is_none() {
-            return Err("mqtt.password needs mqtt.username".into());
+            return Err(SettingError::new("mqtt.password", "needs mqtt.username"));
         }
         Ok(())
     }
@@ -126,7 +129,7 @@ pub struct Settings {
 impl Settings {
     /// Settings from a validated configuration; reads the broker's CA file.
     pub fn new(config: &MqttConfig) -> Result<Self, String> {
-        config.validate()?;
+        config.validate().map_err(|e| e.to_string())?;
         let tls = match &config.ca_file {
             None => None,
             Some(path) => Some(Arc::new(broker_tls(path)?)),

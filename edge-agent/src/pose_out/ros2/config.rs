@@ -15,6 +15,7 @@
 //! # api_key = "ak_…"               # an admin key for it, or ASTERISM_API_KEY
 //! ```
 
+use asterism_model::SettingError;
 use serde::Deserialize;
 
 /// The largest DDS domain id ROS 2 allows.
@@ -88,21 +89,24 @@ impl Default for Ros2Config {
 
 impl Ros2Config {
     /// Checks every field; the error names it (`pose_out.ros2.…`).
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SettingError> {
+        let bad =
+            |field: &str, rule: String| SettingError::new(format!("pose_out.ros2.{field}"), rule);
         if let Some(d) = self.domain_id
             && d > MAX_DOMAIN_ID
         {
-            return Err(format!(
-                "pose_out.ros2.domain_id must be in [0, {MAX_DOMAIN_ID}], got {d}"
+            return Err(bad(
+                "domain_id",
+                format!("must be in [0, {MAX_DOMAIN_ID}], got {d}"),
             ));
         }
         if let Some(ns) = &self.namespace
             && ns != "/"
         {
-            let rel = ns.strip_prefix('/').ok_or_else(|| {
-                format!("pose_out.ros2.namespace must start with `/`, got `{ns}`")
-            })?;
-            ros_name(rel).map_err(|rule| format!("pose_out.ros2.namespace {rule}, got `{ns}`"))?;
+            let rel = ns
+                .strip_prefix('/')
+                .ok_or_else(|| bad("namespace", format!("must start with `/`, got `{ns}`")))?;
+            ros_name(rel).map_err(|rule| bad("namespace", format!("{rule}, got `{ns}`")))?;
         }
         for (field, topic) in [
             ("pose_topic", &self.pose_topic),
@@ -110,21 +114,24 @@ impl Ros2Config {
             ("diagnostics_topic", &self.diagnostics_topic),
             ("initialpose_topic", &self.initialpose_topic),
         ] {
-            topic_name(topic).map_err(|rule| format!("pose_out.ros2.{field} {rule}"))?;
+            topic_name(topic).map_err(|rule| bad(field, rule))?;
         }
         let t = self.transform_tolerance_s;
         if !(t.is_finite() && (0.0..=10.0).contains(&t)) {
-            return Err(format!(
-                "pose_out.ros2.transform_tolerance_s must be in [0, 10] s, got {t}"
+            return Err(bad(
+                "transform_tolerance_s",
+                format!("must be in [0, 10] s, got {t}"),
             ));
         }
         // The edge's HTTP client is built without TLS (as for `places`).
         if let Some(url) = &self.rest_url
             && !url.starts_with("http://")
         {
-            return Err(format!(
-                "pose_out.ros2.rest_url must be an http:// address (the edge's REST client has \
-                 no TLS), got `{url}`"
+            return Err(bad(
+                "rest_url",
+                format!(
+                    "must be an http:// address (the edge's REST client has no TLS), got `{url}`"
+                ),
             ));
         }
         Ok(())
@@ -259,7 +266,7 @@ mod tests {
 
     fn parse(text: &str) -> Result<Ros2Config, String> {
         let c: Ros2Config = toml::from_str(text).map_err(|e| e.to_string())?;
-        c.validate().map(|()| c)
+        c.validate().map(|()| c).map_err(|e| e.to_string())
     }
 
     #[test]
