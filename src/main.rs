@@ -1,8 +1,11 @@
 //! `asterism`: runs the demo — a server on a temporary embedded SQLite file
 //! with simulated robots streaming to it.
 
+use std::io::IsTerminal as _;
 use std::net::SocketAddr;
+use std::time::Duration;
 
+use anyhow::Context as _;
 use asterism::demo::DemoOptions;
 use clap::{Parser, Subcommand};
 
@@ -341,14 +344,11 @@ async fn main() -> std::process::ExitCode {
 }
 
 async fn run(cli: Cli) -> anyhow::Result<()> {
-    let logs = match cli.command {
-        Some(Cmd::Bench(_)) => "warn",
-        // ros2-client warns that ROS_DISTRO is unset: normal here, no ROS is installed.
-        _ => "warn,asterism_server=info,ros2_client::distributions=error",
-    };
-    asterism_server::telemetry::init(logs, false);
-    let opts = match cli.command {
-        Some(Cmd::Bench(b)) => return bench(b).await,
+    if let Some(Cmd::Bench(b)) = cli.command {
+        asterism_server::telemetry::init("warn", false);
+        return bench(b).await;
+    }
+    let mut opts = match cli.command {
         Some(Cmd::Demo {
             robots,
             http_addr,
@@ -360,18 +360,25 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             http_addr,
             grpc_addr,
             stagger_s,
-            report_every_s: 5,
             ros2: !no_ros2,
+            ..DemoOptions::default()
         },
-        None => DemoOptions {
-            robots: 3,
-            http_addr: "127.0.0.1:8080".parse()?,
-            grpc_addr: "127.0.0.1:50051".parse()?,
-            stagger_s: 8.0,
-            report_every_s: 5,
-            ros2: true,
-        },
+        _ => DemoOptions::default(),
     };
+    // The terminal shows the demo's table; the logs go to a file it names.
+    let log_file = std::env::temp_dir().join(format!("asterism-demo-{}.log", std::process::id()));
+    let file = std::fs::File::create(&log_file)
+        .with_context(|| format!("creating the demo's log file {}", log_file.display()))?;
+    // ros2-client warns that ROS_DISTRO is unset: normal here, no ROS is installed.
+    asterism_server::telemetry::init_to_file(
+        "warn,asterism=info,asterism_server=info,asterism_edge=info,ros2_client::distributions=error",
+        file,
+    );
+    opts.log_file = Some(log_file);
+    opts.table_in_place = std::io::stdout().is_terminal();
+    if !opts.table_in_place {
+        opts.report_every = Duration::from_secs(5);
+    }
     asterism::demo::run(opts, asterism_server::app::shutdown_signal()).await
 }
 

@@ -3,11 +3,14 @@
 //! 3 m apart) created over REST, and several simulated robots driving the
 //! A-B-C-B-A path lap after lap until it is stopped — each rendering its camera frames, detecting the LEDs and
 //! streaming over gRPC like a real robot. It prints the URLs and the admin
-//! key, and every few seconds each robot's served pose beside the truth. Each
-//! robot's own pose (`pose_out`) goes out over ROS 2 unless turned off.
+//! key, then one live table of every robot as the server serves it (what the
+//! live map shows) beside the truth ([`table`]); the logs go to a file it names.
+//! Each robot's own pose (`pose_out`) goes out over ROS 2 unless turned off.
+
+pub mod table;
 
 use std::net::SocketAddr;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -21,7 +24,6 @@ use asterism_edge::pose_out::ros2::{self, Ros2Config};
 use asterism_edge::sim::scenario::Scenario;
 use asterism_edge::sim::scenarios;
 use asterism_edge::sim::world::{SharedIr, ir_world};
-use asterism_proto::v1 as pb;
 use asterism_server::config::Config;
 use asterism_server::{Application, store};
 use tokio::sync::watch;
@@ -35,8 +37,14 @@ pub struct DemoOptions {
     pub http_addr: SocketAddr,
     /// gRPC address.
     pub grpc_addr: SocketAddr,
-    /// Seconds between progress reports.
-    pub report_every_s: u64,
+    /// Time between two reports of the table.
+    pub report_every: Duration,
+    /// Redraw the table in place (stdout is a terminal) instead of printing it again whole.
+    pub table_in_place: bool,
+    /// Where the logs go, for the banner (the caller set the logging up).
+    pub log_file: Option<PathBuf>,
+    /// The robots' scenario: the landmark paper's A-B-C-B-A run when absent.
+    pub scenario: Option<Scenario>,
     /// Seconds between the robots' starts.
     pub stagger_s: f64,
     /// Publish each robot's own pose over ROS 2 (`ROS_DOMAIN_ID`, else 0; in the namespace of
@@ -44,57 +52,192 @@ pub struct DemoOptions {
     pub ros2: bool,
 }
 
-/// Latest truth and served pose of one simulated robot.
-#[derive(Debug, Clone, Default)]
-struct Track {
-    truth: (f64, f64, f64),
-    served: Option<pb::PoseEstimate>,
-    leds: usize,
+impl Default for DemoOptions {
+    /// What `cargo run --release` runs: three robots on the usual ports, 8 s apart, the table
+    /// every second, ROS 2 on.
+    fn default() -> Self {
+        Self {
+            robots: 3,
+            http_addr: SocketAddr::from(([127, 0, 0, 1], 8080)),
+            grpc_addr: SocketAddr::from(([127, 0, 0, 1], 50051)),
+            report_every: Duration::from_secs(1),
+            table_in_place: false,
+            log_file: None,
+            stagger_s: 8.0,
+            ros2: true,
+            scenario: None,
+        }
+    }
 }
 
-type Tracks = Arc<Mutex<Vec<Track>>>;
+/// Latest truth and frame of one simulated robot.
+#[derive(Debug, Clone, Default)]
+pub struct Track {
+    /// The simulator's true pose (m, m, rad).
+    pub truth: (f64, f64, f64),
+    /// LEDs in its latest frame.
+    pub leds: usize,
+}
+
+/// Every demo robot's track, by its slot.
+pub type Tracks = Arc<Mutex<Vec<Track>>>;
+
+/// A running demo: the server, its map and robots.
+pub struct Demo {
+    http: SocketAddr,
+    grpc: SocketAddr,
+    key: String,
+    db: PathBuf,
+    /// Keeps the temporary database until the demo ends.
+    _dir: tempfile::TempDir,
+    server: tokio::task::JoinHandle<anyhow::Result<()>>,
+    stop: watch::Sender<bool>,
+    robots: Vec<tokio::task::JoinHandle<anyhow::Result<()>>>,
+    tracks: Tracks,
+    opts: DemoOptions,
+}
 
 /// Runs the demo until `shutdown` completes.
 pub async fn run(
     opts: DemoOptions,
     shutdown: impl std::future::Future<Output = ()> + Send,
 ) -> anyhow::Result<()> {
-    let dir = tempfile::tempdir().context("temporary directory for the demo database")?;
-    let db = dir.path().join("asterism-demo.db");
-    let config = Config {
-        http_addr: opts.http_addr,
-        grpc_addr: opts.grpc_addr,
-        db: db.clone(),
-        ..Config::default()
-    };
-    let app = Application::build(config).await?;
-    let key = app
-        .created_admin_key
-        .clone()
-        .context("a fresh database creates an admin key")?;
-    let (http, grpc) = (app.http_addr(), app.grpc_addr());
-    let (stop_tx, mut stop_rx) = watch::channel(false);
-    let server = tokio::spawn(app.run_until(async move {
-        let _ = stop_rx.wait_for(|s| *s).await;
-    }));
-    let scenario = Scenario::parse(scenarios::ABCBA, Path::new("."))?;
+    let demo = Demo::start(opts).await?;
+    demo.print_banner()?;
+    demo.run_until(shutdown).await
+}
+
+impl Demo {
+    /// Starts the server on a temporary database, creates the map and starts the robots.
+    pub async fn start(opts: DemoOptions) -> anyhow::Result<Self> {
+        let dir = tempfile::tempdir().context("temporary directory for the demo database")?;
+        let db = dir.path().join("asterism-demo.db");
+        let config = Config {
+            http_addr: opts.http_addr,
+            grpc_addr: opts.grpc_addr,
+            db: db.clone(),
+            ..Config::default()
+        };
+        let app = Application::build(config).await?;
+        let key = app
+            .created_admin_key
+            .clone()
+            .context("a fresh database creates an admin key")?
+            .expose()
+            .to_owned();
+        let (http, grpc) = (app.http_addr(), app.grpc_addr());
+        let (stop, mut stop_rx) = watch::channel(false);
+        let server = tokio::spawn(app.run_until(async move {
+            let _ = stop_rx.wait_for(|s| *s).await;
+        }));
+        let scenario = match &opts.scenario {
+            Some(s) => s.clone(),
+            None => Scenario::parse(scenarios::ABCBA, Path::new("."))?,
+        };
+        let tracks: Tracks = Arc::new(Mutex::new(vec![Track::default(); opts.robots]));
+        let robots = start_robots(&opts, &scenario, http, grpc, &key, &tracks).await?;
+        Ok(Self {
+            http,
+            grpc,
+            key,
+            db,
+            _dir: dir,
+            server,
+            stop,
+            robots,
+            tracks,
+            opts,
+        })
+    }
+
+    /// The REST address.
+    pub fn http_addr(&self) -> SocketAddr {
+        self.http
+    }
+
+    /// The admin API key.
+    pub fn admin_key(&self) -> &str {
+        &self.key
+    }
+
+    /// Prints the addresses, the key, the log file and the ROS 2 line.
+    pub fn print_banner(&self) -> anyhow::Result<()> {
+        let (http, grpc, key) = (self.http, self.grpc, &self.key);
+        println!(
+            "Asterism demo: {} simulated robots on the A-B-C-B-A path of the landmark paper.\n  REST: http://{http}   admin API key: {key}\n  gRPC: {grpc}\n  database: {} (temporary)\n  live map: http://{http}/#key={key}\n  API documentation: http://{http}/docs\nTry:\n  curl -s -H 'Authorization: Bearer {key}' http://{http}/v1/robots\nCtrl-C stops.",
+            self.opts.robots,
+            self.db.display(),
+        );
+        if let Some(log) = &self.opts.log_file {
+            println!("  logs: {}", log.display());
+        }
+        if self.opts.ros2 && ros2::BUILT {
+            let domain = Ros2Config::default().domain().map_err(anyhow::Error::msg)?;
+            println!(
+                "  ROS 2 (domain {domain}): ros2 topic echo /robot_0/asterism/pose; map → odom on \
+                 /robot_0/tf (--no-ros2 turns it off)"
+            );
+        }
+        println!();
+        Ok(())
+    }
+
+    /// Reports the table until `shutdown`, then stops the robots and the server.
+    pub async fn run_until(
+        self,
+        shutdown: impl std::future::Future<Output = ()> + Send,
+    ) -> anyhow::Result<()> {
+        let report = table::report_loop(
+            reqwest::Client::new(),
+            format!("http://{}/v1/robots", self.http),
+            self.key.clone(),
+            self.tracks.clone(),
+            self.opts.report_every,
+            self.opts.table_in_place,
+        );
+        tokio::select! {
+            _ = shutdown => {}
+            _ = report => {}
+        }
+        self.stop().await
+    }
+
+    /// Stops the robots, then the server.
+    pub async fn stop(self) -> anyhow::Result<()> {
+        for r in self.robots {
+            r.abort();
+        }
+        let _ = self.stop.send(true);
+        self.server.await??;
+        Ok(())
+    }
+}
+
+/// Creates the map over REST, registers the robots and starts each, staggered.
+async fn start_robots(
+    opts: &DemoOptions,
+    scenario: &Scenario,
+    http: SocketAddr,
+    grpc: SocketAddr,
+    key: &str,
+    tracks: &Tracks,
+) -> anyhow::Result<Vec<tokio::task::JoinHandle<anyhow::Result<()>>>> {
     let client = reqwest::Client::new();
     let base = format!("http://{http}/v1");
     post(
         &client,
         &format!("{base}/maps"),
-        key.expose(),
+        key,
         &serde_json::to_value(&scenario.map_document)?,
     )
     .await?;
-    let tracks: Tracks = Arc::new(Mutex::new(vec![Track::default(); opts.robots]));
     // One IR world for the fleet: robots near one landmark queue for its flashes.
-    let world = ir_world(&scenario, scenario.seed)?;
+    let world = ir_world(scenario, scenario.seed)?;
     let mut robots = Vec::new();
     for i in 0..opts.robots {
         let id = format!("robot-{i}");
         let body = serde_json::json!({ "id": id, "name": format!("Demo robot {i}"), "map_id": scenario.map_document.id });
-        let answer = post(&client, &format!("{base}/robots"), key.expose(), &body).await?;
+        let answer = post(&client, &format!("{base}/robots"), key, &body).await?;
         let token = answer["token"]
             .as_str()
             .context("registration returns a token")?
@@ -105,16 +248,15 @@ pub async fn run(
         // lap until the demo is stopped.
         own.robot.laps = 0;
         let delay = Duration::from_secs_f64(opts.stagger_s * i as f64);
-        let ir = SharedIr {
-            world: world.clone(),
-            robot_code: u16::try_from(i + 1)?,
-            clock_offset_s: delay.as_secs_f64(),
-        };
         let robot = DemoRobot {
             id,
             token,
             scenario: own,
-            ir,
+            ir: SharedIr {
+                world: world.clone(),
+                robot_code: u16::try_from(i + 1)?,
+                clock_offset_s: delay.as_secs_f64(),
+            },
             slot: i,
             delay,
             pose_out: PoseOutConfig {
@@ -124,31 +266,7 @@ pub async fn run(
         };
         robots.push(tokio::spawn(drive(grpc, robot, tracks.clone())));
     }
-    println!(
-        "Asterism demo: {} simulated robots on the A-B-C-B-A path of the landmark paper.\n  REST: http://{http}   admin API key: {}\n  gRPC: {grpc}\n  database: {} (temporary)\n  live map: http://{http}/#key={}\n  API documentation: http://{http}/docs\nTry:\n  curl -s -H 'Authorization: Bearer {}' http://{http}/v1/robots\nCtrl-C stops.",
-        opts.robots,
-        key.expose(),
-        db.display(),
-        key.expose(),
-        key.expose()
-    );
-    if opts.ros2 && ros2::BUILT {
-        let domain = Ros2Config::default().domain().map_err(anyhow::Error::msg)?;
-        println!(
-            "  ROS 2 (domain {domain}): ros2 topic echo /robot_0/asterism/pose; map → odom on \
-             /robot_0/tf (--no-ros2 turns it off)"
-        );
-    }
-    tokio::select! {
-        _ = shutdown => {}
-        _ = report_loop(tracks, opts.report_every_s) => {}
-    }
-    for r in robots {
-        r.abort();
-    }
-    let _ = stop_tx.send(true);
-    server.await??;
-    Ok(())
+    Ok(robots)
 }
 
 async fn post(
@@ -231,45 +349,11 @@ async fn run_path(grpc: SocketAddr, robot: &DemoRobot, tracks: &Tracks) -> anyho
         feed.frame(&frame.observation, &pose_out).await;
         link.send(frame.observation).await?;
         let t = frame.step.truth;
-        let served = link.poses.borrow().clone();
         if let Ok(mut all) = tracks.lock() {
             all[robot.slot] = Track {
                 truth: (t.x, t.y, t.theta),
-                served,
                 leds,
             };
-        }
-    }
-}
-
-async fn report_loop(tracks: Tracks, every_s: u64) {
-    let mut tick = tokio::time::interval(Duration::from_secs(every_s.max(1)));
-    tick.tick().await;
-    loop {
-        tick.tick().await;
-        let tracks = tracks.lock().map(|t| t.clone()).unwrap_or_default();
-        println!(
-            "{:<9} {:>7} {:>7} {:>8} {:>9} {:>5}  status",
-            "robot", "x m", "y m", "θ deg", "error cm", "LEDs"
-        );
-        for (i, t) in tracks.iter().enumerate() {
-            let Some(p) = &t.served else {
-                println!("robot-{i:<3} (starting)");
-                continue;
-            };
-            let err = (p.x - t.truth.0).hypot(p.y - t.truth.1);
-            let status = pb::TrackingStatus::try_from(p.status)
-                .map(|s| s.as_str_name())
-                .unwrap_or("?");
-            let status = status.trim_start_matches("TRACKING_STATUS_").to_lowercase();
-            println!(
-                "robot-{i:<3} {:>7.3} {:>7.3} {:>8.2} {:>9.2} {:>5}  {status}",
-                p.x,
-                p.y,
-                p.theta.to_degrees(),
-                err * 100.0,
-                t.leds
-            );
         }
     }
 }

@@ -7,6 +7,7 @@ mod bench_fleet;
 mod bench_vision;
 mod connection_limits;
 mod crash;
+mod demo_laps;
 mod deploy_units;
 mod edge_real_frames;
 mod edge_replay;
