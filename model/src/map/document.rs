@@ -25,14 +25,17 @@ pub struct MapDocument {
     /// Largest distance between two LEDs of one landmark, metres. Detections
     /// farther apart belong to different landmarks.
     #[serde(default = "default_spread")]
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0, maximum = 5))]
     pub max_led_spread_m: f64,
     /// One-σ survey error of this map's LED positions, per axis, metres (0 < σ ≤ 0.5): how well
     /// they were measured (a tape and laser survey: a few millimetres). Absent: the server's
     /// `[filter] fix_survey_sigma_m`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0, maximum = 0.5))]
     pub survey_sigma_m: Option<f64>,
-    /// The landmarks (SCL clusters) of the map.
+    /// The landmarks (SCL clusters) of the map, at most 10,000.
     #[serde(default)]
+    #[cfg_attr(feature = "openapi", schema(max_items = 10000))]
     pub landmarks: Vec<Landmark>,
 }
 
@@ -47,7 +50,8 @@ fn default_spread() -> f64 {
 pub struct Landmark {
     /// Id unique within the map (`scl-07`).
     pub id: String,
-    /// Its LEDs, in a fixed order.
+    /// Its LEDs, in a fixed order: 2–8.
+    #[cfg_attr(feature = "openapi", schema(min_items = 2, max_items = 8))]
     pub leds: Vec<Led>,
 }
 
@@ -58,11 +62,14 @@ pub struct Landmark {
 pub struct Led {
     /// Colour name from the map's palette.
     pub colour: String,
-    /// Position in the map frame, metres.
+    /// Position in the map frame, metres, within ±100,000.
+    #[cfg_attr(feature = "openapi", schema(minimum = -100000, maximum = 100000))]
     pub x: f64,
-    /// Position in the map frame, metres.
+    /// Position in the map frame, metres, within ±100,000.
+    #[cfg_attr(feature = "openapi", schema(minimum = -100000, maximum = 100000))]
     pub y: f64,
-    /// Height above the floor, metres.
+    /// Height above the floor, metres: (0, 50].
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0, maximum = 50))]
     pub z: f64,
 }
 

@@ -201,3 +201,49 @@ fn agree<E>(pattern: &str, check: fn(&str, &str) -> Result<(), E>, cases: &[(&st
         );
     }
 }
+
+#[test]
+fn the_map_documents_bounds_are_the_validators() {
+    use asterism_model::map;
+    let json = serde_json::to_value(openapi()).unwrap();
+    let schemas = &json["components"]["schemas"];
+    let bound = |schema: &str, field: &str, key: &str| {
+        let p = &schemas[schema]["properties"][field];
+        // An optional field is `oneOf [null, number]` or a type list: its bound is on the number.
+        p[key]
+            .as_f64()
+            .or_else(|| p["oneOf"].as_array()?.iter().find_map(|s| s[key].as_f64()))
+    };
+    let doc = "MapDocument";
+    assert_eq!(
+        bound(doc, "max_led_spread_m", "exclusiveMinimum"),
+        Some(0.0)
+    );
+    assert_eq!(
+        bound(doc, "max_led_spread_m", "maximum"),
+        Some(map::MAX_SPREAD_M)
+    );
+    assert_eq!(bound(doc, "survey_sigma_m", "exclusiveMinimum"), Some(0.0));
+    assert_eq!(
+        bound(doc, "survey_sigma_m", "maximum"),
+        Some(map::MAX_SURVEY_SIGMA_M)
+    );
+    assert_eq!(
+        bound(doc, "landmarks", "maxItems"),
+        Some(map::MAX_LANDMARKS as f64)
+    );
+    assert_eq!(
+        bound("Landmark", "leds", "minItems"),
+        Some(map::MIN_LEDS as f64)
+    );
+    assert_eq!(
+        bound("Landmark", "leds", "maxItems"),
+        Some(map::MAX_LEDS as f64)
+    );
+    for axis in ["x", "y"] {
+        assert_eq!(bound("Led", axis, "minimum"), Some(-map::MAX_COORD_M));
+        assert_eq!(bound("Led", axis, "maximum"), Some(map::MAX_COORD_M));
+    }
+    assert_eq!(bound("Led", "z", "exclusiveMinimum"), Some(0.0));
+    assert_eq!(bound("Led", "z", "maximum"), Some(map::MAX_HEIGHT_M));
+}
