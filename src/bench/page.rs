@@ -2,7 +2,10 @@
 //! server, `bench fleet`'s hall and N of its synthetic robots streaming at a fixed rate over gRPC;
 //! headless Chromium (over WebDriver) shows the map page with every robot live. The page's own
 //! animation frames are timed (`requestAnimationFrame` intervals), and its JavaScript heap is read
-//! through the DevTools protocol after a garbage collection, every sample period for the run.
+//! through the DevTools protocol after a garbage collection, every sample period for the run; the
+//! heap's growth is the median of the last minute's samples against the first minute's (a single
+//! sample moves with what the stream has in flight at that instant), its trend a least-squares
+//! slope.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -95,6 +98,19 @@ pub struct PageReport {
     pub heap_max_bytes: f64,
     /// Last over first sample, minus one.
     pub heap_growth: f64,
+    /// Seconds of each of the two windows the heap's medians are taken over (the first and the
+    /// last of the run).
+    pub heap_window_s: f64,
+    /// Median heap of the samples in the first window, bytes.
+    pub heap_first_window_median_bytes: f64,
+    /// Median heap of the samples in the last window, bytes.
+    pub heap_last_window_median_bytes: f64,
+    /// The last window's median over the first's, minus one: the growth the target is held to
+    /// (one sample swings with what the stream has in flight at that instant; a window's median
+    /// does not, and still moves with a leak).
+    pub heap_window_growth: f64,
+    /// Least-squares slope of the heap samples over time, bytes per minute.
+    pub heap_slope_bytes_per_min: f64,
     /// Robots drawn on the map at the end.
     pub robots_drawn: u64,
     /// Robot and landmark labels shown at the end (the rest collide and wait for hover).
@@ -112,6 +128,9 @@ pub struct PageReport {
     pub machine: String,
 }
 
+/// Seconds of the first and the last window whose heap medians are compared.
+const HEAP_WINDOW_S: f64 = 60.0;
+
 /// Times every animation frame of the page into `window.__frameGaps` (ms), emptied by each read.
 const METER: &str = "if (!window.__frameGaps) { window.__frameGaps = []; let last = 0; \
      const tick = (t) => { if (last) window.__frameGaps.push(t - last); last = t; \
@@ -121,8 +140,7 @@ const READ: &str = "const gaps = window.__frameGaps; window.__frameGaps = []; \
      const c = document.getElementById('conn').dataset; \
      return { gaps, events: Number(c.events || 0), maxHz: Number(c.maxHz || 0) };";
 /// Clicks, in the list, the robot nearest the mean position of those drawn.
-const SELECT_MIDDLE: &str = "const at = [...document.querySelectorAll('#robots g.robot')] \
-       .map((g) => [g.dataset.id, Number(g.dataset.x), Number(g.dataset.y)]); \
+const SELECT_MIDDLE: &str = "const at = window.asterismMap.drawn().map((r) => [r.id, r.x, r.y]); \
      if (!at.length) return false; \
      const mx = at.reduce((a, p) => a + p[1], 0) / at.length, my = at.reduce((a, p) => a + p[2], 0) / at.length; \
      const d = (p) => Math.hypot(p[1] - mx, p[2] - my); \
@@ -130,7 +148,7 @@ const SELECT_MIDDLE: &str = "const at = [...document.querySelectorAll('#robots g
      const b = document.querySelector(`#robot-list li[data-id=\"${CSS.escape(id)}\"] button`); \
      if (b) { b.scrollIntoView({ block: 'center' }); b.click(); } return !!b;";
 /// The robots drawn and the labels shown.
-const COUNTS: &str = "return { robots: document.querySelectorAll('#robots g.robot:not([hidden])').length, \
+const COUNTS: &str = "return { robots: Number(document.getElementById('robot-canvas').dataset.drawn || 0), \
      labels: document.querySelectorAll('#map text.label[data-shown=\"true\"]').length };";
 
 fn check(o: &PageOptions) -> anyhow::Result<()> {
@@ -209,7 +227,7 @@ async fn measure(
     client.goto(url).await?;
     let all_drawn = format!(
         "return document.getElementById('stream-state').textContent.trim() === 'live' \
-         && document.querySelectorAll('#robots g.robot').length >= {} ? true : null;",
+         && Number(document.getElementById('robot-canvas').dataset.drawn || 0) >= {} ? true : null;",
         opts.robots
     );
     wait_for(client, &all_drawn, 120).await?;
@@ -318,11 +336,49 @@ impl Run {
         self.t_last = t_s;
     }
 
+    /// Median heap of the samples in the first and in the last HEAP_WINDOW_S of a run of
+    /// `seconds` (each window at least one sample), bytes.
+    fn heap_windows(&self, seconds: f64) -> (f64, f64) {
+        let window = |keep: &dyn Fn(&Sample) -> bool| {
+            let v: Vec<f64> = self
+                .samples
+                .iter()
+                .filter(|s| keep(s))
+                .map(|s| s.heap_bytes)
+                .collect();
+            if v.is_empty() {
+                f64::NAN
+            } else {
+                percentiles(v).p50
+            }
+        };
+        let t_first = self.samples.first().map_or(0.0, |s| s.t_s);
+        let t_last = self.samples.last().map_or(seconds, |s| s.t_s);
+        (
+            window(&|s| s.t_s <= t_first.max(HEAP_WINDOW_S)),
+            window(&|s| s.t_s >= t_last.min(seconds - HEAP_WINDOW_S)),
+        )
+    }
+
+    /// Least-squares slope of the heap samples against their times, bytes per second.
+    fn heap_slope(&self) -> f64 {
+        let n = self.samples.len() as f64;
+        let mt = self.samples.iter().map(|s| s.t_s).sum::<f64>() / n;
+        let mh = self.samples.iter().map(|s| s.heap_bytes).sum::<f64>() / n;
+        let (mut sth, mut stt) = (0.0, 0.0);
+        for s in &self.samples {
+            sth += (s.t_s - mt) * (s.heap_bytes - mh);
+            stt += (s.t_s - mt).powi(2);
+        }
+        if stt > 0.0 { sth / stt } else { f64::NAN }
+    }
+
     fn report(self, opts: &PageOptions, end: Ended) -> PageReport {
         let heaps: Vec<f64> = self.samples.iter().map(|s| s.heap_bytes).collect();
         let first = heaps.first().copied().unwrap_or(f64::NAN);
         let last = heaps.last().copied().unwrap_or(f64::NAN);
         let long = self.all_gaps.iter().filter(|g| **g > 50.0).count();
+        let (first_w, last_w) = self.heap_windows(end.seconds);
         let frame_ms = percentiles(self.all_gaps.clone());
         PageReport {
             robots: opts.robots,
@@ -336,6 +392,11 @@ impl Run {
             heap_last_bytes: last,
             heap_max_bytes: heaps.iter().copied().fold(f64::NAN, f64::max),
             heap_growth: last / first - 1.0,
+            heap_window_s: HEAP_WINDOW_S,
+            heap_first_window_median_bytes: first_w,
+            heap_last_window_median_bytes: last_w,
+            heap_window_growth: last_w / first_w - 1.0,
+            heap_slope_bytes_per_min: self.heap_slope() * 60.0,
             robots_drawn: end.counts["robots"].as_u64().unwrap_or(0),
             labels_shown: end.counts["labels"].as_u64().unwrap_or(0),
             observations_per_s: end.observations_per_s,
@@ -424,6 +485,22 @@ fn print_table(r: &PageReport) {
         "{:<32} {:>9.1}%",
         "JS heap last vs first",
         r.heap_growth * 100.0
+    );
+    println!(
+        "{:<32} {:>5.2} → {:.2}",
+        format!("JS heap medians, {:.0} s windows", r.heap_window_s),
+        mib(r.heap_first_window_median_bytes),
+        mib(r.heap_last_window_median_bytes)
+    );
+    println!(
+        "{:<32} {:>9.1}%",
+        "JS heap last vs first window",
+        r.heap_window_growth * 100.0
+    );
+    println!(
+        "{:<32} {:>10.3}",
+        "JS heap slope (MiB/min)",
+        mib(r.heap_slope_bytes_per_min)
     );
     let pct = |x: f64| x * 100.0;
     println!(

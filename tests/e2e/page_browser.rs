@@ -67,16 +67,22 @@ async fn wait_until_moved(client: &Client, from: &Value, min_m: f64, secs: u64) 
 const DETAILS: &str = "const d = document.getElementById('robot-details'); \
      return d && d.textContent.includes('amr-1') ? d.textContent : null;";
 
-/// Clicks the robot's marker until the details panel shows it, and returns the panel's text. The
-/// marker moves while WebDriver aims (under load a click can land beside it), and a redraw can
-/// replace it between find and click: each try finds it afresh and clicks again, as a person would.
+/// Where robot amr-1's marker is painted, viewport CSS px (the map's canvas has no element per
+/// robot: `window.asterismMap.drawn()` says where each robot is, from the map's top-left).
+const ROBOT_AT: &str = "const d = window.asterismMap && asterismMap.drawn().find((r) => r.id === 'amr-1'); \
+     if (!d) return null; const b = document.getElementById('map').getBoundingClientRect(); \
+     return [Math.round(b.left + d.px), Math.round(b.top + d.py)];";
+
+/// Clicks the map where the robot's marker is until the details panel shows it, and returns the
+/// panel's text. The marker moves while WebDriver aims (under load a click can land beside it):
+/// each try asks afresh where it is and clicks there, as a person would.
 async fn click_robot(client: &Client) -> Value {
-    let css = fantoccini::Locator::Css("g.robot[data-id=\"amr-1\"]");
     let mut why = Vec::new();
     for _ in 0..8 {
-        let clicked = match client.find(css).await {
-            Ok(robot) => robot.click().await.map_err(|e| format!("click: {e}")),
-            Err(e) => Err(format!("find: {e}")),
+        let clicked = match client.execute(ROBOT_AT, vec![]).await {
+            Ok(at) if at.is_array() => click_at(client, &at).await,
+            Ok(at) => Err(format!("not drawn: {at}")),
+            Err(e) => Err(format!("where: {e}")),
         };
         for _ in 0..10 {
             let v = client.execute(DETAILS, vec![]).await.expect("script runs");
@@ -99,6 +105,28 @@ async fn click_robot(client: &Client) -> Value {
     }
     let html = client.source().await.unwrap_or_default();
     panic!("clicking the robot's marker never showed its details: {why:?}; the page:\n{html}");
+}
+
+/// A left click of the mouse at viewport point `at` ([x, y], CSS px).
+async fn click_at(client: &Client, at: &Value) -> Result<(), String> {
+    use fantoccini::actions::{InputSource, MOUSE_BUTTON_LEFT, MouseActions, PointerAction};
+    let (x, y) = (at[0].as_f64().unwrap_or(0.0), at[1].as_f64().unwrap_or(0.0));
+    let click = MouseActions::new("mouse".into())
+        .then(PointerAction::MoveTo {
+            duration: None,
+            x,
+            y,
+        })
+        .then(PointerAction::Down {
+            button: MOUSE_BUTTON_LEFT,
+        })
+        .then(PointerAction::Up {
+            button: MOUSE_BUTTON_LEFT,
+        });
+    client
+        .perform_actions(click)
+        .await
+        .map_err(|e| format!("click at {at}: {e}"))
 }
 
 /// Streams a synthetic robot's observations at its own frame rate (30 Hz) until aborted.
@@ -131,9 +159,14 @@ pub(crate) fn screenshot_dir() -> PathBuf {
     dir
 }
 
-const ROBOT_XY: &str = "const g = document.querySelector('g.robot[data-id=\"amr-1\"]'); \
-     return g && g.dataset.x !== undefined && g.dataset.x !== '' \
-         ? [parseFloat(g.dataset.x), parseFloat(g.dataset.y)] : null;";
+/// Robot amr-1's pose as the map last painted it, [x, y] m, or null before it is drawn.
+const ROBOT_XY: &str = "const d = window.asterismMap && asterismMap.drawn().find((r) => r.id === 'amr-1'); \
+     return d ? [d.x, d.y] : null;";
+
+/// The canvas's alpha (0–255) where robot amr-1 is, or null before it is drawn.
+const MARKER_ALPHA: &str = "const d = window.asterismMap && asterismMap.drawn().find((r) => r.id === 'amr-1'); \
+     if (!d) return null; const c = document.getElementById('robot-canvas'), k = c.width / c.clientWidth; \
+     return c.getContext('2d').getImageData(Math.round(d.px * k), Math.round(d.py * k), 1, 1).data[3];";
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_map_page_shows_the_landmarks_and_a_moving_robot() {
@@ -199,6 +232,12 @@ async fn the_map_page_shows_the_landmarks_and_a_moving_robot() {
     let first = wait_for(&client, ROBOT_XY, 30).await;
     let later = wait_until_moved(&client, &first, 0.3, 30).await;
     eprintln!("page: the drawn robot went from {first} to {later}");
+    // The canvas is painted there: its marker covers the robot's position.
+    let alpha = wait_for(&client, MARKER_ALPHA, 10).await;
+    assert!(
+        alpha.as_f64().unwrap() > 200.0,
+        "the marker's alpha {alpha}"
+    );
 
     // Clicking it shows its details.
     let details = click_robot(&client).await;

@@ -21,6 +21,9 @@ const RATE_HZ: f64 = 1.0;
 /// The test server's `filter.tracking_timeout_s`: longer than the default 2 s, so robots that
 /// stream on two loaded cores stay tracking while the stopped ones dead-reckon.
 const TRACKING_S: f64 = 8.0;
+/// The test server's `filter.lost_after_s`: the stopped robots dead-reckon for the whole test
+/// (the default 120 s can pass before the status filter is checked on a loaded machine).
+const LOST_S: f64 = 3600.0;
 
 /// Every visible text of the map (not hidden, not inside a hidden group) with its box (CSS px).
 const VISIBLE_TEXTS: &str = "return [...document.querySelectorAll('#map text')].filter((e) => { \
@@ -38,9 +41,9 @@ const LIST: &str = "return [...document.querySelectorAll('#robot-list li')] \
      .map((li) => [li.dataset.id, li.querySelector('.ri-name').textContent]);";
 /// The stream rate the page asked for, pose events per robot per second, once it says.
 const MAX_HZ: &str = "return Number(document.getElementById('conn').dataset.maxHz || 0) || null;";
-/// The ids of the robots shown on the map.
-const ON_MAP: &str = "return [...document.querySelectorAll('#robots g.robot')] \
-     .filter((g) => !g.hasAttribute('hidden')).map((g) => g.dataset.id);";
+/// The ids of the robots painted on the map, in the order the map has them (natural order; a
+/// selected robot last).
+const ON_MAP: &str = "return window.asterismMap.drawn().map((r) => r.id);";
 
 /// The REST view of the map's robots: (id, status, connection).
 async fn rest_robots(app: &TestApp) -> Vec<(String, String, String)> {
@@ -146,12 +149,23 @@ fn ids(v: &Value) -> BTreeSet<String> {
     list.map(|x| x.as_str().unwrap().to_owned()).collect()
 }
 
+fn listed_order(v: &Value) -> Vec<String> {
+    let list = v.as_array().unwrap().iter();
+    list.map(|x| x[0].as_str().unwrap().to_owned()).collect()
+}
+
 fn list_ids(v: &Value) -> BTreeSet<String> {
     let list = v.as_array().unwrap().iter();
     list.map(|x| x[0].as_str().unwrap().to_owned()).collect()
 }
 
-/// Waits until the list and the map show exactly the robots `want` gives (from REST's view).
+fn ordered_ids(v: &Value) -> Vec<String> {
+    let list = v.as_array().unwrap().iter();
+    list.map(|x| x.as_str().unwrap().to_owned()).collect()
+}
+
+/// Waits until the list and the map show exactly the robots `want` gives (from REST's view), the
+/// map in the list's order.
 async fn assert_shows(
     app: &TestApp,
     client: &Client,
@@ -162,9 +176,11 @@ async fn assert_shows(
     loop {
         let rest = rest_robots(app).await;
         let want: BTreeSet<String> = rest.into_iter().filter(|r| want(r)).map(|r| r.0).collect();
-        let list = list_ids(&client.execute(LIST, vec![]).await.unwrap());
-        let map = ids(&client.execute(ON_MAP, vec![]).await.unwrap());
-        if list == want && map == want {
+        let listed = client.execute(LIST, vec![]).await.unwrap();
+        let (list, in_order) = (list_ids(&listed), listed_order(&listed));
+        let on_map = client.execute(ON_MAP, vec![]).await.unwrap();
+        let map = ids(&on_map);
+        if list == want && map == want && ordered_ids(&on_map) == in_order {
             return want;
         }
         assert!(
@@ -218,6 +234,7 @@ async fn the_page_keeps_300_robots_readable_counted_and_filterable() {
     let app = spawn_app_with_config(|c| {
         c.limits.max_connections_per_address = 1024;
         c.filter.tracking_timeout_s = TRACKING_S;
+        c.filter.lost_after_s = LOST_S;
     })
     .await;
     let started = std::time::Instant::now();
@@ -235,7 +252,7 @@ async fn the_page_keeps_300_robots_readable_counted_and_filterable() {
         .expect("the page loads");
     let all_drawn = format!(
         "return document.getElementById('stream-state').textContent.trim() === 'live' \
-         && document.querySelectorAll('#robots g.robot').length >= {} ? true : null;",
+         && Number(document.getElementById('robot-canvas').dataset.drawn || 0) >= {} ? true : null;",
         FLEET + parked.len()
     );
     wait_for(&client, &all_drawn, 60).await;
@@ -336,6 +353,9 @@ async fn check_page(app: &TestApp, client: &Client, parked: &[Registered]) {
         .click()
         .await
         .unwrap();
-    let on_map = wait_for(client, ON_MAP, 10).await;
-    assert_eq!(ids(&on_map).len(), FLEET + parked.len());
+    let every = FLEET + parked.len();
+    let all =
+        format!("const n = window.asterismMap.drawn().length; return n >= {every} ? n : null;");
+    let n = wait_for(client, &all, 10).await;
+    assert_eq!(n.as_u64(), Some(every as u64), "robots on the map");
 }

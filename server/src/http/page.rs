@@ -24,6 +24,7 @@ const ASSETS: &[(&str, &str, &str)] = &[
     ("frame.js", JS, include_str!("page/frame.js")),
     ("labels.js", JS, include_str!("page/labels.js")),
     ("robots.js", JS, include_str!("page/robots.js")),
+    ("canvas.js", JS, include_str!("page/canvas.js")),
     ("filters.js", JS, include_str!("page/filters.js")),
 ];
 
@@ -58,7 +59,7 @@ pub(super) async fn index() -> Response {
 #[utoipa::path(get, path = "/assets/{name}", tag = "page", operation_id = "page_asset",
     security(()),
     params(("name" = String, Path, description = "`app.css`, or one of the page's scripts: `app.js`, `api.js`, \
-        `fleet.js`, `frame.js`, `view.js`, `robots.js`, `labels.js`, `panel.js`, `filters.js`")),
+        `fleet.js`, `frame.js`, `view.js`, `robots.js`, `canvas.js`, `labels.js`, `panel.js`, `filters.js`")),
     responses(
         (status = 200, description = "The file", body = String,
             content(("text/css"), ("text/javascript"))),

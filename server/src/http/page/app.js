@@ -1,12 +1,14 @@
 // Asterism live map: a map's landmarks and places, and every robot's pose, 2σ ellipse, trail,
 // status and connection, live from the pose stream; on request, one of the map's surveys with
 // each surveyed LED's 2σ ellipse. Plain ES modules, no dependencies, nothing fetched from
-// elsewhere. Stream events only change the page's state; the map is redrawn once per animation
-// frame for the robots that changed (frame.js), the panel a few times a second. This entry
-// module holds the page's state and wires the others:
+// elsewhere. Stream events only change the page's state; once per animation frame (frame.js)
+// the robots that changed are updated, the labels placed and the robots' canvas repainted if
+// anything changed, the panel a few times a second. This entry module holds the page's state
+// and wires the others:
 //   api.js     the key, REST, stream tokens and the live stream
 //   fleet.js   natural order, filters, summary counts, the budgets per robot count
-//   view.js    the SVG map (and a survey's LEDs), pan and zoom; robots.js the robots on it
+//   view.js    the SVG map (and a survey's LEDs), pan and zoom; robots.js the robots' state
+//   canvas.js  the robots painted under the SVG, their hit test
 //   labels.js  labels that never collide
 //   panel.js   the robot list, the details and the places; filters.js the summary and filters
 import { api, isAuth, num, hasPose, sessionOf, label, readFragment, savedKey, useKey, hasKey,
@@ -15,6 +17,7 @@ import { initView, fitMap, zoomCentre, ZOOM_STEP, showLandmarks, showPlaces, mar
   centreOn, mapLabels, overlayBounds, overlayObstacles } from './view.js';
 import { drawRobot, drawTrail, removeRobot, repositionRobots, robotLabels } from './robots.js';
 import { placeLabels } from './labels.js';
+import { paintRobots, robotAt } from './canvas.js';
 import { onFrame, requestFrame } from './frame.js';
 import { byName, matches, streamHz, trailMax, trailStepMs, NO_FILTER } from './fleet.js';
 import { initPanel, schedulePanel, renderPanel, renderDetails, removeItem } from './panel.js';
@@ -30,7 +33,7 @@ const SEED_AT_ONCE = 4;           // trajectory reads in flight while the trails
 /**
  * The page's state. A robot record is { id, name, map_id, pose, connection, poseAt (ms, when the
  * pose arrived), poseSession (the edge session of that pose), trail: [[x m, y m, t ms]…] }, plus
- * the view's `gfx` and the panel's `item`.
+ * the map's `gfx` (robots.js) and the panel's `item`.
  */
 const state = {
   maps: [], mapId: null, docVersion: null, places: [],   // docVersion: of the map document shown
@@ -93,7 +96,7 @@ function initAuthForm() {
 function robotRecord(id) {
   if (!state.robots.has(id)) {
     state.robots.set(id, { id, name: id, map_id: state.mapId, pose: null, connection: null,
-      poseAt: 0, poseSession: null, trail: [], trailChanged: false });
+      poseAt: 0, poseSession: null, trail: [] });
     sortRobots();
   }
   return state.robots.get(id);
@@ -106,15 +109,15 @@ const dirty = new Set();   // ids of the robots to redraw in the next frame
 function redraw(r) { dirty.add(r.id); requestFrame(); }
 /** Redraws every robot (the filter or the selection changed). */
 function redrawAll() { for (const id of state.robots.keys()) dirty.add(id); requestFrame(); }
-/** Once per frame: the robots that changed, the followed robot, then the labels. */
+/** Once per frame: the robots that changed, the followed robot (then the view, the labels and
+ *  the paint). */
 function drawFrame() {
   if (!dirty.size) return;
   for (const id of dirty) {
     const r = state.robots.get(id);
     if (!r) continue;
     const selected = state.selected === id, hidden = !selected && !matches(r, state.filter, state.places);
-    drawRobot(r, { selected, hidden, trail: r.trailChanged });
-    r.trailChanged = false;
+    drawRobot(r, { selected, hidden });
     if (selected) {
       markInView(r.pose && r.pose.landmarks_in_view);
       if (state.follow && hasPose(r.pose)) centreOn(r.pose.x, r.pose.y);
@@ -129,6 +132,7 @@ function layoutLabels() {
 }
 onFrame('data', drawFrame);
 onFrame('labels', layoutLabels);
+onFrame('paint', () => paintRobots(state.order, state.selected));
 /** Whether pose `p` is older than the one shown: a lower `seq` in the same edge session (a new
  *  session numbers its observations afresh). A REST answer can be older than the stream. */
 function isOlder(r, p) {
@@ -140,11 +144,8 @@ function setPose(r, p) {
   if (!p || isOlder(r, p)) return;
   Object.assign(r, { pose: p, poseAt: Date.now(), poseSession: sessionOf(r) });
   const last = r.trail[r.trail.length - 1];
-  if (hasPose(p) && (!last || r.poseAt - last[2] >= trailStepMs(state.robots.size))) {
-    r.trail.push([p.x, p.y, r.poseAt]);
-    r.trailChanged = true;
-  }
-  if (pruneTrail(r)) r.trailChanged = true;
+  if (hasPose(p) && (!last || r.poseAt - last[2] >= trailStepMs(state.robots.size))) r.trail.push([p.x, p.y, r.poseAt]);
+  pruneTrail(r);
   redraw(r);
 }
 /** Drops trail points older than TRAIL_S or beyond the points a robot may keep for this many
@@ -198,7 +199,6 @@ async function seedTrail(r, since, mapId) {
   }
   r.trail = seeded.concat(r.trail.filter((q) => q[2] > now));
   pruneTrail(r);
-  r.trailChanged = true;
   redraw(r);
 }
 /** Selects robot `id` (null or unknown: none) on the map and in the panel; the map follows it. */
@@ -411,7 +411,7 @@ function start() {
   whenRefused(onRefused);
   initAuthForm();
   initView({ select, hover: (id) => { state.hovered = id; requestFrame(); }, panned: () => setFollow(false),
-    scaled: repositionRobots, points: shownPoints });
+    scaled: repositionRobots, points: shownPoints, robotAt });
   document.addEventListener('keydown', onKey);
   initPanel(state, { select, follow: setFollow });
   initFilters(state, onFilter);

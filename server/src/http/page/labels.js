@@ -4,7 +4,9 @@
 // that overlaps no label already placed, or is hidden until there is room, or until the robot is
 // hovered or selected. Boxes are the texts' own, measured once per text, plus a margin; a spatial
 // hash keeps the test for overlaps cheap. Only labels whose spot or visibility changed are
-// written to the DOM. Coordinates are the overlay's (px, see view.js).
+// written to the DOM. A label element with a `__home` (the robots') is in the document only
+// while shown, under that parent, so the document holds the visible robot labels alone.
+// Coordinates are the overlay's (px, see view.js).
 const PAD = 2;      // px kept free on each side of a label
 const CELL = 80;    // px: the spatial hash's cell
 const sizes = new Map();   // `${class}\n${text}` → { x, y, w, h }: the text's box from its origin
@@ -55,11 +57,18 @@ function insert(grid, b) {
 }
 const inside = (p, v) => p[0] >= v.x0 && p[0] <= v.x1 && p[1] >= v.y0 && p[1] <= v.y1;
 
+/** Puts a label with a `__home` into it when shown, takes it out of the document when not. */
+function home(el, shown) {
+  if (!el.__home) return;
+  if (shown && el.parentNode !== el.__home) el.__home.appendChild(el);
+  else if (!shown && el.parentNode) el.remove();
+}
 /** Hides a label that is not placed at all (its owner is hidden, or off at this zoom). */
 export function hideLabel(el) {
   if (el.__shown === false) return;
   el.__shown = false;
   el.setAttribute('data-shown', 'false'); el.setAttribute('visibility', 'hidden');
+  home(el, false);
 }
 /** Shows label `it` with its box at `box`, or hides it (null); writes only what changed. */
 function show(it, box) {
@@ -68,6 +77,7 @@ function show(it, box) {
     el.__shown = shown;
     el.setAttribute('data-shown', String(shown));
     el.setAttribute('visibility', shown ? 'visible' : 'hidden');
+    home(el, shown);
   }
   if (!box) return;
   const x = (box.x - it.size.x).toFixed(1), y = (box.y - it.size.y).toFixed(1);

@@ -1,11 +1,11 @@
 // Asterism live map · the SVG map: landmarks, places, a survey's LEDs with their 2σ ellipses,
 // the grid and scale bar, and pan and zoom (drag, pinch, wheel, buttons; app.js adds the keys);
-// robots.js draws the robots, labels.js places every label.
+// canvas.js paints the robots under it (robots.js keeps their state), labels.js places every label.
 // World units are metres (x right, y up, θ counter-clockwise); screen units are CSS pixels.
-// #world holds what scales with the map (grid lines, regions, trails, ellipses) under one
-// y-flipping transform; #overlay holds what keeps its size (labels, LEDs, robot markers) in
-// overlay pixels, (x·s, −y·s) for world (x, y) at s px/m, under a translation: a pan moves only
-// that translation, and the overlay's content is laid out again only when the zoom changes.
+// #world holds what scales with the map (grid lines, regions, a survey's ellipses) under one
+// y-flipping transform; #overlay holds what keeps its size (labels, LEDs) in overlay pixels,
+// (x·s, −y·s) for world (x, y) at s px/m, under a translation: a pan moves only that
+// translation, and the overlay's content is laid out again only when the zoom changes.
 import { num, hasRegion, ellipse2SigmaXY, label } from './api.js';
 import { onFrame, requestFrame } from './frame.js';
 import { hideLabel } from './labels.js';
@@ -25,7 +25,8 @@ const view = { s: 60, cx: 0, cy: 0, w: 800, h: 600 };   // s: px per metre; (cx,
 let laidOutAt = null;     // the scale the overlay's content was last laid out for
 let landmarks = [];       // [{ id, g, link, leds: [{ led, halo, dot }], label, at }]
 let places = [];          // the map's places, as served
-let hooks = { scaled: () => {}, panned: () => {}, points: () => [] };   // see initView
+let hooks = { scaled: () => {}, panned: () => {}, points: () => [], robotAt: () => null,
+  hover: () => {} };   // see initView
 let surveyMarks = [];     // the survey overlay: [{ led, g }], each LED's marker (screen)
 let surveyLabels = [];    // ... and [{ text, leds }], each added or moved landmark's label (screen)
 
@@ -55,6 +56,8 @@ export function hue(id) {
 // ---------- world ↔ screen ↔ overlay, grid, scale ----------
 function toScreen(x, y) { return [view.w / 2 + (x - view.cx) * view.s, view.h / 2 - (y - view.cy) * view.s]; }
 function toWorld(px, py) { return [view.cx + (px - view.w / 2) / view.s, view.cy - (py - view.h / 2) / view.s]; }
+/** The view: { s px/m, cx, cy (m, the centre), w, h (px, the map's size) }, read only. */
+export const viewNow = () => view;
 /** World (x, y) m in overlay pixels. */
 export const toOverlay = (x, y) => [x * view.s, -y * view.s];
 /** The overlay's translation: screen = overlay + shift. */
@@ -171,8 +174,9 @@ function startGesture() {
 /** One pointer pans; two pinch, zooming about their moving midpoint. */
 function onPointerMove(e) {
   if (!pointers.size && e.pointerType === 'mouse' && e.target.closest && e.target.closest('#map')) {
-    const [x, y] = toWorld(...localPoint(e));
+    const at = localPoint(e), [x, y] = toWorld(...at);
     $('cursor-pos').textContent = `x ${x.toFixed(2)} m · y ${y.toFixed(2)} m`;
+    hover(hooks.robotAt(...at));
   }
   if (!pointers.has(e.pointerId) || !gesture) return;
   pointers.set(e.pointerId, localPoint(e));
@@ -192,6 +196,14 @@ function onPointerMove(e) {
   }
   requestView();
 }
+let hovered = null;   // the id of the robot under the pointer, as last told
+/** Tells the page which robot the pointer is over (null: none) when that changed. */
+function hover(id) {
+  if (id === hovered) return;
+  hovered = id;
+  $('map').classList.toggle('on-robot', !!id);
+  hooks.hover(id);
+}
 function onPointerUp(e) {
   if (!pointers.delete(e.pointerId)) return;
   if (pointers.size) startGesture(); else { gesture = null; $('map').classList.remove('dragging'); }
@@ -200,16 +212,11 @@ function onPointerUp(e) {
  * Wires the map's input. `on`: { select(id) when a robot is clicked, hover(id or null) as the
  * pointer enters and leaves one, panned() when the operator drags the map, scaled() after the
  * zoom changed (the overlay's content is laid out again), points() the robots' world positions
- * for the fit }.
+ * for the fit, robotAt(px, py) the id of the robot drawn at that map point (px) or null }.
  */
 export function initView(on) {
   hooks = { ...hooks, ...on };
   const onSelect = on.select, map = $('map');
-  map.addEventListener('pointerover', (e) => { const g = e.target.closest('.robot'); if (g) on.hover(g.dataset.id); });
-  map.addEventListener('pointerout', (e) => {
-    const g = e.target.closest('.robot');
-    if (g && !(e.relatedTarget && g.contains(e.relatedTarget))) on.hover(null);
-  });
   map.addEventListener('pointerdown', (e) => {
     if (e.pointerType === 'mouse' && e.button !== 0) return;
     pointers.set(e.pointerId, localPoint(e)); dragged = false; startGesture();
@@ -222,11 +229,11 @@ export function initView(on) {
     zoomAt(...localPoint(e), Math.exp(-e.deltaY * (e.deltaMode === 1 ? 0.05 : 0.0015)));
   }, { passive: false });
   map.addEventListener('click', (e) => {
-    const g = e.target.closest('.robot');
-    if (!dragged && g) onSelect(g.dataset.id);
+    const id = dragged ? null : hooks.robotAt(...localPoint(e));
+    if (id) onSelect(id);
     dragged = false;
   });
-  map.addEventListener('pointerleave', () => { $('cursor-pos').textContent = ''; });
+  map.addEventListener('pointerleave', () => { $('cursor-pos').textContent = ''; hover(null); });
   $('zoom-in').addEventListener('click', () => zoomCentre(ZOOM_STEP));
   $('zoom-out').addEventListener('click', () => zoomCentre(1 / ZOOM_STEP));
   $('zoom-fit').addEventListener('click', () => fitMap(true));
