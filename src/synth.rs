@@ -8,6 +8,7 @@
 
 use std::f64::consts::PI;
 
+use asterism_edge::agent::HelloBuilder;
 use asterism_model::Pose2;
 use asterism_model::map::MapDocument;
 use asterism_proto::v1 as pb;
@@ -258,30 +259,24 @@ impl SynthRobot {
     /// The hello this robot sends.
     pub fn hello(&self, robot_id: &str) -> pb::Hello {
         let o = self.params.camera_offset;
-        pb::Hello {
-            robot_id: robot_id.to_owned(),
-            software_version: env!("CARGO_PKG_VERSION").to_owned(),
-            camera: Some(pb::CameraSummary {
+        let mounting = pb::Mounting {
+            camera_x: o.x,
+            camera_y: o.y,
+            camera_z: o.z,
+            roll: 0.0,
+            pitch: 0.0,
+        };
+        HelloBuilder::new(robot_id, mounting)
+            .camera(pb::CameraSummary {
                 width_px: 640,
                 height_px: 480,
                 distortion_model: "plumb_bob".into(),
                 fx_px: 460.0,
                 fy_px: 460.0,
                 frame_rate_hz: 1.0 / self.params.frame_period_s,
-            }),
-            mounting: Some(pb::Mounting {
-                camera_x: o.x,
-                camera_y: o.y,
-                camera_z: o.z,
-                roll: 0.0,
-                pitch: 0.0,
-            }),
-            session: self.params.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1,
-            bearing_errors: None,
-            sent_time: None,
-            motion_limits: None,
-            ir_reach: None,
-        }
+            })
+            .session(self.params.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15))
+            .build()
     }
 }
 

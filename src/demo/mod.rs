@@ -17,7 +17,6 @@ use std::time::Duration;
 use anyhow::{Context, bail};
 use asterism_edge::agent::OdometryMode;
 use asterism_edge::agent::SimAgent;
-use asterism_edge::cli::simulate::hello;
 use asterism_edge::link::{EdgeLink, LinkConfig};
 use asterism_edge::pose_out::PoseOutConfig;
 use asterism_edge::pose_out::ros2::{self, Ros2Config};
@@ -316,7 +315,7 @@ async fn run_path(grpc: SocketAddr, robot: &DemoRobot, tracks: &Tracks) -> anyho
     let link = EdgeLink::spawn(LinkConfig::new(
         format!("http://{grpc}"),
         robot.token.clone(),
-        hello(&robot.id, &agent, scenario),
+        agent.hello(&robot.id, scenario),
     ));
     // The robot's own pose on its wheel odometry, from each observation; a sink that cannot
     // start (no DDS here) leaves the robot driving without it.

@@ -40,7 +40,7 @@ fn hello(robot_id: &str, agent: &SimAgent, scenario: &Scenario) -> pb::Hello {
         session: 4242,
         bearing_errors: Some(scenario.camera.mount.declared_errors()),
         sent_time: None,
-        ..asterism_edge::cli::simulate::hello(robot_id, agent, scenario)
+        ..agent.hello(robot_id, scenario)
     }
 }
 

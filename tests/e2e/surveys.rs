@@ -38,7 +38,7 @@ pub(crate) async fn drive_as(app: &TestApp, s: &Scenario, robot_id: &str, token:
     let palette = calibrate_colours(s).expect("colours calibrate");
     let mut agent = SimAgent::with_palette(s, asterism_server::store::now_ns(), None, palette)
         .expect("simulated agent");
-    let hello = asterism_edge::cli::simulate::hello(robot_id, &agent, s);
+    let hello = agent.hello(robot_id, s);
     let mut session = asterism::link::open(app.grpc, token, hello)
         .await
         .expect("link");

@@ -9,11 +9,13 @@
 //! and [`SimAgent`] (module `simulated`), a simulated robot's — frames
 //! rendered by the simulator (`crate::sim`) with its ground truth.
 
+mod hello;
 pub mod imu;
 mod odometry;
 mod robot;
 mod simulated;
 
+pub use hello::HelloBuilder;
 pub use odometry::{
     LIVE_HISTORY, LIVE_STALE_S, LiveOdometry, OdomSample, OdometryFeed, OdometrySource,
     odometry_at, parse_odometry_line, read_odometry,

@@ -12,7 +12,7 @@ use std::time::Duration;
 use asterism_proto::v1 as pb;
 
 use super::camera::{camera, unix_now_s};
-use crate::agent::{LiveOdometry, Next, OdometrySource, RobotAgent, read_odometry};
+use crate::agent::{HelloBuilder, LiveOdometry, Next, OdometrySource, RobotAgent, read_odometry};
 use crate::camera::PixelFormat;
 use crate::config::{EdgeConfig, TriggerConfig};
 use crate::link::{EdgeLink, LinkConfig};
@@ -153,17 +153,11 @@ fn hello(
     limits: pb::MotionLimits,
     ir_reach: Option<pb::IrReach>,
 ) -> pb::Hello {
-    pb::Hello {
-        robot_id: robot_id.to_owned(),
-        software_version: env!("CARGO_PKG_VERSION").into(),
-        camera: None,
-        mounting: Some(asterism_proto::mounting_message(mounting)),
-        session: rand::random::<u64>() | 1,
-        bearing_errors: Some(errors),
-        sent_time: None,
-        motion_limits: Some(limits),
-        ir_reach,
-    }
+    HelloBuilder::new(robot_id, asterism_proto::mounting_message(mounting))
+        .bearing_errors(errors)
+        .motion_limits(limits)
+        .ir_reach(ir_reach)
+        .build()
 }
 
 /// Runs the configured robot until its camera ends (a recording) or the

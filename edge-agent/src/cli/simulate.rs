@@ -132,39 +132,6 @@ pub struct SimulateOptions {
     pub pose_out: PoseOutConfig,
 }
 
-/// The hello of a simulated robot.
-pub fn hello(robot_id: &str, agent: &SimAgent, scenario: &Scenario) -> pb::Hello {
-    let m = agent.mounting();
-    let c = &scenario.camera;
-    pb::Hello {
-        robot_id: robot_id.to_owned(),
-        software_version: env!("CARGO_PKG_VERSION").to_owned(),
-        camera: Some(pb::CameraSummary {
-            width_px: c.width,
-            height_px: c.height,
-            distortion_model: format!("{:?}", c.model).to_lowercase(),
-            fx_px: c.fx,
-            fy_px: c.fy,
-            frame_rate_hz: scenario.frame_rate_hz,
-        }),
-        mounting: Some(asterism_proto::mounting_message(m)),
-        session: rand::random::<u64>() | 1,
-        bearing_errors: Some(c.mount.declared_errors()),
-        sent_time: None,
-        motion_limits: None,
-        ir_reach: ir_reach(&scenario.leds.flash),
-    }
-}
-
-/// The reach of a simulated robot's IR trigger: its scenario's IR link when the landmarks flash
-/// on its trigger, none when they run free (every landmark in view is lit).
-fn ir_reach(flash: &crate::sim::scenario::Flash) -> Option<pb::IrReach> {
-    flash.synchronized.then(|| pb::IrReach {
-        range_m: flash.ir_range_m,
-        cone_half_angle_rad: flash.ir_cone_half_angle_deg.to_radians(),
-    })
-}
-
 /// Runs the robot until the scenario ends (or `frames`), then waits up to
 /// 10 s for the server to acknowledge everything. With `api`, the server is
 /// prepared first ([`prepare`]).
@@ -181,11 +148,7 @@ pub async fn simulate(
         ),
     };
     let mut agent = SimAgent::new(scenario, start_unix_ns)?;
-    let config = LinkConfig::new(
-        &opts.server,
-        &token,
-        hello(&opts.robot_id, &agent, scenario),
-    );
+    let config = LinkConfig::new(&opts.server, &token, agent.hello(&opts.robot_id, scenario));
     let link = EdgeLink::spawn(config);
     // The simulated robot streams wheel odometry: each observation's feeds the robot-side pose.
     let (pose_out, mut feed) = crate::pose_out::start(

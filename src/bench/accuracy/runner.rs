@@ -6,7 +6,6 @@
 //! beside the simulator's ground truth.
 
 use asterism_edge::agent::{SimAgent, calibrate_colours};
-use asterism_edge::cli::simulate::hello;
 use asterism_model::Pose2;
 use asterism_proto::v1 as pb;
 use asterism_server::store;
@@ -113,7 +112,7 @@ pub async fn stream_robot(
     progress: &ProgressBar,
 ) -> anyhow::Result<RobotTrace> {
     let agent = SimAgent::with_palette(s, store::now_ns(), None, palette.clone())?;
-    let session = link::open(server.grpc, token, hello(robot, &agent, s)).await?;
+    let session = link::open(server.grpc, token, agent.hello(robot, s)).await?;
     let before = server.relocalizations().await?;
     let mut trace = drive(agent, session, s.robot.start, progress).await?;
     trace.relocalizations = server.relocalizations().await?.saturating_sub(before);

@@ -182,7 +182,7 @@ async fn run_one(
 async fn drive(s: &Scenario, grpc: std::net::SocketAddr, token: &str) -> anyhow::Result<usize> {
     let palette = calibrate_colours(s)?;
     let mut agent = SimAgent::with_palette(s, asterism_server::store::now_ns(), None, palette)?;
-    let hello = asterism_edge::cli::simulate::hello("robot-0", &agent, s);
+    let hello = agent.hello("robot-0", s);
     let mut session = link::open(grpc, token, hello).await?;
     let mut n = 0;
     while let Some(frame) = agent.next_frame()? {

@@ -11,7 +11,6 @@
 //! position error over the distance travelled.
 
 use asterism_edge::agent::{OdometryMode, SimAgent, calibrate_colours};
-use asterism_edge::cli::simulate::hello;
 use asterism_edge::sim::scenario::Scenario;
 use asterism_edge::vision::odometry::VoParams;
 use asterism_proto::v1 as pb;
@@ -115,7 +114,7 @@ pub async fn run(
         calibrate_colours(scenario)?,
     )?
     .with_odometry(OdometryMode::Both, params)?;
-    let hello0 = hello("robot-0", &agent, scenario);
+    let hello0 = agent.hello("robot-0", scenario);
     let session = link::open(server.grpc, &tokens[0], hello0.clone()).await?;
     let (recorded, stats, first) = record(agent, session, frames, progress).await?;
     let mut variants = vec![first];

@@ -59,7 +59,7 @@ impl Robot {
         let api = format!("http://{}/v1", server.http);
         let token = register(&api, &server.admin_key, &s.map_document, 1).await?;
         let agent = SimAgent::new(s, store::now_ns())?;
-        let hello = asterism_edge::cli::simulate::hello("robot-0", &agent, s);
+        let hello = agent.hello("robot-0", s);
         let mut config = LinkConfig::new(format!("http://{}", server.grpc), &token[0], hello);
         config.backoff_initial = Duration::from_millis(20);
         let link = EdgeLink::spawn(config);
