@@ -35,7 +35,7 @@ pub(super) struct TrajectoryQuery {
     /// Latest capture time, RFC 3339 (default: now and beyond).
     until: Option<String>,
     /// Poses per JSON page, 1 to `limits.max_trajectory_rows` (default 1000; JSON only).
-    #[param(value_type = Option<u32>)]
+    #[param(value_type = Option<u32>, minimum = 1)]
     limit: Option<String>,
     /// The `next_cursor` of the previous page.
     cursor: Option<String>,

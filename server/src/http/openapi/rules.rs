@@ -2,7 +2,7 @@
 //! from it sends only what the server takes: every id (a path or query parameter, or a body or
 //! answer property named `id` or `…_id`) is 1–64 characters of letters, digits, `.`, `_` or `-`,
 //! starting with a letter or digit (`asterism_model::map::check_id`), and so is each colour of a
-//! map's palette; a `name` is 1–200
+//! map's palette and of an LED; a `name` is 1–200
 //! characters without control characters and not only white space (`check_name`); a map version is
 //! an integer ≥ 1.
 
@@ -28,9 +28,10 @@ const ID_PARAMETERS: [(&str, &str); 6] = [
     ("query", "vocabulary"),
 ];
 
-/// Body and answer properties that are ids.
-const ID_PROPERTIES: [&str; 6] = [
+/// Body and answer properties that are ids (an LED's `colour` names one of its map's palette).
+const ID_PROPERTIES: [&str; 7] = [
     "id",
+    "colour",
     "map_id",
     "landmark_id",
     "place_id",

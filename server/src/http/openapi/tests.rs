@@ -146,6 +146,10 @@ fn the_id_name_and_version_rules_are_stated_where_the_server_enforces_them() {
         param("/v1/maps/{id}/versions/{version}", "get", "version")["minimum"],
         1
     );
+    assert_eq!(
+        param("/v1/robots/{id}/trajectory", "get", "limit")["minimum"],
+        1
+    );
     // Body properties: a robot's id, its map's id and its name.
     let robot = &json["components"]["schemas"]["NewRobot"]["properties"];
     assert_eq!(robot["id"]["pattern"], openapi::ID_PATTERN);
@@ -244,6 +248,10 @@ fn the_map_documents_bounds_are_the_validators() {
         assert_eq!(bound("Led", axis, "minimum"), Some(-map::MAX_COORD_M));
         assert_eq!(bound("Led", axis, "maximum"), Some(map::MAX_COORD_M));
     }
+    assert_eq!(
+        schemas["Led"]["properties"]["colour"]["pattern"],
+        openapi::ID_PATTERN
+    );
     assert_eq!(bound("Led", "z", "exclusiveMinimum"), Some(0.0));
     assert_eq!(bound("Led", "z", "maximum"), Some(map::MAX_HEIGHT_M));
 }
