@@ -1,42 +1,131 @@
-//! The OpenCV peer: `tools/opencv/bench_vision.py` (opencv-python-headless) run on the same PNG
-//! frames, single-threaded, in the same run.
+//! The OpenCV peer: `opencv_peer.py` (beside this file, opencv-python-headless) as one long-lived
+//! child on the same PNG frames, pinned to the bench's core and single-threaded, timing on
+//! request so that its repetitions alternate with Asterism's.
 
+use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 
 use asterism_edge::vision::Palette;
 use serde::Deserialize;
 
-/// The committed peer script.
-pub fn script() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/opencv/bench_vision.py")
-}
+/// The peer script, written next to the frames when the peer starts.
+const SCRIPT: &str = include_str!("opencv_peer.py");
 
-/// One operation's timing from the peer.
+/// What the child says once its frames are loaded.
 #[derive(Debug, Clone, Deserialize, serde::Serialize)]
-pub struct PeerOp {
-    /// Median over all samples, ms.
-    pub median_ms: f64,
-    /// Median of each frame, ms.
-    pub per_frame_median_ms: Vec<f64>,
-    /// True when the figure is derived rather than timed directly.
-    #[serde(default)]
-    pub estimated: bool,
-}
-
-/// What the peer reports (the fields the comparison uses).
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
-pub struct PeerReport {
+pub struct Hello {
     /// `cv2.__version__`.
     pub opencv_version: String,
     /// `cv2.getNumThreads()` while timing.
     pub threads: i64,
-    /// Per operation.
-    pub ops: std::collections::BTreeMap<String, PeerOp>,
+    /// Frames loaded.
+    pub frames: usize,
     /// LED blobs per frame.
     pub led_blobs_per_frame: Vec<usize>,
     /// Corners per frame.
     pub corners_per_frame: Vec<usize>,
+}
+
+#[derive(Deserialize)]
+struct Samples {
+    ns: Vec<i64>,
+}
+
+/// The running child.
+pub struct Peer {
+    child: Child,
+    stdin: ChildStdin,
+    stdout: BufReader<ChildStdout>,
+    /// Its greeting.
+    pub hello: Hello,
+}
+
+impl Peer {
+    /// Starts the peer on the frames in `dir` (`frame000.png`, …), pinned to `core` when given;
+    /// `Err` says why it could not run (no python3, no cv2…).
+    pub fn start(
+        dir: &Path,
+        palette: &Palette,
+        points: usize,
+        window: usize,
+        levels: usize,
+        core: Option<usize>,
+    ) -> anyhow::Result<Self> {
+        let palette_path = dir.join("palette.json");
+        std::fs::write(&palette_path, serde_json::to_string(&hsv_palette(palette))?)?;
+        let script = dir.join("opencv_peer.py");
+        std::fs::write(&script, SCRIPT)?;
+        let python = python();
+        let mut cmd = Command::new(&python);
+        cmd.arg(&script)
+            .arg("--frames")
+            .arg(dir)
+            .arg("--palette")
+            .arg(&palette_path)
+            .args(["--points", &points.to_string()])
+            .args(["--window", &window.to_string()])
+            .args(["--levels", &levels.to_string()]);
+        if let Some(c) = core {
+            cmd.args(["--core", &c.to_string()]);
+        }
+        let err_path = dir.join("opencv_peer.err");
+        let mut child = cmd
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(std::fs::File::create(&err_path)?)
+            .spawn()
+            .map_err(|e| anyhow::anyhow!("{}: {e}", python.display()))?;
+        let stdin = child.stdin.take().expect("piped");
+        let mut stdout = BufReader::new(child.stdout.take().expect("piped"));
+        let hello = match read_line(&mut stdout) {
+            Ok(line) => serde_json::from_str(&line)?,
+            Err(e) => {
+                let _ = child.kill();
+                let _ = child.wait();
+                let err = std::fs::read_to_string(&err_path).unwrap_or_default();
+                anyhow::bail!("{e:#}: {}", err.trim());
+            }
+        };
+        Ok(Self {
+            child,
+            stdin,
+            stdout,
+            hello,
+        })
+    }
+
+    /// `warmup` untimed and `repeat` timed runs of `op` on frame `frame` in the child; the timed
+    /// runs' times, ms.
+    pub fn time(
+        &mut self,
+        op: &str,
+        frame: usize,
+        repeat: usize,
+        warmup: usize,
+    ) -> anyhow::Result<Vec<f64>> {
+        let req =
+            serde_json::json!({ "op": op, "frame": frame, "repeat": repeat, "warmup": warmup });
+        writeln!(self.stdin, "{req}")?;
+        self.stdin.flush()?;
+        let s: Samples = serde_json::from_str(&read_line(&mut self.stdout)?)?;
+        Ok(s.ns.iter().map(|&n| n as f64 / 1e6).collect())
+    }
+}
+
+/// One line from the child; `Err` when it has exited.
+fn read_line(r: &mut BufReader<ChildStdout>) -> anyhow::Result<String> {
+    let mut line = String::new();
+    anyhow::ensure!(r.read_line(&mut line)? > 0, "the OpenCV peer exited");
+    Ok(line)
+}
+
+impl Drop for Peer {
+    fn drop(&mut self) {
+        let _ = writeln!(self.stdin);
+        let _ = self.stdin.flush();
+        let _ = self.child.wait();
+    }
 }
 
 /// The palette as hue ranges for the peer's HSV baseline: each class's mean chromaticity turned
@@ -88,52 +177,6 @@ pub fn python() -> PathBuf {
     } else {
         PathBuf::from("python3")
     }
-}
-
-/// Runs the peer on the frames in `dir`; `Err` says why it could not run (no python3, no cv2…).
-pub fn run(
-    dir: &Path,
-    palette: &Palette,
-    repeat: usize,
-    points: usize,
-    window: usize,
-    levels: usize,
-) -> anyhow::Result<PeerReport> {
-    let palette_path = dir.join("palette.json");
-    std::fs::write(&palette_path, serde_json::to_string(&hsv_palette(palette))?)?;
-    let out_path = dir.join("opencv.json");
-    let python = python();
-    let out = Command::new(&python)
-        .arg(script())
-        .arg("--frames")
-        .arg(dir)
-        .arg("--palette")
-        .arg(&palette_path)
-        .args([
-            "--repeat",
-            &repeat.to_string(),
-            "--points",
-            &points.to_string(),
-        ])
-        .args([
-            "--window",
-            &window.to_string(),
-            "--levels",
-            &levels.to_string(),
-        ])
-        .arg("--json")
-        .arg(&out_path)
-        .output()
-        .map_err(|e| anyhow::anyhow!("{}: {e}", python.display()))?;
-    anyhow::ensure!(
-        out.status.success(),
-        "{} failed ({}): {}",
-        script().display(),
-        out.status,
-        String::from_utf8_lossy(&out.stderr).trim()
-    );
-    let text = std::fs::read_to_string(&out_path)?;
-    Ok(serde_json::from_str(&text)?)
 }
 
 #[cfg(test)]

@@ -223,10 +223,14 @@ impl LkTracker {
         let levels = self.check_inputs(prev, next, points, guesses)?;
         out.clear();
         out.reserve(points.len());
-        for (k, &p) in points.iter().enumerate() {
-            let guess = guesses.map_or(p, |g| g[k]);
-            out.push(self.track_point(prev, next, levels, p, guess));
-        }
+        pulp::Arch::new().dispatch(TrackOp {
+            tracker: self,
+            pyramids: (prev, next),
+            levels,
+            points,
+            guesses,
+            out,
+        });
         Ok(())
     }
 
@@ -322,6 +326,7 @@ impl LkTracker {
     }
 
     /// Tracks one point through the pyramid, coarse to fine.
+    #[inline(always)]
     fn track_point(
         &mut self,
         prev: &Pyramid,
@@ -382,6 +387,7 @@ impl LkTracker {
 
     /// Gauss–Newton iterations at one level: `prev_pt` in `prev`, `q` the estimate in `next`
     /// (updated in place, also when the level fails, as OpenCV does).
+    #[inline(always)]
     fn refine_level(
         &mut self,
         prev: &Level,
@@ -438,8 +444,36 @@ impl LkTracker {
     }
 }
 
+/// The point loop of [`LkTracker::track`], run through [`pulp::Arch::dispatch`] so that the
+/// window loops (inlined into it) are compiled for the widest vectors the CPU has (AVX2: one
+/// 8-lane register per accumulator). No fused multiply–add is formed, so every lane computes
+/// exactly what the baseline build computes.
+struct TrackOp<'a> {
+    tracker: &'a mut LkTracker,
+    pyramids: (&'a Pyramid, &'a Pyramid),
+    levels: usize,
+    points: &'a [[f32; 2]],
+    guesses: Option<&'a [[f32; 2]]>,
+    out: &'a mut Vec<Track>,
+}
+
+impl pulp::NullaryFnOnce for TrackOp<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn call(self) {
+        let (prev, next) = self.pyramids;
+        for (k, &p) in self.points.iter().enumerate() {
+            let guess = self.guesses.map_or(p, |g| g[k]);
+            let t = self.tracker.track_point(prev, next, self.levels, p, guess);
+            self.out.push(t);
+        }
+    }
+}
+
 /// Whether `p` lies within the pixel centres of `level` (`0 ≤ x ≤ w − 1`, `0 ≤ y ≤ h − 1`);
 /// false for non-finite coordinates.
+#[inline(always)]
 fn inside(p: [f32; 2], level: &Level) -> bool {
     let ok = |v: f32, n: usize| v >= 0.0 && v <= (n - 1) as f32;
     ok(p[0], level.width()) && ok(p[1], level.height())

@@ -143,22 +143,38 @@ impl Pyramid {
         }
         self.built = false;
         self.levels[0].image.copy_from_slice(image.data);
-        for i in 1..self.levels.len() {
-            let (fine, coarse) = self.levels.split_at_mut(i);
-            pyr_down(&fine[i - 1], &mut coarse[0], &mut self.col);
-        }
-        for level in &mut self.levels {
-            for (f, &v) in level.image_f32.iter_mut().zip(&level.image) {
-                *f = f32::from(v);
-            }
-            scharr(level, &mut self.smooth, &mut self.diff);
-        }
+        pulp::Arch::new().dispatch(BuildOp(self));
         self.built = true;
         Ok(())
     }
 }
 
+/// The level loops of [`Pyramid::build`], run through [`pulp::Arch::dispatch`] so that the
+/// integer filters (inlined into it) use the widest vectors the CPU has; integer arithmetic, so
+/// the levels are the same bits on every path.
+struct BuildOp<'a>(&'a mut Pyramid);
+
+impl pulp::NullaryFnOnce for BuildOp<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn call(self) {
+        let p = self.0;
+        for i in 1..p.levels.len() {
+            let (fine, coarse) = p.levels.split_at_mut(i);
+            pyr_down(&fine[i - 1], &mut coarse[0], &mut p.col);
+        }
+        for level in &mut p.levels {
+            for (f, &v) in level.image_f32.iter_mut().zip(&level.image) {
+                *f = f32::from(v);
+            }
+            scharr(level, &mut p.smooth, &mut p.diff);
+        }
+    }
+}
+
 /// Index `i` mirrored into `0..n` without repeating the edge pixel (OpenCV `BORDER_REFLECT_101`).
+#[inline(always)]
 fn reflect101(i: isize, n: usize) -> usize {
     let m = n as isize;
     if (0..m).contains(&i) {
@@ -179,6 +195,7 @@ fn reflect101(i: isize, n: usize) -> usize {
 }
 
 /// OpenCV `pyrDown` of `src` into `dst` (sizes already set), exact integer arithmetic.
+#[inline(always)]
 fn pyr_down(src: &Level, dst: &mut Level, col: &mut [u16]) {
     let (w, h) = (src.width, src.height);
     let row = |y: isize| {
@@ -212,6 +229,7 @@ fn pyr_down(src: &Level, dst: &mut Level, col: &mut [u16]) {
 }
 
 /// OpenCV's `calcScharrDeriv` of `level.image` into `level.dx` and `level.dy`.
+#[inline(always)]
 fn scharr(level: &mut Level, smooth: &mut [i16], diff: &mut [i16]) {
     let (w, h) = (level.width, level.height);
     let img = &level.image;
@@ -291,6 +309,7 @@ impl Patch {
     /// Integer corner and bilinear weights of a window whose top-left sample is at `pos`, or
     /// `None` if the window is outside OpenCV's search bounds (the corner farther than one window
     /// beyond the top or left edge, or past the bottom or right edge).
+    #[inline(always)]
     pub(super) fn window_origin(&self, level: &Level, pos: [f32; 2]) -> Option<Origin> {
         let (fx, fy) = (pos[0].floor(), pos[1].floor());
         let win = self.win as f32;
@@ -306,6 +325,7 @@ impl Patch {
 
     /// Samples the template and its gradients at `o` in `prev`; returns the gradient matrix
     /// `[Σgx², Σgx·gy, Σgy²]` on the Scharr scale (unscaled).
+    #[inline(always)]
     pub(super) fn extract_template(&mut self, prev: &Level, o: Origin) -> [f32; 3] {
         let (win, stride, cols) = (self.win, self.stride, self.stride + 1);
         load_region(
@@ -341,6 +361,7 @@ impl Patch {
     }
 
     /// `[Σ d·gx, Σ d·gy]` with `d = J(window at o) − template` (DN × Scharr units).
+    #[inline(always)]
     pub(super) fn mismatch(&mut self, next: &Level, o: Origin) -> [f32; 2] {
         let (stride, cols) = (self.stride, self.stride + 1);
         let (src, s, start) = image_window(next, o, self.win + 1, cols, &mut self.reg);
@@ -372,6 +393,7 @@ impl Patch {
     }
 
     /// Mean absolute difference (DN) between the template and `next` around `q` (OpenCV `err`).
+    #[inline(always)]
     pub(super) fn residual(&mut self, next: &Level, q: [f32; 2]) -> f32 {
         let half = (self.win - 1) as f32 * 0.5;
         let Some(o) = self.window_origin(next, [q[0] - half, q[1] - half]) else {
@@ -406,6 +428,7 @@ pub(super) struct Origin {
 
 /// The `rows × cols` image samples of `level` from corner `o` as (slice, row stride, start):
 /// the level's own `f32` plane if the window lies inside it, else a border copy in `reg`.
+#[inline(always)]
 fn image_window<'a>(
     level: &'a Level,
     o: Origin,
@@ -433,6 +456,7 @@ enum Border {
 
 /// Copies rows of `cols` samples of `src` (a plane of `level`) from corner `o` into `dst` as
 /// `f32`, filling samples outside the image according to `border`.
+#[inline(always)]
 fn load_region<T: Copy + Into<f32>>(
     src: &[T],
     level: &Level,
@@ -470,6 +494,7 @@ fn load_region<T: Copy + Into<f32>>(
 }
 
 /// Bilinear samples `out[x] = w00·r0[x] + w01·r0[x+1] + w10·r1[x] + w11·r1[x+1]`.
+#[inline(always)]
 fn bilerp_row(r0: &[f32], r1: &[f32], w: [f32; 4], out: &mut [f32]) {
     let n = out.len();
     let taps = r0[..n]
