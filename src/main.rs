@@ -133,7 +133,7 @@ enum Bench {
         /// Timed runs per operation and frame.
         #[arg(long, default_value_t = 15)]
         repeat: usize,
-        /// Skip the OpenCV peer (tools/opencv/bench_vision.py).
+        /// Skip the OpenCV peer (src/bench/vision/opencv_peer.py).
         #[arg(long)]
         no_peer: bool,
         /// Write the report as JSON here.

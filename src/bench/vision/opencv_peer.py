@@ -3,8 +3,8 @@
 
 The bench starts it once per frame size, pinned to the core its own timing thread is pinned to,
 and alternates blocks of repetitions between itself and this child (A B A B ...), so that both
-sides see the same machine at nearly the same moment. The ops are those of the committed
-one-shot peer `tools/opencv/bench_vision.py`, on the same PNG frames, with the same settings.
+sides see the same machine at nearly the same moment. Each op is OpenCV's counterpart of one of
+Asterism's kernels, on the same PNG frames, with the same settings.
 
 Usage (by the bench; not meant to be run by hand):
     opencv_peer.py --frames DIR --palette PALETTE.json --points N --window W --levels L \
