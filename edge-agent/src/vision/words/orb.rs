@@ -18,6 +18,10 @@
 //! the frame (the coarser levels are blurred by `pyrDown` already), so that sensor noise does not
 //! make corners of flat ceiling; the descriptors read the unblurred levels.
 //!
+//! A frame gets as many of [`OrbParams::levels`] as it holds ([`levels_for`]: a 160 × 120 robot
+//! camera gets 2), and a fisheye's black border and the rim of its image circle are masked out of
+//! the corner search, found in each frame ([`border`]).
+//!
 //! # Orientation and descriptor
 //!
 //! The orientation is the *intensity centroid* of the disc of radius [`PATCH_RADIUS`] around the
@@ -32,6 +36,7 @@
 //! Pixel convention: as in [`crate::vision`], origin at the centre of the top-left pixel, x right,
 //! y down; a feature's position is given in level-0 (full image) pixels.
 
+pub mod border;
 mod describe;
 #[cfg(test)]
 mod tests;
@@ -63,9 +68,13 @@ const GRID: (usize, usize) = (8, 6);
 pub struct OrbParams {
     /// Most features per frame over all levels (1..=5000, default 500).
     pub max_features: usize,
-    /// Pyramid levels, each half the size of the one before (1..=4, default 3: corner patches of
-    /// 31, 62 and 124 px of the full frame).
+    /// Most pyramid levels, each half the size of the one before (1..=4, default 3: corner patches
+    /// of 31, 62 and 124 px of the full frame). A frame too small for them gets as many as fit
+    /// (the coarsest at least 3 · [`BORDER_PX`] on a side): a 160 × 120 camera gets 2.
     pub levels: usize,
+    /// Mask a fisheye's black border and its rim out of the corner search, found in each frame
+    /// (see [`border`]; default true: a frame without one is unchanged).
+    pub mask_border: bool,
     /// Corners must have a Harris response above this fraction of the level's strongest (default
     /// 1e-5: a saturated lamp's corner answers ~10⁴ times a tile joint's, and both count; with a
     /// larger fraction only the lamps survive, and which corners do changes with the exposure).
@@ -79,6 +88,7 @@ impl Default for OrbParams {
         Self {
             max_features: 500,
             levels: 3,
+            mask_border: true,
             quality_level: 1e-5,
             min_distance_px: 5.0,
         }
@@ -107,6 +117,8 @@ pub struct BinaryFeature {
 struct LevelState {
     detector: CornerDetector,
     mask: Vec<u8>,
+    /// `mask` and the frame's border mask, rebuilt every frame.
+    frame_mask: Vec<u8>,
     integral: Integral,
     params: HarrisParams,
 }
@@ -126,25 +138,28 @@ pub struct OrbExtractor {
     /// Level 0 smoothed for detection, and the horizontal pass's scratch.
     smoothed: Vec<u8>,
     scratch: Vec<u16>,
+    /// The frame's fisheye border (1 = border) and the flood fill's queue.
+    border: Vec<u8>,
+    queue: Vec<usize>,
 }
 
 impl OrbExtractor {
-    /// An extractor for `width × height` frames. Fails, naming the field, when `max_features` or
-    /// `levels` is out of range, `quality_level` is not in (0, 1], `min_distance_px` is negative or
-    /// not finite, or the coarsest level is smaller than 3 · [`BORDER_PX`] on a side.
+    /// An extractor for `width × height` frames, with as many of `params.levels` as the frame
+    /// holds ([`levels_for`]). Fails, naming the field, when `max_features` or `levels` is out of
+    /// range, `quality_level` is not in (0, 1], `min_distance_px` is negative or not finite, or
+    /// the frame itself is smaller than 3 · [`BORDER_PX`] on a side.
     pub fn new(width: usize, height: usize, params: OrbParams) -> Result<Self, WordsError> {
         check_params(&params)?;
         let least = 3 * BORDER_PX;
-        let shrink = 1usize << (params.levels - 1);
-        if width / shrink < least || height / shrink < least {
+        let Some(levels) = levels_for(width, height, params.levels) else {
             return Err(WordsError::InvalidParam {
                 field: "width",
                 rule: format!(
-                    "{width} × {height} px is too small for {} levels: the coarsest must be at least {least} px on a side",
-                    params.levels
+                    "{width} × {height} px is too small: the frame must be at least {least} px on a side"
                 ),
             });
-        }
+        };
+        let params = OrbParams { levels, ..params };
         let pyramid =
             Pyramid::new(width, height, params.levels).map_err(|e| WordsError::InvalidParam {
                 field: "levels",
@@ -162,6 +177,8 @@ impl OrbExtractor {
             corners: Vec::new(),
             smoothed: vec![0; width * height],
             scratch: vec![0; width * height],
+            border: vec![0; width * height],
+            queue: Vec::new(),
         })
     }
 
@@ -170,7 +187,7 @@ impl OrbExtractor {
         (self.width, self.height)
     }
 
-    /// The parameters this extractor was built with.
+    /// The parameters this extractor was built with, `levels` as the frame holds them.
     pub fn params(&self) -> &OrbParams {
         &self.params
     }
@@ -214,6 +231,9 @@ impl OrbExtractor {
             height: h,
         };
         self.pyramid.build(&view).map_err(internal)?;
+        binomial5(&view, &mut self.scratch, &mut self.smoothed);
+        let bordered = self.params.mask_border
+            && border::find_border(&self.smoothed, w, h, &mut self.border, &mut self.queue) > 0;
         out.clear();
         for (l, state) in self.levels.iter_mut().enumerate() {
             let level = &self.pyramid.levels()[l];
@@ -227,7 +247,6 @@ impl OrbExtractor {
             // sensor noise does not make corners of flat ceiling (the coarser levels are
             // already smoothed by `pyrDown`).
             let search = if l == 0 {
-                binomial5(&img, &mut self.scratch, &mut self.smoothed);
                 GrayView {
                     data: &self.smoothed,
                     ..img
@@ -235,9 +254,24 @@ impl OrbExtractor {
             } else {
                 img
             };
+            let mask = if bordered {
+                border::keep_mask(
+                    &self.border,
+                    (w, h),
+                    1 << l,
+                    (lw, lh),
+                    &mut state.frame_mask,
+                );
+                for (k, m) in state.frame_mask.iter_mut().zip(&state.mask) {
+                    *k &= m;
+                }
+                &state.frame_mask
+            } else {
+                &state.mask
+            };
             state
                 .detector
-                .detect(&search, Some(&state.mask), &state.params, &mut self.corners)
+                .detect(&search, Some(mask), &state.params, &mut self.corners)
                 .map_err(internal)?;
             state.integral.fill(&img);
             let scale = (1u32 << l) as f32;
@@ -256,6 +290,15 @@ impl OrbExtractor {
         }
         Ok(())
     }
+}
+
+/// The most levels up to `max_levels` whose coarsest is at least 3 · [`BORDER_PX`] on a side for a
+/// `width × height` frame; `None` when even the frame is smaller.
+pub fn levels_for(width: usize, height: usize, max_levels: usize) -> Option<usize> {
+    let least = 3 * BORDER_PX;
+    (1..=max_levels)
+        .rev()
+        .find(|&l| width >> (l - 1) >= least && height >> (l - 1) >= least)
 }
 
 /// `img` smoothed by the separable binomial kernel [1 4 6 4 1]/16 (borders clamped) into `out`,
@@ -353,6 +396,7 @@ fn level_states(pyramid: &Pyramid, p: &OrbParams) -> Result<Vec<LevelState>, Wor
         };
         out.push(LevelState {
             detector: CornerDetector::new(w, h).map_err(internal)?,
+            frame_mask: vec![0; w * h],
             mask,
             integral: Integral::new(w, h),
             params,

@@ -2,7 +2,7 @@
 //! descriptor's invariance to a quarter turn and to exposure on a synthetic ceiling.
 
 use super::describe::{Integral, orientation, pattern};
-use super::{BORDER_PX, OrbExtractor, OrbParams};
+use super::{BORDER_PX, OrbExtractor, OrbParams, levels_for};
 use crate::vision::gray::GrayView;
 use crate::vision::words::WordsError;
 use asterism_model::vocab::hamming;
@@ -227,11 +227,69 @@ fn bad_parameters_and_buffers_name_their_field() {
         )),
         "min_distance_px"
     );
-    assert_eq!(field(OrbExtractor::new(100, 100, p)), "width");
+    assert_eq!(field(OrbExtractor::new(47, 100, p)), "width");
     let mut ex = OrbExtractor::new(320, 240, p).unwrap();
     let mut out = Vec::new();
     match ex.extract(&[0; 10], &mut out) {
         Err(WordsError::BufferSize { field, .. }) => assert_eq!(field, "rgb"),
         other => panic!("{other:?}"),
     }
+}
+
+#[test]
+fn levels_are_as_many_as_the_frame_holds() {
+    // The coarsest level must be at least 3 · 16 = 48 px on a side.
+    assert_eq!(levels_for(320, 240, 3), Some(3));
+    assert_eq!(levels_for(160, 120, 3), Some(2));
+    assert_eq!(levels_for(191, 95, 3), Some(1));
+    assert_eq!(levels_for(48, 48, 3), Some(1));
+    assert_eq!(levels_for(640, 480, 4), Some(4));
+    assert_eq!(levels_for(640, 480, 1), Some(1));
+    assert_eq!(levels_for(47, 100, 3), None);
+    let ex = OrbExtractor::new(160, 120, OrbParams::default()).unwrap();
+    assert_eq!(ex.params().levels, 2);
+    let (img, w, h) = scene();
+    let small: Vec<u8> = (0..120)
+        .flat_map(|y| (0..160).map(move |x| (y, x)))
+        .map(|(y, x)| img[(2 * y) * w + 2 * x])
+        .collect();
+    assert!(h >= 240);
+    let f = extract(&small, 160, 120, OrbParams::default());
+    assert!(f.len() > 30 && f.iter().all(|g| g.level < 2), "{}", f.len());
+}
+
+#[test]
+fn a_fisheye_border_gives_no_corners() {
+    // The scene inside a disc of radius 110 px around the centre, black outside.
+    let (mut img, w, h) = scene();
+    let (cx, cy, r) = (159.5f32, 119.5f32, 110.0f32);
+    for y in 0..h {
+        for x in 0..w {
+            if (x as f32 - cx).hypot(y as f32 - cy) > r {
+                img[y * w + x] = 0;
+            }
+        }
+    }
+    let radius = |g: &super::BinaryFeature| (g.x_px - cx).hypot(g.y_px - cy);
+    let masked = extract(&img, w, h, OrbParams::default());
+    assert!(masked.len() > 100, "{}", masked.len());
+    // A kept corner's level pixel is more than 5 level px from the black: at level l its
+    // full-frame position is inside the disc by more than 5 · 2^l − 2^l (the pixel's own size).
+    for g in &masked {
+        let s = (1u32 << g.level) as f32;
+        assert!(radius(g) < r - 4.0 * s, "{g:?} at radius {}", radius(g));
+    }
+    let unmasked = extract(
+        &img,
+        w,
+        h,
+        OrbParams {
+            mask_border: false,
+            ..OrbParams::default()
+        },
+    );
+    assert!(
+        unmasked.iter().any(|g| radius(g) >= r - 4.0),
+        "the rim gives corners unmasked"
+    );
 }
