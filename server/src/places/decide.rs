@@ -7,6 +7,7 @@ use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use serde::{Deserialize, Serialize};
 
 use super::PlacesError;
+use super::sequence::SequenceMatcher;
 use super::tfidf::{PlaceModel, PlaceScore, Sample, Scoring};
 
 /// Largest accepted `memory` and `confirmations` of a [`Recognizer`].
@@ -152,6 +153,10 @@ pub struct RecognizerParams {
     /// Consecutive repeats needed before a jump to a non-adjacent place is accepted
     /// (1..=1000, default 3).
     pub confirmations: usize,
+    /// Frames of the sequence match ([`SequenceMatcher`], 1..=1000; 1 = the single frame).
+    /// Default 5, the decisions the memory remembers: a place is believed along the best
+    /// adjacency-consistent path over the last 5 observations.
+    pub sequence_frames: usize,
 }
 
 impl Default for RecognizerParams {
@@ -159,6 +164,7 @@ impl Default for RecognizerParams {
         Self {
             memory: 5,
             confirmations: 3,
+            sequence_frames: 5,
         }
     }
 }
@@ -189,10 +195,14 @@ impl DecisionStatus {
 /// One decision of a [`Recognizer`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PlaceDecision {
-    /// Highest-scoring place and its score.
+    /// Highest-scoring place of the latest frame and its score.
     pub best: Option<(String, f64)>,
     /// Second-highest place and its score.
     pub runner_up: Option<(String, f64)>,
+    /// The best place of the sequence match and its sequence score (in `[0, 1]`), the place the
+    /// verdict is about; `None` with a sequence of one frame or no score.
+    #[serde(default)]
+    pub sequence: Option<(String, f64)>,
     /// The verdict on `best`.
     pub status: DecisionStatus,
     /// The place the robot is believed to be in after this decision.
@@ -201,9 +211,11 @@ pub struct PlaceDecision {
 
 /// Short-term memory of one robot's place decisions.
 ///
-/// Rule, per call of [`decide`](Self::decide):
-/// 1. No score, or best score below the threshold → `Unknown`; memory unchanged, any pending
-///    jump is forgotten.
+/// Rule, per call of [`decide`](Self::decide) (with `sequence_frames` > 1, "best" in steps 3–4
+/// is the sequence match's best place, the latest frame's scores added to the recent frames'
+/// along the adjacency; see [`SequenceMatcher`]):
+/// 1. No score, or best score of the latest frame below the threshold → `Unknown`; memory
+///    unchanged, any pending jump is forgotten (the frame still enters the sequence).
 /// 2. The current place is the majority of the last `memory` accepted places (a tie goes to the
 ///    most recently accepted of the tied places); none while nothing has been accepted.
 /// 3. If there is no current place, or best equals it or is adjacent to it → `Known`; best is
@@ -217,10 +229,12 @@ pub struct Recognizer {
     adjacency: Adjacency,
     history: VecDeque<String>,
     pending: Option<(String, usize)>,
+    sequence: Option<SequenceMatcher>,
 }
 
 impl Recognizer {
-    /// A recognizer with empty memory. Errors name `params.memory` / `params.confirmations`.
+    /// A recognizer with empty memory. Errors name `params.memory` / `params.confirmations` /
+    /// `params.sequence_frames`.
     pub fn new(adjacency: Adjacency, params: RecognizerParams) -> Result<Self, PlacesError> {
         if !(1..=MAX_MEMORY).contains(&params.memory) {
             return Err(invalid(
@@ -234,11 +248,13 @@ impl Recognizer {
                 format!("must lie in 1..={MAX_MEMORY}"),
             ));
         }
+        let sequence = SequenceMatcher::new(&adjacency, params.sequence_frames)?;
         Ok(Self {
             params,
             adjacency,
             history: VecDeque::new(),
             pending: None,
+            sequence: (params.sequence_frames > 1).then_some(sequence),
         })
     }
 
@@ -255,17 +271,30 @@ impl Recognizer {
             .map(|(place, _)| place)
     }
 
-    /// Forgets all decisions.
+    /// Forgets all decisions (the sequence's frames too).
     pub fn reset(&mut self) {
         self.history.clear();
         self.pending = None;
+        if let Some(s) = &mut self.sequence {
+            s.reset();
+        }
     }
 
     /// Decides on one set of place scores (any order) with the rule of [`Recognizer`].
     pub fn decide(&mut self, scores: &[PlaceScore], threshold: &Threshold) -> PlaceDecision {
         let (best, runner_up) = top_two(scores);
+        let sequence = self.sequence.as_mut().and_then(|m| {
+            m.push(scores)
+                .into_iter()
+                .next()
+                .filter(|s| s.score > 0.0)
+                .map(|s| (s.place, s.score))
+        });
         let status = match &best {
-            Some((place, score)) if threshold.accepts(*score) => self.judge(place),
+            Some((place, score)) if threshold.accepts(*score) => {
+                let chosen = sequence.as_ref().map_or(place, |s| &s.0).clone();
+                self.judge(&chosen)
+            }
             _ => {
                 self.pending = None;
                 DecisionStatus::Unknown
@@ -275,6 +304,7 @@ impl Recognizer {
         PlaceDecision {
             best,
             runner_up,
+            sequence,
             status,
             current,
         }
@@ -295,7 +325,8 @@ impl Recognizer {
             _ => 1,
         };
         if repeats >= self.params.confirmations {
-            self.reset();
+            self.history.clear();
+            self.pending = None;
             self.remember(best);
             DecisionStatus::Known
         } else {

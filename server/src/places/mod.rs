@@ -8,6 +8,8 @@
 //!    need). Pure maths.
 //! 3. [`decide`]: a rejection threshold calibrated on the training data, and the short-term
 //!    memory with an adjacency map that flags probable new places. Pure maths.
+//!    [`sequence`]: the best adjacency-consistent path of places over a robot's recent frames
+//!    (SeqSLAM-style sequence matching), which confirms or corrects a single frame. Pure maths.
 //! 4. [`models`]: the models built from the stored samples, cached per map and vocabulary, and
 //!    the [evidence](BuiltModel::evidence) they give about one observation's words.
 //! 5. [`memory`]: one robot's place memory, deciding on that evidence observation after
@@ -17,6 +19,7 @@ pub mod decide;
 mod error;
 pub mod memory;
 pub mod models;
+pub mod sequence;
 pub mod tfidf;
 pub mod tree;
 
@@ -30,5 +33,6 @@ pub use decide::{
 pub use error::PlacesError;
 pub use memory::{PlaceEvidence, PlaceLandmarks, PlaceMemory, PlaceView};
 pub use models::{BuiltModel, ModelError, PlaceModels, SCORINGS};
+pub use sequence::SequenceMatcher;
 pub use tfidf::{ModelStats, PlaceModel, PlaceScore, PlaceStats, Sample, Scoring, WordCounts};
 pub use tree::WordTree;

@@ -110,6 +110,7 @@ fn recognizer(memory: usize, confirmations: usize) -> Recognizer {
         RecognizerParams {
             memory,
             confirmations,
+            sequence_frames: 1,
         },
     )
     .unwrap()
@@ -276,6 +277,7 @@ fn adjacency_is_undirected_and_parameters_are_checked() {
         RecognizerParams {
             memory,
             confirmations,
+            sequence_frames: 1,
         },
     ) {
         Err(PlacesError::Invalid { field, .. }) => field,
@@ -284,6 +286,48 @@ fn adjacency_is_undirected_and_parameters_are_checked() {
     assert_eq!(err(0, 3), "params.memory");
     assert_eq!(err(5, 0), "params.confirmations");
     assert_eq!(err(5, 1001), "params.confirmations");
+    let frames = |n| match Recognizer::new(
+        a.clone(),
+        RecognizerParams {
+            sequence_frames: n,
+            ..RecognizerParams::default()
+        },
+    ) {
+        Err(PlacesError::Invalid { field, .. }) => field,
+        other => panic!("{other:?}"),
+    };
+    assert_eq!(frames(0), "params.sequence_frames");
+}
+
+#[test]
+fn the_sequence_overrules_a_single_frame_off_the_path() {
+    // A strong three times, then a frame where D (not adjacent) edges out A: 1.0 against 0.9.
+    let frames: Vec<Vec<PlaceScore>> = vec![
+        vec![ps("A", 1.0), ps("D", 0.0)],
+        vec![ps("A", 1.0), ps("D", 0.0)],
+        vec![ps("A", 1.0), ps("D", 0.0)],
+        vec![ps("A", 0.9), ps("D", 1.0)],
+    ];
+    let t = Threshold::fixed(0.5);
+    let adjacency = Adjacency::new([("A", "B"), ("C", "B")]);
+    let mut single = recognizer(5, 3);
+    let mut seq = Recognizer::new(adjacency, RecognizerParams::default()).unwrap();
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    for f in &frames {
+        a.push(single.decide(f, &t));
+        b.push(seq.decide(f, &t));
+    }
+    assert_eq!(a[3].status, ProbableNewPlace);
+    assert_eq!(a[3].sequence, None);
+    // Relative scores: A 1, 1, 1, 0.9; D 0, 0, 0, 1 → A (1 + 1 + 1 + 0.9) / 4, D 1 / 4.
+    let (place, score) = b[3].sequence.clone().unwrap();
+    assert_eq!(place, "A");
+    assert!(close(score, 3.9 / 4.0));
+    assert_eq!((b[3].status, b[3].current.as_deref()), (Known, Some("A")));
+    assert_eq!(b[3].best, Some(("D".to_owned(), 1.0)));
+    // Below the threshold the frame is unknown whatever the sequence says.
+    let low = seq.decide(&[ps("A", 0.2)], &t);
+    assert_eq!(low.status, Unknown);
 }
 
 #[test]
@@ -294,5 +338,12 @@ fn statuses_spell_as_serde_does() {
         DecisionStatus::ProbableNewPlace,
     ] {
         assert_eq!(serde_json::to_value(s).unwrap(), s.as_str());
+    }
+}
+
+fn ps(place: &str, score: f64) -> PlaceScore {
+    PlaceScore {
+        place: place.into(),
+        score,
     }
 }
