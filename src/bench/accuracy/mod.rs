@@ -11,7 +11,8 @@
 //! `vo-corridor`
 //! (the optical-flow paper's laboratory route and corridor: wheels, visual
 //! odometry and both, without and with landmarks; see [`vo`]), `places` (the
-//! place-recognition paper's rooms and ten generated ones; see [`places`]),
+//! place-recognition paper's rooms and ten generated ones, and the real `vpr-corridor` frames; see
+//! [`places`] and [`places::real`]; `places-real` runs the real frames alone),
 //! and `all`; apart from `all`: `survey` (maps built by driving), `self-calibration` (the camera's
 //! tilt learned while driving) and `calibration` (the calibration-error sweep of [`calibration`]).
 //! Any scenario file runs with `--scenario FILE`.
@@ -92,13 +93,15 @@ pub async fn run(opts: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
     );
     let vo_suite = opts.scenario.is_none() && matches!(opts.suite.as_str(), "vo-corridor" | "all");
     let places_suite = opts.scenario.is_none() && matches!(opts.suite.as_str(), "places" | "all");
+    let real_places_suite =
+        opts.scenario.is_none() && matches!(opts.suite.as_str(), "places" | "places-real" | "all");
     let survey_suite = opts.scenario.is_none() && opts.suite == "survey";
     let self_calibration_suite = opts.scenario.is_none() && opts.suite == "self-calibration";
     let list = match &opts.scenario {
         Some(path) => vec![experiments::from_file(path, opts.frames)?],
         None if matches!(
             opts.suite.as_str(),
-            "vo-corridor" | "places" | "survey" | "self-calibration"
+            "vo-corridor" | "places" | "places-real" | "survey" | "self-calibration"
         ) =>
         {
             Vec::new()
@@ -146,6 +149,11 @@ pub async fn run(opts: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
     } else {
         (Vec::new(), Vec::new())
     };
+    let real_places = if real_places_suite {
+        Some(tokio::task::spawn_blocking(places::real::run).await??)
+    } else {
+        None
+    };
     let survey_runs = if survey_suite {
         survey::run().await?
     } else {
@@ -162,6 +170,9 @@ pub async fn run(opts: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
     targets.extend(calibration::targets(&runs));
     targets.extend(vo::targets(&vo_runs));
     targets.extend(places_report::targets(&place_runs, &place_queries));
+    if let Some(r) = &real_places {
+        targets.extend(places_report::real_targets(r));
+    }
     let report = AccuracyReport {
         machine: crate::bench::fleet::machine(),
         command: std::env::args().collect::<Vec<_>>().join(" "),
@@ -174,10 +185,17 @@ pub async fn run(opts: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
         survey: survey_runs,
         self_calibration: self_calibration_runs,
     };
+    if let Some(r) = &real_places {
+        println!("{}", places_report::real_table(r));
+    }
     println!("{}", summary::table(&report));
     println!("machine: {}; {:.0} s", report.machine, report.elapsed_s);
     if let Some(path) = &opts.json {
-        std::fs::write(path, serde_json::to_string_pretty(&report)?)
+        let mut json = serde_json::to_value(&report)?;
+        if let (Some(r), Some(map)) = (&real_places, json.as_object_mut()) {
+            map.insert("places_real".into(), serde_json::to_value(r)?);
+        }
+        std::fs::write(path, serde_json::to_string_pretty(&json)?)
             .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(report)

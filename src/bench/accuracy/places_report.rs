@@ -1,5 +1,6 @@
 //! Tables and targets of the `places` suite (see [`super::places`]).
 
+use super::places::real::RealReport;
 use super::places::{PlacesRunReport, QueryTiming};
 use super::target::{Target, target};
 use asterism_edge::vision::words::FeatureKind;
@@ -140,6 +141,104 @@ pub fn targets(runs: &[PlacesRunReport], timing: &[QueryTiming]) -> Vec<Target> 
                 worst < limit_us,
             ));
         }
+    }
+    out
+}
+
+/// The real-frame table: one row per feature path, scoring and decision, the OpenCV peer's among
+/// them.
+pub fn real_table(r: &RealReport) -> String {
+    if let Some(why) = &r.skipped {
+        return format!("{}: skipped ({why})\n", r.dataset);
+    }
+    let mut t = format!(
+        "{}: {} reference frames (each a place), {} queries\n\n| features | scoring | decision | per frame | recall@1 | wrong | unknown | precision | feature ms/frame | query ms |\n|---|---|---|---:|---:|---:|---:|---:|---:|---:|\n",
+        r.dataset, r.references, r.queries
+    );
+    for row in &r.rows {
+        if let Some(e) = &row.error {
+            t.push_str(&format!(
+                "| {} | {} | {} | — | refused: {} | | | | | |\n",
+                row.features,
+                row.scoring,
+                row.decision,
+                e.replace('|', "/")
+            ));
+            continue;
+        }
+        t.push_str(&format!(
+            "| {} | {} | {} | {:.0} | {}/{} | {} | {} | {:.1} % | {:.2} | {:.3} |\n",
+            row.features,
+            row.scoring,
+            row.decision,
+            row.features_per_frame,
+            row.correct,
+            row.queries,
+            row.wrong,
+            row.unknown,
+            row.precision_pct,
+            row.feature_ms,
+            row.query_ms,
+        ));
+    }
+    t
+}
+
+/// The real-frame targets on the default feature path, best scoring of each: a single frame
+/// recalls ≥ 75 of 111 with ≤ 3 wrong; the server's default sequence ≥ 105 of 111.
+pub fn real_targets(r: &RealReport) -> Vec<Target> {
+    let single = r
+        .rows
+        .iter()
+        .filter(|row| row.error.is_none() && row.features == features(FeatureKind::default()))
+        .filter(|row| row.decision == "single frame")
+        .max_by_key(|row| (row.correct, std::cmp::Reverse(row.wrong)));
+    let mut out = Vec::new();
+    if r.skipped.is_some() {
+        return out;
+    }
+    let need = |n: usize| (n * 75).div_ceil(111);
+    match single {
+        Some(row) => out.push(target(
+            "places",
+            &format!(
+                "{} binary {} single frame: recall@1",
+                r.dataset, row.scoring
+            ),
+            &format!("≥ {}/{} with ≤ 3 wrong", need(row.queries), row.queries),
+            format!("{}/{}, {} wrong", row.correct, row.queries, row.wrong),
+            row.correct >= need(row.queries) && row.wrong <= 3,
+        )),
+        None => out.push(target(
+            "places",
+            &format!("{} binary single frame: recall@1", r.dataset),
+            "≥ 75/111 with ≤ 3 wrong",
+            "refused".into(),
+            false,
+        )),
+    }
+    let default = format!(
+        "sequence of {}",
+        asterism_server::places::RecognizerParams::default().sequence_frames
+    );
+    let sequence = r
+        .rows
+        .iter()
+        .filter(|row| row.error.is_none() && row.features == features(FeatureKind::default()))
+        .filter(|row| row.decision == default)
+        .max_by_key(|row| (row.correct, std::cmp::Reverse(row.wrong)));
+    if let Some(row) = sequence {
+        let need = (row.queries * 105).div_ceil(111);
+        out.push(target(
+            "places",
+            &format!(
+                "{} binary {} {}: recall@1",
+                r.dataset, row.scoring, row.decision
+            ),
+            &format!("≥ {need}/{}", row.queries),
+            format!("{}/{}, {} wrong", row.correct, row.queries, row.wrong),
+            row.correct >= need,
+        ));
     }
     out
 }

@@ -39,16 +39,26 @@ fn training(panoramas: &[Panorama]) -> impl Iterator<Item = &FrameFeatures> {
 
 /// The vocabulary of `kind` trained on the training panoramas, as the edge loads it (JSON).
 pub fn vocabulary(kind: FeatureKind, panoramas: &[Panorama]) -> anyhow::Result<Vocabulary> {
+    vocabulary_of(kind, training(panoramas))
+}
+
+/// The vocabulary of `kind` trained on `frames`, as the edge loads it (JSON).
+pub fn vocabulary_from(kind: FeatureKind, frames: &[FrameFeatures]) -> anyhow::Result<Vocabulary> {
+    vocabulary_of(kind, frames.iter())
+}
+
+fn vocabulary_of<'a>(
+    kind: FeatureKind,
+    frames: impl Iterator<Item = &'a FrameFeatures>,
+) -> anyhow::Result<Vocabulary> {
     let params = vocab_params(kind);
     let vocab = match kind {
         FeatureKind::Windows => {
-            let rows: Vec<Vec<f32>> = training(panoramas)
-                .flat_map(|f| f.windows.clone())
-                .collect();
+            let rows: Vec<Vec<f32>> = frames.flat_map(|f| f.windows.clone()).collect();
             train(&rows, &params)?
         }
         FeatureKind::Binary => {
-            let data: Vec<u8> = training(panoramas)
+            let data: Vec<u8> = frames
                 .flat_map(|f| f.binary.iter().flatten().copied())
                 .collect();
             train_binary(&data, 32, &params)?

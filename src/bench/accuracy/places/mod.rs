@@ -19,6 +19,7 @@
 
 mod designs;
 mod evaluate;
+pub mod real;
 pub mod render;
 
 use std::collections::BTreeMap;
