@@ -35,8 +35,9 @@ async fn streamed_words_give_the_robots_room() {
         o
     };
     let mut last = None;
-    // The current room is the majority of the last five accepted decisions.
-    for (k, room) in [0, 0, 1, 1, 1, 2].into_iter().enumerate() {
+    // The current room is the majority of the last five accepted decisions; the place judged is
+    // the best path of the last five frames along the adjacency.
+    for (k, room) in [0, 0, 1, 1, 1, 2, 2, 2].into_iter().enumerate() {
         link.observe(place_after(room)).await.unwrap();
         let answers = link.answers().await.unwrap();
         last = crate::harness::pose_of(&answers).and_then(|p| p.place);
@@ -56,7 +57,17 @@ async fn streamed_words_give_the_robots_room() {
                     "{p:?}"
                 );
             }
+            _ if k < 7 => {
+                // One or two frames of a room off the graph: the path through the North Lab
+                // (three frames) still wins, and the frame's best is reported beside it.
+                assert_eq!(
+                    (p.id.as_str(), p.best.as_str(), p.status.as_str()),
+                    ("north-lab", "lobby", "known"),
+                    "{p:?}"
+                );
+            }
             _ => {
+                // Three of the last five frames: the Lobby's path wins, and it is a jump.
                 assert_eq!(p.status, "probable_new_place", "{p:?}");
                 assert_eq!(
                     (p.best.as_str(), p.id.as_str()),
