@@ -269,33 +269,40 @@ fn ours(kind: FeatureKind, data: &Data) -> anyhow::Result<Vec<RealRow>> {
                 s
             })
             .collect();
-        let single: Vec<Answer> = scores
-            .iter()
-            .map(|s| {
-                s.first()
-                    .filter(|b| b.score > 0.0 && threshold.accepts(b.score))
-                    .and_then(|b| place_index(&b.place))
-            })
-            .collect();
-        let mut row = tally(&single, &data.truth);
-        row.features = name(kind).into();
-        row.scoring = sname.into();
-        row.decision = "single frame".into();
-        row.features_per_frame = per_frame;
-        row.feature_ms = median(times.clone());
-        row.query_ms = median(query_ms);
-        for frames in SEQUENCES {
-            let (answers, ms) = sequence(&scores, &threshold, data.refs.len(), frames)?;
-            let mut seq = tally(&answers, &data.truth);
-            seq.decision = format!("sequence of {frames}");
-            seq.query_ms = row.query_ms + ms;
-            seq.features = row.features.clone();
-            seq.scoring = row.scoring.clone();
-            seq.features_per_frame = row.features_per_frame;
-            seq.feature_ms = row.feature_ms;
-            rows.push(seq);
+        let query_ms = median(query_ms);
+        // As a site decides (the calibrated threshold), and the ranking alone (recall@1 as
+        // place-recognition papers count it, every query answered).
+        for (th, suffix) in [(threshold, ""), (Threshold::fixed(0.0), ", no threshold")] {
+            let single: Vec<Answer> = scores
+                .iter()
+                .map(|s| {
+                    s.first()
+                        .filter(|b| b.score > 0.0 && th.accepts(b.score))
+                        .and_then(|b| place_index(&b.place))
+                })
+                .collect();
+            let mut row = tally(&single, &data.truth);
+            row.features = name(kind).into();
+            row.scoring = sname.into();
+            row.decision = format!("single frame{suffix}");
+            row.features_per_frame = per_frame;
+            row.feature_ms = median(times.clone());
+            row.query_ms = query_ms;
+            let mut seqs = Vec::new();
+            for frames in SEQUENCES {
+                let (answers, ms) = sequence(&scores, &th, data.refs.len(), frames)?;
+                let mut seq = tally(&answers, &data.truth);
+                seq.decision = format!("sequence of {frames}{suffix}");
+                seq.query_ms = row.query_ms + ms;
+                seq.features = row.features.clone();
+                seq.scoring = row.scoring.clone();
+                seq.features_per_frame = row.features_per_frame;
+                seq.feature_ms = row.feature_ms;
+                seqs.push(seq);
+            }
+            rows.push(row);
+            rows.extend(seqs);
         }
-        rows.insert(rows.len() - SEQUENCES.len(), row);
     }
     Ok(rows)
 }
