@@ -75,9 +75,10 @@ enum Bench {
     /// The papers' accuracy experiments, end to end, against ground truth.
     Accuracy {
         /// static-grid, ceiling-heights, same-colour-lamp, abcba, high-bay, rough-floor, vo-corridor,
-        /// places, all (these), survey (maps built by driving), self-calibration (the camera
+        /// places (rendered rooms, then the real vpr-corridor frames), all (these), places-real
+        /// (the real frames alone), survey (maps built by driving), self-calibration (the camera
         /// tilt learned while driving, then the static grid) or calibration (a drive swept over
-        /// calibration error, lens, mount and ceiling height); the last three are not part of all.
+        /// calibration error, lens, mount and ceiling height); the last four are not part of all.
         #[arg(long, default_value = "all")]
         suite: String,
         /// Run this scenario file instead of a suite.
