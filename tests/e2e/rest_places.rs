@@ -229,6 +229,11 @@ async fn places_are_trained_recognized_exported_and_imported() {
     let (s, b) = app.post("/v1/maps/lab/places/import", &twice).await;
     let last = export["places"].as_array().unwrap().len();
     assert_eq!(field_of(s, &b), format!("places[{last}].id"));
+    let empty = json!({"places": [], "adjacency": [], "samples": []});
+    let (s, b) = app.post("/v1/maps/no-such-map/places/import", &empty).await;
+    assert_eq!(s, StatusCode::NOT_FOUND, "{b}");
+    let (s, b) = app.post("/v1/maps/%C3%97x/places/import", &empty).await;
+    assert_eq!(field_of(s, &b), "map");
     let (s, b) = app.post("/v1/maps/lab/places/import", &export).await;
     assert_eq!(s, StatusCode::OK, "{b}");
     let (_, b) = app

@@ -246,6 +246,11 @@ async fn import(
     Path(map_id): Path<String>,
     ApiJson(body): ApiJson<PlacesExport>,
 ) -> Result<Json<Imported>, ApiError> {
+    // The map first: an import into no map (even an empty one) is refused, not "imported".
+    asterism_model::map::check_id("map", &map_id).map_err(|e| ApiError::Validation(vec![e]))?;
+    if state.store.get_map(&map_id).await?.is_none() {
+        return Err(ApiError::not_found("map", &map_id));
+    }
     let edges = check_import(&state, &map_id, &body).await?;
     let now = crate::store::now_ns();
     let places: Vec<PlaceRecord> = body
