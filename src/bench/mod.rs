@@ -15,6 +15,7 @@ pub mod readers;
 pub mod robot_pose;
 pub mod server;
 pub mod soak;
+pub mod stats;
 pub mod survey_solver;
 pub mod vision;
 pub mod writes;

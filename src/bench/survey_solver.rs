@@ -18,6 +18,8 @@ use serde::Serialize;
 use asterism_server::survey::adjust::{AdjustParams, LinearSystem};
 use asterism_server::survey::{SurveyParams, initial_problem, synthetic};
 
+use crate::bench::stats::median;
+
 /// What to run.
 #[derive(Debug, Clone)]
 pub struct SolverOptions {
@@ -98,26 +100,26 @@ fn one_size(n: usize, opts: &SolverOptions) -> anyhow::Result<SolverRow> {
     };
     let problem = initial_problem(&frames, &params);
     let system = LinearSystem::new(&problem, &AdjustParams::default(), 1e-4)?;
-    let (arrow_ms, x) = median(opts.repeat, || system.arrow())?;
+    let (arrow_ms, x) = timed_median(opts.repeat, || system.arrow())?;
     let (h, b) = system.dense();
     let unknowns = system.unknowns();
     let poses_first: Vec<usize> = (0..unknowns).collect();
     let sparse = Reordered::new(&h, &b, &poses_first);
-    let (sparse_ms, xs) = median(opts.repeat, || sparse.solve())?;
+    let (sparse_ms, xs) = timed_median(opts.repeat, || sparse.solve())?;
     let mut differences = vec![relative(&xs, &x)];
     let small = unknowns <= opts.max_dense_unknowns;
     let sparse_leds_first_ms = if small {
         let pose_unknowns = 3 * problem.poses.len();
         let leds_first: Vec<usize> = (pose_unknowns..unknowns).chain(0..pose_unknowns).collect();
         let system = Reordered::new(&h, &b, &leds_first);
-        let (ms, xl) = median(opts.repeat, || system.solve())?;
+        let (ms, xl) = timed_median(opts.repeat, || system.solve())?;
         differences.push(relative(&xl, &x));
         Some(ms)
     } else {
         None
     };
     let dense_ms = if small {
-        let (ms, xd) = median(opts.repeat, || h.clone().cholesky().map(|c| c.solve(&b)))?;
+        let (ms, xd) = timed_median(opts.repeat, || h.clone().cholesky().map(|c| c.solve(&b)))?;
         differences.push(relative(&xd, &x));
         Some(ms)
     } else {
@@ -137,7 +139,7 @@ fn one_size(n: usize, opts: &SolverOptions) -> anyhow::Result<SolverRow> {
 }
 
 /// The median wall time (ms) of `repeat` runs of `solve`, and its answer.
-fn median(
+fn timed_median(
     repeat: usize,
     mut solve: impl FnMut() -> Option<DVector<f64>>,
 ) -> anyhow::Result<(f64, DVector<f64>)> {
@@ -149,8 +151,7 @@ fn median(
         times.push(t.elapsed().as_secs_f64() * 1e3);
         answer = Some(x);
     }
-    times.sort_by(f64::total_cmp);
-    Ok((times[times.len() / 2], answer.context("no run")?))
+    Ok((median(times), answer.context("no run")?))
 }
 
 /// `h x = b` for nalgebra-sparse, the unknowns taken in `order` (`order[i]` is the original index

@@ -21,6 +21,7 @@ use serde::Serialize;
 use super::runner::Xyt;
 use crate::bench::fleet::register;
 use crate::bench::server::BenchServer;
+use crate::bench::stats::median_count;
 use crate::link;
 
 /// The odometry × landmarks variants, in report order; the first is the recording run.
@@ -161,8 +162,8 @@ pub async fn run(
         frames: recorded.len(),
         distance_m: stats.distance_m,
         degraded_steps: stats.degraded,
-        median_tracked: median(stats.tracked),
-        median_inliers: median(stats.inliers),
+        median_tracked: median_count(stats.tracked),
+        median_inliers: median_count(stats.inliers),
         variants,
         truth: recorded.iter().map(|r| (r.truth.0, r.truth.1)).collect(),
         landmarks: landmark_centres(scenario),
@@ -313,11 +314,6 @@ async fn set_pose(api: &str, key: &str, id: &str, start: [f64; 3]) -> anyhow::Re
         res.text().await?
     );
     Ok(())
-}
-
-fn median(mut v: Vec<usize>) -> usize {
-    v.sort_unstable();
-    v.get(v.len() / 2).copied().unwrap_or(0)
 }
 
 /// The centre of each landmark of `s`'s map (mean of its LEDs), for plots.

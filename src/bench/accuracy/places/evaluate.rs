@@ -11,6 +11,7 @@ use asterism_server::places::{CalibrationParams, PlaceModel, Sample, Scoring, Th
 use super::designs::Design;
 use super::render::{Condition, FrameFeatures, Panorama};
 use super::{ConditionAccuracy, ScoringReport};
+use crate::bench::stats::median;
 
 /// Word counts of every frame of one panorama.
 pub type Counts = Vec<BTreeMap<u32, u32>>;
@@ -107,12 +108,6 @@ pub fn best(model: &PlaceModel, q: &BTreeMap<u32, u32>, scoring: Scoring) -> Opt
         .next()
         .filter(|s| s.score > 0.0)
         .map(|s| (s.place, s.score))
-}
-
-/// Median of `v` (upper median; 0 when empty).
-pub fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v.get(v.len() / 2).copied().unwrap_or(0.0)
 }
 
 /// Running tallies of the nominal held-out panoramas.

@@ -32,8 +32,8 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
+use crate::bench::stats::median;
 use designs::Design;
-use evaluate::median;
 
 /// Frames per panorama: one every 15°.
 pub const PANORAMA_FRAMES: usize = 24;

@@ -23,8 +23,9 @@ use asterism_server::places::{
 };
 use serde::{Deserialize, Serialize};
 
-use super::evaluate::{self, median};
+use super::evaluate;
 use super::render::FrameFeatures;
+use crate::bench::stats::median;
 
 /// The peer script, run with the bench's Python (`ASTERISM_PYTHON` or `target/py`).
 const PEER: &str = include_str!("real_peer.py");
