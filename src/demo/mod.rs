@@ -163,13 +163,16 @@ impl Demo {
     pub fn print_banner(&self) -> anyhow::Result<()> {
         let (http, grpc, key) = (self.http, self.grpc, &self.key);
         println!(
-            "Asterism demo: {} simulated robots on the A-B-C-B-A path of the landmark paper.\n  REST: http://{http}   admin API key: {key}\n  gRPC: {grpc}\n  database: {} (temporary)\n  live map: http://{http}/#key={key}\n  API documentation: http://{http}/docs\nTry:\n  curl -s -H 'Authorization: Bearer {key}' http://{http}/v1/robots\nCtrl-C stops.",
+            "Asterism demo: {} simulated robots on the A-B-C-B-A path of the landmark paper.\n  REST: http://{http}   admin API key: {key}\n  gRPC: {grpc}\n  database: {} (temporary)\n  live map: http://{http}/#key={key}\n  API documentation: http://{http}/docs",
             self.opts.robots,
             self.db.display(),
         );
         if let Some(log) = &self.opts.log_file {
             println!("  logs: {}", log.display());
         }
+        println!(
+            "Try:\n  curl -s -H 'Authorization: Bearer {key}' http://{http}/v1/robots\nCtrl-C stops."
+        );
         if self.opts.ros2 && ros2::BUILT {
             let domain = Ros2Config::default().domain().map_err(anyhow::Error::msg)?;
             println!(
