@@ -144,24 +144,27 @@ fn natural_key(s: &str) -> Vec<(String, u64)> {
     out
 }
 
-fn ids(v: &Value) -> BTreeSet<String> {
+/// The drawn robots' ids (`ON_MAP`: a list of ids), in the map's order.
+fn map_order(v: &Value) -> Vec<String> {
     let list = v.as_array().unwrap().iter();
     list.map(|x| x.as_str().unwrap().to_owned()).collect()
 }
 
-fn listed_order(v: &Value) -> Vec<String> {
+/// The listed robots' ids (`LIST`: rows whose first item is the id), in the list's order.
+fn list_order(v: &Value) -> Vec<String> {
     let list = v.as_array().unwrap().iter();
     list.map(|x| x[0].as_str().unwrap().to_owned()).collect()
 }
 
-fn list_ids(v: &Value) -> BTreeSet<String> {
-    let list = v.as_array().unwrap().iter();
-    list.map(|x| x[0].as_str().unwrap().to_owned()).collect()
-}
-
-fn ordered_ids(v: &Value) -> Vec<String> {
-    let list = v.as_array().unwrap().iter();
-    list.map(|x| x.as_str().unwrap().to_owned()).collect()
+/// Clicks the element `css` selects.
+async fn click(client: &Client, css: &str) {
+    client
+        .find(Locator::Css(css))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
 }
 
 /// Waits until the list and the map show exactly the robots `want` gives (from REST's view), the
@@ -176,11 +179,11 @@ async fn assert_shows(
     loop {
         let rest = rest_robots(app).await;
         let want: BTreeSet<String> = rest.into_iter().filter(|r| want(r)).map(|r| r.0).collect();
-        let listed = client.execute(LIST, vec![]).await.unwrap();
-        let (list, in_order) = (list_ids(&listed), listed_order(&listed));
-        let on_map = client.execute(ON_MAP, vec![]).await.unwrap();
-        let map = ids(&on_map);
-        if list == want && map == want && ordered_ids(&on_map) == in_order {
+        let in_order = list_order(&client.execute(LIST, vec![]).await.unwrap());
+        let on_map = map_order(&client.execute(ON_MAP, vec![]).await.unwrap());
+        let list: BTreeSet<String> = in_order.iter().cloned().collect();
+        let map: BTreeSet<String> = on_map.iter().cloned().collect();
+        if list == want && map == want && on_map == in_order {
             return want;
         }
         assert!(
@@ -290,13 +293,7 @@ async fn check_page(app: &TestApp, client: &Client, parked: &[Registered]) {
     assert_eq!(landmarks, 0, "landmark ids are hidden at low zoom");
     // Zoomed in: landmark ids too, still apart.
     for _ in 0..2 {
-        client
-            .find(Locator::Css("#zoom-in"))
-            .await
-            .unwrap()
-            .click()
-            .await
-            .unwrap();
+        click(client, "#zoom-in").await;
     }
     tokio::time::sleep(Duration::from_millis(500)).await;
     let (_, landmarks) = assert_no_overlap(client, "zoomed in").await;
@@ -327,32 +324,14 @@ async fn check_page(app: &TestApp, client: &Client, parked: &[Registered]) {
     assert_no_overlap(client, "searching").await;
 
     // A status filter from the summary, the search cleared: the dead-reckoning robots only.
-    client
-        .find(Locator::Css("#filter-clear"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click(client, "#filter-clear").await;
     let chip = "#summary .chip[data-filter=\"status\"][data-value=\"dead_reckoning\"]";
-    client
-        .find(Locator::Css(chip))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click(client, chip).await;
     let dr = |r: &(String, String, String)| r.1 == "dead_reckoning";
     let shown = assert_shows(app, client, dr, "dead reckoning only").await;
     assert!(parked.iter().all(|p| shown.contains(&p.id)), "{shown:?}");
     // Clicking it again clears it.
-    client
-        .find(Locator::Css(chip))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click(client, chip).await;
     let every = FLEET + parked.len();
     let all =
         format!("const n = window.asterismMap.drawn().length; return n >= {every} ? n : null;");

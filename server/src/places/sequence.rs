@@ -20,7 +20,7 @@ use std::collections::{BTreeMap, VecDeque};
 
 use super::PlacesError;
 use super::decide::{Adjacency, MAX_MEMORY};
-use super::tfidf::PlaceScore;
+use super::tfidf::{PlaceScore, rank};
 
 /// Relative scores of one frame, indexed like [`SequenceMatcher`]'s places.
 type Frame = Vec<f64>;
@@ -135,11 +135,7 @@ impl SequenceMatcher {
                 score: v / len,
             })
             .collect();
-        out.sort_by(|a, b| {
-            b.score
-                .total_cmp(&a.score)
-                .then_with(|| a.place.cmp(&b.place))
-        });
+        rank(&mut out);
         out
     }
 

@@ -70,6 +70,15 @@ pub struct PlaceScore {
     pub score: f64,
 }
 
+/// Sorts scores best first, ties by place id: the order every ranking of places is given in.
+pub(super) fn rank(scores: &mut [PlaceScore]) {
+    scores.sort_by(|a, b| {
+        b.score
+            .total_cmp(&a.score)
+            .then_with(|| a.place.cmp(&b.place))
+    });
+}
+
 /// One inverted-index entry: a place containing the word and the word's weight there.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Posting {
@@ -330,11 +339,7 @@ impl PlaceModel {
                 score,
             })
             .collect();
-        ranked.sort_by(|a, b| {
-            b.score
-                .total_cmp(&a.score)
-                .then_with(|| a.place.cmp(&b.place))
-        });
+        rank(&mut ranked);
         ranked
     }
 
