@@ -182,8 +182,10 @@ fn take(got: &mut Received, v: Value) {
     }
 }
 
-/// Every pose is `map → base_link` = the `/tf` `map → odom` of its stamp (dated ahead by the
-/// tolerance) composed with the odometry the peer sent for that stamp.
+/// Every pose is `map → base_link` = the newest `/tf` `map → odom` sent at or before its stamp
+/// (each is dated ahead by the tolerance; it is sent on every correction, so it holds until the
+/// next) composed with the odometry the peer sent for that stamp. The transform a pose rests on
+/// was sent less than half the tolerance before it, so it never lapses.
 fn check_tf(got: &Received, rows: &[[f64; 4]]) -> usize {
     let mut checked = 0;
     for p in &got.poses {
@@ -194,10 +196,16 @@ fn check_tf(got: &Received, rows: &[[f64; 4]]) -> usize {
         let Some(tf) = got
             .tfs
             .iter()
-            .find(|tf| (stamp_s(tf) - TOLERANCE_S - t).abs() < 1e-6)
+            .filter(|tf| stamp_s(tf) - TOLERANCE_S <= t + 1e-6)
+            .max_by(|a, b| stamp_s(a).total_cmp(&stamp_s(b)))
         else {
             continue;
         };
+        assert!(
+            stamp_s(tf) > t && stamp_s(tf) - TOLERANCE_S > t - TOLERANCE_S / 2.0 - 1e-6,
+            "the transform of {t} (dated {}) lapsed",
+            stamp_s(tf)
+        );
         assert_eq!(
             (tf["frame_id"].as_str(), tf["child_frame_id"].as_str()),
             (Some("map"), Some("odom"))
@@ -365,6 +373,7 @@ async fn a_robot_speaks_ros2_with_an_independent_dds_implementation() {
     check_poses(&got, &rows);
     let checked = check_tf(&got, &rows);
     assert!(checked >= 30, "{checked} poses checked against /tf");
+
     check_diagnostics(&got, s.map_document.id.as_str());
     let (status, rest) = app.get("/v1/robots/wheelchair-1/pose").await;
     assert_eq!(status, reqwest::StatusCode::OK, "{rest}");

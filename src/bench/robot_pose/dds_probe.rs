@@ -52,7 +52,8 @@ pub struct Probe {
 }
 
 impl Probe {
-    /// Joins `domain` with a new participant and starts its node's spinner.
+    /// Joins `domain` with a new participant and makes its node (no spinner: the probe needs
+    /// none of its services, as the edge's nodes do not).
     pub fn new(domain: u16) -> anyhow::Result<Self> {
         let context = Context::with_options(ContextOptions::new().domain_id(domain))
             .map_err(|e| anyhow::anyhow!("joining DDS domain {domain}: {e:?}"))?;
@@ -61,17 +62,9 @@ impl Probe {
         let options = NodeOptions::new()
             .enable_rosout(false)
             .start_parameter_services(false);
-        let mut node = context
+        let node = context
             .new_node(name, options)
             .map_err(|e| anyhow::anyhow!("probe node: {e:?}"))?;
-        let spinner = node
-            .spinner()
-            .map_err(|e| anyhow::anyhow!("probe node spinner: {e:?}"))?;
-        tokio::spawn(async move {
-            if let Err(e) = spinner.spin().await {
-                tracing::warn!(error = ?e, "bench probe spinner stopped");
-            }
-        });
         Ok(Self { node, domain })
     }
 

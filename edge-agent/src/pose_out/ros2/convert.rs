@@ -141,6 +141,43 @@ pub fn tf_message(pose: &RobotPose, frames: &FrameIds, tolerance_s: f64) -> Opti
     })
 }
 
+/// Slack on odometry stamps compared in [`tf_due`] (s): a UNIX-epoch time in an `f64` is exact
+/// to about 0.24 µs, so 50 ms after a stamp may compute as a hair under.
+const STAMP_EPSILON_S: f64 = 1e-6;
+
+/// What the last `map → odom` on `/tf` rested on: its odometry stamp (UNIX-epoch s), the server
+/// pose's sequence number and the map.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TfSent {
+    /// The odometry stamp of the pose it came with, s (the message is dated `tolerance_s` later).
+    pub stamp_s: f64,
+    /// The server pose the correction rests on.
+    pub server_seq: u64,
+    /// The map.
+    pub map_id: String,
+}
+
+/// Whether `pose` is to carry a new `map → odom`, as AMCL publishes it: on every correction
+/// (a new server pose, a map change, each sample of a hand-over blend, whose correction moves
+/// with the odometry) and otherwise re-dated once half of `tolerance_s` has passed since `last`
+/// (odometry time), so a lookup at the newest odometry always finds a transform dated ahead of
+/// it. Between two corrections `map → odom` is constant, so the pose on the topic and
+/// `map → odom ∘ odom → base_link` agree at every odometry sample. A stamp going back (a
+/// restarted odometry) sends one at once.
+pub fn tf_due(pose: &RobotPose, last: Option<&TfSent>, tolerance_s: f64) -> bool {
+    let Some(e) = &pose.estimate else {
+        return false;
+    };
+    let Some(last) = last else {
+        return true;
+    };
+    e.server_seq != last.server_seq
+        || e.map_id != last.map_id
+        || e.blend_remaining_s > 0.0
+        || pose.stamp_s < last.stamp_s
+        || pose.stamp_s - last.stamp_s >= 0.5 * tolerance_s - STAMP_EPSILON_S
+}
+
 /// The diagnostic level of a status: OK while tracking, ERROR when lost (by the server or the
 /// link), WARN otherwise.
 pub fn level(status: PoseStatus) -> u8 {

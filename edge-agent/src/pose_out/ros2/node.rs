@@ -16,8 +16,8 @@ use super::config::{Ros2Config, full_topic};
 /// The node's name in every robot's namespace.
 pub const NODE_NAME: &str = "asterism";
 
-/// One robot's ROS 2 node: its namespace and domain, and the node itself (its spinner runs
-/// until the last handle is dropped).
+/// One robot's ROS 2 node: its namespace and domain, and the node itself (kept until the last
+/// handle is dropped).
 pub struct RobotNode {
     node: Mutex<Node>,
     namespace: String,
@@ -50,8 +50,8 @@ fn context(domain: u16) -> anyhow::Result<Context> {
 }
 
 impl RobotNode {
-    /// The node of robot `robot_id` under `config` (made, with its spinner on the current tokio
-    /// runtime, when no live one exists); the error names the setting.
+    /// The node of robot `robot_id` under `config` (made when no live one exists); the error
+    /// names the setting.
     pub fn of(config: &Ros2Config, robot_id: &str) -> anyhow::Result<Arc<Self>> {
         let domain = config.domain().map_err(anyhow::Error::msg)?;
         let namespace = config.namespace_for(robot_id);
@@ -68,17 +68,14 @@ impl RobotNode {
         let options = NodeOptions::new()
             .enable_rosout(false)
             .start_parameter_services(false);
-        let mut node = context(domain)?.new_node(name, options).map_err(|e| {
+        // No spinner: it serves parameters, the sim clock and graph events, none of which the
+        // node uses, and each spinner reads every `ros_discovery_info` update of every node in
+        // the participant (all of the process's robots), a cost that grows with the square of
+        // the robots. Publishers and subscriptions are DDS endpoints that work without it; the
+        // context still announces the node on `ros_discovery_info` for `ros2 node list`.
+        let node = context(domain)?.new_node(name, options).map_err(|e| {
             anyhow::anyhow!("pose_out.ros2: ROS 2 node {namespace}/{NODE_NAME}: {e:?}")
         })?;
-        let spinner = node
-            .spinner()
-            .map_err(|e| anyhow::anyhow!("pose_out.ros2: node spinner: {e:?}"))?;
-        tokio::spawn(async move {
-            if let Err(e) = spinner.spin().await {
-                tracing::warn!(error = ?e, "ROS 2 node spinner stopped");
-            }
-        });
         tracing::info!(domain, %namespace, "ROS 2 node {namespace}/{NODE_NAME} started");
         let node = Arc::new(Self {
             node: Mutex::new(node),

@@ -1,5 +1,5 @@
-//! The robot-side pose over ROS 2: every pose of the output to `<ns>/asterism/pose` and
-//! `map → odom` to `<ns>/tf`, the state to `/diagnostics` (once a second and on every change of
+//! The robot-side pose over ROS 2: every pose of the output to `<ns>/asterism/pose`,
+//! `map → odom` to `<ns>/tf` on every correction and re-dated in between ([`tf_due`]), the state to `/diagnostics` (once a second and on every change of
 //! status), and RViz's `<ns>/initialpose` to the server's operator pose over REST. Modelled on the
 //! UDP sink: it ends by itself when the pose output stops; a failure is logged, never fatal.
 
@@ -12,7 +12,9 @@ use tokio::sync::{broadcast, oneshot};
 use tokio::task::JoinHandle;
 
 use super::config::Ros2Config;
-use super::convert::{diagnostics_message, operator_pose, pose_message, tf_message};
+use super::convert::{
+    TfSent, diagnostics_message, operator_pose, pose_message, tf_due, tf_message,
+};
 use super::msgs::{DiagnosticArray, PoseWithCovarianceStamped, TfMessage};
 use super::node::{RobotNode, reliable};
 use crate::pose_out::{FrameIds, PoseStatus, RobotPose};
@@ -38,6 +40,8 @@ struct Outputs {
     robot_id: String,
     frames: FrameIds,
     tolerance_s: f64,
+    /// What the last `/tf` rested on.
+    last_tf: Option<TfSent>,
     /// The stamp and status of the last diagnostics sent.
     last_diagnostics: Option<(f64, PoseStatus)>,
     failures: u64,
@@ -75,6 +79,7 @@ pub fn spawn_ros2(
         robot_id: robot_id.to_owned(),
         frames: frames.clone(),
         tolerance_s: config.transform_tolerance_s,
+        last_tf: None,
         last_diagnostics: None,
         failures: 0,
     };
@@ -120,7 +125,7 @@ async fn publish_all(
 }
 
 impl Outputs {
-    /// Publishes one pose: the pose and `/tf` once initialized, diagnostics when due.
+    /// Publishes one pose once initialized, `/tf` and diagnostics when due.
     async fn publish(&mut self, p: &RobotPose) {
         let mut errors = Vec::new();
         if let Some(m) = pose_message(p, &self.frames)
@@ -128,10 +133,18 @@ impl Outputs {
         {
             errors.push(format!("pose: {e:?}"));
         }
-        if let Some(m) = tf_message(p, &self.frames, self.tolerance_s)
-            && let Err(e) = self.tf.async_publish(m).await
+        if tf_due(p, self.last_tf.as_ref(), self.tolerance_s)
+            && let Some(e) = &p.estimate
+            && let Some(m) = tf_message(p, &self.frames, self.tolerance_s)
         {
-            errors.push(format!("tf: {e:?}"));
+            self.last_tf = Some(TfSent {
+                stamp_s: p.stamp_s,
+                server_seq: e.server_seq,
+                map_id: e.map_id.clone(),
+            });
+            if let Err(e) = self.tf.async_publish(m).await {
+                errors.push(format!("tf: {e:?}"));
+            }
         }
         let due = self.last_diagnostics.is_none_or(|(t, status)| {
             status != p.status || p.stamp_s - t >= DIAGNOSTICS_PERIOD_S || p.stamp_s < t

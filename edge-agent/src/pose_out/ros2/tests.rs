@@ -187,6 +187,51 @@ fn a_robot_side_pose_becomes_its_pose_its_transform_and_its_diagnostics() {
     );
 }
 
+#[test]
+fn map_to_odom_goes_out_on_each_correction_and_is_re_dated_within_half_the_tolerance() {
+    let p = robot_pose(PoseStatus::Tracking);
+    let sent = |stamp_s: f64, server_seq: u64, map_id: &str| TfSent {
+        stamp_s,
+        server_seq,
+        map_id: map_id.into(),
+    };
+    let t = p.stamp_s;
+    assert!(tf_due(&p, None, 0.1), "the first goes out");
+    assert!(
+        !tf_due(&p, Some(&sent(t - 0.01, 42, "lab")), 0.1),
+        "same correction, 10 ms later: not yet"
+    );
+    assert!(
+        !tf_due(&p, Some(&sent(t - 0.049, 42, "lab")), 0.1),
+        "49 ms of a 100 ms tolerance: not yet"
+    );
+    assert!(
+        tf_due(&p, Some(&sent(t - 0.05, 42, "lab")), 0.1),
+        "half the tolerance since the last: re-dated"
+    );
+    assert!(
+        tf_due(&p, Some(&sent(t - 0.01, 41, "lab")), 0.1),
+        "a new server pose"
+    );
+    assert!(
+        tf_due(&p, Some(&sent(t - 0.01, 42, "hall")), 0.1),
+        "another map"
+    );
+    assert!(
+        tf_due(&p, Some(&sent(t + 1.0, 42, "lab")), 0.1),
+        "the odometry went back"
+    );
+    let mut blending = p.clone();
+    blending.estimate.as_mut().unwrap().blend_remaining_s = 0.2;
+    assert!(
+        tf_due(&blending, Some(&sent(t - 0.01, 42, "lab")), 0.1),
+        "a blend moves the correction with every sample"
+    );
+    let mut none = p.clone();
+    none.estimate = None;
+    assert!(!tf_due(&none, None, 0.1), "nothing before the first pose");
+}
+
 fn odometry(theta: f64, var: [f64; 3]) -> Odometry {
     let mut c = [0.0; 36];
     (c[0], c[7], c[35]) = (var[0], var[1], var[2]);
