@@ -15,14 +15,15 @@
 //! roof (the LEDs made for the distance, as in `high-bay`); `x1` the simulator's default
 //! calibration residual (0.2 % focal length, (0.5, −0.4) px principal point, 1 mrad mount tilt per
 //! axis), `x2` twice that in every term, which the robot declares (`calibration_sigma`, 6 mrad
-//! instead of the server's 3 mrad).
+//! instead of the server's 3 mrad). Every case runs again as `…-imu` with the robot's IMU
+//! levelling its bearings, so the rocking is out of what the tilt is learned from.
 
 use std::path::Path;
 
 use asterism_edge::sim::scenario::{CalibrationError, DistortionModel, Scenario};
 use asterism_edge::sim::scenarios;
 
-use super::experiments::{Experiment, at_height};
+use super::experiments::{Experiment, at_height, with_imu};
 use super::report::RunReport;
 use super::target::{Target, target};
 
@@ -93,7 +94,8 @@ impl Case {
     }
 }
 
-/// Every case of the sweep, on the default server and on one that learns the tilt.
+/// Every case of the sweep, without and with the IMU, on the default server and on one that
+/// learns the tilt.
 pub fn suite(frames: Option<usize>) -> anyhow::Result<Vec<Experiment>> {
     let frames = frames.unwrap_or(DEFAULT_FRAMES);
     let mut out = Vec::new();
@@ -106,7 +108,7 @@ pub fn suite(frames: Option<usize>) -> anyhow::Result<Vec<Experiment>> {
         };
         let s = case.scenario(frames)?;
         for (suite, learn) in [(SUITE, None), (SUITE_SELF, Some(true))] {
-            out.push(Experiment {
+            let e = Experiment {
                 suite: suite.into(),
                 name: case.name(),
                 ceiling_height_m: s.ceiling.default_height_m,
@@ -116,7 +118,9 @@ pub fn suite(frames: Option<usize>) -> anyhow::Result<Vec<Experiment>> {
                 served_map: None,
                 self_calibration: learn,
                 bias_considered: None,
-            });
+            };
+            out.push(with_imu(&e));
+            out.push(e);
         }
     }
     Ok(out)
@@ -163,11 +167,17 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_sweep_covers_every_combination_twice() {
+    fn the_sweep_covers_every_combination_with_and_without_the_imu_on_both_servers() {
         let all = suite(Some(10)).unwrap();
-        assert_eq!(all.len(), 32);
+        assert_eq!(all.len(), 64);
         let names: std::collections::BTreeSet<&str> = all.iter().map(|e| e.name.as_str()).collect();
-        assert_eq!(names.len(), 16);
+        assert_eq!(names.len(), 32);
+        let levelled = all.iter().filter(|e| e.scenario.imu.is_some()).count();
+        assert_eq!(levelled, 32);
+        assert!(
+            all.iter()
+                .all(|e| e.name.ends_with("-imu") == e.scenario.imu.is_some())
+        );
         let high = all
             .iter()
             .find(|e| e.name == "fisheye-turned-high-x2")
@@ -185,6 +195,6 @@ mod tests {
             .iter()
             .filter(|e| e.self_calibration == Some(true))
             .count();
-        assert_eq!(learned, 16);
+        assert_eq!(learned, 32);
     }
 }

@@ -109,14 +109,20 @@ pub const IMU_SUITES: [&str; 4] = ["static-grid", "abcba", "high-bay", "rough-fl
 pub fn with_imu(e: &Experiment) -> Experiment {
     let mut out = e.clone();
     out.name = format!("{}-imu", e.name);
+    add_imu(&mut out.scenario);
+    out
+}
+
+/// Gives the scenario's robot the simulator's default IMU ([`Imu`]), levelling its bearings, the
+/// robot declaring as its rocking what the IMU leaves of it.
+pub fn add_imu(s: &mut Scenario) {
     let imu = Imu::default();
-    let m = &mut out.scenario.camera.mount;
+    let m = &mut s.camera.mount;
     if m.declared_rocking_sigma_rad > 0.0 {
         m.declared_rocking_sigma_rad =
             imu.residual_sigma_rad(m.tilt_sigma_rad, m.tilt_time_constant_s);
     }
-    out.scenario.imu = Some(imu);
-    out
+    s.imu = Some(imu);
 }
 
 /// An experiment from any scenario file.

@@ -5,7 +5,9 @@
 //! off (the peer), lamps off and on, under the scenario's error sources (0.2 % focal length,
 //! 0.5 px principal point, 1 mrad mount tilt per axis, 0.1° rocking, 2 mm survey). A last run
 //! keeps only the mount tilt, so the learned tilt can be held against the truth (the correction
-//! that undoes a mount believed `e` too far is −e), after one pass and after three.
+//! that undoes a mount believed `e` too far is −e), after one pass and after three. The lamps-off
+//! and lamps-on runs are repeated as `…-imu` with the robot's IMU levelling its bearings (the
+//! simulator's default IMU), which takes the rocking out of what the tilt is learned from.
 
 use std::path::Path;
 
@@ -16,7 +18,7 @@ use asterism_edge::sim::scenarios;
 use serde::Serialize;
 use serde_json::Value;
 
-use super::experiments::grid_starts;
+use super::experiments::{add_imu, grid_starts};
 use super::report::RunReport;
 use super::runner::{RobotTrace, stream_robot};
 use super::target::{Target, target};
@@ -26,7 +28,8 @@ use crate::bench::server::BenchServer;
 /// One run of the suite.
 #[derive(Debug, Clone, Serialize)]
 pub struct SelfCalibrationRun {
-    /// `lamps off`, `lamps on`, `mount tilt only`, with or without self-calibration.
+    /// `lamps off`, `lamps on`, `mount tilt only`, with or without self-calibration; `…-imu` with
+    /// the IMU levelling the bearings.
     pub name: String,
     /// Whether the server learned the tilt.
     pub self_calibration: bool,
@@ -48,40 +51,78 @@ pub struct SelfCalibrationRun {
     pub true_tilt_deg: Option<[f64; 2]>,
 }
 
-/// The lab for the suite: lamps as given, the errors as in the scenario or only the mount tilt.
-fn lab(lamps_on: bool, mount_only: bool) -> anyhow::Result<Scenario> {
-    let mut s = Scenario::parse(scenarios::STATIC_LAB, Path::new("."))?;
-    s.lighting.lamps_on = lamps_on;
-    if mount_only {
-        s.camera.calibration_error.focal_fraction = 0.0;
-        s.camera.calibration_error.principal_px = [0.0, 0.0];
+/// The lab of one run.
+#[derive(Debug, Clone, Copy)]
+struct Lab {
+    lamps_on: bool,
+    /// Only the mount tilt of the scenario's calibration errors.
+    mount_only: bool,
+    /// The IMU levels the bearings.
+    imu: bool,
+}
+
+impl Lab {
+    /// The scenario: lamps as given, the errors as in the scenario or only the mount tilt, the
+    /// IMU or not.
+    fn scenario(self) -> anyhow::Result<Scenario> {
+        let mut s = Scenario::parse(scenarios::STATIC_LAB, Path::new("."))?;
+        s.lighting.lamps_on = self.lamps_on;
+        if self.mount_only {
+            s.camera.calibration_error.focal_fraction = 0.0;
+            s.camera.calibration_error.principal_px = [0.0, 0.0];
+        }
+        if self.imu {
+            add_imu(&mut s);
+        }
+        Ok(s)
     }
-    Ok(s)
+
+    /// The run's name.
+    fn name(self) -> String {
+        let base = match (self.lamps_on, self.mount_only) {
+            (_, true) => "mount tilt only",
+            (true, _) => "lamps on",
+            (false, _) => "lamps off",
+        };
+        if self.imu {
+            format!("{base}-imu")
+        } else {
+            base.into()
+        }
+    }
 }
 
 /// Runs the suite.
 pub async fn run() -> anyhow::Result<Vec<SelfCalibrationRun>> {
     let mut out = Vec::new();
-    for (lamps_on, mount_only, on, passes) in [
-        (false, false, true, 1),
-        (false, false, false, 1),
-        (true, false, true, 1),
-        (true, false, false, 1),
-        (false, true, true, 1),
-        (false, true, true, 3),
+    let lab = |lamps_on, mount_only, imu| Lab {
+        lamps_on,
+        mount_only,
+        imu,
+    };
+    for (lab, on, passes) in [
+        (lab(false, false, false), true, 1),
+        (lab(false, false, false), false, 1),
+        (lab(true, false, false), true, 1),
+        (lab(true, false, false), false, 1),
+        (lab(false, true, false), true, 1),
+        (lab(false, true, false), true, 3),
+        (lab(false, false, true), true, 1),
+        (lab(false, false, true), false, 1),
+        (lab(true, false, true), true, 1),
+        (lab(true, false, true), false, 1),
     ] {
-        out.push(run_one(lamps_on, mount_only, on, passes).await?);
+        out.push(run_one(lab, on, passes).await?);
     }
     Ok(out)
 }
 
 async fn run_one(
-    lamps_on: bool,
-    mount_only: bool,
+    lab: Lab,
     self_calibration: bool,
     passes: usize,
 ) -> anyhow::Result<SelfCalibrationRun> {
-    let s = lab(lamps_on, mount_only)?;
+    let s = lab.scenario()?;
     let server = BenchServer::start_with(|c| c.filter.self_calibration = self_calibration).await?;
     let api = format!("http://{}/v1", server.http);
     let token = register(&api, &server.admin_key, &s.map_document, 1)
@@ -122,13 +163,8 @@ async fn run_one(
     let tilt = &robot["camera_tilt"];
     let pair = |v: &Value| Some([v[0].as_f64()?, v[1].as_f64()?]);
     let e = s.camera.calibration_error.mount_tilt_rad;
-    let name = match (lamps_on, mount_only) {
-        (_, true) => "mount tilt only",
-        (true, _) => "lamps on",
-        (false, _) => "lamps off",
-    };
     Ok(SelfCalibrationRun {
-        name: name.into(),
+        name: lab.name(),
         self_calibration,
         drive_passes: passes,
         drive_frames,
@@ -141,7 +177,9 @@ async fn run_one(
             .map(|(r, p)| [r, p]),
         tilt_sigma_deg: pair(&tilt["sigma_deg"]),
         tilt_frames: tilt["frames"].as_u64(),
-        true_tilt_deg: mount_only.then(|| [-e[0].to_degrees(), -e[1].to_degrees()]),
+        true_tilt_deg: lab
+            .mount_only
+            .then(|| [-e[0].to_degrees(), -e[1].to_degrees()]),
     })
 }
 
