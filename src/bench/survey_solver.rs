@@ -15,8 +15,8 @@ use nalgebra_sparse::factorization::CscCholesky;
 use nalgebra_sparse::{CooMatrix, CscMatrix};
 use serde::Serialize;
 
-use asterism_server::survey::adjust::{AdjustParams, LinearSystem};
-use asterism_server::survey::{SurveyParams, initial_problem, synthetic};
+use asterism_localize::survey::adjust::{AdjustParams, LinearSystem};
+use asterism_localize::survey::{SurveyParams, initial_problem, synthetic};
 
 use crate::bench::stats::median;
 

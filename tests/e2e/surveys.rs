@@ -8,7 +8,7 @@ use std::path::Path;
 use asterism_edge::agent::{SimAgent, calibrate_colours};
 use asterism_edge::sim::scenario::Scenario;
 use asterism_edge::sim::scenarios;
-use asterism_server::survey::group;
+use asterism_localize::survey::group;
 use nalgebra::Vector3;
 use reqwest::StatusCode;
 use serde_json::{Value, json};

@@ -34,11 +34,11 @@ pub enum Command {
         /// Camera mounting from the hello.
         mount: CameraMount,
         /// What the hello declares about the bearings' errors, and the frame rate (Hz).
-        errors: (crate::filter::DeclaredErrors, f64),
+        errors: (asterism_localize::filter::DeclaredErrors, f64),
         /// The robot's own top speed and turn rate from the hello.
         limits: super::MotionLimits,
         /// How far the robot's IR trigger reaches, from the hello.
-        reach: Option<crate::locate::IrReach>,
+        reach: Option<asterism_localize::locate::IrReach>,
         /// The edge's session id from the hello.
         session: u64,
         /// The stream's generation and the highest sequence number the

@@ -6,15 +6,15 @@
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex, RwLock};
 
+use asterism_localize::filter::TrackingStatus;
+use asterism_localize::survey::health::{
+    Appeared, HealthFrame, HealthParams, LandmarkHealth, MapHealth, Verdict,
+};
 use nalgebra::Vector3;
 
 use super::input::ObservationInput;
 use super::map_snapshot::MapSnapshot;
 use super::snapshot::PoseSnapshot;
-use crate::filter::TrackingStatus;
-use crate::survey::health::{
-    Appeared, HealthFrame, HealthParams, LandmarkHealth, MapHealth, Verdict,
-};
 
 /// One observation in this many counts (by sequence number), so the evidence costs the fleet
 /// little per observation; at 30 Hz that is still 10 frames a second per robot.

@@ -1,10 +1,10 @@
 //! What a robot's actor is given: one observation after validation at the transport boundary,
 //! and the refusal of one, with a stable code.
 
+use asterism_localize::filter::OdomReading;
 use nalgebra::Vector3;
 
 use super::visual::OdomSource;
-use crate::filter::OdomReading;
 use crate::places::PlaceEvidence;
 
 /// An observation's visual words: vocabulary id and word → count.

@@ -3,38 +3,10 @@
 
 use std::collections::HashMap;
 
-use nalgebra::Vector3;
-
-use crate::locate::{IndexError, IndexParams, LandmarkIndex, MapLandmark, MapLed};
+use asterism_localize::locate::{
+    IndexError, IndexParams, LandmarkIndex, MapLandmark, map_landmarks, palette_of,
+};
 use asterism_model::map::MapDocument;
-
-/// Palette index of each colour name of `doc`.
-pub fn palette_of(doc: &MapDocument) -> HashMap<String, u16> {
-    doc.palette
-        .iter()
-        .zip(0u16..)
-        .map(|(name, i)| (name.clone(), i))
-        .collect()
-}
-
-/// The landmarks of `doc` in the maths' terms (colours as indices of `palette`, `u16::MAX` for a
-/// colour not in it).
-pub fn map_landmarks(doc: &MapDocument, palette: &HashMap<String, u16>) -> Vec<MapLandmark> {
-    doc.landmarks
-        .iter()
-        .map(|l| MapLandmark {
-            id: l.id.clone(),
-            leds: l
-                .leds
-                .iter()
-                .map(|d| MapLed {
-                    colour: palette.get(&d.colour).copied().unwrap_or(u16::MAX),
-                    position: Vector3::new(d.x, d.y, d.z),
-                })
-                .collect(),
-        })
-        .collect()
-}
 
 /// A map ready for identification.
 #[derive(Debug)]

@@ -32,7 +32,7 @@ pub use events::{Event, EventBody, EventHub, EventKind, Subscription};
 pub use history::HistoryConfig;
 pub use input::{LedInput, ObsCode, ObsError, ObservationInput, Words};
 pub use localizer::Localizer;
-pub use map_snapshot::{MapSnapshot, map_landmarks, palette_of};
+pub use map_snapshot::MapSnapshot;
 pub use observe::PlaceSource;
 pub use params::FilterConfig;
 pub use session::{MotionLimits, Session};

@@ -4,8 +4,8 @@
 use asterism_model::SettingError;
 use serde::{Deserialize, Serialize};
 
-use crate::filter::{EkfParams, RelocalizerParams, StatusPolicy};
-use crate::locate::IdentifyParams;
+use asterism_localize::filter::{EkfParams, RelocalizerParams, StatusPolicy};
+use asterism_localize::locate::IdentifyParams;
 
 /// Settings shared by every robot actor.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -225,17 +225,17 @@ impl FilterConfig {
 
     /// How a robot's camera tilt is learned (its rocking and the map's survey σ are set per
     /// stream and map); `None` with self-calibration off.
-    pub fn tilt_params(&self) -> Option<crate::locate::tilt::TiltParams> {
+    pub fn tilt_params(&self) -> Option<asterism_localize::locate::tilt::TiltParams> {
         self.self_calibration
-            .then(|| crate::locate::tilt::TiltParams {
+            .then(|| asterism_localize::locate::tilt::TiltParams {
                 survey_sigma_m: self.fix_survey_sigma_m,
                 ..Default::default()
             })
     }
 
     /// The error sources a fix's solver does not see.
-    pub fn fix_errors(&self) -> crate::filter::FixErrors {
-        crate::filter::FixErrors {
+    pub fn fix_errors(&self) -> asterism_localize::filter::FixErrors {
+        asterism_localize::filter::FixErrors {
             common_sigma_rad: self.fix_common_sigma_rad,
             survey_sigma_m: self.fix_survey_sigma_m,
             correlated_fixes: self.fix_correlated_fixes,

@@ -13,11 +13,12 @@
 
 use std::sync::Arc;
 
+use asterism_localize::filter::{MotionInput, MotionParams, OdomReading};
+
 use super::input::{ObsCode, ObsError, ObservationInput};
 use super::params::FilterConfig;
 use super::snapshot::{matrix_from_row_major, row_major};
 use super::visual::{OdomSource, VisualBaseline};
-use crate::filter::{MotionInput, MotionParams, OdomReading};
 use crate::store::LinkState;
 
 /// How far back a stamp must go to count as the edge clock jumping (1 s); a smaller step back is

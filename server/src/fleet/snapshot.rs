@@ -6,7 +6,7 @@ use std::sync::Arc;
 use asterism_model::Pose2;
 use nalgebra::{Matrix3, Vector3};
 
-use crate::filter::{StatusPolicy, TrackingStatus};
+use asterism_localize::filter::{StatusPolicy, TrackingStatus};
 
 /// The latest estimate of one robot.
 #[derive(Debug, Clone)]
@@ -40,7 +40,7 @@ pub struct PoseSnapshot {
     /// The room decision after the last observation with visual words.
     pub place: Option<crate::places::PlaceView>,
     /// The camera tilt learned from the robot's fixes (self-calibration on).
-    pub tilt: Option<crate::locate::tilt::TiltEstimate>,
+    pub tilt: Option<asterism_localize::locate::tilt::TiltEstimate>,
 }
 
 impl PoseSnapshot {

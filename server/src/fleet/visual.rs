@@ -5,8 +5,10 @@
 //! increments. With both, the wheels predict and the visual increment over the same interval is
 //! fused into the control input as a measurement of it ([`MotionInput::fuse`]).
 
-use crate::filter::{DEFAULT_FUSION_GATE, FusionOutcome, MotionInput, MotionParams, OdomReading};
-use crate::locate::LandmarkIndex;
+use asterism_localize::filter::{
+    DEFAULT_FUSION_GATE, FusionOutcome, MotionInput, MotionParams, OdomReading,
+};
+use asterism_localize::locate::LandmarkIndex;
 
 /// The odometry an observation's prediction comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -2,12 +2,12 @@
 //! between protobuf types and the server's own types. Every refusal names the
 //! field that broke a rule.
 
+use asterism_localize::filter::{OdomReading, TrackingStatus};
+use asterism_model::CameraMount;
 use asterism_proto::v1 as pb;
 use nalgebra::{Matrix3, Vector3};
 
-use crate::filter::{OdomReading, TrackingStatus};
 use crate::fleet::{LedInput, ObsError, ObservationInput, OdomSource, PoseSnapshot, Words};
-use asterism_model::CameraMount;
 
 /// Refusal of a stamp beyond `[limits] max_clock_skew_s` of the server clock.
 pub const AHEAD_OF_SERVER: &str =
@@ -65,7 +65,9 @@ pub const DEFAULT_FRAME_RATE_HZ: f64 = 30.0;
 /// What a hello declares about its bearings' errors, checked (each σ 0..=0.2 rad, the time
 /// constant 0..=60 s; errors name `bearing_errors.<field>`), and the stream's frame rate (the
 /// camera summary's, or [`DEFAULT_FRAME_RATE_HZ`] without one).
-pub fn bearing_errors(hello: &pb::Hello) -> Result<(crate::filter::DeclaredErrors, f64), ObsError> {
+pub fn bearing_errors(
+    hello: &pb::Hello,
+) -> Result<(asterism_localize::filter::DeclaredErrors, f64), ObsError> {
     let e = hello.bearing_errors.unwrap_or_default();
     let within = |field: &'static str, v: f64, max: f64| {
         if v.is_finite() && (0.0..=max).contains(&v) {
@@ -74,7 +76,7 @@ pub fn bearing_errors(hello: &pb::Hello) -> Result<(crate::filter::DeclaredError
             Err(invalid(field, format!("must be a number in [0, {max}]")))
         }
     };
-    let declared = crate::filter::DeclaredErrors {
+    let declared = asterism_localize::filter::DeclaredErrors {
         calibration_sigma_rad: within(
             "bearing_errors.calibration_sigma_rad",
             e.calibration_sigma_rad,
@@ -121,7 +123,7 @@ pub const MAX_IR_RANGE_M: f64 = 100.0;
 
 /// The IR reach a hello declares, checked (range in [0, 100] m, half-angle in [0, π/2] rad; a
 /// zero field or none leaves the reach unknown; errors name `ir_reach.<field>`).
-pub fn ir_reach(hello: &pb::Hello) -> Result<Option<crate::locate::IrReach>, ObsError> {
+pub fn ir_reach(hello: &pb::Hello) -> Result<Option<asterism_localize::locate::IrReach>, ObsError> {
     let Some(r) = hello.ir_reach else {
         return Ok(None);
     };
@@ -145,7 +147,7 @@ pub fn ir_reach(hello: &pb::Hello) -> Result<Option<crate::locate::IrReach>, Obs
         "must be a number in [0, π/2] rad (0: unknown)",
     )?;
     Ok(
-        (range_m > 0.0 && cone > 0.0).then_some(crate::locate::IrReach {
+        (range_m > 0.0 && cone > 0.0).then_some(asterism_localize::locate::IrReach {
             range_m,
             cone_half_angle_rad: cone,
         }),
@@ -268,7 +270,7 @@ fn odometry(field: &str, o: &pb::Odometry) -> Result<OdomReading, ObsError> {
 
 /// A 9-value row-major covariance, checked by the filter's rules; errors name `field`.
 fn covariance(field: impl FieldPath, v: &[f64]) -> Result<Matrix3<f64>, ObsError> {
-    crate::filter::check_covariance(v).map_err(|e| invalid(field.path(), e.to_string()))
+    asterism_localize::filter::check_covariance(v).map_err(|e| invalid(field.path(), e.to_string()))
 }
 
 fn led(i: usize, d: &pb::LedDetection) -> Result<LedInput, ObsError> {

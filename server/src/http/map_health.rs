@@ -1,6 +1,7 @@
 //! `GET /v1/maps/{id}/health`: landmarks that died, moved or appeared, from the evidence the
 //! robots gather while they localize (`survey::health`).
 
+use asterism_localize::survey::health::Verdict;
 use axum::Json;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
@@ -11,7 +12,6 @@ use utoipa_axum::routes;
 
 use super::AppState;
 use crate::error::ApiError;
-use crate::survey::health::Verdict;
 
 pub(super) fn routes() -> OpenApiRouter<AppState> {
     OpenApiRouter::new().routes(routes!(health, reset))

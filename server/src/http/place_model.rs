@@ -3,6 +3,7 @@
 
 use std::collections::BTreeMap;
 
+use asterism_localize::places::{PlaceScore, Scoring};
 use axum::Json;
 use axum::extract::{Path, Query, State};
 use serde::{Deserialize, Serialize};
@@ -13,7 +14,7 @@ use utoipa_axum::routes;
 use super::places::{PlaceBody, check_counts};
 use super::{ApiJson, AppState};
 use crate::error::{ApiError, ErrorBody};
-use crate::places::{ModelError, PlaceScore, SCORINGS, Scoring};
+use crate::places::{ModelError, SCORINGS};
 use crate::store::PlaceRecord;
 
 pub(super) fn routes() -> OpenApiRouter<AppState> {
@@ -40,7 +41,7 @@ struct ModelView {
     /// Vocabulary id.
     vocabulary_id: String,
     /// The model's statistics.
-    stats: crate::places::ModelStats,
+    stats: asterism_localize::places::ModelStats,
     /// Rejection threshold per scoring (`leaf`, `hierarchical`, `l1`); null when not calibrated.
     thresholds: BTreeMap<String, Option<f64>>,
 }

@@ -370,7 +370,7 @@ struct SamplesBody {
 pub(super) fn check_counts(
     field: &str,
     counts: &BTreeMap<u32, u32>,
-    vocab: &crate::places::Vocabulary,
+    vocab: &asterism_model::vocab::Vocabulary,
 ) -> Result<(), ApiError> {
     if counts.len() > MAX_WORDS_PER_SAMPLE {
         return Err(ApiError::field(

@@ -1,9 +1,9 @@
 //! The pose JSON served to fleet managers, with a VDA 5050 `agvPosition`.
 
+use asterism_localize::filter::{StatusPolicy, deviation_range_m, localization_score};
 use serde::Serialize;
 
 use crate::clock::rfc3339;
-use crate::filter::{StatusPolicy, deviation_range_m, localization_score};
 use crate::fleet::PoseSnapshot;
 
 /// A robot's pose as served over REST.
@@ -58,7 +58,7 @@ pub struct PlaceJson {
     /// True when the latest best score is below the rejection threshold.
     pub unknown: bool,
     /// `known`, `unknown` or `probable_new_place`.
-    pub status: crate::places::DecisionStatus,
+    pub status: asterism_localize::places::DecisionStatus,
 }
 
 /// VDA 5050 `agvPosition`.

@@ -78,8 +78,9 @@ struct CameraTiltView {
 }
 
 impl CameraTiltView {
-    fn new(e: &crate::locate::tilt::TiltEstimate) -> Self {
-        let ([roll_deg, pitch_deg], sigma_deg) = crate::locate::tilt::degrees(&e.tilt_rad, &e.cov);
+    fn new(e: &asterism_localize::locate::tilt::TiltEstimate) -> Self {
+        let ([roll_deg, pitch_deg], sigma_deg) =
+            asterism_localize::locate::tilt::degrees(&e.tilt_rad, &e.cov);
         Self {
             roll_deg,
             pitch_deg,
@@ -333,7 +334,7 @@ fn estimate_cov(state: &AppState, p: &PoseEstimate) -> Result<Matrix3<f64>, ApiE
         ));
     }
     if let Some(c) = &p.covariance {
-        let m = crate::filter::check_covariance(c)
+        let m = asterism_localize::filter::check_covariance(c)
             .map_err(|e| ApiError::field("covariance", e.to_string()))?;
         if m.cholesky().is_none() {
             return Err(ApiError::field("covariance", "must be positive definite"));

@@ -3,6 +3,8 @@
 //! another one; else 409 says why and what to do. The replaced map stays retrievable as a
 //! version.
 
+use asterism_localize::survey::{SurveyParams, checks};
+use asterism_model::map::MapDocument;
 use axum::Json;
 use axum::extract::{Path, State};
 use serde::Serialize;
@@ -15,8 +17,6 @@ use super::survey_result::SurveyResultView;
 use super::surveys::record;
 use crate::error::{ApiError, ErrorBody};
 use crate::store::{MapRecord, SurveyApply};
-use crate::survey::{SurveyParams, checks};
-use asterism_model::map::MapDocument;
 
 /// Most look-alike landmarks a refusal lists (it says how many more there are).
 const MAX_LISTED: usize = 10;

@@ -1,18 +1,17 @@
 //! Between the survey estimator and the API: recorded frames into its input, its estimate into a
 //! proposed map document with each LED's uncertainty and the differences from the current map.
 
+use asterism_localize::locate::{Detection, MapLandmark, MapLed, palette_of};
+use asterism_localize::survey::checks;
+use asterism_localize::survey::group::{self, centroid};
+use asterism_localize::survey::{Survey, SurveyFrame, SurveyParams, SurveyedLed};
+use asterism_model::Pose2;
+use asterism_model::map::{Landmark, Led, MapDocument};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-use crate::fleet::palette_of;
-use crate::locate::{Detection, MapLandmark, MapLed};
 use crate::store::SurveyFrameRow;
-use crate::survey::checks;
-use crate::survey::group::{self, centroid};
-use crate::survey::{Survey, SurveyFrame, SurveyParams, SurveyedLed};
-use asterism_model::Pose2;
-use asterism_model::map::{Landmark, Led, MapDocument};
 
 /// One surveyed LED with its uncertainty.
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
@@ -106,7 +105,7 @@ pub struct SurveyResultView {
 
 /// The map's landmarks in the estimator's terms (palette indices).
 pub fn map_landmarks(doc: &MapDocument) -> Vec<MapLandmark> {
-    crate::fleet::map_landmarks(doc, &palette_of(doc))
+    asterism_localize::locate::map_landmarks(doc, &palette_of(doc))
 }
 
 /// Recorded rows as the estimator's frames (robots numbered in the order their rows come, which
@@ -321,7 +320,8 @@ fn camera_tilts(survey: &Survey, robots: &[String]) -> Vec<SurveyedTiltView> {
         .enumerate()
         .filter(|(r, _)| !survey.unplaced_robots.contains(r))
         .map(|(r, (t, cov))| {
-            let ([roll_deg, pitch_deg], sigma_deg) = crate::locate::tilt::degrees(t, cov);
+            let ([roll_deg, pitch_deg], sigma_deg) =
+                asterism_localize::locate::tilt::degrees(t, cov);
             SurveyedTiltView {
                 robot: robots.get(r).cloned().unwrap_or_else(|| format!("#{r}")),
                 roll_deg,

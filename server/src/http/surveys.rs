@@ -4,6 +4,8 @@
 
 use std::time::Instant;
 
+use asterism_localize::survey::checks;
+use asterism_model::map::MapDocument;
 use axum::Json;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
@@ -17,8 +19,6 @@ use super::{ApiJson, AppState};
 use crate::clock::rfc3339;
 use crate::error::{ApiError, ErrorBody};
 use crate::store::{MapRecord, StoreError, SurveyRecord, now_ns};
-use crate::survey::checks;
-use asterism_model::map::MapDocument;
 
 /// Most reference landmarks a survey may name.
 const MAX_REFERENCES: usize = 1000;
@@ -349,8 +349,8 @@ fn estimate(
         );
     }
     let params = survey_result::params(doc, &references, r.ceiling_height_m);
-    let survey =
-        crate::survey::survey(&frames, &[None], &references, &params).map_err(|e| e.to_string())?;
+    let survey = asterism_localize::survey::survey(&frames, &[None], &references, &params)
+        .map_err(|e| e.to_string())?;
     let mut view = survey_result::proposal(
         doc,
         &survey,

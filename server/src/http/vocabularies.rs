@@ -11,9 +11,9 @@ use utoipa_axum::routes;
 
 use super::{ApiJson, AppState};
 use crate::error::{ApiError, ErrorBody};
-use crate::places::{Metric, VocabParams, Vocabulary, parse_hex, train, train_binary};
 use crate::store::StoreError;
 use asterism_model::map;
+use asterism_model::vocab::{Metric, VocabParams, Vocabulary, parse_hex, train, train_binary};
 
 /// Most descriptors in one training upload.
 pub const MAX_DESCRIPTORS: usize = 200_000;

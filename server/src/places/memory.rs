@@ -5,7 +5,9 @@
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use super::{Adjacency, DecisionStatus, PlaceScore, Recognizer, RecognizerParams, Threshold};
+use asterism_localize::places::{
+    Adjacency, DecisionStatus, PlaceScore, Recognizer, RecognizerParams, Threshold,
+};
 
 /// Each place's landmark ids.
 pub type PlaceLandmarks = Arc<BTreeMap<String, Vec<String>>>;

@@ -6,10 +6,12 @@ use std::collections::{BTreeMap, HashMap};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
-use super::{
-    Adjacency, CalibrationParams, PlaceEvidence, PlaceModel, PlacesError, Sample, Scoring,
-    Threshold, Vocabulary,
+use asterism_localize::places::{
+    Adjacency, CalibrationParams, PlaceModel, PlacesError, Sample, Scoring, Threshold,
 };
+use asterism_model::vocab::Vocabulary;
+
+use super::PlaceEvidence;
 use crate::store::Store;
 
 /// Why there is no place model to score with.

@@ -78,7 +78,7 @@ pub struct StoredPose {
     pub link: Option<LinkState>,
     /// The camera tilt learned so far (kept with the last pose only; `None` leaves the stored
     /// one as it is).
-    pub camera_tilt: Option<crate::locate::tilt::TiltState>,
+    pub camera_tilt: Option<asterism_localize::locate::tilt::TiltState>,
 }
 
 /// Rows per multi-row insert (at most 11 parameters each). Kept small: SQLite finds a numbered

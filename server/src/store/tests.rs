@@ -112,7 +112,7 @@ async fn batches_write_history_and_last_poses_and_skip_unknown_robots(engine: En
 on_both!(the_learned_camera_tilt_is_kept_with_the_last_pose_until_a_new_one_comes);
 async fn the_learned_camera_tilt_is_kept_with_the_last_pose_until_a_new_one_comes(engine: Engine) {
     let (store, _dir) = store_with_robot(engine).await;
-    let tilt = crate::locate::tilt::TiltState {
+    let tilt = asterism_localize::locate::tilt::TiltState {
         info: [4.0e6, -1.0e5, 3.0e6],
         weighted: [1.1e3, -2.3e3],
         frames: 417,
@@ -136,7 +136,7 @@ async fn the_learned_camera_tilt_is_kept_with_the_last_pose_until_a_new_one_come
         (2.0, Some(tilt)),
         "exact round trip"
     );
-    let newer = crate::locate::tilt::TiltState {
+    let newer = asterism_localize::locate::tilt::TiltState {
         frames: 418,
         ..tilt
     };

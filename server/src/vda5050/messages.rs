@@ -2,11 +2,11 @@
 //! `visualization` (the pose with its localization quality, and the velocity) and `connection`
 //! (the robot's link state, also the MQTT last will). Pure functions of their inputs.
 
+use asterism_localize::filter::{deviation_range_m, localization_score};
 use serde_json::{Value, json};
 use time::OffsetDateTime;
 use time::macros::format_description;
 
-use crate::filter::{deviation_range_m, localization_score};
 use crate::fleet::{ConnectionState, PoseSnapshot};
 
 /// The VDA 5050 versions the server speaks.

@@ -219,7 +219,7 @@ pub fn real_targets(r: &RealReport) -> Vec<Target> {
     }
     let default = format!(
         "sequence of {}",
-        asterism_server::places::RecognizerParams::default().sequence_frames
+        asterism_localize::places::RecognizerParams::default().sequence_frames
     );
     let sequence = r
         .rows

@@ -3,8 +3,8 @@
 //! fit onto the truth (the map's shape), and the landmarks found whole.
 
 use asterism_edge::sim::scenario::Scenario;
+use asterism_localize::survey::group;
 use asterism_model::map::MapDocument;
-use asterism_server::survey::group;
 use nalgebra::Vector3;
 use serde_json::Value;
 

@@ -3,14 +3,14 @@
 
 use std::sync::Arc;
 
+use asterism_localize::filter::{Ekf, UpdateOutcome, off_axis_shape};
+use asterism_localize::locate::tilt::{TiltParams, TiltSample};
+use asterism_localize::locate::{Identification, LandmarkIndex, Sighting, identify};
 use nalgebra::{Matrix2, Matrix3, Vector3};
 
 use super::Localizer;
-use crate::filter::{Ekf, UpdateOutcome, off_axis_shape};
 use crate::fleet::map_snapshot::MapSnapshot;
 use crate::fleet::visual::ceiling_height;
-use crate::locate::tilt::{TiltParams, TiltSample};
-use crate::locate::{Identification, LandmarkIndex, Sighting, identify};
 
 impl Localizer {
     /// Identifies landmarks and feeds fixes or single-LED points to the EKF.

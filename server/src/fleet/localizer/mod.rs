@@ -11,6 +11,11 @@ mod tests;
 
 use std::sync::Arc;
 
+use asterism_localize::filter::{
+    Ekf, EkfParams, MotionInput, Relocalizer, StatusPolicy, TrackingStatus,
+};
+use asterism_localize::locate::tilt::{self, TiltCalibration, TiltEstimate, TiltParams};
+use asterism_localize::locate::{Detection, IdentifyParams, LandmarkIndex};
 use asterism_model::{CameraMount, Pose2};
 use nalgebra::{Matrix3, Vector2, Vector3};
 
@@ -18,9 +23,6 @@ use super::input::{ObsCode, ObsError, ObservationInput};
 use super::map_snapshot::MapSnapshot;
 use super::params::FilterConfig;
 use super::snapshot::{PoseSnapshot, matrix_from_row_major};
-use crate::filter::{Ekf, EkfParams, MotionInput, Relocalizer, StatusPolicy, TrackingStatus};
-use crate::locate::tilt::{self, TiltCalibration, TiltEstimate, TiltParams};
-use crate::locate::{Detection, IdentifyParams, LandmarkIndex};
 use crate::metrics::Tally;
 use crate::places::{PlaceMemory, PlaceView};
 use crate::store::StoredPose;
@@ -33,9 +35,9 @@ pub struct Localizer {
     policy: StatusPolicy,
     identify_params: IdentifyParams,
     /// The server's `[filter]` error magnitudes.
-    site_errors: crate::filter::FixErrors,
+    site_errors: asterism_localize::filter::FixErrors,
     /// The magnitudes for this robot's stream (its declared errors applied).
-    fix_errors: crate::filter::FixErrors,
+    fix_errors: asterism_localize::filter::FixErrors,
     ekf: Option<Ekf>,
     reloc: Relocalizer,
     mount: CameraMount,
@@ -141,9 +143,9 @@ impl Localizer {
     pub fn set_stream(
         &mut self,
         mount: CameraMount,
-        declared: &crate::filter::DeclaredErrors,
+        declared: &asterism_localize::filter::DeclaredErrors,
         frame_rate_hz: f64,
-        reach: Option<crate::locate::IrReach>,
+        reach: Option<asterism_localize::locate::IrReach>,
     ) {
         self.identify_params.ir_reach = reach;
         // The tilt was learned with the stored mount or this server's earlier streams' (a state
@@ -278,7 +280,7 @@ impl Localizer {
     }
 
     fn count_place(&mut self, view: &PlaceView) {
-        use crate::places::DecisionStatus;
+        use asterism_localize::places::DecisionStatus;
         match view.status {
             DecisionStatus::Known => self.tally.places_known += 1,
             DecisionStatus::Unknown => self.tally.places_unknown += 1,

@@ -3,12 +3,12 @@
 
 use std::f64::consts::FRAC_PI_2;
 
+use asterism_localize::filter::OdomReading;
 use asterism_model::Pose2;
 use asterism_model::map::{Landmark, Led, MapDocument};
 use nalgebra::{Matrix3, Vector3};
 
 use super::*;
-use crate::filter::OdomReading;
 use crate::fleet::LedInput;
 use crate::fleet::visual::OdomSource;
 
@@ -148,7 +148,12 @@ fn restored_with_tilt(mount: Option<[f64; 6]>) -> Localizer {
 }
 
 fn frames_after_stream(mut l: Localizer, mount: CameraMount) -> u64 {
-    l.set_stream(mount, &crate::filter::DeclaredErrors::default(), 30.0, None);
+    l.set_stream(
+        mount,
+        &asterism_localize::filter::DeclaredErrors::default(),
+        30.0,
+        None,
+    );
     l.tilt_state().map_or(0, |s| s.frames)
 }
 
@@ -178,7 +183,7 @@ fn a_learned_tilt_is_kept_with_its_mount_and_forgotten_after_a_remount() {
     let mut l = restored_with_tilt(None);
     l.set_stream(
         installed,
-        &crate::filter::DeclaredErrors::default(),
+        &asterism_localize::filter::DeclaredErrors::default(),
         30.0,
         None,
     );

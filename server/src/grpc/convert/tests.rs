@@ -146,7 +146,7 @@ fn declared_bearing_errors_are_checked() {
     assert_eq!(
         (d, rate),
         (
-            crate::filter::DeclaredErrors::default(),
+            asterism_localize::filter::DeclaredErrors::default(),
             DEFAULT_FRAME_RATE_HZ
         )
     );

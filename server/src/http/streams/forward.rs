@@ -5,12 +5,12 @@ use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Duration;
 
+use asterism_localize::filter::StatusPolicy;
 use axum::response::sse::Event as SseEvent;
 use tokio::sync::{broadcast, mpsc};
 use tokio::time::Instant;
 
 use super::Filter;
-use crate::filter::StatusPolicy;
 use crate::fleet::{Event, EventBody, EventKind, Subscription};
 use crate::http::robots::ConnectionView;
 

@@ -5,8 +5,8 @@
 use std::collections::BTreeMap;
 
 use asterism_edge::vision::words::{FeatureKind, load_vocabulary};
+use asterism_localize::places::{CalibrationParams, PlaceModel, Sample, Scoring, Threshold};
 use asterism_model::vocab::{VocabParams, Vocabulary, train, train_binary};
-use asterism_server::places::{CalibrationParams, PlaceModel, Sample, Scoring, Threshold};
 
 use super::designs::Design;
 use super::render::{Condition, FrameFeatures, Panorama};

@@ -26,8 +26,8 @@ use std::collections::BTreeMap;
 use std::time::Instant;
 
 use asterism_edge::vision::words::FeatureKind;
+use asterism_localize::places::{PlaceModel, Sample, Scoring};
 use asterism_model::vocab::{VocabParams, train};
-use asterism_server::places::{PlaceModel, Sample, Scoring};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;

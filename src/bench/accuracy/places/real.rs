@@ -17,7 +17,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use asterism_edge::vision::words::{FeatureKind, WordExtractor};
-use asterism_server::places::{
+use asterism_localize::places::{
     Adjacency, CalibrationParams, DecisionStatus, PlaceModel, PlaceScore, Recognizer,
     RecognizerParams, Sample, Scoring, Threshold,
 };

@@ -122,7 +122,7 @@ fn check_covariance(m: &nalgebra::Matrix3<f64>) -> Result<(), TestCaseError> {
     Ok(())
 }
 
-fn check_odometry(r: &crate::filter::OdomReading) -> Result<(), TestCaseError> {
+fn check_odometry(r: &asterism_localize::filter::OdomReading) -> Result<(), TestCaseError> {
     prop_assert!(r.x.is_finite() && r.x.abs() <= 1e6);
     prop_assert!(r.y.is_finite() && r.y.abs() <= 1e6);
     prop_assert!(r.theta.is_finite() && r.theta.abs() <= 4.0);

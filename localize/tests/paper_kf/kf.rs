@@ -1,7 +1,7 @@
 //! Reference implementation of the Kalman filter of Rusdinar & Kim, "Vision-Based Indoor
 //! Localization Using Artificial Landmarks and Natural Features on the Ceiling with Optical Flow
 //! and a Kalman Filter" (eqs. 11, 14–23), kept literal so the production EKF can be compared
-//! against it.
+//! against it (test code only: nothing in the product uses it).
 //!
 //! State `[x, y, θ]ᵀ` in the map frame (m, m, rad, θ wrapped to (−π, π]); input `u = (s, ω)`: the
 //! translation step s (m, signed) along the *new* heading θ_{t−1} + ω and the heading change ω
@@ -199,6 +199,3 @@ fn check_finite(values: &[f64], name: &'static str) -> Result<(), PaperKfError> 
         Err(PaperKfError::NonFinite(name))
     }
 }
-
-#[cfg(test)]
-mod tests;

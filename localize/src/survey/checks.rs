@@ -9,7 +9,7 @@ use std::fmt;
 use asterism_model::map::{self, MapDocument};
 
 use super::group;
-use crate::locate::MapLandmark;
+use crate::locate::{self, MapLandmark};
 
 /// The ids of `references` that are not landmarks of `doc` (deleted since the survey started),
 /// in the order given.
@@ -175,7 +175,7 @@ impl LookAlikes<'_> {
 /// The landmarks of `doc` with colours as indices of its palette (`u16::MAX` for a colour not in
 /// it, which then matches only itself).
 fn landmarks_of(doc: &MapDocument) -> Vec<MapLandmark> {
-    crate::fleet::map_landmarks(doc, &crate::fleet::palette_of(doc))
+    locate::map_landmarks(doc, &locate::palette_of(doc))
 }
 
 /// The largest distance between two LEDs of `l`, metres.

@@ -35,6 +35,9 @@ pub mod tilt;
 #[cfg(test)]
 mod tests;
 
+use std::collections::HashMap;
+
+use asterism_model::map::MapDocument;
 use nalgebra::Vector3;
 
 pub use bearing::{BearingError, BearingParams, PlanePoint, Ray};
@@ -64,6 +67,34 @@ pub struct MapLandmark {
     pub id: String,
     /// The landmark's LEDs; the position of an LED in this list is its "LED index" everywhere in `locate`.
     pub leds: Vec<MapLed>,
+}
+
+/// Palette index of each colour name of `doc`.
+pub fn palette_of(doc: &MapDocument) -> HashMap<String, u16> {
+    doc.palette
+        .iter()
+        .zip(0u16..)
+        .map(|(name, i)| (name.clone(), i))
+        .collect()
+}
+
+/// The landmarks of `doc` in the maths' terms (colours as indices of `palette`, `u16::MAX` for a
+/// colour not in it).
+pub fn map_landmarks(doc: &MapDocument, palette: &HashMap<String, u16>) -> Vec<MapLandmark> {
+    doc.landmarks
+        .iter()
+        .map(|l| MapLandmark {
+            id: l.id.clone(),
+            leds: l
+                .leds
+                .iter()
+                .map(|d| MapLed {
+                    colour: palette.get(&d.colour).copied().unwrap_or(u16::MAX),
+                    position: Vector3::new(d.x, d.y, d.z),
+                })
+                .collect(),
+        })
+        .collect()
 }
 
 /// One LED blob seen by the robot's camera, already undistorted and turned into a bearing by the edge.

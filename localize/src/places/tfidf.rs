@@ -44,7 +44,8 @@ fn invalid(field: impl Into<String>, reason: impl Into<String>) -> PlacesError {
 }
 
 /// How a query is scored against the places.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Scoring {
     /// The paper's leaf TF*IDF: `score(j) = Σ w(i, j)` over the leaf words i present in the
@@ -62,7 +63,8 @@ pub enum Scoring {
 }
 
 /// The score of one place for a query.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct PlaceScore {
     /// Place id.
     pub place: String,
@@ -87,7 +89,8 @@ struct Posting {
 }
 
 /// Per-place statistics of a model.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct PlaceStats {
     /// Place id.
     pub place: String,
@@ -101,12 +104,13 @@ pub struct PlaceStats {
     pub mean_words_per_sample: f64,
     /// Up to [`TOP_WORDS`] leaf words of highest weight `w(i, j)` (descending, ties by word),
     /// weight > 0 only. Each is `[word, weight]`.
-    #[schema(value_type = Vec<Vec<f64>>)]
+    #[cfg_attr(feature = "openapi", schema(value_type = Vec<Vec<f64>>))]
     pub top_words: Vec<(u32, f64)>,
 }
 
 /// Statistics of a model, from [`PlaceModel::stats`].
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ModelStats {
     /// Distinct places (= documents, |D|).
     pub places: usize,

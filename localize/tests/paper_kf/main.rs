@@ -1,7 +1,11 @@
-//! Tests of `paper_kf`: hand-computed predict and update steps, heading wrap, covariance growth on a
-//! straight run, a perfect measurement, the Joseph form and `increment_from_poses`.
+//! The Kalman filter of Rusdinar & Kim, literal ([`kf`]), as the reference the EKF is compared
+//! with. Its tests: hand-computed predict and update steps, heading wrap, covariance growth on a
+//! straight run, a perfect measurement, the Joseph form and `increment_from_poses`; then the EKF
+//! against it.
 
-use super::*;
+mod kf;
+
+use kf::*;
 use nalgebra::{Matrix2, Matrix3, Vector3};
 use std::f64::consts::{FRAC_PI_2, PI};
 
@@ -213,7 +217,7 @@ fn increment_from_poses_signs_and_wraps() {
 /// state and covariance, step for step.
 #[test]
 fn the_servers_ekf_matches_the_papers_kf() {
-    use crate::filter::{Ekf, EkfParams, MotionInput};
+    use asterism_localize::filter::{Ekf, EkfParams, MotionInput};
     let params = EkfParams {
         min_var_s_per_m: 0.0,
         min_var_lateral_per_m: 0.0,

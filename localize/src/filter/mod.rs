@@ -20,7 +20,6 @@ mod fix_errors;
 mod fuse;
 mod linalg;
 mod motion;
-pub mod paper_kf;
 mod relocalize;
 mod status;
 
