@@ -55,7 +55,8 @@ impl UpdateOutcome {
     }
 
     /// True for [`UpdateOutcome::Gated`].
-    pub fn is_gated(&self) -> bool {
+    #[cfg(test)]
+    pub(crate) fn is_gated(&self) -> bool {
         matches!(self, Self::Gated { .. })
     }
 }
@@ -220,7 +221,8 @@ impl Ekf {
 
     /// Squared Mahalanobis distance `νᵀ S⁻¹ ν` of a pose fix against the current estimate, without
     /// fusing it. `f64::INFINITY` when the inputs are not finite or S is not invertible.
-    pub fn mahalanobis2_pose(&self, z: &Vector3<f64>, r: &Matrix3<f64>) -> f64 {
+    #[cfg(test)]
+    pub(crate) fn mahalanobis2_pose(&self, z: &Vector3<f64>, r: &Matrix3<f64>) -> f64 {
         self.pose_innovation(z, r)
             .ok()
             .and_then(|lin| self.mahalanobis2(&lin))
@@ -241,20 +243,6 @@ impl Ekf {
             Ok(lin) => self.fuse(&lin, self.params.gate_point_chi2),
             Err(e) => UpdateOutcome::Rejected(e),
         }
-    }
-
-    /// Squared Mahalanobis distance of a single-LED fix (arguments as [`Ekf::update_point`]), without
-    /// fusing it. `f64::INFINITY` when the inputs are not finite or S is not invertible.
-    pub fn mahalanobis2_point(
-        &self,
-        landmark_xy: &Vector2<f64>,
-        measured_base_xy: &Vector2<f64>,
-        r: &Matrix2<f64>,
-    ) -> f64 {
-        self.point_innovation(landmark_xy, measured_base_xy, r)
-            .ok()
-            .and_then(|lin| self.mahalanobis2(&lin))
-            .unwrap_or(f64::INFINITY)
     }
 
     /// (σ_s², σ_ω², σ_lat²) of an input, each raised to its per-metre / per-radian minimum.

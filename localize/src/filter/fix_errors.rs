@@ -98,7 +98,7 @@ impl FixErrors {
 
     /// The covariance to fuse the fix with: as [`FixErrors::single`] with the common part counted
     /// [`FixErrors::correlated_fixes`] times.
-    pub fn for_filter(
+    pub(crate) fn for_filter(
         &self,
         cov: &Matrix3<f64>,
         height_m: f64,

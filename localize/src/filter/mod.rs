@@ -34,10 +34,7 @@ pub use fix_errors::{DeclaredErrors, FixErrors, off_axis_shape};
 pub use fuse::{DEFAULT_FUSION_GATE, FusionOutcome};
 pub use motion::{MotionInput, MotionParams, OdomReading};
 pub use relocalize::{Relocalizer, RelocalizerParams};
-pub use status::{
-    SCORE_LENGTH_SCALE_M, StatusPolicy, TrackingStatus, deviation_range_m, localization_score,
-    position_std_m,
-};
+pub use status::{StatusPolicy, TrackingStatus, deviation_range_m, localization_score};
 
 /// Filter state `[x, y, θ]ᵀ` in the map frame: metres, metres, radians (θ wrapped to (−π, π]).
 pub type State = SVector<f64, 3>;
@@ -47,7 +44,7 @@ pub type Cov = SMatrix<f64, 3, 3>;
 
 /// Names of the components of a [`State`] (and of the rows and columns of a [`Cov`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum StateIndex {
+pub(crate) enum StateIndex {
     /// Position along the map's x axis, m.
     X = 0,
     /// Position along the map's y axis, m.

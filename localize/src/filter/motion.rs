@@ -123,7 +123,11 @@ pub struct MotionInput {
 impl MotionInput {
     /// The increment between two cumulative odometry readings, with [`MotionParams::default`].
     /// See the module documentation for the derivation.
-    pub fn from_odometry(prev: &OdomReading, cur: &OdomReading) -> Result<Self, FilterError> {
+    #[cfg(test)]
+    pub(crate) fn from_odometry(
+        prev: &OdomReading,
+        cur: &OdomReading,
+    ) -> Result<Self, FilterError> {
         Self::from_odometry_with(prev, cur, &MotionParams::default())
     }
 

@@ -87,11 +87,11 @@ impl StatusPolicy {
 }
 
 /// Length scale of [`localization_score`], m.
-pub const SCORE_LENGTH_SCALE_M: f64 = 0.05;
+pub(crate) const SCORE_LENGTH_SCALE_M: f64 = 0.05;
 
 /// Position standard deviation, m: the square root of the largest eigenvalue of the xy block of `cov`
 /// (the semi-major axis of the 1σ error ellipse). NaN when `cov` is not finite.
-pub fn position_std_m(cov: &Cov) -> f64 {
+pub(crate) fn position_std_m(cov: &Cov) -> f64 {
     let (a, b, c) = (cov[(0, 0)], 0.5 * (cov[(0, 1)] + cov[(1, 0)]), cov[(1, 1)]);
     if !(a.is_finite() && b.is_finite() && c.is_finite()) {
         return f64::NAN;

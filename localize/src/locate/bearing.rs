@@ -191,7 +191,8 @@ impl Ray {
 
 /// Intersects one bearing (unit, base frame) from the camera at `camera_offset` (base frame, m) with the
 /// plane z = `plane_z` (m), with the covariance propagated from `sigma_rad` (radians, 1-σ).
-pub fn intersect_horizontal(
+#[cfg(test)]
+pub(crate) fn intersect_horizontal(
     bearing: &Vector3<f64>,
     sigma_rad: f64,
     camera_offset: &Vector3<f64>,
@@ -203,7 +204,10 @@ pub fn intersect_horizontal(
 
 /// Analytic Jacobian ∂p_xy/∂u of the intersection point with respect to the (unnormalised) bearing
 /// direction, for a plane `height_above_camera_m` above the camera. Units: metres per unit of u.
-pub fn intersection_jacobian(bearing: &Vector3<f64>, height_above_camera_m: f64) -> Matrix2x3<f64> {
+pub(crate) fn intersection_jacobian(
+    bearing: &Vector3<f64>,
+    height_above_camera_m: f64,
+) -> Matrix2x3<f64> {
     let (ux, uy, uz) = (bearing.x, bearing.y, bearing.z);
     let s = height_above_camera_m / uz;
     Matrix2x3::new(s, 0.0, -s * ux / uz, 0.0, s, -s * uy / uz)

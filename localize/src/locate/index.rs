@@ -148,7 +148,7 @@ impl LandmarkInfo {
 
 /// A ceiling height that identification tries: landmarks whose mean heights are close share one.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct HeightGroup {
+pub(crate) struct HeightGroup {
     /// The height bearings are intersected with, metres above the floor (mean of the members' means).
     pub height_m: f64,
     /// Largest |z − height_m| over the LEDs of the group's landmarks, metres.
@@ -159,7 +159,7 @@ pub struct HeightGroup {
 
 /// A subset of two or more LEDs of one landmark, as filed under its signature.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SubsetEntry {
+pub(crate) struct SubsetEntry {
     /// Largest horizontal distance between two LEDs of the subset, metres (the sort key).
     pub diameter_m: f64,
     /// Landmark index.
@@ -170,7 +170,7 @@ pub struct SubsetEntry {
 
 /// One LED of the map, by landmark index and LED index.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct LedRef {
+pub(crate) struct LedRef {
     /// Landmark index.
     pub landmark: u32,
     /// LED index within the landmark.
@@ -185,10 +185,8 @@ pub struct LandmarkIndex {
     info: Vec<LandmarkInfo>,
     groups: Vec<HeightGroup>,
     subsets: HashMap<(usize, Signature), Vec<SubsetEntry>>,
-    by_signature: HashMap<Signature, Vec<usize>>,
     by_colour: HashMap<u16, Vec<LedRef>>,
     by_id: HashMap<String, usize>,
-    max_spread_m: f64,
 }
 
 impl LandmarkIndex {
@@ -212,11 +210,9 @@ impl LandmarkIndex {
             info.push(landmark_info(lm, params)?);
         }
         let groups = group_heights(&mut info, &landmarks, params);
-        let mut by_signature: HashMap<Signature, Vec<usize>> = HashMap::new();
         let mut by_colour: HashMap<u16, Vec<LedRef>> = HashMap::new();
         let mut subsets: HashMap<(usize, Signature), Vec<SubsetEntry>> = HashMap::new();
         for (i, (lm, inf)) in landmarks.iter().zip(&info).enumerate() {
-            by_signature.entry(inf.signature).or_default().push(i);
             for (led, l) in lm.leds.iter().enumerate() {
                 let r = LedRef {
                     landmark: i as u32,
@@ -229,16 +225,13 @@ impl LandmarkIndex {
         for list in subsets.values_mut() {
             list.sort_by(|a, b| a.diameter_m.total_cmp(&b.diameter_m));
         }
-        let max_spread_m = info.iter().map(|i| i.spread_m).fold(0.0, f64::max);
         Ok(Self {
             landmarks,
             info,
             groups,
             subsets,
-            by_signature,
             by_colour,
             by_id,
-            max_spread_m,
         })
     }
 
@@ -273,33 +266,33 @@ impl LandmarkIndex {
     }
 
     /// The ceiling heights to try, ascending.
-    pub fn height_groups(&self) -> &[HeightGroup] {
+    pub(crate) fn height_groups(&self) -> &[HeightGroup] {
         &self.groups
     }
 
     /// Largest spread of any landmark in the map, metres.
-    pub fn max_spread_m(&self) -> f64 {
-        self.max_spread_m
+    #[cfg(test)]
+    pub(crate) fn max_spread_m(&self) -> f64 {
+        self.info.iter().map(|i| i.spread_m).fold(0.0, f64::max)
     }
 
-    /// Landmarks whose full signature is `sig`, ascending.
-    pub fn with_signature(&self, sig: &Signature) -> &[usize] {
-        self.by_signature.get(sig).map_or(&[], Vec::as_slice)
-    }
-
-    /// Landmarks sharing landmark `i`'s full signature, `i` included; more than one means identification
-    /// needs the predicted pose to tell them apart. Panics if `i >= len()`.
-    pub fn signature_twins(&self, i: usize) -> &[usize] {
-        self.with_signature(&self.info[i].signature)
+    /// Landmarks sharing landmark `i`'s full signature, `i` included, ascending; more than one
+    /// means identification needs the predicted pose to tell them apart. Panics if `i >= len()`.
+    #[cfg(test)]
+    pub(crate) fn signature_twins(&self, i: usize) -> Vec<usize> {
+        let sig = &self.info[i].signature;
+        (0..self.info.len())
+            .filter(|&j| self.info[j].signature == *sig)
+            .collect()
     }
 
     /// All LED subsets of landmarks in height group `group` whose signature is `sig`, by diameter.
-    pub fn subsets(&self, group: usize, sig: &Signature) -> &[SubsetEntry] {
+    pub(crate) fn subsets(&self, group: usize, sig: &Signature) -> &[SubsetEntry] {
         self.subsets.get(&(group, *sig)).map_or(&[], Vec::as_slice)
     }
 
     /// Like [`Self::subsets`], restricted to diameters in [`min_m`, `max_m`] (metres).
-    pub fn subsets_by_diameter(
+    pub(crate) fn subsets_by_diameter(
         &self,
         group: usize,
         sig: &Signature,
@@ -313,7 +306,7 @@ impl LandmarkIndex {
     }
 
     /// Every LED of the map with colour `colour`.
-    pub fn leds_with_colour(&self, colour: u16) -> &[LedRef] {
+    pub(crate) fn leds_with_colour(&self, colour: u16) -> &[LedRef] {
         self.by_colour.get(&colour).map_or(&[], Vec::as_slice)
     }
 }

@@ -19,17 +19,17 @@
 //! y left, z up, origin on the floor; a pose is (x, y, θ) with θ counter-clockwise, wrapped to (−π, π].
 //! Units are SI: metres and radians.
 
-pub mod bearing;
+mod bearing;
 mod cluster;
-pub mod identify;
-pub mod index;
+mod identify;
+mod index;
 mod matching;
-pub mod params;
+mod params;
 mod point;
-pub mod reach;
+mod reach;
 mod select;
-pub mod signature;
-pub mod solver;
+mod signature;
+mod solver;
 pub mod tilt;
 
 #[cfg(test)]
@@ -42,14 +42,13 @@ use nalgebra::Vector3;
 
 pub use bearing::{BearingError, BearingParams, PlanePoint, Ray};
 pub use identify::{Identification, RejectCounts, Sighting, identify};
-pub use index::{
-    HeightGroup, IndexError, IndexParams, LandmarkIndex, LandmarkInfo, LedRef, SubsetEntry,
-};
-pub use params::{IdentifyParams, MAX_DETECTIONS, ParamError};
+pub use index::{IndexError, IndexParams, LandmarkIndex, LandmarkInfo};
+pub use params::{IdentifyParams, ParamError};
 pub use point::PointSighting;
 pub use reach::IrReach;
-pub use signature::{MAX_LEDS_PER_LANDMARK, Signature};
-pub use solver::{Correspondence, Fix, SolveError, SolverParams};
+pub(crate) use signature::MAX_LEDS_PER_LANDMARK;
+pub use signature::Signature;
+pub use solver::{Fix, SolverParams};
 
 /// One LED of a map landmark.
 #[derive(Debug, Clone, PartialEq)]

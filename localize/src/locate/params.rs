@@ -7,7 +7,7 @@ use super::reach::IrReach;
 use super::solver::SolverParams;
 
 /// Most detections one observation may carry (one bit each in the per-observation masks).
-pub const MAX_DETECTIONS: usize = 64;
+pub(crate) const MAX_DETECTIONS: usize = 64;
 
 /// Tuning of identification. Defaults suit LEDs tens of centimetres apart within a landmark, landmarks
 /// metres apart, ceilings 2–6 m high and bearing σ of about a milliradian.

@@ -26,7 +26,7 @@ pub struct IrReach {
 impl IrReach {
     /// Whether a landmark centred at `landmark_m` (map frame, m) can be lit by a receiver at
     /// `receiver_m` (map frame, m), give or take `margin_m` horizontally.
-    pub fn may_light(
+    pub(crate) fn may_light(
         &self,
         receiver_m: &Vector3<f64>,
         landmark_m: &Vector3<f64>,
@@ -65,7 +65,7 @@ pub(super) struct ReachTest {
 
 /// Margin over the prediction's position σ: 3σ of its larger axis plus this, metres (the
 /// receiver need not sit exactly under the camera, and a cone's edge is not sharp).
-pub const REACH_MARGIN_M: f64 = 0.25;
+pub(crate) const REACH_MARGIN_M: f64 = 0.25;
 
 impl ReachTest {
     /// The test for a robot predicted at `xy` with position covariance largest eigenvalue
@@ -79,7 +79,7 @@ impl ReachTest {
     }
 
     /// Whether a landmark centred at `centre_m` (map frame, m; [`centre`]) may be lit.
-    pub fn may_light(&self, centre_m: &Vector3<f64>) -> bool {
+    pub(crate) fn may_light(&self, centre_m: &Vector3<f64>) -> bool {
         self.reach
             .may_light(&self.receiver_m, centre_m, self.margin_m)
     }

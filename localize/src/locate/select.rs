@@ -45,7 +45,7 @@ impl Prediction {
 
     /// This prediction with the reach test of `reach` for a camera `camera_height_m` above the
     /// floor (the receiver is taken at the camera).
-    pub fn with_reach(mut self, reach: Option<IrReach>, camera_height_m: f64) -> Self {
+    pub(crate) fn with_reach(mut self, reach: Option<IrReach>, camera_height_m: f64) -> Self {
         self.reach = reach.map(|r| {
             let xy = self.cov.fixed_view::<2, 2>(0, 0).into_owned();
             let max_var = xy.symmetric_eigenvalues().max();
@@ -55,7 +55,7 @@ impl Prediction {
     }
 
     /// Whether the landmark of `info` may be lit from here (always, without a declared reach).
-    pub fn may_light(&self, info: &LandmarkInfo) -> bool {
+    pub(crate) fn may_light(&self, info: &LandmarkInfo) -> bool {
         self.reach.is_none_or(|r| r.may_light(&info.centre_m))
     }
 

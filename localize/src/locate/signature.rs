@@ -1,7 +1,7 @@
 //! Colour signatures: the sorted multiset of a landmark's (or a cluster's) LED colours.
 
 /// Most LEDs a landmark may have (bounds the per-landmark subset table and LED assignment search).
-pub const MAX_LEDS_PER_LANDMARK: usize = 8;
+pub(crate) const MAX_LEDS_PER_LANDMARK: usize = 8;
 
 /// A sorted multiset of palette colours, of at most [`MAX_LEDS_PER_LANDMARK`] entries. Copy, hashable,
 /// no heap: a query builds one on the stack.
@@ -14,7 +14,7 @@ pub struct Signature {
 impl Signature {
     /// The signature of the given colours (any order); `None` if there are more than
     /// [`MAX_LEDS_PER_LANDMARK`].
-    pub fn from_colours(colours: impl IntoIterator<Item = u16>) -> Option<Self> {
+    pub(crate) fn from_colours(colours: impl IntoIterator<Item = u16>) -> Option<Self> {
         let mut sig = Self {
             len: 0,
             colours: [0; MAX_LEDS_PER_LANDMARK],

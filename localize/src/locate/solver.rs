@@ -21,7 +21,7 @@ use asterism_model::wrap_angle;
 
 /// One LED seen by the robot and identified in the map.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Correspondence {
+pub(crate) struct Correspondence {
     /// The LED's horizontal position in the map frame, metres.
     pub map_xy: Vector2<f64>,
     /// The LED's measured horizontal position in the robot base frame, metres.
@@ -66,7 +66,7 @@ impl Default for SolverParams {
 
 /// Why no pose could be computed.
 #[derive(Debug, Clone, Copy, PartialEq, Error)]
-pub enum SolveError {
+pub(crate) enum SolveError {
     /// Fewer than two LEDs.
     #[error("need at least 2 LEDs, got {n}")]
     TooFewPoints {
@@ -98,7 +98,7 @@ pub enum SolveError {
 
 /// Fix from exactly two LEDs by the paper's closed form (eqs. 1–3) and its propagated covariance.
 /// The rms residual comes from L2, which the closed form does not force onto its map position.
-pub fn two_led_fix(
+pub(crate) fn two_led_fix(
     l1: &Correspondence,
     l2: &Correspondence,
     params: &SolverParams,
@@ -128,7 +128,7 @@ pub fn two_led_fix(
 
 /// The paper's eqs. 1–3 with no checks: map positions (X⁰, Y⁰) and base positions (X¹, Y¹) of L1 and
 /// L2, metres, to the pose (x m, y m, θ rad).
-pub fn two_led_pose(
+pub(crate) fn two_led_pose(
     l1_map: &Vector2<f64>,
     l1_base: &Vector2<f64>,
     l2_map: &Vector2<f64>,
@@ -147,7 +147,7 @@ pub fn two_led_pose(
 }
 
 /// Analytic Jacobian of eqs. 1–3, ∂(X_R, Y_R, Θ_R)/∂(X₁¹, Y₁¹, X₂¹, Y₂¹), at orientation `theta` (rad).
-pub fn two_led_jacobian(
+pub(crate) fn two_led_jacobian(
     l1_base: &Vector2<f64>,
     l2_base: &Vector2<f64>,
     theta: f64,
@@ -172,7 +172,10 @@ pub fn two_led_jacobian(
 
 /// Weighted least-squares rigid 2-D fit (no scale) over n ≥ 2 correspondences: weighted Procrustes,
 /// refined by Gauss–Newton with the full covariances; covariance (Jᵀ W J)⁻¹.
-pub fn rigid_fit(points: &[Correspondence], params: &SolverParams) -> Result<Fix, SolveError> {
+pub(crate) fn rigid_fit(
+    points: &[Correspondence],
+    params: &SolverParams,
+) -> Result<Fix, SolveError> {
     validate(points)?;
     let start = weighted_procrustes(points, params)?;
     let mut pose = start;

@@ -206,7 +206,7 @@ impl TiltCalibration {
 
 /// One frame's information H̃ (rad⁻²) and gradient g̃ about a change of the tilt, with the pose
 /// eliminated; `None` when fewer than two LEDs can be used or the pose block is singular.
-pub fn frame_information(
+pub(crate) fn frame_information(
     pose: &Vector3<f64>,
     camera: &Vector3<f64>,
     samples: &[TiltSample],

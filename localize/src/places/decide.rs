@@ -11,7 +11,7 @@ use super::sequence::SequenceMatcher;
 use super::tfidf::{PlaceModel, PlaceScore, Sample, Scoring};
 
 /// Largest accepted `memory` and `confirmations` of a [`Recognizer`].
-pub const MAX_MEMORY: usize = 1000;
+pub(crate) const MAX_MEMORY: usize = 1000;
 
 fn invalid(field: &str, reason: impl Into<String>) -> PlacesError {
     PlacesError::Invalid {

@@ -14,17 +14,16 @@
 //! The server builds the models from the stored samples, caches them and keeps each robot's place
 //! memory (`asterism_server::places`).
 
-pub mod decide;
+mod decide;
 mod error;
-pub mod sequence;
-pub mod tfidf;
-pub mod tree;
+mod sequence;
+mod tfidf;
+mod tree;
 
 pub use decide::{
     Adjacency, CalibrationParams, DecisionStatus, PlaceDecision, Recognizer, RecognizerParams,
     Threshold,
 };
 pub use error::PlacesError;
-pub use sequence::SequenceMatcher;
-pub use tfidf::{ModelStats, PlaceModel, PlaceScore, PlaceStats, Sample, Scoring, WordCounts};
+pub use tfidf::{ModelStats, PlaceModel, PlaceScore, PlaceStats, Sample, Scoring};
 pub use tree::WordTree;

@@ -27,7 +27,7 @@ type Frame = Vec<f64>;
 
 /// Scores places by their best adjacency-consistent path over a robot's recent frames.
 #[derive(Debug, Clone)]
-pub struct SequenceMatcher {
+pub(crate) struct SequenceMatcher {
     frames: usize,
     /// Place ids seen so far, and their index.
     index: BTreeMap<String, usize>,
@@ -59,18 +59,15 @@ impl SequenceMatcher {
         })
     }
 
-    /// Frames the score is taken over at most.
-    pub fn frames(&self) -> usize {
-        self.frames
-    }
-
-    /// Frames held now (≤ [`frames`](Self::frames)).
-    pub fn len(&self) -> usize {
+    /// Frames held now (at most the `frames` the score is taken over).
+    #[cfg(test)]
+    pub(crate) fn len(&self) -> usize {
         self.recent.len()
     }
 
     /// Whether no frame is held.
-    pub fn is_empty(&self) -> bool {
+    #[cfg(test)]
+    pub(crate) fn is_empty(&self) -> bool {
         self.recent.is_empty()
     }
 

@@ -27,12 +27,12 @@ pub const MAX_WORDS_PER_SAMPLE: usize = 100_000;
 /// Largest count of one word in one sample.
 pub const MAX_COUNT: u32 = 1_000_000;
 /// Largest length of a place id, bytes.
-pub const MAX_PLACE_ID_LEN: usize = 128;
+pub(crate) const MAX_PLACE_ID_LEN: usize = 128;
 /// Number of top-weighted words listed per place by [`PlaceModel::stats`].
-pub const TOP_WORDS: usize = 10;
+pub(crate) const TOP_WORDS: usize = 10;
 
 /// Word counts of one observation (or several): leaf word → number of descriptors.
-pub type WordCounts = BTreeMap<u32, u32>;
+pub(crate) type WordCounts = BTreeMap<u32, u32>;
 /// One training sample: (place id, word counts).
 pub type Sample = (String, WordCounts);
 
@@ -409,7 +409,8 @@ impl PlaceModel {
     }
 
     /// Leaf-level `idf(word)`, 0 for a word in no place (or out of range).
-    pub fn idf(&self, word: u32) -> f64 {
+    #[cfg(test)]
+    pub(crate) fn idf(&self, word: u32) -> f64 {
         self.leaf_idf.get(word as usize).copied().unwrap_or(0.0)
     }
 
@@ -420,7 +421,8 @@ impl PlaceModel {
 
     /// Per-level weight of node `word` (level ≥ 1) in `place` as used by
     /// [`Scoring::Hierarchical`], 0 if absent.
-    pub fn level_weight(&self, place: &str, word: u32) -> f64 {
+    #[cfg(test)]
+    pub(crate) fn level_weight(&self, place: &str, word: u32) -> f64 {
         Self::lookup(&self.level_index, self.place_index(place), word)
     }
 

@@ -1,9 +1,11 @@
 //! The parent map of a vocabulary tree: what place models need to know about words (which
 //! are leaves, their levels, their ancestors), without the centroids.
 
+#[cfg(test)]
 use super::error::PlacesError;
 use asterism_model::vocab::Vocabulary;
 
+#[cfg(test)]
 fn invalid(field: impl Into<String>, reason: impl Into<String>) -> PlacesError {
     PlacesError::Invalid {
         field: field.into(),
@@ -21,7 +23,7 @@ pub struct WordTree {
 
 impl WordTree {
     /// The parent map of a (validated) vocabulary.
-    pub fn from_vocabulary(vocab: &Vocabulary) -> Self {
+    pub(crate) fn from_vocabulary(vocab: &Vocabulary) -> Self {
         let parents = vocab.nodes.iter().map(|n| n.parent).collect();
         let levels = vocab.nodes.iter().map(|n| n.level).collect();
         let leaf = vocab.nodes.iter().map(|n| n.children.is_empty()).collect();
@@ -34,7 +36,8 @@ impl WordTree {
 
     /// A tree from `parents[word]`: `parents[0]` must be `None` (the root), every other entry
     /// `Some(p)` with `p < word` (breadth-first order, as `asterism_model::vocab::train` produces).
-    pub fn from_parents(parents: &[Option<u32>]) -> Result<Self, PlacesError> {
+    #[cfg(test)]
+    pub(crate) fn from_parents(parents: &[Option<u32>]) -> Result<Self, PlacesError> {
         if parents.first() != Some(&None) {
             return Err(invalid(
                 "parents[0]",

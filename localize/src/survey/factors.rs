@@ -61,7 +61,7 @@ impl BearingFactor {
 
     /// Whitened residual when the camera's bearings need the tilt correction `tilt` (about base x,
     /// then y, radians; as `locate::tilt`): the measured bearing is the corrected one turned back.
-    pub fn residual_tilted(
+    pub(crate) fn residual_tilted(
         &self,
         pose: &Pose2,
         led: &Vector3<f64>,
@@ -79,7 +79,7 @@ impl BearingFactor {
 
     /// [`BearingFactor::residual_tilted`] and its Jacobian with respect to (x, y, θ, led x, led y,
     /// led z, tilt x, tilt y), by central differences.
-    pub fn linearize_tilted(
+    pub(crate) fn linearize_tilted(
         &self,
         pose: &Pose2,
         led: &Vector3<f64>,
@@ -101,7 +101,7 @@ impl BearingFactor {
 
     /// Residual and its Jacobian with respect to (x, y, θ, led x, led y, led z), by central
     /// differences (steps of 1 µm and 1 µrad).
-    pub fn linearize(
+    pub(crate) fn linearize(
         &self,
         pose: &Pose2,
         led: &Vector3<f64>,
@@ -185,7 +185,7 @@ impl OdometryFactor {
     }
 
     /// Residual and its Jacobian with respect to (a x, a y, a θ, b x, b y, b θ).
-    pub fn linearize(&self, a: &Pose2, b: &Pose2) -> (Vector3<f64>, SMatrix<f64, 3, 6>) {
+    pub(crate) fn linearize(&self, a: &Pose2, b: &Pose2) -> (Vector3<f64>, SMatrix<f64, 3, 6>) {
         let r = self.residual(a, b);
         let params = SVector::<f64, 6>::new(a.x, a.y, a.theta, b.x, b.y, b.theta);
         let eval = |p: &SVector<f64, 6>| {
@@ -213,7 +213,7 @@ fn central_jacobian<const M: usize, const N: usize>(
 
 /// Huber weight of a whitened residual of norm `r` with threshold `k` (σ): 1 inside, k / r
 /// beyond, so a gross outlier pulls like a residual of k.
-pub fn huber_weight(r: f64, k: f64) -> f64 {
+pub(crate) fn huber_weight(r: f64, k: f64) -> f64 {
     if r <= k { 1.0 } else { k / r }
 }
 

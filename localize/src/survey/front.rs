@@ -59,7 +59,7 @@ impl Front {
 
     /// Adds robot `robot`'s frames (in time order), its first frame at `start`: keyframes,
     /// their bearings to the LEDs mapped so far (any robot's) and new LEDs.
-    pub fn add_track(
+    pub(crate) fn add_track(
         &mut self,
         robot: usize,
         frames: &[SurveyFrame],

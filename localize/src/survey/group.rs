@@ -177,7 +177,7 @@ pub fn match_references(
 /// Whether landmarks `a` and `b` look the same to identification: their LEDs pair up colour for
 /// colour with every pairwise distance within `tolerance_m` (the test [`match_references`] uses),
 /// wherever each hangs.
-pub fn same_colours_and_shape(a: &MapLandmark, b: &MapLandmark, tolerance_m: f64) -> bool {
+pub(crate) fn same_colours_and_shape(a: &MapLandmark, b: &MapLandmark, tolerance_m: f64) -> bool {
     let colours: Vec<u16> = a.leds.iter().map(|l| l.colour).collect();
     let positions: Vec<Vector3<f64>> = a.leds.iter().map(|l| l.position).collect();
     let leds: Vec<usize> = (0..a.leds.len()).collect();

@@ -17,7 +17,7 @@ use super::adjust::Problem;
 
 /// How copies are told from neighbours.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LoopParams {
+pub(crate) struct LoopParams {
     /// Farthest an LED's copy may lie from it, metres.
     pub radius_m: f64,
     /// Largest disagreement between the offsets of one copy's LEDs, metres.

@@ -20,11 +20,11 @@
 
 pub mod adjust;
 pub mod checks;
-pub mod factors;
+mod factors;
 mod front;
 pub mod group;
 pub mod health;
-pub mod loops;
+mod loops;
 mod relocate;
 pub mod synthetic;
 
@@ -35,7 +35,8 @@ use asterism_model::Pose2;
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 
 use crate::locate::{Detection, MapLandmark};
-pub use adjust::{AdjustError, AdjustParams, Adjusted};
+pub use adjust::AdjustParams;
+pub use adjust::{AdjustError, Adjusted};
 pub use factors::OdometryNoise;
 
 /// One camera frame of a surveying robot.

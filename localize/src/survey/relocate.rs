@@ -10,8 +10,8 @@ use nalgebra::Vector3;
 
 use super::{SurveyFrame, SurveyParams, group};
 use crate::locate::{
-    IdentifyParams, IndexParams, LandmarkIndex, MAX_LEDS_PER_LANDMARK, MapLandmark, MapLed,
-    identify::{Identification, identify},
+    Identification, IdentifyParams, IndexParams, LandmarkIndex, MAX_LEDS_PER_LANDMARK, MapLandmark,
+    MapLed, identify,
 };
 
 /// Largest distance between a sighting's own fix and the frame's combined fix, metres: beyond

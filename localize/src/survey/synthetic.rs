@@ -21,7 +21,7 @@ impl Noise {
     }
 
     /// Standard normal.
-    pub fn gauss(&mut self) -> f64 {
+    pub(crate) fn gauss(&mut self) -> f64 {
         let (u, v) = (self.uniform().max(1e-12), self.uniform());
         (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
     }
@@ -115,7 +115,7 @@ pub fn frames(truth: &[Pose2], landmarks: &[MapLandmark], seed: u64) -> Vec<Surv
 }
 
 /// [`frames`] of robot `robot`, whose odometry reads `odometry_origin` at its first frame.
-pub fn robot_frames(
+pub(crate) fn robot_frames(
     robot: usize,
     odometry_origin: Pose2,
     truth: &[Pose2],

@@ -74,7 +74,7 @@ impl Bias {
 
     /// The bias's covariance from now on (symmetrized; negative directions dropped), the state's
     /// correlation with it kept.
-    pub fn set_covariance(&mut self, b: &Matrix2<f64>) {
+    pub(crate) fn set_covariance(&mut self, b: &Matrix2<f64>) {
         if *b == Matrix2::zeros() {
             (self.b, self.root, self.root_pinv) = (*b, *b, *b);
             self.c = Matrix3x2::zeros();
@@ -99,7 +99,7 @@ impl Bias {
     }
 
     /// The bias's share of an innovation's covariance: `H C Hbᵀ + Hb Cᵀ Hᵀ + Hb B Hbᵀ`.
-    pub fn innovation<const M: usize>(
+    pub(crate) fn innovation<const M: usize>(
         &self,
         h: &SMatrix<f64, M, 3>,
         hb: &SMatrix<f64, M, 2>,
