@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Reference fixtures for server/src/places/tfidf.rs, computed with scikit-learn.
+"""Reference fixtures for localize/src/places/tfidf.rs, computed with scikit-learn.
 
 Generates seeded random training samples (6 places x 40 leaf words, 2-3 samples per
 place), sums each place's samples into one document (the paper's documents are places),
@@ -24,7 +24,7 @@ word 40 in none.
 Usage (from the repository root; needs `pip install scikit-learn`):
 
     python3 tools/sklearn/tfidf_fixtures.py \
-        > server/src/places/tfidf/testdata/tfidf_fixtures.json
+        > localize/src/places/tfidf/testdata/tfidf_fixtures.json
 """
 
 import json
