@@ -13,7 +13,11 @@ forbidden='^(tokio|sqlx|axum|tonic|prost|hyper|reqwest)(-[A-Za-z0-9_-]+)? v|^ast
 
 failed=0
 for crate in "${pure_crates[@]}"; do
-  tree=$(cargo tree --locked -p "$crate" --all-features -e normal --prefix none)
+  if ! tree=$(cargo tree --locked -p "$crate" --all-features -e normal --prefix none); then
+    echo "check-pure-crates: cargo tree failed for $crate" >&2
+    failed=1
+    continue
+  fi
   found=$(printf '%s\n' "$tree" | grep -E "$forbidden" | sed 's/ (.*//' | sort -u || true)
   if [ -n "$found" ]; then
     echo "check-pure-crates: $crate must stay pure but depends on:" >&2
