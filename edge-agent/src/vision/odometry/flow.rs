@@ -8,16 +8,20 @@
 //!
 //! Pixel convention: origin at the centre of the top-left pixel, x right, y down (OpenCV's).
 //!
-//! Difference from OpenCV: OpenCV interpolates with 14-bit fixed-point bilinear weights and rounds
-//! the interpolated template to 1/32 DN and its gradients to whole Scharr units; here the weights,
-//! samples and sums are `f32`. The pyramid and Scharr derivatives are bit-exact, so tracks differ
-//! only by that rounding (typically < 0.01 px; see `flow/tests/opencv.rs` for the measured
-//! agreement).
+//! Arithmetic as OpenCV's (`LKTrackerInvoker`): 14-bit fixed-point bilinear weights, the template
+//! sampled once per level as 32 × DN and its Scharr gradients in whole Scharr units (`i16`), the
+//! per-iteration mismatch summed in exact integers ([`kernels`]: AVX2 when the CPU has it, the
+//! same integers otherwise). The pyramid and Scharr derivatives are bit-exact, so tracks differ
+//! from OpenCV's only where its sums are rounded to `f32` (see `flow/tests/opencv.rs` for the
+//! measured agreement).
 
+mod kernels;
 mod pyramid;
+mod window;
 
-use pyramid::Patch;
+use kernels::{Kernels, Scalar};
 pub use pyramid::{Level, Pyramid};
+use window::Patch;
 
 pub use crate::vision::gray::GrayView;
 
@@ -223,13 +227,23 @@ impl LkTracker {
         let levels = self.check_inputs(prev, next, points, guesses)?;
         out.clear();
         out.reserve(points.len());
-        pulp::Arch::new().dispatch(TrackOp {
+        let job = TrackJob {
             tracker: self,
             pyramids: (prev, next),
             levels,
             points,
             guesses,
             out,
+        };
+        #[cfg(target_arch = "x86_64")]
+        if let Some(simd) = pulp::x86::V3::try_new() {
+            let kernels = kernels::avx2::Avx2(simd);
+            simd.vectorize(TrackOp { kernels, job });
+            return Ok(());
+        }
+        pulp::Arch::new().dispatch(TrackOp {
+            kernels: Scalar,
+            job,
         });
         Ok(())
     }
@@ -327,8 +341,9 @@ impl LkTracker {
 
     /// Tracks one point through the pyramid, coarse to fine.
     #[inline(always)]
-    fn track_point(
+    fn track_point<K: Kernels>(
         &mut self,
+        k: K,
         prev: &Pyramid,
         next: &Pyramid,
         levels: usize,
@@ -355,7 +370,7 @@ impl LkTracker {
                 q = [q[0] * 2.0, q[1] * 2.0];
             }
             let (pl, nl) = (&prev.levels()[level], &next.levels()[level]);
-            end = self.refine_level(pl, nl, [p[0] * s, p[1] * s], &mut q);
+            end = self.refine_level(k, pl, nl, [p[0] * s, p[1] * s], &mut q);
         }
         let status = match end {
             LevelEnd::Outside => TrackStatus::LostOutside,
@@ -372,7 +387,7 @@ impl LkTracker {
                 ..lost(status)
             };
         }
-        let error = self.patch.residual(&next.levels()[0], q);
+        let error = self.patch.residual(k, &next.levels()[0], q);
         let status = match self.params.max_error {
             Some(max) if error > max => TrackStatus::LostLargeError,
             _ => TrackStatus::Tracked,
@@ -388,8 +403,9 @@ impl LkTracker {
     /// Gauss–Newton iterations at one level: `prev_pt` in `prev`, `q` the estimate in `next`
     /// (updated in place, also when the level fails, as OpenCV does).
     #[inline(always)]
-    fn refine_level(
+    fn refine_level<K: Kernels>(
         &mut self,
+        k: K,
         prev: &Level,
         next: &Level,
         prev_pt: [f32; 2],
@@ -404,7 +420,7 @@ impl LkTracker {
         };
         let [a11, a12, a22] = self
             .patch
-            .extract_template(prev, origin)
+            .extract_template(k, prev, origin)
             .map(|a| a * FLT_SCALE);
         let det = a11 * a22 - a12 * a12;
         let area = (self.win * self.win) as f32;
@@ -421,8 +437,7 @@ impl LkTracker {
             let Some(o) = self.patch.window_origin(next, pos) else {
                 return LevelEnd::Outside;
             };
-            // OpenCV scales the intensity difference by 32 to match the Scharr gradient scale.
-            let [b1, b2] = self.patch.mismatch(next, o).map(|b| b * (32.0 * FLT_SCALE));
+            let [b1, b2] = self.patch.mismatch(k, next, o).map(|b| b * FLT_SCALE);
             let delta = [
                 (a12 * b2 - a22 * b1) * inv_det,
                 (a12 * b1 - a11 * b2) * inv_det,
@@ -444,11 +459,15 @@ impl LkTracker {
     }
 }
 
-/// The point loop of [`LkTracker::track`], run through [`pulp::Arch::dispatch`] so that the
-/// window loops (inlined into it) are compiled for the widest vectors the CPU has (AVX2: one
-/// 8-lane register per accumulator). No fused multiply–add is formed, so every lane computes
-/// exactly what the baseline build computes.
-struct TrackOp<'a> {
+/// The point loop of [`LkTracker::track`] with the window loops `K`, run inside [`pulp`]'s
+/// dispatch so that they (inlined into it) are compiled for the CPU's vector extension.
+struct TrackOp<'a, K> {
+    kernels: K,
+    job: TrackJob<'a>,
+}
+
+/// The inputs and output of one [`LkTracker::track`] call.
+struct TrackJob<'a> {
     tracker: &'a mut LkTracker,
     pyramids: (&'a Pyramid, &'a Pyramid),
     levels: usize,
@@ -457,16 +476,19 @@ struct TrackOp<'a> {
     out: &'a mut Vec<Track>,
 }
 
-impl pulp::NullaryFnOnce for TrackOp<'_> {
+impl<K: Kernels> pulp::NullaryFnOnce for TrackOp<'_, K> {
     type Output = ();
 
     #[inline(always)]
     fn call(self) {
-        let (prev, next) = self.pyramids;
-        for (k, &p) in self.points.iter().enumerate() {
-            let guess = self.guesses.map_or(p, |g| g[k]);
-            let t = self.tracker.track_point(prev, next, self.levels, p, guess);
-            self.out.push(t);
+        let TrackOp { kernels, job } = self;
+        let (prev, next) = job.pyramids;
+        for (i, &p) in job.points.iter().enumerate() {
+            let guess = job.guesses.map_or(p, |g| g[i]);
+            let t = job
+                .tracker
+                .track_point(kernels, prev, next, job.levels, p, guess);
+            job.out.push(t);
         }
     }
 }
