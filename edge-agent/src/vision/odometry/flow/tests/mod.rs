@@ -8,9 +8,9 @@
 //!   positions, quantised to 8 bits): median and max error < 0.05 px over a grid of points, all of
 //!   which are well textured (every point's gradient matrix passes `min_eigen` by a wide margin).
 //! - OpenCV fixtures: status agrees for ≥ 95 % of points, and ≥ 95 % of the points both trackers
-//!   keep agree within 0.05 px (OpenCV's 14-bit fixed-point interpolation and its rounding of the
-//!   template to 1/32 DN move single tracks by ~1e-3 px, but a few weakly textured or oscillating
-//!   points can stop at a different iteration and differ by more).
+//!   keep agree within 0.05 px (the tracker uses OpenCV's fixed point, but OpenCV rounds its sums to
+//!   `f32`, so a few weakly textured or oscillating points can stop at a different iteration and
+//!   differ by more).
 //! - graf1 → graf3 (large viewpoint change): the fraction of points tracked within 1 px of H·p
 //!   must be at least OpenCV's own fraction (stored in the fixture) minus one point.
 
