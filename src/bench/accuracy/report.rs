@@ -178,8 +178,22 @@ pub fn targets(runs: &[RunReport]) -> Vec<Target> {
             end > 0.30,
         ));
     }
-    let mut suites: Vec<&str> = runs.iter().map(|r| r.suite.as_str()).collect();
-    suites.dedup();
+    out.extend(suite_targets(runs));
+    out
+}
+
+/// The targets every suite has, once per suite in the order of its first run (a suite's runs
+/// need not be adjacent: the calibration sweep alternates its two servers case by case): the
+/// consistency targets, the fix error against its covariance where the suite has it, and no
+/// misidentified landmark.
+fn suite_targets(runs: &[RunReport]) -> Vec<Target> {
+    let mut suites: Vec<&str> = Vec::new();
+    for r in runs {
+        if !suites.contains(&r.suite.as_str()) {
+            suites.push(r.suite.as_str());
+        }
+    }
+    let mut out = Vec::new();
     for suite in &suites {
         out.extend(consistency_targets(suite, runs));
         if FIX_ERROR_SUITES.contains(suite) {
@@ -391,4 +405,34 @@ fn consistency_table(runs: &[RunReport]) -> String {
         ));
     }
     t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_suite_has_its_targets_once_though_its_runs_alternate_with_another_suites() {
+        let runs: Vec<RunReport> = ["a", "b", "c"]
+            .iter()
+            .flat_map(|name| {
+                [
+                    RunReport::of("calibration", name, 2.8, &[]),
+                    RunReport::of("calibration-self", name, 2.8, &[]),
+                ]
+            })
+            .collect();
+        let t = suite_targets(&runs);
+        let misidentified: Vec<&str> = t
+            .iter()
+            .filter(|t| t.what == "misidentified landmarks")
+            .map(|t| t.suite.as_str())
+            .collect();
+        assert_eq!(misidentified, ["calibration", "calibration-self"]);
+        let fix_error = t
+            .iter()
+            .filter(|t| t.what.starts_with("fix RMS error"))
+            .count();
+        assert_eq!(fix_error, 2);
+    }
 }

@@ -144,38 +144,57 @@ pub fn tf_message(pose: &RobotPose, frames: &FrameIds, tolerance_s: f64) -> Opti
 /// Slack on odometry stamps compared in [`tf_due`] (s): a UNIX-epoch time in an `f64` is exact
 /// to about 0.24 µs, so 50 ms after a stamp may compute as a hair under.
 const STAMP_EPSILON_S: f64 = 1e-6;
+/// How far `map → odom` may move (m in x or y, rad in θ) and still count as the same correction
+/// in [`tf_due`]: far above the rounding of `pose ∘ odom⁻¹`, which is recomputed at every sample
+/// (10⁻¹⁴ m at 100 m), and far below anything a TF lookup could show.
+const CORRECTION_EPSILON: f64 = 1e-9;
 
-/// What the last `map → odom` on `/tf` rested on: its odometry stamp (UNIX-epoch s), the server
-/// pose's sequence number and the map.
+/// The last `map → odom` sent on `/tf`: the odometry stamp of the pose it came with (UNIX-epoch
+/// s; the message is dated `tolerance_s` later), the correction and the map.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TfSent {
-    /// The odometry stamp of the pose it came with, s (the message is dated `tolerance_s` later).
+    /// The odometry stamp, s.
     pub stamp_s: f64,
-    /// The server pose the correction rests on.
-    pub server_seq: u64,
+    /// The correction sent (m, m, rad).
+    pub map_to_odom: Pose2,
     /// The map.
     pub map_id: String,
 }
 
-/// Whether `pose` is to carry a new `map → odom`, as AMCL publishes it: on every correction
-/// (a new server pose, a map change, each sample of a hand-over blend, whose correction moves
-/// with the odometry) and otherwise re-dated once half of `tolerance_s` has passed since `last`
+impl TfSent {
+    /// What `pose` would send (`None` while uninitialized).
+    pub fn of(pose: &RobotPose) -> Option<Self> {
+        let e = pose.estimate.as_ref()?;
+        Some(Self {
+            stamp_s: pose.stamp_s,
+            map_to_odom: e.map_to_odom,
+            map_id: e.map_id.clone(),
+        })
+    }
+}
+
+/// Whether `pose` is to carry a new `map → odom`, as AMCL publishes it: whenever the correction
+/// changes (a new server pose, each sample of a hand-over blend and the sample that ends it, a
+/// map change) and otherwise re-dated once half of `tolerance_s` has passed since `last`
 /// (odometry time), so a lookup at the newest odometry always finds a transform dated ahead of
-/// it. Between two corrections `map → odom` is constant, so the pose on the topic and
-/// `map → odom ∘ odom → base_link` agree at every odometry sample. A stamp going back (a
-/// restarted odometry) sends one at once.
+/// it. So the newest `map → odom` sent at or before any pose's stamp composed with that pose's
+/// `odom → base_link` is the pose on the topic. A stamp going back (a restarted odometry) sends
+/// one at once.
 pub fn tf_due(pose: &RobotPose, last: Option<&TfSent>, tolerance_s: f64) -> bool {
-    let Some(e) = &pose.estimate else {
+    let Some(now) = TfSent::of(pose) else {
         return false;
     };
     let Some(last) = last else {
         return true;
     };
-    e.server_seq != last.server_seq
-        || e.map_id != last.map_id
-        || e.blend_remaining_s > 0.0
-        || pose.stamp_s < last.stamp_s
-        || pose.stamp_s - last.stamp_s >= 0.5 * tolerance_s - STAMP_EPSILON_S
+    let (c, l) = (now.map_to_odom, last.map_to_odom);
+    let moved = (c.x - l.x).abs() > CORRECTION_EPSILON
+        || (c.y - l.y).abs() > CORRECTION_EPSILON
+        || asterism_model::wrap_angle(c.theta - l.theta).abs() > CORRECTION_EPSILON;
+    moved
+        || now.map_id != last.map_id
+        || now.stamp_s < last.stamp_s
+        || now.stamp_s - last.stamp_s >= 0.5 * tolerance_s - STAMP_EPSILON_S
 }
 
 /// The diagnostic level of a status: OK while tracking, ERROR when lost (by the server or the

@@ -134,14 +134,9 @@ impl Outputs {
             errors.push(format!("pose: {e:?}"));
         }
         if tf_due(p, self.last_tf.as_ref(), self.tolerance_s)
-            && let Some(e) = &p.estimate
             && let Some(m) = tf_message(p, &self.frames, self.tolerance_s)
         {
-            self.last_tf = Some(TfSent {
-                stamp_s: p.stamp_s,
-                server_seq: e.server_seq,
-                map_id: e.map_id.clone(),
-            });
+            self.last_tf = TfSent::of(p);
             if let Err(e) = self.tf.async_publish(m).await {
                 errors.push(format!("tf: {e:?}"));
             }

@@ -190,46 +190,61 @@ fn a_robot_side_pose_becomes_its_pose_its_transform_and_its_diagnostics() {
 #[test]
 fn map_to_odom_goes_out_on_each_correction_and_is_re_dated_within_half_the_tolerance() {
     let p = robot_pose(PoseStatus::Tracking);
-    let sent = |stamp_s: f64, server_seq: u64, map_id: &str| TfSent {
+    let t = p.stamp_s;
+    // The pose's own correction is (2, 4, π/2) on "lab".
+    let sent = |stamp_s: f64, c: (f64, f64, f64), map_id: &str| TfSent {
         stamp_s,
-        server_seq,
+        map_to_odom: Pose2::new(c.0, c.1, c.2),
         map_id: map_id.into(),
     };
-    let t = p.stamp_s;
+    let same = (2.0, 4.0, FRAC_PI_2);
+    assert_eq!(TfSent::of(&p), Some(sent(t, same, "lab")));
     assert!(tf_due(&p, None, 0.1), "the first goes out");
     assert!(
-        !tf_due(&p, Some(&sent(t - 0.01, 42, "lab")), 0.1),
+        !tf_due(&p, Some(&sent(t - 0.01, same, "lab")), 0.1),
         "same correction, 10 ms later: not yet"
     );
     assert!(
-        !tf_due(&p, Some(&sent(t - 0.049, 42, "lab")), 0.1),
+        !tf_due(&p, Some(&sent(t - 0.049, same, "lab")), 0.1),
         "49 ms of a 100 ms tolerance: not yet"
     );
     assert!(
-        tf_due(&p, Some(&sent(t - 0.05, 42, "lab")), 0.1),
+        !tf_due(
+            &p,
+            Some(&sent(t - 0.01, (2.0 + 1e-12, 4.0, FRAC_PI_2), "lab")),
+            0.1
+        ),
+        "the rounding of pose ∘ odom⁻¹ is the same correction"
+    );
+    assert!(
+        tf_due(&p, Some(&sent(t - 0.05, same, "lab")), 0.1),
         "half the tolerance since the last: re-dated"
     );
+    for (moved, why) in [
+        ((2.001, 4.0, FRAC_PI_2), "x moved 1 mm (a new server pose)"),
+        ((2.0, 3.99999, FRAC_PI_2), "y moved 10 µm (a blend's step)"),
+        (
+            (2.0, 4.0, FRAC_PI_2 - 1e-6),
+            "θ moved 1 µrad (the blend's end)",
+        ),
+    ] {
+        assert!(
+            tf_due(&p, Some(&sent(t - 0.01, moved, "lab")), 0.1),
+            "{why}"
+        );
+    }
     assert!(
-        tf_due(&p, Some(&sent(t - 0.01, 41, "lab")), 0.1),
-        "a new server pose"
-    );
-    assert!(
-        tf_due(&p, Some(&sent(t - 0.01, 42, "hall")), 0.1),
+        tf_due(&p, Some(&sent(t - 0.01, same, "hall")), 0.1),
         "another map"
     );
     assert!(
-        tf_due(&p, Some(&sent(t + 1.0, 42, "lab")), 0.1),
+        tf_due(&p, Some(&sent(t + 1.0, same, "lab")), 0.1),
         "the odometry went back"
-    );
-    let mut blending = p.clone();
-    blending.estimate.as_mut().unwrap().blend_remaining_s = 0.2;
-    assert!(
-        tf_due(&blending, Some(&sent(t - 0.01, 42, "lab")), 0.1),
-        "a blend moves the correction with every sample"
     );
     let mut none = p.clone();
     none.estimate = None;
     assert!(!tf_due(&none, None, 0.1), "nothing before the first pose");
+    assert_eq!(TfSent::of(&none), None);
 }
 
 fn odometry(theta: f64, var: [f64; 3]) -> Odometry {
