@@ -9,8 +9,14 @@
 //! Per frame with a fix, the residuals r_i = R(θ)·b_i(δ) + t − m_i of its identified LEDs (b_i the
 //! LED's horizontal base-frame point from the bearing corrected by the current δ and intersected
 //! at the LED's mapped height, m_i its mapped position; weights from the bearing σ and the map's
-//! survey σ) are linearized in the pose (3) and in a change Δ of δ (2); the pose is eliminated
-//! (Schur complement), leaving the frame's information H̃ and gradient g̃ about Δ. The robot's
+//! survey σ) are linearized in the pose (3), a scale s of the frame's points about the camera (1)
+//! and a change Δ of δ (2); pose and scale are eliminated (Schur complement), leaving the frame's
+//! information H̃ and gradient g̃ about Δ. The scale is there because a focal-length error scales
+//! every bearing's slope about the optical axis: where the frame's LEDs are centred off the
+//! camera's vertical (a pitched mount, or a narrow lens whose field is not round), a tilt's
+//! 1/cos² growth has a part that is exactly such a scale, so without the scale a focal error of a
+//! few ‰ teaches a tilt of a few mrad that is not there. What the scale takes is what a frame
+//! cannot tell from a focal error; the tilt is learned from the rest. The robot's
 //! rocking turns a whole frame the same way as δ does, so a frame is worth at most the rocking's
 //! information, shared by the frames within its correlation time: the frame information is
 //! (H̃⁻¹ + Σ_rock)⁻¹ = (I + H̃Σ_rock)⁻¹H̃. Frames count only after the robot moved, so a robot
@@ -20,7 +26,7 @@
 //!
 //! Pure maths: no I/O. Units: metres and radians; frames as in [`crate::locate`].
 
-use nalgebra::{Matrix2, Matrix2x3, Matrix3, Matrix3x2, Rotation3, Vector2, Vector3};
+use nalgebra::{Matrix2, Matrix2x4, Matrix4, Matrix4x2, Rotation3, Vector2, Vector3, Vector4};
 
 use super::bearing::intersection_jacobian;
 
@@ -205,7 +211,9 @@ impl TiltCalibration {
 }
 
 /// One frame's information H̃ (rad⁻²) and gradient g̃ about a change of the tilt, with the pose
-/// eliminated; `None` when fewer than two LEDs can be used or the pose block is singular.
+/// and the scale of the frame about the camera eliminated; `None` when fewer than three LEDs can
+/// be used (two fix the pose and scale and leave nothing about the tilt) or that block is
+/// singular.
 pub(crate) fn frame_information(
     pose: &Vector3<f64>,
     camera: &Vector3<f64>,
@@ -215,8 +223,8 @@ pub(crate) fn frame_information(
     let (s, c) = pose.z.sin_cos();
     let rot = Matrix2::new(c, -s, s, c);
     let rot_d = Matrix2::new(-s, -c, c, -s);
-    let (mut hpp, mut hpd, mut hdd) = (Matrix3::zeros(), Matrix3x2::zeros(), Matrix2::zeros());
-    let (mut gp, mut gd) = (Vector3::zeros(), Vector2::zeros());
+    let (mut hpp, mut hpd, mut hdd) = (Matrix4::zeros(), Matrix4x2::zeros(), Matrix2::zeros());
+    let (mut gp, mut gd) = (Vector4::zeros(), Vector2::zeros());
     let mut used = 0;
     for smp in samples {
         let u = smp.bearing;
@@ -232,10 +240,12 @@ pub(crate) fn frame_information(
         let cov =
             rot * bearing_cov * rot.transpose() + Matrix2::identity() * survey_sigma_m.powi(2);
         let w = cov.try_inverse()?;
-        let mut jp = Matrix2x3::zeros();
+        // Pose (x, y, θ) and the scale of the point about the camera.
+        let mut jp = Matrix2x4::zeros();
         jp.fixed_view_mut::<2, 2>(0, 0)
             .copy_from(&Matrix2::identity());
         jp.set_column(2, &(rot_d * base));
+        jp.set_column(3, &(rot * (base - camera.xy())));
         // ∂(R_δ u)/∂δ at δ = 0: e_x × u and e_y × u.
         let du = nalgebra::Matrix3x2::new(0.0, u.z, -u.z, 0.0, u.y, -u.x);
         let jd = rot * intersection_jacobian(&u, d) * du;
@@ -246,7 +256,7 @@ pub(crate) fn frame_information(
         gd -= jd.transpose() * w * r;
         used += 1;
     }
-    if used < 2 {
+    if used < 3 {
         return None;
     }
     let hpp_inv = hpp.try_inverse()?;
@@ -255,5 +265,7 @@ pub(crate) fn frame_information(
     Some(((h + h.transpose()) * 0.5, g))
 }
 
+#[cfg(test)]
+mod mount_tests;
 #[cfg(test)]
 mod tests;

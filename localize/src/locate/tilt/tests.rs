@@ -17,11 +17,11 @@ fn leds() -> Vec<Vector3<f64>> {
     out
 }
 
-const CAMERA: Vector3<f64> = Vector3::new(0.1, 0.0, 0.9);
+pub(super) const CAMERA: Vector3<f64> = Vector3::new(0.1, 0.0, 0.9);
 
 /// What a camera tilted by `tilt` (about base x, then y) sees from `pose`: the LEDs within 50° of
 /// its vertical, as (mapped position, measured bearing).
-fn frame(pose: &Vector3<f64>, tilt: &Vector2<f64>) -> Vec<(Vector3<f64>, Vector3<f64>)> {
+pub(super) fn frame(pose: &Vector3<f64>, tilt: &Vector2<f64>) -> Vec<(Vector3<f64>, Vector3<f64>)> {
     let turn = Rotation3::from_euler_angles(0.0, 0.0, pose.z);
     let tilted = Rotation3::from_euler_angles(tilt.x, tilt.y, 0.0);
     leds()
@@ -35,7 +35,7 @@ fn frame(pose: &Vector3<f64>, tilt: &Vector2<f64>) -> Vec<(Vector3<f64>, Vector3
 }
 
 /// The fix the localizer would make from the bearings corrected by `applied`.
-fn fix(seen: &[(Vector3<f64>, Vector3<f64>)], applied: &Vector2<f64>) -> Vector3<f64> {
+pub(super) fn fix(seen: &[(Vector3<f64>, Vector3<f64>)], applied: &Vector2<f64>) -> Vector3<f64> {
     let points: Vec<Correspondence> = seen
         .iter()
         .map(|(m, u)| {
@@ -62,7 +62,7 @@ fn samples(seen: &[(Vector3<f64>, Vector3<f64>)], applied: &Vector2<f64>) -> Vec
 }
 
 /// Poses along three rows of the lab, heading along the row and back.
-fn drive() -> Vec<Vector3<f64>> {
+pub(super) fn drive() -> Vec<Vector3<f64>> {
     let mut out = Vec::new();
     for (row, y) in [0.9, 3.0, 5.1].into_iter().enumerate() {
         for k in 0..50 {
@@ -80,7 +80,7 @@ fn drive() -> Vec<Vector3<f64>> {
 
 /// The estimate after driving [`drive`] twice, each frame's LEDs as `seen` gives them for the
 /// pose, the bearings corrected online by the estimate so far.
-fn learn_while_driving(
+pub(super) fn learn_while_driving(
     seen: impl Fn(&Vector3<f64>) -> Vec<(Vector3<f64>, Vector3<f64>)>,
     params: &TiltParams,
 ) -> TiltEstimate {
@@ -248,12 +248,13 @@ fn frame_with_focal(
         .collect()
 }
 
-/// Why learning the tilt is off by default: a focal-length error alone — no tilt at all — grows
-/// the bearings' error off the axis the way a tilt's shift grows, and turns with the robot as a
-/// tilt does, so the estimate learns a tilt that is not there and is sure of it (beyond 2.5 of its
-/// own σ); the bearings it then corrects are moved by that wrong tilt at every fix.
+/// A focal-length error alone — no tilt at all — grows the bearings' error off the axis, and
+/// where the LEDs are centred off the camera's vertical part of that is what a tilt's shift does
+/// too. Each frame's scale about the camera is eliminated with its pose, so the estimate is not
+/// sure of a tilt that is not there (within 2.5 of its own σ; before the scale was eliminated it
+/// was sure of one beyond that in every one of these cases).
 #[test]
-fn a_focal_length_error_alone_teaches_a_tilt_that_is_not_there() {
+fn a_focal_length_error_alone_teaches_no_tilt() {
     let params = TiltParams::default();
     for (pitch, focal) in [(0.0, 0.004), (0.035, 0.004), (0.035, -0.004)] {
         let e = learn_while_driving(
@@ -263,7 +264,7 @@ fn a_focal_length_error_alone_teaches_a_tilt_that_is_not_there() {
         let sigma = e.cov.diagonal().map(f64::sqrt).max();
         let learned = e.tilt_rad.norm();
         assert!(
-            learned > 1e-4 && learned > 2.5 * sigma,
+            learned < 2.5 * sigma,
             "pitch {pitch}, focal {focal}: learned {learned} rad, σ {sigma} rad"
         );
     }
