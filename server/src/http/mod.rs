@@ -110,7 +110,13 @@ pub fn openapi() -> utoipa::openapi::OpenApi {
 }
 
 /// Builds the router over `state`.
+///
+/// The layers every answer passes (tracing, the body limit, the JSON error shape) wrap the
+/// routed router once, as one service, rather than each route: `Router::layer` puts a copy
+/// around every route, and each `from_fn` layer there clones the whole stack beneath it
+/// (state included) on every request.
 pub fn router(state: AppState) -> Router {
+    let max_body_bytes = state.limits.max_body_bytes;
     let keyed = keyed_routes().route_layer(axum::middleware::from_fn_with_state(
         state.clone(),
         auth::require_key,
@@ -119,15 +125,18 @@ pub fn router(state: AppState) -> Router {
         .merge(self_checked_routes())
         .nest("/v1", keyed)
         .split_for_parts();
-    routes
+    let routed = routes
         .merge(SwaggerUi::new("/docs").url("/openapi.json", openapi::finish(doc)))
         .fallback(not_found)
-        .layer(axum::middleware::from_fn(plain_errors::storage_reads))
-        .layer(axum::middleware::from_fn(plain_errors::uri_limit))
-        .layer(axum::middleware::map_response(plain_errors::json_errors))
-        .layer(DefaultBodyLimit::max(state.limits.max_body_bytes))
+        .with_state(state);
+    let layered = tower::ServiceBuilder::new()
         .layer(TraceLayer::new_for_http())
-        .with_state(state)
+        .layer(DefaultBodyLimit::max(max_body_bytes))
+        .layer(axum::middleware::map_response(plain_errors::json_errors))
+        .layer(axum::middleware::from_fn(plain_errors::uri_limit))
+        .layer(axum::middleware::from_fn(plain_errors::storage_reads))
+        .service(routed);
+    Router::new().fallback_service(layered)
 }
 
 /// A query value, `None` when absent or empty (an empty value counts as absent).
