@@ -58,9 +58,10 @@ pub struct FilterConfig {
     /// The same for turning on the spot, rad.
     pub fix_bias_correlation_rad: f64,
     /// Learn each robot's residual camera tilt from its own fixes and correct its bearings by it
-    /// (`locate::tilt`). Off by default: the estimate tells a tilt from a pose error only through
-    /// how the shift grows off-axis, which a focal-length or distortion error also changes, so on
-    /// a camera whose calibration is rougher than the lab's it learns a wrong tilt.
+    /// (`locate::tilt`). On by default: each frame's scale is eliminated with its pose before it
+    /// teaches the tilt, so a focal-length error no longer passes for one, and over the
+    /// calibration sweep (lens, mount, ceiling, error size, with and without an IMU) learning it
+    /// never leaves the fixes more than 5 % worse (worst ×0.99) and helps most cases.
     pub self_calibration: bool,
 }
 
@@ -87,7 +88,7 @@ impl Default for FilterConfig {
             fix_bias_considered: false,
             fix_bias_correlation_m: ekf.bias_correlation_m,
             fix_bias_correlation_rad: ekf.bias_correlation_rad,
-            self_calibration: false,
+            self_calibration: true,
         }
     }
 }

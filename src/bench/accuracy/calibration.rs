@@ -1,7 +1,7 @@
 //! The `calibration` suite: a robot drives the static lab's rows while its camera is described
 //! wrongly, swept over the error sources a real site has — the size of the calibration error, the
-//! lens model, the mount's yaw and pitch and the ceiling height — each case on a server with the
-//! default settings (suite `calibration`) and on one that learns the camera's tilt
+//! lens model, the mount's yaw and pitch and the ceiling height — each case on a server that uses
+//! the edge's calibration as it is (suite `calibration`) and on one that learns the camera's tilt
 //! (`calibration-self`, `filter.self_calibration = true`), in the same run.
 //!
 //! What it guards: a landmark fix's error stays within what its covariance predicts in every case
@@ -27,7 +27,7 @@ use super::experiments::{Experiment, at_height, with_imu};
 use super::report::RunReport;
 use super::target::{Target, target};
 
-/// The suite of the default server.
+/// The suite of the server that does not learn the tilt.
 pub const SUITE: &str = "calibration";
 /// The same cases on a server that learns the camera's tilt.
 pub const SUITE_SELF: &str = "calibration-self";
@@ -94,8 +94,8 @@ impl Case {
     }
 }
 
-/// Every case of the sweep, without and with the IMU, on the default server and on one that
-/// learns the tilt.
+/// Every case of the sweep, without and with the IMU, on a server that does not learn the tilt
+/// and on one that does.
 pub fn suite(frames: Option<usize>) -> anyhow::Result<Vec<Experiment>> {
     let frames = frames.unwrap_or(DEFAULT_FRAMES);
     let mut out = Vec::new();
@@ -107,7 +107,7 @@ pub fn suite(frames: Option<usize>) -> anyhow::Result<Vec<Experiment>> {
             doubled: i & 8 != 0,
         };
         let s = case.scenario(frames)?;
-        for (suite, learn) in [(SUITE, None), (SUITE_SELF, Some(true))] {
+        for (suite, learn) in [(SUITE, Some(false)), (SUITE_SELF, Some(true))] {
             let e = Experiment {
                 suite: suite.into(),
                 name: case.name(),
@@ -127,8 +127,9 @@ pub fn suite(frames: Option<usize>) -> anyhow::Result<Vec<Experiment>> {
 }
 
 /// The suite's own target: in every case, the mean fix error with the tilt learned is at most
-/// 5 % above the default server's. (The fix error against its covariance, the NEES and the
-/// misidentifications are checked for both suites by [`super::report::targets`].)
+/// 5 % above that of the server that does not learn it. (The fix error against its covariance,
+/// the NEES and the misidentifications are checked for both suites by
+/// [`super::report::targets`].)
 pub fn targets(runs: &[RunReport]) -> Vec<Target> {
     let mean = |r: &RunReport| r.fix.position_m.as_ref().map_or(f64::NAN, |s| s.mean);
     let pairs: Vec<(&RunReport, &RunReport)> = runs
@@ -196,5 +197,10 @@ mod tests {
             .filter(|e| e.self_calibration == Some(true))
             .count();
         assert_eq!(learned, 32);
+        let fixed = all
+            .iter()
+            .filter(|e| e.self_calibration == Some(false))
+            .count();
+        assert_eq!(fixed, 32, "the peer never follows the server's default");
     }
 }
