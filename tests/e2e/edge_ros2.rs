@@ -202,8 +202,8 @@ fn check_tf(got: &Received, rows: &[[f64; 4]]) -> usize {
             continue;
         };
         assert!(
-            stamp_s(tf) > t && stamp_s(tf) - TOLERANCE_S > t - TOLERANCE_S / 2.0 - 1e-6,
-            "the transform of {t} (dated {}) lapsed",
+            stamp_s(tf) - TOLERANCE_S > t - TOLERANCE_S / 2.0 - 1e-6,
+            "the transform of {t} (dated {}) was sent half the tolerance or more before it",
             stamp_s(tf)
         );
         assert_eq!(

@@ -181,20 +181,20 @@ impl TfSent {
 /// `odom → base_link` is the pose on the topic. A stamp going back (a restarted odometry) sends
 /// one at once.
 pub fn tf_due(pose: &RobotPose, last: Option<&TfSent>, tolerance_s: f64) -> bool {
-    let Some(now) = TfSent::of(pose) else {
+    let Some(e) = &pose.estimate else {
         return false;
     };
     let Some(last) = last else {
         return true;
     };
-    let (c, l) = (now.map_to_odom, last.map_to_odom);
+    let (c, l) = (e.map_to_odom, last.map_to_odom);
     let moved = (c.x - l.x).abs() > CORRECTION_EPSILON
         || (c.y - l.y).abs() > CORRECTION_EPSILON
         || asterism_model::wrap_angle(c.theta - l.theta).abs() > CORRECTION_EPSILON;
     moved
-        || now.map_id != last.map_id
-        || now.stamp_s < last.stamp_s
-        || now.stamp_s - last.stamp_s >= 0.5 * tolerance_s - STAMP_EPSILON_S
+        || e.map_id != last.map_id
+        || pose.stamp_s < last.stamp_s
+        || pose.stamp_s - last.stamp_s >= 0.5 * tolerance_s - STAMP_EPSILON_S
 }
 
 /// The diagnostic level of a status: OK while tracking, ERROR when lost (by the server or the
